@@ -1,0 +1,88 @@
+"""How every fblin_ros node is spun: EventsExecutor, our own SIGINT/SIGTERM, clean shutdown.
+
+Jazzy's EventsExecutor (rclpy 7.1.6) busy-spins and ignores signals inside ``spin()``; a loop of
+``spin_once(timeout_sec=0.1)`` with our own handlers setting a stop flag measured ~200 µs sim ↔
+controller round trips at ~0 % idle CPU and stops on Ctrl-C and SIGTERM. A full garbage collection
+stalls 20+ ms, so objects made at start-up are frozen out of the collector.
+"""
+from __future__ import annotations
+
+import gc
+import signal
+import sys
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM, or by a node that has finished (``request_stop``)."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.signal: int | None = None
+
+    def __call__(self, signum, _frame) -> None:
+        self.stop = True
+        self.signal = signum
+
+
+def make_executor(kind: str = "events"):
+    """``events`` (default, lowest latency here) or ``single``."""
+    if kind == "events":
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor()
+    raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
+
+
+def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
+        executor: str = "events") -> int:
+    """Create the node, spin it until SIGINT/SIGTERM or ``node.finished``, shut down cleanly.
+
+    ``node_factory`` may raise ``ValueError`` (a bad parameter file, a missing URDF): the message is
+    logged and the process exits with status 2 instead of a traceback. A node sets
+    ``self.finished = True`` to end its own run (a lockstep sim at its duration).
+    """
+    argv = list(sys.argv if args is None else args)
+    if any(a in ("-h", "--help") for a in argv[1:]) and "--ros-args" not in argv:
+        doc = getattr(node_factory, "__doc__", None) or ""
+        print(f"usage: {argv[0]} [--ros-args [-p name:=value] [--params-file FILE] [-r from:=to]]")
+        print(doc.strip())
+        return 0
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    flag = StopFlag()
+    old = {s: signal.signal(s, flag) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    code = 0
+    try:
+        try:
+            node = node_factory()
+        except (ValueError, FileNotFoundError, KeyError) as exc:
+            print(f"[fatal] {exc}", file=sys.stderr, flush=True)
+            return 2
+        ex = make_executor(executor)
+        ex.add_node(node)
+        gc.collect()
+        gc.freeze()
+        while not flag.stop and not getattr(node, "finished", False) and rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return code

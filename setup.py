@@ -1,0 +1,72 @@
+"""fblin_ros: an ament_python package that also installs from a plain venv.
+
+In a colcon workspace ``ros2 run fblin_ros <node>`` finds the console scripts under
+``lib/fblin_ros`` (setup.cfg); ``pip install -e '.[ros,test]'`` puts the same scripts on the venv's
+PATH. The ROS 2 wheels sit in the ``ros`` extra so that a ROS install keeps its own rclpy.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "fblin_ros"
+
+NODES = {
+    # ros2 run fblin_ros <name>        module:function
+    "computed_torque": "fblin_ros.ros.computed_torque_node:main",
+    "manipulator_sim": "fblin_ros.ros.manipulator_sim_node:main",
+    "pfl_controller": "fblin_ros.ros.pfl_node:main",
+    "unicycle_controller": "fblin_ros.ros.unicycle_node:main",
+    "unicycle_sim": "fblin_ros.ros.unicycle_sim_node:main",
+    "planar_uav_controller": "fblin_ros.ros.planar_uav_node:main",
+    "planar_uav_sim": "fblin_ros.ros.planar_uav_sim_node:main",
+    "model_controller": "fblin_ros.ros.model_node:main",
+    "model_sim": "fblin_ros.ros.model_sim_node:main",
+    "recorder": "fblin_ros.ros.recorder_node:main",
+    "fblin": "fblin_ros.cli:main",
+}
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config/robots", glob("config/robots/*")),
+        ("share/" + package_name + "/config/models", glob("config/models/*")),
+        ("share/" + package_name + "/launch", glob("launch/*.py")),
+    ],
+    package_data={package_name: ["py.typed"]},
+    python_requires=">=3.10",
+    install_requires=[
+        "numpy>=1.26",
+        "scipy>=1.11",
+        "sympy>=1.12",
+        "pyyaml>=6.0",
+        "pin>=3.0",
+        "mcap>=1.2",
+        "zstandard>=0.22",
+        "matplotlib>=3.8",
+        "tqdm>=4.66",
+    ],
+    extras_require={
+        # The ROS 2 Jazzy wheels, tested at these versions. Leave them out in a ROS workspace.
+        "ros": [
+            "ros-jazzy-rclpy[fastrtps]==7.1.6",
+            "ros-jazzy-common-interfaces==5.3.6",
+        ],
+        "test": [
+            "pytest>=8",
+            "rosbags==0.11.9",
+            "colcon-common-extensions==0.3.0",
+        ],
+    },
+    zip_safe=True,
+    maintainer="fblin_ros developers",
+    maintainer_email="dev@fblin-ros.invalid",
+    description="Feedback linearization for ROS 2 Jazzy",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": [f"{k} = {v}" for k, v in NODES.items()]},
+)

@@ -1,0 +1,95 @@
+"""Shared fixtures: ROS isolation (own domain id, localhost discovery) and process helpers."""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "config"
+BIN = Path(sys.executable).parent
+
+_used_domains: set[int] = set()
+
+
+def fresh_domain_id() -> int:
+    """A ROS_DOMAIN_ID no other test of this session (or a parallel session) is likely to use."""
+    rng = random.Random(os.getpid() * 7919 + time.time_ns())
+    while True:
+        d = rng.randint(1, 200)
+        if d not in _used_domains:
+            _used_domains.add(d)
+            return d
+
+
+@pytest.fixture
+def ros_env(monkeypatch) -> dict[str, str]:
+    """Environment for ROS processes and in-process rclpy: own domain, localhost only."""
+    dom = str(fresh_domain_id())
+    monkeypatch.setenv("ROS_DOMAIN_ID", dom)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def script(name: str) -> str:
+    """Path of one of our console scripts in the venv running the tests."""
+    path = BIN / name
+    if not path.exists():
+        pytest.fail(f"console script {name} not installed in {BIN}: pip install -e '.[ros,test]'")
+    return str(path)
+
+
+class Proc:
+    """A child process whose output is captured to a file; always stopped at teardown."""
+
+    def __init__(self, args: list[str], env: dict[str, str], log: Path):
+        self.log_path = log
+        self._log = open(log, "wb")
+        self.p = subprocess.Popen(args, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                  start_new_session=True)
+
+    def signal(self, sig=signal.SIGINT) -> None:
+        if self.p.poll() is None:
+            self.p.send_signal(sig)
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            return self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self) -> None:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            if self.wait(5) is None:
+                os.killpg(self.p.pid, signal.SIGKILL)
+                self.p.wait(5)
+        self._log.close()
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+
+@pytest.fixture
+def procs(tmp_path):
+    """Start processes with ``procs(args, env, name)``; all are stopped when the test ends."""
+    started: list[Proc] = []
+
+    def start(args, env, name="proc"):
+        p = Proc([str(a) for a in args], env, tmp_path / f"{name}-{len(started)}.log")
+        started.append(p)
+        return p
+
+    yield start
+    for p in started:
+        p.stop()
