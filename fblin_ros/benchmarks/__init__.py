@@ -1,0 +1,69 @@
+"""Benchmark modules for ``make bench``: each exposes ``run() -> list[Row]``."""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Row:
+    """One printed figure: ``name``, ``value`` in ``unit``, and an optional target.
+
+    ``target`` is a number in the same unit; ``better`` says whether lower or higher meets it.
+    ``note`` names the baseline measured in the same run, if any.
+    """
+
+    name: str
+    value: float
+    unit: str
+    target: float | None = None
+    better: str = "lower"
+    note: str = ""
+
+    @property
+    def met(self) -> bool | None:
+        if self.target is None:
+            return None
+        return self.value <= self.target if self.better == "lower" else self.value >= self.target
+
+    def _target_text(self) -> str:
+        if self.target is None:
+            return "—"
+        return f"{'≤' if self.better == 'lower' else '≥'} {self.target:g} {self.unit}"
+
+    def line(self) -> str:
+        met = {True: "met", False: "MISSED", None: ""}[self.met]
+        note = f"  ({self.note})" if self.note else ""
+        return f"{self.name:<58} {self.value:>12.4g} {self.unit:<10} {self._target_text():<16} {met}{note}"
+
+    def markdown(self) -> str:
+        met = {True: "yes", False: "no", None: ""}[self.met]
+        note = f" ({self.note})" if self.note else ""
+        return f"| {self.name}{note} | {self.value:.4g} {self.unit} | {self._target_text()} | {met} |"
+
+
+def time_call(fn: Callable[[], object], *, repeat: int = 7, number: int | None = None,
+              min_time: float = 0.05) -> float:
+    """Median over ``repeat`` batches of the per-call time [s] of ``fn()``.
+
+    ``number`` calls per batch, chosen so a batch lasts at least ``min_time`` if not given.
+    """
+    if number is None:
+        number = 1
+        while True:
+            t0 = time.perf_counter()
+            for _ in range(number):
+                fn()
+            if time.perf_counter() - t0 >= min_time:
+                break
+            number *= 2
+    samples = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        samples.append((time.perf_counter() - t0) / number)
+    return float(np.median(samples))

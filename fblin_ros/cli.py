@@ -1,0 +1,65 @@
+"""The ``fblin`` command: one entry point, one module per subcommand.
+
+Each subcommand lives in its own module exposing ``add_arguments(parser)`` and ``main(args) -> int``;
+this file only dispatches, so adding a command never edits another's code.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name: (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("fblin_ros.ros.bringup", "run the two-link computed-torque demo and summarise its bag"),
+    "run": ("fblin_ros.ros.bringup", "start sim + controller + recorder from one params file"),
+    "derive": ("fblin_ros.symbolic.report", "derive the feedback-linearizing law of a model file"),
+    "zero-dynamics": ("fblin_ros.laws.partial_report", "zero dynamics and Theorem 1 verdicts"),
+    "swingup": ("fblin_ros.laws.swingup_report", "acrobot swing-up (Spong) in simulation"),
+    "analyze": ("fblin_ros.bag.analyze_cli", "metrics, plots and prediction fit of a bag"),
+    "compare": ("fblin_ros.bag.analyze_cli", "the metrics of several bags side by side"),
+    "replay": ("fblin_ros.bag.replay", "feed a bag's states through a controller offline"),
+    "play": ("fblin_ros.bag.play", "republish a bag on its original timing with /clock"),
+    "bench": ("fblin_ros.bench", "benchmarks that print figures (make bench)"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fblin", description="fblin_ros: feedback linearization "
+                                     "for ROS 2 — bringup, derivation, analysis.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        p.set_defaults(_module=module)
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:
+            p.set_defaults(_missing=True)
+            continue
+        adder = getattr(mod, f"add_{name.replace('-', '_')}_arguments", None) or getattr(
+            mod, "add_arguments", None)
+        if adder is not None:
+            adder(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if not args.command:
+        parser.print_help()
+        return 0
+    if getattr(args, "_missing", False):
+        print(f"fblin {args.command}: not available in this installation", file=sys.stderr)
+        return 2
+    mod = importlib.import_module(args._module)
+    entry = getattr(mod, f"{args.command.replace('-', '_')}_main", None) or mod.main
+    try:
+        return int(entry(args) or 0)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"fblin {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
