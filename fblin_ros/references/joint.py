@@ -1,0 +1,204 @@
+"""Joint-space references for manipulators: sinusoid, quintic point-to-point, setpoint, and the
+smooth interpolation of a trajectory_msgs/JointTrajectory (given as arrays; the node converts).
+
+Each returns ``derivatives(t)`` of shape ``(order + 1, n)``: ``q_d, q̇_d, q̈_d, …`` [rad, rad/s, …].
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+
+class ReferenceSpecError(ValueError):
+    """A reference specification that cannot be built, with the reason."""
+
+
+def _vec(values, n: int | None, name: str) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(values, dtype=float))
+    if n is not None:
+        if arr.size == 1:
+            arr = np.full(n, float(arr[0]))
+        elif arr.size != n:
+            raise ReferenceSpecError(f"{name} needs {n} values (one per joint), got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ReferenceSpecError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A constant ``q_d``; every derivative is zero."""
+
+    position: np.ndarray
+    order: int = 4
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _vec(self.position, None, "setpoint"))
+
+    @property
+    def dim(self) -> int:
+        return self.position.size
+
+    def derivatives(self, t: float) -> np.ndarray:
+        out = np.zeros((self.order + 1, self.dim))
+        out[0] = self.position
+        return out
+
+
+@dataclass(frozen=True)
+class JointSinusoid:
+    """``q_d,i(t) = offset_i + amplitude_i sin(2π f_i t + phase_i)`` per joint.
+
+    offset, amplitude [rad]; frequency [Hz]; phase [rad]. Derivatives are exact to any order.
+    """
+
+    offset: np.ndarray
+    amplitude: np.ndarray
+    frequency: np.ndarray
+    phase: np.ndarray | float = 0.0
+    order: int = 4
+
+    def __post_init__(self) -> None:
+        off = _vec(self.offset, None, "offset")
+        n = off.size
+        object.__setattr__(self, "offset", off)
+        object.__setattr__(self, "amplitude", _vec(self.amplitude, n, "amplitude"))
+        freq = _vec(self.frequency, n, "frequency")
+        if np.any(freq < 0):
+            raise ReferenceSpecError(f"frequency must be >= 0 Hz, got {freq.tolist()}")
+        object.__setattr__(self, "frequency", freq)
+        object.__setattr__(self, "phase", _vec(self.phase, n, "phase"))
+
+    @property
+    def dim(self) -> int:
+        return self.offset.size
+
+    def derivatives(self, t: float) -> np.ndarray:
+        w = 2.0 * np.pi * self.frequency
+        arg = w * t + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        out = np.empty((self.order + 1, self.dim))
+        # d^k/dt^k sin(wt + φ) cycles through (s, c, −s, −c) times w^k
+        cycle = (s, c, -s, -c)
+        for k in range(self.order + 1):
+            out[k] = self.amplitude * w**k * cycle[k % 4]
+        out[0] += self.offset
+        return out
+
+
+@dataclass(frozen=True)
+class QuinticPointToPoint:
+    """From ``start`` to ``goal`` in ``duration`` seconds from ``t0`` with zero velocity and
+    acceleration at both ends: ``q_d = q0 + (q1 − q0)(10 s³ − 15 s⁴ + 6 s⁵)``, ``s = (t − t0)/T``.
+    Held at ``start`` before ``t0`` and at ``goal`` after ``t0 + T``.
+    """
+
+    start: np.ndarray
+    goal: np.ndarray
+    duration: float
+    t0: float = 0.0
+    order: int = 3
+
+    def __post_init__(self) -> None:
+        q0 = _vec(self.start, None, "start")
+        object.__setattr__(self, "start", q0)
+        object.__setattr__(self, "goal", _vec(self.goal, q0.size, "goal"))
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ReferenceSpecError(f"duration must be > 0 s, got {self.duration}")
+
+    @property
+    def dim(self) -> int:
+        return self.start.size
+
+    def derivatives(self, t: float) -> np.ndarray:
+        T = self.duration
+        s = min(max((t - self.t0) / T, 0.0), 1.0)
+        inside = 0.0 < (t - self.t0) < T
+        # the polynomial blend and its s-derivatives
+        p = [10 * s**3 - 15 * s**4 + 6 * s**5,
+             30 * s**2 - 60 * s**3 + 30 * s**4,
+             60 * s - 180 * s**2 + 120 * s**3,
+             60 - 360 * s + 360 * s**2]
+        d = self.goal - self.start
+        out = np.zeros((self.order + 1, self.dim))
+        out[0] = self.start + d * p[0]
+        if inside:
+            for k in range(1, self.order + 1):
+                out[k] = d * p[k] / T**k
+        return out
+
+
+class JointTrajectoryReference:
+    """Smooth interpolation through the points of a joint trajectory (absolute times [s]).
+
+    With positions only, a C² cubic spline with zero end velocities (``bc_type="clamped"``); with
+    positions, velocities and accelerations at every point, piecewise quintic Hermite (C²,
+    matching all given values). Before the first point the first point is held, after the last the
+    last one (zero velocity and acceleration).
+    """
+
+    order = 2
+
+    def __init__(self, times: Sequence[float], positions: np.ndarray,
+                 velocities: np.ndarray | None = None,
+                 accelerations: np.ndarray | None = None) -> None:
+        t = np.asarray(times, dtype=float)
+        P = np.atleast_2d(np.asarray(positions, dtype=float))
+        if t.ndim != 1 or t.size < 1 or P.shape[0] != t.size:
+            raise ReferenceSpecError(f"need one position row per time, got {t.size} times and "
+                                  f"{P.shape[0]} rows")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(P))):
+            raise ReferenceSpecError("trajectory times and positions must be finite")
+        if np.any(np.diff(t) <= 0):
+            raise ReferenceSpecError("trajectory times must be strictly increasing")
+        self.times, self.positions = t, P
+        self.dim = P.shape[1]
+        self._quintic = None
+        self._spline = None
+        if t.size == 1:
+            return
+        if velocities is not None and accelerations is not None:
+            V = np.atleast_2d(np.asarray(velocities, dtype=float))
+            A = np.atleast_2d(np.asarray(accelerations, dtype=float))
+            if V.shape != P.shape or A.shape != P.shape:
+                raise ReferenceSpecError("velocities and accelerations must match positions' shape")
+            self._quintic = self._quintic_coefficients(t, P, V, A)
+        else:
+            self._spline = CubicSpline(t, P, axis=0, bc_type="clamped")
+
+    @staticmethod
+    def _quintic_coefficients(t, P, V, A):
+        coeffs = []
+        for k in range(t.size - 1):
+            T = t[k + 1] - t[k]
+            M = np.array([[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 2, 0, 0, 0],
+                          [1, T, T**2, T**3, T**4, T**5],
+                          [0, 1, 2 * T, 3 * T**2, 4 * T**3, 5 * T**4],
+                          [0, 0, 2, 6 * T, 12 * T**2, 20 * T**3]])
+            rhs = np.vstack([P[k], V[k], A[k], P[k + 1], V[k + 1], A[k + 1]])
+            coeffs.append(np.linalg.solve(M, rhs))
+        return np.array(coeffs)  # (segments, 6, n)
+
+    def derivatives(self, t: float) -> np.ndarray:
+        out = np.zeros((3, self.dim))
+        ts = self.times
+        if ts.size == 1 or t <= ts[0]:
+            out[0] = self.positions[0]
+            return out
+        if t >= ts[-1]:
+            out[0] = self.positions[-1]
+            return out
+        if self._spline is not None:
+            for k in range(3):
+                out[k] = self._spline(t, k)
+            return out
+        seg = int(np.searchsorted(ts, t, side="right") - 1)
+        c = self._quintic[seg]
+        s = t - ts[seg]
+        out[0] = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
+        out[1] = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
+        out[2] = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
+        return out
