@@ -1,0 +1,404 @@
+"""Partial feedback linearization of underactuated manipulators, lecture 2.1.2, (11)–(30).
+
+The robot ``M(q) q̈ + h(q, q̇) + φ(q) = (0, u)`` (11) is split by joint name into ``ℓ`` passive
+joints ``q1`` and ``m`` actuated joints ``q2`` (THEORY.md errata 8: the acrobot has its passive joint
+first, the pendubot second, the cart-pole's passive pole is the URDF's second joint), and ``M``,
+``h``, ``φ`` are permuted into the blocks of (12)–(13):
+
+* **collocated** (output ``y = q2``, the actuated joints): ``M̄22 = M22 − M21 M11⁻¹ M12`` (15),
+  ``h̄2 = h2 − M21 M11⁻¹ h1`` (16), ``φ̄2 = φ2 − M21 M11⁻¹ φ1`` (17), ``u = M̄22 v + h̄2 + φ̄2`` (18)
+  gives ``q̈2 = v``. ``M11`` is a principal block of an SPD matrix, so always invertible.
+* **non-collocated** (output ``y = q1``, the passive joints): needs ``ℓ ≤ m`` and
+  ``rank M12 = ℓ`` (strong inertial coupling). With the right pseudo-inverse
+  ``M12† = M12ᵀ (M12 M12ᵀ)⁻¹``: ``M̃21 = M21 − M22 M12† M11`` (26), ``h̃2 = h2 − M22 M12† h1``
+  (27), ``φ̃2 = φ2 − M22 M12† φ1`` (28), ``u = M̃21 v + h̃2 + φ̃2`` (29) gives ``q̈1 = v`` (and
+  ``q̈2 = −M12† (M11 v + h1 + φ1)``, the internal dynamics (32)).
+
+``v = ÿ_d − k_d (ẏ − ẏ_d) − k_p (y − y_d)`` (19)/(30), so ``z = (y − y_d, ẏ − ẏ_d)`` obeys
+``ż = A z`` with ``A = [[0, I], [−k_p, −k_d]]``.
+
+Only ``h + φ`` enters (16)–(17) and (27)–(28); a caller that has ``C q̇ + N`` from one RNEA pass may
+pass it as ``h`` with ``φ = 0``.
+
+Near-singular coupling (safe behaviour). The coupling is measured every step as
+``c = σ_min(M12) / λ_max(M)`` (dimensionless). When ``c`` drops below the threshold ``c_min`` the
+exact pseudo-inverse would blow up; the law then uses the singularity-robust (damped) inverse
+``M12ᵀ (M12 M12ᵀ + λ² I)⁻¹`` with ``λ² = ε² − σ_min²``, ``ε = c_min λ_max(M)``: continuous at the
+threshold, bounded by ``1/ε`` at the singularity, never NaN. There the output is no longer exactly
+linearized, and ``Evaluation.status["singular"]`` says so.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fblin_ros.laws.controller import Controller, Evaluation
+from fblin_ros.laws.gains import ChainGains, GainError
+
+COLLOCATED = "collocated"
+NONCOLLOCATED = "noncollocated"
+MODES = (COLLOCATED, NONCOLLOCATED)
+
+#: Default coupling threshold ``c_min`` on ``σ_min(M12) / λ_max(M)``.
+DEFAULT_COUPLING_THRESHOLD = 1e-2
+
+_EMPTY = np.zeros(0)
+
+
+class PartialLinearizationError(ValueError):
+    """A joint split or output choice for which the PFL law does not exist, with the reason."""
+
+
+@dataclass(frozen=True)
+class JointSplit:
+    """The passive/actuated partition of a model's joints, form (11).
+
+    Attributes
+    ----------
+    joint_names : tuple of str
+        All joints in the model's order (the order of ``q`` and ``q̇`` in the state).
+    passive : ndarray of int, shape (ℓ,)
+        Indices of ``q1`` in ``q``.
+    actuated : ndarray of int, shape (m,)
+        Indices of ``q2`` in ``q``, in the order of ``u``.
+    """
+
+    joint_names: tuple[str, ...]
+    passive: np.ndarray
+    actuated: np.ndarray
+
+    @classmethod
+    def from_names(cls, joint_names: Sequence[str], *, passive: Sequence[str] | None = None,
+                   actuated: Sequence[str] | None = None) -> JointSplit:
+        """Split ``joint_names`` given the passive joints, the actuated joints, or both.
+
+        A side not given is "every other joint, in model order". Unknown, repeated or overlapping
+        names, or a split with no passive or no actuated joint, raise PartialLinearizationError.
+        """
+        names = tuple(joint_names)
+        index = {n: i for i, n in enumerate(names)}
+        if passive is None and actuated is None:
+            raise PartialLinearizationError("give the passive joints, the actuated joints or both")
+        for label, group in (("passive", passive), ("actuated", actuated)):
+            if group is None:
+                continue
+            if isinstance(group, str):
+                raise PartialLinearizationError(f"{label} must be a list of joint names, got the "
+                                                f"string {group!r}")
+            unknown = [n for n in group if n not in index]
+            if unknown:
+                raise PartialLinearizationError(
+                    f"unknown {label} joint(s) {unknown}; the model has {list(names)}")
+            if len(set(group)) != len(group):
+                raise PartialLinearizationError(f"{label} joints repeat: {list(group)}")
+        if passive is None:
+            passive = [n for n in names if n not in set(actuated)]
+        if actuated is None:
+            actuated = [n for n in names if n not in set(passive)]
+        both = set(passive) & set(actuated)
+        if both:
+            raise PartialLinearizationError(f"joint(s) {sorted(both)} are both passive and actuated")
+        if set(passive) | set(actuated) != set(names):
+            missing = [n for n in names if n not in set(passive) | set(actuated)]
+            raise PartialLinearizationError(f"joint(s) {missing} are neither passive nor actuated")
+        if not passive:
+            raise PartialLinearizationError("no passive joint: the robot is fully actuated, use "
+                                            "computed torque")
+        if not actuated:
+            raise PartialLinearizationError("no actuated joint: nothing to linearize with")
+        p = np.array([index[n] for n in passive], dtype=int)
+        a = np.array([index[n] for n in actuated], dtype=int)
+        p.setflags(write=False)
+        a.setflags(write=False)
+        return cls(names, p, a)
+
+    @property
+    def ell(self) -> int:
+        """``ℓ``, the number of passive joints."""
+        return int(self.passive.size)
+
+    @property
+    def m(self) -> int:
+        """``m``, the number of actuated joints (inputs)."""
+        return int(self.actuated.size)
+
+    @property
+    def passive_names(self) -> tuple[str, ...]:
+        return tuple(self.joint_names[i] for i in self.passive)
+
+    @property
+    def actuated_names(self) -> tuple[str, ...]:
+        return tuple(self.joint_names[i] for i in self.actuated)
+
+    def output(self, mode: str) -> np.ndarray:
+        """Indices of the linearized output ``y``: ``q2`` (collocated) or ``q1`` (non-collocated)."""
+        return self.actuated if _check_mode(mode) == COLLOCATED else self.passive
+
+    def internal(self, mode: str) -> np.ndarray:
+        """Indices of the internal coordinates ``η1``: ``q1`` (collocated, (20)) or ``q2`` ((31))."""
+        return self.passive if _check_mode(mode) == COLLOCATED else self.actuated
+
+
+def _check_mode(mode: str) -> str:
+    if mode not in MODES:
+        raise PartialLinearizationError(f"mode must be one of {MODES}, got {mode!r}")
+    return mode
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """``M``, ``h + φ`` in the blocks of (12)–(13): index 1 passive, index 2 actuated."""
+
+    M11: np.ndarray
+    M12: np.ndarray
+    M21: np.ndarray
+    M22: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
+
+
+def partition(M: np.ndarray, h: np.ndarray, phi: np.ndarray | float, split: JointSplit) -> Blocks:
+    """Permute ``M`` (n, n), ``h`` and ``φ`` (n,) into the blocks of (12)–(13); ``b = h + φ``."""
+    p, a = split.passive, split.actuated
+    b = h + phi
+    return Blocks(M[np.ix_(p, p)], M[np.ix_(p, a)], M[np.ix_(a, p)], M[np.ix_(a, a)], b[p], b[a])
+
+
+def collocated_terms(blocks: Blocks) -> tuple[np.ndarray, np.ndarray]:
+    """``(M̄22, h̄2 + φ̄2)`` of (15)–(17), shapes (m, m) and (m,)."""
+    X = np.linalg.solve(blocks.M11, np.column_stack([blocks.M12, blocks.b1]))  # M11⁻¹ [M12, b1]
+    m = blocks.M22.shape[0]
+    M22_bar = blocks.M22 - blocks.M21 @ X[:, :m]
+    b2_bar = blocks.b2 - blocks.M21 @ X[:, m]
+    return M22_bar, b2_bar
+
+
+def collocated_pfl(M: np.ndarray, h: np.ndarray, phi: np.ndarray | float, v: np.ndarray,
+                   split: JointSplit) -> np.ndarray:
+    """Collocated PFL (18): ``u = M̄22 v + h̄2 + φ̄2``, so that ``q̈2 = v``.
+
+    Parameters
+    ----------
+    M : ndarray, shape (n, n)
+        Mass matrix in the model's joint order [kg·m², kg·m, kg].
+    h, phi : ndarray, shape (n,)
+        Coriolis/centrifugal and gravity terms in the model's joint order [N·m or N].
+    v : ndarray, shape (m,)
+        Desired actuated-joint accelerations ``q̈2`` [rad/s² or m/s²], in ``split.actuated`` order.
+    split : JointSplit
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        Actuator efforts ``u`` [N·m or N], in ``split.actuated`` order.
+    """
+    M22_bar, b2_bar = collocated_terms(partition(M, h, phi, split))
+    return M22_bar @ v + b2_bar
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """The inertial coupling of the non-collocated law at one configuration.
+
+    Attributes
+    ----------
+    pinv : ndarray, shape (m, ℓ)
+        ``M12†`` (exact, or damped when ``singular``).
+    ratio : float
+        ``σ_min(M12) / λ_max(M)`` (dimensionless, 0 when the coupling vanishes).
+    singular : bool
+        ``ratio`` is below the threshold: the damped inverse was used, the output is not exactly
+        linearized.
+    """
+
+    pinv: np.ndarray
+    ratio: float
+    singular: bool
+
+
+def right_pseudo_inverse(M12: np.ndarray, scale: float,
+                         threshold: float = DEFAULT_COUPLING_THRESHOLD) -> Coupling:
+    """``M12† = M12ᵀ (M12 M12ᵀ)⁻¹``, damped when ``σ_min(M12) < threshold · scale``.
+
+    Parameters
+    ----------
+    M12 : ndarray, shape (ℓ, m), ``ℓ ≤ m``
+    scale : float
+        ``λ_max(M)`` > 0, which makes the threshold dimensionless.
+    threshold : float
+        ``c_min`` in (0, 1).
+
+    Returns
+    -------
+    Coupling
+        With ``λ² = ε² − σ_min²`` (``ε = threshold · scale``) in the damped case (module docstring).
+    """
+    G = M12 @ M12.T
+    sigma_min = float(np.sqrt(max(np.linalg.eigvalsh(G)[0], 0.0)))
+    ratio = sigma_min / scale
+    eps = threshold * scale
+    singular = sigma_min < eps
+    if singular:
+        G = G + (eps**2 - sigma_min**2) * np.eye(G.shape[0])
+    return Coupling(np.linalg.solve(G, M12).T, ratio, singular)
+
+
+def noncollocated_terms(M: np.ndarray, blocks: Blocks,
+                        threshold: float = DEFAULT_COUPLING_THRESHOLD
+                        ) -> tuple[np.ndarray, np.ndarray, Coupling]:
+    """``(M̃21, h̃2 + φ̃2, coupling)`` of (26)–(28), shapes (m, ℓ), (m,)."""
+    scale = float(np.linalg.eigvalsh(M)[-1])
+    c = right_pseudo_inverse(blocks.M12, scale, threshold)
+    M22P = blocks.M22 @ c.pinv
+    return blocks.M21 - M22P @ blocks.M11, blocks.b2 - M22P @ blocks.b1, c
+
+
+def noncollocated_pfl(M: np.ndarray, h: np.ndarray, phi: np.ndarray | float, v: np.ndarray,
+                      split: JointSplit, threshold: float = DEFAULT_COUPLING_THRESHOLD
+                      ) -> tuple[np.ndarray, Coupling]:
+    """Non-collocated PFL (29): ``u = M̃21 v + h̃2 + φ̃2``, so that ``q̈1 = v``.
+
+    Parameters
+    ----------
+    M, h, phi
+        As in :func:`collocated_pfl`.
+    v : ndarray, shape (ℓ,)
+        Desired passive-joint accelerations ``q̈1``, in ``split.passive`` order.
+    split : JointSplit
+        Needs ``ℓ ≤ m`` (else PartialLinearizationError).
+    threshold : float
+        Coupling threshold ``c_min`` (module docstring).
+
+    Returns
+    -------
+    u : ndarray, shape (m,)
+        Actuator efforts, in ``split.actuated`` order; finite even where ``M12`` loses rank.
+    coupling : Coupling
+        ``coupling.singular`` flags the damped (not exactly linearizing) case.
+    """
+    if split.ell > split.m:
+        raise PartialLinearizationError(
+            f"non-collocated PFL needs ℓ ≤ m (at least as many actuated as passive joints), got "
+            f"ℓ = {split.ell} passive {list(split.passive_names)} and m = {split.m} actuated")
+    M21_t, b2_t, c = noncollocated_terms(M, partition(M, h, phi, split), threshold)
+    return M21_t @ v + b2_t, c
+
+
+class PFLController(Controller):
+    """Collocated or non-collocated PFL tracking ``y_d(t)`` on any passive/actuated split.
+
+    Parameters
+    ----------
+    model
+        Anything with ``joint_names``, ``n``, ``mass_matrix(q)``, ``bias(q, q̇)`` (``= h + φ``):
+        ManipulatorModel, TwoLinkModel, CartPoleModel. The state is ``x = (q, q̇)`` in its order.
+    reference
+        A Reference of dimension ``len(output)`` (``m`` collocated, ``ℓ`` non-collocated) with
+        ``order ≥ 2``, in the order of the output joints (``split.actuated`` or ``split.passive``).
+    gains : ChainGains
+        ``(k_p [1/s²], k_d [1/s])`` per output joint.
+    passive, actuated : sequence of str
+        The split, by joint name (either or both, :meth:`JointSplit.from_names`); ``u`` is in the
+        order of the actuated joints.
+    mode : {"collocated", "noncollocated"}
+    coupling_threshold : float
+        ``c_min`` of the non-collocated coupling check, in (0, 1).
+    effort_limit : ndarray, optional
+        ``|u_i| ≤ effort_limit_i``; default the model's limits for the actuated joints (``inf`` when
+        unknown). A clipped command is flagged ``status["saturated"]``.
+
+    Notes
+    -----
+    ``Evaluation.error`` is ``z = (y − y_d, ẏ − ẏ_d)`` stacked by derivative, so that ``ż = A z``
+    with ``A = gains.closed_loop_matrix()`` while not saturated and not singular.
+    ``Evaluation.status``: ``mode``, ``saturated``, ``singular``, ``coupling`` (``σ_min(M12) /
+    λ_max(M)``, ``nan`` in the collocated case, where ``M11`` is always invertible),
+    ``coupling_threshold``.
+    """
+
+    n_xi = 0
+
+    def __init__(self, model, reference, gains: ChainGains, *,
+                 passive: Sequence[str] | None = None, actuated: Sequence[str] | None = None,
+                 mode: str = COLLOCATED,
+                 coupling_threshold: float = DEFAULT_COUPLING_THRESHOLD,
+                 effort_limit: np.ndarray | None = None) -> None:
+        super().__init__()
+        self.mode = _check_mode(mode)
+        self.split = JointSplit.from_names(model.joint_names, passive=passive, actuated=actuated)
+        if mode == NONCOLLOCATED and self.split.ell > self.split.m:
+            raise PartialLinearizationError(
+                f"non-collocated PFL needs ℓ ≤ m, got ℓ = {self.split.ell} passive and m = "
+                f"{self.split.m} actuated joints")
+        if not (0.0 < coupling_threshold < 1.0):
+            raise PartialLinearizationError(
+                f"coupling_threshold must be in (0, 1), got {coupling_threshold}")
+        self.output = self.split.output(mode)
+        p = self.output.size
+        if reference.dim != p:
+            raise PartialLinearizationError(
+                f"the {mode} output has {p} joint(s) {[model.joint_names[i] for i in self.output]}"
+                f", the reference has dimension {reference.dim}")
+        if reference.order < 2:
+            raise PartialLinearizationError("PFL needs a reference with ÿ_d (order ≥ 2)")
+        self._check_gains(gains, p)
+        self.model = model
+        self.reference = reference
+        self.gains = gains
+        self.coupling_threshold = float(coupling_threshold)
+        self.n = int(model.n)
+        limits = getattr(getattr(model, "limits", None), "effort", None)
+        if effort_limit is None:
+            effort_limit = (np.asarray(limits, float)[self.split.actuated] if limits is not None
+                            else np.full(self.split.m, np.inf))
+        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, float),
+                                            (self.split.m,)).copy()
+
+    @staticmethod
+    def _check_gains(gains: ChainGains, p: int) -> None:
+        if gains.n_outputs != p or gains.order != 2:
+            raise GainError(f"need (k_p, k_d) for {p} output joint(s), got gains of shape "
+                            f"{gains.k.shape}")
+
+    @property
+    def closed_loop_matrix(self) -> np.ndarray:
+        return self.gains.closed_loop_matrix()
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return tuple(self.split.joint_names[i] for i in self.output)
+
+    def set_gains(self, gains: ChainGains) -> None:
+        self._check_gains(gains, self.output.size)
+        self.gains = gains
+
+    def virtual_control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                   np.ndarray]:
+        """``(v, z, ref)``: (19)/(30) ``v = ÿ_d − k_d ė − k_p e``, the error ``z`` and ``y_d^(k)``."""
+        n = self.n
+        ref = self.reference.derivatives(t)
+        e = np.stack([x[self.output] - ref[0], x[n + self.output] - ref[1]])
+        v = ref[2] - self.gains.feedback(e)
+        return v, e.ravel(), ref
+
+    def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
+        n = self.n
+        q, qd = x[:n], x[n:]
+        v, z, ref = self.virtual_control(t, x)
+        M = self.model.mass_matrix(q)
+        b = self.model.bias(q, qd)  # h + φ in one call; (16)–(17), (27)–(28) need only the sum
+        if self.mode == COLLOCATED:
+            u = collocated_pfl(M, b, 0.0, v, self.split)
+            ratio, singular = float("nan"), False
+        else:
+            u, c = noncollocated_pfl(M, b, 0.0, v, self.split, self.coupling_threshold)
+            ratio, singular = c.ratio, c.singular
+        saturated = np.abs(u) > self.effort_limit
+        if saturated.any():
+            u = np.clip(u, -self.effort_limit, self.effort_limit)
+        return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref,
+                          status={"mode": self.mode, "saturated": bool(saturated.any()),
+                                  "singular": singular, "coupling": ratio,
+                                  "coupling_threshold": self.coupling_threshold})
