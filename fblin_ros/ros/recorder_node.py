@@ -1,0 +1,256 @@
+"""``recorder``: record topics to a rosbag2 (Jazzy, MCAP) bag — ``ros2 bag record`` in Python.
+
+Each topic's type and its publishers' offered QoS are read from the graph
+(``get_publishers_info_by_topic``); a topic not yet on the graph waits until a publisher appears,
+or is subscribed at once when ``types`` names its type. Subscriptions are raw (``raw=True``): the
+serialized CDR bytes go to :class:`fblin_ros.bag.writer.BagWriter` unparsed, with the receive time
+(node clock: wall time, or /clock under ``use_sim_time``) as log time. A topic's channel is created
+when its first message arrives, so the offered QoS recorded is that of the publishers that are
+actually sending. SIGINT and SIGTERM close the bag (``runner.run`` calls :meth:`close`); SIGKILL
+leaves a bag readable up to its last flushed chunk (``flush_period``).
+
+Parameters (``--ros-args -p name:=value``):
+
+* ``topics`` (string[]): topics to record; relative names resolve in the node's namespace.
+* ``bag_dir`` (string): run directory to create; default ``bags/<YYYY-mm-dd_HH-MM-SS>``.
+* ``types`` (string[]): ``"topic:pkg/msg/Type"`` for topics that may not be on the graph yet.
+* ``record_clock`` / ``record_diagnostics`` (bool): also record ``/clock`` / ``/diagnostics``.
+* ``qos_reliability`` (``auto`` | ``reliable`` | ``best_effort``): ``auto`` requests reliable when
+  every publisher offers it, else best effort (rosbag2's adaptation), re-subscribing if a
+  best-effort publisher appears later.
+* ``qos_depth`` (int): keep-last depth of each subscription (absorbs bursts at high rates).
+* ``chunk_size`` (int, bytes), ``flush_period`` (double, s): MCAP chunking; a chunk is written at
+  least every ``flush_period``, which bounds what a crash loses.
+"""
+from __future__ import annotations
+
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fblin_ros.bag import msgdefs
+from fblin_ros.bag.writer import BagWriter, qos_profile
+from fblin_ros.ros.common import Param, Parameters
+from fblin_ros.ros.runner import run
+
+CLOCK_TOPIC = ("/clock", "rosgraph_msgs/msg/Clock")
+DIAGNOSTICS_TOPIC = ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+
+
+def default_bag_dir() -> str:
+    """``bags/<local time>`` relative to the working directory."""
+    return str(Path("bags") / datetime.now().strftime("%Y-%m-%d_%H-%M-%S"))
+
+
+def parse_types(entries: list[str]) -> dict[str, str]:
+    """``["/js:sensor_msgs/msg/JointState"]`` → ``{"/js": "sensor_msgs/msg/JointState"}``."""
+    out = {}
+    for entry in entries:
+        topic, sep, msg_type = entry.rpartition(":")
+        if not sep or not topic:
+            raise ValueError(f"types entry {entry!r} must be 'topic:pkg/msg/Type'")
+        out[topic] = msgdefs.normalize_type(msg_type)
+    return out
+
+
+def _duration(d) -> dict[str, int]:
+    ns = int(d.nanoseconds)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def offered_qos(endpoint_infos) -> list[dict[str, Any]]:
+    """rosbag2's version-9 QoS dicts of the publishers in ``get_publishers_info_by_topic``."""
+    out = []
+    for info in endpoint_infos:
+        q = info.qos_profile
+        out.append(qos_profile(
+            history=q.history.name.lower(), depth=int(q.depth),
+            reliability=q.reliability.name.lower(), durability=q.durability.name.lower(),
+            deadline=_duration(q.deadline), lifespan=_duration(q.lifespan),
+            liveliness=q.liveliness.name.lower(),
+            liveliness_lease_duration=_duration(q.liveliness_lease_duration),
+            avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
+    return out
+
+
+class _Recorded:
+    """One recorded topic: its subscription and the callback that writes its bytes."""
+
+    def __init__(self, node: RecorderNode, topic: str, msg_type: str, reliable: bool) -> None:
+        self.node = node
+        self.topic = topic
+        self.msg_type = msg_type
+        self.reliable = reliable
+        self.added = False
+        self.subscription = None
+
+    def subscribe(self) -> None:
+        node = self.node
+        qos = QoSProfile(depth=node.params["qos_depth"], history=HistoryPolicy.KEEP_LAST,
+                         reliability=(ReliabilityPolicy.RELIABLE if self.reliable
+                                      else ReliabilityPolicy.BEST_EFFORT),
+                         durability=DurabilityPolicy.VOLATILE)
+        cls = msgdefs.message_class(self.msg_type)
+        self.subscription = node.create_subscription(cls, self.topic, self.on_message, qos,
+                                                     raw=True)
+
+    def resubscribe(self, reliable: bool) -> None:
+        self.node.destroy_subscription(self.subscription)
+        self.reliable = reliable
+        self.subscribe()
+
+    def on_message(self, data: bytes) -> None:
+        """Write the bytes; the first message creates the channel with the publishers' QoS."""
+        t = self.node.now_ns()
+        if not self.added:
+            self._add_channel()
+        self.node.writer.write(self.topic, data, t)
+
+    def _add_channel(self) -> None:
+        infos = self.node.get_publishers_info_by_topic(self.topic)
+        type_hash = next((str(i.topic_type_hash) for i in infos
+                          if i.topic_type == self.msg_type), None)
+        self.node.writer.add_topic(self.topic, self.msg_type, offered_qos(infos), type_hash)
+        self.added = True
+        self.node.get_logger().info(f"recording {self.topic} [{self.msg_type}]")
+
+
+class RecorderNode(Node):
+    """Record ``topics`` (and optionally /clock, /diagnostics) into a rosbag2 MCAP bag."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        self.params = Parameters(self, [
+            Param("topics", None, "topics to record (relative names resolve in the namespace)",
+                  kind="string_array"),
+            Param("bag_dir", "", "run directory to create (default bags/<timestamp>)",
+                  kind="string"),
+            Param("types", None, "'topic:pkg/msg/Type' for topics not yet on the graph",
+                  kind="string_array"),
+            Param("record_clock", False, "also record /clock", kind="bool"),
+            Param("record_diagnostics", False, "also record /diagnostics", kind="bool"),
+            Param("qos_reliability", "auto", "auto | reliable | best_effort", kind="string",
+                  check=_reliability),
+            Param("qos_depth", 1000, "keep-last depth of each subscription", kind="int",
+                  minimum=1),
+            Param("chunk_size", 1 << 20, "MCAP chunk size [bytes] (uncompressed)", kind="int",
+                  minimum=1024),
+            Param("flush_period", 1.0, "write a chunk at least this often [s]", minimum=0.01),
+        ])
+        p = self.params
+        wanted = [t for t in p.get("topics", []) if t]
+        if p["record_clock"]:
+            wanted.append(CLOCK_TOPIC[0])
+        if p["record_diagnostics"]:
+            wanted.append(DIAGNOSTICS_TOPIC[0])
+        types = parse_types([t for t in p.get("types", []) if t])
+        types = {self._resolve(k): v for k, v in types.items()}
+        types.setdefault(CLOCK_TOPIC[0], CLOCK_TOPIC[1])
+        types.setdefault(DIAGNOSTICS_TOPIC[0], DIAGNOSTICS_TOPIC[1])
+        self.wanted = list(dict.fromkeys(self._resolve(t) for t in wanted))
+        if not self.wanted:
+            raise ValueError("nothing to record: set 'topics' (and/or record_clock, "
+                             "record_diagnostics)")
+        self.types = types
+        for topic in self.wanted:
+            if topic in types:
+                msgdefs.message_class(types[topic])  # fail now for an uninstalled type
+        bag_dir = p["bag_dir"] or default_bag_dir()
+        try:
+            self.writer = BagWriter(bag_dir, chunk_size=p["chunk_size"],
+                                    flush_period=p["flush_period"])
+        except FileExistsError as exc:
+            raise ValueError(str(exc)) from None
+        self.bag_dir = self.writer.run_dir
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.recorded: dict[str, _Recorded] = {}
+        self._closed = False
+        self._slow_discovery = False
+        self.get_logger().info(f"recording to {self.bag_dir}: {', '.join(self.wanted)}")
+        self._discovery_timer = self.create_timer(0.1, self._discover)
+        self._discover()
+        self._flush_timer = self.create_timer(min(0.25, p["flush_period"] / 2),
+                                              self.writer.maybe_flush)
+
+    def now_ns(self) -> int:
+        """Receive time [ns]: wall clock, or the node clock (/clock) under use_sim_time."""
+        if self._sim_time:
+            return self.get_clock().now().nanoseconds
+        return time.time_ns()
+
+    def _resolve(self, topic: str) -> str:
+        try:
+            return self.resolve_topic_name(topic)
+        except Exception as exc:  # rclpy raises its own InvalidTopicNameException
+            raise ValueError(f"invalid topic name {topic!r}: {exc}") from None
+
+    def _reliable(self, infos) -> bool:
+        mode = self.params["qos_reliability"]
+        if mode != "auto":
+            return mode == "reliable"
+        return all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+
+    def _discover(self) -> None:
+        """Subscribe to topics that appeared; adapt reliability to late best-effort publishers."""
+        for topic in self.wanted:
+            infos = self.get_publishers_info_by_topic(topic)
+            rec = self.recorded.get(topic)
+            if rec is None:
+                if infos:
+                    msg_type = infos[0].topic_type
+                    if len({i.topic_type for i in infos}) > 1:
+                        self.get_logger().warning(f"{topic} has publishers of several types; "
+                                                  f"recording {msg_type}")
+                elif topic in self.types:
+                    msg_type = self.types[topic]
+                else:
+                    continue
+                try:
+                    msgdefs.message_class(msg_type)
+                except msgdefs.MessageDefinitionError as exc:
+                    self.get_logger().error(f"cannot record {topic}: {exc}")
+                    self.wanted.remove(topic)
+                    return
+                rec = _Recorded(self, topic, msg_type, self._reliable(infos))
+                rec.subscribe()
+                self.recorded[topic] = rec
+            elif rec.reliable and infos and not self._reliable(infos):
+                self.get_logger().warning(f"{topic}: a best-effort publisher appeared; "
+                                          "re-subscribing best effort")
+                rec.resubscribe(False)
+        if len(self.recorded) == len(self.wanted) and not self._slow_discovery:
+            # everything subscribed: only late best-effort publishers are left to watch for
+            self._discovery_timer.cancel()
+            self._slow_discovery = True
+            if self.params["qos_reliability"] == "auto":
+                self._discovery_timer = self.create_timer(1.0, self._discover)
+
+    def close(self) -> None:
+        """Close the bag (called once by ``runner.run`` on SIGINT/SIGTERM or shutdown)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.writer.close()
+        counts = self.writer.counts
+        missing = [t for t in self.wanted if not counts.get(t)]
+        self.get_logger().info(
+            f"bag closed: {self.bag_dir} ({self.writer.message_count} messages: "
+            + ", ".join(f"{k} {v}" for k, v in counts.items())
+            + (f"; nothing received on {', '.join(missing)}" if missing else "") + ")")
+
+
+def _reliability(value: str) -> None:
+    if value not in ("auto", "reliable", "best_effort"):
+        raise ValueError(f"must be auto, reliable or best_effort, got {value!r}")
+
+
+def main(args=None) -> int:
+    return run(RecorderNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
