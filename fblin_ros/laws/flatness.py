@@ -1,0 +1,178 @@
+"""Differential flatness of the planar UAV (lecture 2.3, Theorem 2): state and inputs from ``y_d``.
+
+The position ``y = (x1, x2)`` (world ``y, z``) is a flat output of (48)–(49). From ``y_d`` and its
+derivatives up to the 4th:
+
+* thrust direction from (48): ``m (ÿ, z̈ + g) = u1 (−sin x3, cos x3)``, so ``x3 = atan2(−ÿ, z̈ + g)``
+  and ``u1 = m |(ÿ, z̈ + g)|`` — or, on the ``"upright"`` branch (|x3| ≤ π/2, what a quadrotor that
+  must not flip follows), ``u1 = sign(z̈ + g) m |(ÿ, z̈ + g)|``, which is negative when the
+  trajectory accelerates down faster than gravity;
+* (51): ``m Rᵀ(x3) y⁽³⁾ = (−u1 ẋ3, u̇1)`` gives ``ẋ3`` and ``u̇1``;
+* (53)–(54): ``m Rᵀ(x3) y⁽⁴⁾ = (−2 u̇1 ẋ3 − u1 ẍ3, ü1 − u1 ẋ3²)`` gives ``ẍ3`` (so ``u2 = J ẍ3``,
+  (49)) and ``ü1``.
+
+Hence the full state ``x = (y, z, x3, ẏ, ż, ẋ3)``, the inputs ``(u1, u2)`` and the compensator
+``ξ = (u1, u̇1)`` with its derivative ``ξ̇ = (u̇1, ü1)``: what starts the vehicle exactly on the
+trajectory, initialises ``ξ`` and checks the law's feedforward (at zero error the law (56)–(57) must
+return exactly these inputs). The map is singular where ``u1 = 0`` (free fall: no attitude is
+defined by the thrust direction).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fblin_ros.plants.planar_uav import PlanarUAVParams
+
+BRANCHES = ("upright", "positive")
+
+
+class FlatnessError(ValueError):
+    """The flat map is undefined here: the reference asks for (near) zero thrust."""
+
+
+@dataclass(frozen=True)
+class FlatState:
+    """State, inputs and compensator of the planar UAV on a reference, at one instant.
+
+    Attributes
+    ----------
+    x : ndarray, shape (6,)
+        ``(y, z, roll, ẏ, ż, roll_rate)`` [m, m, rad, m/s, m/s, rad/s].
+    u : ndarray, shape (2,)
+        ``(u1, u2)`` = thrust [N], torque [N·m].
+    xi : ndarray, shape (2,)
+        Compensator ``(u1, u̇1)`` [N, N/s].
+    xi_dot : ndarray, shape (2,)
+        ``(u̇1, ü1)`` [N/s, N/s²].
+    roll_acceleration : float
+        ``ẍ3`` [rad/s²].
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    xi: np.ndarray
+    xi_dot: np.ndarray
+    roll_acceleration: float
+
+
+def flat_state(derivatives: np.ndarray, params: PlanarUAVParams, *, branch: str = "upright",
+               thrust_eps: float = 1e-9) -> FlatState:
+    """The planar UAV's state and inputs that realise ``y_d`` exactly (module docstring).
+
+    Parameters
+    ----------
+    derivatives : array_like, shape (≥5, 2)
+        Row ``k`` is ``y_d^(k)`` = ``(y, z)^(k)`` [m/s**k], k = 0..4 (higher rows ignored).
+    params : PlanarUAVParams
+        ``m`` [kg], ``J`` [kg·m²], ``g`` [m/s²].
+    branch : {"upright", "positive"}
+        ``"upright"``: ``|x3| ≤ π/2``, ``u1`` may come out negative (reported by the caller);
+        ``"positive"``: ``u1 ≥ 0``, ``x3`` anywhere in ``(−π, π]``.
+    thrust_eps : float
+        ``|u1|`` [N] below which the map is declared singular.
+
+    Raises
+    ------
+    FlatnessError
+        ``|u1| ≤ thrust_eps``: the attitude is undefined (free fall).
+    ValueError
+        Fewer than 5 derivative rows, a wrong width, a non-finite value or an unknown branch.
+    """
+    d = np.asarray(derivatives, dtype=float)
+    if d.ndim != 2 or d.shape[0] < 5 or d.shape[1] != 2:
+        raise ValueError(f"flatness needs y_d and 4 derivatives, shape (5, 2); got {d.shape}")
+    if not np.all(np.isfinite(d[:5])):
+        raise ValueError("reference derivatives must be finite")
+    if branch not in BRANCHES:
+        raise ValueError(f"branch must be one of {BRANCHES}, got {branch!r}")
+    m, J, g = params.m, params.J, params.g
+    ay, az = d[2, 0], d[2, 1] + g
+    norm = math.hypot(ay, az)
+    if branch == "upright" and az < 0.0:
+        u1 = -m * norm
+        roll = math.atan2(ay, -az)           # the same line of thrust, pointing up: |roll| ≤ π/2
+    else:
+        u1 = m * norm
+        roll = math.atan2(-ay, az)
+    if not abs(u1) > thrust_eps:
+        raise FlatnessError(
+            f"the reference needs (near) zero thrust (|u1| = {abs(u1):.3g} N: ÿ = {d[2, 0]:.6g}, "
+            f"z̈ + g = {az:.6g} m/s²); the attitude, and the law (56), are undefined there")
+    s, c = math.sin(roll), math.cos(roll)
+    # (51): m Rᵀ y⁽³⁾ = (−u1 ẋ3, u̇1)
+    j1 = m * (c * d[3, 0] + s * d[3, 1])
+    j2 = m * (-s * d[3, 0] + c * d[3, 1])
+    rate = -j1 / u1
+    u1_dot = j2
+    # (53): m Rᵀ y⁽⁴⁾ = (−2 u̇1 ẋ3 − u1 ẍ3, ü1 − u1 ẋ3²)
+    s1 = m * (c * d[4, 0] + s * d[4, 1])
+    s2 = m * (-s * d[4, 0] + c * d[4, 1])
+    roll_acc = -(s1 + 2.0 * u1_dot * rate) / u1
+    u1_ddot = s2 + u1 * rate * rate
+    x = np.array([d[0, 0], d[0, 1], roll, d[1, 0], d[1, 1], rate])
+    return FlatState(x=x, u=np.array([u1, J * roll_acc]), xi=np.array([u1, u1_dot]),
+                     xi_dot=np.array([u1_dot, u1_ddot]), roll_acceleration=float(roll_acc))
+
+
+@dataclass(frozen=True)
+class FeasibilityReport:
+    """The flat inputs of a reference sampled over ``[t0, t1]`` against the vehicle's limits.
+
+    Attributes
+    ----------
+    ok : bool
+        Every sample needs ``thrust_min ≤ u1 ≤ u1_max`` and ``|u2| ≤ u2_max``.
+    reason : str
+        Empty when ``ok``; otherwise the first violation, with its time.
+    thrust_range : (float, float)
+        Smallest and largest ``u1`` [N] on the ``"upright"`` branch.
+    torque_peak : float
+        Largest ``|u2|`` [N·m] (NaN if the map was singular somewhere).
+    """
+
+    ok: bool
+    reason: str
+    thrust_range: tuple[float, float]
+    torque_peak: float
+
+
+def reference_feasibility(reference, params: PlanarUAVParams, t0: float, t1: float, *,
+                          dt: float = 0.01, thrust_min: float = 0.0) -> FeasibilityReport:
+    """Sample the flat inputs of ``reference`` every ``dt`` [s] on ``[t0, t1]`` (upright branch).
+
+    A reference that needs negative (or below ``thrust_min`` [N]) thrust, more than ``u1_max`` or a
+    torque beyond ``u2_max`` is reported with the first time it does — so a caller can refuse it.
+    """
+    if not (t1 >= t0 and dt > 0):
+        raise ValueError(f"need t1 >= t0 and dt > 0, got t0={t0}, t1={t1}, dt={dt}")
+    n = max(2, int(math.ceil((t1 - t0) / dt)) + 1)
+    lo, hi, peak = math.inf, -math.inf, 0.0
+    reason = ""
+    for t in np.linspace(t0, t1, n):
+        d = reference.derivatives(float(t))
+        try:
+            fs = flat_state(d, params, branch="upright")
+        except FlatnessError as exc:
+            lo = min(lo, 0.0)
+            peak = math.nan
+            reason = reason or f"t = {t:.3f} s: {exc}"
+            continue
+        u1, u2 = float(fs.u[0]), float(fs.u[1])
+        lo, hi = min(lo, u1), max(hi, u1)
+        if math.isfinite(peak):
+            peak = max(peak, abs(u2))
+        if not reason:
+            if u1 < thrust_min:
+                reason = (f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N < {thrust_min:g} N "
+                          f"(it accelerates down at {-(d[2, 1]):.4g} m/s², faster than g = "
+                          f"{params.g:g} m/s² allows with upright rotors)" if u1 < 0 else
+                          f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N below the guard "
+                          f"{thrust_min:g} N")
+            elif u1 > params.u1_max:
+                reason = f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N > u1_max {params.u1_max:g} N"
+            elif abs(u2) > params.u2_max:
+                reason = f"t = {t:.3f} s: the reference needs torque {u2:.4g} N·m beyond ±{params.u2_max:g} N·m"
+    return FeasibilityReport(ok=not reason, reason=reason, thrust_range=(lo, hi), torque_peak=peak)
