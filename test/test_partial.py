@@ -1,0 +1,219 @@
+"""PFL laws (14)–(18), (25)–(29): the output acceleration is v, checked by forward dynamics, on
+acrobot / pendubot / cart-pole in closed form and through pinocchio; splits; bad input; the
+near-singular M12 of the non-collocated law (reported, bounded, never NaN)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fblin_ros.laws.computed_torque import joint_gains
+from fblin_ros.laws.gains import GainError
+from fblin_ros.laws.partial import (JointSplit, PartialLinearizationError, PFLController,
+                                    collocated_pfl, noncollocated_pfl, partition,
+                                    right_pseudo_inverse)
+from fblin_ros.plants.acrobot import ACROBOT, PENDUBOT, TwoLinkUnderactuated, underactuated_plant
+from fblin_ros.plants.cart_pole import CartPoleModel
+from fblin_ros.plants.manipulator import ManipulatorModel
+from fblin_ros.references.joint import JointSinusoid, Setpoint
+from fblin_ros.sim import ExitStatus, simulate
+
+from conftest import CONFIG
+
+TWO_LINK = ManipulatorModel.from_urdf(CONFIG / "robots" / "two_link.urdf")
+CART_POLE = ManipulatorModel.from_urdf(CONFIG / "robots" / "cart_pole.urdf")
+#: (label, model, passive joints)
+ROBOTS = [
+    ("acrobot closed form", TwoLinkUnderactuated(), ACROBOT[0]),
+    ("acrobot pinocchio", TWO_LINK, ACROBOT[0]),
+    ("pendubot closed form", TwoLinkUnderactuated(), PENDUBOT[0]),
+    ("pendubot pinocchio", TWO_LINK, PENDUBOT[0]),
+    ("cart-pole closed form", CartPoleModel(), ("pole",)),
+    ("cart-pole pinocchio", CART_POLE, ("pole",)),
+]
+IDS = [r[0] for r in ROBOTS]
+#: an acrobot elbow angle where m12 = 1/3 + cos(q2)/2 vanishes (default two-link parameters)
+Q2_DECOUPLED = float(np.arccos(-2.0 / 3.0))
+
+
+def full_torque(split, u, n):
+    tau = np.zeros(n)
+    tau[split.actuated] = u
+    return tau
+
+
+def test_split_by_name_acrobot_pendubot_cart_pole():
+    s = JointSplit.from_names(("joint1", "joint2"), passive=["joint1"])
+    assert s.passive.tolist() == [0] and s.actuated.tolist() == [1] and (s.ell, s.m) == (1, 1)
+    s = JointSplit.from_names(("joint1", "joint2"), actuated=["joint1"])
+    assert s.passive_names == ("joint2",) and s.actuated_names == ("joint1",)
+    s = JointSplit.from_names(("cart", "pole"), passive=["pole"], actuated=["cart"])
+    assert s.output("collocated").tolist() == [0] and s.output("noncollocated").tolist() == [1]
+    assert s.internal("collocated").tolist() == [1] and s.internal("noncollocated").tolist() == [0]
+    # actuated order is the order given (the order of u)
+    s = JointSplit.from_names(("a", "b", "c"), passive=["b"], actuated=["c", "a"])
+    assert s.actuated.tolist() == [2, 0]
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    (dict(passive=["joint3"]), "unknown passive"),
+    (dict(passive=["joint1"], actuated=["joint1"]), "both passive and actuated"),
+    (dict(passive=["joint1", "joint1"]), "repeat"),
+    (dict(passive=["joint1", "joint2"]), "no actuated"),
+    (dict(actuated=["joint1", "joint2"]), "no passive"),
+    (dict(passive="joint1"), "list of joint names"),
+    (dict(), "give the passive"),
+])
+def test_bad_splits_are_rejected_with_the_reason(kwargs, word):
+    with pytest.raises(PartialLinearizationError, match=word):
+        JointSplit.from_names(("joint1", "joint2"), **kwargs)
+
+
+@pytest.mark.parametrize("label, model, passive", ROBOTS, ids=IDS)
+def test_collocated_law_makes_the_actuated_acceleration_v(label, model, passive):
+    split = JointSplit.from_names(model.joint_names, passive=passive)
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        q, qd, v = rng.uniform(-3, 3, 2), rng.normal(size=2) * 2, rng.normal(size=1) * 5
+        M, h, phi = model.mass_matrix(q), model.coriolis(q, qd), model.gravity(q)
+        u = collocated_pfl(M, h, phi, v, split)
+        # the sum h + φ may be passed as h (one RNEA pass)
+        assert np.allclose(u, collocated_pfl(M, model.bias(q, qd), 0.0, v, split), atol=1e-12)
+        qdd = model.forward_dynamics(q, qd, full_torque(split, u, 2))
+        assert np.allclose(qdd[split.actuated], v, atol=1e-9)
+        # Drake's form of the same law: u = (a2 b_p + v)/a3 + b_a with M⁻¹ = [[a1, a2], [a2, a3]]
+        Minv = np.linalg.inv(M)
+        i, j = split.passive[0], split.actuated[0]
+        b = h + phi
+        assert u[0] == pytest.approx((Minv[i, j] * b[i] + v[0]) / Minv[j, j] + b[j], abs=1e-9)
+
+
+@pytest.mark.parametrize("label, model, passive", ROBOTS, ids=IDS)
+def test_noncollocated_law_makes_the_passive_acceleration_v(label, model, passive):
+    split = JointSplit.from_names(model.joint_names, passive=passive)
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(40):
+        q, qd, v = rng.uniform(-3, 3, 2), rng.normal(size=2) * 2, rng.normal(size=1) * 5
+        M, h, phi = model.mass_matrix(q), model.coriolis(q, qd), model.gravity(q)
+        u, c = noncollocated_pfl(M, h, phi, v, split)
+        if c.singular:
+            continue
+        checked += 1
+        qdd = model.forward_dynamics(q, qd, full_torque(split, u, 2))
+        assert np.allclose(qdd[split.passive], v, atol=1e-8)
+        blk = partition(M, h, phi, split)
+        # the internal acceleration of (32): q̈2 = −M12† (M11 v + h1 + φ1)
+        assert np.allclose(qdd[split.actuated], -c.pinv @ (blk.M11 @ v + blk.b1), atol=1e-8)
+    assert checked > 30
+
+
+def test_noncollocated_needs_ell_at_most_m():
+    names = ("a", "b", "c")
+    split = JointSplit.from_names(names, actuated=["c"])
+    M = np.eye(3) + 0.1
+    with pytest.raises(PartialLinearizationError, match="ℓ ≤ m"):
+        noncollocated_pfl(M, np.zeros(3), 0.0, np.zeros(2), split)
+
+
+def test_noncollocated_with_more_actuated_than_passive_joints():
+    """ℓ = 1 < m = 2 on a random SPD robot: the right pseudo-inverse still gives q̈1 = v."""
+    rng = np.random.default_rng(5)
+    R = rng.normal(size=(3, 3))
+    M = R @ R.T + 3 * np.eye(3)
+    b = rng.normal(size=3)
+    split = JointSplit.from_names(("a", "b", "c"), passive=["b"])
+    v = np.array([0.7])
+    u, c = noncollocated_pfl(M, b, 0.0, v, split)
+    assert not c.singular and c.pinv.shape == (2, 1)
+    tau = full_torque(split, u, 3)
+    qdd = np.linalg.solve(M, tau - b)
+    assert qdd[1] == pytest.approx(0.7, abs=1e-12)
+    blk = partition(M, b, 0.0, split)
+    assert np.allclose(blk.M12 @ c.pinv, np.eye(1))
+
+
+def test_pseudo_inverse_is_exact_above_and_damped_continuous_below_the_threshold():
+    scale = 2.0
+    for s in (1.0, 0.5, 0.03):
+        c = right_pseudo_inverse(np.array([[s, 0.0]]), scale, threshold=0.01)
+        assert not c.singular and np.allclose(c.pinv, [[1 / s], [0.0]])
+    eps = 0.01 * scale
+    below = right_pseudo_inverse(np.array([[eps * (1 - 1e-9), 0.0]]), scale, 0.01)
+    above = right_pseudo_inverse(np.array([[eps * (1 + 1e-9), 0.0]]), scale, 0.01)
+    assert below.singular and not above.singular
+    assert np.allclose(below.pinv, above.pinv, rtol=1e-6)
+    zero = right_pseudo_inverse(np.zeros((1, 2)), scale, 0.01)
+    assert zero.singular and zero.ratio == 0.0 and np.all(np.isfinite(zero.pinv))
+    for s in np.linspace(-eps, eps, 41):  # bounded by 1/ε through the singularity
+        assert np.abs(right_pseudo_inverse(np.array([[s, 0.0]]), scale, 0.01).pinv).max() \
+            <= 1 / eps + 1e-9
+
+
+def gains():
+    return joint_gains(n=1, kp=25.0, kd=10.0)
+
+
+def test_near_singular_m12_is_reported_and_the_command_stays_finite_and_bounded():
+    """Acrobot non-collocated: m12 = 0 at q2 = arccos(−2/3). Sweep q2 through it."""
+    model = TwoLinkUnderactuated()
+    ctl = PFLController(model, Setpoint([-np.pi / 2]), gains(), passive=["joint1"],
+                        mode="noncollocated")
+    us, flagged = [], []
+    for q2 in Q2_DECOUPLED + np.linspace(-0.05, 0.05, 201):
+        ev = ctl.evaluate(0.0, np.array([-1.4, q2, 0.3, -0.2]), np.zeros(0))
+        assert np.all(np.isfinite(ev.u)) and np.isfinite(ev.status["coupling"])
+        us.append(ev.u[0])
+        flagged.append(ev.status["singular"])
+    assert any(flagged) and not all(flagged)
+    at = ctl.evaluate(0.0, np.array([-1.4, Q2_DECOUPLED, 0.3, -0.2]), np.zeros(0))
+    assert at.status["singular"] and at.status["coupling"] < 1e-12
+    assert at.status["coupling_threshold"] == ctl.coupling_threshold
+    # bounded and continuous through the singularity: no jump bigger than the neighbours' trend
+    assert np.max(np.abs(np.diff(us))) < 0.2 * (np.max(us) - np.min(us)) + 1e-9
+
+
+def test_cart_pole_noncollocated_is_singular_with_the_pole_horizontal():
+    ctl = PFLController(CartPoleModel(), Setpoint([0.0]), gains(), passive=["pole"],
+                        mode="noncollocated")
+    ev = ctl.evaluate(0.0, np.array([0.0, np.pi / 2, 0.0, 1.0]), np.zeros(0))
+    assert ev.status["singular"] and np.all(np.isfinite(ev.u))
+    ev = ctl.evaluate(0.0, np.array([0.0, 0.2, 0.0, 0.0]), np.zeros(0))
+    assert not ev.status["singular"] and ev.status["coupling"] > 0.1
+
+
+def test_closed_loop_through_the_decoupled_configuration_has_no_nan():
+    """Start the acrobot non-collocated loop right at m12 = 0 with the elbow moving: the damped
+    inverse keeps every command finite; the singular steps are flagged in the run."""
+    plant = underactuated_plant("joint1")
+    ctl = PFLController(TwoLinkUnderactuated(), Setpoint([-np.pi / 2]), gains(),
+                        passive=["joint1"], mode="noncollocated")
+    x0 = np.array([-np.pi / 2, Q2_DECOUPLED - 0.01, 0.0, 0.5])
+    run = simulate(plant=plant, controller=ctl, x0=x0, t_final=1.0, dt=1e-3)
+    assert run.status in (ExitStatus.COMPLETED, ExitStatus.DIVERGED)
+    assert run.status is not ExitStatus.NAN_VALUE
+    assert np.all(np.isfinite(run.x)) and np.all(np.isfinite(run.u))
+    assert any(f["singular"] for f in run.flags)
+
+
+def test_controller_rejects_bad_configuration():
+    model = TwoLinkUnderactuated()
+    with pytest.raises(PartialLinearizationError, match="dimension"):
+        PFLController(model, Setpoint([0.0, 0.0]), gains(), passive=["joint1"])
+    with pytest.raises(PartialLinearizationError, match="mode"):
+        PFLController(model, Setpoint([0.0]), gains(), passive=["joint1"], mode="sideways")
+    with pytest.raises(PartialLinearizationError, match="coupling_threshold"):
+        PFLController(model, Setpoint([0.0]), gains(), passive=["joint1"],
+                      mode="noncollocated", coupling_threshold=0.0)
+    with pytest.raises(GainError, match="output"):
+        PFLController(model, Setpoint([0.0]), joint_gains(n=2, kp=1.0, kd=1.0),
+                      passive=["joint1"])
+    with pytest.raises(PartialLinearizationError, match="unknown"):
+        PFLController(model, Setpoint([0.0]), gains(), passive=["elbow"])
+
+
+def test_saturation_is_flagged_and_clipped():
+    model = TwoLinkUnderactuated(effort_limit=(np.inf, 1.0))
+    ctl = PFLController(model, JointSinusoid([1.0], [0.0], [0.0]), gains(), passive=["joint1"])
+    assert ctl.effort_limit.tolist() == [1.0]
+    ev = ctl.evaluate(0.0, np.array([-np.pi / 2, -1.0, 0.0, 0.0]), np.zeros(0))
+    assert ev.status["saturated"] and abs(ev.u[0]) == 1.0
