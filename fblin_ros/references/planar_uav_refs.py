@@ -34,11 +34,6 @@ def _check_order(order: int) -> int:
     return int(order)
 
 
-def _sin_derivative(k: int, w: float, phase: float) -> float:
-    """``d^k/dt^k sin(w t + φ)`` at the argument ``phase = w t + φ``: ``w^k sin(phase + k π/2)``."""
-    return w**k * (math.sin(phase), math.cos(phase), -math.sin(phase), -math.cos(phase))[k % 4]
-
-
 @dataclass(frozen=True)
 class Hover:
     """Hold ``(y, z)`` [m]; all derivatives zero."""
@@ -91,10 +86,16 @@ class Circle:
     def derivatives(self, t: float) -> np.ndarray:
         w, r = self.omega, self.radius
         th = w * t + self.phase
-        out = np.empty((self.order + 1, 2))
-        for k in range(self.order + 1):
-            out[k, 0] = r * _sin_derivative(k, w, th + 0.5 * math.pi)   # cos = sin(· + π/2)
-            out[k, 1] = r * _sin_derivative(k, w, th)
+        sc = (math.sin(th), math.cos(th))
+        rows = []
+        wk = r
+        for k in range(self.order + 1):         # d^k (cos, sin) = w^k (cos, sin)(θ + kπ/2)
+            q = k % 4
+            sin_k = (sc[0], sc[1], -sc[0], -sc[1])[q]
+            cos_k = (sc[1], -sc[0], -sc[1], sc[0])[q]
+            rows.append((wk * cos_k, wk * sin_k))
+            wk *= w
+        out = np.array(rows)
         out[0] += self.center
         return out
 
@@ -134,9 +135,16 @@ class FigureEight:
     def derivatives(self, t: float) -> np.ndarray:
         w = self.omega
         th = w * t + self.phase
-        out = np.empty((self.order + 1, 2))
+        s1, c1 = math.sin(th), math.cos(th)
+        s2, c2 = math.sin(2.0 * th), math.cos(2.0 * th)
+        d1 = (s1, c1, -s1, -c1)                 # d^k sin θ / (w^k) for k mod 4
+        d2 = (s2, c2, -s2, -c2)
+        rows = []
+        a_k, b_k = self.a, 0.5 * self.b
         for k in range(self.order + 1):
-            out[k, 0] = self.a * _sin_derivative(k, w, th)
-            out[k, 1] = 0.5 * self.b * _sin_derivative(k, 2.0 * w, 2.0 * th)
+            rows.append((a_k * d1[k % 4], b_k * d2[k % 4]))
+            a_k *= w
+            b_k *= 2.0 * w
+        out = np.array(rows)
         out[0] += self.center
         return out
