@@ -1,0 +1,75 @@
+"""Code generation: sympy expressions -> plain-float Python callables (``math`` module, cse).
+
+``lambdify(..., modules="math", cse=True)`` writes one Python function whose common
+subexpressions are computed once; it takes sequences (a list, a tuple or a 1-D array, unpacked on
+entry) and returns a tuple of floats. Feed it ``x.tolist()`` rather than an ndarray: Python-float
+arithmetic is several times faster than numpy-scalar arithmetic on single numbers.
+"""
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import sympy
+
+
+@dataclass(frozen=True)
+class Compiled:
+    """A generated callable with its signature and source.
+
+    Attributes
+    ----------
+    fn : callable
+        ``fn(*groups) -> tuple[float, ...]``; each group a sequence of floats.
+    groups : tuple of tuple of str
+        The symbol names each argument group unpacks into, in order.
+    n_out : int
+        Length of the returned tuple.
+    source : str
+        The generated Python source (for the report and for debugging).
+    """
+
+    fn: Callable[..., tuple]
+    groups: tuple[tuple[str, ...], ...]
+    n_out: int
+    source: str
+
+    def __call__(self, *args):
+        return self.fn(*args)
+
+
+def compile_exprs(groups: Sequence[Sequence[sympy.Symbol]], exprs: Sequence[sympy.Expr],
+                  parameters: dict | None = None) -> Compiled:
+    """Lambdify ``exprs`` (parameters substituted as constants) into a plain-float callable.
+
+    Parameters
+    ----------
+    groups : sequence of sequences of sympy.Symbol
+        Argument groups, e.g. ``[x, v]`` for ``law(x, v)``.
+    exprs : sequence of sympy.Expr
+        The outputs; the callable returns ``tuple(float(e) for e in exprs)``.
+    parameters : dict Symbol -> float, optional
+        Values folded into the code as constants.
+
+    Raises
+    ------
+    ValueError
+        If an expression has a free symbol not in ``groups`` (an unsubstituted parameter).
+    """
+    subs = {k: sympy.Float(v) for k, v in (parameters or {}).items()}
+    exprs = [sympy.sympify(e).xreplace(subs) for e in exprs]
+    known = {s for grp in groups for s in grp}
+    for e in exprs:
+        extra = e.free_symbols - known
+        if extra:
+            raise ValueError(f"cannot compile {e}: {', '.join(sorted(map(str, extra)))} has no "
+                             "value (declare it as a parameter)")
+    args = [list(g) for g in groups]
+    fn = sympy.lambdify(args, tuple(exprs), modules="math", cse=True)
+    try:
+        src = inspect.getsource(fn)
+    except (OSError, TypeError):  # pragma: no cover - lambdify always registers its source
+        src = ""
+    return Compiled(fn=fn, groups=tuple(tuple(s.name for s in g) for g in groups),
+                    n_out=len(exprs), source=src)

@@ -1,0 +1,812 @@
+"""Input–output feedback linearization of a control-affine model (lecture section 3).
+
+For ``ẋ = f(x) + g(x) u``, ``y = h(x)`` this module computes
+
+* Lie derivatives ``L_f h = ∂h·f`` and ``L_g L_f^k h`` (3.1);
+* the relative degree ``γ_i`` of each output, generically (``L_g L_f^k h_i ≡ 0`` for
+  ``k < γ_i − 1``) and at ``x*`` (Definition 1: ``L_g L_f^{γ−1} h(x*) ≠ 0``; MIMO: ``G(x*)``
+  non-singular, 3.2);
+* the decoupling matrix ``G(x)`` (rows ``L_g L_f^{γ_i−1} h_i``), its determinant and, where sympy
+  can solve ``det G = 0``, where it is singular;
+* the linearizing law ``u = G⁻¹(x)(v − [L_f^{γ_i} h_i]_i)`` (errata 3; SISO:
+  ``u = (v − L_f^γ h)/(L_g L_f^{γ−1} h)``), giving ``y_i^{(γ_i)} = v_i``;
+* the normal form ``Φ(x) = (z, η)`` (3.3, Definition 2) with ``L_g η = 0`` and full-rank ``∂Φ``
+  (``η`` checked when given, searched for otherwise), the internal dynamics ``η̇ = w(z, η)``, the
+  zero dynamics ``η̇ = w(z*, η)`` and the minimum-phase verdict (Definition 3) from the
+  eigenvalues of its linearization at ``η* = η(x*)``;
+* when ``G`` is singular everywhere, a dynamic extension (integrators on inputs, as the lecture
+  does for the unicycle (45)–(46) and the planar UAV (56)) and the extended relative degree.
+
+Zero tests ("``≡ 0``") evaluate an expression at random points to 30 digits with the parameter
+values substituted; an expression is zero when it vanishes at all of them.
+"""
+from __future__ import annotations
+
+import itertools
+import random
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+import sympy
+
+from fblin_ros.symbolic.codegen import Compiled, compile_exprs
+from fblin_ros.symbolic.model import Model
+from fblin_ros.symbolic.parse import ModelError
+
+_DIGITS = 30
+_ZERO_TOL = 1e-18
+_EIG_TOL = 1e-9
+
+
+class SingularDecoupling(ModelError):
+    """``G(x)`` is singular everywhere: no static feedback linearizes these outputs."""
+
+    def __init__(self, message: str, gamma: tuple[int, ...], G: sympy.ImmutableMatrix):
+        super().__init__(message)
+        self.gamma = gamma
+        self.G = G
+
+
+# ------------------------------------------------------------------------------------------------
+# Lie derivatives and zero tests
+# ------------------------------------------------------------------------------------------------
+def lie_derivative(h: sympy.Expr, vector_field: sympy.MatrixBase,
+                   states: Sequence[sympy.Symbol]) -> sympy.Expr:
+    """``L_v h = ∂h/∂x · v(x)`` (3.1), a scalar expression."""
+    return sympy.Add(*[sympy.diff(h, x) * vector_field[i] for i, x in enumerate(states)])
+
+
+def tidy(e: sympy.Expr, max_ops: int = 120) -> sympy.Expr:
+    """A simpler equal form of ``e`` (``sympy.simplify`` when ``e`` is small enough to afford it)."""
+    if e.is_Number or e.is_Symbol:
+        return e
+    if sympy.count_ops(e) > max_ops:
+        return e
+    s = sympy.simplify(e)
+    return s if sympy.count_ops(s) <= sympy.count_ops(e) else e
+
+
+class ZeroTester:
+    """Decides ``e ≡ 0`` by evaluation at random points (30 digits, parameters substituted).
+
+    The points are ``x* + U(−1, 1)`` per state, drawn once with a fixed seed, so results are
+    reproducible; expressions singular at a point (division by zero there) skip that point.
+    """
+
+    def __init__(self, model: Model, n_points: int = 6, seed: int = 7):
+        rng = random.Random(seed)
+        params = {k: sympy.Float(v, _DIGITS) for k, v in model.parameters.items()}
+        self.points = []
+        for _ in range(n_points):
+            pt = dict(params)
+            for s, c in zip(model.states, model.equilibrium):
+                pt[s] = sympy.Float(c + rng.uniform(-1.0, 1.0), _DIGITS)
+            self.points.append(pt)
+        self.parameters = params
+
+    def values(self, e: sympy.Expr) -> list[complex]:
+        out = []
+        for pt in self.points:
+            try:
+                val = complex(sympy.sympify(e).xreplace(pt).evalf(_DIGITS))
+            except (TypeError, ValueError, ZeroDivisionError):
+                continue
+            if np.isfinite(val.real) and np.isfinite(val.imag):
+                out.append(val)
+        return out
+
+    def is_zero(self, e: sympy.Expr) -> bool:
+        e = sympy.sympify(e)
+        if e.is_zero is True:
+            return True
+        if e.is_Number:
+            return False
+        vals = self.values(e)
+        if not vals:
+            return sympy.simplify(e.xreplace(self.parameters)) == 0
+        return all(abs(v) < _ZERO_TOL for v in vals)
+
+    def rank(self, M: sympy.MatrixBase) -> int:
+        """Generic rank: the largest numeric rank over the sample points."""
+        best = 0
+        for pt in self.points:
+            try:
+                A = np.array(sympy.Matrix(M).xreplace(pt).evalf(_DIGITS), dtype=complex)
+            except (TypeError, ValueError):
+                continue
+            if np.all(np.isfinite(A)):
+                best = max(best, int(np.linalg.matrix_rank(A, tol=1e-9 * max(1.0, np.abs(A).max()))))
+        return best
+
+
+def _at(e, model: Model, point: Sequence[float]) -> complex:
+    subs = {k: sympy.Float(v, _DIGITS) for k, v in model.parameters.items()}
+    subs.update({s: sympy.Float(v, _DIGITS) for s, v in zip(model.states, point)})
+    try:
+        return complex(sympy.sympify(e).xreplace(subs).evalf(_DIGITS))
+    except (TypeError, ValueError, ZeroDivisionError):
+        return complex(np.nan)
+
+
+def _matrix_at(M, model: Model, point: Sequence[float]) -> np.ndarray:
+    M = sympy.Matrix(M)
+    out = np.array([[_at(M[i, j], model, point) for j in range(M.shape[1])]
+                    for i in range(M.shape[0])], dtype=complex)
+    return out.real if np.all(np.abs(out.imag) < 1e-12) else out
+
+
+# ------------------------------------------------------------------------------------------------
+# Results
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class OutputDegree:
+    """Relative degree of one output ``y_i = h_i(x)``.
+
+    Attributes
+    ----------
+    name : str
+    gamma : int
+        Generic relative degree: ``L_g L_f^k h_i ≡ 0`` for ``k < γ − 1``, ``L_g L_f^{γ−1} h_i ≢ 0``.
+    lf : tuple of sympy.Expr, length γ + 1
+        ``L_f^k h_i`` for ``k = 0..γ``.
+    lglf : tuple of sympy.ImmutableMatrix (1×m), length γ
+        ``[L_{g_j} L_f^k h_i]_j`` for ``k = 0..γ−1`` (all zero but the last).
+    at_point : ndarray, shape (m,)
+        ``L_g L_f^{γ−1} h_i(x*)``.
+    """
+
+    name: str
+    gamma: int
+    lf: tuple[sympy.Expr, ...]
+    lglf: tuple[sympy.ImmutableMatrix, ...]
+    at_point: np.ndarray
+
+    @property
+    def strict_at_point(self) -> bool:
+        """Definition 1 at ``x*``: the coefficient row does not vanish there."""
+        return bool(np.any(np.abs(self.at_point) > _EIG_TOL))
+
+
+@dataclass(frozen=True)
+class NormalForm:
+    """``Φ(x) = (z, η)`` and the internal / zero dynamics (3.3, Definitions 2–3).
+
+    Attributes
+    ----------
+    z : tuple of sympy.Expr, length ρ = Σ γ_i
+        ``(h_1, L_f h_1, …, L_f^{γ_1−1} h_1, h_2, …)``.
+    eta : tuple of sympy.Expr or None, length n − ρ
+        Internal coordinates with ``L_g η ≡ 0`` (None when none were found or the given ones fail).
+    eta_source : str
+        ``"none needed"``, ``"given"``, ``"found: ..."`` or ``"not found"``.
+    problem : str
+        Why ``eta`` is missing or was rejected ("" when fine).
+    jacobian : sympy.ImmutableMatrix, shape (n, n)
+        ``∂Φ/∂x`` (or of ``z`` alone when ``eta`` is None).
+    rank_generic, rank_at_point : int
+        Rank of ``∂Φ`` at random points and at ``x*``.
+    z_symbols, eta_symbols : tuple of sympy.Symbol
+        Names of the new coordinates.
+    inverse : tuple of sympy.Expr or None
+        ``x = Φ⁻¹(z, η)`` where found by elimination.
+    internal : tuple of sympy.Expr or None
+        ``w(z, η) = L_f η ∘ Φ⁻¹`` (inputs drop out since ``L_g η = 0``).
+    zero_dynamics : tuple of sympy.Expr or None
+        ``w(z*, η)`` with ``z* = z(x*)`` (``= 0`` when ``h(x*) = 0``).
+    linearization : ndarray, shape (n − ρ, n − ρ), or None
+        ``∂w/∂η`` at ``(z*, η*)``, from ``∂(L_f η)/∂x · (∂Φ/∂x)⁻¹`` at ``x*``.
+    eigenvalues : ndarray or None
+    verdict : str
+        ``"minimum phase"``, ``"non-minimum phase"``, ``"inconclusive: ..."``,
+        ``"minimum phase (no internal dynamics)"`` or ``"not computed: ..."``.
+    """
+
+    z: tuple[sympy.Expr, ...]
+    eta: tuple[sympy.Expr, ...] | None
+    eta_source: str
+    problem: str
+    jacobian: sympy.ImmutableMatrix
+    rank_generic: int
+    rank_at_point: int
+    z_symbols: tuple[sympy.Symbol, ...]
+    eta_symbols: tuple[sympy.Symbol, ...]
+    inverse: tuple[sympy.Expr, ...] | None
+    internal: tuple[sympy.Expr, ...] | None
+    zero_dynamics: tuple[sympy.Expr, ...] | None
+    linearization: np.ndarray | None
+    eigenvalues: np.ndarray | None
+    verdict: str
+
+    @property
+    def phi(self) -> tuple[sympy.Expr, ...]:
+        return self.z + (self.eta or ())
+
+    @property
+    def minimum_phase(self) -> bool | None:
+        if self.verdict.startswith("minimum phase"):
+            return True
+        if self.verdict.startswith("non-minimum phase"):
+            return False
+        return None
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """Everything :func:`derive` finds for one model (see the module docstring).
+
+    Attributes
+    ----------
+    model : Model
+        The model that was linearized (the extended one after a dynamic extension).
+    original : Model
+        The model as given.
+    extension : mapping input name -> number of integrators, or None
+    original_gamma : tuple of int or None
+        The original outputs' relative degree when a dynamic extension was needed.
+    outputs : tuple of OutputDegree
+    G : sympy.ImmutableMatrix, shape (p, p)
+        Decoupling matrix, rows ``L_g L_f^{γ_i − 1} h_i``.
+    b : sympy.ImmutableMatrix, shape (p, 1)
+        ``[L_f^{γ_i} h_i]_i``.
+    det_G : sympy.Expr
+    singular_where : str
+        Where ``det G = 0`` (solved where sympy can), as text.
+    v : tuple of sympy.Symbol
+        The virtual inputs ``v_i = y_i^{(γ_i)}``.
+    law : sympy.ImmutableMatrix, shape (m, 1)
+        ``u(x, v) = G⁻¹(v − b)``.
+    G_at_point : ndarray, shape (p, p)
+    equilibrium_input : ndarray, shape (m,)
+        ``u*`` with ``f(x*) + g(x*) u* = 0`` (least squares); ``equilibrium_residual`` its residual.
+    normal_form : NormalForm
+    warnings : tuple of str
+    """
+
+    model: Model
+    original: Model
+    extension: Mapping[str, int] | None
+    original_gamma: tuple[int, ...] | None
+    outputs: tuple[OutputDegree, ...]
+    G: sympy.ImmutableMatrix
+    b: sympy.ImmutableMatrix
+    det_G: sympy.Expr
+    singular_where: str
+    v: tuple[sympy.Symbol, ...]
+    law: sympy.ImmutableMatrix
+    G_at_point: np.ndarray
+    equilibrium_input: np.ndarray
+    equilibrium_residual: float
+    normal_form: NormalForm
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def gamma(self) -> tuple[int, ...]:
+        """Vector relative degree ``(γ_1, …, γ_p)``."""
+        return tuple(o.gamma for o in self.outputs)
+
+    @property
+    def rho(self) -> int:
+        """Total relative degree ``ρ = Σ γ_i``."""
+        return sum(self.gamma)
+
+    @property
+    def strict_at_point(self) -> bool:
+        """Relative degree well defined at ``x*``: ``G(x*)`` non-singular."""
+        G = self.G_at_point
+        return bool(np.all(np.isfinite(G)) and abs(np.linalg.det(G)) > _EIG_TOL)
+
+    def compile(self) -> CompiledDerivation:
+        """Generate the fast callables (:class:`CompiledDerivation`)."""
+        return CompiledDerivation.from_derivation(self)
+
+
+# ------------------------------------------------------------------------------------------------
+# Relative degree, decoupling matrix, law
+# ------------------------------------------------------------------------------------------------
+def output_degree(model: Model, i: int, zt: ZeroTester) -> OutputDegree:
+    """Relative degree of output ``i`` (Definition 1; each output separately, 3.2)."""
+    h = model.h[i]
+    name = model.output_names[i]
+    lf = [h]
+    lglf = []
+    g_cols = [model.g[:, j] for j in range(model.m)]
+    for k in range(model.n):
+        row = sympy.ImmutableMatrix(
+            [[tidy(lie_derivative(lf[k], gj, model.states)) for gj in g_cols]])
+        zero = [zt.is_zero(e) for e in row]
+        if all(zero):
+            lglf.append(sympy.ImmutableMatrix.zeros(1, model.m))
+            lf.append(tidy(lie_derivative(lf[k], model.f, model.states)))
+            continue
+        row = sympy.ImmutableMatrix([[0 if z else e for e, z in zip(row, zero)]])
+        lglf.append(row)
+        lf.append(tidy(lie_derivative(lf[k], model.f, model.states)))
+        at = _matrix_at(row, model, model.equilibrium).ravel()
+        return OutputDegree(name=name, gamma=k + 1, lf=tuple(lf), lglf=tuple(lglf), at_point=at)
+    raise ModelError(f"output {name} = {h} has no finite relative degree: L_g L_f^k h ≡ 0 for "
+                     f"k = 0, …, {model.n - 1}, so no input ever reaches it")
+
+
+def _solve_singular(det: sympy.Expr, model: Model, zt: ZeroTester) -> str:
+    if not det.free_symbols & set(model.states):
+        return "nowhere (det G does not depend on x)" if not zt.is_zero(det) else "everywhere"
+    if sympy.count_ops(det) > 60:
+        return "where det G = 0 (not solved: expression too large)"
+    try:
+        sols = sympy.solve(sympy.Eq(det, 0), [s for s in model.states if s in det.free_symbols],
+                           dict=True)
+    except (NotImplementedError, ValueError, TypeError):
+        return "where det G = 0 (sympy could not solve it)"
+    sols = [s for s in sols if all(v.is_real is not False for v in s.values())]
+    if not sols:
+        return "nowhere on the real state space (det G = 0 has no real solution)"
+    parts = [", ".join(f"{k} = {v}" for k, v in s.items()) for s in sols]
+    return "where " + " or ".join(parts)
+
+
+def _decouple(model: Model, zt: ZeroTester):
+    outs = tuple(output_degree(model, i, zt) for i in range(model.p))
+    gamma = tuple(o.gamma for o in outs)
+    G = sympy.ImmutableMatrix([list(o.lglf[-1]) for o in outs])
+    b = sympy.ImmutableMatrix([o.lf[-1] for o in outs])
+    det = tidy(G.det(method="berkowitz"), max_ops=300)
+    if zt.is_zero(det):
+        r = zt.rank(G)
+        raise SingularDecoupling(
+            f"the decoupling matrix G(x) of relative degree {gamma} is singular everywhere "
+            f"(rank {r} < {model.p}), so no static feedback linearizes these outputs", gamma, G)
+    return outs, G, b, det
+
+
+def _law(G: sympy.ImmutableMatrix, b: sympy.ImmutableMatrix, det: sympy.Expr,
+         v: Sequence[sympy.Symbol]) -> sympy.ImmutableMatrix:
+    """``u = G⁻¹(v − b)`` with ``G⁻¹ = adj(G)/det G`` (singular exactly where ``det G = 0``)."""
+    rhs = sympy.Matrix(v) - sympy.Matrix(b)
+    if G.shape == (1, 1):
+        return sympy.ImmutableMatrix([tidy(rhs[0] / G[0, 0])])
+    adj = sympy.Matrix(G).adjugate()
+    return sympy.ImmutableMatrix([tidy(e / det) for e in adj * rhs])
+
+
+# ------------------------------------------------------------------------------------------------
+# Normal form
+# ------------------------------------------------------------------------------------------------
+def _lg_zero(model: Model, eta: sympy.Expr, zt: ZeroTester) -> list[int]:
+    """Indices of input columns ``g_j`` with ``L_{g_j} η ≢ 0``."""
+    return [j for j in range(model.m)
+            if not zt.is_zero(lie_derivative(eta, model.g[:, j], model.states))]
+
+
+def _eta_candidates(model: Model):
+    xs = model.states
+    yield from ((x, f"{x}") for x in xs)
+    for a, b in itertools.combinations(xs, 2):
+        yield a + b, f"{a} + {b}"
+        yield a - b, f"{a} − {b}"
+
+
+def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester):
+    """``need`` functions ``η`` with ``L_g η ≡ 0`` completing ``∂z`` to full rank, or None."""
+    xs = sympy.Matrix(model.states)
+    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
+    chosen: list[sympy.Expr] = []
+    g_const = not (model.g.free_symbols & set(model.states))
+    how = ""
+    if g_const:
+        # η = c·x with cᵀ g = 0: the left null space of a constant g (3.3, Example 4).
+        basis = sympy.Matrix(model.g).T.nullspace()
+        for c in basis:
+            c = c / max((abs(e) for e in c if e != 0), default=1) if all(e.is_number for e in c) \
+                else c
+            eta = tidy((c.T * xs)[0])
+            trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
+            if zt.rank(trial) == trial.shape[0]:
+                rows = trial
+                chosen.append(eta)
+                if len(chosen) == need:
+                    return tuple(chosen), "found: linear, from the left null space of the constant g"
+        how = "the left null space of the constant g did not complete ∂Φ"
+    chosen = []
+    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
+    for eta, _label in _eta_candidates(model):
+        if _lg_zero(model, eta, zt):
+            continue
+        trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
+        if zt.rank(trial) == trial.shape[0]:
+            rows = trial
+            chosen.append(eta)
+            if len(chosen) == need:
+                return tuple(chosen), "found: candidate search over x_i and x_i ± x_j"
+    why = "no candidate x_i or x_i ± x_j has L_g η ≡ 0 and completes ∂Φ to full rank"
+    return None, (how + "; " if how else "") + why
+
+
+def _affine_solution(eq: sympy.Expr, var: sympy.Symbol, zt: ZeroTester):
+    c1 = sympy.diff(eq, var)
+    if var in c1.free_symbols or zt.is_zero(c1):
+        return None
+    c0 = eq.xreplace({var: sympy.Integer(0)})
+    return tidy(-c0 / c1)
+
+
+def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symbol],
+               targets: Sequence[sympy.Expr], zt: ZeroTester, budget_s: float = 3.0):
+    """Search elimination orders of ``new_k = Φ_k(x)`` (each step solving one equation that is
+    affine in one state) for ``x = Φ⁻¹`` and for ``targets`` written in the new coordinates.
+
+    Returns ``(inverse or None, targets_in_new or None)``.
+    """
+    xs = list(model.states)
+    deadline = time.monotonic() + budget_s
+    found_inv: list = [None]
+    found_tgt: list = [None]
+    seen: set = set()
+
+    def rewrite(sub):
+        out = []
+        for t in targets:
+            e = tidy(sympy.sympify(t).xreplace(sub), max_ops=200)
+            if e.free_symbols & set(xs):
+                return None
+            out.append(e)
+        return tuple(out)
+
+    def dfs(eqs, sub, remaining):
+        if time.monotonic() > deadline or (found_inv[0] is not None and found_tgt[0] is not None):
+            return
+        key = frozenset(remaining)
+        if key in seen:
+            return
+        seen.add(key)
+        if found_tgt[0] is None and targets:
+            found_tgt[0] = rewrite(sub)
+        if not remaining:
+            found_inv[0] = tuple(tidy(sub[x]) for x in xs)
+            if found_tgt[0] is None and targets:
+                found_tgt[0] = rewrite(sub)
+            return
+        for ei, eq in enumerate(eqs):
+            for var in remaining:
+                if var not in eq.free_symbols:
+                    continue
+                sol = _affine_solution(eq, var, zt)
+                if sol is None:
+                    continue
+                new_sub = {k: val.xreplace({var: sol}) for k, val in sub.items()}
+                new_sub[var] = sol
+                new_eqs = [tidy(e.xreplace({var: sol})) for j, e in enumerate(eqs) if j != ei]
+                dfs(new_eqs, new_sub, [r for r in remaining if r != var])
+                if time.monotonic() > deadline:
+                    return
+
+    eqs = [sympy.sympify(p) - s for p, s in zip(phi, new)]
+    dfs(eqs, {}, xs)
+    return found_inv[0], found_tgt[0]
+
+
+def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | None = None,
+                eta: Sequence[sympy.Expr] | None = None) -> NormalForm:
+    """``Φ(x) = (z, η)``, internal and zero dynamics, minimum-phase verdict (3.3, Def. 2–3).
+
+    ``eta`` (or ``model.eta``) is checked when given: ``n − ρ`` functions with ``L_g η ≡ 0`` and
+    full-rank ``∂Φ``. Otherwise it is searched for (:func:`_find_eta`).
+    """
+    zt = zt or ZeroTester(model)
+    n = model.n
+    z = tuple(o.lf[k] for o in outputs for k in range(o.gamma))
+    taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
+    if len(outputs) == 1:
+        z_names = [f"z{k + 1}" for k in range(outputs[0].gamma)]
+    else:
+        z_names = [f"z{i + 1}_{k + 1}" for i, o in enumerate(outputs) for k in range(o.gamma)]
+    z_syms = tuple(sympy.Symbol(_fresh(s, taken), real=True) for s in z_names)
+    rho = len(z)
+    need = n - rho
+    eta_syms = tuple(sympy.Symbol(_fresh("eta" if need == 1 else f"eta{i + 1}", taken),
+                                  real=True) for i in range(need))
+    given = eta if eta is not None else model.eta
+    problem = ""
+    if need == 0:
+        eta_t, source = (), "none needed"
+        if given is not None and len(given):
+            problem = f"eta was given but ρ = n = {n}: there is no internal dynamics"
+    elif given is not None:
+        eta_t, source = tuple(sympy.sympify(e) for e in given), "given"
+        if len(eta_t) != need:
+            problem = f"{len(eta_t)} η given but n − ρ = {need} are needed"
+            eta_t = None
+        else:
+            bad = [(i, _lg_zero(model, e, zt)) for i, e in enumerate(eta_t)]
+            bad = [(i, js) for i, js in bad if js]
+            if bad:
+                problem = "; ".join(
+                    f"L_g η{i + 1} ≢ 0 for input {', '.join(model.input_names[j] for j in js)}"
+                    for i, js in bad)
+                eta_t = None
+    else:
+        eta_t, source = _find_eta(model, z, need, zt)
+        if eta_t is None:
+            problem, source = source, "not found"
+    xs = sympy.Matrix(model.states)
+    phi = list(z) + list(eta_t or ())
+    J = sympy.ImmutableMatrix(sympy.Matrix(phi).jacobian(xs))
+    rank_g = zt.rank(J)
+    J_star = _matrix_at(J, model, model.equilibrium)
+    rank_star = int(np.linalg.matrix_rank(J_star)) if np.all(np.isfinite(J_star)) else 0
+    if eta_t is not None and rank_g < n and not problem:
+        problem = f"∂Φ has rank {rank_g} < {n}: the η do not complete z to a diffeomorphism"
+        eta_t = None if source == "given" else eta_t
+    inverse = internal = zero = lin = eig = None
+    verdict = ""
+    if eta_t is None:
+        verdict = "not computed: no valid η"
+    else:
+        lf_eta = [tidy(lie_derivative(e, model.f, model.states)) for e in eta_t]
+        inverse, internal = _eliminate(model, phi, z_syms + eta_syms, lf_eta, zt)
+        z_star = [_at(e, model, model.equilibrium).real for e in z]
+        if internal is not None:
+            zsub = {s: (sympy.Integer(0) if abs(v) < 1e-12 else sympy.Float(v))
+                    for s, v in zip(z_syms, z_star)}
+            zero = tuple(tidy(e.xreplace(zsub)) for e in internal)
+        f_star = _matrix_at(model.f, model, model.equilibrium).ravel()
+        g_star = _matrix_at(model.g, model, model.equilibrium)
+        if need == 0:
+            verdict = "minimum phase (no internal dynamics: full-state linearization)"
+        elif rank_star < n:
+            verdict = f"not computed: ∂Φ(x*) has rank {rank_star} < {n} at the equilibrium"
+        else:
+            u_star = np.linalg.lstsq(g_star, -f_star, rcond=None)[0]
+            res = float(np.linalg.norm(f_star + g_star @ u_star))
+            if res > 1e-9:
+                verdict = ("not computed: x* is not an equilibrium (f(x*) + g(x*)u ≠ 0 for "
+                           "every u)")
+            else:
+                dLf = _matrix_at(sympy.Matrix(lf_eta).jacobian(xs), model, model.equilibrium)
+                full = np.linalg.solve(J_star.T, dLf.T).T  # ∂w/∂(z, η) = ∂(L_f η)/∂x · ∂Φ⁻¹
+                lin = np.real_if_close(full[:, rho:])
+                eig = np.linalg.eigvals(lin)
+                if np.all(eig.real < -_EIG_TOL):
+                    verdict = "minimum phase"
+                elif np.any(eig.real > _EIG_TOL):
+                    verdict = "non-minimum phase"
+                else:
+                    verdict = ("inconclusive: the zero dynamics' linearization has eigenvalues on "
+                               "the imaginary axis")
+    return NormalForm(z=z, eta=eta_t, eta_source=source, problem=problem, jacobian=J,
+                      rank_generic=rank_g, rank_at_point=rank_star, z_symbols=z_syms,
+                      eta_symbols=eta_syms, inverse=inverse, internal=internal,
+                      zero_dynamics=zero, linearization=lin, eigenvalues=eig, verdict=verdict)
+
+
+# ------------------------------------------------------------------------------------------------
+# Dynamic extension
+# ------------------------------------------------------------------------------------------------
+def _fresh(name: str, taken: set[str]) -> str:
+    while name in taken:
+        name += "_"
+    taken.add(name)
+    return name
+
+
+def extend_model(model: Model, integrators: Mapping[str, int]) -> Model:
+    """Add ``k_j`` integrators in front of input ``u_j`` (dynamic extension, 2.2).
+
+    The chain states are ``u_j, u_j_d1, …, u_j_d{k−1}`` (the input and its derivatives) and the new
+    input is ``u_j_d{k}``; the other inputs stay. This is the lecture's compensator: the unicycle's
+    ``ξ = u1`` (45) is ``{u1: 1}``, the planar UAV's ``ξ = (u1, u̇1)`` (56) is ``{u1: 2}``.
+    """
+    taken = set(model.state_names) | {p.name for p in model.parameters}
+    f = sympy.Matrix(model.f)
+    new_states: list[sympy.Symbol] = []
+    chain_f: list[sympy.Expr] = []
+    new_inputs: list[sympy.Symbol] = []
+    last_index: dict[int, int] = {}
+    for j, u in enumerate(model.inputs):
+        k = int(integrators.get(u.name, 0))
+        if k == 0:
+            continue
+        chain = [sympy.Symbol(_fresh(u.name if i == 0 else f"{u.name}_d{i}", taken), real=True)
+                 for i in range(k)]
+        f = f + model.g[:, j] * chain[0]
+        for i in range(k):
+            chain_f.append(chain[i + 1] if i + 1 < k else sympy.Integer(0))
+        new_states.extend(chain)
+        last_index[j] = model.n + len(new_states) - 1
+    n_new = model.n + len(new_states)
+    cols = []
+    for j, u in enumerate(model.inputs):
+        k = int(integrators.get(u.name, 0))
+        if k == 0:
+            new_inputs.append(sympy.Symbol(_fresh(u.name, taken), real=True) if u.name in {
+                s.name for s in new_states} else u)
+            cols.append(list(model.g[:, j]) + [0] * len(new_states))
+        else:
+            new_inputs.append(sympy.Symbol(_fresh(f"{u.name}_d{k}", taken), real=True))
+            col = [0] * n_new
+            col[last_index[j]] = 1
+            cols.append(col)
+    u_star = _equilibrium_input(model)
+    eq = list(model.equilibrium)
+    for j, u in enumerate(model.inputs):
+        k = int(integrators.get(u.name, 0))
+        eq.extend([float(u_star[j])] + [0.0] * (k - 1) if k else [])
+    return Model(states=tuple(model.states) + tuple(new_states), inputs=tuple(new_inputs),
+                 f=sympy.ImmutableMatrix(list(f) + chain_f),
+                 g=sympy.ImmutableMatrix(cols).T, h=model.h, parameters=dict(model.parameters),
+                 name=f"{model.name} (extended)", description=model.description,
+                 output_names=model.output_names, equilibrium=tuple(eq))
+
+
+def _equilibrium_input(model: Model) -> np.ndarray:
+    f_star = _matrix_at(model.f, model, model.equilibrium).ravel().real
+    g_star = _matrix_at(model.g, model, model.equilibrium).real
+    return np.linalg.lstsq(g_star, -f_star, rcond=None)[0]
+
+
+def find_dynamic_extension(model: Model, max_total: int = 4) -> dict[str, int] | None:
+    """The fewest integrators on inputs that make ``G`` non-singular, or None.
+
+    Tries every distribution of 1, 2, … ``max_total`` integrators over the inputs, in that order.
+    """
+    names = model.input_names
+    for total in range(1, max_total + 1):
+        for combo in itertools.product(range(total + 1), repeat=len(names)):
+            if sum(combo) != total:
+                continue
+            ext = {n: k for n, k in zip(names, combo) if k}
+            try:
+                em = extend_model(model, ext)
+                _decouple(em, ZeroTester(em))
+            except ModelError:
+                continue
+            return ext
+    return None
+
+
+def _describe(ext: Mapping[str, int]) -> str:
+    parts = [f"{'one integrator' if k == 1 else f'{k} integrators'} on {u}" for u, k in ext.items()]
+    return " and ".join(parts)
+
+
+# ------------------------------------------------------------------------------------------------
+# The whole derivation
+# ------------------------------------------------------------------------------------------------
+def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None) -> Derivation:
+    """Derive the feedback-linearizing law, normal form and zero dynamics of ``model``.
+
+    Parameters
+    ----------
+    model : Model
+    extend : None, "auto" or mapping input name -> integrators
+        Dynamic extension; default ``model.dynamic_extension``. ``"auto"`` extends only when ``G``
+        is singular everywhere, with :func:`find_dynamic_extension`; a mapping always extends.
+    eta : sequence of sympy.Expr, optional
+        Internal coordinates to check (default ``model.eta``, else searched for).
+
+    Raises
+    ------
+    ModelError
+        No finite relative degree, a singular-everywhere ``G`` (the message proposes the dynamic
+        extension that fixes it), more outputs than inputs.
+    """
+    ext = model.dynamic_extension if extend is None else extend
+    if model.p != model.m:
+        raise ModelError(f"the model has {model.p} output(s) and {model.m} input(s); the "
+                         "decoupling matrix must be square, so give one output per input")
+    original = model
+    warnings: list[str] = []
+    original_gamma = None
+    applied = None
+    if isinstance(ext, Mapping) and any(ext.values()):
+        applied = dict(ext)
+        try:
+            original_gamma = _decouple(model, ZeroTester(model))[0]
+            original_gamma = tuple(o.gamma for o in original_gamma)
+        except SingularDecoupling as exc:
+            original_gamma = exc.gamma
+        model = extend_model(model, applied)
+    zt = ZeroTester(model)
+    try:
+        outs, G, b, det = _decouple(model, zt)
+    except SingularDecoupling as exc:
+        if applied is not None:
+            raise ModelError(f"with {_describe(applied)} {exc}") from None
+        proposal = find_dynamic_extension(model)
+        if ext != "auto":
+            hint = (f"; dynamic extension with {_describe(proposal)} makes it non-singular (add "
+                    f"`dynamic_extension: auto` to the model or run with --extend auto)"
+                    if proposal else "; no dynamic extension with up to 4 integrators helps")
+            raise SingularDecoupling(str(exc) + hint, exc.gamma, exc.G) from None
+        if proposal is None:
+            raise ModelError(f"{exc}, and no dynamic extension with up to 4 integrators makes it "
+                             "non-singular") from None
+        original_gamma, applied = exc.gamma, proposal
+        model = extend_model(model, proposal)
+        zt = ZeroTester(model)
+        outs, G, b, det = _decouple(model, zt)
+    taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
+    v = tuple(sympy.Symbol(_fresh("v" if len(outs) == 1 else f"v{i + 1}", taken), real=True)
+              for i in range(len(outs)))
+    law = _law(G, b, det, v)
+    G_star = _matrix_at(G, model, model.equilibrium)
+    for o in outs:
+        if model.p == 1 and not o.strict_at_point:
+            warnings.append(f"L_g L_f^{o.gamma - 1} h vanishes at x*: the relative degree is not "
+                            "defined at x* (Definition 1), only near points where it does not")
+    if model.p > 1 and not (np.all(np.isfinite(G_star)) and abs(np.linalg.det(G_star)) > _EIG_TOL):
+        warnings.append("G(x*) is singular: the vector relative degree is not defined at x*")
+    u_star = _equilibrium_input(model)
+    f_star = _matrix_at(model.f, model, model.equilibrium).ravel().real
+    g_star = _matrix_at(model.g, model, model.equilibrium).real
+    residual = float(np.linalg.norm(f_star + g_star @ u_star))
+    if residual > 1e-9:
+        warnings.append(f"x* = {list(model.equilibrium)} is not an equilibrium: "
+                        f"|f(x*) + g(x*)u| ≥ {residual:.3g} for every u")
+    nf = normal_form(model, outs, zt, eta=eta if applied is None else None)
+    if nf.problem:
+        warnings.append(f"normal form: {nf.problem}")
+    return Derivation(model=model, original=original,
+                      extension=MappingProxyType(applied) if applied else None,
+                      original_gamma=original_gamma, outputs=outs, G=G, b=b, det_G=det,
+                      singular_where=_solve_singular(det, model, zt), v=v, law=law,
+                      G_at_point=G_star, equilibrium_input=u_star, equilibrium_residual=residual,
+                      normal_form=nf, warnings=tuple(warnings))
+
+
+# ------------------------------------------------------------------------------------------------
+# Generated code
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CompiledDerivation:
+    """Plain-float callables generated from a :class:`Derivation` (cse + lambdify, math module).
+
+    All take sequences of floats (``list``/``tuple``, or a 1-D array) and return tuples of floats.
+
+    Attributes
+    ----------
+    law : Compiled
+        ``law(x, v) -> u`` (m,): ``u = G⁻¹(x)(v − b(x))``.
+    outputs : Compiled
+        ``outputs(x) -> z`` (ρ,): ``(h_1, …, L_f^{γ_1−1} h_1, h_2, …)`` — ``y_i^{(k)}`` under the law.
+    det_G : Compiled
+        ``det_G(x) -> (det G(x),)``.
+    decoupling : Compiled
+        ``decoupling(x) -> (G row-major …, b …)``: ``G`` (p·p entries) then ``b`` (p).
+    dynamics : Compiled
+        ``dynamics(x, u) -> ẋ`` (n,): ``f(x) + g(x) u``.
+    phi : Compiled or None
+        ``phi(x) -> (z, η)`` where η was found.
+    phi_inverse : Compiled or None
+        ``phi_inverse(zeta) -> x`` where the inverse was found.
+    """
+
+    law: Compiled
+    outputs: Compiled
+    det_G: Compiled
+    decoupling: Compiled
+    dynamics: Compiled
+    phi: Compiled | None
+    phi_inverse: Compiled | None
+    gamma: tuple[int, ...]
+    n: int
+    m: int
+
+    @classmethod
+    def from_derivation(cls, d: Derivation) -> CompiledDerivation:
+        m = d.model
+        x = list(m.states)
+        P = dict(m.parameters)
+        law = compile_exprs([x, list(d.v)], list(d.law), P)
+        outputs = compile_exprs([x], list(d.normal_form.z), P)
+        det = compile_exprs([x], [d.det_G], P)
+        dec = compile_exprs([x], list(d.G) + list(d.b), P)
+        dyn = compile_exprs([x, list(m.inputs)], list(m.vector_field()), P)
+        nf = d.normal_form
+        phi = compile_exprs([x], list(nf.phi), P) if nf.eta is not None else None
+        inv = (compile_exprs([list(nf.z_symbols + nf.eta_symbols)], list(nf.inverse), P)
+               if nf.inverse is not None and nf.eta is not None else None)
+        return cls(law=law, outputs=outputs, det_G=det, decoupling=dec, dynamics=dyn, phi=phi,
+                   phi_inverse=inv, gamma=d.gamma, n=m.n, m=m.m)

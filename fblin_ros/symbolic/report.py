@@ -1,0 +1,201 @@
+"""``fblin derive MODEL.yaml``: a Markdown report (math in LaTeX) of the whole derivation.
+
+Sections: the model, Lie derivatives, relative degree (generic and at ``x*``), decoupling matrix and
+where it is singular, the linearizing law, the normal form, internal and zero dynamics with the
+minimum-phase verdict, the dynamic extension when one was needed, warnings, and (``--code``) the
+generated Python. A bad model prints one sentence on stderr and exits with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+import sympy
+
+from fblin_ros.symbolic.derive import Derivation, derive
+from fblin_ros.symbolic.model import Model, load_model
+from fblin_ros.symbolic.parse import ModelError, parse_expression
+
+
+def _tex(e) -> str:
+    return sympy.latex(e)
+
+
+def _col(items: Sequence) -> str:
+    return r"\begin{bmatrix}" + r" \\ ".join(_tex(e) for e in items) + r"\end{bmatrix}"
+
+
+def _mat(M) -> str:
+    M = sympy.Matrix(M)
+    rows = [" & ".join(_tex(M[i, j]) for j in range(M.shape[1])) for i in range(M.shape[0])]
+    return r"\begin{bmatrix}" + r" \\ ".join(rows) + r"\end{bmatrix}"
+
+
+def _num(a) -> str:
+    a = np.asarray(a)
+    if np.iscomplexobj(a) and np.all(np.abs(a.imag) < 1e-12):
+        a = a.real
+    if np.iscomplexobj(a):
+        return ", ".join(f"{z.real:.6g}{z.imag:+.6g}i" for z in a.ravel())
+    return ", ".join(f"{v:.6g}" for v in a.ravel())
+
+
+def model_section(m: Model) -> list[str]:
+    out = [f"- states $x = ({', '.join(_tex(s) for s in m.states)})$, inputs "
+           f"$u = ({', '.join(_tex(u) for u in m.inputs)})$, outputs "
+           f"$y = ({', '.join(m.output_names)})$",
+           "",
+           rf"$$\dot x = f(x) + g(x)\,u,\quad f(x) = {_col(m.f)},\quad g(x) = {_mat(m.g)},"
+           rf"\quad y = h(x) = {_col(m.h)}$$", ""]
+    if m.parameters:
+        out += ["| parameter | value |", "|---|---|"]
+        out += [f"| ${_tex(k)}$ | {v:g} |" for k, v in m.parameters.items()]
+        out.append("")
+    out.append(f"- equilibrium $x^* = ({_num(m.equilibrium)})$")
+    return out
+
+
+def render(d: Derivation, *, code: bool = False) -> str:
+    """The Markdown report of ``d``."""
+    m, orig = d.model, d.original
+    L: list[str] = [f"# Feedback linearization of `{orig.name}`", ""]
+    if orig.description:
+        L += [orig.description, ""]
+    L += ["## Model", ""] + model_section(orig) + [""]
+    if d.extension:
+        ext = ", ".join(f"{k} integrator(s) on ${_tex(sympy.Symbol(u))}$"
+                        for u, k in d.extension.items())
+        L += ["## Dynamic extension", "",
+              f"The decoupling matrix of the model as given (relative degree "
+              f"{tuple(d.original_gamma) if d.original_gamma else '?'}) is singular everywhere "
+              "(or an extension was requested), so the inputs are delayed by integrators "
+              f"(lecture 2.2): {ext}. The compensator states "
+              f"${', '.join(_tex(s) for s in m.states[orig.n:])}$ join the state and the new "
+              f"inputs are ${', '.join(_tex(u) for u in m.inputs)}$; the controller integrates "
+              "them (dynamic feedback).", ""] + model_section(m) + [""]
+    L += ["## Lie derivatives (3.1)", ""]
+    for o in d.outputs:
+        L.append(f"Output ${o.name} = {_tex(o.lf[0])}$:")
+        L.append("")
+        for k in range(o.gamma + 1):
+            L.append(f"- $L_f^{{{k}}} h = {_tex(o.lf[k])}$")
+        for k, row in enumerate(o.lglf):
+            L.append(f"- $L_g L_f^{{{k}}} h = {_mat(row)}$")
+        L.append("")
+    L += ["## Relative degree (Definition 1, 3.2)", "",
+          f"- generic: $\\gamma = {tuple(d.gamma) if len(d.gamma) > 1 else d.gamma[0]}$, "
+          f"$\\rho = \\sum\\gamma_i = {d.rho}$ of $n = {m.n}$ states"]
+    strict = d.strict_at_point
+    L.append(f"- at $x^*$: {'well defined' if strict else 'not defined'} "
+             f"($G(x^*) = [{_num(d.G_at_point)}]$"
+             f"{'' if strict else ', singular'})")
+    L += ["", "## Decoupling matrix", "",
+          f"$$G(x) = {_mat(d.G)},\\qquad \\det G = {_tex(d.det_G)}$$", "",
+          f"- singular {d.singular_where}", "",
+          "## Linearizing law (errata 3)", "",
+          f"$$u = G^{{-1}}(x)\\left(v - {_col(d.b)}\\right) = {_col(d.law)}$$", "",
+          "giving " + ", ".join(f"${o.name}^{{({o.gamma})}} = {_tex(v)}$"
+                                for o, v in zip(d.outputs, d.v)), ""]
+    nf = d.normal_form
+    L += ["## Normal form (3.3, Definition 2)", ""]
+    L.append(f"$$z = {_col(nf.z)}$$")
+    L.append("")
+    L.append(f"- $\\eta$: {nf.eta_source}"
+             + (f" — $\\eta = {_col(nf.eta)}$" if nf.eta else ""))
+    if nf.problem:
+        L.append(f"- problem: {nf.problem}")
+    L.append(f"- $\\operatorname{{rank}}\\,\\partial\\Phi = {nf.rank_generic}$ generically, "
+             f"{nf.rank_at_point} at $x^*$ (need {m.n})")
+    if m.n <= 4 and nf.eta is not None:
+        try:
+            det_j = sympy.simplify(nf.jacobian.det())
+            L.append(f"- $\\det\\partial\\Phi = {_tex(det_j)}$")
+        except (ValueError, TypeError):  # pragma: no cover
+            pass
+    if nf.inverse is not None:
+        L.append(f"- inverse $x = \\Phi^{{-1}}({', '.join(_tex(s) for s in nf.z_symbols + nf.eta_symbols)})"
+                 f" = {_col(nf.inverse)}$")
+    else:
+        L.append("- inverse: not found in closed form by elimination")
+    L += ["", "## Internal and zero dynamics (Definition 3)", ""]
+    if nf.eta is not None and nf.eta:
+        if nf.internal is not None:
+            L.append(f"$$\\dot\\eta = w(z, \\eta) = {_col(nf.internal)}$$")
+            L.append("")
+        else:
+            L.append("- $w(z, \\eta)$: not written in closed form (no elimination found)")
+        if nf.zero_dynamics is not None:
+            L.append(f"$$\\text{{zero dynamics: }}\\dot\\eta = w(z^*, \\eta) = "
+                     f"{_col(nf.zero_dynamics)}$$")
+            L.append("")
+        if nf.linearization is not None:
+            L.append(f"- linearization at $\\eta^*$: $\\partial w/\\partial\\eta = "
+                     f"[{_num(nf.linearization)}]$, eigenvalues {_num(nf.eigenvalues)}")
+    L.append(f"- **verdict: {nf.verdict}**")
+    L.append("")
+    if d.warnings:
+        L += ["## Warnings", ""] + [f"- {w}" for w in d.warnings] + [""]
+    if code:
+        c = d.compile()
+        L += ["## Generated code", "", "```python", c.law.source.rstrip(), "", c.outputs.source.rstrip()]
+        if c.phi is not None:
+            L += ["", c.phi.source.rstrip()]
+        if c.phi_inverse is not None:
+            L += ["", c.phi_inverse.source.rstrip()]
+        L += ["```", ""]
+    return "\n".join(L)
+
+
+def _parse_extend(text: str | None):
+    if text is None:
+        return None
+    if text == "auto":
+        return "auto"
+    out = {}
+    for part in text.split(","):
+        name, sep, k = part.partition("=")
+        if not sep or not k.strip().isdigit():
+            raise ModelError(f"--extend takes 'auto' or input=count[,input=count], got {text!r}")
+        out[name.strip()] = int(k)
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", help="model file (YAML: states, inputs, parameters, f, g, h)")
+    parser.add_argument("--extend", metavar="auto|u=k,...",
+                        help="dynamic extension: 'auto' when G is singular, or integrators per input")
+    parser.add_argument("--eta", nargs="+", metavar="EXPR",
+                        help="internal coordinates η(x) to check instead of searching")
+    parser.add_argument("--code", action="store_true", help="append the generated Python code")
+    parser.add_argument("-o", "--output", metavar="FILE", help="write the report to FILE")
+
+
+def main(args: argparse.Namespace | None = None) -> int:
+    if args is None:  # pragma: no cover - used via `fblin derive`
+        p = argparse.ArgumentParser(prog="fblin derive")
+        add_arguments(p)
+        args = p.parse_args()
+    try:
+        model = load_model(args.model)
+        extend = _parse_extend(args.extend)
+        if isinstance(extend, dict):
+            model = Model(**{**{k: getattr(model, k) for k in model.__dataclass_fields__},
+                             "dynamic_extension": extend})
+        eta = None
+        if args.eta:
+            syms = {s.name: s for s in model.states}
+            syms.update({p.name: p for p in model.parameters})
+            eta = [parse_expression(e, syms, f"--eta[{i}]") for i, e in enumerate(args.eta)]
+        d = derive(model, extend=extend if extend == "auto" else None, eta=eta)
+        text = render(d, code=args.code)
+    except ModelError as exc:
+        print(f"fblin derive: {exc}", file=sys.stderr)
+        return 2
+    if args.output:
+        with open(args.output, "w") as fh:
+            fh.write(text + "\n")
+    else:
+        print(text)
+    return 0
