@@ -115,3 +115,29 @@ def test_bad_input_is_refused_with_a_reason(kwargs, match):
     w = kwargs.pop("waypoints")
     with pytest.raises(TrajectoryError, match=match):
         MinimumSnap(w, **kwargs)
+
+
+def test_a_moving_start_is_continuous_up_to_snap():
+    from fblin_ros.references.minsnap import minimum_snap_through
+    from fblin_ros.references.planar_uav_refs import FigureEight
+
+    f8 = FigureEight()
+    t_now = 2.3
+    cur = f8.derivatives(t_now)
+    ms = minimum_snap_through([[2, 2], [3, 1]], t_now=t_now, current=cur, average_speed=1.0)
+    assert ms.t_start == t_now
+    np.testing.assert_allclose(ms.derivatives(t_now), cur, atol=1e-9)
+    np.testing.assert_allclose(ms.derivatives(ms.t_end), [[3, 1]] + [[0, 0]] * 4, atol=1e-9)
+    # stamped points: passed at their stamps
+    ms = minimum_snap_through([[2, 2], [3, 1]], [4.0, 6.0], t_now=t_now, current=cur)
+    np.testing.assert_allclose(ms.derivatives(4.0)[0], [2, 2], atol=1e-9)
+    np.testing.assert_allclose(ms.knot_times, [t_now, 4.0, 6.0])
+    # at rest from the first point when nothing is being followed
+    ms = minimum_snap_through([[0, 1], [1, 1]], t_now=0.0)
+    np.testing.assert_allclose(ms.derivatives(0.0), [[0, 1]] + [[0, 0]] * 4, atol=1e-9)
+    with pytest.raises(TrajectoryError, match="after now"):
+        minimum_snap_through([[2, 2], [3, 1]], [1.0, 6.0], t_now=t_now, current=cur)
+    with pytest.raises(TrajectoryError, match="one stamp per point"):
+        minimum_snap_through([[2, 2], [3, 1]], [4.0], t_now=t_now)
+    with pytest.raises(TrajectoryError):
+        minimum_snap_through([[0, 1]], t_now=0.0)           # one point, nothing to connect

@@ -62,12 +62,16 @@ class MinimumSnap:
         Highest derivative ``derivatives(t)`` returns (default 4), 0..N.
     min_segment_time : float
         [s], lower bound of a segment duration from ``average_speed``.
+    start_derivatives : array_like, shape (end_order, dim), optional
+        Derivatives ``1..end_order`` at the first waypoint instead of zero: to start from a moving
+        reference without a jump (then holding *before* ``t_start`` is not continuous).
     """
 
     def __init__(self, waypoints: Sequence[Sequence[float]], times: Sequence[float] | None = None,
                  *, average_speed: float | None = None, t0: float = 0.0, degree: int = 9,
                  continuity: int = 4, end_order: int = 4, order: int = 4,
-                 min_segment_time: float = 0.1) -> None:
+                 min_segment_time: float = 0.1,
+                 start_derivatives: Sequence[Sequence[float]] | None = None) -> None:
         w = np.asarray(waypoints, dtype=float)
         if w.ndim != 2 or w.shape[0] < 2 or w.shape[1] < 1:
             raise TrajectoryError(f"waypoints must have shape (M+1 >= 2, dim), got {w.shape}")
@@ -105,6 +109,14 @@ class MinimumSnap:
         self.degree = int(degree)
         self.continuity = int(continuity)
         self.end_order = int(end_order)
+        if start_derivatives is None:
+            self.start_derivatives = np.zeros((self.end_order, self.dim))
+        else:
+            sd = np.asarray(start_derivatives, dtype=float)
+            if sd.shape != (self.end_order, self.dim) or not np.all(np.isfinite(sd)):
+                raise TrajectoryError(f"start_derivatives must be finite with shape "
+                                      f"({self.end_order}, {self.dim}), got {sd.shape}")
+            self.start_derivatives = sd
         self.coefficients = self._solve()            # (M, N+1, dim), in normalised time
         self._build_evaluators()
 
@@ -133,9 +145,9 @@ class MinimumSnap:
             rows += [row(i, 0, 0.0, 1.0), row(i, 0, 1.0, 1.0)]
             rhs += [w[i], w[i + 1]]
         zero = np.zeros(self.dim)
-        for r in range(1, self.end_order + 1):          # rest at both ends
+        for r in range(1, self.end_order + 1):          # rest at both ends (or a moving start)
             rows += [row(0, r, 0.0, T[0] ** -r), row(M - 1, r, 1.0, T[-1] ** -r)]
-            rhs += [zero, zero]
+            rhs += [self.start_derivatives[r - 1], zero]
         for i in range(1, M):                           # continuity at interior knots
             for r in range(1, self.continuity + 1):
                 rows.append(row(i - 1, r, 1.0, T[i - 1] ** -r) - row(i, r, 0.0, T[i] ** -r))
@@ -215,3 +227,55 @@ class MinimumSnap:
             return out
         i = min(bisect.bisect_right(knots, t) - 1, len(self._T) - 1)
         return self.segment_derivatives(i, (t - knots[i]) / self._T[i])
+
+
+def minimum_snap_through(points: Sequence[Sequence[float]], stamps: Sequence[float] | None = None,
+                         *, t_now: float, current: np.ndarray | None = None,
+                         average_speed: float = 1.0, min_segment_time: float = 0.5,
+                         order: int = 4) -> MinimumSnap:
+    """A minimum-snap trajectory from "now" through ``points`` — what a received Path becomes.
+
+    Parameters
+    ----------
+    points : array_like, shape (K ≥ 1, dim)
+        Waypoints [m].
+    stamps : array_like, shape (K,), optional
+        Times [s] (the caller's clock) at which to pass each point, strictly increasing and later
+        than ``t_now``; without them the timing follows ``average_speed`` [m/s].
+    t_now : float
+        [s] when the trajectory starts.
+    current : ndarray, shape (≥5, dim), optional
+        The reference being followed, ``y_d..y_d⁽⁴⁾`` at ``t_now``: the trajectory starts from its
+        position with its derivatives, so the switch is continuous up to snap. Without it the
+        first point is the start, at rest.
+
+    Raises
+    ------
+    TrajectoryError
+        Fewer than two distinct positions in all, bad stamps or speed.
+    """
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[0] < 1:
+        raise TrajectoryError(f"points must have shape (K >= 1, dim), got {pts.shape}")
+    start_d = None
+    times = None if stamps is None else np.asarray(stamps, dtype=float).ravel()
+    if times is not None and times.shape != (pts.shape[0],):
+        raise TrajectoryError(f"need one stamp per point: {pts.shape[0]} points, {times.size} "
+                              "stamps")
+    if current is not None:
+        cur = np.asarray(current, dtype=float)
+        if cur.shape[0] < 5 or cur.shape[1] != pts.shape[1]:
+            raise TrajectoryError(f"current reference must have shape (>=5, {pts.shape[1]}), got "
+                                  f"{cur.shape}")
+        start_d = cur[1:5]
+        if np.linalg.norm(pts[0] - cur[0]) > 1e-9 or times is not None:
+            pts = np.vstack([cur[0], pts])
+            if times is not None:
+                times = np.concatenate([[t_now], times])
+    if times is not None:
+        if times.size < 2 or times[0] < t_now - 1e-9:
+            raise TrajectoryError(f"stamps must lie after now (t = {t_now:.3f} s), got "
+                                  f"{times.tolist()}")
+        return MinimumSnap(pts, times, order=order, start_derivatives=start_d)
+    return MinimumSnap(pts, average_speed=average_speed, t0=t_now, order=order,
+                       min_segment_time=min_segment_time, start_derivatives=start_d)
