@@ -1,0 +1,183 @@
+"""The ``recorder`` node as a real process over DDS: SIGINT and SIGTERM close the bag, SIGKILL
+leaves it readable up to the last chunk; the bytes recorded are the bytes published."""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+rosbags_rosbag2 = pytest.importorskip("rosbags.rosbag2")
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+from fblin_ros.bag import BagReader  # noqa: E402
+
+from conftest import script  # noqa: E402
+
+pytestmark = pytest.mark.ros
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+# Publishes message k with position/data = k and header stamp k µs, JointState and
+# Float64MultiArray at ~200 Hz, DiagnosticArray every 20th tick, until stopped.
+PUBLISHER = r"""
+import signal, sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header
+rclpy.init()
+node = Node("test_publisher")
+js = node.create_publisher(JointState, "joint_states", 10)
+cmd = node.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+diag = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+stop = []
+signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+k = 0
+t_next = time.monotonic()
+while not stop:
+    h = Header(stamp=Time(sec=0, nanosec=1000 * k), frame_id="world")
+    js.publish(JointState(header=h, name=["j1", "j2"], position=[float(k), -float(k)]))
+    cmd.publish(Float64MultiArray(data=[float(k)]))
+    if k % 20 == 0:
+        diag.publish(DiagnosticArray(header=h, status=[DiagnosticStatus(name="pub", message=str(k))]))
+    k += 1
+    t_next += 0.005
+    time.sleep(max(0.0, t_next - time.monotonic()))
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def published_joint_state(k: int):
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+
+    return JointState(header=Header(stamp=Time(sec=0, nanosec=1000 * k), frame_id="world"),
+                      name=["j1", "j2"], position=[float(k), -float(k)])
+
+
+def wait_for_messages(bag_dir, n: int, timeout: float = 20.0) -> int:
+    """Poll metadata.yaml (rewritten at every flush) until it counts ``n`` messages."""
+    deadline = time.monotonic() + timeout
+    count = 0
+    while time.monotonic() < deadline:
+        try:
+            meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())
+            count = meta["rosbag2_bagfile_information"]["message_count"]
+        except (OSError, yaml.YAMLError, TypeError, KeyError):
+            count = 0
+        if count >= n:
+            return count
+        time.sleep(0.05)
+    raise AssertionError(f"recorder wrote only {count} messages to {bag_dir} in {timeout} s")
+
+
+def start(procs, ros_env, tmp_path, *extra):
+    bag_dir = tmp_path / "run"
+    pub = procs([sys.executable, "-c", PUBLISHER], ros_env, "publisher")
+    rec = procs([script("recorder"), "--ros-args",
+                 "-p", "topics:=[joint_states, effort_controller/commands]",
+                 "-p", "record_diagnostics:=true",
+                 "-p", f"bag_dir:={bag_dir}", "-p", "flush_period:=0.2", *extra],
+                ros_env, "recorder")
+    return pub, rec, bag_dir
+
+
+def contiguous(values) -> bool:
+    v = np.asarray(values)
+    return len(v) > 0 and bool(np.all(np.diff(v) == 1))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_closes_a_complete_bag(procs, ros_env, tmp_path, sig):
+    pub, rec, bag_dir = start(procs, ros_env, tmp_path)
+    wait_for_messages(bag_dir, 300)
+    t_stop = time.time_ns()
+    rec.signal(sig)
+    assert rec.wait(10) == 0, rec.output()
+    pub.stop()
+    assert "bag closed" in rec.output()
+
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {e["topic_metadata"]["name"]: e["message_count"]
+              for e in meta["topics_with_message_count"]}
+    assert set(counts) == {"/joint_states", "/effort_controller/commands", "/diagnostics"}
+    qos = {e["topic_metadata"]["name"]: e["topic_metadata"]["offered_qos_profiles"]
+           for e in meta["topics_with_message_count"]}
+    assert qos["/joint_states"][0]["reliability"] == "reliable"  # the publisher's offer
+
+    seen = {t: [] for t in counts}
+    reader_counts = dict.fromkeys(counts, 0)
+    with rosbags_rosbag2.Reader(bag_dir) as reader:  # independent reader, directory form
+        assert {c.topic: c.msgcount for c in reader.connections} == counts
+        for conn, t, raw in reader.messages():
+            reader_counts[conn.topic] += 1
+            m = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            assert t <= t_stop + 1_000_000_000
+            if conn.topic == "/joint_states":
+                seen[conn.topic].append(int(m.position[0]))
+            elif conn.topic == "/effort_controller/commands":
+                seen[conn.topic].append(int(m.data[0]))
+    assert reader_counts == counts and meta["message_count"] == sum(counts.values())
+    # reliable, deep queue: no message lost between the first and the last recorded
+    assert contiguous(seen["/joint_states"]) and contiguous(seen["/effort_controller/commands"])
+    assert counts["/joint_states"] >= 150
+
+    # the bytes in the bag are the bytes on the wire, and equal our exact serializer's
+    from fblin_ros.bag.cdr import serialize
+
+    reader = BagReader(bag_dir)
+    times = []
+    for m in reader.messages(["/joint_states"], decode=False):
+        k = int(round(TYPESTORE.deserialize_cdr(m.data, m.type).position[0]))
+        assert m.data == serialize(published_joint_state(k))
+        times.append(m.log_time)
+    assert reader.report.complete
+    assert np.all(np.diff(times) >= 0)  # receive times, in order
+    rate = (len(times) - 1) / ((times[-1] - times[0]) * 1e-9)
+    assert 100 < rate < 300  # ~200 Hz publisher
+
+
+def test_sigkill_leaves_bag_readable_to_last_chunk(procs, ros_env, tmp_path):
+    pub, rec, bag_dir = start(procs, ros_env, tmp_path)
+    flushed = wait_for_messages(bag_dir, 400)
+    rec.signal(signal.SIGKILL)
+    assert rec.wait(10) == -signal.SIGKILL
+    pub.stop()
+
+    reader = BagReader(bag_dir)
+    values = [int(m.msg.position[0]) for m in reader.messages(["/joint_states"])]
+    report = reader.report
+    assert not report.complete and "TRUNCATED" in report.summary()
+    assert contiguous(values)
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    # metadata.yaml was rewritten after the last flushed chunk: it never claims more than is there
+    assert flushed <= meta["message_count"] <= sum(
+        1 for _ in BagReader(bag_dir).messages(decode=False))
+
+
+def test_bad_parameters_exit_cleanly(procs, ros_env, tmp_path):
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    cases = [
+        ([], "nothing to record"),
+        (["-p", "topics:=[a]", "-p", f"bag_dir:={tmp_path / 'taken'}"], "already exists"),
+        (["-p", "topics:=[a]", "-p", "types:=[a-sensor_msgs/msg/JointState]",
+          "-p", f"bag_dir:={tmp_path / 'x'}"], "topic:pkg/msg/Type"),
+        (["-p", "topics:=[a]", "-p", "qos_reliability:=sometimes",
+          "-p", f"bag_dir:={tmp_path / 'y'}"], "qos_reliability"),
+    ]
+    started = [(procs([script("recorder"), "--ros-args", *args], ros_env, "bad"), expect)
+               for args, expect in cases]
+    for proc, expect in started:
+        assert proc.wait(15) == 2, proc.output()
+        assert "[fatal]" in proc.output() and expect in proc.output(), proc.output()
