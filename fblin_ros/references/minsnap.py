@@ -259,9 +259,14 @@ def minimum_snap_through(points: Sequence[Sequence[float]], stamps: Sequence[flo
         raise TrajectoryError(f"points must have shape (K >= 1, dim), got {pts.shape}")
     start_d = None
     times = None if stamps is None else np.asarray(stamps, dtype=float).ravel()
-    if times is not None and times.shape != (pts.shape[0],):
-        raise TrajectoryError(f"need one stamp per point: {pts.shape[0]} points, {times.size} "
-                              "stamps")
+    if times is not None:
+        if times.shape != (pts.shape[0],):
+            raise TrajectoryError(f"need one stamp per point: {pts.shape[0]} points, "
+                                  f"{times.size} stamps")
+        early = times <= t_now if current is not None else times < t_now - 1e-9
+        if np.any(early):
+            raise TrajectoryError(f"stamps must lie after now (t = {t_now:.3f} s), got "
+                                  f"{times.tolist()}")
     if current is not None:
         cur = np.asarray(current, dtype=float)
         if cur.shape[0] < 5 or cur.shape[1] != pts.shape[1]:
@@ -273,9 +278,6 @@ def minimum_snap_through(points: Sequence[Sequence[float]], stamps: Sequence[flo
             if times is not None:
                 times = np.concatenate([[t_now], times])
     if times is not None:
-        if times.size < 2 or times[0] < t_now - 1e-9:
-            raise TrajectoryError(f"stamps must lie after now (t = {t_now:.3f} s), got "
-                                  f"{times.tolist()}")
         return MinimumSnap(pts, times, order=order, start_derivatives=start_d)
     return MinimumSnap(pts, average_speed=average_speed, t0=t_now, order=order,
                        min_segment_time=min_segment_time, start_derivatives=start_d)
