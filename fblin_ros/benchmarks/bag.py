@@ -1,0 +1,174 @@
+"""Bag figures: writer and reader throughput, and the recorder at 1 kHz on four topics.
+
+Baselines measured in the same run: the bare ``mcap`` Writer (``add_message``) for our writer,
+``mcap``'s own reader (``make_reader().iter_messages()``) for our reader.
+"""
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from fblin_ros.benchmarks import Row
+
+N_WRITE = 200_000
+RECORD_SECONDS = 4.0
+RATE_HZ = 1000.0
+N_TOPICS = 4
+
+# Publishes N_TOPICS Float64MultiArray topics at RATE_HZ; data[0] = tick index. Prints the count.
+_PUBLISHER = r"""
+import signal, sys, time
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+n_topics, rate, seconds = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+rclpy.init()
+node = Node("bench_publisher")
+pubs = [node.create_publisher(Float64MultiArray, f"bench_{i}", 10) for i in range(n_topics)]
+msg = Float64MultiArray(data=[0.0] * 7)
+time.sleep(1.5)  # let the recorder discover and subscribe
+k = 0
+period = 1.0 / rate
+t0 = t_next = time.monotonic()
+while time.monotonic() - t0 < seconds:
+    msg.data[0] = float(k)
+    for p in pubs:
+        p.publish(msg)
+    k += 1
+    t_next += period
+    while time.monotonic() < t_next:
+        pass
+print(k, time.monotonic() - t0, flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def _payload() -> bytes:
+    from sensor_msgs.msg import JointState
+
+    from fblin_ros.bag.cdr import serialize
+
+    return serialize(JointState(name=[f"j{i}" for i in range(7)], position=[0.1] * 7,
+                                velocity=[0.2] * 7, effort=[0.3] * 7))
+
+
+def _write_rows(tmp: Path) -> list[Row]:
+    from mcap.writer import CompressionType, Writer
+
+    from fblin_ros.bag.writer import BagWriter
+
+    data = _payload()
+    t0 = time.perf_counter()
+    with open(tmp / "bare.mcap", "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start("ros2", "bench")
+        sid = w.register_schema("sensor_msgs/msg/JointState", "ros2msg", b"")
+        cid = w.register_channel("/joint_states", "cdr", sid)
+        for k in range(N_WRITE):
+            w.add_message(cid, k, data, k)
+        w.finish()
+    bare = N_WRITE / (time.perf_counter() - t0)
+
+    t0 = time.perf_counter()
+    with BagWriter(tmp / "ours") as bag:
+        bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        write = bag.write
+        for k in range(N_WRITE):
+            write("/joint_states", data, k)
+    ours = N_WRITE / (time.perf_counter() - t0)
+    return [
+        Row("bag writer: JointState(7 joints) messages/s", ours, "msg/s", target=20_000,
+            better="higher", note=f"bare mcap Writer {bare:,.0f} msg/s"),
+    ]
+
+
+def _read_rows(tmp: Path) -> list[Row]:
+    from mcap.reader import make_reader
+
+    from fblin_ros.bag.reader import BagReader
+
+    path = tmp / "ours" / "ours_0.mcap"
+    t0 = time.perf_counter()
+    with open(path, "rb") as fh:
+        n_base = sum(1 for _ in make_reader(fh).iter_messages())
+    base = n_base / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    n_raw = sum(1 for _ in BagReader(path).messages(decode=False))
+    raw = n_raw / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    n_dec = sum(1 for _ in BagReader(path).messages(decode=True))
+    dec = n_dec / (time.perf_counter() - t0)
+    assert n_base == n_raw == n_dec == N_WRITE
+    return [
+        Row("bag reader: raw CDR messages/s", raw, "msg/s", target=100_000, better="higher",
+            note=f"mcap make_reader {base:,.0f} msg/s"),
+        Row("bag reader: decoded to ROS messages/s", dec, "msg/s", better="higher"),
+    ]
+
+
+def _cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _recorder_rows(tmp: Path) -> list[Row]:
+    from fblin_ros.bag.reader import BagReader
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(201, 230)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RMW_IMPLEMENTATION="rmw_fastrtps_cpp")
+    bag_dir = tmp / "rec"
+    topics = ", ".join(f"bench_{i}" for i in range(N_TOPICS))
+    recorder = Path(sys.executable).parent / "recorder"
+    rec = subprocess.Popen([str(recorder), "--ros-args", "-p", f"topics:=[{topics}]",
+                            "-p", f"bag_dir:={bag_dir}"], env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        pub = subprocess.run([sys.executable, "-c", _PUBLISHER, str(N_TOPICS), str(RATE_HZ),
+                              str(RECORD_SECONDS)], env=env, capture_output=True, text=True,
+                             timeout=60)
+        cpu = _cpu_seconds(rec.pid)
+        published, elapsed = pub.stdout.split()
+        time.sleep(0.3)
+    finally:
+        rec.send_signal(2)
+        rec.wait(15)
+    ticks = {f"/bench_{i}": [] for i in range(N_TOPICS)}
+    for m in BagReader(bag_dir).messages():
+        ticks[m.topic].append(int(m.msg.data[0]))
+    published = int(published)
+    received = sum(len(v) for v in ticks.values())
+    lost = sum(len(set(range(published)) - set(v)) for v in ticks.values())
+    rate = received / N_TOPICS / float(elapsed)
+    return [
+        Row(f"recorder: {N_TOPICS} topics x {RATE_HZ:.0f} Hz, messages lost", 100.0 * lost /
+            (published * N_TOPICS), "%", target=0.1, note=f"{received} recorded of "
+            f"{published * N_TOPICS} published"),
+        Row("recorder: achieved rate per topic", rate, "Hz", target=0.99 * RATE_HZ,
+            better="higher"),
+        Row("recorder: CPU while recording (incl. start-up)", 100.0 * cpu / (float(elapsed) + 1.5),
+            "% core", target=60.0),
+    ]
+
+
+def run() -> list[Row]:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        rows = _write_rows(tmp)
+        rows += _read_rows(tmp)
+        try:
+            rows += _recorder_rows(tmp)
+        except (ImportError, FileNotFoundError, subprocess.SubprocessError, ValueError) as exc:
+            rows.append(Row(f"recorder benchmark skipped ({exc})", float("nan"), ""))
+    return rows
+
+
+if __name__ == "__main__":
+    for r in run():
+        print(r.line())
