@@ -119,9 +119,9 @@ def test_bad_input_is_refused_with_a_reason(kwargs, match):
 
 def test_a_moving_start_is_continuous_up_to_snap():
     from fblin_ros.references.minsnap import minimum_snap_through
-    from fblin_ros.references.planar_uav_refs import FigureEight
+    from fblin_ros.references.planar_uav_refs import figure_eight
 
-    f8 = FigureEight()
+    f8 = figure_eight()
     t_now = 2.3
     cur = f8.derivatives(t_now)
     ms = minimum_snap_through([[2, 2], [3, 1]], t_now=t_now, current=cur, average_speed=1.0)

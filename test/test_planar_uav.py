@@ -14,7 +14,7 @@ from fblin_ros.laws.planar_uav import (DEFAULT_POLES, PlanarUAVController, plana
 from fblin_ros.plants.planar_uav import (PlanarUAV, PlanarUAVParamError, PlanarUAVParams,
                                          odometry_to_state, roll_from_quaternion, state_to_odometry)
 from fblin_ros.references.minsnap import MinimumSnap
-from fblin_ros.references.planar_uav_refs import Circle, FigureEight, Hover
+from fblin_ros.references.planar_uav_refs import circle, figure_eight, hover, period
 from fblin_ros.sim import ExitStatus, linear_error_prediction, simulate
 
 P = PlanarUAVParams()
@@ -143,7 +143,7 @@ def test_routh_hurwitz_agrees_with_eigenvalues_on_random_gains():
 
 # -- flatness ---------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("ref", [FigureEight(), Circle(omega=1.2), Hover(1.0, 2.0),
+@pytest.mark.parametrize("ref", [figure_eight(), circle(omega=1.2), hover(1.0, 2.0),
                                  MinimumSnap([[0, 1], [1, 2], [2, 1.5]], times=[0, 2, 4])])
 def test_flat_state_is_consistent_with_the_dynamics(ref):
     """d/dt of the flat state (central differences) equals f(x_flat, u_flat); d/dt ξ = ξ̇."""
@@ -195,7 +195,7 @@ def test_scalar_hot_path_matches_matrix_form_of_56():
 def test_law_gives_snap_equal_to_v_by_53():
     """Feed (u2, ü1) into (53) (written independently of (56)): y⁽⁴⁾ = v of (57)."""
     g = planar_uav_gains()
-    ref = FigureEight()
+    ref = figure_eight()
     ctl = PlanarUAVController(P, g, ref)
     for _ in range(20):
         t = RNG.uniform(0, 10)
@@ -214,7 +214,7 @@ def test_law_gives_snap_equal_to_v_by_53():
 
 
 def test_feedforward_on_the_flat_state_is_the_flat_input():
-    ref = FigureEight()
+    ref = figure_eight()
     ctl = PlanarUAVController(P, planar_uav_gains(), ref)
     for t in np.linspace(0, 10, 11):
         fs = ctl.feedforward(t)
@@ -227,23 +227,23 @@ def test_feedforward_on_the_flat_state_is_the_flat_input():
 def test_controller_rejects_bad_configuration():
     g = planar_uav_gains()
     with pytest.raises(ValueError, match="2-D reference"):
-        PlanarUAVController(P, g, Hover(order=2))
+        PlanarUAVController(P, g, hover(order=2))
     with pytest.raises(ValueError, match="thrust_min"):
-        PlanarUAVController(P, g, Hover(), thrust_min=0.0)
+        PlanarUAVController(P, g, hover(), thrust_min=0.0)
     with pytest.raises(ValueError, match="thrust_min"):
-        PlanarUAVController(P, g, Hover(), thrust_min=1e3)
+        PlanarUAVController(P, g, hover(), thrust_min=1e3)
     from fblin_ros.laws.gains import ChainGains
     with pytest.raises(GainError, match="shape"):
-        PlanarUAVController(P, ChainGains(np.array([[1.0, 2.0]] * 2)), Hover())
+        PlanarUAVController(P, ChainGains(np.array([[1.0, 2.0]] * 2)), hover())
 
 
 # -- closed loops ---------------------------------------------------------------------------------------
 
 def test_figure_eight_from_the_flat_state_is_tracked_to_1e_6_over_a_full_loop():
-    ref = FigureEight()
+    ref = figure_eight()
     ctl = PlanarUAVController(P, planar_uav_gains(), ref)
     x0 = ctl.feedforward(0.0).x
-    run = simulate(plant=PlanarUAV(P), controller=ctl, x0=x0, t_final=ref.period, dt=1e-3,
+    run = simulate(plant=PlanarUAV(P), controller=ctl, x0=x0, t_final=period(ref), dt=1e-3,
                    record_every=10)
     assert run.ok, run.message
     assert not _any_limit(run)
@@ -257,7 +257,7 @@ def test_figure_eight_from_the_flat_state_is_tracked_to_1e_6_over_a_full_loop():
 
 
 def test_offset_start_follows_expm_A_t_z0_while_no_limit_is_active():
-    ref = FigureEight()
+    ref = figure_eight()
     ctl = PlanarUAVController(P, planar_uav_gains(), ref)
     x0 = ctl.feedforward(0.0).x.copy()
     x0[0] += 1.0                                        # 1 m off along world y
@@ -277,7 +277,7 @@ def test_offset_start_follows_expm_A_t_z0_while_no_limit_is_active():
 def test_sampled_loop_error_is_order_dt(period, bound):
     """Zero-order hold + Euler on ξ at the controller tick: the position error against expm(A t) z0
     stays below the stated bound (measured 3.3e-4 m at 1 kHz and 3.3e-3 m at 100 Hz)."""
-    ref = FigureEight()
+    ref = figure_eight()
     ctl = PlanarUAVController(P, planar_uav_gains(), ref)
     x0 = ctl.feedforward(0.0).x.copy()
     x0[0] += 1.0
@@ -360,7 +360,7 @@ def test_free_fall_at_start_initialises_xi_at_the_hover_thrust():
 
 
 def test_update_clamps_xi_at_the_guard():
-    ctl = PlanarUAVController(P, planar_uav_gains(), Hover())
+    ctl = PlanarUAVController(P, planar_uav_gains(), hover())
     np.testing.assert_allclose(ctl.constrain_compensator(np.array([-1.0, -5.0])),
                                [ctl.thrust_min, 0.0])
     np.testing.assert_allclose(ctl.constrain_compensator(np.array([-1.0, 3.0])),
@@ -369,18 +369,18 @@ def test_update_clamps_xi_at_the_guard():
 
 
 def test_feasibility_report_flags_torque_and_thrust_ceiling():
-    fast = FigureEight(omega=3.0, a=2.0, b=2.0)
-    rep = reference_feasibility(fast, P, 0.0, fast.period)
+    fast = figure_eight(omega=3.0, a=2.0, b=2.0)
+    rep = reference_feasibility(fast, P, 0.0, period(fast))
     assert not rep.ok and ("u1_max" in rep.reason or "torque" in rep.reason)
-    rep = reference_feasibility(FigureEight(), P, 0.0, FigureEight().period)
+    rep = reference_feasibility(figure_eight(), P, 0.0, period(figure_eight()))
     assert rep.ok and rep.reason == ""
 
 
 # -- references ----------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("ref", [FigureEight(center=(1, 2), a=1.5, b=1.0, omega=0.7, phase=0.3),
-                                 Circle(center=(0, 2), radius=0.8, omega=-1.1, phase=1.0),
-                                 Hover(0.5, 1.0, order=6)])
+@pytest.mark.parametrize("ref", [figure_eight(center=(1, 2), a=1.5, b=1.0, omega=0.7, phase=0.3),
+                                 circle(center=(0, 2), radius=0.8, omega=-1.1, phase=1.0),
+                                 hover(0.5, 1.0, order=6)])
 def test_reference_derivatives_are_consistent_by_central_differences(ref):
     h = 1e-5
     for t in (0.0, 0.7, 3.1):
@@ -391,16 +391,16 @@ def test_reference_derivatives_are_consistent_by_central_differences(ref):
 
 
 def test_figure_eight_and_circle_shapes():
-    f8 = FigureEight(center=(0, 1.5), a=1.0, b=0.8, omega=0.6)
-    pts = np.array([f8.derivatives(t)[0] for t in np.linspace(0, f8.period, 400)])
+    f8 = figure_eight(center=(0, 1.5), a=1.0, b=0.8, omega=0.6)
+    pts = np.array([f8.derivatives(t)[0] for t in np.linspace(0, period(f8), 400)])
     assert pts[:, 0].max() == pytest.approx(1.0, abs=1e-4)
     assert pts[:, 1].max() == pytest.approx(1.9, abs=1e-4)
-    c = Circle(center=(1, 2), radius=0.5)
+    c = circle(center=(1, 2), radius=0.5)
     for t in (0.0, 1.0, 2.0):
         assert np.linalg.norm(c.derivatives(t)[0] - (1, 2)) == pytest.approx(0.5)
     with pytest.raises(ValueError, match="radius"):
-        Circle(radius=0.0)
+        circle(radius=0.0)
     with pytest.raises(ValueError, match="order"):
-        FigureEight(order=-1)
+        figure_eight(order=-1)
     with pytest.raises(ValueError, match="center"):
-        FigureEight(center=(0, 1, 2))
+        figure_eight(center=(0, 1, 2))

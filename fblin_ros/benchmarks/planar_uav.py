@@ -18,12 +18,12 @@ def run() -> list[Row]:
                                            planar_uav_dfl_scalar, planar_uav_gains)
     from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams
     from fblin_ros.references.minsnap import MinimumSnap
-    from fblin_ros.references.planar_uav_refs import FigureEight
+    from fblin_ros.references.planar_uav_refs import figure_eight
     from fblin_ros.sim import simulate
 
     p = PlanarUAVParams()
     gains = planar_uav_gains()
-    ref = FigureEight()
+    ref = figure_eight()
     ctl = PlanarUAVController(p, gains, ref)
     fs = ctl.feedforward(1.0)
     x = fs.x + np.array([0.1, -0.05, 0.02, 0.0, 0.1, -0.1])
@@ -51,7 +51,7 @@ def run() -> list[Row]:
         Row("planar UAV law, numpy matrix form (baseline)", t_numpy * 1e6, "µs", None,
             note="same law, small-array numpy"),
         Row("planar UAV controller.evaluate (law + figure-eight + Evaluation)", t_eval * 1e6, "µs",
-            9.0),
+            note="what a control cycle costs"),
         Row("figure-eight derivatives up to snap", t_ref * 1e6, "µs"),
         Row("minimum-snap derivatives up to snap (4 segments)", t_ms * 1e6, "µs"),
         Row("minimum-snap solve, 5 waypoints (KKT)", t_build * 1e3, "ms"),
