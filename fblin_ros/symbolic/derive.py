@@ -59,11 +59,39 @@ def lie_derivative(h: sympy.Expr, vector_field: sympy.MatrixBase,
     return sympy.Add(*[sympy.diff(h, x) * vector_field[i] for i, x in enumerate(states)])
 
 
-def tidy(e: sympy.Expr, max_ops: int = 120) -> sympy.Expr:
-    """A simpler equal form of ``e`` (``sympy.simplify`` when ``e`` is small enough to afford it)."""
-    if e.is_Number or e.is_Symbol:
+def _is_sin_power(x) -> bool:
+    return (x.is_Pow and isinstance(x.base, sympy.sin) and x.exp.is_Integer and x.exp >= 2)
+
+
+def _sin_powers_to_cos(e: sympy.Expr) -> sympy.Expr:
+    """``sin(a)^k -> sin(a)^(k mod 2) (1 − cos(a)²)^(k div 2)``: with sine degree ≤ 1, polynomials in
+    sin and cos have one form, so ``cancel`` sees identities like ``m11 m22 − m12² = det M``."""
+    return e.replace(_is_sin_power, lambda x: sympy.sin(x.base.args[0]) ** (int(x.exp) % 2)
+                     * (1 - sympy.cos(x.base.args[0]) ** 2) ** (int(x.exp) // 2))
+
+
+def canon(e: sympy.Expr) -> sympy.Expr:
+    """The working form of ``e``: sine powers rewritten (:func:`_sin_powers_to_cos`), then
+    ``cancel`` (one fraction of expanded polynomials, trig calls as generators). Keeping every
+    intermediate result in this form lets cancellations such as ``adj(M⁻¹)/det(M⁻¹) = M`` happen."""
+    e = sympy.sympify(e)
+    if e.is_Number or e.is_Symbol or sympy.count_ops(e) > 5000:
         return e
-    if sympy.count_ops(e) > max_ops:
+    try:
+        for _ in range(3):  # expansion can create new sine powers (sin·sin): repeat to a fixpoint
+            c = sympy.cancel(_sin_powers_to_cos(e))
+            if c == e:
+                break
+            e = c
+    except (sympy.PolynomialError, TypeError, ValueError):  # pragma: no cover
+        pass
+    return e
+
+
+def display(e: sympy.Expr, max_ops: int = 150) -> sympy.Expr:
+    """A readable equal form of ``e`` for the report (``simplify`` when small enough)."""
+    e = sympy.sympify(e)
+    if e.is_Number or e.is_Symbol or sympy.count_ops(e) > max_ops:
         return e
     s = sympy.simplify(e)
     return s if sympy.count_ops(s) <= sympy.count_ops(e) else e
@@ -315,15 +343,15 @@ def output_degree(model: Model, i: int, zt: ZeroTester) -> OutputDegree:
     g_cols = [model.g[:, j] for j in range(model.m)]
     for k in range(model.n):
         row = sympy.ImmutableMatrix(
-            [[tidy(lie_derivative(lf[k], gj, model.states)) for gj in g_cols]])
+            [[canon(lie_derivative(lf[k], gj, model.states)) for gj in g_cols]])
         zero = [zt.is_zero(e) for e in row]
         if all(zero):
             lglf.append(sympy.ImmutableMatrix.zeros(1, model.m))
-            lf.append(tidy(lie_derivative(lf[k], model.f, model.states)))
+            lf.append(canon(lie_derivative(lf[k], model.f, model.states)))
             continue
         row = sympy.ImmutableMatrix([[0 if z else e for e, z in zip(row, zero)]])
         lglf.append(row)
-        lf.append(tidy(lie_derivative(lf[k], model.f, model.states)))
+        lf.append(canon(lie_derivative(lf[k], model.f, model.states)))
         at = _matrix_at(row, model, model.equilibrium).ravel()
         return OutputDegree(name=name, gamma=k + 1, lf=tuple(lf), lglf=tuple(lglf), at_point=at)
     raise ModelError(f"output {name} = {h} has no finite relative degree: L_g L_f^k h ≡ 0 for "
@@ -352,7 +380,7 @@ def _decouple(model: Model, zt: ZeroTester):
     gamma = tuple(o.gamma for o in outs)
     G = sympy.ImmutableMatrix([list(o.lglf[-1]) for o in outs])
     b = sympy.ImmutableMatrix([o.lf[-1] for o in outs])
-    det = tidy(G.det(method="berkowitz"), max_ops=300)
+    det = canon(G.det(method="berkowitz"))
     if zt.is_zero(det):
         r = zt.rank(G)
         raise SingularDecoupling(
@@ -366,9 +394,9 @@ def _law(G: sympy.ImmutableMatrix, b: sympy.ImmutableMatrix, det: sympy.Expr,
     """``u = G⁻¹(v − b)`` with ``G⁻¹ = adj(G)/det G`` (singular exactly where ``det G = 0``)."""
     rhs = sympy.Matrix(v) - sympy.Matrix(b)
     if G.shape == (1, 1):
-        return sympy.ImmutableMatrix([tidy(rhs[0] / G[0, 0])])
+        return sympy.ImmutableMatrix([canon(rhs[0] / G[0, 0])])
     adj = sympy.Matrix(G).adjugate()
-    return sympy.ImmutableMatrix([tidy(e / det) for e in adj * rhs])
+    return sympy.ImmutableMatrix([canon(e / det) for e in adj * rhs])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -401,7 +429,7 @@ def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester):
         for c in basis:
             c = c / max((abs(e) for e in c if e != 0), default=1) if all(e.is_number for e in c) \
                 else c
-            eta = tidy((c.T * xs)[0])
+            eta = canon((c.T * xs)[0])
             trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
             if zt.rank(trial) == trial.shape[0]:
                 rows = trial
@@ -429,7 +457,7 @@ def _affine_solution(eq: sympy.Expr, var: sympy.Symbol, zt: ZeroTester):
     if var in c1.free_symbols or zt.is_zero(c1):
         return None
     c0 = eq.xreplace({var: sympy.Integer(0)})
-    return tidy(-c0 / c1)
+    return canon(-c0 / c1)
 
 
 def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symbol],
@@ -448,7 +476,7 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
     def rewrite(sub):
         out = []
         for t in targets:
-            e = tidy(sympy.sympify(t).xreplace(sub), max_ops=200)
+            e = canon(sympy.sympify(t).xreplace(sub))
             if e.free_symbols & set(xs):
                 return None
             out.append(e)
@@ -464,7 +492,7 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
         if found_tgt[0] is None and targets:
             found_tgt[0] = rewrite(sub)
         if not remaining:
-            found_inv[0] = tuple(tidy(sub[x]) for x in xs)
+            found_inv[0] = tuple(canon(sub[x]) for x in xs)
             if found_tgt[0] is None and targets:
                 found_tgt[0] = rewrite(sub)
             return
@@ -477,7 +505,7 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
                     continue
                 new_sub = {k: val.xreplace({var: sol}) for k, val in sub.items()}
                 new_sub[var] = sol
-                new_eqs = [tidy(e.xreplace({var: sol})) for j, e in enumerate(eqs) if j != ei]
+                new_eqs = [canon(e.xreplace({var: sol})) for j, e in enumerate(eqs) if j != ei]
                 dfs(new_eqs, new_sub, [r for r in remaining if r != var])
                 if time.monotonic() > deadline:
                     return
@@ -544,13 +572,14 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     if eta_t is None:
         verdict = "not computed: no valid η"
     else:
-        lf_eta = [tidy(lie_derivative(e, model.f, model.states)) for e in eta_t]
-        inverse, internal = _eliminate(model, phi, z_syms + eta_syms, lf_eta, zt)
+        lf_eta = [canon(lie_derivative(e, model.f, model.states)) for e in eta_t]
+        inverse, internal = _eliminate(model, phi, z_syms + eta_syms, lf_eta, zt,
+                                       budget_s=3.0 if need else 1.0)
         z_star = [_at(e, model, model.equilibrium).real for e in z]
         if internal is not None:
             zsub = {s: (sympy.Integer(0) if abs(v) < 1e-12 else sympy.Float(v))
                     for s, v in zip(z_syms, z_star)}
-            zero = tuple(tidy(e.xreplace(zsub)) for e in internal)
+            zero = tuple(canon(e.xreplace(zsub)) for e in internal)
         f_star = _matrix_at(model.f, model, model.equilibrium).ravel()
         g_star = _matrix_at(model.g, model, model.equilibrium)
         if need == 0:

@@ -24,6 +24,7 @@ arbitrary Python). Every problem raises :class:`ModelError` with one sentence.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -205,6 +206,20 @@ class Model:
     @property
     def input_names(self) -> tuple[str, ...]:
         return tuple(u.name for u in self.inputs)
+
+    def with_parameters(self, values: Mapping[str, float]) -> Model:
+        """A copy with some parameter values replaced (names must be declared parameters)."""
+        by_name = {p.name: p for p in self.parameters}
+        unknown = sorted(set(values) - set(by_name))
+        if unknown:
+            raise ModelError(f"unknown parameter(s) {', '.join(unknown)} (the model declares "
+                             f"{', '.join(sorted(by_name)) or 'none'})")
+        params = dict(self.parameters)
+        for k, v in values.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ModelError(f"parameter {k} must be a finite number, got {v!r}")
+            params[by_name[k]] = float(v)
+        return dataclasses.replace(self, parameters=params)
 
     def numeric(self, expr):
         """``expr`` with the parameter values substituted."""

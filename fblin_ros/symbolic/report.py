@@ -14,13 +14,13 @@ from collections.abc import Sequence
 import numpy as np
 import sympy
 
-from fblin_ros.symbolic.derive import Derivation, derive
+from fblin_ros.symbolic.derive import Derivation, derive, display
 from fblin_ros.symbolic.model import Model, load_model
 from fblin_ros.symbolic.parse import ModelError, parse_expression
 
 
 def _tex(e) -> str:
-    return sympy.latex(e)
+    return sympy.latex(display(e) if isinstance(e, sympy.Expr) else e)
 
 
 def _col(items: Sequence) -> str:
