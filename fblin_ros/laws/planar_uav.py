@@ -203,19 +203,23 @@ class PlanarUAVController(Controller):
     def __init__(self, params: PlanarUAVParams, gains: ChainGains, reference, *,
                  thrust_min: float | None = None) -> None:
         super().__init__()
-        if gains.k.shape != (2, 4):
-            raise GainError(f"the planar UAV needs gains of shape (2, 4) (K0..K3 per axis), got "
-                            f"{gains.k.shape}")
         tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
         if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
             raise ValueError(f"thrust_min must lie in (0, u1_max = {params.u1_max:g}) N, got {tmin}")
         self.params = params
-        self.gains = gains
         self.thrust_min = tmin
-        self._k = tuple(float(v) for v in gains.k.reshape(-1))
-        self._A = gains.closed_loop_matrix()
+        self.set_gains(gains)
         self.reference = None
         self.set_reference(reference)
+
+    def set_gains(self, gains: ChainGains) -> None:
+        """Use new ``K0..K3`` (shape (2, 4), already Hurwitz-checked by :class:`ChainGains`)."""
+        if gains.k.shape != (2, 4):
+            raise GainError(f"the planar UAV needs gains of shape (2, 4) (K0..K3 per axis), got "
+                            f"{gains.k.shape}")
+        self.gains = gains
+        self._k = tuple(float(v) for v in gains.k.reshape(-1))
+        self._A = gains.closed_loop_matrix()
 
     def set_reference(self, reference) -> None:
         """Track ``reference`` from now on (``ξ`` is kept: a new Path does not reset the loop)."""
