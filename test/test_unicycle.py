@@ -544,3 +544,76 @@ def test_sampled_loop_with_a_sim_side_speed_limit_reports_no_nan():
     assert run.ok
     assert np.abs(run.u[:, 0]).max() <= 0.8 and np.abs(run.u[:, 1]).max() <= 1.0
     assert np.linalg.norm(run.error[-1, :2]) < 1e-2
+
+
+def test_a_gap_in_the_stamps_restarts_xi_from_the_feedforward():
+    ref = Circle(radius=2.0, omega=0.5)
+    ctl = UnicycleController(ref, max_gap=0.5)
+    x0 = feedforward_state(ref.derivatives(0.0)) + np.array([0.3, 0.0, 0.0])
+    ctl.reset(0.0, x0)
+    for t in np.arange(0.0, 1.0, 0.01):
+        ctl.update(t, x0)  # the robot does not move: ξ winds towards what the law wants
+    assert ctl.xi[0] != pytest.approx(1.0, abs=1e-3)
+    ev = ctl.update(5.0, x0)  # 4 s without a state
+    assert ctl.n_restarts == 1
+    assert ctl.xi[0] == pytest.approx(1.0)  # |u1d| = R ω
+    assert np.all(np.isfinite(ev.u))
+    with pytest.raises(ValueError, match="max_gap"):
+        UnicycleController(ref, max_gap=0.0)
+
+
+def test_new_gains_take_effect_at_once():
+    ref = FigureEight()
+    ctl = UnicycleController(ref)
+    x = offset_start(ref, 0.5, 90, 30)
+    ctl.reset(0.0, x)
+    before = ctl.evaluate(0.0, x, ctl.xi)
+    g = UnicycleGains.from_poles([-3.0, -3.0])
+    ctl.set_gains(g)
+    after = ctl.evaluate(0.0, x, ctl.xi)
+    np.testing.assert_allclose(ctl.closed_loop_matrix, g.closed_loop_matrix())
+    assert not np.allclose(before.u, after.u)
+    (u1, u2), xi_dot = unicycle_dfl(x, ctl.xi[0], ref.derivatives(0.0), g)
+    np.testing.assert_allclose(after.u, [u1, u2])
+    np.testing.assert_allclose(after.xi_dot, [xi_dot])
+
+
+def test_a_path_that_starts_at_rest_starts_xi_at_its_bound_and_is_followed():
+    """The 'rest' spline starts with ẏ_d = 0: ξ0 = ξ_min; the robot stands, then leaves with
+    the reference and arrives at the last point at rest."""
+    t = np.array([0.0, 4.0, 8.0, 12.0])
+    ref = PathSpline(t, [0.0, 1.0, 2.0, 2.0], [0.0, 0.5, 0.5, 1.5], kind="rest")
+    ctl = UnicycleController(ref, limits=UnicycleLimitsConfig(max_turn_rate=3.0))
+    x0 = np.array([0.0, 0.0, math.atan2(0.5, 1.0)])
+    run = simulate(plant=Unicycle(), controller=ctl, x0=x0, t_final=16.0, dt=1e-3,
+                   mode="sampled", control_period=0.01)
+    assert run.ok
+    assert run.xi[0, 0] == pytest.approx(0.05)
+    assert flags(run, "standstill")[0]
+    err = np.linalg.norm(run.error[:, :2], axis=1)
+    assert err.max() < 0.06
+    np.testing.assert_allclose(run.x[-1, :2], [2.0, 1.5], atol=0.05)
+    np.testing.assert_array_equal(run.u[-1], 0.0)  # arrived and standing still
+
+
+def test_yaw_from_quaternion_is_the_heading_of_base_link_x():
+    from scipy.spatial.transform import Rotation
+
+    from fblin_ros.plants.unicycle import quaternion_from_yaw, yaw_from_quaternion
+
+    for _ in range(50):
+        yaw, pitch, roll = RNG.uniform(-math.pi, math.pi), RNG.uniform(-1.2, 1.2), \
+            RNG.uniform(-1.0, 1.0)
+        R = Rotation.from_euler("ZYX", [yaw, pitch, roll])
+        qx, qy, qz, qw = R.as_quat() * RNG.uniform(0.5, 3.0)  # not of unit norm
+        x_axis = R.as_matrix()[:, 0]
+        assert yaw_from_quaternion(qx, qy, qz, qw) == pytest.approx(
+            math.atan2(x_axis[1], x_axis[0]), abs=1e-12)
+        assert yaw_from_quaternion(*quaternion_from_yaw(yaw)) == pytest.approx(yaw, abs=1e-12)
+    with pytest.raises(ValueError, match="zero or not finite"):
+        yaw_from_quaternion(0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="zero or not finite"):
+        yaw_from_quaternion(0.0, 0.0, float("nan"), 1.0)
+    with pytest.raises(ValueError, match="vertical"):
+        q = Rotation.from_euler("Y", -math.pi / 2).as_quat()
+        yaw_from_quaternion(*q)

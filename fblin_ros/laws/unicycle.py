@@ -301,6 +301,7 @@ class UnicycleController(Controller):
        it the DFL would keep the robot creeping at ``ξ_min`` around a stopped goal. When the
        reference moves again the law resumes with ``ξ = σ ξ_min``.
     4. ``|u2| ≤ max_turn_rate`` (``saturated`` when it clips).
+    5. A gap of more than ``max_gap`` [s] between two states restarts ``ξ`` as in rule 1.
 
     The reference's time is ``t − t0`` (``t0`` given to :meth:`reset`) unless ``absolute_time``.
     """
@@ -308,22 +309,31 @@ class UnicycleController(Controller):
     n_xi = 1
 
     def __init__(self, reference, gains: UnicycleGains | None = None,
-                 limits: UnicycleLimitsConfig | None = None, absolute_time: bool = False) -> None:
+                 limits: UnicycleLimitsConfig | None = None, absolute_time: bool = False,
+                 max_gap: float = 0.5) -> None:
         super().__init__()
-        self.gains = gains or UnicycleGains.from_poles(DEFAULT_POLES)
-        self.limits = limits or UnicycleLimitsConfig()
+        if not (math.isfinite(max_gap) and max_gap > 0):
+            raise ValueError(f"max_gap must be a number of seconds > 0, got {max_gap}")
+        self.max_gap = float(max_gap)
         self.t_origin = 0.0
         self.set_reference(reference, absolute_time)
-        self._A = self.gains.closed_loop_matrix()
+        self.set_gains(gains or UnicycleGains.from_poles(DEFAULT_POLES))
+        self.limits = limits or UnicycleLimitsConfig()
         lim = self.limits
         self._sigma = lim.sign
         self._xi_lo = lim.xi_min
         self._xi_hi = lim.max_speed
         self._w_max = lim.max_turn_rate
         self._r2 = lim.stop_radius * lim.stop_radius
-        self._kd_bar = 0.5 * float(self.gains.kd[0, 0] + self.gains.kd[1, 1])
+        self.n_restarts = 0
 
     # -- configuration -----------------------------------------------------------------------
+    def set_gains(self, gains: UnicycleGains) -> None:
+        """New gains from the next evaluation on (``ξ`` carries over)."""
+        self.gains = gains
+        self._A = gains.closed_loop_matrix()
+        self._kd_bar = 0.5 * float(gains.kd[0, 0] + gains.kd[1, 1])
+
     def set_reference(self, reference, absolute_time: bool = False) -> None:
         """Follow ``reference`` from now on (``ξ`` carries over: it is the robot's speed)."""
         _check_reference(reference)
@@ -347,6 +357,16 @@ class UnicycleController(Controller):
         r = self._flat(self.reference_time(t0))
         speed = math.hypot(r[2], r[3])
         return np.array([self._sigma * min(max(speed, self._xi_lo), self._xi_hi)])
+
+    def update(self, t: float, x: np.ndarray) -> Evaluation:
+        """Advance ``ξ`` over the stamps and evaluate; after a gap of more than ``max_gap`` [s]
+        between states (a dropped link, a paused bag) ``ξ`` restarts from the feedforward speed
+        instead of extrapolating the last ``ξ̇`` over the gap."""
+        if self.t_last is not None and t - self.t_last > self.max_gap:
+            self.xi = self.initial_compensator(t, x)
+            self.last = None
+            self.n_restarts += 1
+        return super().update(t, x)
 
     def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
         """``σ ξ`` clamped into ``[ξ_min, max_speed]`` (rule 2)."""

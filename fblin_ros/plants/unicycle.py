@@ -129,3 +129,26 @@ class Unicycle:
 def wrap_angle(a: float) -> float:
     """``a`` wrapped into ``[−π, π)`` [rad]."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def yaw_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> float:
+    """Heading [rad] of ``base_link``'s ``x`` axis projected on the ``odom`` plane.
+
+    ``atan2(R10, R00)`` of the rotation matrix, written so that a quaternion that is not of unit
+    norm gives the same angle (the ZYX yaw). Raises ``ValueError`` for a zero or non-finite
+    quaternion, and when ``x`` points straight up or down (no heading).
+    """
+    n2 = qx * qx + qy * qy + qz * qz + qw * qw
+    if not (math.isfinite(n2) and n2 > 1e-12):
+        raise ValueError(f"orientation quaternion ({qx}, {qy}, {qz}, {qw}) is zero or not finite")
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r00 = qw * qw + qx * qx - qy * qy - qz * qz
+    if r10 * r10 + r00 * r00 < 1e-12 * n2 * n2:
+        raise ValueError("orientation has base_link's x axis vertical: no heading")
+    return math.atan2(r10, r00)
+
+
+def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of a rotation by ``yaw`` [rad] about ``z``."""
+    h = 0.5 * yaw
+    return 0.0, 0.0, math.sin(h), math.cos(h)
