@@ -202,3 +202,23 @@ class JointTrajectoryReference:
         out[1] = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
         out[2] = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
         return out
+
+
+def joint_reference(kind: str, n: int, *, offset=0.0, amplitude=0.0, frequency=0.0, phase=0.0,
+                    goal=None, start=None, duration: float = 1.0, t0: float = 0.0):
+    """Build a joint reference by name, as a parameter file describes it.
+
+    ``kind``: ``sinusoid`` (offset, amplitude, frequency [Hz], phase), ``setpoint`` (offset),
+    ``quintic`` (start, goal, duration, t0). Scalars apply to every joint.
+    """
+    if kind == "sinusoid":
+        return JointSinusoid(offset=_vec(offset, n, "offset"), amplitude=amplitude,
+                             frequency=frequency, phase=phase)
+    if kind == "setpoint":
+        return Setpoint(_vec(offset, n, "offset"))
+    if kind == "quintic":
+        if goal is None:
+            raise ReferenceSpecError("a quintic reference needs a goal")
+        return QuinticPointToPoint(start=_vec(offset if start is None else start, n, "start"),
+                                   goal=_vec(goal, n, "goal"), duration=duration, t0=t0)
+    raise ReferenceSpecError(f"unknown reference type {kind!r}; use sinusoid, setpoint or quintic")

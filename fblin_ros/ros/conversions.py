@@ -1,0 +1,123 @@
+"""Message ↔ array conversions, defined once (STYLE.md 14). Set fields with ``.tolist()`` and read
+them with ``np.asarray``: (de)serialization costs more than the dynamics here."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from fblin_ros.ros.common import StateError, sec_to_stamp, stamp_to_sec
+
+
+class JointStateReader:
+    """``sensor_msgs/JointState`` → ``(t, x = (q, q̇))`` for the ``joints`` named, in that order.
+
+    Joints are matched by name, in any order; extra joints are ignored. The name → index map is
+    cached for the last name list seen, so steady streams cost one tuple comparison.
+    """
+
+    def __init__(self, joints: Sequence[str]) -> None:
+        self.joints = tuple(joints)
+        self._names: tuple[str, ...] | None = None
+        self._idx: np.ndarray | None = None
+
+    def _index(self, names: Sequence[str]) -> np.ndarray:
+        key = tuple(names)
+        if key != self._names:
+            where = {n: i for i, n in enumerate(key)}
+            missing = [j for j in self.joints if j not in where]
+            if missing:
+                raise StateError(f"joint_states lacks joint(s) {missing} (has {list(key)})")
+            self._idx = np.array([where[j] for j in self.joints], dtype=int)
+            self._names = key
+        return self._idx
+
+    def read(self, msg: JointState) -> tuple[float, np.ndarray]:
+        idx = self._index(msg.name)
+        pos = np.asarray(msg.position, dtype=float)
+        vel = np.asarray(msg.velocity, dtype=float)
+        n = len(msg.name)
+        if pos.size != n or vel.size != n:
+            raise StateError(f"joint_states has {n} names but {pos.size} positions and "
+                             f"{vel.size} velocities")
+        return stamp_to_sec(msg.header.stamp), np.concatenate([pos[idx], vel[idx]])
+
+
+def joint_state(t: float, names: Sequence[str], q: np.ndarray, v: np.ndarray,
+                effort: np.ndarray | None = None) -> JointState:
+    msg = JointState()
+    msg.header.stamp = sec_to_stamp(t)
+    msg.name = list(names)
+    msg.position = q.tolist()
+    msg.velocity = v.tolist()
+    if effort is not None:
+        msg.effort = effort.tolist()
+    return msg
+
+
+def float_array(values: np.ndarray) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.data = np.asarray(values, dtype=float).tolist()
+    return msg
+
+
+def read_float_array(msg: Float64MultiArray, n: int, what: str = "command") -> np.ndarray:
+    u = np.asarray(msg.data, dtype=float)
+    if u.size != n:
+        raise ValueError(f"{what} has {u.size} values, expected {n}")
+    return u
+
+
+def reference_point(t: float, names: Sequence[str], ref: np.ndarray) -> JointTrajectory:
+    """The reference used at ``t`` as a one-point JointTrajectory: positions ``q_d``, velocities
+    ``q̇_d``, accelerations ``q̈_d`` (rows 0..2 of ``ref``), stamped ``t``."""
+    msg = JointTrajectory()
+    msg.header.stamp = sec_to_stamp(t)
+    msg.joint_names = list(names)
+    pt = JointTrajectoryPoint()
+    pt.positions = ref[0].tolist()
+    if ref.shape[0] > 1:
+        pt.velocities = ref[1].tolist()
+    if ref.shape[0] > 2:
+        pt.accelerations = ref[2].tolist()
+    msg.points = [pt]
+    return msg
+
+
+def trajectory_arrays(msg: JointTrajectory, joints: Sequence[str], t_start: float):
+    """A JointTrajectory → ``(times, positions, velocities | None, accelerations | None)`` for
+    ``joints`` (mapped by name), with absolute times ``t_start + time_from_start``.
+
+    Raises ``ValueError`` when a joint is missing or the points are malformed.
+    """
+    where = {n: i for i, n in enumerate(msg.joint_names)}
+    missing = [j for j in joints if j not in where]
+    if missing:
+        raise ValueError(f"trajectory lacks joint(s) {missing} (has {list(msg.joint_names)})")
+    if not msg.points:
+        raise ValueError("trajectory has no points")
+    idx = [where[j] for j in joints]
+    n = len(msg.joint_names)
+    times, P, V, A = [], [], [], []
+    full = True
+    for k, pt in enumerate(msg.points):
+        if len(pt.positions) != n:
+            raise ValueError(f"point {k} has {len(pt.positions)} positions for {n} joints")
+        times.append(t_start + pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9)
+        P.append(np.asarray(pt.positions)[idx])
+        if len(pt.velocities) == n and len(pt.accelerations) == n:
+            V.append(np.asarray(pt.velocities)[idx])
+            A.append(np.asarray(pt.accelerations)[idx])
+        else:
+            full = False
+    return (np.array(times), np.array(P), np.array(V) if full else None,
+            np.array(A) if full else None)
+
+
+def duration(t: float) -> Duration:
+    ns = int(round(t * 1e9))
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
