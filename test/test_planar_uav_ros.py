@@ -1,0 +1,376 @@
+"""The planar-UAV nodes over real DDS (own domain id, localhost): odom → cmd_wrench, lockstep.
+
+* Sim + controller + recorder as three processes in lockstep from config/planar_uav.yaml, the
+  sim started on the figure-eight's flat state 0.5 m off: the bag, read back with rosbags, holds
+  every topic with the counts of metadata.yaml, and the loop it recorded is the sampled loop of
+  sim.py step for step (same states, errors and commands).
+* The controller as a process, driven by odometry this test publishes: NaN, a zero quaternion and
+  a stale odom give the hover command and an ERROR diagnostic; a nav_msgs/Path becomes a
+  minimum-snap reference that ends at its last pose; a Path with NaN is rejected with a reason.
+* The sim as a process, driven by wrenches this test publishes: a hover wrench holds it, a
+  wrench in another frame is rejected, the twist is reported in base_link.
+* Bad parameters: an infeasible reference, non-Hurwitz gains: the controller refuses to start.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+
+from conftest import CONFIG, script  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+M, G = 1.0, 9.81
+
+
+class Peer:
+    """A node in this test process with its own context, spun by hand."""
+
+    def __init__(self, name: str = "planar_uav_test_peer") -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+
+    def subscribe(self, msg_type, topic: str, qos=None):
+        from fblin_ros.ros.common import CONTROL_QOS
+
+        box = self.received.setdefault(topic, [])
+        return self.node.create_subscription(msg_type, topic, box.append, qos or CONTROL_QOS)
+
+    def publisher(self, msg_type, topic: str, qos=None):
+        from fblin_ros.ros.common import CONTROL_QOS
+
+        return self.node.create_publisher(msg_type, topic, qos or CONTROL_QOS)
+
+    def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.executor.spin_once(timeout_sec=0.02)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def peer(ros_env):
+    p = Peer()
+    yield p
+    p.close()
+
+
+def level(status) -> int:
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
+def diagnostics_of(peer, node_name: str):
+    return [s for arr in peer.received.get("/diagnostics", []) for s in arr.status
+            if s.name.startswith(node_name)]
+
+
+def odom_msg(t: float, x):
+    from fblin_ros.ros.planar_uav_node import odometry_message
+
+    return odometry_message(t, np.asarray(x, dtype=float))
+
+
+def config(**overrides) -> dict:
+    cfg = yaml.safe_load((CONFIG / "planar_uav.yaml").read_text())
+    for node, values in overrides.items():
+        cfg[node]["ros__parameters"].update(values)
+    return cfg
+
+
+# ------------------------------------------------------------------------------------------
+# the whole loop: three processes, lockstep, bag read back by rosbags
+# ------------------------------------------------------------------------------------------
+def read_bag(bag: Path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out: dict[str, list] = {}
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for conn, _t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
+                   for t in meta["topics_with_message_count"]}
+    return out, counts, meta_counts
+
+
+def stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_back(
+        procs, ros_env, tmp_path):
+    from fblin_ros.laws.planar_uav import PlanarUAVController, planar_uav_gains
+    from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams, odometry_to_state
+    from fblin_ros.references.planar_uav_refs import figure_eight
+    from fblin_ros.sim import linear_error_prediction, simulate
+
+    duration = 3.0
+    bag = tmp_path / "bag"
+    params = tmp_path / "planar_uav.yaml"
+    params.write_text(yaml.safe_dump(config(planar_uav_sim={"duration": duration},
+                                            recorder={"bag_dir": str(bag)})))
+    rec = procs([script("recorder"), "--ros-args", "--params-file", params], ros_env, "recorder")
+    ctl = procs([script("planar_uav_controller"), "--ros-args", "--params-file", params], ros_env,
+                "controller")
+    sim = procs([script("planar_uav_sim"), "--ros-args", "--params-file", params], ros_env, "sim")
+    assert sim.wait(60) == 0, sim.output()
+    for p in (ctl, rec):
+        p.signal()
+        assert p.wait(10) == 0, p.output()
+
+    msgs, counts, meta_counts = read_bag(bag)
+    topics = {"/odom", "/cmd_wrench", "/planar_uav_controller/reference",
+              "/planar_uav_controller/error", "/planar_uav_controller/xi", "/clock",
+              "/diagnostics"}
+    assert topics <= set(msgs), sorted(msgs)
+    assert counts == meta_counts
+    assert {t: len(v) for t, v in msgs.items()} == meta_counts
+    n_steps = int(round(duration / 0.002)) + 1
+    assert len(msgs["/odom"]) == n_steps      # the sim waited for the recorder: every state
+    for topic in topics - {"/odom", "/diagnostics"}:
+        assert len(msgs[topic]) >= n_steps - 5, (topic, len(msgs[topic]))
+
+    # the same loop in-process: sim.py's sampled mode at the sim's publish period
+    p = PlanarUAVParams()
+    ctl_model = PlanarUAVController(p, planar_uav_gains(poles=[-2, -2.5, -3, -3.5]),
+                                    figure_eight(center=(0, 1.5), a=1.0, b=0.8, omega=0.6),
+                                    thrust_min=0.4905)
+    x0 = ctl_model.feedforward(0.0).x + [0.5, 0, 0, 0, 0, 0]
+    run = simulate(plant=PlanarUAV(p), controller=ctl_model, x0=x0, t_final=duration, dt=1e-3,
+                   mode="sampled", control_period=0.002, record_every=2)
+    assert run.ok and len(run.t) == n_steps
+
+    odom = msgs["/odom"]
+    assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
+    t_odom = np.array([stamp(m) for m in odom])
+    np.testing.assert_allclose(t_odom, run.t, atol=1e-9)
+    x_bag = np.array([odometry_to_state(
+        (m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z),
+        (m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
+         m.pose.pose.orientation.w),
+        (m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z),
+        (m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z))
+        for m in odom])
+    np.testing.assert_allclose(x_bag, run.x, atol=1e-9)
+
+    def at(topic):        # the recorded messages of a topic and their rows in the run, by stamp
+        ms = msgs[topic]
+        idx = np.round(np.array([stamp(m) for m in ms]) / 0.002).astype(int)
+        np.testing.assert_allclose(idx * 0.002, [stamp(m) for m in ms], atol=1e-9)
+        return ms, idx
+
+    cmd, k = at("/cmd_wrench")
+    assert cmd[0].header.frame_id == "base_link"
+    u_bag = np.array([(m.wrench.force.z, m.wrench.torque.x) for m in cmd])
+    np.testing.assert_allclose(u_bag, run.u[k], atol=1e-9)
+    assert 0 < u_bag[:, 0].min() and u_bag[:, 0].max() < p.u1_max
+
+    err, k = at("/planar_uav_controller/error")
+    assert list(err[0].name) == ["y", "z", "y_ddot", "z_ddot"]
+    z_bag = np.array([(e.position[0], e.position[1], e.velocity[0], e.velocity[1],
+                       e.position[2], e.position[3], e.velocity[2], e.velocity[3]) for e in err])
+    np.testing.assert_allclose(z_bag, run.error[k], atol=1e-9)
+    xi, k = at("/planar_uav_controller/xi")
+    np.testing.assert_allclose([list(m.position) for m in xi], run.xi[k], atol=1e-9)
+    ref, k = at("/planar_uav_controller/reference")
+    np.testing.assert_allclose([list(r.points[0].positions) for r in ref],
+                               [ctl_model.reference.derivatives(t)[0] for t in run.t[k]],
+                               atol=1e-9)
+
+    # and the designed linear error dynamics, to the sampled loop's O(dt) (test_planar_uav.py)
+    z_bag = run.error                      # equal to the bag's, shown above; complete
+    pred = linear_error_prediction(ctl_model.closed_loop_matrix, z_bag[0], t_odom)
+    dev = np.abs(z_bag[:, :2] - pred[:, :2]).max()
+    print(f"ROS lockstep loop: max |e − expm(A t) e0| = {dev:.2e} m, |e(3 s)| = "
+          f"{np.abs(z_bag[-1, :2]).max():.3e} m from 0.5 m")
+    assert dev < 1e-3                      # measured 3.6e-4 m at 500 Hz over 3 s
+    assert np.abs(z_bag[-1, :2]).max() < 0.05   # measured 2.4e-2 m, from 0.5 m
+    statuses = [s for arr in msgs["/diagnostics"] for s in arr.status
+                if s.name.startswith("planar_uav_controller")]
+    assert statuses and all(level(s) == 0 for s in statuses if "tracking" in s.message)
+
+
+# ------------------------------------------------------------------------------------------
+# the controller node alone, driven by this test
+# ------------------------------------------------------------------------------------------
+def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are_followed(
+        procs, ros_env, peer):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from nav_msgs.msg import Odometry, Path as PathMsg
+    from trajectory_msgs.msg import JointTrajectory
+
+    from fblin_ros.ros.common import sec_to_stamp
+
+    ctl = procs([script("planar_uav_controller"), "--ros-args", "-p", "reference.type:=hover",
+                 "-p", "reference.center:=[0.0, 1.0]", "-p", "state_timeout:=0.4",
+                 "-p", "diagnostics_period:=0.05"], ros_env, "controller")
+    peer.subscribe(WrenchStamped, "cmd_wrench")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
+    peer.subscribe(JointTrajectory, "/planar_uav_controller/reference", qos=100)
+    odom = peer.publisher(Odometry, "odom")
+    path = peer.publisher(PathMsg, "waypoints", qos=10)
+    peer.spin_until(lambda: odom.get_subscription_count() >= 1, 15.0, "the controller")
+    cmds = peer.received["cmd_wrench"]
+
+    def send(msg, what):
+        n = len(cmds)
+        odom.publish(msg)
+        peer.spin_until(lambda: len(cmds) > n, 5.0, what)
+        return cmds[-1]
+
+    hover_state = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    for k in range(5):                      # at rest on the hover point: u = (m g, 0)
+        c = send(odom_msg(50.0 + 0.01 * k, hover_state), "a command for valid odom")
+        assert c.header.frame_id == "base_link" and c.header.stamp.sec == 50
+        assert c.wrench.force.z == pytest.approx(M * G, abs=1e-9)
+        assert c.wrench.torque.x == pytest.approx(0.0, abs=1e-9)
+
+    nan = odom_msg(50.1, hover_state)
+    nan.twist.twist.linear.y = float("nan")
+    zero_q = odom_msg(50.11, hover_state)
+    zero_q.pose.pose.orientation.w = 0.0
+    for msg, why in ((nan, "finite"), (zero_q, "quaternion")):
+        c = send(msg, f"the safe command for a bad ({why}) odom")
+        assert (c.wrench.force.z, c.wrench.torque.x) == (pytest.approx(M * G), 0.0)
+        peer.spin_until(lambda: any(level(s) == 2 and why in s.message
+                                    for s in diagnostics_of(peer, "planar_uav_controller")),
+                        5.0, f"an ERROR diagnostic naming the {why}")
+
+    # a Path to (1, 2) then (2, 1.5), stamped: a minimum-snap from the hover point through both
+    msg = PathMsg()
+    msg.header.frame_id = "odom"
+    for (y, z), ts in (((1.0, 2.0), 52.0), ((2.0, 1.5), 54.0)):
+        ps = PoseStamped()
+        ps.header.stamp = sec_to_stamp(ts)
+        ps.pose.position.y, ps.pose.position.z = y, z
+        msg.poses.append(ps)
+    peer.spin_until(lambda: path.get_subscription_count() >= 1, 5.0, "the Path subscription")
+    path.publish(msg)
+    peer.spin_until(lambda: "following 2 waypoint(s)" in ctl.output(), 5.0,
+                    "the controller to take the Path")
+    refs = peer.received["/planar_uav_controller/reference"]
+    for t, expected in ((52.0, (1.0, 2.0)), (54.0, (2.0, 1.5)), (55.0, (2.0, 1.5))):
+        n = len(refs)
+        send(odom_msg(t, hover_state), f"a command at t = {t}")
+        peer.spin_until(lambda: len(refs) > n, 5.0, "the reference telemetry")
+        np.testing.assert_allclose(refs[-1].points[0].positions, expected, atol=1e-9)
+
+    bad = PathMsg()
+    ps = PoseStamped()
+    ps.pose.position.z = float("nan")
+    bad.poses.append(ps)
+    path.publish(bad)
+    peer.spin_until(lambda: any("waypoints rejected" in s.message
+                                for s in diagnostics_of(peer, "planar_uav_controller")),
+                    5.0, "a diagnostic rejecting the NaN Path")
+
+    # silence: the watchdog sends the hover command and a stale ERROR
+    n = len(cmds)
+    peer.spin_until(lambda: any(level(s) == 2 and "stale" in s.message
+                                for s in diagnostics_of(peer, "planar_uav_controller")),
+                    5.0, "a stale-state diagnostic")
+    assert len(cmds) > n
+    assert all(m.wrench.force.z == pytest.approx(M * G) and m.wrench.torque.x == 0.0
+               for m in cmds[n:])
+    assert ctl.p.poll() is None, ctl.output()
+
+
+# ------------------------------------------------------------------------------------------
+# the sim node alone, driven by this test
+# ------------------------------------------------------------------------------------------
+def test_sim_hovers_under_the_hover_wrench_and_rejects_a_wrench_in_another_frame(
+        procs, ros_env, peer):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+
+    from fblin_ros.ros.planar_uav_node import read_odometry
+
+    sim = procs([script("planar_uav_sim"), "--ros-args", "-p", "wait_for_subscribers:=1",
+                 "-p", "initial_state:=[0.0, 2.0, 0.3, 0.0, 0.0, 0.0]", "-p", "duration:=0.1",
+                 "-p", "publish_period:=0.01"], ros_env, "sim")
+    peer.subscribe(Odometry, "odom")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
+    cmd = peer.publisher(WrenchStamped, "cmd_wrench")
+    states = peer.received["odom"]
+
+    def wrench(thrust, torque, frame="base_link"):
+        w = WrenchStamped()
+        w.header.frame_id = frame
+        w.wrench.force.z, w.wrench.torque.x = thrust, torque
+        return w
+
+    answered = 0
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and sim.p.poll() is None:
+        peer.executor.spin_once(timeout_sec=0.02)
+        if len(states) > answered:
+            # first a wrench in the wrong frame (rejected: the zero command is held), then the
+            # thrust that hovers at a roll of 0.3 rad: u1 = m g / cos(0.3) keeps z̈ = 0
+            cmd.publish(wrench(5.0, 0.0, frame="world") if answered == 0 else
+                        wrench(M * G / math.cos(0.3), 0.0))
+            answered += 1
+    peer.spin_until(lambda: len(states) >= 11, 5.0, "the final odom")
+    assert sim.wait(10) == 0, sim.output()
+    assert any("command rejected" in s.message and "frame" in s.message
+               for s in diagnostics_of(peer, "planar_uav_sim"))
+    t, x = zip(*[read_odometry(m) for m in states])
+    t, x = np.array(t), np.array(x)
+    assert states[0].child_frame_id == "base_link"
+    np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-9)
+    # first 10 ms: zero thrust held (free fall); afterwards z̈ = 0, ÿ = −tan(0.3) g
+    assert x[1, 4] == pytest.approx(-G * 0.01, rel=1e-9)
+    vz = x[:, 4]
+    np.testing.assert_allclose(vz[1:], vz[1], atol=1e-9)
+    vy_expected = -math.tan(0.3) * G * (t - 0.01).clip(min=0)
+    np.testing.assert_allclose(x[:, 3], vy_expected, atol=1e-9)
+    # REP-105: the twist was published in base_link, rotated by the roll
+    s, c = math.sin(0.3), math.cos(0.3)
+    lin = states[-1].twist.twist.linear
+    assert lin.y == pytest.approx(c * x[-1, 3] + s * x[-1, 4])
+    assert lin.z == pytest.approx(-s * x[-1, 3] + c * x[-1, 4])
+    assert len(t) == 11
+
+
+# ------------------------------------------------------------------------------------------
+# parameters that refuse to start
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("args, reason", [
+    (["-p", "reference.type:=circle", "-p", "reference.omega:=4.0"], "reference refused"),
+    (["-p", "k:=[1.0, 5.0, 1.0, 1.0]"], "not Hurwitz"),
+    (["-p", "poles:=[-1.0, -2.0, 0.5, -3.0]"], "negative real part"),
+    (["-p", "thrust_max:=5.0"], "cannot even hover"),
+    (["-p", "reference.type:=min_snap", "-p", "reference.waypoints:=[0.0, 1.0, 2.0]"],
+     "pairs"),
+])
+def test_controller_refuses_bad_parameters_with_the_reason(procs, ros_env, args, reason):
+    p = procs([script("planar_uav_controller"), "--ros-args", *args], ros_env, "controller")
+    assert p.wait(20) == 2, p.output()
+    assert "[fatal]" in p.output() and reason in p.output(), p.output()
