@@ -294,7 +294,8 @@ class UnicycleController(Controller):
     2. ``ξ`` is kept in ``σ ξ ∈ [ξ_min, max_speed]``: :meth:`constrain_compensator` clamps it after
        every integration step, the law divides by the clamped value, and ``ξ̇`` is zeroed where it
        would push ``ξ`` further out of the interval (projection; no wind-up). ``xi_at_bound`` is
-       set while ``σ ξ ≤ ξ_min``; the error then no longer follows ``ż = A z``.
+       set while ``σ ξ ≤ ξ_min`` (outside standstill); the error then no longer follows
+       ``ż = A z``.
     3. Standstill: while the reference is at rest (``|ẏ_d| < ξ_min``, ``reference_stopped``) and
        ``|y − y_d| < stop_radius``, the command is ``u = 0`` and ``ξ̇ = −k̄_d (ξ − σ ξ_min)``
        (``k̄_d`` the mean diagonal of ``k_d``) brings ``ξ`` to its bound, ready to restart. Without
@@ -403,7 +404,8 @@ class UnicycleController(Controller):
             xi_dot=np.array((xi_dot,)),
             error=np.array((e1, e2, ed1, ed2)),
             reference=np.array(r).reshape(3, 2),
-            status={"xi_at_bound": at_low, "speed_limited": at_high, "saturated": saturated,
+            status={"xi_at_bound": at_low and not standstill, "speed_limited": at_high,
+                    "saturated": saturated,
                     "reference_stopped": ref_stopped, "standstill": standstill},
         )
 

@@ -1,0 +1,122 @@
+"""``unicycle_sim``: the kinematic unicycle (42) integrated with RK4, cmd_vel in, odom out.
+
+Subscribes ``cmd_vel`` (geometry_msgs/Twist, or TwistStamped with ``use_stamped_cmd_vel: true``;
+``linear.x`` = u1 [m/s], ``angular.z`` = u2 [rad/s], the other components are ignored — a unicycle
+cannot move sideways). Publishes ``odom`` (nav_msgs/Odometry, REP-105: ``header.frame_id`` =
+``odom_frame``, ``child_frame_id`` = ``base_frame``; the pose of ``base_link`` in ``odom``, yaw as a
+quaternion about ``z``; the twist — the speeds actually applied after the drive limits — in
+``base_link``) every ``publish_period`` seconds of sim time (the odometry rate is
+``1/publish_period``), ``/clock`` and ``/diagnostics``.
+
+Drive limits on the sim side (0 = none): ``max_speed``, ``max_turn_rate`` clip the command;
+``max_accel``, ``max_angular_accel`` ramp the applied speeds towards it at every RK4 step.
+``initial_pose`` = ``[x, y, yaw]`` [m, m, rad]. Modes ``lockstep`` / ``realtime``: see SimNode.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+
+from fblin_ros.plants.unicycle import (
+    Unicycle,
+    UnicycleLimits,
+    quaternion_from_yaw,
+    rate_limit,
+)
+from fblin_ros.ros.common import CONTROL_QOS, Param, SimNode, sec_to_stamp
+from fblin_ros.ros.runner import run
+from fblin_ros.sim import rk4_step
+
+
+def _limit(value: float) -> float:
+    return math.inf if value == 0.0 else value
+
+
+def _check_pose(v) -> None:
+    if len(v) != 3:
+        raise ValueError(f"needs 3 values [x, y, yaw] (m, m, rad), got {len(v)}")
+
+
+class UnicycleSimNode(SimNode):
+    """Unicycle simulation node (see the module docstring for topics and parameters)."""
+
+    def __init__(self) -> None:
+        specs = [
+            Param("initial_pose", [0.0, 0.0, 0.0], "x(0) = [x, y, yaw] [m, m, rad]",
+                  kind="double_array", check=_check_pose),
+            Param("max_speed", 0.0, "|u1| limit of the drive [m/s]; 0 for none", minimum=0.0),
+            Param("max_turn_rate", 0.0, "|u2| limit of the drive [rad/s]; 0 for none",
+                  minimum=0.0),
+            Param("max_accel", 0.0, "|du1/dt| limit of the drive [m/s²]; 0 for none",
+                  minimum=0.0),
+            Param("max_angular_accel", 0.0, "|du2/dt| limit of the drive [rad/s²]; 0 for none",
+                  minimum=0.0),
+            Param("use_stamped_cmd_vel", False, "subscribe geometry_msgs/TwistStamped instead "
+                  "of Twist", kind="bool"),
+            Param("odom_frame", "odom", "header.frame_id of odom", kind="string"),
+            Param("base_frame", "base_link", "child_frame_id of odom", kind="string"),
+        ]
+        super().__init__("unicycle_sim", Odometry, "odom", Twist, "cmd_vel", extra_params=specs)
+        p = self.params
+        self.stamped = stamped = p["use_stamped_cmd_vel"]
+        if stamped:  # the command type is a parameter: replace the base's Twist subscription
+            self.destroy_subscription(self.cmd_sub)
+            self.cmd_sub = self.create_subscription(TwistStamped, "cmd_vel", self._on_command,
+                                                    CONTROL_QOS)
+        self.limits = UnicycleLimits(_limit(p["max_speed"]), _limit(p["max_turn_rate"]),
+                                     _limit(p["max_accel"]), _limit(p["max_angular_accel"]))
+        self.plant = Unicycle(self.limits)
+        self.u_applied = np.zeros(2)
+        self._odom = Odometry()
+        self._odom.header.frame_id = p["odom_frame"]
+        self._odom.child_frame_id = p["base_frame"]
+        self.start()
+        self.get_logger().info(f"unicycle sim, mode {p['mode']}, odom every "
+                               f"{p['publish_period']} s, cmd_vel as "
+                               f"{'TwistStamped' if stamped else 'Twist'}")
+
+    def initial_state(self) -> np.ndarray:
+        return np.asarray(self.params["initial_pose"], dtype=float)
+
+    def _advance(self, steps: int) -> None:
+        """RK4 steps with the command held, after the drive's speed and acceleration limits."""
+        if not self.limits.has_accel_limit:
+            super()._advance(steps)
+            self.u_applied = self.plant.clip_input(self.u)
+            return
+        f = self.plant.dynamics
+        for _ in range(steps):
+            u = rate_limit(self.u, self.u_applied, self.dt, self.limits)
+            self.u_applied = u
+            self.x = rk4_step(lambda tt, xx: f(tt, xx, u), self.t, self.x, self.dt)
+            self.k += 1
+            self.t = self.k * self.dt
+        if not np.all(np.isfinite(self.x)):
+            self.get_logger().error("the simulated state became non-finite; stopping")
+            self.finished = True
+
+    def state_message(self, t: float, x: np.ndarray) -> Odometry:
+        msg = self._odom
+        msg.header.stamp = sec_to_stamp(t)
+        pos = msg.pose.pose.position
+        pos.x, pos.y = float(x[0]), float(x[1])
+        q = msg.pose.pose.orientation
+        q.x, q.y, q.z, q.w = quaternion_from_yaw(float(x[2]))
+        msg.twist.twist.linear.x = float(self.u_applied[0])
+        msg.twist.twist.angular.z = float(self.u_applied[1])
+        return msg
+
+    def parse_command(self, msg) -> np.ndarray:
+        tw = msg.twist if self.stamped else msg
+        return np.array((tw.linear.x, tw.angular.z))
+
+
+def main(args=None) -> int:
+    return run(UnicycleSimNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,421 @@
+"""The unicycle nodes over real DDS (own domain id, localhost): odom → cmd_vel, lockstep.
+
+* The controller as a process, driven by odometry this test publishes: NaN, a zero quaternion
+  and a stale odom give a zero Twist and an ERROR on /diagnostics; Twist vs TwistStamped; bad
+  parameters refuse to start; a gain change that is not Hurwitz is rejected with the reason.
+* The sim as a process, driven by commands this test publishes: odom follows the exact arc of
+  (42), the twist is reported in base_link, acceleration limits ramp the speeds.
+* Sim + controller + recorder as three processes in lockstep from config/unicycle.yaml: the bag,
+  read back with rosbags, holds every topic with the counts of metadata.yaml, and the loop it
+  recorded is the sampled loop of sim.py step for step.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+
+from conftest import CONFIG, script  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+# ------------------------------------------------------------------------------------------
+# an in-process rclpy peer with its own context
+# ------------------------------------------------------------------------------------------
+class Peer:
+    """A node in this test process, spun by hand; ``close()`` shuts its context down."""
+
+    def __init__(self, name: str = "unicycle_test_peer") -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+
+    def subscribe(self, msg_type, topic: str, qos=None):
+        from fblin_ros.ros.common import CONTROL_QOS
+
+        box = self.received.setdefault(topic, [])
+        return self.node.create_subscription(msg_type, topic, box.append,
+                                             qos or CONTROL_QOS)
+
+    def publisher(self, msg_type, topic: str):
+        from fblin_ros.ros.common import CONTROL_QOS
+
+        return self.node.create_publisher(msg_type, topic, CONTROL_QOS)
+
+    def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.executor.spin_once(timeout_sec=0.02)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def peer(ros_env):
+    p = Peer()
+    yield p
+    p.close()
+
+
+def odometry(t: float, x: float, y: float, yaw: float, speed: float = 0.0):
+    from nav_msgs.msg import Odometry
+
+    from fblin_ros.plants.unicycle import quaternion_from_yaw
+    from fblin_ros.ros.common import sec_to_stamp
+
+    msg = Odometry()
+    msg.header.stamp = sec_to_stamp(t)
+    msg.header.frame_id = "odom"
+    msg.child_frame_id = "base_link"
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    q = msg.pose.pose.orientation
+    q.x, q.y, q.z, q.w = quaternion_from_yaw(yaw)
+    msg.twist.twist.linear.x = speed
+    return msg
+
+
+def diagnostics_of(peer, node_name: str):
+    return [s for arr in peer.received.get("/diagnostics", []) for s in arr.status
+            if s.name.startswith(node_name)]
+
+
+def level(status) -> int:
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
+def wait_connected(peer, pub, sub_topic_count=1, timeout=15.0):
+    peer.spin_until(lambda: pub.get_subscription_count() >= sub_topic_count, timeout,
+                    "the node to subscribe")
+
+
+# ------------------------------------------------------------------------------------------
+# the controller node, driven by this test
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("stamped", [False, True], ids=["Twist", "TwistStamped"])
+def test_controller_bad_and_stale_odom_give_zero_twist_and_a_diagnostic(procs, ros_env, peer,
+                                                                         stamped):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist, TwistStamped
+    from nav_msgs.msg import Odometry
+
+    ctl = procs([script("unicycle_controller"), "--ros-args",
+                 "-p", "reference.type:=circle", "-p", "reference.radius:=2.0",
+                 "-p", "reference.omega:=0.25", "-p", "state_timeout:=1.0",
+                 "-p", "diagnostics_period:=0.05",
+                 "-p", f"use_stamped_cmd_vel:={'true' if stamped else 'false'}"],
+                ros_env, "controller")
+    cmd_type = TwistStamped if stamped else Twist
+    peer.subscribe(cmd_type, "cmd_vel")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
+    odom = peer.publisher(Odometry, "odom")
+    wait_connected(peer, odom)
+    cmds = peer.received["cmd_vel"]
+
+    def twist(m):
+        return m.twist if stamped else m
+
+    def send_and_wait(msg, what):
+        n = len(cmds)
+        odom.publish(msg)
+        peer.spin_until(lambda: len(cmds) > n, 5.0, what)
+        return cmds[-1]
+
+    # valid odometry on the circle (at (2, 0) heading +y): the DFL command u1 = ξ = R ω = 0.5
+    for k in range(5):
+        t = 100.0 + 0.02 * k
+        c = send_and_wait(odometry(t, 2.0, 0.0, math.pi / 2), "a command for valid odom")
+        if k == 0:  # exactly on the reference: the feedforward (u1d, u2d) = (R ω, ω)
+            assert twist(c).linear.x == pytest.approx(0.5, abs=1e-12)
+            assert twist(c).angular.z == pytest.approx(0.25, abs=1e-12)
+        assert 0.4 < twist(c).linear.x < 0.6
+        if stamped:
+            assert c.header.frame_id == "base_link"
+            assert c.header.stamp.sec == 100  # stamped like the odometry it answers
+
+    bad = [odometry(100.2, float("nan"), 0.0, math.pi / 2), odometry(100.22, 2.0, 0.0, 0.0)]
+    bad[1].pose.pose.orientation.z = bad[1].pose.pose.orientation.w = 0.0  # zero quaternion
+    bad.append(odometry(100.24, 2.0, 0.0, 0.0))
+    bad[2].pose.pose.position.y = float("inf")
+    for msg, why in zip(bad, ("NaN", "quaternion", "NaN or inf")):
+        c = send_and_wait(msg, f"the safe command for a {why} odom")
+        assert (twist(c).linear.x, twist(c).angular.z) == (0.0, 0.0)
+        peer.spin_until(lambda: any(level(s) == 2 and why in s.message
+                                    for s in diagnostics_of(peer, "unicycle_controller")),
+                        5.0, f"an ERROR diagnostic naming the {why}")
+
+    # one more valid state, then silence: the watchdog sends zero Twists and a stale ERROR
+    c = send_and_wait(odometry(100.26, 2.0, 0.0, math.pi / 2), "a command after recovery")
+    assert twist(c).linear.x > 0.4
+    n = len(cmds)
+    peer.spin_until(lambda: any(level(s) == 2 and "stale" in s.message
+                                for s in diagnostics_of(peer, "unicycle_controller")),
+                    5.0, "a stale-state diagnostic")
+    assert len(cmds) > n
+    assert all(twist(m).linear.x == 0.0 and twist(m).angular.z == 0.0 for m in cmds[n:])
+    assert ctl.p.poll() is None, ctl.output()  # still running: nothing crashed
+
+
+def test_controller_reports_the_xi_bound_and_standstill(procs, ros_env, peer):
+    """A robot on a reference at rest ('hold'): standing still (OK, zero Twist), ξ at ξ_min."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    procs([script("unicycle_controller"), "--ros-args", "-p", "reference.type:=hold",
+           "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0"], ros_env, "controller")
+    peer.subscribe(Twist, "cmd_vel")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
+    peer.subscribe(JointState, "/unicycle_controller/xi", qos=10)
+    odom = peer.publisher(Odometry, "odom")
+    wait_connected(peer, odom)
+    for k in range(5):
+        n = len(peer.received["cmd_vel"])
+        odom.publish(odometry(3.0 + 0.1 * k, 1.0, 2.0, 0.3))
+        peer.spin_until(lambda: len(peer.received["cmd_vel"]) > n, 5.0, "a command")
+    c = peer.received["cmd_vel"][-1]
+    assert (c.linear.x, c.angular.z) == (0.0, 0.0)
+    peer.spin_until(lambda: any("standing still" in s.message and level(s) == 0
+                                for s in diagnostics_of(peer, "unicycle_controller")),
+                    5.0, "a standstill diagnostic: got " + str(
+                        [s.message for s in diagnostics_of(peer, "unicycle_controller")]))
+    peer.spin_until(lambda: len(peer.received["/unicycle_controller/xi"]) >= 5, 5.0, "ξ")
+    assert peer.received["/unicycle_controller/xi"][-1].position[0] == pytest.approx(0.05)
+
+
+def test_controller_refuses_bad_parameters(procs, ros_env):
+    cases = [
+        (["-p", "kp:=[-1.0, 1.0]", "-p", "kd:=[2.0, 2.0]"], "Hurwitz"),
+        (["-p", "kp:=[1.0, 1.0]"], "kp and kd together"),
+        (["-p", "poles:=[0.5, -1.0]"], "negative real part"),
+        (["-p", "reference.type:=spiral"], "reference.type"),
+        (["-p", "xi_min:=0.0"], "xi_min"),
+        (["-p", "max_speed:=0.01"], "exceed"),
+        (["-p", "reference.radius:=-1.0"], "reference.radius"),
+    ]
+    started = [(procs([script("unicycle_controller"), "--ros-args", *args], ros_env, "bad"), why)
+               for args, why in cases]
+    started.append((procs([script("unicycle_sim"), "--ros-args", "-p",
+                           "initial_pose:=[0.0, 1.0]"], ros_env, "badsim"), "initial_pose"))
+    for proc, why in started:
+        assert proc.wait(20) == 2, proc.output()
+        out = proc.output()
+        assert "[fatal]" in out and why in out, out
+        assert "Traceback" not in out, out
+
+
+def test_controller_rejects_a_gain_change_that_is_not_hurwitz(procs, ros_env, peer):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    procs([script("unicycle_controller"), "--ros-args"], ros_env, "controller")
+    client = peer.node.create_client(SetParameters, "/unicycle_controller/set_parameters")
+    peer.spin_until(client.service_is_ready, 15.0, "the parameter service")
+
+    def set_poles(values):
+        req = SetParameters.Request(parameters=[Parameter(
+            name="poles", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                               double_array_value=values))])
+        fut = client.call_async(req)
+        peer.spin_until(fut.done, 10.0, "the set_parameters answer")
+        return fut.result().results[0]
+
+    bad = set_poles([0.5, -2.0])
+    assert not bad.successful and "negative real part" in bad.reason
+    good = set_poles([-2.0, -3.0])
+    assert good.successful, good.reason
+
+
+# ------------------------------------------------------------------------------------------
+# the sim node, driven by this test
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("stamped", [False, True], ids=["Twist", "TwistStamped"])
+def test_sim_integrates_cmd_vel_into_odom_in_lockstep(procs, ros_env, peer, stamped):
+    from geometry_msgs.msg import Twist, TwistStamped
+    from nav_msgs.msg import Odometry
+
+    from fblin_ros.plants.unicycle import Unicycle, yaw_from_quaternion
+    from fblin_ros.ros.common import stamp_to_sec
+
+    procs([script("unicycle_sim"), "--ros-args", "-p", "initial_pose:=[1.0, -1.0, 0.5]",
+           "-p", "publish_period:=0.02", "-p", "dt:=0.002", "-p", "duration:=1.0",
+           "-p", f"use_stamped_cmd_vel:={'true' if stamped else 'false'}",
+           "-p", "odom_frame:=odom", "-p", "base_frame:=base_link"], ros_env, "sim")
+    states = []
+    cmd = peer.publisher(TwistStamped if stamped else Twist, "cmd_vel")
+
+    def answer(msg):  # the controller's part in lockstep: a constant command
+        states.append(msg)
+        c = TwistStamped() if stamped else Twist()
+        tw = c.twist if stamped else c
+        tw.linear.x, tw.angular.z = 0.8, -0.6
+        tw.linear.y = 5.0  # ignored: a unicycle cannot move sideways
+        cmd.publish(c)
+
+    from fblin_ros.ros.common import CONTROL_QOS
+    peer.node.create_subscription(Odometry, "odom", answer, CONTROL_QOS)
+    peer.spin_until(lambda: len(states) >= 51, 20.0, "51 odometry messages (1 s)")
+    first, last = states[0], states[50]
+    assert stamp_to_sec(first.header.stamp) == 0.0
+    assert stamp_to_sec(last.header.stamp) == pytest.approx(1.0)
+    assert last.header.frame_id == "odom" and last.child_frame_id == "base_link"
+    # lockstep: every step runs with the command that answered the state before it
+    x = Unicycle.exact_step(np.array([1.0, -1.0, 0.5]), np.array([0.8, -0.6]), 1.0)
+    p, q = last.pose.pose.position, last.pose.pose.orientation
+    np.testing.assert_allclose([p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)], x,
+                               atol=1e-9)
+    assert last.twist.twist.linear.x == 0.8 and last.twist.twist.angular.z == -0.6
+    assert last.twist.twist.linear.y == 0.0
+
+
+def test_sim_acceleration_limit_ramps_the_applied_speed(procs, ros_env, peer):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+
+    from fblin_ros.ros.common import CONTROL_QOS
+
+    procs([script("unicycle_sim"), "--ros-args", "-p", "publish_period:=0.01",
+           "-p", "max_accel:=0.5", "-p", "max_speed:=1.0", "-p", "max_angular_accel:=2.0",
+           "-p", "duration:=3.0"], ros_env, "sim")
+    cmd = peer.publisher(Twist, "cmd_vel")
+    states = []
+
+    def answer(msg):
+        states.append(msg)
+        c = Twist()
+        c.linear.x, c.angular.z = 3.0, 1.0
+        cmd.publish(c)
+
+    peer.node.create_subscription(Odometry, "odom", answer, CONTROL_QOS)
+    peer.spin_until(lambda: len(states) >= 301, 30.0, "3 s of odometry")
+    v = np.array([s.twist.twist.linear.x for s in states])
+    w = np.array([s.twist.twist.angular.z for s in states])
+    t = np.arange(len(v)) * 0.01
+    # ramps at 0.5 m/s² and 2 rad/s² from the first answered step, capped by max_speed
+    np.testing.assert_allclose(v[1:301], np.minimum(0.5 * t[:300] + 0.005, 1.0), atol=1e-9)
+    np.testing.assert_allclose(w[1:301], np.minimum(2.0 * t[:300] + 0.02, 1.0), atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------
+# sim + controller + recorder, lockstep, from config/unicycle.yaml
+# ------------------------------------------------------------------------------------------
+def stamp_sec(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def read_bag(bag_dir: Path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {e["topic_metadata"]["name"]: e["message_count"]
+              for e in meta["topics_with_message_count"]}
+    msgs: dict[str, list] = {}
+    with Reader(bag_dir) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == counts
+        for conn, _, raw in reader.messages():
+            msgs.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+    assert {k: len(v) for k, v in msgs.items()} == counts
+    assert meta["message_count"] == sum(counts.values())
+    return counts, msgs
+
+
+def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tmp_path):
+    pytest.importorskip("rosbags")
+    from fblin_ros.laws.unicycle import UnicycleController, UnicycleGains, UnicycleLimitsConfig
+    from fblin_ros.plants.unicycle import Unicycle, UnicycleLimits
+    from fblin_ros.references.planar import FigureEight
+    from fblin_ros.sim import simulate
+
+    params = CONFIG / "unicycle.yaml"
+    cfg = yaml.safe_load(params.read_text())
+    sim_p = cfg["unicycle_sim"]["ros__parameters"]
+    ctl_p = cfg["unicycle_controller"]["ros__parameters"]
+    duration = 8.0
+    bag_dir = tmp_path / "unicycle_run"
+    rec = procs([script("recorder"), "--ros-args", "--params-file", params,
+                 "-p", f"bag_dir:={bag_dir}"], ros_env, "recorder")
+    ctl = procs([script("unicycle_controller"), "--ros-args", "--params-file", params],
+                ros_env, "controller")
+    sim = procs([script("unicycle_sim"), "--ros-args", "--params-file", params,
+                 "-p", f"duration:={duration}"], ros_env, "sim")
+    assert sim.wait(60) == 0, sim.output() + ctl.output()
+    time.sleep(0.3)  # the last telemetry reaches the recorder
+    for p in (ctl, rec):
+        p.signal()
+        assert p.wait(10) == 0, p.output()
+    assert "Traceback" not in ctl.output() + sim.output() + rec.output()
+
+    counts, msgs = read_bag(bag_dir)
+    period = sim_p["publish_period"]
+    n_states = int(round(duration / period)) + 1
+    expected = {"/odom", "/cmd_vel", "/unicycle_controller/reference",
+                "/unicycle_controller/error", "/unicycle_controller/xi", "/clock", "/diagnostics"}
+    assert set(counts) == expected
+    assert counts["/odom"] == n_states  # lockstep: every state once, no loss
+
+    # the same loop in sim.py: sampled at publish_period, RK4 at dt, the same limits and gains
+    r = ctl_p["reference"]
+    ref = FigureEight(r["center"], r["a"], r["b"], r["omega"], r["phase"])
+    controller = UnicycleController(
+        ref, UnicycleGains.from_poles(ctl_p["poles"]),
+        UnicycleLimitsConfig(xi_min=ctl_p["xi_min"], max_speed=ctl_p["max_speed"],
+                             max_turn_rate=ctl_p["max_turn_rate"],
+                             stop_radius=ctl_p["stop_radius"]))
+    plant = Unicycle(UnicycleLimits(sim_p["max_speed"], sim_p["max_turn_rate"]))
+    run = simulate(plant=plant, controller=controller, x0=np.array(sim_p["initial_pose"]),
+                   t_final=duration, dt=sim_p["dt"], mode="sampled", control_period=period,
+                   record_every=int(round(period / sim_p["dt"])))
+    assert run.ok
+    # align by stamps: the error topic is stamped like the odometry it answers (effort = u)
+    err = msgs["/unicycle_controller/error"]
+    k = np.array([int(round(stamp_sec(m.header.stamp) / period)) for m in err])
+    assert len(err) >= n_states - 3 and k[-1] == n_states - 1
+    bag_e = np.array([(*m.position, *m.velocity) for m in err])
+    bag_eu = np.array([tuple(m.effort) for m in err])
+    np.testing.assert_allclose(bag_e, run.error[k], atol=1e-9)
+    np.testing.assert_allclose(bag_eu, run.u[k], atol=1e-9)
+    xi = msgs["/unicycle_controller/xi"]
+    kx = np.array([int(round(stamp_sec(m.header.stamp) / period)) for m in xi])
+    np.testing.assert_allclose([m.position[0] for m in xi], run.xi[kx, 0], atol=1e-9)
+    # cmd_vel (unstamped Twist) is the same sequence of commands, ending with the last answer
+    bag_u = np.array([(m.linear.x, m.angular.z) for m in msgs["/cmd_vel"]])
+    while len(bag_u) and not bag_u[-1].any():
+        bag_u = bag_u[:-1]  # zero Twists the watchdog sent once the sim had stopped
+    assert len(bag_u) >= n_states - 3
+    np.testing.assert_allclose(bag_u, run.u[n_states - len(bag_u):], atol=1e-9)
+
+    # and it tracks: 0.5 m off at the start, within the sampled loop's lag at the end
+    assert np.hypot(*run.error[0, :2]) == pytest.approx(0.5, abs=1e-9)
+    assert np.hypot(*bag_e[-1, :2]) < 0.15 * period + 1e-3
+    diag = [s for arr in msgs["/diagnostics"] for s in arr.status
+            if s.name.startswith("unicycle_controller") and "waiting" not in s.message]
+    assert diag and all(level(s) == 0 for s in diag), [s.message for s in diag]
