@@ -22,6 +22,7 @@ values substituted; an expression is zero when it vanishes at all of them.
 """
 from __future__ import annotations
 
+import functools
 import itertools
 import random
 import time
@@ -88,13 +89,16 @@ def canon(e: sympy.Expr) -> sympy.Expr:
     return e
 
 
-def display(e: sympy.Expr, max_ops: int = 150) -> sympy.Expr:
-    """A readable equal form of ``e`` for the report (``simplify`` when small enough)."""
+@functools.lru_cache(maxsize=512)
+def display(e: sympy.Expr, max_ops: int = 40) -> sympy.Expr:
+    """A readable equal form of ``e`` for the report: ``simplify`` when small (trig simplification
+    costs seconds on larger expressions), else common factors pulled out."""
     e = sympy.sympify(e)
-    if e.is_Number or e.is_Symbol or sympy.count_ops(e) > max_ops:
+    if e.is_Number or e.is_Symbol:
         return e
-    s = sympy.simplify(e)
-    return s if sympy.count_ops(s) <= sympy.count_ops(e) else e
+    ops = sympy.count_ops(e)
+    s = sympy.simplify(e) if ops <= max_ops else sympy.factor_terms(e)
+    return s if sympy.count_ops(s) <= ops else e
 
 
 class ZeroTester:

@@ -108,7 +108,7 @@ def render(d: Derivation, *, code: bool = False) -> str:
         L.append(f"- problem: {nf.problem}")
     L.append(f"- $\\operatorname{{rank}}\\,\\partial\\Phi = {nf.rank_generic}$ generically, "
              f"{nf.rank_at_point} at $x^*$ (need {m.n})")
-    if m.n <= 4 and nf.eta is not None:
+    if m.n <= 4 and nf.eta:
         try:
             det_j = sympy.simplify(nf.jacobian.det())
             L.append(f"- $\\det\\partial\\Phi = {_tex(det_j)}$")
