@@ -128,3 +128,314 @@ def serialize(msg) -> bytes:
     from rclpy.serialization import serialize_message
 
     return exact_cdr(serialize_message(msg), type(msg))
+
+
+# -- fast decoders for the contract types ---------------------------------------------------------
+# Analysis reads millions of messages; rclpy's deserialize_message builds a full Python object
+# (~25 µs for a 7-joint JointState). These read only the numbers analysis needs straight from the
+# little-endian CDR bytes (offsets are absolute; alignment is relative to byte 4, the CDR body).
+_SEQ_F64: dict[int, struct.Struct] = {}
+_HEADER = struct.Struct("<iI")
+
+
+def _f64(n: int) -> struct.Struct:
+    s = _SEQ_F64.get(n)
+    if s is None:
+        s = _SEQ_F64[n] = struct.Struct(f"<{n}d")
+    return s
+
+
+def _a4(o: int) -> int:
+    return o + (-(o - 4) & 3)
+
+
+def _a8(o: int) -> int:
+    return o + (-(o - 4) & 7)
+
+
+def _skip_string(buf, o: int) -> int:
+    o = _a4(o)
+    return o + 4 + _U32.unpack_from(buf, o)[0]
+
+
+def _read_string(buf, o: int) -> tuple[str, int]:
+    o = _a4(o)
+    (n,) = _U32.unpack_from(buf, o)
+    return bytes(buf[o + 4:o + 3 + n]).decode("utf-8"), o + 4 + n
+
+
+def _read_strings(buf, o: int) -> tuple[tuple[str, ...], int]:
+    o = _a4(o)
+    (n,) = _U32.unpack_from(buf, o)
+    o += 4
+    out = []
+    for _ in range(n):
+        s, o = _read_string(buf, o)
+        out.append(s)
+    return tuple(out), o
+
+
+def _read_f64s(buf, o: int) -> tuple[tuple[float, ...], int]:
+    o = _a4(o)
+    (n,) = _U32.unpack_from(buf, o)
+    o += 4
+    if not n:
+        return (), o
+    o = _a8(o)
+    return _f64(n).unpack_from(buf, o), o + 8 * n
+
+
+def _header(buf) -> tuple[int, int]:
+    """(stamp [ns], offset after frame_id) of a message that starts with std_msgs/Header."""
+    sec, nsec = _HEADER.unpack_from(buf, 4)
+    return sec * 1_000_000_000 + nsec, _skip_string(buf, 12)
+
+
+def joint_state(buf, names: bool = True):
+    """``(stamp_ns, name, position, velocity, effort)`` of a sensor_msgs/JointState."""
+    stamp, o = _header(buf)
+    if names:
+        name, o = _read_strings(buf, o)
+    else:
+        o = _a4(o)
+        (n,) = _U32.unpack_from(buf, o)
+        o += 4
+        for _ in range(n):
+            o = _skip_string(buf, o)
+        name = None
+    pos, o = _read_f64s(buf, o)
+    vel, o = _read_f64s(buf, o)
+    eff, o = _read_f64s(buf, o)
+    return stamp, name, pos, vel, eff
+
+
+class JointStateDecoder:
+    """:func:`joint_state` with a layout cache: a stream whose header frame and joint names do not
+    change (every telemetry stream) is decoded with one ``struct`` call per message."""
+
+    def __init__(self) -> None:
+        self._key: bytes | None = None
+        self._len = -1
+        self._names: tuple[str, ...] = ()
+        self._tail: struct.Struct | None = None
+        self._counts = (0, 0, 0)
+        self._names_end = 0
+
+    def __call__(self, buf):
+        """``(stamp_ns, name, position, velocity, effort)``."""
+        if len(buf) == self._len and buf[12:self._names_end] == self._key:
+            sec, nsec = _HEADER.unpack_from(buf, 4)
+            vals = self._tail.unpack_from(buf, self._names_end)
+            a, b, c = self._counts
+            return (sec * 1_000_000_000 + nsec, self._names, vals[:a], vals[a:a + b],
+                    vals[a + b:a + b + c])
+        out = joint_state(buf)
+        self._learn(buf)
+        return out
+
+    def _learn(self, buf) -> None:
+        o = _skip_string(buf, 12)
+        names, o = _read_strings(buf, o)
+        start = o
+        fmt, counts = "<", []
+        for _ in range(3):
+            o4 = _a4(o)
+            fmt += "x" * (o4 - o)
+            (n,) = _U32.unpack_from(buf, o4)
+            o = o4 + 4
+            fmt += "4x"
+            if n:
+                o8 = _a8(o)
+                fmt += "x" * (o8 - o) + f"{n}d"
+                o = o8 + 8 * n
+            counts.append(n)
+        if o != len(buf):
+            self._len = -1  # trailing bytes: do not cache
+            return
+        self._names = names
+        self._names_end = start
+        self._key = bytes(buf[12:start])
+        self._tail = struct.Struct(fmt)
+        self._counts = tuple(counts)
+        self._len = len(buf)
+
+
+def float64_multi_array(buf) -> tuple[float, ...]:
+    """``data`` of a std_msgs/Float64MultiArray."""
+    o = 4
+    (n_dim,) = _U32.unpack_from(buf, o)
+    o += 4
+    for _ in range(n_dim):  # MultiArrayDimension: string label, uint32 size, uint32 stride
+        o = _a4(_skip_string(buf, o)) + 8
+    o = _a4(o) + 4  # data_offset
+    return _read_f64s(buf, o)[0]
+
+
+def joint_trajectory_point(buf):
+    """``(stamp_ns, joint_names, positions, velocities, accelerations)`` of the first point of a
+    trajectory_msgs/JointTrajectory (the one-point reference telemetry)."""
+    stamp, o = _header(buf)
+    names, o = _read_strings(buf, o)
+    o = _a4(o)
+    (n_points,) = _U32.unpack_from(buf, o)
+    o += 4
+    if not n_points:
+        return stamp, names, (), (), ()
+    pos, o = _read_f64s(buf, o)
+    vel, o = _read_f64s(buf, o)
+    acc, o = _read_f64s(buf, o)
+    return stamp, names, pos, vel, acc
+
+
+_POSE_TWIST = struct.Struct("<7d")
+_SIX = struct.Struct("<6d")
+
+
+def odometry(buf) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
+    """``(stamp_ns, pose (x, y, z, qx, qy, qz, qw), twist (vx, vy, vz, wx, wy, wz))`` of a
+    nav_msgs/Odometry (child_frame_id skipped; covariances ignored)."""
+    stamp, o = _header(buf)
+    o = _a8(_skip_string(buf, o))
+    pose = _POSE_TWIST.unpack_from(buf, o)
+    o += 56 + 36 * 8
+    twist = _SIX.unpack_from(buf, o)
+    return stamp, pose, twist
+
+
+def twist(buf) -> tuple[float, ...]:
+    """``(vx, vy, vz, wx, wy, wz)`` of a geometry_msgs/Twist."""
+    return _SIX.unpack_from(buf, 4)
+
+
+def stamped_six(buf) -> tuple[int, tuple[float, ...]]:
+    """``(stamp_ns, 6 values)`` of a TwistStamped (linear, angular) or WrenchStamped (force,
+    torque)."""
+    stamp, o = _header(buf)
+    return stamp, _SIX.unpack_from(buf, _a8(o))
+
+
+def clock(buf) -> int:
+    """rosgraph_msgs/Clock → time [ns]."""
+    sec, nsec = _HEADER.unpack_from(buf, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def diagnostic_array(buf):
+    """``(stamp_ns, [(level, name, message, hardware_id, {key: value}), ...])``."""
+    stamp, o = _header(buf)
+    o = _a4(o)
+    (n,) = _U32.unpack_from(buf, o)
+    o += 4
+    out = []
+    for _ in range(n):
+        level = buf[o]
+        name, o = _read_string(buf, o + 1)
+        message, o = _read_string(buf, o)
+        hw, o = _read_string(buf, o)
+        o = _a4(o)
+        (n_kv,) = _U32.unpack_from(buf, o)
+        o += 4
+        values = {}
+        for _ in range(n_kv):
+            k, o = _read_string(buf, o)
+            v, o = _read_string(buf, o)
+            values[k] = v
+        out.append((level, name, message, hw, values))
+    return stamp, out
+
+
+# -- fast encoders (synthetic bags, benchmarks): the exact bytes rclpy + exact_cdr produce ---------
+class _Out:
+    __slots__ = ("buf",)
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b"\x00\x01\x00\x00")
+
+    def align(self, n: int) -> None:
+        pad = -(len(self.buf) - 4) % n
+        if pad:
+            self.buf += bytes(pad)
+
+    def u32(self, v: int) -> None:
+        self.align(4)
+        self.buf += _U32.pack(v)
+
+    def string(self, s: str) -> None:
+        b = s.encode("utf-8")
+        self.u32(len(b) + 1)
+        self.buf += b + b"\x00"
+
+    def strings(self, items) -> None:
+        self.u32(len(items))
+        for s in items:
+            self.string(s)
+
+    def f64s(self, values) -> None:
+        n = len(values)
+        self.u32(n)
+        if n:
+            self.align(8)
+            self.buf += _f64(n).pack(*values)
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        self.buf += _HEADER.pack(sec, nsec)
+        self.string(frame_id)
+
+
+def encode_joint_state(stamp_ns: int, names, position, velocity=(), effort=(),
+                       frame_id: str = "") -> bytes:
+    o = _Out()
+    o.header(stamp_ns, frame_id)
+    o.strings(names)
+    o.f64s(position)
+    o.f64s(velocity)
+    o.f64s(effort)
+    return bytes(o.buf)
+
+
+def encode_float64_multi_array(values) -> bytes:
+    o = _Out()
+    o.u32(0)  # no layout dimensions
+    o.u32(0)  # data_offset
+    o.f64s(values)
+    return bytes(o.buf)
+
+
+def encode_joint_trajectory_point(stamp_ns: int, names, positions, velocities=(),
+                                  accelerations=(), frame_id: str = "") -> bytes:
+    o = _Out()
+    o.header(stamp_ns, frame_id)
+    o.strings(names)
+    o.u32(1)
+    o.f64s(positions)
+    o.f64s(velocities)
+    o.f64s(accelerations)
+    o.f64s(())  # effort
+    o.align(4)
+    o.buf += _HEADER.pack(0, 0)  # time_from_start
+    return bytes(o.buf)
+
+
+def encode_clock(t_ns: int) -> bytes:
+    o = _Out()
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    o.buf += _HEADER.pack(sec, nsec)
+    return bytes(o.buf)
+
+
+def encode_diagnostic_array(stamp_ns: int, statuses, frame_id: str = "") -> bytes:
+    """``statuses``: ``(level, name, message, hardware_id, {key: value})`` tuples."""
+    o = _Out()
+    o.header(stamp_ns, frame_id)
+    o.u32(len(statuses))
+    for level, name, message, hw, values in statuses:
+        o.buf.append(int(level))
+        o.string(name)
+        o.string(message)
+        o.string(hw)
+        o.u32(len(values))
+        for k, v in values.items():
+            o.string(k)
+            o.string(v)
+    return bytes(o.buf)

@@ -1,0 +1,269 @@
+"""``fblin analyze BAG`` and ``fblin compare BAG1 BAG2 ...``.
+
+The designed closed-loop matrix ``A`` (for the ``expm(A t) z0`` prediction) comes from the
+controller's parameter file: ``--params FILE``, or ``params.yaml`` inside the bag directory, or
+the file named by the bag's ``custom_data: params_file``. Gains are read as the nodes read them:
+``kp``/``kd``, ``natural_frequency``/``damping`` or ``poles``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from fblin_ros.bag.analysis import Analysis, LoopTopics, analyze_bag
+
+GAIN_KEYS = ("kp", "kd", "natural_frequency", "damping", "poles")
+
+
+# -- parameters → A -------------------------------------------------------------------------------
+def load_ros_params(path: str | Path) -> dict[str, dict[str, Any]]:
+    """``{node_name: {param: value}}`` of a ROS 2 parameter file (nested keys dotted)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise FileNotFoundError(f"cannot read the parameter file {path}: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path} is not YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a ROS parameter file maps node names to ros__parameters")
+    out: dict[str, dict[str, Any]] = {}
+
+    def flat(d: dict, prefix: str = "") -> dict[str, Any]:
+        res = {}
+        for k, v in d.items():
+            if isinstance(v, dict):
+                res.update(flat(v, f"{prefix}{k}."))
+            else:
+                res[f"{prefix}{k}"] = v
+        return res
+
+    def walk(d: dict, ns: str) -> None:
+        for k, v in d.items():
+            if not isinstance(v, dict):
+                continue
+            if "ros__parameters" in v:
+                out[(ns + "/" + k).strip("/").split("/")[-1]] = flat(v["ros__parameters"] or {})
+            else:
+                walk(v, ns + "/" + k)
+
+    walk(data, "")
+    return out
+
+
+def controller_section(params: dict[str, dict[str, Any]], controller: str | None) -> dict | None:
+    """The controller's parameters: the node named ``controller``, else the only node with gains."""
+    if controller and controller in params:
+        return params[controller]
+    with_gains = [v for v in params.values() if any(k in v for k in GAIN_KEYS)]
+    if len(with_gains) == 1:
+        return with_gains[0]
+    if "/**" in params or "**" in params:
+        return params.get("**") or params.get("/**")
+    return None
+
+
+def closed_loop_from_params(section: dict[str, Any], n_outputs: int) -> np.ndarray:
+    """``A`` of ``z = (e, ė)`` for ``n_outputs`` relative-degree-2 outputs, from the gains."""
+    from fblin_ros.laws.computed_torque import joint_gains
+    from fblin_ros.laws.gains import ChainGains
+
+    if section.get("poles") is not None:
+        poles = np.asarray(section["poles"], dtype=float)
+        if poles.size % 2 == 0 and poles.ndim == 1 and poles.size != 2:
+            poles = poles.reshape(n_outputs, -1) if poles.size == 2 * n_outputs else poles
+        gains = ChainGains.from_poles(poles, n_outputs)
+        if gains.order != 2:
+            raise ValueError(f"poles give a chain of order {gains.order}; the error telemetry "
+                             "(e, ė) needs order 2")
+        return gains.closed_loop_matrix()
+    gains = joint_gains(n=n_outputs, kp=section.get("kp"), kd=section.get("kd"),
+                        natural_frequency=section.get("natural_frequency"),
+                        damping=section.get("damping"))
+    return gains.closed_loop_matrix()
+
+
+def _bag_params_file(bag: Path) -> Path | None:
+    """``params.yaml`` in the bag directory, or ``custom_data: params_file`` of its metadata."""
+    if bag.is_dir():
+        candidate = bag / "params.yaml"
+        if candidate.is_file():
+            return candidate
+        meta = bag / "metadata.yaml"
+        if meta.is_file():
+            try:
+                info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+                ref = (info.get("custom_data") or {}).get("params_file")
+            except (yaml.YAMLError, KeyError, TypeError, AttributeError):
+                ref = None
+            if ref:
+                path = Path(ref) if Path(ref).is_absolute() else bag / ref
+                if path.is_file():
+                    return path
+    return None
+
+
+def closed_loop_provider(params_file: str | Path | None, bag: Path, notes: list[str]):
+    """A ``closed_loop(roles, names)`` callback for :func:`analyze_bag`."""
+    path = Path(params_file) if params_file else _bag_params_file(bag)
+    if path is None:
+        return None, None
+    params = load_ros_params(path)
+
+    def provide(roles: LoopTopics, names: list[str]):
+        section = controller_section(params, roles.controller)
+        if section is None:
+            notes.append(f"{path}: no controller gains found (for node {roles.controller!r})")
+            return None
+        try:
+            return closed_loop_from_params(section, len(names))
+        except ValueError as exc:
+            notes.append(f"{path}: gains not usable: {exc}")
+            return None
+
+    def limits(roles: LoopTopics):
+        section = controller_section(params, roles.controller) or {}
+        lim = section.get("effort_limits")
+        return None if lim is None else list(np.atleast_1d(np.asarray(lim, dtype=float)))
+
+    return provide, limits
+
+
+def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwargs
+                 ) -> tuple[Analysis, Any]:
+    bag = Path(bag)
+    if not bag.exists():
+        raise FileNotFoundError(f"no bag at {bag}")
+    notes: list[str] = []
+    provide, limits = closed_loop_provider(params_file, bag, notes)
+    analysis = analyze_bag(bag, closed_loop=provide, **kwargs)
+    analysis.notes.extend(notes)
+    lim = None
+    if limits is not None:
+        from fblin_ros.bag.analysis import find_loop
+
+        lim = limits(find_loop({k: v.type for k, v in analysis.topics.items()},
+                               kwargs.get("loop"), kwargs.get("controller")))
+    return analysis, lim
+
+
+# -- analyze --------------------------------------------------------------------------------------
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--loop", choices=["manipulator", "unicycle", "planar_uav", "model"],
+                        help="the loop contract (default: detected from the topics)")
+    parser.add_argument("--controller", help="controller node whose telemetry to use "
+                        "(default: the only one recorded)")
+    parser.add_argument("--settle-fraction", type=float, default=0.02,
+                        help="settling band as a fraction of |e(t0)| (default 0.02)")
+    parser.add_argument("--settle-abs", type=float, default=1e-3,
+                        help="smallest settling band, in output units (default 1e-3)")
+    parser.add_argument("--json", metavar="FILE", help="write the metrics as JSON ('-': stdout)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bag", help="bag directory or .mcap file")
+    parser.add_argument("--params", metavar="FILE", help="the controller's ROS parameter file "
+                        "(gains → A for the expm(A t) z0 prediction)")
+    parser.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
+    _common(parser)
+
+
+def _kwargs(args) -> dict[str, Any]:
+    return dict(loop=args.loop, controller=args.controller, settle_fraction=args.settle_fraction,
+                settle_abs=args.settle_abs,
+                progress=not args.no_progress and sys.stderr.isatty())
+
+
+def _emit_json(target: str | None, payload: Any) -> None:
+    if not target:
+        return
+    text = json.dumps(payload, indent=2, allow_nan=False)
+    if target == "-":
+        print(text)
+    else:
+        Path(target).write_text(text + "\n")
+
+
+def analyze_main(args: argparse.Namespace) -> int:
+    analysis, limits = run_analysis(args.bag, args.params, **_kwargs(args))
+    if args.json != "-":
+        print(analysis.markdown())
+    if args.plots:
+        from fblin_ros.bag.plots import plot_analysis
+
+        for path in plot_analysis(analysis, args.plots, effort_limits=limits):
+            if args.json != "-":
+                print(f"wrote {path}")
+    _emit_json(args.json, analysis.to_dict())
+    return 0 if analysis.outputs else 1
+
+
+# -- compare --------------------------------------------------------------------------------------
+COMPARED = (("rms_error", "RMS error"), ("max_error", "max error"),
+            ("final_error", "final error"), ("settling_time", "settling time [s]"),
+            ("rms_effort", "RMS effort"), ("max_effort", "max effort"),
+            ("effort_integral", "∫u² dt"), ("prediction_fit", "prediction fit"))
+
+
+def add_compare_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bags", nargs="+", help="bag directories or .mcap files")
+    parser.add_argument("--params", metavar="FILE", nargs="+",
+                        help="one parameter file for all bags, or one per bag")
+    _common(parser)
+
+
+def compare_table(analyses: list[Analysis]) -> str:
+    """Markdown: one row per (output, metric), one column per bag."""
+    heads = [Path(a.bag).name for a in analyses]
+    lines = ["| output | metric | " + " | ".join(heads) + " |",
+             "|---|---|" + "---|" * len(heads)]
+    outputs = []
+    for a in analyses:
+        for o in a.outputs:
+            if o.name not in outputs:
+                outputs.append(o.name)
+    for name in outputs:
+        for attr, label in COMPARED:
+            cells = []
+            for a in analyses:
+                o = next((x for x in a.outputs if x.name == name), None)
+                v = None if o is None else getattr(o, attr)
+                if attr == "settling_time" and o is not None and v is None:
+                    cells.append("not settled")
+                else:
+                    cells.append("—" if v is None else f"{v:.4g}")
+            lines.append(f"| {name} | {label} | " + " | ".join(cells) + " |")
+    for a in analyses:
+        if a.flags and any(v > 0 for v in a.flags.seconds.values()):
+            flags = ", ".join(f"{k} {v:.3f} s" for k, v in a.flags.seconds.items() if v > 0)
+            lines.append(f"\n{Path(a.bag).name}: {flags}")
+    return "\n".join(lines) + "\n"
+
+
+def compare_main(args: argparse.Namespace) -> int:
+    params = args.params or [None]
+    if len(params) not in (1, len(args.bags)):
+        raise ValueError(f"--params takes one file or one per bag ({len(args.bags)}), "
+                         f"got {len(params)}")
+    if len(params) == 1:
+        params = params * len(args.bags)
+    analyses = [run_analysis(b, p, **_kwargs(args))[0] for b, p in zip(args.bags, params)]
+    if args.json != "-":
+        print(compare_table(analyses))
+        for a in analyses:
+            for note in a.notes + [f"missing: {m}" for m in a.missing]:
+                print(f"- {Path(a.bag).name}: {note}")
+    _emit_json(args.json, [a.to_dict() for a in analyses])
+    return 0 if all(a.outputs for a in analyses) else 1
+
+
+# `fblin analyze` / `fblin compare` dispatch to the functions above (cli.COMMANDS).
+add_arguments = add_analyze_arguments
+main = analyze_main

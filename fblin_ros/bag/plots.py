@@ -1,0 +1,117 @@
+"""PNG plots of an :class:`fblin_ros.bag.analysis.Analysis` (matplotlib, headless Agg backend).
+
+* ``tracking.png`` — reference against actual: joint curves ``q_d(t)``, ``q(t) = q_d + e`` for
+  an arm; the path in the plane (``y_1`` against ``y_0``) for the unicycle and the planar UAV;
+* ``error.png`` — ``|e_i(t)|`` on a log scale against the predicted envelope
+  ``|expm(A t) z0|_i`` of the designed linear error dynamics;
+* ``commands.png`` — the commands ``u(t)`` with their limits when known.
+
+Series come decimated from the streaming analysis, so plotting a long bag costs the same as a
+short one.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_analysis(analysis, out_dir: str | Path, *,
+                  effort_limits: Sequence[float] | None = None, dpi: int = 110) -> list[Path]:
+    """Write the PNGs of ``analysis`` into ``out_dir``; returns their paths (none without error
+    telemetry)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    series = analysis.series
+    if "error" not in series or len(series["error"]) == 0:
+        return []
+    plt = _pyplot()
+    names = [str(n) for n in series["names"]]
+    p = len(names)
+    err = series["error"]
+    t = err[:, 0]
+    e, pred = err[:, 1:1 + p], err[:, 1 + 2 * p:1 + 3 * p]
+    title = Path(analysis.bag).name
+    written = []
+
+    # reference vs actual
+    ref = series.get("reference")
+    fig = None
+    if ref is not None and len(ref) and ref.shape[1] - 1 == p:
+        # actual = reference + error, the error interpolated onto the reference's times
+        y_d = ref[:, 1:]
+        y = y_d + np.column_stack([np.interp(ref[:, 0], t, e[:, i]) for i in range(p)])
+        if analysis.planar or (analysis.loop in ("unicycle", "planar_uav") and p == 2):
+            fig, ax = plt.subplots(figsize=(6.4, 6.0))
+            ax.plot(y_d[:, 0], y_d[:, 1], "--", color="0.4", label="reference")
+            ax.plot(y[:, 0], y[:, 1], color="C0", label="actual")
+            ax.plot(y[0, 0], y[0, 1], "o", color="C0", label="start")
+            ax.set_xlabel(f"{names[0]}")
+            ax.set_ylabel(f"{names[1]}")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.legend(loc="best")
+        else:
+            fig, axes = plt.subplots(p, 1, figsize=(8.0, 1.0 + 2.0 * p), sharex=True,
+                                     squeeze=False)
+            for i, ax in enumerate(axes[:, 0]):
+                ax.plot(ref[:, 0], y_d[:, i], "--", color="0.4", label="reference")
+                ax.plot(ref[:, 0], y[:, i], color=f"C{i}", label="actual")
+                ax.set_ylabel(names[i])
+                ax.grid(True, alpha=0.3)
+            axes[0, 0].legend(loc="best")
+            axes[-1, 0].set_xlabel("t [s]")
+        fig.suptitle(f"{title}: reference vs actual")
+        written.append(_save(fig, out / "tracking.png", dpi, plt))
+
+    # error on a log scale against the predicted envelope
+    fig, ax = plt.subplots(figsize=(8.0, 4.5))
+    floor = 1e-16
+    for i in range(p):
+        ax.semilogy(t, np.maximum(np.abs(e[:, i]), floor), color=f"C{i}",
+                    label=f"|e| {names[i]}")
+        if np.all(np.isfinite(pred[:, i])):
+            ax.semilogy(t, np.maximum(np.abs(pred[:, i]), floor), "--", color=f"C{i}",
+                        alpha=0.7, label=f"|expm(A t) z0| {names[i]}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("tracking error")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize="small", ncol=2)
+    ax.set_title(f"{title}: measured error vs the designed linear dynamics")
+    written.append(_save(fig, out / "error.png", dpi, plt))
+
+    # commands with limits
+    cmd = series.get("command")
+    if cmd is not None and len(cmd):
+        m = cmd.shape[1] - 1
+        fig, ax = plt.subplots(figsize=(8.0, 4.0))
+        for j in range(m):
+            label = names[j] if m == p else f"u{j}"
+            ax.plot(cmd[:, 0], cmd[:, 1 + j], color=f"C{j}", label=label)
+            if effort_limits is not None and j < len(effort_limits) and \
+                    np.isfinite(effort_limits[j]):
+                ax.axhline(effort_limits[j], color=f"C{j}", ls=":", lw=1)
+                ax.axhline(-effort_limits[j], color=f"C{j}", ls=":", lw=1)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("command")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+        ax.set_title(f"{title}: commands" + (" and limits" if effort_limits is not None else ""))
+        written.append(_save(fig, out / "commands.png", dpi, plt))
+    return written
+
+
+def _save(fig, path: Path, dpi: int, plt) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path

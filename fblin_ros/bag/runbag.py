@@ -1,0 +1,80 @@
+"""Write a simulated manipulator run (:class:`fblin_ros.sim.Run`) as the bag its ROS loop records.
+
+Per sample ``k`` the topics the sim node and the computed-torque node publish (DESIGN.md topic
+contract and the node's telemetry), in the order they happen in a lockstep loop:
+``/clock`` and ``/joint_states`` (sim) → ``/effort_controller/commands`` (controller, first) →
+``/<controller>/reference``, ``/<controller>/error`` and, when due, ``/diagnostics``.
+Stamps are the sim time ``t_k``; log times are ``t0_ns + t_k`` plus a few ns per step of that
+order. Used by tests (a bag whose every number is known) and by the analysis benchmark.
+ROS-free: the CDR is encoded by :mod:`fblin_ros.bag.cdr`.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from fblin_ros.bag import cdr
+from fblin_ros.bag.writer import BagWriter
+
+T0_NS = 1_700_000_000_000_000_000
+
+
+def write_manipulator_run(run, bag_dir: str | Path, *, joint_names: Sequence[str],
+                          reference=None, controller: str = "computed_torque",
+                          command_order: Sequence[int] | None = None,
+                          diagnostics_period: float = 0.2, t0_ns: int = T0_NS,
+                          chunk_size: int = 1 << 20) -> Path:
+    """Write ``run`` (state ``x = (q, q̇)``, command ``u``, error ``z = (e, ė)``) to ``bag_dir``.
+
+    ``reference.derivatives(t)`` fills the reference telemetry (``q_d, q̇_d, q̈_d``); without it
+    ``q_d = q − e`` and ``q̇_d = q̇ − ė`` (no accelerations). ``command_order`` maps URDF order to
+    command order (default identity). Diagnostics follow the node's reporter: a message every
+    ``diagnostics_period`` of sim time, and at once when the ``saturated`` flag changes.
+    """
+    n = len(joint_names)
+    names = list(joint_names)
+    order = np.arange(n) if command_order is None else np.asarray(command_order)
+    t_ns = t0_ns + np.round(run.t * 1e9).astype(np.int64)
+    stamps = np.round(run.t * 1e9).astype(np.int64)
+    ns = f"/{controller}"
+    topics = {
+        "/clock": "rosgraph_msgs/msg/Clock",
+        "/joint_states": "sensor_msgs/msg/JointState",
+        "/effort_controller/commands": "std_msgs/msg/Float64MultiArray",
+        f"{ns}/reference": "trajectory_msgs/msg/JointTrajectory",
+        f"{ns}/error": "sensor_msgs/msg/JointState",
+        "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    }
+    last_diag, last_flag = -np.inf, None
+    with BagWriter(bag_dir, chunk_size=chunk_size, flush_period=1e9) as bag:
+        for topic, msg_type in topics.items():
+            bag.add_topic(topic, msg_type)
+        write = bag.write
+        for k in range(len(run.t)):
+            x, u, z = run.x[k], run.u[k], run.error[k]
+            tk, sk = int(t_ns[k]), int(stamps[k])
+            q, v = x[:n].tolist(), x[n:2 * n].tolist()
+            write("/clock", cdr.encode_clock(sk), tk)
+            write("/joint_states", cdr.encode_joint_state(sk, names, q, v), tk + 1)
+            write("/effort_controller/commands", cdr.encode_float64_multi_array(
+                u[order].tolist()), tk + 2)
+            if reference is not None:
+                r = reference.derivatives(float(run.t[k]))
+                ref = (r[0].tolist(), r[1].tolist(), r[2].tolist())
+            else:
+                ref = ((x[:n] - z[:n]).tolist(), (x[n:2 * n] - z[n:]).tolist(), [])
+            write(f"{ns}/reference", cdr.encode_joint_trajectory_point(sk, names, *ref), tk + 3)
+            write(f"{ns}/error", cdr.encode_joint_state(sk, names, z[:n].tolist(), z[n:].tolist(),
+                                                        u.tolist()), tk + 4)
+            flags = run.flags[k] if k < len(run.flags) else {}
+            sat = bool(flags.get("saturated", False))
+            t = float(run.t[k])
+            if t - last_diag >= diagnostics_period or sat != last_flag:
+                status = (1 if sat else 0, f"{controller}: controller",
+                          "active: saturated" if sat else "tracking", "",
+                          {"saturated": str(sat), "updates": str(k + 1)})
+                write("/diagnostics", cdr.encode_diagnostic_array(sk, [status]), tk + 5)
+                last_diag, last_flag = t, sat
+    return Path(bag_dir)
