@@ -419,3 +419,77 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     diag = [s for arr in msgs["/diagnostics"] for s in arr.status
             if s.name.startswith("unicycle_controller") and "waiting" not in s.message]
     assert diag and all(level(s) == 0 for s in diag), [s.message for s in diag]
+
+
+# ------------------------------------------------------------------------------------------
+# nav_msgs/Path → spline arrays (no DDS needed), and a Path followed over DDS
+# ------------------------------------------------------------------------------------------
+def make_path(points, stamps=None, header_stamp=0.0):
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+
+    from fblin_ros.ros.common import sec_to_stamp
+
+    msg = Path()
+    msg.header.frame_id = "odom"
+    msg.header.stamp = sec_to_stamp(header_stamp)
+    for k, (x, y) in enumerate(points):
+        ps = PoseStamped()
+        ps.header.frame_id = "odom"
+        if stamps is not None:
+            ps.header.stamp = sec_to_stamp(stamps[k])
+        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+        ps.pose.orientation.w = 1.0
+        msg.poses.append(ps)
+    return msg
+
+
+def test_path_arrays_from_stamped_and_unstamped_paths():
+    from fblin_ros.ros.unicycle_node import path_arrays
+
+    # stamped poses keep their stamps, in controller time (stamp − t0)
+    t, x, y = path_arrays(make_path([(0, 0), (1, 0), (1, 1)], stamps=[10.0, 12.0, 15.0]),
+                          t0=9.0, t_now=0.5, speed=1.0)
+    np.testing.assert_allclose(t, [1.0, 3.0, 6.0])
+    np.testing.assert_allclose(np.c_[x, y], [[0, 0], [1, 0], [1, 1]])
+    # unstamped: the current reference position first, repeats dropped, timed at `speed`
+    t, x, y = path_arrays(make_path([(1, 0), (1, 0), (1, 2)]), t0=0.0, t_now=4.0, speed=0.5,
+                          current=np.array([0.0, 0.0]))
+    np.testing.assert_allclose(t, [4.0, 6.0, 10.0])
+    np.testing.assert_allclose(np.c_[x, y], [[0, 0], [1, 0], [1, 2]])
+    # a header stamp, and no current position: timed from the header
+    t, _, _ = path_arrays(make_path([(0, 0), (3, 4)], header_stamp=20.0), t0=10.0, t_now=1.0,
+                          speed=5.0)
+    np.testing.assert_allclose(t, [10.0, 11.0])
+    for msg, why in ((make_path([]), "no poses"),
+                     (make_path([(0, 0), (float("nan"), 1)]), "NaN"),
+                     (make_path([(0, 0), (0, 0)]), "two distinct")):
+        with pytest.raises(ValueError, match=why):
+            path_arrays(msg, t0=0.0, t_now=0.0, speed=1.0, current=np.zeros(2))
+
+
+def test_a_path_on_the_topic_is_followed_to_its_end(procs, ros_env, peer):
+    from nav_msgs.msg import Odometry, Path
+
+    sim = procs([script("unicycle_sim"), "--ros-args", "-p", "publish_period:=0.02",
+                 "-p", "duration:=12.0", "-p", "wait_for_subscribers:=2"], ros_env, "sim")
+    ctl = procs([script("unicycle_controller"), "--ros-args", "-p", "reference.type:=hold",
+                 "-p", "path.speed:=0.5", "-p", "path.kind:=rest", "-p", "state_timeout:=5.0"],
+                ros_env, "controller")
+    peer.subscribe(Odometry, "odom")
+    states = peer.received["odom"]
+    path_pub = peer.node.create_publisher(Path, "path", 10)
+    peer.spin_until(lambda: path_pub.get_subscription_count() >= 1, 15.0, "the path subscriber")
+    peer.spin_until(lambda: len(states) >= 1, 20.0, "the first odometry")
+    path_pub.publish(make_path([(0, 0), (1, 0), (2, 1), (2, 2)]))
+    assert sim.wait(60) == 0, sim.output() + ctl.output()
+    peer.spin_for(0.2)
+    assert "following a path of 4 pose(s)" in ctl.output(), ctl.output()
+    last = states[-1]
+    p = last.pose.pose.position
+    assert math.hypot(p.x - 2.0, p.y - 2.0) < 0.05  # arrived (stop_radius)
+    assert last.twist.twist.linear.x == 0.0  # and standing still
+    xs = np.array([(s.pose.pose.position.x, s.pose.pose.position.y) for s in states])
+    assert xs[:, 0].max() < 2.1 and xs[:, 1].min() > -0.1  # no wild excursion on the way
+    ctl.signal(__import__("signal").SIGTERM)
+    assert ctl.wait(10) == 0, ctl.output()
