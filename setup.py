@@ -4,26 +4,17 @@ In a colcon workspace ``ros2 run fblin_ros <node>`` finds the console scripts un
 ``lib/fblin_ros`` (setup.cfg); ``pip install -e '.[ros,test]'`` puts the same scripts on the venv's
 PATH. The ROS 2 wheels sit in the ``ros`` extra so that a ROS install keeps its own rclpy.
 """
+import runpy
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 package_name = "fblin_ros"
 
-NODES = {
-    # ros2 run fblin_ros <name>        module:function
-    "computed_torque": "fblin_ros.ros.computed_torque_node:main",
-    "manipulator_sim": "fblin_ros.ros.manipulator_sim_node:main",
-    "pfl_controller": "fblin_ros.ros.pfl_node:main",
-    "unicycle_controller": "fblin_ros.ros.unicycle_node:main",
-    "unicycle_sim": "fblin_ros.ros.unicycle_sim_node:main",
-    "planar_uav_controller": "fblin_ros.ros.planar_uav_node:main",
-    "planar_uav_sim": "fblin_ros.ros.planar_uav_sim_node:main",
-    "model_controller": "fblin_ros.ros.model_node:main",
-    "model_sim": "fblin_ros.ros.model_sim_node:main",
-    "recorder": "fblin_ros.ros.recorder_node:main",
-    "fblin": "fblin_ros.cli:main",
-}
+# One list of executables, shared with the bringup (fblin_ros/ros/executables.py).
+_exe = runpy.run_path(str(Path(__file__).parent / "fblin_ros" / "ros" / "executables.py"))
+NODES = {**_exe["NODES"], **_exe["TOOLS"]}
 
 setup(
     name=package_name,

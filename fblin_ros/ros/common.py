@@ -27,9 +27,14 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-#: QoS of the state and command topics: reliable, so that lockstep never loses a step.
-CONTROL_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+#: QoS of every publisher: reliable, with a deep writer history so that a reader that stalls for
+#: a moment (the recorder writing a chunk on a loaded machine) still receives every sample.
+CONTROL_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+#: QoS of the loop's own subscriptions (state in the controller, command in the sim): reliable,
+#: newest only — a controller that falls behind acts on the latest state, never on a backlog.
+LATEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 
 #: diagnostic_msgs/DiagnosticStatus levels as ints (the message stores them as one byte)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -282,7 +287,7 @@ class ControllerNode(Node):
         self.n_rejected = 0
         self.n_updates = 0
         self.state_sub = self.create_subscription(state_type, state_topic, self._on_state,
-                                                  CONTROL_QOS)
+                                                  LATEST_QOS)
         period = self.params["state_timeout"] / 2.0
         self._watchdog = self.create_timer(period, self._on_watchdog)
 
@@ -410,6 +415,9 @@ class SimNode(Node):
                   "before the first step (controller, recorder, ...)", kind="int", minimum=0),
             Param("lockstep_timeout", 1.0, "lockstep: republish an unanswered state after [s]",
                   minimum=1e-3),
+            Param("start_delay", 0.5, "lockstep: wait this long after the peers appear, so every "
+                  "subscription (the recorder's too) is matched before the first state [s]",
+                  minimum=0.0),
             Param("start_timeout", 30.0, "lockstep: give up waiting for peers after [s]; 0 waits "
                   "forever", minimum=0.0),
             Param("noise_std", 0.0, "std. dev. of Gaussian noise added to published states",
@@ -427,7 +435,7 @@ class SimNode(Node):
         self.state_pub = self.create_publisher(state_type, state_topic, CONTROL_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.cmd_sub = self.create_subscription(command_type, command_topic, self._on_command,
-                                                CONTROL_QOS)
+                                                LATEST_QOS)
         self.diag = DiagnosticsReporter(self, "sim")
         self.finished = False
         self.t = 0.0
@@ -460,6 +468,7 @@ class SimNode(Node):
         self._t_sent = 0.0
         self._wall0 = time.monotonic()
         self._started = False
+        self._ready_since = None
         if self.params["mode"] == "realtime":
             self._started = True
             self._publish_state()
@@ -541,7 +550,12 @@ class SimNode(Node):
             pubs = self.cmd_sub.get_publisher_count() if hasattr(
                 self.cmd_sub, "get_publisher_count") else self.count_publishers(
                 self.cmd_sub.topic_name)
-            if subs >= self.params["wait_for_subscribers"] and pubs >= 1:
+            ready = subs >= self.params["wait_for_subscribers"] and pubs >= 1
+            if ready and self._ready_since is None:
+                self._ready_since = now
+            if not ready:
+                self._ready_since = None
+            if ready and now - self._ready_since >= self.params["start_delay"]:
                 self._started = True
                 self.get_logger().info(f"lockstep start: {subs} subscriber(s), {pubs} "
                                        "command publisher(s)")

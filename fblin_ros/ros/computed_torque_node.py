@@ -107,8 +107,8 @@ class ComputedTorqueNode(ControllerNode):
         self.reader = conv.JointStateReader(model_joints)
         self.cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands",
                                              CONTROL_QOS)
-        self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", 10)
-        self.err_pub = self.create_publisher(JointState, "~/error", 10)
+        self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", CONTROL_QOS)
+        self.err_pub = self.create_publisher(JointState, "~/error", CONTROL_QOS)
         self.traj_sub = self.create_subscription(JointTrajectory, "joint_trajectory",
                                                  self._on_trajectory, 10)
         self._cmd = Float64MultiArray()

@@ -1,0 +1,215 @@
+"""``fblin run PARAMS.yaml``: sim + controller + recorder from one parameter file; ``fblin demo``.
+
+Every top-level section of the params file that names an fblin_ros executable
+(:data:`fblin_ros.ros.executables.NODES`) is started as its own process with
+``--ros-args --params-file PARAMS.yaml``, so each node reads its own section — exactly what
+``ros2 run fblin_ros <node> --ros-args --params-file PARAMS.yaml`` does by hand. The recorder
+starts first, the simulation last. When a simulation finishes (its ``duration``), the others are
+stopped with SIGINT (the recorder last, so it keeps the final messages); Ctrl-C or SIGTERM stops all
+of them and leaves a complete bag. Discovery is limited to localhost unless the environment says
+otherwise.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import yaml
+
+from fblin_ros.ros.executables import NODES
+
+
+class BringupError(ValueError):
+    """A params file bringup cannot start, with the reason."""
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen
+    output: list[str] = field(default_factory=list)
+
+
+def resolve_params_file(path: str) -> Path:
+    """A path, or the name of a config shipped with the package (``two_link_computed_torque``)."""
+    from fblin_ros.ros.common import package_config_dir
+
+    p = Path(path)
+    for c in (p, package_config_dir() / p, package_config_dir() / f"{path}.yaml"):
+        if c.is_file():
+            return c.resolve()
+    raise BringupError(f"params file not found: {path}")
+
+
+def node_sections(params_file: Path) -> list[str]:
+    """The executables to start, in start order: recorder, controllers, simulations."""
+    try:
+        doc = yaml.safe_load(params_file.read_text())
+    except yaml.YAMLError as exc:
+        raise BringupError(f"{params_file} is not valid YAML: {exc}") from None
+    if not isinstance(doc, dict):
+        raise BringupError(f"{params_file}: expected node sections at the top level")
+    names = []
+    for key, body in doc.items():
+        if str(key).startswith("/"):
+            continue  # wildcard sections (/**) apply to every node
+        if not isinstance(body, dict) or "ros__parameters" not in body:
+            raise BringupError(f"{params_file}: section {key!r} has no 'ros__parameters'")
+        if key not in NODES:
+            raise BringupError(f"{params_file}: section {key!r} is not an fblin_ros node; "
+                               f"known: {sorted(NODES)}")
+        names.append(key)
+    if not names:
+        raise BringupError(f"{params_file}: no node sections")
+
+    def rank(n):
+        return 0 if n == "recorder" else (2 if n.endswith("_sim") else 1)
+
+    return sorted(names, key=rank)
+
+
+def _pump(child: Child, echo: bool) -> None:
+    for raw in iter(child.proc.stdout.readline, b""):
+        line = raw.decode(errors="replace").rstrip()
+        child.output.append(line)
+        if echo:
+            print(f"[{child.name}] {line}", flush=True)
+
+
+def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: bool = True,
+                timeout: float | None = None, echo: bool = True,
+                extra_args: dict[str, list[str]] | None = None) -> tuple[int, Path | None]:
+    """Start the nodes of ``params_file`` and supervise them; returns ``(exit code, bag dir)``.
+
+    ``timeout`` [s] stops everything after that long (a wall-clock guard for tests and CI).
+    ``extra_args`` adds ``-p name:=value`` style arguments per node.
+    """
+    params = resolve_params_file(str(params_file))
+    names = node_sections(params)
+    if not record:
+        names = [n for n in names if n != "recorder"]
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    bag = None
+    if "recorder" in names:
+        bag = Path(bag_dir) if bag_dir else Path("bags") / datetime.now().strftime(
+            "run_%Y-%m-%d_%H-%M-%S")
+        if bag.exists():
+            raise BringupError(f"bag directory {bag} exists already; choose another --bag")
+        bag.parent.mkdir(parents=True, exist_ok=True)
+    children: list[Child] = []
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        for name in names:
+            module = NODES[name].split(":")[0]
+            args = [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)]
+            if name == "recorder" and bag is not None:
+                args += ["-p", f"bag_dir:={bag}"]
+            for a in (extra_args or {}).get(name, []):
+                args += ["-p", a]
+            proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, start_new_session=True)
+            child = Child(name, proc)
+            threading.Thread(target=_pump, args=(child, echo), daemon=True).start()
+            children.append(child)
+        sims = [c for c in children if c.name.endswith("_sim")]
+        t_start = time.monotonic()
+        while not stop.is_set():
+            time.sleep(0.05)
+            failed = [c for c in children if c.proc.poll() not in (None, 0)]
+            if failed:
+                for c in failed:
+                    print(f"[fblin] {c.name} exited with status {c.proc.returncode}",
+                          file=sys.stderr, flush=True)
+                code = 1
+                break
+            if sims and all(c.proc.poll() == 0 for c in sims):
+                break  # the simulation ran its duration
+            if not sims and all(c.proc.poll() is not None for c in children):
+                break
+            if timeout is not None and time.monotonic() - t_start > timeout:
+                print(f"[fblin] timeout after {timeout:.0f} s, stopping", file=sys.stderr,
+                      flush=True)
+                code = 1
+                break
+    finally:
+        _stop_all(children)
+        for s, h in old.items():
+            signal.signal(s, h)
+    failed_stop = [c for c in children if c.proc.returncode not in (0, None) and code == 0]
+    for c in failed_stop:
+        print(f"[fblin] {c.name} exited with status {c.proc.returncode}", file=sys.stderr)
+        code = 1
+    return code, bag
+
+
+def _stop_all(children: list[Child]) -> None:
+    """SIGINT the nodes (recorder last, after the others are gone); SIGKILL after 10 s."""
+    others = [c for c in children if c.name != "recorder"]
+    rec = [c for c in children if c.name == "recorder"]
+    for group in (others, rec):
+        if group is rec and rec:
+            time.sleep(0.3)  # let the last messages reach the recorder
+        for c in group:
+            if c.proc.poll() is None:
+                c.proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for c in group:
+            try:
+                c.proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(c.proc.pid, signal.SIGKILL)
+                c.proc.wait(5)
+
+
+# -- CLI --------------------------------------------------------------------------------------
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("params", help="params file (path, or a config name such as "
+                        "two_link_computed_torque)")
+    parser.add_argument("--bag", help="run directory for the bag (default bags/run_<time>)")
+    parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    parser.add_argument("--timeout", type=float, help="stop everything after this many seconds")
+    parser.add_argument("-q", "--quiet", action="store_true", help="do not echo node output")
+
+
+def run_main(args: argparse.Namespace) -> int:
+    code, bag = run_bringup(args.params, bag_dir=args.bag, record=not args.no_record,
+                            timeout=args.timeout, echo=not args.quiet)
+    if bag is not None:
+        print(f"[fblin] bag: {bag}")
+    return code
+
+
+DEMO_CONFIG = "two_link_computed_torque"
+
+
+def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default=DEMO_CONFIG, help="params file of the demo")
+    parser.add_argument("--bag", help="run directory for the bag (default bags/demo_<time>)")
+    parser.add_argument("--timeout", type=float, default=300.0, help="wall-clock guard [s]")
+    parser.add_argument("-v", "--verbose", action="store_true", help="echo node output")
+
+
+def demo_main(args: argparse.Namespace) -> int:
+    from fblin_ros.ros.summary import print_tracking_summary
+
+    bag = args.bag or str(Path("bags") / datetime.now().strftime("demo_%Y-%m-%d_%H-%M-%S"))
+    print(f"[fblin] demo: {args.config} (sim + controller + recorder as separate processes, "
+          "lockstep)", flush=True)
+    code, bag_path = run_bringup(args.config, bag_dir=bag, timeout=args.timeout,
+                                 echo=args.verbose)
+    if code != 0:
+        print("[fblin] the demo did not complete", file=sys.stderr)
+        return code
+    return print_tracking_summary(bag_path)
