@@ -152,7 +152,10 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
     assert counts == meta_counts
     assert {t: len(v) for t, v in msgs.items()} == meta_counts
     n_steps = int(round(duration / 0.002)) + 1
-    assert len(msgs["/odom"]) == n_steps      # the sim waited for the recorder: every state
+    # the sim waited for the recorder: every state (the final one, published as the sim exits,
+    # may be lost with its DDS writer), and the rest of the loop's topics with at most a few
+    # messages missed while the recorder discovered their publishers
+    assert len(msgs["/odom"]) in (n_steps - 1, n_steps)
     for topic in topics - {"/odom", "/diagnostics"}:
         assert len(msgs[topic]) >= n_steps - 5, (topic, len(msgs[topic]))
 
@@ -169,7 +172,7 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
     odom = msgs["/odom"]
     assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
     t_odom = np.array([stamp(m) for m in odom])
-    np.testing.assert_allclose(t_odom, run.t, atol=1e-9)
+    np.testing.assert_allclose(t_odom, run.t[:len(odom)], atol=1e-9)
     x_bag = np.array([odometry_to_state(
         (m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z),
         (m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
@@ -177,7 +180,7 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
         (m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z),
         (m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z))
         for m in odom])
-    np.testing.assert_allclose(x_bag, run.x, atol=1e-9)
+    np.testing.assert_allclose(x_bag, run.x[:len(odom)], atol=1e-9)
 
     def at(topic):        # the recorded messages of a topic and their rows in the run, by stamp
         ms = msgs[topic]
@@ -205,7 +208,7 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
 
     # and the designed linear error dynamics, to the sampled loop's O(dt) (test_planar_uav.py)
     z_bag = run.error                      # equal to the bag's, shown above; complete
-    pred = linear_error_prediction(ctl_model.closed_loop_matrix, z_bag[0], t_odom)
+    pred = linear_error_prediction(ctl_model.closed_loop_matrix, z_bag[0], run.t)
     dev = np.abs(z_bag[:, :2] - pred[:, :2]).max()
     print(f"ROS lockstep loop: max |e − expm(A t) e0| = {dev:.2e} m, |e(3 s)| = "
           f"{np.abs(z_bag[-1, :2]).max():.3e} m from 0.5 m")
@@ -337,7 +340,8 @@ def test_sim_hovers_under_the_hover_wrench_and_rejects_a_wrench_in_another_frame
             cmd.publish(wrench(5.0, 0.0, frame="world") if answered == 0 else
                         wrench(M * G / math.cos(0.3), 0.0))
             answered += 1
-    peer.spin_until(lambda: len(states) >= 11, 5.0, "the final odom")
+    # the state published right before the sim exits may be lost with its DDS writer: not needed
+    peer.spin_until(lambda: len(states) >= 10, 5.0, "ten odometry messages")
     assert sim.wait(10) == 0, sim.output()
     assert any("command rejected" in s.message and "frame" in s.message
                for s in diagnostics_of(peer, "planar_uav_sim"))
@@ -356,7 +360,7 @@ def test_sim_hovers_under_the_hover_wrench_and_rejects_a_wrench_in_another_frame
     lin = states[-1].twist.twist.linear
     assert lin.y == pytest.approx(c * x[-1, 3] + s * x[-1, 4])
     assert lin.z == pytest.approx(-s * x[-1, 3] + c * x[-1, 4])
-    assert len(t) == 11
+    assert len(t) in (10, 11)
 
 
 # ------------------------------------------------------------------------------------------
