@@ -1,0 +1,205 @@
+"""``fblin zero-dynamics``: for each PFL demo config, its zero dynamics, eigenvalues and verdict.
+
+A demo config (``config/<name>.yaml``) holds the ``manipulator_sim`` and ``pfl_controller``
+sections the ROS nodes read; :func:`load_demo` builds the same plant, controller and initial state
+without ROS, so ``sim.py``, the tests, this report and the nodes share one description.
+
+The zero dynamics is analysed at the setpoint ``y_d = reference.offset`` (Theorem 1 needs an
+equilibrium for all ``t``: a sinusoid's mean, not the moving reference), at the equilibrium
+nearest the sim's initial internal coordinates (at rest).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from fblin_ros.laws.computed_torque import joint_gains
+from fblin_ros.laws.partial import COLLOCATED, JointSplit, PFLController
+from fblin_ros.laws.zero_dynamics import (InternalDynamics, ZeroDynamicsAnalysis, classify,
+                                          find_equilibrium)
+from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+from fblin_ros.references.joint import joint_reference
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+#: The PFL demo configs, in the order the report prints them.
+DEMOS = ("acrobot_collocated", "pendubot_collocated", "cart_pole_collocated",
+         "cart_pole_noncollocated")
+SIM_SECTION = "manipulator_sim"
+CONTROLLER_SECTION = "pfl_controller"
+
+
+def resolve(path: str | Path) -> Path:
+    """A file path, or a path / demo name relative to the package's ``config/``."""
+    p = Path(path).expanduser()
+    for c in (p, CONFIG_DIR / p, CONFIG_DIR / f"{path}.yaml"):
+        if c.is_file():
+            return c.resolve()
+    raise FileNotFoundError(f"config not found: {path} (also looked in {CONFIG_DIR})")
+
+
+@dataclass
+class PFLDemo:
+    """One PFL demo, built from its config without ROS.
+
+    Attributes
+    ----------
+    name : str
+    plant : ManipulatorPlant
+        The simulated robot (pinocchio on the sim section's URDF, passive joints unactuated).
+    controller : PFLController
+        Built from the controller section (pinocchio on its URDF).
+    x0 : ndarray, shape (2n,)
+        Initial ``(q, q̇)`` of the sim section.
+    duration, dt : float
+        Sim time and step [s].
+    setpoint : ndarray
+        ``reference.offset``: where the zero dynamics is analysed.
+    """
+
+    name: str
+    plant: ManipulatorPlant
+    controller: PFLController
+    x0: np.ndarray
+    duration: float
+    dt: float
+    setpoint: np.ndarray
+
+    def internal_dynamics(self, reference=None) -> InternalDynamics:
+        """``w(z, η, t)`` for the controller's reference, or ``reference`` (an array: setpoint)."""
+        c = self.controller
+        return InternalDynamics(c.model, c.split, c.mode, c.gains,
+                                c.reference if reference is None else reference,
+                                c.coupling_threshold)
+
+    def analyze(self) -> tuple[InternalDynamics, ZeroDynamicsAnalysis]:
+        """The zero dynamics at the setpoint and its Theorem 1 verdict."""
+        w = self.internal_dynamics(self.setpoint)
+        guess = np.concatenate([self.x0[w.internal], np.zeros(w.internal.size)])
+        eta0 = find_equilibrium(w.zero_dynamics, guess)
+        return w, classify(w.zero_dynamics, eta0, conservative=w.conservative)
+
+
+def _section(doc: dict, name: str, path: Path) -> dict:
+    body = doc.get(name)
+    if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
+        raise ValueError(f"{path}: needs a '{name}: ros__parameters:' section")
+    return body["ros__parameters"]
+
+
+def _floats(value, name: str, path: Path) -> np.ndarray:
+    try:
+        return np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: {name} must be numbers, got {value!r}") from None
+
+
+def load_demo(path: str | Path) -> PFLDemo:
+    """Build a :class:`PFLDemo` from a demo config (a path or a name in :data:`DEMOS`)."""
+    path = resolve(path)
+    doc = yaml.safe_load(path.read_text())
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected node sections at the top level")
+    sim, ctl = _section(doc, SIM_SECTION, path), _section(doc, CONTROLLER_SECTION, path)
+    sim_model = ManipulatorModel.from_urdf(resolve(sim["urdf"]), gravity=float(
+        sim.get("gravity", 9.81)), mass_scale=_floats(sim.get("mass_scale", [1.0]),
+                                                      "mass_scale", path)[0])
+    plant = ManipulatorPlant(sim_model, sim.get("actuated"),
+                             effort_limit=bool(sim.get("effort_limit", True)))
+    model = ManipulatorModel.from_urdf(resolve(ctl["urdf"]), gravity=float(ctl.get("gravity",
+                                                                                   9.81)))
+    mode = ctl.get("mode", COLLOCATED)
+    ref_spec = ctl.get("reference", {}) or {}
+    split = JointSplit.from_names(model.joint_names, passive=ctl.get("passive"),
+                                  actuated=ctl.get("actuated"))
+    p = split.output(mode).size
+    reference = joint_reference(ref_spec.get("type", "setpoint"), p,
+                                offset=ref_spec.get("offset", 0.0),
+                                amplitude=ref_spec.get("amplitude", 0.0),
+                                frequency=ref_spec.get("frequency", 0.0),
+                                phase=ref_spec.get("phase", 0.0), goal=ref_spec.get("goal"),
+                                duration=float(ref_spec.get("duration", 1.0)))
+    gains = joint_gains(n=p, kp=ctl.get("kp"), kd=ctl.get("kd"),
+                        natural_frequency=ctl.get("natural_frequency"),
+                        damping=ctl.get("damping"))
+    limits = ctl.get("effort_limits")
+    controller = PFLController(
+        model, reference, gains, passive=ctl.get("passive"), actuated=ctl.get("actuated"),
+        mode=mode, coupling_threshold=float(ctl.get("coupling_threshold", 1e-2)),
+        effort_limit=None if limits is None else _floats(limits, "effort_limits", path))
+    n = sim_model.n
+    x0 = np.zeros(2 * n)
+    for i, key in enumerate(("initial_positions", "initial_velocities")):
+        if sim.get(key) is not None:
+            v = _floats(sim[key], key, path)
+            if v.size != n:
+                raise ValueError(f"{path}: {key} needs {n} values, got {v.size}")
+            x0[i * n:(i + 1) * n] = v
+    setpoint = np.broadcast_to(_floats(ref_spec.get("offset", 0.0), "reference.offset", path),
+                               (p,)).copy()
+    return PFLDemo(name=path.stem, plant=plant, controller=controller, x0=x0,
+                   duration=float(sim.get("duration", 5.0)), dt=float(sim.get("dt", 1e-3)),
+                   setpoint=setpoint)
+
+
+_FORMS = {
+    COLLOCATED: "η = (q1, q̇1): η̇1 = η2 (20), η̇2 = −M11⁻¹ (M12 ÿ + h1 + φ1) (21), ÿ = 0 at z = 0",
+    "noncollocated": "η = (q2, q̇2): η̇1 = η2 (31), η̇2 = −M12† (M11 ÿ + h1 + φ1) (32), ÿ = 0 at "
+                     "z = 0",
+}
+
+
+def report(demo: PFLDemo) -> dict:
+    """The analysis of one demo as a plain dict (what the CLI prints)."""
+    w, a = demo.analyze()
+    c = demo.controller
+    names = c.split.joint_names
+    return {
+        "demo": demo.name,
+        "mode": c.mode,
+        "passive": list(c.split.passive_names),
+        "actuated": list(c.split.actuated_names),
+        "output": [names[i] for i in w.output],
+        "internal": [names[i] for i in w.internal],
+        "setpoint": demo.setpoint.tolist(),
+        "zero_dynamics": _FORMS[c.mode],
+        "eta0": np.round(a.eta0, 9).tolist(),
+        "jacobian": np.round(a.jacobian, 6).tolist(),
+        "eigenvalues": [[float(np.round(e.real, 6)), float(np.round(e.imag, 6))]
+                        for e in a.eigenvalues],
+        "closed_loop_eigenvalues": [[float(np.round(e.real, 6)), float(np.round(e.imag, 6))]
+                                    for e in np.linalg.eigvals(c.closed_loop_matrix)],
+        "verdict": a.verdict.value,
+        "reason": a.reason,
+    }
+
+
+def _fmt_eig(pairs) -> str:
+    return ", ".join(f"{re:+.4g}{im:+.4g}j" if im else f"{re:+.4g}" for re, im in pairs)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("configs", nargs="*", help=f"demo configs (default: {', '.join(DEMOS)})")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+
+def main(args: argparse.Namespace) -> int:
+    rows = [report(load_demo(c)) for c in (args.configs or DEMOS)]
+    if args.json:
+        print(json.dumps(rows, indent=2, ensure_ascii=False))
+        return 0
+    for r in rows:
+        print(f"## {r['demo']}: {r['mode']} PFL, passive {r['passive']}, actuated "
+              f"{r['actuated']}")
+        print(f"   output y = {r['output']} held at {r['setpoint']}; internal {r['internal']}")
+        print(f"   zero dynamics: {r['zero_dynamics']}")
+        print(f"   equilibrium η0 = {r['eta0']}")
+        print(f"   linearization J = {r['jacobian']}")
+        print(f"   eigenvalues of J: {_fmt_eig(r['eigenvalues'])}")
+        print(f"   linear part A (Hurwitz): {_fmt_eig(r['closed_loop_eigenvalues'])}")
+        print(f"   Theorem 1: (0, η0) is {r['verdict'].upper()} — {r['reason']}")
+    return 0
