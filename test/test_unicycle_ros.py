@@ -493,3 +493,23 @@ def test_a_path_on_the_topic_is_followed_to_its_end(procs, ros_env, peer):
     assert xs[:, 0].max() < 2.1 and xs[:, 1].min() > -0.1  # no wild excursion on the way
     ctl.signal(__import__("signal").SIGTERM)
     assert ctl.wait(10) == 0, ctl.output()
+
+
+def test_fast_telemetry_equals_the_shared_conversions():
+    """The node's preallocated telemetry holds what conversions.reference_point/joint_state
+    would build (one layout for every controller's telemetry)."""
+    from fblin_ros.laws.unicycle import UnicycleController
+    from fblin_ros.references.planar import FigureEight
+    from fblin_ros.ros import conversions as conv
+    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.unicycle_node import AXES, Telemetry
+
+    ctl = UnicycleController(FigureEight())
+    ctl.reset(0.0, np.array([0.1, 0.4, 0.7]))
+    tel = Telemetry()
+    for k, t in enumerate((0.0, 0.01, 12.345678901)):
+        ev = ctl.update(t, np.array([0.1 + 0.01 * k, 0.4, 0.7]))
+        ref, err, xi = tel.fill(sec_to_stamp(t), ev, ctl.xi)
+        assert ref == conv.reference_point(t, AXES, ev.reference)
+        assert err == conv.joint_state(t, AXES, ev.error[:2], ev.error[2:], ev.u)
+        assert xi == conv.joint_state(t, ("xi",), ctl.xi, ev.xi_dot)

@@ -74,4 +74,110 @@ def run() -> list[Row]:
                         better="higher",
                         note=f"{20000 / wall:.0f} steps/s" + (", 100 Hz control" if mode ==
                                                               "sampled" else "")))
+    rows.extend(_ros_rows())
     return rows
+
+
+# -- the ROS loop ------------------------------------------------------------------------------
+def _echo_main() -> int:
+    """A bare rclpy echo (odom → a zero Twist, no law), spun like every node: the baseline."""
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+
+    from fblin_ros.ros.common import CONTROL_QOS
+    from fblin_ros.ros.runner import run
+
+    class Echo(Node):
+        def __init__(self) -> None:
+            super().__init__("unicycle_controller")
+            self.pub = self.create_publisher(Twist, "cmd_vel", CONTROL_QOS)
+            self.msg = Twist()
+            self.create_subscription(Odometry, "odom", lambda m: self.pub.publish(self.msg),
+                                     CONTROL_QOS)
+
+    return run(Echo, ["echo"])
+
+
+def _lockstep_intervals(controller_cmd: list[str], steps: int, env: dict) -> np.ndarray:
+    """Wall-clock intervals [s] between consecutive odometry messages of a lockstep run of
+    ``steps`` steps at 1 kHz: each is one sim → controller → sim round trip (plus a step)."""
+    import subprocess
+    import sys
+
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fblin_ros.ros.common import CONTROL_QOS
+
+    bindir = str(__import__("pathlib").Path(sys.executable).parent)
+    sim_cmd = [f"{bindir}/unicycle_sim", "--ros-args", "-p", "publish_period:=0.001",
+               "-p", "dt:=0.001", "-p", f"duration:={steps / 1000.0}",
+               "-p", "wait_for_subscribers:=2"]
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("unicycle_bench_probe", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    arrivals: list[float] = []
+    node.create_subscription(Odometry, "odom", lambda m: arrivals.append(time.perf_counter()),
+                             CONTROL_QOS)
+    children = [subprocess.Popen(controller_cmd, env=env, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL),
+                subprocess.Popen(sim_cmd, env=env, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 120.0
+        while children[1].poll() is None and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.01)
+        t_end = time.monotonic() + 0.5
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        for c in children:
+            if c.poll() is None:
+                c.send_signal(__import__("signal").SIGINT)
+                try:
+                    c.wait(5)
+                except subprocess.TimeoutExpired:
+                    c.kill()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    a = np.array(arrivals)
+    return np.diff(a[len(a) // 10:])  # drop the warm-up
+
+
+def _ros_rows() -> list[Row]:
+    try:
+        import os
+        import random
+        import sys
+
+        import rclpy  # noqa: F401
+    except ImportError:
+        return []
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(101, 199)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    bindir = os.path.dirname(sys.executable)
+    steps = 5000
+    echo = _lockstep_intervals([sys.executable, "-c", "from fblin_ros.benchmarks.unicycle import "
+                                "_echo_main; _echo_main()"], steps, env)
+    ctl = _lockstep_intervals([f"{bindir}/unicycle_controller", "--ros-args", "-p",
+                               "diagnostics_period:=0.2"], steps, env)
+    if len(echo) < 100 or len(ctl) < 100:
+        return [Row("unicycle lockstep over DDS", float("nan"), "steps/s",
+                    note="the loop did not run")]
+    p50e, p99e = np.percentile(echo, [50, 99]) * 1e6
+    p50c, p99c = np.percentile(ctl, [50, 99]) * 1e6
+    return [
+        Row("unicycle lockstep sim <-> controller (2 processes), steps/s", 1.0 / ctl.mean(),
+            "steps/s", better="higher", note=f"bare echo: {1.0 / echo.mean():.0f} steps/s"),
+        Row("unicycle lockstep step round trip p50", p50c, "µs", 1.10 * p50e,
+            note=f"target 1.10x the bare echo's p50 {p50e:.0f} µs"),
+        Row("unicycle lockstep step round trip p99", p99c, "µs",
+            note=f"bare echo p99 {p99e:.0f} µs"),
+    ]

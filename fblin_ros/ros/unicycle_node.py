@@ -28,12 +28,13 @@ is zero. ``path.kind``: ``rest`` (quintic, starts and ends at rest) or ``natural
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from fblin_ros.laws.unicycle import (
     UnicycleController,
@@ -49,7 +50,6 @@ from fblin_ros.references.planar import (
     StraightLine,
     times_from_speed,
 )
-from fblin_ros.ros import conversions as conv
 from fblin_ros.ros.common import (
     CONTROL_QOS,
     OK,
@@ -181,6 +181,38 @@ def path_arrays(msg: Path, t0: float, t_now: float, speed: float,
     return times_from_speed(xy[:, 0], xy[:, 1], speed, start), xy[:, 0], xy[:, 1]
 
 
+class Telemetry:
+    """The three telemetry messages, allocated once and refilled for every state.
+
+    The layout is that of ``conversions.reference_point`` and ``conversions.joint_state`` (a test
+    checks they are equal); the arrays go in as ``array('d')``, which the generated setters take
+    without a per-element check — a third of the cost of new messages from lists.
+    """
+
+    def __init__(self) -> None:
+        self.ref = JointTrajectory(joint_names=list(AXES), points=[JointTrajectoryPoint()])
+        self.err = JointState(name=list(AXES))
+        self.xi = JointState(name=["xi"])
+
+    def fill(self, stamp, ev, xi: np.ndarray) -> tuple[JointTrajectory, JointState, JointState]:
+        r = ev.reference
+        pt = self.ref.points[0]
+        pt.positions = array("d", r[0].tolist())
+        pt.velocities = array("d", r[1].tolist())
+        pt.accelerations = array("d", r[2].tolist())
+        self.ref.header.stamp = stamp
+        e = ev.error.tolist()
+        err = self.err
+        err.header.stamp = stamp
+        err.position = array("d", e[:2])
+        err.velocity = array("d", e[2:])
+        err.effort = array("d", ev.u.tolist())
+        self.xi.header.stamp = stamp
+        self.xi.position = array("d", xi.tolist())
+        self.xi.velocity = array("d", ev.xi_dot.tolist())
+        return self.ref, err, self.xi
+
+
 class UnicycleControllerNode(ControllerNode):
     """Unicycle DFL controller node (see the module docstring for topics and parameters)."""
 
@@ -225,6 +257,7 @@ class UnicycleControllerNode(ControllerNode):
         self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", 10)
         self.err_pub = self.create_publisher(JointState, "~/error", 10)
         self.xi_pub = self.create_publisher(JointState, "~/xi", 10)
+        self.telemetry = Telemetry()
         self.path_sub = self.create_subscription(Path, "path", self._on_path, 10)
         self._stamp = None
         eig = np.round(gains.eigenvalues(), 4)
@@ -276,10 +309,10 @@ class UnicycleControllerNode(ControllerNode):
         self.cmd_pub.publish(msg)
 
     def publish_telemetry(self, msg, t: float, ev) -> None:
-        stamp = stamp_to_sec(msg.header.stamp)
-        self.ref_pub.publish(conv.reference_point(stamp, AXES, ev.reference))
-        self.err_pub.publish(conv.joint_state(stamp, AXES, ev.error[:2], ev.error[2:], ev.u))
-        self.xi_pub.publish(conv.joint_state(stamp, ("xi",), self.controller.xi, ev.xi_dot))
+        ref, err, xi = self.telemetry.fill(msg.header.stamp, ev, self.controller.xi)
+        self.ref_pub.publish(ref)
+        self.err_pub.publish(err)
+        self.xi_pub.publish(xi)
 
     def status_values(self, ev):
         flags = ev.status
