@@ -1,7 +1,7 @@
 """The planar-UAV nodes over real DDS (own domain id, localhost): odom → cmd_wrench, lockstep.
 
-* Sim + controller + recorder as three processes in lockstep from config/planar_uav.yaml, the
-  sim started on the figure-eight's flat state 0.5 m off: the bag, read back with rosbags, holds
+* Sim + controller + recorder as three processes in lockstep from config/planar_uav.yaml, started
+  by ``fblin run``, the sim on the figure-eight's flat state 0.5 m off: the bag, read back with rosbags, holds
   every topic with the counts of metadata.yaml, and the loop it recorded is the sampled loop of
   sim.py step for step (same states, errors and commands).
 * The controller as a process, driven by odometry this test publishes: NaN, a zero quaternion and
@@ -135,14 +135,10 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
     params = tmp_path / "planar_uav.yaml"
     params.write_text(yaml.safe_dump(config(planar_uav_sim={"duration": duration},
                                             recorder={"bag_dir": str(bag)})))
-    rec = procs([script("recorder"), "--ros-args", "--params-file", params], ros_env, "recorder")
-    ctl = procs([script("planar_uav_controller"), "--ros-args", "--params-file", params], ros_env,
-                "controller")
-    sim = procs([script("planar_uav_sim"), "--ros-args", "--params-file", params], ros_env, "sim")
-    assert sim.wait(60) == 0, sim.output()
-    for p in (ctl, rec):
-        p.signal()
-        assert p.wait(10) == 0, p.output()
+    # the lead's bringup: recorder, controller, then sim, each its own process over DDS
+    run_all = procs([script("fblin"), "run", params, "--bag", bag, "--timeout", "90"], ros_env,
+                    "fblin-run")
+    assert run_all.wait(100) == 0, run_all.output()
 
     msgs, counts, meta_counts = read_bag(bag)
     topics = {"/odom", "/cmd_wrench", "/planar_uav_controller/reference",
