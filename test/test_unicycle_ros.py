@@ -513,3 +513,38 @@ def test_fast_telemetry_equals_the_shared_conversions():
         assert ref == conv.reference_point(t, AXES, ev.reference)
         assert err == conv.joint_state(t, AXES, ev.error[:2], ev.error[2:], ev.u)
         assert xi == conv.joint_state(t, ("xi",), ctl.xi, ev.xi_dot)
+
+
+def test_sim_in_realtime_holds_the_latest_command_and_stops_on_sigint(procs, ros_env, peer):
+    import signal
+
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+
+    from fblin_ros.ros.common import stamp_to_sec
+
+    sim = procs([script("unicycle_sim"), "--ros-args", "-p", "mode:=realtime",
+                 "-p", "publish_period:=0.02", "-p", "initial_pose:=[0.0, 0.0, 0.0]"],
+                ros_env, "sim")
+    peer.subscribe(Odometry, "odom")
+    states = peer.received["odom"]
+    cmd = peer.publisher(Twist, "cmd_vel")
+    peer.spin_until(lambda: len(states) >= 5 and cmd.get_subscription_count() >= 1, 20.0,
+                    "odometry in realtime")
+    c = Twist()
+    c.linear.x = 0.5  # one command, then silence: the sim holds it (zero-order hold)
+    cmd.publish(c)
+    peer.spin_until(lambda: states[-1].twist.twist.linear.x == 0.5, 5.0, "the command applied")
+    n0, t_wall0 = len(states), time.monotonic()
+    peer.spin_for(1.0)
+    wall = time.monotonic() - t_wall0
+    recent = states[n0 - 1:]
+    stamps = np.array([stamp_to_sec(s.header.stamp) for s in recent])
+    # stamps are whole RK4 steps (dt = 1 ms) of sim time, about publish_period apart
+    np.testing.assert_allclose(stamps, np.round(stamps / 0.001) * 0.001, atol=1e-9)
+    assert np.all(np.diff(stamps) > 0) and 0.014 < np.mean(np.diff(stamps)) < 0.03
+    assert 0.3 * wall < stamps[-1] - stamps[0] < 1.5 * wall  # paced by the wall clock
+    x = np.array([s.pose.pose.position.x for s in recent])
+    np.testing.assert_allclose(np.diff(x), 0.5 * np.diff(stamps), atol=1e-9)  # held 0.5 m/s
+    sim.signal(signal.SIGINT)
+    assert sim.wait(10) == 0, sim.output()
