@@ -116,7 +116,6 @@ class SymbolicController(Controller):
         self.gamma = d.gamma
         self.p = len(self.gamma)
         self.output_names = d.model.output_names
-        self._offsets = np.cumsum((0,) + self.gamma)[:-1].tolist()
         # dynamic extension bookkeeping: chain start index in ξ and length, per original input
         self._chain: list[tuple[int, int] | None] = []
         start = 0
@@ -138,6 +137,9 @@ class SymbolicController(Controller):
         self.u_max = self._limit(u_max, np.inf, "u_max")
         if np.any(self.u_min > self.u_max):
             raise ValueError(f"u_min {self.u_min.tolist()} exceeds u_max {self.u_max.tolist()}")
+        self._limited = bool(np.isfinite(self.u_min).any() or np.isfinite(self.u_max).any())
+        self._track = self.compiled.tracking.fn
+        self._rows = max(self.gamma) + 1
         self.set_reference(reference)
         self.set_gains(gains if gains is not None else output_gains(self.gamma,
                                                                      names=self.output_names))
@@ -162,7 +164,7 @@ class SymbolicController(Controller):
                 raise GainError(f"gains for {self.output_names[i]} must have {g} coefficients "
                                 f"(relative degree {g}), got shape {gn.k.shape}")
         self.gains = gains
-        self._k = [gn.k[0].tolist() for gn in gains]
+        self._k_flat = [float(v) for gn in gains for v in gn.k[0]]
         self._A = block_diag(*[companion_matrix(gn.k[0]) for gn in gains])
 
     def set_reference(self, reference) -> None:
@@ -190,28 +192,24 @@ class SymbolicController(Controller):
 
     # -- the law ----------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
-        c = self.compiled
         xs = np.asarray(x, float).tolist()
         if self.n_xi:
             xs = xs + np.asarray(xi, float).tolist()
         ref = self.reference.derivatives(t)
-        z = c.outputs.fn(xs)
-        err = np.empty(len(z))
-        v = []
-        for i, (g, off, k) in enumerate(zip(self.gamma, self._offsets, self._k)):
-            acc = float(ref[g, i])
-            for j in range(g):
-                e = z[off + j] - float(ref[j, i])
-                err[off + j] = e
-                acc -= k[j] * e
-            v.append(acc)
-        det = c.det_G.fn(xs)[0]
+        try:
+            out = self._track(xs, ref[: self._rows].ravel().tolist(), self._k_flat)
+            det = out[-1]
+        except ZeroDivisionError:  # det G exactly 0 (Python floats raise instead of giving inf)
+            out, det = None, 0.0
         singular = not (abs(det) > self.singular_tol)
-        if singular:
-            w = (math.nan,) * self.n_u
+        nu = self.n_u
+        if out is None:
+            w = (math.nan,) * nu
+            err = np.array(self.compiled.outputs.fn(xs)) - self._ref_vector(ref)
         else:
-            w = c.law.fn(xs, v)
-        u = np.empty(self.n_u)
+            w = (math.nan,) * nu if singular else out[:nu]
+            err = np.array(out[nu:-1])
+        u = np.empty(nu)
         xi_dot = np.empty(self.n_xi)
         for j, ch in enumerate(self._chain):
             if ch is None:
@@ -223,10 +221,13 @@ class SymbolicController(Controller):
                     xi_dot[s + q] = xs[self.n_x + s + q + 1]
                 xi_dot[s + kk - 1] = w[j]
         saturated = False
-        if np.isfinite(self.u_min).any() or np.isfinite(self.u_max).any():
+        if self._limited:
             clipped = np.clip(u, self.u_min, self.u_max)
             saturated = bool(np.any(clipped != u))
             u = clipped
         return Evaluation(u=u, xi_dot=xi_dot, error=err, reference=ref,
                           status={"singular": singular, "det_G": float(det),
                                   "saturated": saturated})
+
+    def _ref_vector(self, ref: np.ndarray) -> np.ndarray:
+        return np.array([ref[j, i] for i, g in enumerate(self.gamma) for j in range(g)])

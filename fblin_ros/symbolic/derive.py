@@ -814,6 +814,12 @@ class CompiledDerivation:
         ``phi(x) -> (z, η)`` where η was found.
     phi_inverse : Compiled or None
         ``phi_inverse(zeta) -> x`` where the inverse was found.
+    tracking : Compiled
+        ``tracking(x, r, k) -> (u…, e…, det G)``, the whole control cycle in one cse'd function:
+        ``r`` is the reference ``y_d^{(j)}_i`` flattened row-major from an array of shape
+        ``(max γ + 1, p)``, ``k`` the chain gains ``k_{i,j}`` output-major (Σ γ_i values),
+        ``e_{i,j} = L_f^j h_i(x) − y_{d,i}^{(j)}`` (output-major) and
+        ``u = G⁻¹(v − b)`` with ``v_i = y_{d,i}^{(γ_i)} − Σ_j k_{i,j} e_{i,j}``.
     """
 
     law: Compiled
@@ -823,6 +829,7 @@ class CompiledDerivation:
     dynamics: Compiled
     phi: Compiled | None
     phi_inverse: Compiled | None
+    tracking: Compiled
     gamma: tuple[int, ...]
     n: int
     m: int
@@ -841,5 +848,21 @@ class CompiledDerivation:
         phi = compile_exprs([x], list(nf.phi), P) if nf.eta is not None else None
         inv = (compile_exprs([list(nf.z_symbols + nf.eta_symbols)], list(nf.inverse), P)
                if nf.inverse is not None and nf.eta is not None else None)
+        # the tracking cycle: v substituted into the law
+        p, gmax = len(d.gamma), max(d.gamma)
+        r = [[sympy.Symbol(f"r_{j}_{i}", real=True) for i in range(p)] for j in range(gmax + 1)]
+        k = [[sympy.Symbol(f"k_{i}_{j}", real=True) for j in range(g)]
+             for i, g in enumerate(d.gamma)]
+        errors, vsub = [], {}
+        zs = list(d.normal_form.z)
+        off = 0
+        for i, g in enumerate(d.gamma):
+            e_i = [zs[off + j] - r[j][i] for j in range(g)]
+            errors.extend(e_i)
+            vsub[d.v[i]] = r[g][i] - sum(k[i][j] * e_i[j] for j in range(g))
+            off += g
+        u_track = [e.xreplace(vsub) for e in d.law]
+        track = compile_exprs([x, [s for row in r for s in row], [s for row in k for s in row]],
+                              u_track + errors + [d.det_G], P)
         return cls(law=law, outputs=outputs, det_G=det, decoupling=dec, dynamics=dyn, phi=phi,
-                   phi_inverse=inv, gamma=d.gamma, n=m.n, m=m.m)
+                   phi_inverse=inv, tracking=track, gamma=d.gamma, n=m.n, m=m.m)

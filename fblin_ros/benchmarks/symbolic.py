@@ -1,0 +1,141 @@
+"""Generated laws (``fblin_ros.symbolic``, cse + lambdify to ``math`` floats) against the package's
+hand-written laws, measured in the same run. The target is ≤ 1.3× the hand-written time.
+
+* Example 3: the generated tracking cycle (outputs, ``v``, law in one function) against the same
+  law written by hand on floats (errata 4).
+* Unicycle with ``ξ = u1`` as a state: generated tracking against ``laws.unicycle._dfl``, the
+  hand-written float core of (45)–(47).
+* Planar UAV with ``ξ = (u1, u̇1)`` as states: generated tracking against
+  ``planar_uav_dfl_scalar`` (56)–(57).
+* Two-link: the generated law ``u(x, v)`` against ``TwoLinkModel.inverse_dynamics`` (numpy, what
+  ``computed_torque`` calls) — computed torque (7).
+* Per-call cost of ``SymbolicController.evaluate`` and the derivation time of each model file
+  (no targets).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from fblin_ros.benchmarks import Row, time_call
+
+MODELS = Path(__file__).resolve().parents[2] / "config" / "models"
+TARGET_RATIO = 1.3
+
+
+def _example3_hand(w: float, mu: float):
+    def track(x, r, k):
+        x1, x2 = x
+        e0 = x1 - r[0]
+        e1 = x2 - r[1]
+        v = r[2] - k[0] * e0 - k[1] * e1
+        return (-2.0 * w * (1.0 - mu * x1 * x1) * x2 + w * w * x1 + v, e0, e1)   # errata 4
+    return track
+
+
+def _ratio_row(name: str, t_gen: float, t_hand: float, what: str) -> list[Row]:
+    return [Row(f"{name}: generated / hand-written", t_gen / t_hand, "x", TARGET_RATIO,
+                note=f"generated {t_gen * 1e6:.2f} µs, {what} {t_hand * 1e6:.2f} µs")]
+
+
+def run() -> list[Row]:
+    from fblin_ros.laws.planar_uav import planar_uav_dfl_scalar, planar_uav_gains
+    from fblin_ros.laws.symbolic_law import SymbolicController
+    from fblin_ros.laws.unicycle import UnicycleGains, _dfl
+    from fblin_ros.plants.planar_uav import PlanarUAVParams
+    from fblin_ros.plants.two_link import TwoLinkModel, TwoLinkParams
+    from fblin_ros.references.joint import JointSinusoid
+    from fblin_ros.symbolic import derive, load_model
+
+    rows: list[Row] = []
+    derive_times: dict[str, float] = {}
+
+    def derived(name, params=None):
+        m = load_model(MODELS / f"{name}.yaml")
+        if params:
+            m = m.with_parameters(params)
+        t0 = time.perf_counter()
+        d = derive(m)
+        c = d.compile()
+        derive_times[name] = time.perf_counter() - t0
+        return d, c
+
+    # -- Example 3 --------------------------------------------------------------------------
+    d3, c3 = derived("example3")
+    pv = {p.name: v for p, v in d3.model.parameters.items()}
+    hand3 = _example3_hand(pv["w"], pv["mu"])
+    x, r, k = [0.3, -0.2], [0.1, 0.05, -0.02], [4.0, 4.0]
+    gen = c3.tracking.fn(x, r, k)
+    ref = hand3(x, r, k)
+    assert all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-14) for a, b in zip(gen, ref))
+    rows += _ratio_row("Example 3 tracking law", time_call(lambda: c3.tracking.fn(x, r, k)),
+                       time_call(lambda: hand3(x, r, k)), "hand-written floats")
+
+    # -- unicycle, ξ as a state ----------------------------------------------------------------
+    du, cu = derived("unicycle_compensator")
+    ug = UnicycleGains.from_poles([-1.5, -1.5])
+    kflat = ug.flat
+    xs, xi = [0.3, -0.2, 0.7], 0.6
+    r6 = (0.1, 0.2, 0.5, 0.3, -0.1, 0.05)
+    r_rows = [r6[0], r6[1], r6[2], r6[3], r6[4], r6[5]]   # (y_d, ẏ_d, ÿ_d) row-major, p = 2
+    k_sym = [kflat[0], kflat[4], kflat[3], kflat[7]]       # (kp_x, kd_x, kp_y, kd_y)
+    out = cu.tracking.fn([*xs, xi], r_rows, k_sym)
+    u2, xi_dot = _dfl(*xs, xi, r6, kflat)[:2]
+    assert math.isclose(out[0], xi_dot, rel_tol=1e-12) and math.isclose(out[1], u2, rel_tol=1e-12)
+    xfull = [*xs, xi]
+    rows += _ratio_row("unicycle (45)-(47), xi as a state",
+                       time_call(lambda: cu.tracking.fn(xfull, r_rows, k_sym)),
+                       time_call(lambda: _dfl(0.3, -0.2, 0.7, 0.6, r6, kflat)),
+                       "laws.unicycle._dfl")
+
+    # -- planar UAV, ξ = (u1, u̇1) as states ----------------------------------------------------
+    pp = PlanarUAVParams()
+    dp, cp = derived("planar_uav_compensator", {"m": pp.m, "J": pp.J, "g0": pp.g})
+    gains = planar_uav_gains()
+    xu = [0.1, -0.2, 0.05, 0.3, -0.1, 0.2]
+    xiu = [9.0, 0.4]
+    yd = np.random.default_rng(0).uniform(-1, 1, (5, 2))
+    yd_flat = yd.ravel().tolist()
+    kk = gains.k.ravel().tolist()
+    hand = planar_uav_dfl_scalar(xu, xiu, yd_flat, kk, pp.m, pp.J, pp.g, 0.1)
+    xfu = xu + xiu
+    gen = cp.tracking.fn(xfu, yd_flat, kk)
+    assert math.isclose(gen[0], hand[3], rel_tol=1e-11) and math.isclose(gen[1], hand[1],
+                                                                          rel_tol=1e-11)
+    rows += _ratio_row("planar UAV (56)-(57), xi as states",
+                       time_call(lambda: cp.tracking.fn(xfu, yd_flat, kk)),
+                       time_call(lambda: planar_uav_dfl_scalar(xu, xiu, yd_flat, kk, pp.m, pp.J,
+                                                               pp.g, 0.1)),
+                       "planar_uav_dfl_scalar")
+
+    # -- two-link computed torque ----------------------------------------------------------------
+    tl = TwoLinkParams()
+    d2, c2 = derived("two_link", asdict(tl))
+    model = TwoLinkModel(tl)
+    q, dq, v = np.array([0.3, -0.5]), np.array([0.2, 0.1]), np.array([1.0, -2.0])
+    xl, vl = [*q.tolist(), *dq.tolist()], v.tolist()
+    assert np.allclose(c2.law.fn(xl, vl), model.inverse_dynamics(q, dq, v), rtol=1e-11)
+    rows += _ratio_row("two-link computed torque (7)", time_call(lambda: c2.law.fn(xl, vl)),
+                       time_call(lambda: model.inverse_dynamics(q, dq, v)),
+                       "TwoLinkModel.inverse_dynamics (numpy)")
+
+    # -- controller and derivation costs ------------------------------------------------------
+    for name, d, c, refspec in (
+            ("example3", d3, c3, dict(offset=[0.0], amplitude=[0.5], frequency=[0.2])),
+            ("two_link", d2, c2, dict(offset=[0.0, 0.0], amplitude=[0.5, 0.4],
+                                      frequency=[0.3, 0.5]))):
+        ctl = SymbolicController(d, JointSinusoid(order=max(d.gamma), **refspec), compiled=c)
+        xx = np.zeros(d.model.n) + 0.1
+        e0 = np.zeros(0)
+        rows.append(Row(f"SymbolicController.evaluate, {name}",
+                        time_call(lambda: ctl.evaluate(0.5, xx, e0)) * 1e6, "µs",
+                        note="reference + generated cycle + Evaluation arrays"))
+    for name in ("example4", "mimo", "unicycle_singular", "planar_uav"):
+        derived(name)
+    for name, t in derive_times.items():
+        rows.append(Row(f"derive + compile {name}.yaml", t, "s"))
+    return rows
