@@ -268,8 +268,8 @@ class ControllerNode(Node):
     """
 
     def __init__(self, name: str, state_type, state_topic: str, *, hardware_id: str = "",
-                 extra_params: Sequence[Param] = (), on_change=None) -> None:
-        super().__init__(name)
+                 extra_params: Sequence[Param] = (), on_change=None, **node_kwargs) -> None:
+        super().__init__(name, **node_kwargs)
         common = [
             Param("state_timeout", 0.5, "seconds without a valid state before the safe command "
                   "is sent [s]", minimum=1e-3),
@@ -400,8 +400,8 @@ class SimNode(Node):
     """
 
     def __init__(self, name: str, state_type, state_topic: str, command_type, command_topic: str,
-                 *, extra_params: Sequence[Param] = ()) -> None:
-        super().__init__(name)
+                 *, extra_params: Sequence[Param] = (), **node_kwargs) -> None:
+        super().__init__(name, **node_kwargs)
         common = [
             Param("mode", "lockstep", "'lockstep' (deterministic, as fast as possible) or "
                   "'realtime' (wall clock, zero-order hold)", kind="string",

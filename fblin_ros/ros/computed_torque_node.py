@@ -63,7 +63,7 @@ def gains_from(values: dict, joints) -> object:
 class ComputedTorqueNode(ControllerNode):
     """Computed-torque controller node (see the module docstring for topics and parameters)."""
 
-    def __init__(self) -> None:
+    def __init__(self, **node_kwargs) -> None:
         specs = [
             Param("urdf", "", "the controller's robot model (URDF path; relative paths are "
                   "looked up in the package's config/)", kind="string"),
@@ -79,7 +79,7 @@ class ComputedTorqueNode(ControllerNode):
             *gain_params(), *reference_params(),
         ]
         super().__init__("computed_torque", JointState, "joint_states", extra_params=specs,
-                         on_change=self._on_gains_change)
+                         on_change=self._on_gains_change, **node_kwargs)
         p = self.params
         if not p["urdf"]:
             raise ValueError("parameter 'urdf' is required: the path of the robot's URDF")

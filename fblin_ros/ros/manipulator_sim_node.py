@@ -22,7 +22,7 @@ from fblin_ros.ros.runner import run
 class ManipulatorSimNode(SimNode):
     """Manipulator simulation node (see the module docstring for topics and parameters)."""
 
-    def __init__(self) -> None:
+    def __init__(self, **node_kwargs) -> None:
         specs = [
             Param("urdf", "", "robot to simulate (URDF path; relative paths are looked up in "
                   "the package's config/)", kind="string"),
@@ -39,7 +39,7 @@ class ManipulatorSimNode(SimNode):
             Param("gravity", 9.81, "gravity [m/s²]", minimum=0.0),
         ]
         super().__init__("manipulator_sim", JointState, "joint_states", Float64MultiArray,
-                         "effort_controller/commands", extra_params=specs)
+                         "effort_controller/commands", extra_params=specs, **node_kwargs)
         p = self.params
         if not p["urdf"]:
             raise ValueError("parameter 'urdf' is required: the path of the robot's URDF")

@@ -57,9 +57,15 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         print(f"usage: {argv[0]} [--ros-args [-p name:=value] [--params-file FILE] [-r from:=to]]")
         print(doc.strip())
         return 0
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    flag = StopFlag()
+    flag = StopFlag()  # installed before anything slow, so an early Ctrl-C is honoured too
     old = {s: signal.signal(s, flag) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rcl's own errors: an unreadable params file, bad --ros-args
+        for s, h in old.items():
+            signal.signal(s, h)
+        print(f"[fatal] cannot start: {exc}", file=sys.stderr, flush=True)
+        return 2
     node = None
     code = 0
     try:
@@ -68,6 +74,11 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         except (ValueError, FileNotFoundError, KeyError) as exc:
             print(f"[fatal] {exc}", file=sys.stderr, flush=True)
             return 2
+        except Exception as exc:  # rclpy's parameter exceptions (a wrong type in the file)
+            if type(exc).__module__.startswith("rclpy"):
+                print(f"[fatal] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+                return 2
+            raise
         ex = make_executor(executor)
         ex.add_node(node)
         gc.collect()
