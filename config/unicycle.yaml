@@ -1,5 +1,5 @@
 # Unicycle tracking by dynamic feedback linearization (lecture 2.2.1, (42)-(47)).
-# One file for the three processes: `fblin run config/unicycle.yaml`, or per node with
+# One file for the three processes: `fblin run unicycle` (this file), or per node with
 # `ros2 run fblin_ros unicycle_sim --ros-args --params-file config/unicycle.yaml` (and likewise
 # unicycle_controller, recorder). Topics: odom (nav_msgs/Odometry) -> cmd_vel (Twist).
 unicycle_sim:
@@ -44,7 +44,14 @@ unicycle_controller:
 
 recorder:
   ros__parameters:
-    topics: [odom, cmd_vel, /unicycle_controller/reference, /unicycle_controller/error,
+    topics: [/odom, /cmd_vel, /unicycle_controller/reference, /unicycle_controller/error,
              /unicycle_controller/xi]
+    # types known up front: the recorder subscribes before the run starts
+    types:
+      - /odom:nav_msgs/msg/Odometry
+      - /cmd_vel:geometry_msgs/msg/Twist
+      - /unicycle_controller/reference:trajectory_msgs/msg/JointTrajectory
+      - /unicycle_controller/error:sensor_msgs/msg/JointState
+      - /unicycle_controller/xi:sensor_msgs/msg/JointState
     record_clock: true
     record_diagnostics: true

@@ -17,11 +17,12 @@ ARMS = {
 }
 
 
-def setup_arm(name, *, mass_scale=1.0, gains=None, law="computed_torque", limit=False):
+def setup_arm(name, *, mass_scale=1.0, gains=None, law="computed_torque", limit=False,
+              amplitude=0.3, frequency=(0.2, 0.5)):
     urdf, offset = ARMS[name]
     model = ManipulatorModel.from_urdf(urdf)
     n = model.n
-    ref = JointSinusoid(offset=offset, amplitude=0.3, frequency=np.linspace(0.2, 0.5, n))
+    ref = JointSinusoid(offset=offset, amplitude=amplitude, frequency=np.linspace(*frequency, n))
     gains = gains or joint_gains(n=n, natural_frequency=6.0, damping=0.7)
     ctl = ComputedTorqueController(model, ref, gains, law=law,
                                    effort_limit=None if limit else np.full(n, np.inf))
@@ -64,11 +65,13 @@ def test_sampled_loop_at_1khz_is_first_order_in_the_period(arm, bound):
 
 
 def test_computed_torque_beats_pd_gravity_under_mass_mismatch():
-    """Sim links 20 % heavier than the controller's model; same gains for both laws."""
+    """Sim links 20 % heavier than the controller's model; same gains for both laws; a brisk
+    sinusoid (0.5 rad at 0.6 and 0.78 Hz) so that the dynamics, not only gravity, matter."""
     rms = {}
     for law in ("computed_torque", "pd_gravity"):
         ctl, plant, x0 = setup_arm("two_link", mass_scale=1.2, law=law,
-                                   gains=joint_gains(n=2, kp=64.0, kd=16.0))
+                                   gains=joint_gains(n=2, kp=64.0, kd=16.0), amplitude=0.5,
+                                   frequency=(0.6, 0.78))
         run = simulate(plant=plant, controller=ctl, x0=x0, t_final=8.0, dt=1e-3,
                        mode="sampled")
         assert run.ok
@@ -78,6 +81,7 @@ def test_computed_torque_beats_pd_gravity_under_mass_mismatch():
     print(f"RMS tracking error with 20 % mass mismatch: CT {rms['computed_torque']:.3e} rad, "
           f"PD+g {rms['pd_gravity']:.3e} rad, ratio {ratio:.3f}")
     assert ratio < 1.0
+    assert ratio < 0.5  # measured 0.18: computed torque is several times better here
 
 
 def test_law_matches_the_closed_form_dynamics():

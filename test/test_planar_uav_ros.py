@@ -251,6 +251,29 @@ def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are
         assert c.wrench.force.z == pytest.approx(M * G, abs=1e-9)
         assert c.wrench.torque.x == pytest.approx(0.0, abs=1e-9)
 
+    # a gain change: rejected with the Routh–Hurwitz reason, or accepted
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    client = peer.node.create_client(SetParameters, "/planar_uav_controller/set_parameters")
+    peer.spin_until(client.service_is_ready, 15.0, "the parameter service")
+
+    def set_array(name, values):
+        req = SetParameters.Request(parameters=[Parameter(
+            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                            double_array_value=values))])
+        fut = client.call_async(req)
+        peer.spin_until(fut.done, 10.0, "the set_parameters answer")
+        return fut.result().results[0]
+
+    bad = set_array("k", [1.0, 5.0, 1.0, 1.0])
+    assert not bad.successful and "k3·k2 > k1" in bad.reason, bad.reason
+    bad = set_array("poles", [-1.0, 0.5, -2.0, -3.0])
+    assert not bad.successful and "negative real part" in bad.reason, bad.reason
+    good = set_array("poles", [-1.0, -2.0, -3.0, -4.0])
+    assert good.successful, good.reason
+    peer.spin_until(lambda: "new gains" in ctl.output(), 5.0, "the new gains to be logged")
+
     nan = odom_msg(50.1, hover_state)
     nan.twist.twist.linear.y = float("nan")
     zero_q = odom_msg(50.11, hover_state)
@@ -374,3 +397,38 @@ def test_controller_refuses_bad_parameters_with_the_reason(procs, ros_env, args,
     p = procs([script("planar_uav_controller"), "--ros-args", *args], ros_env, "controller")
     assert p.wait(20) == 2, p.output()
     assert "[fatal]" in p.output() and reason in p.output(), p.output()
+
+
+def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(procs, ros_env,
+                                                                               peer):
+    """5 m above a hover point, at rest: the law asks for less and less thrust; ξ1 stops at
+    thrust_min, the command stays finite and /diagnostics says thrust_guard (WARN)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    procs([script("planar_uav_controller"), "--ros-args", "-p", "reference.type:=hover",
+           "-p", "reference.center:=[0.0, 1.5]", "-p", "thrust_min:=0.5",
+           "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0"], ros_env, "controller")
+    peer.subscribe(WrenchStamped, "cmd_wrench")
+    peer.subscribe(JointState, "/planar_uav_controller/xi", qos=100)
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=100)
+    odom = peer.publisher(Odometry, "odom")
+    peer.spin_until(lambda: odom.get_subscription_count() >= 1, 15.0, "the controller")
+    cmds = peer.received["cmd_wrench"]
+    for k in range(60):
+        n = len(cmds)
+        odom.publish(odom_msg(10.0 + 0.01 * k, [0.0, 6.5, 0.0, 0.0, 0.0, 0.0]))
+        peer.spin_until(lambda: len(cmds) > n, 5.0, "a command")
+    thrust = np.array([c.wrench.force.z for c in cmds])
+    assert np.all(np.isfinite(thrust)) and np.all(np.isfinite([c.wrench.torque.x for c in cmds]))
+    assert thrust[0] == pytest.approx(M * G)
+    assert thrust[-1] == pytest.approx(0.5)                 # at the guard, not below
+    assert thrust.min() >= 0.5 - 1e-12
+    peer.spin_until(lambda: any(level(s) == 1 and "thrust_guard" in s.message
+                                for s in diagnostics_of(peer, "planar_uav_controller")),
+                    5.0, "a WARN diagnostic naming thrust_guard")
+    xi = peer.received["/planar_uav_controller/xi"]
+    peer.spin_until(lambda: len(xi) >= 60, 5.0, "the xi telemetry")
+    assert xi[-1].position[0] == pytest.approx(0.5) and xi[-1].position[1] >= 0.0

@@ -5,8 +5,8 @@
   parameters refuse to start; a gain change that is not Hurwitz is rejected with the reason.
 * The sim as a process, driven by commands this test publishes: odom follows the exact arc of
   (42), the twist is reported in base_link, acceleration limits ramp the speeds.
-* Sim + controller + recorder as three processes in lockstep from config/unicycle.yaml: the bag,
-  read back with rosbags, holds every topic with the counts of metadata.yaml, and the loop it
+* Sim + controller + recorder brought up by ``fblin run config/unicycle.yaml`` in lockstep: the
+  bag, read back with rosbags, holds every topic with the counts of metadata.yaml, and the loop it
   recorded is the sampled loop of sim.py step for step.
 """
 from __future__ import annotations
@@ -349,30 +349,26 @@ def read_bag(bag_dir: Path):
 
 
 def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tmp_path):
+    """``fblin run`` on config/unicycle.yaml (8 s of sim time): recorder, controller and sim as
+    three processes; the bag read back with rosbags is sim.py's sampled loop to 1e-9."""
     pytest.importorskip("rosbags")
     from fblin_ros.laws.unicycle import UnicycleController, UnicycleGains, UnicycleLimitsConfig
-    from fblin_ros.plants.unicycle import Unicycle, UnicycleLimits
+    from fblin_ros.plants.unicycle import Unicycle, UnicycleLimits, yaw_from_quaternion
     from fblin_ros.references.planar import FigureEight
     from fblin_ros.sim import simulate
 
-    params = CONFIG / "unicycle.yaml"
-    cfg = yaml.safe_load(params.read_text())
+    cfg = yaml.safe_load((CONFIG / "unicycle.yaml").read_text())
+    duration = 8.0
+    cfg["unicycle_sim"]["ros__parameters"]["duration"] = duration
+    params = tmp_path / "unicycle.yaml"
+    params.write_text(yaml.safe_dump(cfg))
     sim_p = cfg["unicycle_sim"]["ros__parameters"]
     ctl_p = cfg["unicycle_controller"]["ros__parameters"]
-    duration = 8.0
     bag_dir = tmp_path / "unicycle_run"
-    rec = procs([script("recorder"), "--ros-args", "--params-file", params,
-                 "-p", f"bag_dir:={bag_dir}"], ros_env, "recorder")
-    ctl = procs([script("unicycle_controller"), "--ros-args", "--params-file", params],
-                ros_env, "controller")
-    sim = procs([script("unicycle_sim"), "--ros-args", "--params-file", params,
-                 "-p", f"duration:={duration}"], ros_env, "sim")
-    assert sim.wait(60) == 0, sim.output() + ctl.output()
-    time.sleep(0.3)  # the last telemetry reaches the recorder
-    for p in (ctl, rec):
-        p.signal()
-        assert p.wait(10) == 0, p.output()
-    assert "Traceback" not in ctl.output() + sim.output() + rec.output()
+    run_all = procs([script("fblin"), "run", params, "--bag", bag_dir, "--timeout", "90"],
+                    ros_env, "fblin-run")
+    assert run_all.wait(100) == 0, run_all.output()
+    assert "Traceback" not in run_all.output(), run_all.output()
 
     counts, msgs = read_bag(bag_dir)
     period = sim_p["publish_period"]
@@ -380,7 +376,11 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     expected = {"/odom", "/cmd_vel", "/unicycle_controller/reference",
                 "/unicycle_controller/error", "/unicycle_controller/xi", "/clock", "/diagnostics"}
     assert set(counts) == expected
-    assert counts["/odom"] == n_states  # lockstep: every state once, no loss
+    # the sim waited for the recorder: every state (the final one, published as the sim exits,
+    # may be lost with its DDS writer) and every answer to it
+    assert counts["/odom"] in (n_states - 1, n_states)
+    for topic in expected - {"/odom", "/clock", "/diagnostics"}:
+        assert counts[topic] >= counts["/odom"] - 1, (topic, counts)
 
     # the same loop in sim.py: sampled at publish_period, RK4 at dt, the same limits and gains
     r = ctl_p["reference"]
@@ -394,28 +394,48 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     run = simulate(plant=plant, controller=controller, x0=np.array(sim_p["initial_pose"]),
                    t_final=duration, dt=sim_p["dt"], mode="sampled", control_period=period,
                    record_every=int(round(period / sim_p["dt"])))
-    assert run.ok
-    # align by stamps: the error topic is stamped like the odometry it answers (effort = u)
-    err = msgs["/unicycle_controller/error"]
-    k = np.array([int(round(stamp_sec(m.header.stamp) / period)) for m in err])
-    assert len(err) >= n_states - 3 and k[-1] == n_states - 1
-    bag_e = np.array([(*m.position, *m.velocity) for m in err])
-    bag_eu = np.array([tuple(m.effort) for m in err])
-    np.testing.assert_allclose(bag_e, run.error[k], atol=1e-9)
-    np.testing.assert_allclose(bag_eu, run.u[k], atol=1e-9)
-    xi = msgs["/unicycle_controller/xi"]
-    kx = np.array([int(round(stamp_sec(m.header.stamp) / period)) for m in xi])
-    np.testing.assert_allclose([m.position[0] for m in xi], run.xi[kx, 0], atol=1e-9)
-    # cmd_vel (unstamped Twist) is the same sequence of commands, ending with the last answer
+    assert run.ok and len(run.t) == n_states
+
+    odom = msgs["/odom"]
+    assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
+    np.testing.assert_allclose([stamp_sec(m.header.stamp) for m in odom],
+                               run.t[:len(odom)], atol=1e-9)
+    pose = np.array([(m.pose.pose.position.x, m.pose.pose.position.y,
+                      yaw_from_quaternion(m.pose.pose.orientation.x, m.pose.pose.orientation.y,
+                                          m.pose.pose.orientation.z, m.pose.pose.orientation.w))
+                     for m in odom])
+    np.testing.assert_allclose(pose[:, :2], run.x[:len(odom), :2], atol=1e-9)
+    np.testing.assert_allclose(np.cos(pose[:, 2] - run.x[:len(odom), 2]), 1.0, atol=1e-12)
+    # the twist in base_link is the command the drive applied over the step before
+    np.testing.assert_allclose([m.twist.twist.linear.x for m in odom[1:]],
+                               run.u[:len(odom) - 1, 0], atol=1e-9)
+
+    def at(topic):  # a topic's messages and their rows in the run, by stamp
+        ms = msgs[topic]
+        k = np.array([int(round(stamp_sec(m.header.stamp) / period)) for m in ms])
+        return ms, k
+
+    err, k = at("/unicycle_controller/error")
+    assert list(err[0].name) == ["x", "y"]
+    np.testing.assert_allclose([(*m.position, *m.velocity) for m in err], run.error[k],
+                               atol=1e-9)
+    np.testing.assert_allclose([tuple(m.effort) for m in err], run.u[k], atol=1e-9)
+    xi, k = at("/unicycle_controller/xi")
+    np.testing.assert_allclose([m.position[0] for m in xi], run.xi[k, 0], atol=1e-9)
+    refs, k = at("/unicycle_controller/reference")
+    np.testing.assert_allclose([list(m.points[0].positions) for m in refs],
+                               [ref.derivatives(t)[0] for t in run.t[k]], atol=1e-12)
+    # cmd_vel (an unstamped Twist) is the same sequence of commands, in order
     bag_u = np.array([(m.linear.x, m.angular.z) for m in msgs["/cmd_vel"]])
     while len(bag_u) and not bag_u[-1].any():
-        bag_u = bag_u[:-1]  # zero Twists the watchdog sent once the sim had stopped
-    assert len(bag_u) >= n_states - 3
-    np.testing.assert_allclose(bag_u, run.u[n_states - len(bag_u):], atol=1e-9)
+        bag_u = bag_u[:-1]  # zero Twists the watchdog may send once the sim has stopped
+    np.testing.assert_allclose(bag_u, run.u[:len(bag_u)], atol=1e-9)
 
     # and it tracks: 0.5 m off at the start, within the sampled loop's lag at the end
     assert np.hypot(*run.error[0, :2]) == pytest.approx(0.5, abs=1e-9)
-    assert np.hypot(*bag_e[-1, :2]) < 0.15 * period + 1e-3
+    e_end = np.hypot(*err[-1].position)
+    print(f"ROS lockstep unicycle: |e(0)| = 0.5 m, |e({duration:g} s)| = {e_end:.2e} m")
+    assert e_end < 0.15 * period + 1e-3
     diag = [s for arr in msgs["/diagnostics"] for s in arr.status
             if s.name.startswith("unicycle_controller") and "waiting" not in s.message]
     assert diag and all(level(s) == 0 for s in diag), [s.message for s in diag]

@@ -662,29 +662,31 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
     error_topic, ref_topic, diag_topic = roles.error, roles.reference, roles.diagnostics
     stats = analysis.topics
     n_seen = 0
-    for msg in reader.messages(decode=False):
-        st = stats.get(msg.topic)
+    data_topics = {t for t in (error_topic, ref_topic, diag_topic) if t}
+    for topic, t_log, data in reader.iter_raw(data_topics):
+        st = stats.get(topic)
         if st is None:
-            st = stats[msg.topic] = TopicStats(msg.topic, msg.type)
-        st.add(msg.log_time)
+            st = stats[topic] = TopicStats(topic, reader.topics[topic].type)
+        st.add(t_log)
         n_seen += 1
-        if bar is not None and n_seen % 4096 == 0:
+        if bar is not None and not n_seen & 4095:
             bar.update(4096)
-        topic = msg.topic
+        if data is None:
+            continue
         if topic == error_topic:
-            stamp, names, pos, vel, eff = err_decoder(msg.data)
+            stamp, names, pos, vel, eff = err_decoder(data)
             if acc is None:
+                if len(pos) != len(vel):
+                    analysis.notes.append(f"{topic}: position and velocity sizes differ; "
+                                          "no error metrics")
+                    error_topic = None
+                    continue
                 A_use = A
                 if A_use is None and closed_loop is not None:
                     A_use = closed_loop(roles, list(names))
                 acc = ErrorAccumulator(names, A_use, settle_fraction=settle_fraction,
                                        settle_abs=settle_abs, plot_points=plot_points)
                 width = len(pos) + len(vel) + len(eff)
-                if len(pos) != len(vel):
-                    analysis.notes.append(f"{topic}: position and velocity sizes differ; "
-                                          "skipping the error metrics")
-                    error_topic = None
-                    continue
             if len(pos) + len(vel) + len(eff) != width:
                 continue  # a malformed sample (size changed); counted in the topic stats only
             rows_t.append(stamp)
@@ -695,7 +697,7 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
                 flush()
         elif topic == ref_topic:
             if ref_width is None or ref_series.wants():
-                stamp, _names, pos, _vel, _acc = cdr.joint_trajectory_point(msg.data)
+                stamp, _names, pos, _vel, _acc = cdr.joint_trajectory_point(data)
                 if ref_width is None:
                     ref_width = len(pos)
                     ref_series = Decimated(1 + ref_width, plot_points)
@@ -704,12 +706,12 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
             else:
                 ref_series.skip()
         elif topic == diag_topic:
-            stamp, statuses = cdr.diagnostic_array(msg.data)
+            stamp, statuses = cdr.diagnostic_array(data)
             flags.add(stamp, statuses)
     if acc is not None:
         flush()
     if bar is not None:
-        bar.update(n_seen % 4096)
+        bar.update(n_seen & 4095)
         bar.close()
     for st in stats.values():
         st.finish()

@@ -214,37 +214,78 @@ class BagReader:
             from rclpy.serialization import deserialize_message as deserialize
         report = ReadReport(self.mcap_path, self.file_size)
         self.report = report
-        channels: dict[int, tuple[str, str]] = {}
-        schemas: dict[int, str] = {}
-        keep: set[int] = set()
-        per_topic = report.per_topic
         lo = -1 if start_ns is None else start_ns
         hi = 1 << 64 if stop_ns is None else stop_ns
-        for kind, rec in iter_records(self.mcap_path, report):
-            if kind == _MESSAGE:
-                cid, t, pt, data = rec
-                if cid not in keep or t < lo or t >= hi:
+        per_topic = report.per_topic
+        keep: set[int] = set()
+        channels: dict[int, tuple[str, str]] = {}
+        on_record = self._channel_tracker(channels, keep, wanted)
+        for cid, t, pt, data in iter_records(self.mcap_path, report, on_record, keep):
+            if cid not in keep or t < lo or t >= hi:
+                continue
+            topic, msg_type = channels[cid]
+            msg = deserialize(data, self.message_class(msg_type)) if deserialize else None
+            report.messages += 1
+            per_topic[topic] = per_topic.get(topic, 0) + 1
+            if report.first_time is None:
+                report.first_time = t
+            report.last_time = t
+            yield BagMessage(topic, msg_type, t, pt, data, msg)
+
+    def iter_raw(self, data_topics: Collection[str] | None = None
+                 ) -> Iterator[tuple[str, int, bytes | None]]:
+        """``(topic, log_time, data)`` of every CDR message, the fast path for whole-bag passes.
+
+        ``data`` is the CDR bytes for topics in ``data_topics`` (all when None), else None — a
+        pass that only needs the timing of a topic skips copying its payloads.
+        """
+        report = ReadReport(self.mcap_path, self.file_size)
+        self.report = report
+        keep: set[int] = set()
+        with_data: set[int] = set()
+        channels: dict[int, tuple[str, str]] = {}
+        track = self._channel_tracker(channels, keep, None)
+        wanted = None if data_topics is None else set(data_topics)
+
+        def on_record(kind, rec):
+            track(kind, rec)
+            if kind == _CHANNEL and rec[0] in keep and (wanted is None or rec[2] in wanted):
+                with_data.add(rec[0])
+
+        topic_of: dict[int, str] = {}
+        count = 0
+        t = None
+        for cid, t, _pt, data in iter_records(self.mcap_path, report, on_record, with_data):
+            topic = topic_of.get(cid)
+            if topic is None:
+                if cid not in keep:
                     continue
-                topic, msg_type = channels[cid]
-                msg = deserialize(data, self.message_class(msg_type)) if deserialize else None
-                report.messages += 1
-                per_topic[topic] = per_topic.get(topic, 0) + 1
-                if report.first_time is None:
-                    report.first_time = t
-                report.last_time = t
-                yield BagMessage(topic, msg_type, t, pt, data, msg)
-            elif kind == _SCHEMA:
+                topic = topic_of[cid] = channels[cid][0]
+            count += 1
+            if count == 1:
+                report.first_time = t
+            yield topic, t, data
+        report.messages = count
+        report.last_time = t if count else None
+
+    def _channel_tracker(self, channels: dict, keep: set, wanted: set | None):
+        schemas: dict[int, str] = {}
+
+        def on_record(kind: int, rec: tuple) -> None:
+            if kind == _SCHEMA:
                 schemas[rec[0]] = rec[1]
-            elif kind == _CHANNEL:
-                cid, schema_id, topic, encoding, meta = rec
-                msg_type = schemas.get(schema_id, "")
-                channels[cid] = (topic, msg_type)
-                if (wanted is None or topic in wanted) and encoding == "cdr":
-                    keep.add(cid)
-                if topic not in self.topics:
-                    self.topics[topic] = TopicInfo(
-                        topic, msg_type, None, _decode_qos(meta.get("offered_qos_profiles", "")),
-                        meta.get("topic_type_hash", ""))
+                return
+            cid, schema_id, topic, encoding, meta = rec
+            msg_type = schemas.get(schema_id, "")
+            channels[cid] = (topic, msg_type)
+            if (wanted is None or topic in wanted) and encoding == "cdr":
+                keep.add(cid)
+            if topic not in self.topics:
+                self.topics[topic] = TopicInfo(
+                    topic, msg_type, None, _decode_qos(meta.get("offered_qos_profiles", "")),
+                    meta.get("topic_type_hash", ""))
+
+        return on_record
 
 
 # -- a lean MCAP record walker ------------------------------------------------------------------
@@ -253,7 +294,7 @@ class BagReader:
 # declared length against the bytes present before parsing it, and is ~3x faster.
 _MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
-_SCHEMA, _CHANNEL, _MESSAGE = 1, 2, 3
+_SCHEMA, _CHANNEL = 1, 2
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
@@ -267,10 +308,7 @@ def _string(buf, off: int) -> tuple[str, int]:
 
 
 def _parse(op: int, body, off: int, end: int):
-    """(kind, fields) of a schema/channel/message record in ``body[off:end]``, or None."""
-    if op == _OP_MESSAGE:
-        cid, _seq, t, pt = _MSG.unpack_from(body, off)
-        return _MESSAGE, (cid, t, pt, bytes(body[off + 22:end]))
+    """(kind, fields) of a schema or channel record in ``body[off:end]``."""
     if op == _OP_CHANNEL:
         (cid,) = _U16.unpack_from(body, off)
         (sid,) = _U16.unpack_from(body, off + 2)
@@ -304,12 +342,18 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise BagError(f"chunk compression {compression!r} is not supported")
 
 
-def iter_records(path: Path, report: ReadReport) -> Iterator[tuple[int, tuple]]:
-    """Schema, channel and message records of an MCAP file in file order (chunks expanded).
+def iter_records(path: Path, report: ReadReport, on_record, with_data: set[int] | None = None
+                 ) -> Iterator[tuple[int, int, int, bytes | None]]:
+    """``(channel_id, log_time, publish_time, data)`` of every message of an MCAP file, in file
+    order (chunks expanded); schema and channel records go to ``on_record(kind, fields)`` as they
+    are met. ``data`` is None for channels not in ``with_data`` (all channels when None).
 
     Stops at the footer (``report.complete``) or at the first record that is cut off or corrupt
-    (``report.error``, ``report.offset`` = end of the last good record).
+    (``report.error``, ``report.offset`` = end of the last good record); a chunk is checked
+    whole (length, size, CRC when present) before any of its messages is yielded.
     """
+    msg_unpack = _MSG.unpack_from
+    rec_unpack = _REC.unpack_from
     with open(path, "rb", buffering=0) as raw:
         fh = io.BufferedReader(raw, buffer_size=1 << 20)
         if fh.read(8) != _MAGIC:
@@ -340,20 +384,26 @@ def iter_records(path: Path, report: ReadReport) -> Iterator[tuple[int, tuple]]:
                     if len(data) != size or (crc and zlib.crc32(data) != crc):
                         raise BagError(f"chunk at byte {offset} fails its size/CRC check")
                     view = memoryview(data)
-                    records = []
                     pos = 0
                     while pos < size:
-                        iop, ilen = _REC.unpack_from(view, pos)
+                        iop, ilen = rec_unpack(view, pos)
                         pos += 9
-                        if pos + ilen > size:
+                        end = pos + ilen
+                        if end > size:
                             raise BagError(f"record overruns the chunk at byte {offset}")
-                        parsed = _parse(iop, view, pos, pos + ilen)
-                        if parsed is not None:
-                            records.append(parsed)
-                        pos += ilen
-                else:
-                    parsed = _parse(op, body, 0, length)
-                    records = [parsed] if parsed is not None else []
+                        if iop == _OP_MESSAGE:
+                            cid, _seq, t, pt = msg_unpack(view, pos)
+                            yield cid, t, pt, (bytes(view[pos + 22:end])
+                                               if with_data is None or cid in with_data else None)
+                        elif iop == _OP_SCHEMA or iop == _OP_CHANNEL:
+                            on_record(*_parse(iop, view, pos, end))
+                        pos = end
+                elif op == _OP_MESSAGE:
+                    cid, _seq, t, pt = msg_unpack(body, 0)
+                    yield cid, t, pt, (body[22:] if with_data is None or cid in with_data
+                                       else None)
+                elif op == _OP_SCHEMA or op == _OP_CHANNEL:
+                    on_record(*_parse(op, body, 0, length))
             except (struct.error, UnicodeDecodeError, BagError, ValueError, RuntimeError) as exc:
                 report.error = f"{type(exc).__name__}: {exc}"
                 break
@@ -362,7 +412,6 @@ def iter_records(path: Path, report: ReadReport) -> Iterator[tuple[int, tuple]]:
                 break
             offset += 9 + length
             report.offset = offset
-            yield from records
             if op == _OP_FOOTER:
                 report.complete = True
                 break

@@ -1,17 +1,23 @@
-"""Bag figures: writer and reader throughput, and the recorder at 1 kHz on four topics.
+"""Bag figures: writer and reader throughput, the recorder at 1 kHz on four topics, and the
+analysis of a bag of more than a million messages (throughput, peak memory).
 
 Baselines measured in the same run: the bare ``mcap`` Writer (``add_message``) for our writer,
-``mcap``'s own reader (``make_reader().iter_messages()``) for our reader.
+``mcap``'s own reader (``make_reader().iter_messages()``) for our reader, and for the analysis's
+peak memory the same analysis of a bag ten times shorter (it must not grow with the length).
 """
 from __future__ import annotations
 
+import json
 import os
 import random
 import subprocess
 import sys
 import tempfile
 import time
+import types
 from pathlib import Path
+
+import numpy as np
 
 from fblin_ros.benchmarks import Row
 
@@ -157,11 +163,63 @@ def _recorder_rows(tmp: Path) -> list[Row]:
     ]
 
 
+ANALYSIS_SAMPLES = 200_000  # ~5.1 messages per sample: > 1 M messages
+
+# Runs in a fresh interpreter so that ru_maxrss is the analysis's own peak.
+_ANALYZE = r"""
+import json, resource, sys, time
+from fblin_ros.bag.analysis import analyze_bag
+t0 = time.perf_counter()
+a = analyze_bag(sys.argv[1])
+dt = time.perf_counter() - t0
+print(json.dumps({"messages": a.read.messages, "seconds": dt, "outputs": len(a.outputs),
+                  "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+
+def synthetic_run(n: int):
+    """A Run-like record of ``n`` samples at 1 kHz of a two-joint arm: decaying errors, a
+    sinusoidal reference, a saturation flag 2 % of the time."""
+    t = np.arange(n) * 1e-3
+    e = np.column_stack([0.3 * np.exp(-4 * t) * np.cos(4 * t),
+                         -0.3 * np.exp(-8 * t) * (1 + 8 * t)])
+    ed = np.gradient(e, t, axis=0)
+    q = 0.2 * np.sin(np.outer(t, [1.0, 1.4])) + e
+    x = np.hstack([q, np.gradient(q, t, axis=0)])
+    u = np.column_stack([10 + 2 * np.sin(t), 3 * np.cos(t)])
+    flags = [{"saturated": k % 5000 < 100} for k in range(n)]
+    return types.SimpleNamespace(t=t, x=x, u=u, error=np.hstack([e, ed]), flags=flags)
+
+
+def _analysis_rows(tmp: Path) -> list[Row]:
+    from fblin_ros.bag.runbag import write_manipulator_run
+
+    results = {}
+    for label, n in (("short", ANALYSIS_SAMPLES // 10), ("long", ANALYSIS_SAMPLES)):
+        bag = write_manipulator_run(synthetic_run(n), tmp / f"analysis_{label}",
+                                    joint_names=["joint1", "joint2"])
+        out = subprocess.run([sys.executable, "-c", _ANALYZE, str(bag)], capture_output=True,
+                             text=True, timeout=600, check=True)
+        results[label] = json.loads(out.stdout.strip().splitlines()[-1])
+    long, short = results["long"], results["short"]
+    rate = long["messages"] / long["seconds"]
+    return [
+        Row(f"analysis: messages/s on a {long['messages'] / 1e6:.2f} M-message bag", rate,
+            "msg/s", target=100_000, better="higher"),
+        Row("analysis: peak memory, long bag", long["maxrss_kib"] / 1024, "MiB",
+            note=f"{short['messages'] / 1e3:.0f} k-message bag: "
+                 f"{short['maxrss_kib'] / 1024:.1f} MiB"),
+        Row("analysis: peak memory growth, 10x longer bag", long["maxrss_kib"] /
+            short["maxrss_kib"], "x", target=1.1),
+    ]
+
+
 def run() -> list[Row]:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         rows = _write_rows(tmp)
         rows += _read_rows(tmp)
+        rows += _analysis_rows(tmp)
         try:
             rows += _recorder_rows(tmp)
         except (ImportError, FileNotFoundError, subprocess.SubprocessError, ValueError) as exc:

@@ -254,9 +254,9 @@ class UnicycleControllerNode(ControllerNode):
         else:
             self._cmd = self._twist = Twist()
             self.cmd_pub = self.create_publisher(Twist, "cmd_vel", CONTROL_QOS)
-        self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", 10)
-        self.err_pub = self.create_publisher(JointState, "~/error", 10)
-        self.xi_pub = self.create_publisher(JointState, "~/xi", 10)
+        self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", CONTROL_QOS)
+        self.err_pub = self.create_publisher(JointState, "~/error", CONTROL_QOS)
+        self.xi_pub = self.create_publisher(JointState, "~/xi", CONTROL_QOS)
         self.telemetry = Telemetry()
         self.path_sub = self.create_subscription(Path, "path", self._on_path, 10)
         self._stamp = None

@@ -26,7 +26,7 @@ from fblin_ros.plants.unicycle import (
     quaternion_from_yaw,
     rate_limit,
 )
-from fblin_ros.ros.common import CONTROL_QOS, Param, SimNode, sec_to_stamp
+from fblin_ros.ros.common import LATEST_QOS, Param, SimNode, sec_to_stamp
 from fblin_ros.ros.runner import run
 from fblin_ros.sim import rk4_step
 
@@ -65,7 +65,7 @@ class UnicycleSimNode(SimNode):
         if stamped:  # the command type is a parameter: replace the base's Twist subscription
             self.destroy_subscription(self.cmd_sub)
             self.cmd_sub = self.create_subscription(TwistStamped, "cmd_vel", self._on_command,
-                                                    CONTROL_QOS)
+                                                    LATEST_QOS)
         self.limits = UnicycleLimits(_limit(p["max_speed"]), _limit(p["max_turn_rate"]),
                                      _limit(p["max_accel"]), _limit(p["max_angular_accel"]))
         self.plant = Unicycle(self.limits)
