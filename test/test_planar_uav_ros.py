@@ -401,8 +401,9 @@ def test_controller_refuses_bad_parameters_with_the_reason(procs, ros_env, args,
 
 def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(procs, ros_env,
                                                                                peer):
-    """5 m above a hover point, at rest: the law asks for less and less thrust; ξ1 stops at
-    thrust_min, the command stays finite and /diagnostics says thrust_guard (WARN)."""
+    """20 m above a hover point, held at rest (no sim): the law wants ë = −(k0/k2)·20 m/s² < −g,
+    i.e. negative thrust; ξ1 stops at thrust_min, the command stays finite and /diagnostics says
+    thrust_guard (WARN)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
@@ -419,7 +420,7 @@ def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(pr
     cmds = peer.received["cmd_wrench"]
     for k in range(60):
         n = len(cmds)
-        odom.publish(odom_msg(10.0 + 0.01 * k, [0.0, 6.5, 0.0, 0.0, 0.0, 0.0]))
+        odom.publish(odom_msg(10.0 + 0.02 * k, [0.0, 21.5, 0.0, 0.0, 0.0, 0.0]))
         peer.spin_until(lambda: len(cmds) > n, 5.0, "a command")
     thrust = np.array([c.wrench.force.z for c in cmds])
     assert np.all(np.isfinite(thrust)) and np.all(np.isfinite([c.wrench.torque.x for c in cmds]))
