@@ -568,3 +568,43 @@ def test_sim_in_realtime_holds_the_latest_command_and_stops_on_sigint(procs, ros
     np.testing.assert_allclose(np.diff(x), 0.5 * np.diff(stamps), atol=1e-9)  # held 0.5 m/s
     sim.signal(signal.SIGINT)
     assert sim.wait(10) == 0, sim.output()
+
+
+def test_node_parameter_helpers_build_gains_and_references():
+    from fblin_ros.laws.gains import GainError
+    from fblin_ros.references.planar import Circle, FigureEight, StopAndRestart, StraightLine
+    from fblin_ros.ros.unicycle_node import gains_from, reference_from
+
+    g = gains_from({"poles": [-1.5, -1.5]})
+    np.testing.assert_allclose(g.kp, 2.25 * np.eye(2))
+    g = gains_from({"poles": [-1.0, -2.0, -3.0, -4.0]})
+    np.testing.assert_allclose(np.diag(g.kp), [2.0, 12.0])
+    g = gains_from({"kp": [2.0], "kd": [3.0], "poles": [-9.0, -9.0]})  # kp, kd win over poles
+    np.testing.assert_allclose(g.kd, 3.0 * np.eye(2))
+    g = gains_from({"kp": [2.0, 0.5, -0.5, 2.0], "kd": [3.0, 3.0]})
+    np.testing.assert_allclose(g.kp, [[2.0, 0.5], [-0.5, 2.0]])
+    with pytest.raises(ValueError, match="1, 2 or 4"):
+        gains_from({"kp": [1.0, 2.0, 3.0], "kd": [1.0]})
+    with pytest.raises(ValueError, match="2 or 4"):
+        gains_from({"poles": [-1.0]})
+    with pytest.raises(GainError):
+        gains_from({"kp": [1.0], "kd": [-1.0]})
+
+    base = {"reference.center": [1.0, 2.0], "reference.radius": 1.5, "reference.omega": 0.4,
+            "reference.phase": 0.1, "reference.a": 2.0, "reference.b": 1.0,
+            "reference.start": [0.0, 1.0], "reference.velocity": [0.2, 0.1],
+            "reference.heading": 0.3, "reference.speed": 0.4, "reference.ramp": 1.0,
+            "reference.cruise": 2.0, "reference.dwell": 1.0, "reference.turn_radius": 0.0,
+            "reference.cycles": 0}
+    kinds = {"figure_eight": FigureEight, "circle": Circle, "line": StraightLine,
+             "stop_and_restart": StopAndRestart, "hold": StraightLine}
+    for kind, cls in kinds.items():
+        ref = reference_from({**base, "reference.type": kind})
+        assert isinstance(ref, cls)
+    c = reference_from({**base, "reference.type": "circle"})
+    np.testing.assert_allclose(c.derivatives(0.0)[0], [1.0 + 1.5 * math.cos(0.1),
+                                                       2.0 + 1.5 * math.sin(0.1)])
+    s = reference_from({**base, "reference.type": "stop_and_restart",
+                        "reference.turn_radius": -2.0, "reference.cycles": 2})
+    assert s.radius == -2.0 and s.cycles == 2
+    assert math.isinf(reference_from({**base, "reference.type": "stop_and_restart"}).radius)
