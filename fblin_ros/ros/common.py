@@ -527,7 +527,7 @@ class SimNode(Node):
                 return
             if self._done():
                 self._publish_state()  # the final state, for the record
-                self.finished = True
+                self._finish()
                 return
             self._publish_state()
             self._waiting = True
@@ -541,7 +541,15 @@ class SimNode(Node):
             self._advance(steps)
             self._publish_state()
         if self._done():
-            self.finished = True
+            self._finish()
+
+    def _finish(self) -> None:
+        """End the run once every reliable subscriber has the last state (1 s at most)."""
+        from rclpy.duration import Duration
+
+        for pub in (self.state_pub, self.clock_pub):
+            pub.wait_for_all_acked(Duration(seconds=1.0))
+        self.finished = True
 
     def _on_lockstep_tick(self) -> None:
         now = time.monotonic()

@@ -1,0 +1,288 @@
+"""The computed-torque loop over real DDS: bringup, bag read back by rosbags, bad input."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG
+from rosutil import RosHarness, overrides
+
+pytestmark = pytest.mark.ros
+
+TWO_LINK = str(CONFIG / "robots/two_link.urdf")
+
+
+def two_link_params(tmp_path, duration=3.0, **ct):
+    doc = yaml.safe_load((CONFIG / "two_link_computed_torque.yaml").read_text())
+    doc["manipulator_sim"]["ros__parameters"]["duration"] = duration
+    doc["computed_torque"]["ros__parameters"].update(ct)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path, doc
+
+
+def read_with_rosbags(bag):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out = {}
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for conn, _t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+    return counts, out
+
+
+@pytest.mark.slow
+def test_lockstep_over_dds_records_a_bag_that_matches_the_sampled_sim(tmp_path, ros_env):
+    params, doc = two_link_params(tmp_path)
+    bag = tmp_path / "bag"
+    proc = subprocess.run([sys.executable, "-m", "fblin_ros.cli", "run", str(params), "--bag",
+                           str(bag), "--timeout", "120", "-q"], env=ros_env,
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
+                   for t in meta["topics_with_message_count"]}
+    counts, msgs = read_with_rosbags(bag)
+    recorded = set(doc["recorder"]["ros__parameters"]["topics"]) | {"/clock", "/diagnostics"}
+    assert recorded <= set(msgs), f"missing topics: {recorded - set(msgs)}"
+    for topic, n in meta_counts.items():
+        assert len(msgs[topic]) == n == counts[topic], topic
+    steps = int(round(3.0 / 0.001)) + 1
+    assert len(msgs["/joint_states"]) == steps
+    assert len(msgs["/computed_torque/error"]) == steps
+    assert sum(m.data.tolist() != [] for m in msgs["/effort_controller/commands"]) >= steps
+
+    err = np.array([m.position for m in msgs["/computed_torque/error"]])
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                       for m in msgs["/computed_torque/error"]])
+    assert np.max(np.abs(err[-1])) < 1e-3, err[-1]
+
+    # lockstep is deterministic: the bag's errors are those of sim.py's sampled loop
+    from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
+    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+    from fblin_ros.references.joint import joint_reference
+    from fblin_ros.sim import simulate
+
+    ct = doc["computed_torque"]["ros__parameters"]
+    sp = doc["manipulator_sim"]["ros__parameters"]
+    model = ManipulatorModel.from_urdf(TWO_LINK)
+    r = ct["reference"]
+    ref = joint_reference(r["type"], 2, offset=r["offset"], amplitude=r["amplitude"],
+                          frequency=r["frequency"])
+    ctl = ComputedTorqueController(model, ref, joint_gains(
+        n=2, natural_frequency=ct["natural_frequency"], damping=ct["damping"]))
+    run = simulate(plant=ManipulatorPlant(ManipulatorModel.from_urdf(TWO_LINK)), controller=ctl,
+                   x0=np.array(sp["initial_positions"] + sp["initial_velocities"]),
+                   t_final=3.0, dt=0.001, mode="sampled")
+    np.testing.assert_allclose(stamps, run.t, atol=1e-9)
+    np.testing.assert_allclose(err, run.error[:, :2], atol=1e-9)
+
+
+# -- bad input, in process --------------------------------------------------------------------
+@pytest.fixture
+def harness():
+    h = RosHarness()
+    yield h
+    h.close()
+
+
+def make_controller(h, **params):
+    from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
+
+    base = dict(urdf=TWO_LINK, kp=[25.0], kd=[10.0], reference__type="setpoint",
+                reference__offset=[0.2, 0.1], state_timeout=0.3, diagnostics_period=0.0)
+    base.update(params)
+    return h.add(ComputedTorqueNode(context=h.context, parameter_overrides=overrides(**base)))
+
+
+def joint_state(names, q, v, t=0.0):
+    from sensor_msgs.msg import JointState
+
+    from fblin_ros.ros.common import sec_to_stamp
+
+    m = JointState()
+    m.header.stamp = sec_to_stamp(t)
+    m.name, m.position, m.velocity = list(names), list(q), list(v)
+    return m
+
+
+def setup_loop(h, **params):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from fblin_ros.ros.common import CONTROL_QOS
+
+    node = make_controller(h, **params)
+    h.listen(Float64MultiArray, "effort_controller/commands")
+    h.listen(DiagnosticArray, "/diagnostics")
+    pub = h.publisher(JointState, "joint_states", CONTROL_QOS)
+    assert h.wait_matched(pub)
+    return node, pub
+
+
+def commands(h):
+    return [np.array(m.data) for m in h.received["effort_controller/commands"]]
+
+
+def diagnostics(h):
+    return [(s.level, s.message) for m in h.received["/diagnostics"] for s in m.status]
+
+
+def test_a_valid_state_gives_the_closed_form_computed_torque(harness):
+    from fblin_ros.plants.two_link import TwoLinkModel
+
+    node, pub = setup_loop(harness)
+    q, v = np.array([0.5, -0.3]), np.array([0.2, 0.1])
+    # extra joints and any order: mapped by name
+    pub.publish(joint_state(["gripper", "joint2", "joint1"], [9.0, q[1], q[0]], [9.0, v[1], v[0]]))
+    assert harness.spin_until(lambda: commands(harness))
+    m = TwoLinkModel()
+    vv = -10.0 * v - 25.0 * (q - np.array([0.2, 0.1]))
+    expected = m.mass_matrix(q) @ vv + m.coriolis(q, v) + m.gravity(q)
+    np.testing.assert_allclose(commands(harness)[0], expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad, reason", [
+    ({"position": [math.nan, 0.0]}, "NaN or inf"),
+    ({"velocity": [0.0, math.inf]}, "NaN or inf"),
+    ({"name": ["joint1", "shoulder"]}, "lacks joint"),
+    ({"position": [0.1]}, "2 names but 1 positions"),
+])
+def test_a_bad_state_gives_the_safe_command_and_a_diagnostic(harness, bad, reason):
+    from fblin_ros.plants.two_link import TwoLinkModel
+
+    node, pub = setup_loop(harness)
+    q = [0.4, 0.2]
+    pub.publish(joint_state(["joint1", "joint2"], q, [0.0, 0.0], 0.0))
+    assert harness.spin_until(lambda: len(commands(harness)) == 1)
+    fields = {"name": ["joint1", "joint2"], "position": q, "velocity": [0.0, 0.0], **bad}
+    pub.publish(joint_state(fields["name"], fields["position"], fields["velocity"], 0.001))
+    assert harness.spin_until(lambda: len(commands(harness)) == 2)
+    # safe_mode gravity: hold N(q) at the last valid configuration
+    np.testing.assert_allclose(commands(harness)[1], TwoLinkModel().gravity(np.array(q)),
+                               atol=1e-9)
+    assert harness.spin_until(lambda: any(lvl == b"\x02" and reason in text
+                                          for lvl, text in diagnostics(harness)))
+    # the node survives and acts on the next good state
+    pub.publish(joint_state(["joint1", "joint2"], q, [0.0, 0.0], 0.002))
+    assert harness.spin_until(lambda: len(commands(harness)) == 3)
+    assert node.n_rejected == 1
+
+
+def test_a_stale_state_gives_the_safe_command_and_an_error_diagnostic(harness):
+    node, pub = setup_loop(harness, safe_mode="zero")
+    pub.publish(joint_state(["joint1", "joint2"], [0.1, 0.1], [0.0, 0.0]))
+    assert harness.spin_until(lambda: len(commands(harness)) == 1)
+    assert harness.spin_until(lambda: len(commands(harness)) >= 3, timeout=3.0)
+    assert all(np.all(c == 0.0) for c in commands(harness)[1:])
+    assert any(lvl == b"\x02" and "stale state" in text for lvl, text in diagnostics(harness))
+
+
+def test_gain_changes_are_validated_at_run_time(harness):
+    from rclpy.parameter import Parameter
+
+    node, _ = setup_loop(harness)
+    res = node.set_parameters([Parameter("kp", value=[-4.0])])[0]
+    assert not res.successful and "not Hurwitz" in res.reason
+    assert node.controller.gains.k[0, 0] == 25.0
+    res = node.set_parameters([Parameter("kp", value=[49])])[0]  # an int list is accepted
+    assert res.successful
+    np.testing.assert_allclose(node.controller.gains.k[:, 0], 49.0)
+
+
+def test_a_joint_trajectory_on_the_topic_is_followed(harness):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from fblin_ros.ros.conversions import duration
+
+    node, pub = setup_loop(harness)
+    pub.publish(joint_state(["joint1", "joint2"], [0.2, 0.1], [0.0, 0.0], 0.0))
+    assert harness.spin_until(lambda: commands(harness))
+    traj = JointTrajectory()
+    traj.joint_names = ["joint2", "joint1"]  # mapped by name
+    for t, (a, b) in [(1.0, (0.5, 1.0)), (2.0, (0.0, 0.0))]:
+        traj.points.append(JointTrajectoryPoint(positions=[a, b], time_from_start=duration(t)))
+    tp = harness.publisher(JointTrajectory, "joint_trajectory")
+    assert harness.wait_matched(tp)
+    tp.publish(traj)
+    assert harness.spin_until(lambda: node.controller.reference.__class__.__name__
+                              == "JointTrajectoryReference")
+    np.testing.assert_allclose(node.controller.reference.derivatives(1.0)[0], [1.0, 0.5])
+    np.testing.assert_allclose(node.controller.reference.derivatives(0.0)[0], [0.2, 0.1])
+
+
+def test_the_sim_rejects_a_command_of_the_wrong_length_and_holds_the_last(harness):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from fblin_ros.ros.common import CONTROL_QOS
+    from fblin_ros.ros.manipulator_sim_node import ManipulatorSimNode
+
+    sim = harness.add(ManipulatorSimNode(context=harness.context, parameter_overrides=overrides(
+        urdf=TWO_LINK, mode="lockstep", start_delay=0.0, initial_positions=[0.0, 0.0])))
+    harness.listen(JointState, "joint_states")
+    harness.listen(DiagnosticArray, "/diagnostics")
+    cmd = harness.publisher(Float64MultiArray, "effort_controller/commands", CONTROL_QOS)
+    assert harness.spin_until(lambda: len(harness.received["joint_states"]) == 1)
+    cmd.publish(Float64MultiArray(data=[1.0, 2.0]))
+    assert harness.spin_until(lambda: len(harness.received["joint_states"]) == 2)
+    cmd.publish(Float64MultiArray(data=[1.0, 2.0, 3.0]))  # wrong length
+    assert harness.spin_until(lambda: len(harness.received["joint_states"]) == 3)
+    assert harness.received["joint_states"][-1].effort.tolist() == [1.0, 2.0]
+    assert sim.n_bad_commands == 1
+    assert harness.spin_until(lambda: any("has 3 values, expected 2" in s.message
+                                          for m in harness.received["/diagnostics"]
+                                          for s in m.status))
+
+
+# -- refusing to start -------------------------------------------------------------------------
+@pytest.mark.parametrize("node, edit, message", [
+    ("computed_torque", {"kp": [-5.0, 10.0], "kd": [5.0]}, "not Hurwitz"),
+    ("computed_torque", {"joints": ["joint1", "wrist"]}, "unknown joint(s) ['wrist']"),
+    ("computed_torque", {"urdf": "robots/no_such_arm.urdf"}, "URDF not found"),
+    ("computed_torque", {"kp": "fast"}, "parameter 'kp' must be double array"),
+    ("computed_torque", {"reference": {"type": "spiral"}}, "must be one of"),
+    ("manipulator_sim", {"initial_positions": [0.1, 0.2, 0.3]}, "needs 2 values"),
+    ("manipulator_sim", {"mode": "turbo"}, "must be one of"),
+    ("manipulator_sim", {"urdf": "/nonexistent/robot.urdf"}, "URDF not found"),
+])
+def test_a_bad_params_file_stops_the_node_with_the_reason(tmp_path, ros_env, node, edit,
+                                                          message):
+    doc = yaml.safe_load((CONFIG / "two_link_computed_torque.yaml").read_text())
+    body = doc[node]["ros__parameters"]
+    if "reference" in edit:
+        body["reference"].update(edit.pop("reference"))
+    if "kp" in edit:
+        body.pop("natural_frequency", None)
+        body.pop("damping", None)
+    body.update(edit)
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    module = {"computed_torque": "computed_torque_node",
+              "manipulator_sim": "manipulator_sim_node"}[node]
+    proc = subprocess.run([sys.executable, "-m", f"fblin_ros.ros.{module}", "--ros-args",
+                           "--params-file", str(path)], env=ros_env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert message in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_an_unparsable_params_file_is_a_clean_error(tmp_path, ros_env):
+    path = tmp_path / "broken.yaml"
+    path.write_text("computed_torque:\n  ros__parameters:\n    kp: [1, 2\n")
+    proc = subprocess.run([sys.executable, "-m", "fblin_ros.ros.computed_torque_node",
+                           "--ros-args", "--params-file", str(path)], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "cannot start" in proc.stderr and "Traceback" not in proc.stderr
