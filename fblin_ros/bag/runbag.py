@@ -47,35 +47,39 @@ def write_manipulator_run(run, bag_dir: str | Path, *, joint_names: Sequence[str
         f"{ns}/error": "sensor_msgs/msg/JointState",
         "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     }
-    # every per-sample list computed up front: the loop below only encodes and writes
-    q_all, v_all = run.x[:, :n].tolist(), run.x[:, n:2 * n].tolist()
-    e_all, ed_all = run.error[:, :n].tolist(), run.error[:, n:2 * n].tolist()
-    u_all, cmd_all = run.u.tolist(), run.u[:, order].tolist()
-    if reference is not None:
-        refs = [reference.derivatives(float(tk)) for tk in run.t]
-        ref_all = [(r[0].tolist(), r[1].tolist(), r[2].tolist()) for r in refs]
-    else:
-        qd, vd = (run.x[:, :n] - run.error[:, :n]).tolist(), \
-            (run.x[:, n:2 * n] - run.error[:, n:2 * n]).tolist()
-        ref_all = [(a, b, []) for a, b in zip(qd, vd)]
     sat_all = [bool(f.get("saturated", False)) for f in run.flags] + \
         [False] * (len(run.t) - len(run.flags))
     t_s = run.t.tolist()
+
+    def blocks(size: int = 4096):
+        """Per-sample lists, computed a block at a time (vectorized, bounded memory)."""
+        for s in range(0, len(t_s), size):
+            sl = slice(s, s + size)
+            x, err = run.x[sl], run.error[sl]
+            q, v = x[:, :n].tolist(), x[:, n:2 * n].tolist()
+            e, ed = err[:, :n].tolist(), err[:, n:2 * n].tolist()
+            if reference is not None:
+                refs = [reference.derivatives(float(tk)) for tk in run.t[sl]]
+                ref = [(r[0].tolist(), r[1].tolist(), r[2].tolist()) for r in refs]
+            else:
+                ref = [(a, b, []) for a, b in zip((x[:, :n] - err[:, :n]).tolist(),
+                                                  (x[:, n:2 * n] - err[:, n:2 * n]).tolist())]
+            yield from zip(range(s, s + len(q)), q, v, e, ed, run.u[sl].tolist(),
+                           run.u[sl][:, order].tolist(), ref)
+
     last_diag, last_flag = -np.inf, None
     err_topic, ref_topic = f"{ns}/error", f"{ns}/reference"
     with BagWriter(bag_dir, chunk_size=chunk_size, flush_period=1e9) as bag:
         for topic, msg_type in topics.items():
             bag.add_topic(topic, msg_type)
         write = bag.write
-        for k in range(len(t_s)):
+        for k, q, v, e, ed, u, cmd, ref in blocks():
             tk, sk = int(t_ns[k]), int(stamps[k])
             write("/clock", cdr.encode_clock(sk), tk)
-            write("/joint_states", cdr.encode_joint_state(sk, names, q_all[k], v_all[k]), tk + 1)
-            write("/effort_controller/commands", cdr.encode_float64_multi_array(cmd_all[k]),
-                  tk + 2)
-            write(ref_topic, cdr.encode_joint_trajectory_point(sk, names, *ref_all[k]), tk + 3)
-            write(err_topic, cdr.encode_joint_state(sk, names, e_all[k], ed_all[k], u_all[k]),
-                  tk + 4)
+            write("/joint_states", cdr.encode_joint_state(sk, names, q, v), tk + 1)
+            write("/effort_controller/commands", cdr.encode_float64_multi_array(cmd), tk + 2)
+            write(ref_topic, cdr.encode_joint_trajectory_point(sk, names, *ref), tk + 3)
+            write(err_topic, cdr.encode_joint_state(sk, names, e, ed, u), tk + 4)
             sat = sat_all[k]
             if t_s[k] - last_diag >= diagnostics_period or sat != last_flag:
                 status = (1 if sat else 0, f"{controller}: controller",

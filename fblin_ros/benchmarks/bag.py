@@ -165,15 +165,17 @@ def _recorder_rows(tmp: Path) -> list[Row]:
 
 ANALYSIS_SAMPLES = 200_000  # ~5.1 messages per sample: > 1 M messages
 
-# Runs in a fresh interpreter so that ru_maxrss is the analysis's own peak.
+# Runs in a fresh interpreter; VmHWM (peak RSS of this address space) is the analysis's own
+# peak — ru_maxrss would include the forked copy of the parent before exec.
 _ANALYZE = r"""
-import json, resource, sys, time
+import json, sys, time
 from fblin_ros.bag.analysis import analyze_bag
 t0 = time.perf_counter()
 a = analyze_bag(sys.argv[1])
 dt = time.perf_counter() - t0
+hwm = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM"))
 print(json.dumps({"messages": a.read.messages, "seconds": dt, "outputs": len(a.outputs),
-                  "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+                  "maxrss_kib": hwm}))
 """
 
 
