@@ -53,8 +53,10 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
     """
     argv = list(sys.argv if args is None else args)
     if any(a in ("-h", "--help") for a in argv[1:]) and "--ros-args" not in argv:
-        doc = getattr(node_factory, "__doc__", None) or ""
+        module = sys.modules.get(getattr(node_factory, "__module__", ""), None)
+        doc = (getattr(module, "__doc__", None) or getattr(node_factory, "__doc__", None) or "")
         print(f"usage: {argv[0]} [--ros-args [-p name:=value] [--params-file FILE] [-r from:=to]]")
+        print()
         print(doc.strip())
         return 0
     flag = StopFlag()  # installed before anything slow, so an early Ctrl-C is honoured too
