@@ -661,7 +661,7 @@ def extend_model(model: Model, integrators: Mapping[str, int]) -> Model:
             col = [0] * n_new
             col[last_index[j]] = 1
             cols.append(col)
-    u_star = _equilibrium_input(model)
+    u_star = equilibrium_input(model)
     eq = list(model.equilibrium)
     for j, u in enumerate(model.inputs):
         k = int(integrators.get(u.name, 0))
@@ -673,7 +673,8 @@ def extend_model(model: Model, integrators: Mapping[str, int]) -> Model:
                  output_names=model.output_names, equilibrium=tuple(eq))
 
 
-def _equilibrium_input(model: Model) -> np.ndarray:
+def equilibrium_input(model: Model) -> np.ndarray:
+    """``u*`` with ``f(x*) + g(x*) u* = 0`` in the least-squares sense, shape (m,)."""
     f_star = _matrix_at(model.f, model, model.equilibrium).ravel().real
     g_star = _matrix_at(model.g, model, model.equilibrium).real
     return np.linalg.lstsq(g_star, -f_star, rcond=None)[0]
@@ -771,7 +772,7 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
                             "defined at x* (Definition 1), only near points where it does not")
     if model.p > 1 and not (np.all(np.isfinite(G_star)) and abs(np.linalg.det(G_star)) > _EIG_TOL):
         warnings.append("G(x*) is singular: the vector relative degree is not defined at x*")
-    u_star = _equilibrium_input(model)
+    u_star = equilibrium_input(model)
     f_star = _matrix_at(model.f, model, model.equilibrium).ravel().real
     g_star = _matrix_at(model.g, model, model.equilibrium).real
     residual = float(np.linalg.norm(f_star + g_star @ u_star))

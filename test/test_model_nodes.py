@@ -1,0 +1,358 @@
+"""The generic model nodes over real DDS (own domain id, localhost), lockstep.
+
+* ``fblin run`` with config/model_example3.yaml: model_sim + model_controller + recorder as three
+  processes on the lecture's Example 3 tracking a sinusoid; the bag, read back with rosbags, holds
+  the loop, which is sim.py's sampled loop step for step (states, inputs, errors), and the error
+  decays as designed.
+* The controller alone, driven by this test: a NaN or wrong-size state and a singular decoupling
+  matrix give the safe command and an ERROR diagnostic; a non-Hurwitz gain change is refused
+  with the reason; silence gives a stale diagnostic.
+* Bad configurations refuse to start with one sentence: an unsafe model file, non-Hurwitz poles,
+  a wrong number of gains, a missing model, a wrong initial state.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+
+from conftest import CONFIG, script  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+MODELS = CONFIG / "models"
+
+
+class Peer:
+    """A node in this test process with its own context, spun by hand."""
+
+    def __init__(self, name: str = "model_nodes_test_peer") -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+
+    def subscribe(self, msg_type, topic: str, qos=None):
+        from fblin_ros.ros.common import CONTROL_QOS
+
+        box = self.received.setdefault(topic, [])
+        return self.node.create_subscription(msg_type, topic, box.append, qos or CONTROL_QOS)
+
+    def publisher(self, msg_type, topic: str, qos=None):
+        from fblin_ros.ros.common import CONTROL_QOS
+
+        return self.node.create_publisher(msg_type, topic, qos or CONTROL_QOS)
+
+    def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.executor.spin_once(timeout_sec=0.02)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def peer(ros_env):
+    p = Peer()
+    yield p
+    p.close()
+
+
+def level(status) -> int:
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
+def diagnostics_of(peer, node_name: str):
+    return [s for arr in peer.received.get("/diagnostics", []) for s in arr.status
+            if s.name.startswith(node_name)]
+
+
+def read_bag(bag: Path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out: dict[str, list] = {}
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for conn, _t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
+                   for t in meta["topics_with_message_count"]}
+    return out, counts, meta_counts
+
+
+# ------------------------------------------------------------------------------------------
+# the whole loop
+# ------------------------------------------------------------------------------------------
+def test_example3_tracks_a_sinusoid_over_dds_and_the_bag_is_the_sampled_loop(procs, ros_env,
+                                                                             tmp_path):
+    from fblin_ros.laws.symbolic_law import SymbolicController, output_gains
+    from fblin_ros.references.joint import JointSinusoid
+    from fblin_ros.sim import simulate
+    from fblin_ros.symbolic import derive, load_model
+    from fblin_ros.symbolic.plant import ModelPlant
+
+    duration, period = 3.0, 0.002
+    cfg = yaml.safe_load((CONFIG / "model_example3.yaml").read_text())
+    cfg["model_sim"]["ros__parameters"]["duration"] = duration
+    params = tmp_path / "model_example3.yaml"
+    params.write_text(yaml.safe_dump(cfg))
+    bag = tmp_path / "bag"
+    run_all = procs([script("fblin"), "run", params, "--bag", bag, "--timeout", "60"], ros_env,
+                    "fblin-run")
+    assert run_all.wait(70) == 0, run_all.output()
+
+    msgs, counts, meta_counts = read_bag(bag)
+    topics = {"/state", "/input", "/model_controller/reference", "/model_controller/error",
+              "/clock", "/diagnostics"}
+    assert topics <= set(msgs), sorted(msgs)
+    assert counts == meta_counts and {t: len(v) for t, v in msgs.items()} == meta_counts
+    n_steps = int(round(duration / period)) + 1
+    assert len(msgs["/state"]) in (n_steps - 1, n_steps)
+    for topic in ("/input", "/model_controller/error", "/model_controller/reference"):
+        assert len(msgs[topic]) >= n_steps - 5, (topic, len(msgs[topic]))
+
+    # the same loop in-process: sim.py's sampled mode at the sim's publish period
+    ctl_cfg = cfg["model_controller"]["ros__parameters"]
+    sim_cfg = cfg["model_sim"]["ros__parameters"]
+    model = load_model(MODELS / "example3.yaml")
+    d = derive(model)
+    r = ctl_cfg["reference"]
+    ref = JointSinusoid(offset=r["offset"], amplitude=r["amplitude"], frequency=r["frequency"],
+                        phase=r["phase"], order=2)
+    ctl = SymbolicController(d, ref, output_gains(d.gamma, poles=ctl_cfg["poles"]))
+    run = simulate(plant=ModelPlant(model), controller=ctl, x0=np.array(sim_cfg["initial_state"]),
+                   t_final=duration, dt=sim_cfg["dt"], mode="sampled", control_period=period,
+                   record_every=int(round(period / sim_cfg["dt"])))
+    assert run.ok and len(run.t) == n_steps
+
+    state = np.array([m.data for m in msgs["/state"]])
+    assert msgs["/state"][0].layout.dim[0].label == "t,x1,x2"
+    np.testing.assert_allclose(state[:, 0], run.t[:len(state)], atol=1e-9)
+    np.testing.assert_allclose(state[:, 1:], run.x[:len(state)], atol=1e-9)
+
+    err = np.array([m.data for m in msgs["/model_controller/error"]])
+    k = np.round(err[:, 0] / period).astype(int)
+    np.testing.assert_allclose(err[:, 1:], run.error[k], atol=1e-9)
+    ref_msgs = np.array([m.data for m in msgs["/model_controller/reference"]])
+    np.testing.assert_allclose(ref_msgs[:, 1:], [ref.derivatives(t).ravel() for t in
+                                                 ref_msgs[:, 0]], atol=1e-12)
+    # /input carries no stamp: in lockstep it answers the states in order, so the recorded inputs
+    # are a contiguous run of run.u (the first few may precede the recorder's discovery)
+    u = np.array([m.data for m in msgs["/input"]])[:, 0]
+    j0 = int(np.argmin(np.abs(run.u[:, 0] - u[0])))
+    assert j0 <= 5
+    n_loop = min(len(u), len(run.u) - j0)
+    np.testing.assert_allclose(u[:n_loop], run.u[j0:j0 + n_loop, 0], atol=1e-9)
+    # after the sim has finished, the controller's watchdog sends the safe command (zero)
+    assert np.all(u[n_loop:] == 0.0) and len(u) - n_loop < 20
+
+    # tracking: e(0) = 0.5 decays with the designed poles (−3, −4) to the sampled loop's O(dt)
+    e = err[:, 1]
+    assert abs(e[0] - 0.5) < 1e-12
+    assert np.abs(e[err[:, 0] > 2.0]).max() < 5e-3
+    statuses = diagnostics_of_bag(msgs, "model_controller")
+    assert statuses and all(level(s) == 0 for s in statuses if s.message == "tracking")
+
+
+def diagnostics_of_bag(msgs, node_name):
+    return [s for arr in msgs["/diagnostics"] for s in arr.status if s.name.startswith(node_name)]
+
+
+# ------------------------------------------------------------------------------------------
+# the controller alone
+# ------------------------------------------------------------------------------------------
+def _state(t, x):
+    from std_msgs.msg import Float64MultiArray
+
+    m = Float64MultiArray()
+    m.data = [float(t), *map(float, x)]
+    return m
+
+
+def test_controller_bad_states_singular_G_gain_changes_and_silence(procs, ros_env, peer):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from std_msgs.msg import Float64MultiArray
+
+    # the unicycle through the automatic dynamic extension; ξ0 = 0 is exactly singular
+    ctl = procs([script("model_controller"), "--ros-args",
+                 "-p", f"model:={MODELS / 'unicycle_singular.yaml'}",
+                 "-p", "xi0:=[0.5]", "-p", "state_timeout:=0.4",
+                 "-p", "diagnostics_period:=0.0", "-p", "poles:=[-1.0, -2.0]",
+                 "-p", "reference.amplitude:=[1.0]", "-p", "reference.frequency:=[0.05]",
+                 "-p", "reference.phase:=[1.5707963267948966, 0.0]"], ros_env, "controller")
+    peer.subscribe(Float64MultiArray, "input")
+    peer.subscribe(Float64MultiArray, "/model_controller/compensator", qos=100)
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=100)
+    state = peer.publisher(Float64MultiArray, "state")
+    peer.spin_until(lambda: state.get_subscription_count() >= 1, 20.0, "the controller")
+    cmds = peer.received["input"]
+
+    def send(msg, what):
+        n = len(cmds)
+        state.publish(msg)
+        peer.spin_until(lambda: len(cmds) > n, 5.0, what)
+        return list(cmds[-1].data)
+
+    u = send(_state(10.0, [1.0, 0.0, 1.5707963267948966]), "a command for a valid state")
+    assert u[0] == pytest.approx(0.5)                       # u1 = ξ
+    assert np.all(np.isfinite(u))
+    xi = peer.received["/model_controller/compensator"]
+    peer.spin_until(lambda: len(xi) >= 1, 5.0, "the compensator telemetry")
+    assert list(xi[-1].data) == [10.0, 0.5]
+
+    # a gain change: refused with the reason, then accepted
+    client = peer.node.create_client(SetParameters, "/model_controller/set_parameters")
+    peer.spin_until(client.service_is_ready, 15.0, "the parameter service")
+
+    def set_array(name, values):
+        req = SetParameters.Request(parameters=[Parameter(
+            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                            double_array_value=values))])
+        fut = client.call_async(req)
+        peer.spin_until(fut.done, 10.0, "the set_parameters answer")
+        return fut.result().results[0]
+
+    bad = set_array("poles", [-1.0, 0.5])
+    assert not bad.successful and "negative real part" in bad.reason, bad.reason
+    bad = set_array("k", [1.0, 2.0, 3.0])
+    assert not bad.successful and "need 4 values" in bad.reason, bad.reason
+    good = set_array("poles", [-2.0, -3.0])
+    assert good.successful, good.reason
+    peer.spin_until(lambda: "new gains" in ctl.output(), 5.0, "the new gains to be logged")
+
+    for msg, why in ((_state(10.1, [float("nan"), 0.0, 0.0]), "NaN"),
+                     (_state(10.2, [0.0, 0.0]), "expected 4")):
+        assert send(msg, f"the safe command ({why})") == [0.0, 0.0]
+        peer.spin_until(lambda: any(level(s) == 2 and why in s.message
+                                    for s in diagnostics_of(peer, "model_controller")),
+                        5.0, f"an ERROR diagnostic naming {why}")
+    assert ctl.p.poll() is None, ctl.output()
+
+    # silence: the watchdog sends the safe command and a stale ERROR
+    n = len(cmds)
+    peer.spin_until(lambda: any(level(s) == 2 and "stale" in s.message
+                                for s in diagnostics_of(peer, "model_controller")),
+                    5.0, "a stale-state diagnostic")
+    assert len(cmds) > n and all(list(m.data) == [0.0, 0.0] for m in cmds[n:])
+
+
+def test_controller_at_a_singular_decoupling_matrix_sends_the_safe_command(procs, ros_env,
+                                                                           peer):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64MultiArray
+
+    procs([script("model_controller"), "--ros-args",
+           "-p", "model:=models/unicycle_singular.yaml", "-p", "xi0:=[0.0]",
+           "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0"], ros_env, "controller")
+    peer.subscribe(Float64MultiArray, "input")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=100)
+    state = peer.publisher(Float64MultiArray, "state")
+    peer.spin_until(lambda: state.get_subscription_count() >= 1, 20.0, "the controller")
+    cmds = peer.received["input"]
+    state.publish(_state(1.0, [0.0, 0.0, 0.0]))
+    peer.spin_until(lambda: len(cmds) >= 1, 5.0, "a command")
+    assert list(cmds[-1].data) == [0.0, 0.0]
+    peer.spin_until(lambda: any(level(s) == 2 and "non-finite command" in s.message
+                                for s in diagnostics_of(peer, "model_controller")),
+                    5.0, "an ERROR diagnostic for the singular law")
+
+
+# ------------------------------------------------------------------------------------------
+# the sim alone
+# ------------------------------------------------------------------------------------------
+def test_sim_integrates_the_model_and_rejects_a_wrong_size_input(procs, ros_env, peer):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64MultiArray
+
+    sim = procs([script("model_sim"), "--ros-args", "-p", "model:=models/example3.yaml",
+                 "-p", "initial_state:=[1.0, 0.0]", "-p", "duration:=0.05",
+                 "-p", "publish_period:=0.01", "-p", "u_max:=[0.5]"], ros_env, "sim")
+    peer.subscribe(Float64MultiArray, "state")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
+    cmd = peer.publisher(Float64MultiArray, "input")
+    states = peer.received["state"]
+    answered = 0
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and sim.p.poll() is None:
+        peer.executor.spin_once(timeout_sec=0.02)
+        if len(states) > answered:
+            m = Float64MultiArray()
+            m.data = [1.0, 2.0] if answered == 0 else [3.0]     # wrong size first, then u = 3
+            cmd.publish(m)
+            answered += 1
+    peer.spin_until(lambda: len(states) >= 5, 5.0, "five states")
+    assert sim.wait(10) == 0, sim.output()
+    assert any("command rejected" in s.message and "expected 1" in s.message
+               for s in diagnostics_of(peer, "model_sim"))
+
+    from fblin_ros.sim import rk4_step
+    from fblin_ros.symbolic import load_model
+    from fblin_ros.symbolic.plant import ModelPlant
+
+    plant = ModelPlant(load_model(MODELS / "example3.yaml"), u_max=[0.5])
+    x = np.array([1.0, 0.0])
+    expected = [x]
+    for k in range(len(states) - 1):
+        u = np.zeros(1) if k == 0 else plant.clip_input(np.array([3.0]))   # clipped to 0.5
+        for _ in range(10):
+            x = rk4_step(lambda t, xx: plant.dynamics(t, xx, u), 0.0, x, 0.001)
+        expected.append(x)
+    got = np.array([m.data for m in states])
+    np.testing.assert_allclose(got[:, 0], 0.01 * np.arange(len(got)), atol=1e-9)
+    np.testing.assert_allclose(got[:, 1:], expected, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------------------
+# refusing to start
+# ------------------------------------------------------------------------------------------
+def test_nodes_refuse_bad_configurations_with_one_sentence(procs, ros_env, tmp_path):
+    evil = tmp_path / "evil.yaml"
+    marker = tmp_path / "pwned"
+    evil.write_text(yaml.safe_dump({"states": ["x1"], "inputs": ["u"],
+                                    "f": [f"__import__('os').system('touch {marker}')"],
+                                    "g": [1], "h": ["x1"]}))
+    cases = [
+        ("model_controller", [f"model:={evil}"], "'__'"),
+        ("model_controller", ["model:=models/example3.yaml", "poles:=[-1.0, 2.0]"],
+         "negative real part"),
+        ("model_controller", ["model:=models/example3.yaml", "k:=[1.0, 2.0, 3.0]"],
+         "need 2 values"),
+        ("model_controller", ["model:=models/nope.yaml"], "model file not found"),
+        ("model_controller", ["model:=models/example3.yaml", "model_parameters:=['w']"],
+         "name=number"),
+        ("model_controller", [], "parameter 'model' is required"),
+        ("model_sim", ["model:=models/example3.yaml", "initial_state:=[1.0]"],
+         "needs 2 values"),
+        ("model_sim", ["model:=models/example3.yaml", "model_parameters:=['nope=1.0']"],
+         "unknown parameter"),
+    ]
+    started = [(procs([script(exe), "--ros-args", *[a for kv in args for a in ("-p", kv)]],
+                      ros_env, exe), reason) for exe, args, reason in cases]
+    for p, reason in started:
+        assert p.wait(30) == 2, p.output()
+        out = p.output()
+        assert "[fatal]" in out and reason in out and "Traceback" not in out, out
+    assert not marker.exists()
