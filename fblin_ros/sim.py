@@ -72,6 +72,20 @@ def rk4_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, w: np.ndarr
     return w + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def held_input_stepper(plant: Plant) -> Callable[[float, np.ndarray, np.ndarray, float],
+                                                np.ndarray]:
+    """``step(t, x, u, dt)``: one RK4 step with ``u`` held. A plant may provide its own
+    ``rk4_step`` (the same arithmetic, faster); the sim node and the sampled loop both use this."""
+    own = getattr(plant, "rk4_step", None)
+    if own is not None:
+        return own
+
+    def step(t, x, u, dt):
+        return rk4_step(lambda tt, xx: plant.dynamics(tt, xx, u), t, x, dt)
+
+    return step
+
+
 def _clip(plant: Plant, u: np.ndarray) -> np.ndarray:
     clip = getattr(plant, "clip_input", None)
     return clip(u) if clip is not None else u
@@ -166,6 +180,7 @@ def simulate(*, plant: Plant, controller: Controller, x0: np.ndarray, t_final: f
                 raise ValueError(f"control_period {period} must be a multiple of dt {dt}")
             u = np.zeros(getattr(plant, "n_u", 0))
             ev = None
+            step = held_input_stepper(plant)
             for k in range(n_steps + 1):
                 t = t0 + k * dt
                 if k % ratio == 0:
@@ -180,7 +195,7 @@ def simulate(*, plant: Plant, controller: Controller, x0: np.ndarray, t_final: f
                     record(t, x, controller.xi, ev, u)
                 if k == n_steps:
                     break
-                x = rk4_step(lambda tt, xx: plant.dynamics(tt, xx, u), t, x, dt)
+                x = step(t, x, u, dt)
                 if not np.all(np.isfinite(x)):
                     status = ExitStatus.NAN_VALUE
                     break

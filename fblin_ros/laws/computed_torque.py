@@ -70,10 +70,10 @@ def computed_torque(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
     z : ndarray, shape (2n,)
         The error ``(q − q_d, q̇ − q̇_d)``.
     """
-    e = q - ref[0]
-    de = qd - ref[1]
-    v = ref[2] - gains.k[:, 1] * de - gains.k[:, 0] * e  # (10)
-    return model.inverse_dynamics(q, qd, v), np.concatenate([e, de])  # (7)
+    z = np.concatenate([q, qd])
+    z -= ref[:2].reshape(-1)  # (e, ė)
+    v = ref[2] - gains.kd * z[q.size:] - gains.kp * z[: q.size]  # (10)
+    return model.inverse_dynamics(q, qd, v), z  # (7)
 
 
 def pd_gravity(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
@@ -82,7 +82,7 @@ def pd_gravity(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
     inertia shaping), with the same numbers as computed torque taken as N·m/rad and N·m·s/rad."""
     e = q - ref[0]
     de = qd - ref[1]
-    return model.gravity(q) - gains.k[:, 0] * e - gains.k[:, 1] * de, np.concatenate([e, de])
+    return model.gravity(q) - gains.kp * e - gains.kd * de, np.concatenate([e, de])
 
 
 class ComputedTorqueController(Controller):
@@ -125,6 +125,7 @@ class ComputedTorqueController(Controller):
         if effort_limit is None:
             effort_limit = limits if limits is not None else np.full(n, np.inf)
         self.effort_limit = np.broadcast_to(np.asarray(effort_limit, float), (n,)).copy()
+        self._limited = bool(np.isfinite(self.effort_limit).any())
         self.n = n
 
     @property
@@ -140,12 +141,16 @@ class ComputedTorqueController(Controller):
         n = self.n
         ref = self.reference.derivatives(t)
         u, z = self.law(self.model, x[:n], x[n:], ref, self.gains)
-        saturated = np.abs(u) > self.effort_limit
-        if saturated.any():
-            u = np.clip(u, -self.effort_limit, self.effort_limit)
-        return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref,
-                          status={"saturated": bool(saturated.any()),
-                                  "saturated_joints": np.flatnonzero(saturated).tolist()})
+        status = _UNSATURATED
+        if self._limited:
+            saturated = np.abs(u) > self.effort_limit
+            if saturated.any():
+                u = np.clip(u, -self.effort_limit, self.effort_limit)
+                status = {"saturated": True,
+                          "saturated_joints": np.flatnonzero(saturated).tolist()}
+        return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
 
 
 _EMPTY = np.zeros(0)
+#: the status of an unsaturated step, shared by every such Evaluation (treat it as read-only)
+_UNSATURATED = {"saturated": False, "saturated_joints": []}

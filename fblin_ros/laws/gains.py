@@ -102,15 +102,23 @@ class ChainGains:
     k : ndarray, shape (p, γ)
         ``k[i, j]`` multiplies ``e_i^(j)``: row ``i`` is output ``i``, column ``j`` the derivative.
         For computed torque (γ = 2) column 0 is ``k_p`` [1/s²] and column 1 is ``k_d`` [1/s].
+    kp, kd : ndarray, shape (p,)
+        For γ = 2 only: ``k[:, 0]`` and ``k[:, 1]`` as contiguous vectors (``None`` otherwise).
     """
 
     k: np.ndarray
     names: tuple[str, ...] = field(default=())
+    kp: np.ndarray = field(init=False, repr=False, compare=False, default=None)
+    kd: np.ndarray = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         k = np.atleast_2d(_as_float_array(self.k, "gains"))
         object.__setattr__(self, "k", k)
         k.setflags(write=False)
+        # second-order chains (computed torque, PFL): the columns as contiguous vectors
+        if k.shape[1] == 2:
+            object.__setattr__(self, "kp", np.ascontiguousarray(k[:, 0]))
+            object.__setattr__(self, "kd", np.ascontiguousarray(k[:, 1]))
         for i, row in enumerate(k):
             ok, reason = routh_hurwitz(row)
             label = self.names[i] if i < len(self.names) else f"output {i}"

@@ -166,3 +166,24 @@ class ManipulatorPlant:
         q, v = x[:n], x[n:]
         self._tau[self.actuated] = u
         return np.concatenate([v, self.model.forward_dynamics(q, v, self._tau)])
+
+    def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """One RK4 step of :meth:`dynamics` with ``u`` held — the same arithmetic as
+        ``sim.rk4_step``, written on ``(q, q̇)`` halves to avoid per-stage concatenation."""
+        n = self.model.n
+        tau = self._tau
+        tau[self.actuated] = u
+        m, d, aba = self.model.model, self.model.data, pin.aba
+        q, v = x[:n], x[n:]
+        h = 0.5 * dt
+        a1 = aba(m, d, q, v, tau).copy()
+        v2 = v + h * a1
+        a2 = aba(m, d, q + h * v, v2, tau).copy()
+        v3 = v + h * a2
+        a3 = aba(m, d, q + h * v2, v3, tau).copy()
+        v4 = v + dt * a3
+        a4 = aba(m, d, q + dt * v3, v4, tau)
+        out = np.empty(2 * n)
+        out[:n] = q + (dt / 6.0) * (v + 2.0 * (v2 + v3) + v4)
+        out[n:] = v + (dt / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
+        return out

@@ -71,20 +71,25 @@ class JointSinusoid:
             raise ReferenceSpecError(f"frequency must be >= 0 Hz, got {freq.tolist()}")
         object.__setattr__(self, "frequency", freq)
         object.__setattr__(self, "phase", _vec(self.phase, n, "phase"))
+        w = 2.0 * np.pi * freq
+        object.__setattr__(self, "_w", w)
+        object.__setattr__(self, "_scaled", self.amplitude * w ** np.arange(self.order + 1)[:, None])
 
     @property
     def dim(self) -> int:
         return self.offset.size
 
     def derivatives(self, t: float) -> np.ndarray:
-        w = 2.0 * np.pi * self.frequency
+        # d^k/dt^k sin(wt + φ) cycles through (s, c, −s, −c) times w^k: one sin, one cos
+        w = self._w
         arg = w * t + self.phase
         s, c = np.sin(arg), np.cos(arg)
         out = np.empty((self.order + 1, self.dim))
-        # d^k/dt^k sin(wt + φ) cycles through (s, c, −s, −c) times w^k
-        cycle = (s, c, -s, -c)
-        for k in range(self.order + 1):
-            out[k] = self.amplitude * w**k * cycle[k % 4]
+        scaled = self._scaled  # amplitude · w^k, precomputed
+        out[0::4] = scaled[0::4] * s
+        out[1::4] = scaled[1::4] * c
+        out[2::4] = scaled[2::4] * -s
+        out[3::4] = scaled[3::4] * -c
         out[0] += self.offset
         return out
 

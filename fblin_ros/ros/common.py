@@ -463,7 +463,10 @@ class SimNode(Node):
         if self.x.shape != (self.plant.n_x,):
             raise ValueError(f"initial state needs {self.plant.n_x} values, got {self.x.size}")
         self.u = self.zero_command()
+        from fblin_ros.sim import held_input_stepper
+
         self._clip = getattr(self.plant, "clip_input", None)
+        self._step = held_input_stepper(self.plant)
         self._waiting = False
         self._t_sent = 0.0
         self._wall0 = time.monotonic()
@@ -478,12 +481,10 @@ class SimNode(Node):
 
     # -- integration --------------------------------------------------------------------------
     def _advance(self, steps: int) -> None:
-        from fblin_ros.sim import rk4_step
-
         u = self._clip(self.u) if self._clip is not None else self.u
-        f = self.plant.dynamics
+        step = self._step
         for _ in range(steps):
-            self.x = rk4_step(lambda tt, xx: f(tt, xx, u), self.t, self.x, self.dt)
+            self.x = step(self.t, self.x, u, self.dt)
             self.k += 1
             self.t = self.k * self.dt
         if not np.all(np.isfinite(self.x)):

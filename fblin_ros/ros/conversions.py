@@ -32,7 +32,9 @@ class JointStateReader:
             missing = [j for j in self.joints if j not in where]
             if missing:
                 raise StateError(f"joint_states lacks joint(s) {missing} (has {list(key)})")
-            self._idx = np.array([where[j] for j in self.joints], dtype=int)
+            idx = np.array([where[j] for j in self.joints], dtype=int)
+            # the common case, the message in our order with nothing extra: no fancy indexing
+            self._idx = None if np.array_equal(idx, np.arange(len(key))) else idx
             self._names = key
         return self._idx
 
@@ -40,10 +42,12 @@ class JointStateReader:
         idx = self._index(msg.name)
         pos = np.asarray(msg.position, dtype=float)
         vel = np.asarray(msg.velocity, dtype=float)
-        n = len(msg.name)
+        n = len(self._names)
         if pos.size != n or vel.size != n:
             raise StateError(f"joint_states has {n} names but {pos.size} positions and "
                              f"{vel.size} velocities")
+        if idx is None:
+            return stamp_to_sec(msg.header.stamp), np.concatenate([pos, vel])
         return stamp_to_sec(msg.header.stamp), np.concatenate([pos[idx], vel[idx]])
 
 

@@ -1,0 +1,34 @@
+"""The bare rclpy echo the controller's round trip is compared with: joint_states in,
+a Float64MultiArray of the same length out, nothing else. Spun exactly like our nodes."""
+from __future__ import annotations
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from fblin_ros.ros.common import CONTROL_QOS, LATEST_QOS
+from fblin_ros.ros.runner import run
+
+
+class EchoNode(Node):
+    """joint_states → effort_controller/commands, copying the positions."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("echo", **kwargs)
+        self.pub = self.create_publisher(Float64MultiArray, "effort_controller/commands",
+                                         CONTROL_QOS)
+        self.msg = Float64MultiArray()
+        self.create_subscription(JointState, "joint_states", self.on_state, LATEST_QOS)
+        self.get_logger().info("echo up")
+
+    def on_state(self, msg: JointState) -> None:
+        self.msg.data = msg.position.tolist()
+        self.pub.publish(self.msg)
+
+
+def main(args=None) -> int:
+    return run(EchoNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,214 @@
+"""Computed torque: law evaluation, headless simulation, and the DDS round trip at 1 kHz.
+
+Targets (issue 2): the 7-DOF law ≤ 6 µs; the headless 7-DOF sim ≥ 30× real time; the controller's
+round trip ≤ 1.10× a bare rclpy echo measured in the same run (one process and two).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fblin_ros.benchmarks import Row, time_call
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+ARMS = {
+    "2-link": (CONFIG / "robots/two_link.urdf", np.array([0.3, 0.4])),
+    "7-DOF": (CONFIG / "robots/panda_arm.urdf", np.array([0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7])),
+}
+
+
+def _controller(arm):
+    from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
+    from fblin_ros.plants.manipulator import ManipulatorModel
+    from fblin_ros.references.joint import JointSinusoid
+
+    urdf, offset = ARMS[arm]
+    model = ManipulatorModel.from_urdf(urdf)
+    ref = JointSinusoid(offset=offset, amplitude=0.3, frequency=0.4)
+    return model, ComputedTorqueController(model, ref, joint_gains(n=model.n, kp=100.0, kd=20.0))
+
+
+def law_rows() -> list[Row]:
+    import pinocchio as pin
+
+    from fblin_ros.laws.computed_torque import computed_torque
+
+    rows = []
+    for arm in ARMS:
+        model, ctl = _controller(arm)
+        n = model.n
+        q, v = ARMS[arm][1] + 0.05, np.full(n, 0.1)
+        x = np.concatenate([q, v])
+        ref = ctl.reference.derivatives(0.3)
+        a = np.zeros(n)
+        t_rnea = time_call(lambda: pin.rnea(model.model, model.data, q, v, a))
+        t_law = time_call(lambda: computed_torque(model, q, v, ref, ctl.gains))
+        t_eval = time_call(lambda: ctl.evaluate(0.3, x, np.zeros(0)))
+        rows.append(Row(f"{arm}: pinocchio rnea (baseline)", t_rnea * 1e6, "µs"))
+        rows.append(Row(f"{arm}: computed-torque law (7),(10)", t_law * 1e6, "µs",
+                        target=6.0 if arm == "7-DOF" else None))
+        rows.append(Row(f"{arm}: controller.evaluate (reference + law + saturation)",
+                        t_eval * 1e6, "µs"))
+    return rows
+
+
+def sim_rows() -> list[Row]:
+    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+    from fblin_ros.sim import simulate
+
+    rows = []
+    for arm in ARMS:
+        model, ctl = _controller(arm)
+        plant = ManipulatorPlant(ManipulatorModel.from_urdf(ARMS[arm][0]))
+        x0 = np.concatenate([ARMS[arm][1], np.zeros(model.n)])
+        t_final = 5.0
+        t0 = time.perf_counter()
+        run = simulate(plant=plant, controller=ctl, x0=x0, t_final=t_final, dt=1e-3,
+                       mode="sampled")
+        wall = time.perf_counter() - t0
+        assert run.ok, run.message
+        rows.append(Row(f"{arm}: headless sim, 1 kHz RK4 + controller (sampled)",
+                        t_final / wall, "× real time", target=30.0 if arm == "7-DOF" else None,
+                        better="higher", note=f"{int(t_final * 1000) / wall:.0f} steps/s"))
+    return rows
+
+
+# -- DDS round trip ---------------------------------------------------------------------------
+def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
+    """Publish joint_states at 1 kHz; time each command's arrival after its state was sent."""
+    import rclpy
+    from rclpy.experimental.events_executor import EventsExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from fblin_ros.ros.common import CONTROL_QOS, LATEST_QOS, sec_to_stamp
+
+    node = rclpy.create_node("ping", context=context)
+    pub = node.create_publisher(JointState, "joint_states", CONTROL_QOS)
+    rtts: list[float] = []
+    state = {"sent": None, "k": 0, "missed": 0}
+
+    def on_cmd(_msg):
+        if state["sent"] is not None:
+            rtts.append(time.perf_counter() - state["sent"])
+            state["sent"] = None
+
+    node.create_subscription(Float64MultiArray, "effort_controller/commands", on_cmd, LATEST_QOS)
+    msg = JointState()
+    msg.name = list(names)
+    msg.position = [0.1] * n_joints
+    msg.velocity = [0.0] * n_joints
+    ex = EventsExecutor(context=context)
+    ex.add_node(node)
+    for other in executor_nodes:
+        ex.add_node(other)
+    t_end = time.monotonic() + 20
+    while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.01)
+    # warm up, then 1 kHz: a state every millisecond (a tick whose answer is late is missed)
+    period = 1e-3
+    t_next = time.perf_counter() + 0.5
+    t_stop = t_next + duration
+    warm_end = t_next
+    while time.perf_counter() < t_stop:
+        now = time.perf_counter()
+        if now >= t_next:
+            if state["sent"] is not None and now > warm_end:
+                state["missed"] += 1
+            state["k"] += 1
+            msg.header.stamp = sec_to_stamp(state["k"] * period)
+            state["sent"] = time.perf_counter()
+            pub.publish(msg)
+            t_next += period
+            if now - t_next > 0.01:  # fell far behind (a stall): skip ahead
+                t_next = now + period
+        ex.spin_once(timeout_sec=max(0.0, min(period, t_next - time.perf_counter())))
+    ex.shutdown()
+    node.destroy_node()
+    if state["k"] > 0 and rtts:
+        rtts = rtts[len(rtts) // 10:]  # drop the warm-up tenth
+    return np.array(rtts), state["missed"], state["k"]
+
+
+def _round_trip(kind: str, where: str, duration: float = 3.0):
+    import rclpy
+    from rclpy.context import Context
+
+    from fblin_ros.ros.common import package_config_dir  # noqa: F401  (import cost outside)
+
+    dom = 150 + (os.getpid() % 50)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    os.environ.update(ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    names = ["joint1", "joint2"] if False else [f"panda_joint{i}" for i in range(1, 8)]
+    params = ["-p", f"urdf:={CONFIG / 'robots/panda_arm.urdf'}", "-p", "kp:=[100.0]",
+              "-p", "kd:=[20.0]", "-p", "reference.type:=setpoint", "-p",
+              "reference.offset:=[0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7]", "-p",
+              "diagnostics_period:=0.5", "-p", "state_timeout:=5.0"]
+    module = ("fblin_ros.ros.computed_torque_node" if kind == "controller"
+              else "fblin_ros.benchmarks._echo")
+    ctx = Context()
+    proc = None
+    if where == "two processes":
+        rclpy.init(context=ctx, domain_id=dom)
+        proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *params], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            rtts, missed, sent = _ping(ctx, 7, names, duration)
+        finally:
+            proc.send_signal(2)
+            proc.wait(10)
+            rclpy.try_shutdown(context=ctx)
+    else:
+        from rclpy.parameter import Parameter
+
+        rclpy.init(context=ctx, domain_id=dom, args=["bench", "--ros-args", *params])
+        if kind == "controller":
+            from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
+
+            node = ComputedTorqueNode(context=ctx)
+        else:
+            from fblin_ros.benchmarks._echo import EchoNode
+
+            node = EchoNode(context=ctx)
+        del Parameter
+        try:
+            rtts, missed, sent = _ping(ctx, 7, names, duration, executor_nodes=(node,))
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+    return rtts, missed, sent
+
+
+def dds_rows() -> list[Row]:
+    import gc
+
+    rows = []
+    for where in ("one process", "two processes"):
+        res = {}
+        for kind in ("echo", "controller"):
+            gc.collect()
+            gc.freeze()
+            rtts, missed, sent = _round_trip(kind, where)
+            gc.unfreeze()
+            res[kind] = (np.percentile(rtts, 50) * 1e6, np.percentile(rtts, 99) * 1e6,
+                         missed, sent)
+        e50, e99, emiss, esent = res["echo"]
+        c50, c99, cmiss, csent = res["controller"]
+        rows += [
+            Row(f"DDS round trip, {where}: bare rclpy echo p50", e50, "µs",
+                note=f"p99 {e99:.0f} µs, {emiss} of {esent} ticks late"),
+            Row(f"DDS round trip, {where}: computed_torque p50", c50, "µs",
+                note=f"p99 {c99:.0f} µs, {cmiss} of {csent} ticks late"),
+            Row(f"DDS round trip, {where}: controller / echo (p50)", c50 / e50, "×",
+                target=1.10),
+        ]
+    return rows
+
+
+def run() -> list[Row]:
+    return law_rows() + sim_rows() + dds_rows()
