@@ -21,6 +21,13 @@ Parameters (``--ros-args -p name:=value``):
 * ``qos_depth`` (int): keep-last depth of each subscription (absorbs bursts at high rates).
 * ``chunk_size`` (int, bytes), ``flush_period`` (double, s): MCAP chunking; a chunk is written at
   least every ``flush_period``, which bounds what a crash loses.
+* ``subscribe_last`` (string[]): topics subscribed only once every other topic's subscription has
+  matched a publisher (or after ``match_timeout`` s). A lockstep sim starts when its state topic
+  has its subscribers, so ``subscribe_last: [/joint_states]`` makes it wait until the recorder
+  hears the controller too — no lost first commands.
+
+At a stop, messages DDS has received but the executor has not dispatched yet are drained from the
+subscriptions and written (with their DDS receive times) before the bag is closed.
 """
 from __future__ import annotations
 
@@ -110,6 +117,24 @@ class _Recorded:
             self._add_channel()
         self.node.writer.write(self.topic, data, t)
 
+    def take_pending(self) -> list[tuple[int, _Recorded, bytes]]:
+        """Messages received by DDS but not yet handed to the callback: ``(t, self, data)``
+        with the DDS receive time (or the node clock under use_sim_time)."""
+        out = []
+        sub = self.subscription
+        try:
+            with sub.handle:
+                while True:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    data, info = taken
+                    t = info.get("received_timestamp") if not self.node._sim_time else None
+                    out.append((int(t) if t else self.node.now_ns(), self, data))
+        except Exception as exc:  # rclpy's InvalidHandle: the subscription is already gone
+            self.node.get_logger().warning(f"{self.topic}: could not drain ({exc})")
+        return out
+
     def _add_channel(self) -> None:
         infos = self.node.get_publishers_info_by_topic(self.topic)
         type_hash = next((str(i.topic_type_hash) for i in infos
@@ -140,6 +165,10 @@ class RecorderNode(Node):
             Param("chunk_size", 1 << 20, "MCAP chunk size [bytes] (uncompressed)", kind="int",
                   minimum=1024),
             Param("flush_period", 1.0, "write a chunk at least this often [s]", minimum=0.01),
+            Param("subscribe_last", None, "topics subscribed once the others have matched a "
+                  "publisher (a lockstep sim's state topic)", kind="string_array"),
+            Param("match_timeout", 10.0, "subscribe the subscribe_last topics after this long "
+                  "even if some topic has no publisher [s]", minimum=0.0),
         ])
         p = self.params
         wanted = [t for t in p.get("topics", []) if t]
@@ -156,6 +185,12 @@ class RecorderNode(Node):
             raise ValueError("nothing to record: set 'topics' (and/or record_clock, "
                              "record_diagnostics)")
         self.types = types
+        self.last = [self._resolve(t) for t in p.get("subscribe_last", []) if t]
+        unknown = [t for t in self.last if t not in self.wanted]
+        if unknown:
+            raise ValueError(f"subscribe_last names topics that are not recorded: {unknown}")
+        self._t_start = time.monotonic()
+        self._matched_at: float | None = None
         for topic in self.wanted:
             if topic in types:
                 msgdefs.message_class(types[topic])  # fail now for an uninstalled type
@@ -199,6 +234,8 @@ class RecorderNode(Node):
         for topic in self.wanted:
             infos = self.get_publishers_info_by_topic(topic)
             rec = self.recorded.get(topic)
+            if rec is None and topic in self.last and not self._others_matched():
+                continue
             if rec is None:
                 if infos:
                     msg_type = infos[0].topic_type
@@ -229,18 +266,51 @@ class RecorderNode(Node):
             if self.params["qos_reliability"] == "auto":
                 self._discovery_timer = self.create_timer(1.0, self._discover)
 
+    def drain(self, passes: int = 5, pause: float = 0.02) -> int:
+        """Write what DDS has received but the executor has not dispatched yet (a stop request
+        ends spinning at once; a lockstep run ends faster than a recorder empties its queues).
+        Repeats until a pass finds nothing; messages are written in receive-time order."""
+        total = 0
+        for _ in range(passes):
+            pending = [m for rec in self.recorded.values() for m in rec.take_pending()]
+            if not pending:
+                break
+            pending.sort(key=lambda m: m[0])
+            for t, rec, data in pending:
+                if not rec.added:
+                    rec._add_channel()
+                self.writer.write(rec.topic, data, t)
+            total += len(pending)
+            time.sleep(pause)
+        return total
+
+    def _others_matched(self) -> bool:
+        """Every topic not in subscribe_last is subscribed and matched (then 0.2 s more)."""
+        now = time.monotonic()
+        if now - self._t_start > self.params["match_timeout"]:
+            return True
+        others = [t for t in self.wanted if t not in self.last]
+        if not all(t in self.recorded and self.recorded[t].subscription.get_publisher_count() > 0
+                   for t in others):
+            return False
+        if self._matched_at is None:
+            self._matched_at = now
+        return now - self._matched_at >= 0.2
+
     def close(self) -> None:
         """Close the bag (called once by ``runner.run`` on SIGINT/SIGTERM or shutdown)."""
         if self._closed:
             return
         self._closed = True
+        drained = self.drain()
         self.writer.close()
         counts = self.writer.counts
         missing = [t for t in self.wanted if not counts.get(t)]
         self.get_logger().info(
             f"bag closed: {self.bag_dir} ({self.writer.message_count} messages: "
             + ", ".join(f"{k} {v}" for k, v in counts.items())
-            + (f"; nothing received on {', '.join(missing)}" if missing else "") + ")")
+            + (f"; nothing received on {', '.join(missing)}" if missing else "")
+            + (f"; {drained} drained from the queues at stop" if drained else "") + ")")
 
 
 def _reliability(value: str) -> None:
