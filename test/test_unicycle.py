@@ -460,34 +460,52 @@ def test_dfl_tracks_a_path_spline_exactly_once_on_it():
     assert np.abs(run.error - pred).max() <= 1e-4
 
 
-# The sampled loop: zero-order hold over T = control_period. Measured max |z − expm(A t) z0| is
-# 2.3–2.7 · T · |z0| for T = 5–40 ms on this start; the bound asserted is 3.5 · T · |z0|, and it
-# shrinks linearly with T (first order, as ZOH of an Euler-integrated compensator must). After the
-# transient the hold leaves a steady position lag of 0.137 m/s · T on this figure-eight (1.4 mm at
-# 100 Hz), asserted below 0.15 m/s · T.
-SAMPLED_BOUND = 3.5
-
-
-@pytest.mark.parametrize("period", [0.01, 0.02])
-def test_sampled_loop_error_is_first_order_in_the_period(period):
+# The sampled loop (a ROS loop: one update per state, command held for T = control_period),
+# compared with expm(A t) z0 at the controller's ticks on this start (0.5 m, −30°):
+# * hold="zoh": max deviation measured 0.74–0.79 · T · |z0| for T = 5–40 ms (first order);
+# * hold="midpoint" (default, the law half a period ahead): 5.9–6.2 · T² · |z0| with T taken
+#   from the stamps (the first tick, with no interval yet, holds the plain command), 0.95 · T² ·
+#   |z0| with hold_period given (second order); the steady lag after 10 s is 6.6 µm at 100 Hz
+#   (zoh: 1.1 mm).
+def _sampled(period, **kw):
     ref = FigureEight(a=2.0, b=2.0, omega=0.3)
-    ctl = UnicycleController(ref)
-    x0 = offset_start(ref, 0.5, 270, -30)
-    run = simulate(plant=Unicycle(), controller=ctl, x0=x0, t_final=12.0, dt=1e-3,
-                   mode="sampled", control_period=period)
+    ctl = UnicycleController(ref, **kw)
+    run = simulate(plant=Unicycle(), controller=ctl, x0=offset_start(ref, 0.5, 270, -30),
+                   t_final=12.0, dt=1e-3, mode="sampled", control_period=period,
+                   record_every=int(round(period / 1e-3)))
     assert run.ok
     pred = linear_error_prediction(ctl.closed_loop_matrix, run.error[0], run.t)
     dev = np.abs(run.error - pred).max()
-    z0 = np.linalg.norm(run.error[0])
-    assert dev <= SAMPLED_BOUND * period * z0, f"deviation {dev:.3g} vs {period * z0:.3g}"
-    # the hold leaves a steady lag on the curved path: measured 0.137 m/s · T after 10 s
-    assert np.linalg.norm(run.error[run.t >= 10.0, :2], axis=1).max() < 0.15 * period
-    if period == 0.02:
-        half = simulate(plant=Unicycle(), controller=ctl, x0=x0, t_final=12.0, dt=1e-3,
-                        mode="sampled", control_period=period / 2)
-        dev_half = np.abs(half.error - linear_error_prediction(
-            ctl.closed_loop_matrix, half.error[0], half.t)).max()
-        assert 1.6 < dev / dev_half < 2.4
+    lag = np.linalg.norm(run.error[run.t >= 10.0, :2], axis=1).max()
+    return dev, np.linalg.norm(run.error[0]), lag
+
+
+def test_sampled_loop_with_a_zero_order_hold_is_first_order_in_the_period():
+    dev, z0, lag = _sampled(0.02, hold="zoh")
+    dev_half, _, lag_half = _sampled(0.01, hold="zoh")
+    assert dev <= 1.0 * 0.02 * z0 and dev_half <= 1.0 * 0.01 * z0
+    assert 1.8 < dev / dev_half < 2.2
+    assert lag_half < 0.15 * 0.01  # 1.1 mm at 100 Hz
+
+
+@pytest.mark.parametrize("given", [False, True], ids=["period-from-stamps", "period-given"])
+def test_sampled_loop_with_the_midpoint_hold_is_second_order_in_the_period(given):
+    def kw(period):
+        return {"hold_period": period} if given else {}
+
+    dev, z0, lag = _sampled(0.02, **kw(0.02))
+    dev_half, _, lag_half = _sampled(0.01, **kw(0.01))
+    c = 1.2 if given else 8.0
+    assert dev <= c * 0.02**2 * z0 and dev_half <= c * 0.01**2 * z0
+    assert 3.5 < dev / dev_half < 4.5
+    assert lag_half < 0.1 * 0.01**2 and lag < 0.1 * 0.02**2
+
+
+def test_hold_options_are_validated():
+    with pytest.raises(ValueError, match="hold"):
+        UnicycleController(Circle(), hold="foh")
+    with pytest.raises(ValueError, match="hold_period"):
+        UnicycleController(Circle(), hold_period=-0.01)
 
 
 def test_xi_bound_is_hit_reported_and_survived():
@@ -517,7 +535,7 @@ def test_stop_and_restart_stays_bounded(radius, mode, start):
     ctl = UnicycleController(ref, limits=limits)
     x0 = np.zeros(3) if start == "on" else np.array([-0.3, 0.2, 0.5])
     run = simulate(plant=Unicycle(), controller=ctl, x0=x0, t_final=3 * ref.period + 5.0,
-                   dt=1e-3, mode=mode, control_period=0.02)
+                   dt=2e-3, mode=mode, control_period=0.02)
     assert run.status is ExitStatus.COMPLETED
     assert np.all(np.isfinite(run.u)) and np.all(np.isfinite(run.xi))
     assert np.abs(run.u[:, 0]).max() <= 1.0 and np.abs(run.u[:, 1]).max() <= 2.0

@@ -115,6 +115,19 @@ def wait_connected(peer, pub, sub_topic_count=1, timeout=15.0):
                     "the node to subscribe")
 
 
+def publish_until(peer, pub, msg, answered, what: str, tries: int = 5) -> None:
+    """Publish ``msg`` until ``answered()``: a writer that has just matched a reader may send
+    before the reader has matched it back, and that first sample is lost."""
+    for _ in range(tries):
+        pub.publish(msg)
+        try:
+            peer.spin_until(answered, 1.0, what)
+            return
+        except AssertionError:
+            continue
+    raise AssertionError(f"no answer after {tries} tries: {what}")
+
+
 # ------------------------------------------------------------------------------------------
 # the controller node, driven by this test
 # ------------------------------------------------------------------------------------------
@@ -143,8 +156,7 @@ def test_controller_bad_and_stale_odom_give_zero_twist_and_a_diagnostic(procs, r
 
     def send_and_wait(msg, what):
         n = len(cmds)
-        odom.publish(msg)
-        peer.spin_until(lambda: len(cmds) > n, 5.0, what)
+        publish_until(peer, odom, msg, lambda: len(cmds) > n, what)
         return cmds[-1]
 
     # valid odometry on the circle (at (2, 0) heading +y): the DFL command u1 = ξ = R ω = 0.5
@@ -198,8 +210,8 @@ def test_controller_reports_the_xi_bound_and_standstill(procs, ros_env, peer):
     wait_connected(peer, odom)
     for k in range(5):
         n = len(peer.received["cmd_vel"])
-        odom.publish(odometry(3.0 + 0.1 * k, 1.0, 2.0, 0.3))
-        peer.spin_until(lambda: len(peer.received["cmd_vel"]) > n, 5.0, "a command")
+        publish_until(peer, odom, odometry(3.0 + 0.1 * k, 1.0, 2.0, 0.3),
+                      lambda: len(peer.received["cmd_vel"]) > n, "a command")
     c = peer.received["cmd_vel"][-1]
     assert (c.linear.x, c.angular.z) == (0.0, 0.0)
     peer.spin_until(lambda: any("standing still" in s.message and level(s) == 0
@@ -389,7 +401,8 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
         ref, UnicycleGains.from_poles(ctl_p["poles"]),
         UnicycleLimitsConfig(xi_min=ctl_p["xi_min"], max_speed=ctl_p["max_speed"],
                              max_turn_rate=ctl_p["max_turn_rate"],
-                             stop_radius=ctl_p["stop_radius"]))
+                             stop_radius=ctl_p["stop_radius"]),
+        hold=ctl_p["hold"], hold_period=ctl_p["hold_period"])
     plant = Unicycle(UnicycleLimits(sim_p["max_speed"], sim_p["max_turn_rate"]))
     run = simulate(plant=plant, controller=controller, x0=np.array(sim_p["initial_pose"]),
                    t_final=duration, dt=sim_p["dt"], mode="sampled", control_period=period,
@@ -436,8 +449,10 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     e_end = np.hypot(*err[-1].position)
     print(f"ROS lockstep unicycle: |e(0)| = 0.5 m, |e({duration:g} s)| = {e_end:.2e} m")
     assert e_end < 0.15 * period + 1e-3
+    # during the run (stamped in sim time, like the states; the watchdog's waiting/stale
+    # reports before and after it carry the wall clock) the controller reported OK throughout
     diag = [s for arr in msgs["/diagnostics"] for s in arr.status
-            if s.name.startswith("unicycle_controller") and "waiting" not in s.message]
+            if s.name.startswith("unicycle_controller") and stamp_sec(arr.header.stamp) <= duration]
     assert diag and all(level(s) == 0 for s in diag), [s.message for s in diag]
 
 
@@ -489,22 +504,27 @@ def test_path_arrays_from_stamped_and_unstamped_paths():
 
 
 def test_a_path_on_the_topic_is_followed_to_its_end(procs, ros_env, peer):
+    """A Path sent before the first odometry (re-sent until the controller says it has it, as
+    a publisher cannot know when a new reader has matched it) is followed from the first one."""
     from nav_msgs.msg import Odometry, Path
 
-    sim = procs([script("unicycle_sim"), "--ros-args", "-p", "publish_period:=0.02",
-                 "-p", "duration:=12.0", "-p", "wait_for_subscribers:=2"], ros_env, "sim")
     ctl = procs([script("unicycle_controller"), "--ros-args", "-p", "reference.type:=hold",
                  "-p", "path.speed:=0.5", "-p", "path.kind:=rest", "-p", "state_timeout:=5.0"],
                 ros_env, "controller")
-    peer.subscribe(Odometry, "odom")
-    states = peer.received["odom"]
     path_pub = peer.node.create_publisher(Path, "path", 10)
     peer.spin_until(lambda: path_pub.get_subscription_count() >= 1, 15.0, "the path subscriber")
-    peer.spin_until(lambda: len(states) >= 1, 20.0, "the first odometry")
-    path_pub.publish(make_path([(0, 0), (1, 0), (2, 1), (2, 2)]))
+    deadline = time.monotonic() + 10.0
+    while "received before any odometry" not in ctl.output() and time.monotonic() < deadline:
+        path_pub.publish(make_path([(0, 0), (1, 0), (2, 1), (2, 2)]))
+        peer.spin_for(0.3)
+    assert "received before any odometry" in ctl.output(), ctl.output()
+    sim = procs([script("unicycle_sim"), "--ros-args", "-p", "publish_period:=0.02",
+                 "-p", "duration:=12.0", "-p", "wait_for_subscribers:=2"], ros_env, "sim")
+    peer.subscribe(Odometry, "odom")
+    states = peer.received["odom"]
     assert sim.wait(60) == 0, sim.output() + ctl.output()
-    peer.spin_for(0.2)
-    assert "following a path of 4 pose(s)" in ctl.output(), ctl.output()
+    peer.spin_for(0.3)
+    assert "following a path of 4 pose(s) from t = 0.000 s" in ctl.output(), ctl.output()
     last = states[-1]
     p = last.pose.pose.position
     assert math.hypot(p.x - 2.0, p.y - 2.0) < 0.05  # arrived (stop_radius)

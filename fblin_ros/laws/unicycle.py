@@ -33,6 +33,7 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
+from fblin_ros.plants.unicycle import arc_step
 
 # A reference speed² [m²/s²] below which the heading of the reference is undefined.
 _SPEED2_EPS = 1e-18
@@ -304,6 +305,10 @@ class UnicycleController(Controller):
     4. ``|u2| ≤ max_turn_rate`` (``saturated`` when it clips).
     5. A gap of more than ``max_gap`` [s] between two states restarts ``ξ`` as in rule 1.
 
+    In a sampled loop (:meth:`update`, what a node calls once per odometry) the command held
+    until the next state is the law half a period ahead (``hold="midpoint"``), which makes the
+    sampled error O(T²); ``hold="zoh"`` holds the plain command (O(T)).
+
     The reference's time is ``t − t0`` (``t0`` given to :meth:`reset`) unless ``absolute_time``.
     """
 
@@ -311,11 +316,19 @@ class UnicycleController(Controller):
 
     def __init__(self, reference, gains: UnicycleGains | None = None,
                  limits: UnicycleLimitsConfig | None = None, absolute_time: bool = False,
-                 max_gap: float = 0.5) -> None:
+                 max_gap: float = 0.5, hold: str = "midpoint", hold_period: float = 0.0) -> None:
         super().__init__()
         if not (math.isfinite(max_gap) and max_gap > 0):
             raise ValueError(f"max_gap must be a number of seconds > 0, got {max_gap}")
+        if hold not in ("midpoint", "zoh"):
+            raise ValueError(f"hold must be 'midpoint' or 'zoh', got {hold!r}")
+        if not (math.isfinite(hold_period) and hold_period >= 0):
+            raise ValueError(f"hold_period must be a number of seconds >= 0 (0: from the "
+                             f"stamps), got {hold_period}")
         self.max_gap = float(max_gap)
+        self.hold = hold
+        self.hold_period = float(hold_period)
+        self._period = self.hold_period
         self.t_origin = 0.0
         self.set_reference(reference, absolute_time)
         self.set_gains(gains or UnicycleGains.from_poles(DEFAULT_POLES))
@@ -360,14 +373,39 @@ class UnicycleController(Controller):
         return np.array([self._sigma * min(max(speed, self._xi_lo), self._xi_hi)])
 
     def update(self, t: float, x: np.ndarray) -> Evaluation:
-        """Advance ``ξ`` over the stamps and evaluate; after a gap of more than ``max_gap`` [s]
-        between states (a dropped link, a paused bag) ``ξ`` restarts from the feedforward speed
-        instead of extrapolating the last ``ξ̇`` over the gap."""
-        if self.t_last is not None and t - self.t_last > self.max_gap:
+        """One sampled-loop step: advance ``ξ`` over the stamps, evaluate, and pick the command
+        to hold until the next state.
+
+        ``hold="midpoint"`` (default): the command is the law evaluated half a period ahead, at
+        the pose predicted by holding the plain command (an arc of (42)) and at ``ξ + ξ̇ T/2``;
+        ``ξ`` is then integrated with that midpoint ``ξ̇``. The held command approximates the
+        average of the continuous law over the hold, so the sampled loop's deviation from
+        ``ż = A z`` is O(T²) instead of the zero-order hold's O(T). ``T`` is ``hold_period``, or
+        the last interval between stamps when that is 0. ``hold="zoh"``: the plain command.
+        The returned error and reference are those at ``t`` (the measurement).
+
+        After a gap of more than ``max_gap`` [s] between states (a dropped link, a paused bag)
+        ``ξ`` restarts from the feedforward speed instead of extrapolating over the gap.
+        """
+        t_prev = self.t_last
+        if t_prev is not None and t - t_prev > self.max_gap:
             self.xi = self.initial_compensator(t, x)
             self.last = None
             self.n_restarts += 1
-        return super().update(t, x)
+        elif t_prev is not None and t > t_prev and not self.hold_period:
+            self._period = t - t_prev
+        ev = super().update(t, x)
+        if self.hold == "zoh" or self._period <= 0.0:
+            return ev
+        h = 0.5 * self._period
+        u = ev.u
+        xm = arc_step(float(x[0]), float(x[1]), float(x[2]), float(u[0]), float(u[1]), h)
+        xi_mid = self.constrain_compensator(self.xi + h * ev.xi_dot)
+        mid = self.evaluate(t + h, xm, xi_mid)
+        out = Evaluation(u=mid.u, xi_dot=mid.xi_dot, error=ev.error, reference=ev.reference,
+                         status=mid.status)
+        self.last = out
+        return out
 
     def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
         """``σ ξ`` clamped into ``[ξ_min, max_speed]`` (rule 2)."""

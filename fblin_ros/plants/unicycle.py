@@ -109,21 +109,23 @@ class Unicycle:
 
     @staticmethod
     def exact_step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """The exact solution of (42) over ``dt`` [s] for a constant ``u`` (an arc or a line).
+        """The exact solution of (42) over ``dt`` [s] for a constant ``u`` (an arc or a line);
+        ``yaw`` is not wrapped. See :func:`arc_step`."""
+        return np.array(arc_step(float(x[0]), float(x[1]), float(x[2]), float(u[0]),
+                                 float(u[1]), dt))
 
-        Used by tests to check the RK4 integration; ``yaw`` is not wrapped.
-        """
-        u1, u2 = float(u[0]), float(u[1])
-        th = float(x[2])
-        if abs(u2 * dt) < 1e-9:
-            # second-order expansion of the arc about u2 = 0
-            th_mid = th + 0.5 * u2 * dt
-            return np.array([x[0] + u1 * dt * math.cos(th_mid), x[1] + u1 * dt * math.sin(th_mid),
-                             th + u2 * dt])
-        r = u1 / u2
-        th1 = th + u2 * dt
-        return np.array([x[0] + r * (math.sin(th1) - math.sin(th)),
-                         x[1] - r * (math.cos(th1) - math.cos(th)), th1])
+
+def arc_step(x1: float, x2: float, x3: float, u1: float, u2: float,
+             dt: float) -> tuple[float, float, float]:
+    """The pose after ``dt`` [s] of (42) with ``u = (u1, u2)`` held: an arc of radius
+    ``u1/u2``, or a line (second-order expansion where ``|u2 dt| < 1e-9``)."""
+    if abs(u2 * dt) < 1e-9:
+        th_mid = x3 + 0.5 * u2 * dt
+        return x1 + u1 * dt * math.cos(th_mid), x2 + u1 * dt * math.sin(th_mid), x3 + u2 * dt
+    r = u1 / u2
+    th1 = x3 + u2 * dt
+    return (x1 + r * (math.sin(th1) - math.sin(x3)), x2 - r * (math.cos(th1) - math.cos(x3)),
+            th1)
 
 
 def wrap_angle(a: float) -> float:

@@ -19,11 +19,12 @@ like the odometry it answers:
 
 A NaN or inf in the odometry, a zero quaternion, or no odometry for ``state_timeout`` seconds: a
 zero Twist and an ERROR diagnostic. Gains (``kp``/``kd`` or ``poles``) may change at run time and
-are rejected, with the reason, unless ``A`` stays Hurwitz.
+are rejected, with the reason, unless ``A`` stays Hurwitz. The command held until the next
+odometry is the law half a period ahead (``hold: midpoint``, see ``UnicycleController.update``).
 
 A Path: with poses stamped (strictly increasing, non-zero) the stamps are the times; otherwise
 the poses are timed at ``path.speed`` from the header stamp, or from the latest odometry if that
-is zero. ``path.kind``: ``rest`` (quintic, starts and ends at rest) or ``natural`` (cubic).
+is zero. A path received before the first odometry is followed from it. ``path.kind``: ``rest`` (quintic, starts and ends at rest) or ``natural`` (cubic).
 """
 from __future__ import annotations
 
@@ -229,6 +230,11 @@ class UnicycleControllerNode(ControllerNode):
                   "disables standstill", minimum=0.0),
             Param("max_gap", 0.5, "a gap between odometry stamps longer than this restarts ξ "
                   "from the feedforward [s]", minimum=1e-6),
+            Param("hold", "midpoint", "command held until the next odometry: midpoint (the law "
+                  "half a period ahead, O(T²) sampled error) | zoh (the plain law, O(T))",
+                  kind="string", check=one_of("midpoint", "zoh")),
+            Param("hold_period", 0.0, "the odometry period T for the midpoint hold [s]; 0 "
+                  "takes it from the stamps", minimum=0.0),
             Param("use_stamped_cmd_vel", False, "publish geometry_msgs/TwistStamped instead of "
                   "Twist", kind="bool"),
             Param("base_frame", "base_link", "frame_id of a TwistStamped command", kind="string"),
@@ -244,7 +250,8 @@ class UnicycleControllerNode(ControllerNode):
         self._hold = p["reference.type"] == "hold"
         # the node owns the time origin (reference_time): the controller takes t as given
         self.controller = UnicycleController(reference_from(p), gains, limits,
-                                             absolute_time=True, max_gap=p["max_gap"])
+                                             absolute_time=True, max_gap=p["max_gap"],
+                                             hold=p["hold"], hold_period=p["hold_period"])
         self.stamped = p["use_stamped_cmd_vel"]
         if self.stamped:
             self._cmd = TwistStamped()
@@ -260,6 +267,7 @@ class UnicycleControllerNode(ControllerNode):
         self.telemetry = Telemetry()
         self.path_sub = self.create_subscription(Path, "path", self._on_path, 10)
         self._stamp = None
+        self._pending_path: Path | None = None
         eig = np.round(gains.eigenvalues(), 4)
         self.get_logger().info(
             f"unicycle DFL, reference {p['reference.type']}, "
@@ -313,6 +321,9 @@ class UnicycleControllerNode(ControllerNode):
         self.ref_pub.publish(ref)
         self.err_pub.publish(err)
         self.xi_pub.publish(xi)
+        if self._pending_path is not None:  # a path that came before the first odometry
+            path, self._pending_path = self._pending_path, None
+            self._on_path(path)
 
     def status_values(self, ev):
         flags = ev.status
@@ -331,7 +342,9 @@ class UnicycleControllerNode(ControllerNode):
 
     def _on_path(self, msg: Path) -> None:
         if self.t0 is None or self.controller.t_last is None:
-            self.get_logger().warning("path ignored: no odometry received yet")
+            self._pending_path = msg
+            self.get_logger().info(f"path of {len(msg.poses)} pose(s) received before any "
+                                   "odometry: followed from the first one")
             return
         try:
             now = self.controller.t_last
