@@ -45,21 +45,22 @@ def run() -> list[Row]:
 
     t_float = time_call(lambda: unicycle_dfl(xl, 0.6, r_flat, gains))
     t_numpy = time_call(lambda: dfl_numpy(x, 0.6, r_arr, gains.kp, gains.kd))
-    ctl = UnicycleController(ref, gains)
-    ctl.reset(0.0, x)
-    state = {"t": 0.0}
-
-    def one_update():
-        state["t"] += 1e-3
-        ctl.update(state["t"], x)
-
-    t_update = time_call(one_update)
     rows = [
         Row("unicycle DFL law (45)-(47), floats", t_float * 1e6, "µs", 5.0,
             note=f"numpy small arrays: {t_numpy * 1e6:.2f} µs, {t_numpy / t_float:.1f}x slower"),
         Row("unicycle DFL law, numpy baseline", t_numpy * 1e6, "µs"),
-        Row("unicycle controller update (reference + law + arrays)", t_update * 1e6, "µs"),
     ]
+    for hold in ("zoh", "midpoint"):
+        ctl = UnicycleController(ref, gains, hold=hold)
+        ctl.reset(0.0, x)
+        state = {"t": 0.0}
+
+        def one_update(ctl=ctl, state=state):
+            state["t"] += 1e-3
+            ctl.update(state["t"], x)
+
+        rows.append(Row(f"unicycle controller update, {hold} hold (reference + law + arrays)",
+                        time_call(one_update) * 1e6, "µs"))
 
     plant = Unicycle()
     for mode in ("continuous", "sampled"):

@@ -394,33 +394,49 @@ class UnicycleController(Controller):
             self.n_restarts += 1
         elif t_prev is not None and t > t_prev and not self.hold_period:
             self._period = t - t_prev
-        ev = super().update(t, x)
-        if self.hold == "zoh" or self._period <= 0.0:
-            return ev
-        h = 0.5 * self._period
-        u = ev.u
-        xm = arc_step(float(x[0]), float(x[1]), float(x[2]), float(u[0]), float(u[1]), h)
-        xi_mid = self.constrain_compensator(self.xi + h * ev.xi_dot)
-        mid = self.evaluate(t + h, xm, xi_mid)
-        out = Evaluation(u=mid.u, xi_dot=mid.xi_dot, error=ev.error, reference=ev.reference,
-                         status=mid.status)
-        self.last = out
-        return out
+        if self.last is not None and t_prev is not None and t > t_prev:
+            # explicit Euler over the stamps with the ξ̇ of the command held since t_prev
+            self.xi = np.array((self._clamp(float(self.xi[0]) + (t - t_prev)
+                                            * float(self.last.xi_dot[0])),))
+        x1, x2, x3 = float(x[0]), float(x[1]), float(x[2])
+        xi = float(self.xi[0])
+        u1, u2, xi_dot, err, r, status = self._law(t, x1, x2, x3, xi)
+        if self.hold == "midpoint" and self._period > 0.0:
+            h = 0.5 * self._period
+            xm1, xm2, xm3 = arc_step(x1, x2, x3, u1, u2, h)
+            u1, u2, xi_dot, _, _, status = self._law(t + h, xm1, xm2, xm3,
+                                                      self._clamp(xi + h * xi_dot))
+        ev = Evaluation(u=np.array((u1, u2)), xi_dot=np.array((xi_dot,)), error=np.array(err),
+                        reference=np.array(r).reshape(3, 2), status=status)
+        if t_prev is None or t >= t_prev:
+            self.t_last = t
+        self.last = ev
+        return ev
 
     def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
         """``σ ξ`` clamped into ``[ξ_min, max_speed]`` (rule 2)."""
+        return np.array([self._clamp(float(xi[0]))])
+
+    def _clamp(self, xi: float) -> float:
         sig = self._sigma
-        return np.array([sig * min(max(sig * float(xi[0]), self._xi_lo), self._xi_hi)])
+        return sig * min(max(sig * xi, self._xi_lo), self._xi_hi)
 
     # -- the law ----------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
+        """The law at ``(t, x, ξ)`` (the continuous loop calls this at every RK4 stage)."""
+        u1, u2, xi_dot, err, r, status = self._law(t, float(x[0]), float(x[1]), float(x[2]),
+                                                    float(xi[0]))
+        return Evaluation(u=np.array((u1, u2)), xi_dot=np.array((xi_dot,)), error=np.array(err),
+                          reference=np.array(r).reshape(3, 2), status=status)
+
+    def _law(self, t: float, x1: float, x2: float, x3: float, xi: float):
+        """(45)–(47) with rules 2–4 on floats: ``(u1, u2, ξ̇, z, r, status)``."""
         r = self._flat(self.reference_time(t))
         sig = self._sigma
-        sxi = sig * float(xi[0])
+        sxi = sig * xi
         at_low = sxi <= self._xi_lo
         at_high = sxi >= self._xi_hi
         xi_eff = sig * (self._xi_lo if at_low else self._xi_hi if at_high else sxi)
-        x1, x2, x3 = float(x[0]), float(x[1]), float(x[2])
         u2, xi_dot, e1, e2, ed1, ed2, c, s = _dfl(x1, x2, x3, xi_eff, r, self.gains.flat)
         ref_stopped = r[2] * r[2] + r[3] * r[3] < self._xi_lo * self._xi_lo
         standstill = ref_stopped and e1 * e1 + e2 * e2 < self._r2
@@ -437,15 +453,10 @@ class UnicycleController(Controller):
                 u2, saturated = self._w_max, True
             elif u2 < -self._w_max:
                 u2, saturated = -self._w_max, True
-        return Evaluation(
-            u=np.array((u1, u2)),
-            xi_dot=np.array((xi_dot,)),
-            error=np.array((e1, e2, ed1, ed2)),
-            reference=np.array(r).reshape(3, 2),
-            status={"xi_at_bound": at_low and not standstill, "speed_limited": at_high,
-                    "saturated": saturated,
-                    "reference_stopped": ref_stopped, "standstill": standstill},
-        )
+        status = {"xi_at_bound": at_low and not standstill, "speed_limited": at_high,
+                  "saturated": saturated, "reference_stopped": ref_stopped,
+                  "standstill": standstill}
+        return u1, u2, xi_dot, (e1, e2, ed1, ed2), r, status
 
 
 class UnicycleFeedforward(Controller):
