@@ -42,3 +42,4 @@ recorder:
       - /pfl_controller/error:sensor_msgs/msg/JointState
     record_clock: true
     record_diagnostics: true
+    subscribe_last: [/joint_states]   # the sim starts once the recorder hears the controller

@@ -28,6 +28,10 @@ PENDUBOT = (("joint2",), ("joint1",))
 HANGING = np.array([-pi / 2, 0.0])
 UPRIGHT = np.array([pi / 2, 0.0])
 
+#: Spong's acrobot (Spong 1995; Drake's AcrobotPlant defaults without joint damping): a long,
+#: heavy second link, strong inertial coupling — the robot of the swing-up.
+SPONG = TwoLinkParams(m1=1.0, m2=1.0, l1=1.0, lc1=0.5, lc2=1.0, I1=0.083, I2=0.33)
+
 TWO_LINK_URDF = Path(__file__).resolve().parents[2] / "config" / "robots" / "two_link.urdf"
 
 
