@@ -43,6 +43,7 @@ class TopicDiff:
     at_index: int | None = None  # message index of the largest difference
     first_over: int | None = None  # first index whose difference exceeds the tolerance
     size_mismatches: int = 0
+    unpaired: int = 0  # stamped topics: replayed messages whose stamp is not in the bag
 
 
 @dataclass
@@ -63,7 +64,7 @@ class ReplayReport:
         compared = [d for d in self.topics.values() if d.compared]
         return bool(compared) and all(
             d.max_abs_diff <= self.tolerance and d.size_mismatches == 0 and
-            d.compared == d.replayed for d in compared)
+            d.compared == d.replayed - d.unpaired for d in compared)
 
     def markdown(self) -> str:
         lines = [f"## replay of {Path(self.bag).name} through `{self.node}`", "",
@@ -126,9 +127,19 @@ class _Capture:
     def __init__(self, topic_name: str) -> None:
         self.topic_name = topic_name
         self.values: list[np.ndarray] = []
+        self.stamps: list[int | None] = []
 
     def publish(self, msg) -> None:
         self.values.append(numeric_fields(msg))
+        self.stamps.append(_stamp(msg))
+
+
+def _stamp(msg) -> int | None:
+    """Header stamp [ns] of a stamped message, else None."""
+    header = getattr(msg, "header", None)
+    if header is None:
+        return None
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
     def get_subscription_count(self) -> int:
         return 1
@@ -249,17 +260,27 @@ def replay(bag: str | Path, params_file: str | Path, *, node: str | None = None,
                 continue
             pairs[topic] = cap
         recorded_iters = {t: [] for t in pairs}
+        recorded_stamps = {t: [] for t in pairs}
         for m in reader.messages(list(pairs)):
             recorded_iters[m.topic].append(numeric_fields(m.msg))
+            recorded_stamps[m.topic].append(_stamp(m.msg))
             if limit is not None and all(len(v) >= limit for v in recorded_iters.values()):
                 break
         for topic, cap in pairs.items():
-            rec = recorded_iters[topic]
+            rec, rec_st = recorded_iters[topic], recorded_stamps[topic]
             rep = cap.values
             if limit is not None:
-                rec = rec[:len(rep)]
+                rec, rec_st = rec[:len(rep)], rec_st[:len(rep)]
             d = TopicDiff(topic, len(rec), len(rep))
-            for k, (a, b) in enumerate(zip(rec, rep)):
+            if rec_st and rec_st[0] is not None and len(set(rec_st)) == len(rec_st):
+                # stamped: pair each replayed message with the recorded one of the same stamp,
+                # so a message lost by the recorder does not shift the comparison
+                by_stamp = dict(zip(rec_st, rec))
+                paired = [(by_stamp[s_], v) for s_, v in zip(cap.stamps, rep) if s_ in by_stamp]
+                d.unpaired = len(rep) - len(paired)
+            else:
+                paired = list(zip(rec, rep))
+            for k, (a, b) in enumerate(paired):
                 if a.shape != b.shape:
                     d.size_mismatches += 1
                     continue
@@ -271,14 +292,17 @@ def replay(bag: str | Path, params_file: str | Path, *, node: str | None = None,
                     d.max_abs_diff, d.at_index = diff, k
                 if diff > tolerance and d.first_over is None:
                     d.first_over = k
-            if d.recorded > d.replayed:
+            if d.unpaired:
+                report.notes.append(f"{topic}: {d.unpaired} replayed message(s) have no recorded "
+                                    "message of the same stamp (lost by the recorder)")
+            elif d.recorded > d.replayed:
                 report.notes.append(f"{topic}: {d.recorded - d.replayed} recorded message(s) "
                                     "after the last replayed one (e.g. safe commands once the "
                                     "states stopped)")
             elif d.recorded < d.replayed:
                 report.notes.append(f"{topic}: {d.replayed - d.recorded} message(s) missing from "
-                                    "the bag (lost, or the recorder started late): a missing "
-                                    "message shifts the comparison")
+                                    "the bag (lost, or the recorder started late); unstamped, so "
+                                    "compared in order: a missing message shifts the comparison")
             report.topics[topic] = d
         return report
     finally:
