@@ -449,6 +449,14 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     e_end = np.hypot(*err[-1].position)
     print(f"ROS lockstep unicycle: |e(0)| = 0.5 m, |e({duration:g} s)| = {e_end:.2e} m")
     assert e_end < 0.15 * period + 1e-3
+    # the bag alone reproduces the run: its odometry replayed offline through the controller
+    # of the same params file gives the recorded commands and telemetry (fblin replay)
+    from fblin_ros.bag.replay import replay
+
+    report = replay(bag_dir, params)
+    assert report.ok, report.markdown()
+    assert report.states == counts["/odom"]
+
     # during the run (stamped in sim time, like the states; the watchdog's waiting/stale
     # reports before and after it carry the wall clock) the controller reported OK throughout
     diag = [s for arr in msgs["/diagnostics"] for s in arr.status
