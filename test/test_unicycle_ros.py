@@ -222,6 +222,43 @@ def test_controller_reports_the_xi_bound_and_standstill(procs, ros_env, peer):
     assert peer.received["/unicycle_controller/xi"][-1].position[0] == pytest.approx(0.05)
 
 
+def test_controller_reports_xi_held_at_its_bound_as_a_warning(procs, ros_env, peer):
+    """A robot 2 m ahead of a circle's reference: the law wants to stop (ξ → 0); ξ is held at
+    ξ_min with the sign of travel, the command stays finite, /diagnostics says WARN
+    xi_at_bound, and ~/xi shows ξ = ξ_min."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    procs([script("unicycle_controller"), "--ros-args", "-p", "reference.type:=circle",
+           "-p", "reference.radius:=2.0", "-p", "reference.omega:=0.25", "-p", "xi_min:=0.08",
+           "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0"], ros_env, "controller")
+    peer.subscribe(Twist, "cmd_vel")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
+    peer.subscribe(JointState, "/unicycle_controller/xi", qos=10)
+    odom = peer.publisher(Odometry, "odom")
+    wait_connected(peer, odom)
+    th = 1.0  # 2 m ahead along the circle, heading along its tangent
+    pose = (2.0 * math.cos(th), 2.0 * math.sin(th), th + math.pi / 2)
+    cmds = peer.received["cmd_vel"]
+    for k in range(40):
+        n = len(cmds)
+        publish_until(peer, odom, odometry(0.02 * k, *pose), lambda: len(cmds) > n, "a command")
+    assert all(math.isfinite(c.linear.x) and math.isfinite(c.angular.z) for c in cmds)
+    assert min(c.linear.x for c in cmds) == pytest.approx(0.08)  # held there, never below
+    assert max(abs(c.angular.z) for c in cmds) <= 2.0
+    peer.spin_until(lambda: any(level(s) == 1 and "xi_at_bound" in s.message
+                                for s in diagnostics_of(peer, "unicycle_controller")),
+                    5.0, "a WARN xi_at_bound diagnostic")
+    peer.spin_until(lambda: len(peer.received["/unicycle_controller/xi"]) >= 40, 5.0, "ξ")
+    xi = [m.position[0] for m in peer.received["/unicycle_controller/xi"]]
+    assert xi[0] == pytest.approx(0.5) and min(xi) == pytest.approx(0.08)
+    values = {kv.key: kv.value for s in diagnostics_of(peer, "unicycle_controller")
+              if "xi_at_bound" in s.message for kv in s.values}
+    assert float(values["xi"]) == pytest.approx(0.08) and values["xi_at_bound"] == "True"
+
+
 def test_controller_refuses_bad_parameters(procs, ros_env):
     cases = [
         (["-p", "kp:=[-1.0, 1.0]", "-p", "kd:=[2.0, 2.0]"], "Hurwitz"),
