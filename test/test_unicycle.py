@@ -635,3 +635,26 @@ def test_yaw_from_quaternion_is_the_heading_of_base_link_x():
     with pytest.raises(ValueError, match="vertical"):
         q = Rotation.from_euler("Y", -math.pi / 2).as_quat()
         yaw_from_quaternion(*q)
+
+
+def test_noisy_odometry_keeps_the_error_at_the_noise_level():
+    """1 mm / 0.5° Gaussian noise on every odometry at 100 Hz: the DFL differentiates nothing
+    (ẏ comes from ξ and the yaw), so the tracking error stays at the noise level."""
+    ref = FigureEight(a=2.0, b=2.0, omega=0.3)
+    ctl = UnicycleController(ref)
+    rng = np.random.default_rng(7)
+    sigma = np.array([1e-3, 1e-3, math.radians(0.5)])
+
+    def measure(t, x):
+        return x + rng.normal(0.0, sigma)
+
+    run = simulate(plant=Unicycle(), controller=ctl, x0=offset_start(ref, 0.5, 90, 30),
+                   t_final=25.0, dt=1e-3, mode="sampled", control_period=0.01, measure=measure,
+                   record_every=10)
+    assert run.ok
+    xd = np.array([ref.derivatives(t)[0] for t in run.t])
+    true_err = np.linalg.norm(run.x[:, :2] - xd, axis=1)
+    late = run.t >= 10.0
+    rms = float(np.sqrt(np.mean(true_err[late] ** 2)))
+    assert rms < 2e-3, rms  # measured 0.4–0.7 mm over seeds 7–9
+    assert not flags(run, "xi_at_bound").any()
