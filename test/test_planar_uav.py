@@ -404,3 +404,22 @@ def test_figure_eight_and_circle_shapes():
         figure_eight(order=-1)
     with pytest.raises(ValueError, match="center"):
         figure_eight(center=(0, 1, 2))
+
+
+def test_mass_mismatch_leaves_the_predicted_hover_offset():
+    """No integral action: with the vehicle 10 % heavier than the model, hover settles where
+    (57) balances the model's acceleration estimate ë = ξ1/m_model − g = g (m/m_model − 1)
+    against k0 e: e_z = −(k2/k0) g (m/m_model − 1). Faster poles (larger k0/k2) shrink it."""
+    gains = planar_uav_gains()
+    k0, k2 = gains.k[1, 0], gains.k[1, 2]
+    for scale in (1.1, 0.95):
+        heavy = PlanarUAV(PlanarUAVParams(m=scale * P.m, J=scale * P.J))
+        ctl = PlanarUAVController(P, gains, hover(0.0, 1.5))
+        run = simulate(plant=heavy, controller=ctl, x0=np.array([0, 1.5, 0, 0, 0, 0.0]),
+                       t_final=25.0, dt=2e-3, record_every=50)
+        assert run.ok
+        expected = -(k2 / k0) * P.g * (scale - 1.0)
+        print(f"mass × {scale}: hover offset {run.error[-1, 1]:+.4f} m, predicted {expected:+.4f} m")
+        assert run.error[-1, 1] == pytest.approx(expected, abs=1e-4)
+        assert abs(run.error[-1, 0]) < 1e-9
+        assert run.xi[-1, 0] == pytest.approx(scale * P.m * P.g, rel=1e-6)

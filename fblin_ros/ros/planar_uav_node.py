@@ -5,7 +5,8 @@ Topics (DESIGN.md): subscribes ``odom`` (nav_msgs/Odometry, REP-105: pose in ``o
 (nav_msgs/Path: the points' world ``y, z`` become a minimum-snap trajectory from the current
 reference — passed at the poses' stamps if all are set, else at ``path_average_speed``);
 publishes ``cmd_wrench`` (geometry_msgs/WrenchStamped in ``base_link``: ``force.z = u1`` [N],
-``torque.x = u2`` [N·m], stamped like the state it answers) first, then
+``torque.x = u2`` [N·m], stamped like the state it answers; a safe command carries the node's
+clock) first, then
 
 * ``~/reference`` trajectory_msgs/JointTrajectory, joints ``(y, z)``, one point: ``y_d, ẏ_d, ÿ_d``;
 * ``~/error`` sensor_msgs/JointState, names ``(y, z, y_ddot, z_ddot)``: ``position = (e, ë)``,
@@ -217,9 +218,9 @@ class PlanarUAVNode(ControllerNode):
             self.get_logger().warning(f"reference needs more than the vehicle has, flying it "
                                       f"saturated: {report.reason}")
         self.cmd_pub = self.create_publisher(WrenchStamped, "cmd_wrench", CONTROL_QOS)
-        self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", 10)
-        self.err_pub = self.create_publisher(JointState, "~/error", 10)
-        self.xi_pub = self.create_publisher(JointState, "~/xi", 10)
+        self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", CONTROL_QOS)
+        self.err_pub = self.create_publisher(JointState, "~/error", CONTROL_QOS)
+        self.xi_pub = self.create_publisher(JointState, "~/xi", CONTROL_QOS)
         self.path_sub = self.create_subscription(Path, "waypoints", self._on_path, 10)
         self._cmd = WrenchStamped()
         self._cmd.header.frame_id = p["base_frame"]
@@ -244,17 +245,21 @@ class PlanarUAVNode(ControllerNode):
         self._stamp = msg.header.stamp
         return t, x
 
-    def publish_command(self, u: np.ndarray) -> None:
+    def publish_command(self, u: np.ndarray, stamp=None) -> None:
         c = self._cmd
-        if self._stamp is not None:
+        if stamp is not None:
+            c.header.stamp = stamp
+        elif self._stamp is not None:
             c.header.stamp = self._stamp
         c.wrench.force.z = float(u[0])
         c.wrench.torque.x = float(u[1])
         self.cmd_pub.publish(c)
 
     def publish_safe_command(self) -> None:
+        """``safe_mode``: hover ``(m g, 0)`` or zero, stamped with the node's clock (it answers no
+        valid state)."""
         thrust = self.vehicle.hover_thrust if self.params["safe_mode"] == "hover" else 0.0
-        self.publish_command(np.array([thrust, 0.0]))
+        self.publish_command(np.array([thrust, 0.0]), self.get_clock().now().to_msg())
 
     def publish_telemetry(self, msg, t: float, ev) -> None:
         stamp = stamp_to_sec(msg.header.stamp)

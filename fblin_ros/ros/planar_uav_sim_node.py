@@ -5,7 +5,8 @@ Subscribes ``cmd_wrench`` (geometry_msgs/WrenchStamped in ``base_link``: ``force
 planar; a frame other than ``base_frame`` is rejected); publishes ``odom`` (nav_msgs/Odometry,
 REP-105: pose in ``odom_frame``, twist in ``base_frame``), ``/clock`` and ``/diagnostics``.
 With ``limits`` the thrust is clipped to ``[0, thrust_max]`` and the torque to
-``±torque_max`` before it acts. The start is ``initial_state`` (y, z, roll, ẏ, ż, roll_rate), or —
+``±torque_max`` before it acts. Until the first command arrives ``initial_command`` is held (hover
+thrust ``m g`` by default, or zero). The start is ``initial_state`` (y, z, roll, ẏ, ż, roll_rate), or —
 with ``start_on_reference`` — the flat state of the ``reference.*`` parameters at t = 0 (the same
 parameters as ``planar_uav_controller``'s): the vehicle starts exactly on the trajectory.
 Modes ``lockstep`` / ``realtime``: see SimNode.
@@ -18,7 +19,7 @@ from nav_msgs.msg import Odometry
 
 from fblin_ros.laws.flatness import flat_state
 from fblin_ros.plants.planar_uav import STATE_NAMES, PlanarUAV
-from fblin_ros.ros.common import Param, SimNode
+from fblin_ros.ros.common import Param, SimNode, one_of
 from fblin_ros.ros.planar_uav_node import (odometry_message, reference_from, reference_params,
                                            vehicle_from, vehicle_params)
 from fblin_ros.ros.runner import run
@@ -36,6 +37,9 @@ class PlanarUAVSimNode(SimNode):
             Param("start_on_reference", False, "start on the reference's flat state at t = 0 "
                   "(plus initial_offset)", kind="bool"),
             Param("initial_offset", [0.0] * 6, "added to the flat start state", kind="double_array"),
+            Param("initial_command", "hover", "command held until the first cmd_wrench arrives: "
+                  "hover (u1 = m g, u2 = 0) | zero (rotors off)", kind="string",
+                  check=one_of("hover", "zero")),
             Param("odom_frame", "odom", "frame of the pose", kind="string"),
             Param("base_frame", "base_link", "frame of the twist and of cmd_wrench", kind="string"),
         ]
@@ -64,6 +68,13 @@ class PlanarUAVSimNode(SimNode):
             raise ValueError(f"parameter 'initial_state' needs 6 values {STATE_NAMES}, got "
                              f"{x0.size}")
         return x0
+
+    def zero_command(self) -> np.ndarray:
+        """Held until the first command: ``initial_command`` (hover by default, so that a realtime
+        sim started before its controller does not drop the vehicle)."""
+        if self.params["initial_command"] == "hover":
+            return np.array([self.plant.params.hover_thrust, 0.0])
+        return np.zeros(2)
 
     def state_message(self, t: float, x: np.ndarray) -> Odometry:
         return odometry_message(t, x, self.params["odom_frame"], self.params["base_frame"],
