@@ -658,3 +658,14 @@ def test_noisy_odometry_keeps_the_error_at_the_noise_level():
     rms = float(np.sqrt(np.mean(true_err[late] ** 2)))
     assert rms < 2e-3, rms  # measured 0.4–0.7 mm over seeds 7–9
     assert not flags(run, "xi_at_bound").any()
+
+
+def test_a_reset_controller_repeats_its_run_exactly():
+    ref = FigureEight()
+    ctl = UnicycleController(ref)
+    kw = dict(plant=Unicycle(), controller=ctl, x0=offset_start(ref, 0.3, 90, 10), t_final=3.0,
+              dt=1e-3, mode="sampled", control_period=0.01)
+    first = simulate(**kw)
+    second = simulate(**kw)
+    np.testing.assert_array_equal(first.u, second.u)
+    np.testing.assert_array_equal(first.xi, second.xi)

@@ -363,7 +363,10 @@ class UnicycleController(Controller):
         return t if self.absolute_time else t - self.t_origin
 
     def reset(self, t0: float, x0: np.ndarray) -> None:
+        """Start a run at ``t0`` [s] from ``x0``: the reference clock, ``ξ0`` (rule 1) and the
+        hold period estimate start afresh."""
         self.t_origin = float(t0)
+        self._period = self.hold_period
         super().reset(t0, x0)
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
