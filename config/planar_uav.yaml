@@ -11,12 +11,14 @@ planar_uav_sim:
     publish_period: 0.002       # odometry every 2 ms of sim time: 500 Hz [s]
     duration: 12.0              # sim time after which the run ends; 0 = until stopped [s]
     wait_for_subscribers: 2     # lockstep: the controller and the recorder
+    wait_for_recorder: /recorder/status   # the bag starts with the run
     mass: 1.0                   # m [kg]   (the vehicle; the controller's model is below)
     inertia: 0.01               # J [kg·m²]
     gravity: 9.81               # g [m/s²]
     thrust_max: 24.525          # 0 <= u1 <= thrust_max [N] (2.5 m g)
     torque_max: 2.0             # |u2| <= torque_max [N·m]
     limits: true
+    initial_command: hover      # held until the first cmd_wrench: hover (m g, 0) | zero
     start_on_reference: true    # start on the flat state of the reference below, at t = 0 ...
     initial_offset: [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]   # ... 0.5 m off along y
     reference:                  # keep equal to the controller's reference
