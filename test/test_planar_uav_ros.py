@@ -482,3 +482,75 @@ def test_realtime_mode_holds_a_hover_at_the_wall_clock_rate(procs, ros_env, peer
     assert slope == pytest.approx(1.0, abs=0.25)     # lockstep here runs ~7x faster
     assert np.abs(x[:, :2] - [0.0, 1.5]).max() < 1e-6
     assert np.abs(x[:, 2:]).max() < 1e-6
+
+
+# ------------------------------------------------------------------------------------------
+# the node modules' message and parameter helpers (no DDS needed)
+# ------------------------------------------------------------------------------------------
+def test_odometry_message_round_trip_through_cdr():
+    """state → Odometry → CDR bytes (what DDS carries) → Odometry → state, exactly."""
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from fblin_ros.ros.common import StateError
+    from fblin_ros.ros.planar_uav_node import odometry_message, read_odometry
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        x = rng.normal(size=6) * (2, 2, 1.5, 1, 1, 3)
+        t = float(rng.uniform(0, 100))
+        msg = deserialize_message(serialize_message(odometry_message(t, x)), Odometry)
+        assert (msg.header.frame_id, msg.child_frame_id) == ("odom", "base_link")
+        t_back, x_back = read_odometry(msg)
+        assert t_back == pytest.approx(t, abs=1e-9)
+        np.testing.assert_allclose(x_back, x, atol=1e-12)
+    msg = odometry_message(0.0, np.zeros(6))
+    msg.pose.pose.orientation.w = 0.0
+    with pytest.raises(StateError, match="quaternion"):
+        read_odometry(msg)
+
+
+def test_path_points_and_parameter_helpers():
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
+
+    from fblin_ros.laws.gains import GainError
+    from fblin_ros.references.minsnap import MinimumSnap
+    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.planar_uav_node import gains_from, path_points, reference_from
+
+    msg = PathMsg()
+    for k, (y, z) in enumerate(((1.0, 2.0), (2.0, 1.0))):
+        ps = PoseStamped()
+        ps.header.stamp = sec_to_stamp(3.0 + k)
+        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = 9.0, y, z   # x ignored
+        msg.poses.append(ps)
+    pts, stamps = path_points(msg)
+    np.testing.assert_array_equal(pts, [[1, 2], [2, 1]])
+    np.testing.assert_allclose(stamps, [3.0, 4.0])
+    msg.poses[1].header.stamp = sec_to_stamp(0.0)             # not all stamped: by speed
+    assert path_points(msg)[1] is None
+    with pytest.raises(ValueError, match="no poses"):
+        path_points(PathMsg())
+
+    base = {"k": None, "poles": [-1.0, -2.0, -3.0, -4.0], "poles_imag": None}
+    assert gains_from(base).k.shape == (2, 4)
+    g = gains_from({**base, "poles": [-1.0, -1.0, -3.0, -4.0], "poles_imag": [1.0, -1.0, 0, 0]})
+    assert np.allclose(np.sort(np.abs(np.linalg.eigvals(g.closed_loop_matrix()).imag))[-1], 1.0)
+    g = gains_from({**base, "k": [24, 50, 35, 10, 120, 154, 71, 14]})
+    np.testing.assert_array_equal(g.k[1], [120, 154, 71, 14])
+    with pytest.raises(ValueError, match="4 values"):
+        gains_from({**base, "k": [1.0, 2.0, 3.0]})
+    with pytest.raises(GainError, match="conjugate"):
+        gains_from({**base, "poles_imag": [1.0, 0, 0, 0]})
+
+    values = {"reference.type": "min_snap", "reference.center": [0.0, 1.5],
+              "reference.waypoints": [0.0, 1.0, 1.0, 2.0, 2.0, 1.0], "reference.times": None,
+              "reference.average_speed": 1.0}
+    ref, horizon = reference_from(values)
+    assert isinstance(ref, MinimumSnap) and horizon == ref.t_end
+    ref, horizon = reference_from({**values, "reference.times": [0.0, 1.0, 3.0]})
+    assert horizon == 3.0
+    with pytest.raises(ValueError, match="nonzero"):
+        reference_from({**values, "reference.type": "circle", "reference.omega": 0.0,
+                        "reference.radius": 1.0, "reference.phase": 0.0})
