@@ -14,6 +14,7 @@ manipulator_sim:
     publish_period: 0.001       # joint_states every step: the controller runs at 1 kHz [s]
     duration: 5.0                # sim time after which the run ends [s]
     wait_for_subscribers: 2     # lockstep: the controller and the recorder
+    wait_for_recorder: /recorder/status   # the bag starts with the run
     initial_positions: [0.1, 2.94]
     initial_velocities: [0.0, 0.0]
 pfl_controller:
@@ -24,7 +25,7 @@ pfl_controller:
     actuated: [cart]              # command order
     kp: [16.0]                    # [1/s²]
     kd: [8.0]                    # [1/s]
-    coupling_threshold: 0.01    # noncollocated: sigma_min(M12)/lambda_max(M) below this is flagged
+    coupling_threshold: 0.01    # noncollocated: sigma_min(M12)/trace(M) below this is flagged
     reference:                  # for the output joint(s)
       type: sinusoid
       offset: [0.0]

@@ -217,3 +217,50 @@ def test_saturation_is_flagged_and_clipped():
     assert ctl.effort_limit.tolist() == [1.0]
     ev = ctl.evaluate(0.0, np.array([-np.pi / 2, -1.0, 0.0, 0.0]), np.zeros(0))
     assert ev.status["saturated"] and abs(ev.u[0]) == 1.0
+
+
+def random_robot(n, seed):
+    rng = np.random.default_rng(seed)
+    R = rng.normal(size=(n, n))
+    return R @ R.T + n * np.eye(n), rng.normal(size=n), rng
+
+
+@pytest.mark.parametrize("passive", [["a", "c"], ["b", "d"], ["d", "a"]])
+def test_several_passive_joints_general_path(passive):
+    """ℓ = 2 (the general, non-scalar code path): collocated q̈2 = v; non-collocated q̈1 = v with
+    m = 2; and the damped inverse of a rank-deficient M12 stays bounded and flagged."""
+    names = ("a", "b", "c", "d")
+    M, b, rng = random_robot(4, 11)
+    split = JointSplit.from_names(names, passive=passive)
+    v2 = rng.normal(size=2)
+    u = collocated_pfl(M, b, 0.0, v2, split)
+    qdd = np.linalg.solve(M, full_torque(split, u, 4) - b)
+    assert np.allclose(qdd[split.actuated], v2, atol=1e-12)
+    u, c = noncollocated_pfl(M, b, 0.0, v2, split)
+    assert not c.singular
+    qdd = np.linalg.solve(M, full_torque(split, u, 4) - b)
+    assert np.allclose(qdd[split.passive], v2, atol=1e-10)
+    # rank-deficient coupling: rows of M12 parallel
+    M12 = np.array([[1.0, 2.0], [2.0, 4.0]])
+    c = right_pseudo_inverse(M12, scale=10.0, threshold=0.01)
+    assert c.singular and c.ratio < 1e-12 and np.all(np.isfinite(c.pinv))
+    assert np.abs(c.pinv).max() <= 1 / (0.01 * 10.0) + 1e-9
+
+
+def test_scalar_fast_path_equals_the_general_formula():
+    """The ℓ = 1 shortcuts give the lecture's matrix expressions (15)–(17) and (26)–(28)."""
+    from fblin_ros.laws.partial import collocated_terms, noncollocated_terms
+
+    M, b, _ = random_robot(3, 12)
+    split = JointSplit.from_names(("a", "b", "c"), passive=["b"])
+    blk = partition(M, b, 0.0, split)
+    M22_bar, b2_bar = collocated_terms(blk)
+    M11inv = np.linalg.inv(blk.M11)
+    assert np.allclose(M22_bar, blk.M22 - blk.M21 @ M11inv @ blk.M12, atol=1e-12)
+    assert np.allclose(b2_bar, blk.b2 - blk.M21 @ M11inv @ blk.b1, atol=1e-12)
+    M21_t, b2_t, c = noncollocated_terms(M, blk)
+    P = blk.M12.T @ np.linalg.inv(blk.M12 @ blk.M12.T)
+    assert np.allclose(c.pinv, P, atol=1e-12)
+    assert np.allclose(M21_t, blk.M21 - blk.M22 @ P @ blk.M11, atol=1e-12)
+    assert np.allclose(b2_t, blk.b2 - blk.M22 @ P @ blk.b1, atol=1e-12)
+    assert c.ratio == pytest.approx(np.linalg.norm(blk.M12) / np.trace(M))

@@ -1,13 +1,14 @@
 """Partial feedback linearization of underactuated manipulators, lecture 2.1.2, (11)–(30).
 
 The robot ``M(q) q̈ + h(q, q̇) + φ(q) = (0, u)`` (11) is split by joint name into ``ℓ`` passive
-joints ``q1`` and ``m`` actuated joints ``q2`` (THEORY.md errata 8: the acrobot has its passive joint
-first, the pendubot second, the cart-pole's passive pole is the URDF's second joint), and ``M``,
-``h``, ``φ`` are permuted into the blocks of (12)–(13):
+joints ``q1`` and ``m`` actuated joints ``q2`` (THEORY.md errata 8: the acrobot has its passive
+joint first, the pendubot second, the cart-pole's passive pole is the URDF's second joint), and
+``M``, ``h``, ``φ`` are permuted into the blocks of (12)–(13):
 
 * **collocated** (output ``y = q2``, the actuated joints): ``M̄22 = M22 − M21 M11⁻¹ M12`` (15),
-  ``h̄2 = h2 − M21 M11⁻¹ h1`` (16), ``φ̄2 = φ2 − M21 M11⁻¹ φ1`` (17), ``u = M̄22 v + h̄2 + φ̄2`` (18)
-  gives ``q̈2 = v``. ``M11`` is a principal block of an SPD matrix, so always invertible.
+  ``h̄2 = h2 − M21 M11⁻¹ h1`` (16), ``φ̄2 = φ2 − M21 M11⁻¹ φ1`` (17),
+  ``u = M̄22 v + h̄2 + φ̄2`` (18) gives ``q̈2 = v``. ``M11`` is a principal block of an SPD
+  matrix, so always invertible.
 * **non-collocated** (output ``y = q1``, the passive joints): needs ``ℓ ≤ m`` and
   ``rank M12 = ℓ`` (strong inertial coupling). With the right pseudo-inverse
   ``M12† = M12ᵀ (M12 M12ᵀ)⁻¹``: ``M̃21 = M21 − M22 M12† M11`` (26), ``h̃2 = h2 − M22 M12† h1``
@@ -21,16 +22,18 @@ Only ``h + φ`` enters (16)–(17) and (27)–(28); a caller that has ``C q̇ + 
 pass it as ``h`` with ``φ = 0``.
 
 Near-singular coupling (safe behaviour). The coupling is measured every step as
-``c = σ_min(M12) / λ_max(M)`` (dimensionless). When ``c`` drops below the threshold ``c_min`` the
-exact pseudo-inverse would blow up; the law then uses the singularity-robust (damped) inverse
-``M12ᵀ (M12 M12ᵀ + λ² I)⁻¹`` with ``λ² = ε² − σ_min²``, ``ε = c_min λ_max(M)``: continuous at the
-threshold, bounded by ``1/ε`` at the singularity, never NaN. There the output is no longer exactly
-linearized, and ``Evaluation.status["singular"]`` says so.
+``c = σ_min(M12) / tr M`` (dimensionless; ``tr M`` is within a factor ``n`` of ``λ_max(M)``).
+When ``c`` drops below the threshold ``c_min`` the exact pseudo-inverse would blow up; the law
+then uses the singularity-robust (damped) inverse ``M12ᵀ (M12 M12ᵀ + λ² I)⁻¹`` with
+``λ² = ε² − σ_min²``, ``ε = c_min tr M``: continuous at the threshold, bounded by ``1/ε`` at the
+singularity, never NaN. There the output is no longer exactly linearized, and
+``Evaluation.status["singular"]`` says so.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -41,7 +44,7 @@ COLLOCATED = "collocated"
 NONCOLLOCATED = "noncollocated"
 MODES = (COLLOCATED, NONCOLLOCATED)
 
-#: Default coupling threshold ``c_min`` on ``σ_min(M12) / λ_max(M)``.
+#: Default coupling threshold ``c_min`` on ``σ_min(M12) / tr M``.
 DEFAULT_COUPLING_THRESHOLD = 1e-2
 
 _EMPTY = np.zeros(0)
@@ -99,7 +102,8 @@ class JointSplit:
             actuated = [n for n in names if n not in set(passive)]
         both = set(passive) & set(actuated)
         if both:
-            raise PartialLinearizationError(f"joint(s) {sorted(both)} are both passive and actuated")
+            raise PartialLinearizationError(
+                f"joint(s) {sorted(both)} are both passive and actuated")
         if set(passive) | set(actuated) != set(names):
             missing = [n for n in names if n not in set(passive) | set(actuated)]
             raise PartialLinearizationError(f"joint(s) {missing} are neither passive nor actuated")
@@ -132,12 +136,18 @@ class JointSplit:
     def actuated_names(self) -> tuple[str, ...]:
         return tuple(self.joint_names[i] for i in self.actuated)
 
+    @cached_property
+    def blocks_index(self) -> tuple:
+        """``np.ix_`` meshes of the blocks 11, 12, 21, 22 (computed once)."""
+        p, a = self.passive, self.actuated
+        return np.ix_(p, p), np.ix_(p, a), np.ix_(a, p), np.ix_(a, a)
+
     def output(self, mode: str) -> np.ndarray:
-        """Indices of the linearized output ``y``: ``q2`` (collocated) or ``q1`` (non-collocated)."""
+        """Indices of the linearized output ``y``: ``q2`` (collocated), ``q1`` (non-collocated)."""
         return self.actuated if _check_mode(mode) == COLLOCATED else self.passive
 
     def internal(self, mode: str) -> np.ndarray:
-        """Indices of the internal coordinates ``η1``: ``q1`` (collocated, (20)) or ``q2`` ((31))."""
+        """Indices of the internal coordinates ``η1``: ``q1`` (collocated, (20)), ``q2`` ((31))."""
         return self.passive if _check_mode(mode) == COLLOCATED else self.actuated
 
 
@@ -161,13 +171,16 @@ class Blocks:
 
 def partition(M: np.ndarray, h: np.ndarray, phi: np.ndarray | float, split: JointSplit) -> Blocks:
     """Permute ``M`` (n, n), ``h`` and ``φ`` (n,) into the blocks of (12)–(13); ``b = h + φ``."""
-    p, a = split.passive, split.actuated
+    i11, i12, i21, i22 = split.blocks_index
     b = h + phi
-    return Blocks(M[np.ix_(p, p)], M[np.ix_(p, a)], M[np.ix_(a, p)], M[np.ix_(a, a)], b[p], b[a])
+    return Blocks(M[i11], M[i12], M[i21], M[i22], b[split.passive], b[split.actuated])
 
 
 def collocated_terms(blocks: Blocks) -> tuple[np.ndarray, np.ndarray]:
     """``(M̄22, h̄2 + φ̄2)`` of (15)–(17), shapes (m, m) and (m,)."""
+    if blocks.M11.shape == (1, 1):  # one passive joint: M11⁻¹ is a division
+        W = blocks.M21 / blocks.M11[0, 0]
+        return blocks.M22 - W @ blocks.M12, blocks.b2 - W[:, 0] * blocks.b1[0]
     X = np.linalg.solve(blocks.M11, np.column_stack([blocks.M12, blocks.b1]))  # M11⁻¹ [M12, b1]
     m = blocks.M22.shape[0]
     M22_bar = blocks.M22 - blocks.M21 @ X[:, :m]
@@ -207,7 +220,7 @@ class Coupling:
     pinv : ndarray, shape (m, ℓ)
         ``M12†`` (exact, or damped when ``singular``).
     ratio : float
-        ``σ_min(M12) / λ_max(M)`` (dimensionless, 0 when the coupling vanishes).
+        ``σ_min(M12) / tr M`` (dimensionless, 0 when the coupling vanishes).
     singular : bool
         ``ratio`` is below the threshold: the damped inverse was used, the output is not exactly
         linearized.
@@ -226,7 +239,7 @@ def right_pseudo_inverse(M12: np.ndarray, scale: float,
     ----------
     M12 : ndarray, shape (ℓ, m), ``ℓ ≤ m``
     scale : float
-        ``λ_max(M)`` > 0, which makes the threshold dimensionless.
+        ``tr M`` > 0 (:func:`coupling_scale`), which makes the threshold dimensionless.
     threshold : float
         ``c_min`` in (0, 1).
 
@@ -235,22 +248,30 @@ def right_pseudo_inverse(M12: np.ndarray, scale: float,
     Coupling
         With ``λ² = ε² − σ_min²`` (``ε = threshold · scale``) in the damped case (module docstring).
     """
+    eps = threshold * scale
+    if M12.shape[0] == 1:  # one passive joint: σ_min = |M12|, M12 M12ᵀ a scalar
+        g = float(M12[0] @ M12[0])
+        sigma_min = g**0.5
+        singular = sigma_min < eps
+        return Coupling(M12.T / (eps**2 if singular else g), sigma_min / scale, singular)
     G = M12 @ M12.T
     sigma_min = float(np.sqrt(max(np.linalg.eigvalsh(G)[0], 0.0)))
-    ratio = sigma_min / scale
-    eps = threshold * scale
     singular = sigma_min < eps
     if singular:
         G = G + (eps**2 - sigma_min**2) * np.eye(G.shape[0])
-    return Coupling(np.linalg.solve(G, M12).T, ratio, singular)
+    return Coupling(np.linalg.solve(G, M12).T, sigma_min / scale, singular)
+
+
+def coupling_scale(M: np.ndarray) -> float:
+    """``tr M`` [mixed units of M], the scale of the coupling threshold (``≥ λ_max(M)``)."""
+    return float(np.trace(M))
 
 
 def noncollocated_terms(M: np.ndarray, blocks: Blocks,
                         threshold: float = DEFAULT_COUPLING_THRESHOLD
                         ) -> tuple[np.ndarray, np.ndarray, Coupling]:
     """``(M̃21, h̃2 + φ̃2, coupling)`` of (26)–(28), shapes (m, ℓ), (m,)."""
-    scale = float(np.linalg.eigvalsh(M)[-1])
-    c = right_pseudo_inverse(blocks.M12, scale, threshold)
+    c = right_pseudo_inverse(blocks.M12, coupling_scale(M), threshold)
     M22P = blocks.M22 @ c.pinv
     return blocks.M21 - M22P @ blocks.M11, blocks.b2 - M22P @ blocks.b1, c
 
@@ -314,7 +335,7 @@ class PFLController(Controller):
     ``Evaluation.error`` is ``z = (y − y_d, ẏ − ẏ_d)`` stacked by derivative, so that ``ż = A z``
     with ``A = gains.closed_loop_matrix()`` while not saturated and not singular.
     ``Evaluation.status``: ``mode``, ``saturated``, ``singular``, ``coupling`` (``σ_min(M12) /
-    λ_max(M)``, ``nan`` in the collocated case, where ``M11`` is always invertible),
+    tr M``, ``nan`` in the collocated case, where ``M11`` is always invertible),
     ``coupling_threshold``.
     """
 
@@ -376,12 +397,14 @@ class PFLController(Controller):
 
     def virtual_control(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray,
                                                                    np.ndarray]:
-        """``(v, z, ref)``: (19)/(30) ``v = ÿ_d − k_d ė − k_p e``, the error ``z`` and ``y_d^(k)``."""
+        """``(v, z, ref)``: (19)/(30) ``v = ÿ_d − k_d ė − k_p e``, the error ``z``, ``y_d^(k)``."""
         n = self.n
         ref = self.reference.derivatives(t)
-        e = np.stack([x[self.output] - ref[0], x[n + self.output] - ref[1]])
-        v = ref[2] - self.gains.feedback(e)
-        return v, e.ravel(), ref
+        e = x[self.output] - ref[0]
+        de = x[n + self.output] - ref[1]
+        k = self.gains.k
+        v = ref[2] - k[:, 0] * e - k[:, 1] * de  # (19)/(30)
+        return v, np.concatenate([e, de]), ref
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         n = self.n

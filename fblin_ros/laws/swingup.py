@@ -74,7 +74,8 @@ class SwingUpParams:
     balance_threshold: float = 1e3
 
     def __post_init__(self) -> None:
-        for name in ("k_e", "energy_clip", "k_p", "k_d", "torque_limit", "r_weight", "balance_threshold"):
+        for name in ("k_e", "energy_clip", "k_p", "k_d", "torque_limit", "r_weight",
+                     "balance_threshold"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"swing-up parameter {name} must be a finite number > 0, "

@@ -38,7 +38,8 @@ import numpy as np
 
 from fblin_ros.laws.gains import ChainGains
 from fblin_ros.laws.partial import (COLLOCATED, DEFAULT_COUPLING_THRESHOLD, JointSplit,
-                                    PartialLinearizationError, _check_mode, partition,
+                                    PartialLinearizationError, _check_mode, coupling_scale,
+                                    partition,
                                     right_pseudo_inverse)
 
 
@@ -110,7 +111,7 @@ class InternalDynamics:
         return z, np.concatenate([x[self.internal], x[n + self.internal]])
 
     def state(self, t: float, z: np.ndarray, eta: np.ndarray) -> np.ndarray:
-        """The plant state ``x = (q, q̇)`` of ``(z, η)`` at ``t`` (inverse of :meth:`coordinates`)."""
+        """The plant state ``x = (q, q̇)`` of ``(z, η)`` at ``t`` (:meth:`coordinates` inverted)."""
         n, p, k = self.n, self.p, self.internal.size
         ref = self.reference.derivatives(t)
         x = np.empty(2 * n)
@@ -136,8 +137,7 @@ class InternalDynamics:
         if self.mode == COLLOCATED:
             out[k:] = -np.linalg.solve(blk.M11, blk.M12 @ v + blk.b1)  # (21)
         else:
-            c = right_pseudo_inverse(blk.M12, float(np.linalg.eigvalsh(M)[-1]),
-                                     self.coupling_threshold)
+            c = right_pseudo_inverse(blk.M12, coupling_scale(M), self.coupling_threshold)
             out[k:] = -c.pinv @ (blk.M11 @ v + blk.b1)  # (32)
         return out
 

@@ -9,9 +9,9 @@ the track, ``θ`` the pole angle [rad] **from the upright**, positive when the t
 
 so ``M = [[m_c + m_p, m_p ℓ cos θ], [m_p ℓ cos θ, m_p ℓ²]]``, ``h = (−m_p ℓ θ̇² sin θ, 0)`` and
 ``φ = (0, −m_p ℓ g sin θ)``. The lecture's standard form (11) takes ``q1 = θ`` (passive) and
-``q2 = x`` (actuated): the PFL laws get that split by joint name (``passive=("pole",)``) and permute;
-with ``m_c = m_p = ℓ = g = 1`` it is (40)–(41). ``config/robots/cart_pole.urdf`` is the same robot
-(a test checks pinocchio and this closed form agree). Same interface as
+``q2 = x`` (actuated): the PFL laws take that split by joint name (``passive=("pole",)``) and
+permute; with ``m_c = m_p = ℓ = g = 1`` it is (40)–(41). ``config/robots/cart_pole.urdf`` is the
+same robot (a test checks pinocchio and this closed form agree). Same interface as
 :class:`fblin_ros.plants.manipulator.ManipulatorModel`, so :class:`ManipulatorPlant` simulates it.
 """
 from __future__ import annotations
@@ -65,7 +65,7 @@ class CartPoleParams:
 
 
 class CartPoleModel:
-    """Closed-form ``M(q)``, ``h(q, q̇)`` and ``φ(q)`` of the corrected (38)–(39), ``q = (x, θ)``."""
+    """Closed-form ``M(q)``, ``h(q, q̇)``, ``φ(q)`` of the corrected (38)–(39), ``q = (x, θ)``."""
 
     joint_names = (CART_JOINT, POLE_JOINT)
     n = 2

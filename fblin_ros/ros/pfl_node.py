@@ -7,7 +7,7 @@ underactuated URDF robot, the passive/actuated split given by joint names. Subsc
 order of ``actuated``), then ``~/reference`` (JointTrajectory, one point: y_d, ẏ_d, ÿ_d of the
 output joints), ``~/error`` (JointState of the output joints: position = y − y_d, velocity =
 ẏ − ẏ_d, effort = the command when it has one value per output joint) and ``/diagnostics``
-(``singular``, ``saturated``, and ``coupling`` = σ_min(M12)/λ_max(M) against
+(``singular``, ``saturated``, and ``coupling`` = σ_min(M12)/tr M against
 ``coupling_threshold`` in the non-collocated case). Bad or stale states: zero effort.
 """
 from __future__ import annotations
@@ -42,7 +42,7 @@ class PFLNode(ControllerNode):
                   kind="string_array"),
             Param("actuated", None, "actuated joints, in command order (default: those not in "
                   "'passive')", kind="string_array"),
-            Param("coupling_threshold", 0.01, "noncollocated: σ_min(M12)/λ_max(M) below this is "
+            Param("coupling_threshold", 0.01, "noncollocated: σ_min(M12)/tr M below this is "
                   "reported singular and the damped pseudo-inverse is used", minimum=1e-9,
                   maximum=0.999),
             Param("effort_limits", None, "|u| limits of the actuated joints [N·m or N] "
