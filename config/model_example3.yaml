@@ -10,6 +10,8 @@ model_sim:
     publish_period: 0.002             # state every 2 ms = the control rate
     duration: 5.0                     # sim time [s]; 0 runs until Ctrl-C
     wait_for_subscribers: 2           # controller + recorder
+    wait_for_recorder: /recorder/status   # the bag starts with the run
+    start_delay: 1.0                  # [s] for every subscription (the recorder's) to match
     initial_state: [0.5, 0.0]         # x(0) = (x1, x2), off the reference on purpose
     model_parameters: []              # e.g. ["w=1.1"]: the simulated system differs from the model
 model_controller:
@@ -34,3 +36,6 @@ recorder:
       - /model_controller/error:std_msgs/msg/Float64MultiArray
     record_clock: true
     record_diagnostics: true
+    # subscribe the lockstep state topic only once the controller's topics have matched, so the
+    # sim (which waits for the recorder on /state) cannot start before every topic is recorded
+    subscribe_last: [/state]

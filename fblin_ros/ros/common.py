@@ -418,6 +418,9 @@ class SimNode(Node):
             Param("start_delay", 0.5, "lockstep: wait this long after the peers appear, so every "
                   "subscription (the recorder's too) is matched before the first state [s]",
                   minimum=0.0),
+            Param("wait_for_recorder", "", "lockstep: a recorder's status topic (e.g. "
+                  "/recorder/status); the first state waits until it reports every publisher "
+                  "matched, so the bag starts with the run. Empty: do not wait", kind="string"),
             Param("start_timeout", 30.0, "lockstep: give up waiting for peers after [s]; 0 waits "
                   "forever", minimum=0.0),
             Param("noise_std", 0.0, "std. dev. of Gaussian noise added to published states",
@@ -437,6 +440,12 @@ class SimNode(Node):
         self.cmd_sub = self.create_subscription(command_type, command_topic, self._on_command,
                                                 LATEST_QOS)
         self.diag = DiagnosticsReporter(self, "sim")
+        self._recorder_ready_at: float | None = None
+        if self.params["wait_for_recorder"]:
+            from std_msgs.msg import Bool
+
+            self.create_subscription(Bool, self.params["wait_for_recorder"],
+                                     self._on_recorder_status, 10)
         self.finished = False
         self.t = 0.0
         self.k = 0  # integrator steps taken
@@ -552,6 +561,9 @@ class SimNode(Node):
             pub.wait_for_all_acked(Duration(seconds=1.0))
         self.finished = True
 
+    def _on_recorder_status(self, msg) -> None:
+        self._recorder_ready_at = time.monotonic() if msg.data else None
+
     def _on_lockstep_tick(self) -> None:
         now = time.monotonic()
         if not self._started:
@@ -559,11 +571,16 @@ class SimNode(Node):
             pubs = self.cmd_sub.get_publisher_count() if hasattr(
                 self.cmd_sub, "get_publisher_count") else self.count_publishers(
                 self.cmd_sub.topic_name)
-            ready = subs >= self.params["wait_for_subscribers"] and pubs >= 1
-            if ready and self._ready_since is None:
-                self._ready_since = now
-            if not ready:
+            peers = subs >= self.params["wait_for_subscribers"] and pubs >= 1
+            if not peers:
                 self._ready_since = None
+            elif self._ready_since is None:
+                self._ready_since = now
+            # with a recorder: its "all matched" must be newer than our peers' appearance
+            recorder_ok = not self.params["wait_for_recorder"] or (
+                peers and self._recorder_ready_at is not None
+                and self._recorder_ready_at > self._ready_since)
+            ready = peers and recorder_ok
             if ready and now - self._ready_since >= self.params["start_delay"]:
                 self._started = True
                 self.get_logger().info(f"lockstep start: {subs} subscriber(s), {pubs} "

@@ -38,6 +38,7 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
 
 from fblin_ros.bag import msgdefs
 from fblin_ros.bag.writer import BagWriter, qos_profile
@@ -207,6 +208,11 @@ class RecorderNode(Node):
         self._slow_discovery = False
         self.get_logger().info(f"recording to {self.bag_dir}: {', '.join(self.wanted)}")
         self._discovery_timer = self.create_timer(0.1, self._discover)
+        # ~/status (std_msgs/Bool, 10 Hz): True when every recorded topic has a matched
+        # publisher and every publisher the graph shows is matched — a lockstep sim waits for it
+        # (its `wait_for_recorder` parameter) so the bag holds the run from its first state.
+        self._status_pub = self.create_publisher(Bool, "~/status", 10)
+        self._status_timer = self.create_timer(0.1, self._publish_status)
         self._discover()
         self._flush_timer = self.create_timer(min(0.25, p["flush_period"] / 2),
                                               self.writer.maybe_flush)
@@ -296,6 +302,20 @@ class RecorderNode(Node):
         if self._matched_at is None:
             self._matched_at = now
         return now - self._matched_at >= 0.2
+
+    def all_matched(self) -> bool:
+        """Every recorded topic subscribed, with at least one publisher matched and every
+        publisher the graph shows for it matched."""
+        if len(self.recorded) < len(self.wanted):
+            return False
+        for topic, rec in self.recorded.items():
+            matched = rec.subscription.get_publisher_count()
+            if matched < 1 or matched < self.count_publishers(topic):
+                return False
+        return True
+
+    def _publish_status(self) -> None:
+        self._status_pub.publish(Bool(data=self.all_matched()))
 
     def close(self) -> None:
         """Close the bag (called once by ``runner.run`` on SIGINT/SIGTERM or shutdown)."""
