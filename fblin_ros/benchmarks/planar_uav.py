@@ -52,11 +52,15 @@ def run() -> list[Row]:
                                             average_speed=1.0), repeat=3)
 
     plant = PlanarUAV(p)
+    t_rotorpy = _rotorpy_se3()
     rows = [
         Row("planar UAV law (56)-(57), math scalars", t_scalar * 1e6, "µs", 9.0),
         Row("planar UAV law, scalars incl. ndarray->list", t_scalar_conv * 1e6, "µs", 9.0),
         Row("planar UAV law, numpy matrix form (baseline)", t_numpy * 1e6, "µs", None,
             note="same law, small-array numpy"),
+        Row("rotorpy SE3Control.update, Crazyflie (baseline)", t_rotorpy * 1e6, "µs", None,
+            note="pip install rotorpy to measure" if t_rotorpy != t_rotorpy else
+            f"{t_rotorpy / t_scalar:.0f}x the scalar law"),
         Row("planar UAV controller.evaluate (law + figure-eight + Evaluation)", t_eval * 1e6, "µs",
             note="what a control cycle costs"),
         Row("figure-eight derivatives up to snap", t_ref * 1e6, "µs"),
@@ -73,6 +77,25 @@ def run() -> list[Row]:
         rows.append(Row(f"headless {mode} loop, 1 kHz RK4, figure-eight", t_final / wall, "× real time",
                         None, better="higher", note=f"{int(t_final / dt)} steps, {out.status.name}"))
     return rows + _ros_rows()
+
+
+def _rotorpy_se3() -> float:
+    """Per-call time [s] of rotorpy's SE3 controller (the issue's yardstick), NaN if not installed.
+
+    rotorpy is not a dependency of fblin_ros; ``pip install rotorpy`` into the venv to measure it.
+    """
+    try:
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.vehicles.crazyflie_params import quad_params
+    except Exception:  # not installed (or broken): no baseline
+        return float("nan")
+    ctl = SE3Control(quad_params)
+    state = {"x": np.array([0.1, 0.2, 1.0]), "v": np.array([0.1, 0.0, 0.0]),
+             "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3)}
+    flat = {"x": np.array([0.0, 0.0, 1.0]), "x_dot": np.zeros(3), "x_ddot": np.zeros(3),
+            "x_dddot": np.zeros(3), "x_ddddot": np.zeros(3), "yaw": 0.0, "yaw_dot": 0.0,
+            "yaw_ddot": 0.0}
+    return time_call(lambda: ctl.update(0.0, state, flat))
 
 
 # -- the ROS loop: sim and controller as two processes in lockstep at 1 kHz ------------------------

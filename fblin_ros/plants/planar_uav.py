@@ -189,7 +189,8 @@ def odometry_to_state(position, orientation, linear, angular) -> np.ndarray:
         A NaN or inf anywhere, or a zero quaternion.
     """
     vals = (*position, *orientation, *linear, *angular)
-    if len(vals) != 13 or not all(math.isfinite(v) for v in vals):
+    total = sum(vals) if len(vals) == 13 else math.nan
+    if not math.isfinite(total):      # a NaN or inf anywhere (or values so large they overflow)
         raise ValueError(f"odometry must hold 13 finite numbers, got {vals}")
     roll = roll_from_quaternion(*orientation)
     s, c = math.sin(roll), math.cos(roll)

@@ -25,11 +25,13 @@ The reference and vehicle parameter sets are shared with ``planar_uav_sim`` (def
 """
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from fblin_ros.laws.flatness import reference_feasibility
 from fblin_ros.laws.planar_uav import PlanarUAVController, planar_uav_gains
@@ -156,6 +158,36 @@ def path_points(msg: Path) -> tuple[np.ndarray, np.ndarray | None]:
     return pts, (stamps if np.all(stamps > 0) else None)
 
 
+class Telemetry:
+    """``~/reference``, ``~/error`` and ``~/xi`` (module docstring), allocated once and refilled.
+
+    The reference has the layout of ``conversions.reference_point``; arrays go in as
+    ``array('d')``, which the generated setters take without a per-element check.
+    """
+
+    def __init__(self) -> None:
+        self.ref = JointTrajectory(joint_names=["y", "z"], points=[JointTrajectoryPoint()])
+        self.err = JointState(name=["y", "z", "y_ddot", "z_ddot"])
+        self.xi = JointState(name=["thrust", "thrust_rate"])
+
+    def fill(self, stamp, ev, xi: np.ndarray) -> tuple[JointTrajectory, JointState, JointState]:
+        r = ev.reference[:3].tolist()
+        pt = self.ref.points[0]
+        pt.positions = array("d", r[0])
+        pt.velocities = array("d", r[1])
+        pt.accelerations = array("d", r[2])
+        self.ref.header.stamp = stamp
+        z = ev.error.tolist()                      # (e_y, e_z, ė_y, ė_z, ë_y, ë_z, e⃛_y, e⃛_z)
+        err = self.err
+        err.header.stamp = stamp
+        err.position = array("d", (z[0], z[1], z[4], z[5]))
+        err.velocity = array("d", (z[2], z[3], z[6], z[7]))
+        self.xi.header.stamp = stamp
+        self.xi.position = array("d", xi.tolist())
+        self.xi.velocity = array("d", ev.xi_dot.tolist())
+        return self.ref, err, self.xi
+
+
 # -- the node ------------------------------------------------------------------------------------
 def gain_params() -> list[Param]:
     return [
@@ -222,6 +254,7 @@ class PlanarUAVNode(ControllerNode):
         self.err_pub = self.create_publisher(JointState, "~/error", CONTROL_QOS)
         self.xi_pub = self.create_publisher(JointState, "~/xi", CONTROL_QOS)
         self.path_sub = self.create_subscription(Path, "waypoints", self._on_path, 10)
+        self.telemetry = Telemetry()
         self._cmd = WrenchStamped()
         self._cmd.header.frame_id = p["base_frame"]
         self._stamp = None
@@ -262,20 +295,9 @@ class PlanarUAVNode(ControllerNode):
         self.publish_command(np.array([thrust, 0.0]), self.get_clock().now().to_msg())
 
     def publish_telemetry(self, msg, t: float, ev) -> None:
-        stamp = stamp_to_sec(msg.header.stamp)
-        self.ref_pub.publish(conv.reference_point(stamp, ("y", "z"), ev.reference))
-        z = ev.error
-        err = JointState()
-        err.header.stamp = msg.header.stamp
-        err.name = ["y", "z", "y_ddot", "z_ddot"]
-        err.position = [z[0], z[1], z[4], z[5]]
-        err.velocity = [z[2], z[3], z[6], z[7]]
+        ref, err, xi = self.telemetry.fill(msg.header.stamp, ev, self.controller.xi)
+        self.ref_pub.publish(ref)
         self.err_pub.publish(err)
-        xi = JointState()
-        xi.header.stamp = msg.header.stamp
-        xi.name = ["thrust", "thrust_rate"]
-        xi.position = self.controller.xi.tolist()
-        xi.velocity = ev.xi_dot.tolist()
         self.xi_pub.publish(xi)
 
     def _on_path(self, msg: Path) -> None:
