@@ -264,3 +264,34 @@ def test_scalar_fast_path_equals_the_general_formula():
     assert np.allclose(M21_t, blk.M21 - blk.M22 @ P @ blk.M11, atol=1e-12)
     assert np.allclose(b2_t, blk.b2 - blk.M22 @ P @ blk.b1, atol=1e-12)
     assert c.ratio == pytest.approx(np.linalg.norm(blk.M12) / np.trace(M))
+
+
+@pytest.mark.parametrize("label, model, passive", ROBOTS, ids=IDS)
+@pytest.mark.parametrize("mode", ["collocated", "noncollocated"])
+def test_float_fast_path_equals_the_array_law(label, model, passive, mode):
+    """The controller's one-passive-joint float path and the general array functions agree,
+    including where the coupling is damped."""
+    from fblin_ros.laws.partial import pfl_one_passive
+
+    split = JointSplit.from_names(model.joint_names, passive=passive)
+    i, j = split.passive[0], split.actuated[0]
+    rng = np.random.default_rng(13)
+    states = [rng.uniform(-3, 3, 4) for _ in range(30)]
+    if mode == "noncollocated":  # and configurations where M12 vanishes
+        q_sing = [0.3, Q2_DECOUPLED] if "cart" not in label else [0.3, np.pi / 2]
+        states += [np.array(q_sing + [0.2, -0.1])]
+    singular_seen = False
+    for x in states:
+        q, qd, v = x[:2], x[2:], 1.7
+        M, b = model.mass_matrix(q), model.bias(q, qd)
+        u, ratio, singular = pfl_one_passive(M[i, i], M[i, j], M[j, j], b[i], b[j], v, mode,
+                                             np.trace(M))
+        if mode == "collocated":
+            ref = collocated_pfl(M, b, 0.0, np.array([v]), split)[0]
+        else:
+            ref_u, c = noncollocated_pfl(M, b, 0.0, np.array([v]), split)
+            ref = ref_u[0]
+            assert singular == c.singular and ratio == pytest.approx(c.ratio, abs=1e-15)
+            singular_seen |= singular
+        assert u == pytest.approx(ref, rel=1e-12, abs=1e-12)
+    assert singular_seen or mode == "collocated"

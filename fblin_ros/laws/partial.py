@@ -307,6 +307,28 @@ def noncollocated_pfl(M: np.ndarray, h: np.ndarray, phi: np.ndarray | float, v: 
     return M21_t @ v + b2_t, c
 
 
+def pfl_one_passive(m11: float, m12: float, m22: float, b1: float, b2: float, v: float,
+                    mode: str, scale: float = 1.0,
+                    threshold: float = DEFAULT_COUPLING_THRESHOLD) -> tuple[float, float, bool]:
+    """(18) or (29) for one passive and one actuated joint, on floats: ``(u, coupling, singular)``.
+
+    Collocated: ``u = (m22 − m12²/m11) v + b2 − m12 b1 / m11``. Non-collocated:
+    ``M12† = 1/m12`` (damped to ``m12/ε²`` when ``|m12| < ε = threshold · scale``),
+    ``u = (m12 − m22 M12† m11) v + b2 − m22 M12† b1``. ``b = h + φ``; ``coupling`` is
+    ``|m12| / scale`` (``nan`` collocated). The same law as :func:`collocated_pfl` /
+    :func:`noncollocated_pfl` without the array overhead (a test checks they agree).
+    """
+    if mode == COLLOCATED:
+        w = m12 / m11
+        return (m22 - w * m12) * v + b2 - w * b1, float("nan"), False
+    eps = threshold * scale
+    a = abs(m12)
+    singular = a < eps
+    pinv = m12 / (eps * eps) if singular else 1.0 / m12
+    k = m22 * pinv
+    return (m12 - k * m11) * v + b2 - k * b1, a / scale, singular
+
+
 class PFLController(Controller):
     """Collocated or non-collocated PFL tracking ``y_d(t)`` on any passive/actuated split.
 
@@ -357,6 +379,9 @@ class PFLController(Controller):
             raise PartialLinearizationError(
                 f"coupling_threshold must be in (0, 1), got {coupling_threshold}")
         self.output = self.split.output(mode)
+        # one passive, one actuated joint (acrobot, pendubot, cart-pole): the float fast path
+        self._pair = ((int(self.split.passive[0]), int(self.split.actuated[0]))
+                      if model.n == 2 and self.split.ell == self.split.m == 1 else None)
         p = self.output.size
         if reference.dim != p:
             raise PartialLinearizationError(
@@ -412,7 +437,13 @@ class PFLController(Controller):
         v, z, ref = self.virtual_control(t, x)
         M = self.model.mass_matrix(q)
         b = self.model.bias(q, qd)  # h + φ in one call; (16)–(17), (27)–(28) need only the sum
-        if self.mode == COLLOCATED:
+        if self._pair is not None:
+            i, j = self._pair
+            uf, ratio, singular = pfl_one_passive(
+                float(M[i, i]), float(M[i, j]), float(M[j, j]), float(b[i]), float(b[j]),
+                float(v[0]), self.mode, float(M[0, 0] + M[1, 1]), self.coupling_threshold)
+            u = np.array([uf])
+        elif self.mode == COLLOCATED:
             u = collocated_pfl(M, b, 0.0, v, self.split)
             ratio, singular = float("nan"), False
         else:
