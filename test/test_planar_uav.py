@@ -239,8 +239,9 @@ def test_controller_rejects_bad_configuration():
 
 # -- closed loops ---------------------------------------------------------------------------------------
 
-def test_figure_eight_from_the_flat_state_is_tracked_to_1e_6_over_a_full_loop():
-    ref = figure_eight()
+@pytest.mark.parametrize("ref", [figure_eight(), circle(center=(0, 2), radius=1.0, omega=1.0)],
+                         ids=["figure-eight", "circle"])
+def test_figure_eight_from_the_flat_state_is_tracked_to_1e_6_over_a_full_loop(ref):
     ctl = PlanarUAVController(P, planar_uav_gains(), ref)
     x0 = ctl.feedforward(0.0).x
     run = simulate(plant=PlanarUAV(P), controller=ctl, x0=x0, t_final=period(ref), dt=1e-3,
@@ -249,25 +250,28 @@ def test_figure_eight_from_the_flat_state_is_tracked_to_1e_6_over_a_full_loop():
     assert not _any_limit(run)
     np.testing.assert_allclose(run.xi[0], ctl.feedforward(0.0).xi)
     err = np.abs(run.error).max()
-    print(f"figure-eight on the trajectory: max |z| = {err:.2e}")
+    print(f"{type(ref).__name__} on the trajectory: max |z| = {err:.2e}")
     assert err <= 1e-6
     # the whole state stays on the flat state, through the full loop
     np.testing.assert_allclose(run.x[-1], ctl.feedforward(run.t[-1]).x, atol=1e-6)
-    assert np.linalg.norm(run.x[-1, :2] - x0[:2]) < 1e-3 * ref.a       # and the loop closes
+    assert np.linalg.norm(run.x[-1, :2] - x0[:2]) < 1e-3                # and the loop closes
 
 
-def test_offset_start_follows_expm_A_t_z0_while_no_limit_is_active():
+@pytest.mark.parametrize("offset", [
+    (1.0, 0.0, 0.0, 0.0, 0.0, 0.0),                     # 1 m off along world y
+    (0.0, -1.0, 0.0, 0.0, 0.0, 0.0),                    # 1 m low
+    (0.6, 0.8, 0.15, -0.3, 0.2, 0.5)])                  # 1 m off diagonally, tilted and moving
+def test_offset_start_follows_expm_A_t_z0_while_no_limit_is_active(offset):
     ref = figure_eight()
     ctl = PlanarUAVController(P, planar_uav_gains(), ref)
-    x0 = ctl.feedforward(0.0).x.copy()
-    x0[0] += 1.0                                        # 1 m off along world y
+    x0 = ctl.feedforward(0.0).x + offset
     run = simulate(plant=PlanarUAV(P), controller=ctl, x0=x0, t_final=10.0, dt=1e-3)
     assert run.ok, run.message
     assert not _any_limit(run)
-    assert run.error[0][0] == pytest.approx(1.0)
+    np.testing.assert_allclose(run.error[0][:2], offset[:2], atol=1e-12)
     pred = linear_error_prediction(ctl.closed_loop_matrix, run.error[0], run.t)
     dev = np.abs(run.error - pred).max()
-    print(f"1 m offset: max |z − expm(A t) z0| = {dev:.2e}, final |e| = "
+    print(f"offset {offset}: max |z − expm(A t) z0| = {dev:.2e}, final |e| = "
           f"{np.abs(run.error[-1, :2]).max():.2e} m")
     assert dev <= 1e-4
     assert np.abs(run.error[-1, :2]).max() < 1e-3
