@@ -295,3 +295,22 @@ def test_float_fast_path_equals_the_array_law(label, model, passive, mode):
             singular_seen |= singular
         assert u == pytest.approx(ref, rel=1e-12, abs=1e-12)
     assert singular_seen or mode == "collocated"
+
+
+@pytest.mark.parametrize("passive", ["joint1", "joint2"])
+def test_acrobot_and_pendubot_plants_agree_closed_form_and_pinocchio(passive):
+    closed = underactuated_plant(passive, torque_limit=7.0)
+    pino = underactuated_plant(passive, torque_limit=7.0, pinocchio=True)
+    assert closed.actuated_names == pino.actuated_names
+    rng = np.random.default_rng(17)
+    for _ in range(20):
+        x, u = rng.uniform(-3, 3, 4), rng.normal(size=1) * 5
+        assert np.allclose(closed.dynamics(0.0, x, u), pino.dynamics(0.0, x, u), atol=1e-10)
+        assert np.allclose(closed.clip_input(u * 10), pino.clip_input(u * 10))
+    # the passive joint gets no torque: its row of M q̈ + h + φ is zero
+    model = TwoLinkUnderactuated()
+    x, u = np.array([0.4, -0.7, 0.3, 0.2]), np.array([2.0])
+    qdd = closed.dynamics(0.0, x, u)[2:]
+    tau = model.inverse_dynamics(x[:2], x[2:], qdd)
+    k = 0 if passive == "joint1" else 1
+    assert tau[k] == pytest.approx(0.0, abs=1e-12) and tau[1 - k] == pytest.approx(2.0)

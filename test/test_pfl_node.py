@@ -201,6 +201,7 @@ def test_gain_changes_are_validated(harness):
     ({"kp": [-5.0]}, "not Hurwitz"),
     ({"passive": ["joint1", "joint2"]}, "no actuated joint"),
     ({"coupling_threshold": 2.0}, "coupling_threshold"),
+    ({"passive": None}, "give 'passive' or 'actuated'"),
 ])
 def test_a_bad_params_file_stops_the_node_with_the_reason(tmp_path, ros_env, edit, message):
     doc = yaml.safe_load((CONFIG / "acrobot_collocated.yaml").read_text())
@@ -208,6 +209,8 @@ def test_a_bad_params_file_stops_the_node_with_the_reason(tmp_path, ros_env, edi
     body.update(edit)
     if "passive" in edit:
         body.pop("actuated")
+    if body.get("passive", 0) is None:
+        body.pop("passive")
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(doc))
     proc = subprocess.run([sys.executable, "-m", "fblin_ros.ros.pfl_node", "--ros-args",
