@@ -105,6 +105,7 @@ class ComputedTorqueNode(ControllerNode):
             self.model, ref, gains, law=p["law"],
             effort_limit=None if limits is None else np.broadcast_to(np.asarray(limits), (n,)))
         self.reader = conv.JointStateReader(model_joints)
+        self.telemetry = conv.JointTelemetry(model_joints)
         self.cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands",
                                              CONTROL_QOS)
         self.ref_pub = self.create_publisher(JointTrajectory, "~/reference", CONTROL_QOS)
@@ -145,11 +146,9 @@ class ComputedTorqueNode(ControllerNode):
         self.cmd_pub.publish(conv.float_array(u[self.command_order]))
 
     def publish_telemetry(self, msg, t: float, ev) -> None:
-        n = self.model.n
-        stamp = stamp_to_sec(msg.header.stamp)
-        names = self.model.joint_names
-        self.ref_pub.publish(conv.reference_point(stamp, names, ev.reference))
-        self.err_pub.publish(conv.joint_state(stamp, names, ev.error[:n], ev.error[n:], ev.u))
+        stamp = msg.header.stamp
+        self.ref_pub.publish(self.telemetry.reference(stamp, ev.reference))
+        self.err_pub.publish(self.telemetry.error(stamp, ev.error, ev.u))
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if self.t0 is None or self.controller.t_last is None:

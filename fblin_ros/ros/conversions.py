@@ -92,6 +92,37 @@ def reference_point(t: float, names: Sequence[str], ref: np.ndarray) -> JointTra
     return msg
 
 
+class JointTelemetry:
+    """Reused telemetry messages of a joint-space controller (no allocation per cycle):
+    the reference as a one-point JointTrajectory and the error as a JointState."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.ref_msg = JointTrajectory()
+        self.ref_msg.joint_names = list(names)
+        self.point = JointTrajectoryPoint()
+        self.ref_msg.points = [self.point]
+        self.err_msg = JointState()
+        self.err_msg.name = list(names)
+
+    def reference(self, stamp, ref: np.ndarray) -> JointTrajectory:
+        """``ref`` rows ``q_d, q̇_d, q̈_d`` at ``stamp`` (builtin_interfaces/Time)."""
+        self.ref_msg.header.stamp = stamp
+        self.point.positions = ref[0].tolist()
+        self.point.velocities = ref[1].tolist()
+        self.point.accelerations = ref[2].tolist()
+        return self.ref_msg
+
+    def error(self, stamp, z: np.ndarray, u: np.ndarray) -> JointState:
+        """position = e, velocity = ė (``z = (e, ė)``), effort = u."""
+        n = len(self.err_msg.name)
+        m = self.err_msg
+        m.header.stamp = stamp
+        m.position = z[:n].tolist()
+        m.velocity = z[n:].tolist()
+        m.effort = u.tolist()
+        return m
+
+
 def trajectory_arrays(msg: JointTrajectory, joints: Sequence[str], t_start: float):
     """A JointTrajectory → ``(times, positions, velocities | None, accelerations | None)`` for
     ``joints`` (mapped by name), with absolute times ``t_start + time_from_start``.
