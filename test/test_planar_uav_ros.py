@@ -403,7 +403,8 @@ def test_sim_integrates_wrenches_and_rejects_a_wrench_in_another_frame(procs, ro
 def test_controller_refuses_bad_parameters_with_the_reason(procs, ros_env, args, reason):
     p = procs([script("planar_uav_controller"), "--ros-args", *args], ros_env, "controller")
     assert p.wait(20) == 2, p.output()
-    assert "[fatal]" in p.output() and reason in p.output(), p.output()
+    out = p.output()
+    assert "[fatal]" in out and reason in out and "Traceback" not in out, out
 
 
 def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(procs, ros_env,
@@ -554,3 +555,16 @@ def test_path_points_and_parameter_helpers():
     with pytest.raises(ValueError, match="nonzero"):
         reference_from({**values, "reference.type": "circle", "reference.omega": 0.0,
                         "reference.radius": 1.0, "reference.phase": 0.0})
+
+
+@pytest.mark.parametrize("args, reason", [
+    (["-p", "initial_state:=[0.0, 1.0]"], "initial_state"),
+    (["-p", "mass:=-1.0"], "mass"),
+    (["-p", "start_on_reference:=true", "-p", "initial_offset:=[1.0]"], "initial_offset"),
+    (["-p", "initial_command:=full"], "initial_command"),
+])
+def test_sim_refuses_bad_parameters_with_the_reason(procs, ros_env, args, reason):
+    p = procs([script("planar_uav_sim"), "--ros-args", *args], ros_env, "sim")
+    assert p.wait(20) == 2, p.output()
+    out = p.output()
+    assert "[fatal]" in out and reason in out and "Traceback" not in out, out
