@@ -283,8 +283,8 @@ def test_streaming_state_is_bounded():
     u = rng.normal(size=(30_000, 2))
     acc = ErrorAccumulator(["a", "b"], plot_points=100)
     for s in range(0, len(t), 977):  # odd batch size
-        acc.add_batch(np.round(t[s:s + 977] * 1e9).astype(np.int64), e[s:s + 977],
-                      ed[s:s + 977], u[s:s + 977])
+        acc.add_batch(np.round(t[s:s + 977] * 1e9).astype(np.int64),
+                      np.hstack([e[s:s + 977], ed[s:s + 977]]), u[s:s + 977])
     assert_metrics_equal(acc.metrics(), metrics_from_arrays(t, e, ed, u, names=["a", "b"]),
                          tol=1e-12)
     assert len(acc.series.rows) < 200

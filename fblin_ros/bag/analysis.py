@@ -63,6 +63,7 @@ CONTRACTS = (
 )
 CONTRACTS_BY_NAME = {c.loop: c for c in CONTRACTS}
 ERROR_TYPE = "sensor_msgs/msg/JointState"
+ARRAY_TYPE = "std_msgs/msg/Float64MultiArray"  # the model controller's stamped arrays
 REFERENCE_TYPE = "trajectory_msgs/msg/JointTrajectory"
 
 
@@ -114,14 +115,14 @@ def find_loop(topics: dict[str, str], loop: str | None = None,
             best, best_score = LoopTopics(c, s, cmd), score
     out = best if best is not None and (best_score > 0 or loop) else LoopTopics(None)
 
-    def telemetry(suffix: str, msg_type: str) -> str | None:
-        found = sorted(t for t, ty in topics.items() if t.endswith(f"/{suffix}") and ty == msg_type
-                       and t.count("/") >= 2)
+    def telemetry(suffix: str, *msg_types: str) -> str | None:
+        found = sorted(t for t, ty in topics.items() if t.endswith(f"/{suffix}") and
+                       ty in msg_types and t.count("/") >= 2)
         if controller is not None:
             found = [t for t in found if t.rsplit("/", 2)[-2] == controller]
         return found[0] if found else None
 
-    out.error = telemetry("error", ERROR_TYPE)
+    out.error = telemetry("error", ERROR_TYPE, ARRAY_TYPE)
     out.reference = telemetry("reference", REFERENCE_TYPE)
     out.xi = telemetry("xi", ERROR_TYPE)
     out.diagnostics = "/diagnostics" if "/diagnostics" in topics else None
@@ -191,6 +192,9 @@ class TopicStats:
 
 # -- diagnostics flags ----------------------------------------------------------------------------
 _LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+# Stamps further apart than this [s] come from different clocks: a node stamps what answers a
+# state with the state's (sim) time and a watchdog message with its wall clock.
+_CLOCK_JUMP = 3600.0
 
 
 @dataclass
@@ -222,7 +226,9 @@ class FlagTimes:
 
     def _close(self, name: str, prev, t_ns: int) -> None:
         t_prev, level, flags = prev
-        dt = max(0, t_ns - t_prev) * 1e-9
+        dt = (t_ns - t_prev) * 1e-9
+        if not 0.0 <= dt <= _CLOCK_JUMP:
+            return  # the two messages are stamped on different clocks (sim time / wall time)
         for k, on in flags.items():
             if on:
                 key = f"{name}: {k}"
@@ -271,6 +277,172 @@ class Decimated:
         return np.array(self.rows, dtype=float).reshape(-1, self.width)
 
 
+# -- error telemetry layouts ----------------------------------------------------------------------
+@dataclass
+class ErrorLayout:
+    """How one error message maps to the error state ``z`` (in the order ``A`` uses).
+
+    ``JointState`` telemetry (computed torque, PFL, unicycle): ``z = (e, ė)`` = (position,
+    velocity); the planar UAV's names ``(y, z, y_ddot, z_ddot)`` carry ``(e, ë)`` in position and
+    ``(ė, e⃛)`` in velocity, reordered to the lecture's ``z = (e, ė, ë, e⃛)``. The model
+    controller's ``Float64MultiArray`` is ``[t, z…]`` with ``z`` output-major as labelled.
+    """
+
+    names: list[str]
+    n_z: int
+    out_cols: list[int]
+    rate_cols: list[int | None]
+    n_u: int = 0
+    perm: tuple[int, ...] | None = None  # z = (pos + vel)[perm] for JointState telemetry
+
+    @property
+    def width(self) -> int:
+        return self.n_z + self.n_u
+
+    def row(self, pos: tuple, vel: tuple, eff: tuple) -> tuple:
+        pv = pos + vel
+        if self.perm is not None:
+            pv = tuple(pv[i] for i in self.perm)
+        return pv + eff
+
+
+def joint_state_layout(names: Sequence[str], n_pos: int, n_vel: int, n_eff: int
+                       ) -> ErrorLayout | str:
+    """The layout of JointState error telemetry, or the reason it has none."""
+    names = list(names)
+    if not (len(names) == n_pos == n_vel):
+        return (f"{len(names)} names, {n_pos} positions, {n_vel} velocities (error telemetry "
+                "needs one position and one velocity per name)")
+    base = [n for n in names if not n.endswith("_ddot")]
+    p = len(base)
+    if p == len(names):
+        return ErrorLayout(names, 2 * p, list(range(p)), list(range(p, 2 * p)), n_eff)
+    if len(names) == 2 * p and names[p:] == [f"{b}_ddot" for b in base]:
+        # position = (e, ë), velocity = (ė, e⃛) → z = (e, ė, ë, e⃛), stacked by derivative
+        perm = (*range(p), *range(2 * p, 3 * p), *range(p, 2 * p), *range(3 * p, 4 * p))
+        return ErrorLayout(base, 4 * p, list(range(p)), list(range(p, 2 * p)), n_eff, perm)
+    return f"cannot tell the outputs from the names {names}"
+
+
+def array_layout(label: str, size: int) -> ErrorLayout | str:
+    """The layout of ``[t, y1^(0), y1^(1), …]`` arrays labelled ``t,y1^(0),…``."""
+    parts = [x.strip() for x in label.split(",")]
+    if len(parts) != size or parts[0] != "t":
+        return f"array label {label!r} does not describe its {size} values as 't,name^(k),...'"
+    names, out_cols, rate_cols = [], [], []
+    for j, part in enumerate(parts[1:]):
+        name, _, k = part.partition("^(")
+        if k == "0)":
+            names.append(name)
+            out_cols.append(j)
+            rate_cols.append(None)
+        elif k == "1)" and names and names[-1] == name:
+            rate_cols[-1] = j
+    if not names:
+        return f"array label {label!r} names no output error ^(0)"
+    return ErrorLayout(names, size - 1, out_cols, rate_cols)
+
+
+_COMMAND_NAMES = {
+    "geometry_msgs/msg/WrenchStamped": ["force.z (u1)", "torque.x (u2)"],
+    "geometry_msgs/msg/Twist": ["linear.x", "angular.z"],
+    "geometry_msgs/msg/TwistStamped": ["linear.x", "angular.z"],
+}
+
+
+def _command_decoder(msg_type: str | None):
+    """``data -> (stamp_ns or None, u)`` for the contract command types (DESIGN.md)."""
+    if msg_type == ARRAY_TYPE:
+        return lambda d: (None, cdr.float64_multi_array(d))
+    if msg_type == "geometry_msgs/msg/WrenchStamped":
+        def wrench(d):
+            stamp, v = cdr.stamped_six(d)
+            return stamp, (v[2], v[3])  # force.z = u1 [N], torque.x = u2 [N·m]
+        return wrench
+    if msg_type == "geometry_msgs/msg/Twist":
+        return lambda d: (None, (cdr.twist(d)[0], cdr.twist(d)[5]))
+    if msg_type == "geometry_msgs/msg/TwistStamped":
+        def twist(d):
+            stamp, v = cdr.stamped_six(d)
+            return stamp, (v[0], v[5])
+        return twist
+    return None
+
+
+def _input_names(roles: LoopTopics, m: int, outputs: list[str]) -> list[str]:
+    ctype = None
+    if roles.contract is not None and roles.command is not None:
+        ctype = roles.contract.command[1]
+    names = _COMMAND_NAMES.get(ctype)
+    if roles.contract is not None and roles.contract.loop == "manipulator" and m == len(outputs):
+        names = outputs
+    if names is None or len(names) != m:
+        names = [f"u{j}" for j in range(m)]
+    return list(names)
+
+
+@dataclass
+class InputMetrics:
+    """One command input: RMS and max |u|, ``∫u² dt`` (held between samples)."""
+
+    name: str
+    rms: float
+    max_abs: float
+    integral_u2: float
+
+
+class EffortStats:
+    """Streaming effort metrics of a command stream ``(t, u)`` (ZOH between samples).
+
+    Samples stamped more than an hour from ``t_base_ns`` (the telemetry's clock) are on another
+    clock — a watchdog's safe command stamped with wall time in a sim-time run — and are counted
+    in :attr:`other_clock` only.
+    """
+
+    def __init__(self, m: int, plot_points: int = PLOT_POINTS,
+                 t_base_ns: int | None = None) -> None:
+        self.m = m
+        self.n = 0
+        self.other_clock = 0
+        self.t_base_ns = t_base_ns
+        self.sum_u2 = np.zeros(m)
+        self.max_u = np.zeros(m)
+        self.int_u2 = np.zeros(m)
+        self._last: tuple[float, np.ndarray] | None = None
+        self._t_first: float | None = None
+        self.series = Decimated(1 + m, plot_points)
+
+    def add_batch(self, t_ns: np.ndarray, u: np.ndarray) -> None:
+        if u.shape[1] != self.m or not len(u):
+            return
+        if self.t_base_ns is not None:
+            good = np.abs(t_ns - self.t_base_ns) * 1e-9 <= _CLOCK_JUMP
+            self.other_clock += int(len(good) - good.sum())
+            t_ns, u = t_ns[good], u[good]
+            if not len(u):
+                return
+        t = t_ns * 1e-9
+        if self._t_first is None:
+            self._t_first = float(t[0])
+        self.sum_u2 += np.einsum("ij,ij->j", u, u)
+        np.maximum(self.max_u, np.abs(u).max(axis=0), out=self.max_u)
+        if self._last is not None:
+            self.int_u2 += self._last[1] ** 2 * max(0.0, t[0] - self._last[0])
+        if len(t) > 1:
+            self.int_u2 += np.einsum("ij,ij,i->j", u[:-1], u[:-1], np.maximum(np.diff(t), 0))
+        self._last = (float(t[-1]), u[-1].copy())
+        self.n += len(u)
+        for i in range(len(u)):
+            if self.series.wants():
+                self.series.add((t[i] - self._t_first, *u[i]))
+            else:
+                self.series.skip()
+
+    def metrics(self, names: list[str], t0_ns: int | None = None) -> list[InputMetrics]:
+        return [InputMetrics(names[j], float(math.sqrt(self.sum_u2[j] / self.n)),
+                             float(self.max_u[j]), float(self.int_u2[j])) for j in range(self.m)]
+
+
 # -- the error metrics ----------------------------------------------------------------------------
 @dataclass
 class OutputMetrics:
@@ -302,28 +474,42 @@ class Identified:
 
 
 class ErrorAccumulator:
-    """Streaming metrics of the error telemetry ``(t, e, ė, u)``, fed in batches.
+    """Streaming metrics of the error telemetry ``(t, z, u)``, fed in batches.
 
     Parameters
     ----------
     names : sequence of str
         Output names (``p`` of them).
-    A : ndarray (2p, 2p), optional
-        Designed closed-loop matrix of ``z = (e, ė)``; enables the prediction.
+    A : ndarray (n_z, n_z), optional
+        Designed closed-loop matrix of ``ż = A z``; enables the prediction.
+    n_z : int, optional
+        Size of the error state ``z`` (default ``2 p``: ``z = (e, ė)``, stacked by derivative).
+    out_cols, rate_cols : sequence of int, optional
+        Columns of ``z`` holding ``e_i`` and ``ė_i`` (default ``0..p−1`` and ``p..2p−1``;
+        ``rate_cols`` entries may be ``None`` for a first-order output).
     settle_fraction, settle_abs
         The settling band ``max(settle_abs, settle_fraction · |e_i(t0)|)``.
     """
 
     def __init__(self, names: Sequence[str], A: np.ndarray | None = None, *,
+                 n_z: int | None = None, out_cols: Sequence[int] | None = None,
+                 rate_cols: Sequence[int | None] | None = None,
                  settle_fraction: float = 0.02, settle_abs: float = 1e-3,
                  plot_points: int = PLOT_POINTS) -> None:
         self.names = list(names)
         p = self.p = len(self.names)
+        nz = self.n_z = 2 * p if n_z is None else int(n_z)
+        self.out_cols = np.arange(p) if out_cols is None else np.asarray(out_cols, dtype=int)
+        rates = list(range(p, 2 * p)) if rate_cols is None else list(rate_cols)
+        self.rate_cols = np.array([-1 if r is None else r for r in rates], dtype=int)
+        if len(self.out_cols) != p or len(self.rate_cols) != p or \
+                np.any(self.out_cols >= nz) or np.any(self.rate_cols >= nz):
+            raise ValueError(f"output/rate columns must name {p} columns of z (size {nz})")
         if A is not None:
             A = np.asarray(A, dtype=float)
-            if A.shape != (2 * p, 2 * p):
-                raise ValueError(f"closed-loop matrix must be {2 * p}x{2 * p} for {p} outputs "
-                                 f"(z = (e, ė)), got {A.shape}")
+            if A.shape != (nz, nz):
+                raise ValueError(f"closed-loop matrix must be {nz}x{nz} for the error state z "
+                                 f"of {p} outputs, got {A.shape}")
         if not (0 <= settle_fraction < 1) or settle_abs < 0:
             raise ValueError("settle_fraction must be in [0, 1) and settle_abs >= 0")
         self.A = A
@@ -348,8 +534,8 @@ class ErrorAccumulator:
         self.t_last_ns: int | None = None
         # identification: z_{k+1} ≈ F z_k over intervals equal to the nominal one
         self._dt_nominal: int | None = None
-        self._sxx = np.zeros((2 * p, 2 * p))
-        self._syx = np.zeros((2 * p, 2 * p))
+        self._sxx = np.zeros((nz, nz))
+        self._syx = np.zeros((nz, nz))
         self._n_id = 0
         self._z_prev: np.ndarray | None = None
         self._t_prev_ns: int | None = None
@@ -357,17 +543,20 @@ class ErrorAccumulator:
         self.u_series: Decimated | None = None
 
     # one batch: rows of (t_ns, e_1..e_p, ė_1..ė_p, u_1..u_m)
-    def add_batch(self, t_ns: np.ndarray, e: np.ndarray, ed: np.ndarray,
-                  u: np.ndarray | None) -> None:
+    def add_batch(self, t_ns: np.ndarray, z: np.ndarray, u: np.ndarray | None) -> None:
+        """One batch: stamps [ns] (N,), error states ``z`` (N, n_z), commands ``u`` (N, m)."""
         k = len(t_ns)
         if k == 0:
             return
         t_ns = np.asarray(t_ns, dtype=np.int64)
         t = t_ns * 1e-9
+        z = np.asarray(z, dtype=float)
+        e = z[:, self.out_cols]
+        ed = np.where(self.rate_cols >= 0, z[:, np.maximum(self.rate_cols, 0)], np.nan)
         if self.t0 is None:
             self.t0 = float(t[0])
             self.t0_ns = int(t_ns[0])
-            self.z0 = np.concatenate([e[0], ed[0]])
+            self.z0 = z[0].copy()
             self.band = np.maximum(self.settle_abs, self.settle_fraction * np.abs(e[0]))
             self.z_pred = self.z0.copy()
             self._t_pred_ns = int(t_ns[0])
@@ -393,10 +582,10 @@ class ErrorAccumulator:
                     self.int_u2 += self.last_row[1] ** 2 * (t[0] - self.last_row[0])
                 if k > 1:
                     self.int_u2 += np.einsum("ij,ij,i->j", u[:-1], u[:-1], np.diff(t))
-        z = np.hstack([e, ed])
         pred = self._predict(t_ns) if self.A is not None else None
         if pred is not None:
-            dev = e - pred[:, :self.p]
+            pred = pred[:, self.out_cols]
+            dev = e - pred
             self.sum_dev2 += np.einsum("ij,ij->j", dev, dev)
             np.maximum(self.max_dev, np.abs(dev).max(axis=0), out=self.max_dev)
         self._identify(t_ns, z)
@@ -410,7 +599,7 @@ class ErrorAccumulator:
         for i in range(k):
             if ser.wants():
                 ser.add((t[i] - self.t0, *e[i], *ed[i],
-                         *(pred[i, :self.p] if pred is not None else nan)))
+                         *(pred[i] if pred is not None else nan)))
             else:
                 ser.skip()
         if u is not None and u.size and self.m is not None and u.shape[1] == self.m:
@@ -433,7 +622,7 @@ class ErrorAccumulator:
 
     def _predict(self, t_ns: np.ndarray) -> np.ndarray:
         """``expm(A (t − t0)) z0`` at every ``t`` of the batch (exact per-step transitions)."""
-        out = np.empty((len(t_ns), 2 * self.p))
+        out = np.empty((len(t_ns), self.n_z))
         z = self.z_pred
         tp = self._t_pred_ns
         for i, tk in enumerate(t_ns.tolist()):
@@ -469,13 +658,20 @@ class ErrorAccumulator:
         self._z_prev, self._t_prev_ns = z[-1], int(t_ns[-1])
 
     def identified(self) -> Identified | None:
-        n = 2 * self.p
+        n = self.n_z
         if self._n_id < 4 * n or self._dt_nominal is None:
             return None
-        cond = float(np.linalg.cond(self._sxx))
-        if not np.isfinite(cond) or cond > 1e12:
+        # scale each component of z to unit RMS: the eigenvalues of F do not change, and the
+        # condition number then measures excitation, not units
+        d = np.sqrt(np.diag(self._sxx))
+        if np.any(d <= 0) or not np.all(np.isfinite(d)):
             return None
-        F = np.linalg.solve(self._sxx.T, self._syx.T).T  # F = Syx Sxx⁻¹
+        D = np.diag(1.0 / d)
+        sxx, syx = D @ self._sxx @ D, D @ self._syx @ D
+        cond = float(np.linalg.cond(sxx))
+        if not np.isfinite(cond) or cond > 1e10:
+            return None  # some mode of z is not excited: nothing to identify
+        F = np.linalg.solve(sxx.T, syx.T).T  # F = Syx Sxx⁻¹ (scaled)
         dt = self._dt_nominal * 1e-9
         mu = np.linalg.eigvals(F)
         if np.any(np.abs(mu) < 1e-300):
@@ -483,6 +679,13 @@ class ErrorAccumulator:
         lam = np.log(mu.astype(complex)) / dt
         order = np.lexsort((lam.imag, lam.real))
         return Identified([complex(x) for x in lam[order]], dt, self._n_id, cond)
+
+    def input_metrics(self, names: list[str]) -> list[InputMetrics]:
+        """Effort of each command input carried by the error telemetry."""
+        if self.m is None or not self.n:
+            return []
+        return [InputMetrics(names[j], float(math.sqrt(self.sum_u2[j] / self.n)),
+                             float(self.max_u[j]), float(self.int_u2[j])) for j in range(self.m)]
 
     def metrics(self) -> list[OutputMetrics]:
         if self.n == 0:
@@ -496,9 +699,9 @@ class ErrorAccumulator:
             settled = abs(final) <= self.band[i]
             settling = (0.0 if le == -np.inf else float(le)) if settled else None
             om = OutputMetrics(name=name, rms_error=float(rms[i]), max_error=float(self.max_e[i]),
-                               final_error=final, initial_error=float(self.z0[i]),
+                               final_error=final, initial_error=float(self.z0[self.out_cols[i]]),
                                settling_time=settling, settling_band=float(self.band[i]))
-            if self.m is not None and i < self.m:
+            if self.m is not None and self.m == self.p:  # input i drives output i (arms)
                 om.rms_effort = float(math.sqrt(self.sum_u2[i] / self.n))
                 om.max_effort = float(self.max_u[i])
                 om.effort_integral = float(self.int_u2[i])
@@ -523,6 +726,7 @@ class Analysis:
     topics: dict[str, TopicStats]
     outputs: list[OutputMetrics]
     roles: dict[str, str | None] = field(default_factory=dict)
+    inputs: list[InputMetrics] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     flags: FlagTimes | None = None
@@ -545,6 +749,7 @@ class Analysis:
             "duration_s": self.duration, "roles": self.roles, "missing_topics": self.missing,
             "notes": self.notes,
             "outputs": [asdict(o) for o in self.outputs],
+            "inputs": [asdict(i) for i in self.inputs],
             "topics": {k: v.to_dict() for k, v in self.topics.items()},
             "flags_seconds": dict(self.flags.seconds) if self.flags else {},
             "flags_activations": dict(self.flags.activations) if self.flags else {},
@@ -590,11 +795,26 @@ def metrics_from_arrays(t: np.ndarray, e: np.ndarray, edot: np.ndarray,
     e = np.atleast_2d(np.asarray(e, float))
     edot = np.atleast_2d(np.asarray(edot, float))
     names = list(names) if names is not None else [f"y{i}" for i in range(e.shape[1])]
-    acc = ErrorAccumulator(names, A, settle_fraction=settle_fraction, settle_abs=settle_abs)
+    return metrics_from_z(t, np.hstack([e, edot]), u, names=names, A=A,
+                          settle_fraction=settle_fraction, settle_abs=settle_abs)
+
+
+def metrics_from_z(t: np.ndarray, z: np.ndarray, u: np.ndarray | None = None, *,
+                   names: Sequence[str], A: np.ndarray | None = None,
+                   out_cols: Sequence[int] | None = None,
+                   rate_cols: Sequence[int | None] | None = None,
+                   settle_fraction: float = 0.02, settle_abs: float = 1e-3
+                   ) -> list[OutputMetrics]:
+    """:func:`metrics_from_arrays` for any error state ``z`` (N, n_z): ``out_cols`` /
+    ``rate_cols`` name the columns of ``e_i`` / ``ė_i`` (default ``z = (e, ė)``)."""
+    z = np.atleast_2d(np.asarray(z, float))
+    acc = ErrorAccumulator(list(names), A, n_z=z.shape[1], out_cols=out_cols,
+                           rate_cols=rate_cols, settle_fraction=settle_fraction,
+                           settle_abs=settle_abs)
     t_ns = np.round(np.asarray(t, float) * 1e9).astype(np.int64)
     for s in range(0, len(t_ns), BATCH):
         sl = slice(s, s + BATCH)
-        acc.add_batch(t_ns[sl], e[sl], edot[sl], None if u is None else np.asarray(u, float)[sl])
+        acc.add_batch(t_ns[sl], z[sl], None if u is None else np.asarray(u, float)[sl])
     return acc.metrics()
 
 
@@ -639,30 +859,51 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         analysis.topics[t] = TopicStats(t, info.type)
 
     acc: ErrorAccumulator | None = None
+    layout: ErrorLayout | None = None
     err_decoder = cdr.JointStateDecoder()
     ref_series = Decimated(1, plot_points)  # resized when the first reference arrives
     ref_width = None
     flags = FlagTimes() if roles.diagnostics else None
     rows_t: list[int] = []
     rows: list[tuple] = []
-    width = None
     t_max_stamp = None
     bar = _progress(progress, reader.message_count)
+    cmd_rows_t: list[int] = []
+    cmd_rows: list[tuple] = []
+    effort: EffortStats | None = None
+    first_stamp: int | None = None
+    cmd_stamped = False
 
     def flush():
         nonlocal rows_t, rows
         if not rows:
             return
         arr = np.array(rows, dtype=float)
-        p = acc.p
-        u = arr[:, 2 * p:] if arr.shape[1] > 2 * p else None
-        acc.add_batch(np.array(rows_t, dtype=np.int64), arr[:, :p], arr[:, p:2 * p], u)
+        nz = layout.n_z
+        u = arr[:, nz:] if arr.shape[1] > nz else None
+        acc.add_batch(np.array(rows_t, dtype=np.int64), arr[:, :nz], u)
         rows_t, rows = [], []
 
+    def flush_cmd():
+        nonlocal cmd_rows_t, cmd_rows, effort, cmd_stamped
+        if not cmd_rows:
+            return
+        arr = np.array(cmd_rows, dtype=float)
+        if effort is None:
+            # stamped commands share the telemetry's clock; unstamped ones carry receive times
+            effort = EffortStats(arr.shape[1], plot_points,
+                                 t_base_ns=first_stamp if cmd_stamped else None)
+        effort.add_batch(np.array(cmd_rows_t, dtype=np.int64), arr)
+        cmd_rows_t, cmd_rows = [], []
+
     error_topic, ref_topic, diag_topic = roles.error, roles.reference, roles.diagnostics
+    error_is_array = error_topic is not None and types.get(error_topic) == ARRAY_TYPE
+    cmd_topic = roles.command
+    cmd_decode = _command_decoder(types.get(cmd_topic)) if cmd_topic else None
+    use_cmd = cmd_decode is not None  # decided at the first error message (effort or not)
     stats = analysis.topics
     n_seen = 0
-    data_topics = {t for t in (error_topic, ref_topic, diag_topic) if t}
+    data_topics = {t for t in (error_topic, ref_topic, diag_topic, cmd_topic) if t}
     for topic, t_log, data in reader.iter_raw(data_topics):
         st = stats.get(topic)
         if st is None:
@@ -674,27 +915,54 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         if data is None:
             continue
         if topic == error_topic:
-            stamp, names, pos, vel, eff = err_decoder(data)
+            if error_is_array:
+                label, values = cdr.float64_multi_array_labeled(data)
+                if layout is None:
+                    layout = array_layout(label, len(values))
+                stamp = int(round(values[0] * 1e9)) if layout is not None else 0
+                row = values[1:]
+            else:
+                stamp, names, pos, vel, eff = err_decoder(data)
+                if layout is None:
+                    layout = joint_state_layout(names, len(pos), len(vel), len(eff))
+                row = layout.row(pos, vel, eff) if layout is not None else None
             if acc is None:
-                if len(pos) != len(vel):
-                    analysis.notes.append(f"{topic}: position and velocity sizes differ; "
-                                          "no error metrics")
-                    error_topic = None
+                if layout is None or isinstance(layout, str):
+                    analysis.notes.append(f"{topic}: {layout or 'unknown layout'}; no error "
+                                          "metrics")
+                    error_topic, layout = None, None
                     continue
                 A_use = A
                 if A_use is None and closed_loop is not None:
-                    A_use = closed_loop(roles, list(names))
-                acc = ErrorAccumulator(names, A_use, settle_fraction=settle_fraction,
-                                       settle_abs=settle_abs, plot_points=plot_points)
-                width = len(pos) + len(vel) + len(eff)
-            if len(pos) + len(vel) + len(eff) != width:
+                    A_use = closed_loop(roles, layout.names)
+                if A_use is not None and np.shape(A_use) != (layout.n_z, layout.n_z):
+                    analysis.notes.append(f"closed-loop matrix of shape {np.shape(A_use)} does "
+                                          f"not fit the error state z of size {layout.n_z}; "
+                                          "no prediction")
+                    A_use = None
+                acc = ErrorAccumulator(layout.names, A_use, n_z=layout.n_z,
+                                       out_cols=layout.out_cols, rate_cols=layout.rate_cols,
+                                       settle_fraction=settle_fraction, settle_abs=settle_abs,
+                                       plot_points=plot_points)
+                use_cmd = use_cmd and layout.n_u == 0
+            if row is None or len(row) != layout.width:
                 continue  # a malformed sample (size changed); counted in the topic stats only
             rows_t.append(stamp)
-            rows.append(pos + vel + eff)
+            rows.append(row)
+            if first_stamp is None:
+                first_stamp = stamp
             if t_max_stamp is None or stamp > t_max_stamp:
                 t_max_stamp = stamp
             if len(rows) >= BATCH:
                 flush()
+        elif topic == cmd_topic:
+            if use_cmd and (acc is not None or error_topic is None):
+                stamp, u = cmd_decode(data)
+                cmd_stamped = stamp is not None
+                cmd_rows_t.append(stamp if cmd_stamped else t_log)
+                cmd_rows.append(u)
+                if len(cmd_rows) >= BATCH:
+                    flush_cmd()
         elif topic == ref_topic:
             if ref_width is None or ref_series.wants():
                 stamp, _names, pos, _vel, _acc = cdr.joint_trajectory_point(data)
@@ -708,6 +976,7 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         elif topic == diag_topic:
             stamp, statuses = cdr.diagnostic_array(data)
             flags.add(stamp, statuses)
+    flush_cmd()
     if acc is not None:
         flush()
     if bar is not None:
@@ -731,6 +1000,16 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         analysis.flags = flags
     if acc is not None and acc.n:
         analysis.outputs = acc.metrics()
+        if acc.m is not None:
+            analysis.inputs = acc.input_metrics(_input_names(roles, acc.m, layout.names))
+        elif effort is not None and effort.n:
+            analysis.inputs = effort.metrics(_input_names(roles, effort.m, layout.names),
+                                             acc.t0_ns)
+            if effort.series is not None:
+                analysis.series["command"] = effort.series.array()
+            if effort.other_clock:
+                analysis.notes.append(f"{roles.command}: {effort.other_clock} command(s) stamped "
+                                      "on another clock (safe commands?) left out of the effort")
         analysis.duration = (acc.t_last_ns - acc.t0_ns) * 1e-9
         if acc.A is not None:
             analysis.designed_eigenvalues = sorted(
@@ -800,9 +1079,19 @@ def markdown(a: Analysis) -> str:
                          f"{_fmt(o.max_effort)} | {_fmt(o.effort_integral)} | "
                          f"{_fmt(o.prediction_rms_deviation)} | {_fmt(o.prediction_fit, '', 3)} |")
         lines.append("")
+    if a.inputs and not all(o.rms_effort is not None for o in a.outputs):
+        lines += ["| input | RMS | max abs | ∫u² dt |", "|---|---|---|---|"]
+        for i in a.inputs:
+            lines.append(f"| {i.name} | {_fmt(i.rms)} | {_fmt(i.max_abs)} | "
+                         f"{_fmt(i.integral_u2)} |")
+        lines.append("")
+    ident = "—"
+    if a.identified:
+        ident = (f"{_eigs(a.identified.eigenvalues)} (least squares over "
+                 f"{a.identified.samples} steps of {a.identified.sample_period:.4g} s, "
+                 f"condition {a.identified.condition:.1e})")
     lines.append(f"closed-loop eigenvalues: designed {_eigs(a.designed_eigenvalues)}; "
-                 f"identified from the data "
-                 f"{_eigs(a.identified.eigenvalues) if a.identified else '—'}")
+                 f"identified from the data {ident}")
     lines.append("")
     if a.flags and a.flags.seconds:
         lines += ["| diagnostic flag | time set [s] | activations |", "|---|---|---|"]

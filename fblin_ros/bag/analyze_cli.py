@@ -117,14 +117,27 @@ def closed_loop_provider(params_file: str | Path | None, bag: Path, notes: list[
     params = load_ros_params(path)
 
     def provide(roles: LoopTopics, names: list[str]):
+        # first choice: the controller node built offline from the file — its own A, whatever
+        # the law and the gain form; then the gains read here (kp/kd, ω_n/ζ, poles), γ = 2
+        node_error = None
+        try:
+            from fblin_ros.bag.replay import closed_loop_of, controller_sections
+
+            node = roles.controller if roles.controller in controller_sections(path) else None
+            return closed_loop_of(path, node)
+        except ImportError as exc:
+            node_error = f"rclpy unavailable ({exc})"
+        except (ValueError, KeyError, FileNotFoundError, RuntimeError) as exc:
+            node_error = str(exc)
         section = controller_section(params, roles.controller)
         if section is None:
-            notes.append(f"{path}: no controller gains found (for node {roles.controller!r})")
+            notes.append(f"{path}: no controller gains found (for node {roles.controller!r}; "
+                         f"building the node: {node_error})")
             return None
         try:
             return closed_loop_from_params(section, len(names))
         except ValueError as exc:
-            notes.append(f"{path}: gains not usable: {exc}")
+            notes.append(f"{path}: gains not usable: {exc} (building the node: {node_error})")
             return None
 
     def limits(roles: LoopTopics):

@@ -271,6 +271,22 @@ def float64_multi_array(buf) -> tuple[float, ...]:
     return _read_f64s(buf, o)[0]
 
 
+def float64_multi_array_labeled(buf) -> tuple[str, tuple[float, ...]]:
+    """``(label of the first dimension or '', data)`` of a std_msgs/Float64MultiArray."""
+    o = 4
+    (n_dim,) = _U32.unpack_from(buf, o)
+    o += 4
+    label = ""
+    for i in range(n_dim):
+        if i == 0:
+            label, o = _read_string(buf, o)
+        else:
+            o = _skip_string(buf, o)
+        o = _a4(o) + 8
+    o = _a4(o) + 4
+    return label, _read_f64s(buf, o)[0]
+
+
 def joint_trajectory_point(buf):
     """``(stamp_ns, joint_names, positions, velocities, accelerations)`` of the first point of a
     trajectory_msgs/JointTrajectory (the one-point reference telemetry)."""
@@ -438,4 +454,25 @@ def encode_diagnostic_array(stamp_ns: int, statuses, frame_id: str = "") -> byte
         for k, v in values.items():
             o.string(k)
             o.string(v)
+    return bytes(o.buf)
+
+
+def encode_stamped_six(stamp_ns: int, values, frame_id: str = "") -> bytes:
+    """A TwistStamped (linear, angular) or WrenchStamped (force, torque)."""
+    o = _Out()
+    o.header(stamp_ns, frame_id)
+    o.align(8)
+    o.buf += _SIX.pack(*values)
+    return bytes(o.buf)
+
+
+def encode_float64_multi_array_labeled(label: str, values) -> bytes:
+    """A Float64MultiArray with one labelled dimension (the model controller's telemetry)."""
+    o = _Out()
+    o.u32(1)
+    o.string(label)
+    o.u32(len(values))
+    o.u32(len(values))
+    o.u32(0)  # data_offset
+    o.f64s(values)
     return bytes(o.buf)

@@ -94,8 +94,9 @@ def plot_analysis(analysis, out_dir: str | Path, *,
     if cmd is not None and len(cmd):
         m = cmd.shape[1] - 1
         fig, ax = plt.subplots(figsize=(8.0, 4.0))
+        in_names = [i.name for i in getattr(analysis, "inputs", [])]
         for j in range(m):
-            label = names[j] if m == p else f"u{j}"
+            label = in_names[j] if len(in_names) == m else (names[j] if m == p else f"u{j}")
             ax.plot(cmd[:, 0], cmd[:, 1 + j], color=f"C{j}", label=label)
             if effort_limits is not None and j < len(effort_limits) and \
                     np.isfinite(effort_limits[j]):

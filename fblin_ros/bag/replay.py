@@ -19,6 +19,7 @@ import json
 import os
 import sys
 from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -180,136 +181,164 @@ def _bag_topic(topics: Sequence[str], name: str) -> str | None:
     return found[0] if found else None
 
 
-def replay(bag: str | Path, params_file: str | Path, *, node: str | None = None,
-           tolerance: float = 1e-9, limit: int | None = None) -> ReplayReport:
-    """Feed the bag's states through the controller of ``params_file``; compare its outputs."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.publisher import Publisher
-
-    params_file = Path(params_file)
-    if not params_file.is_file():
-        raise FileNotFoundError(f"no parameter file {params_file}")
+def choose_section(params_file: Path, node: str | None = None) -> str:
+    """The controller section of ``params_file`` to build (``node``, or the only one)."""
     sections = controller_sections(params_file)
     if node is not None:
         if node not in sections:
             raise ValueError(f"{params_file} has no section for controller {node!r} "
                              f"(controllers: {sections})")
-        sections = [node]
+        return node
     if len(sections) != 1:
         raise ValueError(f"{params_file}: {'no' if not sections else 'several'} controller "
                          f"sections {sections}; choose one with --node")
-    section = sections[0]
-    cls = _node_class(section)
-    reader = BagReader(bag)
+    return sections[0]
 
+
+@contextmanager
+def offline_node(params_file: str | Path, node: str | None = None):
+    """``(section, node)``: the controller node of ``params_file``, built as ``ros2 run`` builds
+    it but cut off from the graph (discovery OFF while it is created) and never spun."""
+    import rclpy
+    from rclpy.context import Context
+
+    params_file = Path(params_file)
+    if not params_file.is_file():
+        raise FileNotFoundError(f"no parameter file {params_file}")
+    section = choose_section(params_file, node)
+    cls = _node_class(section)
+    args = ["fblin", "--ros-args", "--params-file", str(params_file)]
     saved = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
     ctx = Context()
     use_default = False
+    ctl_node = None
     try:
-        rclpy.init(context=ctx, args=["replay", "--ros-args", "--params-file", str(params_file)])
         try:
-            ctl_node = cls(context=ctx)
-        except TypeError:  # a node class that does not forward Node kwargs: default context
-            rclpy.try_shutdown(context=ctx)
-            if rclpy.ok():
-                raise ValueError(f"{cls.__name__} needs the default rclpy context, which is "
-                                 "already in use in this process") from None
-            rclpy.init(args=["replay", "--ros-args", "--params-file", str(params_file)])
-            use_default = True
-            ctl_node = cls()
-    finally:
-        if saved is None:
-            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = saved
-    try:
-        captures: dict[str, _Capture] = {}
-
-        def swap(owner) -> None:
-            for attr, value in list(vars(owner).items()):
-                if isinstance(value, Publisher):
-                    cap = captures.setdefault(value.topic_name, _Capture(value.topic_name))
-                    setattr(owner, attr, cap)
-
-        swap(ctl_node)
-        if getattr(ctl_node, "diag", None) is not None:
-            swap(ctl_node.diag)
-        state_topic = _bag_topic(list(reader.topics), ctl_node.state_sub.topic_name)
-        if state_topic is None:
-            raise ValueError(f"{bag}: no state topic {ctl_node.state_sub.topic_name} to replay "
-                             f"(topics: {sorted(reader.topics)})")
-        report = ReplayReport(str(bag), section, state_topic, 0, tolerance)
-        for m in reader.messages([state_topic]):
-            ctl_node._on_state(m.msg)
-            report.states += 1
-            if limit is not None and report.states >= limit:
-                break
-        if reader.report is not None and not reader.report.complete and limit is None:
-            report.notes.append(f"bag truncated: {reader.report.summary()}")
-        # compare, topic by topic, message by message
-        bag_topics = list(reader.topics)
-        pairs = {}
-        for name, cap in captures.items():
-            if name in NOT_COMPARED or name.endswith("/diagnostics"):
-                continue
-            topic = _bag_topic(bag_topics, name)
-            if topic is None:
-                report.notes.append(f"{name}: published by the node, not in the bag")
-                continue
-            pairs[topic] = cap
-        recorded_iters = {t: [] for t in pairs}
-        recorded_stamps = {t: [] for t in pairs}
-        for m in reader.messages(list(pairs)):
-            recorded_iters[m.topic].append(numeric_fields(m.msg))
-            recorded_stamps[m.topic].append(_stamp(m.msg))
-            if limit is not None and all(len(v) >= limit for v in recorded_iters.values()):
-                break
-        for topic, cap in pairs.items():
-            rec, rec_st = recorded_iters[topic], recorded_stamps[topic]
-            rep = cap.values
-            if limit is not None:
-                rec, rec_st = rec[:len(rep)], rec_st[:len(rep)]
-            d = TopicDiff(topic, len(rec), len(rep))
-            if rec_st and rec_st[0] is not None and len(set(rec_st)) == len(rec_st):
-                # stamped: pair each replayed message with the recorded one of the same stamp,
-                # so a message lost by the recorder does not shift the comparison
-                by_stamp = dict(zip(rec_st, rec))
-                paired = [(by_stamp[s_], v) for s_, v in zip(cap.stamps, rep) if s_ in by_stamp]
-                d.unpaired = len(rep) - len(paired)
+            rclpy.init(context=ctx, args=args)
+            try:
+                ctl_node = cls(context=ctx)
+            except TypeError:  # a node class that does not forward Node kwargs: default context
+                rclpy.try_shutdown(context=ctx)
+                if rclpy.ok():
+                    raise ValueError(f"{cls.__name__} needs the default rclpy context, which "
+                                     "is already in use in this process") from None
+                rclpy.init(args=args)
+                use_default = True
+                ctl_node = cls()
+        finally:
+            if saved is None:
+                os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
             else:
-                paired = list(zip(rec, rep))
-            for k, (a, b) in enumerate(paired):
-                if a.shape != b.shape:
-                    d.size_mismatches += 1
-                    continue
-                d.compared += 1
-                diff = float(np.max(np.abs(a - b))) if a.size else 0.0
-                if not np.isfinite(diff):
-                    diff = float("inf") if not np.array_equal(a, b, equal_nan=True) else 0.0
-                if diff > d.max_abs_diff:
-                    d.max_abs_diff, d.at_index = diff, k
-                if diff > tolerance and d.first_over is None:
-                    d.first_over = k
-            if d.unpaired:
-                report.notes.append(f"{topic}: {d.unpaired} replayed message(s) have no recorded "
-                                    "message of the same stamp (lost by the recorder)")
-            elif d.recorded > d.replayed:
-                report.notes.append(f"{topic}: {d.recorded - d.replayed} recorded message(s) "
-                                    "after the last replayed one (e.g. safe commands once the "
-                                    "states stopped)")
-            elif d.recorded < d.replayed:
-                report.notes.append(f"{topic}: {d.replayed - d.recorded} message(s) missing from "
-                                    "the bag (lost, or the recorder started late); unstamped, so "
-                                    "compared in order: a missing message shifts the comparison")
-            report.topics[topic] = d
-        return report
+                os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = saved
+        yield section, ctl_node
     finally:
-        ctl_node.destroy_node()
+        if ctl_node is not None:
+            ctl_node.destroy_node()
         if use_default:
             rclpy.try_shutdown()
         rclpy.try_shutdown(context=ctx)
+
+
+def closed_loop_of(params_file: str | Path, node: str | None = None) -> np.ndarray:
+    """The designed closed-loop matrix ``A`` of the controller the parameter file configures,
+    taken from the node's own controller (so every law and gain form is covered)."""
+    with offline_node(params_file, node) as (_section, ctl_node):
+        A = ctl_node.controller.closed_loop_matrix
+        return np.array(A() if callable(A) else A, dtype=float)
+
+
+def replay(bag: str | Path, params_file: str | Path, *, node: str | None = None,
+           tolerance: float = 1e-9, limit: int | None = None) -> ReplayReport:
+    """Feed the bag's states through the controller of ``params_file``; compare its outputs."""
+    from rclpy.publisher import Publisher
+
+    reader = BagReader(bag)
+    with offline_node(params_file, node) as (section, ctl_node):
+        return _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher)
+
+
+def _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher) -> ReplayReport:
+    captures: dict[str, _Capture] = {}
+
+    def swap(owner) -> None:
+        for attr, value in list(vars(owner).items()):
+            if isinstance(value, Publisher):
+                cap = captures.setdefault(value.topic_name, _Capture(value.topic_name))
+                setattr(owner, attr, cap)
+
+    swap(ctl_node)
+    if getattr(ctl_node, "diag", None) is not None:
+        swap(ctl_node.diag)
+    state_topic = _bag_topic(list(reader.topics), ctl_node.state_sub.topic_name)
+    if state_topic is None:
+        raise ValueError(f"{bag}: no state topic {ctl_node.state_sub.topic_name} to replay "
+                         f"(topics: {sorted(reader.topics)})")
+    report = ReplayReport(str(bag), section, state_topic, 0, tolerance)
+    for m in reader.messages([state_topic]):
+        ctl_node._on_state(m.msg)
+        report.states += 1
+        if limit is not None and report.states >= limit:
+            break
+    if reader.report is not None and not reader.report.complete and limit is None:
+        report.notes.append(f"bag truncated: {reader.report.summary()}")
+    # compare, topic by topic, message by message
+    bag_topics = list(reader.topics)
+    pairs = {}
+    for name, cap in captures.items():
+        if name in NOT_COMPARED or name.endswith("/diagnostics"):
+            continue
+        topic = _bag_topic(bag_topics, name)
+        if topic is None:
+            report.notes.append(f"{name}: published by the node, not in the bag")
+            continue
+        pairs[topic] = cap
+    recorded_iters = {t: [] for t in pairs}
+    recorded_stamps = {t: [] for t in pairs}
+    for m in reader.messages(list(pairs)):
+        recorded_iters[m.topic].append(numeric_fields(m.msg))
+        recorded_stamps[m.topic].append(_stamp(m.msg))
+        if limit is not None and all(len(v) >= limit for v in recorded_iters.values()):
+            break
+    for topic, cap in pairs.items():
+        rec, rec_st = recorded_iters[topic], recorded_stamps[topic]
+        rep = cap.values
+        if limit is not None:
+            rec, rec_st = rec[:len(rep)], rec_st[:len(rep)]
+        d = TopicDiff(topic, len(rec), len(rep))
+        if rec_st and rec_st[0] is not None and len(set(rec_st)) == len(rec_st):
+            # stamped: pair each replayed message with the recorded one of the same stamp,
+            # so a message lost by the recorder does not shift the comparison
+            by_stamp = dict(zip(rec_st, rec))
+            paired = [(by_stamp[s_], v) for s_, v in zip(cap.stamps, rep) if s_ in by_stamp]
+            d.unpaired = len(rep) - len(paired)
+        else:
+            paired = list(zip(rec, rep))
+        for k, (a, b) in enumerate(paired):
+            if a.shape != b.shape:
+                d.size_mismatches += 1
+                continue
+            d.compared += 1
+            diff = float(np.max(np.abs(a - b))) if a.size else 0.0
+            if not np.isfinite(diff):
+                diff = float("inf") if not np.array_equal(a, b, equal_nan=True) else 0.0
+            if diff > d.max_abs_diff:
+                d.max_abs_diff, d.at_index = diff, k
+            if diff > tolerance and d.first_over is None:
+                d.first_over = k
+        if d.unpaired:
+            report.notes.append(f"{topic}: {d.unpaired} replayed message(s) have no recorded "
+                                "message of the same stamp (lost by the recorder)")
+        elif d.recorded > d.replayed:
+            report.notes.append(f"{topic}: {d.recorded - d.replayed} recorded message(s) "
+                                "after the last replayed one (e.g. safe commands once the "
+                                "states stopped)")
+        elif d.recorded < d.replayed:
+            report.notes.append(f"{topic}: {d.replayed - d.recorded} message(s) missing from "
+                                "the bag (lost, or the recorder started late); unstamped, so "
+                                "compared in order: a missing message shifts the comparison")
+        report.topics[topic] = d
+    return report
 
 
 # -- CLI ------------------------------------------------------------------------------------------
