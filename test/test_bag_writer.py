@@ -365,3 +365,28 @@ def test_bad_input_is_refused(tmp_path):
     (tmp_path / "nobag").mkdir()
     with pytest.raises(BagError, match="no .mcap"):
         BagReader(tmp_path / "nobag")
+
+
+@pytest.mark.parametrize("version", [8, 9])
+def test_reads_a_bag_written_by_another_writer(tmp_path, version):
+    """A rosbag2 MCAP bag written by rosbags (metadata v8 with QoS as a string, or v9), read by
+    our reader — directory and bare file — and decoded to the same values."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    js = TYPESTORE.types["sensor_msgs/msg/JointState"]
+    header = TYPESTORE.types["std_msgs/msg/Header"]
+    stamp_t = TYPESTORE.types["builtin_interfaces/msg/Time"]
+    path = tmp_path / f"foreign_v{version}"
+    with Writer(path, version=version, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
+        for k in range(25):
+            msg = js(header=header(stamp=stamp_t(sec=k, nanosec=7), frame_id="w"),
+                     name=["a"], position=np.array([0.5 * k]), velocity=np.array([1.0]),
+                     effort=np.array([]))
+            w.write(conn, T0 + k, TYPESTORE.serialize_cdr(msg, conn.msgtype))
+    for src in (path, next(path.glob("*.mcap"))):
+        reader = BagReader(src)
+        assert reader.topics["/joint_states"].type == "sensor_msgs/msg/JointState"
+        got = [(m.log_time, m.msg.position[0], m.msg.header.stamp.sec) for m in reader.messages()]
+        assert got == [(T0 + k, 0.5 * k, k) for k in range(25)]
+        assert reader.report.complete
