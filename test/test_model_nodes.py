@@ -112,9 +112,12 @@ def test_example3_tracks_a_sinusoid_over_dds_and_the_bag_is_the_sampled_loop(pro
     from fblin_ros.symbolic import derive, load_model
     from fblin_ros.symbolic.plant import ModelPlant
 
-    duration, period = 3.0, 0.002
+    # 100 Hz: fewer messages than the publishers' history depth (1000), so a recorder that lags
+    # on a loaded CI machine still receives every one (the config's subscribe_last makes the sim
+    # wait until the recorder has matched every topic; the nodes wait for acks before exiting)
+    duration, period = 3.0, 0.01
     cfg = yaml.safe_load((CONFIG / "model_example3.yaml").read_text())
-    cfg["model_sim"]["ros__parameters"]["duration"] = duration
+    cfg["model_sim"]["ros__parameters"].update(duration=duration, publish_period=period)
     params = tmp_path / "model_example3.yaml"
     params.write_text(yaml.safe_dump(cfg))
     bag = tmp_path / "bag"
@@ -128,9 +131,9 @@ def test_example3_tracks_a_sinusoid_over_dds_and_the_bag_is_the_sampled_loop(pro
     assert topics <= set(msgs), sorted(msgs)
     assert counts == meta_counts and {t: len(v) for t, v in msgs.items()} == meta_counts
     n_steps = int(round(duration / period)) + 1
-    assert len(msgs["/state"]) in (n_steps - 1, n_steps)
-    for topic in ("/input", "/model_controller/error", "/model_controller/reference"):
-        assert len(msgs[topic]) >= n_steps - 5, (topic, len(msgs[topic]))
+    for topic in ("/state", "/model_controller/error", "/model_controller/reference"):
+        assert len(msgs[topic]) == n_steps, (topic, len(msgs[topic]))
+    assert len(msgs["/input"]) >= n_steps
 
     # the same loop in-process: sim.py's sampled mode at the sim's publish period
     ctl_cfg = cfg["model_controller"]["ros__parameters"]
@@ -170,7 +173,9 @@ def test_example3_tracks_a_sinusoid_over_dds_and_the_bag_is_the_sampled_loop(pro
     # tracking: e(0) = 0.5 decays with the designed poles (−3, −4) to the sampled loop's O(dt)
     e = err[:, 1]
     assert abs(e[0] - 0.5) < 1e-12
-    assert np.abs(e[err[:, 0] > 2.0]).max() < 5e-3
+    late = np.abs(e[err[:, 0] > 2.0]).max()
+    print(f"model nodes over DDS: |e(0)| = {abs(e[0]):.3f}, max |e(t > 2 s)| = {late:.2e}")
+    assert late < 2e-2
     statuses = diagnostics_of_bag(msgs, "model_controller")
     assert statuses and all(level(s) == 0 for s in statuses if s.message == "tracking")
 

@@ -219,6 +219,11 @@ class ModelControllerNode(ControllerNode):
             f"{list(self.model.state_names)}, inputs {list(self.model.input_names)}; "
             f"closed-loop eigenvalues {eig.tolist()}")
 
+    def close(self) -> None:
+        """At exit (``runner.run``): wait for subscribers to acknowledge the last messages."""
+        wait_for_acks([self.cmd_pub, self.ref_pub, self.err_pub, self.xi_pub,
+                       self.diag.pub])
+
     # -- parameters ---------------------------------------------------------------------------
     def _on_gains_change(self, values: dict) -> None:
         if getattr(self, "controller", None) is None:
@@ -265,6 +270,21 @@ class ModelControllerNode(ControllerNode):
         if self.xi_pub is not None:
             self._xi_msg.data = [t_abs, *self.controller.xi.tolist()]
             self.xi_pub.publish(self._xi_msg)
+
+
+def wait_for_acks(publishers, timeout: float = 2.0) -> None:
+    """Before the process exits, let every reliable subscriber (a recorder lagging on a loaded
+    machine) acknowledge what was published: samples still unacknowledged when a DDS writer is
+    destroyed are lost."""
+    from rclpy.duration import Duration
+
+    deadline = Duration(seconds=timeout)
+    for pub in publishers:
+        if pub is not None:
+            try:
+                pub.wait_for_all_acked(deadline)
+            except Exception:  # pragma: no cover - a context already shut down
+                pass
 
 
 def main(args=None) -> int:

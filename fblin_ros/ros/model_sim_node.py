@@ -15,7 +15,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fblin_ros.ros import conversions as conv
 from fblin_ros.ros.common import Param, SimNode
-from fblin_ros.ros.model_node import load_node_model, model_params, stamped_array
+from fblin_ros.ros.model_node import load_node_model, model_params, stamped_array, wait_for_acks
 from fblin_ros.ros.runner import run
 from fblin_ros.symbolic.plant import ModelPlant
 
@@ -49,6 +49,10 @@ class ModelSimNode(SimNode):
         self.start()
         self.get_logger().info(f"simulating {model.name}: states {list(model.state_names)}, "
                                f"inputs {list(model.input_names)}, mode {p['mode']}")
+
+    def close(self) -> None:
+        """At exit (``runner.run``): wait for subscribers to acknowledge the last states."""
+        wait_for_acks([self.state_pub, self.clock_pub, self.diag.pub])
 
     def initial_state(self) -> np.ndarray:
         x0 = self.params["initial_state"]
