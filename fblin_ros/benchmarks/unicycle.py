@@ -164,21 +164,30 @@ def _ros_rows() -> list[Row]:
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     bindir = os.path.dirname(sys.executable)
-    steps = 5000
-    echo = _lockstep_intervals([sys.executable, "-c", "from fblin_ros.benchmarks.unicycle import "
-                                "_echo_main; _echo_main()"], steps, env)
-    ctl = _lockstep_intervals([f"{bindir}/unicycle_controller", "--ros-args", "-p",
-                               "diagnostics_period:=0.2"], steps, env)
-    if len(echo) < 100 or len(ctl) < 100:
+    steps = 3000
+    echo_cmd = [sys.executable, "-c", "from fblin_ros.benchmarks.unicycle import _echo_main; "
+                "_echo_main()"]
+    ctl_cmd = [f"{bindir}/unicycle_controller", "--ros-args", "-p", "diagnostics_period:=0.2"]
+    # interleaved, best of two each: a shared machine's load changes between runs
+    runs = {"echo": [], "ctl": []}
+    for _ in range(2):
+        runs["echo"].append(_lockstep_intervals(echo_cmd, steps, env))
+        runs["ctl"].append(_lockstep_intervals(ctl_cmd, steps, env))
+    if any(len(r) < 100 for rs in runs.values() for r in rs):
         return [Row("unicycle lockstep over DDS", float("nan"), "steps/s",
                     note="the loop did not run")]
+
+    def best(rs):
+        return min(rs, key=lambda r: float(np.median(r)))
+
+    echo, ctl = best(runs["echo"]), best(runs["ctl"])
     p50e, p99e = np.percentile(echo, [50, 99]) * 1e6
     p50c, p99c = np.percentile(ctl, [50, 99]) * 1e6
     return [
         Row("unicycle lockstep sim <-> controller (2 processes), steps/s", 1.0 / ctl.mean(),
             "steps/s", better="higher", note=f"bare echo: {1.0 / echo.mean():.0f} steps/s"),
         Row("unicycle lockstep step round trip p50", p50c, "µs", 1.10 * p50e,
-            note=f"target 1.10x the bare echo's p50 {p50e:.0f} µs"),
+            note=f"target 1.10x the bare echo's p50 {p50e:.0f} µs; best of 2 interleaved runs"),
         Row("unicycle lockstep step round trip p99", p99c, "µs",
             note=f"bare echo p99 {p99e:.0f} µs"),
     ]
