@@ -669,3 +669,15 @@ def test_a_reset_controller_repeats_its_run_exactly():
     second = simulate(**kw)
     np.testing.assert_array_equal(first.u, second.u)
     np.testing.assert_array_equal(first.xi, second.xi)
+
+
+def test_reference_heading_matches_the_feedforward_and_survives_rest():
+    for ref in ANALYTIC[:3]:
+        for t in (0.0, 1.3, 7.7):
+            assert ref.heading(t) == pytest.approx(feedforward(ref.derivatives(t))[0], abs=1e-12)
+            assert wrap_angle(ref.heading(t, reverse=True) - ref.heading(t) - math.pi) == \
+                pytest.approx(0.0, abs=1e-12)
+    s = StopAndRestart(heading=0.7, radius=3.0)
+    assert s.heading(0.0) == 0.0  # at rest and not accelerating: no direction
+    assert s.heading(1e-3) == pytest.approx(0.7, abs=1e-6)  # leaving along its heading
+    assert StraightLine((0, 0), (0, 0)).heading(5.0) == 0.0
