@@ -39,6 +39,8 @@ from fblin_ros.bag.reader import BagReader, ReadReport
 
 BATCH = 8192
 PLOT_POINTS = 4000
+IDENTIFY_FRACTION = 0.05  # identification uses the samples with |z| >= this · |z0|
+IDENTIFY_MAX_CONDITION = 1e6  # of the scaled Gram matrix; beyond, the fit is not reported
 
 
 # -- loop contracts -------------------------------------------------------------------------------
@@ -651,6 +653,10 @@ class ErrorAccumulator:
                 return
             self._dt_nominal = int(np.median(pos))
         ok = np.abs(dts - self._dt_nominal) <= max(1, 0.001 * self._dt_nominal)
+        # the transient only: once z has decayed to a few % of z0, what is left is driven (the
+        # hold of a sampled loop, noise, model error) rather than the autonomous ż = A z
+        big = np.linalg.norm(z_all[:-1], axis=1) >= IDENTIFY_FRACTION * np.linalg.norm(self.z0)
+        ok &= big
         X, Y = z_all[:-1][ok], z_all[1:][ok]
         self._sxx += X.T @ X
         self._syx += Y.T @ X
@@ -669,8 +675,8 @@ class ErrorAccumulator:
         D = np.diag(1.0 / d)
         sxx, syx = D @ self._sxx @ D, D @ self._syx @ D
         cond = float(np.linalg.cond(sxx))
-        if not np.isfinite(cond) or cond > 1e10:
-            return None  # some mode of z is not excited: nothing to identify
+        if not np.isfinite(cond) or cond > IDENTIFY_MAX_CONDITION:
+            return None  # some direction of z is not excited on its own: nothing to identify
         F = np.linalg.solve(sxx.T, syx.T).T  # F = Syx Sxx⁻¹ (scaled)
         dt = self._dt_nominal * 1e-9
         mu = np.linalg.eigvals(F)

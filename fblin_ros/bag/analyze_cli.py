@@ -156,6 +156,29 @@ def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwarg
     notes: list[str] = []
     provide, limits = closed_loop_provider(params_file, bag, notes)
     analysis = analyze_bag(bag, closed_loop=provide, **kwargs)
+    if analysis.roles.get("error") is None and analysis.roles.get("state") and params_file:
+        # no telemetry recorded: compute it offline from the recorded states and the controller
+        import tempfile
+
+        from fblin_ros.bag.replay import synthesize_telemetry
+
+        original = analysis
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                derived = synthesize_telemetry(bag, params_file, Path(tmp) / "telemetry",
+                                               node=kwargs.get("controller"))
+            except (ImportError, ValueError, FileNotFoundError) as exc:
+                notes.append(f"no error telemetry, and it could not be computed offline: {exc}")
+            else:
+                analysis = analyze_bag(derived, closed_loop=provide, **kwargs)
+                analysis.bag = original.bag
+                analysis.read = original.read
+                derived_topics = analysis.topics
+                analysis.topics = original.topics  # rates and gaps of what was recorded
+                computed = sorted(t for t in derived_topics if t not in original.topics)
+                analysis.missing = [m for m in original.missing if "telemetry" not in m]
+                notes.append(f"error telemetry computed offline: the recorded states replayed "
+                             f"through the controller of {params_file} ({', '.join(computed)})")
     analysis.notes.extend(notes)
     lim = None
     if limits is not None:

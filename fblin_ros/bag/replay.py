@@ -341,6 +341,57 @@ def _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher) -> Repl
     return report
 
 
+def synthesize_telemetry(bag: str | Path, params_file: str | Path, out_dir: str | Path, *,
+                         node: str | None = None) -> Path:
+    """A bag holding the bag's state topic and everything the controller of ``params_file``
+    publishes when fed those states (command, reference, error, ξ, /diagnostics), each message
+    logged at the receive time of the state that produced it.
+
+    For a bag that holds only the contract topics (a robot run under another controller, or a
+    recorder that missed the telemetry): its error can then be analyzed against the design.
+    """
+    from rclpy.publisher import Publisher
+
+    from fblin_ros.bag.cdr import serialize
+    from fblin_ros.bag.msgdefs import type_name_of
+    from fblin_ros.bag.writer import BagWriter
+
+    reader = BagReader(bag)
+    with offline_node(params_file, node) as (_section, ctl_node):
+        out: list[tuple[str, bytes]] = []
+
+        class Tap:
+            def __init__(self, topic: str) -> None:
+                self.topic_name = topic
+
+            def publish(self, msg) -> None:
+                out.append((self.topic_name, type_name_of(msg), serialize(msg)))
+
+            def get_subscription_count(self) -> int:
+                return 1
+
+        for owner in (ctl_node, getattr(ctl_node, "diag", None)):
+            if owner is None:
+                continue
+            for attr, value in list(vars(owner).items()):
+                if isinstance(value, Publisher):
+                    setattr(owner, attr, Tap(value.topic_name))
+        state_topic = _bag_topic(list(reader.topics), ctl_node.state_sub.topic_name)
+        if state_topic is None:
+            raise ValueError(f"{bag}: no state topic {ctl_node.state_sub.topic_name}")
+        state_type = reader.topics[state_topic].type
+        with BagWriter(out_dir) as w:
+            w.add_topic(state_topic, state_type)
+            for m in reader.messages([state_topic]):
+                w.write(state_topic, m.data, m.log_time)
+                out.clear()
+                ctl_node._on_state(m.msg)
+                for k, (topic, msg_type, data) in enumerate(out):
+                    w.add_topic(topic, msg_type)
+                    w.write(topic, data, m.log_time + k + 1)
+    return Path(out_dir)
+
+
 # -- CLI ------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", help="bag directory or .mcap file")
