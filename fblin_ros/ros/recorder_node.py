@@ -261,6 +261,8 @@ class RecorderNode(Node):
                 rec = _Recorded(self, topic, msg_type, self._reliable(infos))
                 rec.subscribe()
                 self.recorded[topic] = rec
+                if infos:
+                    rec._add_channel()  # the offered QoS is known: keep the first message fast
             elif rec.reliable and infos and not self._reliable(infos):
                 self.get_logger().warning(f"{topic}: a best-effort publisher appeared; "
                                           "re-subscribing best effort")
