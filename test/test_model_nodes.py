@@ -330,6 +330,33 @@ def test_sim_integrates_the_model_and_rejects_a_wrong_size_input(procs, ros_env,
     np.testing.assert_allclose(got[:, 1:], expected, atol=1e-12)
 
 
+def test_realtime_loop_tracks_and_the_nodes_stop_on_sigterm_and_sigint(procs, ros_env, peer):
+    import signal
+
+    from std_msgs.msg import Float64MultiArray
+
+    common = ["-p", "model:=models/example3.yaml"]
+    ctl = procs([script("model_controller"), "--ros-args", *common, "-p", "poles:=[-4.0, -5.0]",
+                 "-p", "reference.amplitude:=[0.5]", "-p", "reference.frequency:=[0.5]",
+                 "-p", "reference_time:=absolute"], ros_env, "controller")
+    sim = procs([script("model_sim"), "--ros-args", *common, "-p", "mode:=realtime",
+                 "-p", "publish_period:=0.005", "-p", "initial_state:=[0.3, 0.0]"], ros_env,
+                "sim")
+    peer.subscribe(Float64MultiArray, "/model_controller/error", qos=1000)
+    errors = peer.received["/model_controller/error"]
+    peer.spin_until(lambda: len(errors) > 0 and errors[-1].data[0] > 2.0, 30.0,
+                    "2 s of realtime tracking")
+    e = np.array([m.data for m in errors])
+    assert abs(e[0, 1]) > 0.05                  # it started off the reference
+    late = e[e[:, 0] > 1.5, 1]
+    assert late.size and np.abs(late).max() < 0.02, np.abs(late).max()
+    sim.signal(signal.SIGTERM)
+    ctl.signal(signal.SIGINT)
+    assert sim.wait(10) == 0, sim.output()
+    assert ctl.wait(10) == 0, ctl.output()
+    assert "Traceback" not in sim.output() + ctl.output()
+
+
 # ------------------------------------------------------------------------------------------
 # refusing to start
 # ------------------------------------------------------------------------------------------

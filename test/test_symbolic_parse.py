@@ -92,6 +92,10 @@ def test_import_os_system_is_rejected_and_nothing_runs(tmp_path):
     ("x1 +", "not a valid expression"),
     ("", "empty"),
     (True, "boolean"),
+    ("(" * 100 + "x1" + ")" * 100, "deeper than 50"),
+    ("-" * 100 + "x1", "consecutive signs"),
+    ("x1" + "+x1" * 5000, "too long or nested too deeply"),
+    ("x1" * 10001, "longer than"),
     ([1, 2], "must be an expression string"),
 ])
 def test_parse_rejects_everything_else_with_a_reason(text, fragment):
@@ -266,3 +270,23 @@ def test_model_file_definitions_and_mapping_equilibrium(tmp_path):
     with pytest.raises(ModelError, match="unknown parameter"):
         m.with_parameters({"kk": 1.0})
     assert m.with_parameters({"k": 3}).parameters[k] == 3.0
+
+
+def test_singular_set_solver_gives_up_after_its_time_limit(monkeypatch):
+    import importlib
+
+    derive_mod = importlib.import_module("fblin_ros.symbolic.derive")  # the module, not derive()
+
+    import time
+
+    real_solve = derive_mod.sympy.solve
+
+    def slow_solve(*a, **k):      # stands for a det G = 0 that sympy grinds on
+        time.sleep(0.5)
+        return real_solve(*a, **k)
+
+    monkeypatch.setattr(derive_mod, "SOLVE_TIMEOUT", 0.05)
+    monkeypatch.setattr(derive_mod.sympy, "solve", slow_solve)
+    d = derive(load_model(MODELS / "unicycle_compensator.yaml"))
+    assert d.singular_where == "where det G = 0 (not solved within 0.05 s)"
+    time.sleep(0.5)               # let the abandoned solver thread finish before unpatching

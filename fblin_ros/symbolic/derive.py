@@ -25,6 +25,7 @@ from __future__ import annotations
 import functools
 import itertools
 import random
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -40,6 +41,7 @@ from fblin_ros.symbolic.parse import ModelError
 _DIGITS = 30
 _ZERO_TOL = 1e-18
 _EIG_TOL = 1e-9
+SOLVE_TIMEOUT = 3.0  # [s] for solving det G = 0 in the report
 
 
 class SingularDecoupling(ModelError):
@@ -367,11 +369,25 @@ def _solve_singular(det: sympy.Expr, model: Model, zt: ZeroTester) -> str:
         return "nowhere (det G does not depend on x)" if not zt.is_zero(det) else "everywhere"
     if sympy.count_ops(det) > 60:
         return "where det G = 0 (not solved: expression too large)"
-    try:
-        sols = sympy.solve(sympy.Eq(det, 0), [s for s in model.states if s in det.free_symbols],
-                           dict=True)
-    except (NotImplementedError, ValueError, TypeError):
-        return "where det G = 0 (sympy could not solve it)"
+    box: dict = {}
+
+    def work():
+        try:
+            box["sols"] = sympy.solve(sympy.Eq(det, 0),
+                                      [s for s in model.states if s in det.free_symbols],
+                                      dict=True)
+        except Exception as exc:  # sympy raises NotImplementedError and many others here
+            box["error"] = exc
+
+    # sympy.solve has no time limit; a daemon thread is abandoned if it takes too long
+    worker = threading.Thread(target=work, daemon=True)
+    worker.start()
+    worker.join(SOLVE_TIMEOUT)
+    if "sols" not in box:
+        why = "sympy could not solve it" if "error" in box else (
+            f"not solved within {SOLVE_TIMEOUT:g} s")
+        return f"where det G = 0 ({why})"
+    sols = box["sols"]
     sols = [s for s in sols if all(v.is_real is not False for v in s.values())]
     if not sols:
         return "nowhere on the real state space (det G = 0 has no real solution)"

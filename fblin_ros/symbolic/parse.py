@@ -42,6 +42,7 @@ _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _ALLOWED_OPS = frozenset({"+", "-", "*", "/", "**", "^", "(", ")", ","})
 MAX_LENGTH = 20_000  # characters per expression
 MAX_EXPONENT = 1000  # |numeric exponent| allowed in a power
+MAX_DEPTH = 50  # nesting of parentheses
 
 # What parse_expr's transformations emit; nothing else is reachable from the evaluated code.
 _GLOBALS = {
@@ -92,7 +93,22 @@ def _check_text(text: str, symbols: Mapping[str, sympy.Symbol], where: str) -> N
                          f"(only declared symbols, numbers, + - * / ** ^ ( ) and functions "
                          f"{', '.join(sorted(FUNCTIONS))})")
     prev = None
+    depth = 0
+    run = 0  # consecutive unary/binary operators, e.g. "------x"
     for tok in _tokens(text):
+        if tok.type == token.OP and tok.string in "+-":
+            run += 1
+            if run > 50:
+                raise ModelError(f"{where} has more than 50 consecutive signs")
+        else:
+            run = 0
+        if tok.type == token.OP and tok.string == "(":
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ModelError(f"{where} nests parentheses deeper than {MAX_DEPTH}; split it "
+                                 "with 'definitions'")
+        elif tok.type == token.OP and tok.string == ")":
+            depth -= 1
         s = tok.string
         if tok.type == token.NAME:
             if keyword.iskeyword(s) or keyword.issoftkeyword(s):
@@ -189,6 +205,9 @@ def parse_expression(text: object, symbols: Mapping[str, sympy.Expr], where: str
     except (SyntaxError, TypeError, ValueError, AttributeError, NameError) as exc:
         raise ModelError(f"{where} is not a valid expression ({type(exc).__name__}: "
                          f"{str(exc).splitlines()[0] if str(exc) else 'bad syntax'})") from None
+    except (RecursionError, MemoryError):
+        raise ModelError(f"{where} is too long or nested too deeply to parse; split it with "
+                         "'definitions'") from None
     if not isinstance(expr, sympy.Expr):
         raise ModelError(f"{where} is not a scalar expression (got {type(expr).__name__})")
     if expr.has(sympy.zoo, sympy.nan, sympy.oo, -sympy.oo):
