@@ -673,3 +673,30 @@ def test_node_parameter_helpers_build_gains_and_references():
                         "reference.turn_radius": -2.0, "reference.cycles": 2})
     assert s.radius == -2.0 and s.cycles == 2
     assert math.isinf(reference_from({**base, "reference.type": "stop_and_restart"}).radius)
+
+
+def test_realtime_loop_over_dds_converges(procs, ros_env, peer):
+    """Sim (wall clock, 100 Hz odom, command held) and controller as processes: 0.5 m off at
+    the start, the position error falls as designed despite the DDS latency."""
+    from sensor_msgs.msg import JointState
+
+    from fblin_ros.ros.common import stamp_to_sec
+
+    ctl = procs([script("unicycle_controller"), "--ros-args"], ros_env, "controller")
+    peer.subscribe(JointState, "/unicycle_controller/error", qos=100)
+    errors = peer.received["/unicycle_controller/error"]
+    peer.spin_until(lambda: peer.node.count_publishers("/unicycle_controller/error") >= 1, 15.0,
+                    "the controller")
+    sim = procs([script("unicycle_sim"), "--ros-args", "-p", "mode:=realtime",
+                 "-p", "publish_period:=0.01", "-p", "duration:=5.0",
+                 "-p", "initial_pose:=[0.0, 0.5, 0.8]"], ros_env, "sim")
+    peer.spin_until(lambda: sim.p.poll() is not None, 30.0, "the sim to finish its 5 s")
+    assert sim.wait(5) == 0, sim.output()
+    peer.spin_for(0.3)
+    assert len(errors) > 200, len(errors)  # ~500 states in 5 s
+    t = np.array([stamp_to_sec(m.header.stamp) for m in errors])
+    e = np.array([math.hypot(*m.position[:2]) for m in errors])
+    assert np.all(np.isfinite(e))
+    assert e[0] == pytest.approx(0.5, abs=0.01)
+    assert e[t >= 4.5].max() < 0.02  # designed: 3.6 mm at 4.5 s (poles −1.5, −1.5)
+    assert ctl.p.poll() is None, ctl.output()
