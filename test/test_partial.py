@@ -314,3 +314,21 @@ def test_acrobot_and_pendubot_plants_agree_closed_form_and_pinocchio(passive):
     tau = model.inverse_dynamics(x[:2], x[2:], qdd)
     k = 0 if passive == "joint1" else 1
     assert tau[k] == pytest.approx(0.0, abs=1e-12) and tau[1 - k] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("passive, mode", [("joint1", "collocated"), ("joint2", "collocated"),
+                                           ("joint1", "noncollocated")])
+def test_sampled_loop_closed_form_plant_equals_pinocchio_plant(passive, mode):
+    """The ROS-like sampled loop (zero-order hold) on the closed-form plant (generic RK4) and on
+    the pinocchio plant (its own RK4 step) give the same run."""
+    y_d = [0.2] if mode == "collocated" else [-1.4]
+    runs = []
+    for pino in (False, True):
+        ctl = PFLController(TwoLinkUnderactuated(), JointSinusoid(y_d, [0.2], [0.5]), gains(),
+                            passive=[passive], mode=mode)
+        runs.append(simulate(plant=underactuated_plant(passive, pinocchio=pino), controller=ctl,
+                             x0=np.array([-1.5, 0.1, 0.0, 0.0]), t_final=1.0, dt=1e-3,
+                             mode="sampled", control_period=2e-3))
+    assert runs[0].ok and runs[1].ok
+    np.testing.assert_allclose(runs[0].x, runs[1].x, atol=1e-9)
+    np.testing.assert_allclose(runs[0].error, runs[1].error, atol=1e-9)

@@ -79,6 +79,15 @@ class TwoLinkUnderactuated(TwoLinkModel):
         return float((p.m1 * p.lc1 + p.m2 * (p.l1 + p.lc2)) * p.g)
 
 
+class ClosedFormPlant(ManipulatorPlant):
+    """:class:`ManipulatorPlant` on a closed-form model (:class:`TwoLinkUnderactuated`,
+    :class:`~fblin_ros.plants.cart_pole.CartPoleModel`): the same ``dynamics``; its held-input step
+    is ``sim.py``'s generic RK4 on ``dynamics`` (the pinocchio shortcut ``rk4_step`` needs a
+    pinocchio model)."""
+
+    rk4_step = None
+
+
 def underactuated_plant(passive: str, *, params: TwoLinkParams | None = None,
                         torque_limit: float = np.inf, pinocchio: bool = False
                         ) -> ManipulatorPlant:
@@ -100,4 +109,4 @@ def underactuated_plant(passive: str, *, params: TwoLinkParams | None = None,
         return plant
     effort = [np.inf, np.inf]
     effort[0 if actuated == "joint1" else 1] = float(torque_limit)
-    return ManipulatorPlant(TwoLinkUnderactuated(params, tuple(effort)), [actuated])
+    return ClosedFormPlant(TwoLinkUnderactuated(params, tuple(effort)), [actuated])
