@@ -676,27 +676,32 @@ def test_node_parameter_helpers_build_gains_and_references():
 
 
 def test_realtime_loop_over_dds_converges(procs, ros_env, peer):
-    """Sim (wall clock, 100 Hz odom, command held) and controller as processes: 0.5 m off at
-    the start, the position error falls as designed despite the DDS latency."""
+    """Sim (wall clock, 100 Hz odom, command held) and controller as processes. The sim does
+    not wait for anyone: the controller's reference clock starts at the first odometry it gets
+    (after discovery), the robot 0.5 m off; the error then falls as designed despite the DDS
+    latency (poles −3, −3: 2.3 mm after 2.5 s)."""
     from sensor_msgs.msg import JointState
 
     from fblin_ros.ros.common import stamp_to_sec
 
-    ctl = procs([script("unicycle_controller"), "--ros-args"], ros_env, "controller")
+    ctl = procs([script("unicycle_controller"), "--ros-args", "-p", "poles:=[-3.0, -3.0]"],
+                ros_env, "controller")
     peer.subscribe(JointState, "/unicycle_controller/error", qos=100)
     errors = peer.received["/unicycle_controller/error"]
     peer.spin_until(lambda: peer.node.count_publishers("/unicycle_controller/error") >= 1, 15.0,
                     "the controller")
     sim = procs([script("unicycle_sim"), "--ros-args", "-p", "mode:=realtime",
-                 "-p", "publish_period:=0.01", "-p", "duration:=5.0",
+                 "-p", "publish_period:=0.01", "-p", "duration:=8.0",
                  "-p", "initial_pose:=[0.0, 0.5, 0.8]"], ros_env, "sim")
-    peer.spin_until(lambda: sim.p.poll() is not None, 30.0, "the sim to finish its 5 s")
+    peer.spin_until(lambda: sim.p.poll() is not None, 30.0, "the sim to finish its 8 s")
     assert sim.wait(5) == 0, sim.output()
     peer.spin_for(0.3)
-    assert len(errors) > 200, len(errors)  # ~500 states in 5 s
+    assert errors, "no error telemetry"
     t = np.array([stamp_to_sec(m.header.stamp) for m in errors])
     e = np.array([math.hypot(*m.position[:2]) for m in errors])
     assert np.all(np.isfinite(e))
-    assert e[0] == pytest.approx(0.5, abs=0.01)
-    assert e[t >= 4.5].max() < 0.02  # designed: 3.6 mm at 4.5 s (poles −1.5, −1.5)
+    assert e[0] == pytest.approx(0.5, abs=0.01)  # the robot waited at its initial pose
+    assert t[-1] - t[0] > 3.0, f"discovery took {t[0]:.1f} s of the sim's 8 s"
+    late = t >= t[0] + 2.5
+    assert late.sum() > 20 and e[late].max() < 0.02
     assert ctl.p.poll() is None, ctl.output()
