@@ -125,3 +125,18 @@ def test_cli_reports_the_time(capsys):
     out = capsys.readouterr().out
     assert "LQR balance from t =" in out and "held for" in out
     assert fblin(["swingup", "--t-final", "1", "--dt", "0.002"]) == 1  # too short to get there
+
+
+def test_the_sampled_1khz_loop_swings_up_too():
+    """A ROS-like loop: the command held for 1 ms between controller ticks."""
+    from fblin_ros.plants.acrobot import underactuated_plant
+    from fblin_ros.sim import simulate
+
+    ctl = SwingUpController(TwoLinkUnderactuated(SPONG))
+    run = simulate(plant=underactuated_plant("joint1", params=SPONG, torque_limit=20.0),
+                   controller=ctl, x0=HANGING_STATE, t_final=9.0, dt=1e-3, mode="sampled",
+                   control_period=1e-3, record_every=10)
+    assert run.ok and np.max(np.abs(run.u)) <= 20.0
+    balance = np.array([f["phase"] == "balance" for f in run.flags])
+    assert balance[run.t >= 4.0].all()
+    assert np.linalg.norm(run.error[-1]) < 1e-3
