@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import sympy
 
-from fblin_ros.symbolic import (Model, ModelError, SingularDecoupling, derive, extend_model,
+from fblin_ros.symbolic import (Model, SingularDecoupling, derive, extend_model,
                                 find_dynamic_extension, lie_derivative, load_model,
                                 model_from_dict)
 

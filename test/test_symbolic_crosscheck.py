@@ -214,11 +214,36 @@ def test_generic_controller_closed_loop_is_expm_At_z0(name):
 def test_generic_controller_stops_at_the_singularity_instead_of_dividing_by_zero():
     d = derive(load_model(MODELS / "unicycle_singular.yaml"))
     ref = JointSinusoid(offset=[0.0, 0.0], amplitude=[1.0, 1.0], frequency=[0.05, 0.05], order=2)
-    ctl = SymbolicController(d, ref)          # ξ0 = u1* = 0: exactly singular
+    ctl = SymbolicController(d, ref, xi0=[0.0])          # ξ0 = 0: exactly singular
     ev = ctl.evaluate(0.0, np.zeros(3), np.zeros(1))
     assert ev.status["singular"] and np.isnan(ev.u[1])
     run = simulate(plant=ModelPlant(d.original), controller=ctl, x0=np.zeros(3), t_final=0.1)
     assert run.status.name == "NAN_VALUE"
+
+
+def test_default_compensator_starts_on_the_reference_feedforward():
+    """Without xi0, ξ(t0) puts the output derivatives on the reference: the unicycle's speed is
+    ẏ_d projected on the heading (never the singular 0), the UAV's thrust hovers, u1 = m (g + z̈_d)."""
+    d = derive(load_model(MODELS / "unicycle_singular.yaml"))
+    ref = JointSinusoid(offset=[0.0, 0.0], amplitude=[1.0, 1.0], frequency=[0.05, 0.05],
+                        phase=[np.pi / 2, 0.0], order=2)
+    ctl = SymbolicController(d, ref)
+    x0 = np.array([1.1, 0.1, 1.6])
+    yd = ref.derivatives(0.0)[1]
+    assert ctl.initial_compensator(0.0, x0) == pytest.approx(
+        [yd[0] * np.cos(1.6) + yd[1] * np.sin(1.6)], rel=1e-6)
+    run = simulate(plant=ModelPlant(d.original), controller=ctl, x0=x0, t_final=2.0, dt=1e-3)
+    assert run.ok
+    pred = linear_error_prediction(ctl.closed_loop_matrix, run.error[0], run.t)
+    assert np.abs(run.error - pred).max() < 1e-9
+
+    p = PlanarUAVParams()
+    d = derive(_uav_model("planar_uav.yaml", p))
+    ref = JointSinusoid(offset=[0.0, 1.0], amplitude=[0.5, 0.3], frequency=[0.1, 0.1], order=4)
+    ctl = SymbolicController(d, ref)
+    xi0 = ctl.initial_compensator(0.0, np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+    zdd = ref.derivatives(0.0)[2, 1]
+    assert xi0[0] == pytest.approx(p.m * (p.g + zdd), rel=1e-6)
 
 
 def test_generic_controller_rejects_bad_configuration():

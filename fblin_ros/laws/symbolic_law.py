@@ -93,7 +93,7 @@ class SymbolicController(Controller):
         From :func:`output_gains`; default poles :data:`DEFAULT_POLES`.
     xi0 : sequence of float, optional
         Initial compensator (dynamic extension only), in the order of the extended states; default
-        the equilibrium input ``u*`` for each chain's first state and 0 for its derivatives.
+        from the reference at ``t0`` (:meth:`initial_compensator`).
     singular_tol : float
         ``|det G| ≤ singular_tol`` counts as singular (module docstring).
     u_min, u_max : sequence of float, optional
@@ -185,10 +185,38 @@ class SymbolicController(Controller):
         return self._A
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
+        """``ξ(t0)``: ``xi0`` if given, else the ``ξ`` that puts the output derivatives on the
+        reference at ``t0`` (least squares of ``z(x0, ξ) − z_d(t0)``, the feedforward of DESIGN.md:
+        for the unicycle the reference speed along the heading), else the equilibrium input —
+        whichever of the last two keeps ``G`` non-singular."""
         if self._xi0 is not None:
             return self._xi0.copy()
         eq = np.asarray(self.derivation.model.equilibrium[self.n_x:], float)
-        return eq.copy()
+        if not self.n_xi:
+            return eq.copy()
+        from scipy.optimize import least_squares
+
+        x = np.asarray(x0, float).tolist()
+        zd = self._ref_vector(self.reference.derivatives(t0))
+        outputs = self.compiled.outputs.fn
+
+        def residual(xi):
+            return np.array(outputs(x + xi.tolist())) - zd
+
+        start = eq + 1e-3  # off an exactly singular equilibrium input (ξ* = 0)
+        try:
+            fit = least_squares(residual, start, method="lm" if len(zd) >= self.n_xi else "trf")
+            cand = fit.x
+        except (ValueError, ArithmeticError):
+            cand = eq
+        det = self.compiled.det_G.fn
+        for xi in (cand, eq):
+            try:
+                if abs(det(x + xi.tolist())[0]) > max(self.singular_tol, 1e-6):
+                    return np.array(xi, float)
+            except ZeroDivisionError:
+                continue
+        return np.array(cand, float)
 
     # -- the law ----------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:

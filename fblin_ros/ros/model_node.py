@@ -168,8 +168,9 @@ class ModelControllerNode(ControllerNode):
                   kind="double_array", minimum=0.0),
             Param("reference.phase", [0.0], "sinusoid phase per output [rad]",
                   kind="double_array"),
-            Param("xi0", None, "initial compensator (dynamic extension only), default the "
-                  "equilibrium input", kind="double_array"),
+            Param("xi0", None, "initial compensator (dynamic extension only); default: the ξ "
+                  "that puts the output derivatives on the reference at the first state",
+                  kind="double_array"),
             Param("singular_tol", 1e-9, "|det G| at or below which the law is singular",
                   minimum=0.0),
             Param("u_min", None, "lower input limits, one per input", kind="double_array"),
