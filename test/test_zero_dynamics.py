@@ -191,3 +191,27 @@ def test_cart_drifts_in_the_noncollocated_loop():
     assert abs(mean_speed) > 0.05
     assert abs(x[-1]) > abs(x[np.searchsorted(t, 6.0)]) + 0.5 * abs(mean_speed) * 6.0
     assert np.sign(xdot[late]).tolist().count(np.sign(mean_speed)) > 0.5 * late.sum()
+
+
+def test_demo_eigenvalues_are_the_locked_pendulums():
+    """Analytic frequencies of the zero dynamics at the demo setpoints: the actuated joints locked,
+    the passive link swings as a pendulum — ω² = (m1 ℓc1 + m2 (ℓ1 + ℓc2)) g / m11(q2 = 0)
+    (acrobot), m2 ℓc2 g / m22 (pendubot), g / ℓ (cart-pole, point mass)."""
+    from fblin_ros.plants.cart_pole import CartPoleParams
+    from fblin_ros.plants.two_link import TwoLinkParams
+
+    p, c = TwoLinkParams(), CartPoleParams()
+    m11 = TwoLinkUnderactuated().mass_matrix(np.zeros(2))[0, 0]
+    m22 = p.m2 * p.lc2**2 + p.I2
+    expected = {"acrobot_collocated": (p.m1 * p.lc1 + p.m2 * (p.l1 + p.lc2)) * p.g / m11,
+                "pendubot_collocated": p.m2 * p.lc2 * p.g / m22,
+                "cart_pole_collocated": c.g / c.l}
+    for name, w2 in expected.items():
+        _, a = load_demo(name).analyze()
+        assert np.allclose(np.sort(a.eigenvalues.imag), [-np.sqrt(w2), np.sqrt(w2)], rtol=1e-6)
+        assert np.allclose(a.eigenvalues.real, 0.0, atol=1e-6)
+
+
+def test_cli_refuses_a_config_without_a_pfl_controller(capsys):
+    assert fblin(["zero-dynamics", "two_link_computed_torque"]) == 2
+    assert "pfl_controller" in capsys.readouterr().err
