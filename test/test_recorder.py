@@ -47,7 +47,8 @@ while not stop:
     js.publish(JointState(header=h, name=["j1", "j2"], position=[float(k), -float(k)]))
     cmd.publish(Float64MultiArray(data=[float(k)]))
     if k % 20 == 0:
-        diag.publish(DiagnosticArray(header=h, status=[DiagnosticStatus(name="pub", message=str(k))]))
+        diag.publish(DiagnosticArray(header=h,
+                                     status=[DiagnosticStatus(name="pub", message=str(k))]))
     k += 1
     t_next += 0.005
     time.sleep(max(0.0, t_next - time.monotonic()))
@@ -181,3 +182,75 @@ def test_bad_parameters_exit_cleanly(procs, ros_env, tmp_path):
     for proc, expect in started:
         assert proc.wait(15) == 2, proc.output()
         assert "[fatal]" in proc.output() and expect in proc.output(), proc.output()
+
+
+# Publishes Float64MultiArray [k] on each topic in argv[2:] at ~200 Hz with reliability argv[1].
+SIMPLE_PUBLISHER = r"""
+import signal, sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = Node("simple_publisher")
+rel = ReliabilityPolicy.BEST_EFFORT if sys.argv[1] == "best_effort" else ReliabilityPolicy.RELIABLE
+pubs = [node.create_publisher(Float64MultiArray, t, QoSProfile(depth=10, reliability=rel))
+        for t in sys.argv[2:]]
+stop = []
+signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+k = 0
+while not stop:
+    for p in pubs:
+        p.publish(Float64MultiArray(data=[float(k)]))
+    k += 1
+    time.sleep(0.005)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def recorded_values(bag_dir, topic):
+    return [int(m.msg.data[0]) for m in BagReader(bag_dir).messages([topic])]
+
+
+def test_typed_topic_waits_for_a_late_best_effort_publisher(procs, ros_env, tmp_path):
+    """``types`` subscribes before any publisher exists (reliable); a best-effort publisher
+    that appears later is matched by re-subscribing best effort, and its QoS is recorded."""
+    bag_dir = tmp_path / "late"
+    params = tmp_path / "rec.yaml"
+    params.write_text(yaml.safe_dump({"recorder": {"ros__parameters": {
+        "topics": ["late"], "types": ["/late:std_msgs/msg/Float64MultiArray"],
+        "bag_dir": str(bag_dir), "flush_period": 0.2}}}))
+    rec = procs([script("recorder"), "--ros-args", "--params-file", str(params)], ros_env,
+                "recorder")
+    time.sleep(1.0)
+    pub = procs([sys.executable, "-c", SIMPLE_PUBLISHER, "best_effort", "late"], ros_env, "pub")
+    wait_for_messages(bag_dir, 100)
+    rec.signal()
+    assert rec.wait(10) == 0, rec.output()
+    pub.stop()
+    assert "re-subscribing best effort" in rec.output()
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    (entry,) = meta["topics_with_message_count"]
+    assert entry["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "best_effort"
+    assert len(recorded_values(bag_dir, "/late")) == entry["message_count"] >= 100
+
+
+def test_subscribe_last_waits_for_the_other_topics(procs, ros_env, tmp_path):
+    """``subscribe_last: [b]``: b is not subscribed while a has no publisher (until
+    match_timeout), so the first values published on b are not in the bag."""
+    bag_dir = tmp_path / "last"
+    pub = procs([sys.executable, "-c", SIMPLE_PUBLISHER, "reliable", "b"], ros_env, "pub")
+    rec = procs([script("recorder"), "--ros-args", "-p", "topics:=[a, b]",
+                 "-p", "subscribe_last:=[b]", "-p", "match_timeout:=3.0",
+                 "-p", f"bag_dir:={bag_dir}", "-p", "flush_period:=0.2"], ros_env, "recorder")
+    t0 = time.monotonic()
+    wait_for_messages(bag_dir, 50)
+    waited = time.monotonic() - t0
+    rec.signal()
+    assert rec.wait(10) == 0, rec.output()
+    pub.stop()
+    values = recorded_values(bag_dir, "/b")
+    assert contiguous(values)
+    assert waited > 3.0  # nothing before match_timeout, though b was published all along

@@ -1108,7 +1108,8 @@ def markdown(a: Analysis) -> str:
         lines.append("diagnostic levels: " + ", ".join(
             f"{k} {v:.3f} s" for k, v in sorted(a.flags.level_seconds.items())))
         lines.append("")
-    lines += ["| topic | type | messages | rate [Hz] | max gap [s] | gaps |", "|---|---|---|---|---|---|"]
+    lines += ["| topic | type | messages | rate [Hz] | max gap [s] | gaps |",
+              "|---|---|---|---|---|---|"]
     for t, st in sorted(a.topics.items()):
         lines.append(f"| {t} | {st.type} | {st.count} | {st.rate:.1f} | {st.max_gap:.4f} | "
                      f"{st.gaps} |")

@@ -28,7 +28,8 @@ PRIMITIVE_TYPES = frozenset({
 })
 
 # First token of a non-comment line: the field type, possibly with an array suffix ("pkg/T[] x",
-# "float64[3] x", "int32[<=5] x"). Bounded strings ("string<=10 x") and constants keep their base type.
+# "float64[3] x", "int32[<=5] x"). Bounded strings ("string<=10 x") and constants keep their
+# base type.
 _FIELD_TYPE = re.compile(r"(?:^|\n)[ \t]*([A-Za-z0-9_/]+)(?:\[[^\]]*\])?(?:<=\d+)?[ \t]+")
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 

@@ -266,9 +266,9 @@ class BagWriter:
         t = int(log_time_ns)
         if t < 0:
             raise ValueError(f"log time must be >= 0 ns, got {t}")
+        pt = t if publish_time_ns is None else int(publish_time_ns)
         self._writer.add_message(channel_id=info.channel_id, log_time=t, data=data,
-                                 publish_time=t if publish_time_ns is None else int(publish_time_ns),
-                                 sequence=sequence)
+                                 publish_time=pt, sequence=sequence)
         info.count += 1
         self._span.add(t)
         now = time.monotonic()
