@@ -307,3 +307,12 @@ def test_loop_detection():
     with pytest.raises(ValueError, match="unknown loop"):
         find_loop(t, loop="quadrotor")
     assert math.isfinite(0.0)
+
+
+def test_bare_mcap_file_gives_the_same_metrics(sampled):
+    _, _, bag = sampled
+    A = gains().closed_loop_matrix()
+    from_dir = analyze_bag(bag, A=A)
+    from_file = analyze_bag(bag / "sampled_0.mcap", A=A)
+    assert_metrics_equal(from_file.outputs, from_dir.outputs, tol=0.0)
+    assert from_file.topics.keys() == from_dir.topics.keys()
