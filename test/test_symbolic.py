@@ -226,7 +226,7 @@ def test_planar_uav_extension_reproduces_56(derived):
     R = sympy.Matrix([[sympy.cos(x3), -sympy.sin(x3)], [sympy.sin(x3), sympy.cos(x3)]])
     rhs = mass * R.T * v - sympy.Matrix([-2 * xi2 * x6, -xi1 * x6**2])
     u2, u1_ddot = -J / xi1 * rhs[0], rhs[1]                                                  # (56)
-    assert [i.name for i in m.inputs] == ["u1_d2", "u2"]
+    assert [i.name for i in m.inputs] == ["u1ddot", "u2"]
     assert sympy.simplify(d.law[0] - u1_ddot) == 0
     assert sympy.simplify(d.law[1] - u2) == 0
     assert d.strict_at_point   # hover: ξ1* = m g
@@ -236,7 +236,7 @@ def test_automatic_extension_of_the_planar_uav_needs_two_integrators():
     m = load_model(MODELS / "planar_uav.yaml")
     assert find_dynamic_extension(m) == {"u1": 2}
     ext = extend_model(m, {"u1": 2})
-    assert ext.state_names[-2:] == ("u1", "u1_d1")
+    assert ext.state_names[-2:] == ("u1", "u1dot")
     assert ext.equilibrium[-2:] == pytest.approx((9.81, 0.0))
 
 

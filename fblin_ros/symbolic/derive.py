@@ -279,7 +279,9 @@ class Derivation:
         The model as given.
     extension : mapping input name -> number of integrators, or None
     original_gamma : tuple of int or None
-        The original outputs' relative degree when a dynamic extension was needed.
+        The original outputs' relative degree when a dynamic extension was applied.
+    original_singular : bool
+        Whether the model as given had a decoupling matrix singular everywhere.
     outputs : tuple of OutputDegree
     G : sympy.ImmutableMatrix, shape (p, p)
         Decoupling matrix, rows ``L_g L_f^{γ_i − 1} h_i``.
@@ -315,6 +317,7 @@ class Derivation:
     equilibrium_residual: float
     normal_form: NormalForm
     warnings: tuple[str, ...] = field(default=())
+    original_singular: bool = False
 
     @property
     def gamma(self) -> tuple[int, ...]:
@@ -640,11 +643,17 @@ def _fresh(name: str, taken: set[str]) -> str:
     return name
 
 
+def derivative_name(name: str, k: int) -> str:
+    """``u1``, ``u1dot``, ``u1ddot``, ``u1dddot``, ``u1_d4``, …: the k-th derivative's symbol
+    name (sympy prints the first three as ``\\dot{u1}``, ``\\ddot{u1}``, ``\\dddot{u1}``)."""
+    return name if k == 0 else (f"{name}{'d' * (k - 1)}dot" if k <= 3 else f"{name}_d{k}")
+
+
 def extend_model(model: Model, integrators: Mapping[str, int]) -> Model:
     """Add ``k_j`` integrators in front of input ``u_j`` (dynamic extension, 2.2).
 
-    The chain states are ``u_j, u_j_d1, …, u_j_d{k−1}`` (the input and its derivatives) and the new
-    input is ``u_j_d{k}``; the other inputs stay. This is the lecture's compensator: the unicycle's
+    The chain states are ``u_j, u_jdot, …`` (the input and its derivatives, named by
+    :func:`derivative_name`) and the new input is its ``k``-th derivative; the other inputs stay. This is the lecture's compensator: the unicycle's
     ``ξ = u1`` (45) is ``{u1: 1}``, the planar UAV's ``ξ = (u1, u̇1)`` (56) is ``{u1: 2}``.
     """
     taken = set(model.state_names) | {p.name for p in model.parameters}
@@ -657,7 +666,7 @@ def extend_model(model: Model, integrators: Mapping[str, int]) -> Model:
         k = int(integrators.get(u.name, 0))
         if k == 0:
             continue
-        chain = [sympy.Symbol(_fresh(u.name if i == 0 else f"{u.name}_d{i}", taken), real=True)
+        chain = [sympy.Symbol(_fresh(derivative_name(u.name, i), taken), real=True)
                  for i in range(k)]
         f = f + model.g[:, j] * chain[0]
         for i in range(k):
@@ -673,7 +682,7 @@ def extend_model(model: Model, integrators: Mapping[str, int]) -> Model:
                 s.name for s in new_states} else u)
             cols.append(list(model.g[:, j]) + [0] * len(new_states))
         else:
-            new_inputs.append(sympy.Symbol(_fresh(f"{u.name}_d{k}", taken), real=True))
+            new_inputs.append(sympy.Symbol(_fresh(derivative_name(u.name, k), taken), real=True))
             col = [0] * n_new
             col[last_index[j]] = 1
             cols.append(col)
@@ -749,6 +758,7 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
     original = model
     warnings: list[str] = []
     original_gamma = None
+    original_singular = False
     applied = None
     if isinstance(ext, Mapping) and any(ext.values()):
         applied = dict(ext)
@@ -756,7 +766,7 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
             original_gamma = _decouple(model, ZeroTester(model))[0]
             original_gamma = tuple(o.gamma for o in original_gamma)
         except SingularDecoupling as exc:
-            original_gamma = exc.gamma
+            original_gamma, original_singular = exc.gamma, True
         model = extend_model(model, applied)
     zt = ZeroTester(model)
     try:
@@ -773,7 +783,7 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
         if proposal is None:
             raise ModelError(f"{exc}, and no dynamic extension with up to 4 integrators makes it "
                              "non-singular") from None
-        original_gamma, applied = exc.gamma, proposal
+        original_gamma, applied, original_singular = exc.gamma, proposal, True
         model = extend_model(model, proposal)
         zt = ZeroTester(model)
         outs, G, b, det = _decouple(model, zt)
@@ -803,7 +813,8 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
                       original_gamma=original_gamma, outputs=outs, G=G, b=b, det_G=det,
                       singular_where=_solve_singular(det, model, zt), v=v, law=law,
                       G_at_point=G_star, equilibrium_input=u_star, equilibrium_residual=residual,
-                      normal_form=nf, warnings=tuple(warnings))
+                      normal_form=nf, warnings=tuple(warnings),
+                      original_singular=original_singular)
 
 
 # ------------------------------------------------------------------------------------------------

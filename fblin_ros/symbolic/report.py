@@ -65,13 +65,16 @@ def render(d: Derivation, *, code: bool = False) -> str:
         L += [orig.description, ""]
     L += ["## Model", ""] + model_section(orig) + [""]
     if d.extension:
-        ext = ", ".join(f"{k} integrator(s) on ${_tex(sympy.Symbol(u))}$"
-                        for u, k in d.extension.items())
+        ext = ", ".join(f"{'one integrator' if k == 1 else f'{k} integrators'} on "
+                        f"${_tex(sympy.Symbol(u))}$" for u, k in d.extension.items())
+        gam = tuple(d.original_gamma) if d.original_gamma else "?"
+        why = (f"The decoupling matrix of the model as given (relative degree {gam}) is singular "
+               "everywhere, so no static feedback linearizes it; the inputs are delayed by "
+               "integrators" if d.original_singular else
+               f"The model as given has relative degree {gam}; as requested, the inputs are "
+               "delayed by integrators")
         L += ["## Dynamic extension", "",
-              f"The decoupling matrix of the model as given (relative degree "
-              f"{tuple(d.original_gamma) if d.original_gamma else '?'}) is singular everywhere "
-              "(or an extension was requested), so the inputs are delayed by integrators "
-              f"(lecture 2.2): {ext}. The compensator states "
+              f"{why} (lecture 2.2): {ext}. The compensator states "
               f"${', '.join(_tex(s) for s in m.states[orig.n:])}$ join the state and the new "
               f"inputs are ${', '.join(_tex(u) for u in m.inputs)}$; the controller integrates "
               "them (dynamic feedback).", ""] + model_section(m) + [""]
