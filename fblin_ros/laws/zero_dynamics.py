@@ -24,8 +24,8 @@ zero dynamics' ``η0`` from the linearization ``J = ∂w(0, η, ·)/∂η`` at `
   - the linearization is a centre (all ``λ`` non-zero and imaginary) and the zero dynamics is
     *conservative* (collocated law at a setpoint on a frictionless model: the locked actuated
     joints leave a Lagrangian system, ``K = ∂φ1/∂q1 ≻ 0`` ⇔ centre: stable by
-    Lagrange–Dirichlet), or ``η ∈ R²`` and the zero dynamics is *reversible* (``η̇2`` even in ``η2``, checked numerically: stable by the
-    reversible-centre theorem, Strogatz Thm 6.6.1);
+    Lagrange–Dirichlet), or ``η ∈ R²`` and the zero dynamics is *reversible* (``η̇2`` even in
+    ``η2``, checked numerically: stable by the reversible-centre theorem, Strogatz Thm 6.6.1);
   - else inconclusive.
 """
 from __future__ import annotations
