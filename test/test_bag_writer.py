@@ -390,3 +390,24 @@ def test_reads_a_bag_written_by_another_writer(tmp_path, version):
         got = [(m.log_time, m.msg.position[0], m.msg.header.stamp.sec) for m in reader.messages()]
         assert got == [(T0 + k, 0.5 * k, k) for k in range(25)]
         assert reader.report.complete
+
+
+def test_corrupt_chunk_stops_the_read_with_a_reason(tmp_path):
+    """A flipped byte inside a compressed chunk: the messages before it come out, then the
+    report names the failing chunk — no traceback, no garbage message."""
+    run_dir = tmp_path / "corrupt"
+    with BagWriter(run_dir, chunk_size=4096) as w:
+        w.add_topic("/joint_states", TOPICS["/joint_states"])
+        for k in range(N):
+            w.write_message("/joint_states", make("/joint_states", k), log_time(0, k))
+    path = run_dir / "corrupt_0.mcap"
+    ends = _chunk_ends(path)
+    data = bytearray(path.read_bytes())
+    middle = (ends[2][0] + ends[3][0]) // 2  # inside the 4th chunk's record
+    data[middle] ^= 0xFF
+    path.write_bytes(bytes(data))
+    reader = BagReader(run_dir)
+    got = [m.msg for m in reader.messages()]
+    assert got == [make("/joint_states", k) for k in range(ends[2][1])]
+    assert not reader.report.complete and reader.report.error
+    assert ends[2][0] <= reader.report.offset < middle  # ends before the corrupt chunk
