@@ -119,3 +119,26 @@ def test_layout_errors_are_reasons():
     assert isinstance(array_layout("t,a,b", 3), str)
     lay = array_layout("t,q^(0),q^(1),r^(0)", 4)
     assert lay.names == ["q", "r"] and lay.out_cols == [0, 2] and lay.rate_cols == [1, None]
+
+
+def test_diagnostic_flags_and_values():
+    """Flag time with a zero-order hold between messages of one status; numeric values' range
+    (a singularity margin such as PFL's coupling or the UAV's thrust); counters ignored; an
+    interval between two clocks (a wall-stamped watchdog message in a sim-time run) skipped."""
+    from fblin_ros.bag.analysis import FlagTimes
+
+    f = FlagTimes()
+    s = 10**9
+    f.add(0, [(0, "pfl: controller", "tracking", "", {"singular": "False", "coupling": "0.3",
+                                                       "updates": "1"})])
+    f.add(s, [(1, "pfl: controller", "active: singular", "", {"singular": "True",
+                                                              "coupling": "0.01"})])
+    f.add(3 * s, [(0, "pfl: controller", "tracking", "", {"singular": "False",
+                                                          "coupling": "0.2"})])
+    f.add(T0, [(2, "pfl: controller", "stale", "", {"singular": "False"})])  # wall clock
+    f.finish(4 * s)
+    assert f.seconds["pfl: controller: singular"] == pytest.approx(2.0)
+    assert f.activations["pfl: controller: singular"] == 1
+    assert f.value_range == {"pfl: controller: coupling": [0.01, 0.3]}
+    assert f.level_seconds["pfl: controller: WARN"] == pytest.approx(2.0)
+    assert f.level_seconds["pfl: controller: OK"] == pytest.approx(1.0)

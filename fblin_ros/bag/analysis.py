@@ -197,6 +197,8 @@ _LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 # Stamps further apart than this [s] come from different clocks: a node stamps what answers a
 # state with the state's (sim) time and a watchdog message with its wall clock.
 _CLOCK_JUMP = 3600.0
+# diagnostic values that count events rather than measure the loop (no min/max reported)
+_COUNTERS = frozenset({"updates", "rejected_states", "rejected_commands", "seconds_since_state"})
 
 
 @dataclass
@@ -207,6 +209,7 @@ class FlagTimes:
     seconds: dict[str, float] = field(default_factory=dict)
     activations: dict[str, int] = field(default_factory=dict)
     level_seconds: dict[str, float] = field(default_factory=dict)
+    value_range: dict[str, list[float]] = field(default_factory=dict)  # numeric values: [min, max]
     messages: int = 0
     _state: dict[str, tuple[int, int, dict[str, bool]]] = field(default_factory=dict, repr=False)
 
@@ -214,6 +217,19 @@ class FlagTimes:
         self.messages += 1
         for level, name, message, _hw, values in statuses:
             flags = {k: v == "True" for k, v in values.items() if v in ("True", "False")}
+            for k, v in values.items():
+                if k in _COUNTERS or v in ("True", "False"):
+                    continue
+                try:
+                    x = float(v)
+                except ValueError:
+                    continue
+                if math.isfinite(x):
+                    r = self.value_range.setdefault(f"{name}: {k}", [x, x])
+                    if x < r[0]:
+                        r[0] = x
+                    if x > r[1]:
+                        r[1] = x
             prev = self._state.get(name)
             if prev is not None:
                 self._close(name, prev, t_ns)
@@ -760,6 +776,7 @@ class Analysis:
             "flags_seconds": dict(self.flags.seconds) if self.flags else {},
             "flags_activations": dict(self.flags.activations) if self.flags else {},
             "diagnostic_levels_seconds": dict(self.flags.level_seconds) if self.flags else {},
+            "diagnostic_value_range": dict(self.flags.value_range) if self.flags else {},
             "designed_eigenvalues": cplx(self.designed_eigenvalues),
             "identified": None if self.identified is None else {
                 "eigenvalues": cplx(self.identified.eigenvalues),
@@ -1103,6 +1120,11 @@ def markdown(a: Analysis) -> str:
         lines += ["| diagnostic flag | time set [s] | activations |", "|---|---|---|"]
         for k, v in sorted(a.flags.seconds.items()):
             lines.append(f"| {k} | {v:.3f} | {a.flags.activations.get(k, 0)} |")
+        lines.append("")
+    if a.flags and a.flags.value_range:
+        lines += ["| diagnostic value | min | max |", "|---|---|---|"]
+        for k, (lo, hi) in sorted(a.flags.value_range.items()):
+            lines.append(f"| {k} | {lo:.4g} | {hi:.4g} |")
         lines.append("")
     if a.flags and a.flags.level_seconds:
         lines.append("diagnostic levels: " + ", ".join(
