@@ -63,3 +63,34 @@ def test_sampled_loop_error_is_order_dt(demo_run):
     pred = linear_error_prediction(demo.controller.closed_loop_matrix, z0, sampled.t)
     dev = np.max(np.linalg.norm(sampled.error - pred, axis=1)) / np.linalg.norm(z0)
     assert 1e-9 < dev < 50 * demo.dt
+
+
+@pytest.mark.parametrize("mode, passive", [
+    ("collocated", ["panda_joint6", "panda_joint2"]),   # ℓ = 2, m = 5: the matrix path
+    ("noncollocated", ["panda_joint4"]),                # ℓ = 1 < m = 6: the pseudo-inverse
+])
+def test_any_split_of_a_7_dof_arm(mode, passive):
+    """PFL on the Panda-kinematics arm with passive joints named in any order: the output error
+    is expm(A t) z0 and the coupling stays above the threshold."""
+    from conftest import CONFIG
+
+    from fblin_ros.laws.computed_torque import joint_gains
+    from fblin_ros.laws.partial import PFLController
+    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+    from fblin_ros.references.joint import JointSinusoid
+
+    urdf = CONFIG / "robots" / "panda_arm.urdf"
+    model = ManipulatorModel.from_urdf(urdf)
+    actuated = [n for n in model.joint_names if n not in passive]
+    output = actuated if mode == "collocated" else passive
+    q0 = np.array([0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7])
+    ref = JointSinusoid(q0[model.joint_indices(output)], 0.1, 0.3)
+    ctl = PFLController(model, ref, joint_gains(n=len(output), kp=25.0, kd=10.0),
+                        passive=passive, mode=mode, effort_limit=np.full(len(actuated), np.inf))
+    plant = ManipulatorPlant(ManipulatorModel.from_urdf(urdf), actuated, effort_limit=False)
+    run = simulate(plant=plant, controller=ctl, x0=np.concatenate([q0 + 0.05, np.zeros(7)]),
+                   t_final=1.0, dt=1e-3)
+    assert run.ok and not any(f["singular"] for f in run.flags)
+    z0 = run.error[0]
+    pred = linear_error_prediction(ctl.closed_loop_matrix, z0, run.t)
+    assert np.max(np.linalg.norm(run.error - pred, axis=1)) <= 1e-6 * np.linalg.norm(z0)
