@@ -80,14 +80,19 @@ def run() -> list[Row]:
 
 
 # -- the ROS loop ------------------------------------------------------------------------------
-def _echo_main() -> int:
-    """A bare rclpy echo (odom → a zero Twist, no law), spun like every node: the baseline."""
+def _echo_main(queue: str = "latest") -> int:
+    """A bare rclpy echo (odom → a zero Twist, no law), spun like every node: the baseline.
+
+    ``queue="latest"`` subscribes with the controllers' own QoS (``LATEST_QOS``, newest only),
+    ``"deep"`` with the publishers' deep history (``CONTROL_QOS``)."""
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
 
-    from fblin_ros.ros.common import CONTROL_QOS
+    from fblin_ros.ros.common import CONTROL_QOS, LATEST_QOS
     from fblin_ros.ros.runner import run
+
+    sub_qos = LATEST_QOS if queue == "latest" else CONTROL_QOS
 
     class Echo(Node):
         def __init__(self) -> None:
@@ -95,7 +100,7 @@ def _echo_main() -> int:
             self.pub = self.create_publisher(Twist, "cmd_vel", CONTROL_QOS)
             self.msg = Twist()
             self.create_subscription(Odometry, "odom", lambda m: self.pub.publish(self.msg),
-                                     CONTROL_QOS)
+                                     sub_qos)
 
     return run(Echo, ["echo"])
 
@@ -165,14 +170,19 @@ def _ros_rows() -> list[Row]:
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     bindir = os.path.dirname(sys.executable)
     steps = 3000
-    echo_cmd = [sys.executable, "-c", "from fblin_ros.benchmarks.unicycle import _echo_main; "
-                "_echo_main()"]
-    ctl_cmd = [f"{bindir}/unicycle_controller", "--ros-args", "-p", "diagnostics_period:=0.2"]
+
+    def echo_cmd(queue):
+        return [sys.executable, "-c", "from fblin_ros.benchmarks.unicycle import _echo_main; "
+                f"_echo_main({queue!r})"]
+
+    cmds = {"echo": echo_cmd("latest"), "echo_deep": echo_cmd("deep"),
+            "ctl": [f"{bindir}/unicycle_controller", "--ros-args", "-p",
+                    "diagnostics_period:=0.2"]}
     # interleaved, best of two each: a shared machine's load changes between runs
-    runs = {"echo": [], "ctl": []}
+    runs: dict[str, list[np.ndarray]] = {k: [] for k in cmds}
     for _ in range(2):
-        runs["echo"].append(_lockstep_intervals(echo_cmd, steps, env))
-        runs["ctl"].append(_lockstep_intervals(ctl_cmd, steps, env))
+        for k, cmd in cmds.items():
+            runs[k].append(_lockstep_intervals(cmd, steps, env))
     if any(len(r) < 100 for rs in runs.values() for r in rs):
         return [Row("unicycle lockstep over DDS", float("nan"), "steps/s",
                     note="the loop did not run")]
@@ -180,14 +190,18 @@ def _ros_rows() -> list[Row]:
     def best(rs):
         return min(rs, key=lambda r: float(np.median(r)))
 
-    echo, ctl = best(runs["echo"]), best(runs["ctl"])
+    echo, deep, ctl = best(runs["echo"]), best(runs["echo_deep"]), best(runs["ctl"])
     p50e, p99e = np.percentile(echo, [50, 99]) * 1e6
+    p50d = np.percentile(deep, 50) * 1e6
     p50c, p99c = np.percentile(ctl, [50, 99]) * 1e6
     return [
         Row("unicycle lockstep sim <-> controller (2 processes), steps/s", 1.0 / ctl.mean(),
             "steps/s", better="higher", note=f"bare echo: {1.0 / echo.mean():.0f} steps/s"),
         Row("unicycle lockstep step round trip p50", p50c, "µs", 1.10 * p50e,
-            note=f"target 1.10x the bare echo's p50 {p50e:.0f} µs; best of 2 interleaved runs"),
+            note=f"target 1.10x the bare echo's p50 {p50e:.0f} µs (same newest-only QoS); "
+                 "best of 2 interleaved runs"),
         Row("unicycle lockstep step round trip p99", p99c, "µs",
             note=f"bare echo p99 {p99e:.0f} µs"),
+        Row("bare echo round trip p50 with a deep subscription queue", p50d, "µs",
+            note="CONTROL_QOS instead of LATEST_QOS on the echo's odom subscription"),
     ]
