@@ -2,9 +2,10 @@
 
 Every class answers ``derivatives(t) -> ndarray (order + 1, 2)`` (row ``k`` is ``y_d^(k)`` in
 m/s**k, in the ``odom`` frame) and, for the unicycle's hot path, ``flat(t)`` →
-``(x, y, ẋ, ẏ, ẍ, ÿ)`` as plain floats, with no array allocated. ``t`` is the reference's own time
-[s]: the controller passes ``t − t0`` for the analytic ones and absolute ROS time for a
-:class:`PathSpline` built from a stamped ``nav_msgs/Path``.
+``(x, y, ẋ, ẏ, ẍ, ÿ)`` as plain floats, with no array allocated. ``t`` [s] is the reference's
+time: the controller's time (``UnicycleController.reference_time``: by default the time since
+the first state; a :class:`PathSpline` built from a ``nav_msgs/Path`` carries its stamps in that
+same time).
 
 * :class:`Circle`, :class:`FigureEight` (lemniscate of Gerono), :class:`StraightLine` — analytic,
   exact to any order.
