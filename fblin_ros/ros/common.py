@@ -420,7 +420,10 @@ class SimNode(Node):
                   minimum=0.0),
             Param("wait_for_recorder", "", "lockstep: a recorder's status topic (e.g. "
                   "/recorder/status); the first state waits until it reports every publisher "
-                  "matched, so the bag starts with the run. Empty: do not wait", kind="string"),
+                  "matched, so the bag starts with the run, and stepping pauses while it lags "
+                  "more than recorder_max_lag states behind. Empty: do not wait", kind="string"),
+            Param("recorder_max_lag", 200, "lockstep: states the recorder may lag behind",
+                  kind="int", minimum=1),
             Param("start_timeout", 30.0, "lockstep: give up waiting for peers after [s]; 0 waits "
                   "forever", minimum=0.0),
             Param("noise_std", 0.0, "std. dev. of Gaussian noise added to published states",
@@ -441,10 +444,10 @@ class SimNode(Node):
                                                 LATEST_QOS)
         self.diag = DiagnosticsReporter(self, "sim")
         self._recorder_ready_at: float | None = None
+        self._recorded_states = 0
+        self._paused = False
         if self.params["wait_for_recorder"]:
-            from std_msgs.msg import Bool
-
-            self.create_subscription(Bool, self.params["wait_for_recorder"],
+            self.create_subscription(DiagnosticStatus, self.params["wait_for_recorder"],
                                      self._on_recorder_status, 10)
         self.finished = False
         self.t = 0.0
@@ -539,6 +542,9 @@ class SimNode(Node):
                 self._publish_state()  # the final state, for the record
                 self._finish()
                 return
+            if self.params["wait_for_recorder"] and not self._recorder_keeps_up():
+                self._paused = True  # resumed by the recorder's next status
+                return
             self._publish_state()
             self._waiting = True
             self._t_sent = time.monotonic()
@@ -562,7 +568,20 @@ class SimNode(Node):
         self.finished = True
 
     def _on_recorder_status(self, msg) -> None:
-        self._recorder_ready_at = time.monotonic() if msg.data else None
+        self._recorder_ready_at = time.monotonic() if msg.level == bytes([OK]) else None
+        topic = self.state_pub.topic_name
+        for kv in msg.values:
+            if kv.key == topic:
+                self._recorded_states = int(kv.value)
+        if self._paused and self._recorder_keeps_up():
+            self._paused = False
+            self._publish_state()
+            self._waiting = True
+            self._t_sent = time.monotonic()
+
+    def _recorder_keeps_up(self) -> bool:
+        lag = self.n_steps_published - self._recorded_states
+        return lag <= self.params["recorder_max_lag"]
 
     def _on_lockstep_tick(self) -> None:
         now = time.monotonic()

@@ -38,7 +38,7 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Bool
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from fblin_ros.bag import msgdefs
 from fblin_ros.bag.writer import BagWriter, qos_profile
@@ -208,11 +208,12 @@ class RecorderNode(Node):
         self._slow_discovery = False
         self.get_logger().info(f"recording to {self.bag_dir}: {', '.join(self.wanted)}")
         self._discovery_timer = self.create_timer(0.1, self._discover)
-        # ~/status (std_msgs/Bool, 10 Hz): True when every recorded topic has a matched
-        # publisher and every publisher the graph shows is matched — a lockstep sim waits for it
-        # (its `wait_for_recorder` parameter) so the bag holds the run from its first state.
-        self._status_pub = self.create_publisher(Bool, "~/status", 10)
-        self._status_timer = self.create_timer(0.1, self._publish_status)
+        # ~/status (diagnostic_msgs/DiagnosticStatus, 20 Hz): level OK once every recorded topic
+        # has a matched publisher and every publisher the graph shows is matched; values: the
+        # messages written per topic. A lockstep sim (`wait_for_recorder`) starts on OK — so the
+        # bag holds the run from its first state — and pauses while the recorder lags behind.
+        self._status_pub = self.create_publisher(DiagnosticStatus, "~/status", 10)
+        self._status_timer = self.create_timer(0.05, self._publish_status)
         self._discover()
         self._flush_timer = self.create_timer(min(0.25, p["flush_period"] / 2),
                                               self.writer.maybe_flush)
@@ -317,7 +318,12 @@ class RecorderNode(Node):
         return True
 
     def _publish_status(self) -> None:
-        self._status_pub.publish(Bool(data=self.all_matched()))
+        ok = self.all_matched()
+        counts = self.writer.counts
+        self._status_pub.publish(DiagnosticStatus(
+            level=bytes([0 if ok else 1]), name=self.get_fully_qualified_name(),
+            message="recording: every publisher matched" if ok else "waiting for publishers",
+            values=[KeyValue(key=t, value=str(counts.get(t, 0))) for t in self.wanted]))
 
     def close(self) -> None:
         """Close the bag (called once by ``runner.run`` on SIGINT/SIGTERM or shutdown)."""
