@@ -411,3 +411,41 @@ def test_corrupt_chunk_stops_the_read_with_a_reason(tmp_path):
     assert got == [make("/joint_states", k) for k in range(ends[2][1])]
     assert not reader.report.complete and reader.report.error
     assert ends[2][0] <= reader.report.offset < middle  # ends before the corrupt chunk
+
+
+def test_split_bag_is_read_file_after_file(tmp_path):
+    """rosbag2 splits long recordings (max_bag_size): metadata.yaml lists several files."""
+    parts = []
+    for i, ks in enumerate((range(0, 40), range(40, 90))):
+        d = tmp_path / f"part{i}"
+        with BagWriter(d) as w:
+            w.add_topic("/joint_states", TOPICS["/joint_states"])
+            for k in ks:
+                w.write_message("/joint_states", make("/joint_states", k), log_time(0, k))
+        parts.append(d / f"part{i}_0.mcap")
+    bag = tmp_path / "split"
+    bag.mkdir()
+    meta = yaml.safe_load((tmp_path / "part0" / "metadata.yaml").read_text())
+    info = meta["rosbag2_bagfile_information"]
+    info["relative_file_paths"] = ["split_0.mcap", "split_1.mcap"]
+    info["message_count"] = info["topics_with_message_count"][0]["message_count"] = 90
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    for i, p in enumerate(parts):
+        shutil.copy(p, bag / f"split_{i}.mcap")
+    reader = BagReader(bag)
+    assert [m.msg for m in reader.messages()] == [make("/joint_states", k) for k in range(90)]
+    assert reader.report.complete and reader.report.messages == 90
+    assert sum(1 for _ in reader.iter_raw()) == 90 and reader.report.complete
+    with rosbags_rosbag2.Reader(bag) as rb:  # the independent reader agrees
+        assert sum(1 for _ in rb.messages()) == 90
+    # the second file cut short: the first is whole, the report names the second
+    data = (bag / "split_1.mcap").read_bytes()
+    (bag / "split_1.mcap").write_bytes(data[:300])  # inside its one chunk
+    reader = BagReader(bag)
+    n = sum(1 for _ in reader.messages(decode=False))
+    assert n == 40 and not reader.report.complete
+    assert reader.report.path.name == "split_1.mcap"
+    assert reader.report.offset > parts[0].stat().st_size
+    (bag / "split_1.mcap").unlink()
+    with pytest.raises(BagError, match="not there"):
+        BagReader(bag)

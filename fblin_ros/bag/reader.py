@@ -91,8 +91,12 @@ class ReadReport:
         return f"{self.path.name}: {self.messages} messages, {state}"
 
 
-def _find_mcap(path: Path) -> tuple[Path, dict | None]:
-    """(mcap file, parsed metadata.yaml or None) for a bag directory or a bare file."""
+def _find_mcap(path: Path) -> tuple[list[Path], dict | None]:
+    """(mcap files in order, parsed metadata.yaml or None) for a bag directory or a bare file.
+
+    A split bag (rosbag2's ``max_bag_size``/``max_bag_duration``) lists several files in
+    ``relative_file_paths``; they are read one after the other.
+    """
     if path.is_dir():
         meta_path = path / "metadata.yaml"
         meta = None
@@ -105,17 +109,19 @@ def _find_mcap(path: Path) -> tuple[Path, dict | None]:
                 raise BagError(f"{path}: storage {meta.get('storage_identifier')!r} is not "
                                "supported (only mcap)")
             files = [path / Path(f).name for f in meta.get("relative_file_paths", [])]
-            files = [f for f in files if f.exists()]
-            if len(files) > 1:
-                raise BagError(f"{path}: split bags ({len(files)} files) are not supported")
+            missing = [f.name for f in files if not f.exists()]
+            if missing and len(missing) == len(files):
+                files = []
+            elif missing:
+                raise BagError(f"{path}: metadata.yaml lists files that are not there: {missing}")
             if files:
-                return files[0], meta
+                return files, meta
         found = sorted(path.glob("*.mcap"))
         if not found:
             raise BagError(f"{path}: no .mcap file in this directory")
-        return found[0], meta
+        return found, meta
     if path.is_file():
-        return path, None
+        return [path], None
     raise FileNotFoundError(f"no bag at {path}")
 
 
@@ -137,12 +143,14 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
-        self.mcap_path, self._meta = _find_mcap(self.path)
-        self.file_size = self.mcap_path.stat().st_size
-        with open(self.mcap_path, "rb") as fh:
-            magic = fh.read(8)
-        if magic != b"\x89MCAP0\r\n":
-            raise BagError(f"{self.mcap_path}: not an MCAP file")
+        self.mcap_paths, self._meta = _find_mcap(self.path)
+        self.mcap_path = self.mcap_paths[0]
+        self.file_size = sum(p.stat().st_size for p in self.mcap_paths)
+        for p in self.mcap_paths:
+            with open(p, "rb") as fh:
+                magic = fh.read(8)
+            if magic != b"\x89MCAP0\r\n":
+                raise BagError(f"{p}: not an MCAP file")
         self.topics: dict[str, TopicInfo] = {}
         if self._meta is not None:
             for entry in self._meta.get("topics_with_message_count", []) or []:
@@ -217,20 +225,21 @@ class BagReader:
         lo = -1 if start_ns is None else start_ns
         hi = 1 << 64 if stop_ns is None else stop_ns
         per_topic = report.per_topic
-        keep: set[int] = set()
-        channels: dict[int, tuple[str, str]] = {}
-        on_record = self._channel_tracker(channels, keep, wanted)
-        for cid, t, pt, data in iter_records(self.mcap_path, report, on_record, keep):
-            if cid not in keep or t < lo or t >= hi:
-                continue
-            topic, msg_type = channels[cid]
-            msg = deserialize(data, self.message_class(msg_type)) if deserialize else None
-            report.messages += 1
-            per_topic[topic] = per_topic.get(topic, 0) + 1
-            if report.first_time is None:
-                report.first_time = t
-            report.last_time = t
-            yield BagMessage(topic, msg_type, t, pt, data, msg)
+        for file_report in self._files(report):
+            keep: set[int] = set()
+            channels: dict[int, tuple[str, str]] = {}  # channel ids are per file
+            on_record = self._channel_tracker(channels, keep, wanted)
+            for cid, t, pt, data in iter_records(file_report.path, file_report, on_record, keep):
+                if cid not in keep or t < lo or t >= hi:
+                    continue
+                topic, msg_type = channels[cid]
+                msg = deserialize(data, self.message_class(msg_type)) if deserialize else None
+                report.messages += 1
+                per_topic[topic] = per_topic.get(topic, 0) + 1
+                if report.first_time is None:
+                    report.first_time = t
+                report.last_time = t
+                yield BagMessage(topic, msg_type, t, pt, data, msg)
 
     def iter_raw(self, data_topics: Collection[str] | None = None
                  ) -> Iterator[tuple[str, int, bytes | None]]:
@@ -241,32 +250,55 @@ class BagReader:
         """
         report = ReadReport(self.mcap_path, self.file_size)
         self.report = report
-        keep: set[int] = set()
-        with_data: set[int] = set()
-        channels: dict[int, tuple[str, str]] = {}
-        track = self._channel_tracker(channels, keep, None)
         wanted = None if data_topics is None else set(data_topics)
-
-        def on_record(kind, rec):
-            track(kind, rec)
-            if kind == _CHANNEL and rec[0] in keep and (wanted is None or rec[2] in wanted):
-                with_data.add(rec[0])
-
-        topic_of: dict[int, str] = {}
         count = 0
-        t = None
-        for cid, t, _pt, data in iter_records(self.mcap_path, report, on_record, with_data):
-            topic = topic_of.get(cid)
-            if topic is None:
-                if cid not in keep:
-                    continue
-                topic = topic_of[cid] = channels[cid][0]
-            count += 1
-            if count == 1:
-                report.first_time = t
-            yield topic, t, data
-        report.messages = count
-        report.last_time = t if count else None
+        last = None
+        for file_report in self._files(report):
+            keep: set[int] = set()
+            with_data: set[int] = set()
+            channels: dict[int, tuple[str, str]] = {}  # channel ids are per file
+            track = self._channel_tracker(channels, keep, None)
+
+            def on_record(kind, rec, track=track, keep=keep, with_data=with_data):
+                track(kind, rec)
+                if kind == _CHANNEL and rec[0] in keep and (wanted is None or rec[2] in wanted):
+                    with_data.add(rec[0])
+
+            topic_of: dict[int, str] = {}
+            for cid, t, _pt, data in iter_records(file_report.path, file_report, on_record,
+                                                  with_data):
+                topic = topic_of.get(cid)
+                if topic is None:
+                    if cid not in keep:
+                        continue
+                    topic = topic_of[cid] = channels[cid][0]
+                count += 1
+                if count == 1:
+                    report.first_time = t
+                last = t
+                yield topic, t, data
+            report.messages = count
+        report.last_time = last
+
+    def _files(self, report: ReadReport) -> Iterator[ReadReport]:
+        """One ReadReport per file, merged into ``report`` as each file is finished: the bag is
+        complete when every file was read to its footer; the first file that was not names the
+        error and the offset (counted over the files before it)."""
+        done = 0
+        all_complete = True
+        for path in self.mcap_paths:
+            file_report = ReadReport(path, path.stat().st_size)
+            yield file_report
+            if not file_report.complete:
+                all_complete = False
+                if report.error is None:
+                    report.path = path
+                    report.error = file_report.error
+                    report.offset = done + file_report.offset
+            done += file_report.file_size
+        if report.error is None:
+            report.offset = done
+        report.complete = all_complete
 
     def _channel_tracker(self, channels: dict, keep: set, wanted: set | None):
         schemas: dict[int, str] = {}
