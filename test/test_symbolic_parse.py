@@ -167,7 +167,8 @@ def test_underivable_model_gets_one_sentence(case):
 
 
 def _args(path, **kw):
-    ns = argparse.Namespace(model=str(path), extend=None, eta=None, code=False, output=None)
+    ns = argparse.Namespace(model=str(path), extend=None, eta=None, code=False, output=None,
+                            at=None)
     for k, v in kw.items():
         setattr(ns, k, v)
     return ns
@@ -290,3 +291,15 @@ def test_singular_set_solver_gives_up_after_its_time_limit(monkeypatch):
     d = derive(load_model(MODELS / "unicycle_compensator.yaml"))
     assert d.singular_where == "where det G = 0 (not solved within 0.05 s)"
     time.sleep(0.5)               # let the abandoned solver thread finish before unpatching
+
+
+def test_fblin_derive_at_a_point_reports_where_the_relative_degree_is_not_defined(capsys):
+    path = MODELS / "unicycle_compensator.yaml"
+    assert report.main(_args(path, at=["xi=2.0"])) == 0
+    out = capsys.readouterr().out
+    assert "at $x^*$: well defined" in out
+    assert report.main(_args(path, at=["xi=0"])) == 0
+    out = capsys.readouterr().out
+    assert "at $x^*$: not defined" in out and "G(x*) is singular" in out
+    assert report.main(_args(path, at=["speed=1"])) == 2
+    assert "--at takes state=value" in capsys.readouterr().err

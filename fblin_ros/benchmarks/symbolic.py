@@ -9,6 +9,8 @@ hand-written laws, measured in the same run. The target is ≤ 1.3× the hand-wr
   ``planar_uav_dfl_scalar`` (56)–(57).
 * Two-link: the generated law ``u(x, v)`` against ``TwoLinkModel.inverse_dynamics`` (numpy, what
   ``computed_torque`` calls) — computed torque (7).
+* Example 4: the generated normal-form map ``Φ(x)`` against the same map by hand; the MIMO
+  example's generated ``Φ⁻¹``.
 * Per-call cost of ``SymbolicController.evaluate`` and the derivation time of each model file
   (no targets).
 """
@@ -37,9 +39,33 @@ def _example3_hand(w: float, mu: float):
     return track
 
 
-def _ratio_row(name: str, t_gen: float, t_hand: float, what: str) -> list[Row]:
+def paired_times(gen, hand, *, repeat: int = 21, batch_s: float = 0.01) -> tuple[float, float]:
+    """Per-call times [s] of ``gen()`` and ``hand()``: batches of the two interleaved, the minimum
+    batch of each — on a shared machine other processes only ever add time, so the minimum of
+    interleaved batches compares like with like."""
+    number = 1
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(number):
+            gen()
+        if time.perf_counter() - t0 >= batch_s:
+            break
+        number *= 2
+    best = [math.inf, math.inf]
+    for _ in range(repeat):
+        for i, fn in enumerate((gen, hand)):
+            t0 = time.perf_counter()
+            for _ in range(number):
+                fn()
+            best[i] = min(best[i], (time.perf_counter() - t0) / number)
+    return best[0], best[1]
+
+
+def _ratio_row(name: str, gen, hand, what: str) -> list[Row]:
+    t_gen, t_hand = paired_times(gen, hand)
     return [Row(f"{name}: generated / hand-written", t_gen / t_hand, "x", TARGET_RATIO,
-                note=f"generated {t_gen * 1e6:.2f} µs, {what} {t_hand * 1e6:.2f} µs")]
+                note=f"generated {t_gen * 1e6:.2f} µs, {what} {t_hand * 1e6:.2f} µs, "
+                "min of interleaved batches")]
 
 
 def run() -> list[Row]:
@@ -72,8 +98,8 @@ def run() -> list[Row]:
     gen = c3.tracking.fn(x, r, k)
     ref = hand3(x, r, k)
     assert all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-14) for a, b in zip(gen, ref))
-    rows += _ratio_row("Example 3 tracking law", time_call(lambda: c3.tracking.fn(x, r, k)),
-                       time_call(lambda: hand3(x, r, k)), "hand-written floats")
+    rows += _ratio_row("Example 3 tracking law", lambda: c3.tracking.fn(x, r, k),
+                       lambda: hand3(x, r, k), "hand-written floats")
 
     # -- unicycle, ξ as a state ----------------------------------------------------------------
     du, cu = derived("unicycle_compensator")
@@ -88,8 +114,8 @@ def run() -> list[Row]:
     assert math.isclose(out[0], xi_dot, rel_tol=1e-12) and math.isclose(out[1], u2, rel_tol=1e-12)
     xfull = [*xs, xi]
     rows += _ratio_row("unicycle (45)-(47), xi as a state",
-                       time_call(lambda: cu.tracking.fn(xfull, r_rows, k_sym)),
-                       time_call(lambda: _dfl(0.3, -0.2, 0.7, 0.6, r6, kflat)),
+                       lambda: cu.tracking.fn(xfull, r_rows, k_sym),
+                       lambda: _dfl(0.3, -0.2, 0.7, 0.6, r6, kflat),
                        "laws.unicycle._dfl")
 
     # -- planar UAV, ξ = (u1, u̇1) as states ----------------------------------------------------
@@ -107,9 +133,8 @@ def run() -> list[Row]:
     assert math.isclose(gen[0], hand[3], rel_tol=1e-11) and math.isclose(gen[1], hand[1],
                                                                           rel_tol=1e-11)
     rows += _ratio_row("planar UAV (56)-(57), xi as states",
-                       time_call(lambda: cp.tracking.fn(xfu, yd_flat, kk)),
-                       time_call(lambda: planar_uav_dfl_scalar(xu, xiu, yd_flat, kk, pp.m, pp.J,
-                                                               pp.g, 0.1)),
+                       lambda: cp.tracking.fn(xfu, yd_flat, kk),
+                       lambda: planar_uav_dfl_scalar(xu, xiu, yd_flat, kk, pp.m, pp.J, pp.g, 0.1),
                        "planar_uav_dfl_scalar")
 
     # -- two-link computed torque ----------------------------------------------------------------
@@ -119,9 +144,26 @@ def run() -> list[Row]:
     q, dq, v = np.array([0.3, -0.5]), np.array([0.2, 0.1]), np.array([1.0, -2.0])
     xl, vl = [*q.tolist(), *dq.tolist()], v.tolist()
     assert np.allclose(c2.law.fn(xl, vl), model.inverse_dynamics(q, dq, v), rtol=1e-11)
-    rows += _ratio_row("two-link computed torque (7)", time_call(lambda: c2.law.fn(xl, vl)),
-                       time_call(lambda: model.inverse_dynamics(q, dq, v)),
+    rows += _ratio_row("two-link computed torque (7)", lambda: c2.law.fn(xl, vl),
+                       lambda: model.inverse_dynamics(q, dq, v),
                        "TwoLinkModel.inverse_dynamics (numpy)")
+
+    # -- the normal-form map Φ (Example 4) and an inverse Φ⁻¹ (MIMO) --------------------------------
+    d4, c4 = derived("example4")
+
+    def phi4(x):                                   # (x1, x3 − x2³, x2 + x3), 3.3
+        x1, x2, x3 = x
+        return (x1, x3 - x2 * x2 * x2, x2 + x3)
+
+    x4 = [0.3, -0.2, 0.5]
+    assert np.allclose(c4.phi.fn(x4), phi4(x4), rtol=1e-14)
+    rows += _ratio_row("Example 4 normal form Phi(x)", lambda: c4.phi.fn(x4),
+                       lambda: phi4(x4), "hand-written floats")
+    dm, cm = derived("mimo")
+    zeta = list(cm.phi.fn([0.1, 0.2, 0.3, 0.4]))
+    assert np.allclose(cm.phi_inverse.fn(zeta), [0.1, 0.2, 0.3, 0.4])
+    rows.append(Row("MIMO Phi^-1 (generated)", time_call(lambda: cm.phi_inverse.fn(zeta)) * 1e6,
+                    "µs", note="found by elimination"))
 
     # -- controller and derivation costs ------------------------------------------------------
     for name, d, c, refspec in (
@@ -134,7 +176,7 @@ def run() -> list[Row]:
         rows.append(Row(f"SymbolicController.evaluate, {name}",
                         time_call(lambda: ctl.evaluate(0.5, xx, e0)) * 1e6, "µs",
                         note="reference + generated cycle + Evaluation arrays"))
-    for name in ("example4", "mimo", "unicycle_singular", "planar_uav"):
+    for name in ("unicycle_singular", "planar_uav"):
         derived(name)
     for name, t in derive_times.items():
         rows.append(Row(f"derive + compile {name}.yaml", t, "s"))

@@ -1,7 +1,7 @@
 """Code generation: sympy expressions -> plain-float Python callables (``math`` module, cse).
 
 ``lambdify(..., modules="math", cse=True)`` writes one Python function whose common
-subexpressions are computed once; it takes sequences (a list, a tuple or a 1-D array, unpacked on
+subexpressions are computed once (small integer powers of symbols as products); it takes sequences (a list, a tuple or a 1-D array, unpacked on
 entry) and returns a tuple of floats. Feed it ``x.tolist()`` rather than an ndarray: Python-float
 arithmetic is several times faster than numpy-scalar arithmetic on single numbers.
 """
@@ -12,6 +12,26 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import sympy
+from sympy.printing.pycode import PythonCodePrinter
+
+
+class _FloatPrinter(PythonCodePrinter):
+    """Python code with small integer powers of symbols written as products (``x*x*x``): CPython's
+    float ``**`` costs several multiplications. Other powers print as usual; repeated
+    subexpressions are symbols after ``cse``, so they get the products too."""
+
+    def _print_Pow(self, expr, rational=False):
+        b, e = expr.as_base_exp()
+        if b.is_Symbol and e.is_Integer and 2 <= abs(int(e)) <= 4:
+            prod = "*".join([self._print(b)] * abs(int(e)))
+            return prod if e > 0 else f"1/({prod})"
+        return super()._print_Pow(expr, rational=rational)
+
+
+def _printer() -> _FloatPrinter:
+    # the settings lambdify gives its own printer (names imported into the function's namespace)
+    return _FloatPrinter({"fully_qualified_modules": False, "inline": True,
+                          "allow_unknown_functions": True, "user_functions": {}})
 
 
 @dataclass(frozen=True)
@@ -66,7 +86,7 @@ def compile_exprs(groups: Sequence[Sequence[sympy.Symbol]], exprs: Sequence[symp
             raise ValueError(f"cannot compile {e}: {', '.join(sorted(map(str, extra)))} has no "
                              "value (declare it as a parameter)")
     args = [list(g) for g in groups]
-    fn = sympy.lambdify(args, tuple(exprs), modules="math", cse=True)
+    fn = sympy.lambdify(args, tuple(exprs), modules="math", cse=True, printer=_printer())
     try:
         src = inspect.getsource(fn)
     except (OSError, TypeError):  # pragma: no cover - lambdify always registers its source

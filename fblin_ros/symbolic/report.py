@@ -8,6 +8,7 @@ generated Python. A bad model prints one sentence on stderr and exits with statu
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 
@@ -165,12 +166,30 @@ def _parse_extend(text: str | None):
     return out
 
 
+def _parse_point(entries, model: Model) -> tuple[float, ...]:
+    point = dict(zip(model.state_names, model.equilibrium))
+    for entry in entries:
+        name, sep, value = entry.partition("=")
+        name = name.strip()
+        if not sep or name not in point:
+            raise ModelError(f"--at takes state=value with a state of {', '.join(point)}, got "
+                             f"{entry!r}")
+        try:
+            point[name] = float(value)
+        except ValueError:
+            raise ModelError(f"--at {entry!r}: {value!r} is not a number") from None
+    return tuple(point[n] for n in model.state_names)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", help="model file (YAML: states, inputs, parameters, f, g, h)")
     parser.add_argument("--extend", metavar="auto|u=k,...",
                         help="dynamic extension: 'auto' when G is singular, or integrators per input")
     parser.add_argument("--eta", nargs="+", metavar="EXPR",
                         help="internal coordinates η(x) to check instead of searching")
+    parser.add_argument("--at", nargs="+", metavar="STATE=VALUE",
+                        help="the point x* (default the model's equilibrium): relative degree, "
+                        "G(x*) and zero dynamics there; unnamed states keep their x* value")
     parser.add_argument("--code", action="store_true", help="append the generated Python code")
     parser.add_argument("-o", "--output", metavar="FILE", help="write the report to FILE")
 
@@ -186,6 +205,8 @@ def main(args: argparse.Namespace | None = None) -> int:
         if isinstance(extend, dict):
             model = Model(**{**{k: getattr(model, k) for k in model.__dataclass_fields__},
                              "dynamic_extension": extend})
+        if getattr(args, "at", None):
+            model = dataclasses.replace(model, equilibrium=_parse_point(args.at, model))
         eta = None
         if args.eta:
             syms = {s.name: s for s in model.states}
