@@ -215,3 +215,12 @@ def test_demo_eigenvalues_are_the_locked_pendulums():
 def test_cli_refuses_a_config_without_a_pfl_controller(capsys):
     assert fblin(["zero-dynamics", "two_link_computed_torque"]) == 2
     assert "pfl_controller" in capsys.readouterr().err
+
+
+def test_cli_analyses_another_equilibrium_on_request(capsys):
+    """--near picks the equilibrium: the acrobot's locked elbow with link 1 up is unstable."""
+    assert fblin(["zero-dynamics", "acrobot_collocated", "--near", "1.5", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)[0]
+    assert row["verdict"] == "unstable" and row["eta0"][0] == pytest.approx(np.pi / 2)
+    assert fblin(["zero-dynamics", "acrobot_collocated", "--near", "1", "2"]) == 2
+    assert "internal position" in capsys.readouterr().err

@@ -76,10 +76,16 @@ class PFLDemo:
                                 c.reference if reference is None else reference,
                                 c.coupling_threshold)
 
-    def analyze(self) -> tuple[InternalDynamics, ZeroDynamicsAnalysis]:
-        """The zero dynamics at the setpoint and its Theorem 1 verdict."""
+    def analyze(self, near: np.ndarray | None = None
+                ) -> tuple[InternalDynamics, ZeroDynamicsAnalysis]:
+        """The zero dynamics at the setpoint and its Theorem 1 verdict, at the equilibrium
+        nearest ``near`` (internal joint positions; default the sim's initial ones), at rest."""
         w = self.internal_dynamics(self.setpoint)
-        guess = np.concatenate([self.x0[w.internal], np.zeros(w.internal.size)])
+        start = self.x0[w.internal] if near is None else np.asarray(near, dtype=float)
+        if start.shape != (w.internal.size,):
+            raise ValueError(f"{self.name}: give {w.internal.size} internal position(s), got "
+                             f"{start.size}")
+        guess = np.concatenate([start, np.zeros(w.internal.size)])
         eta0 = find_equilibrium(w.zero_dynamics, guess)
         return w, classify(w.zero_dynamics, eta0, conservative=w.conservative)
 
@@ -153,9 +159,9 @@ _FORMS = {
 }
 
 
-def report(demo: PFLDemo) -> dict:
+def report(demo: PFLDemo, near: np.ndarray | None = None) -> dict:
     """The analysis of one demo as a plain dict (what the CLI prints)."""
-    w, a = demo.analyze()
+    w, a = demo.analyze(near)
     c = demo.controller
     names = c.split.joint_names
     return {
@@ -185,10 +191,14 @@ def _fmt_eig(pairs) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("configs", nargs="*", help=f"demo configs (default: {', '.join(DEMOS)})")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
+    parser.add_argument("--near", type=float, nargs="+", metavar="Q",
+                        help="analyse the equilibrium nearest these internal joint positions "
+                        "[rad or m] (default: the sim's initial ones), e.g. the upright")
 
 
 def main(args: argparse.Namespace) -> int:
-    rows = [report(load_demo(c)) for c in (args.configs or DEMOS)]
+    near = None if args.near is None else np.array(args.near)
+    rows = [report(load_demo(c), near) for c in (args.configs or DEMOS)]
     if args.json:
         print(json.dumps(rows, indent=2, ensure_ascii=False))
         return 0
