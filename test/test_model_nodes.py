@@ -285,6 +285,31 @@ def test_controller_at_a_singular_decoupling_matrix_sends_the_safe_command(procs
                     5.0, "an ERROR diagnostic for the singular law")
 
 
+def test_controller_with_unstamped_states_uses_its_clock(procs, ros_env, peer):
+    from std_msgs.msg import Float64MultiArray
+
+    procs([script("model_controller"), "--ros-args", "-p", "model:=models/example3.yaml",
+           "-p", "state_stamped:=false", "-p", "state_timeout:=5.0"], ros_env, "controller")
+    peer.subscribe(Float64MultiArray, "input")
+    peer.subscribe(Float64MultiArray, "/model_controller/error", qos=100)
+    state = peer.publisher(Float64MultiArray, "state")
+    peer.spin_until(lambda: state.get_subscription_count() >= 1, 20.0, "the controller")
+    msg = Float64MultiArray()
+    msg.data = [0.2, -0.1]                      # x only
+    for k in range(3):
+        n = len(peer.received["input"])
+        state.publish(msg)
+        peer.spin_until(lambda: len(peer.received["input"]) > n, 5.0, "a command")
+        time.sleep(0.05)
+    errors = peer.received["/model_controller/error"]
+    peer.spin_until(lambda: len(errors) >= 3, 5.0, "the error telemetry")
+    t = np.array([m.data[0] for m in errors])
+    assert np.all(np.diff(t) > 0.02)             # wall-clock stamps of the node
+    # the default reference is y_d ≡ 0: e = (x1, x2)
+    assert list(errors[-1].data[1:]) == [0.2, -0.1]
+    assert np.isfinite(peer.received["input"][-1].data[0])
+
+
 # ------------------------------------------------------------------------------------------
 # the sim alone
 # ------------------------------------------------------------------------------------------
