@@ -71,8 +71,8 @@ def run() -> list[Row]:
                        control_period=1e-2)
         wall = time.perf_counter() - t0
         assert out.ok
-        rows.append(Row(f"headless unicycle sim, {mode} loop, 1 kHz RK4", 20.0 / wall, "x real time",
-                        better="higher",
+        rows.append(Row(f"headless unicycle sim, {mode} loop, 1 kHz RK4", 20.0 / wall,
+                        "x real time", better="higher",
                         note=f"{20000 / wall:.0f} steps/s" + (", 100 Hz control" if mode ==
                                                               "sampled" else "")))
     rows.extend(_ros_rows())

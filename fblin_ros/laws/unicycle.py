@@ -115,7 +115,7 @@ class UnicycleGains:
         return cls(kp, kd)
 
     def closed_loop_matrix(self) -> np.ndarray:
-        """``A`` (4, 4) of ``ż = A z`` for ``z = (e1, e2, ė1, ė2)`` (same stacking as ChainGains)."""
+        """``A`` (4, 4) of ``ż = A z``, ``z = (e1, e2, ė1, ė2)`` (the stacking of ChainGains)."""
         A = np.zeros((4, 4))
         A[:2, 2:] = np.eye(2)
         A[2:, :2] = -self.kp

@@ -24,7 +24,8 @@ odometry is the law half a period ahead (``hold: midpoint``, see ``UnicycleContr
 
 A Path: with poses stamped (strictly increasing, non-zero) the stamps are the times; otherwise
 the poses are timed at ``path.speed`` from the header stamp, or from the latest odometry if that
-is zero. A path received before the first odometry is followed from it. ``path.kind``: ``rest`` (quintic, starts and ends at rest) or ``natural`` (cubic).
+is zero. A path received before the first odometry is followed from it. ``path.kind``: ``rest``
+(quintic, starts and ends at rest) or ``natural`` (cubic).
 """
 from __future__ import annotations
 
