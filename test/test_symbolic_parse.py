@@ -68,6 +68,12 @@ def test_import_os_system_is_rejected_and_nothing_runs(tmp_path):
     path.write_text(yaml.safe_dump(bad(f=["x2", f"__import__('os').system('touch {marker}')"])))
     with pytest.raises(ModelError, match="'__'"):
         load_model(path)
+    # and a YAML tag that would construct a Python object (yaml.safe_load refuses it)
+    tagged = tmp_path / "tagged.yaml"
+    tagged.write_text(f"states: [x1]\ninputs: [u]\nf: [!!python/object/apply:os.system "
+                      f"['touch {marker}']]\ng: [1]\nh: [x1]\n")
+    with pytest.raises(ModelError, match="not valid YAML"):
+        load_model(tagged)
     assert not marker.exists()
 
 
