@@ -3,6 +3,7 @@ unactuated) and the recorder, the bag read back by rosbags and equal to sim.py's
 in process: joints mapped by name, the near-singular M12 on /diagnostics, bad input."""
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -91,6 +92,18 @@ def test_lockstep_bag_matches_the_sampled_sim(tmp_path, ros_env, config, duratio
     assert keys.get("mode") == demo.controller.mode and "coupling" in keys
     if demo.controller.mode == "noncollocated":
         assert float(keys["coupling"]) > float(keys["coupling_threshold"])
+    # the bag alone answers how well it tracked: fblin analyze against expm(A t) z0
+    report = tmp_path / "analysis.json"
+    proc = subprocess.run([sys.executable, "-m", "fblin_ros.cli", "analyze", str(bag), "--params",
+                           str(params), "--json", str(report), "--no-progress"], env=ros_env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    analysis = json.loads(report.read_text())
+    eig = np.linalg.eigvals(demo.controller.closed_loop_matrix)
+    assert sorted(e[0] for e in analysis["designed_eigenvalues"]) == pytest.approx(
+        sorted(eig.real))
+    (out,) = analysis["outputs"]
+    assert out["name"] == out_names[0] and out["prediction_fit"] > 0.98
 
 
 # -- in process ---------------------------------------------------------------------------------
