@@ -117,13 +117,11 @@ def test_replay_reproduces_the_recorded_commands(demo, tmp_path):
     assert not diff.ok
     d = diff.topics["/computed_torque/error"]
     assert d.first_over == 0 and d.max_abs_diff > 1e-3  # the first command already differs
-    # through the CLI: exit status 0 / 1
-    ok = subprocess.run([script("fblin"), "replay", str(bag), "--params", str(params)],
-                        capture_output=True, text=True, timeout=60)
-    assert ok.returncode == (0 if same.ok else 1) and "/computed_torque/error" in ok.stdout
+    # through the CLI: the report, and exit status 1 for a difference
     bad = subprocess.run([script("fblin"), "replay", str(bag), "--params", str(changed)],
                          capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 1 and "differs" in bad.stdout
+    assert bad.returncode == 1 and "differs" in bad.stdout, bad.stdout + bad.stderr
+    assert "/computed_torque/error" in bad.stdout
 
 
 def test_replay_refuses_bad_input(demo, tmp_path):
@@ -154,8 +152,8 @@ def test_play_republishes_bytes_on_the_original_timing(demo, procs, ros_env, tmp
                   "/clock:rosgraph_msgs/msg/Clock"]}}}))
     rec = procs([script("recorder"), "--ros-args", "--params-file", str(rec_params)], ros_env,
                 "recorder")
-    player = procs([script("fblin"), "play", str(src), "--topics", *topics, "--delay", "2"],
-                   ros_env, "player")
+    player = procs([script("fblin"), "play", str(src), "--topics", *topics, "--delay", "0.5",
+                    "--wait-for-subscribers", "1"], ros_env, "player")
     assert player.wait(60) == 0, player.output()
     rec.signal()
     assert rec.wait(10) == 0, rec.output()

@@ -36,7 +36,7 @@ def _qos(profiles: list[dict], depth: int):
 
 def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] | None = None,
                 clock: bool = True, clock_rate: float = 100.0, delay: float = 1.0,
-                depth: int = 100):
+                depth: int = 100, wait_for_subscribers: int = 0, wait_timeout: float = 30.0):
     """The player node factory for :func:`fblin_ros.ros.runner.run` (bad input → ValueError)."""
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
@@ -45,6 +45,8 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
         raise ValueError(f"rate must be > 0, got {rate}")
     if not clock_rate > 0:
         raise ValueError(f"clock rate must be > 0 Hz, got {clock_rate}")
+    if wait_for_subscribers < 0:
+        raise ValueError(f"wait_for_subscribers must be >= 0, got {wait_for_subscribers}")
     reader = BagReader(bag)
     chosen = dict(reader.topics)
     if topics:
@@ -79,8 +81,13 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
             if self._next is None:
                 raise ValueError(f"{bag}: no message on {sorted(chosen)}")
             self._t0_bag = self._next[1]
-            self.get_logger().info(f"playing {len(chosen)} topics of {bag} at {rate:g}x "
-                                   f"in {delay:g} s" + (", publishing /clock" if clock else ""))
+            self._waiting = wait_for_subscribers > 0
+            self._wait_until = time.monotonic() + wait_timeout
+            what = (f"once every topic has {wait_for_subscribers} subscriber(s), then "
+                    if self._waiting else "")
+            self.get_logger().info(f"playing {len(chosen)} topics of {bag} at {rate:g}x, "
+                                   f"{what}in {delay:g} s"
+                                   + (", publishing /clock" if clock else ""))
             self.timer = self.create_timer(0.001, self._tick)
 
         def _advance(self) -> None:
@@ -95,6 +102,17 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
 
         def _tick(self) -> None:
             now = time.monotonic()
+            if self._waiting:
+                if all(p.get_subscription_count() >= wait_for_subscribers
+                       for p in self.pubs.values()):
+                    self._waiting = False
+                elif now > self._wait_until:
+                    self.get_logger().warning("not every topic has its subscribers; playing")
+                    self._waiting = False
+                else:
+                    return
+                self._wall0 = now + delay
+                return
             if now < self._wall0:
                 return
             if self.clock_pub is not None and now - self._last_clock >= 1.0 / clock_rate:
@@ -131,6 +149,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--delay", type=float, default=1.0,
                         help="seconds to wait before the first message, for subscribers to "
                         "match (default 1)")
+    parser.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                        help="start (then wait --delay) once every played topic has N "
+                        "subscribers (default 0: do not wait)")
 
 
 def main(args: argparse.Namespace | None = None) -> int:
@@ -141,7 +162,8 @@ def main(args: argparse.Namespace | None = None) -> int:
         add_arguments(p)
         args = p.parse_args()
     factory = make_player(args.bag, rate=args.rate, topics=args.topics,
-                          clock=not args.no_clock, clock_rate=args.clock_rate, delay=args.delay)
+                          clock=not args.no_clock, clock_rate=args.clock_rate, delay=args.delay,
+                          wait_for_subscribers=args.wait_for_subscribers)
     return run(factory, ["fblin-play"])
 
 
