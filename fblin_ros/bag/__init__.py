@@ -5,3 +5,4 @@ from fblin_ros.bag.writer import BagWriter, qos_profile
 
 __all__ = ["BagError", "BagMessage", "BagReader", "BagWriter", "ReadReport", "TopicInfo",
            "qos_profile"]
+# analysis (numpy, scipy) is imported on use: fblin_ros.bag.analysis.analyze_bag

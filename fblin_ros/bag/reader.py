@@ -5,7 +5,10 @@ larger than memory works and a file cut off mid-write (a recorder killed with SI
 to its last complete chunk: :attr:`BagReader.report` then says where the file ended and how many
 messages were readable, instead of raising.
 
-Messages come in file order, which for a recorder (ours or rosbag2's) is receive order.
+Messages come in file order, which for a recorder (ours or rosbag2's) is receive order; a split
+bag's files are read one after the other. :meth:`BagReader.messages` yields :class:`BagMessage`
+objects (optionally decoded); :meth:`BagReader.iter_raw` is the fast path for whole-bag passes
+(``(topic, log_time, data)`` tuples, payloads copied only for the topics asked for).
 
 Decoding CDR to Python message objects uses ``rclpy.serialization.deserialize_message`` with the
 generated message class: it is the same typesupport that put the bytes on the wire, so every

@@ -4,9 +4,9 @@ Each topic's type and its publishers' offered QoS are read from the graph
 (``get_publishers_info_by_topic``); a topic not yet on the graph waits until a publisher appears,
 or is subscribed at once when ``types`` names its type. Subscriptions are raw (``raw=True``): the
 serialized CDR bytes go to :class:`fblin_ros.bag.writer.BagWriter` unparsed, with the receive time
-(node clock: wall time, or /clock under ``use_sim_time``) as log time. A topic's channel is created
-when its first message arrives, so the offered QoS recorded is that of the publishers that are
-actually sending. SIGINT and SIGTERM close the bag (``runner.run`` calls :meth:`close`); SIGKILL
+(node clock: wall time, or /clock under ``use_sim_time``) as log time. A topic's channel records
+its publishers' offered QoS: it is created at subscription when publishers are on the graph, else
+(a ``types`` topic subscribed ahead of its publishers) when its first message arrives. SIGINT and SIGTERM close the bag (``runner.run`` calls :meth:`close`); SIGKILL
 leaves a bag readable up to its last flushed chunk (``flush_period``).
 
 Parameters (``--ros-args -p name:=value``):
