@@ -32,6 +32,17 @@ class JointLimits:
     effort: np.ndarray
 
 
+def joint_indices(joint_names: Sequence[str], names: Sequence[str]) -> np.ndarray:
+    """Indices of ``names`` in ``joint_names``; an unknown or repeated name raises ModelError."""
+    index = {n: i for i, n in enumerate(joint_names)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise ModelError(f"unknown joint(s) {missing}; the model has {list(joint_names)}")
+    if len(set(names)) != len(names):
+        raise ModelError(f"joint names repeat: {list(names)}")
+    return np.array([index[n] for n in names], dtype=int)
+
+
 class ManipulatorModel:
     """Rigid-body dynamics of a fixed-base URDF robot.
 
@@ -62,6 +73,7 @@ class ManipulatorModel:
             effort=np.where(eff > 0, eff, np.inf),
         )
         self._zero = np.zeros(self.n)
+        self._lower = np.tril_indices(self.n, -1)
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
@@ -91,19 +103,14 @@ class ManipulatorModel:
 
     def joint_indices(self, names: Sequence[str]) -> np.ndarray:
         """Indices of ``names`` in the model's joint order; an unknown name raises ModelError."""
-        index = {n: i for i, n in enumerate(self.joint_names)}
-        missing = [n for n in names if n not in index]
-        if missing:
-            raise ModelError(f"unknown joint(s) {missing}; the model has {list(self.joint_names)}")
-        if len(set(names)) != len(names):
-            raise ModelError(f"joint names repeat: {list(names)}")
-        return np.array([index[n] for n in names], dtype=int)
+        return joint_indices(self.joint_names, names)
 
     # -- the terms of (6) ---------------------------------------------------------------------
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """``M(q)``, symmetric positive definite, shape (n, n) [kg·m²]."""
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, q).copy()  # pinocchio fills the upper triangle
+        M[self._lower] = M.T[self._lower]
+        return M
 
     def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``C(q, q̇) q̇ + N(q)`` = RNEA with zero acceleration, shape (n,) [N·m]."""
@@ -131,7 +138,7 @@ class ManipulatorPlant:
 
     Parameters
     ----------
-    model : ManipulatorModel
+    model : ManipulatorModel or a closed-form model with the same interface (TwoLinkModel)
         The (possibly mismatched) dynamics the sim integrates.
     actuated : sequence of str, optional
         Names of the actuated joints, in the order of ``u``; the others are passive (zero
@@ -173,16 +180,16 @@ class ManipulatorPlant:
         n = self.model.n
         tau = self._tau
         tau[self.actuated] = u
-        m, d, aba = self.model.model, self.model.data, pin.aba
+        fd = self.model.forward_dynamics  # pinocchio's ABA, or a closed-form model's solve
         q, v = x[:n], x[n:]
         h = 0.5 * dt
-        a1 = aba(m, d, q, v, tau).copy()
+        a1 = np.array(fd(q, v, tau))  # a copy: ABA returns its workspace
         v2 = v + h * a1
-        a2 = aba(m, d, q + h * v, v2, tau).copy()
+        a2 = np.array(fd(q + h * v, v2, tau))
         v3 = v + h * a2
-        a3 = aba(m, d, q + h * v2, v3, tau).copy()
+        a3 = np.array(fd(q + h * v2, v3, tau))
         v4 = v + dt * a3
-        a4 = aba(m, d, q + dt * v3, v4, tau)
+        a4 = fd(q + dt * v3, v4, tau)
         out = np.empty(2 * n)
         out[:n] = q + (dt / 6.0) * (v + 2.0 * (v2 + v3) + v4)
         out[n:] = v + (dt / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)

@@ -12,7 +12,7 @@ from math import cos, sin
 
 import numpy as np
 
-from fblin_ros.plants.manipulator import ModelError
+from fblin_ros.plants.manipulator import JointLimits, ModelError, joint_indices
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,11 @@ class TwoLinkModel:
 
     def __init__(self, params: TwoLinkParams | None = None) -> None:
         self.p = params or TwoLinkParams()
+        inf = np.full(2, np.inf)
+        self.limits = JointLimits(-inf, inf, inf, inf)  # the closed form has no limits
+
+    def joint_indices(self, names) -> np.ndarray:
+        return joint_indices(self.joint_names, names)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         p = self.p
