@@ -269,3 +269,44 @@ def test_generic_controller_rejects_bad_configuration():
     assert np.allclose(np.sort(np.linalg.eigvals(ok.closed_loop_matrix).real), [-3, -2, -1])
     ev = ok.evaluate(0.0, np.array([2.0, 0.0, 0.0, 0.0]), np.zeros(0))
     assert ev.status["saturated"] and np.all(np.abs(ev.u) <= 0.5)
+
+
+# --------------------------------------------------------------------------------------------
+# zero dynamics: the symbolic normal form against the package's PFL analysis (Theorem 1)
+# --------------------------------------------------------------------------------------------
+def _pendubot_model():
+    """Example 1 with u2 = 0 (joint 2 passive), output q1, η = (q2, p2 = m12 q̇1 + m22 q̇2)."""
+    import yaml
+
+    from fblin_ros.symbolic import model_from_dict
+
+    d = yaml.safe_load((MODELS / "two_link.yaml").read_text())
+    d.update(name="pendubot", inputs=["u1"], g=d["g"]["u1"], h=["q1"], outputs=["q1"],
+             equilibrium=[0.0, -np.pi / 2, 0.0, 0.0], eta=["q2", "m12*dq1 + m22*dq2"])
+    return model_from_dict(d)
+
+
+def test_symbolic_zero_dynamics_equal_the_pfl_analysis():
+    """Collocated PFL of the acrobot (upright) and the pendubot (hanging): the eigenvalues of the
+    symbolic zero dynamics' linearization (η = passive angle and momentum) equal those of
+    laws.zero_dynamics (η = passive angle and rate: the same spectrum in other coordinates)."""
+    from fblin_ros.laws.partial import JointSplit
+    from fblin_ros.laws.zero_dynamics import Verdict, analyze
+
+    hand = TwoLinkModel(TwoLinkParams())
+    gains = joint_gains(n=1, kp=4.0, kd=4.0)
+    cases = (
+        (load_model(MODELS / "acrobot.yaml"), "joint1", [np.pi / 2 - 0.07, 0.0],
+         "non-minimum phase", Verdict.UNSTABLE),
+        (_pendubot_model(), "joint2", [-1.5, 0.0], "inconclusive", Verdict.STABLE),
+    )
+    for model, passive, guess, verdict, pfl_verdict in cases:
+        d = derive(model.with_parameters(asdict(TwoLinkParams())))
+        nf = d.normal_form
+        assert d.gamma == (2,) and nf.eta_source == "given" and nf.rank_at_point == 4
+        split = JointSplit.from_names(hand.joint_names, passive=[passive])
+        _, a = analyze(hand, split, "collocated", gains, [0.0], np.array(guess))
+        assert np.allclose(a.eta0[0], d.model.equilibrium[hand.joint_names.index(passive)])
+        assert np.allclose(np.sort_complex(nf.eigenvalues), np.sort_complex(a.eigenvalues),
+                           atol=1e-6)
+        assert nf.verdict.startswith(verdict) and a.verdict is pfl_verdict
