@@ -288,8 +288,11 @@ def _pendubot_model():
 
 def test_symbolic_zero_dynamics_equal_the_pfl_analysis():
     """Collocated PFL of the acrobot (upright) and the pendubot (hanging): the eigenvalues of the
-    symbolic zero dynamics' linearization (η = passive angle and momentum) equal those of
-    laws.zero_dynamics (η = passive angle and rate: the same spectrum in other coordinates)."""
+    symbolic zero dynamics' linearization (η = passive angle and momentum, as given in the model
+    and as found by the candidate search) equal those of laws.zero_dynamics (η = passive angle
+    and rate: the same spectrum in other coordinates)."""
+    import dataclasses
+
     from fblin_ros.laws.partial import JointSplit
     from fblin_ros.laws.zero_dynamics import Verdict, analyze
 
@@ -301,12 +304,16 @@ def test_symbolic_zero_dynamics_equal_the_pfl_analysis():
         (_pendubot_model(), "joint2", [-1.5, 0.0], "inconclusive", Verdict.STABLE),
     )
     for model, passive, guess, verdict, pfl_verdict in cases:
-        d = derive(model.with_parameters(asdict(TwoLinkParams())))
-        nf = d.normal_form
-        assert d.gamma == (2,) and nf.eta_source == "given" and nf.rank_at_point == 4
         split = JointSplit.from_names(hand.joint_names, passive=[passive])
         _, a = analyze(hand, split, "collocated", gains, [0.0], np.array(guess))
-        assert np.allclose(a.eta0[0], d.model.equilibrium[hand.joint_names.index(passive)])
-        assert np.allclose(np.sort_complex(nf.eigenvalues), np.sort_complex(a.eigenvalues),
-                           atol=1e-6)
-        assert nf.verdict.startswith(verdict) and a.verdict is pfl_verdict
+        assert a.verdict is pfl_verdict
+        for given in (True, False):
+            m = model if given else dataclasses.replace(model, eta=None)
+            d = derive(m.with_parameters(asdict(TwoLinkParams())))
+            nf = d.normal_form
+            assert nf.eta_source == "given" if given else "momenta" in nf.eta_source
+            assert d.gamma == (2,) and nf.rank_at_point == 4
+            assert np.allclose(a.eta0[0], d.model.equilibrium[hand.joint_names.index(passive)])
+            assert np.allclose(np.sort_complex(nf.eigenvalues), np.sort_complex(a.eigenvalues),
+                               atol=1e-6)
+            assert nf.verdict.startswith(verdict)

@@ -1,8 +1,9 @@
 # The acrobot (lecture Example 1 with u1 = 0: joint 1 passive, joint 2 actuated) with the collocated
 # output y = q2 (THEORY.md 1, (11)-(24)). Relative degree 2; the internal coordinates are the passive
 # angle q1 and its generalized momentum p1 = m11 dq1 + m12 dq2 (L_g p1 = (M M^-1)_12 = 0), given here
-# because the candidate search (x_i, x_i ± x_j) cannot find p1. At the upright x* = (pi/2, 0, 0, 0)
-# the zero dynamics is the locked pendulum balanced upright: a saddle, non-minimum phase.
+# to show the check (the candidate search finds it too, as a momentum g_b x_a - g_a x_b). At the
+# upright x* = (pi/2, 0, 0, 0) the zero dynamics is the locked pendulum balanced upright: a saddle,
+# non-minimum phase.
 name: acrobot
 description: acrobot, collocated output q2, internal state (q1, p1); upright is non-minimum phase
 states: [q1, q2, dq1, dq2]      # [rad, rad, rad/s, rad/s], angles from the horizontal

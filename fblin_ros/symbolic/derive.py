@@ -432,11 +432,26 @@ def _lg_zero(model: Model, eta: sympy.Expr, zt: ZeroTester) -> list[int]:
 
 
 def _eta_candidates(model: Model):
+    """``x_i``, ``x_i ± x_j`` and, with one input, the "momenta" ``g_b x_a − g_a x_b``.
+
+    For a single input whose rows ``a, b`` of ``g`` do not depend on ``x_a, x_b``,
+    ``η = N`` with ``N/D = g_b x_a − g_a x_b`` has ``∂η/∂x_a g_a + ∂η/∂x_b g_b = 0``: for a
+    mechanical system ``ẋ = (q̇, M⁻¹(Bu − h − φ))`` it is the momentum ``(M q̇)`` of the passive
+    joint (the acrobot's ``m11 q̇1 + m12 q̇2``). Every candidate is checked (``L_g η ≡ 0``)."""
     xs = model.states
     yield from ((x, f"{x}") for x in xs)
     for a, b in itertools.combinations(xs, 2):
         yield a + b, f"{a} + {b}"
         yield a - b, f"{a} − {b}"
+    if model.m == 1:
+        g = model.g[:, 0]
+        rows = [i for i in range(model.n) if g[i] != 0]
+        for i, j in itertools.combinations(rows, 2):
+            a, b = xs[i], xs[j]
+            if {a, b} & (g[i].free_symbols | g[j].free_symbols):
+                continue
+            num, _den = sympy.fraction(sympy.together(canon(g[j] * a - g[i] * b)))
+            yield canon(sympy.expand(num)), f"momentum of rows {a}, {b}"
 
 
 def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester):
@@ -470,8 +485,10 @@ def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester):
             rows = trial
             chosen.append(eta)
             if len(chosen) == need:
-                return tuple(chosen), "found: candidate search over x_i and x_i ± x_j"
-    why = "no candidate x_i or x_i ± x_j has L_g η ≡ 0 and completes ∂Φ to full rank"
+                return tuple(chosen), ("found: candidate search over x_i, x_i ± x_j and "
+                                       "momenta g_b x_a − g_a x_b")
+    why = ("no candidate x_i, x_i ± x_j or momentum g_b x_a − g_a x_b has L_g η ≡ 0 and "
+           "completes ∂Φ to full rank")
     return None, (how + "; " if how else "") + why
 
 
