@@ -93,3 +93,23 @@ def procs(tmp_path):
     yield start
     for p in started:
         p.stop()
+
+
+@pytest.fixture
+def peer(ros_env):
+    """An in-process node on the test's own domain (see rosutil.Peer)."""
+    from rosutil import Peer
+
+    p = Peer()
+    yield p
+    p.close()
+
+
+@pytest.fixture
+def harness():
+    """Like ``peer``, on a fresh domain id without the ``ros_env`` fixture."""
+    from rosutil import Peer
+
+    p = Peer("probe", domain_id=fresh_domain_id())
+    yield p
+    p.close()

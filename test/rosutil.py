@@ -1,62 +1,139 @@
-"""In-process ROS test harness: a private context on its own domain, a probe node, spinning."""
+"""In-process ROS test helpers shared by the ROS test files: a peer node with its own context,
+bag reading with the independent rosbags library, diagnostics and message helpers."""
 from __future__ import annotations
 
 import time
 from collections import defaultdict
+from pathlib import Path
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
-
-from conftest import fresh_domain_id
+import numpy as np
+import yaml
 
 
-class RosHarness:
-    """``h = RosHarness()``; ``h.add(node)``; ``h.spin_until(cond, timeout)``; ``h.close()``."""
+class Peer:
+    """A node in the test process with its own rclpy context, spun by hand.
 
-    def __init__(self) -> None:
+    ``domain_id=None`` takes ROS_DOMAIN_ID from the environment (the ``ros_env`` fixture sets it);
+    pass one to isolate a test that does not use that fixture.
+    """
+
+    def __init__(self, name: str = "test_peer", domain_id: int | None = None) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=fresh_domain_id())
+        if domain_id is None:
+            rclpy.init(context=self.context)
+        else:
+            rclpy.init(context=self.context, domain_id=domain_id)
         self.executor = SingleThreadedExecutor(context=self.context)
-        self.nodes = []
-        self.probe = rclpy.create_node("probe", context=self.context)
-        self.add(self.probe)
-        self.received = defaultdict(list)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor.add_node(self.node)
+        self.nodes = [self.node]
+        self.received: dict[str, list] = defaultdict(list)
 
+    # -- graph ----------------------------------------------------------------------------
     def add(self, node):
+        """Spin another node (a node under test built with ``context=peer.context``)."""
         self.nodes.append(node)
         self.executor.add_node(node)
         return node
 
-    def listen(self, msg_type, topic, qos=100):
-        self.probe.create_subscription(msg_type, topic,
-                                       lambda m, t=topic: self.received[t].append(m), qos)
+    def subscribe(self, msg_type, topic: str, qos=None):
+        from fblin_ros.ros.common import CONTROL_QOS
 
-    def publisher(self, msg_type, topic, qos=10):
-        return self.probe.create_publisher(msg_type, topic, qos)
+        box = self.received[topic]
+        return self.node.create_subscription(msg_type, topic, box.append, qos or CONTROL_QOS)
 
-    def spin_until(self, cond, timeout=5.0) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-            if cond():
+    listen = subscribe
+
+    def publisher(self, msg_type, topic: str, qos=None):
+        from fblin_ros.ros.common import CONTROL_QOS
+
+        return self.node.create_publisher(msg_type, topic, qos or CONTROL_QOS)
+
+    # -- spinning -------------------------------------------------------------------------
+    def spin_until(self, predicate, timeout: float = 5.0, what: str = "condition") -> bool:
+        """Spin until ``predicate()`` (returns True); a timeout raises AssertionError."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
                 return True
-        return False
+            self.executor.spin_once(timeout_sec=0.01)
+        if predicate():
+            return True
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
     def spin_for(self, seconds: float) -> None:
-        self.spin_until(lambda: False, seconds)
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
 
-    def wait_matched(self, pub, n=1, timeout=5.0) -> bool:
+    def wait_matched(self, pub, n: int = 1, timeout: float = 5.0) -> bool:
         return self.spin_until(lambda: pub.get_subscription_count() >= n, timeout)
 
     def close(self) -> None:
-        for n in self.nodes:
+        for n in reversed(self.nodes):
             n.destroy_node()
         self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        self.rclpy.try_shutdown(context=self.context)
 
 
-def overrides(**params) -> list[Parameter]:
+def overrides(**params):
     """``overrides(urdf="x", reference__type="setpoint")`` — ``__`` stands for ``.``."""
+    from rclpy.parameter import Parameter
+
     return [Parameter(k.replace("__", "."), value=v) for k, v in params.items()]
+
+
+# -- messages ---------------------------------------------------------------------------------
+def level(status) -> int:
+    """A DiagnosticStatus level as an int (rclpy keeps it as one byte)."""
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
+def diagnostics_of(peer: Peer, node_name: str):
+    return [s for arr in peer.received.get("/diagnostics", []) for s in arr.status
+            if s.name.startswith(node_name)]
+
+
+def stamp_sec(msg_or_stamp) -> float:
+    s = getattr(msg_or_stamp, "header", None)
+    s = s.stamp if s is not None else msg_or_stamp
+    return s.sec + s.nanosec * 1e-9
+
+
+def stamps(msgs) -> np.ndarray:
+    return np.array([stamp_sec(m) for m in msgs])
+
+
+def joint_state(names, q, v, t: float = 0.0):
+    from sensor_msgs.msg import JointState
+
+    from fblin_ros.ros.common import sec_to_stamp
+
+    m = JointState()
+    m.header.stamp = sec_to_stamp(t)
+    m.name, m.position, m.velocity = list(names), list(q), list(v)
+    return m
+
+
+# -- bags, read by the independent rosbags library ----------------------------------------------
+def read_bag(bag: Path):
+    """``(messages by topic, rosbags' per-topic counts, metadata.yaml's per-topic counts)``."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out: dict[str, list] = {}
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for conn, _t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+    meta = yaml.safe_load((Path(bag) / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"]
+    meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
+                   for t in meta["topics_with_message_count"]}
+    return out, counts, meta_counts

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from rosutil import RosHarness, overrides
+from rosutil import joint_state, overrides, read_bag, stamps
 
 pytestmark = pytest.mark.ros
 
@@ -26,19 +26,6 @@ def two_link_params(tmp_path, duration=3.0, **ct):
     return path, doc
 
 
-def read_with_rosbags(bag):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    out = {}
-    with Reader(bag) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections}
-        for conn, _t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
-    return counts, out
-
-
 @pytest.mark.slow
 def test_lockstep_over_dds_records_a_bag_that_matches_the_sampled_sim(tmp_path, ros_env):
     params, doc = two_link_params(tmp_path)
@@ -50,7 +37,7 @@ def test_lockstep_over_dds_records_a_bag_that_matches_the_sampled_sim(tmp_path, 
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
                    for t in meta["topics_with_message_count"]}
-    counts, msgs = read_with_rosbags(bag)
+    msgs, counts, _ = read_bag(bag)
     recorded = set(doc["recorder"]["ros__parameters"]["topics"]) | {"/clock", "/diagnostics"}
     assert recorded <= set(msgs), f"missing topics: {recorded - set(msgs)}"
     for topic, n in meta_counts.items():
@@ -87,13 +74,6 @@ def test_lockstep_over_dds_records_a_bag_that_matches_the_sampled_sim(tmp_path, 
 
 
 # -- bad input, in process --------------------------------------------------------------------
-@pytest.fixture
-def harness():
-    h = RosHarness()
-    yield h
-    h.close()
-
-
 def make_controller(h, **params):
     from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
 
@@ -101,17 +81,6 @@ def make_controller(h, **params):
                 reference__offset=[0.2, 0.1], state_timeout=0.3, diagnostics_period=0.0)
     base.update(params)
     return h.add(ComputedTorqueNode(context=h.context, parameter_overrides=overrides(**base)))
-
-
-def joint_state(names, q, v, t=0.0):
-    from sensor_msgs.msg import JointState
-
-    from fblin_ros.ros.common import sec_to_stamp
-
-    m = JointState()
-    m.header.stamp = sec_to_stamp(t)
-    m.name, m.position, m.velocity = list(names), list(q), list(v)
-    return m
 
 
 def setup_loop(h, **params):

@@ -13,29 +13,12 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from rosutil import RosHarness, overrides
+from rosutil import joint_state, overrides, read_bag, stamps
 
 pytestmark = pytest.mark.ros
 
 CART_POLE = str(CONFIG / "robots/cart_pole.urdf")
 TWO_LINK = str(CONFIG / "robots/two_link.urdf")
-
-
-def read_with_rosbags(bag):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    out = {}
-    with Reader(bag) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections}
-        for conn, _t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
-    return counts, out
-
-
-def stamps(msgs):
-    return np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs])
 
 
 @pytest.mark.slow
@@ -54,7 +37,7 @@ def test_lockstep_bag_matches_the_sampled_sim(tmp_path, ros_env, config, duratio
                            str(bag), "--timeout", "120", "-q"], env=ros_env,
                           capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    counts, msgs = read_with_rosbags(bag)
+    msgs, counts, _ = read_bag(bag)
     recorded = set(doc["recorder"]["ros__parameters"]["topics"]) | {"/clock", "/diagnostics"}
     assert recorded <= set(msgs), f"missing topics: {recorded - set(msgs)}"
     for topic, n in counts.items():
@@ -107,24 +90,6 @@ def test_lockstep_bag_matches_the_sampled_sim(tmp_path, ros_env, config, duratio
 
 
 # -- in process ---------------------------------------------------------------------------------
-@pytest.fixture
-def harness():
-    h = RosHarness()
-    yield h
-    h.close()
-
-
-def joint_state(names, q, v, t=0.0):
-    from sensor_msgs.msg import JointState
-
-    from fblin_ros.ros.common import sec_to_stamp
-
-    m = JointState()
-    m.header.stamp = sec_to_stamp(t)
-    m.name, m.position, m.velocity = list(names), list(q), list(v)
-    return m
-
-
 def setup_loop(h, **params):
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState

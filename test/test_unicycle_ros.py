@@ -22,65 +22,10 @@ import yaml
 pytest.importorskip("rclpy")
 
 from conftest import CONFIG, script  # noqa: E402
+import rosutil  # noqa: E402
+from rosutil import diagnostics_of, level, stamp_sec  # noqa: E402
 
 pytestmark = pytest.mark.ros
-
-
-# ------------------------------------------------------------------------------------------
-# an in-process rclpy peer with its own context
-# ------------------------------------------------------------------------------------------
-class Peer:
-    """A node in this test process, spun by hand; ``close()`` shuts its context down."""
-
-    def __init__(self, name: str = "unicycle_test_peer") -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.received: dict[str, list] = {}
-
-    def subscribe(self, msg_type, topic: str, qos=None):
-        from fblin_ros.ros.common import CONTROL_QOS
-
-        box = self.received.setdefault(topic, [])
-        return self.node.create_subscription(msg_type, topic, box.append,
-                                             qos or CONTROL_QOS)
-
-    def publisher(self, msg_type, topic: str):
-        from fblin_ros.ros.common import CONTROL_QOS
-
-        return self.node.create_publisher(msg_type, topic, CONTROL_QOS)
-
-    def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            self.executor.spin_once(timeout_sec=0.02)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-    def spin_for(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.shutdown(context=self.context)
-
-
-@pytest.fixture
-def peer(ros_env):
-    p = Peer()
-    yield p
-    p.close()
 
 
 def odometry(t: float, x: float, y: float, yaw: float, speed: float = 0.0):
@@ -98,15 +43,6 @@ def odometry(t: float, x: float, y: float, yaw: float, speed: float = 0.0):
     q.x, q.y, q.z, q.w = quaternion_from_yaw(yaw)
     msg.twist.twist.linear.x = speed
     return msg
-
-
-def diagnostics_of(peer, node_name: str):
-    return [s for arr in peer.received.get("/diagnostics", []) for s in arr.status
-            if s.name.startswith(node_name)]
-
-
-def level(status) -> int:
-    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
 
 
 def wait_connected(peer, pub, sub_topic_count=1, timeout=15.0):
@@ -374,24 +310,12 @@ def test_sim_acceleration_limit_ramps_the_applied_speed(procs, ros_env, peer):
 # ------------------------------------------------------------------------------------------
 # sim + controller + recorder, lockstep, from config/unicycle.yaml
 # ------------------------------------------------------------------------------------------
-def stamp_sec(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def read_bag(bag_dir: Path):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    counts = {e["topic_metadata"]["name"]: e["message_count"]
-              for e in meta["topics_with_message_count"]}
-    msgs: dict[str, list] = {}
-    with Reader(bag_dir) as reader:
-        assert {c.topic: c.msgcount for c in reader.connections} == counts
-        for conn, _, raw in reader.messages():
-            msgs.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
+def read_checked_bag(bag_dir: Path):
+    """The bag through rosbags, its counts checked against metadata.yaml."""
+    msgs, reader_counts, counts = rosutil.read_bag(bag_dir)
+    assert reader_counts == counts
     assert {k: len(v) for k, v in msgs.items()} == counts
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] == sum(counts.values())
     return counts, msgs
 
@@ -418,7 +342,7 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     assert run_all.wait(100) == 0, run_all.output()
     assert "Traceback" not in run_all.output(), run_all.output()
 
-    counts, msgs = read_bag(bag_dir)
+    counts, msgs = read_checked_bag(bag_dir)
     period = sim_p["publish_period"]
     n_states = int(round(duration / period)) + 1
     expected = {"/odom", "/cmd_vel", "/unicycle_controller/reference",
