@@ -254,3 +254,84 @@ def test_subscribe_last_waits_for_the_other_topics(procs, ros_env, tmp_path):
     values = recorded_values(bag_dir, "/b")
     assert contiguous(values)
     assert waited > 3.0  # nothing before match_timeout, though b was published all along
+
+
+# Waits for one subscriber on "burst", publishes argv[1] messages as fast as it can (a deep
+# reliable history, so nothing is dropped at the writer), prints "done" and waits.
+BURST_PUBLISHER = r"""
+import sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = Node("burst_publisher")
+pub = node.create_publisher(Float64MultiArray, "burst",
+                            QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+while pub.get_subscription_count() < 1:
+    time.sleep(0.01)
+time.sleep(0.5)
+for k in range(int(sys.argv[1])):
+    pub.publish(Float64MultiArray(data=[float(k)] * 50))
+pub.wait_for_all_acked()
+print("done", flush=True)
+time.sleep(30)
+"""
+
+
+def test_stop_right_after_a_burst_keeps_every_message(procs, ros_env, tmp_path):
+    """SIGINT the moment the last message is acknowledged: what DDS delivered but the executor
+    had not dispatched is drained into the bag before it closes."""
+    bag_dir = tmp_path / "burst"
+    params = tmp_path / "rec.yaml"
+    params.write_text(yaml.safe_dump({"recorder": {"ros__parameters": {
+        "topics": ["burst"], "types": ["/burst:std_msgs/msg/Float64MultiArray"],
+        "bag_dir": str(bag_dir), "qos_depth": 5000}}}))
+    rec = procs([script("recorder"), "--ros-args", "--params-file", str(params)], ros_env,
+                "recorder")
+    pub = procs([sys.executable, "-c", BURST_PUBLISHER, "3000"], ros_env, "publisher")
+    deadline = time.monotonic() + 30
+    while "done" not in pub.output() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert "done" in pub.output(), pub.output()
+    rec.signal(signal.SIGINT)
+    assert rec.wait(15) == 0, rec.output()
+    values = recorded_values(bag_dir, "/burst")
+    assert values == list(range(3000)), (len(values), rec.output()[-300:])
+
+
+def test_close_drains_what_the_executor_has_not_dispatched(tmp_path, ros_env):
+    """In process, never spun: every message DDS delivered is still written at close()."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64MultiArray
+
+    from fblin_ros.ros.recorder_node import RecorderNode
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    nodes = []
+    try:
+        node = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter("topics", value=["drain"]),
+            Parameter("types", value=["/drain:std_msgs/msg/Float64MultiArray"]),
+            Parameter("bag_dir", value=str(tmp_path / "drain"))])
+        nodes.append(node)
+        probe = rclpy.create_node("probe", context=ctx)
+        nodes.append(probe)
+        pub = probe.create_publisher(Float64MultiArray, "/drain", 1000)
+        deadline = time.monotonic() + 10
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)
+        for k in range(500):
+            pub.publish(Float64MultiArray(data=[float(k)]))
+        pub.wait_for_all_acked()
+        node.close()
+        assert node.writer.counts == {"/drain": 500}
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert recorded_values(tmp_path / "drain", "/drain") == list(range(500))

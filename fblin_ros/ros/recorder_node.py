@@ -148,8 +148,8 @@ class _Recorded:
 class RecorderNode(Node):
     """Record ``topics`` (and optionally /clock, /diagnostics) into a rosbag2 MCAP bag."""
 
-    def __init__(self) -> None:
-        super().__init__("recorder")
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__("recorder", **node_kwargs)
         self.params = Parameters(self, [
             Param("topics", None, "topics to record (relative names resolve in the namespace)",
                   kind="string_array"),
