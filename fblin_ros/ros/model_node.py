@@ -36,6 +36,7 @@ from fblin_ros.ros.common import (CONTROL_QOS, ControllerNode, Param, StateError
                                   resolve_path)
 from fblin_ros.ros.runner import run
 from fblin_ros.symbolic import Model, derive, load_model
+from fblin_ros.symbolic.model import parse_extension
 from fblin_ros.symbolic.derive import equilibrium_input
 
 
@@ -60,16 +61,8 @@ def load_node_model(path: str, overrides, extend: str = "") -> Model:
     values = parse_model_parameters(overrides)
     if values:
         model = model.with_parameters(values)
-    if extend:
-        if extend == "auto":
-            ext = "auto"
-        else:
-            ext = {}
-            for part in extend.split(","):
-                name, sep, k = part.partition("=")
-                if not sep or not k.strip().isdigit():
-                    raise ValueError(f"extend must be 'auto' or 'input=count,...', got {extend!r}")
-                ext[name.strip()] = int(k)
+    ext = parse_extension(extend)
+    if ext is not None:
         model = dataclasses.replace(model, dynamic_extension=ext)
     return model
 

@@ -230,6 +230,23 @@ class Model:
         return sympy.ImmutableMatrix(self.f + self.g * sympy.Matrix(self.inputs))
 
 
+def parse_extension(text: str | None):
+    """A dynamic-extension request from text: ``None``/``""`` (none), ``"auto"``, or
+    ``"u1=2,u2=0"`` → ``{"u1": 2, "u2": 0}`` (integrators per input). Raises :class:`ModelError`."""
+    if text is None or text == "":
+        return None
+    if text == "auto":
+        return "auto"
+    out: dict[str, int] = {}
+    for part in str(text).split(","):
+        name, sep, k = part.partition("=")
+        if not sep or not k.strip().isdigit() or not name.strip():
+            raise ModelError(f"a dynamic extension is 'auto' or input=count[,input=count], got "
+                             f"{text!r}")
+        out[name.strip()] = int(k)
+    return out
+
+
 # ------------------------------------------------------------------------------------------------
 # YAML model files
 # ------------------------------------------------------------------------------------------------

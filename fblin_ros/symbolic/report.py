@@ -16,7 +16,7 @@ import numpy as np
 import sympy
 
 from fblin_ros.symbolic.derive import Derivation, derive, display
-from fblin_ros.symbolic.model import Model, load_model
+from fblin_ros.symbolic.model import Model, load_model, parse_extension
 from fblin_ros.symbolic.parse import ModelError, parse_expression
 
 
@@ -152,20 +152,6 @@ def render(d: Derivation, *, code: bool = False) -> str:
     return "\n".join(L)
 
 
-def _parse_extend(text: str | None):
-    if text is None:
-        return None
-    if text == "auto":
-        return "auto"
-    out = {}
-    for part in text.split(","):
-        name, sep, k = part.partition("=")
-        if not sep or not k.strip().isdigit():
-            raise ModelError(f"--extend takes 'auto' or input=count[,input=count], got {text!r}")
-        out[name.strip()] = int(k)
-    return out
-
-
 def _parse_point(entries, model: Model) -> tuple[float, ...]:
     point = dict(zip(model.state_names, model.equilibrium))
     for entry in entries:
@@ -201,10 +187,7 @@ def main(args: argparse.Namespace | None = None) -> int:
         args = p.parse_args()
     try:
         model = load_model(args.model)
-        extend = _parse_extend(args.extend)
-        if isinstance(extend, dict):
-            model = Model(**{**{k: getattr(model, k) for k in model.__dataclass_fields__},
-                             "dynamic_extension": extend})
+        extend = parse_extension(args.extend)  # None: as the model file says
         if getattr(args, "at", None):
             model = dataclasses.replace(model, equilibrium=_parse_point(args.at, model))
         eta = None
@@ -212,7 +195,7 @@ def main(args: argparse.Namespace | None = None) -> int:
             syms = {s.name: s for s in model.states}
             syms.update({p.name: p for p in model.parameters})
             eta = [parse_expression(e, syms, f"--eta[{i}]") for i, e in enumerate(args.eta)]
-        d = derive(model, extend=extend if extend == "auto" else None, eta=eta)
+        d = derive(model, extend=extend, eta=eta)
         text = render(d, code=args.code)
     except ModelError as exc:
         print(f"fblin derive: {exc}", file=sys.stderr)
