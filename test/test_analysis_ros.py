@@ -215,3 +215,31 @@ def test_contract_only_bag_gets_its_telemetry_by_replay(demo, tmp_path):
             assert a.rms_error == pytest.approx(b.rms_error, rel=1e-12)
             assert a.settling_time == pytest.approx(b.settling_time, abs=1e-12)
             assert a.prediction_fit == pytest.approx(b.prediction_fit, rel=1e-9)
+
+
+def test_unicycle_bag_dynamic_controller_replays_exactly(tmp_path, ros_env):
+    """A dynamic law (the unicycle's compensator ξ integrates across states): replay through
+    the node reproduces command, reference, error and ξ; the analysis plots the path."""
+    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.bag.plots import plot_analysis
+    from fblin_ros.bag.replay import replay
+
+    doc = yaml.safe_load((CONFIG / "unicycle.yaml").read_text())
+    doc["unicycle_sim"]["ros__parameters"]["duration"] = 2.0
+    params = tmp_path / "unicycle.yaml"
+    params.write_text(yaml.safe_dump(doc))
+    bag = tmp_path / "uni"
+    proc = subprocess.run([sys.executable, "-m", "fblin_ros.cli", "run", str(params), "--bag",
+                           str(bag), "--timeout", "90", "-q"], env=ros_env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rep = replay(bag, params)
+    for topic in ("/unicycle_controller/error", "/unicycle_controller/xi"):
+        d = rep.topics[topic]
+        assert d.compared >= 0.9 * rep.states and d.max_abs_diff <= 1e-9, rep.markdown()
+    a, _ = run_analysis(bag, params)
+    assert a.loop == "unicycle" and [o.name for o in a.outputs] == ["x", "y"]
+    assert [i.name for i in a.inputs] == ["linear.x", "angular.z"]
+    assert a.designed_eigenvalues is not None
+    paths = plot_analysis(a, tmp_path / "plots")
+    assert "tracking.png" in [p.name for p in paths]
