@@ -16,7 +16,15 @@ JointTrajectory ``y_d, ẏ_d, ÿ_d``; ``/diagnostics``). From them, per output `
 * the closed-loop eigenvalues identified from the data (least squares ``z_{k+1} = F z_k`` over
   uniformly spaced samples, ``A_id = log(F) / Δt``), next to the designed ones;
 * time with each diagnostic flag set (saturated, singular, ξ at its bound, thrust guard …) and
-  in each diagnostic level, and per topic: message count, rate and gaps.
+  in each diagnostic level, the range of numeric diagnostic values (singularity margins such as
+  PFL's ``coupling`` or the UAV's thrust ``xi1``), and per topic: message count, rate and gaps;
+* per command input: RMS, max and ``∫u² dt`` — from the error telemetry's effort, else from the
+  command topic (WrenchStamped ``(force.z, torque.x)``, Twist ``(linear.x, angular.z)``, arrays).
+
+Every controller's telemetry is read (:class:`ErrorLayout`): ``(e, ė)`` JointStates (computed
+torque, PFL, unicycle), the planar UAV's ``(e, ë) / (ė, e⃛)`` rows reordered to
+``z = (e, ė, ë, e⃛)``, and the model controller's labelled ``[t, z…]`` arrays (output-major, the
+order of its ``A``).
 
 Memory does not grow with the bag: samples are processed in fixed-size batches and plot series
 are decimated to a bounded length. :func:`metrics_from_arrays` computes the same metrics from
