@@ -124,20 +124,21 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _recorder_rows(tmp: Path) -> list[Row]:
+def _recorder_rows(tmp: Path, rate_hz: float = RATE_HZ, seconds: float = RECORD_SECONDS,
+                   headroom: bool = False) -> list[Row]:
     from fblin_ros.bag.reader import BagReader
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(201, 230)),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RMW_IMPLEMENTATION="rmw_fastrtps_cpp")
-    bag_dir = tmp / "rec"
+    bag_dir = tmp / f"rec_{rate_hz:.0f}"
     topics = ", ".join(f"bench_{i}" for i in range(N_TOPICS))
     recorder = Path(sys.executable).parent / "recorder"
     rec = subprocess.Popen([str(recorder), "--ros-args", "-p", f"topics:=[{topics}]",
                             "-p", f"bag_dir:={bag_dir}"], env=env, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL)
     try:
-        pub = subprocess.run([sys.executable, "-c", _PUBLISHER, str(N_TOPICS), str(RATE_HZ),
-                              str(RECORD_SECONDS)], env=env, capture_output=True, text=True,
+        pub = subprocess.run([sys.executable, "-c", _PUBLISHER, str(N_TOPICS), str(rate_hz),
+                              str(seconds)], env=env, capture_output=True, text=True,
                              timeout=60)
         cpu = _cpu_seconds(rec.pid)
         published, elapsed = pub.stdout.split()
@@ -152,15 +153,16 @@ def _recorder_rows(tmp: Path) -> list[Row]:
     received = sum(len(v) for v in ticks.values())
     lost = sum(len(set(range(published)) - set(v)) for v in ticks.values())
     rate = received / N_TOPICS / float(elapsed)
-    return [
-        Row(f"recorder: {N_TOPICS} topics x {RATE_HZ:.0f} Hz, messages lost", 100.0 * lost /
-            (published * N_TOPICS), "%", target=0.1, note=f"{received} recorded of "
-            f"{published * N_TOPICS} published"),
-        Row("recorder: achieved rate per topic", rate, "Hz", target=0.99 * RATE_HZ,
-            better="higher"),
-        Row("recorder: CPU while recording (incl. start-up)", 100.0 * cpu / (float(elapsed) + 1.5),
-            "% core", target=60.0),
-    ]
+    label = f"recorder: {N_TOPICS} topics x {rate_hz:.0f} Hz"
+    loss = Row(f"{label}, messages lost", 100.0 * lost / (published * N_TOPICS), "%",
+               target=None if headroom else 0.1,
+               note=f"{received} recorded of {published * N_TOPICS} published")
+    cpu_row = Row(f"{label}, CPU (incl. start-up)", 100.0 * cpu / (float(elapsed) + 1.5),
+                  "% core", target=None if headroom else 60.0)
+    if headroom:  # how far above the required load it still keeps up (no target)
+        return [loss, cpu_row]
+    return [loss, Row(f"{label}, achieved rate per topic", rate, "Hz",
+                      target=0.99 * rate_hz, better="higher"), cpu_row]
 
 
 ANALYSIS_SAMPLES = 200_000  # ~5.1 messages per sample: > 1 M messages
@@ -224,6 +226,7 @@ def run() -> list[Row]:
         rows += _analysis_rows(tmp)
         try:
             rows += _recorder_rows(tmp)
+            rows += _recorder_rows(tmp, rate_hz=4 * RATE_HZ, seconds=3.0, headroom=True)
         except (ImportError, FileNotFoundError, subprocess.SubprocessError, ValueError) as exc:
             rows.append(Row(f"recorder benchmark skipped ({exc})", float("nan"), ""))
     return rows
