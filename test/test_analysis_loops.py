@@ -142,3 +142,17 @@ def test_diagnostic_flags_and_values():
     assert f.value_range == {"pfl: controller: coupling": [0.01, 0.3]}
     assert f.level_seconds["pfl: controller: WARN"] == pytest.approx(2.0)
     assert f.level_seconds["pfl: controller: OK"] == pytest.approx(1.0)
+
+
+def test_unstamped_telemetry_falls_back_to_receive_times(tmp_path):
+    A = np.array([[0.0, 1.0], [-4.0, -4.0]])
+    z = exact_errors(A, np.array([0.1, 0.0]), 200)
+    with BagWriter(tmp_path / "nostamp") as w:
+        w.add_topic("/c/error", "sensor_msgs/msg/JointState")
+        for k in range(len(z)):
+            w.write("/c/error", cdr.encode_joint_state(0, ["a"], [z[k, 0]], [z[k, 1]]),
+                    T0 + k * DT)
+    a = analyze_bag(tmp_path / "nostamp", A=A)
+    assert any("do not advance" in n for n in a.notes)
+    assert a.duration == pytest.approx((len(z) - 1) * DT * 1e-9)
+    assert a.outputs[0].prediction_max_deviation < 1e-12

@@ -903,6 +903,8 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
     cmd_rows: list[tuple] = []
     effort: EffortStats | None = None
     first_stamp: int | None = None
+    first_log: int | None = None
+    time_base: str | None = None  # "stamp" (header stamps) or "log" (receive times)
     cmd_stamped = False
 
     def flush():
@@ -978,6 +980,16 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
                 use_cmd = use_cmd and layout.n_u == 0
             if row is None or len(row) != layout.width:
                 continue  # a malformed sample (size changed); counted in the topic stats only
+            if time_base is None and rows_t:
+                # unstamped telemetry (stamps that do not advance): use receive times instead
+                time_base = "log" if stamp == rows_t[0] else "stamp"
+                if time_base == "log":
+                    rows_t[0] = first_stamp = first_log
+                    analysis.notes.append(f"{topic}: header stamps do not advance; times are "
+                                          "receive times")
+            if time_base == "log":
+                stamp = t_log
+            first_log = t_log if first_log is None else first_log
             rows_t.append(stamp)
             rows.append(row)
             if first_stamp is None:
