@@ -285,6 +285,56 @@ def test_controller_at_a_singular_decoupling_matrix_sends_the_safe_command(procs
                     5.0, "an ERROR diagnostic for the singular law")
 
 
+def test_dynamic_extension_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, peer):
+    """The planar UAV model (G singular: two integrators on u1, ξ = (u1, u̇1)) through the generic
+    nodes: the compensator is integrated by the controller node, and the loop it closes over DDS
+    is sim.py's sampled loop with the same controller, state for state."""
+    from std_msgs.msg import Float64MultiArray
+
+    from fblin_ros.laws.symbolic_law import SymbolicController, output_gains
+    from fblin_ros.references.joint import JointSinusoid
+    from fblin_ros.sim import simulate
+    from fblin_ros.symbolic import derive, load_model
+    from fblin_ros.symbolic.plant import ModelPlant
+
+    period, duration, x0 = 0.01, 2.0, [0.3, 1.0, 0.0, 0.0, 0.0, 0.0]
+    ref = dict(offset=[0.0, 1.0], amplitude=[0.5, 0.3], frequency=[0.1, 0.2])
+    poles = [-2.0, -2.5, -3.0, -3.5]
+    args = ["-p", "model:=models/planar_uav.yaml"]
+    procs([script("model_controller"), "--ros-args", *args, "-p", f"poles:={poles}",
+           *[a for k, v in ref.items() for a in ("-p", f"reference.{k}:={v}")]], ros_env,
+          "controller")
+    for topic in ("state", "/model_controller/error", "/model_controller/compensator"):
+        peer.subscribe(Float64MultiArray, topic)
+    sim = procs([script("model_sim"), "--ros-args", *args, "-p", f"initial_state:={x0}",
+                 "-p", f"publish_period:={period}", "-p", f"duration:={duration}",
+                 "-p", "wait_for_subscribers:=2", "-p", "start_delay:=1.0"], ros_env, "sim")
+    n_steps = int(round(duration / period)) + 1
+    err = peer.received["/model_controller/error"]
+    peer.spin_until(lambda: sim.p.poll() is not None and len(err) >= n_steps - 1, 40.0,
+                    "the run and its error telemetry")
+    assert sim.wait(5) == 0, sim.output()
+
+    d = derive(load_model(MODELS / "planar_uav.yaml"))
+    ctl = SymbolicController(d, JointSinusoid(order=4, **ref), output_gains((4, 4), poles=poles))
+    run = simulate(plant=ModelPlant(d.original), controller=ctl, x0=np.array(x0),
+                   t_final=duration, dt=0.001, mode="sampled", control_period=period,
+                   record_every=int(round(period / 0.001)))
+    assert run.ok and len(run.t) == n_steps
+    e = np.array([m.data for m in err])
+    k = np.round(e[:, 0] / period).astype(int)
+    np.testing.assert_allclose(e[:, 1:], run.error[k], atol=1e-9)
+    xi = np.array([m.data for m in peer.received["/model_controller/compensator"]])
+    k = np.round(xi[:, 0] / period).astype(int)
+    np.testing.assert_allclose(xi[:, 1:], run.xi[k], atol=1e-9)
+    # ξ(0) from the reference: hover thrust m (g + z̈_d) = m g, and u̇1 = m z⃛_d(0) (m = 1 kg)
+    assert xi[0, 1:] == pytest.approx([9.81, -0.3 * (2 * np.pi * 0.2) ** 3], rel=1e-6)
+    states = np.array([m.data for m in peer.received["state"]])
+    k = np.round(states[:, 0] / period).astype(int)
+    np.testing.assert_allclose(states[:, 1:], run.x[k], atol=1e-9)
+    assert np.abs(run.error[-1, [0, 4]]).max() < 0.5 * np.abs(run.error[0, [0, 4]]).max()
+
+
 def test_controller_with_unstamped_states_uses_its_clock(procs, ros_env, peer):
     from std_msgs.msg import Float64MultiArray
 
