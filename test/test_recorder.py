@@ -100,7 +100,8 @@ def contiguous(values) -> bool:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_closes_a_complete_bag(procs, ros_env, tmp_path, sig):
-    pub, rec, bag_dir = start(procs, ros_env, tmp_path)
+    pub, rec, bag_dir = start(procs, ros_env, tmp_path,
+                              "-p", "custom_data:=[params_file=/cfg/run.yaml, operator=test]")
     wait_for_messages(bag_dir, 300)
     t_stop = time.time_ns()
     rec.signal(sig)
@@ -112,6 +113,7 @@ def test_signal_closes_a_complete_bag(procs, ros_env, tmp_path, sig):
     counts = {e["topic_metadata"]["name"]: e["message_count"]
               for e in meta["topics_with_message_count"]}
     assert set(counts) == {"/joint_states", "/effort_controller/commands", "/diagnostics"}
+    assert meta["custom_data"] == {"params_file": "/cfg/run.yaml", "operator": "test"}
     qos = {e["topic_metadata"]["name"]: e["topic_metadata"]["offered_qos_profiles"]
            for e in meta["topics_with_message_count"]}
     assert qos["/joint_states"][0]["reliability"] == "reliable"  # the publisher's offer
@@ -176,6 +178,8 @@ def test_bad_parameters_exit_cleanly(procs, ros_env, tmp_path):
           "-p", f"bag_dir:={tmp_path / 'x'}"], "topic:pkg/msg/Type"),
         (["-p", "topics:=[a]", "-p", "qos_reliability:=sometimes",
           "-p", f"bag_dir:={tmp_path / 'y'}"], "qos_reliability"),
+        (["-p", "topics:=[a]", "-p", "custom_data:=[novalue]",
+          "-p", f"bag_dir:={tmp_path / 'z'}"], "key=value"),
     ]
     started = [(procs([script("recorder"), "--ros-args", *args], ros_env, "bad"), expect)
                for args, expect in cases]

@@ -21,6 +21,8 @@ Parameters (``--ros-args -p name:=value``):
 * ``qos_depth`` (int): keep-last depth of each subscription (absorbs bursts at high rates).
 * ``chunk_size`` (int, bytes), ``flush_period`` (double, s): MCAP chunking; a chunk is written at
   least every ``flush_period``, which bounds what a crash loses.
+* ``custom_data`` (string[]): ``key=value`` pairs stored in metadata.yaml's ``custom_data``;
+  ``params_file=PATH`` lets ``fblin analyze`` find the controller's gains by itself.
 * ``subscribe_last`` (string[]): topics subscribed only once every other topic's subscription has
   matched a publisher (or after ``match_timeout`` s). A lockstep sim starts when its state topic
   has its subscribers, so ``subscribe_last: [/joint_states]`` makes it wait until the recorder
@@ -170,6 +172,9 @@ class RecorderNode(Node):
                   "publisher (a lockstep sim's state topic)", kind="string_array"),
             Param("match_timeout", 10.0, "subscribe the subscribe_last topics after this long "
                   "even if some topic has no publisher [s]", minimum=0.0),
+            Param("custom_data", None, "'key=value' pairs for metadata.yaml's custom_data, e.g. "
+                  "params_file=PATH (fblin analyze then finds the controller's gains)",
+                  kind="string_array"),
         ])
         p = self.params
         wanted = [t for t in p.get("topics", []) if t]
@@ -196,9 +201,15 @@ class RecorderNode(Node):
             if topic in types:
                 msgdefs.message_class(types[topic])  # fail now for an uninstalled type
         bag_dir = p["bag_dir"] or default_bag_dir()
+        custom = {}
+        for entry in p.get("custom_data", []):
+            key, sep, value = entry.partition("=")
+            if not sep or not key.strip():
+                raise ValueError(f"custom_data entry {entry!r} must be 'key=value'")
+            custom[key.strip()] = value.strip()
         try:
             self.writer = BagWriter(bag_dir, chunk_size=p["chunk_size"],
-                                    flush_period=p["flush_period"])
+                                    flush_period=p["flush_period"], custom_data=custom)
         except FileExistsError as exc:
             raise ValueError(str(exc)) from None
         self.bag_dir = self.writer.run_dir
