@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -153,6 +154,9 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
     for c in failed_stop:
         print(f"[fblin] {c.name} exited with status {c.proc.returncode}", file=sys.stderr)
         code = 1
+    if bag is not None and bag.is_dir():
+        # the bag carries the parameters it was made with: `fblin analyze BAG` finds A there
+        shutil.copyfile(params, bag / "params.yaml")
     return code, bag
 
 
@@ -214,4 +218,13 @@ def demo_main(args: argparse.Namespace) -> int:
     if code != 0:
         print("[fblin] the demo did not complete", file=sys.stderr)
         return code
-    return print_tracking_summary(bag_path)
+    print_tracking_summary(bag_path)
+    from fblin_ros.bag.analyze_cli import run_analysis
+
+    analysis, _ = run_analysis(bag_path)
+    for out in analysis.outputs:
+        if out.prediction_fit is not None:
+            print(f"{out.name}: the measured error follows the designed expm(A t) z0 with fit "
+                  f"{out.prediction_fit:.6f} (1 = exactly the designed linear loop)")
+    print(f"\nmore: fblin analyze {bag_path} --plots {bag_path}/plots")
+    return 0
