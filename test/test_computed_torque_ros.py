@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -255,3 +258,40 @@ def test_an_unparsable_params_file_is_a_clean_error(tmp_path, ros_env):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "cannot start" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["Ctrl-C", "SIGTERM"])
+def test_stopping_the_bringup_stops_every_node_and_leaves_a_complete_bag(tmp_path, ros_env, sig):
+    """`fblin run` with a sim that would run forever (duration 0, real time): a signal to the
+    bringup stops sim, controller and recorder, and the bag reads back whole."""
+    params, doc = two_link_params(tmp_path, duration=0.0)
+    doc["manipulator_sim"]["ros__parameters"]["mode"] = "realtime"
+    params.write_text(yaml.safe_dump(doc))
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen([sys.executable, "-m", "fblin_ros.cli", "run", str(params), "--bag",
+                             str(bag)], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any("recording /computed_torque/error" in ln
+                                                       for ln in lines):
+            time.sleep(0.1)  # the recorder hears the controller: the loop is closed
+        time.sleep(3.0)  # a few seconds of real-time control
+        assert proc.poll() is None, "".join(lines)
+        proc.send_signal(sig)
+        proc.wait(timeout=30)
+        reader.join(5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = "".join(lines)
+    assert proc.returncode == 0, out
+    children = subprocess.run(["pgrep", "-f", str(params)], capture_output=True, text=True)
+    assert children.stdout.strip() == "", "a node outlived the bringup"
+    msgs, counts, meta_counts = read_bag(bag)
+    assert counts == meta_counts == {t: len(m) for t, m in msgs.items()}
+    assert len(msgs["/joint_states"]) > 500 and len(msgs["/computed_torque/error"]) > 500
