@@ -55,6 +55,14 @@ class Peer:
 
         return self.node.create_publisher(msg_type, topic, qos or CONTROL_QOS)
 
+    def wait_matched(self, *publishers, timeout: float = 20.0) -> None:
+        """Until every subscription of this peer has a publisher and ``publishers`` a
+        subscriber: messages sent before a match are lost (volatile durability)."""
+        subs = list(self.node.subscriptions)
+        self.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in subs)
+                        and all(p.get_subscription_count() >= 1 for p in publishers), timeout,
+                        "the peer's topics to match")
+
     def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -212,7 +220,7 @@ def test_controller_bad_states_singular_G_gain_changes_and_silence(procs, ros_en
     peer.subscribe(Float64MultiArray, "/model_controller/compensator", qos=100)
     peer.subscribe(DiagnosticArray, "/diagnostics", qos=100)
     state = peer.publisher(Float64MultiArray, "state")
-    peer.spin_until(lambda: state.get_subscription_count() >= 1, 20.0, "the controller")
+    peer.wait_matched(state)
     cmds = peer.received["input"]
 
     def send(msg, what):
@@ -275,7 +283,7 @@ def test_controller_at_a_singular_decoupling_matrix_sends_the_safe_command(procs
     peer.subscribe(Float64MultiArray, "input")
     peer.subscribe(DiagnosticArray, "/diagnostics", qos=100)
     state = peer.publisher(Float64MultiArray, "state")
-    peer.spin_until(lambda: state.get_subscription_count() >= 1, 20.0, "the controller")
+    peer.wait_matched(state)
     cmds = peer.received["input"]
     state.publish(_state(1.0, [0.0, 0.0, 0.0]))
     peer.spin_until(lambda: len(cmds) >= 1, 5.0, "a command")
@@ -304,14 +312,17 @@ def test_dynamic_extension_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env
     procs([script("model_controller"), "--ros-args", *args, "-p", f"poles:={poles}",
            *[a for k, v in ref.items() for a in ("-p", f"reference.{k}:={v}")]], ros_env,
           "controller")
-    for topic in ("state", "/model_controller/error", "/model_controller/compensator"):
-        peer.subscribe(Float64MultiArray, topic)
+    subs = [peer.subscribe(Float64MultiArray, topic) for topic in
+            ("state", "/model_controller/error", "/model_controller/compensator")]
+    # the telemetry subscriptions matched before the run starts (the sim waits for /state)
+    peer.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in subs[1:]), 30.0,
+                    "the controller's telemetry publishers")
     sim = procs([script("model_sim"), "--ros-args", *args, "-p", f"initial_state:={x0}",
                  "-p", f"publish_period:={period}", "-p", f"duration:={duration}",
                  "-p", "wait_for_subscribers:=2", "-p", "start_delay:=1.0"], ros_env, "sim")
     n_steps = int(round(duration / period)) + 1
     err = peer.received["/model_controller/error"]
-    peer.spin_until(lambda: sim.p.poll() is not None and len(err) >= n_steps - 1, 40.0,
+    peer.spin_until(lambda: sim.p.poll() is not None and len(err) >= n_steps - 1, 30.0,
                     "the run and its error telemetry")
     assert sim.wait(5) == 0, sim.output()
 
@@ -343,7 +354,7 @@ def test_controller_with_unstamped_states_uses_its_clock(procs, ros_env, peer):
     peer.subscribe(Float64MultiArray, "input")
     peer.subscribe(Float64MultiArray, "/model_controller/error", qos=100)
     state = peer.publisher(Float64MultiArray, "state")
-    peer.spin_until(lambda: state.get_subscription_count() >= 1, 20.0, "the controller")
+    peer.wait_matched(state)
     msg = Float64MultiArray()
     msg.data = [0.2, -0.1]                      # x only
     for k in range(3):
@@ -419,12 +430,12 @@ def test_realtime_loop_tracks_and_the_nodes_stop_on_sigterm_and_sigint(procs, ro
                 "sim")
     peer.subscribe(Float64MultiArray, "/model_controller/error", qos=1000)
     errors = peer.received["/model_controller/error"]
-    peer.spin_until(lambda: len(errors) > 0 and errors[-1].data[0] > 2.0, 30.0,
-                    "2 s of realtime tracking")
+    peer.spin_until(lambda: len(errors) > 0 and errors[-1].data[0] - errors[0].data[0] > 2.0,
+                    30.0, "2 s of realtime tracking")
     e = np.array([m.data for m in errors])
-    # (the sim starts 0.3 off the reference and runs on the wall clock before the controller
-    # answers; by 1.5 s of sim time the loop has converged, to the zero-order hold's O(dt))
-    late = e[e[:, 0] > 1.5, 1]
+    # (the sim starts 0.3 off the reference and runs on the wall clock, uncontrolled, until the
+    # controller's first answer; 1.5 s later the loop has converged, to the zero-order hold's O(dt))
+    late = e[e[:, 0] > e[0, 0] + 1.5, 1]
     assert late.size and np.abs(late).max() < 0.02, np.abs(late).max()
     sim.signal(signal.SIGTERM)
     ctl.signal(signal.SIGINT)
