@@ -38,6 +38,8 @@ def _num(a) -> str:
     a = np.asarray(a)
     if np.iscomplexobj(a) and np.all(np.abs(a.imag) < 1e-12):
         a = a.real
+    if a.ndim == 2:  # a matrix: rows separated by semicolons
+        return "; ".join(_num(row) for row in a)
     if np.iscomplexobj(a):
         return ", ".join(f"{z.real:.6g}{z.imag:+.6g}i" for z in a.ravel())
     return ", ".join(f"{v:.6g}" for v in a.ravel())
