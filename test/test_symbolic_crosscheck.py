@@ -317,3 +317,32 @@ def test_symbolic_zero_dynamics_equal_the_pfl_analysis():
             assert np.allclose(np.sort_complex(nf.eigenvalues), np.sort_complex(a.eigenvalues),
                                atol=1e-6)
             assert nf.verdict.startswith(verdict)
+
+
+@pytest.mark.parametrize("theta0, verdict, pfl", [(0.0, "non-minimum phase", "UNSTABLE"),
+                                                  (np.pi, "inconclusive", "STABLE")],
+                         ids=["upright", "hanging"])
+def test_cart_pole_symbolic_zero_dynamics_equal_the_pfl_analysis(theta0, verdict, pfl):
+    """Example 2 (errata 1), collocated output x: the momentum η found by the search gives the
+    zero dynamics (the pendulum with the cart held) of laws.zero_dynamics on the closed form."""
+    import dataclasses
+
+    from fblin_ros.laws.partial import JointSplit
+    from fblin_ros.laws.zero_dynamics import Verdict, analyze
+    from fblin_ros.plants.cart_pole import CartPoleModel, CartPoleParams
+
+    p = CartPoleParams()
+    model = load_model(MODELS / "cart_pole.yaml").with_parameters(
+        {"m_c": p.m_c, "m_p": p.m_p, "l": p.l, "g": p.g})
+    d = derive(dataclasses.replace(model, equilibrium=(0.0, theta0, 0.0, 0.0)))
+    nf = d.normal_form
+    assert d.gamma == (2,) and "momenta" in nf.eta_source and nf.inverse is not None
+    hand = CartPoleModel(p)
+    split = JointSplit.from_names(hand.joint_names, passive=["pole"])
+    _, a = analyze(hand, split, "collocated", joint_gains(n=1, kp=4.0, kd=4.0), [0.0],
+                   np.array([theta0 + 0.1, 0.0]))
+    assert a.eta0[0] == pytest.approx(theta0, abs=1e-9) and a.verdict is Verdict[pfl]
+    assert np.allclose(np.sort_complex(nf.eigenvalues), np.sort_complex(a.eigenvalues),
+                       atol=1e-6)
+    assert np.allclose(np.abs(nf.eigenvalues), np.sqrt(p.g / p.l))
+    assert nf.verdict.startswith(verdict)
