@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import sympy
 
-from fblin_ros.symbolic import (Model, SingularDecoupling, derive, extend_model,
+from fblin_ros.symbolic import (Model, ModelError, SingularDecoupling, derive, extend_model,
                                 find_dynamic_extension, lie_derivative, load_model,
                                 model_from_dict)
 
@@ -288,3 +288,22 @@ def test_generated_law_is_plain_python_floats(derived):
     assert type(out) is tuple and type(out[0]) is float
     assert "math" not in c.law.source or "import" not in c.law.source
     assert math.isfinite(out[0])
+
+
+def test_model_from_sympy_objects_equals_the_model_file(derived):
+    """The library takes sympy objects as well as model files: Example 3 both ways."""
+    x1, x2, u, w, mu = sympy.symbols("x1 x2 u w mu", real=True)
+    m = Model(states=(x1, x2), inputs=(u,),
+              f=[x2, 2 * w * (1 - mu * x1**2) * x2 - w**2 * x1], g=[0, 1], h=[x1],
+              parameters={w: 1.0, mu: 0.5}, name="example3-sympy")
+    d = derive(m)
+    file_law = derived("example3").law[0]
+    assert d.gamma == (2,)
+    assert sympy.simplify(d.law[0] - file_law) == 0
+    c = d.compile()
+    assert c.law.fn([0.3, -0.2], [0.1]) == pytest.approx(
+        derived("example3").compile().law.fn([0.3, -0.2], [0.1]), rel=1e-14)
+    with pytest.raises(ModelError, match="f has 1 entries but there are 2 states"):
+        Model(states=(x1, x2), inputs=(u,), f=[x2], g=[0, 1], h=[x1])
+    with pytest.raises(ModelError, match="must be control-affine"):
+        Model(states=(x1, x2), inputs=(u,), f=[x2 * u, x1], g=[0, 1], h=[x1])
