@@ -722,16 +722,21 @@ def equilibrium_input(model: Model) -> np.ndarray:
     return np.linalg.lstsq(g_star, -f_star, rcond=None)[0]
 
 
-def find_dynamic_extension(model: Model, max_total: int = 4) -> dict[str, int] | None:
+def find_dynamic_extension(model: Model, max_total: int = 4,
+                           budget_s: float = 20.0) -> dict[str, int] | None:
     """The fewest integrators on inputs that make ``G`` non-singular, or None.
 
-    Tries every distribution of 1, 2, … ``max_total`` integrators over the inputs, in that order.
+    Tries every distribution of 1, 2, … ``max_total`` integrators over the inputs, in that order,
+    for at most ``budget_s`` seconds.
     """
     names = model.input_names
+    deadline = time.monotonic() + budget_s
     for total in range(1, max_total + 1):
         for combo in itertools.product(range(total + 1), repeat=len(names)):
             if sum(combo) != total:
                 continue
+            if time.monotonic() > deadline:
+                return None
             ext = {n: k for n, k in zip(names, combo) if k}
             try:
                 em = extend_model(model, ext)
