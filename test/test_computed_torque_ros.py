@@ -295,3 +295,13 @@ def test_stopping_the_bringup_stops_every_node_and_leaves_a_complete_bag(tmp_pat
     msgs, counts, meta_counts = read_bag(bag)
     assert counts == meta_counts == {t: len(m) for t, m in msgs.items()}
     assert len(msgs["/joint_states"]) > 500 and len(msgs["/computed_torque/error"]) > 500
+
+
+def test_bringup_without_a_recorder_does_not_wait_for_one(tmp_path, ros_env):
+    params, doc = two_link_params(tmp_path, duration=0.5)
+    assert doc["manipulator_sim"]["ros__parameters"]["wait_for_recorder"]
+    proc = subprocess.run([sys.executable, "-m", "fblin_ros.cli", "run", str(params),
+                           "--no-record", "--timeout", "60", "-q"], env=ros_env,
+                          capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "bag:" not in proc.stdout

@@ -118,7 +118,7 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             if name == "recorder" and bag is not None:
                 args += ["-p", f"bag_dir:={bag}"]
             if name.endswith("_sim") and "recorder" not in names:
-                args += ["-p", "wait_for_recorder:="]  # no recorder in this run to wait for
+                args += ["-p", "wait_for_recorder:=''"]  # no recorder in this run to wait for
             for a in (extra_args or {}).get(name, []):
                 args += ["-p", a]
             proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE,

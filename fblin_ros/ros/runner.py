@@ -10,6 +10,7 @@ from __future__ import annotations
 import gc
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -41,6 +42,21 @@ def make_executor(kind: str = "events"):
 
         return SingleThreadedExecutor()
     raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
+
+
+def _flush(node: Node, timeout: float = 1.0) -> None:
+    """Give reliable subscribers (a recorder) the node's last messages before its writers go."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + timeout
+    for pub in list(node.publishers):
+        left = end - time.monotonic()
+        if left <= 0:
+            break
+        try:
+            pub.wait_for_all_acked(Duration(seconds=left))
+        except Exception:  # a publisher already destroyed, or a best-effort one
+            pass
 
 
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
@@ -94,6 +110,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
             close = getattr(node, "close", None)
             if close is not None:
                 close()
+            _flush(node)
             node.destroy_node()
         rclpy.try_shutdown()
         for s, h in old.items():
