@@ -13,7 +13,7 @@ manipulator_sim:
     dt: 0.001                   # RK4 step [s]
     publish_period: 0.001       # joint_states every step: the controller runs at 1 kHz [s]
     duration: 5.0                # sim time after which the run ends [s]
-    wait_for_subscribers: 2     # lockstep: the controller and the recorder
+    wait_for_subscribers: 1             # the controller (the recorder: wait_for_recorder)
     wait_for_recorder: /recorder/status   # the bag starts with the run
     initial_positions: [0.1, 2.94]
     initial_velocities: [0.0, 0.0]

@@ -9,7 +9,7 @@ model_sim:
     dt: 0.001                         # RK4 step [s]
     publish_period: 0.002             # state every 2 ms = the control rate
     duration: 5.0                     # sim time [s]; 0 runs until Ctrl-C
-    wait_for_subscribers: 2           # controller + recorder
+    wait_for_subscribers: 1             # the controller (the recorder: wait_for_recorder)
     wait_for_recorder: /recorder/status   # the bag starts with the run
     start_delay: 1.0                  # [s] for every subscription (the recorder's) to match
     initial_state: [0.5, 0.0]         # x(0) = (x1, x2), off the reference on purpose

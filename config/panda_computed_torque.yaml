@@ -6,7 +6,7 @@ manipulator_sim:
     dt: 0.001
     publish_period: 0.001
     duration: 5.0
-    wait_for_subscribers: 2
+    wait_for_subscribers: 1             # the controller (the recorder: wait_for_recorder)
     wait_for_recorder: /recorder/status   # the bag starts with the run
     initial_positions: [0.1, 0.1, 0.0, -1.4, 0.0, 1.9, 0.8]
     mass_scale: [1.0]

@@ -10,7 +10,7 @@ planar_uav_sim:
     dt: 0.001                   # RK4 step [s]
     publish_period: 0.002       # odometry every 2 ms of sim time: 500 Hz [s]
     duration: 12.0              # sim time after which the run ends; 0 = until stopped [s]
-    wait_for_subscribers: 2     # lockstep: the controller and the recorder
+    wait_for_subscribers: 1             # the controller (the recorder: wait_for_recorder)
     wait_for_recorder: /recorder/status   # the bag starts with the run
     mass: 1.0                   # m [kg]   (the vehicle; the controller's model is below)
     inertia: 0.01               # J [kg·m²]

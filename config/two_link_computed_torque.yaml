@@ -8,7 +8,7 @@ manipulator_sim:
     dt: 0.001                           # RK4 step [s]
     publish_period: 0.001               # joint_states every 1 ms = the control rate
     duration: 5.0                       # sim time [s]; 0 runs until Ctrl-C
-    wait_for_subscribers: 2             # controller + recorder
+    wait_for_subscribers: 1             # the controller (the recorder: wait_for_recorder)
     wait_for_recorder: /recorder/status   # the bag starts with the run
     initial_positions: [0.5, 0.6]       # q(0) [rad], off the reference on purpose
     initial_velocities: [0.0, 0.0]

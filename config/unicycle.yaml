@@ -8,7 +8,7 @@ unicycle_sim:
     dt: 0.001                   # RK4 step [s]
     publish_period: 0.01        # odometry every 10 ms of sim time: 100 Hz [s]
     duration: 20.0              # sim time after which the run ends; 0 = until stopped [s]
-    wait_for_subscribers: 2     # lockstep: the controller and the recorder
+    wait_for_subscribers: 1             # the controller (the recorder: wait_for_recorder)
     wait_for_recorder: /recorder/status   # the bag starts with the run
     initial_pose: [0.0, 0.5, 0.8]   # x(0) [m, m, rad]; the reference starts at (0, 0), yaw 0.785
     max_speed: 1.5              # drive limits [m/s], [rad/s]; 0 = none

@@ -450,6 +450,7 @@ class SimNode(Node):
             self.create_subscription(DiagnosticStatus, self.params["wait_for_recorder"],
                                      self._on_recorder_status, 10)
         self.finished = False
+        self.failed = False  # finished without running: the process exits with status 1
         self.t = 0.0
         self.k = 0  # integrator steps taken
         self.n_bad_commands = 0
@@ -609,7 +610,12 @@ class SimNode(Node):
                 self._t_sent = now
             elif self.params["start_timeout"] > 0 and now - self._wall0 > self.params[
                     "start_timeout"]:
-                self.get_logger().error("lockstep: no controller appeared within start_timeout")
+                self.get_logger().error(
+                    f"lockstep: gave up after start_timeout: {subs} of "
+                    f"{self.params['wait_for_subscribers']} state subscriber(s), {pubs} command "
+                    "publisher(s)" + (", recorder not ready" if self.params["wait_for_recorder"]
+                                      and peers else ""))
+                self.failed = True
                 self.finished = True
             return
         if self._waiting and now - self._t_sent > self.params["lockstep_timeout"]:

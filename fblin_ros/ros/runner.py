@@ -103,6 +103,8 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         gc.freeze()
         while not flag.stop and not getattr(node, "finished", False) and rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
+        if getattr(node, "failed", False):
+            code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
