@@ -71,8 +71,13 @@ class Peer:
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)
 
-    def wait_matched(self, pub, n: int = 1, timeout: float = 5.0) -> bool:
-        return self.spin_until(lambda: pub.get_subscription_count() >= n, timeout)
+    def wait_matched(self, *publishers, n: int = 1, timeout: float = 20.0) -> bool:
+        """Until every subscription of this peer has a publisher and each of ``publishers``
+        ``n`` subscribers: messages sent before a match are lost (volatile durability)."""
+        subs = list(self.node.subscriptions)
+        return self.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in subs)
+                               and all(p.get_subscription_count() >= n for p in publishers),
+                               timeout, "the peer's topics to match")
 
     def close(self) -> None:
         for n in reversed(self.nodes):

@@ -51,8 +51,7 @@ def test_lockstep_over_dds_records_a_bag_that_matches_the_sampled_sim(tmp_path, 
     assert sum(m.data.tolist() != [] for m in msgs["/effort_controller/commands"]) >= steps
 
     err = np.array([m.position for m in msgs["/computed_torque/error"]])
-    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-                       for m in msgs["/computed_torque/error"]])
+    t_err = stamps(msgs["/computed_torque/error"])
     assert np.max(np.abs(err[-1])) < 1e-3, err[-1]
 
     # lockstep is deterministic: the bag's errors are those of sim.py's sampled loop
@@ -72,7 +71,7 @@ def test_lockstep_over_dds_records_a_bag_that_matches_the_sampled_sim(tmp_path, 
     run = simulate(plant=ManipulatorPlant(ManipulatorModel.from_urdf(TWO_LINK)), controller=ctl,
                    x0=np.array(sp["initial_positions"] + sp["initial_velocities"]),
                    t_final=3.0, dt=0.001, mode="sampled")
-    np.testing.assert_allclose(stamps, run.t, atol=1e-9)
+    np.testing.assert_allclose(t_err, run.t, atol=1e-9)
     np.testing.assert_allclose(err, run.error[:, :2], atol=1e-9)
 
 

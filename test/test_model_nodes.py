@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,91 +21,11 @@ import yaml
 pytest.importorskip("rclpy")
 
 from conftest import CONFIG, script  # noqa: E402
+from rosutil import diagnostics_of, level, read_bag  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 MODELS = CONFIG / "models"
-
-
-class Peer:
-    """A node in this test process with its own context, spun by hand."""
-
-    def __init__(self, name: str = "model_nodes_test_peer") -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.received: dict[str, list] = {}
-
-    def subscribe(self, msg_type, topic: str, qos=None):
-        from fblin_ros.ros.common import CONTROL_QOS
-
-        box = self.received.setdefault(topic, [])
-        return self.node.create_subscription(msg_type, topic, box.append, qos or CONTROL_QOS)
-
-    def publisher(self, msg_type, topic: str, qos=None):
-        from fblin_ros.ros.common import CONTROL_QOS
-
-        return self.node.create_publisher(msg_type, topic, qos or CONTROL_QOS)
-
-    def wait_matched(self, *publishers, timeout: float = 20.0) -> None:
-        """Until every subscription of this peer has a publisher and ``publishers`` a
-        subscriber: messages sent before a match are lost (volatile durability)."""
-        subs = list(self.node.subscriptions)
-        self.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in subs)
-                        and all(p.get_subscription_count() >= 1 for p in publishers), timeout,
-                        "the peer's topics to match")
-
-    def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            self.executor.spin_once(timeout_sec=0.02)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.shutdown(context=self.context)
-
-
-@pytest.fixture
-def peer(ros_env):
-    p = Peer()
-    yield p
-    p.close()
-
-
-def level(status) -> int:
-    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
-
-
-def diagnostics_of(peer, node_name: str):
-    return [s for arr in peer.received.get("/diagnostics", []) for s in arr.status
-            if s.name.startswith(node_name)]
-
-
-def read_bag(bag: Path):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    out: dict[str, list] = {}
-    with Reader(bag) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections}
-        for conn, _t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append(store.deserialize_cdr(raw, conn.msgtype))
-    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
-                   for t in meta["topics_with_message_count"]}
-    return out, counts, meta_counts
 
 
 # ------------------------------------------------------------------------------------------

@@ -148,12 +148,10 @@ def _round_trip(kind: str, where: str, duration: float = 3.0):
     import rclpy
     from rclpy.context import Context
 
-    from fblin_ros.ros.common import package_config_dir  # noqa: F401  (import cost outside)
-
     dom = 150 + (os.getpid() % 50)
     env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     os.environ.update(ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    names = ["joint1", "joint2"] if False else [f"panda_joint{i}" for i in range(1, 8)]
+    names = [f"panda_joint{i}" for i in range(1, 8)]
     params = ["-p", f"urdf:={CONFIG / 'robots/panda_arm.urdf'}", "-p", "kp:=[100.0]",
               "-p", "kd:=[20.0]", "-p", "reference.type:=setpoint", "-p",
               "reference.offset:=[0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7]", "-p",
@@ -173,8 +171,6 @@ def _round_trip(kind: str, where: str, duration: float = 3.0):
             proc.wait(10)
             rclpy.try_shutdown(context=ctx)
     else:
-        from rclpy.parameter import Parameter
-
         rclpy.init(context=ctx, domain_id=dom, args=["bench", "--ros-args", *params])
         if kind == "controller":
             from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
@@ -184,7 +180,6 @@ def _round_trip(kind: str, where: str, duration: float = 3.0):
             from fblin_ros.benchmarks._echo import EchoNode
 
             node = EchoNode(context=ctx)
-        del Parameter
         try:
             rtts, missed, sent = _ping(ctx, 7, names, duration, executor_nodes=(node,))
         finally:

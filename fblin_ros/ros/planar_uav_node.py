@@ -38,7 +38,6 @@ from fblin_ros.laws.planar_uav import PlanarUAVController, planar_uav_gains
 from fblin_ros.plants.planar_uav import PlanarUAVParams, odometry_to_state, state_to_odometry
 from fblin_ros.references.minsnap import MinimumSnap, minimum_snap_through
 from fblin_ros.references.planar_uav_refs import circle, figure_eight, hover, period
-from fblin_ros.ros import conversions as conv
 from fblin_ros.ros.common import (CONTROL_QOS, WARN, ControllerNode, Param, StateError, one_of,
                                   sec_to_stamp, stamp_to_sec)
 from fblin_ros.ros.runner import run
