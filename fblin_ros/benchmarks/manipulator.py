@@ -144,7 +144,7 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
     return np.array(rtts), state["missed"], state["k"]
 
 
-def _round_trip(kind: str, where: str, duration: float = 3.0):
+def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, ...] = ()):
     import rclpy
     from rclpy.context import Context
 
@@ -155,7 +155,7 @@ def _round_trip(kind: str, where: str, duration: float = 3.0):
     params = ["-p", f"urdf:={CONFIG / 'robots/panda_arm.urdf'}", "-p", "kp:=[100.0]",
               "-p", "kd:=[20.0]", "-p", "reference.type:=setpoint", "-p",
               "reference.offset:=[0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7]", "-p",
-              "diagnostics_period:=0.5", "-p", "state_timeout:=5.0"]
+              "diagnostics_period:=0.5", "-p", "state_timeout:=5.0", *extra]
     module = ("fblin_ros.ros.computed_torque_node" if kind == "controller"
               else "fblin_ros.benchmarks._echo")
     ctx = Context()
@@ -188,28 +188,40 @@ def _round_trip(kind: str, where: str, duration: float = 3.0):
     return rtts, missed, sent
 
 
-def dds_rows() -> list[Row]:
+def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
+    """Echo, controller and controller without telemetry, interleaved over ``rounds`` short runs
+    (a shared machine's speed drifts between runs); each figure is the median of its rounds."""
     import gc
 
+    kinds = (("echo", "echo", ()), ("controller", "controller", ()),
+             ("no telemetry", "controller", ("-p", "telemetry_every:=0")))
     rows = []
     for where in ("one process", "two processes"):
-        res = {}
-        for kind in ("echo", "controller"):
-            gc.collect()
-            gc.freeze()
-            rtts, missed, sent = _round_trip(kind, where)
-            gc.unfreeze()
-            res[kind] = (np.percentile(rtts, 50) * 1e6, np.percentile(rtts, 99) * 1e6,
-                         missed, sent)
-        e50, e99, emiss, esent = res["echo"]
-        c50, c99, cmiss, csent = res["controller"]
+        p50s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
+        p99s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
+        late: dict[str, list[int]] = {k: [] for k, _, _ in kinds}
+        for _ in range(rounds):
+            for name, kind, extra in kinds:
+                gc.collect()
+                gc.freeze()
+                rtts, missed, sent = _round_trip(kind, where, duration, extra)
+                gc.unfreeze()
+                p50s[name].append(np.percentile(rtts, 50) * 1e6)
+                p99s[name].append(np.percentile(rtts, 99) * 1e6)
+                late[name].append(missed)
+        med = {k: float(np.median(v)) for k, v in p50s.items()}
+        p99 = {k: float(np.median(v)) for k, v in p99s.items()}
+        ratio = float(np.median(np.array(p50s["controller"]) / np.array(p50s["echo"])))
+        ratio_nt = float(np.median(np.array(p50s["no telemetry"]) / np.array(p50s["echo"])))
         rows += [
-            Row(f"DDS round trip, {where}: bare rclpy echo p50", e50, "µs",
-                note=f"p99 {e99:.0f} µs, {emiss} of {esent} ticks late"),
-            Row(f"DDS round trip, {where}: computed_torque p50", c50, "µs",
-                note=f"p99 {c99:.0f} µs, {cmiss} of {csent} ticks late"),
-            Row(f"DDS round trip, {where}: controller / echo (p50)", c50 / e50, "×",
-                target=1.10),
+            Row(f"DDS round trip, {where}: bare rclpy echo p50", med["echo"], "µs",
+                note=f"p99 {p99['echo']:.0f} µs, {sum(late['echo'])} ticks late"),
+            Row(f"DDS round trip, {where}: computed_torque p50", med["controller"], "µs",
+                note=f"p99 {p99['controller']:.0f} µs, {sum(late['controller'])} ticks late"),
+            Row(f"DDS round trip, {where}: controller / echo (p50)", ratio, "×", target=1.10,
+                note=f"median of {rounds} interleaved runs"),
+            Row(f"DDS round trip, {where}: controller without telemetry / echo (p50)",
+                ratio_nt, "×", note="telemetry_every 0"),
         ]
     return rows
 

@@ -278,11 +278,14 @@ class ControllerNode(Node):
                   check=_one_of("relative", "absolute")),
             Param("diagnostics_period", 0.2, "seconds between /diagnostics messages when nothing "
                   "changes [s]", minimum=0.0),
+            Param("telemetry_every", 1, "publish the reference/error/ξ telemetry every N-th "
+                  "control step (1: every step, 0: never)", kind="int", minimum=0),
         ]
         self.params = Parameters(self, [*common, *extra_params], on_change)
         self.diag = DiagnosticsReporter(self, "controller", hardware_id,
                                         self.params["diagnostics_period"])
         self.t0: float | None = None
+        self._telemetry_every = self.params["telemetry_every"]
         self._last_valid_wall = None
         self.n_rejected = 0
         self.n_updates = 0
@@ -326,7 +329,7 @@ class ControllerNode(Node):
         stamp = getattr(getattr(msg, "header", None), "stamp", None)
         try:
             t_abs, x = self.parse_state(msg)
-            if not np.all(np.isfinite(x)):
+            if not math.isfinite(x.sum()):  # a NaN or inf anywhere makes the sum non-finite
                 raise StateError("the state has NaN or inf values")
             if not math.isfinite(t_abs):
                 raise StateError("the state stamp is not finite")
@@ -342,13 +345,15 @@ class ControllerNode(Node):
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self._reject(f"the law failed: {exc}", stamp)
             return
-        if not np.all(np.isfinite(ev.u)):
+        if not math.isfinite(ev.u.sum()):
             self._reject("the law returned a non-finite command", stamp)
             return
         self.publish_command(ev.u)  # first: telemetry must not delay the loop
         self._last_valid_wall = time.monotonic()
         self.n_updates += 1
-        self.publish_telemetry(msg, t, ev)
+        every = self._telemetry_every
+        if every and self.n_updates % every == 0:
+            self.publish_telemetry(msg, t, ev)
         if self.diag.period <= 0 or time.monotonic() - self.diag._t_last >= self.diag.period \
                 or self._flags_changed(ev):
             level, text, values = self.status_values(ev)
