@@ -304,3 +304,17 @@ def test_bringup_without_a_recorder_does_not_wait_for_one(tmp_path, ros_env):
                           capture_output=True, text=True, timeout=90)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "bag:" not in proc.stdout
+
+
+@pytest.mark.parametrize("every, expected", [(0, 0), (2, 2)])
+def test_telemetry_can_be_decimated_without_touching_the_commands(harness, every, expected):
+    node, pub = setup_loop(harness, telemetry_every=every)
+    from sensor_msgs.msg import JointState
+
+    harness.listen(JointState, "computed_torque/error")
+    for k in range(4):
+        pub.publish(joint_state(["joint1", "joint2"], [0.1, 0.1], [0.0, 0.0], 0.001 * k))
+        harness.spin_until(lambda: len(commands(harness)) == k + 1)
+    harness.spin_for(0.3)
+    assert len(commands(harness)) == 4
+    assert len(harness.received["computed_torque/error"]) == expected
