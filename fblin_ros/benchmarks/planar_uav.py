@@ -7,11 +7,6 @@ figure shows what numpy's small-array overhead costs here.
 """
 from __future__ import annotations
 
-import os
-import random
-import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -99,94 +94,20 @@ def _rotorpy_se3() -> float:
 
 
 # -- the ROS loop: sim and controller as two processes in lockstep at 1 kHz ------------------------
-def _echo_main() -> int:
-    """A bare rclpy echo (odom → a fixed hover WrenchStamped, no law), spun like every node."""
-    from geometry_msgs.msg import WrenchStamped
-    from nav_msgs.msg import Odometry
-    from rclpy.node import Node
-
-    from fblin_ros.ros.common import CONTROL_QOS
-    from fblin_ros.ros.runner import run
-
-    class Echo(Node):
-        def __init__(self) -> None:
-            super().__init__("planar_uav_controller")
-            self.pub = self.create_publisher(WrenchStamped, "cmd_wrench", CONTROL_QOS)
-            self.msg = WrenchStamped()
-            self.msg.header.frame_id = "base_link"
-            self.msg.wrench.force.z = 9.81
-            self.create_subscription(Odometry, "odom", lambda m: self.pub.publish(self.msg),
-                                     CONTROL_QOS)
-
-    return run(Echo, ["echo"])
-
-
-def _lockstep_intervals(controller_cmd: list[str], steps: int, env: dict) -> np.ndarray:
-    """Wall-clock intervals [s] between consecutive odometry messages of a ``steps``-step lockstep
-    run at 1 kHz, seen by a probe: one sim → controller → sim round trip (and one RK4 step) each."""
-    import rclpy
-    from nav_msgs.msg import Odometry
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
-    from fblin_ros.ros.common import CONTROL_QOS
-
-    bindir = os.path.dirname(sys.executable)
-    sim_cmd = [f"{bindir}/planar_uav_sim", "--ros-args", "-p", "publish_period:=0.001",
-               "-p", "dt:=0.001", "-p", f"duration:={steps / 1000.0}", "-p",
-               "wait_for_subscribers:=2", "-p", "initial_state:=[0.0, 1.5, 0.0, 0.0, 0.0, 0.0]"]
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("planar_uav_bench_probe", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    arrivals: list[float] = []
-    node.create_subscription(Odometry, "odom", lambda m: arrivals.append(time.perf_counter()),
-                             CONTROL_QOS)
-    children = [subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL) for cmd in (controller_cmd, sim_cmd)]
-    try:
-        deadline = time.monotonic() + 120.0
-        while children[1].poll() is None and time.monotonic() < deadline:
-            ex.spin_once(timeout_sec=0.01)
-    finally:
-        for c in children:
-            if c.poll() is None:
-                c.send_signal(signal.SIGINT)
-                try:
-                    c.wait(5)
-                except subprocess.TimeoutExpired:
-                    c.kill()
-                    c.wait(5)
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-    a = np.array(arrivals)
-    return np.diff(a[len(a) // 10:])  # drop the warm-up
-
-
 def _ros_rows() -> list[Row]:
     try:
         import rclpy  # noqa: F401
     except ImportError:
         return []
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(101, 199)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ.update({k: env[k] for k in saved})
-    try:
-        bindir = os.path.dirname(sys.executable)
-        steps = 5000
-        echo = _lockstep_intervals([sys.executable, "-c", "from fblin_ros.benchmarks.planar_uav "
-                                    "import _echo_main; _echo_main()"], steps, env)
-        ctl = _lockstep_intervals([f"{bindir}/planar_uav_controller", "--ros-args", "-p",
-                                   "reference.type:=hover"], steps, env)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    from fblin_ros.benchmarks._lockstep import (BIN, echo_command, lockstep_intervals,
+                                                private_domain)
+
+    steps = 5000
+    with private_domain() as env:
+        echo = lockstep_intervals("planar_uav", echo_command("planar_uav", "deep"), steps, env)
+        ctl = lockstep_intervals("planar_uav", [str(BIN / "planar_uav_controller"),
+                                                "--ros-args", "-p", "reference.type:=hover"],
+                                 steps, env)
     if len(echo) < 100 or len(ctl) < 100:
         return [Row("planar UAV lockstep over DDS", float("nan"), "steps/s",
                     note="the loop did not run")]

@@ -80,109 +80,25 @@ def run() -> list[Row]:
 
 
 # -- the ROS loop ------------------------------------------------------------------------------
-def _echo_main(queue: str = "latest") -> int:
-    """A bare rclpy echo (odom → a zero Twist, no law), spun like every node: the baseline.
-
-    ``queue="latest"`` subscribes with the controllers' own QoS (``LATEST_QOS``, newest only),
-    ``"deep"`` with the publishers' deep history (``CONTROL_QOS``)."""
-    from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry
-    from rclpy.node import Node
-
-    from fblin_ros.ros.common import CONTROL_QOS, LATEST_QOS
-    from fblin_ros.ros.runner import run
-
-    sub_qos = LATEST_QOS if queue == "latest" else CONTROL_QOS
-
-    class Echo(Node):
-        def __init__(self) -> None:
-            super().__init__("unicycle_controller")
-            self.pub = self.create_publisher(Twist, "cmd_vel", CONTROL_QOS)
-            self.msg = Twist()
-            self.create_subscription(Odometry, "odom", lambda m: self.pub.publish(self.msg),
-                                     sub_qos)
-
-    return run(Echo, ["echo"])
-
-
-def _lockstep_intervals(controller_cmd: list[str], steps: int, env: dict) -> np.ndarray:
-    """Wall-clock intervals [s] between consecutive odometry messages of a lockstep run of
-    ``steps`` steps at 1 kHz: each is one sim → controller → sim round trip (plus a step)."""
-    import subprocess
-    import sys
-
-    import rclpy
-    from nav_msgs.msg import Odometry
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
-    from fblin_ros.ros.common import CONTROL_QOS
-
-    bindir = str(__import__("pathlib").Path(sys.executable).parent)
-    sim_cmd = [f"{bindir}/unicycle_sim", "--ros-args", "-p", "publish_period:=0.001",
-               "-p", "dt:=0.001", "-p", f"duration:={steps / 1000.0}",
-               "-p", "wait_for_subscribers:=2"]
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("unicycle_bench_probe", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    arrivals: list[float] = []
-    node.create_subscription(Odometry, "odom", lambda m: arrivals.append(time.perf_counter()),
-                             CONTROL_QOS)
-    children = [subprocess.Popen(controller_cmd, env=env, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL),
-                subprocess.Popen(sim_cmd, env=env, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL)]
-    try:
-        deadline = time.monotonic() + 120.0
-        while children[1].poll() is None and time.monotonic() < deadline:
-            ex.spin_once(timeout_sec=0.01)
-        t_end = time.monotonic() + 0.5
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.01)
-    finally:
-        for c in children:
-            if c.poll() is None:
-                c.send_signal(__import__("signal").SIGINT)
-                try:
-                    c.wait(5)
-                except subprocess.TimeoutExpired:
-                    c.kill()
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-    a = np.array(arrivals)
-    return np.diff(a[len(a) // 10:])  # drop the warm-up
-
-
 def _ros_rows() -> list[Row]:
     try:
-        import os
-        import random
-        import sys
-
         import rclpy  # noqa: F401
     except ImportError:
         return []
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(101, 199)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    bindir = os.path.dirname(sys.executable)
+    from fblin_ros.benchmarks._lockstep import (BIN, echo_command, lockstep_intervals,
+                                                private_domain)
+
     steps = 3000
-
-    def echo_cmd(queue):
-        return [sys.executable, "-c", "from fblin_ros.benchmarks.unicycle import _echo_main; "
-                f"_echo_main({queue!r})"]
-
-    cmds = {"echo": echo_cmd("latest"), "echo_deep": echo_cmd("deep"),
-            "ctl": [f"{bindir}/unicycle_controller", "--ros-args", "-p",
+    cmds = {"echo": echo_command("unicycle", "latest"),
+            "echo_deep": echo_command("unicycle", "deep"),
+            "ctl": [str(BIN / "unicycle_controller"), "--ros-args", "-p",
                     "diagnostics_period:=0.2"]}
     # interleaved, best of two each: a shared machine's load changes between runs
     runs: dict[str, list[np.ndarray]] = {k: [] for k in cmds}
-    for _ in range(2):
-        for k, cmd in cmds.items():
-            runs[k].append(_lockstep_intervals(cmd, steps, env))
+    with private_domain() as env:
+        for _ in range(2):
+            for k, cmd in cmds.items():
+                runs[k].append(lockstep_intervals("unicycle", cmd, steps, env))
     if any(len(r) < 100 for rs in runs.values() for r in rs):
         return [Row("unicycle lockstep over DDS", float("nan"), "steps/s",
                     note="the loop did not run")]
