@@ -7,7 +7,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from fblin_ros.plants.acrobot import ClosedFormPlant
 from fblin_ros.plants.cart_pole import CartPoleModel, CartPoleParams
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant, ModelError
 from fblin_ros.laws.partial import JointSplit, partition
@@ -81,7 +80,7 @@ def test_normalized_constants_give_the_lecture_40_41():
 def test_energy_is_conserved_without_force(both):
     closed, pino = both
     for model in both:
-        plant = (ManipulatorPlant if model is pino else ClosedFormPlant)(model, ["cart"])
+        plant = ManipulatorPlant(model, ["cart"])
         x = np.array([0.0, 2.5, 0.3, -1.0])
         e0 = closed.energy(x[:2], x[2:])
         for k in range(2000):
@@ -91,7 +90,7 @@ def test_energy_is_conserved_without_force(both):
 
 
 def test_force_limit_clips_in_the_plant():
-    plant = ClosedFormPlant(CartPoleModel(), ["cart"])
+    plant = ManipulatorPlant(CartPoleModel(), ["cart"])
     assert plant.clip_input(np.array([80.0]))[0] == CartPoleParams().force_limit
 
 

@@ -14,8 +14,9 @@ from fblin_ros.laws.partial import JointSplit, PFLController
 from fblin_ros.laws.partial_report import DEMOS, load_demo
 from fblin_ros.laws.zero_dynamics import (InternalDynamics, Verdict, analyze, classify,
                                           find_equilibrium, linearize)
-from fblin_ros.plants.acrobot import ClosedFormPlant, TwoLinkUnderactuated, underactuated_plant
+from fblin_ros.plants.acrobot import TwoLinkUnderactuated, underactuated_plant
 from fblin_ros.plants.cart_pole import CartPoleModel
+from fblin_ros.plants.manipulator import ManipulatorPlant
 from fblin_ros.references.joint import Setpoint
 from fblin_ros.sim import ExitStatus, simulate
 
@@ -147,7 +148,7 @@ def robot(kind):
         return TwoLinkUnderactuated(), underactuated_plant("joint1")
     if kind == "pendubot":
         return TwoLinkUnderactuated(), underactuated_plant("joint2")
-    return CartPoleModel(), ClosedFormPlant(CartPoleModel(), ["cart"], effort_limit=False)
+    return CartPoleModel(), ManipulatorPlant(CartPoleModel(), ["cart"], effort_limit=False)
 
 
 @pytest.mark.parametrize("label, kind, passive, mode, y_d, guess, expected", CASES,

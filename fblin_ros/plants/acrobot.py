@@ -46,8 +46,6 @@ class TwoLinkUnderactuated(TwoLinkModel):
         Largest ``|τ_i|`` [N·m] per joint, ``inf`` for none (a passive joint gets zero anyway).
     """
 
-    joint_indices = ManipulatorModel.joint_indices
-
     def __init__(self, params: TwoLinkParams | None = None,
                  effort_limit: tuple[float, float] = (np.inf, np.inf)) -> None:
         super().__init__(params)
@@ -79,15 +77,6 @@ class TwoLinkUnderactuated(TwoLinkModel):
         return float((p.m1 * p.lc1 + p.m2 * (p.l1 + p.lc2)) * p.g)
 
 
-class ClosedFormPlant(ManipulatorPlant):
-    """:class:`ManipulatorPlant` on a closed-form model (:class:`TwoLinkUnderactuated`,
-    :class:`~fblin_ros.plants.cart_pole.CartPoleModel`): the same ``dynamics``; its held-input step
-    is ``sim.py``'s generic RK4 on ``dynamics`` (the pinocchio shortcut ``rk4_step`` needs a
-    pinocchio model)."""
-
-    rk4_step = None
-
-
 def underactuated_plant(passive: str, *, params: TwoLinkParams | None = None,
                         torque_limit: float = np.inf, pinocchio: bool = False
                         ) -> ManipulatorPlant:
@@ -109,4 +98,4 @@ def underactuated_plant(passive: str, *, params: TwoLinkParams | None = None,
         return plant
     effort = [np.inf, np.inf]
     effort[0 if actuated == "joint1" else 1] = float(torque_limit)
-    return ClosedFormPlant(TwoLinkUnderactuated(params, tuple(effort)), [actuated])
+    return ManipulatorPlant(TwoLinkUnderactuated(params, tuple(effort)), [actuated])

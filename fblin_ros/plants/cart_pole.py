@@ -21,7 +21,7 @@ from math import cos, sin
 
 import numpy as np
 
-from fblin_ros.plants.manipulator import JointLimits, ManipulatorModel, ModelError
+from fblin_ros.plants.manipulator import ClosedFormModel, JointLimits, ModelError
 
 #: Joint names, as in ``config/robots/cart_pole.urdf``: the cart slider, then the pole hinge.
 CART_JOINT = "cart"
@@ -64,12 +64,11 @@ class CartPoleParams:
             raise ModelError(f"force_limit must be > 0 N (inf for none), got {self.force_limit}")
 
 
-class CartPoleModel:
+class CartPoleModel(ClosedFormModel):
     """Closed-form ``M(q)``, ``h(q, q̇)``, ``φ(q)`` of the corrected (38)–(39), ``q = (x, θ)``."""
 
     joint_names = (CART_JOINT, POLE_JOINT)
     n = 2
-    joint_indices = ManipulatorModel.joint_indices
 
     def __init__(self, params: CartPoleParams | None = None) -> None:
         self.p = params or CartPoleParams()
@@ -95,14 +94,6 @@ class CartPoleModel:
         p = self.p
         return np.array([0.0, -p.m_p * p.l * p.g * sin(q[1])])
 
-    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self.coriolis(q, v) + self.gravity(q)
-
-    def inverse_dynamics(self, q, v, a) -> np.ndarray:
-        return self.mass_matrix(q) @ a + self.bias(q, v)
-
-    def forward_dynamics(self, q, v, tau) -> np.ndarray:
-        return np.linalg.solve(self.mass_matrix(q), tau - self.bias(q, v))
 
     def energy(self, q: np.ndarray, v: np.ndarray) -> float:
         """Kinetic plus potential energy [J] (zero potential at the hinge height)."""

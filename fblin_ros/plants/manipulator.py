@@ -43,6 +43,29 @@ def joint_indices(joint_names: Sequence[str], names: Sequence[str]) -> np.ndarra
     return np.array([index[n] for n in names], dtype=int)
 
 
+class ClosedFormModel:
+    """Base of the closed-form models (two-link, cart-pole): a subclass gives ``joint_names``,
+    ``n``, ``limits``, ``mass_matrix(q)``, ``coriolis(q, v)`` (h) and ``gravity(q)`` (φ); the terms
+    of (6) that follow from those are defined here once, with the interface of
+    :class:`ManipulatorModel`."""
+
+    joint_names: tuple[str, ...]
+    n: int
+
+    def joint_indices(self, names: Sequence[str]) -> np.ndarray:
+        return joint_indices(self.joint_names, names)
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``h + φ`` [N·m]."""
+        return self.coriolis(q, v) + self.gravity(q)
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        return self.mass_matrix(q) @ a + self.bias(q, v)
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.linalg.solve(self.mass_matrix(q), tau - self.bias(q, v))
+
+
 class ManipulatorModel:
     """Rigid-body dynamics of a fixed-base URDF robot.
 

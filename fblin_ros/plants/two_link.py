@@ -12,7 +12,7 @@ from math import cos, sin
 
 import numpy as np
 
-from fblin_ros.plants.manipulator import JointLimits, ModelError, joint_indices
+from fblin_ros.plants.manipulator import ClosedFormModel, JointLimits, ModelError
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class TwoLinkParams:
             raise ModelError(f"gravity g must be >= 0 m/s², got {self.g}")
 
 
-class TwoLinkModel:
+class TwoLinkModel(ClosedFormModel):
     """Closed-form ``M(q)``, ``h(q, q̇)`` (Coriolis/centrifugal) and ``φ(q)`` (gravity) of (36)–(37)."""
 
     joint_names = ("joint1", "joint2")
@@ -47,9 +47,6 @@ class TwoLinkModel:
         self.p = params or TwoLinkParams()
         inf = np.full(2, np.inf)
         self.limits = JointLimits(-inf, inf, inf, inf)  # the closed form has no limits
-
-    def joint_indices(self, names) -> np.ndarray:
-        return joint_indices(self.joint_names, names)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         p = self.p
@@ -73,11 +70,3 @@ class TwoLinkModel:
         return np.array([(p.m1 * p.lc1 + p.m2 * p.l1) * p.g * cos(q[0]) + p.m2 * p.lc2 * p.g * c12,
                          p.m2 * p.lc2 * p.g * c12])
 
-    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self.coriolis(q, v) + self.gravity(q)
-
-    def inverse_dynamics(self, q, v, a) -> np.ndarray:
-        return self.mass_matrix(q) @ a + self.bias(q, v)
-
-    def forward_dynamics(self, q, v, tau) -> np.ndarray:
-        return np.linalg.solve(self.mass_matrix(q), tau - self.bias(q, v))
