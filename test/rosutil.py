@@ -142,3 +142,24 @@ def read_bag(bag: Path):
     meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
                    for t in meta["topics_with_message_count"]}
     return out, counts, meta_counts
+
+
+# -- a joint-space controller under test ---------------------------------------------------------
+def joint_loop(peer: Peer, node):
+    """Spin ``node`` (a joint-space controller built on ``peer.context``) with the peer listening
+    to its commands and /diagnostics and publishing ``joint_states``; returns the publisher."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    peer.add(node)
+    peer.listen(Float64MultiArray, "effort_controller/commands")
+    peer.listen(DiagnosticArray, "/diagnostics")
+    pub = peer.publisher(JointState, "joint_states")
+    assert peer.wait_matched(pub)
+    return pub
+
+
+def commands(peer: Peer) -> list[np.ndarray]:
+    """The effort commands the peer has received, as arrays."""
+    return [np.array(m.data) for m in peer.received["effort_controller/commands"]]

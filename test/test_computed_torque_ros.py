@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from rosutil import joint_state, overrides, read_bag, stamps
+from rosutil import commands, joint_loop, joint_state, overrides, read_bag, stamps
 
 pytestmark = pytest.mark.ros
 
@@ -82,26 +82,12 @@ def make_controller(h, **params):
     base = dict(urdf=TWO_LINK, kp=[25.0], kd=[10.0], reference__type="setpoint",
                 reference__offset=[0.2, 0.1], state_timeout=0.3, diagnostics_period=0.0)
     base.update(params)
-    return h.add(ComputedTorqueNode(context=h.context, parameter_overrides=overrides(**base)))
+    return ComputedTorqueNode(context=h.context, parameter_overrides=overrides(**base))
 
 
 def setup_loop(h, **params):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from fblin_ros.ros.common import CONTROL_QOS
-
     node = make_controller(h, **params)
-    h.listen(Float64MultiArray, "effort_controller/commands")
-    h.listen(DiagnosticArray, "/diagnostics")
-    pub = h.publisher(JointState, "joint_states", CONTROL_QOS)
-    assert h.wait_matched(pub)
-    return node, pub
-
-
-def commands(h):
-    return [np.array(m.data) for m in h.received["effort_controller/commands"]]
+    return node, joint_loop(h, node)
 
 
 def diagnostics(h):

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from rosutil import joint_state, overrides, read_bag, stamps
+from rosutil import commands, joint_loop, joint_state, overrides, read_bag, stamps
 
 pytestmark = pytest.mark.ros
 
@@ -91,27 +91,14 @@ def test_lockstep_bag_matches_the_sampled_sim(tmp_path, ros_env, config, duratio
 
 # -- in process ---------------------------------------------------------------------------------
 def setup_loop(h, **params):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from fblin_ros.ros.common import CONTROL_QOS
     from fblin_ros.ros.pfl_node import PFLNode
 
     base = dict(urdf=CART_POLE, mode="noncollocated", passive=["pole"], kp=[25.0], kd=[10.0],
                 reference__type="setpoint", reference__offset=[0.0], state_timeout=0.3,
                 diagnostics_period=0.0)
     base.update(params)
-    node = h.add(PFLNode(context=h.context, parameter_overrides=overrides(**base)))
-    h.listen(Float64MultiArray, "effort_controller/commands")
-    h.listen(DiagnosticArray, "/diagnostics")
-    pub = h.publisher(JointState, "joint_states", CONTROL_QOS)
-    assert h.wait_matched(pub)
-    return node, pub
-
-
-def commands(h):
-    return [np.array(m.data) for m in h.received["effort_controller/commands"]]
+    node = PFLNode(context=h.context, parameter_overrides=overrides(**base))
+    return node, joint_loop(h, node)
 
 
 def statuses(h):
