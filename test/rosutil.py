@@ -163,3 +163,33 @@ def joint_loop(peer: Peer, node):
 def commands(peer: Peer) -> list[np.ndarray]:
     """The effort commands the peer has received, as arrays."""
     return [np.array(m.data) for m in peer.received["effort_controller/commands"]]
+
+
+# -- parameters over the parameter service -------------------------------------------------------
+def parameter_setter(peer: Peer, node_name: str):
+    """``set_array(name, values) -> SetParametersResult`` through ``<node>/set_parameters``.
+
+    A request sent just after the service appears can lose its response (the server's response
+    writer has not matched our reader yet: a known DDS discovery race), so a call that is not
+    answered within 5 s is sent again — setting a parameter twice is harmless.
+    """
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    client = peer.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+    peer.spin_until(client.service_is_ready, 15.0, "the parameter service")
+
+    def set_array(name: str, values):
+        req = SetParameters.Request(parameters=[Parameter(
+            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                            double_array_value=list(values)))])
+        for _ in range(3):
+            fut = client.call_async(req)
+            try:
+                peer.spin_until(fut.done, 5.0, "the set_parameters answer")
+            except AssertionError:
+                continue
+            return fut.result().results[0]
+        raise AssertionError(f"{node_name}/set_parameters did not answer 3 requests")
+
+    return set_array

@@ -21,6 +21,7 @@ import yaml
 pytest.importorskip("rclpy")
 
 from conftest import CONFIG, script  # noqa: E402
+import rosutil  # noqa: E402
 from rosutil import diagnostics_of, level, read_bag  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -124,8 +125,6 @@ def _state(t, x):
 
 def test_controller_bad_states_singular_G_gain_changes_and_silence(procs, ros_env, peer):
     from diagnostic_msgs.msg import DiagnosticArray
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
     from std_msgs.msg import Float64MultiArray
 
     # the unicycle through the automatic dynamic extension; ξ0 = 0 is exactly singular
@@ -156,16 +155,7 @@ def test_controller_bad_states_singular_G_gain_changes_and_silence(procs, ros_en
     assert list(xi[-1].data) == [10.0, 0.5]
 
     # a gain change: refused with the reason, then accepted
-    client = peer.node.create_client(SetParameters, "/model_controller/set_parameters")
-    peer.spin_until(client.service_is_ready, 15.0, "the parameter service")
-
-    def set_array(name, values):
-        req = SetParameters.Request(parameters=[Parameter(
-            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-                                            double_array_value=values))])
-        fut = client.call_async(req)
-        peer.spin_until(fut.done, 10.0, "the set_parameters answer")
-        return fut.result().results[0]
+    set_array = rosutil.parameter_setter(peer, "model_controller")
 
     bad = set_array("poles", [-1.0, 0.5])
     assert not bad.successful and "negative real part" in bad.reason, bad.reason

@@ -23,6 +23,7 @@ import yaml
 pytest.importorskip("rclpy")
 
 from conftest import CONFIG, script  # noqa: E402
+import rosutil  # noqa: E402
 from rosutil import diagnostics_of, level, read_bag  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -185,19 +186,8 @@ def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are
         assert c.wrench.torque.x == pytest.approx(0.0, abs=1e-9)
 
     # a gain change: rejected with the Routh–Hurwitz reason, or accepted
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
 
-    client = peer.node.create_client(SetParameters, "/planar_uav_controller/set_parameters")
-    peer.spin_until(client.service_is_ready, 15.0, "the parameter service")
-
-    def set_array(name, values):
-        req = SetParameters.Request(parameters=[Parameter(
-            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-                                            double_array_value=values))])
-        fut = client.call_async(req)
-        peer.spin_until(fut.done, 10.0, "the set_parameters answer")
-        return fut.result().results[0]
+    set_array = rosutil.parameter_setter(peer, "planar_uav_controller")
 
     bad = set_array("k", [1.0, 5.0, 1.0, 1.0])
     assert not bad.successful and "k3·k2 > k1" in bad.reason, bad.reason

@@ -216,20 +216,12 @@ def test_controller_refuses_bad_parameters(procs, ros_env):
 
 
 def test_controller_rejects_a_gain_change_that_is_not_hurwitz(procs, ros_env, peer):
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
 
     procs([script("unicycle_controller"), "--ros-args"], ros_env, "controller")
-    client = peer.node.create_client(SetParameters, "/unicycle_controller/set_parameters")
-    peer.spin_until(client.service_is_ready, 15.0, "the parameter service")
+    set_array = rosutil.parameter_setter(peer, "unicycle_controller")
 
     def set_poles(values):
-        req = SetParameters.Request(parameters=[Parameter(
-            name="poles", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-                                               double_array_value=values))])
-        fut = client.call_async(req)
-        peer.spin_until(fut.done, 10.0, "the set_parameters answer")
-        return fut.result().results[0]
+        return set_array("poles", values)
 
     bad = set_poles([0.5, -2.0])
     assert not bad.successful and "negative real part" in bad.reason
