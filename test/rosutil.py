@@ -193,3 +193,29 @@ def parameter_setter(peer: Peer, node_name: str):
         raise AssertionError(f"{node_name}/set_parameters did not answer 3 requests")
 
     return set_array
+
+
+# -- the in-process twin of a computed-torque params file ---------------------------------------
+def two_link_sampled_run(doc: dict, t_final: float):
+    """``(model, gains, run)``: sim.py's sampled loop for the sim and controller sections of a
+    two-link computed-torque params file — what a lockstep run over DDS reproduces exactly."""
+    from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
+    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+    from fblin_ros.references.joint import joint_reference
+    from fblin_ros.ros.common import resolve_path
+    from fblin_ros.sim import simulate
+
+    ct = doc["computed_torque"]["ros__parameters"]
+    sp = doc["manipulator_sim"]["ros__parameters"]
+    model = ManipulatorModel.from_urdf(resolve_path(ct["urdf"]))
+    r = ct["reference"]
+    ref = joint_reference(r["type"], model.n, offset=r["offset"], amplitude=r["amplitude"],
+                          frequency=r["frequency"])
+    gains = joint_gains(n=model.n, natural_frequency=ct["natural_frequency"],
+                        damping=ct["damping"])
+    ctl = ComputedTorqueController(model, ref, gains)
+    plant = ManipulatorPlant(ManipulatorModel.from_urdf(resolve_path(sp["urdf"])))
+    run = simulate(plant=plant, controller=ctl,
+                   x0=np.array(sp["initial_positions"] + sp["initial_velocities"]),
+                   t_final=t_final, dt=sp["dt"], mode="sampled")
+    return model, gains, run

@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG, script
+from rosutil import two_link_sampled_run
 
 pytestmark = pytest.mark.ros
 TWO_LINK = str(CONFIG / "robots" / "two_link.urdf")
@@ -47,23 +48,7 @@ def demo(tmp_path_factory):
 
 def sampled_run(doc):
     """The same loop in process: sim.py's sampled loop (what lockstep reproduces exactly)."""
-    from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
-    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
-    from fblin_ros.references.joint import joint_reference
-    from fblin_ros.sim import simulate
-
-    ct = doc["computed_torque"]["ros__parameters"]
-    sp = doc["manipulator_sim"]["ros__parameters"]
-    model = ManipulatorModel.from_urdf(TWO_LINK)
-    r = ct["reference"]
-    ref = joint_reference(r["type"], 2, offset=r["offset"], amplitude=r["amplitude"],
-                          frequency=r["frequency"])
-    gains = joint_gains(n=2, natural_frequency=ct["natural_frequency"], damping=ct["damping"])
-    ctl = ComputedTorqueController(model, ref, gains)
-    run = simulate(plant=ManipulatorPlant(ManipulatorModel.from_urdf(TWO_LINK)), controller=ctl,
-                   x0=np.array(sp["initial_positions"] + sp["initial_velocities"]),
-                   t_final=DURATION, dt=sp["dt"], mode="sampled")
-    return model, gains, run
+    return two_link_sampled_run(doc, DURATION)
 
 
 def test_demo_bag_analysis_reproduces_the_in_process_metrics(demo):

@@ -13,7 +13,8 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from rosutil import commands, joint_loop, joint_state, overrides, read_bag, stamps
+from rosutil import (commands, joint_loop, joint_state, overrides, read_bag, stamps,
+                     two_link_sampled_run)
 
 pytestmark = pytest.mark.ros
 
@@ -55,22 +56,7 @@ def test_lockstep_over_dds_records_a_bag_that_matches_the_sampled_sim(tmp_path, 
     assert np.max(np.abs(err[-1])) < 1e-3, err[-1]
 
     # lockstep is deterministic: the bag's errors are those of sim.py's sampled loop
-    from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
-    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
-    from fblin_ros.references.joint import joint_reference
-    from fblin_ros.sim import simulate
-
-    ct = doc["computed_torque"]["ros__parameters"]
-    sp = doc["manipulator_sim"]["ros__parameters"]
-    model = ManipulatorModel.from_urdf(TWO_LINK)
-    r = ct["reference"]
-    ref = joint_reference(r["type"], 2, offset=r["offset"], amplitude=r["amplitude"],
-                          frequency=r["frequency"])
-    ctl = ComputedTorqueController(model, ref, joint_gains(
-        n=2, natural_frequency=ct["natural_frequency"], damping=ct["damping"]))
-    run = simulate(plant=ManipulatorPlant(ManipulatorModel.from_urdf(TWO_LINK)), controller=ctl,
-                   x0=np.array(sp["initial_positions"] + sp["initial_velocities"]),
-                   t_final=3.0, dt=0.001, mode="sampled")
+    _, _, run = two_link_sampled_run(doc, 3.0)
     np.testing.assert_allclose(t_err, run.t, atol=1e-9)
     np.testing.assert_allclose(err, run.error[:, :2], atol=1e-9)
 
