@@ -444,7 +444,7 @@ class SimNode(Node):
                              f"{self.dt}")
         self.rng = np.random.default_rng(p["seed"])
         self.state_pub = self.create_publisher(state_type, state_topic, CONTROL_QOS)
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.clock_pub = self.create_publisher(Clock, "/clock", CONTROL_QOS)
         self.cmd_sub = self.create_subscription(command_type, command_topic, self._on_command,
                                                 LATEST_QOS)
         self.diag = DiagnosticsReporter(self, "sim")
