@@ -275,7 +275,7 @@ class ControllerNode(Node):
                   "is sent [s]", minimum=1e-3),
             Param("reference_time", "relative", "'relative': reference t = stamp − first stamp; "
                   "'absolute': reference t = stamp", kind="string",
-                  check=_one_of("relative", "absolute")),
+                  check=one_of("relative", "absolute")),
             Param("diagnostics_period", 0.2, "seconds between /diagnostics messages when nothing "
                   "changes [s]", minimum=0.0),
             Param("telemetry_every", 1, "publish the reference/error/ξ telemetry every N-th "
@@ -354,8 +354,8 @@ class ControllerNode(Node):
         every = self._telemetry_every
         if every and self.n_updates % every == 0:
             self.publish_telemetry(msg, t, ev)
-        if self.diag.period <= 0 or time.monotonic() - self.diag._t_last >= self.diag.period \
-                or self._flags_changed(ev):
+        changed = self._flags_changed(ev)  # a flag raised or cleared is reported at once
+        if changed or time.monotonic() - self.diag._t_last >= self.diag.period:
             level, text, values = self.status_values(ev)
             self.diag.report(level, text, values, stamp)
 
@@ -376,14 +376,12 @@ class ControllerNode(Node):
                              "command sent", {"seconds_since_state": silent})
 
 
-def _one_of(*allowed: str) -> Callable[[Any], None]:
+def one_of(*allowed: str) -> Callable[[Any], None]:
+    """A ``Param.check`` accepting only the ``allowed`` strings."""
     def check(v):
         if v not in allowed:
             raise ValueError(f"must be one of {list(allowed)}, got {v!r}")
     return check
-
-
-one_of = _one_of
 
 
 # -- sim node base ----------------------------------------------------------------------------
@@ -410,7 +408,7 @@ class SimNode(Node):
         common = [
             Param("mode", "lockstep", "'lockstep' (deterministic, as fast as possible) or "
                   "'realtime' (wall clock, zero-order hold)", kind="string",
-                  check=_one_of("lockstep", "realtime")),
+                  check=one_of("lockstep", "realtime")),
             Param("dt", 0.001, "integrator step (RK4) [s]", minimum=1e-6, maximum=1.0),
             Param("publish_period", 0.001, "state publication period, a multiple of dt [s]",
                   minimum=1e-6),
