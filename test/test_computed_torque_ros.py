@@ -290,3 +290,32 @@ def test_telemetry_can_be_decimated_without_touching_the_commands(harness, every
     harness.spin_for(0.3)
     assert len(commands(harness)) == 4
     assert len(harness.received["computed_torque/error"]) == expected
+
+
+def test_a_lockstep_sim_pauses_for_a_lagging_recorder_then_runs_on_without_a_silent_one(harness):
+    """With wait_for_recorder the sim waits while the recorder lags more than recorder_max_lag
+    states; a recorder that stops reporting is given up on after RECORDER_SILENCE seconds."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from fblin_ros.ros.common import RECORDER_SILENCE
+    from fblin_ros.ros.manipulator_sim_node import ManipulatorSimNode
+
+    harness.add(ManipulatorSimNode(context=harness.context, parameter_overrides=overrides(
+        urdf=TWO_LINK, wait_for_recorder="/recorder/status", recorder_max_lag=3,
+        start_delay=0.0)))
+    states = harness.received["joint_states"]
+    cmd = harness.publisher(Float64MultiArray, "effort_controller/commands")
+    harness.node.create_subscription(  # a controller that answers every state at once
+        JointState, "joint_states",
+        lambda m: (states.append(m), cmd.publish(Float64MultiArray(data=[0.0, 0.0]))), 100)
+    status = harness.publisher(DiagnosticStatus, "/recorder/status")
+    ready = DiagnosticStatus(level=b"\x00", values=[KeyValue(key="/joint_states", value="0")])
+    harness.node.create_timer(0.05, lambda: status.publish(ready) if not states else None)
+    harness.spin_until(lambda: len(states) >= 1, 10.0, "the first state")
+    harness.spin_for(1.0)
+    paused_at = len(states)
+    assert paused_at <= 3 + 2, "the sim ran ahead of a recorder that reported nothing recorded"
+    harness.spin_for(RECORDER_SILENCE + 1.5)
+    assert len(states) > paused_at + 100, "the sim stayed paused for a silent recorder"

@@ -36,6 +36,9 @@ CONTROL_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
 LATEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 
+#: seconds a lockstep sim waits for a lagging recorder before it runs on without it
+RECORDER_SILENCE = 5.0
+
 #: diagnostic_msgs/DiagnosticStatus levels as ints (the message stores them as one byte)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
@@ -449,6 +452,8 @@ class SimNode(Node):
         self._recorder_ready_at: float | None = None
         self._recorded_states = 0
         self._paused = False
+        self._paused_at = 0.0
+        self._follow_recorder = bool(self.params["wait_for_recorder"])
         if self.params["wait_for_recorder"]:
             self.create_subscription(DiagnosticStatus, self.params["wait_for_recorder"],
                                      self._on_recorder_status, 10)
@@ -546,12 +551,16 @@ class SimNode(Node):
                 self._publish_state()  # the final state, for the record
                 self._finish()
                 return
-            if self.params["wait_for_recorder"] and not self._recorder_keeps_up():
+            if self._follow_recorder and not self._recorder_keeps_up():
                 self._paused = True  # resumed by the recorder's next status
+                self._paused_at = time.monotonic()
                 return
-            self._publish_state()
-            self._waiting = True
-            self._t_sent = time.monotonic()
+            self._send_next_state()
+
+    def _send_next_state(self) -> None:
+        self._publish_state()
+        self._waiting = True
+        self._t_sent = time.monotonic()
 
     # -- timers -------------------------------------------------------------------------------
     def _on_realtime_tick(self) -> None:
@@ -579,9 +588,7 @@ class SimNode(Node):
                 self._recorded_states = int(kv.value)
         if self._paused and self._recorder_keeps_up():
             self._paused = False
-            self._publish_state()
-            self._waiting = True
-            self._t_sent = time.monotonic()
+            self._send_next_state()
 
     def _recorder_keeps_up(self) -> bool:
         lag = self.n_steps_published - self._recorded_states
@@ -589,6 +596,15 @@ class SimNode(Node):
 
     def _on_lockstep_tick(self) -> None:
         now = time.monotonic()
+        if self._paused and now - self._paused_at > RECORDER_SILENCE:
+            # the recorder stopped reporting (killed, or hopelessly behind): run on without it
+            self.get_logger().warning(f"the recorder has not caught up for {RECORDER_SILENCE:.0f}"
+                                      " s; continuing without waiting for it")
+            self.diag.report(WARN, "recorder lost: no longer paced by it")
+            self._follow_recorder = False
+            self._paused = False
+            self._send_next_state()
+            return
         if not self._started:
             subs = self.state_pub.get_subscription_count()
             pubs = self.cmd_sub.get_publisher_count() if hasattr(
