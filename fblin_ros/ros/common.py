@@ -573,11 +573,8 @@ class SimNode(Node):
             self._finish()
 
     def _finish(self) -> None:
-        """End the run once every reliable subscriber has the last state (1 s at most)."""
-        from rclpy.duration import Duration
-
-        for pub in (self.state_pub, self.clock_pub):
-            pub.wait_for_all_acked(Duration(seconds=1.0))
+        """End the run; ``runner.run`` then waits (briefly) for every reliable subscriber to
+        acknowledge the last messages before the writers go."""
         self.finished = True
 
     def _on_recorder_status(self, msg) -> None:
