@@ -86,6 +86,19 @@ class Peer:
         self.rclpy.try_shutdown(context=self.context)
 
 
+def publish_until(peer: Peer, pub, msg, answered, what: str, tries: int = 5) -> None:
+    """Publish ``msg`` until ``answered()``: a writer that has just matched a reader may send
+    before the reader has matched it back, and that first sample is lost."""
+    for _ in range(tries):
+        pub.publish(msg)
+        try:
+            peer.spin_until(answered, 1.0, what)
+            return
+        except AssertionError:
+            continue
+    raise AssertionError(f"no answer after {tries} tries: {what}")
+
+
 def overrides(**params):
     """``overrides(urdf="x", reference__type="setpoint")`` — ``__`` stands for ``.``."""
     from rclpy.parameter import Parameter
@@ -157,6 +170,10 @@ def joint_loop(peer: Peer, node):
     peer.listen(DiagnosticArray, "/diagnostics")
     pub = peer.publisher(JointState, "joint_states")
     assert peer.wait_matched(pub)
+    # and the other way round: the node's reader has matched our writer (else the first state
+    # can be dropped by a reader that matches late) — visible here, the node is in process
+    peer.spin_until(lambda: node.state_sub.get_publisher_count() >= 1, 10.0,
+                    "the node's state subscription to match the probe")
     return pub
 
 

@@ -345,8 +345,12 @@ def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(pr
     cmds = peer.received["cmd_wrench"]
     for k in range(60):
         n = len(cmds)
-        odom.publish(odom_msg(10.0 + 0.02 * k, [0.0, 21.5, 0.0, 0.0, 0.0, 0.0]))
-        peer.spin_until(lambda: len(cmds) > n, 5.0, "a command")
+        msg = odom_msg(10.0 + 0.02 * k, [0.0, 21.5, 0.0, 0.0, 0.0, 0.0])
+        if k == 0:  # the controller's reader may not have matched us yet: resend until heard
+            rosutil.publish_until(peer, odom, msg, lambda: len(cmds) > n, "a first command")
+        else:
+            odom.publish(msg)
+            peer.spin_until(lambda: len(cmds) > n, 5.0, "a command")
     thrust = np.array([c.wrench.force.z for c in cmds])
     assert np.all(np.isfinite(thrust)) and np.all(np.isfinite([c.wrench.torque.x for c in cmds]))
     assert thrust[0] == pytest.approx(M * G)

@@ -54,12 +54,14 @@ def test_every_node_stops_on_the_signal_and_idles_quietly(tmp_path, ros_env, sig
             while not p.log_path.stat().st_size and time.monotonic() < deadline:
                 time.sleep(0.1)
             assert p.p.poll() is None, f"{node} exited early:\n{p.output()}"
-        time.sleep(1.0)
+        time.sleep(3.0)  # let the discovery among a dozen new participants settle
         before = {n: cpu_seconds(p.p.pid) for n, p in procs.items()}
         time.sleep(2.0)
         for node, p in procs.items():
             used = cpu_seconds(p.p.pid) - before[node]
-            assert used < 0.8, f"{node} used {used:.2f} s of CPU in 2 s idle (busy-spin?)"
+            # a busy-spinning executor burns a whole core (≥ 1.9 s of 2 s); an idle node here
+            # measures ~0.03 s, more while DDS discovery traffic is still going on
+            assert used < 1.2, f"{node} used {used:.2f} s of CPU in 2 s idle (busy-spin?)"
         for p in procs.values():
             p.signal(sig)
         for node, p in procs.items():

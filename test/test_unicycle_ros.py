@@ -23,7 +23,7 @@ pytest.importorskip("rclpy")
 
 from conftest import CONFIG, script  # noqa: E402
 import rosutil  # noqa: E402
-from rosutil import diagnostics_of, level, stamp_sec  # noqa: E402
+from rosutil import diagnostics_of, level, publish_until, stamp_sec  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -48,19 +48,6 @@ def odometry(t: float, x: float, y: float, yaw: float, speed: float = 0.0):
 def wait_connected(peer, pub, sub_topic_count=1, timeout=15.0):
     peer.spin_until(lambda: pub.get_subscription_count() >= sub_topic_count, timeout,
                     "the node to subscribe")
-
-
-def publish_until(peer, pub, msg, answered, what: str, tries: int = 5) -> None:
-    """Publish ``msg`` until ``answered()``: a writer that has just matched a reader may send
-    before the reader has matched it back, and that first sample is lost."""
-    for _ in range(tries):
-        pub.publish(msg)
-        try:
-            peer.spin_until(answered, 1.0, what)
-            return
-        except AssertionError:
-            continue
-    raise AssertionError(f"no answer after {tries} tries: {what}")
 
 
 # ------------------------------------------------------------------------------------------
