@@ -143,8 +143,11 @@ def test_controller_bad_states_singular_G_gain_changes_and_silence(procs, ros_en
 
     def send(msg, what):
         n = len(cmds)
-        state.publish(msg)
-        peer.spin_until(lambda: len(cmds) > n, 5.0, what)
+        if n == 0:  # the controller's reader may match us late: resend the first until heard
+            rosutil.publish_until(peer, state, msg, lambda: len(cmds) > n, what)
+        else:
+            state.publish(msg)
+            peer.spin_until(lambda: len(cmds) > n, 5.0, what)
         return list(cmds[-1].data)
 
     u = send(_state(10.0, [1.0, 0.0, 1.5707963267948966]), "a command for a valid state")
