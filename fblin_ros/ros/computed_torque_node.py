@@ -53,6 +53,15 @@ def reference_params() -> list[Param]:
     ]
 
 
+def reference_from(values: dict, n: int):
+    """The joint reference the ``reference.*`` parameters describe, for ``n`` joints."""
+    return joint_reference(values["reference.type"], n, offset=values["reference.offset"],
+                           amplitude=values["reference.amplitude"],
+                           frequency=values["reference.frequency"],
+                           phase=values["reference.phase"], goal=values["reference.goal"],
+                           duration=values["reference.duration"])
+
+
 def gains_from(values: dict, joints) -> object:
     """ChainGains from a parameter dict (kp/kd or natural_frequency/damping)."""
     return joint_gains(n=len(joints), kp=values.get("kp"), kd=values.get("kd"),
@@ -96,10 +105,7 @@ class ComputedTorqueNode(ControllerNode):
         model_joints = list(self.model.joint_names)
         gains = gains_from(p.values, model_joints)
         n = len(joints)
-        ref = joint_reference(p["reference.type"], n, offset=p["reference.offset"],
-                              amplitude=p["reference.amplitude"],
-                              frequency=p["reference.frequency"], phase=p["reference.phase"],
-                              goal=p["reference.goal"], duration=p["reference.duration"])
+        ref = reference_from(p.values, n)
         limits = p["effort_limits"]
         self.controller = ComputedTorqueController(
             self.model, ref, gains, law=p["law"],

@@ -19,11 +19,11 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fblin_ros.laws.partial import COLLOCATED, MODES, JointSplit, PFLController
 from fblin_ros.plants.manipulator import ManipulatorModel
-from fblin_ros.references.joint import joint_reference
 from fblin_ros.ros import conversions as conv
 from fblin_ros.ros.common import (CONTROL_QOS, ControllerNode, Param, one_of, resolve_path,
                                   stamp_to_sec)
-from fblin_ros.ros.computed_torque_node import gain_params, gains_from, reference_params
+from fblin_ros.ros.computed_torque_node import (gain_params, gains_from, reference_from,
+                                                reference_params)
 from fblin_ros.ros.runner import run
 
 TELEMETRY_DEPTH = 200
@@ -64,10 +64,7 @@ class PFLNode(ControllerNode):
                                       actuated=p["actuated"])  # a bad name raises ValueError
         self.output_names = [self.model.joint_names[i] for i in split.output(p["mode"])]
         n_out = len(self.output_names)
-        ref = joint_reference(p["reference.type"], n_out, offset=p["reference.offset"],
-                              amplitude=p["reference.amplitude"],
-                              frequency=p["reference.frequency"], phase=p["reference.phase"],
-                              goal=p["reference.goal"], duration=p["reference.duration"])
+        ref = reference_from(p.values, n_out)
         limits = p["effort_limits"]
         self.controller = PFLController(
             self.model, ref, gains_from(p.values, self.output_names),
