@@ -10,7 +10,7 @@ import time
 import pytest
 import yaml
 
-from conftest import CONFIG, Proc
+from conftest import CONFIG, Proc, fresh_domain_id
 from fblin_ros.ros.executables import NODES
 
 pytestmark = pytest.mark.ros
@@ -47,7 +47,10 @@ def test_every_node_stops_on_the_signal_and_idles_quietly(tmp_path, ros_env, sig
                 args += ["-p", f"bag_dir:={tmp_path / 'bag'}"]
             if node.endswith("_sim"):
                 args += ["-p", "start_timeout:=0.0"]  # wait for peers forever
-            procs[node] = Proc(args, ros_env, tmp_path / f"{node}.log")
+            # each node on a domain of its own: alone, a sim never starts and a controller never
+            # hears a state, so what is measured below is idling (together they would run a loop)
+            env = dict(ros_env, ROS_DOMAIN_ID=str(fresh_domain_id()))
+            procs[node] = Proc(args, env, tmp_path / f"{node}.log")
         deadline = time.monotonic() + 60
         # up when it has logged its first line (every node logs at start-up)
         for node, p in procs.items():
@@ -60,8 +63,8 @@ def test_every_node_stops_on_the_signal_and_idles_quietly(tmp_path, ros_env, sig
         for node, p in procs.items():
             used = cpu_seconds(p.p.pid) - before[node]
             # a busy-spinning executor burns a whole core (≥ 1.9 s of 2 s); an idle node here
-            # measures ~0.03 s, more while DDS discovery traffic is still going on
-            assert used < 1.2, f"{node} used {used:.2f} s of CPU in 2 s idle (busy-spin?)"
+            # measures ~0.03 s
+            assert used < 0.8, f"{node} used {used:.2f} s of CPU in 2 s idle (busy-spin?)"
         for p in procs.values():
             p.signal(sig)
         for node, p in procs.items():
