@@ -18,11 +18,25 @@ BIN = Path(sys.executable).parent
 _used_domains: set[int] = set()
 
 
+def _domain_range() -> tuple[int, int]:
+    """``FBLIN_TEST_DOMAINS=LO-HI`` keeps this session's domain ids in a range of their own (two
+    checkouts testing at once on one machine); default 1-200."""
+    spec = os.environ.get("FBLIN_TEST_DOMAINS", "1-200")
+    lo, _, hi = spec.partition("-")
+    lo, hi = int(lo), int(hi or lo)
+    if not 0 <= lo <= hi <= 232:
+        raise ValueError(f"FBLIN_TEST_DOMAINS={spec!r}: need LO-HI within 0-232")
+    return lo, hi
+
+
 def fresh_domain_id() -> int:
     """A ROS_DOMAIN_ID no other test of this session (or a parallel session) is likely to use."""
     rng = random.Random(os.getpid() * 7919 + time.time_ns())
+    lo, hi = _domain_range()
+    if len(_used_domains) > hi - lo:
+        _used_domains.clear()  # every id of the range used once: reuse them
     while True:
-        d = rng.randint(1, 200)
+        d = rng.randint(lo, hi)
         if d not in _used_domains:
             _used_domains.add(d)
             return d

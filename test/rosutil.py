@@ -42,7 +42,7 @@ class Peer:
         return node
 
     def subscribe(self, msg_type, topic: str, qos=None):
-        from fblin_ros.ros.common import CONTROL_QOS
+        from fblin_ros.ros.qos import CONTROL_QOS
 
         box = self.received[topic]
         return self.node.create_subscription(msg_type, topic, box.append, qos or CONTROL_QOS)
@@ -50,7 +50,7 @@ class Peer:
     listen = subscribe
 
     def publisher(self, msg_type, topic: str, qos=None):
-        from fblin_ros.ros.common import CONTROL_QOS
+        from fblin_ros.ros.qos import CONTROL_QOS
 
         return self.node.create_publisher(msg_type, topic, qos or CONTROL_QOS)
 
@@ -130,7 +130,7 @@ def stamps(msgs) -> np.ndarray:
 def joint_state(names, q, v, t: float = 0.0):
     from sensor_msgs.msg import JointState
 
-    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.conversions import sec_to_stamp
 
     m = JointState()
     m.header.stamp = sec_to_stamp(t)
@@ -219,7 +219,7 @@ def two_link_sampled_run(doc: dict, t_final: float):
     from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
     from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
     from fblin_ros.references.joint import joint_reference
-    from fblin_ros.ros.common import resolve_path
+    from fblin_ros.paths import resolve_path
     from fblin_ros.sim import simulate
 
     ct = doc["computed_torque"]["ros__parameters"]

@@ -43,7 +43,7 @@ def test_colcon_build_installs_nodes_config_and_package_xml(tmp_path):
     assert run.returncode == 0, run.stderr
     assert "joint_states" in run.stdout and "usage:" in run.stdout
     # the installed copy is the one imported, and it finds its config through the ament index
-    probe = subprocess.run([sys.executable, "-c", "import fblin_ros.ros.common as c; "
+    probe = subprocess.run([sys.executable, "-c", "import fblin_ros.paths as c; "
                             "print(c.__file__); print(c.package_config_dir())"], env=env,
                            capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert probe.returncode == 0, probe.stderr

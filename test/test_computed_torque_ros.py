@@ -168,7 +168,7 @@ def test_the_sim_rejects_a_command_of_the_wrong_length_and_holds_the_last(harnes
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros.common import CONTROL_QOS
+    from fblin_ros.ros.qos import CONTROL_QOS
     from fblin_ros.ros.manipulator_sim_node import ManipulatorSimNode
 
     sim = harness.add(ManipulatorSimNode(context=harness.context, parameter_overrides=overrides(
@@ -299,7 +299,7 @@ def test_a_lockstep_sim_pauses_for_a_lagging_recorder_then_runs_on_without_a_sil
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros.common import RECORDER_SILENCE
+    from fblin_ros.ros.sim_node import RECORDER_SILENCE
     from fblin_ros.ros.manipulator_sim_node import ManipulatorSimNode
 
     harness.add(ManipulatorSimNode(context=harness.context, parameter_overrides=overrides(

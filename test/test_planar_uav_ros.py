@@ -159,7 +159,7 @@ def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are
     from nav_msgs.msg import Odometry, Path as PathMsg
     from trajectory_msgs.msg import JointTrajectory
 
-    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.conversions import sec_to_stamp
 
     ctl = procs([script("planar_uav_controller"), "--ros-args", "-p", "reference.type:=hover",
                  "-p", "reference.center:=[0.0, 1.0]", "-p", "state_timeout:=0.4",
@@ -414,7 +414,7 @@ def test_odometry_message_round_trip_through_cdr():
     from nav_msgs.msg import Odometry
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from fblin_ros.ros.common import StateError
+    from fblin_ros.ros.conversions import StateError
     from fblin_ros.ros.planar_uav_node import odometry_message, read_odometry
 
     rng = np.random.default_rng(11)
@@ -438,7 +438,7 @@ def test_path_points_and_parameter_helpers():
 
     from fblin_ros.laws.gains import GainError
     from fblin_ros.references.minsnap import MinimumSnap
-    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.conversions import sec_to_stamp
     from fblin_ros.ros.planar_uav_node import gains_from, path_points, reference_from
 
     msg = PathMsg()

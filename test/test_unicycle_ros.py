@@ -32,7 +32,7 @@ def odometry(t: float, x: float, y: float, yaw: float, speed: float = 0.0):
     from nav_msgs.msg import Odometry
 
     from fblin_ros.plants.unicycle import quaternion_from_yaw
-    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.conversions import sec_to_stamp
 
     msg = Odometry()
     msg.header.stamp = sec_to_stamp(t)
@@ -225,7 +225,7 @@ def test_sim_integrates_cmd_vel_into_odom_in_lockstep(procs, ros_env, peer, stam
     from nav_msgs.msg import Odometry
 
     from fblin_ros.plants.unicycle import Unicycle, yaw_from_quaternion
-    from fblin_ros.ros.common import stamp_to_sec
+    from fblin_ros.ros.conversions import stamp_to_sec
 
     procs([script("unicycle_sim"), "--ros-args", "-p", "initial_pose:=[1.0, -1.0, 0.5]",
            "-p", "publish_period:=0.02", "-p", "dt:=0.002", "-p", "duration:=1.0",
@@ -242,7 +242,7 @@ def test_sim_integrates_cmd_vel_into_odom_in_lockstep(procs, ros_env, peer, stam
         tw.linear.y = 5.0  # ignored: a unicycle cannot move sideways
         cmd.publish(c)
 
-    from fblin_ros.ros.common import CONTROL_QOS
+    from fblin_ros.ros.qos import CONTROL_QOS
     peer.node.create_subscription(Odometry, "odom", answer, CONTROL_QOS)
     peer.spin_until(lambda: len(states) >= 51, 20.0, "51 odometry messages (1 s)")
     first, last = states[0], states[50]
@@ -262,7 +262,7 @@ def test_sim_acceleration_limit_ramps_the_applied_speed(procs, ros_env, peer):
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
 
-    from fblin_ros.ros.common import CONTROL_QOS
+    from fblin_ros.ros.qos import CONTROL_QOS
 
     procs([script("unicycle_sim"), "--ros-args", "-p", "publish_period:=0.01",
            "-p", "max_accel:=0.5", "-p", "max_speed:=1.0", "-p", "max_angular_accel:=2.0",
@@ -410,7 +410,7 @@ def make_path(points, stamps=None, header_stamp=0.0):
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path
 
-    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.conversions import sec_to_stamp
 
     msg = Path()
     msg.header.frame_id = "odom"
@@ -488,7 +488,7 @@ def test_fast_telemetry_equals_the_shared_conversions():
     from fblin_ros.laws.unicycle import UnicycleController
     from fblin_ros.references.planar import FigureEight
     from fblin_ros.ros import conversions as conv
-    from fblin_ros.ros.common import sec_to_stamp
+    from fblin_ros.ros.conversions import sec_to_stamp
     from fblin_ros.ros.unicycle_node import AXES, Telemetry
 
     ctl = UnicycleController(FigureEight())
@@ -508,7 +508,7 @@ def test_sim_in_realtime_holds_the_latest_command_and_stops_on_sigint(procs, ros
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
 
-    from fblin_ros.ros.common import stamp_to_sec
+    from fblin_ros.ros.conversions import stamp_to_sec
 
     sim = procs([script("unicycle_sim"), "--ros-args", "-p", "mode:=realtime",
                  "-p", "publish_period:=0.02", "-p", "initial_pose:=[0.0, 0.0, 0.0]"],
@@ -584,7 +584,7 @@ def test_realtime_loop_over_dds_converges(procs, ros_env, peer):
     latency (poles −3, −3: 2.3 mm after 2.5 s)."""
     from sensor_msgs.msg import JointState
 
-    from fblin_ros.ros.common import stamp_to_sec
+    from fblin_ros.ros.conversions import stamp_to_sec
 
     ctl = procs([script("unicycle_controller"), "--ros-args", "-p", "poles:=[-3.0, -3.0]"],
                 ros_env, "controller")

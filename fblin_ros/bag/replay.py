@@ -161,7 +161,7 @@ def _node_class(section: str):
     """The Node subclass of an executable (its module's ControllerNode subclass)."""
     import importlib
 
-    from fblin_ros.ros.common import ControllerNode
+    from fblin_ros.ros.controller_node import ControllerNode
     from fblin_ros.ros.executables import NODES
 
     module = importlib.import_module(NODES[section].split(":")[0])
@@ -268,8 +268,9 @@ def _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher) -> Repl
                 setattr(owner, attr, cap)
 
     swap(ctl_node)
-    if getattr(ctl_node, "diag", None) is not None:
-        swap(ctl_node.diag)
+    for part in ("diag", "telemetry"):  # the node's diagnostics and telemetry writers
+        if getattr(ctl_node, part, None) is not None:
+            swap(getattr(ctl_node, part))
     state_topic = _bag_topic(list(reader.topics), ctl_node.state_sub.topic_name)
     if state_topic is None:
         raise ValueError(f"{bag}: no state topic {ctl_node.state_sub.topic_name} to replay "

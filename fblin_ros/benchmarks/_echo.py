@@ -6,7 +6,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fblin_ros.ros.common import CONTROL_QOS, LATEST_QOS
+from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 from fblin_ros.ros.runner import run
 
 

@@ -44,7 +44,7 @@ def echo_main(loop: str, queue: str = "latest") -> int:
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
 
-    from fblin_ros.ros.common import CONTROL_QOS, LATEST_QOS
+    from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
     from fblin_ros.ros.runner import run
 
     type_path, topic, name, _ = LOOPS[loop]
@@ -92,7 +92,7 @@ def lockstep_intervals(loop: str, controller_cmd: list[str], steps: int, env: di
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    from fblin_ros.ros.common import CONTROL_QOS
+    from fblin_ros.ros.qos import CONTROL_QOS
 
     sim_cmd = [str(BIN / f"{loop}_sim"), "--ros-args", "-p", "publish_period:=0.001",
                "-p", "dt:=0.001", "-p", f"duration:={steps / 1000.0}",

@@ -9,13 +9,13 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from fblin_ros.benchmarks import Row, time_call
+from fblin_ros.paths import package_config_dir
 
-CONFIG = Path(__file__).resolve().parents[2] / "config"
+CONFIG = package_config_dir()
 ARMS = {
     "2-link": (CONFIG / "robots/two_link.urdf", np.array([0.3, 0.4])),
     "7-DOF": (CONFIG / "robots/panda_arm.urdf", np.array([0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7])),
@@ -95,7 +95,8 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros.common import CONTROL_QOS, LATEST_QOS, sec_to_stamp
+    from fblin_ros.ros.conversions import sec_to_stamp
+    from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
     node = rclpy.create_node("ping", context=context)
     pub = node.create_publisher(JointState, "joint_states", CONTROL_QOS)

@@ -19,13 +19,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 
 from fblin_ros.benchmarks import Row, time_call
+from fblin_ros.paths import config_path
 
-MODELS = Path(__file__).resolve().parents[2] / "config" / "models"
+MODELS = config_path("models")
 TARGET_RATIO = 1.3
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
+from fblin_ros.plants.manipulator import effort_limits
 
 
 def joint_gains(*, n: int, kp: Sequence[float] | float | None = None,
@@ -109,28 +110,41 @@ class ComputedTorqueController(Controller):
                  effort_limit: np.ndarray | None = None, law: str = "computed_torque") -> None:
         super().__init__()
         n = model.n
-        if reference.dim != n:
-            raise ValueError(f"the reference has {reference.dim} joints, the model {n}")
-        if reference.order < 2:
-            raise ValueError("computed torque needs a reference with q̈_d (order ≥ 2)")
         if gains.n_outputs != n or gains.order != 2:
             raise GainError(f"need (k_p, k_d) for {n} joints, got gains of shape {gains.k.shape}")
-        if law not in ("computed_torque", "pd_gravity"):
-            raise ValueError(f"law must be 'computed_torque' or 'pd_gravity', got {law!r}")
+        if law not in LAWS:
+            raise ValueError(f"law must be one of {list(LAWS)}, got {law!r}")
         self.model = model
-        self.reference = reference
-        self.gains = gains
-        self.law = computed_torque if law == "computed_torque" else pd_gravity
-        limits = getattr(getattr(model, "limits", None), "effort", None)
-        if effort_limit is None:
-            effort_limit = limits if limits is not None else np.full(n, np.inf)
-        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, float), (n,)).copy()
-        self._limited = bool(np.isfinite(self.effort_limit).any())
         self.n = n
+        self.set_reference(reference)
+        self.gains = gains
+        self.law = LAWS[law]
+        self.effort_limit = effort_limits(model, override=effort_limit)
+        self._limited = bool(np.isfinite(self.effort_limit).any())
 
     @property
     def closed_loop_matrix(self) -> np.ndarray:
         return self.gains.closed_loop_matrix()
+
+    def set_reference(self, reference) -> None:
+        """Follow ``reference`` from now on: ``n`` joints with ``q̈_d`` (order ≥ 2), else
+        ``ValueError`` and the current reference stays."""
+        if reference.dim != self.n:
+            raise ValueError(f"the reference has {reference.dim} joints, the model {self.n}")
+        if reference.order < 2:
+            raise ValueError("computed torque needs a reference with q̈_d (order ≥ 2)")
+        self.reference = reference
+
+    def safe_command(self, mode: str = "gravity") -> np.ndarray:
+        """The command for a bad or stale state [N·m]: ``gravity`` holds the arm — ``N(q)`` at the
+        last valid configuration, within the effort limits — or ``zero`` (also ``gravity``
+        before any valid state)."""
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe mode must be one of {SAFE_MODES}, got {mode!r}")
+        if mode == "gravity" and self.x_last is not None:
+            u = self.model.gravity(self.x_last[:self.n])
+            return np.clip(u, -self.effort_limit, self.effort_limit)
+        return np.zeros(self.n)
 
     def set_gains(self, gains: ChainGains) -> None:
         if gains.k.shape != self.gains.k.shape:
@@ -151,6 +165,10 @@ class ComputedTorqueController(Controller):
         return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
 
 
+#: the laws a ComputedTorqueController runs, by name
+LAWS = {"computed_torque": computed_torque, "pd_gravity": pd_gravity}
+#: safe commands for a bad or stale state
+SAFE_MODES = ("gravity", "zero")
 _EMPTY = np.zeros(0)
 #: the status of an unsaturated step, shared by every such Evaluation (treat it as read-only)
 _UNSATURATED = {"saturated": False, "saturated_joints": []}

@@ -51,6 +51,7 @@ class Controller:
         self.xi = np.zeros(self.n_xi)
         self.t_last: float | None = None
         self.last: Evaluation | None = None
+        self.x_last: np.ndarray | None = None  # the state of the last update
 
     # -- the pure part ------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
@@ -69,6 +70,7 @@ class Controller:
         self.xi = np.asarray(self.initial_compensator(t0, np.asarray(x0, float)), float).copy()
         self.t_last = None
         self.last = None
+        self.x_last = None
 
     def update(self, t: float, x: np.ndarray) -> Evaluation:
         """Advance ``ξ`` to ``t`` (explicit Euler on the last ``ξ̇``, i.e. ``v`` held) and evaluate.
@@ -83,8 +85,17 @@ class Controller:
         if self.t_last is None or t >= self.t_last:
             self.t_last = t
         self.last = ev
+        self.x_last = x
         return ev
 
     def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
         """Keep ``ξ`` away from the law's singularity; the default leaves it unchanged."""
         return xi
+
+    def set_reference(self, reference) -> None:
+        """Follow ``reference`` from now on, after checking it fits the law (``ValueError``)."""
+        raise NotImplementedError
+
+    def safe_command(self, mode: str) -> np.ndarray:
+        """The command for a bad or stale state in the documented ``mode`` (a law's own list)."""
+        raise NotImplementedError

@@ -39,6 +39,7 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
+from fblin_ros.plants.manipulator import effort_limits
 
 COLLOCATED = "collocated"
 NONCOLLOCATED = "noncollocated"
@@ -395,12 +396,7 @@ class PFLController(Controller):
         self.gains = gains
         self.coupling_threshold = float(coupling_threshold)
         self.n = int(model.n)
-        limits = getattr(getattr(model, "limits", None), "effort", None)
-        if effort_limit is None:
-            effort_limit = (np.asarray(limits, float)[self.split.actuated] if limits is not None
-                            else np.full(self.split.m, np.inf))
-        self.effort_limit = np.broadcast_to(np.asarray(effort_limit, float),
-                                            (self.split.m,)).copy()
+        self.effort_limit = effort_limits(model, self.split.actuated, effort_limit)
 
     @staticmethod
     def _check_gains(gains: ChainGains, p: int) -> None:

@@ -22,10 +22,10 @@ from fblin_ros.laws.computed_torque import joint_gains
 from fblin_ros.laws.partial import COLLOCATED, JointSplit, PFLController
 from fblin_ros.laws.zero_dynamics import (InternalDynamics, ZeroDynamicsAnalysis, classify,
                                           find_equilibrium)
+from fblin_ros.paths import resolve_params_file
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
 from fblin_ros.references.joint import joint_reference
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 #: The PFL demo configs, in the order the report prints them.
 DEMOS = ("acrobot_collocated", "pendubot_collocated", "cart_pole_collocated",
          "cart_pole_noncollocated")
@@ -35,11 +35,7 @@ CONTROLLER_SECTION = "pfl_controller"
 
 def resolve(path: str | Path) -> Path:
     """A file path, or a path / demo name relative to the package's ``config/``."""
-    p = Path(path).expanduser()
-    for c in (p, CONFIG_DIR / p, CONFIG_DIR / f"{path}.yaml"):
-        if c.is_file():
-            return c.resolve()
-    raise FileNotFoundError(f"config not found: {path} (also looked in {CONFIG_DIR})")
+    return resolve_params_file(path)
 
 
 @dataclass

@@ -12,10 +12,10 @@ the energies the swing-up uses, so the closed form and the pinocchio model
 from __future__ import annotations
 
 from math import pi, sin
-from pathlib import Path
 
 import numpy as np
 
+from fblin_ros.paths import config_path
 from fblin_ros.plants.manipulator import (JointLimits, ManipulatorModel, ManipulatorPlant,
                                           ModelError)
 from fblin_ros.plants.two_link import TwoLinkModel, TwoLinkParams
@@ -32,7 +32,7 @@ UPRIGHT = np.array([pi / 2, 0.0])
 #: heavy second link, strong inertial coupling — the robot of the swing-up.
 SPONG = TwoLinkParams(m1=1.0, m2=1.0, l1=1.0, lc1=0.5, lc2=1.0, I1=0.083, I2=0.33)
 
-TWO_LINK_URDF = Path(__file__).resolve().parents[2] / "config" / "robots" / "two_link.urdf"
+TWO_LINK_URDF = config_path("robots/two_link.urdf")
 
 
 class TwoLinkUnderactuated(TwoLinkModel):

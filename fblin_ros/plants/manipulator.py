@@ -43,6 +43,25 @@ def joint_indices(joint_names: Sequence[str], names: Sequence[str]) -> np.ndarra
     return np.array([index[n] for n in names], dtype=int)
 
 
+def effort_limits(model, joints: Sequence[int] | np.ndarray | None = None,
+                  override: float | Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+    """``|u|`` limits [N·m or N] of the ``joints`` (indices into the model; default all).
+
+    ``override`` (one value for all, or one per joint) wins; otherwise the model's URDF limits,
+    ``inf`` where it has none (a model without ``limits`` has none at all).
+    """
+    idx = np.arange(model.n) if joints is None else np.asarray(joints, dtype=int)
+    if override is not None:
+        out = np.asarray(override, dtype=float).ravel()
+        if out.size not in (1, idx.size):
+            raise ModelError(f"effort limits need 1 or {idx.size} values, got {out.size}")
+        return np.broadcast_to(out, (idx.size,)).copy()
+    limits = getattr(getattr(model, "limits", None), "effort", None)
+    if limits is None:
+        return np.full(idx.size, np.inf)
+    return np.asarray(limits, dtype=float)[idx].copy()
+
+
 class ClosedFormModel:
     """Base of the closed-form models (two-link, cart-pole): a subclass gives ``joint_names``,
     ``n``, ``limits``, ``mass_matrix(q)``, ``coriolis(q, v)`` (h) and ``gravity(q)`` (φ); the terms
@@ -179,8 +198,8 @@ class ManipulatorPlant:
         self.n_x = 2 * model.n
         self.n_u = len(names)
         self._tau = np.zeros(model.n)
-        limit = model.limits.effort[self.actuated]
-        self.u_max = limit if effort_limit else np.full(self.n_u, np.inf)
+        self.u_max = (effort_limits(model, self.actuated) if effort_limit
+                      else np.full(self.n_u, np.inf))
 
     def clip_input(self, u: np.ndarray) -> np.ndarray:
         return np.clip(u, -self.u_max, self.u_max)

@@ -209,6 +209,32 @@ class JointTrajectoryReference:
         return out
 
 
+def continue_trajectory(current, t_start: float, times: np.ndarray, positions: np.ndarray,
+                        velocities: np.ndarray | None = None,
+                        accelerations: np.ndarray | None = None) -> JointTrajectoryReference:
+    """A trajectory received at ``t_start`` that continues the ``current`` reference.
+
+    ``times`` are absolute (controller time). If the trajectory starts after ``t_start``, the
+    current reference's ``q_d`` (and ``q̇_d``, ``q̈_d`` when the points carry them) at ``t_start``
+    is put first, so ``q_d`` stays continuous where the trajectory takes over.
+    """
+    times = np.asarray(times, dtype=float)
+    P = np.atleast_2d(np.asarray(positions, dtype=float))
+    V, A = velocities, accelerations
+    if times.size and times[0] > t_start + 1e-9:
+        now = current.derivatives(t_start)
+        times = np.concatenate([[t_start], times])
+        P = np.vstack([now[0], P])
+        if V is not None and A is not None:
+            V = np.vstack([now[1], V])
+            A = np.vstack([now[2], A])
+    return JointTrajectoryReference(times, P, V, A)
+
+
+#: the analytic joint references :func:`joint_reference` builds by name
+REFERENCE_TYPES = ("sinusoid", "setpoint", "quintic")
+
+
 def joint_reference(kind: str, n: int, *, offset=0.0, amplitude=0.0, frequency=0.0, phase=0.0,
                     goal=None, start=None, duration: float = 1.0, t0: float = 0.0):
     """Build a joint reference by name, as a parameter file describes it.

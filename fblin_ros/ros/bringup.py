@@ -25,6 +25,7 @@ from pathlib import Path
 
 import yaml
 
+from fblin_ros import paths
 from fblin_ros.ros.executables import NODES
 
 
@@ -41,13 +42,10 @@ class Child:
 
 def resolve_params_file(path: str) -> Path:
     """A path, or the name of a config shipped with the package (``two_link_computed_torque``)."""
-    from fblin_ros.ros.common import package_config_dir
-
-    p = Path(path)
-    for c in (p, package_config_dir() / p, package_config_dir() / f"{path}.yaml"):
-        if c.is_file():
-            return c.resolve()
-    raise BringupError(f"params file not found: {path}")
+    try:
+        return paths.resolve_params_file(path)
+    except FileNotFoundError as exc:
+        raise BringupError(str(exc)) from None
 
 
 def node_sections(params_file: Path) -> list[str]:

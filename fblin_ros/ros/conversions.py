@@ -5,12 +5,35 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Duration, Time as TimeMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from fblin_ros.ros.common import StateError, sec_to_stamp, stamp_to_sec
+
+class StateError(ValueError):
+    """A state message the controller cannot use (NaN, a missing joint, a wrong size)."""
+
+
+# -- time stamps ------------------------------------------------------------------------------
+def stamp_to_sec(stamp) -> float:
+    """``builtin_interfaces/Time`` → seconds (float)."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def sec_to_stamp(t: float) -> TimeMsg:
+    """Seconds → ``builtin_interfaces/Time`` (rounded to the nanosecond)."""
+    ns = int(round(t * 1e9))
+    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def duration(t: float) -> Duration:
+    """Seconds → ``builtin_interfaces/Duration`` (rounded to the nanosecond)."""
+    ns = int(round(t * 1e9))
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+# -- joint space ------------------------------------------------------------------------------
 
 
 class JointStateReader:
@@ -92,37 +115,6 @@ def reference_point(t: float, names: Sequence[str], ref: np.ndarray) -> JointTra
     return msg
 
 
-class JointTelemetry:
-    """Reused telemetry messages of a joint-space controller (no allocation per cycle):
-    the reference as a one-point JointTrajectory and the error as a JointState."""
-
-    def __init__(self, names: Sequence[str]) -> None:
-        self.ref_msg = JointTrajectory()
-        self.ref_msg.joint_names = list(names)
-        self.point = JointTrajectoryPoint()
-        self.ref_msg.points = [self.point]
-        self.err_msg = JointState()
-        self.err_msg.name = list(names)
-
-    def reference(self, stamp, ref: np.ndarray) -> JointTrajectory:
-        """``ref`` rows ``q_d, q̇_d, q̈_d`` at ``stamp`` (builtin_interfaces/Time)."""
-        self.ref_msg.header.stamp = stamp
-        self.point.positions = ref[0].tolist()
-        self.point.velocities = ref[1].tolist()
-        self.point.accelerations = ref[2].tolist()
-        return self.ref_msg
-
-    def error(self, stamp, z: np.ndarray, u: np.ndarray) -> JointState:
-        """position = e, velocity = ė (``z = (e, ė)``), effort = u."""
-        n = len(self.err_msg.name)
-        m = self.err_msg
-        m.header.stamp = stamp
-        m.position = z[:n].tolist()
-        m.velocity = z[n:].tolist()
-        m.effort = u.tolist()
-        return m
-
-
 def trajectory_arrays(msg: JointTrajectory, joints: Sequence[str], t_start: float):
     """A JointTrajectory → ``(times, positions, velocities | None, accelerations | None)`` for
     ``joints`` (mapped by name), with absolute times ``t_start + time_from_start``.
@@ -152,7 +144,3 @@ def trajectory_arrays(msg: JointTrajectory, joints: Sequence[str], t_start: floa
     return (np.array(times), np.array(P), np.array(V) if full else None,
             np.array(A) if full else None)
 
-
-def duration(t: float) -> Duration:
-    ns = int(round(t * 1e9))
-    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)

@@ -15,7 +15,9 @@ from std_msgs.msg import Float64MultiArray
 
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros.common import Param, SimNode, resolve_path
+from fblin_ros.params.spec import Param
+from fblin_ros.paths import resolve_path
+from fblin_ros.ros.sim_node import SimNode
 from fblin_ros.ros.runner import run
 
 

@@ -32,8 +32,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from fblin_ros.laws.gains import GainError
 from fblin_ros.laws.symbolic_law import SymbolicController, output_gains
 from fblin_ros.references.joint import JointSinusoid, Setpoint
-from fblin_ros.ros.common import (CONTROL_QOS, ControllerNode, Param, StateError, one_of,
-                                  resolve_path)
+from fblin_ros.params.spec import Param, one_of
+from fblin_ros.paths import resolve_path
+from fblin_ros.ros.controller_node import ControllerNode
+from fblin_ros.ros.conversions import StateError
+from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
 from fblin_ros.symbolic import Model, derive, load_model
 from fblin_ros.symbolic.model import parse_extension
@@ -173,7 +176,7 @@ class ModelControllerNode(ControllerNode):
                   check=one_of("zero", "equilibrium")),
         ]
         super().__init__("model_controller", Float64MultiArray, "state", extra_params=specs,
-                         on_change=self._on_gains_change, **node_kwargs)
+                         **node_kwargs)
         p = self.params
         if not p["model"]:
             raise ValueError("parameter 'model' is required: the path of a model file "
@@ -219,21 +222,16 @@ class ModelControllerNode(ControllerNode):
                        self.diag.pub])
 
     # -- parameters ---------------------------------------------------------------------------
-    def _on_gains_change(self, values: dict) -> None:
-        if getattr(self, "controller", None) is None:
-            return
+    def gains_from(self, values: dict):
         current = self.params.values
         changed = [n for n in ("poles", "k") if values.get(n) != current.get(n)]
         if not changed:
-            return
+            return None
         if len(changed) == 2:
             raise GainError("change either 'poles' or 'k', not both at once")
         # the parameter just set wins over the other one (which keeps its old value)
         chosen = {changed[0]: values[changed[0]]}
-        gains = gains_from(chosen, self.derivation.gamma, self.derivation.model.output_names)
-        self.controller.set_gains(gains)
-        self.get_logger().info("new gains; closed-loop eigenvalues "
-                               f"{np.round(np.linalg.eigvals(self.controller.closed_loop_matrix), 4).tolist()}")
+        return gains_from(chosen, self.derivation.gamma, self.derivation.model.output_names)
 
     # -- adapter ------------------------------------------------------------------------------
     def parse_state(self, msg: Float64MultiArray):

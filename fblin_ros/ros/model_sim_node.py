@@ -6,7 +6,7 @@ order; ``state_stamped: false`` publishes ``x`` only), ``/clock`` and ``/diagnos
 the same generated code the controller's derivation starts from (:class:`ModelPlant`);
 ``model_parameters`` overrides make the simulated system differ from the controller's model, and
 ``u_min`` / ``u_max`` clip the input on the sim side. ``initial_state`` defaults to the model's
-equilibrium ``x*``. Modes ``lockstep`` / ``realtime``: see :class:`fblin_ros.ros.common.SimNode`.
+equilibrium ``x*``. Modes ``lockstep`` / ``realtime``: see :class:`fblin_ros.ros.sim_node.SimNode`.
 """
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import numpy as np
 from std_msgs.msg import Float64MultiArray
 
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros.common import Param, SimNode
+from fblin_ros.params.spec import Param
+from fblin_ros.ros.sim_node import SimNode
 from fblin_ros.ros.model_node import load_node_model, model_params, stamped_array, wait_for_acks
 from fblin_ros.ros.runner import run
 from fblin_ros.symbolic.plant import ModelPlant

@@ -20,10 +20,13 @@ from trajectory_msgs.msg import JointTrajectory
 from fblin_ros.laws.partial import COLLOCATED, MODES, JointSplit, PFLController
 from fblin_ros.plants.manipulator import ManipulatorModel
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros.common import (CONTROL_QOS, ControllerNode, Param, one_of, resolve_path,
-                                  stamp_to_sec)
-from fblin_ros.ros.computed_torque_node import (gain_params, gains_from, reference_from,
-                                                reference_params)
+from fblin_ros.params.spec import Param, one_of
+from fblin_ros.paths import resolve_path
+from fblin_ros.ros.controller_node import ControllerNode
+from fblin_ros.ros.conversions import stamp_to_sec
+from fblin_ros.ros.qos import CONTROL_QOS
+from fblin_ros.params.manipulator import (JOINT_GAIN_PARAMS, JOINT_REFERENCE_PARAMS,
+                                          joint_gains_from, joint_reference_from)
 from fblin_ros.ros.runner import run
 
 TELEMETRY_DEPTH = 200
@@ -48,10 +51,10 @@ class PFLNode(ControllerNode):
             Param("effort_limits", None, "|u| limits of the actuated joints [N·m or N] "
                   "(default: the URDF's)", kind="double_array", minimum=0.0),
             Param("gravity", 9.81, "gravity of the controller's model [m/s²]", minimum=0.0),
-            *gain_params(), *reference_params(),
+            *JOINT_GAIN_PARAMS, *JOINT_REFERENCE_PARAMS,
         ]
         super().__init__("pfl_controller", JointState, "joint_states", extra_params=specs,
-                         on_change=self._on_gains_change, **node_kwargs)
+                         **node_kwargs)
         p = self.params
         if not p["urdf"]:
             raise ValueError("parameter 'urdf' is required: the path of the robot's URDF")
@@ -64,10 +67,10 @@ class PFLNode(ControllerNode):
                                       actuated=p["actuated"])  # a bad name raises ValueError
         self.output_names = [self.model.joint_names[i] for i in split.output(p["mode"])]
         n_out = len(self.output_names)
-        ref = reference_from(p.values, n_out)
+        ref = joint_reference_from(p.values, n_out)
         limits = p["effort_limits"]
         self.controller = PFLController(
-            self.model, ref, gains_from(p.values, self.output_names),
+            self.model, ref, joint_gains_from(p.values, self.output_names),
             passive=split.passive_names, actuated=split.actuated_names, mode=p["mode"],
             coupling_threshold=p["coupling_threshold"],
             effort_limit=None if limits is None else np.broadcast_to(
@@ -87,13 +90,8 @@ class PFLNode(ControllerNode):
             f"actuated {self.actuated}; closed-loop eigenvalues {eig.tolist()}")
 
     # -- parameters ---------------------------------------------------------------------------
-    def _on_gains_change(self, values: dict) -> None:
-        if getattr(self, "controller", None) is None:
-            return
-        gains = gains_from(values, self.output_names)  # GainError (a ValueError) rejects it
-        self.controller.set_gains(gains)
-        self.get_logger().info(f"new gains; closed-loop eigenvalues "
-                               f"{np.round(gains.eigenvalues(), 4).tolist()}")
+    def gains_from(self, values: dict):
+        return joint_gains_from(values, self.output_names)
 
     # -- adapter ------------------------------------------------------------------------------
     def parse_state(self, msg: JointState):

@@ -38,8 +38,11 @@ from fblin_ros.laws.planar_uav import PlanarUAVController, planar_uav_gains
 from fblin_ros.plants.planar_uav import PlanarUAVParams, odometry_to_state, state_to_odometry
 from fblin_ros.references.minsnap import MinimumSnap, minimum_snap_through
 from fblin_ros.references.planar_uav_refs import circle, figure_eight, hover, period
-from fblin_ros.ros.common import (CONTROL_QOS, WARN, ControllerNode, Param, StateError, one_of,
-                                  sec_to_stamp, stamp_to_sec)
+from fblin_ros.params.spec import Param, one_of
+from fblin_ros.ros.controller_node import ControllerNode
+from fblin_ros.ros.conversions import StateError, sec_to_stamp, stamp_to_sec
+from fblin_ros.ros.diagnostics import WARN
+from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
 
 REFERENCE_TYPES = ("hover", "circle", "figure_eight", "min_snap")
@@ -217,7 +220,7 @@ def gains_from(values: dict):
 class PlanarUAVNode(ControllerNode):
     """Planar-UAV controller node (see the module docstring for topics and parameters)."""
 
-    def __init__(self) -> None:
+    def __init__(self, **node_kwargs) -> None:
         specs = [
             *vehicle_params(), *gain_params(), *reference_params(),
             Param("thrust_min", 0.0, "singularity guard ξ1 ≥ thrust_min [N]; 0 means 0.05 m g",
@@ -232,7 +235,7 @@ class PlanarUAVNode(ControllerNode):
             Param("base_frame", "base_link", "frame of cmd_wrench", kind="string"),
         ]
         super().__init__("planar_uav_controller", Odometry, "odom", extra_params=specs,
-                         on_change=self._on_gains_change)
+                         **node_kwargs)
         p = self.params
         self.vehicle = vehicle_from(p.values)
         gains = gains_from(p.values)
@@ -263,13 +266,8 @@ class PlanarUAVNode(ControllerNode):
             f"{np.round(np.unique(gains.eigenvalues()), 4).tolist()}")
 
     # -- parameters ---------------------------------------------------------------------------
-    def _on_gains_change(self, values: dict) -> None:
-        if getattr(self, "controller", None) is None:
-            return
-        gains = gains_from(values)
-        self.controller.set_gains(gains)
-        self.get_logger().info(f"new gains; closed-loop eigenvalues "
-                               f"{np.round(np.unique(gains.eigenvalues()), 4).tolist()}")
+    def gains_from(self, values: dict):
+        return gains_from(values)
 
     # -- adapter ------------------------------------------------------------------------------
     def parse_state(self, msg: Odometry):

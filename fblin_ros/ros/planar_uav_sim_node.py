@@ -19,7 +19,8 @@ from nav_msgs.msg import Odometry
 
 from fblin_ros.laws.flatness import flat_state
 from fblin_ros.plants.planar_uav import STATE_NAMES, PlanarUAV
-from fblin_ros.ros.common import Param, SimNode, one_of
+from fblin_ros.params.spec import Param, one_of
+from fblin_ros.ros.sim_node import SimNode
 from fblin_ros.ros.planar_uav_node import (odometry_message, reference_from, reference_params,
                                            vehicle_from, vehicle_params)
 from fblin_ros.ros.runner import run
@@ -28,7 +29,7 @@ from fblin_ros.ros.runner import run
 class PlanarUAVSimNode(SimNode):
     """Planar-UAV simulation node (see the module docstring for topics and parameters)."""
 
-    def __init__(self) -> None:
+    def __init__(self, **node_kwargs) -> None:
         specs = [
             *vehicle_params(), *reference_params(),
             Param("limits", True, "apply 0 ≤ u1 ≤ thrust_max, |u2| ≤ torque_max", kind="bool"),
@@ -44,7 +45,7 @@ class PlanarUAVSimNode(SimNode):
             Param("base_frame", "base_link", "frame of the twist and of cmd_wrench", kind="string"),
         ]
         super().__init__("planar_uav_sim", Odometry, "odom", WrenchStamped, "cmd_wrench",
-                         extra_params=specs)
+                         extra_params=specs, **node_kwargs)
         p = self.params
         self.plant = PlanarUAV(vehicle_from(p.values), limits=p["limits"])
         self._odom = Odometry()

@@ -44,7 +44,8 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from fblin_ros.bag import msgdefs
 from fblin_ros.bag.writer import BagWriter, qos_profile
-from fblin_ros.ros.common import Param, Parameters
+from fblin_ros.params.spec import Param
+from fblin_ros.ros.params import Parameters
 from fblin_ros.ros.runner import run
 
 CLOCK_TOPIC = ("/clock", "rosgraph_msgs/msg/Clock")

@@ -52,16 +52,11 @@ from fblin_ros.references.planar import (
     StraightLine,
     times_from_speed,
 )
-from fblin_ros.ros.common import (
-    CONTROL_QOS,
-    OK,
-    WARN,
-    ControllerNode,
-    Param,
-    StateError,
-    one_of,
-    stamp_to_sec,
-)
+from fblin_ros.params.spec import Param, one_of
+from fblin_ros.ros.controller_node import ControllerNode
+from fblin_ros.ros.conversions import StateError, stamp_to_sec
+from fblin_ros.ros.diagnostics import OK, WARN
+from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
 
 REFERENCE_TYPES = ("figure_eight", "circle", "line", "stop_and_restart", "hold")
@@ -218,7 +213,7 @@ class Telemetry:
 class UnicycleControllerNode(ControllerNode):
     """Unicycle DFL controller node (see the module docstring for topics and parameters)."""
 
-    def __init__(self) -> None:
+    def __init__(self, **node_kwargs) -> None:
         specs = [
             *gain_params(),
             Param("xi_min", 0.05, "bound kept on |ξ| = |u1| away from the singularity [m/s]",
@@ -242,7 +237,7 @@ class UnicycleControllerNode(ControllerNode):
             *reference_params(),
         ]
         super().__init__("unicycle_controller", Odometry, "odom", extra_params=specs,
-                         on_change=self._on_gains_change)
+                         **node_kwargs)
         p = self.params
         gains = gains_from(p.values)
         limits = UnicycleLimitsConfig(xi_min=p["xi_min"], max_speed=_limit(p["max_speed"]),
@@ -276,13 +271,8 @@ class UnicycleControllerNode(ControllerNode):
             f"{eig.tolist()}")
 
     # -- parameters ---------------------------------------------------------------------------
-    def _on_gains_change(self, values: dict) -> None:
-        if getattr(self, "controller", None) is None:
-            return
-        gains = gains_from(values)  # GainError (a ValueError) rejects the change
-        self.controller.set_gains(gains)
-        self.get_logger().info(f"new gains; closed-loop eigenvalues "
-                               f"{np.round(gains.eigenvalues(), 4).tolist()}")
+    def gains_from(self, values: dict):
+        return gains_from(values)
 
     # -- adapter ------------------------------------------------------------------------------
     def parse_state(self, msg: Odometry):

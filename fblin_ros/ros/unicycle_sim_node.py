@@ -26,7 +26,10 @@ from fblin_ros.plants.unicycle import (
     quaternion_from_yaw,
     rate_limit,
 )
-from fblin_ros.ros.common import LATEST_QOS, Param, SimNode, sec_to_stamp
+from fblin_ros.params.spec import Param
+from fblin_ros.ros.conversions import sec_to_stamp
+from fblin_ros.ros.qos import LATEST_QOS
+from fblin_ros.ros.sim_node import SimNode
 from fblin_ros.ros.runner import run
 from fblin_ros.sim import rk4_step
 
@@ -43,7 +46,7 @@ def _check_pose(v) -> None:
 class UnicycleSimNode(SimNode):
     """Unicycle simulation node (see the module docstring for topics and parameters)."""
 
-    def __init__(self) -> None:
+    def __init__(self, **node_kwargs) -> None:
         specs = [
             Param("initial_pose", [0.0, 0.0, 0.0], "x(0) = [x, y, yaw] [m, m, rad]",
                   kind="double_array", check=_check_pose),
@@ -59,7 +62,8 @@ class UnicycleSimNode(SimNode):
             Param("odom_frame", "odom", "header.frame_id of odom", kind="string"),
             Param("base_frame", "base_link", "child_frame_id of odom", kind="string"),
         ]
-        super().__init__("unicycle_sim", Odometry, "odom", Twist, "cmd_vel", extra_params=specs)
+        super().__init__("unicycle_sim", Odometry, "odom", Twist, "cmd_vel", extra_params=specs,
+                         **node_kwargs)
         p = self.params
         self.stamped = stamped = p["use_stamped_cmd_vel"]
         if stamped:  # the command type is a parameter: replace the base's Twist subscription

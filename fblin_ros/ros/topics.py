@@ -1,0 +1,52 @@
+"""Every topic name of the loops and their message types, defined once (DESIGN.md "Topic contracts").
+
+Nodes create their publishers and subscriptions with these names (relative, so a namespace or a
+remap moves them); ``fblin run``, the benchmarks and the bag analysis' loop contracts import them.
+Types are spelled as rosbag2 stores them (``pkg/msg/Type``). Importing this module needs no ROS.
+"""
+from __future__ import annotations
+
+# -- the loop contracts: state in (from sim or robot), command out (from the controller) ---------
+JOINT_STATES = "joint_states"                   # sensor_msgs/msg/JointState
+EFFORT_COMMANDS = "effort_controller/commands"  # std_msgs/msg/Float64MultiArray
+JOINT_TRAJECTORY = "joint_trajectory"           # trajectory_msgs/msg/JointTrajectory (in)
+ODOM = "odom"                                   # nav_msgs/msg/Odometry
+CMD_VEL = "cmd_vel"                             # geometry_msgs/msg/Twist | TwistStamped
+PATH = "path"                                   # nav_msgs/msg/Path (unicycle reference)
+CMD_WRENCH = "cmd_wrench"                       # geometry_msgs/msg/WrenchStamped
+WAYPOINTS = "waypoints"                         # nav_msgs/msg/Path (UAV min-snap reference)
+STATE = "state"                                 # std_msgs/msg/Float64MultiArray (general model)
+INPUT = "input"                                 # std_msgs/msg/Float64MultiArray (general model)
+
+# -- controller telemetry (in the node's namespace: /<controller>/reference, ...) ---------------
+REFERENCE = "~/reference"
+ERROR = "~/error"
+XI = "~/xi"
+COMPENSATOR = "~/compensator"                   # the model controller's ξ (stamped array)
+
+# -- graph-wide -------------------------------------------------------------------------------------
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+ROSOUT = "/rosout"
+PARAMETER_EVENTS = "/parameter_events"
+RECORDER_STATUS = "~/status"                    # the recorder's own status (/recorder/status)
+
+# -- message types, as a bag names them -----------------------------------------------------------
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+FLOAT_ARRAY_TYPE = "std_msgs/msg/Float64MultiArray"
+JOINT_TRAJECTORY_TYPE = "trajectory_msgs/msg/JointTrajectory"
+ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
+PATH_TYPE = "nav_msgs/msg/Path"
+TWIST_TYPE = "geometry_msgs/msg/Twist"
+TWIST_STAMPED_TYPE = "geometry_msgs/msg/TwistStamped"
+WRENCH_STAMPED_TYPE = "geometry_msgs/msg/WrenchStamped"
+DIAGNOSTIC_ARRAY_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+
+#: loop → (state topic, state type), (command topic, command types): what a bag of that loop holds
+LOOPS = {
+    "manipulator": ((JOINT_STATES, JOINT_STATE_TYPE), (EFFORT_COMMANDS, (FLOAT_ARRAY_TYPE,))),
+    "unicycle": ((ODOM, ODOMETRY_TYPE), (CMD_VEL, (TWIST_TYPE, TWIST_STAMPED_TYPE))),
+    "planar_uav": ((ODOM, ODOMETRY_TYPE), (CMD_WRENCH, (WRENCH_STAMPED_TYPE,))),
+    "model": ((STATE, FLOAT_ARRAY_TYPE), (INPUT, (FLOAT_ARRAY_TYPE,))),
+}
