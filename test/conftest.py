@@ -127,3 +127,25 @@ def harness():
     p = Peer("probe", domain_id=fresh_domain_id())
     yield p
     p.close()
+
+
+@pytest.fixture
+def params_context():
+    """``make(params_file)`` → a fresh rclpy Context on its own domain whose global arguments
+    load ``params_file`` (as ``--ros-args --params-file``): build nodes in-process with
+    ``Node(context=...)``, each reading its own section."""
+    import rclpy
+    from rclpy.context import Context
+
+    ctxs = []
+
+    def make(params_file):
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=fresh_domain_id(),
+                   args=["test", "--ros-args", "--params-file", str(params_file)])
+        ctxs.append(ctx)
+        return ctx
+
+    yield make
+    for ctx in ctxs:
+        ctx.try_shutdown()

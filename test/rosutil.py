@@ -165,10 +165,12 @@ def joint_loop(peer: Peer, node):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
+    from fblin_ros.ros import topics
+
     peer.add(node)
-    peer.listen(Float64MultiArray, "effort_controller/commands")
-    peer.listen(DiagnosticArray, "/diagnostics")
-    pub = peer.publisher(JointState, "joint_states")
+    peer.listen(Float64MultiArray, topics.EFFORT_COMMANDS)
+    peer.listen(DiagnosticArray, topics.DIAGNOSTICS)
+    pub = peer.publisher(JointState, topics.JOINT_STATES)
     assert peer.wait_matched(pub)
     # and the other way round: the node's reader has matched our writer (else the first state
     # can be dropped by a reader that matches late) — visible here, the node is in process
@@ -179,7 +181,9 @@ def joint_loop(peer: Peer, node):
 
 def commands(peer: Peer) -> list[np.ndarray]:
     """The effort commands the peer has received, as arrays."""
-    return [np.array(m.data) for m in peer.received["effort_controller/commands"]]
+    from fblin_ros.ros import topics
+
+    return [np.array(m.data) for m in peer.received[topics.EFFORT_COMMANDS]]
 
 
 # -- parameters over the parameter service -------------------------------------------------------
@@ -215,24 +219,19 @@ def parameter_setter(peer: Peer, node_name: str):
 # -- the in-process twin of a computed-torque params file ---------------------------------------
 def two_link_sampled_run(doc: dict, t_final: float):
     """``(model, gains, run)``: sim.py's sampled loop for the sim and controller sections of a
-    two-link computed-torque params file — what a lockstep run over DDS reproduces exactly."""
-    from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
-    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
-    from fblin_ros.references.joint import joint_reference
-    from fblin_ros.paths import resolve_path
+    two-link computed-torque params file — what a lockstep run over DDS reproduces exactly. The
+    controller, plant and x0 come from the builders the nodes call."""
+    from fblin_ros.params.manipulator import (computed_torque_from_params,
+                                              manipulator_initial_state,
+                                              manipulator_plant_from_params)
+    from fblin_ros.params.common import SIM_NODE_PARAMS
+    from fblin_ros.params.spec import resolve
     from fblin_ros.sim import simulate
 
     ct = doc["computed_torque"]["ros__parameters"]
     sp = doc["manipulator_sim"]["ros__parameters"]
-    model = ManipulatorModel.from_urdf(resolve_path(ct["urdf"]))
-    r = ct["reference"]
-    ref = joint_reference(r["type"], model.n, offset=r["offset"], amplitude=r["amplitude"],
-                          frequency=r["frequency"])
-    gains = joint_gains(n=model.n, natural_frequency=ct["natural_frequency"],
-                        damping=ct["damping"])
-    ctl = ComputedTorqueController(model, ref, gains)
-    plant = ManipulatorPlant(ManipulatorModel.from_urdf(resolve_path(sp["urdf"])))
-    run = simulate(plant=plant, controller=ctl,
-                   x0=np.array(sp["initial_positions"] + sp["initial_velocities"]),
-                   t_final=t_final, dt=sp["dt"], mode="sampled")
-    return model, gains, run
+    ctl = computed_torque_from_params(ct)
+    plant = manipulator_plant_from_params(sp)
+    run = simulate(plant=plant, controller=ctl, x0=manipulator_initial_state(sp, plant),
+                   t_final=t_final, dt=resolve(SIM_NODE_PARAMS, sp)["dt"], mode="sampled")
+    return ctl.model, ctl.gains, run

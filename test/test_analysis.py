@@ -12,11 +12,14 @@ import pytest
 import yaml
 
 from fblin_ros import cli
-from fblin_ros.bag import cdr
-from fblin_ros.bag.analysis import (Decimated, ErrorAccumulator, analyze_bag, find_loop,
-                                    metrics_from_arrays)
-from fblin_ros.bag.analyze_cli import closed_loop_from_params, load_ros_params
+from fblin_ros.bag import encoders
+from fblin_ros.bag.analysis import analyze_bag
+from fblin_ros.bag.analyze_cli import load_ros_params
+from fblin_ros.params import closed_loop_from_params
+from fblin_ros.bag.contracts import find_loop
+from fblin_ros.bag.metrics import ErrorAccumulator, metrics_from_arrays
 from fblin_ros.bag.runbag import write_manipulator_run
+from fblin_ros.bag.streams import Decimated
 from fblin_ros.bag.writer import BagWriter
 from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
@@ -147,7 +150,7 @@ def test_missing_topics_are_reported(tmp_path):
         w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
         w.add_topic("/odom_not_used", "nav_msgs/msg/Odometry")
         for k in range(10):
-            w.write("/joint_states", cdr.encode_joint_state(k, ["a"], [0.0], [0.0]), k + 1)
+            w.write("/joint_states", encoders.encode_joint_state(k, ["a"], [0.0], [0.0]), k + 1)
     a = analyze_bag(tmp_path / "bare")
     assert a.outputs == [] and a.loop == "manipulator"
     text = " ".join(a.missing)
@@ -235,12 +238,18 @@ def test_cli_analyze_and_compare(sampled, tmp_path, capsys):
 def test_params_loading():
     p = yaml.safe_load(PARAMS)
     assert p["computed_torque"]["ros__parameters"]["damping"] == ZETA
-    A = closed_loop_from_params({"kp": [36.0, 64.0], "kd": [8.4, 16.0]}, 2)
+    two_link = {"urdf": "robots/two_link.urdf"}
+    A = closed_loop_from_params("computed_torque", {**two_link, "kp": [36.0, 64.0],
+                                                    "kd": [8.4, 16.0]}, 2)
     np.testing.assert_allclose(A, gains().closed_loop_matrix())
-    A = closed_loop_from_params({"poles": [-2.0, -3.0]}, 2)
+    # the robot's URDF is not on this machine: A of a joint-space law from its gains alone
+    A = closed_loop_from_params("computed_torque", {"urdf": "elsewhere/arm.urdf",
+                                                    "kp": [36.0, 64.0], "kd": [8.4, 16.0]}, 2)
+    np.testing.assert_allclose(A, gains().closed_loop_matrix())
+    A = closed_loop_from_params("unicycle_controller", {"poles": [-2.0, -3.0]}, 2)
     assert sorted(np.linalg.eigvals(A).real) == pytest.approx([-3, -3, -2, -2])
     with pytest.raises(ValueError, match="Hurwitz|> 0"):
-        closed_loop_from_params({"kp": [-1.0], "kd": [1.0]}, 2)
+        closed_loop_from_params("computed_torque", {**two_link, "kp": [-1.0], "kd": [1.0]}, 2)
 
 
 def test_params_file_errors(tmp_path):

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from fblin_ros.bag import cdr
-from fblin_ros.bag.analysis import analyze_bag, array_layout, joint_state_layout
+from fblin_ros.bag import encoders
+from fblin_ros.bag.analysis import analyze_bag
+from fblin_ros.bag.contracts import array_layout, joint_state_layout
 from fblin_ros.bag.writer import BagWriter
 from fblin_ros.laws.gains import ChainGains
 
@@ -40,13 +41,13 @@ def test_planar_uav_error_layout_and_wrench_commands(tmp_path):
         for k in range(n):
             stamp = k * DT
             zk = z[k]
-            w.write("/planar_uav_controller/error", cdr.encode_joint_state(
+            w.write("/planar_uav_controller/error", encoders.encode_joint_state(
                 stamp, ["y", "z", "y_ddot", "z_ddot"], [zk[0], zk[1], zk[4], zk[5]],
                 [zk[2], zk[3], zk[6], zk[7]]), T0 + 10 + k * 1000)
-            w.write("/cmd_wrench", cdr.encode_stamped_six(
+            w.write("/cmd_wrench", encoders.encode_stamped_six(
                 stamp, [0, 0, 9.81 + 0.1 * zk[0], 0.01 * zk[1], 0, 0]), T0 + 11 + k * 1000)
         # the watchdog's hover command once the states stop: stamped with the wall clock
-        w.write("/cmd_wrench", cdr.encode_stamped_six(T0 + 10**9, [0, 0, 9.81, 0, 0, 0]),
+        w.write("/cmd_wrench", encoders.encode_stamped_six(T0 + 10**9, [0, 0, 9.81, 0, 0, 0]),
                 T0 + 10**9)
     a = analyze_bag(tmp_path / "uav", A=A)
     assert a.loop == "planar_uav" and a.planar and [o.name for o in a.outputs] == ["y", "z"]
@@ -79,8 +80,8 @@ def test_model_controller_array_layout(tmp_path):
         for i in range(len(z)):
             t = i * DT * 1e-9
             w.write("/model_controller/error",
-                    cdr.encode_float64_multi_array_labeled(label, [t, *z[i]]), T0 + i * 1000)
-            w.write("/input", cdr.encode_float64_multi_array([z[i, 0], -z[i, 2]]),
+                    encoders.encode_float64_multi_array_labeled(label, [t, *z[i]]), T0 + i * 1000)
+            w.write("/input", encoders.encode_float64_multi_array([z[i, 0], -z[i, 2]]),
                     T0 + i * 1000 + 1)
     a = analyze_bag(tmp_path / "model", A=A)
     assert a.loop == "model" and [o.name for o in a.outputs] == ["y1", "y2"]
@@ -98,7 +99,7 @@ def test_unicycle_detection_and_effort_from_error(tmp_path):
         w.add_topic("/cmd_vel", "geometry_msgs/msg/Twist")
         w.add_topic("/unicycle_controller/error", "sensor_msgs/msg/JointState")
         for i in range(len(z)):
-            w.write("/unicycle_controller/error", cdr.encode_joint_state(
+            w.write("/unicycle_controller/error", encoders.encode_joint_state(
                 i * DT, ["x", "y"], z[i, :2].tolist(), z[i, 2:].tolist(), [0.5, 0.1]),
                 T0 + i * 1000)
     a = analyze_bag(tmp_path / "uni", A=A)
@@ -125,7 +126,7 @@ def test_diagnostic_flags_and_values():
     """Flag time with a zero-order hold between messages of one status; numeric values' range
     (a singularity margin such as PFL's coupling or the UAV's thrust); counters ignored; an
     interval between two clocks (a wall-stamped watchdog message in a sim-time run) skipped."""
-    from fblin_ros.bag.analysis import FlagTimes
+    from fblin_ros.bag.streams import FlagTimes
 
     f = FlagTimes()
     s = 10**9
@@ -150,7 +151,7 @@ def test_unstamped_telemetry_falls_back_to_receive_times(tmp_path):
     with BagWriter(tmp_path / "nostamp") as w:
         w.add_topic("/c/error", "sensor_msgs/msg/JointState")
         for k in range(len(z)):
-            w.write("/c/error", cdr.encode_joint_state(0, ["a"], [z[k, 0]], [z[k, 1]]),
+            w.write("/c/error", encoders.encode_joint_state(0, ["a"], [z[k, 0]], [z[k, 1]]),
                     T0 + k * DT)
     a = analyze_bag(tmp_path / "nostamp", A=A)
     assert any("do not advance" in n for n in a.notes)

@@ -52,8 +52,8 @@ def sampled_run(doc):
 
 
 def test_demo_bag_analysis_reproduces_the_in_process_metrics(demo):
-    from fblin_ros.bag.analysis import metrics_from_arrays
     from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.bag.metrics import metrics_from_arrays
 
     bag, params, doc = demo
     model, gains, run = sampled_run(doc)

@@ -34,11 +34,9 @@ MODELS = CONFIG / "models"
 # ------------------------------------------------------------------------------------------
 def test_example3_tracks_a_sinusoid_over_dds_and_the_bag_is_the_sampled_loop(procs, ros_env,
                                                                              tmp_path):
-    from fblin_ros.laws.symbolic_law import SymbolicController, output_gains
-    from fblin_ros.references.joint import JointSinusoid
+    from fblin_ros.params.model import (model_controller_from_params, model_initial_state,
+                                        model_plant_from_params)
     from fblin_ros.sim import simulate
-    from fblin_ros.symbolic import derive, load_model
-    from fblin_ros.symbolic.plant import ModelPlant
 
     # 100 Hz: fewer messages than the publishers' history depth (1000), so a recorder that lags
     # on a loaded CI machine still receives every one (the config's subscribe_last makes the sim
@@ -63,16 +61,14 @@ def test_example3_tracks_a_sinusoid_over_dds_and_the_bag_is_the_sampled_loop(pro
         assert len(msgs[topic]) == n_steps, (topic, len(msgs[topic]))
     assert len(msgs["/input"]) >= n_steps
 
-    # the same loop in-process: sim.py's sampled mode at the sim's publish period
+    # the same loop in-process: sim.py's sampled mode at the sim's publish period, with the
+    # controller, plant and x0 the nodes build from the same sections
     ctl_cfg = cfg["model_controller"]["ros__parameters"]
     sim_cfg = cfg["model_sim"]["ros__parameters"]
-    model = load_model(MODELS / "example3.yaml")
-    d = derive(model)
-    r = ctl_cfg["reference"]
-    ref = JointSinusoid(offset=r["offset"], amplitude=r["amplitude"], frequency=r["frequency"],
-                        phase=r["phase"], order=2)
-    ctl = SymbolicController(d, ref, output_gains(d.gamma, poles=ctl_cfg["poles"]))
-    run = simulate(plant=ModelPlant(model), controller=ctl, x0=np.array(sim_cfg["initial_state"]),
+    ctl = model_controller_from_params(ctl_cfg)
+    ref = ctl.reference
+    plant = model_plant_from_params(sim_cfg)
+    run = simulate(plant=plant, controller=ctl, x0=model_initial_state(sim_cfg, plant.model),
                    t_final=duration, dt=sim_cfg["dt"], mode="sampled", control_period=period,
                    record_every=int(round(period / sim_cfg["dt"])))
     assert run.ok and len(run.t) == n_steps
@@ -211,11 +207,8 @@ def test_dynamic_extension_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env
     is sim.py's sampled loop with the same controller, state for state."""
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.laws.symbolic_law import SymbolicController, output_gains
-    from fblin_ros.references.joint import JointSinusoid
+    from fblin_ros.params.model import model_controller_from_params, model_plant_from_params
     from fblin_ros.sim import simulate
-    from fblin_ros.symbolic import derive, load_model
-    from fblin_ros.symbolic.plant import ModelPlant
 
     period, duration, x0 = 0.01, 2.0, [0.3, 1.0, 0.0, 0.0, 0.0, 0.0]
     ref = dict(offset=[0.0, 1.0], amplitude=[0.5, 0.3], frequency=[0.1, 0.2])
@@ -238,9 +231,11 @@ def test_dynamic_extension_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env
                     "the run and its error telemetry")
     assert sim.wait(5) == 0, sim.output()
 
-    d = derive(load_model(MODELS / "planar_uav.yaml"))
-    ctl = SymbolicController(d, JointSinusoid(order=4, **ref), output_gains((4, 4), poles=poles))
-    run = simulate(plant=ModelPlant(d.original), controller=ctl, x0=np.array(x0),
+    # the controller and plant the nodes build from the same parameters
+    values = {"model": "models/planar_uav.yaml", "poles": poles, "reference": ref}
+    ctl = model_controller_from_params(values)
+    assert ctl.reference.order == 4 and ctl.gamma == (4, 4)
+    run = simulate(plant=model_plant_from_params(values), controller=ctl, x0=np.array(x0),
                    t_final=duration, dt=0.001, mode="sampled", control_period=period,
                    record_every=int(round(period / 0.001)))
     assert run.ok and len(run.t) == n_steps
@@ -391,3 +386,68 @@ def test_nodes_refuse_bad_configurations_with_one_sentence(procs, ros_env, tmp_p
         out = p.output()
         assert "[fatal]" in out and reason in out and "Traceback" not in out, out
     assert not marker.exists()
+
+
+# ------------------------------------------------------------------------------------------
+# the node and the offline builder: one controller, and no derivation thread left running
+# ------------------------------------------------------------------------------------------
+def test_node_and_offline_builder_build_the_same_controller_from_the_params_file():
+    """``model_controller`` built from config/model_example3.yaml (as ``ros2 run`` builds it, cut
+    off from the graph) and ``model_controller_from_params`` on the file's section: one law."""
+    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.params.model import model_controller_from_params
+
+    params = CONFIG / "model_example3.yaml"
+    offline = model_controller_from_params(
+        yaml.safe_load(params.read_text())["model_controller"]["ros__parameters"])
+    with offline_node(params) as (section, node):
+        assert section == "model_controller"
+        online = node.controller
+        np.testing.assert_array_equal(online.closed_loop_matrix, offline.closed_loop_matrix)
+        np.testing.assert_array_equal(online.safe_command("equilibrium"),
+                                      offline.safe_command("equilibrium"))
+        rng = np.random.default_rng(7)
+        x0 = np.array([0.5, 0.0])
+        for ctl in (online, offline):
+            ctl.reset(0.0, x0)
+        for k in range(1, 6):
+            x = x0 + rng.normal(scale=0.3, size=2)
+            a, b = online.update(0.002 * k, x), offline.update(0.002 * k, x)
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a.error, b.error, rtol=0, atol=1e-12)
+
+
+def test_the_node_starts_no_derivation_thread(tmp_path, monkeypatch):
+    """The node derives its law without solving det G = 0: sympy.solve is never called and no
+    thread is left behind — even where the solve would outlast its time limit and be abandoned,
+    still computing, beside the control loop (the unicycle's extension: det G = ξ)."""
+    import importlib
+    import threading
+
+    import sympy
+
+    from fblin_ros.bag.replay import offline_node
+
+    derive_mod = importlib.import_module("fblin_ros.symbolic.derive")  # the module, not derive()
+    calls = []
+    real_solve = sympy.solve
+
+    def slow_solve(*a, **k):      # a det G = 0 that sympy grinds on
+        calls.append(a)
+        time.sleep(1.0)
+        return real_solve(*a, **k)
+
+    monkeypatch.setattr(derive_mod, "SOLVE_TIMEOUT", 0.05)
+    monkeypatch.setattr(derive_mod.sympy, "solve", slow_solve)
+    params = tmp_path / "model.yaml"
+    params.write_text(yaml.safe_dump({"model_controller": {"ros__parameters": {
+        "model": str(MODELS / "unicycle_singular.yaml"), "xi0": [0.5]}}}))
+    before = set(threading.enumerate())
+    with offline_node(params) as (_section, node):
+        assert not calls, "the node solved det G = 0"
+        assert set(threading.enumerate()) == before
+        d = node.derivation
+        assert d.extension and d.singular_where == derive_mod.SINGULAR_NOT_SOLVED
+        x = np.array([1.0, 0.0, 1.57])
+        node.controller.reset(0.0, x)
+        assert abs(node.controller.update(0.0, x).status["det_G"]) == pytest.approx(0.5)

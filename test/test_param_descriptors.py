@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from conftest import CONFIG, fresh_domain_id
+from conftest import CONFIG
 from fblin_ros.ros.executables import NODES
 
 #: a params file that configures each node
@@ -35,36 +35,17 @@ def _node_class(executable: str):
     return classes[0]
 
 
-@pytest.fixture
-def context():
-    import rclpy
-    from rclpy.context import Context
-
-    ctxs = []
-
-    def make(params_file):
-        ctx = Context()
-        rclpy.init(context=ctx, domain_id=fresh_domain_id(),
-                   args=["test", "--ros-args", "--params-file", str(params_file)])
-        ctxs.append(ctx)
-        return ctx
-
-    yield make
-    for ctx in ctxs:
-        ctx.try_shutdown()
-
-
 def test_every_executable_has_a_config_here():
     assert set(CONFIGS) == set(NODES)
 
 
 @pytest.mark.parametrize("executable", sorted(CONFIGS))
-def test_descriptors_carry_the_specs_ranges_and_read_only(executable, context, tmp_path,
+def test_descriptors_carry_the_specs_ranges_and_read_only(executable, params_context, tmp_path,
                                                           monkeypatch):
     monkeypatch.chdir(tmp_path)  # the recorder writes its bag here
     from rcl_interfaces.msg import ParameterType
 
-    node = _node_class(executable)(context=context(CONFIG / CONFIGS[executable]))
+    node = _node_class(executable)(context=params_context(CONFIG / CONFIGS[executable]))
     try:
         specs = node.params.specs
         assert specs, f"{executable} declares no parameters"
@@ -91,7 +72,7 @@ def test_descriptors_carry_the_specs_ranges_and_read_only(executable, context, t
         node.destroy_node()
 
 
-def test_rclpy_refuses_an_out_of_range_value_and_a_read_only_change(context, tmp_path):
+def test_rclpy_refuses_an_out_of_range_value_and_a_read_only_change(params_context, tmp_path):
     from rclpy.exceptions import InvalidParameterValueException
     from rclpy.parameter import Parameter
 
@@ -102,8 +83,8 @@ def test_rclpy_refuses_an_out_of_range_value_and_a_read_only_change(context, tmp
         "state_timeout: 0.5", "state_timeout: 0.0001"))  # below its minimum, 1e-3 s
     assert "state_timeout: 0.0001" in bad.read_text()
     with pytest.raises(InvalidParameterValueException, match="state_timeout"):
-        ComputedTorqueNode(context=context(bad))
-    node = ComputedTorqueNode(context=context(CONFIG / "two_link_computed_torque.yaml"))
+        ComputedTorqueNode(context=params_context(bad))
+    node = ComputedTorqueNode(context=params_context(CONFIG / "two_link_computed_torque.yaml"))
     try:
         (ro,) = node.set_parameters([Parameter("urdf", value="robots/panda_arm.urdf")])
         assert not ro.successful and "read-only" in ro.reason

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fblin_ros.laws.partial_report import DEMOS, load_demo
+from fblin_ros.reports.zero_dynamics import DEMOS, load_demo
 from fblin_ros.sim import ExitStatus, linear_error_prediction, simulate
 
 

@@ -25,7 +25,7 @@ TWO_LINK = str(CONFIG / "robots/two_link.urdf")
 @pytest.mark.parametrize("config, duration", [("cart_pole_noncollocated", 1.5),
                                               ("acrobot_collocated", 1.0)])
 def test_lockstep_bag_matches_the_sampled_sim(tmp_path, ros_env, config, duration):
-    from fblin_ros.laws.partial_report import load_demo
+    from fblin_ros.reports.zero_dynamics import load_demo
     from fblin_ros.sim import simulate
 
     doc = yaml.safe_load((CONFIG / f"{config}.yaml").read_text())

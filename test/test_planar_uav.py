@@ -427,3 +427,62 @@ def test_mass_mismatch_leaves_the_predicted_hover_offset():
         assert run.error[-1, 1] == pytest.approx(expected, abs=1e-4)
         assert abs(run.error[-1, 0]) < 1e-9
         assert run.xi[-1, 0] == pytest.approx(scale * P.m * P.g, rel=1e-6)
+
+
+# -- the controller's validated reference and safe command; the ROS-free builder --------------------
+
+def test_set_reference_checks_and_refuses_an_infeasible_reference_keeping_the_current_one():
+    from fblin_ros.laws.planar_uav import InfeasibleReference
+
+    ctl = PlanarUAVController(P, planar_uav_gains(), hover())
+    current = ctl.reference
+    with pytest.raises(InfeasibleReference, match="infeasible: t = .*thrust") as err:
+        ctl.set_reference(VerticalBob(), check=(0.0, 2.0))
+    assert not err.value.report.ok and err.value.report.thrust_range[0] < 0
+    assert ctl.reference is current and ctl.reference_report is None
+    with pytest.raises(ValueError, match="4th"):
+        ctl.set_reference(hover(order=3))
+    assert ctl.reference is current
+    report = ctl.set_reference(VerticalBob(), check=(0.0, 2.0), refuse_infeasible=False)
+    assert not report.ok and ctl.reference_report is report        # flown anyway, reported
+    report = ctl.set_reference(figure_eight(), check=(0.0, period(figure_eight())))
+    assert report.ok and ctl.reference_report is report
+    assert report.thrust_range[0] < P.m * P.g < report.thrust_range[1]
+
+
+def test_safe_command_is_hover_or_zero():
+    ctl = PlanarUAVController(P, planar_uav_gains(), hover())
+    np.testing.assert_array_equal(ctl.safe_command("hover"), [P.m * P.g, 0.0])
+    np.testing.assert_array_equal(ctl.safe_command(), [P.m * P.g, 0.0])
+    np.testing.assert_array_equal(ctl.safe_command("zero"), [0.0, 0.0])
+    with pytest.raises(ValueError, match="safe mode"):
+        ctl.safe_command("land")
+
+
+def test_the_builder_reads_its_defaults_from_the_law_and_refuses_infeasible_references():
+    from fblin_ros.params.planar_uav import (PLANAR_UAV_CONTROLLER_PARAMS, planar_uav_from_params,
+                                             planar_uav_initial_state,
+                                             planar_uav_plant_from_params)
+
+    specs = {s.name: s for s in PLANAR_UAV_CONTROLLER_PARAMS}
+    assert tuple(specs["poles"].default) == DEFAULT_POLES
+    assert (specs["mass"].default, specs["thrust_max"].default) == (P.m, P.u1_max)
+    ctl = planar_uav_from_params()
+    assert ctl.params == P and ctl.thrust_min == pytest.approx(0.05 * P.m * P.g)
+    np.testing.assert_allclose(ctl.gains.k, planar_uav_gains().k)
+    ref = figure_eight()
+    for t in (0.0, 1.7):
+        np.testing.assert_array_equal(ctl.reference.derivatives(t), ref.derivatives(t))
+    assert ctl.reference_report.ok
+    with pytest.raises(ValueError, match=r"reference refused \(refuse_infeasible: true\): t = "):
+        planar_uav_from_params({"reference": {"type": "circle", "omega": 4.0}})
+    flown = planar_uav_from_params({"refuse_infeasible": False,
+                                    "reference": {"type": "circle", "omega": 4.0}})
+    assert not flown.reference_report.ok and isinstance(flown.reference, type(circle()))
+    plant = planar_uav_plant_from_params({"mass": 2.0, "thrust_max": 40.0})
+    assert plant.params.m == 2.0 and plant.params.u1_max == 40.0
+    x0 = planar_uav_initial_state({"start_on_reference": True,
+                                   "initial_offset": [0.5, 0, 0, 0, 0, 0]})
+    np.testing.assert_allclose(x0, ctl.feedforward(0.0).x + [0.5, 0, 0, 0, 0, 0], atol=1e-12)
+    with pytest.raises(ValueError, match="initial_state"):
+        planar_uav_initial_state({"initial_state": [0.0, 1.0]})

@@ -53,16 +53,16 @@ def stamp(msg) -> float:
 
 def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_back(
         procs, ros_env, tmp_path):
-    from fblin_ros.laws.planar_uav import PlanarUAVController, planar_uav_gains
-    from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams, odometry_to_state
-    from fblin_ros.references.planar_uav_refs import figure_eight
+    from fblin_ros.params.planar_uav import (planar_uav_from_params, planar_uav_initial_state,
+                                             planar_uav_plant_from_params)
+    from fblin_ros.plants.planar_uav import odometry_to_state
     from fblin_ros.sim import linear_error_prediction, simulate
 
     duration = 3.0
     bag = tmp_path / "bag"
     params = tmp_path / "planar_uav.yaml"
-    params.write_text(yaml.safe_dump(config(planar_uav_sim={"duration": duration},
-                                            recorder={"bag_dir": str(bag)})))
+    cfg = config(planar_uav_sim={"duration": duration}, recorder={"bag_dir": str(bag)})
+    params.write_text(yaml.safe_dump(cfg))
     # the lead's bringup: recorder, controller, then sim, each its own process over DDS
     run_all = procs([script("fblin"), "run", params, "--bag", bag, "--timeout", "90"], ros_env,
                     "fblin-run")
@@ -84,14 +84,17 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
     for topic in topics - {"/diagnostics"}:
         assert n_steps // 10 <= len(msgs[topic]) <= n_steps + 10, (topic, len(msgs[topic]))
 
-    # the same loop in-process: sim.py's sampled mode at the sim's publish period
-    p = PlanarUAVParams()
-    ctl_model = PlanarUAVController(p, planar_uav_gains(poles=[-2, -2.5, -3, -3.5]),
-                                    figure_eight(center=(0, 1.5), a=1.0, b=0.8, omega=0.6),
-                                    thrust_min=0.4905)
-    x0 = ctl_model.feedforward(0.0).x + [0.5, 0, 0, 0, 0, 0]
-    run = simulate(plant=PlanarUAV(p), controller=ctl_model, x0=x0, t_final=duration, dt=1e-3,
-                   mode="sampled", control_period=0.002, record_every=2)
+    # the same loop in-process: sim.py's sampled mode at the sim's publish period, with the
+    # controller, plant and x0 the nodes build from the same sections
+    sim_p = cfg["planar_uav_sim"]["ros__parameters"]
+    ctl_model = planar_uav_from_params(cfg["planar_uav_controller"]["ros__parameters"])
+    p = ctl_model.params
+    x0 = planar_uav_initial_state(sim_p)
+    np.testing.assert_allclose(x0, ctl_model.feedforward(0.0).x + [0.5, 0, 0, 0, 0, 0],
+                               atol=1e-12)
+    run = simulate(plant=planar_uav_plant_from_params(sim_p), controller=ctl_model, x0=x0,
+                   t_final=duration, dt=1e-3, mode="sampled", control_period=0.002,
+                   record_every=2)
     assert run.ok and len(run.t) == n_steps
 
     def at(topic):        # the recorded messages of a topic and their rows in the run, by stamp
@@ -407,7 +410,7 @@ def test_realtime_mode_holds_a_hover_at_the_wall_clock_rate(procs, ros_env, peer
 
 
 # ------------------------------------------------------------------------------------------
-# the node modules' message and parameter helpers (no DDS needed)
+# the node module's message helpers and the parameter helpers (no DDS needed)
 # ------------------------------------------------------------------------------------------
 def test_odometry_message_round_trip_through_cdr():
     """state → Odometry → CDR bytes (what DDS carries) → Odometry → state, exactly."""
@@ -439,7 +442,9 @@ def test_path_points_and_parameter_helpers():
     from fblin_ros.laws.gains import GainError
     from fblin_ros.references.minsnap import MinimumSnap
     from fblin_ros.ros.conversions import sec_to_stamp
-    from fblin_ros.ros.planar_uav_node import gains_from, path_points, reference_from
+    from fblin_ros.params.planar_uav import planar_uav_gains_from as gains_from
+    from fblin_ros.params.planar_uav import planar_uav_reference_from as reference_from
+    from fblin_ros.ros.planar_uav_node import path_points
 
     msg = PathMsg()
     for k, (y, z) in enumerate(((1.0, 2.0), (2.0, 1.0))):
@@ -489,3 +494,33 @@ def test_sim_refuses_bad_parameters_with_the_reason(procs, ros_env, args, reason
     assert p.wait(20) == 2, p.output()
     out = p.output()
     assert "[fatal]" in out and reason in out and "Traceback" not in out, out
+
+
+# ------------------------------------------------------------------------------------------
+# the node and the offline builder: one controller
+# ------------------------------------------------------------------------------------------
+def test_node_and_offline_builder_build_the_same_controller_from_the_params_file():
+    """``planar_uav_controller`` built from config/planar_uav.yaml (as ``ros2 run`` builds it, cut
+    off from the graph) and ``planar_uav_from_params`` on the file's section: the same law, the
+    same reference, the same start-up feasibility check."""
+    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.params.planar_uav import planar_uav_from_params
+
+    params = CONFIG / "planar_uav.yaml"
+    offline = planar_uav_from_params(config()["planar_uav_controller"]["ros__parameters"])
+    with offline_node(params) as (section, node):
+        assert section == "planar_uav_controller"
+        online = node.controller
+        assert online.params == offline.params and online.thrust_min == offline.thrust_min
+        np.testing.assert_array_equal(online.gains.k, offline.gains.k)
+        assert online.reference_report == offline.reference_report and offline.reference_report.ok
+        rng = np.random.default_rng(6)
+        x0 = offline.feedforward(0.0).x
+        for ctl in (online, offline):
+            ctl.reset(0.0, x0)
+        for k in range(1, 6):
+            x = x0 + rng.normal(scale=0.1, size=6)
+            a, b = online.update(0.002 * k, x), offline.update(0.002 * k, x)
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a.xi_dot, b.xi_dot, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a.reference, b.reference, rtol=0, atol=1e-12)

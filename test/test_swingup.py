@@ -10,7 +10,7 @@ import pytest
 from fblin_ros.cli import main as fblin
 from fblin_ros.laws.swingup import (UPRIGHT_STATE, SwingUpController, SwingUpParams,
                                     linearize_plant, upright_error, wrap_angle)
-from fblin_ros.laws.swingup_report import HANGING_STATE, swing_up
+from fblin_ros.reports.swingup import HANGING_STATE, swing_up
 from fblin_ros.plants.acrobot import SPONG, TwoLinkUnderactuated
 
 

@@ -221,6 +221,27 @@ def test_generic_controller_stops_at_the_singularity_instead_of_dividing_by_zero
     assert run.status.name == "NAN_VALUE"
 
 
+def test_safe_command_is_zero_or_the_equilibrium_input_and_references_are_validated():
+    """``safe_command``: zero, or the ``u*`` holding ``x*`` (``f(x*) + g(x*) u* = 0``);
+    ``set_reference`` refuses a reference the law cannot use and keeps the current one."""
+    model = load_model(MODELS / "example3.yaml")
+    d = derive(model)
+    ref = JointSinusoid(offset=[0.0], amplitude=[0.5], frequency=[0.2], order=2)
+    ctl = SymbolicController(d, ref)
+    np.testing.assert_array_equal(ctl.safe_command("zero"), np.zeros(model.m))
+    u_star = ctl.safe_command("equilibrium")
+    plant = ModelPlant(model)
+    np.testing.assert_allclose(plant.dynamics(0.0, np.array(model.equilibrium), u_star), 0.0,
+                               atol=1e-12)
+    with pytest.raises(ValueError, match="safe mode"):
+        ctl.safe_command("hover")
+    for bad in (JointSinusoid([0.0, 0.0], [0.1, 0.1], [0.2, 0.2], order=2),   # 2 outputs
+                JointSinusoid([0.0], [0.1], [0.2], order=1)):                  # no ÿ_d
+        with pytest.raises(ValueError, match="reference"):
+            ctl.set_reference(bad)
+        assert ctl.reference is ref
+
+
 def test_default_compensator_starts_on_the_reference_feedforward():
     """Without xi0, ξ(t0) puts the output derivatives on the reference: the unicycle's speed is
     ẏ_d projected on the heading (never the singular 0), the UAV's thrust hovers, u1 = m (g + z̈_d)."""

@@ -53,11 +53,11 @@ def test_import_os_system_is_rejected_and_nothing_runs(tmp_path):
         f"__import__('os').system('touch {marker}')",
         f"x1 + __import__('os').system('touch {marker}')",
         f"(lambda: __import__('os').system('touch {marker}'))()",
-        f"x1.__class__.__base__.__subclasses__()",
+        "x1.__class__.__base__.__subclasses__()",
         f"open('{marker}', 'w')",
         f"eval(\"__import__('os').system('touch {marker}')\")",
-        f"exec('import os')",
-        f"getattr(x1, 'func')",
+        "exec('import os')",
+        "getattr(x1, 'func')",
     ]
     for text in payloads:
         with pytest.raises(ModelError) as err:
@@ -297,6 +297,30 @@ def test_singular_set_solver_gives_up_after_its_time_limit(monkeypatch):
     d = derive(load_model(MODELS / "unicycle_compensator.yaml"))
     assert d.singular_where == "where det G = 0 (not solved within 0.05 s)"
     time.sleep(0.5)               # let the abandoned solver thread finish before unpatching
+
+
+def test_derive_can_skip_the_singular_set_solve_and_then_starts_no_thread(monkeypatch):
+    """``derive(solve_singular=False)``: what a controller calls — the same law, no sympy.solve,
+    no thread (``fblin derive`` keeps solving, with its time limit)."""
+    import importlib
+    import threading
+
+    derive_mod = importlib.import_module("fblin_ros.symbolic.derive")  # the module, not derive()
+    model = load_model(MODELS / "unicycle_compensator.yaml")
+    solved = derive(model)
+    assert "u1 = 0" in solved.singular_where or "xi = 0" in solved.singular_where
+
+    def no_solve(*a, **k):
+        raise AssertionError("sympy.solve called")
+
+    monkeypatch.setattr(derive_mod.sympy, "solve", no_solve)
+    before = set(threading.enumerate())
+    d = derive(model, solve_singular=False)
+    assert set(threading.enumerate()) == before
+    assert d.singular_where == derive_mod.SINGULAR_NOT_SOLVED
+    assert d.law == solved.law and d.det_G == solved.det_G and d.gamma == solved.gamma
+    constant = derive(load_model(MODELS / "example3.yaml"), solve_singular=False)
+    assert constant.singular_where.startswith("nowhere")   # det G free of x: no solve needed
 
 
 def test_fblin_derive_at_a_point_reports_where_the_relative_degree_is_not_defined(capsys):

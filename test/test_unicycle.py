@@ -681,3 +681,80 @@ def test_reference_heading_matches_the_feedforward_and_survives_rest():
     assert s.heading(0.0) == 0.0  # at rest and not accelerating: no direction
     assert s.heading(1e-3) == pytest.approx(0.7, abs=1e-6)  # leaving along its heading
     assert StraightLine((0, 0), (0, 0)).heading(5.0) == 0.0
+
+
+def test_path_timing_keeps_stamps_or_times_the_points_at_a_speed():
+    """``time_path``: the knots a nav_msgs/Path becomes (the node only reads the message)."""
+    from fblin_ros.references.planar import time_path
+
+    xy = [(0, 0), (1, 0), (1, 1)]
+    t, x, y = time_path(xy, [10.0, 12.0, 15.0], t0=9.0, t_now=0.5, speed=1.0)
+    np.testing.assert_allclose(t, [1.0, 3.0, 6.0])                 # stamps − t0
+    np.testing.assert_allclose(np.c_[x, y], xy)
+    # not all stamped: the current reference position first, repeats dropped, timed at speed
+    t, x, y = time_path([(1, 0), (1, 0), (1, 2)], [0.0, 1.0, 2.0], t0=0.0, t_now=4.0,
+                        speed=0.5, current=(0.0, 0.0))
+    np.testing.assert_allclose(t, [4.0, 6.0, 10.0])
+    np.testing.assert_allclose(np.c_[x, y], [[0, 0], [1, 0], [1, 2]])
+    t, _, _ = time_path([(0, 0), (3, 4)], [0, 0], 20.0, t0=10.0, t_now=1.0, speed=5.0)
+    np.testing.assert_allclose(t, [10.0, 11.0])                    # from the header stamp
+    t, _, _ = time_path([(0, 0.0005), (3, 4)], [0, 0], t0=0.0, t_now=2.0, speed=5.0,
+                        current=(0.0, 0.0))                          # within 1 mm: not prepended
+    np.testing.assert_allclose(t, [2.0, 2.0 + math.hypot(3, 4 - 0.0005) / 5.0])
+    for pts, why in (([], "no poses"), ([(0, 0), (math.nan, 1)], "NaN"),
+                     ([(0, 0), (0, 0)], "two distinct")):
+        with pytest.raises(ValueError, match=why):
+            time_path(pts, [0.0] * len(pts), t0=0.0, t_now=0.0, speed=1.0, current=(0.0, 0.0))
+
+
+def test_safe_command_reference_validation_and_the_last_state():
+    ctl = UnicycleController(Circle(radius=2.0, omega=0.5))
+    np.testing.assert_array_equal(ctl.safe_command("zero"), [0.0, 0.0])
+    with pytest.raises(ValueError, match="safe mode"):
+        ctl.safe_command("brake")
+    ctl.reset(0.0, np.array([2.0, 0.0, math.pi / 2]))
+    assert ctl.x_last is None
+    x = np.array([2.0, 0.1, math.pi / 2])
+    ctl.update(0.01, x)
+    np.testing.assert_array_equal(ctl.x_last, x)                   # update is overridden
+    before = ctl.reference
+
+    class Scalar(Reference):
+        dim, order = 1, 2
+
+        def derivatives(self, t):
+            return np.zeros((3, 1))
+
+    for bad in (Scalar(), StraightLine(order=1)):
+        with pytest.raises(ValueError, match="planar reference"):
+            ctl.set_reference(bad)
+        assert ctl.reference is before                               # the current one stays
+    ctl.set_reference(StraightLine((2.0, 0.0), (0.0, 0.0)), absolute_time=True)
+    assert ctl.absolute_time and isinstance(ctl.reference, StraightLine)
+
+
+def test_the_builder_reads_its_defaults_from_the_law():
+    """One default, the law's: the builder's controller with nothing given has the law's poles
+    and singularity rules; a params-file section sets them."""
+    from fblin_ros.params.unicycle import (UNICYCLE_CONTROLLER_PARAMS, unicycle_from_params,
+                                           unicycle_initial_state, unicycle_plant_from_params)
+
+    specs = {s.name: s for s in UNICYCLE_CONTROLLER_PARAMS}
+    assert tuple(specs["poles"].default) == DEFAULT_POLES
+    ctl = unicycle_from_params()
+    np.testing.assert_allclose(ctl.gains.kp, UnicycleGains.from_poles(DEFAULT_POLES).kp)
+    law = UnicycleController(FigureEight())
+    assert (ctl.limits.xi_min, ctl.limits.stop_radius, ctl.max_gap, ctl.hold) == (
+        law.limits.xi_min, law.limits.stop_radius, law.max_gap, law.hold)
+    assert isinstance(ctl.reference, FigureEight) and ctl.absolute_time
+    ctl = unicycle_from_params({"kp": [4.0], "kd": [4.0], "max_speed": 0,
+                                "reference": {"type": "circle", "radius": 2.0}})
+    np.testing.assert_allclose(ctl.gains.kp, 4.0 * np.eye(2))
+    assert math.isinf(ctl.limits.max_speed) and ctl.reference.radius == 2.0
+    with pytest.raises(ValueError, match="reference.type"):
+        unicycle_from_params({"reference": {"type": "spiral"}})
+    plant = unicycle_plant_from_params({"max_speed": 1.5, "max_accel": 0.0})
+    assert plant.limits.max_speed == 1.5 and math.isinf(plant.limits.max_accel)
+    np.testing.assert_array_equal(unicycle_initial_state({"initial_pose": [1, 2, 3]}), [1, 2, 3])
+    with pytest.raises(ValueError, match="initial_pose"):
+        unicycle_initial_state({"initial_pose": [1, 2]})

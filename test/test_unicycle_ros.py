@@ -303,9 +303,9 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     """``fblin run`` on config/unicycle.yaml (8 s of sim time): recorder, controller and sim as
     three processes; the bag read back with rosbags is sim.py's sampled loop to 1e-9."""
     pytest.importorskip("rosbags")
-    from fblin_ros.laws.unicycle import UnicycleController, UnicycleGains, UnicycleLimitsConfig
-    from fblin_ros.plants.unicycle import Unicycle, UnicycleLimits, yaw_from_quaternion
-    from fblin_ros.references.planar import FigureEight
+    from fblin_ros.params.unicycle import (unicycle_from_params, unicycle_initial_state,
+                                           unicycle_plant_from_params)
+    from fblin_ros.plants.unicycle import yaw_from_quaternion
     from fblin_ros.sim import simulate
 
     cfg = yaml.safe_load((CONFIG / "unicycle.yaml").read_text())
@@ -334,16 +334,11 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
         assert counts[topic] >= counts["/odom"] - 1, (topic, counts)
 
     # the same loop in sim.py: sampled at publish_period, RK4 at dt, the same limits and gains
-    r = ctl_p["reference"]
-    ref = FigureEight(r["center"], r["a"], r["b"], r["omega"], r["phase"])
-    controller = UnicycleController(
-        ref, UnicycleGains.from_poles(ctl_p["poles"]),
-        UnicycleLimitsConfig(xi_min=ctl_p["xi_min"], max_speed=ctl_p["max_speed"],
-                             max_turn_rate=ctl_p["max_turn_rate"],
-                             stop_radius=ctl_p["stop_radius"]),
-        hold=ctl_p["hold"], hold_period=ctl_p["hold_period"])
-    plant = Unicycle(UnicycleLimits(sim_p["max_speed"], sim_p["max_turn_rate"]))
-    run = simulate(plant=plant, controller=controller, x0=np.array(sim_p["initial_pose"]),
+    # (the controller, plant and x0 the nodes build, from the same sections)
+    controller = unicycle_from_params(ctl_p)
+    ref = controller.reference
+    plant = unicycle_plant_from_params(sim_p)
+    run = simulate(plant=plant, controller=controller, x0=unicycle_initial_state(sim_p),
                    t_final=duration, dt=sim_p["dt"], mode="sampled", control_period=period,
                    record_every=int(round(period / sim_p["dt"])))
     assert run.ok and len(run.t) == n_states
@@ -482,26 +477,6 @@ def test_a_path_on_the_topic_is_followed_to_its_end(procs, ros_env, peer):
     assert ctl.wait(10) == 0, ctl.output()
 
 
-def test_fast_telemetry_equals_the_shared_conversions():
-    """The node's preallocated telemetry holds what conversions.reference_point/joint_state
-    would build (one layout for every controller's telemetry)."""
-    from fblin_ros.laws.unicycle import UnicycleController
-    from fblin_ros.references.planar import FigureEight
-    from fblin_ros.ros import conversions as conv
-    from fblin_ros.ros.conversions import sec_to_stamp
-    from fblin_ros.ros.unicycle_node import AXES, Telemetry
-
-    ctl = UnicycleController(FigureEight())
-    ctl.reset(0.0, np.array([0.1, 0.4, 0.7]))
-    tel = Telemetry()
-    for k, t in enumerate((0.0, 0.01, 12.345678901)):
-        ev = ctl.update(t, np.array([0.1 + 0.01 * k, 0.4, 0.7]))
-        ref, err, xi = tel.fill(sec_to_stamp(t), ev, ctl.xi)
-        assert ref == conv.reference_point(t, AXES, ev.reference)
-        assert err == conv.joint_state(t, AXES, ev.error[:2], ev.error[2:], ev.u)
-        assert xi == conv.joint_state(t, ("xi",), ctl.xi, ev.xi_dot)
-
-
 def test_sim_in_realtime_holds_the_latest_command_and_stops_on_sigint(procs, ros_env, peer):
     import signal
 
@@ -537,10 +512,11 @@ def test_sim_in_realtime_holds_the_latest_command_and_stops_on_sigint(procs, ros
     assert sim.wait(10) == 0, sim.output()
 
 
-def test_node_parameter_helpers_build_gains_and_references():
+def test_parameter_helpers_build_gains_and_references():
     from fblin_ros.laws.gains import GainError
     from fblin_ros.references.planar import Circle, FigureEight, StopAndRestart, StraightLine
-    from fblin_ros.ros.unicycle_node import gains_from, reference_from
+    from fblin_ros.params.unicycle import unicycle_gains_from as gains_from
+    from fblin_ros.params.unicycle import unicycle_reference_from as reference_from
 
     g = gains_from({"poles": [-1.5, -1.5]})
     np.testing.assert_allclose(g.kp, 2.25 * np.eye(2))
@@ -607,3 +583,34 @@ def test_realtime_loop_over_dds_converges(procs, ros_env, peer):
     late = t >= t[0] + 2.5
     assert late.sum() > 20 and e[late].max() < 0.02
     assert ctl.p.poll() is None, ctl.output()
+
+
+# ------------------------------------------------------------------------------------------
+# the node and the offline builder: one controller
+# ------------------------------------------------------------------------------------------
+def test_node_and_offline_builder_build_the_same_controller_from_the_params_file():
+    """``unicycle_controller`` built from config/unicycle.yaml (as ``ros2 run`` builds it, cut off
+    from the graph) and ``unicycle_from_params`` on the file's section: the same law."""
+    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.params.unicycle import unicycle_from_params
+
+    params = CONFIG / "unicycle.yaml"
+    offline = unicycle_from_params(yaml.safe_load(params.read_text())["unicycle_controller"]
+                                   ["ros__parameters"])
+    with offline_node(params) as (section, node):
+        assert section == "unicycle_controller"
+        online = node.controller
+        np.testing.assert_array_equal(online.closed_loop_matrix, offline.closed_loop_matrix)
+        assert online.limits == offline.limits
+        assert (online.hold, online.hold_period, online.max_gap, online.absolute_time) == (
+            offline.hold, offline.hold_period, offline.max_gap, offline.absolute_time)
+        rng = np.random.default_rng(5)
+        x0 = np.array([0.0, 0.5, 0.8])
+        for ctl in (online, offline):
+            ctl.reset(0.0, x0)
+        for k in range(1, 6):
+            x = x0 + rng.normal(scale=0.2, size=3)
+            a, b = online.update(0.01 * k, x), offline.update(0.01 * k, x)
+            np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a.xi_dot, b.xi_dot, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a.error, b.error, rtol=0, atol=1e-12)

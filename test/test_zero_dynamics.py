@@ -11,7 +11,7 @@ import pytest
 from fblin_ros.cli import main as fblin
 from fblin_ros.laws.computed_torque import joint_gains
 from fblin_ros.laws.partial import JointSplit, PFLController
-from fblin_ros.laws.partial_report import DEMOS, load_demo
+from fblin_ros.reports.zero_dynamics import DEMOS, load_demo
 from fblin_ros.laws.zero_dynamics import (InternalDynamics, Verdict, analyze, classify,
                                           find_equilibrium, linearize)
 from fblin_ros.plants.acrobot import TwoLinkUnderactuated, underactuated_plant

@@ -1,6 +1,7 @@
 """Bags: rosbag2-compatible MCAP writing (:mod:`.writer`) and streaming reading (:mod:`.reader`),
 analysis and plots. ROS-free except for (de)serialization of message objects, which uses rclpy."""
-from fblin_ros.bag.reader import BagError, BagMessage, BagReader, ReadReport, TopicInfo
+from fblin_ros.bag.reader import BagMessage, BagReader, ReadReport, TopicInfo
+from fblin_ros.bag.records import BagError
 from fblin_ros.bag.writer import BagWriter, qos_profile
 
 __all__ = ["BagError", "BagMessage", "BagReader", "BagWriter", "ReadReport", "TopicInfo",

@@ -16,14 +16,16 @@ from typing import Any
 import numpy as np
 import yaml
 
-from fblin_ros.bag.analysis import Analysis, LoopTopics, analyze_bag
-
-GAIN_KEYS = ("kp", "kd", "natural_frequency", "damping", "poles")
-
+from fblin_ros.bag.analysis import analyze_bag
+from fblin_ros.bag.contracts import CONTRACTS_BY_NAME, LoopTopics, find_loop
+from fblin_ros.bag.report import Analysis
+from fblin_ros.params import CONTROLLERS, closed_loop_from_params
+from fblin_ros.params.spec import flatten
 
 # -- parameters → A -------------------------------------------------------------------------------
 def load_ros_params(path: str | Path) -> dict[str, dict[str, Any]]:
-    """``{node_name: {param: value}}`` of a ROS 2 parameter file (nested keys dotted)."""
+    """``{node_name: {param: value}}`` of a ROS 2 parameter file (nested keys dotted; a
+    namespaced section ``robot1: {computed_torque: ...}`` is named by its node)."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -35,21 +37,12 @@ def load_ros_params(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ValueError(f"{path}: a ROS parameter file maps node names to ros__parameters")
     out: dict[str, dict[str, Any]] = {}
 
-    def flat(d: dict, prefix: str = "") -> dict[str, Any]:
-        res = {}
-        for k, v in d.items():
-            if isinstance(v, dict):
-                res.update(flat(v, f"{prefix}{k}."))
-            else:
-                res[f"{prefix}{k}"] = v
-        return res
-
     def walk(d: dict, ns: str) -> None:
         for k, v in d.items():
             if not isinstance(v, dict):
                 continue
             if "ros__parameters" in v:
-                out[(ns + "/" + k).strip("/").split("/")[-1]] = flat(v["ros__parameters"] or {})
+                out[(ns + "/" + k).strip("/").split("/")[-1]] = flatten(v["ros__parameters"] or {})
             else:
                 walk(v, ns + "/" + k)
 
@@ -57,36 +50,18 @@ def load_ros_params(path: str | Path) -> dict[str, dict[str, Any]]:
     return out
 
 
-def controller_section(params: dict[str, dict[str, Any]], controller: str | None) -> dict | None:
-    """The controller's parameters: the node named ``controller``, else the only node with gains."""
-    if controller and controller in params:
-        return params[controller]
-    with_gains = [v for v in params.values() if any(k in v for k in GAIN_KEYS)]
-    if len(with_gains) == 1:
-        return with_gains[0]
-    if "/**" in params or "**" in params:
-        return params.get("**") or params.get("/**")
-    return None
-
-
-def closed_loop_from_params(section: dict[str, Any], n_outputs: int) -> np.ndarray:
-    """``A`` of ``z = (e, ė)`` for ``n_outputs`` relative-degree-2 outputs, from the gains."""
-    from fblin_ros.laws.computed_torque import joint_gains
-    from fblin_ros.laws.gains import ChainGains
-
-    if section.get("poles") is not None:
-        poles = np.asarray(section["poles"], dtype=float)
-        if poles.size % 2 == 0 and poles.ndim == 1 and poles.size != 2:
-            poles = poles.reshape(n_outputs, -1) if poles.size == 2 * n_outputs else poles
-        gains = ChainGains.from_poles(poles, n_outputs)
-        if gains.order != 2:
-            raise ValueError(f"poles give a chain of order {gains.order}; the error telemetry "
-                             "(e, ė) needs order 2")
-        return gains.closed_loop_matrix()
-    gains = joint_gains(n=n_outputs, kp=section.get("kp"), kd=section.get("kd"),
-                        natural_frequency=section.get("natural_frequency"),
-                        damping=section.get("damping"))
-    return gains.closed_loop_matrix()
+def controller_section(params: dict[str, dict[str, Any]], controller: str | None
+                       ) -> tuple[str, dict[str, Any]] | None:
+    """``(node, values)`` of the controller section: the one the bag's telemetry namespace names,
+    else the only controller section of the file; wildcard (``/**``) values apply to it too."""
+    names = [n for n in params if n in CONTROLLERS]
+    if controller in names:
+        node = controller
+    elif len(names) == 1:
+        node = names[0]
+    else:
+        return None
+    return node, {**params.get("**", {}), **params[node]}
 
 
 def _bag_params_file(bag: Path) -> Path | None:
@@ -110,39 +85,29 @@ def _bag_params_file(bag: Path) -> Path | None:
 
 
 def closed_loop_provider(params_file: str | Path | None, bag: Path, notes: list[str]):
-    """A ``closed_loop(roles, names)`` callback for :func:`analyze_bag`."""
+    """A ``closed_loop(roles, names)`` callback for :func:`analyze_bag`: ``A`` of the controller
+    the params file configures, built by the same builder as the node."""
     path = Path(params_file) if params_file else _bag_params_file(bag)
     if path is None:
         return None, None
     params = load_ros_params(path)
 
     def provide(roles: LoopTopics, names: list[str]):
-        # first choice: the controller node built offline from the file — its own A, whatever
-        # the law and the gain form; then the gains read here (kp/kd, ω_n/ζ, poles), γ = 2
-        node_error = None
-        try:
-            from fblin_ros.bag.replay import closed_loop_of, controller_sections
-
-            node = roles.controller if roles.controller in controller_sections(path) else None
-            return closed_loop_of(path, node)
-        except ImportError as exc:
-            node_error = f"rclpy unavailable ({exc})"
-        except (ValueError, KeyError, FileNotFoundError, RuntimeError) as exc:
-            node_error = str(exc)
-        section = controller_section(params, roles.controller)
-        if section is None:
-            notes.append(f"{path}: no controller gains found (for node {roles.controller!r}; "
-                         f"building the node: {node_error})")
+        found = controller_section(params, roles.controller)
+        if found is None:
+            notes.append(f"{path}: no controller gains found (no section of "
+                         f"{sorted(CONTROLLERS)} for node {roles.controller!r})")
             return None
+        node, values = found
         try:
-            return closed_loop_from_params(section, len(names))
-        except ValueError as exc:
-            notes.append(f"{path}: gains not usable: {exc} (building the node: {node_error})")
+            return closed_loop_from_params(node, values, len(names))
+        except (ValueError, FileNotFoundError) as exc:
+            notes.append(f"{path}: the {node} section gives no closed loop: {exc}")
             return None
 
     def limits(roles: LoopTopics):
-        section = controller_section(params, roles.controller) or {}
-        lim = section.get("effort_limits")
+        found = controller_section(params, roles.controller)
+        lim = None if found is None else found[1].get("effort_limits")
         return None if lim is None else list(np.atleast_1d(np.asarray(lim, dtype=float)))
 
     return provide, limits
@@ -182,8 +147,6 @@ def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwarg
     analysis.notes.extend(notes)
     lim = None
     if limits is not None:
-        from fblin_ros.bag.analysis import find_loop
-
         lim = limits(find_loop({k: v.type for k, v in analysis.topics.items()},
                                kwargs.get("loop"), kwargs.get("controller")))
     return analysis, lim
@@ -191,7 +154,7 @@ def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwarg
 
 # -- analyze --------------------------------------------------------------------------------------
 def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--loop", choices=["manipulator", "unicycle", "planar_uav", "model"],
+    parser.add_argument("--loop", choices=list(CONTRACTS_BY_NAME),
                         help="the loop contract (default: detected from the topics)")
     parser.add_argument("--controller", help="controller node whose telemetry to use "
                         "(default: the only one recorded)")

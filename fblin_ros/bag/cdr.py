@@ -8,12 +8,17 @@ whose bytes depend on heap contents is not reproducible. :func:`exact_cdr` walks
 bytes with the message's field layout (classic CDR, XCDR1: each primitive aligned to its size,
 at most 8, relative to the end of the 4-byte encapsulation header), zeroes the padding and cuts
 the buffer at the true end — the bytes a raw DDS subscription receives for the same message.
+
+The fast decoders below read the numbers the analysis needs straight from the CDR bytes of the
+contract types; :mod:`fblin_ros.bag.encoders` writes such bytes without rclpy.
 """
 from __future__ import annotations
 
 import re
 import struct
 from functools import lru_cache
+
+import numpy as np
 
 from fblin_ros.bag import msgdefs
 
@@ -24,7 +29,7 @@ _PRIMITIVE_SIZE = {
 }
 _SEQ = re.compile(r"^sequence<(.+?)(?:,\s*\d+)?>$")
 _ARRAY = re.compile(r"^(.+)\[(\d+)\]$")
-_U32 = struct.Struct("<I")
+U32 = struct.Struct("<I")  # CDR: little-endian uint32 (lengths, counts)
 
 
 class CdrLayoutError(ValueError):
@@ -83,12 +88,12 @@ def _walk_step(buf: bytearray, pos: int, step: tuple) -> int:
     if kind == "s":
         for _ in range(step[1]):
             pos = _align(buf, pos, 4)
-            (n,) = _U32.unpack_from(buf, 4 + pos)
+            (n,) = U32.unpack_from(buf, 4 + pos)
             pos += 4 + n
         return pos
     if kind == "S":
         pos = _align(buf, pos, 4)
-        (n,) = _U32.unpack_from(buf, 4 + pos)
+        (n,) = U32.unpack_from(buf, 4 + pos)
         pos += 4
         elem = step[1]
         if elem[0] == "p" and elem[2] == 1:
@@ -135,10 +140,11 @@ def serialize(msg) -> bytes:
 # (~25 µs for a 7-joint JointState). These read only the numbers analysis needs straight from the
 # little-endian CDR bytes (offsets are absolute; alignment is relative to byte 4, the CDR body).
 _SEQ_F64: dict[int, struct.Struct] = {}
-_HEADER = struct.Struct("<iI")
+HEADER = struct.Struct("<iI")  # std_msgs/Header stamp: int32 sec, uint32 nanosec
 
 
-def _f64(n: int) -> struct.Struct:
+def f64_struct(n: int) -> struct.Struct:
+    """The cached ``struct`` of ``n`` little-endian float64."""
     s = _SEQ_F64.get(n)
     if s is None:
         s = _SEQ_F64[n] = struct.Struct(f"<{n}d")
@@ -155,18 +161,18 @@ def _a8(o: int) -> int:
 
 def _skip_string(buf, o: int) -> int:
     o = _a4(o)
-    return o + 4 + _U32.unpack_from(buf, o)[0]
+    return o + 4 + U32.unpack_from(buf, o)[0]
 
 
 def _read_string(buf, o: int) -> tuple[str, int]:
     o = _a4(o)
-    (n,) = _U32.unpack_from(buf, o)
+    (n,) = U32.unpack_from(buf, o)
     return bytes(buf[o + 4:o + 3 + n]).decode("utf-8"), o + 4 + n
 
 
 def _read_strings(buf, o: int) -> tuple[tuple[str, ...], int]:
     o = _a4(o)
-    (n,) = _U32.unpack_from(buf, o)
+    (n,) = U32.unpack_from(buf, o)
     o += 4
     out = []
     for _ in range(n):
@@ -177,17 +183,17 @@ def _read_strings(buf, o: int) -> tuple[tuple[str, ...], int]:
 
 def _read_f64s(buf, o: int) -> tuple[tuple[float, ...], int]:
     o = _a4(o)
-    (n,) = _U32.unpack_from(buf, o)
+    (n,) = U32.unpack_from(buf, o)
     o += 4
     if not n:
         return (), o
     o = _a8(o)
-    return _f64(n).unpack_from(buf, o), o + 8 * n
+    return f64_struct(n).unpack_from(buf, o), o + 8 * n
 
 
 def _header(buf) -> tuple[int, int]:
     """(stamp [ns], offset after frame_id) of a message that starts with std_msgs/Header."""
-    sec, nsec = _HEADER.unpack_from(buf, 4)
+    sec, nsec = HEADER.unpack_from(buf, 4)
     return sec * 1_000_000_000 + nsec, _skip_string(buf, 12)
 
 
@@ -198,7 +204,7 @@ def joint_state(buf, names: bool = True):
         name, o = _read_strings(buf, o)
     else:
         o = _a4(o)
-        (n,) = _U32.unpack_from(buf, o)
+        (n,) = U32.unpack_from(buf, o)
         o += 4
         for _ in range(n):
             o = _skip_string(buf, o)
@@ -211,7 +217,8 @@ def joint_state(buf, names: bool = True):
 
 class JointStateDecoder:
     """:func:`joint_state` with a layout cache: a stream whose header frame and joint names do not
-    change (every telemetry stream) is decoded with one ``struct`` call per message."""
+    change (every telemetry stream) is decoded with one ``struct`` call per message, or a block of
+    such messages at once with numpy (:meth:`decode_batch`)."""
 
     def __init__(self) -> None:
         self._key: bytes | None = None
@@ -220,11 +227,35 @@ class JointStateDecoder:
         self._tail: struct.Struct | None = None
         self._counts = (0, 0, 0)
         self._names_end = 0
+        self._segments: list[tuple[int, int]] = []  # (byte offset, count) of each float64 run
+
+    @property
+    def counts(self) -> tuple[int, int, int]:
+        """``(len(position), len(velocity), len(effort))`` of the cached layout."""
+        return self._counts
+
+    def decode_batch(self, bufs: list[bytes]):
+        """``(stamps_ns (N,) int64, values (N, n_pos + n_vel + n_eff))`` — position, velocity,
+        effort side by side — of messages that all have the cached layout (what ``self(buf)``
+        would return for each, as arrays), or None when one of them does not (then decode them
+        one by one). The cache is not changed."""
+        n = self._len
+        if n < 0 or not bufs or set(map(len, bufs)) != {n}:
+            return None
+        raw = np.frombuffer(b"".join(bufs), dtype=np.uint8).reshape(len(bufs), n)
+        key = np.frombuffer(self._key, dtype=np.uint8)
+        if not (raw[:, 12:self._names_end] == key).all():
+            return None
+        sec = raw[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+        nsec = raw[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+        cols = [raw[:, o:o + 8 * k].copy().view("<f8") for o, k in self._segments]
+        values = np.hstack(cols) if cols else np.empty((len(bufs), 0))
+        return sec * 1_000_000_000 + nsec, values
 
     def __call__(self, buf):
         """``(stamp_ns, name, position, velocity, effort)``."""
         if len(buf) == self._len and buf[12:self._names_end] == self._key:
-            sec, nsec = _HEADER.unpack_from(buf, 4)
+            sec, nsec = HEADER.unpack_from(buf, 4)
             vals = self._tail.unpack_from(buf, self._names_end)
             a, b, c = self._counts
             return (sec * 1_000_000_000 + nsec, self._names, vals[:a], vals[a:a + b],
@@ -237,21 +268,23 @@ class JointStateDecoder:
         o = _skip_string(buf, 12)
         names, o = _read_strings(buf, o)
         start = o
-        fmt, counts = "<", []
+        fmt, counts, segments = "<", [], []
         for _ in range(3):
             o4 = _a4(o)
             fmt += "x" * (o4 - o)
-            (n,) = _U32.unpack_from(buf, o4)
+            (n,) = U32.unpack_from(buf, o4)
             o = o4 + 4
             fmt += "4x"
             if n:
                 o8 = _a8(o)
                 fmt += "x" * (o8 - o) + f"{n}d"
+                segments.append((o8, n))
                 o = o8 + 8 * n
             counts.append(n)
         if o != len(buf):
             self._len = -1  # trailing bytes: do not cache
             return
+        self._segments = segments
         self._names = names
         self._names_end = start
         self._key = bytes(buf[12:start])
@@ -263,7 +296,7 @@ class JointStateDecoder:
 def float64_multi_array(buf) -> tuple[float, ...]:
     """``data`` of a std_msgs/Float64MultiArray."""
     o = 4
-    (n_dim,) = _U32.unpack_from(buf, o)
+    (n_dim,) = U32.unpack_from(buf, o)
     o += 4
     for _ in range(n_dim):  # MultiArrayDimension: string label, uint32 size, uint32 stride
         o = _a4(_skip_string(buf, o)) + 8
@@ -274,7 +307,7 @@ def float64_multi_array(buf) -> tuple[float, ...]:
 def float64_multi_array_labeled(buf) -> tuple[str, tuple[float, ...]]:
     """``(label of the first dimension or '', data)`` of a std_msgs/Float64MultiArray."""
     o = 4
-    (n_dim,) = _U32.unpack_from(buf, o)
+    (n_dim,) = U32.unpack_from(buf, o)
     o += 4
     label = ""
     for i in range(n_dim):
@@ -293,7 +326,7 @@ def joint_trajectory_point(buf):
     stamp, o = _header(buf)
     names, o = _read_strings(buf, o)
     o = _a4(o)
-    (n_points,) = _U32.unpack_from(buf, o)
+    (n_points,) = U32.unpack_from(buf, o)
     o += 4
     if not n_points:
         return stamp, names, (), (), ()
@@ -301,6 +334,42 @@ def joint_trajectory_point(buf):
     vel, o = _read_f64s(buf, o)
     acc, o = _read_f64s(buf, o)
     return stamp, names, pos, vel, acc
+
+
+class TrajectoryPositionsDecoder:
+    """``(stamp_ns, positions)`` of the first point of a trajectory_msgs/JointTrajectory (what
+    :func:`joint_trajectory_point` returns, without the rest), with a layout cache: a stream whose
+    header frame, joint names and number of positions do not change (the reference telemetry)
+    is read with two ``struct`` calls per message."""
+
+    def __init__(self) -> None:
+        self._key: bytes | None = None  # bytes 12 .. the positions' count, inclusive
+        self._end = 0
+        self._offset = 0
+        self._values = f64_struct(0)
+
+    def __call__(self, buf) -> tuple[int, tuple[float, ...]]:
+        if self._key is not None and buf[12:self._end] == self._key:
+            sec, nsec = HEADER.unpack_from(buf, 4)
+            return sec * 1_000_000_000 + nsec, self._values.unpack_from(buf, self._offset)
+        stamp, _names, pos, _vel, _acc = joint_trajectory_point(buf)
+        self._learn(buf, len(pos))
+        return stamp, pos
+
+    def _learn(self, buf, n: int) -> None:
+        o = _skip_string(buf, 12)
+        o = _a4(o)
+        (n_names,) = U32.unpack_from(buf, o)
+        o += 4
+        for _ in range(n_names):
+            o = _skip_string(buf, o)
+        o = _a4(o) + 4  # the number of points
+        if U32.unpack_from(buf, o - 4)[0]:
+            o = _a4(o) + 4  # the number of positions
+        self._end = o
+        self._key = bytes(buf[12:o])
+        self._offset = _a8(o) if n else 0
+        self._values = f64_struct(n)
 
 
 _POSE_TWIST = struct.Struct("<7d")
@@ -332,7 +401,7 @@ def stamped_six(buf) -> tuple[int, tuple[float, ...]]:
 
 def clock(buf) -> int:
     """rosgraph_msgs/Clock → time [ns]."""
-    sec, nsec = _HEADER.unpack_from(buf, 4)
+    sec, nsec = HEADER.unpack_from(buf, 4)
     return sec * 1_000_000_000 + nsec
 
 
@@ -340,7 +409,7 @@ def diagnostic_array(buf):
     """``(stamp_ns, [(level, name, message, hardware_id, {key: value}), ...])``."""
     stamp, o = _header(buf)
     o = _a4(o)
-    (n,) = _U32.unpack_from(buf, o)
+    (n,) = U32.unpack_from(buf, o)
     o += 4
     out = []
     for _ in range(n):
@@ -349,7 +418,7 @@ def diagnostic_array(buf):
         message, o = _read_string(buf, o)
         hw, o = _read_string(buf, o)
         o = _a4(o)
-        (n_kv,) = _U32.unpack_from(buf, o)
+        (n_kv,) = U32.unpack_from(buf, o)
         o += 4
         values = {}
         for _ in range(n_kv):
@@ -358,121 +427,3 @@ def diagnostic_array(buf):
             values[k] = v
         out.append((level, name, message, hw, values))
     return stamp, out
-
-
-# -- fast encoders (synthetic bags, benchmarks): the exact bytes rclpy + exact_cdr produce ---------
-class _Out:
-    __slots__ = ("buf",)
-
-    def __init__(self) -> None:
-        self.buf = bytearray(b"\x00\x01\x00\x00")
-
-    def align(self, n: int) -> None:
-        pad = -(len(self.buf) - 4) % n
-        if pad:
-            self.buf += bytes(pad)
-
-    def u32(self, v: int) -> None:
-        self.align(4)
-        self.buf += _U32.pack(v)
-
-    def string(self, s: str) -> None:
-        b = s.encode("utf-8")
-        self.u32(len(b) + 1)
-        self.buf += b + b"\x00"
-
-    def strings(self, items) -> None:
-        self.u32(len(items))
-        for s in items:
-            self.string(s)
-
-    def f64s(self, values) -> None:
-        n = len(values)
-        self.u32(n)
-        if n:
-            self.align(8)
-            self.buf += _f64(n).pack(*values)
-
-    def header(self, stamp_ns: int, frame_id: str) -> None:
-        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-        self.buf += _HEADER.pack(sec, nsec)
-        self.string(frame_id)
-
-
-def encode_joint_state(stamp_ns: int, names, position, velocity=(), effort=(),
-                       frame_id: str = "") -> bytes:
-    o = _Out()
-    o.header(stamp_ns, frame_id)
-    o.strings(names)
-    o.f64s(position)
-    o.f64s(velocity)
-    o.f64s(effort)
-    return bytes(o.buf)
-
-
-def encode_float64_multi_array(values) -> bytes:
-    o = _Out()
-    o.u32(0)  # no layout dimensions
-    o.u32(0)  # data_offset
-    o.f64s(values)
-    return bytes(o.buf)
-
-
-def encode_joint_trajectory_point(stamp_ns: int, names, positions, velocities=(),
-                                  accelerations=(), frame_id: str = "") -> bytes:
-    o = _Out()
-    o.header(stamp_ns, frame_id)
-    o.strings(names)
-    o.u32(1)
-    o.f64s(positions)
-    o.f64s(velocities)
-    o.f64s(accelerations)
-    o.f64s(())  # effort
-    o.align(4)
-    o.buf += _HEADER.pack(0, 0)  # time_from_start
-    return bytes(o.buf)
-
-
-def encode_clock(t_ns: int) -> bytes:
-    o = _Out()
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    o.buf += _HEADER.pack(sec, nsec)
-    return bytes(o.buf)
-
-
-def encode_diagnostic_array(stamp_ns: int, statuses, frame_id: str = "") -> bytes:
-    """``statuses``: ``(level, name, message, hardware_id, {key: value})`` tuples."""
-    o = _Out()
-    o.header(stamp_ns, frame_id)
-    o.u32(len(statuses))
-    for level, name, message, hw, values in statuses:
-        o.buf.append(int(level))
-        o.string(name)
-        o.string(message)
-        o.string(hw)
-        o.u32(len(values))
-        for k, v in values.items():
-            o.string(k)
-            o.string(v)
-    return bytes(o.buf)
-
-
-def encode_stamped_six(stamp_ns: int, values, frame_id: str = "") -> bytes:
-    """A TwistStamped (linear, angular) or WrenchStamped (force, torque)."""
-    o = _Out()
-    o.header(stamp_ns, frame_id)
-    o.align(8)
-    o.buf += _SIX.pack(*values)
-    return bytes(o.buf)
-
-
-def encode_float64_multi_array_labeled(label: str, values) -> bytes:
-    """A Float64MultiArray with one labelled dimension (the model controller's telemetry)."""
-    o = _Out()
-    o.u32(1)
-    o.string(label)
-    o.u32(len(values))
-    o.u32(len(values))
-    o.u32(0)  # data_offset
-    o.f64s(values)
-    return bytes(o.buf)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from fblin_ros.bag import msgdefs
 from fblin_ros.bag.reader import BagReader
+from fblin_ros.ros.topics import CLOCK
 
 
 def _qos(profiles: list[dict], depth: int):
@@ -55,7 +56,7 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
             raise ValueError(f"{bag} has no topic(s) {unknown}; it has {sorted(chosen)}")
         chosen = {t: chosen[t] for t in topics}
     if clock:
-        chosen.pop("/clock", None)
+        chosen.pop(CLOCK, None)
     if not chosen:
         raise ValueError(f"{bag}: nothing to play")
 
@@ -70,7 +71,7 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
                 cls = msgdefs.message_class(info.type)
                 self.pubs[name] = self.create_publisher(cls, name,
                                                         _qos(info.offered_qos_profiles, depth))
-            self.clock_pub = self.create_publisher(Clock, "/clock", 10) if clock else None
+            self.clock_pub = self.create_publisher(Clock, CLOCK, 10) if clock else None
             self._messages = reader.iter_raw(set(chosen))
             self._next = None
             self._t0_bag: int | None = None

@@ -1,4 +1,4 @@
-"""PNG plots of an :class:`fblin_ros.bag.analysis.Analysis` (matplotlib, headless Agg backend).
+"""PNG plots of an :class:`fblin_ros.bag.report.Analysis` (matplotlib, headless Agg backend).
 
 * ``tracking.png`` — reference against actual: joint curves ``q_d(t)``, ``q(t) = q_d + e`` for
   an arm; the path in the plane (``y_1`` against ``y_0``) for the unicycle and the planar UAV;

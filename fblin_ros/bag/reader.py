@@ -1,14 +1,24 @@
 """Stream messages out of a rosbag2 MCAP bag (a run directory or a bare ``.mcap``).
 
-Reading is sequential, one chunk in memory at a time (``mcap``'s :class:`StreamReader`), so a bag
-larger than memory works and a file cut off mid-write (a recorder killed with SIGKILL) is read up
-to its last complete chunk: :attr:`BagReader.report` then says where the file ended and how many
-messages were readable, instead of raising.
+Reading is sequential, one chunk in memory at a time, so a bag larger than memory works and a file
+cut off mid-write (a recorder killed with SIGKILL) is read up to its last complete chunk:
+:attr:`BagReader.report` then says where the file ended and how many messages were readable,
+instead of raising.
+
+The records are walked by :func:`fblin_ros.bag.records.iter_records` (a few ``struct`` calls per
+message) rather than by ``mcap``'s readers, for speed: on a 100 k-message bag of this package
+(mcap 1.6, zstd chunks, three runs) :meth:`BagReader.messages` ran 4–7× and
+:meth:`BagReader.iter_raw` 10–19× as fast as ``make_reader(f).iter_messages()``, 2–3× and 4–6×
+as fast as ``StreamReader``. Truncation is not the reason: on a file cut anywhere, mcap 1.6's
+``StreamReader`` yields the same complete messages, then raises (``EndOfFile`` or
+``struct.error``), whether or not its chunks carry CRCs.
 
 Messages come in file order, which for a recorder (ours or rosbag2's) is receive order; a split
 bag's files are read one after the other. :meth:`BagReader.messages` yields :class:`BagMessage`
 objects (optionally decoded); :meth:`BagReader.iter_raw` is the fast path for whole-bag passes
-(``(topic, log_time, data)`` tuples, payloads copied only for the topics asked for).
+(``(topic, log_time, data)`` tuples, payloads copied only for the topics asked for), and
+:meth:`BagReader.scan` the fastest: only the messages of the topics asked for, and the receive
+times of every topic handed over a chunk at a time.
 
 Decoding CDR to Python message objects uses ``rclpy.serialization.deserialize_message`` with the
 generated message class: it is the same typesupport that put the bytes on the wire, so every
@@ -18,24 +28,18 @@ not installed). Without rclpy, :meth:`BagReader.messages` still yields the raw C
 """
 from __future__ import annotations
 
-import io
 import os
 import struct
-import zlib
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
-import zstandard
 from mcap.exceptions import McapError
 
 from fblin_ros.bag import msgdefs
-
-
-class BagError(ValueError):
-    """The path is not a bag (no metadata.yaml / .mcap, not MCAP, unreadable metadata)."""
+from fblin_ros.bag.records import CHANNEL, SCHEMA, BagError, iter_records
 
 
 @dataclass(frozen=True)
@@ -75,7 +79,9 @@ class ReadReport:
     """What a pass over the file found.
 
     ``complete`` is True when the MCAP footer was reached. Otherwise ``error`` says what stopped
-    the read and ``offset`` the byte at which the last complete record ended.
+    the read and ``offset`` the byte at which the last complete record ended. ``first_time`` /
+    ``last_time`` [ns]: log times of the first and last message read (:meth:`BagReader.scan`:
+    the earliest and the latest).
     """
 
     path: Path
@@ -264,7 +270,7 @@ class BagReader:
 
             def on_record(kind, rec, track=track, keep=keep, with_data=with_data):
                 track(kind, rec)
-                if kind == _CHANNEL and rec[0] in keep and (wanted is None or rec[2] in wanted):
+                if kind == CHANNEL and rec[0] in keep and (wanted is None or rec[2] in wanted):
                     with_data.add(rec[0])
 
             topic_of: dict[int, str] = {}
@@ -282,6 +288,59 @@ class BagReader:
                 yield topic, t, data
             report.messages = count
         report.last_time = last
+
+    def scan(self, data_topics: Collection[str], on_times: Callable[[str, list[int]], None]
+             ) -> Iterator[tuple[str, int, int, bytes]]:
+        """``(topic, log_time, publish_time, data)`` of the messages of ``data_topics`` only, in
+        file order; the log times [ns] of every message, of every topic, go to
+        ``on_times(topic, times)`` once per chunk (``times`` in file order, a list reused
+        afterwards: copy it to keep it).
+
+        The fastest whole-bag pass: a topic whose timing is all that is needed is never handled
+        message by message. A topic taken out of ``data_topics`` (a set) while scanning is not
+        yielded any more from the next chunk on. :attr:`report` counts every message
+        (``per_topic`` too).
+        """
+        report = ReadReport(self.mcap_path, self.file_size)
+        self.report = report
+        wanted = data_topics
+        per_topic = report.per_topic
+        for file_report in self._files(report):
+            keep: set[int] = set()
+            channels: dict[int, tuple[str, str]] = {}  # channel ids are per file
+            track = self._channel_tracker(channels, keep, None)
+            times: dict[int, list[int]] = {}  # channel id → log times of the current chunk
+            appenders: dict[int, Callable[[int], None]] = {}
+            with_data: dict[int, str] = {}  # channel id → topic, for the topics of data_topics
+
+            def on_record(kind, rec, track=track, keep=keep, times=times,
+                          appenders=appenders, with_data=with_data):
+                track(kind, rec)
+                if kind == CHANNEL and rec[0] in keep and rec[0] not in times:
+                    times[rec[0]] = []
+                    appenders[rec[0]] = times[rec[0]].append
+                    if rec[2] in wanted:
+                        with_data[rec[0]] = rec[2]
+
+            def hand_over(times=times, channels=channels, with_data=with_data):
+                for cid in [c for c, topic in with_data.items() if topic not in wanted]:
+                    del with_data[cid]  # taken out of data_topics by the caller
+                for cid, block in times.items():
+                    if block:
+                        topic = channels[cid][0]
+                        report.messages += len(block)
+                        per_topic[topic] = per_topic.get(topic, 0) + len(block)
+                        lo, hi = min(block), max(block)
+                        if report.first_time is None or lo < report.first_time:
+                            report.first_time = lo
+                        if report.last_time is None or hi > report.last_time:
+                            report.last_time = hi
+                        on_times(topic, block)
+                        block.clear()
+
+            yield from iter_records(file_report.path, file_report, on_record, with_data,
+                                    appenders, hand_over)
+            hand_over()
 
     def _files(self, report: ReadReport) -> Iterator[ReadReport]:
         """One ReadReport per file, merged into ``report`` as each file is finished: the bag is
@@ -307,7 +366,7 @@ class BagReader:
         schemas: dict[int, str] = {}
 
         def on_record(kind: int, rec: tuple) -> None:
-            if kind == _SCHEMA:
+            if kind == SCHEMA:
                 schemas[rec[0]] = rec[1]
                 return
             cid, schema_id, topic, encoding, meta = rec
@@ -321,138 +380,3 @@ class BagReader:
                     meta.get("topic_type_hash", ""))
 
         return on_record
-
-
-# -- a lean MCAP record walker ------------------------------------------------------------------
-# mcap's StreamReader would parse a chunk cut off by a crash into garbage records when the chunk
-# has no CRC (rosbag2 writes uncompressed chunks without CRCs); this walker checks each record's
-# declared length against the bytes present before parsing it, and is ~3x faster.
-_MAGIC = b"\x89MCAP0\r\n"
-_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
-_SCHEMA, _CHANNEL = 1, 2
-_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-_REC = struct.Struct("<BQ")
-_MSG = struct.Struct("<HIQQ")
-_CHUNK = struct.Struct("<QQQI")
-
-
-def _string(buf, off: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, off)
-    off += 4
-    return bytes(buf[off:off + n]).decode("utf-8"), off + n
-
-
-def _parse(op: int, body, off: int, end: int):
-    """(kind, fields) of a schema or channel record in ``body[off:end]``."""
-    if op == _OP_CHANNEL:
-        (cid,) = _U16.unpack_from(body, off)
-        (sid,) = _U16.unpack_from(body, off + 2)
-        topic, o = _string(body, off + 4)
-        encoding, o = _string(body, o)
-        (mlen,) = _U32.unpack_from(body, o)
-        o += 4
-        meta_end = o + mlen
-        meta = {}
-        while o < meta_end:
-            k, o = _string(body, o)
-            v, o = _string(body, o)
-            meta[k] = v
-        return _CHANNEL, (cid, sid, topic, encoding, meta)
-    if op == _OP_SCHEMA:
-        (sid,) = _U16.unpack_from(body, off)
-        name, o = _string(body, off + 2)
-        return _SCHEMA, (sid, name)
-    return None
-
-
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    raise BagError(f"chunk compression {compression!r} is not supported")
-
-
-def iter_records(path: Path, report: ReadReport, on_record, with_data: set[int] | None = None
-                 ) -> Iterator[tuple[int, int, int, bytes | None]]:
-    """``(channel_id, log_time, publish_time, data)`` of every message of an MCAP file, in file
-    order (chunks expanded); schema and channel records go to ``on_record(kind, fields)`` as they
-    are met. ``data`` is None for channels not in ``with_data`` (all channels when None).
-
-    Stops at the footer (``report.complete``) or at the first record that is cut off or corrupt
-    (``report.error``, ``report.offset`` = end of the last good record); a chunk is checked
-    whole (length, size, CRC when present) before any of its messages is yielded.
-    """
-    msg_unpack = _MSG.unpack_from
-    rec_unpack = _REC.unpack_from
-    with open(path, "rb", buffering=0) as raw:
-        fh = io.BufferedReader(raw, buffer_size=1 << 20)
-        if fh.read(8) != _MAGIC:
-            report.error = "not an MCAP file (bad magic)"
-            return
-        offset = 8
-        while True:
-            head = fh.read(9)
-            if len(head) < 9:
-                report.error = ("file ends before the MCAP footer" if not head else
-                                "file ends inside a record header")
-                break
-            op, length = _REC.unpack(head)
-            if length > report.file_size:
-                report.error = f"record at byte {offset} declares {length} bytes (corrupt)"
-                break
-            body = fh.read(length)
-            if len(body) < length:
-                report.error = (f"file ends inside a record (opcode 0x{op:02x} at byte {offset}, "
-                                f"{len(body)} of {length} bytes present)")
-                break
-            try:
-                if op == _OP_CHUNK:
-                    _start, _end, size, crc = _CHUNK.unpack_from(body, 0)
-                    compression, o = _string(body, 28)
-                    (n,) = _U64.unpack_from(body, o)
-                    data = _decompress(compression, body[o + 8:o + 8 + n], size)
-                    if len(data) != size or (crc and zlib.crc32(data) != crc):
-                        raise BagError(f"chunk at byte {offset} fails its size/CRC check")
-                    view = memoryview(data)
-                    pos = 0
-                    while pos < size:
-                        iop, ilen = rec_unpack(view, pos)
-                        pos += 9
-                        end = pos + ilen
-                        if end > size:
-                            raise BagError(f"record overruns the chunk at byte {offset}")
-                        if iop == _OP_MESSAGE:
-                            cid, _seq, t, pt = msg_unpack(view, pos)
-                            yield cid, t, pt, (bytes(view[pos + 22:end])
-                                               if with_data is None or cid in with_data else None)
-                        elif iop == _OP_SCHEMA or iop == _OP_CHANNEL:
-                            on_record(*_parse(iop, view, pos, end))
-                        pos = end
-                elif op == _OP_MESSAGE:
-                    cid, _seq, t, pt = msg_unpack(body, 0)
-                    yield cid, t, pt, (body[22:] if with_data is None or cid in with_data
-                                       else None)
-                elif op == _OP_SCHEMA or op == _OP_CHANNEL:
-                    on_record(*_parse(op, body, 0, length))
-            except (struct.error, UnicodeDecodeError, BagError, ValueError, RuntimeError) as exc:
-                report.error = f"{type(exc).__name__}: {exc}"
-                break
-            except zstandard.ZstdError as exc:
-                report.error = f"chunk at byte {offset} does not decompress ({exc})"
-                break
-            offset += 9 + length
-            report.offset = offset
-            if op == _OP_FOOTER:
-                report.complete = True
-                break
-
-
-def read_messages(path: str | os.PathLike, topics: Collection[str] | None = None, *,
-                  decode: bool = True) -> Iterator[BagMessage]:
-    """Shorthand for ``BagReader(path).messages(topics, decode=decode)``."""
-    yield from BagReader(path).messages(topics, decode=decode)

@@ -28,8 +28,10 @@ import numpy as np
 import yaml
 
 from fblin_ros.bag.reader import BagReader
+from fblin_ros.params import CONTROLLERS
+from fblin_ros.ros import topics
 
-NOT_COMPARED = ("/diagnostics", "/rosout", "/parameter_events")
+NOT_COMPARED = (topics.DIAGNOSTICS, topics.ROSOUT, topics.PARAMETER_EVENTS)
 
 
 @dataclass
@@ -147,14 +149,11 @@ def _stamp(msg) -> int | None:
 
 
 def controller_sections(params_file: Path) -> list[str]:
-    """Controller node sections of a parameter file (executables that are neither a sim nor the
-    recorder)."""
-    from fblin_ros.ros.executables import NODES
-
+    """Controller node sections of a parameter file (:data:`fblin_ros.params.CONTROLLERS`)."""
     doc = yaml.safe_load(params_file.read_text())
     if not isinstance(doc, dict):
         raise ValueError(f"{params_file}: expected node sections at the top level")
-    return [k for k in doc if k in NODES and not k.endswith("_sim") and k != "recorder"]
+    return [k for k in doc if k in CONTROLLERS]
 
 
 def _node_class(section: str):
@@ -240,14 +239,6 @@ def offline_node(params_file: str | Path, node: str | None = None):
         rclpy.try_shutdown(context=ctx)
 
 
-def closed_loop_of(params_file: str | Path, node: str | None = None) -> np.ndarray:
-    """The designed closed-loop matrix ``A`` of the controller the parameter file configures,
-    taken from the node's own controller (so every law and gain form is covered)."""
-    with offline_node(params_file, node) as (_section, ctl_node):
-        A = ctl_node.controller.closed_loop_matrix
-        return np.array(A() if callable(A) else A, dtype=float)
-
-
 def replay(bag: str | Path, params_file: str | Path, *, node: str | None = None,
            tolerance: float = 1e-9, limit: int | None = None) -> ReplayReport:
     """Feed the bag's states through the controller of ``params_file``; compare its outputs."""
@@ -287,7 +278,7 @@ def _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher) -> Repl
     bag_topics = list(reader.topics)
     pairs = {}
     for name, cap in captures.items():
-        if name in NOT_COMPARED or name.endswith("/diagnostics"):
+        if name in NOT_COMPARED or name.endswith(topics.DIAGNOSTICS):
             continue
         topic = _bag_topic(bag_topics, name)
         if topic is None:

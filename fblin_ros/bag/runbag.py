@@ -6,7 +6,7 @@ contract and the node's telemetry), in the order they happen in a lockstep loop:
 ``/<controller>/reference``, ``/<controller>/error`` and, when due, ``/diagnostics``.
 Stamps are the sim time ``t_k``; log times are ``t0_ns + t_k`` plus a few ns per step of that
 order. Used by tests (a bag whose every number is known) and by the analysis benchmark.
-ROS-free: the CDR is encoded by :mod:`fblin_ros.bag.cdr`.
+ROS-free: the CDR is encoded by :mod:`fblin_ros.bag.encoders`.
 """
 from __future__ import annotations
 
@@ -15,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fblin_ros.bag import cdr
+from fblin_ros.bag import encoders
+from fblin_ros.bag.contracts import telemetry_topic
 from fblin_ros.bag.writer import BagWriter
+from fblin_ros.ros import topics as tp
 
 T0_NS = 1_700_000_000_000_000_000
 
@@ -38,14 +40,16 @@ def write_manipulator_run(run, bag_dir: str | Path, *, joint_names: Sequence[str
     order = np.arange(n) if command_order is None else np.asarray(command_order)
     t_ns = t0_ns + np.round(run.t * 1e9).astype(np.int64)
     stamps = np.round(run.t * 1e9).astype(np.int64)
-    ns = f"/{controller}"
+    state_topic, command_topic = "/" + tp.JOINT_STATES, "/" + tp.EFFORT_COMMANDS
+    err_topic = telemetry_topic(controller, tp.ERROR)
+    ref_topic = telemetry_topic(controller, tp.REFERENCE)
     topics = {
-        "/clock": "rosgraph_msgs/msg/Clock",
-        "/joint_states": "sensor_msgs/msg/JointState",
-        "/effort_controller/commands": "std_msgs/msg/Float64MultiArray",
-        f"{ns}/reference": "trajectory_msgs/msg/JointTrajectory",
-        f"{ns}/error": "sensor_msgs/msg/JointState",
-        "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+        tp.CLOCK: tp.CLOCK_TYPE,
+        state_topic: tp.JOINT_STATE_TYPE,
+        command_topic: tp.FLOAT_ARRAY_TYPE,
+        ref_topic: tp.JOINT_TRAJECTORY_TYPE,
+        err_topic: tp.JOINT_STATE_TYPE,
+        tp.DIAGNOSTICS: tp.DIAGNOSTIC_ARRAY_TYPE,
     }
     sat_all = [bool(f.get("saturated", False)) for f in run.flags] + \
         [False] * (len(run.t) - len(run.flags))
@@ -68,23 +72,22 @@ def write_manipulator_run(run, bag_dir: str | Path, *, joint_names: Sequence[str
                            run.u[sl][:, order].tolist(), ref)
 
     last_diag, last_flag = -np.inf, None
-    err_topic, ref_topic = f"{ns}/error", f"{ns}/reference"
     with BagWriter(bag_dir, chunk_size=chunk_size, flush_period=1e9) as bag:
         for topic, msg_type in topics.items():
             bag.add_topic(topic, msg_type)
         write = bag.write
         for k, q, v, e, ed, u, cmd, ref in blocks():
             tk, sk = int(t_ns[k]), int(stamps[k])
-            write("/clock", cdr.encode_clock(sk), tk)
-            write("/joint_states", cdr.encode_joint_state(sk, names, q, v), tk + 1)
-            write("/effort_controller/commands", cdr.encode_float64_multi_array(cmd), tk + 2)
-            write(ref_topic, cdr.encode_joint_trajectory_point(sk, names, *ref), tk + 3)
-            write(err_topic, cdr.encode_joint_state(sk, names, e, ed, u), tk + 4)
+            write(tp.CLOCK, encoders.encode_clock(sk), tk)
+            write(state_topic, encoders.encode_joint_state(sk, names, q, v), tk + 1)
+            write(command_topic, encoders.encode_float64_multi_array(cmd), tk + 2)
+            write(ref_topic, encoders.encode_joint_trajectory_point(sk, names, *ref), tk + 3)
+            write(err_topic, encoders.encode_joint_state(sk, names, e, ed, u), tk + 4)
             sat = sat_all[k]
             if t_s[k] - last_diag >= diagnostics_period or sat != last_flag:
                 status = (1 if sat else 0, f"{controller}: controller",
                           "active: saturated" if sat else "tracking", "",
                           {"saturated": str(sat), "updates": str(k + 1)})
-                write("/diagnostics", cdr.encode_diagnostic_array(sk, [status]), tk + 5)
+                write(tp.DIAGNOSTICS, encoders.encode_diagnostic_array(sk, [status]), tk + 5)
                 last_diag, last_flag = t_s[k], sat
     return Path(bag_dir)

@@ -6,6 +6,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from fblin_ros.ros import topics
 from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 from fblin_ros.ros.runner import run
 
@@ -15,10 +16,10 @@ class EchoNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("echo", **kwargs)
-        self.pub = self.create_publisher(Float64MultiArray, "effort_controller/commands",
+        self.pub = self.create_publisher(Float64MultiArray, topics.EFFORT_COMMANDS,
                                          CONTROL_QOS)
         self.msg = Float64MultiArray()
-        self.create_subscription(JointState, "joint_states", self.on_state, LATEST_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_QOS)
         self.get_logger().info("echo up")
 
     def on_state(self, msg: JointState) -> None:

@@ -18,12 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from fblin_ros.ros import topics
+
 BIN = Path(sys.executable).parent
 
 #: loop → (command type, command topic, controller node name, extra sim parameters)
 LOOPS = {
-    "unicycle": ("geometry_msgs.msg:Twist", "cmd_vel", "unicycle_controller", []),
-    "planar_uav": ("geometry_msgs.msg:WrenchStamped", "cmd_wrench", "planar_uav_controller",
+    "unicycle": ("geometry_msgs.msg:Twist", topics.CMD_VEL, "unicycle_controller", []),
+    "planar_uav": ("geometry_msgs.msg:WrenchStamped", topics.CMD_WRENCH,
+                   "planar_uav_controller",
                    ["-p", "initial_state:=[0.0, 1.5, 0.0, 0.0, 0.0, 0.0]"]),
 }
 
@@ -44,6 +47,7 @@ def echo_main(loop: str, queue: str = "latest") -> int:
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
 
+    from fblin_ros.plants.planar_uav import PlanarUAVParams
     from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
     from fblin_ros.ros.runner import run
 
@@ -57,11 +61,11 @@ def echo_main(loop: str, queue: str = "latest") -> int:
             super().__init__(name)
             self.pub = self.create_publisher(cmd_type, topic, CONTROL_QOS)
             self.msg = cmd_type()
-            if loop == "planar_uav":
+            if loop == "planar_uav":  # the hover wrench of the default vehicle
                 self.msg.header.frame_id = "base_link"
-                self.msg.wrench.force.z = 9.81
-            self.create_subscription(Odometry, "odom", lambda m: self.pub.publish(self.msg),
-                                     sub_qos)
+                self.msg.wrench.force.z = PlanarUAVParams().hover_thrust
+            self.create_subscription(Odometry, topics.ODOM,
+                                     lambda m: self.pub.publish(self.msg), sub_qos)
 
     return run(Echo, ["echo"])
 
@@ -103,8 +107,8 @@ def lockstep_intervals(loop: str, controller_cmd: list[str], steps: int, env: di
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     arrivals: list[float] = []
-    node.create_subscription(Odometry, "odom", lambda m: arrivals.append(time.perf_counter()),
-                             CONTROL_QOS)
+    node.create_subscription(Odometry, topics.ODOM,
+                             lambda m: arrivals.append(time.perf_counter()), CONTROL_QOS)
     children = [subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL) for cmd in (controller_cmd, sim_cmd)]
     try:

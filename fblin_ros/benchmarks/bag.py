@@ -20,6 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from fblin_ros.benchmarks import Row
+from fblin_ros.ros.topics import JOINT_STATE_TYPE, JOINT_STATES
+
+STATE_TOPIC = "/" + JOINT_STATES
 
 N_WRITE = 200_000
 RECORD_SECONDS = 4.0
@@ -74,8 +77,8 @@ def _write_rows(tmp: Path) -> list[Row]:
     with open(tmp / "bare.mcap", "wb") as fh:
         w = Writer(fh, compression=CompressionType.ZSTD)
         w.start("ros2", "bench")
-        sid = w.register_schema("sensor_msgs/msg/JointState", "ros2msg", b"")
-        cid = w.register_channel("/joint_states", "cdr", sid)
+        sid = w.register_schema(JOINT_STATE_TYPE, "ros2msg", b"")
+        cid = w.register_channel(STATE_TOPIC, "cdr", sid)
         for k in range(N_WRITE):
             w.add_message(cid, k, data, k)
         w.finish()
@@ -83,10 +86,10 @@ def _write_rows(tmp: Path) -> list[Row]:
 
     t0 = time.perf_counter()
     with BagWriter(tmp / "ours") as bag:
-        bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        bag.add_topic(STATE_TOPIC, JOINT_STATE_TYPE)
         write = bag.write
         for k in range(N_WRITE):
-            write("/joint_states", data, k)
+            write(STATE_TOPIC, data, k)
     ours = N_WRITE / (time.perf_counter() - t0)
     return [
         Row("bag writer: JointState(7 joints) messages/s", ours, "msg/s", target=20_000,

@@ -95,11 +95,12 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
+    from fblin_ros.ros import topics
     from fblin_ros.ros.conversions import sec_to_stamp
     from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
     node = rclpy.create_node("ping", context=context)
-    pub = node.create_publisher(JointState, "joint_states", CONTROL_QOS)
+    pub = node.create_publisher(JointState, topics.JOINT_STATES, CONTROL_QOS)
     rtts: list[float] = []
     state = {"sent": None, "k": 0, "missed": 0}
 
@@ -108,7 +109,7 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
             rtts.append(time.perf_counter() - state["sent"])
             state["sent"] = None
 
-    node.create_subscription(Float64MultiArray, "effort_controller/commands", on_cmd, LATEST_QOS)
+    node.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS, on_cmd, LATEST_QOS)
     msg = JointState()
     msg.name = list(names)
     msg.position = [0.1] * n_joints

@@ -16,7 +16,7 @@ from fblin_ros.benchmarks import Row, time_call
 
 def law_rows() -> list[Row]:
     from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
-    from fblin_ros.laws.partial_report import DEMOS, load_demo
+    from fblin_ros.reports.zero_dynamics import DEMOS, load_demo
     from fblin_ros.references.joint import JointSinusoid
 
     acro = load_demo("acrobot_collocated")
@@ -47,7 +47,7 @@ def law_rows() -> list[Row]:
 
 
 def loop_rows() -> list[Row]:
-    from fblin_ros.laws.partial_report import DEMOS, load_demo
+    from fblin_ros.reports.zero_dynamics import DEMOS, load_demo
     from fblin_ros.sim import linear_error_prediction, simulate
 
     rows = []
@@ -68,7 +68,7 @@ def loop_rows() -> list[Row]:
 
 
 def zero_dynamics_rows() -> list[Row]:
-    from fblin_ros.laws.partial_report import DEMOS, load_demo
+    from fblin_ros.reports.zero_dynamics import DEMOS, load_demo
 
     rows = []
     for name in DEMOS:
@@ -80,7 +80,7 @@ def zero_dynamics_rows() -> list[Row]:
 
 
 def swingup_rows() -> list[Row]:
-    from fblin_ros.laws.swingup_report import swing_up
+    from fblin_ros.reports.swingup import swing_up
 
     t0 = time.perf_counter()
     res = swing_up(t_final=12.0, dt=1e-3)

@@ -71,7 +71,7 @@ def _ratio_row(name: str, gen, hand, what: str) -> list[Row]:
 def run() -> list[Row]:
     from fblin_ros.laws.planar_uav import planar_uav_dfl_scalar, planar_uav_gains
     from fblin_ros.laws.symbolic_law import SymbolicController
-    from fblin_ros.laws.unicycle import UnicycleGains, _dfl
+    from fblin_ros.laws.unicycle import DEFAULT_POLES, UnicycleGains, _dfl
     from fblin_ros.plants.planar_uav import PlanarUAVParams
     from fblin_ros.plants.two_link import TwoLinkModel, TwoLinkParams
     from fblin_ros.references.joint import JointSinusoid
@@ -103,7 +103,7 @@ def run() -> list[Row]:
 
     # -- unicycle, ξ as a state ----------------------------------------------------------------
     du, cu = derived("unicycle_compensator")
-    ug = UnicycleGains.from_poles([-1.5, -1.5])
+    ug = UnicycleGains.from_poles(DEFAULT_POLES)
     kflat = ug.flat
     xs, xi = [0.3, -0.2, 0.7], 0.6
     r6 = (0.1, 0.2, 0.5, 0.3, -0.1, 0.05)

@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from fblin_ros.benchmarks import Row, time_call
-from fblin_ros.laws.unicycle import UnicycleController, UnicycleGains, unicycle_dfl
+from fblin_ros.laws.unicycle import (DEFAULT_POLES, UnicycleController, UnicycleGains,
+                                     unicycle_dfl)
 from fblin_ros.plants.unicycle import Unicycle
 from fblin_ros.references.planar import FigureEight
 from fblin_ros.sim import simulate
@@ -32,7 +33,7 @@ def dfl_numpy(x: np.ndarray, xi: float, ref: np.ndarray, kp: np.ndarray, kd: np.
 
 
 def run() -> list[Row]:
-    gains = UnicycleGains.from_poles((-1.5, -1.5))
+    gains = UnicycleGains.from_poles(DEFAULT_POLES)
     ref = FigureEight()
     x = np.array([0.3, -0.2, 0.7])
     xl = x.tolist()

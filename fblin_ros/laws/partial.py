@@ -1,9 +1,9 @@
 """Partial feedback linearization of underactuated manipulators, lecture 2.1.2, (11)–(30).
 
 The robot ``M(q) q̈ + h(q, q̇) + φ(q) = (0, u)`` (11) is split by joint name into ``ℓ`` passive
-joints ``q1`` and ``m`` actuated joints ``q2`` (THEORY.md errata 8: the acrobot has its passive
-joint first, the pendubot second, the cart-pole's passive pole is the URDF's second joint), and
-``M``, ``h``, ``φ`` are permuted into the blocks of (12)–(13):
+joints ``q1`` and ``m`` actuated joints ``q2`` (:class:`~fblin_ros.laws.joint_split.JointSplit`),
+and ``M``, ``h``, ``φ`` are permuted into the blocks of (12)–(13)
+(:func:`~fblin_ros.laws.joint_split.partition`):
 
 * **collocated** (output ``y = q2``, the actuated joints): ``M̄22 = M22 − M21 M11⁻¹ M12`` (15),
   ``h̄2 = h2 − M21 M11⁻¹ h1`` (16), ``φ̄2 = φ2 − M21 M11⁻¹ φ1`` (17),
@@ -33,148 +33,23 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
+# the split (11) and its blocks (12)–(13) are part of this law's interface: importable from here
+from fblin_ros.laws.joint_split import (COLLOCATED, MODES, NONCOLLOCATED, Blocks,  # noqa: F401
+                                        JointSplit, PartialLinearizationError, check_mode,
+                                        partition)
 from fblin_ros.plants.manipulator import effort_limits
-
-COLLOCATED = "collocated"
-NONCOLLOCATED = "noncollocated"
-MODES = (COLLOCATED, NONCOLLOCATED)
 
 #: Default coupling threshold ``c_min`` on ``σ_min(M12) / tr M``.
 DEFAULT_COUPLING_THRESHOLD = 1e-2
+#: The safe commands of :meth:`PFLController.safe_command`: zero effort
+SAFE_MODES = ("zero",)
 
 _EMPTY = np.zeros(0)
-
-
-class PartialLinearizationError(ValueError):
-    """A joint split or output choice for which the PFL law does not exist, with the reason."""
-
-
-@dataclass(frozen=True)
-class JointSplit:
-    """The passive/actuated partition of a model's joints, form (11).
-
-    Attributes
-    ----------
-    joint_names : tuple of str
-        All joints in the model's order (the order of ``q`` and ``q̇`` in the state).
-    passive : ndarray of int, shape (ℓ,)
-        Indices of ``q1`` in ``q``.
-    actuated : ndarray of int, shape (m,)
-        Indices of ``q2`` in ``q``, in the order of ``u``.
-    """
-
-    joint_names: tuple[str, ...]
-    passive: np.ndarray
-    actuated: np.ndarray
-
-    @classmethod
-    def from_names(cls, joint_names: Sequence[str], *, passive: Sequence[str] | None = None,
-                   actuated: Sequence[str] | None = None) -> JointSplit:
-        """Split ``joint_names`` given the passive joints, the actuated joints, or both.
-
-        A side not given is "every other joint, in model order". Unknown, repeated or overlapping
-        names, or a split with no passive or no actuated joint, raise PartialLinearizationError.
-        """
-        names = tuple(joint_names)
-        index = {n: i for i, n in enumerate(names)}
-        if passive is None and actuated is None:
-            raise PartialLinearizationError("give the passive joints, the actuated joints or both")
-        for label, group in (("passive", passive), ("actuated", actuated)):
-            if group is None:
-                continue
-            if isinstance(group, str):
-                raise PartialLinearizationError(f"{label} must be a list of joint names, got the "
-                                                f"string {group!r}")
-            unknown = [n for n in group if n not in index]
-            if unknown:
-                raise PartialLinearizationError(
-                    f"unknown {label} joint(s) {unknown}; the model has {list(names)}")
-            if len(set(group)) != len(group):
-                raise PartialLinearizationError(f"{label} joints repeat: {list(group)}")
-        if passive is None:
-            passive = [n for n in names if n not in set(actuated)]
-        if actuated is None:
-            actuated = [n for n in names if n not in set(passive)]
-        both = set(passive) & set(actuated)
-        if both:
-            raise PartialLinearizationError(
-                f"joint(s) {sorted(both)} are both passive and actuated")
-        if set(passive) | set(actuated) != set(names):
-            missing = [n for n in names if n not in set(passive) | set(actuated)]
-            raise PartialLinearizationError(f"joint(s) {missing} are neither passive nor actuated")
-        if not passive:
-            raise PartialLinearizationError("no passive joint: the robot is fully actuated, use "
-                                            "computed torque")
-        if not actuated:
-            raise PartialLinearizationError("no actuated joint: nothing to linearize with")
-        p = np.array([index[n] for n in passive], dtype=int)
-        a = np.array([index[n] for n in actuated], dtype=int)
-        p.setflags(write=False)
-        a.setflags(write=False)
-        return cls(names, p, a)
-
-    @property
-    def ell(self) -> int:
-        """``ℓ``, the number of passive joints."""
-        return int(self.passive.size)
-
-    @property
-    def m(self) -> int:
-        """``m``, the number of actuated joints (inputs)."""
-        return int(self.actuated.size)
-
-    @property
-    def passive_names(self) -> tuple[str, ...]:
-        return tuple(self.joint_names[i] for i in self.passive)
-
-    @property
-    def actuated_names(self) -> tuple[str, ...]:
-        return tuple(self.joint_names[i] for i in self.actuated)
-
-    @cached_property
-    def blocks_index(self) -> tuple:
-        """``np.ix_`` meshes of the blocks 11, 12, 21, 22 (computed once)."""
-        p, a = self.passive, self.actuated
-        return np.ix_(p, p), np.ix_(p, a), np.ix_(a, p), np.ix_(a, a)
-
-    def output(self, mode: str) -> np.ndarray:
-        """Indices of the linearized output ``y``: ``q2`` (collocated), ``q1`` (non-collocated)."""
-        return self.actuated if _check_mode(mode) == COLLOCATED else self.passive
-
-    def internal(self, mode: str) -> np.ndarray:
-        """Indices of the internal coordinates ``η1``: ``q1`` (collocated, (20)), ``q2`` ((31))."""
-        return self.passive if _check_mode(mode) == COLLOCATED else self.actuated
-
-
-def _check_mode(mode: str) -> str:
-    if mode not in MODES:
-        raise PartialLinearizationError(f"mode must be one of {MODES}, got {mode!r}")
-    return mode
-
-
-@dataclass(frozen=True)
-class Blocks:
-    """``M``, ``h + φ`` in the blocks of (12)–(13): index 1 passive, index 2 actuated."""
-
-    M11: np.ndarray
-    M12: np.ndarray
-    M21: np.ndarray
-    M22: np.ndarray
-    b1: np.ndarray
-    b2: np.ndarray
-
-
-def partition(M: np.ndarray, h: np.ndarray, phi: np.ndarray | float, split: JointSplit) -> Blocks:
-    """Permute ``M`` (n, n), ``h`` and ``φ`` (n,) into the blocks of (12)–(13); ``b = h + φ``."""
-    i11, i12, i21, i22 = split.blocks_index
-    b = h + phi
-    return Blocks(M[i11], M[i12], M[i21], M[i22], b[split.passive], b[split.actuated])
 
 
 def collocated_terms(blocks: Blocks) -> tuple[np.ndarray, np.ndarray]:
@@ -370,7 +245,7 @@ class PFLController(Controller):
                  coupling_threshold: float = DEFAULT_COUPLING_THRESHOLD,
                  effort_limit: np.ndarray | None = None) -> None:
         super().__init__()
-        self.mode = _check_mode(mode)
+        self.mode = check_mode(mode)
         self.split = JointSplit.from_names(model.joint_names, passive=passive, actuated=actuated)
         if mode == NONCOLLOCATED and self.split.ell > self.split.m:
             raise PartialLinearizationError(
@@ -383,20 +258,32 @@ class PFLController(Controller):
         # one passive, one actuated joint (acrobot, pendubot, cart-pole): the float fast path
         self._pair = ((int(self.split.passive[0]), int(self.split.actuated[0]))
                       if model.n == 2 and self.split.ell == self.split.m == 1 else None)
-        p = self.output.size
-        if reference.dim != p:
-            raise PartialLinearizationError(
-                f"the {mode} output has {p} joint(s) {[model.joint_names[i] for i in self.output]}"
-                f", the reference has dimension {reference.dim}")
-        if reference.order < 2:
-            raise PartialLinearizationError("PFL needs a reference with ÿ_d (order ≥ 2)")
-        self._check_gains(gains, p)
         self.model = model
-        self.reference = reference
+        self.set_reference(reference)
+        self._check_gains(gains, self.output.size)
         self.gains = gains
         self.coupling_threshold = float(coupling_threshold)
         self.n = int(model.n)
         self.effort_limit = effort_limits(model, self.split.actuated, effort_limit)
+
+    def set_reference(self, reference) -> None:
+        """Follow ``reference`` from now on: one dimension per output joint, with ``ÿ_d`` (order
+        ≥ 2); else PartialLinearizationError (a ValueError) and the current reference stays."""
+        p = self.output.size
+        if reference.dim != p:
+            raise PartialLinearizationError(
+                f"the {self.mode} output has {p} joint(s) {list(self.output_names)}, the "
+                f"reference has dimension {reference.dim}")
+        if reference.order < 2:
+            raise PartialLinearizationError("PFL needs a reference with ÿ_d (order ≥ 2)")
+        self.reference = reference
+
+    def safe_command(self, mode: str = "zero") -> np.ndarray:
+        """The command for a bad or stale state, shape (m,) [N·m or N]: ``zero`` effort on every
+        actuated joint (the only mode, :data:`SAFE_MODES`), as with the drives switched off."""
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe mode must be one of {SAFE_MODES}, got {mode!r}")
+        return np.zeros(self.split.m)
 
     @staticmethod
     def _check_gains(gains: ChainGains, p: int) -> None:

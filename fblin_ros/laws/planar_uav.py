@@ -32,13 +32,24 @@ from collections.abc import Sequence
 import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
-from fblin_ros.laws.flatness import FlatnessError, flat_state, reference_feasibility
+from fblin_ros.laws.flatness import (FeasibilityReport, FlatnessError, flat_state,
+                                     reference_feasibility)
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.plants.planar_uav import PlanarUAVParams
 
 OUTPUT_NAMES = ("y", "z")
 #: Default closed-loop poles [1/s] of each axis' 4th-order error chain.
 DEFAULT_POLES = (-2.0, -2.5, -3.0, -3.5)
+#: the safe commands of :meth:`PlanarUAVController.safe_command` (the first is the default)
+SAFE_MODES = ("hover", "zero")
+
+
+class InfeasibleReference(ValueError):
+    """A reference the vehicle cannot fly (:func:`reference_feasibility`): ``report`` says why."""
+
+    def __init__(self, report: FeasibilityReport) -> None:
+        super().__init__(f"infeasible: {report.reason}")
+        self.report = report
 
 
 def planar_uav_gains(k: Sequence[float] | Sequence[Sequence[float]] | None = None,
@@ -210,6 +221,8 @@ class PlanarUAVController(Controller):
         self.thrust_min = tmin
         self.set_gains(gains)
         self.reference = None
+        #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
+        self.reference_report: FeasibilityReport | None = None
         self.set_reference(reference)
 
     def set_gains(self, gains: ChainGains) -> None:
@@ -221,13 +234,38 @@ class PlanarUAVController(Controller):
         self._k = tuple(float(v) for v in gains.k.reshape(-1))
         self._A = gains.closed_loop_matrix()
 
-    def set_reference(self, reference) -> None:
-        """Track ``reference`` from now on (``ξ`` is kept: a new Path does not reset the loop)."""
+    def set_reference(self, reference, *, check: tuple[float, float] | None = None,
+                      refuse_infeasible: bool = True) -> FeasibilityReport | None:
+        """Track ``reference`` from now on (``ξ`` is kept: a new Path does not reset the loop).
+
+        ``reference`` needs ``dim`` 2 (world ``y, z``) and derivatives up to the 4th. With
+        ``check = (t0, t1)`` [s] its flat inputs on ``[t0, t1]`` are checked against the limits
+        (:func:`reference_feasibility`, stored in :attr:`reference_report` and returned); an
+        infeasible one is refused when ``refuse_infeasible`` (else flown saturated, reported).
+        A refused reference raises ``ValueError`` (:class:`InfeasibleReference` when infeasible)
+        with the reason; the current one stays.
+        """
         if getattr(reference, "dim", None) != 2 or getattr(reference, "order", 0) < 4:
             raise ValueError(f"the planar UAV needs a 2-D reference (y, z) with derivatives up to "
                              f"the 4th; got dim={getattr(reference, 'dim', None)}, "
                              f"order={getattr(reference, 'order', None)}")
+        report = None
+        if check is not None:
+            report = reference_feasibility(reference, self.params, check[0], check[1],
+                                           thrust_min=self.thrust_min)
+            if not report.ok and refuse_infeasible:
+                raise InfeasibleReference(report)
         self.reference = reference
+        self.reference_report = report
+        return report
+
+    def safe_command(self, mode: str = "hover") -> np.ndarray:
+        """The command for a bad or stale state: ``hover`` ``u = (m g, 0)`` [N, N·m] or ``zero``
+        (rotors off)."""
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe mode must be one of {list(SAFE_MODES)}, got {mode!r}")
+        thrust = self.params.hover_thrust if mode == "hover" else 0.0
+        return np.array([thrust, 0.0])
 
     @property
     def closed_loop_matrix(self) -> np.ndarray:

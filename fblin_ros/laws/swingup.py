@@ -31,7 +31,8 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from fblin_ros.laws.controller import Controller, Evaluation
-from fblin_ros.laws.partial import JointSplit, collocated_terms, partition
+from fblin_ros.laws.joint_split import JointSplit, partition
+from fblin_ros.laws.partial import collocated_terms
 
 _EMPTY = np.zeros(0)
 #: Upright state ``(q1, q2, q̇1, q̇2)`` [rad, rad/s].

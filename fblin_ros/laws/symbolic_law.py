@@ -25,10 +25,12 @@ from scipy.linalg import block_diag
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, companion_matrix
-from fblin_ros.symbolic.derive import CompiledDerivation, Derivation
+from fblin_ros.symbolic.derive import CompiledDerivation, Derivation, equilibrium_input
 
 #: Default closed-loop poles [1/s] of a chain of order γ: the first γ of these.
 DEFAULT_POLES = (-2.0, -2.5, -3.0, -3.5, -4.0, -4.5, -5.0, -5.5)
+#: the safe commands of :meth:`SymbolicController.safe_command` (the first is the default)
+SAFE_MODES = ("zero", "equilibrium")
 
 
 def output_gains(gamma: Sequence[int], *, poles=None, k=None,
@@ -140,6 +142,8 @@ class SymbolicController(Controller):
         self._limited = bool(np.isfinite(self.u_min).any() or np.isfinite(self.u_max).any())
         self._track = self.compiled.tracking.fn
         self._rows = max(self.gamma) + 1
+        #: ``u*`` holding the model's equilibrium ``x*``: ``f(x*) + g(x*) u* = 0`` (least squares)
+        self.equilibrium_input = equilibrium_input(orig)
         self.set_reference(reference)
         self.set_gains(gains if gains is not None else output_gains(self.gamma,
                                                                      names=self.output_names))
@@ -168,7 +172,8 @@ class SymbolicController(Controller):
         self._A = block_diag(*[companion_matrix(gn.k[0]) for gn in gains])
 
     def set_reference(self, reference) -> None:
-        """Track ``reference`` (``dim = p``, ``order ≥ max γ``) from the next evaluation on."""
+        """Track ``reference`` (``dim = p``, ``order ≥ max γ``) from the next evaluation on; else
+        ``ValueError`` and the current reference stays."""
         dim = getattr(reference, "dim", None)
         order = getattr(reference, "order", None)
         if dim != self.p:
@@ -183,6 +188,13 @@ class SymbolicController(Controller):
     def closed_loop_matrix(self) -> np.ndarray:
         """``A`` of ``ż = A z``, ``z`` output-major (module docstring), shape (ρ, ρ)."""
         return self._A
+
+    def safe_command(self, mode: str = "zero") -> np.ndarray:
+        """The command for a bad or stale state or a singular ``G`` [input units], shape (m,):
+        ``zero`` or ``equilibrium`` (:attr:`equilibrium_input`, the ``u*`` holding ``x*``)."""
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe mode must be one of {list(SAFE_MODES)}, got {mode!r}")
+        return np.zeros(self.n_u) if mode == "zero" else self.equilibrium_input.copy()
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
         """``ξ(t0)``: ``xi0`` if given, else the ``ξ`` that puts the output derivatives on the

@@ -129,6 +129,14 @@ class UnicycleGains:
 DEFAULT_POLES = (-1.5, -1.5)
 """Default closed-loop poles of each axis [1/s]: ``k_p = 2.25``, ``k_d = 3``."""
 
+#: how :meth:`UnicycleController.update` holds the command until the next state (the first is
+#: the default)
+HOLD_MODES = ("midpoint", "zoh")
+#: a gap between states longer than this [s] restarts ``ξ`` from the feedforward (default)
+MAX_GAP = 0.5
+#: the safe commands of :meth:`UnicycleController.safe_command`
+SAFE_MODES = ("zero",)
+
 
 # --------------------------------------------------------------------------------------------
 # pure laws
@@ -316,12 +324,13 @@ class UnicycleController(Controller):
 
     def __init__(self, reference, gains: UnicycleGains | None = None,
                  limits: UnicycleLimitsConfig | None = None, absolute_time: bool = False,
-                 max_gap: float = 0.5, hold: str = "midpoint", hold_period: float = 0.0) -> None:
+                 max_gap: float = MAX_GAP, hold: str = HOLD_MODES[0],
+                 hold_period: float = 0.0) -> None:
         super().__init__()
         if not (math.isfinite(max_gap) and max_gap > 0):
             raise ValueError(f"max_gap must be a number of seconds > 0, got {max_gap}")
-        if hold not in ("midpoint", "zoh"):
-            raise ValueError(f"hold must be 'midpoint' or 'zoh', got {hold!r}")
+        if hold not in HOLD_MODES:
+            raise ValueError(f"hold must be one of {list(HOLD_MODES)}, got {hold!r}")
         if not (math.isfinite(hold_period) and hold_period >= 0):
             raise ValueError(f"hold_period must be a number of seconds >= 0 (0: from the "
                              f"stamps), got {hold_period}")
@@ -349,7 +358,12 @@ class UnicycleController(Controller):
         self._kd_bar = 0.5 * float(gains.kd[0, 0] + gains.kd[1, 1])
 
     def set_reference(self, reference, absolute_time: bool = False) -> None:
-        """Follow ``reference`` from now on (``ξ`` carries over: it is the robot's speed)."""
+        """Follow ``reference`` from now on (``ξ`` carries over: it is the robot's speed).
+
+        ``reference`` must be planar (``dim`` 2) with derivatives up to order 2, else
+        ``ValueError`` and the current reference stays. ``absolute_time``: its clock is the
+        ``t`` given to :meth:`update` (a node owning the time origin), else ``t − t0``.
+        """
         _check_reference(reference)
         self.reference = reference
         self.absolute_time = bool(absolute_time)
@@ -368,6 +382,13 @@ class UnicycleController(Controller):
         self.t_origin = float(t0)
         self._period = self.hold_period
         super().reset(t0, x0)
+
+    def safe_command(self, mode: str = "zero") -> np.ndarray:
+        """The command for a bad or stale state: ``zero`` — ``u = (0, 0)`` [m/s, rad/s], the robot
+        stops (``ξ`` is left as is; a gap longer than ``max_gap`` restarts it)."""
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe mode must be one of {list(SAFE_MODES)}, got {mode!r}")
+        return np.zeros(2)
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
         """``ξ0 = σ max(|u1d(t0)|, ξ_min)`` [m/s], clamped to ``max_speed``: never 0."""
@@ -414,6 +435,7 @@ class UnicycleController(Controller):
         if t_prev is None or t >= t_prev:
             self.t_last = t
         self.last = ev
+        self.x_last = x
         return ev
 
     def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:

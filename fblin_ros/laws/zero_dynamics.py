@@ -37,9 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from fblin_ros.laws.gains import ChainGains
-from fblin_ros.laws.partial import (COLLOCATED, DEFAULT_COUPLING_THRESHOLD, JointSplit,
-                                    PartialLinearizationError, _check_mode, coupling_scale,
-                                    partition,
+from fblin_ros.laws.joint_split import (COLLOCATED, JointSplit, PartialLinearizationError,
+                                        check_mode, partition)
+from fblin_ros.laws.partial import (DEFAULT_COUPLING_THRESHOLD, coupling_scale,
                                     right_pseudo_inverse)
 
 
@@ -86,7 +86,7 @@ class InternalDynamics:
 
     def __init__(self, model, split: JointSplit, mode: str, gains: ChainGains, reference,
                  coupling_threshold: float = DEFAULT_COUPLING_THRESHOLD) -> None:
-        self.mode = _check_mode(mode)
+        self.mode = check_mode(mode)
         if not hasattr(reference, "derivatives"):
             reference = _Constant(reference)
         self.model, self.split, self.gains, self.reference = model, split, gains, reference

@@ -7,3 +7,57 @@ turn a params-file section into the controller, the plant or the initial state
 and call these builders; ``sim.py`` users, the reports, ``fblin analyze``/``replay`` and the tests
 call the same builders, so a node and its offline twin cannot disagree.
 """
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+#: controller node (its executable, node and params-file section name) → its builder
+CONTROLLERS = {
+    "computed_torque": "fblin_ros.params.manipulator:computed_torque_from_params",
+    "pfl_controller": "fblin_ros.params.manipulator:pfl_from_params",
+    "unicycle_controller": "fblin_ros.params.unicycle:unicycle_from_params",
+    "planar_uav_controller": "fblin_ros.params.planar_uav:planar_uav_from_params",
+    "model_controller": "fblin_ros.params.model:model_controller_from_params",
+}
+#: controllers whose closed loop is ``z = (e, ė)`` per output joint, ``A`` from the gains alone
+JOINT_SPACE = ("computed_torque", "pfl_controller")
+
+
+def _builder(node: str):
+    if node not in CONTROLLERS:
+        raise ValueError(f"{node!r} is not a controller node; one of {sorted(CONTROLLERS)}")
+    module, name = CONTROLLERS[node].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def controller_from_params(node: str, values: Mapping[str, Any] | None = None):
+    """The controller the ``node`` section of a params file configures (ROS-free)."""
+    return _builder(node)(values)
+
+
+def closed_loop_from_params(node: str, values: Mapping[str, Any] | None,
+                            outputs: int | None = None) -> np.ndarray:
+    """The designed closed-loop matrix ``A`` (``ż = A z``) of a controller section.
+
+    Built from the controller itself; when that cannot be done here (the section names no URDF,
+    or its URDF is not on this machine) and the law is a joint-space one whose ``A`` depends on
+    the gains alone, from the gains for ``outputs`` output joints — so a bag can be analysed away
+    from the robot's files.
+    """
+    from fblin_ros.params.spec import flatten, resolve
+
+    gains_only = node in JOINT_SPACE and outputs is not None
+    if not (gains_only and not flatten(values or {}).get("urdf")):
+        try:
+            return np.asarray(controller_from_params(node, values).closed_loop_matrix, float)
+        except FileNotFoundError:
+            if not gains_only:
+                raise
+    from fblin_ros.params.manipulator import JOINT_GAIN_PARAMS, joint_gains_from
+
+    names = [f"y{i}" for i in range(outputs)]
+    return joint_gains_from(resolve(JOINT_GAIN_PARAMS, values), names).closed_loop_matrix()

@@ -1,18 +1,25 @@
-"""The manipulator loop's parameters and builders: ``computed_torque`` (lecture (6)–(10)).
+"""The manipulator loop's parameters and builders: ``computed_torque`` (lecture (6)–(10)),
+``pfl_controller`` (lecture 2.1.2, (11)–(30)) and ``manipulator_sim``.
 
-``computed_torque_from_params(values)`` is what the ``computed_torque`` node runs, built from a
-params-file section (``ros__parameters``, nested or dotted names) without ROS.
+What the nodes run, built from a params-file section (``ros__parameters``, nested or dotted
+names) without ROS: :func:`computed_torque_from_params`, :func:`pfl_from_params`, and for the sim
+:func:`manipulator_plant_from_params` with :func:`manipulator_initial_state`. The reports
+(``fblin zero-dynamics``), ``sim.py`` users and the tests call the same functions.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from fblin_ros.laws.computed_torque import LAWS, SAFE_MODES, ComputedTorqueController, joint_gains
 from fblin_ros.laws.gains import ChainGains
+from fblin_ros.laws.joint_split import COLLOCATED, MODES, JointSplit
+from fblin_ros.laws.partial import DEFAULT_COUPLING_THRESHOLD, PFLController
 from fblin_ros.params.spec import Param, one_of, resolve
 from fblin_ros.paths import resolve_path
-from fblin_ros.plants.manipulator import ManipulatorModel, ModelError
+from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant, ModelError
 from fblin_ros.references.joint import REFERENCE_TYPES, joint_reference
 
 # -- shared by the manipulator nodes ------------------------------------------------------------
@@ -47,11 +54,18 @@ JOINT_REFERENCE_PARAMS = (
 )
 
 
-def load_model(values: Mapping[str, Any], *, what: str = "controller") -> ManipulatorModel:
-    """The pinocchio model of ``values["urdf"]`` with ``values["gravity"]``."""
+def load_model(values: Mapping[str, Any], *, what: str = "controller",
+               mass_scale: Sequence[float] | float = 1.0) -> ManipulatorModel:
+    """The pinocchio model of ``values["urdf"]`` with ``values["gravity"]`` [m/s²].
+
+    ``mass_scale`` scales the links' masses and inertias: one factor, or one per link (the sim's
+    model mismatch, :meth:`ManipulatorModel.from_urdf`).
+    """
     if not values.get("urdf"):
         raise ValueError(f"parameter 'urdf' is required: the path of the {what}'s robot URDF")
+    scale = np.atleast_1d(np.asarray(mass_scale, dtype=float))
     return ManipulatorModel.from_urdf(resolve_path(values["urdf"], what="URDF"),
+                                      mass_scale=float(scale[0]) if scale.size == 1 else scale,
                                       gravity=values["gravity"])
 
 
@@ -113,3 +127,89 @@ def computed_torque_from_params(values: Mapping[str, Any] | None = None, *,
     return ComputedTorqueController(
         model, joint_reference_from(v, model.n), joint_gains_from(v, model.joint_names),
         law=v["law"], effort_limit=v["effort_limits"])
+
+
+# -- pfl_controller -------------------------------------------------------------------------------
+PFL_PARAMS = (
+    URDF,
+    Param("mode", COLLOCATED, "collocated: y = actuated joints (18); noncollocated: y = passive "
+          "joints (29)", kind="string", check=one_of(*MODES)),
+    Param("passive", None, "passive joints (default: those not in 'actuated')",
+          kind="string_array"),
+    Param("actuated", None, "actuated joints, in command order (default: those not in "
+          "'passive')", kind="string_array"),
+    Param("coupling_threshold", DEFAULT_COUPLING_THRESHOLD, "noncollocated: σ_min(M12)/tr M "
+          "below this is reported singular and the damped pseudo-inverse is used", minimum=1e-9,
+          maximum=0.999),
+    Param("effort_limits", None, "|u| limits of the actuated joints [N·m or N] (default: the "
+          "URDF's)", kind="double_array", minimum=0.0),
+    GRAVITY,
+    *JOINT_GAIN_PARAMS,
+    *JOINT_REFERENCE_PARAMS,
+)
+
+
+def pfl_from_params(values: Mapping[str, Any] | None = None, *,
+                    model: ManipulatorModel | None = None) -> PFLController:
+    """The controller of a ``pfl_controller`` params section (defaults for what is not given).
+
+    Collocated (18) or non-collocated (29) PFL on the URDF's robot; ``passive`` and/or
+    ``actuated`` name the split (one is required). The reference and the gains are for the output
+    joints (``controller.output_names``: the actuated ones collocated, the passive ones
+    non-collocated); ``u`` is in the order of ``actuated``. ``model`` replaces the URDF's model (a
+    model built elsewhere, the same robot). A bad value raises ``ValueError`` with the reason.
+    """
+    v = resolve(PFL_PARAMS, values)
+    model = model if model is not None else load_model(v)
+    if v["passive"] is None and v["actuated"] is None:
+        raise ValueError("give 'passive' or 'actuated' (joint names): which joints have no "
+                         "actuator")
+    split = JointSplit.from_names(model.joint_names, passive=v["passive"],
+                                  actuated=v["actuated"])  # a bad name raises ValueError
+    output = [model.joint_names[i] for i in split.output(v["mode"])]
+    return PFLController(
+        model, joint_reference_from(v, len(output)), joint_gains_from(v, output),
+        passive=split.passive_names, actuated=split.actuated_names, mode=v["mode"],
+        coupling_threshold=v["coupling_threshold"], effort_limit=v["effort_limits"])
+
+
+# -- manipulator_sim ------------------------------------------------------------------------------
+MANIPULATOR_SIM_PARAMS = (
+    URDF,
+    Param("actuated", None, "actuated joints, in command order (default: all)",
+          kind="string_array"),
+    Param("initial_positions", None, "q(0) [rad or m], URDF joint order (default 0)",
+          kind="double_array"),
+    Param("initial_velocities", None, "q̇(0) [rad/s or m/s], URDF joint order (default 0)",
+          kind="double_array"),
+    Param("mass_scale", [1.0], "link mass and inertia factors of the simulated robot against "
+          "the URDF: one for all links or one per link", kind="double_array", minimum=1e-6),
+    Param("effort_limit", True, "clip torques at the URDF effort limits", kind="bool"),
+    GRAVITY,
+)
+
+
+def manipulator_plant_from_params(values: Mapping[str, Any] | None = None) -> ManipulatorPlant:
+    """The plant of a ``manipulator_sim`` params section: ``ẋ = (q̇, q̈)`` of the URDF's robot
+    (its links scaled by ``mass_scale``), zero torque on the joints not in ``actuated`` (form
+    (11)), inputs clipped at the URDF effort limits when ``effort_limit``."""
+    v = resolve(MANIPULATOR_SIM_PARAMS, values)
+    model = load_model(v, what="sim", mass_scale=v["mass_scale"])
+    return ManipulatorPlant(model, v["actuated"], effort_limit=v["effort_limit"])
+
+
+def manipulator_initial_state(values: Mapping[str, Any] | None, plant: ManipulatorPlant
+                              ) -> np.ndarray:
+    """``x0 = (q(0), q̇(0))``, shape (2n,), of a ``manipulator_sim`` section (0 where not given),
+    in the plant's joint order; a wrong length raises ``ValueError`` naming the joints."""
+    v = resolve(MANIPULATOR_SIM_PARAMS, values)
+    names = list(plant.model.joint_names)
+    n = len(names)
+    parts = []
+    for name in ("initial_positions", "initial_velocities"):
+        x = np.zeros(n) if v[name] is None else np.asarray(v[name], dtype=float)
+        if x.size != n:
+            raise ValueError(f"parameter '{name}' needs {n} values (joints {names}), got "
+                             f"{x.size}")
+        parts.append(x)
+    return np.concatenate(parts)

@@ -7,6 +7,7 @@ against the same specs, so a default, a range or a check is written once.
 """
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -66,6 +67,8 @@ class Param:
                     raise TypeError
                 out = value
             elif k in ("double_array", "int_array"):
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    value = [value]  # one number: "one for all" (``kp: 100`` for ``[100]``)
                 seq = list(value) if not isinstance(value, (str, bytes)) else None
                 if seq is None or any(isinstance(v, bool) or not isinstance(v, (int, float))
                                       for v in seq):
@@ -103,6 +106,12 @@ def one_of(*allowed: str) -> Callable[[Any], None]:
         if v not in allowed:
             raise ValueError(f"must be one of {list(allowed)}, got {v!r}")
     return check
+
+
+def default_of(fn: Callable[..., Any], name: str) -> Any:
+    """The default of argument ``name`` of ``fn`` (a law's or reference's constructor), so that a
+    spec reads the default the code already has instead of writing it a second time."""
+    return inspect.signature(fn).parameters[name].default
 
 
 def flatten(section: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

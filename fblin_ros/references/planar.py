@@ -14,7 +14,8 @@ same time).
   continuous.
 * :class:`PathSpline` — a smooth interpolant of time-stamped points ``(t_i, x_i, y_i)``: a quintic
   spline (C⁴) with the robot at rest at both ends (held there beyond them, C² everywhere), or a
-  natural cubic (C²) extrapolated along its end tangents.
+  natural cubic (C²) extrapolated along its end tangents; :func:`time_path` gives the knot times
+  of a ``nav_msgs/Path`` (its stamps, or timed at a speed from the current reference).
 """
 from __future__ import annotations
 
@@ -318,6 +319,35 @@ def times_from_speed(x: Sequence[float], y: Sequence[float], speed: float,
     xy = np.column_stack([np.asarray(x, float), np.asarray(y, float)])
     d = np.hypot(*np.diff(xy, axis=0).T)
     return float(t0) + np.concatenate([[0.0], np.cumsum(d)]) / speed
+
+
+def time_path(xy, stamps, header_stamp: float = 0.0, *, t0: float, t_now: float, speed: float,
+              current: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The knots ``(t, x, y)`` [s, m, m] of a path in controller time (``stamp − t0``).
+
+    ``xy`` (n, 2) [m] are a nav_msgs/Path's positions, ``stamps`` (n,) its poses' stamps and
+    ``header_stamp`` its header's [s]. Stamps that are all non-zero and strictly increasing are
+    kept. Otherwise consecutive repeated positions are dropped, ``current`` (the reference position
+    now) is put first if the path does not start there (so ``y_d`` stays continuous), and the
+    points are timed at ``speed`` [m/s] (:func:`times_from_speed`) from the header stamp, or from
+    ``t_now`` when it is zero. ``ValueError`` for no, non-finite or fewer than two distinct points.
+    """
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    st = np.asarray(stamps, dtype=float)
+    if not len(xy):
+        raise ValueError("the path has no poses")
+    if not np.all(np.isfinite(xy)):
+        raise ValueError("the path has NaN or inf positions")
+    if len(st) >= 2 and np.all(st > 0.0) and np.all(np.diff(st) > 0.0):
+        return st - t0, xy[:, 0], xy[:, 1]
+    if current is not None and np.hypot(*(xy[0] - current)) > 1e-3:
+        xy = np.vstack([current, xy])
+    xy = xy[np.concatenate([[True], np.any(np.diff(xy, axis=0) != 0.0, axis=1)])]
+    if len(xy) < 2:
+        raise ValueError("the path needs two distinct positions (or stamped poses); it has one "
+                         "and the robot's reference is already there")
+    start = header_stamp - t0 if header_stamp > 0.0 else t_now
+    return times_from_speed(xy[:, 0], xy[:, 1], speed, start), xy[:, 0], xy[:, 1]
 
 
 class PathSpline(_Planar):

@@ -9,7 +9,8 @@ With ``limits`` the thrust is clipped to ``[0, thrust_max]`` and the torque to
 thrust ``m g`` by default, or zero). The start is ``initial_state`` (y, z, roll, ẏ, ż, roll_rate), or —
 with ``start_on_reference`` — the flat state of the ``reference.*`` parameters at t = 0 (the same
 parameters as ``planar_uav_controller``'s): the vehicle starts exactly on the trajectory.
-Modes ``lockstep`` / ``realtime``: see SimNode.
+Modes ``lockstep`` / ``realtime``: see SimNode. The parameters, the plant's and the initial
+state's builders are in :mod:`fblin_ros.params.planar_uav`.
 """
 from __future__ import annotations
 
@@ -17,37 +18,23 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 
-from fblin_ros.laws.flatness import flat_state
-from fblin_ros.plants.planar_uav import STATE_NAMES, PlanarUAV
-from fblin_ros.params.spec import Param, one_of
-from fblin_ros.ros.sim_node import SimNode
-from fblin_ros.ros.planar_uav_node import (odometry_message, reference_from, reference_params,
-                                           vehicle_from, vehicle_params)
+from fblin_ros.params.planar_uav import (PLANAR_UAV_SIM_PARAMS, planar_uav_initial_state,
+                                         planar_uav_plant_from_params)
+from fblin_ros.plants.planar_uav import STATE_NAMES
+from fblin_ros.ros import topics
+from fblin_ros.ros.planar_uav_node import odometry_message
 from fblin_ros.ros.runner import run
+from fblin_ros.ros.sim_node import SimNode
 
 
 class PlanarUAVSimNode(SimNode):
     """Planar-UAV simulation node (see the module docstring for topics and parameters)."""
 
     def __init__(self, **node_kwargs) -> None:
-        specs = [
-            *vehicle_params(), *reference_params(),
-            Param("limits", True, "apply 0 ≤ u1 ≤ thrust_max, |u2| ≤ torque_max", kind="bool"),
-            Param("initial_state", [0.0, 1.5, 0.0, 0.0, 0.0, 0.0], "x(0) = (y, z, roll, ẏ, ż, "
-                  "roll_rate) [m, m, rad, m/s, m/s, rad/s]", kind="double_array"),
-            Param("start_on_reference", False, "start on the reference's flat state at t = 0 "
-                  "(plus initial_offset)", kind="bool"),
-            Param("initial_offset", [0.0] * 6, "added to the flat start state", kind="double_array"),
-            Param("initial_command", "hover", "command held until the first cmd_wrench arrives: "
-                  "hover (u1 = m g, u2 = 0) | zero (rotors off)", kind="string",
-                  check=one_of("hover", "zero")),
-            Param("odom_frame", "odom", "frame of the pose", kind="string"),
-            Param("base_frame", "base_link", "frame of the twist and of cmd_wrench", kind="string"),
-        ]
-        super().__init__("planar_uav_sim", Odometry, "odom", WrenchStamped, "cmd_wrench",
-                         extra_params=specs, **node_kwargs)
+        super().__init__("planar_uav_sim", Odometry, topics.ODOM, WrenchStamped,
+                         topics.CMD_WRENCH, extra_params=PLANAR_UAV_SIM_PARAMS, **node_kwargs)
         p = self.params
-        self.plant = PlanarUAV(vehicle_from(p.values), limits=p["limits"])
+        self.plant = planar_uav_plant_from_params(p.values)
         self._odom = Odometry()
         self.start()
         self.get_logger().info(f"simulating the planar UAV from x0 = "
@@ -55,20 +42,7 @@ class PlanarUAVSimNode(SimNode):
                                f"mode {p['mode']}")
 
     def initial_state(self) -> np.ndarray:
-        p = self.params
-        if p["start_on_reference"]:
-            ref, _ = reference_from(p.values)
-            offset = np.asarray(p["initial_offset"], dtype=float)
-            if offset.shape != (6,):
-                raise ValueError(f"parameter 'initial_offset' needs 6 values {STATE_NAMES}, got "
-                                 f"{offset.size}")
-            t0 = getattr(ref, "t_start", 0.0)
-            return flat_state(ref.derivatives(t0), self.plant.params).x + offset
-        x0 = np.asarray(p["initial_state"], dtype=float)
-        if x0.shape != (6,):
-            raise ValueError(f"parameter 'initial_state' needs 6 values {STATE_NAMES}, got "
-                             f"{x0.size}")
-        return x0
+        return planar_uav_initial_state(self.params.values)
 
     def zero_command(self) -> np.ndarray:
         """Held until the first command: ``initial_command`` (hover by default, so that a realtime

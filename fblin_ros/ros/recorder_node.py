@@ -46,10 +46,11 @@ from fblin_ros.bag import msgdefs
 from fblin_ros.bag.writer import BagWriter, qos_profile
 from fblin_ros.params.spec import Param
 from fblin_ros.ros.params import Parameters
+from fblin_ros.ros import topics
 from fblin_ros.ros.runner import run
 
-CLOCK_TOPIC = ("/clock", "rosgraph_msgs/msg/Clock")
-DIAGNOSTICS_TOPIC = ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+CLOCK_TOPIC = (topics.CLOCK, topics.CLOCK_TYPE)
+DIAGNOSTICS_TOPIC = (topics.DIAGNOSTICS, topics.DIAGNOSTIC_ARRAY_TYPE)
 
 
 def default_bag_dir() -> str:
@@ -224,7 +225,7 @@ class RecorderNode(Node):
         # has a matched publisher and every publisher the graph shows is matched; values: the
         # messages written per topic. A lockstep sim (`wait_for_recorder`) starts on OK — so the
         # bag holds the run from its first state — and pauses while the recorder lags behind.
-        self._status_pub = self.create_publisher(DiagnosticStatus, "~/status", 10)
+        self._status_pub = self.create_publisher(DiagnosticStatus, topics.RECORDER_STATUS, 10)
         self._status_timer = self.create_timer(0.05, self._publish_status)
         self._discover()
         self._flush_timer = self.create_timer(min(0.25, p["flush_period"] / 2),

@@ -5,12 +5,16 @@ from pathlib import Path
 
 import numpy as np
 
+from fblin_ros.bag.contracts import leaf
 from fblin_ros.bag.reader import BagReader
+from fblin_ros.ros.topics import ERROR, JOINT_STATE_TYPE
 
 
 def error_topics(reader: BagReader) -> list[str]:
+    """The ``<controller>/error`` JointState topics of the bag, sorted."""
+    suffix = "/" + leaf(ERROR)
     return sorted(t for t, info in reader.topics.items()
-                  if t.endswith("/error") and info.type == "sensor_msgs/msg/JointState")
+                  if t.endswith(suffix) and info.type == JOINT_STATE_TYPE)
 
 
 def tracking_summary(bag: str | Path) -> dict:

@@ -13,6 +13,10 @@ After the command, a controller publishes (each stamped like the state it answer
 The messages are allocated once and refilled; arrays go in as ``array('d')``, which the generated
 setters take without a per-element check (a third of the cost of new messages from lists). The
 layout equals :func:`fblin_ros.ros.conversions.reference_point` / ``joint_state`` (tested).
+
+The general-model controller, whose contract is std_msgs/Float64MultiArray throughout, publishes
+the same three facts as labeled arrays stamped in their first entry (:class:`ArrayTelemetry`):
+``~/reference`` ``[t, y_d, ẏ_d, …]``, ``~/error`` ``[t, z]``, ``~/compensator`` ``[t, ξ]``.
 """
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ from collections.abc import Sequence
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from fblin_ros.ros import topics
@@ -79,10 +84,13 @@ class Telemetry:
 
     @classmethod
     def joint_space(cls, names: Sequence[str], *, effort: str = ALWAYS,
+                    xi_names: Sequence[str] | None = None,
                     node: Node | None = None) -> Telemetry:
-        """The layout of a joint-space law: ``z = (e, ė)`` over ``names``."""
+        """The layout of a law whose error is ``z = (e, ė)`` over ``names`` (a joint-space law,
+        the unicycle's planar position)."""
         n = len(names)
-        return cls(names, names, range(n), range(n, 2 * n), effort=effort, node=node)
+        return cls(names, names, range(n), range(n, 2 * n), effort=effort, xi_names=xi_names,
+                   node=node)
 
     def fill(self, stamp, ev, xi=None) -> tuple[JointTrajectory, JointState, JointState | None]:
         """The three messages for one evaluation ``ev`` (``ev.reference``, ``ev.error``,
@@ -113,3 +121,67 @@ class Telemetry:
         self.err_pub.publish(err)
         if xi_msg is not None:
             self.xi_pub.publish(xi_msg)
+
+
+def labeled_array(label: str, size: int) -> Float64MultiArray:
+    """A Float64MultiArray whose one layout dimension names its ``size`` entries (``label``)."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=size)]
+    return msg
+
+
+class ArrayTelemetry:
+    """Writer of ``~/reference``, ``~/error`` and ``~/compensator`` as stamped Float64MultiArray.
+
+    Each message is ``[t, …]``: the time [s] first, then the reference derivatives ``y_d^{(j)}``
+    row-major (``reference_rows`` rows of ``len(output_names)``), the error ``z`` (``ż = A z``,
+    entries named ``error_names``) or the compensator ``ξ`` (``xi_names``; ``None``: a static law,
+    no ``~/compensator``). The layout labels say so, for a reader of the bag alone.
+
+    Parameters
+    ----------
+    output_names : sequence of str
+    reference_rows : int
+        Rows of ``ev.reference`` published (``max γ + 1``, at least 3).
+    error_names : sequence of str
+    xi_names : sequence of str, optional
+    node : Node, optional
+        Creates the publishers (``publish``); without one, ``fill`` builds the messages only.
+    """
+
+    def __init__(self, output_names: Sequence[str], reference_rows: int,
+                 error_names: Sequence[str], xi_names: Sequence[str] | None = None, *,
+                 node: Node | None = None) -> None:
+        self.ref = labeled_array("t,y_d^(0..%d) x %s row-major" % (reference_rows - 1,
+                                                                     ",".join(output_names)),
+                                 1 + reference_rows * len(output_names))
+        self.err = labeled_array("t," + ",".join(error_names), 1 + len(error_names))
+        self.xi = (labeled_array("t," + ",".join(xi_names), 1 + len(xi_names))
+                   if xi_names else None)
+        self.ref_pub = self.err_pub = self.xi_pub = None
+        if node is not None:
+            self.ref_pub = node.create_publisher(Float64MultiArray, topics.REFERENCE, CONTROL_QOS)
+            self.err_pub = node.create_publisher(Float64MultiArray, topics.ERROR, CONTROL_QOS)
+            if self.xi is not None:
+                self.xi_pub = node.create_publisher(Float64MultiArray, topics.COMPENSATOR,
+                                                    CONTROL_QOS)
+
+    def fill(self, t: float, ev, xi=None):
+        """The messages for one evaluation ``ev`` at time ``t`` [s] and the compensator ``xi``."""
+        self.ref.data = [t, *ev.reference.ravel().tolist()]
+        self.err.data = [t, *ev.error.tolist()]
+        if self.xi is not None:
+            self.xi.data = [t, *xi.tolist()]
+        return self.ref, self.err, self.xi
+
+    def publish(self, t: float, ev, xi=None) -> None:
+        """``fill`` and publish on the node's telemetry topics."""
+        ref, err, xi_msg = self.fill(t, ev, xi)
+        self.ref_pub.publish(ref)
+        self.err_pub.publish(err)
+        if xi_msg is not None:
+            self.xi_pub.publish(xi_msg)
+
+    @property
+    def publishers(self) -> list:
+        return [p for p in (self.ref_pub, self.err_pub, self.xi_pub) if p is not None]

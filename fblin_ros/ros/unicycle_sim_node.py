@@ -11,68 +11,39 @@ quaternion about ``z``; the twist — the speeds actually applied after the driv
 Drive limits on the sim side (0 = none): ``max_speed``, ``max_turn_rate`` clip the command;
 ``max_accel``, ``max_angular_accel`` ramp the applied speeds towards it at every RK4 step.
 ``initial_pose`` = ``[x, y, yaw]`` [m, m, rad]. Modes ``lockstep`` / ``realtime``: see SimNode.
+The parameters and the plant's builder are in :mod:`fblin_ros.params.unicycle`.
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 
-from fblin_ros.plants.unicycle import (
-    Unicycle,
-    UnicycleLimits,
-    quaternion_from_yaw,
-    rate_limit,
-)
-from fblin_ros.params.spec import Param
+from fblin_ros.params.unicycle import (UNICYCLE_SIM_PARAMS, unicycle_initial_state,
+                                       unicycle_plant_from_params)
+from fblin_ros.plants.unicycle import quaternion_from_yaw, rate_limit
+from fblin_ros.ros import topics
 from fblin_ros.ros.conversions import sec_to_stamp
 from fblin_ros.ros.qos import LATEST_QOS
-from fblin_ros.ros.sim_node import SimNode
 from fblin_ros.ros.runner import run
+from fblin_ros.ros.sim_node import SimNode
 from fblin_ros.sim import rk4_step
-
-
-def _limit(value: float) -> float:
-    return math.inf if value == 0.0 else value
-
-
-def _check_pose(v) -> None:
-    if len(v) != 3:
-        raise ValueError(f"needs 3 values [x, y, yaw] (m, m, rad), got {len(v)}")
 
 
 class UnicycleSimNode(SimNode):
     """Unicycle simulation node (see the module docstring for topics and parameters)."""
 
     def __init__(self, **node_kwargs) -> None:
-        specs = [
-            Param("initial_pose", [0.0, 0.0, 0.0], "x(0) = [x, y, yaw] [m, m, rad]",
-                  kind="double_array", check=_check_pose),
-            Param("max_speed", 0.0, "|u1| limit of the drive [m/s]; 0 for none", minimum=0.0),
-            Param("max_turn_rate", 0.0, "|u2| limit of the drive [rad/s]; 0 for none",
-                  minimum=0.0),
-            Param("max_accel", 0.0, "|du1/dt| limit of the drive [m/s²]; 0 for none",
-                  minimum=0.0),
-            Param("max_angular_accel", 0.0, "|du2/dt| limit of the drive [rad/s²]; 0 for none",
-                  minimum=0.0),
-            Param("use_stamped_cmd_vel", False, "subscribe geometry_msgs/TwistStamped instead "
-                  "of Twist", kind="bool"),
-            Param("odom_frame", "odom", "header.frame_id of odom", kind="string"),
-            Param("base_frame", "base_link", "child_frame_id of odom", kind="string"),
-        ]
-        super().__init__("unicycle_sim", Odometry, "odom", Twist, "cmd_vel", extra_params=specs,
-                         **node_kwargs)
+        super().__init__("unicycle_sim", Odometry, topics.ODOM, Twist, topics.CMD_VEL,
+                         extra_params=UNICYCLE_SIM_PARAMS, **node_kwargs)
         p = self.params
         self.stamped = stamped = p["use_stamped_cmd_vel"]
         if stamped:  # the command type is a parameter: replace the base's Twist subscription
             self.destroy_subscription(self.cmd_sub)
-            self.cmd_sub = self.create_subscription(TwistStamped, "cmd_vel", self._on_command,
-                                                    LATEST_QOS)
-        self.limits = UnicycleLimits(_limit(p["max_speed"]), _limit(p["max_turn_rate"]),
-                                     _limit(p["max_accel"]), _limit(p["max_angular_accel"]))
-        self.plant = Unicycle(self.limits)
+            self.cmd_sub = self.create_subscription(TwistStamped, topics.CMD_VEL,
+                                                    self._on_command, LATEST_QOS)
+        self.plant = unicycle_plant_from_params(p.values)
+        self.limits = self.plant.limits
         self.u_applied = np.zeros(2)
         self._odom = Odometry()
         self._odom.header.frame_id = p["odom_frame"]
@@ -83,7 +54,7 @@ class UnicycleSimNode(SimNode):
                                f"{'TwistStamped' if stamped else 'Twist'}")
 
     def initial_state(self) -> np.ndarray:
-        return np.asarray(self.params["initial_pose"], dtype=float)
+        return unicycle_initial_state(self.params.values)
 
     def _advance(self, steps: int) -> None:
         """RK4 steps with the command held, after the drive's speed and acceleration limits."""

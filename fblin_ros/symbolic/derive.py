@@ -289,7 +289,8 @@ class Derivation:
         ``[L_f^{γ_i} h_i]_i``.
     det_G : sympy.Expr
     singular_where : str
-        Where ``det G = 0`` (solved where sympy can), as text.
+        Where ``det G = 0`` (solved where sympy can, and when :func:`derive` was asked to), as
+        text.
     v : tuple of sympy.Symbol
         The virtual inputs ``v_i = y_i^{(γ_i)}``.
     law : sympy.ImmutableMatrix, shape (m, 1)
@@ -367,9 +368,17 @@ def output_degree(model: Model, i: int, zt: ZeroTester) -> OutputDegree:
                      f"k = 0, …, {model.n - 1}, so no input ever reaches it")
 
 
-def _solve_singular(det: sympy.Expr, model: Model, zt: ZeroTester) -> str:
+#: ``Derivation.singular_where`` of a derivation that did not solve ``det G = 0`` on request
+SINGULAR_NOT_SOLVED = "where det G = 0 (not solved: derive(solve_singular=False))"
+
+
+def _solve_singular(det: sympy.Expr, model: Model, zt: ZeroTester, solve: bool = True) -> str:
+    """Where ``det G = 0``, as text. ``solve=False`` answers only what needs no solve (``det G``
+    free of ``x``) and starts no thread."""
     if not det.free_symbols & set(model.states):
         return "nowhere (det G does not depend on x)" if not zt.is_zero(det) else "everywhere"
+    if not solve:
+        return SINGULAR_NOT_SOLVED
     if sympy.count_ops(det) > 60:
         return "where det G = 0 (not solved: expression too large)"
     box: dict = {}
@@ -755,7 +764,8 @@ def _describe(ext: Mapping[str, int]) -> str:
 # ------------------------------------------------------------------------------------------------
 # The whole derivation
 # ------------------------------------------------------------------------------------------------
-def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None) -> Derivation:
+def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None,
+           solve_singular: bool = True) -> Derivation:
     """Derive the feedback-linearizing law, normal form and zero dynamics of ``model``.
 
     Parameters
@@ -766,6 +776,13 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
         is singular everywhere, with :func:`find_dynamic_extension`; a mapping always extends.
     eta : sequence of sympy.Expr, optional
         Internal coordinates to check (default ``model.eta``, else searched for).
+    solve_singular : bool
+        Solve ``det G = 0`` for ``singular_where`` (the report's line). ``sympy.solve`` has no
+        time limit, so it runs on a daemon thread that is abandoned after
+        :data:`SOLVE_TIMEOUT` s — and may keep computing in the background. ``False`` skips it
+        (``singular_where`` is then :data:`SINGULAR_NOT_SOLVED` unless ``det G`` is free of
+        ``x``) and starts no thread: what a controller needs, which only runs the law and
+        checks ``|det G(x)|`` at every state.
 
     Raises
     ------
@@ -833,7 +850,7 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
     return Derivation(model=model, original=original,
                       extension=MappingProxyType(applied) if applied else None,
                       original_gamma=original_gamma, outputs=outs, G=G, b=b, det_G=det,
-                      singular_where=_solve_singular(det, model, zt), v=v, law=law,
+                      singular_where=_solve_singular(det, model, zt, solve_singular), v=v, law=law,
                       G_at_point=G_star, equilibrium_input=u_star, equilibrium_residual=residual,
                       normal_form=nf, warnings=tuple(warnings),
                       original_singular=original_singular)

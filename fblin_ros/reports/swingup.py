@@ -19,6 +19,8 @@ from fblin_ros.plants.two_link import TwoLinkParams
 from fblin_ros.sim import Run, simulate
 
 HANGING_STATE = np.array([-pi / 2, 0.0, 0.0, 0.0])
+#: sim time [s] and RK4 step [s] of a run (``swing_up`` and the CLI's defaults)
+T_FINAL, DT = 10.0, 1e-3
 
 
 @dataclass
@@ -56,7 +58,7 @@ def _from_when(t: np.ndarray, ok: np.ndarray) -> float | None:
 
 
 def swing_up(*, params: SwingUpParams | None = None, robot: TwoLinkParams = SPONG,
-             x0: np.ndarray = HANGING_STATE, t_final: float = 10.0, dt: float = 1e-3,
+             x0: np.ndarray = HANGING_STATE, t_final: float = T_FINAL, dt: float = DT,
              tol: float = 1e-2, record_every: int = 10) -> SwingUpResult:
     """Run the swing-up in the continuous loop of ``sim.py`` (RK4, step ``dt`` [s])."""
     params = params or SwingUpParams()
@@ -75,8 +77,8 @@ def swing_up(*, params: SwingUpParams | None = None, robot: TwoLinkParams = SPON
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--torque-limit", type=float, default=SwingUpParams().torque_limit,
                         help="|u| limit at the elbow [N·m] (default %(default)s)")
-    parser.add_argument("--t-final", type=float, default=10.0, help="sim time [s]")
-    parser.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
+    parser.add_argument("--t-final", type=float, default=T_FINAL, help="sim time [s]")
+    parser.add_argument("--dt", type=float, default=DT, help="RK4 step [s]")
     parser.add_argument("--q0", type=float, nargs=2, default=None, metavar=("Q1", "Q2"),
                         help="initial angles [rad] from the horizontal (default hanging: "
                         "-1.5708 0)")

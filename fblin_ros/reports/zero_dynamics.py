@@ -1,8 +1,11 @@
 """``fblin zero-dynamics``: for each PFL demo config, its zero dynamics, eigenvalues and verdict.
 
 A demo config (``config/<name>.yaml``) holds the ``manipulator_sim`` and ``pfl_controller``
-sections the ROS nodes read; :func:`load_demo` builds the same plant, controller and initial state
-without ROS, so ``sim.py``, the tests, this report and the nodes share one description.
+sections the ROS nodes read; :func:`load_demo` builds the plant, the controller and the initial
+state from them with the builders the nodes call (:func:`~fblin_ros.params.manipulator.
+pfl_from_params`, :func:`~fblin_ros.params.manipulator.manipulator_plant_from_params`,
+:func:`~fblin_ros.params.manipulator.manipulator_initial_state`), so ``sim.py``, the tests, this
+report and the nodes run one description.
 
 The zero dynamics is analysed at the setpoint ``y_d = reference.offset`` (Theorem 1 needs an
 equilibrium for all ``t``: a sinusoid's mean, not the moving reference), at the equilibrium
@@ -18,24 +21,22 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from fblin_ros.laws.computed_torque import joint_gains
-from fblin_ros.laws.partial import COLLOCATED, JointSplit, PFLController
+from fblin_ros.laws.joint_split import COLLOCATED, NONCOLLOCATED
+from fblin_ros.laws.partial import PFLController
 from fblin_ros.laws.zero_dynamics import (InternalDynamics, ZeroDynamicsAnalysis, classify,
                                           find_equilibrium)
+from fblin_ros.params.common import SIM_NODE_PARAMS
+from fblin_ros.params.manipulator import (PFL_PARAMS, manipulator_initial_state,
+                                          manipulator_plant_from_params, pfl_from_params)
+from fblin_ros.params.spec import resolve
 from fblin_ros.paths import resolve_params_file
-from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
-from fblin_ros.references.joint import joint_reference
+from fblin_ros.plants.manipulator import ManipulatorPlant
 
 #: The PFL demo configs, in the order the report prints them.
 DEMOS = ("acrobot_collocated", "pendubot_collocated", "cart_pole_collocated",
          "cart_pole_noncollocated")
 SIM_SECTION = "manipulator_sim"
 CONTROLLER_SECTION = "pfl_controller"
-
-
-def resolve(path: str | Path) -> Path:
-    """A file path, or a path / demo name relative to the package's ``config/``."""
-    return resolve_params_file(path)
 
 
 @dataclass
@@ -52,9 +53,9 @@ class PFLDemo:
     x0 : ndarray, shape (2n,)
         Initial ``(q, q̇)`` of the sim section.
     duration, dt : float
-        Sim time and step [s].
-    setpoint : ndarray
-        ``reference.offset``: where the zero dynamics is analysed.
+        Sim time and RK4 step of the sim section [s].
+    setpoint : ndarray, shape (p,)
+        ``reference.offset`` for each output joint [rad or m]: where the zero dynamics is analysed.
     """
 
     name: str
@@ -93,64 +94,34 @@ def _section(doc: dict, name: str, path: Path) -> dict:
     return body["ros__parameters"]
 
 
-def _floats(value, name: str, path: Path) -> np.ndarray:
-    try:
-        return np.atleast_1d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError):
-        raise ValueError(f"{path}: {name} must be numbers, got {value!r}") from None
-
-
 def load_demo(path: str | Path) -> PFLDemo:
-    """Build a :class:`PFLDemo` from a demo config (a path or a name in :data:`DEMOS`)."""
-    path = resolve(path)
+    """Build a :class:`PFLDemo` from a demo config (a path or a name in :data:`DEMOS`).
+
+    Every value not in the file is the default of its parameter spec, as in the nodes; a bad
+    value raises ``ValueError`` naming the file and the parameter.
+    """
+    path = resolve_params_file(path)
     doc = yaml.safe_load(path.read_text())
     if not isinstance(doc, dict):
         raise ValueError(f"{path}: expected node sections at the top level")
     sim, ctl = _section(doc, SIM_SECTION, path), _section(doc, CONTROLLER_SECTION, path)
-    sim_model = ManipulatorModel.from_urdf(resolve(sim["urdf"]), gravity=float(
-        sim.get("gravity", 9.81)), mass_scale=_floats(sim.get("mass_scale", [1.0]),
-                                                      "mass_scale", path)[0])
-    plant = ManipulatorPlant(sim_model, sim.get("actuated"),
-                             effort_limit=bool(sim.get("effort_limit", True)))
-    model = ManipulatorModel.from_urdf(resolve(ctl["urdf"]), gravity=float(ctl.get("gravity",
-                                                                                   9.81)))
-    mode = ctl.get("mode", COLLOCATED)
-    ref_spec = ctl.get("reference", {}) or {}
-    split = JointSplit.from_names(model.joint_names, passive=ctl.get("passive"),
-                                  actuated=ctl.get("actuated"))
-    p = split.output(mode).size
-    reference = joint_reference(ref_spec.get("type", "setpoint"), p,
-                                offset=ref_spec.get("offset", 0.0),
-                                amplitude=ref_spec.get("amplitude", 0.0),
-                                frequency=ref_spec.get("frequency", 0.0),
-                                phase=ref_spec.get("phase", 0.0), goal=ref_spec.get("goal"),
-                                duration=float(ref_spec.get("duration", 1.0)))
-    gains = joint_gains(n=p, kp=ctl.get("kp"), kd=ctl.get("kd"),
-                        natural_frequency=ctl.get("natural_frequency"),
-                        damping=ctl.get("damping"))
-    limits = ctl.get("effort_limits")
-    controller = PFLController(
-        model, reference, gains, passive=ctl.get("passive"), actuated=ctl.get("actuated"),
-        mode=mode, coupling_threshold=float(ctl.get("coupling_threshold", 1e-2)),
-        effort_limit=None if limits is None else _floats(limits, "effort_limits", path))
-    n = sim_model.n
-    x0 = np.zeros(2 * n)
-    for i, key in enumerate(("initial_positions", "initial_velocities")):
-        if sim.get(key) is not None:
-            v = _floats(sim[key], key, path)
-            if v.size != n:
-                raise ValueError(f"{path}: {key} needs {n} values, got {v.size}")
-            x0[i * n:(i + 1) * n] = v
-    setpoint = np.broadcast_to(_floats(ref_spec.get("offset", 0.0), "reference.offset", path),
-                               (p,)).copy()
+    try:
+        plant = manipulator_plant_from_params(sim)
+        x0 = manipulator_initial_state(sim, plant)
+        run = resolve(SIM_NODE_PARAMS, sim)
+        controller = pfl_from_params(ctl)
+        offset = resolve(PFL_PARAMS, ctl)["reference.offset"]
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    p = controller.output.size
+    setpoint = np.broadcast_to(np.asarray(offset, dtype=float), (p,)).copy()
     return PFLDemo(name=path.stem, plant=plant, controller=controller, x0=x0,
-                   duration=float(sim.get("duration", 5.0)), dt=float(sim.get("dt", 1e-3)),
-                   setpoint=setpoint)
+                   duration=run["duration"], dt=run["dt"], setpoint=setpoint)
 
 
 _FORMS = {
     COLLOCATED: "η = (q1, q̇1): η̇1 = η2 (20), η̇2 = −M11⁻¹ (M12 ÿ + h1 + φ1) (21), ÿ = 0 at z = 0",
-    "noncollocated": "η = (q2, q̇2): η̇1 = η2 (31), η̇2 = −M12† (M11 ÿ + h1 + φ1) (32), ÿ = 0 at "
+    NONCOLLOCATED: "η = (q2, q̇2): η̇1 = η2 (31), η̇2 = −M12† (M11 ÿ + h1 + φ1) (32), ÿ = 0 at "
                      "z = 0",
 }
 

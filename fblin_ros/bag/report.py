@@ -1,0 +1,176 @@
+"""What an analysis found (:class:`Analysis`), in its two forms: JSON-safe data
+(:meth:`Analysis.to_dict`) and the Markdown report (:func:`markdown`: outputs table, inputs,
+eigenvalues designed and identified, diagnostic flags and values, per-topic timing, missing
+topics, notes)."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fblin_ros.bag.identify import Identified
+from fblin_ros.bag.metrics import InputMetrics, OutputMetrics
+from fblin_ros.bag.reader import ReadReport
+from fblin_ros.bag.streams import FlagTimes, TopicStats
+
+
+@dataclass
+class Analysis:
+    """The result of :func:`fblin_ros.bag.analysis.analyze_bag`.
+
+    ``roles`` maps each role (state, command, error, …) to its topic; ``topics`` holds the
+    receive timing of every topic; ``outputs`` / ``inputs`` the tracking and effort metrics;
+    ``series`` the decimated plot series (``error``: ``t − t0, e, ė, ê``; ``command``;
+    ``reference``; ``names``); ``read`` what the pass over the file found.
+    """
+
+    bag: str
+    loop: str | None
+    controller: str | None
+    topics: dict[str, TopicStats]
+    outputs: list[OutputMetrics]
+    roles: dict[str, str | None] = field(default_factory=dict)
+    inputs: list[InputMetrics] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    flags: FlagTimes | None = None
+    designed_eigenvalues: list[complex] | None = None
+    identified: Identified | None = None
+    read: ReadReport | None = None
+    duration: float = 0.0
+    series: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    planar: bool = False
+
+    def metric(self, output: str, name: str) -> Any:
+        """One metric (an :class:`OutputMetrics` field) of the output named ``output``."""
+        return getattr(next(o for o in self.outputs if o.name == output), name)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The analysis as JSON-safe data (no series; inf/nan → None)."""
+
+        def cplx(values):
+            return None if values is None else [[v.real, v.imag] for v in values]
+
+        d = {
+            "bag": self.bag, "loop": self.loop, "controller": self.controller,
+            "duration_s": self.duration, "roles": self.roles, "missing_topics": self.missing,
+            "notes": self.notes,
+            "outputs": [asdict(o) for o in self.outputs],
+            "inputs": [asdict(i) for i in self.inputs],
+            "topics": {k: v.to_dict() for k, v in self.topics.items()},
+            "flags_seconds": dict(self.flags.seconds) if self.flags else {},
+            "flags_activations": dict(self.flags.activations) if self.flags else {},
+            "diagnostic_levels_seconds": dict(self.flags.level_seconds) if self.flags else {},
+            "diagnostic_value_range": dict(self.flags.value_range) if self.flags else {},
+            "designed_eigenvalues": cplx(self.designed_eigenvalues),
+            "identified": None if self.identified is None else {
+                "eigenvalues": cplx(self.identified.eigenvalues),
+                "sample_period_s": self.identified.sample_period,
+                "samples": self.identified.samples, "condition": self.identified.condition},
+        }
+        if self.read is not None:
+            d["file"] = {"complete": self.read.complete, "error": self.read.error,
+                         "readable_bytes": self.read.offset, "file_bytes": self.read.file_size,
+                         "messages_read": self.read.messages}
+        return _finite(d)
+
+    def markdown(self) -> str:
+        """The Markdown report (:func:`markdown`)."""
+        return markdown(self)
+
+
+def _finite(obj):
+    """JSON-safe: inf/nan → None, numpy scalars → Python."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+# -- Markdown -------------------------------------------------------------------------------------
+def _fmt(v, unit: str = "", digits: int = 4) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "∞" if v > 0 else ("−∞" if v < 0 else "nan")
+    return f"{v:.{digits}g}{unit}"
+
+
+def _eigs(values) -> str:
+    if not values:
+        return "—"
+    out = []
+    for v in values:
+        out.append(f"{v.real:.4g}" if abs(v.imag) < 1e-9 * max(1.0, abs(v)) else
+                   f"{v.real:.4g}{v.imag:+.4g}j")
+    return ", ".join(out)
+
+
+def markdown(a: Analysis) -> str:
+    """The report of one bag as Markdown: outputs table, flags, topics, notes."""
+    lines = [f"## {Path(a.bag).name}", ""]
+    lines.append(f"loop: **{a.loop or 'unknown'}**, controller: **{a.controller or '—'}**, "
+                 f"duration {a.duration:.3f} s")
+    lines.append("")
+    if a.outputs:
+        lines += ["| output | RMS error | max error | final error | settling time [s] | "
+                  "RMS effort | max effort | ∫u² dt | prediction RMS dev. | prediction fit |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for o in a.outputs:
+            settle = "not settled" if o.settling_time is None else _fmt(o.settling_time)
+            lines.append(f"| {o.name} | {_fmt(o.rms_error)} | {_fmt(o.max_error)} | "
+                         f"{_fmt(o.final_error)} | {settle} | {_fmt(o.rms_effort)} | "
+                         f"{_fmt(o.max_effort)} | {_fmt(o.effort_integral)} | "
+                         f"{_fmt(o.prediction_rms_deviation)} | {_fmt(o.prediction_fit, '', 3)} |")
+        lines.append("")
+    if a.inputs and not all(o.rms_effort is not None for o in a.outputs):
+        lines += ["| input | RMS | max abs | ∫u² dt |", "|---|---|---|---|"]
+        for i in a.inputs:
+            lines.append(f"| {i.name} | {_fmt(i.rms)} | {_fmt(i.max_abs)} | "
+                         f"{_fmt(i.integral_u2)} |")
+        lines.append("")
+    ident = "—"
+    if a.identified:
+        ident = (f"{_eigs(a.identified.eigenvalues)} (least squares over "
+                 f"{a.identified.samples} steps of {a.identified.sample_period:.4g} s, "
+                 f"condition {a.identified.condition:.1e})")
+    lines.append(f"closed-loop eigenvalues: designed {_eigs(a.designed_eigenvalues)}; "
+                 f"identified from the data {ident}")
+    lines.append("")
+    if a.flags and a.flags.seconds:
+        lines += ["| diagnostic flag | time set [s] | activations |", "|---|---|---|"]
+        for k, v in sorted(a.flags.seconds.items()):
+            lines.append(f"| {k} | {v:.3f} | {a.flags.activations.get(k, 0)} |")
+        lines.append("")
+    if a.flags and a.flags.value_range:
+        lines += ["| diagnostic value | min | max |", "|---|---|---|"]
+        for k, (lo, hi) in sorted(a.flags.value_range.items()):
+            lines.append(f"| {k} | {lo:.4g} | {hi:.4g} |")
+        lines.append("")
+    if a.flags and a.flags.level_seconds:
+        lines.append("diagnostic levels: " + ", ".join(
+            f"{k} {v:.3f} s" for k, v in sorted(a.flags.level_seconds.items())))
+        lines.append("")
+    lines += ["| topic | type | messages | rate [Hz] | max gap [s] | gaps |",
+              "|---|---|---|---|---|---|"]
+    for t, st in sorted(a.topics.items()):
+        lines.append(f"| {t} | {st.type} | {st.count} | {st.rate:.1f} | {st.max_gap:.4f} | "
+                     f"{st.gaps} |")
+    lines.append("")
+    if a.missing:
+        lines.append("missing topics: " + "; ".join(a.missing))
+        lines.append("")
+    if a.read is not None and not a.read.complete:
+        lines.append(f"**file truncated**: {a.read.summary()}")
+        lines.append("")
+    for note in a.notes:
+        lines.append(f"- {note}")
+    return "\n".join(lines).rstrip() + "\n"
