@@ -88,14 +88,17 @@ def test_import_os_system_is_rejected_and_nothing_runs(tmp_path):
     ("x1; x2", "';'"),
     ("x1 == x2", "'=='"),
     ("x1 @ x2", "'@'"),
-    ("x3 + x1", "'x3', which is not a declared"),
+    ("x3 + x1", "unknown name 'x3' at column 1, which is not a declared"),
     ("foo(x1)", "'foo'"),
     ("x1(2)", "calls 'x1'"),
-    ("x1, x2", "not a single expression"),
+    ("x1, x2", "comma at column 3 is outside a function call"),
     ("9**9**9**9", "exponent"),
     ("1/0", "infinite or undefined"),
     ("sqrt(-1)*x1", "complex"),
-    ("x1 +", "not a valid expression"),
+    ("x1 +", "ends after '+' at column 4"),
+    ("1e400", "'1e400' at column 1 is not a finite number"),
+    ("10**400*x1", "not a finite number"),
+    ("exp(1000)*x1", "exp(1000)"),
     ("", "empty"),
     (True, "boolean"),
     ("(" * 100 + "x1" + ")" * 100, "deeper than 50"),
@@ -110,6 +113,45 @@ def test_parse_rejects_everything_else_with_a_reason(text, fragment):
     assert fragment in str(err.value)
 
 
+#: (field text, the message's problem): five malformed expressions of the issue and more
+MALFORMED = [
+    ("-sin(x1", "unbalanced parenthesis: the '(' at column 5 is never closed"),
+    ("-sin(x1))", "unbalanced parenthesis: the ')' at column 9 has no matching '('"),
+    ("x7 + x1", "unknown name 'x7' at column 1, which is not a declared state, input, parameter "
+                "or definition (declared: states x1, x2; inputs u; parameters w)"),
+    ("x1 x2", "'x2' at column 4 follows 'x1' with no operator between them (expected an "
+              "operator such as * or +)"),
+    ("x1 * * x2", "'*' at column 6 stands where an operand was expected (a number, a name or "
+                  "'(')"),
+    ("2*x1 +", "the expression ends after '+' at column 6 (expected a number, a name or '(')"),
+    ("sin x1", "the function 'sin' at column 1 is not called (expected '(' after 'sin'"),
+    ("atan2(x1)", "the function 'atan2' at column 1 takes 2 arguments, got 1"),
+    ("x1 + ()", "the parentheses at column 6 are empty"),
+    ("x1 $ x2", "the character '$' at column 4 is not allowed"),
+]
+
+
+@pytest.mark.parametrize("text, problem", MALFORMED, ids=[t for t, _ in MALFORMED])
+def test_malformed_expression_names_field_entry_column_and_problem(text, problem):
+    """The message says which field (f[1]), quotes the text, gives the column and what was
+    expected — one sentence, through a whole model file as a user writes it."""
+    with pytest.raises(ModelError) as err:
+        model_from_dict(bad(f=["x2", text]))
+    msg = str(err.value)
+    assert msg.startswith(f"f[1] = {text!r}: "), msg
+    assert problem in msg, msg
+    assert "\n" not in msg and "Traceback" not in msg
+
+
+def test_fblin_derive_points_at_the_malformed_entry(tmp_path, capsys):
+    path = tmp_path / "model.yaml"
+    path.write_text('states: [x1, x2]\ninputs: [u]\nf: ["x2", "-sin(x1"]\ng: [0, 1]\nh: [x1]\n')
+    assert report.main(_args(path)) == 2
+    err = capsys.readouterr().err
+    assert err == ("fblin derive: f[1] = '-sin(x1': unbalanced parenthesis: the '(' at column 5 "
+                   "is never closed (expected a ')' before the end)\n")
+
+
 def test_parser_has_no_builtins_even_for_whitelisted_looking_names():
     # names that are builtins in Python are simply undeclared here
     for name in ("print", "len", "globals", "vars", "compile", "input"):
@@ -121,7 +163,9 @@ def test_parser_has_no_builtins_even_for_whitelisted_looking_names():
 # bad models: one sentence each
 # --------------------------------------------------------------------------------------------
 BAD_MODELS = {
-    "undeclared symbol": (bad(f=["x2", "-w**2*x1 + k*x2"]), "'k', which is not a declared"),
+    "undeclared symbol": (bad(f=["x2", "-w**2*x1 + k*x2"]), "unknown name 'k' at column 12"),
+    "infinite number": (bad(f=["x2", "1e400*x1"]), "'1e400' at column 1 is not a finite number"),
+    "huge parameter": (bad(parameters={"w": 10**400}), "must be a finite number"),
     "f wrong length": (bad(f=["x2"]), "f has 1 entries but there are 2 states"),
     "g wrong shape": (bad(g=[0, 1, 0]), "g must be 2×1"),
     "g rows wrong": (bad(inputs=["u1", "u2"], g=[[0, 1], [1]], h=["x1", "x2"]), "g must be 2×2"),

@@ -32,9 +32,10 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+import numpy as np
 import sympy
 
-from fblin_ros.symbolic.parse import ModelError, check_name, parse_expression
+from fblin_ros.symbolic.parse import ModelError, check_name, is_finite_number, parse_expression
 
 _KEYS = {"name", "description", "states", "inputs", "parameters", "definitions", "f", "g", "h",
          "outputs", "equilibrium", "eta", "dynamic_extension"}
@@ -112,11 +113,12 @@ class Model:
             h = h.T
         if h.shape[1] != 1 or h.shape[0] == 0:
             raise ModelError(f"h must be a list of output expressions, got shape {h.shape}")
+        for p, v in dict(self.parameters).items():
+            if not is_finite_number(v) and not (isinstance(v, (np.floating, np.integer))
+                                                and np.isfinite(v)):
+                raise ModelError(f"parameter {p} = {v} must be a finite number")
         params = MappingProxyType({sympy.Symbol(p.name, real=True) if not isinstance(p, sympy.Symbol)
                                    else p: float(v) for p, v in dict(self.parameters).items()})
-        for p, v in params.items():
-            if not math.isfinite(v):
-                raise ModelError(f"parameter {p} = {v} must be a finite number")
         object.__setattr__(self, "f", f)
         object.__setattr__(self, "g", g)
         object.__setattr__(self, "h", h)
@@ -154,7 +156,11 @@ class Model:
         if len(out_names) != p:
             raise ModelError(f"{len(out_names)} output names for {p} outputs")
         object.__setattr__(self, "output_names", out_names)
-        eq = tuple(float(v) for v in self.equilibrium) if len(self.equilibrium) else (0.0,) * n
+        try:
+            eq = tuple(float(v) for v in self.equilibrium) if len(self.equilibrium) else (0.0,) * n
+        except (TypeError, ValueError, OverflowError):
+            raise ModelError(f"the equilibrium x* must be {n} finite numbers, got "
+                             f"{list(self.equilibrium)}") from None
         if len(eq) != n or not all(math.isfinite(v) for v in eq):
             raise ModelError(f"the equilibrium x* must be {n} finite numbers, got {list(eq)}")
         object.__setattr__(self, "equilibrium", eq)
@@ -216,7 +222,7 @@ class Model:
                              f"{', '.join(sorted(by_name)) or 'none'})")
         params = dict(self.parameters)
         for k, v in values.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            if not is_finite_number(v):
                 raise ModelError(f"parameter {k} must be a finite number, got {v!r}")
             params[by_name[k]] = float(v)
         return dataclasses.replace(self, parameters=params)
@@ -301,8 +307,9 @@ def model_from_dict(d: Mapping[str, Any], *, source: str = "model") -> Model:
     params: dict[sympy.Symbol, float] = {}
     for k, v in params_raw.items():
         check_name(k, "parameter")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ModelError(f"parameter {k} must be a finite number, got {v!r}")
+        if not is_finite_number(v):
+            shown = repr(v) if len(repr(v)) <= 24 else f"{repr(v)[:16]}… ({len(repr(v))} digits)"
+            raise ModelError(f"parameter {k} must be a finite number, got {shown}")
         params[sympy.Symbol(k, real=True)] = float(v)
     all_names = states + inputs + [p.name for p in params]
     dup = sorted({s for s in all_names if all_names.count(s) > 1})
@@ -317,17 +324,25 @@ def model_from_dict(d: Mapping[str, Any], *, source: str = "model") -> Model:
     defs_raw = d.get("definitions") or {}
     if not isinstance(defs_raw, Mapping):
         raise ModelError("'definitions' must be a mapping name: expression (in order)")
+    # what the declared names are, for the message of an unknown one
+    groups = {"states": list(states), "inputs": list(inputs),
+              "parameters": [p.name for p in params], "definitions": []}
+
+    def parse(text, where):
+        return parse_expression(text, parse_syms, where, groups=groups)
+
     for k, v in defs_raw.items():
         check_name(k, "definition")
         if k in parse_syms:
             raise ModelError(f"definition {k!r} reuses the name of a state, input or parameter")
-        parse_syms[k] = parse_expression(v, parse_syms, f"definition {k}")
+        parse_syms[k] = parse(v, f"definition {k}")
+        groups["definitions"].append(k)
 
     n, m = len(x), len(u)
     f_raw = _list(d, "f")
     if len(f_raw) != n:
         raise ModelError(f"f has {len(f_raw)} entries but there are {n} states")
-    f = [parse_expression(e, parse_syms, f"f[{i}]") for i, e in enumerate(f_raw)]
+    f = [parse(e, f"f[{i}]") for i, e in enumerate(f_raw)]
 
     g_raw = d.get("g")
     if g_raw is None:
@@ -345,7 +360,7 @@ def model_from_dict(d: Mapping[str, Any], *, source: str = "model") -> Model:
             col = g_raw[s] if isinstance(g_raw[s], (list, tuple)) else [g_raw[s]]
             if len(col) != n:
                 raise ModelError(f"g[{s}] has {len(col)} entries but there are {n} states")
-            cols.append([parse_expression(e, parse_syms, f"g[{s}][{i}]")
+            cols.append([parse(e, f"g[{s}][{i}]")
                          for i, e in enumerate(col)])
         g = sympy.Matrix(cols).T
     else:
@@ -360,10 +375,10 @@ def model_from_dict(d: Mapping[str, Any], *, source: str = "model") -> Model:
             raise ModelError(f"g must be {n}×{m} (one row per state, one column per input), got "
                              f"{shape}" + ("" if m == 1 else "; write it as rows of "
                                            f"{m} entries or as {{input: column}}"))
-        g = sympy.Matrix([[parse_expression(e, parse_syms, f"g[{i}][{j}]")
+        g = sympy.Matrix([[parse(e, f"g[{i}][{j}]")
                            for j, e in enumerate(r)] for i, r in enumerate(rows)])
     h_raw = _list(d, "h")
-    h = [parse_expression(e, parse_syms, f"h[{i}]") for i, e in enumerate(h_raw)]
+    h = [parse(e, f"h[{i}]") for i, e in enumerate(h_raw)]
     outputs = _names(d, "outputs", "output", required=False)
     eq_raw = d.get("equilibrium")
     eq: tuple[float, ...] = ()
@@ -378,7 +393,8 @@ def model_from_dict(d: Mapping[str, Any], *, source: str = "model") -> Model:
         pvals = {k: sympy.Float(v) for k, v in params.items()}
         vals = []
         for i, e in enumerate(eq_raw):
-            ex = parse_expression(e, {p.name: p for p in params}, f"equilibrium[{i}]")
+            ex = parse_expression(e, {p.name: p for p in params}, f"equilibrium[{i}]",
+                                  groups={"parameters": [p.name for p in params]})
             try:
                 vals.append(float(ex.xreplace(pvals)))
             except TypeError:
@@ -387,7 +403,7 @@ def model_from_dict(d: Mapping[str, Any], *, source: str = "model") -> Model:
     eta_raw = _list(d, "eta", required=False)
     eta = None
     if eta_raw is not None:
-        eta = sympy.ImmutableMatrix([parse_expression(e, parse_syms, f"eta[{i}]")
+        eta = sympy.ImmutableMatrix([parse(e, f"eta[{i}]")
                                      for i, e in enumerate(eta_raw)])
     return Model(states=tuple(x), inputs=tuple(u), f=sympy.ImmutableMatrix(f),
                  g=sympy.ImmutableMatrix(g), h=sympy.ImmutableMatrix(h), parameters=params,
