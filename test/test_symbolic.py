@@ -277,9 +277,9 @@ def test_generated_code_agrees_with_symbolic(name, derived):
 def test_phi_inverse_found_where_elimination_works(derived):
     assert derived("mimo").normal_form.inverse is not None
     assert derived("nonminimum_phase").normal_form.inverse is not None
-    # Example 4's inverse needs the root of a cubic: not found, the zero dynamics still are
+    # Example 4's inverse needs the real root of a cubic (test_symbolic_eta checks it)
     d = derived("example4")
-    assert d.normal_form.inverse is None and d.normal_form.zero_dynamics is not None
+    assert d.normal_form.inverse is not None and d.normal_form.zero_dynamics is not None
 
 
 def test_generated_law_is_plain_python_floats(derived):

@@ -35,6 +35,8 @@ import numpy as np
 import sympy
 
 from fblin_ros.symbolic.codegen import Compiled, compile_exprs
+from fblin_ros.symbolic.frobenius import (CharacteristicsError, Involutivity, annihilators,
+                                          check_involutive)
 from fblin_ros.symbolic.model import Model
 from fblin_ros.symbolic.parse import ModelError
 
@@ -236,6 +238,9 @@ class NormalForm:
     verdict : str
         ``"minimum phase"``, ``"non-minimum phase"``, ``"inconclusive: ..."``,
         ``"minimum phase (no internal dynamics)"`` or ``"not computed: ..."``.
+    distribution : str
+        Frobenius' condition on ``Δ = span{g_j}``: involutive, or which bracket leaves ``Δ``.
+    involutive : bool or None
     """
 
     z: tuple[sympy.Expr, ...]
@@ -253,6 +258,8 @@ class NormalForm:
     linearization: np.ndarray | None
     eigenvalues: np.ndarray | None
     verdict: str
+    distribution: str = ""
+    involutive: bool | None = None
 
     @property
     def phi(self) -> tuple[sympy.Expr, ...]:
@@ -463,42 +470,84 @@ def _eta_candidates(model: Model):
             yield canon(sympy.expand(num)), f"momentum of rows {a}, {b}"
 
 
-def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester):
-    """``need`` functions ``η`` with ``L_g η ≡ 0`` completing ``∂z`` to full rank, or None."""
-    xs = sympy.Matrix(model.states)
-    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
+def _complete(model: Model, rows: sympy.Matrix, etas, need: int, zt: ZeroTester):
+    """The first ``need`` of ``etas`` (in order, greedily) that keep ``∂(z, η)`` of full row rank,
+    or None."""
     chosen: list[sympy.Expr] = []
-    g_const = not (model.g.free_symbols & set(model.states))
-    how = ""
-    if g_const:
-        # η = c·x with cᵀ g = 0: the left null space of a constant g (3.3, Example 4).
-        basis = sympy.Matrix(model.g).T.nullspace()
-        for c in basis:
-            c = c / max((abs(e) for e in c if e != 0), default=1) if all(e.is_number for e in c) \
-                else c
-            eta = canon((c.T * xs)[0])
-            trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
-            if zt.rank(trial) == trial.shape[0]:
-                rows = trial
-                chosen.append(eta)
-                if len(chosen) == need:
-                    return tuple(chosen), "found: linear, from the left null space of the constant g"
-        how = "the left null space of the constant g did not complete ∂Φ"
-    chosen = []
-    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
-    for eta, _label in _eta_candidates(model):
-        if _lg_zero(model, eta, zt):
-            continue
+    for eta in etas:
         trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
         if zt.rank(trial) == trial.shape[0]:
             rows = trial
             chosen.append(eta)
             if len(chosen) == need:
-                return tuple(chosen), ("found: candidate search over x_i, x_i ± x_j and "
-                                       "momenta g_b x_a − g_a x_b")
-    why = ("no candidate x_i, x_i ± x_j or momentum g_b x_a − g_a x_b has L_g η ≡ 0 and "
-           "completes ∂Φ to full rank")
-    return None, (how + "; " if how else "") + why
+                return tuple(chosen)
+    return None
+
+
+def input_distribution(model: Model, zt: ZeroTester) -> Involutivity:
+    """Frobenius' condition on ``Δ = span{g_1, …, g_m}`` (:func:`frobenius.check_involutive`)."""
+    if model.m == 1:
+        return Involutivity(True, zt.rank(model.g))
+    return check_involutive(model.g, model.states, zt, simplify=canon)
+
+
+def describe_distribution(model: Model, inv: Involutivity) -> str:
+    """One line on ``Δ = span g`` for the report."""
+    if inv.involutive:
+        return (f"involutive (rank {inv.rank}{'; one input: always' if model.m == 1 else ''}): "
+                f"n − m = {model.n - model.m} independent η with L_g η = 0 exist (Frobenius)")
+    i, j = inv.pair
+    ui, uj = model.input_names[i], model.input_names[j]
+    return (f"not involutive: [g_{ui}, g_{uj}] = ({', '.join(str(display(e)) for e in inv.bracket)})"
+            f" is not in span{{g}}; by Frobenius fewer than n − m = {model.n - model.m} "
+            "independent functions have L_g η = 0, so no η with L_g η = 0 completes z (the "
+            "internal dynamics depend on u)")
+
+
+def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester,
+              inv: Involutivity | None = None, budget_s: float = 10.0):
+    """``need`` functions ``η`` with ``L_g η ≡ 0`` completing ``∂z`` to full rank, and how they were
+    found (or None and why not).
+
+    Fast first tries: for a constant ``g`` the left null space; the candidates ``x_i``,
+    ``x_i ± x_j`` and momenta (:func:`_eta_candidates`). Then the method: Frobenius' condition
+    (a non-involutive ``Δ`` has no such η: said so) and the straightening-out of ``Δ`` by
+    characteristics (:func:`frobenius.annihilators`)."""
+    xs = sympy.Matrix(model.states)
+    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
+    inv = inv or input_distribution(model, zt)
+    if not inv.involutive:
+        return None, f"no η exists: the input distribution span{{g}} is {describe_distribution(model, inv)}"
+    g_const = not (model.g.free_symbols & set(model.states))
+    tried = []
+    if g_const:
+        # η = c·x with cᵀ g = 0: the left null space of a constant g (3.3, Example 4).
+        basis = sympy.Matrix(model.g).T.nullspace()
+        etas = []
+        for c in basis:
+            c = c / max((abs(e) for e in c if e != 0), default=1) if all(e.is_number for e in c) \
+                else c
+            etas.append(canon((c.T * xs)[0]))
+        found = _complete(model, rows, etas, need, zt)
+        if found:
+            return found, "found: linear, from the left null space of the constant g"
+        tried.append("the left null space of the constant g")
+    found = _complete(model, rows, (eta for eta, _label in _eta_candidates(model)
+                                    if not _lg_zero(model, eta, zt)), need, zt)
+    if found:
+        return found, "found: candidate search over x_i, x_i ± x_j and momenta g_b x_a − g_a x_b"
+    tried.append("the candidates x_i, x_i ± x_j and momenta g_b x_a − g_a x_b")
+    try:
+        etas, how = annihilators(model.g, model.states, model.equilibrium, dict(model.parameters),
+                                 zt, canon=canon, budget_s=budget_s)
+    except CharacteristicsError as exc:
+        return None, (f"{' and '.join(tried)} gave none, and the characteristics of the input "
+                      f"distribution were not integrated in closed form: {exc}")
+    found = _complete(model, rows, etas, need, zt)
+    if found:
+        return found, how
+    return None, (f"the {len(etas)} functions annihilated by the input distribution do not "
+                  "complete ∂z to full rank")
 
 
 def _affine_solution(eq: sympy.Expr, var: sympy.Symbol, zt: ZeroTester):
@@ -509,10 +558,34 @@ def _affine_solution(eq: sympy.Expr, var: sympy.Symbol, zt: ZeroTester):
     return canon(-c0 / c1)
 
 
+def _polynomial_solutions(eq: sympy.Expr, var: sympy.Symbol) -> list[sympy.Expr]:
+    """The real-branch roots (no ``I`` in them) of ``eq = 0`` when ``eq`` is a polynomial of degree
+    2–4 in ``var`` (closed-form radicals, ``sympy.roots``); [] otherwise."""
+    num = sympy.fraction(sympy.together(eq))[0]
+    try:
+        poly = sympy.Poly(num, var)
+    except sympy.PolynomialError:
+        return []
+    if not 2 <= poly.degree() <= 4 or any(var in c.free_symbols for c in poly.coeffs()):
+        return []
+    if any(c.has(sympy.sin, sympy.cos, sympy.exp, sympy.log) for c in poly.coeffs()) and \
+            poly.degree() > 2:
+        return []
+    try:
+        roots = sympy.roots(poly, multiple=True)
+    except (NotImplementedError, sympy.PolynomialError):  # pragma: no cover
+        return []
+    return [r for r in roots if not r.has(sympy.I)]
+
+
 def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symbol],
                targets: Sequence[sympy.Expr], zt: ZeroTester, budget_s: float = 3.0):
-    """Search elimination orders of ``new_k = Φ_k(x)`` (each step solving one equation that is
-    affine in one state) for ``x = Φ⁻¹`` and for ``targets`` written in the new coordinates.
+    """``x = Φ⁻¹(ζ)`` and ``targets`` written in the new coordinates ``ζ``, by elimination.
+
+    Searches orders of the equations ``ζ_k = Φ_k(x)``: each step solves one equation for one
+    state, affine in it (exact), or — where none is affine — a polynomial of degree 2–4 in it
+    (its real-branch radicals, e.g. Cardano's formula for Example 4's cubic). An inverse that used
+    a root is kept only if ``Φ⁻¹(Φ(x)) = x`` at the sample points (the right branch).
 
     Returns ``(inverse or None, targets_in_new or None)``.
     """
@@ -521,6 +594,7 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
     found_inv: list = [None]
     found_tgt: list = [None]
     seen: set = set()
+    phi_num = [sympy.sympify(p) for p in phi]
 
     def rewrite(sub):
         out = []
@@ -531,20 +605,47 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
             out.append(e)
         return tuple(out)
 
-    def dfs(eqs, sub, remaining):
+    def valid(inverse) -> bool:
+        for pt in zt.points[:3]:
+            try:
+                zeta = {s: sympy.Float(complex(p.xreplace(pt).evalf(_DIGITS)).real, _DIGITS)
+                        for s, p in zip(new, phi_num)}
+                zeta.update(zt.parameters)
+                back = [complex(e.xreplace(zeta).evalf(_DIGITS)) for e in inverse]
+            except (TypeError, ValueError, ZeroDivisionError):
+                return False
+            want = [complex(pt[x]) for x in xs]
+            if not all(abs(b - w) < 1e-12 * (1 + abs(w)) for b, w in zip(back, want)):
+                return False
+        return True
+
+    def dfs(eqs, sub, remaining, branch):
         if time.monotonic() > deadline or (found_inv[0] is not None and found_tgt[0] is not None):
             return
-        key = frozenset(remaining)
+        key = (frozenset(remaining), branch)
         if key in seen:
             return
         seen.add(key)
-        if found_tgt[0] is None and targets:
+        if found_tgt[0] is None and targets and not branch:
             found_tgt[0] = rewrite(sub)
         if not remaining:
-            found_inv[0] = tuple(canon(sub[x]) for x in xs)
+            inverse = tuple(canon(sub[x]) if not branch else sub[x] for x in xs)
+            if branch and not valid(inverse):
+                return
+            found_inv[0] = inverse
             if found_tgt[0] is None and targets:
                 found_tgt[0] = rewrite(sub)
             return
+
+        def step(ei, var, sol, tag):
+            new_sub = {k: val.xreplace({var: sol}) for k, val in sub.items()}
+            new_sub[var] = sol
+            new_eqs = [canon(e.xreplace({var: sol})) if not tag else e.xreplace({var: sol})
+                       for j, e in enumerate(eqs) if j != ei]
+            dfs(new_eqs, new_sub, [r for r in remaining if r != var],
+                branch + ((tag,) if tag else ()))
+
+        affine_found = False
         for ei, eq in enumerate(eqs):
             for var in remaining:
                 if var not in eq.free_symbols:
@@ -552,15 +653,23 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
                 sol = _affine_solution(eq, var, zt)
                 if sol is None:
                     continue
-                new_sub = {k: val.xreplace({var: sol}) for k, val in sub.items()}
-                new_sub[var] = sol
-                new_eqs = [canon(e.xreplace({var: sol})) for j, e in enumerate(eqs) if j != ei]
-                dfs(new_eqs, new_sub, [r for r in remaining if r != var])
+                affine_found = True
+                step(ei, var, sol, None)
                 if time.monotonic() > deadline:
                     return
+        if affine_found or found_inv[0] is not None:
+            return
+        for ei, eq in enumerate(eqs):  # no affine step left: a polynomial root
+            for var in remaining:
+                if var not in eq.free_symbols:
+                    continue
+                for r, sol in enumerate(_polynomial_solutions(eq, var)):
+                    step(ei, var, sol, (var.name, r))
+                    if found_inv[0] is not None or time.monotonic() > deadline:
+                        return
 
     eqs = [sympy.sympify(p) - s for p, s in zip(phi, new)]
-    dfs(eqs, {}, xs)
+    dfs(eqs, {}, xs, ())
     return found_inv[0], found_tgt[0]
 
 
@@ -586,6 +695,8 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
                                   real=True) for i in range(need))
     given = eta if eta is not None else model.eta
     problem = ""
+    # Frobenius' condition matters only when η are needed
+    inv = input_distribution(model, zt) if need else Involutivity(True, model.m)
     if need == 0:
         eta_t, source = (), "none needed"
         if given is not None and len(given):
@@ -604,9 +715,9 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
                     for i, js in bad)
                 eta_t = None
     else:
-        eta_t, source = _find_eta(model, z, need, zt)
+        eta_t, source = _find_eta(model, z, need, zt, inv)
         if eta_t is None:
-            problem, source = source, "not found"
+            problem, source = source, ("does not exist" if not inv.involutive else "not found")
     xs = sympy.Matrix(model.states)
     phi = list(z) + list(eta_t or ())
     J = sympy.ImmutableMatrix(sympy.Matrix(phi).jacobian(xs))
@@ -619,7 +730,8 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     inverse = internal = zero = lin = eig = None
     verdict = ""
     if eta_t is None:
-        verdict = "not computed: no valid η"
+        verdict = ("not computed: no η with L_g η = 0 exists (the input distribution is not "
+                   "involutive)" if not inv.involutive and need else "not computed: no valid η")
     else:
         lf_eta = [canon(lie_derivative(e, model.f, model.states)) for e in eta_t]
         inverse, internal = _eliminate(model, phi, z_syms + eta_syms, lf_eta, zt,
@@ -656,7 +768,9 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     return NormalForm(z=z, eta=eta_t, eta_source=source, problem=problem, jacobian=J,
                       rank_generic=rank_g, rank_at_point=rank_star, z_symbols=z_syms,
                       eta_symbols=eta_syms, inverse=inverse, internal=internal,
-                      zero_dynamics=zero, linearization=lin, eigenvalues=eig, verdict=verdict)
+                      zero_dynamics=zero, linearization=lin, eigenvalues=eig, verdict=verdict,
+                      distribution=describe_distribution(model, inv) if need else "",
+                      involutive=inv.involutive if need else None)
 
 
 # ------------------------------------------------------------------------------------------------
