@@ -51,6 +51,7 @@ setup(
             "pytest>=8",
             "rosbags==0.11.9",
             "colcon-common-extensions==0.3.0",
+            "jsonschema==4.26.0",
         ],
     },
     zip_safe=True,

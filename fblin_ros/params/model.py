@@ -5,9 +5,11 @@
 :class:`~fblin_ros.laws.symbolic_law.SymbolicController` the ``model_controller`` node runs;
 ``model_plant_from_params`` / ``model_initial_state`` are what ``model_sim`` integrates. Each takes
 a params-file section (nested or dotted names, missing → the spec's default) and needs no ROS.
-The derivation skips solving ``det G = 0`` (``derive(solve_singular=False)``): a controller needs
-the law, not the report's description of the singular set, and no derivation work may outlive
-start-up on a thread of its own.
+The derivation skips solving ``det G = 0`` and the normal form (``derive(solve_singular=False,
+zero_dynamics=False)``): a controller needs the law, not the report's description of the singular
+set or of the zero dynamics, and no derivation work may outlive start-up on a thread of its own.
+With ``derivation`` (a file ``fblin derive MODEL --json -o FILE`` wrote) nothing is derived: the
+saved law is read back (:func:`fblin_ros.symbolic.serialize.load_derivation`) — a faster start.
 """
 from __future__ import annotations
 
@@ -72,7 +74,9 @@ def model_from(values: Mapping[str, Any], extend: str = "") -> Model:
     """The ``model`` parameter's model (required), with ``model_parameters`` applied."""
     if not values.get("model"):
         raise ValueError("parameter 'model' is required: the path of a model file "
-                         "(for example models/example3.yaml)")
+                         "(for example models/example3.yaml)"
+                         + ("" if "derivation" not in values else
+                            ", or 'derivation': a saved derivation (fblin derive --json)"))
     return load_node_model(values["model"], values.get("model_parameters"), extend)
 
 
@@ -84,6 +88,9 @@ def _gains_check(v) -> None:
 
 MODEL_CONTROLLER_PARAMS = (
     *MODEL_PARAMS,
+    Param("derivation", "", "a saved derivation (fblin derive MODEL --json -o FILE) loaded "
+          "instead of deriving at start-up; refused if `model` is given and is not the file it "
+          "was derived from", kind="string"),
     Param("extend", "", "dynamic extension: '' (as the model file says), 'auto', or "
           "'input=count,...'", kind="string"),
     Param("poles", None, "closed-loop poles [1/s] (real): γ values for every output, or "
@@ -169,16 +176,40 @@ def reference_order(d: Derivation) -> int:
     return max(max(d.gamma), 2)
 
 
+def model_derivation_from(values: Mapping[str, Any]) -> Derivation:
+    """The law a ``model_controller`` section asks for: the saved ``derivation`` loaded (checked
+    against ``model``, ``extend`` and with ``model_parameters`` applied), else derived from the
+    ``model`` file — the law only (``derive(..., solve_singular=False, zero_dynamics=False)``: no
+    singular-set solve, no η search, no thread)."""
+    v = resolve(MODEL_CONTROLLER_PARAMS, values)
+    if not v["derivation"]:
+        return derive(model_from(v, v["extend"]), solve_singular=False, zero_dynamics=False)
+    from fblin_ros.symbolic.serialize import load_derivation
+
+    path = resolve_path(v["derivation"], what="saved derivation")
+    model_file = resolve_path(v["model"], what="model file") if v["model"] else None
+    d = load_derivation(path, model_file=model_file)
+    ext = parse_extension(v["extend"])
+    if isinstance(ext, Mapping) and {k: n for k, n in ext.items() if n} != dict(d.extension or {}):
+        raise ValueError(f"parameter 'extend' asks for {dict(ext)} but the saved derivation "
+                         f"{path.name} has the extension {dict(d.extension or {}) or 'none'}")
+    values_over = parse_model_parameters(v["model_parameters"])
+    if values_over:
+        original = d.original.with_parameters(values_over)
+        model = original if d.model is d.original else d.model.with_parameters(values_over)
+        d = dataclasses.replace(d, original=original, model=model)
+    return d
+
+
 def model_controller_from_params(values: Mapping[str, Any] | None = None, *,
                                  derivation: Derivation | None = None) -> SymbolicController:
     """The controller of a ``model_controller`` params section (defaults for what is not given).
 
-    The law is derived from the ``model`` file (``derive(..., solve_singular=False)``) unless
-    ``derivation`` (of the same model) is given.
+    The law is :func:`model_derivation_from` the section unless ``derivation`` (of the same model)
+    is given.
     """
     v = resolve(MODEL_CONTROLLER_PARAMS, values)
-    d = derivation if derivation is not None else derive(model_from(v, v["extend"]),
-                                                         solve_singular=False)
+    d = derivation if derivation is not None else model_derivation_from(v)
     ref = model_reference_from(v, len(d.gamma), reference_order(d))
     return SymbolicController(d, ref, model_gains_from(v, d.gamma, d.model.output_names),
                               xi0=v["xi0"], singular_tol=v["singular_tol"], u_min=v["u_min"],

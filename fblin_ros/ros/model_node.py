@@ -2,7 +2,8 @@
 
 The node loads ``model`` (a YAML model file, see :mod:`fblin_ros.symbolic.model`), derives
 ``u = G⁻¹(x)(v − [L_f^{γ_i} h_i])`` once at start-up (lecture section 3; a dynamic extension when
-the model asks for one) and runs it with ``v_i = y_{d,i}^{(γ_i)} − Σ_k k_{i,k} e_i^{(k)}``
+the model asks for one) — or, with ``derivation``, reads the law a ``fblin derive MODEL --json``
+saved, which starts faster (see the README's results table) and runs it with ``v_i = y_{d,i}^{(γ_i)} − Σ_k k_{i,k} e_i^{(k)}``
 (:class:`fblin_ros.laws.symbolic_law.SymbolicController`, built by
 :func:`fblin_ros.params.model.model_controller_from_params`).
 
@@ -73,6 +74,7 @@ class ModelControllerNode(ControllerNode):
         self._cmd = Float64MultiArray()
         eig = np.round(np.linalg.eigvals(self.controller.closed_loop_matrix), 4)
         ext = f", dynamic extension {dict(d.extension)}" if d.extension else ""
+        ext += f"; law loaded from {p['derivation']}" if p["derivation"] else ""
         det = str(d.det_G)
         det = det if len(det) <= _LOG_DET else det[:_LOG_DET] + " …"
         self.get_logger().info(

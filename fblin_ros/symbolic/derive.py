@@ -22,8 +22,10 @@ values substituted; an expression is zero when it vanishes at all of them.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
+import math
 import random
 import threading
 import time
@@ -307,6 +309,10 @@ class Derivation:
         ``u*`` with ``f(x*) + g(x*) u* = 0`` (least squares); ``equilibrium_residual`` its residual.
     normal_form : NormalForm
     warnings : tuple of str
+    original_singular : bool
+    operating_point : str
+        With a dynamic extension: which ``ξ*`` the point ``x*`` has and why (the equilibrium
+        input, the user's, or one chosen where ``G`` is regular); "" without one.
     """
 
     model: Model
@@ -326,6 +332,7 @@ class Derivation:
     normal_form: NormalForm
     warnings: tuple[str, ...] = field(default=())
     original_singular: bool = False
+    operating_point: str = ""
 
     @property
     def gamma(self) -> tuple[int, ...]:
@@ -673,6 +680,34 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
     return found_inv[0], found_tgt[0]
 
 
+#: ``NormalForm.verdict`` of a derivation asked for the law only
+ZERO_DYNAMICS_SKIPPED = "not computed: derive(zero_dynamics=False) (the law only)"
+
+
+def _coordinate_names(model: Model, outputs: Sequence[OutputDegree]):
+    taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
+    if len(outputs) == 1:
+        z_names = [f"z{k + 1}" for k in range(outputs[0].gamma)]
+    else:
+        z_names = [f"z{i + 1}_{k + 1}" for i, o in enumerate(outputs) for k in range(o.gamma)]
+    z_syms = tuple(sympy.Symbol(_fresh(s, taken), real=True) for s in z_names)
+    need = model.n - len(z_syms)
+    eta_syms = tuple(sympy.Symbol(_fresh("eta" if need == 1 else f"eta{i + 1}", taken),
+                                  real=True) for i in range(need))
+    return z_syms, eta_syms
+
+
+def _outputs_only(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester) -> NormalForm:
+    """The ``z`` part of ``Φ`` only (what a controller needs): no η search, no elimination."""
+    z = tuple(o.lf[k] for o in outputs for k in range(o.gamma))
+    z_syms, eta_syms = _coordinate_names(model, outputs)
+    J = sympy.ImmutableMatrix(sympy.Matrix(z).jacobian(sympy.Matrix(model.states)))
+    return NormalForm(z=z, eta=None, eta_source="not searched", problem="", jacobian=J,
+                      rank_generic=len(z), rank_at_point=len(z), z_symbols=z_syms,
+                      eta_symbols=eta_syms, inverse=None, internal=None, zero_dynamics=None,
+                      linearization=None, eigenvalues=None, verdict=ZERO_DYNAMICS_SKIPPED)
+
+
 def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | None = None,
                 eta: Sequence[sympy.Expr] | None = None) -> NormalForm:
     """``Φ(x) = (z, η)``, internal and zero dynamics, minimum-phase verdict (3.3, Def. 2–3).
@@ -683,16 +718,9 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     zt = zt or ZeroTester(model)
     n = model.n
     z = tuple(o.lf[k] for o in outputs for k in range(o.gamma))
-    taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
-    if len(outputs) == 1:
-        z_names = [f"z{k + 1}" for k in range(outputs[0].gamma)]
-    else:
-        z_names = [f"z{i + 1}_{k + 1}" for i, o in enumerate(outputs) for k in range(o.gamma)]
-    z_syms = tuple(sympy.Symbol(_fresh(s, taken), real=True) for s in z_names)
+    z_syms, eta_syms = _coordinate_names(model, outputs)
     rho = len(z)
     need = n - rho
-    eta_syms = tuple(sympy.Symbol(_fresh("eta" if need == 1 else f"eta{i + 1}", taken),
-                                  real=True) for i in range(need))
     given = eta if eta is not None else model.eta
     problem = ""
     # Frobenius' condition matters only when η are needed
@@ -878,8 +906,83 @@ def _describe(ext: Mapping[str, int]) -> str:
 # ------------------------------------------------------------------------------------------------
 # The whole derivation
 # ------------------------------------------------------------------------------------------------
+#: offsets tried on an extension's input states when the equilibrium input makes ``G`` singular
+OPERATING_OFFSETS = (1.0, -1.0, 2.0, -2.0, 0.5, -0.5, 5.0, 10.0)
+
+
+def _regular(G, model: Model, point) -> tuple[bool, float]:
+    Gs = _matrix_at(G, model, point)
+    if not np.all(np.isfinite(Gs)):
+        return False, float("nan")
+    det = float(np.real(np.linalg.det(Gs)))
+    return abs(det) > _EIG_TOL, det
+
+
+def _point_text(model: Model, names: Sequence[str], point) -> str:
+    idx = {s: i for i, s in enumerate(model.state_names)}
+    return ", ".join(f"{nm} = {point[idx[nm]]:g}" for nm in names)
+
+
+def _operating_point(model: Model, original: Model, G, given: Mapping[str, float]):
+    """``x* = (x*, ξ*)`` of an extended model: the user's ``ξ*`` (``at``), else the equilibrium
+    input, else the first of :data:`OPERATING_OFFSETS` added to it where ``G`` is regular; and a
+    sentence saying which."""
+    chain = list(model.state_names[original.n:])
+    eq = list(model.equilibrium)
+    idx = {s: i for i, s in enumerate(model.state_names)}
+    if given:
+        for k, val in given.items():
+            eq[idx[k]] = float(val)
+        ok, det = _regular(G, model, eq)
+        how = "given" if ok else "given; G is singular there (det G = 0): the relative degree is not defined at it"
+        return tuple(eq), f"ξ* = ({_point_text(model, chain, eq)}), {how}"
+    ok, det = _regular(G, model, eq)
+    if ok:
+        return tuple(eq), (f"ξ* = ({_point_text(model, chain, eq)}), the equilibrium input "
+                           "(G is regular there)")
+    # the first state of each chain is the input itself: move it off the singular value
+    heads = [model.state_names[original.n + s] for s in _chain_starts(model, original)]
+    for offsets in itertools.product(OPERATING_OFFSETS, repeat=len(heads)):
+        trial = list(eq)
+        for nm, off in zip(heads, offsets):
+            trial[idx[nm]] = eq[idx[nm]] + off
+        if _regular(G, model, trial)[0]:
+            return tuple(trial), (
+                f"ξ* = ({_point_text(model, chain, trial)}), chosen where G is regular: the "
+                f"equilibrium input ({_point_text(model, heads, eq)}) makes G singular there "
+                "(det G = 0), so x* is an operating point on a trajectory rather than an "
+                "equilibrium (give another with --at)")
+    return tuple(eq), (f"ξ* = ({_point_text(model, chain, eq)}), the equilibrium input; G is "
+                       "singular there and at every offset tried: the relative degree is not "
+                       "defined at it")
+
+
+def _chain_starts(model: Model, original: Model) -> list[int]:
+    """Offsets (in the extension's states) of each chain's first state, the delayed input."""
+    names = model.state_names[original.n:]
+    inputs = set(original.input_names)
+    starts = [i for i, nm in enumerate(names) if nm.rstrip("_") in inputs]
+    return starts or [0]
+
+
+def _split_point(at: Mapping[str, float] | None, model: Model):
+    """``at`` → (original states' values, the rest); values must be finite numbers."""
+    if not at:
+        return {}, {}
+    for k, v in at.items():
+        try:
+            finite = math.isfinite(float(v))
+        except (TypeError, ValueError, OverflowError):
+            finite = False
+        if not finite:
+            raise ModelError(f"the operating point {k} = {v!r} must be a finite number")
+    own = {k: float(v) for k, v in at.items() if k in model.state_names}
+    return own, {k: float(v) for k, v in at.items() if k not in own}
+
+
 def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None,
-           solve_singular: bool = True) -> Derivation:
+           solve_singular: bool = True, at: Mapping[str, float] | None = None,
+           zero_dynamics: bool = True) -> Derivation:
     """Derive the feedback-linearizing law, normal form and zero dynamics of ``model``.
 
     Parameters
@@ -905,6 +1008,12 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
         extension that fixes it), more outputs than inputs.
     """
     ext = model.dynamic_extension if extend is None else extend
+    own, rest = _split_point(at, model)
+    if own:
+        eq = list(model.equilibrium)
+        for k, val in own.items():
+            eq[model.state_names.index(k)] = val
+        model = dataclasses.replace(model, equilibrium=tuple(eq))
     if model.p != model.m:
         raise ModelError(f"the model has {model.p} output(s) and {model.m} input(s); the "
                          "decoupling matrix must be square, so give one output per input")
@@ -940,6 +1049,22 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
         model = extend_model(model, proposal)
         zt = ZeroTester(model)
         outs, G, b, det = _decouple(model, zt)
+    operating = ""
+    if applied is not None:
+        unknown = sorted(set(rest) - set(model.state_names[original.n:]))
+        if unknown:
+            raise ModelError(f"the operating point names {', '.join(unknown)}, which is neither "
+                             f"a state ({', '.join(original.state_names)}) nor a compensator "
+                             f"state ({', '.join(model.state_names[original.n:])})")
+        point, operating = _operating_point(model, original, G, rest)
+        if point != model.equilibrium:
+            model = dataclasses.replace(model, equilibrium=point)
+            outs = tuple(dataclasses.replace(o, at_point=_matrix_at(o.lglf[-1], model,
+                                                                    point).ravel())
+                         for o in outs)
+    elif rest:
+        raise ModelError(f"the operating point names {', '.join(sorted(rest))}, which is not a "
+                         f"state ({', '.join(model.state_names)})")
     taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
     v = tuple(sympy.Symbol(_fresh("v" if len(outs) == 1 else f"v{i + 1}", taken), real=True)
               for i in range(len(outs)))
@@ -950,7 +1075,8 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
             warnings.append(f"L_g L_f^{o.gamma - 1} h vanishes at x*: the relative degree is not "
                             "defined at x* (Definition 1), only near points where it does not")
     if model.p > 1 and not (np.all(np.isfinite(G_star)) and abs(np.linalg.det(G_star)) > _EIG_TOL):
-        warnings.append("G(x*) is singular: the vector relative degree is not defined at x*")
+        warnings.append("G(x*) is singular: the vector relative degree is not defined at x*"
+                        + (f" ({operating})" if operating else ""))
     u_star = equilibrium_input(model)
     f_star = _matrix_at(model.f, model, model.equilibrium).ravel().real
     g_star = _matrix_at(model.g, model, model.equilibrium).real
@@ -958,7 +1084,8 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
     if residual > 1e-9:
         warnings.append(f"x* = {list(model.equilibrium)} is not an equilibrium: "
                         f"|f(x*) + g(x*)u| ≥ {residual:.3g} for every u")
-    nf = normal_form(model, outs, zt, eta=eta if applied is None else None)
+    nf = (normal_form(model, outs, zt, eta=eta if applied is None else None) if zero_dynamics
+          else _outputs_only(model, outs, zt))
     if nf.problem:
         warnings.append(f"normal form: {nf.problem}")
     return Derivation(model=model, original=original,
@@ -967,7 +1094,7 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
                       singular_where=_solve_singular(det, model, zt, solve_singular), v=v, law=law,
                       G_at_point=G_star, equilibrium_input=u_star, equilibrium_residual=residual,
                       normal_form=nf, warnings=tuple(warnings),
-                      original_singular=original_singular)
+                      original_singular=original_singular, operating_point=operating)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -3,12 +3,15 @@
 Sections: the model, Lie derivatives, relative degree (generic and at ``x*``), decoupling matrix and
 where it is singular, the linearizing law, the normal form, internal and zero dynamics with the
 minimum-phase verdict, the dynamic extension when one was needed, warnings, and (``--code``) the
-generated Python. A bad model prints one sentence on stderr and exits with status 2.
+generated Python. ``--format json`` (``--json``) writes the same derivation machine-readable
+(:mod:`fblin_ros.symbolic.serialize`, ``docs/derivation.schema.json``: a ``model_controller`` can
+load it instead of deriving), ``--format latex`` a LaTeX document. A bad model prints one
+sentence on stderr and exits with status 2.
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import math
 import sys
 from collections.abc import Sequence
 
@@ -97,6 +100,8 @@ def render(d: Derivation, *, code: bool = False) -> str:
     L.append(f"- at $x^*$: {'well defined' if strict else 'not defined'} "
              f"($G(x^*) = [{_num(d.G_at_point)}]$"
              f"{'' if strict else ', singular'})")
+    if d.operating_point:
+        L.append(f"- operating point $x^* = ({_num(m.equilibrium)})$: {d.operating_point}")
     L += ["", "## Decoupling matrix", "",
           f"$$G(x) = {_mat(d.G)},\\qquad \\det G = {_tex(d.det_G)}$$", "",
           f"- singular {d.singular_where}", "",
@@ -110,6 +115,8 @@ def render(d: Derivation, *, code: bool = False) -> str:
     L.append("")
     L.append(f"- $\\eta$: {nf.eta_source}"
              + (f" — $\\eta = {_col(nf.eta)}$" if nf.eta else ""))
+    if nf.distribution:
+        L.append(f"- input distribution $\\Delta = \\operatorname{{span}}\\{{g_j\\}}$: {nf.distribution}")
     if nf.problem:
         L.append(f"- problem: {nf.problem}")
     L.append(f"- $\\operatorname{{rank}}\\,\\partial\\Phi = {nf.rank_generic}$ generically, "
@@ -124,7 +131,8 @@ def render(d: Derivation, *, code: bool = False) -> str:
         L.append(f"- inverse $x = \\Phi^{{-1}}({', '.join(_tex(s) for s in nf.z_symbols + nf.eta_symbols)})"
                  f" = {_col(nf.inverse)}$")
     else:
-        L.append("- inverse: not found in closed form by elimination")
+        L.append("- inverse: not found in closed form by elimination" if nf.eta is not None
+                 or not nf.eta_symbols else "- inverse: none (no η)")
     L += ["", "## Internal and zero dynamics (Definition 3)", ""]
     if nf.eta is not None and nf.eta:
         if nf.internal is not None:
@@ -154,19 +162,105 @@ def render(d: Derivation, *, code: bool = False) -> str:
     return "\n".join(L)
 
 
-def _parse_point(entries, model: Model) -> tuple[float, ...]:
-    point = dict(zip(model.state_names, model.equilibrium))
+def _parse_point(entries) -> dict[str, float]:
+    """``--at state=value ...`` → ``{state: value}`` (finite numbers; names checked by derive)."""
+    point: dict[str, float] = {}
     for entry in entries:
         name, sep, value = entry.partition("=")
         name = name.strip()
-        if not sep or name not in point:
-            raise ModelError(f"--at takes state=value with a state of {', '.join(point)}, got "
-                             f"{entry!r}")
+        if not sep or not name:
+            raise ModelError(f"--at takes state=value (a state, or a compensator state of the "
+                             f"dynamic extension such as u1), got {entry!r}")
         try:
-            point[name] = float(value)
+            val = float(value)
         except ValueError:
             raise ModelError(f"--at {entry!r}: {value!r} is not a number") from None
-    return tuple(point[n] for n in model.state_names)
+        if not math.isfinite(val):
+            raise ModelError(f"--at {entry!r}: {value!r} is not a finite number")
+        point[name] = val
+    return point
+
+
+_LATEX_ESCAPES = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "#": r"\#", "_": r"\_",
+                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\^{}"}
+
+
+def _latex_text(text: str) -> str:
+    """Markdown inline text → LaTeX: ``$…$`` kept, `code` → \\texttt, **bold** → \\textbf."""
+    out = []
+    for k, part in enumerate(text.split("$")):
+        if k % 2:  # inside $…$
+            out.append(f"${part}$")
+            continue
+        esc = "".join(_LATEX_ESCAPES.get(ch, ch) for ch in part)
+        bits = esc.split("`")
+        esc = "".join(f"\\texttt{{{b}}}" if j % 2 else b for j, b in enumerate(bits))
+        bits = esc.split("**")
+        esc = "".join(f"\\textbf{{{b}}}" if j % 2 else b for j, b in enumerate(bits))
+        out.append(esc)
+    return "".join(out)
+
+
+def render_latex(d: Derivation, *, code: bool = False) -> str:
+    """The report of ``d`` as a LaTeX document (the Markdown report's content; Unicode text, so
+    compile it with lualatex or xelatex)."""
+    md = render(d, code=code).splitlines()
+    L = [r"\documentclass[a4paper]{article}", r"\usepackage{amsmath,amssymb}",
+         r"\usepackage{fontspec}", r"\usepackage[margin=2cm]{geometry}",
+         r"\allowdisplaybreaks", r"\begin{document}"]
+    in_list = in_code = False
+    table: list[list[str]] = []
+
+    def flush_table():
+        if table:
+            L.append(r"\begin{tabular}{" + "l" * len(table[0]) + "}")
+            L.extend(" & ".join(_latex_text(c) for c in row) + r" \\" for row in table)
+            L.append(r"\end{tabular}")
+            table.clear()
+
+    for line in md:
+        if in_code:
+            if line.startswith("```"):
+                L.append(r"\end{verbatim}")
+                in_code = False
+            else:
+                L.append(line)
+            continue
+        if not line.startswith("- ") and in_list:
+            L.append(r"\end{itemize}")
+            in_list = False
+        if not line.startswith("|"):
+            flush_table()
+        if line.startswith("```"):
+            L.append(r"\begin{verbatim}")
+            in_code = True
+        elif line.startswith("# "):
+            L.append(rf"\section*{{{_latex_text(line[2:])}}}")
+        elif line.startswith("## "):
+            L.append(rf"\subsection*{{{_latex_text(line[3:])}}}")
+        elif line.startswith("$$") and line.endswith("$$"):
+            L.append(r"\[" + line[2:-2] + r"\]")
+        elif line.startswith("- "):
+            if not in_list:
+                L.append(r"\begin{itemize}")
+                in_list = True
+            L.append(r"\item " + _latex_text(line[2:]))
+        elif line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if not all(set(c) <= {"-"} for c in cells):
+                table.append(cells)
+        elif line.strip():
+            L.append(_latex_text(line))
+        else:
+            L.append("")
+    if in_list:
+        L.append(r"\end{itemize}")
+    flush_table()
+    L.append(r"\end{document}")
+    return "\n".join(L)
+
+
+FORMATS = ("markdown", "json", "latex")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -179,6 +273,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the point x* (default the model's equilibrium): relative degree, "
                         "G(x*) and zero dynamics there; unnamed states keep their x* value")
     parser.add_argument("--code", action="store_true", help="append the generated Python code")
+    parser.add_argument("--format", choices=FORMATS, default=None,
+                        help="markdown (default), json (machine-readable: every expression as "
+                        "text and srepr with its value at x*; docs/derivation.schema.json) or "
+                        "latex (a document)")
+    parser.add_argument("--json", action="store_true", help="the same as --format json")
     parser.add_argument("-o", "--output", metavar="FILE", help="write the report to FILE")
 
 
@@ -187,18 +286,32 @@ def main(args: argparse.Namespace | None = None) -> int:
         p = argparse.ArgumentParser(prog="fblin derive")
         add_arguments(p)
         args = p.parse_args()
+    fmt = getattr(args, "format", None) or ("json" if getattr(args, "json", False)
+                                             else "markdown")
+    if getattr(args, "json", False) and fmt != "json":
+        print(f"fblin derive: --json and --format {fmt} contradict each other", file=sys.stderr)
+        return 2
     try:
         model = load_model(args.model)
         extend = parse_extension(args.extend)  # None: as the model file says
-        if getattr(args, "at", None):
-            model = dataclasses.replace(model, equilibrium=_parse_point(args.at, model))
+        at = _parse_point(args.at) if getattr(args, "at", None) else None
         eta = None
         if args.eta:
             syms = {s.name: s for s in model.states}
             syms.update({p.name: p for p in model.parameters})
-            eta = [parse_expression(e, syms, f"--eta[{i}]") for i, e in enumerate(args.eta)]
-        d = derive(model, extend=extend, eta=eta)
-        text = render(d, code=args.code)
+            eta = [parse_expression(e, syms, f"--eta[{i}]",
+                                    groups={"states": list(model.state_names),
+                                            "parameters": [p.name for p in model.parameters]})
+                   for i, e in enumerate(args.eta)]
+        d = derive(model, extend=extend, eta=eta, at=at)
+        if fmt == "json":
+            from fblin_ros.symbolic.serialize import derivation_to_json, dumps
+
+            text = dumps(derivation_to_json(d, source=args.model))
+        elif fmt == "latex":
+            text = render_latex(d, code=args.code)
+        else:
+            text = render(d, code=args.code)
     except ModelError as exc:
         print(f"fblin derive: {exc}", file=sys.stderr)
         return 2
