@@ -12,7 +12,10 @@ hand-written laws, measured in the same run. The target is ≤ 1.3× the hand-wr
 * Example 4: the generated normal-form map ``Φ(x)`` against the same map by hand; the MIMO
   example's generated ``Φ⁻¹``.
 * Per-call cost of ``SymbolicController.evaluate`` and the derivation time of each model file
-  (no targets).
+  (no targets); ``model_controller`` start-up deriving the law against loading a saved derivation.
+
+Generated callables are bound to a local name before timing, as the controller binds them once
+(``self._track = compiled.tracking.fn``): an attribute chain per call would be timed otherwise.
 """
 from __future__ import annotations
 
@@ -98,7 +101,8 @@ def run() -> list[Row]:
     gen = c3.tracking.fn(x, r, k)
     ref = hand3(x, r, k)
     assert all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-14) for a, b in zip(gen, ref))
-    rows += _ratio_row("Example 3 tracking law", lambda: c3.tracking.fn(x, r, k),
+    track3 = c3.tracking.fn          # bound once, as the controller does (no attribute chain)
+    rows += _ratio_row("Example 3 tracking law", lambda: track3(x, r, k),
                        lambda: hand3(x, r, k), "hand-written floats")
 
     # -- unicycle, ξ as a state ----------------------------------------------------------------
@@ -113,8 +117,9 @@ def run() -> list[Row]:
     u2, xi_dot = _dfl(*xs, xi, r6, kflat)[:2]
     assert math.isclose(out[0], xi_dot, rel_tol=1e-12) and math.isclose(out[1], u2, rel_tol=1e-12)
     xfull = [*xs, xi]
+    tracku = cu.tracking.fn
     rows += _ratio_row("unicycle (45)-(47), xi as a state",
-                       lambda: cu.tracking.fn(xfull, r_rows, k_sym),
+                       lambda: tracku(xfull, r_rows, k_sym),
                        lambda: _dfl(0.3, -0.2, 0.7, 0.6, r6, kflat),
                        "laws.unicycle._dfl")
 
@@ -132,8 +137,9 @@ def run() -> list[Row]:
     gen = cp.tracking.fn(xfu, yd_flat, kk)
     assert math.isclose(gen[0], hand[3], rel_tol=1e-11) and math.isclose(gen[1], hand[1],
                                                                           rel_tol=1e-11)
+    trackp = cp.tracking.fn
     rows += _ratio_row("planar UAV (56)-(57), xi as states",
-                       lambda: cp.tracking.fn(xfu, yd_flat, kk),
+                       lambda: trackp(xfu, yd_flat, kk),
                        lambda: planar_uav_dfl_scalar(xu, xiu, yd_flat, kk, pp.m, pp.J, pp.g, 0.1),
                        "planar_uav_dfl_scalar")
 
@@ -144,7 +150,8 @@ def run() -> list[Row]:
     q, dq, v = np.array([0.3, -0.5]), np.array([0.2, 0.1]), np.array([1.0, -2.0])
     xl, vl = [*q.tolist(), *dq.tolist()], v.tolist()
     assert np.allclose(c2.law.fn(xl, vl), model.inverse_dynamics(q, dq, v), rtol=1e-11)
-    rows += _ratio_row("two-link computed torque (7)", lambda: c2.law.fn(xl, vl),
+    law2 = c2.law.fn
+    rows += _ratio_row("two-link computed torque (7)", lambda: law2(xl, vl),
                        lambda: model.inverse_dynamics(q, dq, v),
                        "TwoLinkModel.inverse_dynamics (numpy)")
 
@@ -157,8 +164,14 @@ def run() -> list[Row]:
 
     x4 = [0.3, -0.2, 0.5]
     assert np.allclose(c4.phi.fn(x4), phi4(x4), rtol=1e-14)
-    rows += _ratio_row("Example 4 normal form Phi(x)", lambda: c4.phi.fn(x4),
+    phi4_gen = c4.phi.fn
+    rows += _ratio_row("Example 4 normal form Phi(x)", lambda: phi4_gen(x4),
                        lambda: phi4(x4), "hand-written floats")
+    inv4 = c4.phi_inverse.fn
+    zeta4 = list(phi4(x4))
+    assert np.allclose(inv4(zeta4), x4, atol=1e-12)
+    rows.append(Row("Example 4 Phi^-1 (generated, the real root of the cubic)",
+                    time_call(lambda: inv4(zeta4)) * 1e6, "µs", note="elimination + Cardano"))
     dm, cm = derived("mimo")
     zeta = list(cm.phi.fn([0.1, 0.2, 0.3, 0.4]))
     assert np.allclose(cm.phi_inverse.fn(zeta), [0.1, 0.2, 0.3, 0.4])
@@ -180,4 +193,37 @@ def run() -> list[Row]:
         derived(name)
     for name, t in derive_times.items():
         rows.append(Row(f"derive + compile {name}.yaml", t, "s"))
+    rows += startup_rows()
+    return rows
+
+
+def startup_rows() -> list[Row]:
+    """``model_controller`` start-up: deriving the law (``derive(..., zero_dynamics=False)``) or
+    loading a saved derivation (``fblin derive --json``), with the generated code compiled in
+    both; interleaved, the minimum of 3 each."""
+    import tempfile
+    from pathlib import Path
+
+    from fblin_ros.params.model import model_controller_from_params
+    from fblin_ros.symbolic import derive, load_model
+    from fblin_ros.symbolic.serialize import save_derivation
+
+    rows = []
+    cases = {"planar_uav": {"xi0": [9.81, 0.0], "reference.amplitude": [0.5, 0.3],
+                            "reference.frequency": [0.1, 0.1]},
+             "two_link": {"reference.amplitude": [0.5, 0.4], "reference.frequency": [0.3, 0.5]}}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, extra in cases.items():
+            path = MODELS / f"{name}.yaml"
+            saved = Path(tmp) / f"{name}.json"
+            save_derivation(derive(load_model(path)), saved, source=path)
+            section = {"model": str(path), **extra}
+            best = [math.inf, math.inf]
+            for _ in range(3):
+                for i, sec in enumerate((section, {**section, "derivation": str(saved)})):
+                    t0 = time.perf_counter()
+                    model_controller_from_params(sec)
+                    best[i] = min(best[i], time.perf_counter() - t0)
+            rows.append(Row(f"model_controller start-up, {name}: derive / load saved", best[0],
+                            "s", note=f"load {best[1]:.3f} s ({best[0] / best[1]:.1f}× faster)"))
     return rows

@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import sympy
+from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
 
@@ -26,6 +27,26 @@ class _FloatPrinter(PythonCodePrinter):
             prod = "*".join([self._print(b)] * abs(int(e)))
             return prod if e > 0 else f"1/({prod})"
         return super()._print_Pow(expr, rational=rational)
+
+    def _print_Add(self, expr, order=None):
+        """A sum that would start with a negated term starts with a positive one instead:
+        ``x3 - x2*x2*x2``, not ``-x2*x2*x2 + x3`` (one negation fewer)."""
+        terms = list(self._as_ordered_terms(expr, order=order))
+        printed = [self._print(t) for t in terms]
+        if printed and printed[0].startswith("-"):
+            first = next((i for i, t in enumerate(printed) if not t.startswith("-")), None)
+            if first is not None:
+                terms.insert(0, terms.pop(first))
+        prec = precedence(expr)
+        out = []
+        for term in terms:
+            t = self._print(term)
+            sign = "+"
+            if t.startswith("-") and not term.is_Add:
+                sign, t = "-", t[1:]
+            out.extend([sign, f"({t})" if precedence(term) < prec or term.is_Add else t])
+        sign = out.pop(0)
+        return ("" if sign == "+" else sign) + " ".join(out)
 
 
 def _printer() -> _FloatPrinter:
