@@ -451,3 +451,49 @@ def test_the_node_starts_no_derivation_thread(tmp_path, monkeypatch):
         x = np.array([1.0, 0.0, 1.57])
         node.controller.reset(0.0, x)
         assert abs(node.controller.update(0.0, x).status["det_G"]) == pytest.approx(0.5)
+
+
+# ------------------------------------------------------------------------------------------
+# a saved derivation instead of deriving at start-up
+# ------------------------------------------------------------------------------------------
+def test_controller_from_a_saved_derivation_answers_like_the_derived_one(procs, ros_env, peer,
+                                                                         tmp_path):
+    """``model_controller`` with ``derivation:=FILE`` (fblin derive --json) answers a state with
+    the command of the node that derives the law; the two start-up times (process start to first
+    command) are printed, not asserted (a shared machine)."""
+    import signal
+    import subprocess
+    import sys
+
+    from std_msgs.msg import Float64MultiArray
+
+    saved = tmp_path / "planar_uav.json"
+    r = subprocess.run([sys.executable, "-m", "fblin_ros.cli", "derive",
+                        str(MODELS / "planar_uav.yaml"), "--json", "-o", str(saved)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    peer.subscribe(Float64MultiArray, "input")
+    state = peer.publisher(Float64MultiArray, "state")
+    msg = Float64MultiArray()
+    msg.data = [0.0, 0.1, -0.1, 0.05, 0.0, 0.1, 0.0]
+    answers, times = {}, {}
+    for how, extra in (("derive", []), ("load", ["-p", f"derivation:={saved}"])):
+        t0 = time.monotonic()
+        ctl = procs([script("model_controller"), "--ros-args", "-p",
+                     f"model:={MODELS / 'planar_uav.yaml'}", "-p", "xi0:=[9.81, 0.0]",
+                     "-p", "state_timeout:=30.0", *extra], ros_env, f"controller-{how}")
+        peer.received["input"].clear()
+        peer.spin_until(lambda: state.get_subscription_count() > 0, 120.0, "the controller")
+        deadline = time.monotonic() + 60.0
+        while not peer.received["input"] and time.monotonic() < deadline:
+            state.publish(msg)                       # resend until heard (discovery race)
+            peer.spin_for(0.2)
+        assert peer.received["input"], ctl.output()
+        times[how] = time.monotonic() - t0
+        answers[how] = list(peer.received["input"][0].data)
+        ctl.signal(signal.SIGINT)
+        assert ctl.wait(10) == 0, ctl.output()
+        peer.spin_until(lambda: state.get_subscription_count() == 0, 10.0, "the controller gone")
+    print(f"\nmodel_controller start-up to the first command (planar UAV): derive "
+          f"{times['derive']:.2f} s, load a saved derivation {times['load']:.2f} s")
+    np.testing.assert_allclose(answers["load"], answers["derive"], rtol=0, atol=1e-12)
