@@ -26,6 +26,7 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/config/robots", glob("config/robots/*")),
         ("share/" + package_name + "/config/models", glob("config/models/*")),
+        ("share/" + package_name + "/docs", glob("docs/*.json")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     package_data={package_name: ["py.typed"]},

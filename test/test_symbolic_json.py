@@ -17,8 +17,7 @@ from fblin_ros.laws.symbolic_law import SymbolicController
 from fblin_ros.params.model import model_controller_from_params, model_derivation_from
 from fblin_ros.references.joint import JointSinusoid
 from fblin_ros.symbolic import ModelError, derive, load_model, report
-from fblin_ros.symbolic.serialize import (derivation_from_json, derivation_to_json, dumps,
-                                          load_derivation, read_srepr)
+from fblin_ros.symbolic.serialize import (derivation_from_json, load_derivation, read_srepr)
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS = REPO / "config" / "models"

@@ -505,10 +505,10 @@ def describe_distribution(model: Model, inv: Involutivity) -> str:
                 f"n − m = {model.n - model.m} independent η with L_g η = 0 exist (Frobenius)")
     i, j = inv.pair
     ui, uj = model.input_names[i], model.input_names[j]
-    return (f"not involutive: [g_{ui}, g_{uj}] = ({', '.join(str(display(e)) for e in inv.bracket)})"
-            f" is not in span{{g}}; by Frobenius fewer than n − m = {model.n - model.m} "
-            "independent functions have L_g η = 0, so no η with L_g η = 0 completes z (the "
-            "internal dynamics depend on u)")
+    bracket = ", ".join(str(display(e)) for e in inv.bracket)
+    return (f"not involutive: [g_{ui}, g_{uj}] = ({bracket}) is not in span{{g}}; by Frobenius "
+            f"fewer than n − m = {model.n - model.m} independent functions have L_g η = 0, so "
+            "no η with L_g η = 0 completes z (the internal dynamics depend on u)")
 
 
 def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester,
@@ -524,7 +524,8 @@ def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester,
     rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
     inv = inv or input_distribution(model, zt)
     if not inv.involutive:
-        return None, f"no η exists: the input distribution span{{g}} is {describe_distribution(model, inv)}"
+        return None, ("no η exists: the input distribution span{g} is "
+                      + describe_distribution(model, inv))
     g_const = not (model.g.free_symbols & set(model.states))
     tried = []
     if g_const:
@@ -934,7 +935,8 @@ def _operating_point(model: Model, original: Model, G, given: Mapping[str, float
         for k, val in given.items():
             eq[idx[k]] = float(val)
         ok, det = _regular(G, model, eq)
-        how = "given" if ok else "given; G is singular there (det G = 0): the relative degree is not defined at it"
+        how = "given" if ok else ("given; G is singular there (det G = 0): the relative degree "
+                                  "is not defined at it")
         return tuple(eq), f"ξ* = ({_point_text(model, chain, eq)}), {how}"
     ok, det = _regular(G, model, eq)
     if ok:

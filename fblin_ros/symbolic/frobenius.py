@@ -98,7 +98,8 @@ def _pivot_rows(g: sympy.Matrix, point: dict, m: int) -> tuple[int, ...]:
     best = None
     for rows in sorted(itertools.combinations(range(n), m), key=cost):
         sub = g_num[list(rows), :]
-        if np.all(np.isfinite(sub)) and abs(np.linalg.det(sub)) > _TOL * max(1.0, np.abs(sub).max()):
+        scale = max(1.0, np.abs(sub).max()) if np.all(np.isfinite(sub)) else np.inf
+        if np.isfinite(scale) and abs(np.linalg.det(sub)) > _TOL * scale:
             best = rows
             break
     if best is None:

@@ -117,8 +117,9 @@ class Model:
             if not is_finite_number(v) and not (isinstance(v, (np.floating, np.integer))
                                                 and np.isfinite(v)):
                 raise ModelError(f"parameter {p} = {v} must be a finite number")
-        params = MappingProxyType({sympy.Symbol(p.name, real=True) if not isinstance(p, sympy.Symbol)
-                                   else p: float(v) for p, v in dict(self.parameters).items()})
+        params = MappingProxyType({
+            sympy.Symbol(p.name, real=True) if not isinstance(p, sympy.Symbol) else p: float(v)
+            for p, v in dict(self.parameters).items()})
         object.__setattr__(self, "f", f)
         object.__setattr__(self, "g", g)
         object.__setattr__(self, "h", h)

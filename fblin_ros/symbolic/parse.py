@@ -404,7 +404,8 @@ def parse_expression(text: object, symbols: Mapping[str, sympy.Expr], where: str
         except OverflowError:
             finite = False
         if not finite:
-            shown = str(text) if len(str(text)) <= 20 else f"{str(text)[:12]}… ({len(str(text))} digits)"
+            digits = str(text)
+            shown = digits if len(digits) <= 20 else f"{digits[:12]}… ({len(digits)} digits)"
             raise ModelError(f"{where} is {shown}; expected a finite number (within ±1.8e308)")
         return sympy.Integer(text) if isinstance(text, int) else sympy.Float(text)
     if isinstance(text, sympy.Expr):

@@ -270,8 +270,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eta", nargs="+", metavar="EXPR",
                         help="internal coordinates η(x) to check instead of searching")
     parser.add_argument("--at", nargs="+", metavar="STATE=VALUE",
-                        help="the point x* (default the model's equilibrium; with a dynamic extension "
-                        "also its compensator states, e.g. u1=2): relative degree, "
+                        help="the point x* (default the model's equilibrium; with a dynamic "
+                        "extension also its compensator states, e.g. u1=2): relative degree, "
                         "G(x*) and zero dynamics there; unnamed states keep their x* value")
     parser.add_argument("--code", action="store_true", help="append the generated Python code")
     parser.add_argument("--format", choices=FORMATS, default=None,

@@ -349,8 +349,9 @@ def derivation_from_json(doc: Mapping) -> Derivation:
             lglf=tuple(sympy.ImmutableMatrix([_read_list(r, symbols, f"{where}.lglf[{k}]")])
                        for k, r in enumerate(o["lglf"])),
             at_point=np.array([np.nan if a is None else a for a in o["at_point"]], float)))
+    G_rows = _need(doc, "decoupling_matrix", list, "the derivation")
     G = sympy.ImmutableMatrix([_read_list(r, symbols, f"decoupling_matrix[{i}]")
-                               for i, r in enumerate(_need(doc, "decoupling_matrix", list, "the derivation"))])
+                               for i, r in enumerate(G_rows)])
     b = sympy.ImmutableMatrix(_read_list(doc["lf_gamma_h"], symbols, "lf_gamma_h"))
     det = read_srepr(_need(doc, "det_G", dict, "the derivation")["srepr"], symbols, "det_G")
     law = sympy.ImmutableMatrix(_read_list(doc["law"], symbols, "law"))
@@ -369,9 +370,11 @@ def derivation_from_json(doc: Mapping) -> Derivation:
     lin_m = nfd.get("linearization")
     eig = nfd.get("eigenvalues")
     nf = NormalForm(
-        z=z, eta=eta, eta_source=str(nfd.get("eta_source", "")), problem=str(nfd.get("problem", "")),
+        z=z, eta=eta, eta_source=str(nfd.get("eta_source", "")),
+        problem=str(nfd.get("problem", "")),
         jacobian=sympy.ImmutableMatrix(sympy.Matrix(phi).jacobian(sympy.Matrix(model.states))),
-        rank_generic=int(nfd.get("rank_generic", 0)), rank_at_point=int(nfd.get("rank_at_point", 0)),
+        rank_generic=int(nfd.get("rank_generic", 0)),
+        rank_at_point=int(nfd.get("rank_at_point", 0)),
         z_symbols=z_syms, eta_symbols=eta_syms, inverse=opt["inverse"], internal=opt["internal"],
         zero_dynamics=opt["zero_dynamics"],
         linearization=None if lin_m is None else np.array(lin_m, float).reshape(len(eta_syms), -1),
