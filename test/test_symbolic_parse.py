@@ -376,4 +376,7 @@ def test_fblin_derive_at_a_point_reports_where_the_relative_degree_is_not_define
     out = capsys.readouterr().out
     assert "at $x^*$: not defined" in out and "G(x*) is singular" in out
     assert report.main(_args(path, at=["speed=1"])) == 2
+    assert "the operating point names speed, which is not a state (x1, x2, x3, xi)" in \
+        capsys.readouterr().err
+    assert report.main(_args(path, at=["xi"])) == 2
     assert "--at takes state=value" in capsys.readouterr().err

@@ -524,8 +524,9 @@ def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester,
     rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
     inv = inv or input_distribution(model, zt)
     if not inv.involutive:
-        return None, ("no η exists: the input distribution span{g} is "
-                      + describe_distribution(model, inv))
+        ui, uj = (model.input_names[k] for k in inv.pair)
+        return None, (f"no η exists: span{{g}} is not involutive ([g_{ui}, g_{uj}] ∉ span{{g}}), so "
+                      "by Frobenius no η with L_g η = 0 completes z")
     g_const = not (model.g.free_symbols & set(model.states))
     tried = []
     if g_const:
