@@ -203,3 +203,16 @@ def test_example4_inverse_is_the_real_root_of_the_cubic(derived):
     z1 = nf.z_symbols[0]
     e = nf.eta_symbols[0]
     assert sympy.simplify(nf.internal[0] - (z1**2 - e)) == 0
+
+
+def test_a_characteristic_without_an_elementary_closed_form_is_reported():
+    """dx3/dx2 = exp(−x2²) integrates to erf, which a model cannot use: no η, and the report says
+    why (instead of an η that generated code or the JSON reader could not handle)."""
+    from fblin_ros.symbolic import model_from_dict
+
+    m = model_from_dict({"states": ["x1", "x2", "x3"], "inputs": ["u"],
+                         "f": ["x2", "-x1", "-x3"], "g": [0, 1, "exp(-x2**2)"], "h": ["x1"]})
+    nf = derive(m).normal_form
+    assert nf.eta is None and nf.eta_source == "not found"
+    assert "needs erf, which a model expression cannot use" in nf.problem
+    assert nf.verdict == "not computed: no valid η"

@@ -11,11 +11,15 @@ For ``ẋ = f(x) + g(x) u``, ``y = h(x)`` this module computes
 * the linearizing law ``u = G⁻¹(x)(v − [L_f^{γ_i} h_i]_i)`` (errata 3; SISO:
   ``u = (v − L_f^γ h)/(L_g L_f^{γ−1} h)``), giving ``y_i^{(γ_i)} = v_i``;
 * the normal form ``Φ(x) = (z, η)`` (3.3, Definition 2) with ``L_g η = 0`` and full-rank ``∂Φ``
-  (``η`` checked when given, searched for otherwise), the internal dynamics ``η̇ = w(z, η)``, the
-  zero dynamics ``η̇ = w(z*, η)`` and the minimum-phase verdict (Definition 3) from the
-  eigenvalues of its linearization at ``η* = η(x*)``;
+  (``η`` checked when given; otherwise a fast candidate search, then Frobenius' condition on
+  ``span{g_j}`` and the straightening-out of that distribution by characteristics,
+  :mod:`fblin_ros.symbolic.frobenius`), ``Φ⁻¹`` by elimination (affine steps, polynomial roots),
+  the internal dynamics ``η̇ = w(z, η)``, the zero dynamics ``η̇ = w(z*, η)`` and the
+  minimum-phase verdict (Definition 3) from the eigenvalues of its linearization at
+  ``η* = η(x*)``;
 * when ``G`` is singular everywhere, a dynamic extension (integrators on inputs, as the lecture
-  does for the unicycle (45)–(46) and the planar UAV (56)) and the extended relative degree.
+  does for the unicycle (45)–(46) and the planar UAV (56)), the extended relative degree, and an
+  operating point ``ξ*`` where the extended ``G`` is regular (:func:`_operating_point`).
 
 Zero tests ("``≡ 0``") evaluate an expression at random points to 30 digits with the parameter
 values substituted; an expression is zero when it vanishes at all of them.

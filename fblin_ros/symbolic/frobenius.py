@@ -116,7 +116,22 @@ def _integral(expr, tau, lo, hi, deadline: float):
     res = sympy.integrate(expr, (tau, lo, hi))
     if res.has(sympy.Integral) or res.has(sympy.Piecewise):
         raise CharacteristicsError(f"∫ {expr} d{tau} has no closed form sympy finds")
+    _elementary(res, f"∫ {expr} d{tau}")
     return res
+
+
+def _elementary(expr, what: str) -> None:
+    """Refuse a closed form that needs a function a model cannot use (``erf``, ``Si``, ``LambertW``):
+    ``η`` must stay in the model language (generated code, the JSON reader)."""
+    from fblin_ros.symbolic.parse import FUNCTIONS
+
+    allowed = {type(f(sympy.Symbol("t"))) if f is not sympy.atan2 else sympy.atan2
+               for f in FUNCTIONS.values() if f is not sympy.sqrt}
+    extra = sorted({type(a).__name__ for a in expr.atoms(sympy.Function)
+                    if type(a) not in allowed})
+    if extra:
+        raise CharacteristicsError(f"{what} needs {', '.join(extra)}, which a model expression "
+                                   "cannot use")
 
 
 def _flow_back(a: dict, k: sympy.Symbol, c, others: Sequence[sympy.Symbol], canon,
@@ -171,6 +186,7 @@ def _dsolve(rate, i, sigma, k, deadline):
                                    f"({type(exc).__name__})") from None
     if isinstance(sol, list) or not isinstance(sol, sympy.Eq) or sol.rhs.has(y):
         raise CharacteristicsError(f"d{i}/d{k} = {rate} has no explicit solution")
+    _elementary(sol.rhs, f"the solution of d{i}/d{k} = {rate}")
     return sol.rhs
 
 
