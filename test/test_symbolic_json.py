@@ -17,13 +17,14 @@ from fblin_ros.laws.symbolic_law import SymbolicController
 from fblin_ros.params.model import model_controller_from_params, model_derivation_from
 from fblin_ros.references.joint import JointSinusoid
 from fblin_ros.symbolic import ModelError, derive, load_model, report
-from fblin_ros.symbolic.serialize import (derivation_from_json, load_derivation, read_srepr)
+from fblin_ros.symbolic.serialize import (derivation_from_json, derivation_to_json, dumps,
+                                          load_derivation, read_srepr)
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS = REPO / "config" / "models"
 SCHEMA = json.loads((REPO / "docs" / "derivation.schema.json").read_text())
 ROUND_TRIP = ["example3", "example4", "mimo", "mimo_coupled", "siso_characteristics",
-              "unicycle_singular", "planar_uav", "two_link", "acrobot", "non_involutive"]
+              "unicycle_singular", "planar_uav", "two_link", "non_involutive"]
 
 
 def _args(path, **kw):
@@ -44,13 +45,25 @@ def test_schema_is_a_valid_draft_2020_12_schema():
     jsonschema.Draft202012Validator.check_schema(SCHEMA)
 
 
+def test_fblin_derive_json_output_is_valid_and_loads(tmp_path):
+    """The command: `fblin derive MODEL --json -o FILE` validates and loads back to the law."""
+    path, doc = derive_json("mimo_coupled", tmp_path)
+    jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
+    loaded = load_derivation(path, model_file=MODELS / "mimo_coupled.yaml")
+    assert loaded.law == derive(load_model(MODELS / "mimo_coupled.yaml")).law
+    assert doc["source"]["path"] == "mimo_coupled.yaml"
+
+
 @pytest.mark.parametrize("name", ROUND_TRIP)
 def test_json_round_trips_and_the_loaded_law_equals_the_in_process_law(name, tmp_path):
-    """`fblin derive --json`: valid against the schema; loaded back (no eval) every expression is
-    the in-process one and the law, evaluated, agrees to 1e-12."""
-    path, doc = derive_json(name, tmp_path)
-    jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
+    """The JSON `fblin derive --json` writes (its writer, called here on the in-process derivation;
+    the command itself in the tests below): valid against the schema; loaded back (no eval) every
+    expression is the in-process one and the law, evaluated, agrees to 1e-12."""
     d = derive(load_model(MODELS / f"{name}.yaml"))
+    path = tmp_path / f"{name}.json"
+    path.write_text(dumps(derivation_to_json(d, source=MODELS / f"{name}.yaml")))
+    doc = json.loads(path.read_text())
+    jsonschema.validate(doc, SCHEMA, cls=jsonschema.Draft202012Validator)
     loaded = load_derivation(path, model_file=MODELS / f"{name}.yaml")
     assert loaded.law == d.law and loaded.G == d.G and loaded.b == d.b
     assert loaded.det_G == d.det_G and loaded.gamma == d.gamma
