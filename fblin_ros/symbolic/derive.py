@@ -11,19 +11,25 @@ For ``ẋ = f(x) + g(x) u``, ``y = h(x)`` this module computes
 * the linearizing law ``u = G⁻¹(x)(v − [L_f^{γ_i} h_i]_i)`` (errata 3; SISO:
   ``u = (v − L_f^γ h)/(L_g L_f^{γ−1} h)``), giving ``y_i^{(γ_i)} = v_i``;
 * the normal form ``Φ(x) = (z, η)`` (3.3, Definition 2) with ``L_g η = 0`` and full-rank ``∂Φ``
-  (``η`` checked when given, searched for otherwise), the internal dynamics ``η̇ = w(z, η)``, the
-  zero dynamics ``η̇ = w(z*, η)`` and the minimum-phase verdict (Definition 3) from the
-  eigenvalues of its linearization at ``η* = η(x*)``;
+  (``η`` checked when given; otherwise a fast candidate search, then Frobenius' condition on
+  ``span{g_j}`` and the straightening-out of that distribution by characteristics,
+  :mod:`fblin_ros.symbolic.frobenius`), ``Φ⁻¹`` by elimination (affine steps, polynomial roots),
+  the internal dynamics ``η̇ = w(z, η)``, the zero dynamics ``η̇ = w(z*, η)`` and the
+  minimum-phase verdict (Definition 3) from the eigenvalues of its linearization at
+  ``η* = η(x*)``;
 * when ``G`` is singular everywhere, a dynamic extension (integrators on inputs, as the lecture
-  does for the unicycle (45)–(46) and the planar UAV (56)) and the extended relative degree.
+  does for the unicycle (45)–(46) and the planar UAV (56)), the extended relative degree, and an
+  operating point ``ξ*`` where the extended ``G`` is regular (:func:`_operating_point`).
 
 Zero tests ("``≡ 0``") evaluate an expression at random points to 30 digits with the parameter
 values substituted; an expression is zero when it vanishes at all of them.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
+import math
 import random
 import threading
 import time
@@ -35,6 +41,8 @@ import numpy as np
 import sympy
 
 from fblin_ros.symbolic.codegen import Compiled, compile_exprs
+from fblin_ros.symbolic.frobenius import (CharacteristicsError, Involutivity, annihilators,
+                                          check_involutive)
 from fblin_ros.symbolic.model import Model
 from fblin_ros.symbolic.parse import ModelError
 
@@ -236,6 +244,9 @@ class NormalForm:
     verdict : str
         ``"minimum phase"``, ``"non-minimum phase"``, ``"inconclusive: ..."``,
         ``"minimum phase (no internal dynamics)"`` or ``"not computed: ..."``.
+    distribution : str
+        Frobenius' condition on ``Δ = span{g_j}``: involutive, or which bracket leaves ``Δ``.
+    involutive : bool or None
     """
 
     z: tuple[sympy.Expr, ...]
@@ -253,6 +264,8 @@ class NormalForm:
     linearization: np.ndarray | None
     eigenvalues: np.ndarray | None
     verdict: str
+    distribution: str = ""
+    involutive: bool | None = None
 
     @property
     def phi(self) -> tuple[sympy.Expr, ...]:
@@ -300,6 +313,10 @@ class Derivation:
         ``u*`` with ``f(x*) + g(x*) u* = 0`` (least squares); ``equilibrium_residual`` its residual.
     normal_form : NormalForm
     warnings : tuple of str
+    original_singular : bool
+    operating_point : str
+        With a dynamic extension: which ``ξ*`` the point ``x*`` has and why (the equilibrium
+        input, the user's, or one chosen where ``G`` is regular); "" without one.
     """
 
     model: Model
@@ -319,6 +336,7 @@ class Derivation:
     normal_form: NormalForm
     warnings: tuple[str, ...] = field(default=())
     original_singular: bool = False
+    operating_point: str = ""
 
     @property
     def gamma(self) -> tuple[int, ...]:
@@ -463,42 +481,86 @@ def _eta_candidates(model: Model):
             yield canon(sympy.expand(num)), f"momentum of rows {a}, {b}"
 
 
-def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester):
-    """``need`` functions ``η`` with ``L_g η ≡ 0`` completing ``∂z`` to full rank, or None."""
-    xs = sympy.Matrix(model.states)
-    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
+def _complete(model: Model, rows: sympy.Matrix, etas, need: int, zt: ZeroTester):
+    """The first ``need`` of ``etas`` (in order, greedily) that keep ``∂(z, η)`` of full row rank,
+    or None."""
     chosen: list[sympy.Expr] = []
-    g_const = not (model.g.free_symbols & set(model.states))
-    how = ""
-    if g_const:
-        # η = c·x with cᵀ g = 0: the left null space of a constant g (3.3, Example 4).
-        basis = sympy.Matrix(model.g).T.nullspace()
-        for c in basis:
-            c = c / max((abs(e) for e in c if e != 0), default=1) if all(e.is_number for e in c) \
-                else c
-            eta = canon((c.T * xs)[0])
-            trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
-            if zt.rank(trial) == trial.shape[0]:
-                rows = trial
-                chosen.append(eta)
-                if len(chosen) == need:
-                    return tuple(chosen), "found: linear, from the left null space of the constant g"
-        how = "the left null space of the constant g did not complete ∂Φ"
-    chosen = []
-    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
-    for eta, _label in _eta_candidates(model):
-        if _lg_zero(model, eta, zt):
-            continue
+    for eta in etas:
         trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
         if zt.rank(trial) == trial.shape[0]:
             rows = trial
             chosen.append(eta)
             if len(chosen) == need:
-                return tuple(chosen), ("found: candidate search over x_i, x_i ± x_j and "
-                                       "momenta g_b x_a − g_a x_b")
-    why = ("no candidate x_i, x_i ± x_j or momentum g_b x_a − g_a x_b has L_g η ≡ 0 and "
-           "completes ∂Φ to full rank")
-    return None, (how + "; " if how else "") + why
+                return tuple(chosen)
+    return None
+
+
+def input_distribution(model: Model, zt: ZeroTester) -> Involutivity:
+    """Frobenius' condition on ``Δ = span{g_1, …, g_m}`` (:func:`frobenius.check_involutive`)."""
+    if model.m == 1:
+        return Involutivity(True, zt.rank(model.g))
+    return check_involutive(model.g, model.states, zt, simplify=canon)
+
+
+def describe_distribution(model: Model, inv: Involutivity) -> str:
+    """One line on ``Δ = span g`` for the report."""
+    if inv.involutive:
+        return (f"involutive (rank {inv.rank}{'; one input: always' if model.m == 1 else ''}): "
+                f"n − m = {model.n - model.m} independent η with L_g η = 0 exist (Frobenius)")
+    i, j = inv.pair
+    ui, uj = model.input_names[i], model.input_names[j]
+    bracket = ", ".join(str(display(e)) for e in inv.bracket)
+    return (f"not involutive: [g_{ui}, g_{uj}] = ({bracket}) is not in span{{g}}; by Frobenius "
+            f"fewer than n − m = {model.n - model.m} independent functions have L_g η = 0, so "
+            "no η with L_g η = 0 completes z (the internal dynamics depend on u)")
+
+
+def _find_eta(model: Model, z: Sequence[sympy.Expr], need: int, zt: ZeroTester,
+              inv: Involutivity | None = None, budget_s: float = 10.0):
+    """``need`` functions ``η`` with ``L_g η ≡ 0`` completing ``∂z`` to full rank, and how they were
+    found (or None and why not).
+
+    Fast first tries: for a constant ``g`` the left null space; the candidates ``x_i``,
+    ``x_i ± x_j`` and momenta (:func:`_eta_candidates`). Then the method: Frobenius' condition
+    (a non-involutive ``Δ`` has no such η: said so) and the straightening-out of ``Δ`` by
+    characteristics (:func:`frobenius.annihilators`)."""
+    xs = sympy.Matrix(model.states)
+    rows = sympy.Matrix(z).jacobian(xs) if z else sympy.zeros(0, model.n)
+    inv = inv or input_distribution(model, zt)
+    if not inv.involutive:
+        ui, uj = (model.input_names[k] for k in inv.pair)
+        return None, (f"no η exists: span{{g}} is not involutive ([g_{ui}, g_{uj}] ∉ span{{g}}), so "
+                      "by Frobenius no η with L_g η = 0 completes z")
+    g_const = not (model.g.free_symbols & set(model.states))
+    tried = []
+    if g_const:
+        # η = c·x with cᵀ g = 0: the left null space of a constant g (3.3, Example 4).
+        basis = sympy.Matrix(model.g).T.nullspace()
+        etas = []
+        for c in basis:
+            c = c / max((abs(e) for e in c if e != 0), default=1) if all(e.is_number for e in c) \
+                else c
+            etas.append(canon((c.T * xs)[0]))
+        found = _complete(model, rows, etas, need, zt)
+        if found:
+            return found, "found: linear, from the left null space of the constant g"
+        tried.append("the left null space of the constant g")
+    found = _complete(model, rows, (eta for eta, _label in _eta_candidates(model)
+                                    if not _lg_zero(model, eta, zt)), need, zt)
+    if found:
+        return found, "found: candidate search over x_i, x_i ± x_j and momenta g_b x_a − g_a x_b"
+    tried.append("the candidates x_i, x_i ± x_j and momenta g_b x_a − g_a x_b")
+    try:
+        etas, how = annihilators(model.g, model.states, model.equilibrium, dict(model.parameters),
+                                 zt, canon=canon, budget_s=budget_s)
+    except CharacteristicsError as exc:
+        return None, (f"{' and '.join(tried)} gave none, and the characteristics of the input "
+                      f"distribution were not integrated in closed form: {exc}")
+    found = _complete(model, rows, etas, need, zt)
+    if found:
+        return found, how
+    return None, (f"the {len(etas)} functions annihilated by the input distribution do not "
+                  "complete ∂z to full rank")
 
 
 def _affine_solution(eq: sympy.Expr, var: sympy.Symbol, zt: ZeroTester):
@@ -509,10 +571,34 @@ def _affine_solution(eq: sympy.Expr, var: sympy.Symbol, zt: ZeroTester):
     return canon(-c0 / c1)
 
 
+def _polynomial_solutions(eq: sympy.Expr, var: sympy.Symbol) -> list[sympy.Expr]:
+    """The real-branch roots (no ``I`` in them) of ``eq = 0`` when ``eq`` is a polynomial of degree
+    2–4 in ``var`` (closed-form radicals, ``sympy.roots``); [] otherwise."""
+    num = sympy.fraction(sympy.together(eq))[0]
+    try:
+        poly = sympy.Poly(num, var)
+    except sympy.PolynomialError:
+        return []
+    if not 2 <= poly.degree() <= 4 or any(var in c.free_symbols for c in poly.coeffs()):
+        return []
+    if any(c.has(sympy.sin, sympy.cos, sympy.exp, sympy.log) for c in poly.coeffs()) and \
+            poly.degree() > 2:
+        return []
+    try:
+        roots = sympy.roots(poly, multiple=True)
+    except (NotImplementedError, sympy.PolynomialError):  # pragma: no cover
+        return []
+    return [r for r in roots if not r.has(sympy.I)]
+
+
 def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symbol],
                targets: Sequence[sympy.Expr], zt: ZeroTester, budget_s: float = 3.0):
-    """Search elimination orders of ``new_k = Φ_k(x)`` (each step solving one equation that is
-    affine in one state) for ``x = Φ⁻¹`` and for ``targets`` written in the new coordinates.
+    """``x = Φ⁻¹(ζ)`` and ``targets`` written in the new coordinates ``ζ``, by elimination.
+
+    Searches orders of the equations ``ζ_k = Φ_k(x)``: each step solves one equation for one
+    state, affine in it (exact), or — where none is affine — a polynomial of degree 2–4 in it
+    (its real-branch radicals, e.g. Cardano's formula for Example 4's cubic). An inverse that used
+    a root is kept only if ``Φ⁻¹(Φ(x)) = x`` at the sample points (the right branch).
 
     Returns ``(inverse or None, targets_in_new or None)``.
     """
@@ -521,6 +607,7 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
     found_inv: list = [None]
     found_tgt: list = [None]
     seen: set = set()
+    phi_num = [sympy.sympify(p) for p in phi]
 
     def rewrite(sub):
         out = []
@@ -531,20 +618,47 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
             out.append(e)
         return tuple(out)
 
-    def dfs(eqs, sub, remaining):
+    def valid(inverse) -> bool:
+        for pt in zt.points[:3]:
+            try:
+                zeta = {s: sympy.Float(complex(p.xreplace(pt).evalf(_DIGITS)).real, _DIGITS)
+                        for s, p in zip(new, phi_num)}
+                zeta.update(zt.parameters)
+                back = [complex(e.xreplace(zeta).evalf(_DIGITS)) for e in inverse]
+            except (TypeError, ValueError, ZeroDivisionError):
+                return False
+            want = [complex(pt[x]) for x in xs]
+            if not all(abs(b - w) < 1e-12 * (1 + abs(w)) for b, w in zip(back, want)):
+                return False
+        return True
+
+    def dfs(eqs, sub, remaining, branch):
         if time.monotonic() > deadline or (found_inv[0] is not None and found_tgt[0] is not None):
             return
-        key = frozenset(remaining)
+        key = (frozenset(remaining), branch)
         if key in seen:
             return
         seen.add(key)
-        if found_tgt[0] is None and targets:
+        if found_tgt[0] is None and targets and not branch:
             found_tgt[0] = rewrite(sub)
         if not remaining:
-            found_inv[0] = tuple(canon(sub[x]) for x in xs)
+            inverse = tuple(canon(sub[x]) if not branch else sub[x] for x in xs)
+            if branch and not valid(inverse):
+                return
+            found_inv[0] = inverse
             if found_tgt[0] is None and targets:
                 found_tgt[0] = rewrite(sub)
             return
+
+        def step(ei, var, sol, tag):
+            new_sub = {k: val.xreplace({var: sol}) for k, val in sub.items()}
+            new_sub[var] = sol
+            new_eqs = [canon(e.xreplace({var: sol})) if not tag else e.xreplace({var: sol})
+                       for j, e in enumerate(eqs) if j != ei]
+            dfs(new_eqs, new_sub, [r for r in remaining if r != var],
+                branch + ((tag,) if tag else ()))
+
+        affine_found = False
         for ei, eq in enumerate(eqs):
             for var in remaining:
                 if var not in eq.free_symbols:
@@ -552,16 +666,52 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
                 sol = _affine_solution(eq, var, zt)
                 if sol is None:
                     continue
-                new_sub = {k: val.xreplace({var: sol}) for k, val in sub.items()}
-                new_sub[var] = sol
-                new_eqs = [canon(e.xreplace({var: sol})) for j, e in enumerate(eqs) if j != ei]
-                dfs(new_eqs, new_sub, [r for r in remaining if r != var])
+                affine_found = True
+                step(ei, var, sol, None)
                 if time.monotonic() > deadline:
                     return
+        if affine_found or found_inv[0] is not None:
+            return
+        for ei, eq in enumerate(eqs):  # no affine step left: a polynomial root
+            for var in remaining:
+                if var not in eq.free_symbols:
+                    continue
+                for r, sol in enumerate(_polynomial_solutions(eq, var)):
+                    step(ei, var, sol, (var.name, r))
+                    if found_inv[0] is not None or time.monotonic() > deadline:
+                        return
 
     eqs = [sympy.sympify(p) - s for p, s in zip(phi, new)]
-    dfs(eqs, {}, xs)
+    dfs(eqs, {}, xs, ())
     return found_inv[0], found_tgt[0]
+
+
+#: ``NormalForm.verdict`` of a derivation asked for the law only
+ZERO_DYNAMICS_SKIPPED = "not computed: derive(zero_dynamics=False) (the law only)"
+
+
+def _coordinate_names(model: Model, outputs: Sequence[OutputDegree]):
+    taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
+    if len(outputs) == 1:
+        z_names = [f"z{k + 1}" for k in range(outputs[0].gamma)]
+    else:
+        z_names = [f"z{i + 1}_{k + 1}" for i, o in enumerate(outputs) for k in range(o.gamma)]
+    z_syms = tuple(sympy.Symbol(_fresh(s, taken), real=True) for s in z_names)
+    need = model.n - len(z_syms)
+    eta_syms = tuple(sympy.Symbol(_fresh("eta" if need == 1 else f"eta{i + 1}", taken),
+                                  real=True) for i in range(need))
+    return z_syms, eta_syms
+
+
+def _outputs_only(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester) -> NormalForm:
+    """The ``z`` part of ``Φ`` only (what a controller needs): no η search, no elimination."""
+    z = tuple(o.lf[k] for o in outputs for k in range(o.gamma))
+    z_syms, eta_syms = _coordinate_names(model, outputs)
+    J = sympy.ImmutableMatrix(sympy.Matrix(z).jacobian(sympy.Matrix(model.states)))
+    return NormalForm(z=z, eta=None, eta_source="not searched", problem="", jacobian=J,
+                      rank_generic=len(z), rank_at_point=len(z), z_symbols=z_syms,
+                      eta_symbols=eta_syms, inverse=None, internal=None, zero_dynamics=None,
+                      linearization=None, eigenvalues=None, verdict=ZERO_DYNAMICS_SKIPPED)
 
 
 def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | None = None,
@@ -574,18 +724,13 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     zt = zt or ZeroTester(model)
     n = model.n
     z = tuple(o.lf[k] for o in outputs for k in range(o.gamma))
-    taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
-    if len(outputs) == 1:
-        z_names = [f"z{k + 1}" for k in range(outputs[0].gamma)]
-    else:
-        z_names = [f"z{i + 1}_{k + 1}" for i, o in enumerate(outputs) for k in range(o.gamma)]
-    z_syms = tuple(sympy.Symbol(_fresh(s, taken), real=True) for s in z_names)
+    z_syms, eta_syms = _coordinate_names(model, outputs)
     rho = len(z)
     need = n - rho
-    eta_syms = tuple(sympy.Symbol(_fresh("eta" if need == 1 else f"eta{i + 1}", taken),
-                                  real=True) for i in range(need))
     given = eta if eta is not None else model.eta
     problem = ""
+    # Frobenius' condition matters only when η are needed
+    inv = input_distribution(model, zt) if need else Involutivity(True, model.m)
     if need == 0:
         eta_t, source = (), "none needed"
         if given is not None and len(given):
@@ -604,9 +749,9 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
                     for i, js in bad)
                 eta_t = None
     else:
-        eta_t, source = _find_eta(model, z, need, zt)
+        eta_t, source = _find_eta(model, z, need, zt, inv)
         if eta_t is None:
-            problem, source = source, "not found"
+            problem, source = source, ("does not exist" if not inv.involutive else "not found")
     xs = sympy.Matrix(model.states)
     phi = list(z) + list(eta_t or ())
     J = sympy.ImmutableMatrix(sympy.Matrix(phi).jacobian(xs))
@@ -619,7 +764,8 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     inverse = internal = zero = lin = eig = None
     verdict = ""
     if eta_t is None:
-        verdict = "not computed: no valid η"
+        verdict = ("not computed: no η with L_g η = 0 exists (the input distribution is not "
+                   "involutive)" if not inv.involutive and need else "not computed: no valid η")
     else:
         lf_eta = [canon(lie_derivative(e, model.f, model.states)) for e in eta_t]
         inverse, internal = _eliminate(model, phi, z_syms + eta_syms, lf_eta, zt,
@@ -656,7 +802,9 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     return NormalForm(z=z, eta=eta_t, eta_source=source, problem=problem, jacobian=J,
                       rank_generic=rank_g, rank_at_point=rank_star, z_symbols=z_syms,
                       eta_symbols=eta_syms, inverse=inverse, internal=internal,
-                      zero_dynamics=zero, linearization=lin, eigenvalues=eig, verdict=verdict)
+                      zero_dynamics=zero, linearization=lin, eigenvalues=eig, verdict=verdict,
+                      distribution=describe_distribution(model, inv) if need else "",
+                      involutive=inv.involutive if need else None)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -764,8 +912,84 @@ def _describe(ext: Mapping[str, int]) -> str:
 # ------------------------------------------------------------------------------------------------
 # The whole derivation
 # ------------------------------------------------------------------------------------------------
+#: offsets tried on an extension's input states when the equilibrium input makes ``G`` singular
+OPERATING_OFFSETS = (1.0, -1.0, 2.0, -2.0, 0.5, -0.5, 5.0, 10.0)
+
+
+def _regular(G, model: Model, point) -> tuple[bool, float]:
+    Gs = _matrix_at(G, model, point)
+    if not np.all(np.isfinite(Gs)):
+        return False, float("nan")
+    det = float(np.real(np.linalg.det(Gs)))
+    return abs(det) > _EIG_TOL, det
+
+
+def _point_text(model: Model, names: Sequence[str], point) -> str:
+    idx = {s: i for i, s in enumerate(model.state_names)}
+    return ", ".join(f"{nm} = {point[idx[nm]]:g}" for nm in names)
+
+
+def _operating_point(model: Model, original: Model, G, given: Mapping[str, float]):
+    """``x* = (x*, ξ*)`` of an extended model: the user's ``ξ*`` (``at``), else the equilibrium
+    input, else the first of :data:`OPERATING_OFFSETS` added to it where ``G`` is regular; and a
+    sentence saying which."""
+    chain = list(model.state_names[original.n:])
+    eq = list(model.equilibrium)
+    idx = {s: i for i, s in enumerate(model.state_names)}
+    if given:
+        for k, val in given.items():
+            eq[idx[k]] = float(val)
+        ok, det = _regular(G, model, eq)
+        how = "given" if ok else ("given; G is singular there (det G = 0): the relative degree "
+                                  "is not defined at it")
+        return tuple(eq), f"ξ* = ({_point_text(model, chain, eq)}), {how}"
+    ok, det = _regular(G, model, eq)
+    if ok:
+        return tuple(eq), (f"ξ* = ({_point_text(model, chain, eq)}), the equilibrium input "
+                           "(G is regular there)")
+    # the first state of each chain is the input itself: move it off the singular value
+    heads = [model.state_names[original.n + s] for s in _chain_starts(model, original)]
+    for offsets in itertools.product(OPERATING_OFFSETS, repeat=len(heads)):
+        trial = list(eq)
+        for nm, off in zip(heads, offsets):
+            trial[idx[nm]] = eq[idx[nm]] + off
+        if _regular(G, model, trial)[0]:
+            return tuple(trial), (
+                f"ξ* = ({_point_text(model, chain, trial)}), chosen where G is regular: the "
+                f"equilibrium input ({_point_text(model, heads, eq)}) makes G singular there "
+                "(det G = 0), so x* is an operating point on a trajectory rather than an "
+                "equilibrium (give another with --at)")
+    return tuple(eq), (f"ξ* = ({_point_text(model, chain, eq)}), the equilibrium input; G is "
+                       "singular there and at every offset tried: the relative degree is not "
+                       "defined at it")
+
+
+def _chain_starts(model: Model, original: Model) -> list[int]:
+    """Offsets (in the extension's states) of each chain's first state, the delayed input."""
+    names = model.state_names[original.n:]
+    inputs = set(original.input_names)
+    starts = [i for i, nm in enumerate(names) if nm.rstrip("_") in inputs]
+    return starts or [0]
+
+
+def _split_point(at: Mapping[str, float] | None, model: Model):
+    """``at`` → (original states' values, the rest); values must be finite numbers."""
+    if not at:
+        return {}, {}
+    for k, v in at.items():
+        try:
+            finite = math.isfinite(float(v))
+        except (TypeError, ValueError, OverflowError):
+            finite = False
+        if not finite:
+            raise ModelError(f"the operating point {k} = {v!r} must be a finite number")
+    own = {k: float(v) for k, v in at.items() if k in model.state_names}
+    return own, {k: float(v) for k, v in at.items() if k not in own}
+
+
 def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None,
-           solve_singular: bool = True) -> Derivation:
+           solve_singular: bool = True, at: Mapping[str, float] | None = None,
+           zero_dynamics: bool = True) -> Derivation:
     """Derive the feedback-linearizing law, normal form and zero dynamics of ``model``.
 
     Parameters
@@ -791,6 +1015,12 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
         extension that fixes it), more outputs than inputs.
     """
     ext = model.dynamic_extension if extend is None else extend
+    own, rest = _split_point(at, model)
+    if own:
+        eq = list(model.equilibrium)
+        for k, val in own.items():
+            eq[model.state_names.index(k)] = val
+        model = dataclasses.replace(model, equilibrium=tuple(eq))
     if model.p != model.m:
         raise ModelError(f"the model has {model.p} output(s) and {model.m} input(s); the "
                          "decoupling matrix must be square, so give one output per input")
@@ -826,6 +1056,22 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
         model = extend_model(model, proposal)
         zt = ZeroTester(model)
         outs, G, b, det = _decouple(model, zt)
+    operating = ""
+    if applied is not None:
+        unknown = sorted(set(rest) - set(model.state_names[original.n:]))
+        if unknown:
+            raise ModelError(f"the operating point names {', '.join(unknown)}, which is neither "
+                             f"a state ({', '.join(original.state_names)}) nor a compensator "
+                             f"state ({', '.join(model.state_names[original.n:])})")
+        point, operating = _operating_point(model, original, G, rest)
+        if point != model.equilibrium:
+            model = dataclasses.replace(model, equilibrium=point)
+            outs = tuple(dataclasses.replace(o, at_point=_matrix_at(o.lglf[-1], model,
+                                                                    point).ravel())
+                         for o in outs)
+    elif rest:
+        raise ModelError(f"the operating point names {', '.join(sorted(rest))}, which is not a "
+                         f"state ({', '.join(model.state_names)})")
     taken = set(model.state_names) | set(model.input_names) | {p.name for p in model.parameters}
     v = tuple(sympy.Symbol(_fresh("v" if len(outs) == 1 else f"v{i + 1}", taken), real=True)
               for i in range(len(outs)))
@@ -836,7 +1082,8 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
             warnings.append(f"L_g L_f^{o.gamma - 1} h vanishes at x*: the relative degree is not "
                             "defined at x* (Definition 1), only near points where it does not")
     if model.p > 1 and not (np.all(np.isfinite(G_star)) and abs(np.linalg.det(G_star)) > _EIG_TOL):
-        warnings.append("G(x*) is singular: the vector relative degree is not defined at x*")
+        warnings.append("G(x*) is singular: the vector relative degree is not defined at x*"
+                        + (f" ({operating})" if operating else ""))
     u_star = equilibrium_input(model)
     f_star = _matrix_at(model.f, model, model.equilibrium).ravel().real
     g_star = _matrix_at(model.g, model, model.equilibrium).real
@@ -844,7 +1091,8 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
     if residual > 1e-9:
         warnings.append(f"x* = {list(model.equilibrium)} is not an equilibrium: "
                         f"|f(x*) + g(x*)u| ≥ {residual:.3g} for every u")
-    nf = normal_form(model, outs, zt, eta=eta if applied is None else None)
+    nf = (normal_form(model, outs, zt, eta=eta if applied is None else None) if zero_dynamics
+          else _outputs_only(model, outs, zt))
     if nf.problem:
         warnings.append(f"normal form: {nf.problem}")
     return Derivation(model=model, original=original,
@@ -853,7 +1101,7 @@ def derive(model: Model, *, extend=None, eta: Sequence[sympy.Expr] | None = None
                       singular_where=_solve_singular(det, model, zt, solve_singular), v=v, law=law,
                       G_at_point=G_star, equilibrium_input=u_star, equilibrium_residual=residual,
                       normal_form=nf, warnings=tuple(warnings),
-                      original_singular=original_singular)
+                      original_singular=original_singular, operating_point=operating)
 
 
 # ------------------------------------------------------------------------------------------------
