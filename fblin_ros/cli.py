@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("fblin_ros.bag.analyze_cli", "the metrics of several bags side by side"),
     "replay": ("fblin_ros.bag.replay", "feed a bag's states through a controller offline"),
     "play": ("fblin_ros.bag.play", "republish a bag on its original timing with /clock"),
+    "bag": ("fblin_ros.bag.bag_cli", "bag info | reindex: what a bag holds; rebuild metadata.yaml"),
     "bench": ("fblin_ros.bench", "benchmarks that print figures (make bench)"),
 }
 

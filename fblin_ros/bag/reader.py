@@ -20,16 +20,28 @@ objects (optionally decoded); :meth:`BagReader.iter_raw` is the fast path for wh
 :meth:`BagReader.scan` the fastest: only the messages of the topics asked for, and the receive
 times of every topic handed over a chunk at a time.
 
-Decoding CDR to Python message objects uses ``rclpy.serialization.deserialize_message`` with the
-generated message class: it is the same typesupport that put the bytes on the wire, so every
-installed type round-trips exactly, and it adds no dependency beyond the ROS wheels the package
-already uses (``mcap-ros2-support`` would parse the schema text in pure Python, ~10× slower, and is
-not installed). Without rclpy, :meth:`BagReader.messages` still yields the raw CDR bytes.
+Decoding (:mod:`fblin_ros.bag.decode`) uses the installed Python class of a type when it can be
+imported (``rclpy.serialization.deserialize_message``: the typesupport that put the bytes on the
+wire) and otherwise the bag's own ``ros2msg`` schema (mcap-ros2-support's decoder), so a bag of
+types not installed here decodes fully. A schema that is missing or unparsable is an error
+naming the topic.
+
+Only ``cdr`` is read. A topic in another serialization format (metadata.yaml's
+``serialization_format`` or the channel's ``message_encoding``) is an error when nothing else was
+asked for; asked for together with cdr topics, it is skipped with a :class:`BagWarning` naming it
+and its message count (also in :attr:`ReadReport.skipped`) — never zero messages in silence.
+
+Split bags (rosbag2's ``max_bag_size``/``max_bag_duration``): the files of metadata.yaml's
+``relative_file_paths``, or, without metadata.yaml, every ``.mcap`` of the directory ordered by
+the index rosbag2 puts before ``.mcap`` (``run_2.mcap`` before ``run_10.mcap``); topic counts are
+summed over the files.
 """
 from __future__ import annotations
 
 import os
+import re
 import struct
+import warnings
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,15 +50,24 @@ from typing import Any
 import yaml
 from mcap.exceptions import McapError
 
-from fblin_ros.bag import msgdefs
+from fblin_ros.bag import decode as decoding
 from fblin_ros.bag.records import CHANNEL, SCHEMA, BagError, iter_records
+
+CDR = "cdr"
+
+
+class BagWarning(UserWarning):
+    """Something of the bag was left out of a read (topics in a serialization format other than
+    cdr, asked for together with cdr topics)."""
 
 
 @dataclass(frozen=True)
 class TopicInfo:
-    """One recorded topic: ``name``, ``type`` (``pkg/msg/Type``), message ``count``.
+    """One recorded topic: ``name``, ``type`` (``pkg/msg/Type``, or ``pkg/Type`` as some bags
+    spell it), message ``count``, ``serialization_format`` (``cdr``).
 
-    ``count`` comes from metadata.yaml (or the MCAP summary); ``None`` when neither exists.
+    ``count`` comes from metadata.yaml (or the MCAP summaries, summed over the files); ``None``
+    when neither exists.
     """
 
     name: str
@@ -54,6 +75,7 @@ class TopicInfo:
     count: int | None = None
     offered_qos_profiles: list[dict[str, Any]] = field(default_factory=list, compare=False)
     type_hash: str = ""
+    serialization_format: str = CDR
 
 
 @dataclass(frozen=True)
@@ -81,7 +103,8 @@ class ReadReport:
     ``complete`` is True when the MCAP footer was reached. Otherwise ``error`` says what stopped
     the read and ``offset`` the byte at which the last complete record ended. ``first_time`` /
     ``last_time`` [ns]: log times of the first and last message read (:meth:`BagReader.scan`:
-    the earliest and the latest).
+    the earliest and the latest). ``skipped``: topics left out because their serialization
+    format is not cdr, with their format and the messages skipped.
     """
 
     path: Path
@@ -93,6 +116,7 @@ class ReadReport:
     offset: int = 0
     first_time: int | None = None
     last_time: int | None = None
+    skipped: dict[str, tuple[str, int]] = field(default_factory=dict)  # topic: (format, count)
 
     def summary(self) -> str:
         state = "complete" if self.complete else (
@@ -100,24 +124,51 @@ class ReadReport:
         return f"{self.path.name}: {self.messages} messages, {state}"
 
 
-def _find_mcap(path: Path) -> tuple[list[Path], dict | None]:
+_INDEX = re.compile(r"_(\d+)\.mcap$")
+
+
+def split_order(paths) -> list[Path]:
+    """``.mcap`` files in the order rosbag2 wrote them: by the index before ``.mcap``
+    (``run_2.mcap`` before ``run_10.mcap``), then by name."""
+    def key(p: Path):
+        m = _INDEX.search(p.name)
+        return (0, int(m.group(1)), p.name) if m else (1, 0, p.name)
+
+    return sorted((Path(p) for p in paths), key=key)
+
+
+def read_metadata(path: Path) -> dict:
+    """metadata.yaml's ``rosbag2_bagfile_information`` (BagError when it is not that)."""
+    try:
+        meta = yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
+    except (yaml.YAMLError, KeyError, TypeError) as exc:
+        raise BagError(f"{path}: not rosbag2 metadata ({exc})") from None
+    if not isinstance(meta, dict):
+        raise BagError(f"{path}: not rosbag2 metadata (rosbag2_bagfile_information is not a map)")
+    return meta
+
+
+def find_mcap(path: Path) -> tuple[list[Path], dict | None]:
     """(mcap files in order, parsed metadata.yaml or None) for a bag directory or a bare file.
 
     A split bag (rosbag2's ``max_bag_size``/``max_bag_duration``) lists several files in
-    ``relative_file_paths``; they are read one after the other.
+    ``relative_file_paths``; without metadata.yaml they are ordered by :func:`split_order`.
     """
     if path.is_dir():
         meta_path = path / "metadata.yaml"
         meta = None
         if meta_path.is_file():
-            try:
-                meta = yaml.safe_load(meta_path.read_text())["rosbag2_bagfile_information"]
-            except (yaml.YAMLError, KeyError, TypeError) as exc:
-                raise BagError(f"{meta_path}: not rosbag2 metadata ({exc})") from None
+            meta = read_metadata(meta_path)
             if meta.get("storage_identifier") != "mcap":
                 raise BagError(f"{path}: storage {meta.get('storage_identifier')!r} is not "
                                "supported (only mcap)")
-            files = [path / Path(f).name for f in meta.get("relative_file_paths", [])]
+            mode = meta.get("compression_mode") or ""
+            if mode and mode.lower() != "none":
+                raise BagError(
+                    f"{path}: rosbag2 {mode} compression ({meta.get('compression_format')}) is "
+                    "not supported; decompress the bag first (ros2 bag convert, or zstd -d on "
+                    "each file and fblin bag reindex)")
+            files = [path / Path(f).name for f in meta.get("relative_file_paths", []) or []]
             missing = [f.name for f in files if not f.exists()]
             if missing and len(missing) == len(files):
                 files = []
@@ -125,7 +176,7 @@ def _find_mcap(path: Path) -> tuple[list[Path], dict | None]:
                 raise BagError(f"{path}: metadata.yaml lists files that are not there: {missing}")
             if files:
                 return files, meta
-        found = sorted(path.glob("*.mcap"))
+        found = split_order(path.glob("*.mcap"))
         if not found:
             raise BagError(f"{path}: no .mcap file in this directory")
         return found, meta
@@ -152,7 +203,7 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
-        self.mcap_paths, self._meta = _find_mcap(self.path)
+        self.mcap_paths, self._meta = find_mcap(self.path)
         self.mcap_path = self.mcap_paths[0]
         self.file_size = sum(p.stat().st_size for p in self.mcap_paths)
         for p in self.mcap_paths:
@@ -167,11 +218,12 @@ class BagReader:
                 self.topics[tm["name"]] = TopicInfo(
                     tm["name"], tm["type"], int(entry.get("message_count", 0)),
                     _decode_qos(tm.get("offered_qos_profiles", [])),
-                    tm.get("type_description_hash", ""))
+                    tm.get("type_description_hash", ""),
+                    str(tm.get("serialization_format") or CDR))
         else:
             self.topics = self._summary_topics()
         self.report: ReadReport | None = None
-        self._classes: dict[str, Any] = {}
+        self.decoders: dict[str, decoding.TopicDecoder] = {}  # topic → how it was decoded
 
     @property
     def metadata(self) -> dict | None:
@@ -186,99 +238,158 @@ class BagReader:
         return None if any(c is None for c in counts) else sum(counts)
 
     def _summary_topics(self) -> dict[str, TopicInfo]:
-        """Topics from the MCAP summary of a bare file ({} when it has none)."""
+        """Topics from the MCAP summaries of the files, counts summed over them ({} when the
+        first file has none; a later file without one leaves the counts unknown, None)."""
         from mcap.reader import SeekingReader
 
-        try:
-            with open(self.mcap_path, "rb") as fh:
-                summary = SeekingReader(fh).get_summary()
-        except (McapError, struct.error, ValueError, OSError, EOFError):
-            return {}
-        if summary is None:
-            return {}
-        counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        out = {}
-        for cid, ch in summary.channels.items():
-            schema = summary.schemas.get(ch.schema_id)
-            out[ch.topic] = TopicInfo(
-                ch.topic, schema.name if schema else "", int(counts.get(cid, 0)),
-                _decode_qos(ch.metadata.get("offered_qos_profiles", "")),
-                ch.metadata.get("topic_type_hash", ""))
-        return out
+        found: dict[str, TopicInfo] = {}
+        counts: dict[str, int] = {}
+        all_counted = True
+        for k, path in enumerate(self.mcap_paths):
+            try:
+                with open(path, "rb") as fh:
+                    summary = SeekingReader(fh).get_summary()
+            except (McapError, struct.error, ValueError, OSError, EOFError):
+                summary = None
+            if summary is None or summary.statistics is None:
+                if k == 0 and summary is None:
+                    return {}
+                all_counted = False
+            stats = summary.statistics.channel_message_counts if summary and \
+                summary.statistics else {}
+            for cid, ch in (summary.channels.items() if summary else ()):
+                schema = summary.schemas.get(ch.schema_id)
+                counts[ch.topic] = counts.get(ch.topic, 0) + int(stats.get(cid, 0))
+                if ch.topic not in found:
+                    found[ch.topic] = TopicInfo(
+                        ch.topic, schema.name if schema else "", None,
+                        _decode_qos(ch.metadata.get("offered_qos_profiles", "")),
+                        ch.metadata.get("topic_type_hash", ""), ch.message_encoding)
+        return {t: TopicInfo(i.name, i.type, counts[t] if all_counted else None,
+                             i.offered_qos_profiles, i.type_hash, i.serialization_format)
+                for t, i in found.items()}
+
+    def _check_formats(self, wanted: Collection[str] | None) -> None:
+        """Refuse a read whose every declared topic asked for is in a format other than cdr."""
+        bad = {t: i for t, i in self.topics.items() if i.serialization_format != CDR}
+        asked_bad = [t for t in bad if wanted is None or t in wanted]
+        if not asked_bad:
+            return
+        if wanted is None:
+            asked_good = any(t not in bad for t in self.topics)
+        else:
+            asked_good = any(t not in bad for t in wanted)
+        if not asked_good:
+            raise BagError(f"{self.path}: {_describe(bad, asked_bad)}: only cdr can be read")
+
+    def _finish_skipped(self, report: ReadReport) -> None:
+        """At the end of a read: topics skipped for their format → an error when nothing was
+        read, else a warning naming them and their counts."""
+        if not report.skipped:
+            return
+        what = ", ".join(f"{t} [{fmt}, {n} messages]" for t, (fmt, n) in report.skipped.items())
+        if report.messages == 0:
+            raise BagError(f"{self.path}: topic(s) {what} are in a serialization format other "
+                           "than cdr: only cdr can be read")
+        warnings.warn(f"{self.path}: skipped topic(s) {what}: serialization format other than "
+                      "cdr", BagWarning, stacklevel=3)
 
     def missing(self, required: Collection[str]) -> list[str]:
         """The topics of ``required`` the bag does not declare."""
         return [t for t in required if t not in self.topics]
 
-    def message_class(self, msg_type: str):
-        cls = self._classes.get(msg_type)
-        if cls is None:
-            cls = self._classes[msg_type] = msgdefs.message_class(msg_type)
-        return cls
-
     def messages(self, topics: Collection[str] | None = None, *, decode: bool = True,
-                 start_ns: int | None = None, stop_ns: int | None = None
-                 ) -> Iterator[BagMessage]:
+                 start_ns: int | None = None, stop_ns: int | None = None,
+                 decoder: str = "auto") -> Iterator[BagMessage]:
         """Yield the messages of ``topics`` (all when None) with ``start_ns <= log_time < stop_ns``.
 
-        With ``decode`` each :class:`BagMessage` carries ``msg``, the deserialized Python object.
-        A truncated or corrupt file ends the iteration at the last complete chunk; the outcome is
-        in :attr:`report` once the iterator is exhausted (or closed).
+        With ``decode`` each :class:`BagMessage` carries ``msg``, the decoded object: the
+        installed ROS class when importable, else built from the bag's schema (``decoder="schema"``
+        always uses the schema; :attr:`decoders` says which path each topic took). A truncated or
+        corrupt file ends the iteration at the last complete chunk; the outcome is in
+        :attr:`report` once the iterator is exhausted (or closed).
+
+        Raises :class:`BagError` for a topic whose schema is missing or unparsable (decoding a
+        type not installed) or whose message does not decode, and when every topic asked for is
+        in a serialization format other than cdr (asked for with cdr topics: a
+        :class:`BagWarning`, and :attr:`ReadReport.skipped`).
         """
+        if decoder not in decoding.DECODERS:
+            raise ValueError(f"decoder must be one of {', '.join(decoding.DECODERS)}, "
+                             f"got {decoder!r}")
         wanted = None if topics is None else set(topics)
-        deserialize = None
-        if decode:
-            from rclpy.serialization import deserialize_message as deserialize
+        self._check_formats(wanted)
         report = ReadReport(self.mcap_path, self.file_size)
         self.report = report
         lo = -1 if start_ns is None else start_ns
         hi = 1 << 64 if stop_ns is None else stop_ns
         per_topic = report.per_topic
         for file_report in self._files(report):
-            keep: set[int] = set()
-            channels: dict[int, tuple[str, str]] = {}  # channel ids are per file
-            on_record = self._channel_tracker(channels, keep, wanted)
-            for cid, t, pt, data in iter_records(file_report.path, file_report, on_record, keep):
-                if cid not in keep or t < lo or t >= hi:
+            chans = _Channels(self, wanted, report)
+            keep, skip, channels = chans.keep, chans.skip, chans.channels
+            decoders: dict[int, Callable[[bytes], Any]] = {}
+            for cid, t, pt, data in iter_records(file_report.path, file_report, chans, keep):
+                if cid not in keep:
+                    if cid in skip:
+                        skip[cid] += 1
+                    continue
+                if t < lo or t >= hi:
                     continue
                 topic, msg_type = channels[cid]
-                msg = deserialize(data, self.message_class(msg_type)) if deserialize else None
+                msg = None
+                if decode:
+                    dec = decoders.get(cid)
+                    if dec is None:
+                        dec = decoders[cid] = self._decoder(chans, cid, decoder)
+                    try:
+                        msg = dec(data)
+                    except Exception as exc:  # the typesupport's or the schema decoder's error
+                        raise BagError(f"topic {topic}: the message logged at {t} ns does not "
+                                       f"decode as {msg_type} ({type(exc).__name__}: {exc})"
+                                       ) from None
                 report.messages += 1
                 per_topic[topic] = per_topic.get(topic, 0) + 1
                 if report.first_time is None:
                     report.first_time = t
                 report.last_time = t
                 yield BagMessage(topic, msg_type, t, pt, data, msg)
+            chans.count_skipped()
+        self._finish_skipped(report)
+
+    def _decoder(self, chans: _Channels, cid: int, prefer: str) -> Callable[[bytes], Any]:
+        topic, msg_type = chans.channels[cid]
+        schema, type_hash = chans.meta[cid]
+        found = decoding.topic_decoder(topic, msg_type, schema, type_hash, prefer)
+        self.decoders[topic] = found
+        return found.decode
 
     def iter_raw(self, data_topics: Collection[str] | None = None
                  ) -> Iterator[tuple[str, int, bytes | None]]:
         """``(topic, log_time, data)`` of every CDR message, the fast path for whole-bag passes.
 
         ``data`` is the CDR bytes for topics in ``data_topics`` (all when None), else None — a
-        pass that only needs the timing of a topic skips copying its payloads.
+        pass that only needs the timing of a topic skips copying its payloads. Topics of
+        ``data_topics`` in another serialization format than cdr are skipped as in
+        :meth:`messages`.
         """
+        wanted = None if data_topics is None else set(data_topics)
+        self._check_formats(wanted)
         report = ReadReport(self.mcap_path, self.file_size)
         self.report = report
-        wanted = None if data_topics is None else set(data_topics)
         count = 0
         last = None
         for file_report in self._files(report):
-            keep: set[int] = set()
-            with_data: set[int] = set()
-            channels: dict[int, tuple[str, str]] = {}  # channel ids are per file
-            track = self._channel_tracker(channels, keep, None)
-
-            def on_record(kind, rec, track=track, keep=keep, with_data=with_data):
-                track(kind, rec)
-                if kind == CHANNEL and rec[0] in keep and (wanted is None or rec[2] in wanted):
-                    with_data.add(rec[0])
-
+            chans = _Channels(self, wanted, report, keep_all=True)
+            keep, channels, skip = chans.keep, chans.channels, chans.skip
+            with_data = chans.with_data
             topic_of: dict[int, str] = {}
-            for cid, t, _pt, data in iter_records(file_report.path, file_report, on_record,
+            for cid, t, _pt, data in iter_records(file_report.path, file_report, chans,
                                                   with_data):
                 topic = topic_of.get(cid)
                 if topic is None:
                     if cid not in keep:
+                        if cid in skip:
+                            skip[cid] += 1
                         continue
                     topic = topic_of[cid] = channels[cid][0]
                 count += 1
@@ -287,7 +398,9 @@ class BagReader:
                 last = t
                 yield topic, t, data
             report.messages = count
+            chans.count_skipped()
         report.last_time = last
+        self._finish_skipped(report)
 
     def scan(self, data_topics: Collection[str], on_times: Callable[[str, list[int]], None]
              ) -> Iterator[tuple[str, int, int, bytes]]:
@@ -299,30 +412,38 @@ class BagReader:
         The fastest whole-bag pass: a topic whose timing is all that is needed is never handled
         message by message. A topic taken out of ``data_topics`` (a set) while scanning is not
         yielded any more from the next chunk on. :attr:`report` counts every message
-        (``per_topic`` too).
+        (``per_topic`` too), whatever its serialization format; the payloads of a topic of
+        ``data_topics`` in another format than cdr are skipped as in :meth:`messages`.
         """
+        self._check_formats(data_topics)
         report = ReadReport(self.mcap_path, self.file_size)
         self.report = report
         wanted = data_topics
         per_topic = report.per_topic
         for file_report in self._files(report):
-            keep: set[int] = set()
-            channels: dict[int, tuple[str, str]] = {}  # channel ids are per file
-            track = self._channel_tracker(channels, keep, None)
+            chans = _Channels(self, None, report, every_format=True)
+            channels = chans.channels
             times: dict[int, list[int]] = {}  # channel id → log times of the current chunk
             appenders: dict[int, Callable[[int], None]] = {}
             with_data: dict[int, str] = {}  # channel id → topic, for the topics of data_topics
+            skipped: dict[int, str] = {}  # channel id → topic, data topics not in cdr
 
-            def on_record(kind, rec, track=track, keep=keep, times=times,
-                          appenders=appenders, with_data=with_data):
-                track(kind, rec)
-                if kind == CHANNEL and rec[0] in keep and rec[0] not in times:
-                    times[rec[0]] = []
-                    appenders[rec[0]] = times[rec[0]].append
+            def on_record(kind, rec, chans=chans, times=times, appenders=appenders,
+                          with_data=with_data, skipped=skipped):
+                chans(kind, rec)
+                cid = rec[0]
+                if kind == CHANNEL and cid not in times:
+                    times[cid] = []
+                    appenders[cid] = times[cid].append
                     if rec[2] in wanted:
-                        with_data[rec[0]] = rec[2]
+                        if cid in chans.cdr:
+                            with_data[cid] = rec[2]
+                        else:
+                            skipped[cid] = rec[2]
+                            report.skipped.setdefault(rec[2], (chans.formats[cid], 0))
 
-            def hand_over(times=times, channels=channels, with_data=with_data):
+            def hand_over(times=times, channels=channels, with_data=with_data,
+                          skipped=skipped):
                 for cid in [c for c, topic in with_data.items() if topic not in wanted]:
                     del with_data[cid]  # taken out of data_topics by the caller
                 for cid, block in times.items():
@@ -335,12 +456,20 @@ class BagReader:
                             report.first_time = lo
                         if report.last_time is None or hi > report.last_time:
                             report.last_time = hi
+                        if cid in skipped:
+                            fmt, n = report.skipped[topic]
+                            report.skipped[topic] = (fmt, n + len(block))
                         on_times(topic, block)
                         block.clear()
 
             yield from iter_records(file_report.path, file_report, on_record, with_data,
                                     appenders, hand_over)
             hand_over()
+        if report.skipped:
+            what = ", ".join(f"{t} [{fmt}, {n} messages]"
+                             for t, (fmt, n) in report.skipped.items())
+            warnings.warn(f"{self.path}: the payloads of topic(s) {what} were not read: "
+                          "serialization format other than cdr", BagWarning, stacklevel=2)
 
     def _files(self, report: ReadReport) -> Iterator[ReadReport]:
         """One ReadReport per file, merged into ``report`` as each file is finished: the bag is
@@ -362,21 +491,74 @@ class BagReader:
             report.offset = done
         report.complete = all_complete
 
-    def _channel_tracker(self, channels: dict, keep: set, wanted: set | None):
-        schemas: dict[int, str] = {}
 
-        def on_record(kind: int, rec: tuple) -> None:
-            if kind == SCHEMA:
-                schemas[rec[0]] = rec[1]
-                return
-            cid, schema_id, topic, encoding, meta = rec
-            msg_type = schemas.get(schema_id, "")
-            channels[cid] = (topic, msg_type)
-            if (wanted is None or topic in wanted) and encoding == "cdr":
-                keep.add(cid)
-            if topic not in self.topics:
-                self.topics[topic] = TopicInfo(
-                    topic, msg_type, None, _decode_qos(meta.get("offered_qos_profiles", "")),
-                    meta.get("topic_type_hash", ""))
+def _describe(topics: dict[str, TopicInfo], names: Collection[str]) -> str:
+    """``topic(s) /a [wrong_format, 4 messages], …``."""
+    parts = []
+    for t in names:
+        info = topics[t]
+        count = "" if info.count is None else f", {info.count} messages"
+        parts.append(f"{t} [{info.serialization_format}{count}]")
+    return "topic(s) " + ", ".join(parts) + " in a serialization format other than cdr"
 
-        return on_record
+
+class _Channels:
+    """The schema and channel records of one file, as :func:`iter_records` meets them (channel
+    ids are per file): ``channels`` (id → topic, type), ``meta`` (id → schema, type hash),
+    ``formats`` (id → serialization format), ``cdr`` (the ids in cdr); ``keep``: the ids of the
+    topics asked for (``wanted``, all when None) in cdr — with ``keep_all`` every cdr id, the
+    ones asked for in ``with_data``; with ``every_format`` every id. ``skip``: id → messages
+    skipped, for the topics asked for in another format. Topics the reader did not know yet are
+    added to its :attr:`BagReader.topics`."""
+
+    def __init__(self, reader: BagReader, wanted: set[str] | None, report: ReadReport, *,
+                 keep_all: bool = False, every_format: bool = False) -> None:
+        self.reader, self.wanted, self.report = reader, wanted, report
+        self.keep_all, self.every_format = keep_all, every_format
+        self.schemas: dict[int, decoding.Schema] = {}
+        self.channels: dict[int, tuple[str, str]] = {}
+        self.meta: dict[int, tuple[decoding.Schema | None, str]] = {}
+        self.formats: dict[int, str] = {}
+        self.cdr: set[int] = set()
+        self.keep: set[int] = set()
+        self.with_data: set[int] = set()
+        self.skip: dict[int, int] = {}
+
+    def __call__(self, kind: int, rec: tuple) -> None:
+        if kind == SCHEMA:
+            sid, name, encoding, data = rec
+            self.schemas[sid] = decoding.Schema(name, encoding, data)
+            return
+        cid, schema_id, topic, encoding, meta = rec
+        schema = self.schemas.get(schema_id)
+        msg_type = schema.name if schema is not None else ""
+        type_hash = meta.get("topic_type_hash", "")
+        self.channels[cid] = (topic, msg_type)
+        self.meta[cid] = (schema, type_hash)
+        declared = self.reader.topics.get(topic)
+        fmt = encoding if encoding != CDR or declared is None else declared.serialization_format
+        self.formats[cid] = fmt
+        if declared is None:
+            self.reader.topics[topic] = TopicInfo(
+                topic, msg_type, None, _decode_qos(meta.get("offered_qos_profiles", "")),
+                type_hash, encoding)
+        asked = self.wanted is None or topic in self.wanted
+        if fmt == CDR:
+            self.cdr.add(cid)
+            if asked or self.keep_all or self.every_format:
+                self.keep.add(cid)
+            if asked:
+                self.with_data.add(cid)
+        else:
+            if self.every_format:
+                self.keep.add(cid)
+            elif asked:
+                self.skip[cid] = 0
+                self.report.skipped.setdefault(topic, (fmt, 0))
+
+    def count_skipped(self) -> None:
+        """Add this file's skipped messages to the report."""
+        for cid, n in self.skip.items():
+            topic = self.channels[cid][0]
+            fmt, before = self.report.skipped[topic]
+            self.report.skipped[topic] = (fmt, before + n)

@@ -38,7 +38,9 @@ def _string(buf, off: int) -> tuple[str, int]:
 
 
 def _parse(op: int, body, off: int, end: int):
-    """(kind, fields) of a schema or channel record in ``body[off:end]``."""
+    """(kind, fields) of a schema or channel record in ``body[off:end]``: a schema is
+    ``(id, name, encoding, data)``, a channel ``(id, schema_id, topic, message_encoding,
+    metadata)``."""
     if op == _OP_CHANNEL:
         (cid,) = _U16.unpack_from(body, off)
         (sid,) = _U16.unpack_from(body, off + 2)
@@ -56,7 +58,11 @@ def _parse(op: int, body, off: int, end: int):
     if op == _OP_SCHEMA:
         (sid,) = _U16.unpack_from(body, off)
         name, o = _string(body, off + 2)
-        return SCHEMA, (sid, name)
+        encoding, o = _string(body, o)
+        (n,) = _U32.unpack_from(body, o)
+        if o + 4 + n > end:
+            raise BagError(f"schema {name!r} overruns its record")
+        return SCHEMA, (sid, name, encoding, bytes(body[o + 4:o + 4 + n]))
     return None
 
 

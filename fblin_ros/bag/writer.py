@@ -334,42 +334,75 @@ class BagWriter:
     # -- metadata.yaml ----------------------------------------------------------------------------
     def _metadata(self, final: bool) -> dict[str, Any]:
         span = self._span if final else self._flushed
-        duration = span.end - span.start if span.count else 0
-        start = span.start if span.count else 0
-        topics = []
-        for t in self._topics.values():
-            topics.append({
-                "topic_metadata": {
-                    "name": t.name,
-                    "type": t.msg_type,
-                    "serialization_format": "cdr",
-                    "offered_qos_profiles": t.qos,
-                    "type_description_hash": t.type_hash,
-                },
-                "message_count": t.count if final else t.flushed_count,
-            })
-        return {"rosbag2_bagfile_information": {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": span.count,
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [self.mcap_name],
-            "files": [{
-                "path": self.mcap_name,
-                "starting_time": {"nanoseconds_since_epoch": start},
-                "duration": {"nanoseconds": duration},
-                "message_count": span.count,
-            }],
-            "custom_data": dict(self.custom_data) if self.custom_data else None,
-            "ros_distro": ROS_DISTRO,
-        }}
+        topics = [topic_entry(t.name, t.msg_type, t.qos, t.type_hash,
+                              t.count if final else t.flushed_count)
+                  for t in self._topics.values()]
+        files = [FileEntry(self.mcap_name, span.start, span.end, span.count)]
+        return bag_metadata(topics, files, self.custom_data)
 
     def _write_metadata(self, final: bool) -> None:
-        text = yaml.safe_dump(self._metadata(final), sort_keys=False, default_flow_style=False)
-        tmp = self.metadata_path.with_name(".metadata.yaml.tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, self.metadata_path)
+        write_metadata(self.metadata_path, self._metadata(final))
+
+
+@dataclass(frozen=True)
+class FileEntry:
+    """One MCAP file of a bag for metadata.yaml: name, first and last log time [ns], count."""
+
+    path: str
+    start: int
+    end: int
+    message_count: int
+
+
+def topic_entry(name: str, msg_type: str, qos: Sequence[Mapping[str, Any]], type_hash: str,
+                count: int, serialization_format: str = "cdr") -> dict[str, Any]:
+    """One ``topics_with_message_count`` entry of metadata.yaml (version 9)."""
+    return {
+        "topic_metadata": {
+            "name": name,
+            "type": msg_type,
+            "serialization_format": serialization_format,
+            "offered_qos_profiles": [dict(p) for p in qos],
+            "type_description_hash": type_hash,
+        },
+        "message_count": int(count),
+    }
+
+
+def bag_metadata(topics: Sequence[Mapping[str, Any]], files: Sequence[FileEntry],
+                 custom_data: Mapping[str, str] | None = None,
+                 ros_distro: str = ROS_DISTRO) -> dict[str, Any]:
+    """metadata.yaml of a bag (``rosbag2_bagfile_information``, version 9, storage mcap): the
+    ``topics`` (:func:`topic_entry`) and the ``files`` in reading order. The bag starts at the
+    earliest file start and lasts to the latest file end; a file without messages spans 0."""
+    counted = [f for f in files if f.message_count]
+    start = min((f.start for f in counted), default=0)
+    end = max((f.end for f in counted), default=0)
+    return {"rosbag2_bagfile_information": {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": end - start},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": sum(f.message_count for f in files),
+        "topics_with_message_count": list(topics),
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [f.path for f in files],
+        "files": [{
+            "path": f.path,
+            "starting_time": {"nanoseconds_since_epoch": f.start if f.message_count else 0},
+            "duration": {"nanoseconds": f.end - f.start if f.message_count else 0},
+            "message_count": f.message_count,
+        } for f in files],
+        "custom_data": dict(custom_data) if custom_data else None,
+        "ros_distro": ros_distro,
+    }}
+
+
+def write_metadata(path: str | os.PathLike, metadata: Mapping[str, Any]) -> None:
+    """Write metadata.yaml atomically (a temporary file renamed over it)."""
+    path = Path(path)
+    text = yaml.safe_dump(dict(metadata), sort_keys=False, default_flow_style=False)
+    tmp = path.with_name(".metadata.yaml.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
