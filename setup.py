@@ -37,6 +37,7 @@ setup(
         "pyyaml>=6.0",
         "pin>=3.0",
         "mcap>=1.2",
+        "mcap-ros2-support>=0.5",  # decodes types not installed here from a bag's own schemas
         "zstandard>=0.22",
         "matplotlib>=3.8",
         "tqdm>=4.66",

@@ -38,7 +38,8 @@ import numpy as np
 from fblin_ros.bag.contracts import (CONTRACTS, TELEMETRY, LoopTopics, command_decoder, find_loop,
                                      input_names)
 from fblin_ros.bag.handlers import CommandRole, DiagnosticsRole, ErrorRole, ReferenceRole, Timing
-from fblin_ros.bag.reader import BagReader
+from fblin_ros.bag import msgdefs
+from fblin_ros.bag.reader import CDR, BagReader
 from fblin_ros.bag.report import Analysis
 from fblin_ros.bag.streams import PLOT_POINTS, TopicStats
 from fblin_ros.ros import topics
@@ -70,6 +71,7 @@ def _missing(analysis: Analysis, roles: LoopTopics) -> None:
 def _file_notes(analysis: Analysis, reader: BagReader) -> None:
     """Truncation, a message count that disagrees with metadata.yaml, silent topics."""
     analysis.read = report = reader.report
+    analysis.start_ns, analysis.end_ns = report.first_time, report.last_time
     if not report.complete:
         analysis.notes.append(f"file truncated: {report.summary()}; the metrics cover the "
                               "readable part")
@@ -151,7 +153,9 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         :attr:`Analysis.notes` / :attr:`Analysis.read`, not raised.
     """
     reader = BagReader(path)
-    types = {name: info.type for name, info in reader.topics.items()}
+    # roles go to cdr topics only (another format cannot be decoded), by canonical type name
+    types = {name: msgdefs.canonical_type(info.type) for name, info in reader.topics.items()
+             if info.serialization_format == CDR}
     roles = find_loop(types, loop, controller)
     analysis = Analysis(bag=str(path), loop=roles.contract.loop if roles.contract else None,
                         controller=roles.controller, topics={}, outputs=[],
@@ -160,6 +164,10 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
     _missing(analysis, roles)
     for t, info in reader.topics.items():
         analysis.topics[t] = TopicStats(t, info.type)
+        if info.serialization_format != CDR:
+            count = "" if info.count is None else f", {info.count} messages"
+            analysis.notes.append(f"{t}: serialization format {info.serialization_format}"
+                                  f"{count}: timing only, not decoded (only cdr is)")
 
     error = None if roles.error is None else ErrorRole(
         roles.error, types[roles.error], roles, analysis.notes, A=A, closed_loop=closed_loop,
@@ -193,6 +201,8 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         diagnostics.flags.finish(error.t_max_stamp if error is not None else None)
         analysis.flags = diagnostics.flags
     _results(analysis, roles, error, command, reference)
+    if not analysis.outputs:
+        analysis.duration = analysis.span  # no tracking: the bag's own span
     return analysis
 
 

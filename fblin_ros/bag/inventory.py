@@ -186,6 +186,7 @@ def _from_summary(path: Path) -> FileInventory | None:
         with open(path, "rb") as fh:
             if fh.read(8) != _MAGIC:
                 raise BagError(f"{path}: not an MCAP file")
+            fh.seek(0)
             reader = SeekingReader(fh)
             header = reader.get_header()
             summary = reader.get_summary()

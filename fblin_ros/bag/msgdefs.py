@@ -54,6 +54,15 @@ def normalize_type(msg_type: str) -> str:
     return "/".join(parts)
 
 
+def canonical_type(msg_type: str) -> str:
+    """``pkg/msg/Type`` for a well-formed type name (``pkg/Type`` too), else the name unchanged
+    (a bag may spell a type any way; comparisons use this form)."""
+    try:
+        return normalize_type(msg_type)
+    except MessageDefinitionError:
+        return msg_type
+
+
 def _candidate_prefixes(package: str) -> list[Path]:
     prefixes: list[Path] = []
     for entry in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):

@@ -3,9 +3,11 @@
 A ``player`` node creates one publisher per recorded topic (the recorded type; reliability and
 durability of the recorded offered QoS, as ``ros2 bag play`` adapts them) and publishes the raw
 CDR bytes — no decoding — when ``(log_time − t_first) / rate`` of wall time has passed since the
-start. ``/clock`` carries the bag time (``rosgraph_msgs/Clock``) at ``clock_rate`` Hz, so nodes run
-with ``use_sim_time:=true`` see the recorded time; a recorded ``/clock`` topic is then not
-replayed (it would fight the player's). The bag is streamed: a long bag needs no memory.
+start. A topic whose type is not installed here (no class to publish it with) or whose bytes
+are not cdr is left out with a warning (asked for by ``--topics``: an error). ``/clock``
+carries the bag time (``rosgraph_msgs/Clock``) at ``clock_rate`` Hz, so nodes run with
+``use_sim_time:=true`` see the recorded time; a recorded ``/clock`` topic is then not replayed
+(it would fight the player's). The bag is streamed: a long bag needs no memory.
 
 The node is spun by :func:`fblin_ros.ros.runner.run`: it ends when the bag is played (or on
 SIGINT/SIGTERM).
@@ -18,7 +20,7 @@ import time
 from collections.abc import Collection
 from pathlib import Path
 
-from fblin_ros.bag import msgdefs
+from fblin_ros.bag.decode import installed_class
 from fblin_ros.bag.reader import BagReader
 from fblin_ros.ros.topics import CLOCK
 
@@ -57,8 +59,19 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
         chosen = {t: chosen[t] for t in topics}
     if clock:
         chosen.pop(CLOCK, None)
+    # a publisher needs the type's installed class, and the bytes must be cdr
+    unplayable = {t: ("serialization format " + i.serialization_format
+                      if i.serialization_format != "cdr" else f"type {i.type} not installed")
+                  for t, i in chosen.items()
+                  if i.serialization_format != "cdr" or installed_class(i.type) is None}
+    if unplayable and topics:
+        raise ValueError(f"{bag}: cannot play " + "; ".join(
+            f"{t} ({why})" for t, why in unplayable.items()))
+    for t in unplayable:
+        del chosen[t]
     if not chosen:
-        raise ValueError(f"{bag}: nothing to play")
+        raise ValueError(f"{bag}: nothing to play" + (" (" + "; ".join(
+            f"{t}: {why}" for t, why in unplayable.items()) + ")" if unplayable else ""))
 
     class Player(Node):
         """Publishes the bag's messages on their recorded timing."""
@@ -67,8 +80,10 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
             super().__init__("player")
             self.finished = False
             self.pubs = {}
+            for t, why in unplayable.items():
+                self.get_logger().warning(f"not playing {t}: {why}")
             for name, info in chosen.items():
-                cls = msgdefs.message_class(info.type)
+                cls = installed_class(info.type)
                 self.pubs[name] = self.create_publisher(cls, name,
                                                         _qos(info.offered_qos_profiles, depth))
             self.clock_pub = self.create_publisher(Clock, CLOCK, 10) if clock else None

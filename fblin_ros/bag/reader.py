@@ -553,7 +553,7 @@ class _Channels:
             if self.every_format:
                 self.keep.add(cid)
             elif asked:
-                self.skip[cid] = 0
+                self.skip.setdefault(cid, 0)  # the summary repeats the channel records
                 self.report.skipped.setdefault(topic, (fmt, 0))
 
     def count_skipped(self) -> None:

@@ -43,6 +43,15 @@ class Analysis:
     duration: float = 0.0
     series: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     planar: bool = False
+    start_ns: int | None = None  # log time of the bag's first message
+    end_ns: int | None = None  # log time of its last message
+
+    @property
+    def span(self) -> float:
+        """The bag's first to last log time [s], whatever its topics (0 without messages)."""
+        if self.start_ns is None or self.end_ns is None:
+            return 0.0
+        return (self.end_ns - self.start_ns) * 1e-9
 
     def metric(self, output: str, name: str) -> Any:
         """One metric (an :class:`OutputMetrics` field) of the output named ``output``."""
@@ -56,7 +65,8 @@ class Analysis:
 
         d = {
             "bag": self.bag, "loop": self.loop, "controller": self.controller,
-            "duration_s": self.duration, "roles": self.roles, "missing_topics": self.missing,
+            "duration_s": self.duration, "span_s": self.span, "start_ns": self.start_ns,
+            "end_ns": self.end_ns, "roles": self.roles, "missing_topics": self.missing,
             "notes": self.notes,
             "outputs": [asdict(o) for o in self.outputs],
             "inputs": [asdict(i) for i in self.inputs],
@@ -114,11 +124,24 @@ def _eigs(values) -> str:
     return ", ".join(out)
 
 
+def _clock(ns: int) -> str:
+    """A log time as UTC date and time and epoch seconds."""
+    import datetime
+
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    stamp = datetime.datetime.fromtimestamp(sec, datetime.timezone.utc)
+    return f"{stamp:%Y-%m-%d %H:%M:%S}.{nsec // 1000:06d} UTC ({sec}.{nsec:09d})"
+
+
 def markdown(a: Analysis) -> str:
     """The report of one bag as Markdown: outputs table, flags, topics, notes."""
     lines = [f"## {Path(a.bag).name}", ""]
     lines.append(f"loop: **{a.loop or 'unknown'}**, controller: **{a.controller or '—'}**, "
                  f"duration {a.duration:.3f} s")
+    if a.start_ns is not None:
+        messages = f"{a.read.messages} messages" if a.read is not None else "messages"
+        lines.append(f"{messages} logged over {a.span:.3f} s, from {_clock(a.start_ns)} to "
+                     f"{_clock(a.end_ns)}")
     lines.append("")
     if a.outputs:
         lines += ["| output | RMS error | max error | final error | settling time [s] | "

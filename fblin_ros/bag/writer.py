@@ -202,12 +202,14 @@ class BagWriter:
     # -- topics ---------------------------------------------------------------------------------
     def add_topic(self, name: str, msg_type: str,
                   qos_yaml: str | Sequence[Mapping[str, Any]] | None = None,
-                  type_hash: str | None = None) -> int:
+                  type_hash: str | None = None, definition: str | None = None) -> int:
         """Register a topic; returns its MCAP channel id (re-adding the same topic returns it).
 
         ``msg_type`` is ``pkg/msg/Type``; ``qos_yaml`` the publishers' offered QoS profiles (a
         YAML string or list of dicts; ``None`` = rclpy's default publisher); ``type_hash`` the
-        ``RIHS01_…`` hash (looked up in the installed ``.json`` when ``None``).
+        ``RIHS01_…`` hash (looked up in the installed ``.json`` when ``None``); ``definition``
+        the ``ros2msg`` schema text (the ``.msg`` with its dependencies appended) of a type not
+        installed here — by default it is built from the installed ``.msg`` files.
         """
         self._check_open()
         if not isinstance(name, str) or not _TOPIC.match(name):
@@ -222,10 +224,10 @@ class BagWriter:
         qos = parse_qos(qos_yaml)
         qos_text = dump_qos(qos)
         if type_hash is None:
-            type_hash = msgdefs.type_hash(msg_type)
+            type_hash = msgdefs.type_hash(msg_type) if definition is None else ""
         schema_id = self._schemas.get(msg_type)
         if schema_id is None:
-            text = msgdefs.full_definition(msg_type)
+            text = msgdefs.full_definition(msg_type) if definition is None else definition
             schema_id = self._writer.register_schema(name=msg_type, encoding="ros2msg",
                                                      data=text.encode("utf-8"))
             self._schemas[msg_type] = schema_id
