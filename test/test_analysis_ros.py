@@ -202,6 +202,35 @@ def test_contract_only_bag_gets_its_telemetry_by_replay(demo, tmp_path):
             assert a.prediction_fit == pytest.approx(b.prediction_fit, rel=1e-9)
 
 
+def test_replay_and_analysis_with_topics_of_unknown_types(demo, tmp_path):
+    """The demo bag plus a topic whose type is not installed here (a camera's, say): replay
+    and analysis give what they give on the demo bag itself; play leaves that topic out."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.bag.play import make_player
+    from fblin_ros.bag.replay import replay
+    from test_bag_foreign import TYPES, with_foreign_topic
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    for name, text in TYPES.items():
+        ts.register(get_types_from_msg(text, name))
+    bag, params, _ = demo
+    plus = with_foreign_topic(bag, tmp_path / "plus", ts)
+    a, b = replay(bag, params), replay(plus, params)
+    assert b.states == a.states and b.ok == a.ok
+    assert {t: (d.compared, d.max_abs_diff) for t, d in b.topics.items()} == \
+        {t: (d.compared, d.max_abs_diff) for t, d in a.topics.items()}
+    x, _ = run_analysis(bag, params)
+    y, _ = run_analysis(plus, params)
+    assert y.outputs == x.outputs and y.topics["/camera/basic"].count == 50
+    out = subprocess.run([script("fblin"), "analyze", str(plus), "--params", str(params)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "/camera/basic" in out.stdout, out.stderr
+    with pytest.raises(ValueError, match="not installed"):
+        make_player(plus, topics=["/camera/basic"])
+
+
 def test_unicycle_bag_dynamic_controller_replays_exactly(tmp_path, ros_env):
     """A dynamic law (the unicycle's compensator ξ integrates across states): replay through
     the node reproduces command, reference, error and ξ; the analysis plots the path."""

@@ -450,3 +450,82 @@ def test_mcap_reader_sees_what_rosbags_wrote(tmp_path, typestore):
     write_foreign(bag, typestore)
     with open(next(bag.glob("*.mcap")), "rb") as fh:
         assert sum(1 for _ in make_reader(fh).iter_messages()) == 7
+
+
+# -- analysis and replay of bags with topics of unknown types -------------------------------------
+def with_foreign_topic(src, dst, ts, n: int = 50):
+    """``dst``: the bag ``src`` message for message, plus /camera/basic of a type not installed
+    (spread over the same span; its schema given to the writer as text)."""
+    reader = BagReader(src)
+    msgs = list(reader.messages(decode=False))
+    t0, t1 = msgs[0].log_time, msgs[-1].log_time
+    extra = [(t0 + (t1 - t0) * k // (n - 1), bytes(ts.serialize_cdr(
+        basic(ts, k % 20), "test_msgs/msg/BasicTypes"))) for k in range(n)]
+    with BagWriter(dst) as w:
+        for name, info in reader.topics.items():
+            w.add_topic(name, info.type, info.offered_qos_profiles)
+        w.add_topic("/camera/basic", "test_msgs/msg/BasicTypes", definition=BASIC)
+        k = 0
+        for m in msgs:
+            while k < n and extra[k][0] <= m.log_time:
+                w.write("/camera/basic", extra[k][1], extra[k][0])
+                k += 1
+            w.write(m.topic, m.data, m.log_time, m.publish_time)
+        for t, data in extra[k:]:
+            w.write("/camera/basic", data, t)
+    params = src / "params.yaml" if src.is_dir() else None
+    if params is not None and params.is_file():
+        shutil.copy(params, dst / "params.yaml")
+    return dst
+
+
+def test_analysis_of_a_loop_bag_with_topics_of_unknown_types(tmp_path, typestore):
+    """The same metrics with a topic of a type not installed beside the loop; its timing is
+    reported; marked wrong_format, it is named in the notes and the analysis still runs."""
+    from fblin_ros.bag.analysis import analyze_bag
+    from fblin_ros.bag.runbag import write_manipulator_run
+    from fblin_ros.benchmarks.bag import synthetic_run
+
+    src = write_manipulator_run(synthetic_run(3000), tmp_path / "loop",
+                                joint_names=["joint1", "joint2"])
+    dst = with_foreign_topic(src, tmp_path / "loop_plus", typestore)
+    a, b = analyze_bag(src), analyze_bag(dst)
+    assert b.loop == "manipulator" and b.outputs
+    for x, y in zip(a.outputs, b.outputs):
+        assert x == y
+    assert b.topics["/camera/basic"].count == 50 and b.read.complete
+    assert b.duration == a.duration > 2.9 and b.span == pytest.approx(a.span, abs=1e-9)
+    _wrong_format(dst, ("/camera/basic",))
+    c = analyze_bag(dst)
+    assert [o.rms_error for o in c.outputs] == [o.rms_error for o in a.outputs]
+    assert any("/camera/basic: serialization format wrong_format, 50 messages" in n
+               for n in c.notes)
+    assert c.topics["/camera/basic"].count == 50  # its timing is still read
+
+
+def test_analysis_reports_the_true_span_of_a_bag_without_a_loop(tmp_path, capsys):
+    """A talker (std_msgs/String, 10 Hz for 4.5 s): duration 4.5 s, not 0."""
+    pytest.importorskip("rclpy")
+    from std_msgs.msg import String
+
+    from fblin_ros.bag.analyze_cli import analyze_main, add_analyze_arguments
+    import argparse
+
+    bag = tmp_path / "talker"
+    with BagWriter(bag) as w:
+        w.add_topic("/chatter", "std_msgs/msg/String")
+        for k in range(46):
+            w.write_message("/chatter", String(data=f"Hello World: {k}"), T0 + k * 100_000_000)
+    from fblin_ros.bag.analysis import analyze_bag
+
+    a = analyze_bag(bag)
+    assert a.loop is None and not a.outputs
+    assert a.span == pytest.approx(4.5) and a.duration == pytest.approx(4.5)
+    assert a.start_ns == T0 and a.end_ns == T0 + 45 * 100_000_000
+    assert a.topics["/chatter"].rate == pytest.approx(10.0)
+    assert a.to_dict()["span_s"] == pytest.approx(4.5)
+    parser = argparse.ArgumentParser()
+    add_analyze_arguments(parser)
+    assert analyze_main(parser.parse_args([str(bag), "--no-progress"])) == 1  # no loop in it
+    out = capsys.readouterr().out
+    assert "duration 4.500 s" in out and "46 messages logged over 4.500 s" in out

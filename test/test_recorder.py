@@ -150,7 +150,12 @@ def test_signal_closes_a_complete_bag(procs, ros_env, tmp_path, sig):
     assert 100 < rate < 300  # ~200 Hz publisher
 
 
-def test_sigkill_leaves_bag_readable_to_last_chunk(procs, ros_env, tmp_path):
+def test_sigkill_leaves_bag_readable_and_reindex_repairs_it(procs, ros_env, tmp_path):
+    """SIGKILL mid-run: readable up to the last chunk; ``fblin bag reindex`` then gives a bag
+    that rosbags reads (it needs a footer) with counts equal to metadata.yaml."""
+    from fblin_ros.bag.info import bag_info
+    from fblin_ros.bag.reindex import reindex
+
     pub, rec, bag_dir = start(procs, ros_env, tmp_path)
     flushed = wait_for_messages(bag_dir, 400)
     rec.signal(signal.SIGKILL)
@@ -164,8 +169,33 @@ def test_sigkill_leaves_bag_readable_to_last_chunk(procs, ros_env, tmp_path):
     assert contiguous(values)
     meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     # metadata.yaml was rewritten after the last flushed chunk: it never claims more than is there
-    assert flushed <= meta["message_count"] <= sum(
-        1 for _ in BagReader(bag_dir).messages(decode=False))
+    readable = [(m.topic, m.log_time, m.data) for m in BagReader(bag_dir).messages(decode=False)]
+    assert flushed <= meta["message_count"] <= len(readable)
+    with pytest.raises(rosbags_rosbag2.ReaderError):  # no footer: rosbags cannot open it
+        with rosbags_rosbag2.Reader(bag_dir):
+            pass
+    info = bag_info(bag_dir)
+    assert info.message_count == len(readable)
+    assert any("cut off" in n and "reindex" in n for n in info.notes), info.notes
+
+    report = reindex(bag_dir)
+    assert report.files[0].action == "repaired" and report.message_count == len(readable)
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {e["topic_metadata"]["name"]: e["message_count"]
+              for e in meta["topics_with_message_count"]}
+    assert meta["message_count"] == sum(counts.values()) == len(readable)
+    got = []
+    with rosbags_rosbag2.Reader(bag_dir) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == counts
+        for conn, t, raw in reader.messages():
+            got.append((conn.topic, t, bytes(raw)))
+    assert sorted(got, key=lambda m: m[1]) == sorted(readable, key=lambda m: m[1])
+    positions = [int(TYPESTORE.deserialize_cdr(raw, "sensor_msgs/msg/JointState").position[0])
+                 for topic, _t, raw in got if topic == "/joint_states"]
+    assert positions == values  # the same contiguous run of messages
+    again = BagReader(bag_dir)
+    assert sum(1 for _ in again.messages(decode=False)) == len(readable)
+    assert again.report.complete and not bag_info(bag_dir).notes
 
 
 def test_bad_parameters_exit_cleanly(procs, ros_env, tmp_path):
