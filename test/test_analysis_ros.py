@@ -205,16 +205,12 @@ def test_contract_only_bag_gets_its_telemetry_by_replay(demo, tmp_path):
 def test_replay_and_analysis_with_topics_of_unknown_types(demo, tmp_path):
     """The demo bag plus a topic whose type is not installed here (a camera's, say): replay
     and analysis give what they give on the demo bag itself; play leaves that topic out."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
     from fblin_ros.bag.analyze_cli import run_analysis
     from fblin_ros.bag.play import make_player
     from fblin_ros.bag.replay import replay
-    from test_bag_foreign import TYPES, with_foreign_topic
+    from test_bag_foreign import make_typestore, with_foreign_topic
 
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    for name, text in TYPES.items():
-        ts.register(get_types_from_msg(text, name))
+    ts = make_typestore()
     bag, params, _ = demo
     plus = with_foreign_topic(bag, tmp_path / "plus", ts)
     a, b = replay(bag, params), replay(plus, params)

@@ -73,12 +73,17 @@ TYPES = {"test_msgs/msg/BasicTypes": BASIC, "test_msgs/msg/Arrays": ARRAYS}
 TOPICS = {"/basic": "test_msgs/msg/BasicTypes", "/arrays": "test_msgs/msg/Arrays"}
 
 
-@pytest.fixture(scope="module")
-def typestore():
+def make_typestore():
+    """rosbags' Jazzy type store with the definitions above registered (in it only)."""
     ts = get_typestore(Stores.ROS2_JAZZY)
     for name, text in TYPES.items():
         ts.register(get_types_from_msg(text, name))
     return ts
+
+
+@pytest.fixture(scope="module")
+def typestore():
+    return make_typestore()
 
 
 def basic(ts, k: int):

@@ -22,11 +22,15 @@ from fblin_ros.bag.inventory import file_inventory, scan_file  # noqa: E402
 from fblin_ros.bag.reindex import reindex  # noqa: E402
 
 from conftest import script  # noqa: E402
-from test_bag_foreign import BASIC, T0, basic, split_bag, write_foreign  # noqa: E402,F401
-from test_bag_foreign import typestore  # noqa: E402,F401  (fixture)
+from test_bag_foreign import BASIC, T0, basic, make_typestore, split_bag, write_foreign  # noqa
 from test_bag_writer import TOPICS, _chunk_ends, log_time, make  # noqa: E402
 
 N = 150
+
+
+@pytest.fixture(scope="module")
+def typestore():
+    return make_typestore()
 
 
 @pytest.fixture(scope="module")

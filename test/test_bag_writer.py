@@ -449,3 +449,36 @@ def test_split_bag_is_read_file_after_file(tmp_path):
     (bag / "split_1.mcap").unlink()
     with pytest.raises(BagError, match="not there"):
         BagReader(bag)
+
+
+def test_raw_read_is_at_least_4x_mcaps_reader(tmp_path):
+    """The record walker's raw read (``messages(decode=False)``) against mcap's own reader on
+    the same 30 k-message bag, interleaved, best of 5 each (a loaded machine slows both): at
+    least 4× as fast (``make bench`` prints the figure)."""
+    import time
+
+    data = serialize(JointState(name=[f"j{i}" for i in range(7)], position=[0.1] * 7,
+                                velocity=[0.2] * 7, effort=[0.3] * 7))
+    with BagWriter(tmp_path / "speed") as w:
+        w.add_topic("/joint_states", TOPICS["/joint_states"])
+        for k in range(30_000):
+            w.write("/joint_states", data, T0 + k)
+    path = tmp_path / "speed" / "speed_0.mcap"
+
+    def ours():
+        return sum(1 for _ in BagReader(path).messages(decode=False))
+
+    def theirs():
+        with open(path, "rb") as fh:
+            return sum(1 for _ in make_reader(fh).iter_messages())
+
+    best = {ours: float("inf"), theirs: float("inf")}
+    for _ in range(5):
+        for fn in best:
+            t0 = time.perf_counter()
+            assert fn() == 30_000
+            best[fn] = min(best[fn], time.perf_counter() - t0)
+    ratio = best[theirs] / best[ours]
+    print(f"raw read: {30_000 / best[ours]:,.0f} msg/s, mcap's reader "
+          f"{30_000 / best[theirs]:,.0f} msg/s: {ratio:.1f}x")
+    assert ratio >= 4.0

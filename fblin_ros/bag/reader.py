@@ -45,7 +45,7 @@ import warnings
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import yaml
 from mcap.exceptions import McapError
@@ -78,10 +78,10 @@ class TopicInfo:
     serialization_format: str = CDR
 
 
-@dataclass(frozen=True)
-class BagMessage:
+class BagMessage(NamedTuple):
     """One message: ``topic``, ``type``, ``log_time`` [ns] (receive), ``publish_time`` [ns], CDR
-    ``data``; ``msg`` is the decoded object when the reader decodes."""
+    ``data``; ``msg`` is the decoded object when the reader decodes. (A named tuple: built in a
+    third of a frozen dataclass's time, which a raw read of a large bag feels.)"""
 
     topic: str
     type: str
@@ -324,35 +324,44 @@ class BagReader:
         lo = -1 if start_ns is None else start_ns
         hi = 1 << 64 if stop_ns is None else stop_ns
         per_topic = report.per_topic
+        n = 0  # the report is written at the end of each file (and if the caller stops early)
+        first = last = None
         for file_report in self._files(report):
             chans = _Channels(self, wanted, report)
             keep, skip, channels = chans.keep, chans.skip, chans.channels
             decoders: dict[int, Callable[[bytes], Any]] = {}
-            for cid, t, pt, data in iter_records(file_report.path, file_report, chans, keep):
-                if cid not in keep:
-                    if cid in skip:
-                        skip[cid] += 1
-                    continue
-                if t < lo or t >= hi:
-                    continue
-                topic, msg_type = channels[cid]
-                msg = None
-                if decode:
-                    dec = decoders.get(cid)
-                    if dec is None:
-                        dec = decoders[cid] = self._decoder(chans, cid, decoder)
-                    try:
-                        msg = dec(data)
-                    except Exception as exc:  # the typesupport's or the schema decoder's error
-                        raise BagError(f"topic {topic}: the message logged at {t} ns does not "
-                                       f"decode as {msg_type} ({type(exc).__name__}: {exc})"
-                                       ) from None
-                report.messages += 1
-                per_topic[topic] = per_topic.get(topic, 0) + 1
-                if report.first_time is None:
-                    report.first_time = t
-                report.last_time = t
-                yield BagMessage(topic, msg_type, t, pt, data, msg)
+            counts: dict[int, int] = {}
+            try:
+                for cid, t, pt, data in iter_records(file_report.path, file_report, chans, keep):
+                    if cid not in keep:
+                        if cid in skip:
+                            skip[cid] += 1
+                        continue
+                    if t < lo or t >= hi:
+                        continue
+                    topic, msg_type = channels[cid]
+                    msg = None
+                    if decode:
+                        dec = decoders.get(cid)
+                        if dec is None:
+                            dec = decoders[cid] = self._decoder(chans, cid, decoder)
+                        try:
+                            msg = dec(data)
+                        except Exception as exc:  # the typesupport's or the schema decoder's
+                            raise BagError(f"topic {topic}: the message logged at {t} ns does "
+                                           f"not decode as {msg_type} ({type(exc).__name__}: "
+                                           f"{exc})") from None
+                    if n == 0:
+                        first = t
+                    n += 1
+                    counts[cid] = counts.get(cid, 0) + 1
+                    last = t
+                    yield BagMessage(topic, msg_type, t, pt, data, msg)
+            finally:
+                report.messages, report.first_time, report.last_time = n, first, last
+                for cid, k in counts.items():
+                    topic = channels[cid][0]
+                    per_topic[topic] = per_topic.get(topic, 0) + k
             chans.count_skipped()
         self._finish_skipped(report)
 

@@ -2,8 +2,10 @@
 analysis of a bag of more than a million messages (throughput, peak memory).
 
 Baselines measured in the same run: the bare ``mcap`` Writer (``add_message``) for our writer,
-``mcap``'s own reader (``make_reader().iter_messages()``) for our reader, and for the analysis's
-peak memory the same analysis of a bag ten times shorter (it must not grow with the length).
+``mcap``'s own reader (``make_reader().iter_messages()``) for our raw reader, mcap's reader with
+mcap-ros2-support's ``DecoderFactory`` for our decoding from the bag's schema, and for the
+analysis's peak memory the same analysis of a bag ten times shorter (it must not grow with the
+length). ``fblin bag reindex`` of a cut bag is set against a raw read of the same file.
 """
 from __future__ import annotations
 
@@ -97,27 +99,59 @@ def _write_rows(tmp: Path) -> list[Row]:
     ]
 
 
+def _timed(fn) -> tuple[int, float]:
+    t0 = time.perf_counter()
+    n = fn()
+    return n, time.perf_counter() - t0
+
+
 def _read_rows(tmp: Path) -> list[Row]:
+    """Our reader's raw and decoding paths against mcap's reader, each the best of 3,
+    interleaved (a loaded machine slows all alike)."""
     from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     from fblin_ros.bag.reader import BagReader
 
     path = tmp / "ours" / "ours_0.mcap"
-    t0 = time.perf_counter()
-    with open(path, "rb") as fh:
-        n_base = sum(1 for _ in make_reader(fh).iter_messages())
-    base = n_base / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    n_raw = sum(1 for _ in BagReader(path).messages(decode=False))
-    raw = n_raw / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    n_dec = sum(1 for _ in BagReader(path).messages(decode=True))
-    dec = n_dec / (time.perf_counter() - t0)
-    assert n_base == n_raw == n_dec == N_WRITE
+
+    def mcap_raw():
+        with open(path, "rb") as fh:
+            return sum(1 for _ in make_reader(fh).iter_messages())
+
+    def mcap_decoded():
+        with open(path, "rb") as fh:
+            return sum(1 for _ in make_reader(fh, decoder_factories=[DecoderFactory()])
+                       .iter_decoded_messages())
+
+    paths = {
+        "mcap raw": mcap_raw,
+        "raw": lambda: sum(1 for _ in BagReader(path).messages(decode=False)),
+        "iter_raw": lambda: sum(1 for _ in BagReader(path).iter_raw()),
+        "installed": lambda: sum(1 for _ in BagReader(path).messages()),
+        "schema": lambda: sum(1 for _ in BagReader(path).messages(decoder="schema")),
+        "mcap decoded": mcap_decoded,
+    }
+    best = dict.fromkeys(paths, float("inf"))
+    for _ in range(3):
+        for name, fn in paths.items():
+            n, dt = _timed(fn)
+            assert n == N_WRITE, (name, n)
+            best[name] = min(best[name], dt)
+    rate = {k: N_WRITE / v for k, v in best.items()}
     return [
-        Row("bag reader: raw CDR messages/s", raw, "msg/s", target=100_000, better="higher",
-            note=f"mcap make_reader {base:,.0f} msg/s"),
-        Row("bag reader: decoded to ROS messages/s", dec, "msg/s", better="higher"),
+        Row("bag reader: raw CDR messages/s (messages(decode=False))", rate["raw"], "msg/s",
+            target=100_000, better="higher",
+            note=f"mcap make_reader {rate['mcap raw']:,.0f} msg/s; iter_raw "
+                 f"{rate['iter_raw']:,.0f} msg/s"),
+        Row("bag reader: raw speed / mcap's reader", rate["raw"] / rate["mcap raw"], "x",
+            target=4.0, better="higher"),
+        Row("bag reader: decoded, installed classes (rclpy)", rate["installed"], "msg/s",
+            better="higher"),
+        Row("bag reader: decoded from the bag's schema (mcap-ros2-support)", rate["schema"],
+            "msg/s", better="higher",
+            note=f"mcap make_reader + mcap_ros2 DecoderFactory {rate['mcap decoded']:,.0f} "
+                 "msg/s"),
     ]
 
 
@@ -212,12 +246,40 @@ def _analysis_rows(tmp: Path) -> list[Row]:
     rate = long["messages"] / long["seconds"]
     return [
         Row(f"analysis: messages/s on a {long['messages'] / 1e6:.2f} M-message bag", rate,
-            "msg/s", target=100_000, better="higher"),
+            "msg/s", target=500_000, better="higher"),
         Row("analysis: peak memory, long bag", long["maxrss_kib"] / 1024, "MiB",
             note=f"{short['messages'] / 1e3:.0f} k-message bag: "
                  f"{short['maxrss_kib'] / 1024:.1f} MiB"),
         Row("analysis: peak memory growth, 10x longer bag", long["maxrss_kib"] /
             short["maxrss_kib"], "x", target=1.1),
+    ]
+
+
+def _reindex_rows(tmp: Path) -> list[Row]:
+    """``fblin bag reindex`` of the long analysis bag cut at 90 % (a recorder killed): the walk
+    and the repair, against a raw read of the same cut file; ``fblin bag info`` of the result
+    (its summary)."""
+    import shutil
+
+    from fblin_ros.bag.info import bag_info
+    from fblin_ros.bag.reader import BagReader
+    from fblin_ros.bag.reindex import reindex
+
+    src = tmp / "analysis_long"
+    bag = tmp / "reindexed"
+    shutil.copytree(src, bag)
+    mcap = next(bag.glob("*.mcap"))
+    with open(mcap, "r+b") as fh:
+        fh.truncate(int(mcap.stat().st_size * 0.9))
+    n_raw, t_raw = _timed(lambda: sum(1 for _ in BagReader(mcap).iter_raw()))
+    report, t_reindex = _timed(lambda: reindex(bag))
+    info, t_info = _timed(lambda: bag_info(bag))
+    assert report.message_count == n_raw == info.message_count
+    return [
+        Row(f"bag reindex: a cut {n_raw / 1e6:.2f} M-message bag (walk + repair)",
+            n_raw / t_reindex, "msg/s", better="higher",
+            note=f"{t_reindex:.2f} s; raw read of the cut file {n_raw / t_raw:,.0f} msg/s"),
+        Row("bag info of the repaired bag (from its summary)", t_info * 1e3, "ms"),
     ]
 
 
@@ -227,6 +289,7 @@ def run() -> list[Row]:
         rows = _write_rows(tmp)
         rows += _read_rows(tmp)
         rows += _analysis_rows(tmp)
+        rows += _reindex_rows(tmp)
         try:
             rows += _recorder_rows(tmp)
             rows += _recorder_rows(tmp, rate_hz=4 * RATE_HZ, seconds=3.0, headroom=True)
