@@ -119,6 +119,10 @@ def _read_rows(tmp: Path) -> list[Row]:
         with open(path, "rb") as fh:
             return sum(1 for _ in make_reader(fh).iter_messages())
 
+    def mcap_file_order():
+        with open(path, "rb") as fh:
+            return sum(1 for _ in make_reader(fh).iter_messages(log_time_order=False))
+
     def mcap_decoded():
         with open(path, "rb") as fh:
             return sum(1 for _ in make_reader(fh, decoder_factories=[DecoderFactory()])
@@ -126,6 +130,7 @@ def _read_rows(tmp: Path) -> list[Row]:
 
     paths = {
         "mcap raw": mcap_raw,
+        "mcap file order": mcap_file_order,
         "raw": lambda: sum(1 for _ in BagReader(path).messages(decode=False)),
         "iter_raw": lambda: sum(1 for _ in BagReader(path).iter_raw()),
         "installed": lambda: sum(1 for _ in BagReader(path).messages()),
@@ -145,7 +150,10 @@ def _read_rows(tmp: Path) -> list[Row]:
             note=f"mcap make_reader {rate['mcap raw']:,.0f} msg/s; iter_raw "
                  f"{rate['iter_raw']:,.0f} msg/s"),
         Row("bag reader: raw speed / mcap's reader", rate["raw"] / rate["mcap raw"], "x",
-            target=4.0, better="higher"),
+            target=4.0, better="higher",
+            note=f"/ mcap's reader in file order (log_time_order=False, "
+                 f"{rate['mcap file order']:,.0f} msg/s): "
+                 f"{rate['raw'] / rate['mcap file order']:.1f}x"),
         Row("bag reader: decoded, installed classes (rclpy)", rate["installed"], "msg/s",
             better="higher"),
         Row("bag reader: decoded from the bag's schema (mcap-ros2-support)", rate["schema"],
