@@ -190,6 +190,8 @@ def test_unknown_types_decode_fully_from_the_bag_schema(tmp_path, typestore, for
                                                                              decode.SCHEMA)
     assert reader.decoders["/basic"].reason == "type not installed"
     assert reader.report.complete and reader.report.per_topic == {"/basic": 4, "/arrays": 3}
+    with pytest.raises(BagError, match="/basic: no installed Python class"):
+        list(reader.messages(["/basic"], decoder="installed"))  # what a node would need
 
 
 def test_old_style_type_name(tmp_path, typestore):

@@ -26,7 +26,9 @@ from fblin_ros.bag import msgdefs
 from fblin_ros.bag.records import BagError
 
 INSTALLED, SCHEMA = "installed", "schema"  # the two decoding paths
-DECODERS = ("auto", SCHEMA)  # what a caller may ask for: auto = installed when possible
+# what a caller may ask for: auto = installed when possible; installed = the ROS message objects
+# a node's callback takes (an error for a type not installed); schema = always the bag's
+DECODERS = ("auto", INSTALLED, SCHEMA)
 
 
 @dataclass(frozen=True)
@@ -94,9 +96,20 @@ class TopicDecoder:
 def topic_decoder(topic: str, msg_type: str, schema: Schema | None, type_hash: str = "",
                   prefer: str = "auto") -> TopicDecoder:
     """The decoder of one topic (``prefer``: ``auto`` = the installed class when importable and
-    of the recorded type hash, else the schema; ``schema`` = always the bag's schema)."""
+    of the recorded type hash, else the schema; ``installed`` = the installed class whatever the
+    hash, a :class:`BagError` when it cannot be imported; ``schema`` = always the bag's
+    schema)."""
     if prefer not in DECODERS:
         raise ValueError(f"decoder must be one of {', '.join(DECODERS)}, got {prefer!r}")
+    if prefer == INSTALLED:
+        cls = installed_class(msg_type)
+        if cls is None:
+            raise BagError(f"topic {topic}: no installed Python class of {msg_type} (needed to "
+                           "hand its messages to a node); install or source the package")
+        from rclpy.serialization import deserialize_message
+
+        return TopicDecoder(topic, msg_type, INSTALLED, "",
+                            lambda data, cls=cls: deserialize_message(data, cls))
     reason = "asked for"
     if prefer == "auto":
         cls = installed_class(msg_type)

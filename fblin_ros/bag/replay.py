@@ -267,7 +267,7 @@ def _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher) -> Repl
         raise ValueError(f"{bag}: no state topic {ctl_node.state_sub.topic_name} to replay "
                          f"(topics: {sorted(reader.topics)})")
     report = ReplayReport(str(bag), section, state_topic, 0, tolerance)
-    for m in reader.messages([state_topic]):
+    for m in reader.messages([state_topic], decoder="installed"):
         ctl_node._on_state(m.msg)
         report.states += 1
         if limit is not None and report.states >= limit:
@@ -287,7 +287,7 @@ def _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher) -> Repl
         pairs[topic] = cap
     recorded_iters = {t: [] for t in pairs}
     recorded_stamps = {t: [] for t in pairs}
-    for m in reader.messages(list(pairs)):
+    for m in reader.messages(list(pairs), decoder="installed"):
         recorded_iters[m.topic].append(numeric_fields(m.msg))
         recorded_stamps[m.topic].append(_stamp(m.msg))
         if limit is not None and all(len(v) >= limit for v in recorded_iters.values()):
@@ -374,7 +374,7 @@ def synthesize_telemetry(bag: str | Path, params_file: str | Path, out_dir: str 
         state_type = reader.topics[state_topic].type
         with BagWriter(out_dir) as w:
             w.add_topic(state_topic, state_type)
-            for m in reader.messages([state_topic]):
+            for m in reader.messages([state_topic], decoder="installed"):
                 w.write(state_topic, m.data, m.log_time)
                 out.clear()
                 ctl_node._on_state(m.msg)

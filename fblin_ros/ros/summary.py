@@ -26,7 +26,7 @@ def tracking_summary(bag: str | Path) -> dict:
         raise ValueError(f"{bag}: no <controller>/error JointState topic to summarise")
     topic = topics[0]
     t, e, u, names = [], [], [], None
-    for m in reader.messages([topic]):
+    for m in reader.messages([topic], decoder="installed"):
         names = list(m.msg.name)
         t.append(m.msg.header.stamp.sec + m.msg.header.stamp.nanosec * 1e-9)
         e.append(np.asarray(m.msg.position))
