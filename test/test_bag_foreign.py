@@ -256,15 +256,9 @@ def test_schema_decoder_agrees_with_the_installed_classes(tmp_path):
     values as the installed classes (two independent decoders of the same bytes)."""
     pytest.importorskip("rclpy")
     from test_bag_writer import TOPICS as OURS
-    from test_bag_writer import log_time, make
+    from test_bag_writer import write_every_topic
 
-    bag = tmp_path / "ours"
-    with BagWriter(bag, chunk_size=8192) as w:
-        for name, msg_type in OURS.items():
-            w.add_topic(name, msg_type)
-        for k in range(20):
-            for i, name in enumerate(OURS):
-                w.write_message(name, make(name, k), log_time(i, k))
+    bag = write_every_topic(tmp_path / "ours", 20, chunk_size=8192)
     installed = BagReader(bag)
     schema = BagReader(bag)
     pairs = list(zip(installed.messages(), schema.messages(decoder="schema")))

@@ -16,14 +16,14 @@ pytest.importorskip("rclpy")
 from mcap.reader import make_reader  # noqa: E402
 from mcap.writer import Writer as McapWriter  # noqa: E402
 
-from fblin_ros.bag import BagError, BagReader, BagWriter  # noqa: E402
+from fblin_ros.bag import BagError, BagReader  # noqa: E402
 from fblin_ros.bag.info import bag_info  # noqa: E402
 from fblin_ros.bag.inventory import file_inventory, scan_file  # noqa: E402
 from fblin_ros.bag.reindex import reindex  # noqa: E402
 
 from conftest import script  # noqa: E402
 from test_bag_foreign import BASIC, T0, basic, make_typestore, split_bag, write_foreign  # noqa
-from test_bag_writer import TOPICS, _chunk_ends, log_time, make  # noqa: E402
+from test_bag_writer import TOPICS, _chunk_ends, log_time, write_every_topic  # noqa
 
 N = 150
 
@@ -36,13 +36,8 @@ def typestore():
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
     """A complete bag of every contract type in small chunks, and its messages."""
-    run = tmp_path_factory.mktemp("full") / "run"
-    with BagWriter(run, chunk_size=4096, custom_data={"params_file": "p.yaml"}) as w:
-        for name, msg_type in TOPICS.items():
-            w.add_topic(name, msg_type)
-        for k in range(N):
-            for i, name in enumerate(TOPICS):
-                w.write_message(name, make(name, k), log_time(i, k))
+    run = write_every_topic(tmp_path_factory.mktemp("full") / "run", N, chunk_size=4096,
+                            custom_data={"params_file": "p.yaml"})
     path = run / "run_0.mcap"
     messages = [(m.topic, m.log_time, m.data) for m in BagReader(path).messages(decode=False)]
     return path, messages

@@ -113,16 +113,22 @@ def log_time(topic_index: int, k: int) -> int:
     return T0 + k * 1_000_000 + topic_index
 
 
-@pytest.fixture(scope="module")
-def bag(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("bags") / "run_a"
-    with BagWriter(run_dir, chunk_size=8192) as w:
+def write_every_topic(run_dir, n: int = N, qos=None, **writer_args):
+    """A bag of every topic of :data:`TOPICS`, messages ``make(topic, k)`` for k < n at
+    ``log_time``; ``qos``: topic → offered profiles."""
+    with BagWriter(run_dir, **writer_args) as w:
         for name, msg_type in TOPICS.items():
-            w.add_topic(name, msg_type, BEST_EFFORT if name == "/clock" else None)
-        for k in range(N):
+            w.add_topic(name, msg_type, (qos or {}).get(name))
+        for k in range(n):
             for i, name in enumerate(TOPICS):
                 w.write_message(name, make(name, k), log_time(i, k))
     return run_dir
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    return write_every_topic(tmp_path_factory.mktemp("bags") / "run_a", chunk_size=8192,
+                             qos={"/clock": BEST_EFFORT})
 
 
 def test_layout_and_metadata(bag):
@@ -261,13 +267,7 @@ def _chunk_ends(mcap_path) -> list[tuple[int, int]]:
 def test_truncated_file_reads_to_last_complete_chunk(tmp_path, compression):
     """A file cut anywhere yields exactly the messages of its complete chunks, in order, and a
     report saying where it ends — never a traceback, never a partial message."""
-    run_dir = tmp_path / "full"
-    with BagWriter(run_dir, chunk_size=4096, compression=compression) as w:
-        for name, msg_type in TOPICS.items():
-            w.add_topic(name, msg_type)
-        for k in range(N):
-            for i, name in enumerate(TOPICS):
-                w.write_message(name, make(name, k), log_time(i, k))
+    run_dir = write_every_topic(tmp_path / "full", chunk_size=4096, compression=compression)
     src = run_dir / "full_0.mcap"
     data = src.read_bytes()
     ends = _chunk_ends(src)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import struct
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,9 +24,9 @@ import zstandard
 from mcap.exceptions import McapError
 
 from fblin_ros.bag.decode import Schema
-from fblin_ros.bag.records import (_CHUNK, _MAGIC, _MSG, _OP_CHANNEL, _OP_CHUNK, _OP_FOOTER,
-                                   _OP_MESSAGE, _OP_SCHEMA, _REC, _U16, _U32, _U64, CHANNEL,
-                                   BagError, _decompress, _parse, _string)
+from fblin_ros.bag.records import (_MAGIC, _MSG, _OP_CHANNEL, _OP_CHUNK, _OP_FOOTER,
+                                   _OP_MESSAGE, _OP_SCHEMA, _REC, _U16, _U32, CHANNEL, BagError,
+                                   _parse, _string, open_chunk, string_map)
 
 _OP_HEADER, _OP_MESSAGE_INDEX, _OP_METADATA, _OP_DATA_END = 0x01, 0x07, 0x0C, 0x0F
 _OP_ATTACHMENT = 0x09
@@ -302,12 +301,8 @@ def scan_file(path: str | os.PathLike) -> FileInventory:
 
 def _chunk(inv: FileInventory, body: bytes, offset: int, length: int, msg_unpack,
            rec_unpack) -> None:
-    start, end, usize, crc = _CHUNK.unpack_from(body, 0)
-    compression, o = _string(body, 28)
-    (n,) = _U64.unpack_from(body, o)
-    data = _decompress(compression, body[o + 8:o + 8 + n], usize)
-    if len(data) != usize or (crc and zlib.crc32(data) != crc):
-        raise BagError(f"chunk at byte {offset} fails its size/CRC check")
+    start, end, compression, n, data = open_chunk(body, offset)
+    usize = len(data)
     chunk = ChunkRecord(offset, 9 + length, start, end, compression, n, usize)
     index: dict[int, list[tuple[int, int]]] = {}
     view = memoryview(data)
@@ -359,15 +354,7 @@ def _message_index(inv: FileInventory, body: bytes, offset: int, length: int) ->
 
 def _metadata_record(body: bytes) -> tuple[str, dict[str, str]]:
     name, o = _string(body, 0)
-    (n,) = _U32.unpack_from(body, o)
-    o += 4
-    end = o + n
-    meta = {}
-    while o < end:
-        k, o = _string(body, o)
-        v, o = _string(body, o)
-        meta[k] = v
-    return name, meta
+    return name, string_map(body, o)[0]
 
 
 def _has_footer(fh, size: int) -> bool:

@@ -37,6 +37,19 @@ def _string(buf, off: int) -> tuple[str, int]:
     return bytes(buf[off:off + n]).decode("utf-8"), off + n
 
 
+def string_map(buf, off: int) -> tuple[dict[str, str], int]:
+    """An MCAP ``Map<string, string>`` at ``buf[off:]`` (uint32 byte length, then key/value
+    strings) and the offset after it."""
+    (n,) = _U32.unpack_from(buf, off)
+    o, end = off + 4, off + 4 + n
+    out = {}
+    while o < end:
+        k, o = _string(buf, o)
+        v, o = _string(buf, o)
+        out[k] = v
+    return out, end
+
+
 def _parse(op: int, body, off: int, end: int):
     """(kind, fields) of a schema or channel record in ``body[off:end]``: a schema is
     ``(id, name, encoding, data)``, a channel ``(id, schema_id, topic, message_encoding,
@@ -46,14 +59,7 @@ def _parse(op: int, body, off: int, end: int):
         (sid,) = _U16.unpack_from(body, off + 2)
         topic, o = _string(body, off + 4)
         encoding, o = _string(body, o)
-        (mlen,) = _U32.unpack_from(body, o)
-        o += 4
-        meta_end = o + mlen
-        meta = {}
-        while o < meta_end:
-            k, o = _string(body, o)
-            v, o = _string(body, o)
-            meta[k] = v
+        meta, _ = string_map(body, o)
         return CHANNEL, (cid, sid, topic, encoding, meta)
     if op == _OP_SCHEMA:
         (sid,) = _U16.unpack_from(body, off)
@@ -76,6 +82,19 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
         return lz4.frame.decompress(data)
     raise BagError(f"chunk compression {compression!r} is not supported")
+
+
+def open_chunk(body, offset: int) -> tuple[int, int, str, int, bytes]:
+    """``(message_start_time, message_end_time, compression, compressed_size, records)`` of
+    the chunk record ``body`` (at byte ``offset``), its records decompressed and checked against
+    the declared size and CRC (:class:`BagError` when they differ)."""
+    start, end, size, crc = _CHUNK.unpack_from(body, 0)
+    compression, o = _string(body, 28)
+    (n,) = _U64.unpack_from(body, o)
+    data = _decompress(compression, body[o + 8:o + 8 + n], size)
+    if len(data) != size or (crc and zlib.crc32(data) != crc):
+        raise BagError(f"chunk at byte {offset} fails its size/CRC check")
+    return start, end, compression, n, data
 
 
 def iter_records(path: Path, report, on_record,
@@ -124,12 +143,8 @@ def iter_records(path: Path, report, on_record,
                 break
             try:
                 if op == _OP_CHUNK:
-                    _start, _end, size, crc = _CHUNK.unpack_from(body, 0)
-                    compression, o = _string(body, 28)
-                    (n,) = _U64.unpack_from(body, o)
-                    data = _decompress(compression, body[o + 8:o + 8 + n], size)
-                    if len(data) != size or (crc and zlib.crc32(data) != crc):
-                        raise BagError(f"chunk at byte {offset} fails its size/CRC check")
+                    data = open_chunk(body, offset)[-1]
+                    size = len(data)
                     view = memoryview(data)
                     pos = 0
                     while pos < size:
