@@ -113,16 +113,22 @@ def log_time(topic_index: int, k: int) -> int:
     return T0 + k * 1_000_000 + topic_index
 
 
-@pytest.fixture(scope="module")
-def bag(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("bags") / "run_a"
-    with BagWriter(run_dir, chunk_size=8192) as w:
+def write_every_topic(run_dir, n: int = N, qos=None, **writer_args):
+    """A bag of every topic of :data:`TOPICS`, messages ``make(topic, k)`` for k < n at
+    ``log_time``; ``qos``: topic → offered profiles."""
+    with BagWriter(run_dir, **writer_args) as w:
         for name, msg_type in TOPICS.items():
-            w.add_topic(name, msg_type, BEST_EFFORT if name == "/clock" else None)
-        for k in range(N):
+            w.add_topic(name, msg_type, (qos or {}).get(name))
+        for k in range(n):
             for i, name in enumerate(TOPICS):
                 w.write_message(name, make(name, k), log_time(i, k))
     return run_dir
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    return write_every_topic(tmp_path_factory.mktemp("bags") / "run_a", chunk_size=8192,
+                             qos={"/clock": BEST_EFFORT})
 
 
 def test_layout_and_metadata(bag):
@@ -261,13 +267,7 @@ def _chunk_ends(mcap_path) -> list[tuple[int, int]]:
 def test_truncated_file_reads_to_last_complete_chunk(tmp_path, compression):
     """A file cut anywhere yields exactly the messages of its complete chunks, in order, and a
     report saying where it ends — never a traceback, never a partial message."""
-    run_dir = tmp_path / "full"
-    with BagWriter(run_dir, chunk_size=4096, compression=compression) as w:
-        for name, msg_type in TOPICS.items():
-            w.add_topic(name, msg_type)
-        for k in range(N):
-            for i, name in enumerate(TOPICS):
-                w.write_message(name, make(name, k), log_time(i, k))
+    run_dir = write_every_topic(tmp_path / "full", chunk_size=4096, compression=compression)
     src = run_dir / "full_0.mcap"
     data = src.read_bytes()
     ends = _chunk_ends(src)
@@ -449,3 +449,36 @@ def test_split_bag_is_read_file_after_file(tmp_path):
     (bag / "split_1.mcap").unlink()
     with pytest.raises(BagError, match="not there"):
         BagReader(bag)
+
+
+def test_raw_read_is_at_least_4x_mcaps_reader(tmp_path):
+    """The record walker's raw read (``messages(decode=False)``) against mcap's own reader on
+    the same 30 k-message bag, interleaved, best of 5 each (a loaded machine slows both): at
+    least 4× as fast (``make bench`` prints the figure)."""
+    import time
+
+    data = serialize(JointState(name=[f"j{i}" for i in range(7)], position=[0.1] * 7,
+                                velocity=[0.2] * 7, effort=[0.3] * 7))
+    with BagWriter(tmp_path / "speed") as w:
+        w.add_topic("/joint_states", TOPICS["/joint_states"])
+        for k in range(30_000):
+            w.write("/joint_states", data, T0 + k)
+    path = tmp_path / "speed" / "speed_0.mcap"
+
+    def ours():
+        return sum(1 for _ in BagReader(path).messages(decode=False))
+
+    def theirs():
+        with open(path, "rb") as fh:
+            return sum(1 for _ in make_reader(fh).iter_messages())
+
+    best = {ours: float("inf"), theirs: float("inf")}
+    for _ in range(5):
+        for fn in best:
+            t0 = time.perf_counter()
+            assert fn() == 30_000
+            best[fn] = min(best[fn], time.perf_counter() - t0)
+    ratio = best[theirs] / best[ours]
+    print(f"raw read: {30_000 / best[ours]:,.0f} msg/s, mcap's reader "
+          f"{30_000 / best[theirs]:,.0f} msg/s: {ratio:.1f}x")
+    assert ratio >= 4.0
