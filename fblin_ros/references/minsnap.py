@@ -65,13 +65,18 @@ class MinimumSnap:
     start_derivatives : array_like, shape (end_order, dim), optional
         Derivatives ``1..end_order`` at the first waypoint instead of zero: to start from a moving
         reference without a jump (then holding *before* ``t_start`` is not continuous).
+    speed_dims : int, optional
+        Only the first ``speed_dims`` coordinates count for the segment lengths of
+        ``average_speed`` (default all): a quadrotor's ``(x, y, z)`` and not its yaw
+        (:func:`minimum_snap_with_yaw`).
     """
 
     def __init__(self, waypoints: Sequence[Sequence[float]], times: Sequence[float] | None = None,
                  *, average_speed: float | None = None, t0: float = 0.0, degree: int = 9,
                  continuity: int = 4, end_order: int = 4, order: int = 4,
                  min_segment_time: float = 0.1,
-                 start_derivatives: Sequence[Sequence[float]] | None = None) -> None:
+                 start_derivatives: Sequence[Sequence[float]] | None = None,
+                 speed_dims: int | None = None) -> None:
         w = np.asarray(waypoints, dtype=float)
         if w.ndim != 2 or w.shape[0] < 2 or w.shape[1] < 1:
             raise TrajectoryError(f"waypoints must have shape (M+1 >= 2, dim), got {w.shape}")
@@ -96,7 +101,10 @@ class MinimumSnap:
                 raise TrajectoryError(f"average_speed must be > 0 m/s, got {average_speed}")
             if not (math.isfinite(min_segment_time) and min_segment_time > 0):
                 raise TrajectoryError(f"min_segment_time must be > 0 s, got {min_segment_time}")
-            lengths = np.linalg.norm(np.diff(w, axis=0), axis=1)
+            sd = w.shape[1] if speed_dims is None else int(speed_dims)
+            if not 1 <= sd <= w.shape[1]:
+                raise TrajectoryError(f"speed_dims must lie in 1..{w.shape[1]}, got {speed_dims}")
+            lengths = np.linalg.norm(np.diff(w[:, :sd], axis=0), axis=1)
             if np.any(lengths == 0):
                 raise TrajectoryError("consecutive waypoints coincide; give knot times to hover "
                                       "at a waypoint")
@@ -232,7 +240,7 @@ class MinimumSnap:
 def minimum_snap_through(points: Sequence[Sequence[float]], stamps: Sequence[float] | None = None,
                          *, t_now: float, current: np.ndarray | None = None,
                          average_speed: float = 1.0, min_segment_time: float = 0.5,
-                         order: int = 4) -> MinimumSnap:
+                         order: int = 4, speed_dims: int | None = None) -> MinimumSnap:
     """A minimum-snap trajectory from "now" through ``points`` — what a received Path becomes.
 
     Parameters
@@ -280,4 +288,45 @@ def minimum_snap_through(points: Sequence[Sequence[float]], stamps: Sequence[flo
     if times is not None:
         return MinimumSnap(pts, times, order=order, start_derivatives=start_d)
     return MinimumSnap(pts, average_speed=average_speed, t0=t_now, order=order,
-                       min_segment_time=min_segment_time, start_derivatives=start_d)
+                       min_segment_time=min_segment_time, start_derivatives=start_d,
+                       speed_dims=speed_dims)
+
+
+def unwrap_yaw(yaws: Sequence[float], start: float | None = None) -> np.ndarray:
+    """Headings [rad] made continuous: each is moved by a multiple of 2π to within π of the one
+    before it (the first to within π of ``start`` when given), so the trajectory turns the short
+    way between waypoints."""
+    y = np.asarray(yaws, dtype=float).ravel()
+    if not np.all(np.isfinite(y)):
+        raise TrajectoryError(f"yaw angles must be finite, got {y.tolist()}")
+    out = np.empty_like(y)
+    prev = start
+    for i, a in enumerate(y):
+        out[i] = a if prev is None else prev + math.remainder(a - prev, math.tau)
+        prev = out[i]
+    return out
+
+
+def minimum_snap_with_yaw(points: Sequence[Sequence[float]], yaws: Sequence[float],
+                          stamps: Sequence[float] | None = None, *, t_now: float,
+                          current: np.ndarray | None = None, average_speed: float = 1.0,
+                          min_segment_time: float = 0.5, order: int = 4) -> MinimumSnap:
+    """A minimum-snap trajectory of ``(x, y, z, ψ)`` from "now" through poses — what a quadrotor's
+    Path becomes (:func:`minimum_snap_through` with the heading as a fourth coordinate).
+
+    The headings are unwrapped (:func:`unwrap_yaw`, from the current reference's heading) and
+    joined to the position in the same QP, so ``ψ`` is continuous to its 4th derivative (the
+    law uses it to its 2nd); without stamps the segment durations follow the *position*
+    distance at ``average_speed`` [m/s] (``speed_dims = 3``). ``points`` (K, 3) [m], ``yaws``
+    (K,) [rad]; ``current`` the followed reference's ``(≥5, 4)`` derivatives at ``t_now``.
+    """
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise TrajectoryError(f"points must have shape (K, 3), got {pts.shape}")
+    yaw0 = None if current is None else float(np.asarray(current)[0, 3])
+    psi = unwrap_yaw(yaws, yaw0)
+    if psi.shape[0] != pts.shape[0]:
+        raise TrajectoryError(f"need one yaw per point: {pts.shape[0]} points, {psi.size} yaws")
+    return minimum_snap_through(np.column_stack([pts, psi]), stamps, t_now=t_now,
+                                current=current, average_speed=average_speed,
+                                min_segment_time=min_segment_time, order=order, speed_dims=3)

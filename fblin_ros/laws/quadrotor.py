@@ -1,0 +1,476 @@
+"""The quadrotor in 3-D: dynamic feedback linearization with snap control.
+
+The 3-D version of the planar UAV's law (51)–(57), numbered like it (``Q`` for quadrotor). The
+plant is (Q48)–(Q50) of :mod:`fblin_ros.plants.quadrotor`: ``m p̈ = u1 R e3 − m g e3``,
+``J ω̇ = τ − ω × J ω``, ``Ṙ = R [ω]×``. The outputs are the position ``p`` and the heading
+
+    ψ = atan2(R21, R11)                        (the ZYX yaw: body x projected on the horizontal)
+
+Differentiating the position (``b3 = R e3``, ``ḃ3 = R (ω × e3)``) with the thrust's dynamic
+extension ``ξ = (u1, u̇1)`` [N, N/s] (the compensator):
+
+    (Q51)  p⃛ = (1/m) R (ξ1 ω2, −ξ1 ω1, ξ2)
+    (Q53)  m Rᵀ p⁽⁴⁾ = (ξ1 ω̇2 + 2 ξ2 ω2 + ξ1 ω1 ω3,  −ξ1 ω̇1 − 2 ξ2 ω1 + ξ1 ω2 ω3,  ü1 − ξ1 (ω1² + ω2²))
+
+and the heading (``h = (R11, R21)``, ``n² = |h|²``, ``ḣ``, ``ḧ`` the first two rows of
+``ḃ1 = R (ω × e1)`` and ``b̈1 = R (ω × (ω × e1) + ω̇ × e1)``):
+
+    (Q52)  ψ̇ = (h × ḣ)/n²
+    (Q54)  ψ̈ = (h × ḧ)/n² − 2 ψ̇ (h · ḣ)/n²,   in which ω̇ enters as  (R32 ω̇2 + R33 ω̇3)/n²
+
+so the new inputs ``(ü1, τ)`` appear in ``(p⁽⁴⁾, ψ̈)``: relative degrees ``(4, 4, 4, 2)``, and
+4 + 4 + 4 + 2 = 14 = 12 + 2 — the extended system (12 states + ξ) is fully linearized, no zero
+dynamics. With ``v_p`` and ``v_ψ`` the desired snap and yaw acceleration, and ``c = m Rᵀ v_p``,
+(Q53)–(Q54) solve for the inputs:
+
+    (Q56a)  ω̇1 = −(c2 + 2 ξ2 ω1 − ξ1 ω2 ω3)/ξ1,   ω̇2 = (c1 − 2 ξ2 ω2 − ξ1 ω1 ω3)/ξ1,
+            ü1 = c3 + ξ1 (ω1² + ω2²)
+    (Q56b)  ω̇3 = (n² v_ψ + 2 ψ̇ (h · ḣ) − h × ḧ⁰ − R32 ω̇2)/R33   (ḧ⁰: ḧ with ω̇ = 0)
+    (Q56c)  τ = J ω̇ + ω × J ω
+    (Q57)   v_p = p_d⁽⁴⁾ − Σ_{i=0..3} K_i (p⁽ⁱ⁾ − p_d⁽ⁱ⁾),   v_ψ = ψ̈_d − k_ψ1 ė_ψ − k_ψ0 e_ψ
+
+giving ``p⁽⁴⁾ = v_p``, ``ψ̈ = v_ψ``: the error ``z = (e, ė, ë, e⃛)`` (``e`` and ``ė`` of
+``(x, y, z, ψ)``, ``ë`` and ``e⃛`` of ``(x, y, z)``; 14 entries, stacked by derivative) obeys
+``ż = A z`` (:class:`QuadrotorGains`). ``e_ψ`` is wrapped to ``(−π, π]``. The plant input is
+``u = (ξ1, τ)`` and ``ξ̇ = (ξ2, ü1)``.
+
+Singular set. The decoupling matrix of ``(p⁽⁴⁾, ψ̈)`` in ``(ü1, τ)`` has
+``det G = ± ξ1² R33 / (m³ n² det J)``: it is singular where ``u1 = ξ1 = 0`` (no thrust: the
+attitude does not reach the acceleration) and where ``R33 = b3 · e3 = 0`` (thrust horizontal).
+The heading itself is undefined where ``n = 0`` (body ``x`` vertical — the ZYX parametrization's
+gimbal lock, pitch ±90°); since ``n² ≥ R33²`` (Cauchy–Schwarz on the cofactor
+``R33 = R11 R22 − R12 R21``), keeping the tilt ``acos(R33)`` below 90° keeps the law away from
+both. The plant has no such singularity (its attitude is a quaternion); the parametrization lives
+only in the output ``ψ``.
+
+Guards (bounded and reported, never NaN; the loop is not linear while one is active):
+
+* thrust (``ξ1 → 0``): at or below ``thrust_min`` [N] the divisions use ``thrust_min``, ``ξ1``
+  may not decrease further (``ξ̇1 = max(ξ2, 0)``, and ``ξ̇2 ≥ 0`` while ``ξ2 ≤ 0``), the controller
+  clamps ``ξ1 ≥ thrust_min`` when it integrates; ``status["thrust_guard"]``;
+* tilt (``R33 → 0``): below ``cos(tilt_max)`` the division in (Q56b) uses ``cos(tilt_max)``
+  instead; ``status["tilt_guard"]``. A reference needing more than ``tilt_max`` is refused by the
+  start-up check (:func:`fblin_ros.laws.quadrotor_flatness.reference_feasibility`).
+
+A yaw reference is required: the reference has ``dim == 4`` (``x, y, z, ψ``) and derivatives up to
+the 4th (the ψ column is used to its 2nd).
+
+The hot path (:func:`quadrotor_dfl_scalar`) uses ``math``-module scalars only;
+:func:`quadrotor_dfl` is the same law in numpy as (Q51)–(Q57) read, and a test checks both agree.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fblin_ros.laws.controller import Controller, Evaluation
+from fblin_ros.laws.gains import ChainGains, GainError
+from fblin_ros.laws.quadrotor_flatness import (FeasibilityReport, FlatnessError, flat_state,
+                                               reference_feasibility)
+from fblin_ros.plants.quadrotor import QuadrotorParams, rotation_matrix
+
+OUTPUT_NAMES = ("x", "y", "z", "yaw")
+#: relative degrees of (x, y, z, ψ) after the extension
+GAMMA = (4, 4, 4, 2)
+#: default closed-loop poles [1/s]: each position axis' 4th-order chain, the heading's 2nd-order one
+DEFAULT_POLES = (-2.0, -2.5, -3.0, -3.5)
+DEFAULT_YAW_POLES = (-3.0, -4.0)
+#: default tilt guard [rad] (70°)
+DEFAULT_TILT_MAX = math.radians(70.0)
+SAFE_MODES = ("hover", "zero")
+#: the error state's entries: z[Z_INDEX[(output, derivative)]]
+Z_ORDER = tuple((i, j) for j in range(4) for i in range(4) if j < GAMMA[i])
+Z_INDEX = {key: n for n, key in enumerate(Z_ORDER)}
+
+
+class InfeasibleReference(ValueError):
+    """A reference the vehicle cannot fly (:func:`reference_feasibility`): ``report`` says why."""
+
+    def __init__(self, report: FeasibilityReport) -> None:
+        super().__init__(f"infeasible: {report.reason}")
+        self.report = report
+
+
+@dataclass(frozen=True)
+class QuadrotorGains:
+    """``K0..K3`` of the three position chains and ``k_ψ0, k_ψ1`` of the heading, (Q57).
+
+    Attributes
+    ----------
+    position : ChainGains, shape (3, 4)
+        Row ``i`` (x, y, z): ``(k0, k1, k2, k3)`` [1/s⁴, 1/s³, 1/s², 1/s], Routh–Hurwitz checked.
+    yaw : ChainGains, shape (1, 2)
+        ``(k_ψ0, k_ψ1)`` [1/s², 1/s].
+    """
+
+    position: ChainGains
+    yaw: ChainGains
+
+    def __post_init__(self) -> None:
+        if self.position.k.shape != (3, 4):
+            raise GainError(f"the quadrotor's position gains need shape (3, 4) (K0..K3 per axis), "
+                            f"got {self.position.k.shape}")
+        if self.yaw.k.shape != (1, 2):
+            raise GainError(f"the quadrotor's yaw gains need shape (1, 2) (k_ψ0, k_ψ1), got "
+                            f"{self.yaw.k.shape}")
+
+    def rows(self) -> list[np.ndarray]:
+        """One gain row per output (x, y, z, ψ), ascending derivative."""
+        return [*self.position.k, self.yaw.k[0]]
+
+    def closed_loop_matrix(self) -> np.ndarray:
+        """``A`` (14×14) of ``ż = A z``, ``z`` stacked by derivative as :data:`Z_ORDER`:
+        ``(e_x, e_y, e_z, e_ψ, ė_x, ė_y, ė_z, ė_ψ, ë_x, ë_y, ë_z, e⃛_x, e⃛_y, e⃛_z)``."""
+        n = len(Z_ORDER)
+        A = np.zeros((n, n))
+        for i, k in enumerate(self.rows()):
+            g = GAMMA[i]
+            for j in range(g - 1):
+                A[Z_INDEX[(i, j)], Z_INDEX[(i, j + 1)]] = 1.0
+            for j in range(g):
+                A[Z_INDEX[(i, g - 1)], Z_INDEX[(i, j)]] = -k[j]
+        return A
+
+    def eigenvalues(self) -> np.ndarray:
+        return np.linalg.eigvals(self.closed_loop_matrix())
+
+
+def quadrotor_gains(k: Sequence[float] | Sequence[Sequence[float]] | None = None,
+                    poles: Sequence[complex] | Sequence[Sequence[complex]] | None = None,
+                    k_yaw: Sequence[float] | None = None,
+                    yaw_poles: Sequence[complex] | None = None) -> QuadrotorGains:
+    """The gains of (Q57) from gains or closed-loop poles, per output chain.
+
+    Parameters
+    ----------
+    k : array_like, shape (4,) or (3, 4), optional
+        ``(k0, k1, k2, k3)`` for the three axes or one row per axis ``(x, y, z)``.
+    poles : array_like, shape (4,) or (3, 4), optional
+        Four closed-loop poles [1/s] (real or conjugate pairs), for all axes or per axis. Exactly
+        one of ``k`` and ``poles``; neither gives :data:`DEFAULT_POLES`.
+    k_yaw : array_like, shape (2,), optional
+        ``(k_ψ0, k_ψ1)``; or ``yaw_poles`` (2 poles, default :data:`DEFAULT_YAW_POLES`).
+
+    Raises
+    ------
+    GainError
+        Non-Hurwitz gains (Routh–Hurwitz, THEORY.md), a pole with a non-negative real part, a
+        wrong shape, both gains and poles for one chain.
+    """
+    if k is not None and poles is not None:
+        raise GainError("give either the position gains k0..k3 or the closed-loop poles, not both")
+    if k_yaw is not None and yaw_poles is not None:
+        raise GainError("give either the yaw gains or the yaw poles, not both")
+    if k is None:
+        arr = np.asarray(DEFAULT_POLES if poles is None else poles, dtype=complex)
+        if arr.shape not in ((4,), (3, 4)):
+            raise GainError(f"give 4 closed-loop poles (or 3 rows of 4, for x, y and z); got "
+                            f"shape {arr.shape}")
+        position = ChainGains.from_poles(arr, 3, OUTPUT_NAMES[:3])
+    else:
+        arr = np.asarray(k, dtype=float)
+        if arr.shape == (4,):
+            arr = np.vstack([arr] * 3)
+        if arr.shape != (3, 4):
+            raise GainError(f"position gains must be (k0, k1, k2, k3) or 3 rows of 4 (x, y, z); "
+                            f"got shape {arr.shape}")
+        position = ChainGains(arr, OUTPUT_NAMES[:3])
+    if k_yaw is None:
+        arr = np.asarray(DEFAULT_YAW_POLES if yaw_poles is None else yaw_poles, dtype=complex)
+        if arr.shape != (2,):
+            raise GainError(f"give 2 closed-loop poles for the yaw; got shape {arr.shape}")
+        yaw = ChainGains.from_poles(arr, 1, ("yaw",))
+    else:
+        arr = np.asarray(k_yaw, dtype=float)
+        if arr.shape != (2,):
+            raise GainError(f"yaw gains must be (k_ψ0, k_ψ1); got shape {arr.shape}")
+        yaw = ChainGains(arr[None, :], ("yaw",))
+    return QuadrotorGains(position, yaw)
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` wrapped to ``[−π, π]`` [rad]."""
+    return math.remainder(a, math.tau)
+
+
+def quadrotor_dfl_scalar(x, xi, yd, k, m: float, J, Ji, g: float, thrust_min: float,
+                         r33_min: float):
+    """The law (Q51)–(Q57) on plain floats: the control-cycle hot path.
+
+    Parameters
+    ----------
+    x : sequence of ≥ 13 floats
+        ``(p, v, q, ω)`` (:mod:`fblin_ros.plants.quadrotor`); ``q`` need not be normalised.
+    xi : sequence of 2 floats
+        ``(ξ1, ξ2) = (u1, u̇1)`` [N, N/s].
+    yd : sequence of 20 floats
+        ``y_d, ẏ_d, ÿ_d, y_d⁽³⁾, y_d⁽⁴⁾`` of ``(x, y, z, ψ)`` flattened row-major [m/s**k, rad/s**k].
+    k : sequence of 14 floats
+        ``(k_x0..k_x3, k_y0..k_y3, k_z0..k_z3, k_ψ0, k_ψ1)``.
+    m, g : float
+        Mass [kg], gravity [m/s²].
+    J, Ji : sequence of 9 floats
+        ``J`` and ``J⁻¹`` row-major [kg·m², 1/(kg·m²)].
+    thrust_min : float
+        Thrust guard [N]; ``r33_min``: tilt guard ``cos(tilt_max)`` (module docstring).
+
+    Returns
+    -------
+    tuple
+        ``(u, ξ̇, z, thrust_guard, tilt_guard, r33)``: ``u = (u1, τx, τy, τz)``, ``ξ̇ = (ξ̇1, ξ̇2)``,
+        ``z`` the 14 errors in :data:`Z_ORDER`, ``r33 = cos(tilt)``.
+    """
+    w1, w2, w3 = x[10], x[11], x[12]
+    R11, R12, R13, R21, R22, R23, R31, R32, R33 = rotation_matrix(x[6], x[7], x[8], x[9])
+    xi1, xi2 = xi
+    im = 1.0 / m
+    # output derivatives from state and compensator: (Q48), (Q51)
+    a = xi1 * im
+    ax, ay, az = a * R13, a * R23, a * R33 - g
+    s1, s2 = xi1 * w2, -xi1 * w1
+    jx = (R11 * s1 + R12 * s2 + R13 * xi2) * im
+    jy = (R21 * s1 + R22 * s2 + R23 * xi2) * im
+    jz = (R31 * s1 + R32 * s2 + R33 * xi2) * im
+    # heading (Q52): h = (R11, R21), ḣ = rows 1-2 of ω3 b2 − ω2 b3
+    n2 = R11 * R11 + R21 * R21
+    if n2 < r33_min * r33_min:
+        n2 = r33_min * r33_min
+    hd1 = w3 * R12 - w2 * R13
+    hd2 = w3 * R22 - w2 * R23
+    psi = math.atan2(R21, R11)
+    psid = (R11 * hd2 - R21 * hd1) / n2
+    # errors
+    ex, ey, ez = x[0] - yd[0], x[1] - yd[1], x[2] - yd[2]
+    epsi = math.remainder(psi - yd[3], math.tau)
+    dx, dy, dz = x[3] - yd[4], x[4] - yd[5], x[5] - yd[6]
+    dpsi = psid - yd[7]
+    ax_, ay_, az_ = ax - yd[8], ay - yd[9], az - yd[10]
+    jx_, jy_, jz_ = jx - yd[12], jy - yd[13], jz - yd[14]
+    # (Q57)
+    vx = yd[16] - (k[0] * ex + k[1] * dx + k[2] * ax_ + k[3] * jx_)
+    vy = yd[17] - (k[4] * ey + k[5] * dy + k[6] * ay_ + k[7] * jy_)
+    vz = yd[18] - (k[8] * ez + k[9] * dz + k[10] * az_ + k[11] * jz_)
+    vpsi = yd[11] - (k[12] * epsi + k[13] * dpsi)
+    # (Q56a): c = m Rᵀ v_p
+    c1 = m * (R11 * vx + R21 * vy + R31 * vz)
+    c2 = m * (R12 * vx + R22 * vy + R32 * vz)
+    c3 = m * (R13 * vx + R23 * vy + R33 * vz)
+    thrust_guard = xi1 <= thrust_min
+    d = thrust_min if thrust_guard else xi1
+    wd1 = -(c2 + 2.0 * xi2 * w1 - xi1 * w2 * w3) / d
+    wd2 = (c1 - 2.0 * xi2 * w2 - xi1 * w1 * w3) / d
+    u1dd = c3 + xi1 * (w1 * w1 + w2 * w2)
+    # (Q56b): ḧ⁰ = rows 1-2 of R (−(ω2² + ω3²), ω1 ω2, ω1 ω3)
+    b1, b2, b3 = -(w2 * w2 + w3 * w3), w1 * w2, w1 * w3
+    h01 = R11 * b1 + R12 * b2 + R13 * b3
+    h02 = R21 * b1 + R22 * b2 + R23 * b3
+    cross0 = R11 * h02 - R21 * h01
+    dot = R11 * hd1 + R21 * hd2
+    tilt_guard = R33 < r33_min
+    wd3 = (n2 * vpsi + 2.0 * psid * dot - cross0 - R32 * wd2) / (r33_min if tilt_guard else R33)
+    # (Q56c): τ = J ω̇ + ω × J ω
+    hx = J[0] * w1 + J[1] * w2 + J[2] * w3
+    hy = J[3] * w1 + J[4] * w2 + J[5] * w3
+    hz = J[6] * w1 + J[7] * w2 + J[8] * w3
+    t1 = J[0] * wd1 + J[1] * wd2 + J[2] * wd3 + (w2 * hz - w3 * hy)
+    t2 = J[3] * wd1 + J[4] * wd2 + J[5] * wd3 + (w3 * hx - w1 * hz)
+    t3 = J[6] * wd1 + J[7] * wd2 + J[8] * wd3 + (w1 * hy - w2 * hx)
+    if thrust_guard:
+        xi1_dot = xi2 if xi2 > 0.0 else 0.0
+        xi2_dot = u1dd if (xi2 > 0.0 or u1dd > 0.0) else 0.0
+    else:
+        xi1_dot, xi2_dot = xi2, u1dd
+    z = (ex, ey, ez, epsi, dx, dy, dz, dpsi, ax_, ay_, az_, jx_, jy_, jz_)
+    return (xi1, t1, t2, t3), (xi1_dot, xi2_dot), z, thrust_guard, tilt_guard, R33
+
+
+def quadrotor_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: QuadrotorGains,
+                  params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The law (Q51)–(Q57) in matrix form, without the guards (a reference for the hot path).
+
+    Parameters
+    ----------
+    x : ndarray, shape (≥13,)
+        State (see :mod:`fblin_ros.plants.quadrotor`).
+    xi : ndarray, shape (2,)
+        ``(u1, u̇1)`` [N, N/s]; ``ξ1`` must be non-zero.
+    yd : ndarray, shape (≥5, 4)
+        ``y_d`` of ``(x, y, z, ψ)`` and its derivatives up to the 4th.
+
+    Returns
+    -------
+    u : ndarray (4,) ``(ξ1, τ)``;  xi_dot : ndarray (2,) ``(ξ2, ü1)``;  z : ndarray (14,)
+    """
+    m, g = params.m, params.g
+    J = params.inertia
+    R = np.array(rotation_matrix(*x[6:10])).reshape(3, 3)
+    w = np.asarray(x[10:13], dtype=float)
+    xi1, xi2 = xi
+    e3 = np.array([0.0, 0.0, 1.0])
+    hat = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    acc = xi1 / m * R[:, 2] - g * e3                                            # (Q48)
+    jerk = R @ np.array([xi1 * w[1], -xi1 * w[0], xi2]) / m                     # (Q51)
+    b1 = R[:, 0]
+    b1_dot = R @ hat @ np.array([1.0, 0.0, 0.0])
+    h, hd = b1[:2], b1_dot[:2]
+    n2 = h @ h
+    psi = math.atan2(h[1], h[0])
+    psi_dot = (h[0] * hd[1] - h[1] * hd[0]) / n2                                # (Q52)
+    e_pos = np.stack([x[0:3], x[3:6], acc, jerk]) - yd[:4, :3]
+    e_psi = np.array([wrap_angle(psi - yd[0, 3]), psi_dot - yd[1, 3]])
+    v_p = yd[4, :3] - np.einsum("ij,ji->i", gains.position.k, e_pos)           # (Q57)
+    v_psi = yd[2, 3] - gains.yaw.k[0] @ e_psi
+    # (Q53) and (Q54) are affine in (ü1, ω̇): solve M (ü1, ω̇) = rhs
+    c = m * R.T @ v_p
+    M = np.zeros((4, 4))
+    rhs = np.zeros(4)
+    M[0, 2], rhs[0] = xi1, c[0] - 2 * xi2 * w[1] - xi1 * w[0] * w[2]
+    M[1, 1], rhs[1] = -xi1, c[1] + 2 * xi2 * w[0] - xi1 * w[1] * w[2]
+    M[2, 0], rhs[2] = 1.0, c[2] + xi1 * (w[0] ** 2 + w[1] ** 2)
+    # ψ̈ = (h × ḧ)/n² − 2 ψ̇ (h·ḣ)/n², ḧ = rows 1-2 of R (ω × (ω × e1) + ω̇ × e1)
+    hdd0 = (R @ np.cross(w, np.cross(w, [1.0, 0.0, 0.0])))[:2]
+    Rw = R[:2] @ np.array([[0, 0, 0], [0, 0, 1], [0, -1, 0]])                   # ω̇ ↦ ω̇ × e1
+    M[3, 1:] = (h[0] * Rw[1] - h[1] * Rw[0]) / n2
+    rhs[3] = v_psi - ((h[0] * hdd0[1] - h[1] * hdd0[0]) / n2 - 2 * psi_dot * (h @ hd) / n2)
+    sol = np.linalg.solve(M, rhs)
+    u1dd, w_dot = sol[0], sol[1:]
+    tau = J @ w_dot + np.cross(w, J @ w)                                        # (Q56c)
+    z = np.concatenate([e_pos[0], [e_psi[0]], e_pos[1], [e_psi[1]], e_pos[2], e_pos[3]])
+    return np.concatenate([[xi1], tau]), np.array([xi2, u1dd]), z
+
+
+class QuadrotorController(Controller):
+    """Dynamic feedback linearization of the quadrotor around a reference (module docstring).
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+        The controller's model (``m``, ``J``, ``g``) and the limits it reports against.
+    gains : QuadrotorGains
+        From :func:`quadrotor_gains`.
+    reference : Reference
+        ``dim == 4`` (world ``x, y, z`` and the heading ``ψ``), ``order ≥ 4``.
+    thrust_min : float, optional
+        Thrust guard [N]; default ``0.05 m g``; in ``(0, u1_max)``.
+    tilt_max : float, optional
+        Tilt guard [rad], in ``(0, π/2)``; default :data:`DEFAULT_TILT_MAX`.
+
+    ``evaluate`` returns ``Evaluation.error = z`` in :data:`Z_ORDER`, so ``closed_loop_matrix`` is
+    ``A`` and ``ż = A z`` while no guard or limit is active. ``status`` holds ``thrust_guard``,
+    ``tilt_guard``, ``thrust_saturated`` (``u1`` outside ``[0, u1_max]``), ``torque_saturated``
+    (a moment beyond ``torque_max``), ``inverted`` (``R33 < 0``), ``xi1`` [N] and ``tilt`` [rad].
+    """
+
+    n_xi = 2
+
+    def __init__(self, params: QuadrotorParams, gains: QuadrotorGains, reference, *,
+                 thrust_min: float | None = None, tilt_max: float | None = None) -> None:
+        super().__init__()
+        tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
+        if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
+            raise ValueError(f"thrust_min must lie in (0, u1_max = {params.u1_max:g}) N, got {tmin}")
+        tilt = DEFAULT_TILT_MAX if tilt_max is None else float(tilt_max)
+        if not (math.isfinite(tilt) and 0.0 < tilt < 0.5 * math.pi):
+            raise ValueError(f"tilt_max must lie in (0, π/2) rad, got {tilt}")
+        self.params = params
+        self.thrust_min = tmin
+        self.tilt_max = tilt
+        self._r33_min = math.cos(tilt)
+        self._J = tuple(v for row in params.J for v in row)
+        self._Ji = tuple(v for row in params.J_inv for v in row)
+        self.set_gains(gains)
+        self.reference = None
+        #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
+        self.reference_report: FeasibilityReport | None = None
+        self.set_reference(reference)
+
+    def set_gains(self, gains: QuadrotorGains) -> None:
+        """Use new gains (already Hurwitz-checked by :class:`QuadrotorGains`)."""
+        if not isinstance(gains, QuadrotorGains):
+            raise GainError(f"the quadrotor needs QuadrotorGains (quadrotor_gains()), got "
+                            f"{type(gains).__name__}")
+        self.gains = gains
+        self._k = tuple(float(v) for v in gains.position.k.reshape(-1)) + tuple(
+            float(v) for v in gains.yaw.k.reshape(-1))
+        self._A = gains.closed_loop_matrix()
+
+    def set_reference(self, reference, *, check: tuple[float, float] | None = None,
+                      refuse_infeasible: bool = True) -> FeasibilityReport | None:
+        """Track ``reference`` from now on (``ξ`` is kept: a new Path does not reset the loop).
+
+        ``reference`` needs ``dim`` 4 (``x, y, z, ψ``: a yaw reference is required) and
+        derivatives up to the 4th. With ``check = (t0, t1)`` [s] its flat inputs on ``[t0, t1]``
+        are checked against the limits (stored in :attr:`reference_report` and returned); an
+        infeasible one is refused when ``refuse_infeasible`` (:class:`InfeasibleReference`, the
+        current reference stays), else flown saturated and reported.
+        """
+        if getattr(reference, "dim", None) != 4 or getattr(reference, "order", 0) < 4:
+            raise ValueError(f"the quadrotor needs a reference of (x, y, z, yaw) with derivatives "
+                             f"up to the 4th; got dim={getattr(reference, 'dim', None)}, "
+                             f"order={getattr(reference, 'order', None)}")
+        report = None
+        if check is not None:
+            report = reference_feasibility(reference, self.params, check[0], check[1],
+                                           thrust_min=self.thrust_min, tilt_max=self.tilt_max)
+            if not report.ok and refuse_infeasible:
+                raise InfeasibleReference(report)
+        self.reference = reference
+        self.reference_report = report
+        return report
+
+    def safe_command(self, mode: str = "hover") -> np.ndarray:
+        """The command for a bad or stale state: ``hover`` ``u = (m g, 0, 0, 0)`` [N, N·m] or
+        ``zero`` (rotors off)."""
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe mode must be one of {list(SAFE_MODES)}, got {mode!r}")
+        return np.array([self.params.hover_thrust if mode == "hover" else 0.0, 0.0, 0.0, 0.0])
+
+    @property
+    def closed_loop_matrix(self) -> np.ndarray:
+        return self._A
+
+    def feedforward(self, t: float):
+        """The flat state and inputs of the reference at ``t`` (:func:`flat_state`, upright)."""
+        return flat_state(self.reference.derivatives(t), self.params)
+
+    def check_reference(self, t0: float, t1: float, dt: float = 0.01) -> FeasibilityReport:
+        """:func:`reference_feasibility` of the current reference on ``[t0, t1]`` [s]."""
+        return reference_feasibility(self.reference, self.params, t0, t1, dt=dt,
+                                     thrust_min=self.thrust_min, tilt_max=self.tilt_max)
+
+    def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
+        """``ξ(t0) = (u1_d, u̇1_d)`` from the flat map; where that is singular or below
+        ``thrust_min``, ``(max(thrust_min, m g), 0)``."""
+        try:
+            xi = self.feedforward(t0).xi.copy()
+        except FlatnessError:
+            xi = np.array([self.params.hover_thrust, 0.0])
+        if not xi[0] >= self.thrust_min:
+            xi = np.array([max(self.thrust_min, min(self.params.hover_thrust, self.params.u1_max)),
+                           0.0])
+        return xi
+
+    def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
+        """The guard of the sampled loop: ``ξ1 ≥ thrust_min``, and at that bound ``ξ2 ≥ 0``."""
+        if xi[0] < self.thrust_min:
+            return np.array([self.thrust_min, max(float(xi[1]), 0.0)])
+        return xi
+
+    def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
+        ref = self.reference.derivatives(t)
+        p = self.params
+        u, xi_dot, z, tg, tilt_g, r33 = quadrotor_dfl_scalar(
+            x.tolist(), xi.tolist(), ref[:5].ravel().tolist(), self._k, p.m, self._J, self._Ji,
+            p.g, self.thrust_min, self._r33_min)
+        tm = p.torque_max
+        return Evaluation(
+            u=np.array(u), xi_dot=np.array(xi_dot), error=np.array(z), reference=ref,
+            status={"thrust_guard": tg, "tilt_guard": tilt_g,
+                    "thrust_saturated": not (0.0 <= u[0] <= p.u1_max),
+                    "torque_saturated": not (abs(u[1]) <= tm[0] and abs(u[2]) <= tm[1]
+                                             and abs(u[3]) <= tm[2]),
+                    "inverted": r33 < 0.0, "xi1": u[0],
+                    "tilt": math.acos(max(-1.0, min(1.0, r33)))})
