@@ -51,6 +51,9 @@ setup(
             "pytest>=8",
             "rosbags==0.11.9",
             "colcon-common-extensions==0.3.0",
+            # the quadrotor's independent simulator and SE(3) baseline (pulls in pandas,
+            # gymnasium, cvxopt: ~95 MB)
+            "rotorpy==3.0.0",
         ],
     },
     zip_safe=True,

@@ -312,9 +312,17 @@ def test_loop_detection():
     uav = find_loop({"/odom": "nav_msgs/msg/Odometry",
                      "/cmd_wrench": "geometry_msgs/msg/WrenchStamped"})
     assert uav.contract.loop == "planar_uav" and uav.contract.planar
+    # the quadrotor shares odom + cmd_wrench: its controller's telemetry tells them apart
+    quad = find_loop({"/odom": "nav_msgs/msg/Odometry",
+                      "/cmd_wrench": "geometry_msgs/msg/WrenchStamped",
+                      "/quadrotor_controller/error": "sensor_msgs/msg/JointState"})
+    assert quad.contract.loop == "quadrotor" and quad.controller == "quadrotor_controller"
+    assert find_loop({"/odom": "nav_msgs/msg/Odometry",
+                      "/cmd_wrench": "geometry_msgs/msg/WrenchStamped"},
+                     controller="quadrotor_controller").contract.loop == "quadrotor"
     assert find_loop({}).contract is None
     with pytest.raises(ValueError, match="unknown loop"):
-        find_loop(t, loop="quadrotor")
+        find_loop(t, loop="hovercraft")
     assert math.isfinite(0.0)
 
 

@@ -165,7 +165,9 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         roles.error, types[roles.error], roles, analysis.notes, A=A, closed_loop=closed_loop,
         settle_fraction=settle_fraction, settle_abs=settle_abs, plot_points=plot_points)
     data_topics: set[str] = set()  # the topics whose payloads are read (scan)
-    decode = command_decoder(types.get(roles.command)) if roles.command else None
+    decode = command_decoder(types.get(roles.command),
+                             roles.contract.loop if roles.contract else None
+                             ) if roles.command else None
     command = None if decode is None else CommandRole(
         decode, error, plot_points, unwanted=partial(data_topics.discard, roles.command))
     reference = None if roles.reference is None else ReferenceRole(plot_points)

@@ -45,7 +45,10 @@ class Contract:
     command_types: tuple[str, ...] = ()
 
 
-PLANAR_LOOPS = frozenset({"planar_uav"})
+PLANAR_LOOPS = frozenset({"planar_uav", "quadrotor"})  # plotted in a plane (the quadrotor's x–y)
+#: the controller node of a loop whose topics another loop shares (the telemetry's namespace
+#: picks the contract between them)
+LOOP_CONTROLLERS = {"planar_uav": "planar_uav_controller", "quadrotor": "quadrotor_controller"}
 CONTRACTS = tuple(
     Contract(loop, state, (command, types[0]), loop in PLANAR_LOOPS, tuple(types))
     for loop, (state, (command, types)) in topics.LOOPS.items())
@@ -96,19 +99,27 @@ def find_loop(names: dict[str, str], loop: str | None = None,
               controller: str | None = None) -> LoopTopics:
     """Which bag topic plays which role. ``names``: topic → type.
 
-    ``loop`` forces a contract (``manipulator``, ``unicycle``, ``planar_uav``, ``model``);
-    ``controller`` picks the telemetry of one controller node when several are recorded. A
-    command topic counts only with one of its contract's types.
+    ``loop`` forces a contract (``manipulator``, ``unicycle``, ``planar_uav``, ``quadrotor``,
+    ``model``); ``controller`` picks the telemetry of one controller node when several are
+    recorded. A command topic counts only with one of its contract's types. Between contracts
+    that match equally (the planar UAV and the quadrotor share ``odom`` and ``cmd_wrench``) the
+    one whose controller (:data:`LOOP_CONTROLLERS`) recorded the error telemetry wins.
     """
     if loop is not None and loop not in CONTRACTS_BY_NAME:
         raise ValueError(f"unknown loop {loop!r}; one of {', '.join(CONTRACTS_BY_NAME)}")
     candidates = [CONTRACTS_BY_NAME[loop]] if loop else list(CONTRACTS)
+    suffix, msg_types = TELEMETRY["error"]
+    recorders = {t.rsplit("/", 2)[-2] for t, ty in names.items()
+                 if t.endswith(f"/{suffix}") and ty in msg_types and t.count("/") >= 2}
     best, best_score = None, -1
     for c in candidates:
         s, cmd = _match(names, c.state[0]), _match(names, c.command[0])
         if cmd is not None and names[cmd] not in c.command_types:
             cmd = None
         score = (s is not None) + (cmd is not None)
+        own = LOOP_CONTROLLERS.get(c.loop)
+        if score and own is not None and own in recorders | {controller}:
+            score += 0.5  # its own controller's telemetry is in the bag
         if score > best_score:
             best, best_score = LoopTopics(c, s, cmd), score
     out = best if best is not None and (best_score > 0 or loop) else LoopTopics(None)
@@ -136,7 +147,9 @@ class ErrorLayout:
 
     ``JointState`` telemetry (computed torque, PFL, unicycle): ``z = (e, ė)`` = (position,
     velocity); the planar UAV's names ``(y, z, y_ddot, z_ddot)`` carry ``(e, ë)`` in position and
-    ``(ė, e⃛)`` in velocity, reordered to the lecture's ``z = (e, ė, ë, e⃛)``. The model
+    ``(ė, e⃛)`` in velocity, reordered to the lecture's ``z = (e, ė, ë, e⃛)``; the quadrotor's
+    ``(x, y, z, yaw, x_ddot, y_ddot, z_ddot)`` likewise, with ``ë`` and ``e⃛`` of the first three
+    outputs only (the heading's chain has order 2): ``z = (e, ė, ë_xyz, e⃛_xyz)``. The model
     controller's ``Float64MultiArray`` is ``[t, z…]`` with ``z`` output-major as labelled.
     """
 
@@ -168,12 +181,14 @@ def joint_state_layout(names: Sequence[str], n_pos: int, n_vel: int, n_eff: int
                 "needs one position and one velocity per name)")
     base = [n for n in names if not n.endswith("_ddot")]
     p = len(base)
+    q = len(names) - p  # outputs (the first q) whose chains have order 4
     if p == len(names):
         return ErrorLayout(names, 2 * p, list(range(p)), list(range(p, 2 * p)), n_eff)
-    if len(names) == 2 * p and names[p:] == [f"{b}_ddot" for b in base]:
+    if 0 < q <= p and names[p:] == [f"{b}_ddot" for b in base[:q]]:
         # position = (e, ë), velocity = (ė, e⃛) → z = (e, ė, ë, e⃛), stacked by derivative
-        perm = (*range(p), *range(2 * p, 3 * p), *range(p, 2 * p), *range(3 * p, 4 * p))
-        return ErrorLayout(base, 4 * p, list(range(p)), list(range(p, 2 * p)), n_eff, perm)
+        n = p + q
+        perm = (*range(p), *range(n, n + p), *range(p, n), *range(n + p, 2 * n))
+        return ErrorLayout(base, 2 * n, list(range(p)), list(range(p, 2 * p)), n_eff, perm)
     return f"cannot tell the outputs from the names {names}"
 
 
@@ -198,6 +213,8 @@ def array_layout(label: str, size: int) -> ErrorLayout | str:
 
 # -- command messages → u -------------------------------------------------------------------------
 COMMAND_NAMES = {
+    ("quadrotor", topics.WRENCH_STAMPED_TYPE): ["force.z (u1)", "torque.x", "torque.y",
+                                                "torque.z"],
     topics.WRENCH_STAMPED_TYPE: ["force.z (u1)", "torque.x (u2)"],
     topics.TWIST_TYPE: ["linear.x", "angular.z"],
     topics.TWIST_STAMPED_TYPE: ["linear.x", "angular.z"],
@@ -207,6 +224,11 @@ COMMAND_NAMES = {
 def _wrench(d) -> tuple[int, tuple[float, float]]:
     stamp, v = cdr.stamped_six(d)
     return stamp, (v[2], v[3])  # force.z = u1 [N], torque.x = u2 [N·m]
+
+
+def _wrench3d(d) -> tuple[int, tuple[float, float, float, float]]:
+    stamp, v = cdr.stamped_six(d)
+    return stamp, (v[2], v[3], v[4], v[5])  # force.z = u1 [N], torque = body moments [N·m]
 
 
 def _twist(d) -> tuple[None, tuple[float, float]]:
@@ -227,10 +249,15 @@ _COMMAND_DECODERS = {topics.FLOAT_ARRAY_TYPE: _array, topics.WRENCH_STAMPED_TYPE
                      topics.TWIST_TYPE: _twist, topics.TWIST_STAMPED_TYPE: _twist_stamped}
 
 
-def command_decoder(msg_type: str | None) -> Callable[[bytes], tuple[int | None, tuple]] | None:
-    """``data -> (stamp_ns or None, u)`` for the contract command types (DESIGN.md), None for
-    any other type."""
-    return _COMMAND_DECODERS.get(msg_type)
+_COMMAND_DECODERS[("quadrotor", topics.WRENCH_STAMPED_TYPE)] = _wrench3d
+
+
+def command_decoder(msg_type: str | None, loop: str | None = None
+                    ) -> Callable[[bytes], tuple[int | None, tuple]] | None:
+    """``data -> (stamp_ns or None, u)`` for the contract command types (DESIGN.md) — of
+    ``loop`` where it reads a type its own way (the quadrotor's full wrench) — None for any other
+    type."""
+    return _COMMAND_DECODERS.get((loop, msg_type)) or _COMMAND_DECODERS.get(msg_type)
 
 
 def input_names(roles: LoopTopics, m: int, outputs: list[str]) -> list[str]:
@@ -239,7 +266,8 @@ def input_names(roles: LoopTopics, m: int, outputs: list[str]) -> list[str]:
     ctype = None
     if roles.contract is not None and roles.command is not None:
         ctype = roles.contract.command[1]
-    names = COMMAND_NAMES.get(ctype)
+    loop = roles.contract.loop if roles.contract is not None else None
+    names = COMMAND_NAMES.get((loop, ctype)) or COMMAND_NAMES.get(ctype)
     if roles.contract is not None and roles.contract.loop == "manipulator" and m == len(outputs):
         names = outputs
     if names is None or len(names) != m:

@@ -21,6 +21,7 @@ CONTROLLERS = {
     "pfl_controller": "fblin_ros.params.manipulator:pfl_from_params",
     "unicycle_controller": "fblin_ros.params.unicycle:unicycle_from_params",
     "planar_uav_controller": "fblin_ros.params.planar_uav:planar_uav_from_params",
+    "quadrotor_controller": "fblin_ros.params.quadrotor:quadrotor_from_params",
     "model_controller": "fblin_ros.params.model:model_controller_from_params",
 }
 #: controllers whose closed loop is ``z = (e, ė)`` per output joint, ``A`` from the gains alone

@@ -12,6 +12,8 @@ NODES = {
     "unicycle_sim": "fblin_ros.ros.unicycle_sim_node:main",
     "planar_uav_controller": "fblin_ros.ros.planar_uav_node:main",
     "planar_uav_sim": "fblin_ros.ros.planar_uav_sim_node:main",
+    "quadrotor_controller": "fblin_ros.ros.quadrotor_node:main",
+    "quadrotor_sim": "fblin_ros.ros.quadrotor_sim_node:main",
     "model_controller": "fblin_ros.ros.model_node:main",
     "model_sim": "fblin_ros.ros.model_sim_node:main",
     "recorder": "fblin_ros.ros.recorder_node:main",

@@ -44,9 +44,11 @@ DIAGNOSTIC_ARRAY_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 
 #: loop → (state topic, state type), (command topic, command types): what a bag of that loop holds
+#: (the planar UAV and the quadrotor share their topics: the controller's name tells them apart)
 LOOPS = {
     "manipulator": ((JOINT_STATES, JOINT_STATE_TYPE), (EFFORT_COMMANDS, (FLOAT_ARRAY_TYPE,))),
     "unicycle": ((ODOM, ODOMETRY_TYPE), (CMD_VEL, (TWIST_TYPE, TWIST_STAMPED_TYPE))),
     "planar_uav": ((ODOM, ODOMETRY_TYPE), (CMD_WRENCH, (WRENCH_STAMPED_TYPE,))),
+    "quadrotor": ((ODOM, ODOMETRY_TYPE), (CMD_WRENCH, (WRENCH_STAMPED_TYPE,))),
     "model": ((STATE, FLOAT_ARRAY_TYPE), (INPUT, (FLOAT_ARRAY_TYPE,))),
 }
