@@ -19,6 +19,8 @@ CONFIGS = {
     "unicycle_sim": "unicycle.yaml",
     "planar_uav_controller": "planar_uav.yaml",
     "planar_uav_sim": "planar_uav.yaml",
+    "quadrotor_controller": "quadrotor.yaml",
+    "quadrotor_sim": "quadrotor.yaml",
     "model_controller": "model_example3.yaml",
     "model_sim": "model_example3.yaml",
     "recorder": "two_link_computed_torque.yaml",
