@@ -210,7 +210,7 @@ QUADROTOR_SIM_PARAMS = (
     Param("drag", [0.0, 0.0, 0.0], "linear rotor drag D = diag(drag) in base_link [N·s/m]",
           kind="double_array", minimum=0.0, check=_n_of("drag", (1, 3))),
     Param("limits", True, "apply 0 ≤ u1 ≤ thrust_max, |τ_i| ≤ torque_max_i", kind="bool"),
-    Param("initial_state", [0.0, 0.0, 1.0, 0, 0, 0, 0, 0, 0, 1.0, 0, 0, 0], "x(0) = (p, v, q, "
+    Param("initial_state", [0.0, 0.0, 1.0, *[0.0] * 6, 1.0, *[0.0] * 3], "x(0) = (p, v, q, "
           "ω) [m, m/s, quaternion x y z w, rad/s]", kind="double_array",
           check=_n_of("initial_state", 13)),
     Param("start_on_reference", False, "start on the reference's flat state at t = 0 "
