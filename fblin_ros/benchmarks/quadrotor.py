@@ -1,0 +1,96 @@
+"""Quadrotor figures for ``make bench``: the law (Q51)–(Q57) per call against rotorpy's
+SE3Control measured in the same run, and the headless loops.
+
+Target (issue 15): the law per call ≤ 0.05× rotorpy's ``SE3Control.update`` measured here (when
+rotorpy is installed; it is a test dependency), else ≤ 10 µs. The two calls are timed
+interleaved (law, SE3, law, SE3, …; best of the rounds) so a loaded machine slows both alike.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from fblin_ros.benchmarks import Row, time_call
+
+
+def _se3():
+    """rotorpy's SE3Control on the Crazyflie and a call of it, or None when not installed."""
+    try:
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.vehicles.crazyflie_params import quad_params
+    except Exception:  # not installed (or broken): no baseline
+        return None
+    ctl = SE3Control(quad_params)
+    state = {"x": np.array([0.1, 0.2, 1.0]), "v": np.array([0.1, 0.0, 0.0]),
+             "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3)}
+    flat = {"x": np.array([0.0, 0.0, 1.0]), "x_dot": np.zeros(3), "x_ddot": np.zeros(3),
+            "x_dddot": np.zeros(3), "x_ddddot": np.zeros(3), "yaw": 0.0, "yaw_dot": 0.0,
+            "yaw_ddot": 0.0}
+    return lambda: ctl.update(0.0, state, flat)
+
+
+def run() -> list[Row]:
+    from fblin_ros.laws.quadrotor import (QuadrotorController, quadrotor_dfl,
+                                          quadrotor_dfl_scalar, quadrotor_gains)
+    from fblin_ros.laws.quadrotor_flatness import flat_state
+    from fblin_ros.plants.quadrotor import Quadrotor, QuadrotorParams
+    from fblin_ros.references.quadrotor_refs import figure_eight
+    from fblin_ros.sim import simulate
+
+    p = QuadrotorParams()
+    gains = quadrotor_gains()
+    ref = figure_eight(yaw_mode="rate", yaw_rate=0.2)
+    ctl = QuadrotorController(p, gains, ref)
+    fs = ctl.feedforward(1.0)
+    x = fs.x + np.array([0.1, -0.05, 0.02, 0.0, 0.1, -0.1, 0.01, -0.02, 0.03, 0.0,
+                         0.1, -0.1, 0.05])
+    xi = fs.xi + np.array([0.3, 0.1])
+    yd = ref.derivatives(1.0)
+    xl, xil, ydl = x.tolist(), xi.tolist(), yd.ravel().tolist()
+    kl = ctl._k
+    J, Ji, m, g, tmin, r33 = ctl._J, ctl._Ji, p.m, p.g, ctl.thrust_min, ctl._r33_min
+
+    def law():
+        return quadrotor_dfl_scalar(xl, xil, ydl, kl, m, J, Ji, g, tmin, r33)
+
+    se3 = _se3()
+    t_law, t_se3 = math.inf, math.inf
+    for _ in range(5):                          # interleaved rounds, best of each
+        t_law = min(t_law, time_call(law))
+        if se3 is not None:
+            t_se3 = min(t_se3, time_call(se3))
+    t_numpy = time_call(lambda: quadrotor_dfl(x, xi, yd, gains, p))
+    t_eval = time_call(lambda: ctl.evaluate(1.0, x, xi))
+    t_ref = time_call(lambda: ref.derivatives(1.0))
+    t_flat = time_call(lambda: flat_state(yd, p))
+    rows = []
+    if se3 is not None:
+        rows.append(Row("quadrotor law (Q51)-(Q57), math scalars / SE3Control", t_law / t_se3,
+                        "x", 0.05, note=f"law {t_law * 1e6:.2f} µs, rotorpy SE3Control.update "
+                        f"{t_se3 * 1e6:.0f} µs in the same run"))
+    rows += [
+        Row("quadrotor law (Q51)-(Q57), math scalars", t_law * 1e6, "µs",
+            None if se3 is not None else 10.0,
+            note="" if se3 is not None else "rotorpy not installed: the absolute target"),
+        Row("rotorpy SE3Control.update, Crazyflie (baseline)", t_se3 * 1e6, "µs", None,
+            note="pip install rotorpy to measure" if se3 is None else "the yardstick"),
+        Row("quadrotor law, numpy matrix form (baseline)", t_numpy * 1e6, "µs",
+            note="same law, small-array numpy"),
+        Row("quadrotor controller.evaluate (law + figure-eight + Evaluation)", t_eval * 1e6,
+            "µs", note="what a control cycle costs"),
+        Row("quadrotor figure-eight with yaw, derivatives up to snap", t_ref * 1e6, "µs"),
+        Row("quadrotor flatness map y_d^(0..4) -> x, u, xi", t_flat * 1e6, "µs"),
+    ]
+    plant = Quadrotor(p)
+    for mode in ("continuous", "sampled"):
+        t_final, dt = 3.0, 1e-3
+        t0 = time.perf_counter()
+        out = simulate(plant=plant, controller=ctl, x0=fs.x, t_final=t_final, dt=dt, mode=mode,
+                       t0=1.0)
+        wall = time.perf_counter() - t0
+        rows.append(Row(f"quadrotor headless {mode} loop, 1 kHz RK4, figure-eight",
+                        t_final / wall, "× real time", None, better="higher",
+                        note=f"{int(t_final / dt)} steps, {out.status.name}"))
+    return rows
