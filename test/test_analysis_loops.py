@@ -157,3 +157,40 @@ def test_unstamped_telemetry_falls_back_to_receive_times(tmp_path):
     assert any("do not advance" in n for n in a.notes)
     assert a.duration == pytest.approx((len(z) - 1) * DT * 1e-9)
     assert a.outputs[0].prediction_max_deviation < 1e-12
+
+
+def test_quadrotor_error_layout_detection_and_full_wrench_commands(tmp_path):
+    """(x, y, z, yaw, x_ddot, y_ddot, z_ddot) JointState: position (e, ë), velocity (ė, e⃛) with
+    ë, e⃛ of the position only (the heading's chain has order 2) — reordered to the law's
+    z = (e, ė, ë_xyz, e⃛_xyz), 14 entries; the loop is told from the planar UAV's (same topics)
+    by its controller; the commands are the full wrench (force.z, torque.x/y/z)."""
+    from fblin_ros.laws.quadrotor import Z_INDEX, quadrotor_gains
+
+    A = quadrotor_gains().closed_loop_matrix()
+    z0 = np.zeros(14)
+    z0[Z_INDEX[(0, 0)]], z0[Z_INDEX[(3, 0)]], z0[Z_INDEX[(2, 1)]] = 1.0, 0.5, -0.2
+    n = 1200
+    z = exact_errors(A, z0, n)
+    pos = [Z_INDEX[(i, 0)] for i in range(4)] + [Z_INDEX[(i, 2)] for i in range(3)]
+    vel = [Z_INDEX[(i, 1)] for i in range(4)] + [Z_INDEX[(i, 3)] for i in range(3)]
+    with BagWriter(tmp_path / "quad") as w:
+        for name, ty in (("/odom", "nav_msgs/msg/Odometry"),
+                         ("/cmd_wrench", "geometry_msgs/msg/WrenchStamped"),
+                         ("/quadrotor_controller/error", "sensor_msgs/msg/JointState")):
+            w.add_topic(name, ty)
+        for k in range(n):
+            w.write("/quadrotor_controller/error", encoders.encode_joint_state(
+                k * DT, ["x", "y", "z", "yaw", "x_ddot", "y_ddot", "z_ddot"],
+                z[k, pos].tolist(), z[k, vel].tolist()), T0 + 10 + k * 1000)
+            w.write("/cmd_wrench", encoders.encode_stamped_six(
+                k * DT, [0, 0, 9.81, 0.1 * z[k, 0], -0.2, 0.3 * z[k, 3]]), T0 + 11 + k * 1000)
+    a = analyze_bag(tmp_path / "quad", A=A)
+    assert a.loop == "quadrotor" and a.controller == "quadrotor_controller"
+    assert [o.name for o in a.outputs] == ["x", "y", "z", "yaw"]
+    assert all(o.prediction_max_deviation < 1e-12 for o in a.outputs)
+    assert a.outputs[3].initial_error == 0.5
+    assert [i.name for i in a.inputs] == ["force.z (u1)", "torque.x", "torque.y", "torque.z"]
+    assert a.inputs[2].max_abs == pytest.approx(0.2)
+    assert a.inputs[3].max_abs == pytest.approx(0.3 * 0.5)
+    lay = joint_state_layout(["x", "y", "z", "yaw", "x_ddot", "y_ddot", "z_ddot"], 7, 7, 0)
+    assert lay.n_z == 14 and lay.names == ["x", "y", "z", "yaw"]
