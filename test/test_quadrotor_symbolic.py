@@ -7,6 +7,7 @@ The derivation takes about a minute of CPU (the 4×4 decoupling matrix's adjugat
 model): one derivation for the module."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -17,21 +18,42 @@ from fblin_ros.laws.quadrotor import Z_INDEX, quadrotor_dfl, quadrotor_gains
 from fblin_ros.laws.symbolic_law import SymbolicController, output_gains
 from fblin_ros.plants.quadrotor import QuadrotorParams
 from fblin_ros.references.quadrotor_refs import figure_eight
-from fblin_ros.symbolic import derive, load_model
+from fblin_ros.symbolic import load_model
 
 MODEL = Path(__file__).resolve().parents[1] / "config" / "models" / "quadrotor.yaml"
 
 
 @pytest.fixture(scope="module")
 def derivation():
-    model = load_model(MODEL)
-    return model, derive(model, extend={"u1": 2}, solve_singular=False)
+    """``fblin derive config/models/quadrotor.yaml --extend u1=2`` (the CLI's own code path), its
+    Derivation kept: one derivation for the module."""
+    import argparse
+
+    from fblin_ros.symbolic import report
+
+    seen = []
+    real = report.derive
+
+    def spy(*args, **kwargs):
+        seen.append(real(*args, **kwargs))
+        return seen[-1]
+
+    parser = argparse.ArgumentParser()
+    report.add_arguments(parser)
+    report.derive = spy
+    try:
+        status = report.main(parser.parse_args([str(MODEL), "--extend", "u1=2", "-o",
+                                                os.devnull]))
+    finally:
+        report.derive = real
+    assert status == 0 and len(seen) == 1
+    return load_model(MODEL), seen[0]
 
 
 @pytest.mark.slow
 def test_fblin_derive_with_extend_u1_2_reproduces_the_hand_written_law(derivation):
     model, d = derivation
-    assert d.gamma == (4, 4, 4, 2) and d.original_singular
+    assert d.gamma == (4, 4, 4, 2) and d.original_singular and dict(d.extension) == {"u1": 2}
     values = {s.name: v for s, v in model.parameters.items()}
     params = QuadrotorParams(m=values["m"], J=(values["Jx"], values["Jy"], values["Jz"]),
                              g=values["g0"])

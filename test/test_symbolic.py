@@ -15,7 +15,9 @@ from fblin_ros.symbolic import (Model, ModelError, SingularDecoupling, derive, e
                                 model_from_dict)
 
 MODELS = Path(__file__).resolve().parents[1] / "config" / "models"
-ALL_MODELS = sorted(p.stem for p in MODELS.glob("*.yaml"))
+#: the quadrotor's derivation takes a minute or more of sympy: test_quadrotor_symbolic.py derives
+#: it once (through `fblin derive`) and checks it against the hand-written law
+ALL_MODELS = sorted(p.stem for p in MODELS.glob("*.yaml") if p.stem != "quadrotor")
 
 
 @pytest.fixture(scope="module")

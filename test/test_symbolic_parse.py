@@ -250,7 +250,9 @@ def test_fblin_derive_eta_option_checks_the_given_eta(capsys):
     assert report.main(_args(MODELS / "example4.yaml", eta=["__import__('os')"])) == 2
 
 
-@pytest.mark.parametrize("path", sorted(MODELS.glob("*.yaml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(p for p in MODELS.glob("*.yaml")
+                                         if p.stem != "quadrotor"),  # test_quadrotor_symbolic.py
+                         ids=lambda p: p.stem)
 def test_every_shipped_model_file_derives(path, capsys):
     assert report.main(_args(path)) == 0
     assert "**verdict:" in capsys.readouterr().out

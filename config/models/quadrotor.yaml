@@ -1,8 +1,9 @@
 # The quadrotor in 3-D (fblin_ros.plants.quadrotor, (Q48)-(Q50)) with a diagonal inertia:
 # p'' = (u1/m) R(q) e3 - g e3,  q' = q ⊗ (w, 0)/2,  J w' = tau - w × J w, outputs (x, y, z, yaw).
 # The decoupling matrix is singular everywhere (u1 reaches p'' but the moments only p''''); two
-# integrators on the thrust (the compensator xi = (u1, u1'), run with --extend u1=2) give the
-# relative degrees (4, 4, 4, 2) and the law of fblin_ros.laws.quadrotor (tested numerically).
+# integrators on the thrust (the compensator xi = (u1, u1'): dynamic_extension below, or
+# --extend u1=2) give the relative degrees (4, 4, 4, 2) and the law of fblin_ros.laws.quadrotor
+# (tested numerically). `fblin derive` takes about a minute of sympy on this model.
 # The quaternion's norm is the one internal coordinate (13 + 2 states, 14 linearized): eta = |q|^2.
 name: quadrotor
 description: quadrotor, position and heading outputs, unit quaternion attitude, body moments
@@ -27,3 +28,4 @@ g:
 h: [px, py, pz, "atan2(2*(qx*qy + qz*qw), 1 - 2*(qy**2 + qz**2))"]
 outputs: [x, y, z, yaw]
 equilibrium: [0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0]
+dynamic_extension: {u1: 2}
