@@ -51,6 +51,8 @@ setup(
             "pytest>=8",
             "rosbags==0.11.9",
             "colcon-common-extensions==0.3.0",
+            # real robots' URDFs (UR, Panda, xArm7, Z1, SO-100/101, Kinova, double pendulum)
+            "example-robot-data==6.0.0",
         ],
     },
     zip_safe=True,

@@ -52,3 +52,50 @@ def resolve_params_file(path: str | Path) -> Path:
         if c.is_file():
             return c.resolve()
     raise FileNotFoundError(f"params file not found: {path} (also looked in {base})")
+
+
+# -- example-robot-data (a test dependency: real robots' URDFs) --------------------------------
+#: the fixed-base arms of example-robot-data, by a short name: their URDF under ``robots/``
+EXAMPLE_ARMS = {
+    "ur3": "ur_description/urdf/ur3_robot.urdf",
+    "ur5": "ur_description/urdf/ur5_robot.urdf",
+    "ur10": "ur_description/urdf/ur10_robot.urdf",
+    "panda": "panda_description/urdf/panda.urdf",          # with its fingers (a mimic joint)
+    "xarm7": "xarm_description/urdf/xarm7.urdf",
+    "z1": "z1_description/urdf/z1.urdf",
+    "so100": "so_arm_description/urdf/so100.urdf",
+    "so101": "so_arm_description/urdf/so101.urdf",
+    "kinova": "kinova_description/robots/kinova.urdf",     # Jaco 2 (j2s6s200): continuous joints
+    "double_pendulum": "double_pendulum_description/urdf/double_pendulum.urdf",
+    "double_pendulum_continuous":
+        "double_pendulum_description/urdf/double_pendulum_continuous.urdf",
+}
+
+
+def example_robot_data_dir() -> Path | None:
+    """``share/example-robot-data/robots`` of the installed ``example-robot-data`` package (a
+    cmeel wheel: under ``cmeel.prefix`` in site-packages), or ``$EXAMPLE_ROBOT_DATA_MODEL_DIR``;
+    ``None`` when it is not installed."""
+    import os
+    import site
+    import sys
+
+    env = os.environ.get("EXAMPLE_ROBOT_DATA_MODEL_DIR")
+    roots = [Path(env)] if env else []
+    bases = [*sys.path, *site.getsitepackages()]
+    roots += [Path(b) / "cmeel.prefix/share/example-robot-data/robots" for b in bases if b]
+    for r in roots:
+        if r.is_dir():
+            return r
+    return None
+
+
+def example_arm(name: str) -> Path:
+    """The URDF of one of :data:`EXAMPLE_ARMS`; ``FileNotFoundError`` saying what to install."""
+    if name not in EXAMPLE_ARMS:
+        raise ValueError(f"unknown example arm {name!r}; one of {sorted(EXAMPLE_ARMS)}")
+    root = example_robot_data_dir()
+    if root is None:
+        raise FileNotFoundError("example-robot-data is not installed: pip install "
+                                "example-robot-data (the 'test' extra has it)")
+    return root / EXAMPLE_ARMS[name]

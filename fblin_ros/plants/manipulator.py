@@ -1,8 +1,23 @@
-"""Fixed-base manipulators from any URDF, through pinocchio: the terms of (6).
+"""Fixed-base manipulators from any URDF, through pinocchio: the terms of (6), with joint damping
+and Coulomb friction.
 
-``M(q) q̈ + C(q, q̇) q̇ + N(q) = τ``  (6), with ``N`` the gravity torque. The model is built once and
-its ``data`` workspace allocated once (STYLE.md 5); every method is a single pinocchio call.
-Only revolute and prismatic one-DOF joints are accepted (``nq == nv``), so ``q`` is a plain vector.
+``M(q) q̈ + C(q, q̇) q̇ + N(q) + D q̇ + F σ(q̇) = τ``  (6) plus the URDF's ``<dynamics damping=…
+friction=…>``: ``N`` the gravity torque, ``D`` the diagonal viscous damping [N·m·s/rad or N·s/m],
+``F σ(q̇)`` the Coulomb friction [N·m or N] with the sign smoothed, ``σ(q̇) = tanh(q̇ / w)``
+(``w`` the stated width [rad/s or m/s]), and only when the model is built with
+``friction="coulomb"`` (the URDF's friction values are always read; a controller compensates them
+by choice, a sim models them by choice). ``D q̇`` is always in :meth:`ManipulatorModel.bias`, so a
+law built on ``bias`` / ``inverse_dynamics`` cancels it.
+
+Joints: revolute and prismatic (one coordinate), **continuous** (pinocchio's unbounded revolute,
+configuration ``(cos θ, sin θ)``: the state every method takes and every node sees stays the angle
+``θ``, any real number; the ``(cos, sin)`` configuration is formed inside, and
+:meth:`ManipulatorModel.difference` / :meth:`~ManipulatorModel.integrate` are pinocchio's on that
+configuration), and **mimic** joints (``<mimic joint=… multiplier=… offset=…>``: pinocchio's
+mimic support — the mimicking joint is no coordinate of its own; its damping and friction are
+reflected onto the joint it follows, ``D += k² D_mimic``, ``F += |k| F_mimic``). Floating,
+planar, spherical and any other multi-DoF joint is refused with the joint's name and the reason.
+The model is built once and its ``data`` workspace allocated once (STYLE.md 5).
 """
 from __future__ import annotations
 
@@ -85,54 +100,171 @@ class ClosedFormModel:
         return np.linalg.solve(self.mass_matrix(q), tau - self.bias(q, v))
 
 
+#: pinocchio joint kinds fblin_ros accepts, by ``shortname()``: one coordinate each
+REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
+PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
+CONTINUOUS = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
+              "JointModelRevoluteUnboundedUnaligned")
+MIMIC = ("JointModelMimic",)
+#: the joints refused, and why (any other kind: "not a one-DoF joint")
+_REFUSED = {
+    "JointModelFreeFlyer": "floating (6 DoF, a free base)",
+    "JointModelPlanar": "planar (3 DoF)",
+    "JointModelSpherical": "spherical (3 DoF)",
+    "JointModelSphericalZYX": "spherical (3 DoF)",
+    "JointModelTranslation": "a 3-DoF translation",
+}
+#: Coulomb friction models: none, or ``F tanh(q̇ / w)``
+FRICTION_MODELS = ("none", "coulomb")
+#: default width ``w`` of the smoothed sign [rad/s or m/s]
+FRICTION_WIDTH = 0.1
+
+
+def joint_kind(shortname: str) -> str:
+    """``revolute``, ``prismatic``, ``continuous`` or ``mimic`` for a pinocchio joint model's
+    ``shortname()``; ``""`` for a joint fblin_ros refuses."""
+    for kind, names in (("revolute", REVOLUTE), ("prismatic", PRISMATIC),
+                        ("continuous", CONTINUOUS), ("mimic", MIMIC)):
+        if shortname in names:
+            return kind
+    return ""
+
+
+def wrap_to_pi(angle: np.ndarray) -> np.ndarray:
+    """Angles [rad] wrapped to ``(−π, π]`` — what ``pin.difference`` gives on a continuous
+    joint's circle (``atan2`` of the relative rotation)."""
+    w = np.remainder(angle, 2.0 * np.pi)  # [0, 2π)
+    return np.where(w > np.pi, w - 2.0 * np.pi, w)
+
+
 class ManipulatorModel:
-    """Rigid-body dynamics of a fixed-base URDF robot.
+    """Rigid-body dynamics of a fixed-base URDF robot (module docstring), on joint angles.
 
     Parameters
     ----------
     model : pinocchio.Model
-        Built from a URDF; every joint must have one DOF (``nq == nv``).
+        Built from a URDF (with ``mimic=True`` for mimic joints): revolute, prismatic, continuous
+        and mimic joints only; anything else raises :class:`ModelError` naming the joint.
+    source : str
+        Where the model came from (the URDF path), for messages.
+    friction : {"none", "coulomb"}
+        Whether ``F σ(q̇)`` is part of the dynamics (a sim modelling it, a controller
+        compensating it). ``D q̇`` always is.
+    friction_width : float
+        ``w`` of ``σ(q̇) = tanh(q̇ / w)`` [rad/s or m/s], > 0. A true sign (stiction) is not
+        representable: at ``q̇ = 0`` the smoothed model gives zero friction.
+    damping, coulomb : ndarray, optional
+        Per coordinate ``D`` [N·m·s/rad] and ``F`` [N·m]; default the model's (the URDF's
+        ``<dynamics>``).
+
+    Attributes
+    ----------
+    joint_names : tuple of str
+        The coordinates (one per joint with a DoF of its own), in the order of ``q`` and ``q̇``.
+    kinds : tuple of str
+        ``revolute`` | ``prismatic`` | ``continuous`` per coordinate.
+    mimic_joints : dict
+        ``{mimicking joint: (followed joint, multiplier, offset)}``.
+    damping, coulomb : ndarray, shape (n,)
+    limits : JointLimits
+        Continuous joints have ``±inf`` position limits; a revolute or prismatic joint whose URDF
+        limits are empty (``lower ≥ upper``) too.
     """
 
-    def __init__(self, model: pin.Model, source: str = "") -> None:
-        if model.nq != model.nv:
-            raise ModelError(
-                f"{source or 'the model'} has joints with nq != nv (continuous, floating or "
-                f"spherical joints): use revolute or prismatic joints with limits")
-        if model.nv == 0:
-            raise ModelError(f"{source or 'the model'} has no movable joints")
+    def __init__(self, model: pin.Model, source: str = "", *, friction: str = "none",
+                 friction_width: float = FRICTION_WIDTH, damping: np.ndarray | None = None,
+                 coulomb: np.ndarray | None = None) -> None:
+        where = source or "the model"
+        names, kinds, mimic, iq, iv = [], [], {}, [], []
+        for jid in range(1, model.njoints):
+            joint, name = model.joints[jid], model.names[jid]
+            kind = joint_kind(joint.shortname())
+            if not kind:
+                what = _REFUSED.get(joint.shortname(), f"a {joint.shortname()} joint with "
+                                    f"{joint.nv} DoF")
+                raise ModelError(
+                    f"{where}: joint '{name}' is {what}; fblin_ros needs a fixed-base robot whose "
+                    "joints are revolute, continuous, prismatic or mimic (make it fixed in the "
+                    "URDF, or control that part with a floating-base controller)")
+            if kind == "mimic":
+                m = joint.extract()
+                followed = next(model.names[k] for k in range(1, model.njoints)
+                                if model.joints[k].nv and model.joints[k].idx_v == m.idx_v)
+                mimic[name] = (followed, float(m.scaling), float(m.offset))
+                continue
+            names.append(name)
+            kinds.append(kind)
+            iq.append(joint.idx_q)
+            iv.append(joint.idx_v)
+        if not names:
+            raise ModelError(f"{where} has no movable joints")
+        if model.nv != len(names) or list(iv) != list(range(len(names))):
+            raise ModelError(f"{where}: unexpected pinocchio layout (nv = {model.nv} for "
+                             f"{len(names)} joints)")
+        if friction not in FRICTION_MODELS:
+            raise ModelError(f"friction must be one of {list(FRICTION_MODELS)}, got {friction!r}")
+        if not (np.isfinite(friction_width) and friction_width > 0):
+            raise ModelError(f"friction_width must be > 0 rad/s, got {friction_width}")
         self.model = model
         self.data = model.createData()
         self.source = source
-        self.joint_names: tuple[str, ...] = tuple(model.names[1:])
-        self.n = int(model.nv)
+        self.joint_names: tuple[str, ...] = tuple(names)
+        self.kinds: tuple[str, ...] = tuple(kinds)
+        self.mimic_joints = mimic
+        self.n = n = int(model.nv)
+        self.friction = friction
+        self.friction_width = float(friction_width)
+        self.damping = np.array(model.damping if damping is None else damping, dtype=float)
+        self.coulomb = np.array(model.friction if coulomb is None else coulomb, dtype=float)
+        for label, arr in (("damping", self.damping), ("friction", self.coulomb)):
+            if arr.shape != (n,) or np.any(~np.isfinite(arr)) or np.any(arr < 0):
+                raise ModelError(f"{where}: joint {label} needs {n} finite values >= 0, got "
+                                 f"{arr.tolist()}")
+        self._damped = bool(np.any(self.damping != 0))
+        self._coulomb = friction == "coulomb" and bool(np.any(self.coulomb != 0))
+        # the (cos θ, sin θ) configuration of the continuous joints
+        iq, kinds_arr = np.array(iq), np.array(kinds)
+        self.continuous = np.flatnonzero(kinds_arr == "continuous")
+        self._cq = iq[self.continuous]
+        self._lin = np.flatnonzero(kinds_arr != "continuous")
+        self._lq = iq[self._lin]
+        self._plain = self.continuous.size == 0 and model.nq == n and not mimic
+        self._qp = pin.neutral(model)
+        self._needs_solve = bool(mimic)  # pinocchio's ABA does not take mimic joints
+        lower = np.full(n, -np.inf)
+        upper = np.full(n, np.inf)
+        lo, hi = np.array(model.lowerPositionLimit), np.array(model.upperPositionLimit)
+        for k in self._lin:
+            if lo[iq[k]] < hi[iq[k]]:
+                lower[k], upper[k] = lo[iq[k]], hi[iq[k]]
         eff = np.array(model.effortLimit, dtype=float)
         vel = np.array(model.velocityLimit, dtype=float)
-        self.limits = JointLimits(
-            position_lower=np.array(model.lowerPositionLimit, dtype=float),
-            position_upper=np.array(model.upperPositionLimit, dtype=float),
-            velocity=np.where(vel > 0, vel, np.inf),
-            effort=np.where(eff > 0, eff, np.inf),
-        )
-        self._zero = np.zeros(self.n)
-        self._lower = np.tril_indices(self.n, -1)
+        self.limits = JointLimits(position_lower=lower, position_upper=upper,
+                                  velocity=np.where(vel > 0, vel, np.inf),
+                                  effort=np.where(eff > 0, eff, np.inf))
+        self._zero = np.zeros(n)
+        self._lower = np.tril_indices(n, -1)
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
     def from_urdf(cls, path: str | Path, *, mass_scale: float | Sequence[float] = 1.0,
-                  gravity: float = 9.81) -> ManipulatorModel:
+                  gravity: float = 9.81, friction: str = "none",
+                  friction_width: float = FRICTION_WIDTH) -> ManipulatorModel:
         """Load ``path``; ``mass_scale`` scales each link's mass and rotational inertia.
 
         ``mass_scale`` is one factor for all links or one per joint's child link; it is how the
-        sim side models a mismatch against the controller's nominal model.
+        sim side models a mismatch against the controller's nominal model. Mimic joints are
+        honoured (pinocchio's ``mimic=True``); their damping and friction are read from the URDF
+        as written and reflected onto the joint they follow.
         """
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"URDF file not found: {path}")
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            model = pin.buildModelFromUrdf(str(path), mimic=True)
+            full = pin.buildModelFromUrdf(str(path)) if _has_mimic(model) else model
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError on a bad URDF
-            raise ModelError(f"cannot parse URDF {path}: {exc}") from exc
+            raise ModelError(f"cannot parse URDF {path}: {exc}") from None
         model.gravity.linear = np.array([0.0, 0.0, -float(gravity)])
         scales = np.broadcast_to(np.asarray(mass_scale, dtype=float), (model.njoints - 1,))
         if np.any(~np.isfinite(scales)) or np.any(scales <= 0):
@@ -141,38 +273,152 @@ class ManipulatorModel:
             if s != 1.0:
                 I = model.inertias[i]
                 model.inertias[i] = pin.Inertia(I.mass * s, I.lever.copy(), I.inertia * s)
-        return cls(model, source=str(path))
+        damping, coulomb = _reflected_dissipation(model, full)
+        return cls(model, source=str(path), friction=friction, friction_width=friction_width,
+                   damping=damping, coulomb=coulomb)
 
     def joint_indices(self, names: Sequence[str]) -> np.ndarray:
-        """Indices of ``names`` in the model's joint order; an unknown name raises ModelError."""
+        """Indices of ``names`` in the model's joint order; an unknown name raises ModelError
+        (a mimic joint's name says which joint it follows)."""
+        hidden = [n for n in names if n in self.mimic_joints]
+        if hidden:
+            n = hidden[0]
+            raise ModelError(f"joint '{n}' mimics '{self.mimic_joints[n][0]}' and is no "
+                             f"coordinate of its own; name '{self.mimic_joints[n][0]}' instead")
         return joint_indices(self.joint_names, names)
 
+    # -- configurations -----------------------------------------------------------------------
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """pinocchio's configuration (size ``nq``) for the joint angles/positions ``q`` (size
+        ``n``): ``(cos θ, sin θ)`` for a continuous joint. The returned array is a workspace,
+        overwritten by the next call (copy it to keep it)."""
+        if self._plain:
+            return q
+        qp = self._qp
+        qp[self._lq] = q[self._lin]
+        c = q[self.continuous]
+        qp[self._cq] = np.cos(c)
+        qp[self._cq + 1] = np.sin(c)
+        return qp
+
+    def angles(self, qp: np.ndarray) -> np.ndarray:
+        """The joint angles/positions (size ``n``) of a pinocchio configuration; a continuous
+        joint's angle is ``atan2(sin, cos)`` in ``(−π, π]``."""
+        q = np.empty(self.n)
+        q[self._lin] = qp[self._lq]
+        q[self.continuous] = np.arctan2(qp[self._cq + 1], qp[self._cq])
+        return q
+
+    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """``q1 ⊖ q0`` by ``pin.difference``: wrapped to ``(−π, π]`` on a continuous joint, the
+        plain difference elsewhere, shape (n,)."""
+        a = self.configuration(np.asarray(q0, dtype=float)).copy()
+        b = self.configuration(np.asarray(q1, dtype=float))
+        return np.array(pin.difference(self.model, a, b))
+
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``q ⊕ dq`` by ``pin.integrate``, as angles (a continuous joint's angle continued from
+        ``q``, not wrapped: ``q + dq`` exactly, what an encoder reports)."""
+        q = np.asarray(q, dtype=float)
+        qp = pin.integrate(self.model, self.configuration(q).copy(), np.asarray(dq, float))
+        out = self.angles(qp)
+        c = self.continuous
+        out[c] = q[c] + wrap_to_pi(out[c] - q[c])  # the rotation by dq, on the unwrapped angle
+        return out
+
     # -- the terms of (6) ---------------------------------------------------------------------
+    def dissipation(self, v: np.ndarray) -> np.ndarray | None:
+        """``D q̇ + F σ(q̇)`` [N·m] (``F σ`` only with ``friction="coulomb"``), or ``None`` when
+        the model has neither (nothing to add)."""
+        if self._coulomb:
+            out = self.coulomb * np.tanh(v / self.friction_width)
+            if self._damped:
+                out += self.damping * v
+            return out
+        if self._damped:
+            return self.damping * v
+        return None
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """``M(q)``, symmetric positive definite, shape (n, n) [kg·m²]."""
-        M = pin.crba(self.model, self.data, q).copy()  # pinocchio fills the upper triangle
+        M = pin.crba(self.model, self.data, self.configuration(q)).copy()  # the upper triangle
         M[self._lower] = M.T[self._lower]
         return M
 
     def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``C(q, q̇) q̇ + N(q)`` = RNEA with zero acceleration, shape (n,) [N·m]."""
-        return pin.rnea(self.model, self.data, q, v, self._zero).copy()
+        """``C(q, q̇) q̇ + N(q) + D q̇ (+ F σ(q̇))`` = RNEA with zero acceleration plus the
+        dissipation, shape (n,) [N·m]."""
+        b = pin.rnea(self.model, self.data, self.configuration(q), v, self._zero).copy()
+        d = self.dissipation(v)
+        if d is not None:
+            b += d
+        return b
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """``N(q)``, the gravity torque, shape (n,) [N·m]."""
-        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+        return pin.computeGeneralizedGravity(self.model, self.data, self.configuration(q)).copy()
 
     def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``C(q, q̇) q̇``, shape (n,) [N·m]."""
-        return self.bias(q, v) - self.gravity(q)
+        """``C(q, q̇) q̇``, shape (n,) [N·m] (no dissipation)."""
+        qp = self.configuration(q)
+        return (pin.rnea(self.model, self.data, qp, v, self._zero)
+                - pin.computeGeneralizedGravity(self.model, self.data, qp))
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """``M(q) a + C(q, q̇) q̇ + N(q)`` in one RNEA pass — the computed torque (7)."""
-        return pin.rnea(self.model, self.data, q, v, a)
+        """``M(q) a + C(q, q̇) q̇ + N(q) + D q̇ (+ F σ(q̇))`` in one RNEA pass — the computed
+        torque (7) of this model (the returned array may be pinocchio's workspace)."""
+        tau = pin.rnea(self.model, self.data, self.configuration(q), v, a)
+        if self._damped and not self._coulomb:
+            tau += self.damping * v  # the common case: one multiply-add
+        elif self._coulomb:
+            tau += self.dissipation(v)
+        return tau
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``q̈ = M⁻¹(τ − C q̇ − N)`` by the articulated-body algorithm, shape (n,) [rad/s²]."""
-        return pin.aba(self.model, self.data, q, v, tau)
+        """``q̈ = M⁻¹(τ − C q̇ − N − D q̇ − F σ)`` by the articulated-body algorithm (with mimic
+        joints, which ABA does not take: CRBA and a solve), shape (n,) [rad/s²]."""
+        if self._needs_solve:
+            return np.linalg.solve(self.mass_matrix(q), tau - self.bias(q, v))
+        d = self.dissipation(v)
+        return pin.aba(self.model, self.data, self.configuration(q), v,
+                       tau if d is None else tau - d)
+
+    # -- energy (the swing-up) ----------------------------------------------------------------
+    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """``½ q̇ᵀ M(q) q̇`` [J]."""
+        return float(pin.computeKineticEnergy(self.model, self.data, self.configuration(q), v))
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """Gravitational potential energy [J], ``∂V/∂q = N(q)``."""
+        return float(pin.computePotentialEnergy(self.model, self.data, self.configuration(q)))
+
+    def energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """``T + V`` [J]; ``Ė = q̇ᵀ(τ − D q̇ − F σ)`` along the motion."""
+        return self.kinetic_energy(q, v) + self.potential_energy(q)
+
+
+def _has_mimic(model: pin.Model) -> bool:
+    return any(joint_kind(model.joints[j].shortname()) == "mimic" for j in range(1, model.njoints))
+
+
+def _reflected_dissipation(model: pin.Model, full: pin.Model) -> tuple[np.ndarray, np.ndarray]:
+    """``(D, F)`` per coordinate of ``model``: the URDF's values (read from ``full``, the model
+    built without mimic joints, which keeps every joint's ``<dynamics>``), a mimic joint's
+    reflected onto the joint it follows (``q_m = k q + offset`` ⇒ ``D += k² D_m``,
+    ``F += |k| F_m``)."""
+    D, F = np.array(model.damping, dtype=float), np.array(model.friction, dtype=float)
+    if full is model:
+        return D, F
+    for jid in range(1, model.njoints):
+        joint = model.joints[jid]
+        if joint_kind(joint.shortname()) != "mimic":
+            continue
+        m = joint.extract()
+        fj = full.joints[full.getJointId(model.names[jid])]
+        k = float(m.scaling)
+        D[m.idx_v] += k * k * full.damping[fj.idx_v]
+        F[m.idx_v] += abs(k) * full.friction[fj.idx_v]
+    return D, F
 
 
 class ManipulatorPlant:
