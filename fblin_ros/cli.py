@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("fblin_ros.bag.replay", "feed a bag's states through a controller offline"),
     "play": ("fblin_ros.bag.play", "republish a bag on its original timing with /clock"),
     "bench": ("fblin_ros.bench", "benchmarks that print figures (make bench)"),
+    "config": ("fblin_ros.params.generate", "write a commented params file for any fixed-base "
+               "URDF (fblin run runs it)"),
 }
 
 

@@ -3,7 +3,13 @@
 ``u = M(q) v + C(q, q̇) q̇ + N(q)``  (7), ``v = q̈_d − k_d (q̇ − q̇_d) − k_p (q − q_d)``  (10).
 With a perfect model the error ``z = (e, ė)`` obeys ``ż = A z``,
 ``A = [[0, I], [−diag(k_p), −diag(k_d)]]``, Hurwitz iff every ``k_p, k_d > 0``.
-``M v + C q̇ + N`` is one RNEA pass (``model.inverse_dynamics(q, q̇, v)``).
+``M v + C q̇ + N`` is one RNEA pass (``model.inverse_dynamics(q, q̇, v)``); whatever else the model
+holds — the URDF's joint damping ``D q̇``, Coulomb friction ``F σ(q̇)`` when the model is built to
+compensate it — is in that call too, so the law cancels it.
+
+A continuous joint's error is wrapped to ``(−π, π]`` (``wrap``, per joint; default on the model's
+continuous joints): ``e = q − q_d`` on the circle, what ``pin.difference`` gives, so a reference
+that runs past ``±π`` (or turns several times) gives no jump in the command.
 """
 from __future__ import annotations
 
@@ -13,7 +19,7 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
-from fblin_ros.plants.manipulator import effort_limits
+from fblin_ros.plants.manipulator import ModelError, effort_limits, wrap_to_pi
 
 
 def joint_gains(*, n: int, kp: Sequence[float] | float | None = None,
@@ -50,7 +56,8 @@ def joint_gains(*, n: int, kp: Sequence[float] | float | None = None,
 
 
 def computed_torque(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
-                    gains: ChainGains) -> tuple[np.ndarray, np.ndarray]:
+                    gains: ChainGains, wrap: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """The computed-torque law (7), (10).
 
     Parameters
@@ -63,25 +70,32 @@ def computed_torque(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
         ``q_d, q̇_d, q̈_d``.
     gains : ChainGains
         ``k[:, 0] = k_p``, ``k[:, 1] = k_d``.
+    wrap : ndarray of int, optional
+        Joints whose position error is wrapped to ``(−π, π]`` (continuous joints).
 
     Returns
     -------
     u : ndarray, shape (n,)
         Joint torques [N·m] (before any saturation).
     z : ndarray, shape (2n,)
-        The error ``(q − q_d, q̇ − q̇_d)``.
+        The error ``(q − q_d, q̇ − q̇_d)``, the position part wrapped on ``wrap``.
     """
     z = np.concatenate([q, qd])
     z -= ref[:2].reshape(-1)  # (e, ė)
+    if wrap is not None:
+        z[wrap] = wrap_to_pi(z[wrap])
     v = ref[2] - gains.kd * z[q.size:] - gains.kp * z[: q.size]  # (10)
     return model.inverse_dynamics(q, qd, v), z  # (7)
 
 
 def pd_gravity(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
-               gains: ChainGains) -> tuple[np.ndarray, np.ndarray]:
+               gains: ChainGains, wrap: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """The baseline PD + gravity compensation: ``u = N(q) − k_p e − k_d ė`` (no feedforward, no
     inertia shaping), with the same numbers as computed torque taken as N·m/rad and N·m·s/rad."""
     e = q - ref[0]
+    if wrap is not None:
+        e[wrap] = wrap_to_pi(e[wrap])
     de = qd - ref[1]
     return model.gravity(q) - gains.kp * e - gains.kd * de, np.concatenate([e, de])
 
@@ -102,12 +116,23 @@ class ComputedTorqueController(Controller):
         When a torque is clipped the loop is no longer linear: ``status["saturated"]`` says so.
     law : {"computed_torque", "pd_gravity"}
         ``pd_gravity`` runs the baseline of :func:`pd_gravity` for comparisons.
+    wrap : sequence of bool, optional
+        Per joint (or one for all): wrap the position error to ``(−π, π]``. Default: on the
+        model's continuous joints (``model.continuous``), off elsewhere; a prismatic joint's
+        error cannot wrap (``ModelError``).
+
+    Notes
+    -----
+    :meth:`set_reference` with ``clip=True`` (a trajectory received at run time) keeps ``q_d``
+    inside the model's position limits: a joint whose ``q_d`` is clipped gets ``q̇_d = q̈_d = 0``
+    there, and ``status["reference_clipped"]`` names it.
     """
 
     n_xi = 0
 
     def __init__(self, model, reference, gains: ChainGains, *,
-                 effort_limit: np.ndarray | None = None, law: str = "computed_torque") -> None:
+                 effort_limit: np.ndarray | None = None, law: str = "computed_torque",
+                 wrap=None) -> None:
         super().__init__()
         n = model.n
         if gains.n_outputs != n or gains.order != 2:
@@ -116,6 +141,9 @@ class ComputedTorqueController(Controller):
             raise ValueError(f"law must be one of {list(LAWS)}, got {law!r}")
         self.model = model
         self.n = n
+        self.wrap = joint_wrap(model, wrap)
+        self._wrap = np.flatnonzero(self.wrap) if self.wrap.any() else None
+        self._clip = False
         self.set_reference(reference)
         self.gains = gains
         self.law = LAWS[law]
@@ -126,14 +154,18 @@ class ComputedTorqueController(Controller):
     def closed_loop_matrix(self) -> np.ndarray:
         return self.gains.closed_loop_matrix()
 
-    def set_reference(self, reference) -> None:
+    def set_reference(self, reference, *, clip: bool = False) -> None:
         """Follow ``reference`` from now on: ``n`` joints with ``q̈_d`` (order ≥ 2), else
-        ``ValueError`` and the current reference stays."""
+        ``ValueError`` and the current reference stays. ``clip``: keep ``q_d`` inside the
+        position limits (class notes)."""
         if reference.dim != self.n:
             raise ValueError(f"the reference has {reference.dim} joints, the model {self.n}")
         if reference.order < 2:
             raise ValueError("computed torque needs a reference with q̈_d (order ≥ 2)")
         self.reference = reference
+        limits = getattr(self.model, "limits", None)
+        self._clip = bool(clip and limits is not None and (
+            np.isfinite(limits.position_lower).any() or np.isfinite(limits.position_upper).any()))
 
     def safe_command(self, mode: str = "gravity") -> np.ndarray:
         """The command for a bad or stale state [N·m]: ``gravity`` holds the arm — ``N(q)`` at the
@@ -154,7 +186,10 @@ class ComputedTorqueController(Controller):
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         n = self.n
         ref = self.reference.derivatives(t)
-        u, z = self.law(self.model, x[:n], x[n:], ref, self.gains)
+        clipped = None
+        if self._clip:
+            ref, clipped = clip_reference(ref, self.model.limits)
+        u, z = self.law(self.model, x[:n], x[n:], ref, self.gains, self._wrap)
         status = _UNSATURATED
         if self._limited:
             saturated = np.abs(u) > self.effort_limit
@@ -162,7 +197,43 @@ class ComputedTorqueController(Controller):
                 u = np.clip(u, -self.effort_limit, self.effort_limit)
                 status = {"saturated": True,
                           "saturated_joints": np.flatnonzero(saturated).tolist()}
+        if clipped is not None:
+            status = {**status, "reference_clipped": True, "clipped_joints": clipped}
         return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
+
+
+def joint_wrap(model, wrap=None) -> np.ndarray:
+    """Per joint, whether its position error wraps to ``(−π, π]`` (bool array, shape (n,)):
+    ``wrap`` (one value or one per joint), default the model's continuous joints. A prismatic
+    joint cannot wrap (``ModelError`` naming it)."""
+    n = model.n
+    out = np.zeros(n, dtype=bool)
+    if wrap is None:
+        out[np.asarray(getattr(model, "continuous", []), dtype=int)] = True
+        return out
+    w = np.atleast_1d(np.asarray(wrap, dtype=bool))
+    if w.size not in (1, n):
+        raise ModelError(f"wrap needs 1 or {n} values (one per joint), got {w.size}")
+    out[:] = w
+    kinds = getattr(model, "kinds", ("revolute",) * n)
+    bad = [model.joint_names[i] for i in np.flatnonzero(out) if kinds[i] == "prismatic"]
+    if bad:
+        raise ModelError(f"joint(s) {bad} are prismatic: a linear position error cannot wrap "
+                         "(set wrap false for them)")
+    return out
+
+
+def clip_reference(ref: np.ndarray, limits) -> tuple[np.ndarray, list[int] | None]:
+    """``ref`` (rows ``q_d, q̇_d, q̈_d, …``) with ``q_d`` clipped into the position limits and the
+    higher rows zeroed where it was; the clipped joints (``None`` when none was)."""
+    q = ref[0]
+    out = (q < limits.position_lower) | (q > limits.position_upper)
+    if not out.any():
+        return ref, None
+    ref = ref.copy()
+    ref[0] = np.clip(q, limits.position_lower, limits.position_upper)
+    ref[1:, out] = 0.0
+    return ref, np.flatnonzero(out).tolist()
 
 
 #: the laws a ComputedTorqueController runs, by name
@@ -172,3 +243,23 @@ SAFE_MODES = ("gravity", "zero")
 _EMPTY = np.zeros(0)
 #: the status of an unsaturated step, shared by every such Evaluation (treat it as read-only)
 _UNSATURATED = {"saturated": False, "saturated_joints": []}
+
+
+def sampled_spectral_radius(kp: float, kd: float, dt: float, rate: float = 0.0) -> float:
+    """Spectral radius of one joint's error map over a control period ``dt`` [s] with the command
+    held (zero-order hold), the law exact at the sample: ``ë = v_k − a (ė − ė_k)``,
+    ``v_k = −k_p e_k − k_d ė_k``, ``a = D_ii / M_ii`` [1/s] the joint's damping rate (what the
+    held cancellation of ``D q̇`` leaves between samples).
+
+    ``< 1``: the sampled loop is stable. With ``a = 0`` this is the double integrator under a
+    held PD, stable iff ``k_d dt < 2`` and ``k_p dt < 2 k_d``; the continuous loop's own figure is
+    ``exp(max Re λ(A) · dt)``.
+    """
+    from scipy.linalg import expm
+
+    A = np.zeros((4, 4))  # (e, ė, e_k, ė_k)
+    A[0, 1] = 1.0
+    A[1, 1], A[1, 2], A[1, 3] = -rate, -kp, rate - kd
+    Phi = expm(A * dt)
+    F = Phi[:2, :2] + Phi[:2, 2:]
+    return float(np.max(np.abs(np.linalg.eigvals(F))))

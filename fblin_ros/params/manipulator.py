@@ -19,13 +19,18 @@ from fblin_ros.laws.joint_split import COLLOCATED, MODES, JointSplit
 from fblin_ros.laws.partial import DEFAULT_COUPLING_THRESHOLD, PFLController
 from fblin_ros.params.spec import Param, one_of, resolve
 from fblin_ros.paths import resolve_path
-from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant, ModelError
-from fblin_ros.references.joint import REFERENCE_TYPES, joint_reference
+from fblin_ros.plants.manipulator import (FRICTION_MODELS, FRICTION_WIDTH, ManipulatorModel,
+                                          ManipulatorPlant, ModelError)
+from fblin_ros.references.joint import REFERENCE_TYPES, check_within_limits, joint_reference
 
 # -- shared by the manipulator nodes ------------------------------------------------------------
 URDF = Param("urdf", "", "the robot model (URDF path; relative paths are looked up in the "
              "working directory, then the package's config/)", kind="string")
 GRAVITY = Param("gravity", 9.81, "gravity of the model [m/s²]", minimum=0.0)
+FRICTION_WIDTH_PARAM = Param(
+    "friction_width", FRICTION_WIDTH, "width w of the smoothed Coulomb sign tanh(q̇/w) "
+    "[rad/s or m/s]: below |q̇| ~ w the friction fades to zero, so stiction is not modelled (or "
+    "cancelled) exactly", minimum=1e-6)
 
 #: per-joint (k_p, k_d), given directly or as (ω_n, ζ); changeable at run time (Hurwitz-checked)
 JOINT_GAIN_PARAMS = (
@@ -55,8 +60,11 @@ JOINT_REFERENCE_PARAMS = (
 
 
 def load_model(values: Mapping[str, Any], *, what: str = "controller",
-               mass_scale: Sequence[float] | float = 1.0) -> ManipulatorModel:
-    """The pinocchio model of ``values["urdf"]`` with ``values["gravity"]`` [m/s²].
+               mass_scale: Sequence[float] | float = 1.0,
+               friction: str = "none") -> ManipulatorModel:
+    """The pinocchio model of ``values["urdf"]`` with ``values["gravity"]`` [m/s²], the URDF's
+    joint damping, and Coulomb friction when ``friction == "coulomb"`` (width
+    ``values["friction_width"]``).
 
     ``mass_scale`` scales the links' masses and inertias: one factor, or one per link (the sim's
     model mismatch, :meth:`ManipulatorModel.from_urdf`).
@@ -66,7 +74,9 @@ def load_model(values: Mapping[str, Any], *, what: str = "controller",
     scale = np.atleast_1d(np.asarray(mass_scale, dtype=float))
     return ManipulatorModel.from_urdf(resolve_path(values["urdf"], what="URDF"),
                                       mass_scale=float(scale[0]) if scale.size == 1 else scale,
-                                      gravity=values["gravity"])
+                                      gravity=values["gravity"], friction=friction,
+                                      friction_width=values.get("friction_width",
+                                                                FRICTION_WIDTH))
 
 
 def joint_gains_from(values: Mapping[str, Any], names: Sequence[str]) -> ChainGains:
@@ -97,6 +107,13 @@ COMPUTED_TORQUE_PARAMS = (
           minimum=0.0),
     Param("safe_mode", "gravity", "command on a bad or stale state: gravity (N(q) at the last "
           "valid q) | zero", kind="string", check=one_of(*SAFE_MODES)),
+    Param("wrap", None, "per joint (one for all, or one per URDF joint): wrap the tracking error "
+          "to (-π, π] (default: true on continuous joints, false elsewhere)", kind="bool_array"),
+    Param("friction_compensation", "none", "none | coulomb: also cancel the URDF's Coulomb "
+          "friction F tanh(q̇/w) (the joint damping D q̇ is always cancelled); exact only where "
+          "the robot's friction is that smooth model — stiction at q̇ = 0 is not cancelled",
+          kind="string", check=one_of(*FRICTION_MODELS)),
+    FRICTION_WIDTH_PARAM,
     GRAVITY,
     *JOINT_GAIN_PARAMS,
     *JOINT_REFERENCE_PARAMS,
@@ -119,14 +136,20 @@ def computed_torque_from_params(values: Mapping[str, Any] | None = None, *,
     """The controller of a ``computed_torque`` params section (defaults for what is not given).
 
     The law runs in URDF joint order; :func:`command_joints` gives the order of the command.
-    ``model`` replaces the URDF's model (a model built elsewhere, the same robot).
+    ``model`` replaces the URDF's model (a model built elsewhere, the same robot). A reference
+    that leaves the URDF's position limits is refused (``ValueError`` naming the joint).
     """
     v = resolve(COMPUTED_TORQUE_PARAMS, values)
-    model = model if model is not None else load_model(v)
+    model = model if model is not None else load_model(v, friction=v["friction_compensation"])
     command_joints(v, model)
+    reference = joint_reference_from(v, model.n)
+    limits = getattr(model, "limits", None)
+    if limits is not None:
+        check_within_limits(reference, limits.position_lower, limits.position_upper,
+                            model.joint_names)
     return ComputedTorqueController(
-        model, joint_reference_from(v, model.n), joint_gains_from(v, model.joint_names),
-        law=v["law"], effort_limit=v["effort_limits"])
+        model, reference, joint_gains_from(v, model.joint_names),
+        law=v["law"], effort_limit=v["effort_limits"], wrap=v["wrap"])
 
 
 # -- pfl_controller -------------------------------------------------------------------------------
@@ -185,6 +208,10 @@ MANIPULATOR_SIM_PARAMS = (
     Param("mass_scale", [1.0], "link mass and inertia factors of the simulated robot against "
           "the URDF: one for all links or one per link", kind="double_array", minimum=1e-6),
     Param("effort_limit", True, "clip torques at the URDF effort limits", kind="bool"),
+    Param("friction", "none", "none | coulomb: model the URDF's Coulomb friction as "
+          "F tanh(q̇/w) (the joint damping D q̇ is always modelled)", kind="string",
+          check=one_of(*FRICTION_MODELS)),
+    FRICTION_WIDTH_PARAM,
     GRAVITY,
 )
 
@@ -194,8 +221,45 @@ def manipulator_plant_from_params(values: Mapping[str, Any] | None = None) -> Ma
     (its links scaled by ``mass_scale``), zero torque on the joints not in ``actuated`` (form
     (11)), inputs clipped at the URDF effort limits when ``effort_limit``."""
     v = resolve(MANIPULATOR_SIM_PARAMS, values)
-    model = load_model(v, what="sim", mass_scale=v["mass_scale"])
+    model = load_model(v, what="sim", mass_scale=v["mass_scale"], friction=v["friction"])
     return ManipulatorPlant(model, v["actuated"], effort_limit=v["effort_limit"])
+
+
+#: RK4 on ``q̇ = −r q`` is stable for ``r·dt < 2.78``; the sim keeps this margin below it
+RK4_RATE_LIMIT = 2.5
+
+
+def dissipation_rates(model: ManipulatorModel, q: np.ndarray) -> np.ndarray:
+    """Per joint ``(D_ii + F_i/w) / M_ii(q)`` [1/s]: how fast the damping (and the smoothed
+    friction's slope at rest, when modelled) acts on that joint alone."""
+    M = model.mass_matrix(np.asarray(q, dtype=float))
+    slope = model.damping + (model.coulomb / model.friction_width
+                             if model.friction == "coulomb" else 0.0)
+    return slope / np.diag(M)
+
+
+def stable_sim_step(model: ManipulatorModel, q: np.ndarray, period: float) -> float:
+    """The largest ``dt = period / k`` (k = 1, 2, …) that :func:`check_integration_step` accepts
+    at ``q`` with a margin (rate·dt ≤ 2): a stiffly damped light link (the xArm7's last joint,
+    ``D/M ≈ 1.4e4 1/s``) needs sub-steps of the control period."""
+    worst = float(np.max(dissipation_rates(model, q)))
+    k = max(1, int(np.ceil(worst * period / 2.0)))
+    return period / k
+
+
+def check_integration_step(model: ManipulatorModel, q: np.ndarray, dt: float) -> None:
+    """Refuse a sim step ``dt`` [s] that RK4 cannot take on the model's dissipation at ``q``:
+    per joint the rate of :func:`dissipation_rates` must keep ``rate · dt`` below
+    :data:`RK4_RATE_LIMIT`, else ``ValueError`` naming the joint and what to change."""
+    rate = dissipation_rates(model, q)
+    worst = int(np.argmax(rate * dt))
+    if rate[worst] * dt >= RK4_RATE_LIMIT:
+        name = model.joint_names[worst]
+        raise ValueError(
+            f"joint '{name}': its dissipation rate (D + F/w)/M = {rate[worst]:.4g} 1/s makes the "
+            f"RK4 step dt = {dt:g} s unstable (rate·dt = {rate[worst] * dt:.3g} ≥ "
+            f"{RK4_RATE_LIMIT}); use dt <= {stable_sim_step(model, q, dt):.3g} s (publish_period "
+            "stays a multiple of it) or, with friction, a wider friction_width")
 
 
 def manipulator_initial_state(values: Mapping[str, Any] | None, plant: ManipulatorPlant

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 #: the kinds a parameter may have (ROS 2 parameter types without byte arrays)
-KINDS = ("double", "int", "bool", "string", "double_array", "int_array", "string_array")
+KINDS = ("double", "int", "bool", "string", "double_array", "int_array", "string_array",
+         "bool_array")
 _NUMERIC = ("double", "int", "double_array", "int_array")
 
 
@@ -76,6 +77,13 @@ class Param:
                 if k == "int_array" and any(not isinstance(v, int) for v in seq):
                     raise TypeError
                 out = [float(v) for v in seq] if k == "double_array" else [int(v) for v in seq]
+            elif k == "bool_array":
+                if isinstance(value, bool):
+                    value = [value]  # one value: "one for all"
+                seq = list(value) if not isinstance(value, (str, bytes)) else None
+                if seq is None or any(not isinstance(v, bool) for v in seq):
+                    raise TypeError
+                out = seq
             else:  # string_array
                 seq = list(value) if not isinstance(value, (str, bytes)) else None
                 if seq is None or any(not isinstance(v, str) for v in seq):

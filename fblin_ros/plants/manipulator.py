@@ -228,7 +228,7 @@ class ManipulatorModel:
         self._cq = iq[self.continuous]
         self._lin = np.flatnonzero(kinds_arr != "continuous")
         self._lq = iq[self._lin]
-        self._plain = self.continuous.size == 0 and model.nq == n and not mimic
+        self._plain = self.continuous.size == 0 and model.nq == n  # mimic joints have nq = 0
         self._qp = pin.neutral(model)
         self._needs_solve = bool(mimic)  # pinocchio's ABA does not take mimic joints
         lower = np.full(n, -np.inf)

@@ -47,6 +47,10 @@ class Setpoint:
         out[0] = self.position
         return out
 
+    def position_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(min, max)`` of ``q_d`` over all time, per joint."""
+        return self.position.copy(), self.position.copy()
+
 
 @dataclass(frozen=True)
 class JointSinusoid:
@@ -78,6 +82,13 @@ class JointSinusoid:
     @property
     def dim(self) -> int:
         return self.offset.size
+
+    def position_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(min, max)`` of ``q_d`` over all time, per joint: ``offset ∓ |amplitude|`` (a joint
+        with frequency 0 stays at ``offset + amplitude sin(phase)``)."""
+        a = np.where(self.frequency > 0, np.abs(self.amplitude), 0.0)
+        still = np.where(self.frequency > 0, 0.0, self.amplitude * np.sin(self.phase))
+        return self.offset + still - a, self.offset + still + a
 
     def derivatives(self, t: float) -> np.ndarray:
         # d^k/dt^k sin(wt + φ) cycles through (s, c, −s, −c) times w^k: one sin, one cos
@@ -117,6 +128,10 @@ class QuinticPointToPoint:
     @property
     def dim(self) -> int:
         return self.start.size
+
+    def position_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(min, max)`` of ``q_d`` over all time: the blend is monotone, so start and goal."""
+        return np.minimum(self.start, self.goal), np.maximum(self.start, self.goal)
 
     def derivatives(self, t: float) -> np.ndarray:
         T = self.duration
@@ -253,3 +268,18 @@ def joint_reference(kind: str, n: int, *, offset=0.0, amplitude=0.0, frequency=0
         return QuinticPointToPoint(start=_vec(offset if start is None else start, n, "start"),
                                    goal=_vec(goal, n, "goal"), duration=duration, t0=t0)
     raise ReferenceSpecError(f"unknown reference type {kind!r}; use sinusoid, setpoint or quintic")
+
+
+def check_within_limits(reference, lower: np.ndarray, upper: np.ndarray,
+                        names: Sequence[str]) -> None:
+    """Refuse (``ReferenceSpecError``, one sentence naming the joint) an analytic reference whose
+    ``q_d`` leaves the position limits ``[lower, upper]`` at any time (``position_bounds``)."""
+    bounds = getattr(reference, "position_bounds", None)
+    if bounds is None:
+        return
+    lo, hi = bounds()
+    for i in np.flatnonzero((lo < lower - 1e-12) | (hi > upper + 1e-12)):
+        raise ReferenceSpecError(
+            f"the reference of joint '{names[i]}' spans [{lo[i]:.4g}, {hi[i]:.4g}], outside its "
+            f"position limits [{lower[i]:.4g}, {upper[i]:.4g}]: move reference.offset or reduce "
+            "reference.amplitude / reference.goal")

@@ -6,7 +6,9 @@ header stamp if set); publishes ``effort_controller/commands`` (std_msgs/Float64
 order of ``joints``, what ros2_control's JointGroupEffortController takes), then
 ``~/reference`` (JointTrajectory, one point: q_d, q̇_d, q̈_d), ``~/error`` (JointState: position
 = q − q_d, velocity = q̇ − q̇_d, effort = the command u [N·m]; stamped like the state it answers)
-and ``/diagnostics``. Telemetry is in URDF joint order. Bad or stale states: the ``safe_mode``
+and ``/diagnostics``. Telemetry is in URDF joint order. A trajectory's ``q_d`` is clipped into the
+URDF's position limits (WARN ``reference_clipped`` on ``/diagnostics``); a params-file reference
+outside them is refused at start. Bad or stale states: the ``safe_mode``
 command — ``gravity`` (hold: N(q) at the last valid configuration) or ``zero``.
 """
 from __future__ import annotations
@@ -71,7 +73,7 @@ class ComputedTorqueNode(ControllerNode):
         try:
             times, P, V, A = conv.trajectory_arrays(msg, self.model.joint_names, start)
             reference = continue_trajectory(self.controller.reference, start, times, P, V, A)
-            self.controller.set_reference(reference)
+            self.controller.set_reference(reference, clip=True)  # q_d kept inside the limits
         except ValueError as exc:
             self.get_logger().error(f"trajectory rejected: {exc}")
             return

@@ -5,7 +5,11 @@ Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one torqu
 (position, velocity, and effort = the torque applied after the URDF effort limits), ``/clock`` and
 ``/diagnostics``. Passive joints (those not in ``actuated``) get zero torque: the acrobot,
 pendubot and cart-pole. ``mass_scale`` makes the simulated robot differ from the controller's
-model; ``noise_std`` adds measurement noise. Modes ``lockstep`` / ``realtime``: see SimNode.
+model; ``noise_std`` adds measurement noise. The URDF's joint damping is always simulated, its
+Coulomb friction with ``friction: coulomb`` (a smoothed sign of width ``friction_width``; a step
+``dt`` that RK4 cannot take on it is refused at start). A continuous joint's angle is published
+unwrapped (any real number, as a wheel encoder counts turns). Modes ``lockstep`` / ``realtime``:
+see SimNode.
 Parameters: :data:`fblin_ros.params.manipulator.MANIPULATOR_SIM_PARAMS`; the plant and ``x0`` come
 from :func:`~fblin_ros.params.manipulator.manipulator_plant_from_params` and
 :func:`~fblin_ros.params.manipulator.manipulator_initial_state`, as they do offline.
@@ -16,7 +20,8 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fblin_ros.params.manipulator import (MANIPULATOR_SIM_PARAMS, manipulator_initial_state,
+from fblin_ros.params.manipulator import (MANIPULATOR_SIM_PARAMS, check_integration_step,
+                                          manipulator_initial_state,
                                           manipulator_plant_from_params)
 from fblin_ros.ros import conversions as conv
 from fblin_ros.ros import topics
@@ -35,6 +40,7 @@ class ManipulatorSimNode(SimNode):
         model = self.plant.model
         self.names = list(model.joint_names)
         self._u_full = np.zeros(model.n)
+        check_integration_step(model, self.initial_state()[:model.n], self.dt)
         self.start()
         self.get_logger().info(f"simulating {model.source}: joints {self.names}, actuated "
                                f"{list(self.plant.actuated_names)}, mode {self.params['mode']}")
