@@ -1,15 +1,19 @@
 """Acrobot swing-up (Spong 1994/1995): collocated PFL with energy pumping, then LQR balance.
 
-Beyond the lecture, the classic use of collocated PFL (18). Angles from the horizontal (THEORY.md
-errata 7): hanging ``q = (−π/2, 0)``, upright ``q* = (π/2, 0)``; joint1 (shoulder) passive.
+Beyond the lecture, the classic use of collocated PFL (18). By default angles are from the
+horizontal (THEORY.md errata 7, the closed-form model): hanging ``q = (−π/2, 0)``, upright
+``q* = (π/2, 0)``, joint1 (shoulder) passive; a URDF acrobot gives its own ``upright``, ``hanging``
+and passive joint (``config/robots/acrobot.urdf``: ``q = (0, 0)`` hangs, ``(π, 0)`` is up).
 
 * **Swing** (far from the upright): collocated PFL (18) ``u_p = M̄22 v + h̄2 + φ̄2`` with
   ``v = −k_p q2 − k_d q̇2`` (the elbow held near straight) plus the energy pump
   ``u_e = k_e sat(E* − E) q̇2``: the energy obeys ``Ė = u q̇2``, so ``u_e`` feeds energy in until
-  ``E`` reaches the upright's ``E* = (m1 ℓc1 + m2 (ℓ1 + ℓc2)) g`` (the form of Drake's
+  ``E`` reaches the upright's ``E* = V(q*)`` (``(m1 ℓc1 + m2 (ℓ1 + ℓc2)) g`` from the horizontal
+  convention's zero; the form of Drake's
   ``AcrobotSpongController``; ``sat`` clips to ``±energy_clip``). At rest hanging straight down
   every term vanishes, so while ``E`` is within ``kick_energy`` of the hanging energy ``q2`` is
-  measured from a ``kick`` offset (stateless), which starts the motion.
+  measured from a ``kick`` offset (stateless), which starts the motion. ``q2`` is measured from
+  the upright's elbow angle ``q2*``.
 * **Balance** (near the upright): the LQR ``u = −K x̃`` of the linearization about ``q*``,
   ``K = R⁻¹ Bᵀ S`` with ``S`` from ``scipy.linalg.solve_continuous_are``; it takes over while
   ``x̃ᵀ S x̃ < balance_threshold`` (``x̃`` the state error with angles wrapped to ``(−π, π]``).
@@ -95,9 +99,9 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     return (np.asarray(a) + pi) % (2 * pi) - pi
 
 
-def upright_error(x: np.ndarray) -> np.ndarray:
+def upright_error(x: np.ndarray, upright: np.ndarray = UPRIGHT_STATE) -> np.ndarray:
     """``x̃ = x − x*`` with both angles wrapped, shape (4,)."""
-    e = x - UPRIGHT_STATE
+    e = x - upright
     e[:2] = wrap_angle(e[:2])
     return e
 
@@ -133,13 +137,14 @@ def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray
 
 def energy_pumping_pfl(model, split: JointSplit, q: np.ndarray, qd: np.ndarray,
                        params: SwingUpParams, target_energy: float,
-                       hanging_energy: float) -> float:
-    """The swing-phase command [N·m] (unsaturated): ``u_p + u_e`` of the module docstring."""
+                       hanging_energy: float, elbow_upright: float = 0.0) -> float:
+    """The swing-phase command [N·m] (unsaturated): ``u_p + u_e`` of the module docstring;
+    ``elbow_upright`` is ``q2*`` [rad]."""
     a = split.actuated[0]
     M22_bar, b2_bar = collocated_terms(partition(model.mass_matrix(q), model.bias(q, qd), 0.0,
                                                  split))
     E = model.energy(q, qd)
-    q2 = q[a] - (params.kick if E - hanging_energy < params.kick_energy else 0.0)
+    q2 = q[a] - elbow_upright - (params.kick if E - hanging_energy < params.kick_energy else 0.0)
     v = -params.k_p * q2 - params.k_d * qd[a]
     u_p = M22_bar[0, 0] * v + b2_bar[0]  # (18)
     deficit = min(max(target_energy - E, -params.energy_clip), params.energy_clip)
@@ -151,30 +156,52 @@ class SwingUpController(Controller):
 
     Parameters
     ----------
-    model : TwoLinkUnderactuated
-        The controller's model (needs ``energy``, ``upright_energy``, ``potential_energy``).
+    model : TwoLinkUnderactuated or ManipulatorModel
+        The controller's two-joint model (``mass_matrix``, ``bias``, ``forward_dynamics``,
+        ``energy``, ``potential_energy``; a URDF's damping is in ``bias``, so the PFL cancels it).
     params : SwingUpParams
+    passive : str
+        The passive joint (the shoulder); the other one is driven.
+    upright, hanging : ndarray, shape (2,), optional
+        ``q*`` and the hanging configuration [rad]; default ``(π/2, 0)`` and ``(−π/2, 0)``
+        (angles from the horizontal).
 
     Notes
     -----
-    ``Evaluation.error`` is ``x̃ = x − x*`` (angles wrapped); ``closed_loop_matrix`` is the
-    balance loop ``A − B K``. ``status``: ``phase`` ("swing" / "balance"), ``energy_error``
+    ``Evaluation.error`` is ``x̃ = x − x*`` (angles wrapped), ``Evaluation.reference`` the rows
+    ``(q*, 0, 0)``; ``closed_loop_matrix`` is the balance loop ``A − B K``. ``status``: ``phase`` ("swing" / "balance"), ``energy_error``
     ``E − E*`` [J], ``lqr_cost`` ``x̃ᵀ S x̃``, ``saturated``.
     """
 
     n_xi = 0
 
-    def __init__(self, model, params: SwingUpParams | None = None) -> None:
+    def __init__(self, model, params: SwingUpParams | None = None, *, passive: str = "joint1",
+                 upright: np.ndarray | None = None, hanging: np.ndarray | None = None) -> None:
         super().__init__()
+        if model.n != 2:
+            raise ValueError(f"the swing-up is for a two-joint acrobot, the model has {model.n} "
+                             f"joints {list(model.joint_names)}")
         self.model = model
         self.params = params or SwingUpParams()
-        self.split = JointSplit.from_names(model.joint_names, passive=["joint1"])
-        self.A, self.B = linearize_plant(model, int(self.split.actuated[0]), UPRIGHT_STATE)
+        self.split = JointSplit.from_names(model.joint_names, passive=[passive])
+        q_up = UPRIGHT_STATE[:2] if upright is None else np.asarray(upright, dtype=float)
+        q_hang = np.array([-pi / 2, 0.0]) if hanging is None else np.asarray(hanging, float)
+        if q_up.shape != (2,) or q_hang.shape != (2,):
+            raise ValueError("upright and hanging need 2 angles each [rad]")
+        self.upright = np.concatenate([q_up, np.zeros(2)])
+        self.A, self.B = linearize_plant(model, int(self.split.actuated[0]), self.upright)
         Q = np.diag(self.params.q_weights)
         R = np.array([[self.params.r_weight]])
         self.K, self.S = lqr(self.A, self.B, Q, R)
-        self.target_energy = model.upright_energy()
-        self.hanging_energy = model.potential_energy(np.array([-pi / 2, 0.0]))
+        self.target_energy = model.potential_energy(q_up)
+        self.hanging_energy = model.potential_energy(q_hang)
+        self._elbow_up = float(q_up[self.split.actuated[0]])
+        self._reference = np.zeros((3, 2))  # (q*, q̇* = 0, q̈* = 0), as the telemetry wants
+        self._reference[0] = q_up
+
+    def safe_command(self, mode: str = "zero") -> np.ndarray:
+        """Zero torque at the elbow (the one safe command of a swing-up)."""
+        return np.zeros(1)
 
     @property
     def closed_loop_matrix(self) -> np.ndarray:
@@ -182,17 +209,17 @@ class SwingUpController(Controller):
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         q, qd = x[:2], x[2:]
-        e = upright_error(x)
+        e = upright_error(x, self.upright)
         cost = float(e @ self.S @ e)
         if cost < self.params.balance_threshold:
             u, phase = float(-(self.K @ e)[0]), "balance"
         else:
             u = energy_pumping_pfl(self.model, self.split, q, qd, self.params,
-                                   self.target_energy, self.hanging_energy)
+                                   self.target_energy, self.hanging_energy, self._elbow_up)
             phase = "swing"
         lim = self.params.torque_limit
         saturated = abs(u) > lim
         u = min(max(u, -lim), lim)
-        return Evaluation(u=np.array([u]), xi_dot=_EMPTY, error=e, reference=UPRIGHT_STATE,
+        return Evaluation(u=np.array([u]), xi_dot=_EMPTY, error=e, reference=self._reference,
                           status={"phase": phase, "saturated": saturated, "lqr_cost": cost,
                                   "energy_error": self.model.energy(q, qd) - self.target_energy})

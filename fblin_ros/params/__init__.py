@@ -19,6 +19,7 @@ import numpy as np
 CONTROLLERS = {
     "computed_torque": "fblin_ros.params.manipulator:computed_torque_from_params",
     "pfl_controller": "fblin_ros.params.manipulator:pfl_from_params",
+    "swingup_controller": "fblin_ros.params.swingup:swingup_from_params",
     "unicycle_controller": "fblin_ros.params.unicycle:unicycle_from_params",
     "planar_uav_controller": "fblin_ros.params.planar_uav:planar_uav_from_params",
     "model_controller": "fblin_ros.params.model:model_controller_from_params",

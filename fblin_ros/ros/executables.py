@@ -8,6 +8,7 @@ NODES = {
     "computed_torque": "fblin_ros.ros.computed_torque_node:main",
     "manipulator_sim": "fblin_ros.ros.manipulator_sim_node:main",
     "pfl_controller": "fblin_ros.ros.pfl_node:main",
+    "swingup_controller": "fblin_ros.ros.swingup_node:main",
     "unicycle_controller": "fblin_ros.ros.unicycle_node:main",
     "unicycle_sim": "fblin_ros.ros.unicycle_sim_node:main",
     "planar_uav_controller": "fblin_ros.ros.planar_uav_node:main",
