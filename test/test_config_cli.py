@@ -41,6 +41,15 @@ def test_the_file_is_complete_commented_and_builds_what_it_says(tmp_path):
                   "Offline run of these sections", "stiction at q̇ = 0 is not cancelled"):
         assert words in text, words
     assert ct["natural_frequency"] == [8.0] and ct["damping"] == [0.9]
+    # rcl refuses a list that mixes ints and doubles ("Sequence should be of same type")
+    def lists(node):
+        if isinstance(node, dict):
+            for v in node.values():
+                yield from lists(v)
+        elif isinstance(node, list):
+            yield node
+    for values in lists(doc):
+        assert len({type(v) for v in values}) == 1, values
     assert sim["dt"] == 0.000125 and sim["publish_period"] == 0.001
     from fblin_ros.params.manipulator import computed_torque_from_params
     from fblin_ros.plants.manipulator import ManipulatorModel

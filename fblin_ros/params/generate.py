@@ -45,8 +45,14 @@ DT, DURATION = 1e-3, 5.0  # [s]
 AMPLITUDE, FREQUENCY = 0.2, 0.2
 
 
+def _float(v: float, digits: int = 6) -> str:
+    """A YAML float that rcl reads as a double (``0.0``, not ``0``: a list must not mix types)."""
+    text = f"{float(v):.{digits}g}"
+    return text if any(c in text for c in ".en") else text + ".0"
+
+
 def _fmt(values: Sequence[float], digits: int = 6) -> str:
-    return "[" + ", ".join(f"{float(v):.{digits}g}" for v in values) + "]"
+    return "[" + ", ".join(_float(v, digits) for v in values) + "]"
 
 
 def start_pose(model: ManipulatorModel) -> np.ndarray:
@@ -172,9 +178,9 @@ def generate(urdf: str | Path, *, joints: Sequence[str] | None = None,
         "  ros__parameters:",
         f"    urdf: {path}",
         "    mode: lockstep                      # lockstep (deterministic) | realtime",
-        f"    dt: {sim_dt:.6g}                          # RK4 step [s]",
-        f"    publish_period: {dt:g}              # joint_states period = the control period [s]",
-        f"    duration: {duration:g}                       # sim time [s]; 0 runs until stopped",
+        f"    dt: {_float(sim_dt)}                          # RK4 step [s]",
+        f"    publish_period: {_float(dt)}              # joint_states period = the control period [s]",
+        f"    duration: {_float(duration)}                       # sim time [s]; 0 runs until stopped",
         "    wait_for_subscribers: 1             # the controller (the recorder: below)",
         "    wait_for_recorder: /recorder/status # the bag starts with the run",
         f"    initial_positions: {_fmt(x_start)}   # the start pose [rad | m], URDF order",
@@ -184,9 +190,9 @@ def generate(urdf: str | Path, *, joints: Sequence[str] | None = None,
         "  ros__parameters:",
         f"    urdf: {path}",
         f"    joints: {_fmt_names(order)}   # command order of effort_controller/commands",
-        f"    natural_frequency: [{natural_frequency:g}]            # ω_n [rad/s]: k_p = ω_n², "
+        f"    natural_frequency: [{_float(natural_frequency)}]            # ω_n [rad/s]: k_p = ω_n², "
         "k_d = 2 ζ ω_n",
-        f"    damping: [{damping:g}]                       # ζ",
+        f"    damping: [{_float(damping)}]                       # ζ",
         f"    wrap: {_fmt_bools(wrap)}   # per joint: error wrapped to (-π, π] (continuous joints)",
         "    friction_compensation: none         # none | coulomb",
         "    safe_mode: gravity                  # bad or stale state: hold N(q) | zero",
@@ -194,7 +200,7 @@ def generate(urdf: str | Path, *, joints: Sequence[str] | None = None,
         "      type: sinusoid                    # sinusoid | setpoint | quintic",
         f"      offset: {_fmt(q0)}   # [rad | m]",
         f"      amplitude: {_fmt(amp)}",
-        f"      frequency: [{FREQUENCY:g}]                # [Hz]",
+        f"      frequency: [{_float(FREQUENCY)}]                # [Hz]",
         "recorder:",
         "  ros__parameters:",
         f"    topics: [/{topics.JOINT_STATES}, /{topics.EFFORT_COMMANDS}, "
