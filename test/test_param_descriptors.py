@@ -15,6 +15,7 @@ CONFIGS = {
     "computed_torque": "two_link_computed_torque.yaml",
     "manipulator_sim": "two_link_computed_torque.yaml",
     "pfl_controller": "acrobot_collocated.yaml",
+    "swingup_controller": "acrobot_swingup.yaml",
     "unicycle_controller": "unicycle.yaml",
     "unicycle_sim": "unicycle.yaml",
     "planar_uav_controller": "planar_uav.yaml",

@@ -1,7 +1,8 @@
 """Computed torque: law evaluation, headless simulation, and the DDS round trip at 1 kHz.
 
 Targets (issue 2): the 7-DOF law ≤ 6 µs; the headless 7-DOF sim ≥ 30× real time; the controller's
-round trip ≤ 1.10× a bare rclpy echo measured in the same run (one process and two).
+round trip ≤ 1.10× a bare rclpy echo measured in the same run (one process and two). Issue 11: the
+law with joint damping cancelled ≤ 1.1× the law without, on the same 7-DOF arm.
 """
 from __future__ import annotations
 
@@ -55,6 +56,33 @@ def law_rows() -> list[Row]:
         rows.append(Row(f"{arm}: controller.evaluate (reference + law + saturation)",
                         t_eval * 1e6, "µs"))
     return rows
+
+
+def damping_rows(rounds: int = 7) -> list[Row]:
+    """The 7-DOF law (7), (10) with the URDF joint damping cancelled (``D q̇`` in the RNEA
+    result) against the same law on the same arm without damping; target ≤ 1.1×. The damping is
+    the xArm7's (10, 10, 5, 5, 5, 2, 2 N·m·s/rad) put on the Panda arm of the 7-DOF rows; the
+    two are timed interleaved, ``rounds`` times, and the ratio is the median of the rounds."""
+    from fblin_ros.laws.computed_torque import computed_torque
+    from fblin_ros.plants.manipulator import ManipulatorModel
+
+    _, ctl = _controller("7-DOF")
+    base = ctl.model
+    damped = ManipulatorModel(base.model, damping=np.array([10, 10, 5, 5, 5, 2, 2.0]))
+    bare = ManipulatorModel(base.model, damping=np.zeros(7))
+    q, v = ARMS["7-DOF"][1] + 0.05, np.full(7, 0.1)
+    ref = ctl.reference.derivatives(0.3)
+    with_d, without = [], []
+    for _ in range(rounds):
+        with_d.append(time_call(lambda: computed_torque(damped, q, v, ref, ctl.gains), repeat=3))
+        without.append(time_call(lambda: computed_torque(bare, q, v, ref, ctl.gains), repeat=3))
+    ratio = float(np.median(np.array(with_d) / np.array(without)))
+    return [Row("7-DOF: computed-torque law without damping (baseline)",
+                float(np.median(without)) * 1e6, "µs"),
+            Row("7-DOF: computed-torque law with joint damping D q̇ cancelled",
+                float(np.median(with_d)) * 1e6, "µs"),
+            Row("7-DOF: law with damping / without", ratio, "×", target=1.1,
+                note=f"median of {rounds} interleaved rounds")]
 
 
 def sim_rows() -> list[Row]:
@@ -229,4 +257,4 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
 
 
 def run() -> list[Row]:
-    return law_rows() + sim_rows() + dds_rows()
+    return law_rows() + damping_rows() + sim_rows() + dds_rows()
