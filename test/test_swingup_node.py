@@ -135,3 +135,58 @@ def test_the_node_answers_a_state_with_the_law_and_a_bad_one_with_zero(harness):
     harness.spin_until(lambda: any("swing: pumping energy" in s.message
                                    for a in harness.received["/diagnostics"] for s in a.status),
                        10.0, "the phase on /diagnostics")
+
+
+# -- the double pendulum of example-robot-data ---------------------------------------------------
+#: what it takes on the double pendulum (0.27 kg and ~0.1 kg links, M ≈ 0.015 kg·m²): Spong's
+#: structure with its own gains — a pump 100× softer, R = 100, the LQR taken over at a cost of 30
+#: (its catch region within 2 N·m), |u| ≤ 2 N·m (the URDF gives no effort limit)
+DOUBLE_PENDULUM_GAINS = dict(torque_limit=2.0, k_e=0.05, energy_clip=0.5, kick_energy=0.005,
+                             r_weight=100.0, balance_threshold=30.0)
+
+
+def double_pendulum_run(damping, t_final):
+    from fblin_ros.laws.swingup import SwingUpController, SwingUpParams
+    from fblin_ros.paths import example_arm
+    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+    from fblin_ros.sim import simulate
+
+    base = ManipulatorModel.from_urdf(example_arm("double_pendulum_continuous"))
+    model = ManipulatorModel(base.model, damping=np.asarray(damping, dtype=float))
+    ctl = SwingUpController(model, SwingUpParams(**DOUBLE_PENDULUM_GAINS), passive="joint1",
+                            upright=[0.0, 0.0], hanging=[pi, 0.0])  # its q = 0 is the upright
+    plant = ManipulatorPlant(ManipulatorModel(base.model, damping=np.asarray(damping, float)),
+                             ["joint2"], effort_limit=False)
+    plant.u_max = np.full(1, 2.0)
+    run = simulate(plant=plant, controller=ctl, x0=np.array([pi + 0.1, 0.0, 0.0, 0.0]),
+                   t_final=t_final, dt=1e-3, mode="sampled", record_every=10)
+    return run
+
+
+def _needs_erd():
+    from fblin_ros.paths import example_robot_data_dir
+
+    return pytest.mark.skipif(example_robot_data_dir() is None,
+                              reason="example-robot-data is not installed (the test extra has it)")
+
+
+@_needs_erd()
+@pytest.mark.slow
+def test_the_double_pendulum_swings_up_with_its_own_gains_without_joint_damping():
+    run = double_pendulum_run([0.0, 0.0], 6.0)
+    assert run.ok and np.max(np.abs(run.u)) <= 2.0
+    first = first_within(run.t, run.error)
+    print(f"\ndouble pendulum without its URDF damping: first within 0.05 at {first} s, |u| <= 2")
+    assert first is not None and first < 4.0
+    assert np.max(np.linalg.norm(run.error[run.t >= first + 0.5], axis=1)) < 0.05
+
+
+@_needs_erd()
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="with the URDF's joint damping (0.05 N·m·s/rad on the "
+                   "passive joint: D/M ≈ 3.3 1/s) the energy-pumping premise Ė = u q̇2 fails: the "
+                   "pendulum reaches E* but loses it before it coasts into the LQR's basin; not "
+                   "caught with |u| ≤ 2 N·m (nor 10 N·m) in 30 s of trials")
+def test_the_double_pendulum_with_its_urdf_damping_is_not_swung_up():
+    run = double_pendulum_run([0.05, 0.05], 10.0)
+    assert first_within(run.t, run.error) is not None
