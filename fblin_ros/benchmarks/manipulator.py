@@ -58,11 +58,12 @@ def law_rows() -> list[Row]:
     return rows
 
 
-def damping_rows(rounds: int = 7) -> list[Row]:
+def damping_rows(rounds: int = 15) -> list[Row]:
     """The 7-DOF law (7), (10) with the URDF joint damping cancelled (``D q̇`` in the RNEA
     result) against the same law on the same arm without damping; target ≤ 1.1×. The damping is
     the xArm7's (10, 10, 5, 5, 5, 2, 2 N·m·s/rad) put on the Panda arm of the 7-DOF rows; the
-    two are timed interleaved, ``rounds`` times, and the ratio is the median of the rounds."""
+    two are timed interleaved, ``rounds`` times; each figure is the best of its rounds (on a
+    shared machine the least disturbed one), the ratio that of the best figures."""
     from fblin_ros.laws.computed_torque import computed_torque
     from fblin_ros.plants.manipulator import ManipulatorModel
 
@@ -72,17 +73,19 @@ def damping_rows(rounds: int = 7) -> list[Row]:
     bare = ManipulatorModel(base.model, damping=np.zeros(7))
     q, v = ARMS["7-DOF"][1] + 0.05, np.full(7, 0.1)
     ref = ctl.reference.derivatives(0.3)
-    with_d, without = [], []
+    t = {"law": [], "law_bare": []}
     for _ in range(rounds):
-        with_d.append(time_call(lambda: computed_torque(damped, q, v, ref, ctl.gains), repeat=3))
-        without.append(time_call(lambda: computed_torque(bare, q, v, ref, ctl.gains), repeat=3))
-    ratio = float(np.median(np.array(with_d) / np.array(without)))
+        t["law"].append(time_call(lambda: computed_torque(damped, q, v, ref, ctl.gains), repeat=3))
+        t["law_bare"].append(time_call(lambda: computed_torque(bare, q, v, ref, ctl.gains),
+                                       repeat=3))
+    best = {k: float(np.min(x)) for k, x in t.items()}
+    ratio = best["law"] / best["law_bare"]
     return [Row("7-DOF: computed-torque law without damping (baseline)",
-                float(np.median(without)) * 1e6, "µs"),
+                best["law_bare"] * 1e6, "µs"),
             Row("7-DOF: computed-torque law with joint damping D q̇ cancelled",
-                float(np.median(with_d)) * 1e6, "µs"),
+                best["law"] * 1e6, "µs"),
             Row("7-DOF: law with damping / without", ratio, "×", target=1.1,
-                note=f"median of {rounds} interleaved rounds")]
+                note=f"best of {rounds} interleaved rounds each")]
 
 
 def sim_rows() -> list[Row]:
