@@ -80,12 +80,29 @@ def computed_torque(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
     z : ndarray, shape (2n,)
         The error ``(q − q_d, q̇ − q̇_d)``, the position part wrapped on ``wrap``.
     """
-    z = np.concatenate([q, qd])
+    n = q.size
+    D = getattr(model, "viscous_damping", None)
+    if D is None:  # the model adds its own dissipation, if any, in inverse_dynamics
+        z = np.concatenate([q, qd])
+        z -= ref[:2].reshape(-1)  # (e, ė)
+        if wrap is not None:
+            z[wrap] = wrap_to_pi(z[wrap])
+        w = gains.stacked() * z  # (k_p e, k_d ė)
+        v = ref[2] - w[:n]  # (10)
+        v -= w[n:]
+        return model.inverse_dynamics(q, qd, v), z  # (7)
+    # (7) plus D q̇: one multiply gives k_p e, k_d ė and D q̇ together
+    y = np.concatenate([q, qd, qd])
+    z = y[:2 * n]
     z -= ref[:2].reshape(-1)  # (e, ė)
     if wrap is not None:
         z[wrap] = wrap_to_pi(z[wrap])
-    v = ref[2] - gains.kd * z[q.size:] - gains.kp * z[: q.size]  # (10)
-    return model.inverse_dynamics(q, qd, v), z  # (7)
+    w = gains.stacked(D) * y
+    v = ref[2] - w[:n]  # (10)
+    v -= w[n:2 * n]
+    u = model.rigid_inverse_dynamics(q, qd, v)
+    u += w[2 * n:]  # + D q̇
+    return u, z
 
 
 def pd_gravity(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,

@@ -163,6 +163,19 @@ class ChainGains:
     def eigenvalues(self) -> np.ndarray:
         return np.linalg.eigvals(self.closed_loop_matrix())
 
+    def stacked(self, extra: np.ndarray | None = None) -> np.ndarray:
+        """``(k_p, k_d)`` — and ``extra`` after them — as one read-only vector, so that a law
+        multiplies ``(e, ė[, q̇])`` by it in one operation (γ = 2 only). Cached: ``extra`` must be
+        an array that does not change (a model's read-only damping)."""
+        cache = self.__dict__.get("_stacked")
+        if cache is not None and cache[0] is extra:
+            return cache[1]
+        parts = [self.kp, self.kd] + ([] if extra is None else [np.asarray(extra, float)])
+        out = np.concatenate(parts)
+        out.setflags(write=False)
+        object.__setattr__(self, "_stacked", (extra, out))
+        return out
+
     def feedback(self, errors: np.ndarray) -> np.ndarray:
         """``Σ_j k_j ⊙ e^(j)`` for ``errors`` of shape ``(γ, p)`` (row j is the j-th derivative)."""
         return np.einsum("ij,ji->i", self.k, errors)

@@ -220,8 +220,13 @@ class ManipulatorModel:
             if arr.shape != (n,) or np.any(~np.isfinite(arr)) or np.any(arr < 0):
                 raise ModelError(f"{where}: joint {label} needs {n} finite values >= 0, got "
                                  f"{arr.tolist()}")
+        self.damping.setflags(write=False)
+        self.coulomb.setflags(write=False)
         self._damped = bool(np.any(self.damping != 0))
         self._coulomb = friction == "coulomb" and bool(np.any(self.coulomb != 0))
+        #: ``D`` when the model's whole dissipation is ``D q̇`` (no Coulomb term), else ``None``:
+        #: a law may then fold ``D q̇`` into its own arithmetic around :meth:`rigid_inverse_dynamics`
+        self.viscous_damping = self.damping if self._damped and not self._coulomb else None
         # the (cos θ, sin θ) configuration of the continuous joints
         iq, kinds_arr = np.array(iq), np.array(kinds)
         self.continuous = np.flatnonzero(kinds_arr == "continuous")
@@ -373,6 +378,11 @@ class ManipulatorModel:
         elif self._coulomb:
             tau += self.dissipation(v)
         return tau
+
+    def rigid_inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``M(q) a + C(q, q̇) q̇ + N(q)`` without the dissipation (one RNEA pass; the returned
+        array may be pinocchio's workspace)."""
+        return pin.rnea(self.model, self.data, self.configuration(q), v, a)
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """``q̈ = M⁻¹(τ − C q̇ − N − D q̇ − F σ)`` by the articulated-body algorithm (with mimic
