@@ -58,7 +58,7 @@ def law_rows() -> list[Row]:
     return rows
 
 
-def damping_rows(rounds: int = 15) -> list[Row]:
+def damping_rows(rounds: int = 300) -> list[Row]:
     """The 7-DOF law (7), (10) with the URDF joint damping cancelled (``D q̇`` in the RNEA
     result) against the same law on the same arm without damping; target ≤ 1.1×. The damping is
     the xArm7's (10, 10, 5, 5, 5, 2, 2 N·m·s/rad) put on the Panda arm of the 7-DOF rows; the
@@ -73,19 +73,33 @@ def damping_rows(rounds: int = 15) -> list[Row]:
     bare = ManipulatorModel(base.model, damping=np.zeros(7))
     q, v = ARMS["7-DOF"][1] + 0.05, np.full(7, 0.1)
     ref = ctl.reference.derivatives(0.3)
-    t = {"law": [], "law_bare": []}
-    for _ in range(rounds):
-        t["law"].append(time_call(lambda: computed_torque(damped, q, v, ref, ctl.gains), repeat=3))
-        t["law_bare"].append(time_call(lambda: computed_torque(bare, q, v, ref, ctl.gains),
-                                       repeat=3))
-    best = {k: float(np.min(x)) for k, x in t.items()}
+    calls = {"law": lambda: computed_torque(damped, q, v, ref, ctl.gains),
+             "law_bare": lambda: computed_torque(bare, q, v, ref, ctl.gains),
+             "before": lambda: _law_before_damping(bare, q, v, ref, ctl.gains)}
+    best = {k: np.inf for k in calls}
+    for _ in range(rounds):  # short alternating batches: the best is the least disturbed
+        for k, fn in calls.items():
+            t0 = time.perf_counter()
+            for _ in range(200):
+                fn()
+            best[k] = min(best[k], (time.perf_counter() - t0) / 200)
     ratio = best["law"] / best["law_bare"]
     return [Row("7-DOF: computed-torque law without damping (baseline)",
                 best["law_bare"] * 1e6, "µs"),
             Row("7-DOF: computed-torque law with joint damping D q̇ cancelled",
                 best["law"] * 1e6, "µs"),
             Row("7-DOF: law with damping / without", ratio, "×", target=1.1,
-                note=f"best of {rounds} interleaved rounds each")]
+                note=f"best of {rounds} alternating batches of 200 calls each"),
+            Row("7-DOF: law with damping / the law before damping support", best["law"]
+                / best["before"], "×", note="issue 10's law, no damping term, same batches")]
+
+
+def _law_before_damping(model, q, qd, ref, gains):
+    """The computed-torque law as it was before joint damping (issue 10), a baseline only."""
+    z = np.concatenate([q, qd])
+    z -= ref[:2].reshape(-1)
+    v = ref[2] - gains.kd * z[q.size:] - gains.kp * z[: q.size]
+    return model.rigid_inverse_dynamics(q, qd, v), z
 
 
 def sim_rows() -> list[Row]:

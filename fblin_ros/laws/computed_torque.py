@@ -87,7 +87,7 @@ def computed_torque(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
         z -= ref[:2].reshape(-1)  # (e, ė)
         if wrap is not None:
             z[wrap] = wrap_to_pi(z[wrap])
-        w = gains.stacked() * z  # (k_p e, k_d ė)
+        w = gains.kpd * z  # (k_p e, k_d ė)
         v = ref[2] - w[:n]  # (10)
         v -= w[n:]
         return model.inverse_dynamics(q, qd, v), z  # (7)

@@ -104,12 +104,15 @@ class ChainGains:
         For computed torque (γ = 2) column 0 is ``k_p`` [1/s²] and column 1 is ``k_d`` [1/s].
     kp, kd : ndarray, shape (p,)
         For γ = 2 only: ``k[:, 0]`` and ``k[:, 1]`` as contiguous vectors (``None`` otherwise).
+    kpd : ndarray, shape (2p,)
+        For γ = 2 only: ``(k_p, k_d)`` in one read-only vector.
     """
 
     k: np.ndarray
     names: tuple[str, ...] = field(default=())
     kp: np.ndarray = field(init=False, repr=False, compare=False, default=None)
     kd: np.ndarray = field(init=False, repr=False, compare=False, default=None)
+    kpd: np.ndarray = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         k = np.atleast_2d(_as_float_array(self.k, "gains"))
@@ -119,6 +122,9 @@ class ChainGains:
         if k.shape[1] == 2:
             object.__setattr__(self, "kp", np.ascontiguousarray(k[:, 0]))
             object.__setattr__(self, "kd", np.ascontiguousarray(k[:, 1]))
+            kpd = np.concatenate([self.kp, self.kd])  # (k_p, k_d): one multiply by (e, ė)
+            kpd.setflags(write=False)
+            object.__setattr__(self, "kpd", kpd)
         for i, row in enumerate(k):
             ok, reason = routh_hurwitz(row)
             label = self.names[i] if i < len(self.names) else f"output {i}"
