@@ -163,6 +163,31 @@ def test_a_joint_trajectory_on_the_topic_is_followed(harness):
     np.testing.assert_allclose(node.controller.reference.derivatives(0.0)[0], [0.2, 0.1])
 
 
+def test_a_trajectory_outside_the_position_limits_is_clipped_and_reported(harness):
+    """two_link.urdf's joints stop at ±12.566 rad: a trajectory to 20 rad is followed up to the
+    limit, and /diagnostics says WARN reference_clipped."""
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from fblin_ros.ros.conversions import duration
+
+    node, pub = setup_loop(harness)
+    pub.publish(joint_state(["joint1", "joint2"], [0.2, 0.1], [0.0, 0.0], 0.0))
+    assert harness.spin_until(lambda: commands(harness))
+    traj = JointTrajectory(joint_names=["joint1", "joint2"], points=[JointTrajectoryPoint(
+        positions=[20.0, 0.1], time_from_start=duration(0.001))])
+    tp = harness.publisher(JointTrajectory, "joint_trajectory")
+    assert harness.wait_matched(tp)
+    tp.publish(traj)
+    assert harness.spin_until(lambda: node.controller.reference.__class__.__name__
+                              == "JointTrajectoryReference")
+    pub.publish(joint_state(["joint1", "joint2"], [0.2, 0.1], [0.0, 0.0], 0.5))
+    assert harness.spin_until(lambda: len(commands(harness)) >= 2)
+    ev = node.controller.last
+    assert ev.reference[0, 0] == pytest.approx(12.566) and ev.status["clipped_joints"] == [0]
+    assert harness.spin_until(lambda: any(lvl == b"\x01" and "reference_clipped" in text
+                                          for lvl, text in diagnostics(harness)))
+
+
 def test_the_sim_rejects_a_command_of_the_wrong_length_and_holds_the_last(harness):
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState

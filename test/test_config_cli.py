@@ -107,7 +107,10 @@ def test_the_generated_file_runs_in_lockstep_over_dds_and_tracks(tmp_path, ros_e
     errs = msgs["/computed_torque/error"]
     e = np.array([m.position for m in errs])
     t = stamps(errs)
-    assert len(t) == len(msgs["/joint_states"]) == 2001
+    assert len(msgs["/joint_states"]) == 2001
+    # every answer recorded (but on a loaded machine the first few telemetry samples can be sent
+    # before the controller's writer has matched the recorder: a DDS discovery race)
+    assert len(t) >= 1990 and t[-1] == pytest.approx(2.0)
     late = t >= 1.0
     print(f"\n{arm}: max |e| over the last second {np.max(np.abs(e[late])):.3g} rad (m), "
           f"final {np.max(np.abs(e[-1])):.3g}")
@@ -115,4 +118,5 @@ def test_the_generated_file_runs_in_lockstep_over_dds_and_tracks(tmp_path, ros_e
     doc = yaml.safe_load(params.read_text())
     _, _, run = two_link_sampled_run(doc, 2.0)  # (any arm: the builders of the sections)
     n = e.shape[1]
-    np.testing.assert_allclose(e, run.error[:, :n], atol=1e-9)
+    k = np.rint(t / 1e-3).astype(int)  # the recorded steps
+    np.testing.assert_allclose(e, run.error[k, :n], atol=1e-9)

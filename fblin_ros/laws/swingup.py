@@ -144,9 +144,9 @@ def energy_pumping_pfl(model, split: JointSplit, q: np.ndarray, qd: np.ndarray,
     M22_bar, b2_bar = collocated_terms(partition(model.mass_matrix(q), model.bias(q, qd), 0.0,
                                                  split))
     E = model.energy(q, qd)
-    # the elbow error wrapped: a continuous elbow that has turned is not unwound
-    q2 = float(wrap_angle(q[a] - elbow_upright
-                          - (params.kick if E - hanging_energy < params.kick_energy else 0.0)))
+    # not wrapped: the PD stays continuous (a wrap would jump at ±π), so an elbow that has turned
+    # is unwound — what Spong's law does; the balance phase wraps its error
+    q2 = q[a] - elbow_upright - (params.kick if E - hanging_energy < params.kick_energy else 0.0)
     v = -params.k_p * q2 - params.k_d * qd[a]
     u_p = M22_bar[0, 0] * v + b2_bar[0]  # (18)
     deficit = min(max(target_energy - E, -params.energy_clip), params.energy_clip)
