@@ -57,6 +57,8 @@ setup(
             # the quadrotor's independent simulator and SE(3) baseline (pulls in pandas,
             # gymnasium, cvxopt: ~95 MB)
             "rotorpy==3.0.0",
+            # real robots' URDFs (UR, Panda, xArm7, Z1, SO-100/101, Kinova, double pendulum)
+            "example-robot-data==6.0.0",
         ],
     },
     zip_safe=True,

@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("fblin_ros.bag.play", "republish a bag on its original timing with /clock"),
     "bag": ("fblin_ros.bag.bag_cli", "bag info | reindex: what a bag holds; rebuild metadata.yaml"),
     "bench": ("fblin_ros.bench", "benchmarks that print figures (make bench)"),
+    "config": ("fblin_ros.params.generate", "write a commented params file for any fixed-base "
+               "URDF (fblin run runs it)"),
 }
 
 
