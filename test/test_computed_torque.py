@@ -18,14 +18,14 @@ ARMS = {
 
 
 def setup_arm(name, *, mass_scale=1.0, gains=None, law="computed_torque", limit=False,
-              amplitude=0.3, frequency=(0.2, 0.5)):
+              amplitude=0.3, frequency=(0.2, 0.5), **hold):
     urdf, offset = ARMS[name]
     model = ManipulatorModel.from_urdf(urdf)
     n = model.n
     ref = JointSinusoid(offset=offset, amplitude=amplitude, frequency=np.linspace(*frequency, n))
     gains = gains or joint_gains(n=n, natural_frequency=6.0, damping=0.7)
     ctl = ComputedTorqueController(model, ref, gains, law=law,
-                                   effort_limit=None if limit else np.full(n, np.inf))
+                                   effort_limit=None if limit else np.full(n, np.inf), **hold)
     plant = ManipulatorPlant(ManipulatorModel.from_urdf(urdf, mass_scale=mass_scale),
                              effort_limit=limit)
     d0 = ref.derivatives(0.0)
@@ -51,7 +51,7 @@ def test_continuous_loop_error_is_expm_of_A(arm):
 def test_sampled_loop_at_1khz_is_first_order_in_the_period(arm, bound):
     """Zero-order hold at 1 kHz: the deviation from expm(A t) z0 is O(period), stated here as a
     bound relative to |z0|, and halves when the period halves."""
-    ctl, plant, x0 = setup_arm(arm)
+    ctl, plant, x0 = setup_arm(arm, hold="zoh")
     devs = []
     for period in (1e-3, 5e-4):
         run = simulate(plant=plant, controller=ctl, x0=x0, t_final=3.0, dt=period,

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from fblin_ros.laws.gains import ChainGains, GainError
+from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.unicycle import (
     DEFAULT_POLES,
     UnicycleController,
@@ -463,10 +464,11 @@ def test_dfl_tracks_a_path_spline_exactly_once_on_it():
 # The sampled loop (a ROS loop: one update per state, command held for T = control_period),
 # compared with expm(A t) z0 at the controller's ticks on this start (0.5 m, −30°):
 # * hold="zoh": max deviation measured 0.74–0.79 · T · |z0| for T = 5–40 ms (first order);
-# * hold="midpoint" (default, the law half a period ahead): 5.9–6.2 · T² · |z0| with T taken
-#   from the stamps (the first tick, with no interval yet, holds the plain command), 0.95 · T² ·
-#   |z0| with hold_period given (second order); the steady lag after 10 s is 6.6 µm at 100 Hz
-#   (zoh: 1.1 mm).
+# * hold="midpoint" (the law half a period ahead on the plain command's arc) and "predictive"
+#   (default: half a period ahead of the closed loop predicted with (42) and ξ): 6.1–6.2 · T² ·
+#   |z0|, T measured from the stamps (the first tick, with no interval yet, holds the plain
+#   command: that tick's O(T²) kick is most of the deviation); the steady lag after 10 s is
+#   6.6 µm (midpoint) and 4.4 µm (predictive) at 100 Hz (zoh: 1.1 mm).
 def _sampled(period, **kw):
     ref = FigureEight(a=2.0, b=2.0, omega=0.3)
     ctl = UnicycleController(ref, **kw)
@@ -488,24 +490,22 @@ def test_sampled_loop_with_a_zero_order_hold_is_first_order_in_the_period():
     assert lag_half < 0.15 * 0.01  # 1.1 mm at 100 Hz
 
 
-@pytest.mark.parametrize("given", [False, True], ids=["period-from-stamps", "period-given"])
-def test_sampled_loop_with_the_midpoint_hold_is_second_order_in_the_period(given):
-    def kw(period):
-        return {"hold_period": period} if given else {}
-
-    dev, z0, lag = _sampled(0.02, **kw(0.02))
-    dev_half, _, lag_half = _sampled(0.01, **kw(0.01))
-    c = 1.2 if given else 8.0
-    assert dev <= c * 0.02**2 * z0 and dev_half <= c * 0.01**2 * z0
+@pytest.mark.parametrize("hold, lag_bound", [("midpoint", 0.1), ("predictive", 0.05)])
+def test_sampled_loop_with_a_predicted_hold_is_second_order_in_the_period(hold, lag_bound):
+    dev, z0, lag = _sampled(0.02, hold=hold)
+    dev_half, _, lag_half = _sampled(0.01, hold=hold)
+    print(f"{hold}: deviation {dev / (0.02**2 * z0):.2f}, {dev_half / (0.01**2 * z0):.2f} · T² "
+          f"|z0|; steady lag {lag:.2e} m at 50 Hz, {lag_half:.2e} m at 100 Hz")
+    assert dev <= 8.0 * 0.02**2 * z0 and dev_half <= 8.0 * 0.01**2 * z0
     assert 3.5 < dev / dev_half < 4.5
-    assert lag_half < 0.1 * 0.01**2 and lag < 0.1 * 0.02**2
+    assert lag_half < lag_bound * 0.01**2 and lag < lag_bound * 0.02**2
 
 
 def test_hold_options_are_validated():
     with pytest.raises(ValueError, match="hold"):
         UnicycleController(Circle(), hold="foh")
-    with pytest.raises(ValueError, match="hold_period"):
-        UnicycleController(Circle(), hold_period=-0.01)
+    with pytest.raises(ValueError, match="max_gap"):
+        UnicycleController(Circle(), hold=HoldConfig(max_gap=-0.01))
 
 
 def test_xi_bound_is_hit_reported_and_survived():
@@ -566,7 +566,7 @@ def test_sampled_loop_with_a_sim_side_speed_limit_reports_no_nan():
 
 def test_a_gap_in_the_stamps_restarts_xi_from_the_feedforward():
     ref = Circle(radius=2.0, omega=0.5)
-    ctl = UnicycleController(ref, max_gap=0.5)
+    ctl = UnicycleController(ref, hold=HoldConfig(max_gap=0.5))
     x0 = feedforward_state(ref.derivatives(0.0)) + np.array([0.3, 0.0, 0.0])
     ctl.reset(0.0, x0)
     for t in np.arange(0.0, 1.0, 0.01):
@@ -576,8 +576,9 @@ def test_a_gap_in_the_stamps_restarts_xi_from_the_feedforward():
     assert ctl.n_restarts == 1
     assert ctl.xi[0] == pytest.approx(1.0)  # |u1d| = R ω
     assert np.all(np.isfinite(ev.u))
+    assert ev.status["hold_fallback"]  # and that update held the plain law
     with pytest.raises(ValueError, match="max_gap"):
-        UnicycleController(ref, max_gap=0.0)
+        UnicycleController(ref, hold=HoldConfig(max_gap=0.0))
 
 
 def test_new_gains_take_effect_at_once():

@@ -602,8 +602,8 @@ def test_node_and_offline_builder_build_the_same_controller_from_the_params_file
         online = node.controller
         np.testing.assert_array_equal(online.closed_loop_matrix, offline.closed_loop_matrix)
         assert online.limits == offline.limits
-        assert (online.hold, online.hold_period, online.max_gap, online.absolute_time) == (
-            offline.hold, offline.hold_period, offline.max_gap, offline.absolute_time)
+        assert (online.hold_config, online.absolute_time) == (
+            offline.hold_config, offline.absolute_time)
         rng = np.random.default_rng(5)
         x0 = np.array([0.0, 0.5, 0.8])
         for ctl in (online, offline):

@@ -13,7 +13,8 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
-from fblin_ros.plants.manipulator import effort_limits
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.plants.manipulator import ManipulatorPlant, effort_limits
 
 
 def joint_gains(*, n: int, kp: Sequence[float] | float | None = None,
@@ -102,12 +103,16 @@ class ComputedTorqueController(Controller):
         When a torque is clipped the loop is no longer linear: ``status["saturated"]`` says so.
     law : {"computed_torque", "pd_gravity"}
         ``pd_gravity`` runs the baseline of :func:`pd_gravity` for comparisons.
+    hold : HoldConfig or str
+        The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
+        prediction integrates ``model``'s forward dynamics under this law.
     """
 
     n_xi = 0
 
     def __init__(self, model, reference, gains: ChainGains, *,
-                 effort_limit: np.ndarray | None = None, law: str = "computed_torque") -> None:
+                 effort_limit: np.ndarray | None = None, law: str = "computed_torque",
+                 hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
         n = model.n
         if gains.n_outputs != n or gains.order != 2:
@@ -121,6 +126,11 @@ class ComputedTorqueController(Controller):
         self.law = LAWS[law]
         self.effort_limit = effort_limits(model, override=effort_limit)
         self._limited = bool(np.isfinite(self.effort_limit).any())
+        self.configure_hold(hold)
+
+    def prediction_model(self) -> ManipulatorPlant:
+        """``ẋ = (q̇, M⁻¹(u − C q̇ − N))`` of the controller's model (the law clips ``u`` itself)."""
+        return ManipulatorPlant(self.model, effort_limit=False)
 
     @property
     def closed_loop_matrix(self) -> np.ndarray:

@@ -3,7 +3,9 @@
 A law is a pure function; a :class:`Controller` wraps one, holds the compensator ``ξ`` (the only
 state) and integrates it over the time stamps it is given (DESIGN.md). ``evaluate`` is the pure part
 that the continuous closed loop of ``sim.py`` calls at every integrator stage; ``update`` is what a
-sampled loop (a ROS node) calls once per state message.
+sampled loop (a ROS node) calls once per state message; the command it returns is held until the
+next one, chosen by the controller's hold (:mod:`fblin_ros.laws.hold`: the plain law, or the law
+half a period ahead of its model's prediction).
 """
 from __future__ import annotations
 
@@ -11,6 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from fblin_ros.laws.hold import ZOH, Hold, HoldConfig
 
 
 @dataclass
@@ -43,6 +47,10 @@ class Controller:
 
     ``n_xi`` is the compensator dimension (0 for static feedback). ``A`` is the designed closed-loop
     matrix of the error ``z`` returned in :class:`Evaluation`.
+
+    A controller opts in to a predicted hold by giving the model it predicts with
+    (:meth:`prediction_model`) and calling :meth:`configure_hold`; without one it holds the plain
+    law (``zoh``).
     """
 
     n_xi: int = 0
@@ -52,6 +60,51 @@ class Controller:
         self.t_last: float | None = None
         self.last: Evaluation | None = None
         self.x_last: np.ndarray | None = None  # the state of the last update
+        self.hold_config: HoldConfig = ZOH
+        self._hold: Hold | None = None
+
+    # -- the hold -----------------------------------------------------------------------------
+    def prediction_model(self):
+        """The controller's own model of the plant, for the predicted holds: an object with
+        ``dynamics(t, x, u)`` (and optionally ``clip_input``, ``exact_step``, ``angle_states``),
+        as a ``sim.py`` plant. A controller without one can only hold the plain law."""
+        raise NotImplementedError(f"{type(self).__name__} has no model to predict with: its "
+                                  "hold must be 'zoh'")
+
+    def configure_hold(self, hold: HoldConfig | str) -> None:
+        """Hold the command between states as ``hold`` says (a mode name or a
+        :class:`~fblin_ros.laws.hold.HoldConfig`, :mod:`fblin_ros.laws.hold`); ``ValueError``
+        for an unknown mode or a controller without a model to predict with."""
+        config = HoldConfig.of(hold)
+        if config.mode == "zoh":
+            self._hold = None
+        else:
+            try:
+                model = self.prediction_model()
+            except NotImplementedError as exc:
+                raise ValueError(str(exc)) from None
+            self._hold = Hold(config, model)
+        self.hold_config = config
+
+    @property
+    def hold(self) -> str:
+        """The hold mode: ``zoh``, ``midpoint`` or ``predictive``."""
+        return self.hold_config.mode
+
+    @property
+    def max_gap(self) -> float:
+        """A stamp interval longer than this [s] is a gap (:meth:`on_gap`, the hold's fallback)."""
+        return self.hold_config.max_gap
+
+    @property
+    def hold_period(self) -> float | None:
+        """The sampling period measured from the stamps [s] (None with ``zoh`` or before the
+        second state)."""
+        return None if self._hold is None else self._hold.period.value
+
+    def on_gap(self, t: float, x: np.ndarray) -> None:
+        """Called by :meth:`update` when more than ``max_gap`` passed since the last state; the
+        default does nothing (a dynamic law may restart its compensator)."""
 
     # -- the pure part ------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
@@ -71,17 +124,27 @@ class Controller:
         self.t_last = None
         self.last = None
         self.x_last = None
+        if self._hold is not None:
+            self._hold.reset()
 
     def update(self, t: float, x: np.ndarray) -> Evaluation:
-        """Advance ``ξ`` to ``t`` (explicit Euler on the last ``ξ̇``, i.e. ``v`` held) and evaluate.
+        """Advance ``ξ`` to ``t`` (explicit Euler on the last held ``ξ̇``), evaluate, and choose
+        the command to hold until the next state (``zoh``: the plain law; otherwise
+        :meth:`fblin_ros.laws.hold.Hold.command`).
 
         A time stamp that does not advance (a repeated or out-of-order message) leaves ``ξ`` as is.
+        After more than ``max_gap`` since the last state :meth:`on_gap` is called first.
         """
-        if self.n_xi and self.last is not None and self.t_last is not None:
-            dt = t - self.t_last
-            if dt > 0.0:
-                self.xi = self.constrain_compensator(self.xi + dt * self.last.xi_dot)
+        t_prev = self.t_last
+        dt = None if t_prev is None else t - t_prev
+        gap = dt is not None and dt > self.hold_config.max_gap
+        if gap:
+            self.on_gap(t, x)
+        if self.n_xi and self.last is not None and dt is not None and dt > 0.0:
+            self.xi = self.constrain_compensator(self.xi + dt * self.last.xi_dot)
         ev = self.evaluate(t, x, self.xi)
+        if self._hold is not None:
+            ev = self._hold.command(self, t, x, ev, dt, gap)
         if self.t_last is None or t >= self.t_last:
             self.t_last = t
         self.last = ev

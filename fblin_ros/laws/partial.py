@@ -38,11 +38,12 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
+from fblin_ros.laws.hold import HoldConfig
 # the split (11) and its blocks (12)–(13) are part of this law's interface: importable from here
 from fblin_ros.laws.joint_split import (COLLOCATED, MODES, NONCOLLOCATED, Blocks,  # noqa: F401
                                         JointSplit, PartialLinearizationError, check_mode,
                                         partition)
-from fblin_ros.plants.manipulator import effort_limits
+from fblin_ros.plants.manipulator import ManipulatorPlant, effort_limits
 
 #: Default coupling threshold ``c_min`` on ``σ_min(M12) / tr M``.
 DEFAULT_COUPLING_THRESHOLD = 1e-2
@@ -227,6 +228,9 @@ class PFLController(Controller):
     effort_limit : ndarray, optional
         ``|u_i| ≤ effort_limit_i``; default the model's limits for the actuated joints (``inf`` when
         unknown). A clipped command is flagged ``status["saturated"]``.
+    hold : HoldConfig or str
+        The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
+        prediction integrates ``model``'s forward dynamics with zero torque on the passive joints.
 
     Notes
     -----
@@ -243,7 +247,8 @@ class PFLController(Controller):
                  passive: Sequence[str] | None = None, actuated: Sequence[str] | None = None,
                  mode: str = COLLOCATED,
                  coupling_threshold: float = DEFAULT_COUPLING_THRESHOLD,
-                 effort_limit: np.ndarray | None = None) -> None:
+                 effort_limit: np.ndarray | None = None,
+                 hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
         self.mode = check_mode(mode)
         self.split = JointSplit.from_names(model.joint_names, passive=passive, actuated=actuated)
@@ -265,6 +270,12 @@ class PFLController(Controller):
         self.coupling_threshold = float(coupling_threshold)
         self.n = int(model.n)
         self.effort_limit = effort_limits(model, self.split.actuated, effort_limit)
+        self.configure_hold(hold)
+
+    def prediction_model(self) -> ManipulatorPlant:
+        """Form (11) of the controller's model: ``u`` on the actuated joints, zero on the passive
+        ones (the law clips ``u`` itself)."""
+        return ManipulatorPlant(self.model, self.split.actuated_names, effort_limit=False)
 
     def set_reference(self, reference) -> None:
         """Follow ``reference`` from now on: one dimension per output joint, with ``ÿ_d`` (order

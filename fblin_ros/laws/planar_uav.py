@@ -35,7 +35,8 @@ from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.flatness import (FeasibilityReport, FlatnessError, flat_state,
                                      reference_feasibility)
 from fblin_ros.laws.gains import ChainGains, GainError
-from fblin_ros.plants.planar_uav import PlanarUAVParams
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams
 
 OUTPUT_NAMES = ("y", "z")
 #: Default closed-loop poles [1/s] of each axis' 4th-order error chain.
@@ -201,6 +202,9 @@ class PlanarUAVController(Controller):
         ``dim == 2`` (world ``y, z``), ``order ≥ 4``.
     thrust_min : float, optional
         Singularity guard [N]; default ``0.05 m g``. Must lie in ``(0, u1_max)``.
+    hold : HoldConfig or str
+        The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
+        prediction integrates (48)–(49) of ``params`` (its actuator limits applied) with ``ξ``.
 
     ``evaluate`` returns ``Evaluation.error = z = (e, ė, ë, e⃛)`` stacked as ``ChainGains``
     stacks it, so ``closed_loop_matrix`` is the lecture's ``A`` and ``ż = A z`` while no guard or limit
@@ -212,7 +216,7 @@ class PlanarUAVController(Controller):
     n_xi = 2
 
     def __init__(self, params: PlanarUAVParams, gains: ChainGains, reference, *,
-                 thrust_min: float | None = None) -> None:
+                 thrust_min: float | None = None, hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
         tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
         if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
@@ -224,6 +228,11 @@ class PlanarUAVController(Controller):
         #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
         self.reference_report: FeasibilityReport | None = None
         self.set_reference(reference)
+        self.configure_hold(hold)
+
+    def prediction_model(self) -> PlanarUAV:
+        """(48)–(49) with the controller's ``m``, ``J``, ``g`` and actuator limits."""
+        return PlanarUAV(self.params, limits=True)
 
     def set_gains(self, gains: ChainGains) -> None:
         """Use new ``K0..K3`` (shape (2, 4), already Hurwitz-checked by :class:`ChainGains`)."""

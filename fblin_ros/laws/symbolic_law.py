@@ -25,7 +25,9 @@ from scipy.linalg import block_diag
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, companion_matrix
+from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.symbolic.derive import CompiledDerivation, Derivation, equilibrium_input
+from fblin_ros.symbolic.plant import ModelPlant
 
 #: Default closed-loop poles [1/s] of a chain of order γ: the first γ of these.
 DEFAULT_POLES = (-2.0, -2.5, -3.0, -3.5, -4.0, -4.5, -5.0, -5.5)
@@ -101,12 +103,17 @@ class SymbolicController(Controller):
     u_min, u_max : sequence of float, optional
         Input limits [input units]; a clipped command sets ``status["saturated"]`` (the loop is then
         not linear).
+    hold : HoldConfig or str
+        The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
+        prediction integrates the model's ``f + g u`` (the original model, before any extension)
+        and the compensator with the law.
     """
 
     def __init__(self, derivation: Derivation, reference, gains: Sequence[ChainGains] | None = None,
                  *, compiled: CompiledDerivation | None = None, xi0: Sequence[float] | None = None,
                  singular_tol: float = 1e-9, u_min: Sequence[float] | None = None,
-                 u_max: Sequence[float] | None = None) -> None:
+                 u_max: Sequence[float] | None = None,
+                 hold: HoldConfig | str = HoldConfig()) -> None:
         d = derivation
         orig = d.original
         self.derivation = d
@@ -147,6 +154,12 @@ class SymbolicController(Controller):
         self.set_reference(reference)
         self.set_gains(gains if gains is not None else output_gains(self.gamma,
                                                                      names=self.output_names))
+        self.configure_hold(hold)
+
+    def prediction_model(self):
+        """``ẋ = f(x) + g(x) u`` of the model the law was derived from (before any extension;
+        the law clips ``u`` itself)."""
+        return ModelPlant(self.derivation.original)
 
     def _limit(self, value, default: float, name: str) -> np.ndarray:
         if value is None:

@@ -33,7 +33,8 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
-from fblin_ros.plants.unicycle import arc_step
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.plants.unicycle import Unicycle
 
 # A reference speed² [m²/s²] below which the heading of the reference is undefined.
 _SPEED2_EPS = 1e-18
@@ -129,11 +130,6 @@ class UnicycleGains:
 DEFAULT_POLES = (-1.5, -1.5)
 """Default closed-loop poles of each axis [1/s]: ``k_p = 2.25``, ``k_d = 3``."""
 
-#: how :meth:`UnicycleController.update` holds the command until the next state (the first is
-#: the default)
-HOLD_MODES = ("midpoint", "zoh")
-#: a gap between states longer than this [s] restarts ``ξ`` from the feedforward (default)
-MAX_GAP = 0.5
 #: the safe commands of :meth:`UnicycleController.safe_command`
 SAFE_MODES = ("zero",)
 
@@ -311,11 +307,14 @@ class UnicycleController(Controller):
        it the DFL would keep the robot creeping at ``ξ_min`` around a stopped goal. When the
        reference moves again the law resumes with ``ξ = σ ξ_min``.
     4. ``|u2| ≤ max_turn_rate`` (``saturated`` when it clips).
-    5. A gap of more than ``max_gap`` [s] between two states restarts ``ξ`` as in rule 1.
+    5. A gap of more than ``max_gap`` [s] between two states restarts ``ξ`` as in rule 1
+       (:meth:`on_gap`).
 
-    In a sampled loop (:meth:`update`, what a node calls once per odometry) the command held
-    until the next state is the law half a period ahead (``hold="midpoint"``), which makes the
-    sampled error O(T²); ``hold="zoh"`` holds the plain command (O(T)).
+    In a sampled loop (``update``, what a node calls once per odometry) the command held until
+    the next state is chosen by ``hold`` (:mod:`fblin_ros.laws.hold`): ``predictive`` (default)
+    and ``midpoint`` evaluate the law half a period ahead — of the closed loop predicted with
+    the kinematics (42) and ``ξ``, or of the pose reached on the arc of the plain command — which
+    makes the sampled error O(T²); ``zoh`` holds the plain command (O(T)).
 
     The reference's time is ``t − t0`` (``t0`` given to :meth:`reset`) unless ``absolute_time``.
     """
@@ -324,20 +323,8 @@ class UnicycleController(Controller):
 
     def __init__(self, reference, gains: UnicycleGains | None = None,
                  limits: UnicycleLimitsConfig | None = None, absolute_time: bool = False,
-                 max_gap: float = MAX_GAP, hold: str = HOLD_MODES[0],
-                 hold_period: float = 0.0) -> None:
+                 hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
-        if not (math.isfinite(max_gap) and max_gap > 0):
-            raise ValueError(f"max_gap must be a number of seconds > 0, got {max_gap}")
-        if hold not in HOLD_MODES:
-            raise ValueError(f"hold must be one of {list(HOLD_MODES)}, got {hold!r}")
-        if not (math.isfinite(hold_period) and hold_period >= 0):
-            raise ValueError(f"hold_period must be a number of seconds >= 0 (0: from the "
-                             f"stamps), got {hold_period}")
-        self.max_gap = float(max_gap)
-        self.hold = hold
-        self.hold_period = float(hold_period)
-        self._period = self.hold_period
         self.t_origin = 0.0
         self.set_reference(reference, absolute_time)
         self.set_gains(gains or UnicycleGains.from_poles(DEFAULT_POLES))
@@ -349,6 +336,12 @@ class UnicycleController(Controller):
         self._w_max = lim.max_turn_rate
         self._r2 = lim.stop_radius * lim.stop_radius
         self.n_restarts = 0
+        self.configure_hold(hold)
+
+    def prediction_model(self) -> Unicycle:
+        """The kinematics (42), without drive limits (the law keeps its own); a held command is
+        followed on its exact arc."""
+        return Unicycle()
 
     # -- configuration -----------------------------------------------------------------------
     def set_gains(self, gains: UnicycleGains) -> None:
@@ -378,9 +371,8 @@ class UnicycleController(Controller):
 
     def reset(self, t0: float, x0: np.ndarray) -> None:
         """Start a run at ``t0`` [s] from ``x0``: the reference clock, ``ξ0`` (rule 1) and the
-        hold period estimate start afresh."""
+        hold (period estimate, model correction) start afresh."""
         self.t_origin = float(t0)
-        self._period = self.hold_period
         super().reset(t0, x0)
 
     def safe_command(self, mode: str = "zero") -> np.ndarray:
@@ -396,47 +388,12 @@ class UnicycleController(Controller):
         speed = math.hypot(r[2], r[3])
         return np.array([self._sigma * min(max(speed, self._xi_lo), self._xi_hi)])
 
-    def update(self, t: float, x: np.ndarray) -> Evaluation:
-        """One sampled-loop step: advance ``ξ`` over the stamps, evaluate, and pick the command
-        to hold until the next state.
-
-        ``hold="midpoint"`` (default): the command is the law evaluated half a period ahead, at
-        the pose predicted by holding the plain command (an arc of (42)) and at ``ξ + ξ̇ T/2``;
-        ``ξ`` is then integrated with that midpoint ``ξ̇``. The held command approximates the
-        average of the continuous law over the hold, so the sampled loop's deviation from
-        ``ż = A z`` is O(T²) instead of the zero-order hold's O(T). ``T`` is ``hold_period``, or
-        the last interval between stamps when that is 0. ``hold="zoh"``: the plain command.
-        The returned error and reference are those at ``t`` (the measurement).
-
-        After a gap of more than ``max_gap`` [s] between states (a dropped link, a paused bag)
-        ``ξ`` restarts from the feedforward speed instead of extrapolating over the gap.
-        """
-        t_prev = self.t_last
-        if t_prev is not None and t - t_prev > self.max_gap:
-            self.xi = self.initial_compensator(t, x)
-            self.last = None
-            self.n_restarts += 1
-        elif t_prev is not None and t > t_prev and not self.hold_period:
-            self._period = t - t_prev
-        if self.last is not None and t_prev is not None and t > t_prev:
-            # explicit Euler over the stamps with the ξ̇ of the command held since t_prev
-            self.xi = np.array((self._clamp(float(self.xi[0]) + (t - t_prev)
-                                            * float(self.last.xi_dot[0])),))
-        x1, x2, x3 = float(x[0]), float(x[1]), float(x[2])
-        xi = float(self.xi[0])
-        u1, u2, xi_dot, err, r, status = self._law(t, x1, x2, x3, xi)
-        if self.hold == "midpoint" and self._period > 0.0:
-            h = 0.5 * self._period
-            xm1, xm2, xm3 = arc_step(x1, x2, x3, u1, u2, h)
-            u1, u2, xi_dot, _, _, status = self._law(t + h, xm1, xm2, xm3,
-                                                      self._clamp(xi + h * xi_dot))
-        ev = Evaluation(u=np.array((u1, u2)), xi_dot=np.array((xi_dot,)), error=np.array(err),
-                        reference=np.array(r).reshape(3, 2), status=status)
-        if t_prev is None or t >= t_prev:
-            self.t_last = t
-        self.last = ev
-        self.x_last = x
-        return ev
+    def on_gap(self, t: float, x: np.ndarray) -> None:
+        """Rule 5: after a gap (a dropped link, a paused bag) ``ξ`` restarts from the feedforward
+        speed instead of extrapolating over the gap."""
+        self.xi = self.initial_compensator(t, x)
+        self.last = None
+        self.n_restarts += 1
 
     def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
         """``σ ξ`` clamped into ``[ξ_min, max_speed]`` (rule 2)."""

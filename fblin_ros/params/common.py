@@ -1,6 +1,11 @@
-"""The parameters every controller node and every sim node has, beside their own."""
+"""The parameters every controller node and every sim node has, beside their own, and the hold
+parameters of every controller that predicts with a model (:data:`HOLD_PARAMS`)."""
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
+from fblin_ros.laws.hold import HOLD_MODES, STAGES, HoldConfig
 from fblin_ros.params.spec import Param, one_of
 
 #: every controller node (:class:`fblin_ros.ros.controller_node.ControllerNode`)
@@ -41,3 +46,34 @@ SIM_NODE_PARAMS = (
     Param("noise_std", 0.0, "std. dev. of Gaussian noise added to published states", minimum=0.0),
     Param("seed", 0, "seed of the measurement noise", kind="int"),
 )
+
+
+def _stages(v) -> None:
+    if v not in STAGES:
+        raise ValueError(f"must be one of {list(STAGES)} (Euler, midpoint method, RK4), got {v}")
+
+
+_HOLD = HoldConfig()  # the law's defaults
+#: how a controller holds its command between states (:mod:`fblin_ros.laws.hold`); a controller
+#: that predicts with its model lists these in its spec and builds with :func:`hold_from`
+HOLD_PARAMS = (
+    Param("hold", _HOLD.mode, "command held until the next state: predictive (the law half a "
+          "period ahead of the closed loop predicted with the controller's model; O(T²) "
+          "sampled error) | midpoint (half a period ahead of the plain command's open loop; "
+          "O(T²)) | zoh (the plain law; O(T)). T is measured from the state stamps",
+          kind="string", check=one_of(*HOLD_MODES)),
+    Param("max_gap", _HOLD.max_gap, "a stamp interval longer than this is a gap [s]: that update "
+          "holds the plain law and warns hold_fallback (the unicycle also restarts ξ); longer "
+          "intervals never enter the measured period", minimum=1e-6),
+    Param("hold_stages", _HOLD.stages, "Runge–Kutta stages of the prediction over half a period: "
+          "1 (Euler) | 2 (midpoint method) | 4 (RK4)", kind="int", check=_stages),
+    Param("hold_correction", _HOLD.correction, "weight of the newest interval's residual in the "
+          "model correction the prediction adds (0: the model alone, 1: the last residual)",
+          minimum=0.0, maximum=1.0),
+)
+
+
+def hold_from(values: Mapping[str, Any]) -> HoldConfig:
+    """The :class:`~fblin_ros.laws.hold.HoldConfig` of resolved :data:`HOLD_PARAMS` values."""
+    return HoldConfig(mode=values["hold"], max_gap=values["max_gap"],
+                      stages=values["hold_stages"], correction=values["hold_correction"])

@@ -17,6 +17,7 @@ from fblin_ros.laws.computed_torque import LAWS, SAFE_MODES, ComputedTorqueContr
 from fblin_ros.laws.gains import ChainGains
 from fblin_ros.laws.joint_split import COLLOCATED, MODES, JointSplit
 from fblin_ros.laws.partial import DEFAULT_COUPLING_THRESHOLD, PFLController
+from fblin_ros.params.common import HOLD_PARAMS, hold_from
 from fblin_ros.params.spec import Param, one_of, resolve
 from fblin_ros.paths import resolve_path
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant, ModelError
@@ -100,6 +101,7 @@ COMPUTED_TORQUE_PARAMS = (
     GRAVITY,
     *JOINT_GAIN_PARAMS,
     *JOINT_REFERENCE_PARAMS,
+    *HOLD_PARAMS,
 )
 
 
@@ -126,7 +128,7 @@ def computed_torque_from_params(values: Mapping[str, Any] | None = None, *,
     command_joints(v, model)
     return ComputedTorqueController(
         model, joint_reference_from(v, model.n), joint_gains_from(v, model.joint_names),
-        law=v["law"], effort_limit=v["effort_limits"])
+        law=v["law"], effort_limit=v["effort_limits"], hold=hold_from(v))
 
 
 # -- pfl_controller -------------------------------------------------------------------------------
@@ -146,6 +148,7 @@ PFL_PARAMS = (
     GRAVITY,
     *JOINT_GAIN_PARAMS,
     *JOINT_REFERENCE_PARAMS,
+    *HOLD_PARAMS,
 )
 
 
@@ -170,7 +173,8 @@ def pfl_from_params(values: Mapping[str, Any] | None = None, *,
     return PFLController(
         model, joint_reference_from(v, len(output)), joint_gains_from(v, output),
         passive=split.passive_names, actuated=split.actuated_names, mode=v["mode"],
-        coupling_threshold=v["coupling_threshold"], effort_limit=v["effort_limits"])
+        coupling_threshold=v["coupling_threshold"], effort_limit=v["effort_limits"],
+        hold=hold_from(v))
 
 
 # -- manipulator_sim ------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ import numpy as np
 
 from fblin_ros.laws.gains import GainError
 from fblin_ros.laws.symbolic_law import SAFE_MODES, SymbolicController, output_gains
+from fblin_ros.params.common import HOLD_PARAMS, hold_from
 from fblin_ros.params.spec import Param, default_of, one_of, resolve
 from fblin_ros.paths import resolve_path
 from fblin_ros.references.joint import JointSinusoid, Setpoint
@@ -110,6 +111,7 @@ MODEL_CONTROLLER_PARAMS = (
     Param("u_max", None, "upper input limits, one per input", kind="double_array"),
     Param("safe_mode", SAFE_MODES[0], "command on a bad or stale state or a singular G: zero | "
           "equilibrium (the input u* holding x*)", kind="string", check=one_of(*SAFE_MODES)),
+    *HOLD_PARAMS,
 )
 
 
@@ -182,7 +184,7 @@ def model_controller_from_params(values: Mapping[str, Any] | None = None, *,
     ref = model_reference_from(v, len(d.gamma), reference_order(d))
     return SymbolicController(d, ref, model_gains_from(v, d.gamma, d.model.output_names),
                               xi0=v["xi0"], singular_tol=v["singular_tol"], u_min=v["u_min"],
-                              u_max=v["u_max"])
+                              u_max=v["u_max"], hold=hold_from(v))
 
 
 # -- model_sim ------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ import numpy as np
 from fblin_ros.laws.flatness import flat_state
 from fblin_ros.laws.planar_uav import (DEFAULT_POLES, SAFE_MODES, InfeasibleReference,
                                        PlanarUAVController, planar_uav_gains)
+from fblin_ros.params.common import HOLD_PARAMS, hold_from
 from fblin_ros.params.spec import Param, default_of, one_of, resolve
 from fblin_ros.plants.planar_uav import STATE_NAMES, PlanarUAV, PlanarUAVParams
 from fblin_ros.references.minsnap import MinimumSnap
@@ -135,6 +136,7 @@ PLANAR_UAV_CONTROLLER_PARAMS = (
     Param("safe_mode", SAFE_MODES[0], "command on a bad or stale state: hover (m g, 0) | zero",
           kind="string", check=one_of(*SAFE_MODES)),
     Param("base_frame", "base_link", "frame of cmd_wrench", kind="string"),
+    *HOLD_PARAMS,
 )
 
 
@@ -162,7 +164,8 @@ def planar_uav_from_params(values: Mapping[str, Any] | None = None) -> PlanarUAV
     v = resolve(PLANAR_UAV_CONTROLLER_PARAMS, values)
     vehicle, gains = vehicle_from(v), planar_uav_gains_from(v)
     ref, horizon = planar_uav_reference_from(v)
-    ctl = PlanarUAVController(vehicle, gains, ref, thrust_min=v["thrust_min"] or None)
+    ctl = PlanarUAVController(vehicle, gains, ref, thrust_min=v["thrust_min"] or None,
+                              hold=hold_from(v))
     horizon = v["check_horizon"] or min(horizon, MAX_CHECK_HORIZON)
     t_begin = getattr(ref, "t_start", 0.0)
     try:

@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from fblin_ros.laws.unicycle import (DEFAULT_POLES, HOLD_MODES, MAX_GAP, UnicycleController,
-                                     UnicycleGains, UnicycleLimitsConfig)
+from fblin_ros.laws.unicycle import (DEFAULT_POLES, UnicycleController, UnicycleGains,
+                                     UnicycleLimitsConfig)
+from fblin_ros.params.common import HOLD_PARAMS, hold_from
 from fblin_ros.params.spec import Param, default_of, one_of, resolve
 from fblin_ros.plants.unicycle import Unicycle, UnicycleLimits
 from fblin_ros.references.planar import Circle, FigureEight, StopAndRestart, StraightLine
@@ -93,13 +94,7 @@ UNICYCLE_CONTROLLER_PARAMS = (
           kind="bool"),
     Param("stop_radius", _LIMITS.stop_radius, "standstill radius around a reference at rest "
           "[m]; 0 disables standstill", minimum=0.0),
-    Param("max_gap", MAX_GAP, "a gap between odometry stamps longer than this restarts ξ "
-          "from the feedforward [s]", minimum=1e-6),
-    Param("hold", HOLD_MODES[0], "command held until the next odometry: midpoint (the law "
-          "half a period ahead, O(T²) sampled error) | zoh (the plain law, O(T))",
-          kind="string", check=one_of(*HOLD_MODES)),
-    Param("hold_period", default_of(UnicycleController, "hold_period"), "the odometry period T "
-          "for the midpoint hold [s]; 0 takes it from the stamps", minimum=0.0),
+    *HOLD_PARAMS,
     Param("use_stamped_cmd_vel", False, "publish geometry_msgs/TwistStamped instead of "
           "Twist", kind="bool"),
     Param("base_frame", "base_link", "frame_id of a TwistStamped command", kind="string"),
@@ -170,8 +165,7 @@ def unicycle_from_params(values: Mapping[str, Any] | None = None) -> UnicycleCon
     """
     v = resolve(UNICYCLE_CONTROLLER_PARAMS, values)
     return UnicycleController(unicycle_reference_from(v), unicycle_gains_from(v),
-                              unicycle_limits_from(v), absolute_time=True, max_gap=v["max_gap"],
-                              hold=v["hold"], hold_period=v["hold_period"])
+                              unicycle_limits_from(v), absolute_time=True, hold=hold_from(v))
 
 
 # -- unicycle_sim ---------------------------------------------------------------------------------

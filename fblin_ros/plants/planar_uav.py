@@ -93,6 +93,8 @@ class PlanarUAV:
     n_u = 2
     state_names = STATE_NAMES
     input_names = ("thrust", "torque")
+    #: the roll wraps at ±π (odometry reports it in (−π, π])
+    angle_states = (ROLL,)
 
     def __init__(self, params: PlanarUAVParams | None = None, *, limits: bool = True) -> None:
         self.params = params or PlanarUAVParams()

@@ -89,6 +89,8 @@ class Unicycle:
     n_u = 2
     state_names = ("x", "y", "yaw")
     input_names = ("linear_x", "angular_z")
+    #: the yaw wraps at ±π (odometry reports it in (−π, π])
+    angle_states = (2,)
 
     def __init__(self, limits: UnicycleLimits | None = None) -> None:
         self.limits = limits or UnicycleLimits()
