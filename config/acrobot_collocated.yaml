@@ -27,6 +27,7 @@ pfl_controller:
     kp: [25.0]                    # [1/s²]
     kd: [10.0]                    # [1/s]
     coupling_threshold: 0.01    # noncollocated: sigma_min(M12)/trace(M) below this is flagged
+    hold: predictive            # held command: predictive | midpoint | zoh
     reference:                  # for the output joint(s)
       type: sinusoid
       offset: [0.0]

@@ -26,6 +26,7 @@ model_controller:
       phase: [0.0]
     state_timeout: 0.5                # [s] of silence before the safe command
     safe_mode: zero                   # zero | equilibrium
+    hold: predictive                  # held command: predictive | midpoint (the law half a period ahead) | zoh
 recorder:
   ros__parameters:
     topics: [/state, /input, /model_controller/reference, /model_controller/error]

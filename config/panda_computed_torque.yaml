@@ -22,6 +22,7 @@ computed_torque:
       offset: [0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7]
       amplitude: [0.3]
       frequency: [0.3]
+    hold: predictive                  # held command: predictive | midpoint (the law half a period ahead) | zoh
 recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /computed_torque/reference,

@@ -27,6 +27,7 @@ computed_torque:
       frequency: [0.25, 0.4]            # [Hz]
     state_timeout: 0.5                  # [s] of silence before the safe command
     safe_mode: gravity                  # gravity | zero
+    hold: predictive                  # held command: predictive | midpoint (the law half a period ahead) | zoh
 recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /computed_torque/reference,

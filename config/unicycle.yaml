@@ -29,8 +29,8 @@ unicycle_controller:
     max_turn_rate: 3.0          # |cmd_vel.angular.z| [rad/s]
     reverse: false
     stop_radius: 0.05           # stand still within this of a reference at rest [m]
-    hold: midpoint              # held command: the law half an odom period ahead | zoh
-    hold_period: 0.0            # odom period for the midpoint hold [s]; 0 = from the stamps
+    hold: predictive            # held command: predictive | midpoint (the law half a period ahead) | zoh
+    max_gap: 0.5                # a longer gap between odom stamps restarts xi, holds the plain law [s]
     state_timeout: 0.5          # no odometry for this long -> zero Twist + ERROR [s]
     use_stamped_cmd_vel: false  # true for diff_drive_controller on Jazzy
     base_frame: base_link

@@ -8,7 +8,8 @@ which role (:mod:`fblin_ros.bag.contracts`), then reads the bag once
 (:meth:`fblin_ros.bag.reader.BagReader.scan`), handing each message to the handler of its topic's
 role (:mod:`fblin_ros.bag.handlers`):
 
-* the error telemetry → tracking metrics, the ``expm(A t) z0`` prediction and the identified
+* the error telemetry → tracking metrics, the ``expm(A t) z0`` prediction (for a sampled loop:
+  the designed ``A`` discretized with its hold, at the bag's own period) and the identified
   eigenvalues (:mod:`fblin_ros.bag.metrics`, :mod:`fblin_ros.bag.identify`);
 * the command topic → effort, when the error telemetry carries none (WrenchStamped
   ``(force.z, torque.x)``, Twist ``(linear.x, angular.z)``, arrays);
@@ -41,6 +42,7 @@ from fblin_ros.bag.handlers import CommandRole, DiagnosticsRole, ErrorRole, Refe
 from fblin_ros.bag.reader import BagReader
 from fblin_ros.bag.report import Analysis
 from fblin_ros.bag.streams import PLOT_POINTS, TopicStats
+from fblin_ros.laws.hold import HoldConfig, SampledLoop
 from fblin_ros.ros import topics
 
 
@@ -104,6 +106,10 @@ def _results(analysis: Analysis, roles: LoopTopics, error: ErrorRole | None,
     if acc.A is not None:
         analysis.designed_eigenvalues = sorted(
             (complex(v) for v in np.linalg.eigvals(acc.A)), key=lambda v: (v.real, v.imag))
+        if acc.sampled is not None and acc.period:
+            analysis.hold = acc.sampled.hold.mode
+            analysis.sample_period = acc.period
+            analysis.sampled_eigenvalues = acc.sampled.eigenvalues(acc.period)
     else:
         analysis.notes.append("no closed-loop matrix (pass the controller's parameter file): "
                               "no expm(A t) z0 prediction")
@@ -119,7 +125,9 @@ def _results(analysis: Analysis, roles: LoopTopics, error: ErrorRole | None,
 
 
 def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
-                closed_loop: Callable[[LoopTopics, list[str]], np.ndarray | None] | None = None,
+                hold: HoldConfig | str | None = None,
+                closed_loop: Callable[[LoopTopics, list[str]],
+                                      np.ndarray | SampledLoop | None] | None = None,
                 loop: str | None = None, controller: str | None = None,
                 settle_fraction: float = 0.02, settle_abs: float = 1e-3,
                 progress: bool = False, plot_points: int = PLOT_POINTS) -> Analysis:
@@ -132,9 +140,12 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
     A : ndarray (n_z, n_z), optional
         The designed closed-loop matrix of the error state ``z`` (``z = (e, ė)`` for the
         JointState telemetry of a relative-degree-2 loop).
+    hold : HoldConfig or str, optional
+        With ``A``: the bag is a sampled loop's with this hold; the prediction is the designed
+        ``A`` discretized with it at the bag's own period (None: ``expm(A t) z0``).
     closed_loop : callable, optional
-        ``closed_loop(roles, output_names) -> A or None``, asked once the outputs are known
-        (e.g. from the controller's parameter file: :mod:`fblin_ros.bag.analyze_cli`).
+        ``closed_loop(roles, output_names) -> A, SampledLoop or None``, asked once the outputs
+        are known (e.g. from the controller's parameter file: :mod:`fblin_ros.bag.analyze_cli`).
     loop, controller : str, optional
         Force a loop contract / pick one controller's telemetry (:func:`find_loop`).
     settle_fraction, settle_abs : float
@@ -163,7 +174,8 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
 
     error = None if roles.error is None else ErrorRole(
         roles.error, types[roles.error], roles, analysis.notes, A=A, closed_loop=closed_loop,
-        settle_fraction=settle_fraction, settle_abs=settle_abs, plot_points=plot_points)
+        settle_fraction=settle_fraction, settle_abs=settle_abs, plot_points=plot_points,
+        hold=hold)
     data_topics: set[str] = set()  # the topics whose payloads are read (scan)
     decode = command_decoder(types.get(roles.command)) if roles.command else None
     command = None if decode is None else CommandRole(

@@ -1,9 +1,11 @@
 """``fblin analyze BAG`` and ``fblin compare BAG1 BAG2 ...``.
 
-The designed closed-loop matrix ``A`` (for the ``expm(A t) z0`` prediction) comes from the
-controller's parameter file: ``--params FILE``, or ``params.yaml`` inside the bag directory, or
-the file named by the bag's ``custom_data: params_file``. Gains are read as the nodes read them:
-``kp``/``kd``, ``natural_frequency``/``damping`` or ``poles``.
+The designed closed-loop matrix ``A`` and the controller's hold come from the controller's
+parameter file: ``--params FILE``, or ``params.yaml`` inside the bag directory, or the file named
+by the bag's ``custom_data: params_file``. Gains are read as the nodes read them: ``kp``/``kd``,
+``natural_frequency``/``damping`` or ``poles``. A bag of a ROS loop is a sampled loop's: its
+error is predicted by the designed ``A`` discretized with that hold at the bag's own period
+(:func:`fblin_ros.params.sampled_loop_from_params`), not by the continuous ``expm(A t) z0``.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ import yaml
 from fblin_ros.bag.analysis import analyze_bag
 from fblin_ros.bag.contracts import CONTRACTS_BY_NAME, LoopTopics, find_loop
 from fblin_ros.bag.report import Analysis
-from fblin_ros.params import CONTROLLERS, closed_loop_from_params
+from fblin_ros.params import CONTROLLERS, sampled_loop_from_params
 from fblin_ros.params.spec import flatten
 
 # -- parameters → A -------------------------------------------------------------------------------
@@ -85,8 +87,9 @@ def _bag_params_file(bag: Path) -> Path | None:
 
 
 def closed_loop_provider(params_file: str | Path | None, bag: Path, notes: list[str]):
-    """A ``closed_loop(roles, names)`` callback for :func:`analyze_bag`: ``A`` of the controller
-    the params file configures, built by the same builder as the node."""
+    """A ``closed_loop(roles, names)`` callback for :func:`analyze_bag`: the sampled loop (``A``
+    and hold) of the controller the params file configures, built by the same builder as the
+    node."""
     path = Path(params_file) if params_file else _bag_params_file(bag)
     if path is None:
         return None, None
@@ -100,7 +103,7 @@ def closed_loop_provider(params_file: str | Path | None, bag: Path, notes: list[
             return None
         node, values = found
         try:
-            return closed_loop_from_params(node, values, len(names))
+            return sampled_loop_from_params(node, values, len(names))
         except (ValueError, FileNotFoundError) as exc:
             notes.append(f"{path}: the {node} section gives no closed loop: {exc}")
             return None

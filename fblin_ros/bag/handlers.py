@@ -20,13 +20,15 @@ from fblin_ros.bag.contracts import ErrorLayout, LoopTopics, array_layout, joint
 from fblin_ros.bag.metrics import EffortStats, ErrorAccumulator
 from fblin_ros.bag.reader import BagReader
 from fblin_ros.bag.streams import BATCH, Decimated, FlagTimes, TopicStats
+from fblin_ros.laws.hold import HoldConfig, SampledLoop
 from fblin_ros.ros import topics
 
 
 class ErrorRole:
     """``<controller>/error`` → rows ``(t_ns, z, u)`` → :class:`ErrorAccumulator`, in batches.
 
-    The first message fixes the layout (and ``A``, from ``closed_loop`` when not given); the
+    The first message fixes the layout (and ``A``, from ``closed_loop`` when not given: a matrix,
+    or a :class:`~fblin_ros.laws.hold.SampledLoop` naming the hold of a sampled loop too); the
     second decides the time base: header stamps, or receive times when the stamps do not
     advance (unstamped telemetry). JointState messages after that are kept undecoded and read a
     block at a time (:meth:`fblin_ros.bag.cdr.JointStateDecoder.decode_batch`); a block with a
@@ -36,12 +38,14 @@ class ErrorRole:
 
     def __init__(self, topic: str, msg_type: str, roles: LoopTopics, notes: list[str], *,
                  A: np.ndarray | None,
-                 closed_loop: Callable[[LoopTopics, list[str]], np.ndarray | None] | None,
-                 settle_fraction: float, settle_abs: float, plot_points: int) -> None:
+                 closed_loop: Callable[[LoopTopics, list[str]],
+                                       np.ndarray | SampledLoop | None] | None,
+                 settle_fraction: float, settle_abs: float, plot_points: int,
+                 hold: HoldConfig | str | None = None) -> None:
         self.topic = topic
         self.is_array = msg_type == topics.FLOAT_ARRAY_TYPE  # the model controller's [t, z…]
         self.roles, self.notes = roles, notes  # notes: where what is not analysed is said
-        self.A, self.closed_loop = A, closed_loop
+        self.A, self.closed_loop, self.hold = A, closed_loop, hold
         self.settle = dict(settle_fraction=settle_fraction, settle_abs=settle_abs,
                            plot_points=plot_points)
         self.decoder = cdr.JointStateDecoder()
@@ -78,14 +82,17 @@ class ErrorRole:
             self.notes.append(f"{self.topic}: {layout or 'unknown layout'}; no error metrics")
             self.active, self.layout, self.takes_commands = False, None, True
             return False
-        A = self.A
+        A, hold, every = self.A, self.hold, 1
         if A is None and self.closed_loop is not None:
             A = self.closed_loop(self.roles, layout.names)
+        if isinstance(A, SampledLoop):
+            A, hold, every = A.A, A.hold, A.telemetry_every
         if A is not None and np.shape(A) != (layout.n_z, layout.n_z):
             self.notes.append(f"closed-loop matrix of shape {np.shape(A)} does not fit the error "
                               f"state z of size {layout.n_z}; no prediction")
             A = None
-        self.acc = ErrorAccumulator(layout.names, A, n_z=layout.n_z, out_cols=layout.out_cols,
+        self.acc = ErrorAccumulator(layout.names, A, hold=hold, telemetry_every=every,
+                                    n_z=layout.n_z, out_cols=layout.out_cols,
                                     rate_cols=layout.rate_cols, **self.settle)
         self.takes_commands = layout.n_u == 0
         return True

@@ -7,9 +7,12 @@ Per output ``i`` of the error state ``z`` (:class:`ErrorAccumulator`):
   with the command held between samples) when input ``i`` drives output ``i``;
 * the prediction of the designed linear error dynamics ``ż = A z`` — (10) for computed torque,
   (47) and (57) for the unicycle and the planar UAV — from the first sample,
-  ``z(t) = expm(A (t − t0)) z0``: its RMS deviation from the measured error and the fit
-  ``1 − ‖e − ê‖ / ‖e‖`` (1 = the loop is exactly the designed linear system, ≤ 0 = the
-  prediction explains nothing; a model error, saturation or a sampling effect shows here);
+  ``z(t) = expm(A (t − t0)) z0``, or for a sampled loop (``hold`` given) the designed ``A``
+  discretized with the controller's hold at the data's own period,
+  ``z_{k+1} = Φ_hold(Δt_k) z_k`` (:class:`fblin_ros.laws.hold.SampledLoop`): its RMS deviation
+  from the measured error and the fit ``1 − ‖e − ê‖ / ‖e‖`` (1 = the loop is exactly the
+  designed linear system, ≤ 0 = the prediction explains nothing; a model error, saturation or a
+  sampling effect shows here);
 * the closed-loop eigenvalues identified from the data (:mod:`fblin_ros.bag.identify`).
 
 Per command input (:class:`EffortStats`): RMS, max ``|u|`` and ``∫u² dt``.
@@ -28,6 +31,7 @@ import scipy.linalg
 
 from fblin_ros.bag.identify import Identified, Identifier
 from fblin_ros.bag.streams import BATCH, CLOCK_JUMP, PLOT_POINTS, Decimated
+from fblin_ros.laws.hold import HoldConfig, SampledLoop
 
 
 @dataclass
@@ -111,22 +115,35 @@ class EffortStats:
 
 class LinearPrediction:
     """``ẑ(t) = expm(A (t − t0)) z0`` along a stream of stamps, by exact per-step transitions
-    ``ẑ_{k+1} = expm(A Δt_k) ẑ_k`` (one ``expm`` per distinct ``Δt``, cached)."""
+    ``ẑ_{k+1} = expm(A Δt_k) ẑ_k`` (one ``expm`` per distinct ``Δt``, cached).
+
+    With ``sampled`` (and the loop's ``period`` [s]) the transitions are those of the sampled
+    loop, ``Φ_hold(Δt_k)`` (:meth:`fblin_ros.laws.hold.SampledLoop.transition`); the first step
+    holds the plain command (the controller had no period yet).
+    """
 
     MAX_CACHED = 4096
 
-    def __init__(self, A: np.ndarray, z0: np.ndarray, t0_ns: int) -> None:
+    def __init__(self, A: np.ndarray, z0: np.ndarray, t0_ns: int, *,
+                 sampled: SampledLoop | None = None, period: float | None = None) -> None:
         self.A = A
         self.z = z0.copy()
         self.t_ns = int(t0_ns)
-        self._phi: dict[int, np.ndarray] = {}
+        self.sampled = sampled if period is not None else None
+        self.period = period
+        self._first = True
+        self._phi: dict[tuple[int, bool], np.ndarray] = {}
 
     def _phi_of(self, dt_ns: int) -> np.ndarray:
-        F = self._phi.get(dt_ns)
+        key = (dt_ns, self._first)
+        self._first = False
+        F = self._phi.get(key)
         if F is None:
             if len(self._phi) > self.MAX_CACHED:
                 self._phi.clear()
-            F = self._phi[dt_ns] = scipy.linalg.expm(self.A * (dt_ns * 1e-9))
+            dt = dt_ns * 1e-9
+            F = self._phi[key] = (scipy.linalg.expm(self.A * dt) if self.sampled is None else
+                                  self.sampled.transition(dt, self.period, first=key[1]))
         return F
 
     def at(self, t_ns: np.ndarray) -> np.ndarray:
@@ -143,6 +160,14 @@ class LinearPrediction:
         return out
 
 
+def sampling_period(t_ns: np.ndarray, telemetry_every: int = 1) -> float | None:
+    """The loop's period [s] from error-telemetry stamps [ns]: the median positive interval over
+    ``telemetry_every`` (the controller published every that many states); None without one."""
+    dts = np.diff(np.asarray(t_ns, dtype=np.int64))
+    dts = dts[dts > 0]
+    return None if not len(dts) else float(np.median(dts)) * 1e-9 / max(1, telemetry_every)
+
+
 class ErrorAccumulator:
     """Streaming metrics of the error telemetry ``(t, z, u)``, fed in batches.
 
@@ -152,6 +177,12 @@ class ErrorAccumulator:
         Output names (``p`` of them).
     A : ndarray (n_z, n_z), optional
         Designed closed-loop matrix of ``ż = A z``; enables the prediction.
+    hold : HoldConfig or str, optional
+        The samples come from a sampled loop with this hold: the prediction is the sampled loop's
+        (:class:`LinearPrediction`), at the period of the data's stamps (over
+        ``telemetry_every``). None: the continuous ``expm(A t) z0``.
+    telemetry_every : int
+        The controller's ``telemetry_every`` (the error was published every that many states).
     n_z : int, optional
         Size of the error state ``z`` (default ``2 p``: ``z = (e, ė)``, stacked by derivative).
     out_cols, rate_cols : sequence of int, optional
@@ -164,6 +195,7 @@ class ErrorAccumulator:
     """
 
     def __init__(self, names: Sequence[str], A: np.ndarray | None = None, *,
+                 hold: HoldConfig | str | None = None, telemetry_every: int = 1,
                  n_z: int | None = None, out_cols: Sequence[int] | None = None,
                  rate_cols: Sequence[int | None] | None = None,
                  settle_fraction: float = 0.02, settle_abs: float = 1e-3,
@@ -185,6 +217,10 @@ class ErrorAccumulator:
         if not (0 <= settle_fraction < 1) or settle_abs < 0:
             raise ValueError("settle_fraction must be in [0, 1) and settle_abs >= 0")
         self.A = A
+        self.sampled = None if hold is None or A is None else SampledLoop(
+            A, HoldConfig.of(hold), int(telemetry_every))
+        #: the loop's period [s] measured from the stamps (sampled prediction only)
+        self.period: float | None = None
         self.settle_fraction = settle_fraction
         self.settle_abs = settle_abs
         self.n = 0
@@ -225,7 +261,10 @@ class ErrorAccumulator:
             self.band = np.maximum(self.settle_abs, self.settle_fraction * np.abs(e[0]))
             self.identifier.z0 = self.z0
             if self.A is not None:
-                self.prediction = LinearPrediction(self.A, self.z0, self.t0_ns)
+                if self.sampled is not None:
+                    self.period = sampling_period(t_ns, self.sampled.telemetry_every)
+                self.prediction = LinearPrediction(self.A, self.z0, self.t0_ns,
+                                                   sampled=self.sampled, period=self.period)
         abs_e = np.abs(e)
         self.sum_e2 += np.einsum("ij,ij->j", e, e)
         np.maximum(self.max_e, abs_e.max(axis=0), out=self.max_e)
@@ -311,7 +350,8 @@ class ErrorAccumulator:
 
 def metrics_from_arrays(t: np.ndarray, e: np.ndarray, edot: np.ndarray,
                         u: np.ndarray | None = None, *, names: Sequence[str] | None = None,
-                        A: np.ndarray | None = None, settle_fraction: float = 0.02,
+                        A: np.ndarray | None = None, hold: HoldConfig | str | None = None,
+                        settle_fraction: float = 0.02,
                         settle_abs: float = 1e-3) -> list[OutputMetrics]:
     """The per-output metrics of in-memory samples (``t`` [s], ``e``, ``ė`` shape (N, p), ``u``
     shape (N, m)) — what :func:`fblin_ros.bag.analysis.analyze_bag` computes from a bag's error
@@ -322,20 +362,22 @@ def metrics_from_arrays(t: np.ndarray, e: np.ndarray, edot: np.ndarray,
     e = np.atleast_2d(np.asarray(e, float))
     edot = np.atleast_2d(np.asarray(edot, float))
     names = list(names) if names is not None else [f"y{i}" for i in range(e.shape[1])]
-    return metrics_from_z(t, np.hstack([e, edot]), u, names=names, A=A,
+    return metrics_from_z(t, np.hstack([e, edot]), u, names=names, A=A, hold=hold,
                           settle_fraction=settle_fraction, settle_abs=settle_abs)
 
 
 def metrics_from_z(t: np.ndarray, z: np.ndarray, u: np.ndarray | None = None, *,
                    names: Sequence[str], A: np.ndarray | None = None,
+                   hold: HoldConfig | str | None = None,
                    out_cols: Sequence[int] | None = None,
                    rate_cols: Sequence[int | None] | None = None,
                    settle_fraction: float = 0.02, settle_abs: float = 1e-3
                    ) -> list[OutputMetrics]:
     """:func:`metrics_from_arrays` for any error state ``z`` (N, n_z): ``out_cols`` /
-    ``rate_cols`` name the columns of ``e_i`` / ``ė_i`` (default ``z = (e, ė)``)."""
+    ``rate_cols`` name the columns of ``e_i`` / ``ė_i`` (default ``z = (e, ė)``); ``hold``: the
+    samples are a sampled loop's (a ``sim.Run`` of ``mode="sampled"``)."""
     z = np.atleast_2d(np.asarray(z, float))
-    acc = ErrorAccumulator(list(names), A, n_z=z.shape[1], out_cols=out_cols,
+    acc = ErrorAccumulator(list(names), A, hold=hold, n_z=z.shape[1], out_cols=out_cols,
                            rate_cols=rate_cols, settle_fraction=settle_fraction,
                            settle_abs=settle_abs)
     t_ns = np.round(np.asarray(t, float) * 1e9).astype(np.int64)

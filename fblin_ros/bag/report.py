@@ -38,6 +38,11 @@ class Analysis:
     notes: list[str] = field(default_factory=list)
     flags: FlagTimes | None = None
     designed_eigenvalues: list[complex] | None = None
+    #: a sampled loop's hold, its period [s] measured from the stamps, and the eigenvalues of the
+    #: designed A discretized with the hold (as log(μ)/T) — what the prediction used
+    hold: str | None = None
+    sample_period: float | None = None
+    sampled_eigenvalues: list[complex] | None = None
     identified: Identified | None = None
     read: ReadReport | None = None
     duration: float = 0.0
@@ -66,6 +71,8 @@ class Analysis:
             "diagnostic_levels_seconds": dict(self.flags.level_seconds) if self.flags else {},
             "diagnostic_value_range": dict(self.flags.value_range) if self.flags else {},
             "designed_eigenvalues": cplx(self.designed_eigenvalues),
+            "hold": self.hold, "sample_period_s": self.sample_period,
+            "sampled_eigenvalues": cplx(self.sampled_eigenvalues),
             "identified": None if self.identified is None else {
                 "eigenvalues": cplx(self.identified.eigenvalues),
                 "sample_period_s": self.identified.sample_period,
@@ -142,7 +149,11 @@ def markdown(a: Analysis) -> str:
         ident = (f"{_eigs(a.identified.eigenvalues)} (least squares over "
                  f"{a.identified.samples} steps of {a.identified.sample_period:.4g} s, "
                  f"condition {a.identified.condition:.1e})")
-    lines.append(f"closed-loop eigenvalues: designed {_eigs(a.designed_eigenvalues)}; "
+    sampled = ""
+    if a.sampled_eigenvalues is not None:
+        sampled = (f"; sampled with the {a.hold} hold at T = {a.sample_period:.4g} s (what the "
+                   f"prediction uses) {_eigs(a.sampled_eigenvalues)}")
+    lines.append(f"closed-loop eigenvalues: designed {_eigs(a.designed_eigenvalues)}{sampled}; "
                  f"identified from the data {ident}")
     lines.append("")
     if a.flags and a.flags.seconds:

@@ -61,3 +61,28 @@ def closed_loop_from_params(node: str, values: Mapping[str, Any] | None,
 
     names = [f"y{i}" for i in range(outputs)]
     return joint_gains_from(resolve(JOINT_GAIN_PARAMS, values), names).closed_loop_matrix()
+
+
+def hold_from_params(node: str, values: Mapping[str, Any] | None):
+    """The :class:`~fblin_ros.laws.hold.HoldConfig` a controller section sets (``hold``,
+    ``max_gap``, ``hold_stages``, ``hold_correction``, ``hold_refine``; defaults for the rest)."""
+    from fblin_ros.params.common import HOLD_PARAMS, hold_from
+    from fblin_ros.params.spec import resolve
+
+    _builder(node)  # an unknown node raises here
+    return hold_from(resolve(HOLD_PARAMS, values))
+
+
+def sampled_loop_from_params(node: str, values: Mapping[str, Any] | None,
+                             outputs: int | None = None):
+    """The sampled loop a controller section runs: its designed ``A``
+    (:func:`closed_loop_from_params`) with the hold that samples it and the section's
+    ``telemetry_every`` (:class:`~fblin_ros.laws.hold.SampledLoop`) — what a bag of a ROS loop is
+    predicted against (``z_{k+1} = Φ_hold(Δt) z_k`` at the bag's own period)."""
+    from fblin_ros.laws.hold import SampledLoop
+    from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
+    from fblin_ros.params.spec import resolve
+
+    A = closed_loop_from_params(node, values, outputs)
+    every = resolve(CONTROLLER_NODE_PARAMS, values)["telemetry_every"]
+    return SampledLoop(A, hold_from_params(node, values), max(1, every))

@@ -70,10 +70,14 @@ HOLD_PARAMS = (
     Param("hold_correction", _HOLD.correction, "weight of the newest interval's residual in the "
           "model correction the prediction adds (0: the model alone, 1: the last residual)",
           minimum=0.0, maximum=1.0),
+    Param("hold_refine", _HOLD.refine, "predictive, static laws: hold the continuous command at "
+          "the instant θT (θ = 1/2 − O(T), from the gains) that leaves the steady output error "
+          "unchanged to first order, instead of at T/2", kind="bool"),
 )
 
 
 def hold_from(values: Mapping[str, Any]) -> HoldConfig:
     """The :class:`~fblin_ros.laws.hold.HoldConfig` of resolved :data:`HOLD_PARAMS` values."""
     return HoldConfig(mode=values["hold"], max_gap=values["max_gap"],
-                      stages=values["hold_stages"], correction=values["hold_correction"])
+                      stages=values["hold_stages"], correction=values["hold_correction"],
+                      refine=values["hold_refine"])

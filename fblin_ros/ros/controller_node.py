@@ -1,7 +1,9 @@
 """The base of every controller node: state in, command out first, telemetry after.
 
 NaN, malformed and stale states give a documented safe command and a diagnostic; gains that may
-change at run time are re-validated (Hurwitz) and applied in one place.
+change at run time are re-validated (Hurwitz) and applied in one place. The command is the
+controller's held command (its ``hold``, :mod:`fblin_ros.laws.hold`); a state after a gap longer
+than ``max_gap`` holds the plain law, with a WARN (``hold_fallback``) and a throttled log.
 """
 from __future__ import annotations
 
@@ -140,6 +142,10 @@ class ControllerNode(Node):
         every = self._telemetry_every
         if every and self.n_updates % every == 0:
             self.publish_telemetry(msg, t, ev)
+        if ev.status.get("hold_fallback"):
+            self.get_logger().warning(
+                f"a gap of more than max_gap = {self.controller.max_gap:g} s between states: "
+                "the plain law is held (zoh) for this state", throttle_duration_sec=1.0)
         changed = self._flags_changed(ev)  # a flag raised or cleared is reported at once
         if changed or self.diag.due():
             level, text, values = self.status_values(ev)

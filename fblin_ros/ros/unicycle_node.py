@@ -20,7 +20,8 @@ like the odometry it answers:
 A NaN or inf in the odometry, a zero quaternion, or no odometry for ``state_timeout`` seconds: a
 zero Twist and an ERROR diagnostic. Gains (``kp``/``kd`` or ``poles``) may change at run time and
 are rejected, with the reason, unless ``A`` stays Hurwitz. The command held until the next
-odometry is the law half a period ahead (``hold: midpoint``, see ``UnicycleController.update``).
+odometry is the law half a period ahead (``hold: predictive`` or ``midpoint``,
+:mod:`fblin_ros.laws.hold`), or the plain law (``zoh``).
 
 A Path: with poses stamped (strictly increasing, non-zero) the stamps are the times; otherwise
 the poses are timed at ``path.speed`` from the header stamp, or from the latest odometry if that
@@ -51,7 +52,7 @@ from fblin_ros.ros.runner import run
 from fblin_ros.ros.telemetry import Telemetry
 
 #: Flags that mean the linear error dynamics do not hold right now.
-WARN_FLAGS = ("xi_at_bound", "speed_limited", "saturated")
+WARN_FLAGS = ("xi_at_bound", "speed_limited", "saturated", "hold_fallback")
 
 
 def path_arrays(msg: Path, t0: float, t_now: float, speed: float,
