@@ -343,17 +343,19 @@ class Hold:
         if self._refine and not controller.n_xi:
             # u_c(t + θT) between u_c(t) and u_c(t + T/2): a convex combination (θ ≤ 1/2), so
             # within any box limit both respect
-            theta = self._instant(controller.closed_loop_matrix, T)
+            theta = self._instant(controller, T)
             u = ev.u + (2.0 * theta) * (u - ev.u)
         return Evaluation(u=u, xi_dot=held.xi_dot, error=ev.error, reference=ev.reference,
                           status={**held.status, "hold_fallback": False})
 
-    def _instant(self, A: np.ndarray, T: float) -> float:
-        """:func:`hold_instant` of ``A`` at ``T``, recomputed when either changes."""
+    def _instant(self, controller, T: float) -> float:
+        """:func:`hold_instant` of the controller's ``A`` at ``T``, recomputed when the
+        controller's (frozen) ``gains`` object changes or ``T`` moves by more than 1e-6 of itself
+        (``θ = 1/2 − O(T)``: the stamps' round-off must not recompute it every state)."""
+        gains = getattr(controller, "gains", None)
         key = self._instant_key
-        if key is None or key[0] is not A or key[1] != T:
-            self._instant_key = (A, T, hold_instant(A, T))
-            key = self._instant_key
+        if key is None or gains is None or key[0] is not gains or abs(key[1] - T) > 1e-6 * T:
+            key = self._instant_key = (gains, T, hold_instant(controller.closed_loop_matrix, T))
         return key[2]
 
 
@@ -413,8 +415,19 @@ def hold_instant(A: np.ndarray, T: float) -> float:
     return min(max(theta, 0.0), 0.5)
 
 
-def sampled_transition(A: np.ndarray, dt: float, mode: str, horizon: float | None = None
-                       ) -> np.ndarray:
+def _taylor(M: np.ndarray, order: int) -> np.ndarray:
+    """``Σ_{j ≤ order} M^j / j!``: what an explicit Runge–Kutta method of ``order`` ≤ 4 stages
+    does to a linear system over one step (its stability polynomial)."""
+    out = np.eye(M.shape[0])
+    term = out
+    for j in range(1, order + 1):
+        term = term @ M / j
+        out = out + term
+    return out
+
+
+def sampled_transition(A: np.ndarray, dt: float, mode: str, horizon: float | None = None, *,
+                       stages: int | None = None, instant: float | None = None) -> np.ndarray:
     """``Φ`` of ``z_{k+1} = Φ z_k``: the designed ``A`` sampled every ``dt`` [s] with the hold.
 
     With ``A = A0 − B0 K`` (:func:`chain_split`), ``E = expm(A0 dt)`` and
@@ -422,10 +435,14 @@ def sampled_transition(A: np.ndarray, dt: float, mode: str, horizon: float | Non
 
     * ``zoh``: ``P = I`` — ``Φ = E − Γ K``, the textbook sampled state feedback;
     * ``midpoint``: ``P = Φ_zoh(h)`` — the error ``h`` ahead with the plain ``v`` held;
-    * ``predictive``: ``P = expm(A h)`` — the designed closed loop ``h`` ahead;
+    * ``predictive``: ``P = expm(A h)`` — the designed closed loop ``h`` ahead; with
+      ``instant`` ``θ`` (:func:`hold_instant`, a static law's refinement)
+      ``P = (1 − 2θ) I + 2θ expm(A h)``, the command interpolated at ``θ dt``;
 
-    ``h`` = ``horizon`` (default ``dt/2``). ``Φ → expm(A dt)`` as ``dt → 0``; ``predictive``
-    agrees with it to O(dt³), ``zoh`` to O(dt²) only. ``mode`` "continuous" gives ``expm(A dt)``.
+    ``h`` = ``horizon`` (default ``dt/2``). ``stages`` replaces each prediction's ``expm`` by
+    its Runge–Kutta polynomial (what the controller computes exactly). ``Φ → expm(A dt)`` as
+    ``dt → 0``: ``predictive`` agrees with it to O(dt³), ``zoh`` to O(dt²) only. ``mode``
+    "continuous" gives ``expm(A dt)``.
     """
     A = np.asarray(A, dtype=float)
     if mode == "continuous":
@@ -435,21 +452,25 @@ def sampled_transition(A: np.ndarray, dt: float, mode: str, horizon: float | Non
                          f"{mode!r}")
     h = 0.5 * dt if horizon is None else float(horizon)
     A0, B0, K = chain_split(A)
+    n, m = B0.shape
 
-    def discretize(step):
-        n, m = B0.shape
+    def held(step, exact=True):
+        """``(E, Γ)`` of the chain with ``v`` held over ``step``."""
         aug = np.zeros((n + m, n + m))
         aug[:n, :n] = A0 * step
         aug[:n, n:] = B0 * step
-        e = scipy.linalg.expm(aug)
+        e = scipy.linalg.expm(aug) if exact or stages is None else _taylor(aug, stages)
         return e[:n, :n], e[:n, n:]
 
-    E, G = discretize(dt)
+    E, G = held(dt)
     if mode == "zoh":
         return E - G @ K
     if mode == "predictive":
-        return E - G @ K @ scipy.linalg.expm(A * h)
-    Eh, Gh = discretize(h)
+        P = scipy.linalg.expm(A * h) if stages is None else _taylor(A * h, stages)
+        if instant is not None:
+            P = (1.0 - 2.0 * instant) * np.eye(n) + (2.0 * instant) * P
+        return E - G @ K @ P
+    Eh, Gh = held(h, exact=False)
     return E - G @ K @ (Eh - Gh @ K)
 
 
@@ -465,11 +486,15 @@ class SampledLoop:
     hold : HoldConfig
     telemetry_every : int
         The controller published its error every this many states (``telemetry_every``).
+    static : bool
+        A static law (no compensator): ``predictive`` refines the held command to
+        :func:`hold_instant` when ``hold.refine``.
     """
 
     A: np.ndarray
     hold: HoldConfig = HoldConfig()
     telemetry_every: int = 1
+    static: bool = True
 
     def transition(self, dt: float, period: float, first: bool = False) -> np.ndarray:
         """``Φ`` over ``dt`` [s] between two error samples of a loop sampled every ``period``
@@ -477,9 +502,13 @@ class SampledLoop:
         ahead; the ``first`` state and a gap beyond ``max_gap`` hold the plain command."""
         n = max(1, int(round(dt / period)))
         step = dt / n
-        if self.hold.mode == "zoh" or step > self.hold.max_gap:
+        hold = self.hold
+        if hold.mode == "zoh" or step > hold.max_gap:
             return np.linalg.matrix_power(sampled_transition(self.A, step, "zoh"), n)
-        rest = sampled_transition(self.A, step, self.hold.mode, 0.5 * period)
+        instant = (hold_instant(self.A, period) if hold.mode == "predictive" and hold.refine
+                   and self.static else None)
+        rest = sampled_transition(self.A, step, hold.mode, 0.5 * period, stages=hold.stages,
+                                  instant=instant)
         if first:
             return np.linalg.matrix_power(rest, n - 1) @ sampled_transition(self.A, step, "zoh")
         return np.linalg.matrix_power(rest, n)

@@ -48,19 +48,26 @@ def closed_loop_from_params(node: str, values: Mapping[str, Any] | None,
     the gains alone, from the gains for ``outputs`` output joints — so a bag can be analysed away
     from the robot's files.
     """
+    return _designed(node, values, outputs)[0]
+
+
+def _designed(node: str, values: Mapping[str, Any] | None, outputs: int | None
+              ) -> tuple[np.ndarray, int]:
+    """``(A, n_ξ)`` of a controller section (:func:`closed_loop_from_params`)."""
     from fblin_ros.params.spec import flatten, resolve
 
     gains_only = node in JOINT_SPACE and outputs is not None
     if not (gains_only and not flatten(values or {}).get("urdf")):
         try:
-            return np.asarray(controller_from_params(node, values).closed_loop_matrix, float)
+            ctl = controller_from_params(node, values)
+            return np.asarray(ctl.closed_loop_matrix, float), ctl.n_xi
         except FileNotFoundError:
             if not gains_only:
                 raise
     from fblin_ros.params.manipulator import JOINT_GAIN_PARAMS, joint_gains_from
 
     names = [f"y{i}" for i in range(outputs)]
-    return joint_gains_from(resolve(JOINT_GAIN_PARAMS, values), names).closed_loop_matrix()
+    return joint_gains_from(resolve(JOINT_GAIN_PARAMS, values), names).closed_loop_matrix(), 0
 
 
 def hold_from_params(node: str, values: Mapping[str, Any] | None):
@@ -83,6 +90,6 @@ def sampled_loop_from_params(node: str, values: Mapping[str, Any] | None,
     from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
     from fblin_ros.params.spec import resolve
 
-    A = closed_loop_from_params(node, values, outputs)
+    A, n_xi = _designed(node, values, outputs)
     every = resolve(CONTROLLER_NODE_PARAMS, values)["telemetry_every"]
-    return SampledLoop(A, hold_from_params(node, values), max(1, every))
+    return SampledLoop(A, hold_from_params(node, values), max(1, every), static=n_xi == 0)

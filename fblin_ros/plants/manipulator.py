@@ -200,9 +200,11 @@ class ManipulatorPlant:
         self._tau = np.zeros(model.n)
         self.u_max = (effort_limits(model, self.actuated) if effort_limit
                       else np.full(self.n_u, np.inf))
+        self._limited = bool(np.isfinite(self.u_max).any())
 
     def clip_input(self, u: np.ndarray) -> np.ndarray:
-        return np.clip(u, -self.u_max, self.u_max)
+        """``u`` within ``±u_max`` (``u`` itself when there is no limit)."""
+        return np.clip(u, -self.u_max, self.u_max) if self._limited else u
 
     def torque(self, u: np.ndarray) -> np.ndarray:
         """The full joint torque vector for the actuated inputs ``u``."""
