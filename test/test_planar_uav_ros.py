@@ -331,7 +331,8 @@ def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(pr
                                                                                peer):
     """20 m above a hover point, held at rest (no sim): the law wants ë = −(k0/k2)·20 m/s² < −g,
     i.e. negative thrust; ξ1 stops at thrust_min, the command stays finite and /diagnostics says
-    thrust_guard (WARN)."""
+    thrust_guard (WARN). The plain law is held (hold: zoh): a vehicle held still under a thrust
+    below m g is what a predicted hold's model correction reads as an upward push of ~g."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
@@ -339,7 +340,8 @@ def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(pr
 
     procs([script("planar_uav_controller"), "--ros-args", "-p", "reference.type:=hover",
            "-p", "reference.center:=[0.0, 1.5]", "-p", "thrust_min:=0.5",
-           "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0"], ros_env, "controller")
+           "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0", "-p", "hold:=zoh"],
+          ros_env, "controller")
     peer.subscribe(WrenchStamped, "cmd_wrench")
     peer.subscribe(JointState, "/planar_uav_controller/xi", qos=100)
     peer.subscribe(DiagnosticArray, "/diagnostics", qos=100)

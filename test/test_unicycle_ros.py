@@ -465,7 +465,9 @@ def test_a_path_on_the_topic_is_followed_to_its_end(procs, ros_env, peer):
     peer.subscribe(Odometry, "odom")
     states = peer.received["odom"]
     assert sim.wait(60) == 0, sim.output() + ctl.output()
-    peer.spin_for(0.3)
+    # the peer did not spin while the sim ran: take every queued odometry, to the final one
+    peer.spin_until(lambda: states and stamp_sec(states[-1]) >= 12.0 - 1e-6, 20.0,
+                    "the odometry up to the end of the run")
     assert "following a path of 4 pose(s) from t = 0.000 s" in ctl.output(), ctl.output()
     last = states[-1]
     p = last.pose.pose.position
