@@ -325,3 +325,33 @@ def test_bare_mcap_file_gives_the_same_metrics(sampled):
     from_file = analyze_bag(bag / "sampled_0.mcap", A=A)
     assert_metrics_equal(from_file.outputs, from_dir.outputs, tol=0.0)
     assert from_file.topics.keys() == from_dir.topics.keys()
+
+
+def test_a_sampled_bag_is_predicted_by_its_own_sampled_loop(tmp_path):
+    """A 100 Hz zero-order-hold loop: the eigenvalues identified from its bag are the sampled
+    loop's (the designed A discretized with the zoh at the bag's 10 ms: −10.3, −6.8, −4.3±4.4j),
+    not the designed ones (−8 twice, −4.2±4.3j); given the hold, the analysis predicts with that
+    loop and its deviation drops, over the transient most of all."""
+    model = ManipulatorModel.from_urdf(URDF)
+    ctl = ComputedTorqueController(model, REF, gains(), hold="zoh")
+    run = simulate(plant=ManipulatorPlant(ManipulatorModel.from_urdf(URDF), effort_limit=False),
+                   controller=ctl, x0=X0, t_final=2.0, dt=1e-2, mode="sampled")
+    bag = write_manipulator_run(run, tmp_path / "zoh100", joint_names=model.joint_names)
+    A = gains().closed_loop_matrix()
+    plain, sampled = analyze_bag(bag, A=A), analyze_bag(bag, A=A, hold="zoh")
+    assert plain.hold is None and plain.sampled_eigenvalues is None
+    assert sampled.hold == "zoh" and sampled.sample_period == pytest.approx(1e-2)
+    ident = np.array(sampled.identified.eigenvalues)
+    near_sampled = np.abs(ident - np.array(sampled.sampled_eigenvalues)).max()
+    near_designed = np.abs(ident - np.array(sampled.designed_eigenvalues)).max()
+    print(f"identified {np.round(ident, 2)}; sampled loop {np.round(sampled.sampled_eigenvalues, 2)}"
+          f" (max distance {near_sampled:.2f}); designed {np.round(plain.designed_eigenvalues, 2)}"
+          f" ({near_designed:.2f})")
+    assert near_sampled < 0.3 < 2.0 < near_designed
+    for p, s in zip(plain.outputs, sampled.outputs):
+        assert s.prediction_rms_deviation < 0.6 * p.prediction_rms_deviation
+    early = run.t <= 0.5  # the transient: what the sampled loop's matrix explains
+    pred = {h: metrics_from_arrays(run.t[early], run.error[early, :2], run.error[early, 2:],
+                                   A=A, hold=h) for h in (None, "zoh")}
+    for p, s in zip(pred[None], pred["zoh"]):
+        assert s.prediction_max_deviation < 0.5 * p.prediction_max_deviation
