@@ -6,7 +6,9 @@ Two loops (DESIGN.md):
   integrated together with the plant state — the loop in which the output error must equal
   ``expm(A t) z0`` to integrator precision.
 * ``mode="sampled"``: the controller ticks every ``control_period`` through ``Controller.update``
-  and its command is held in between (zero-order hold), as in a ROS loop. Its error is O(dt).
+  and its command is held in between, as in a ROS loop. Which command is held is the
+  controller's ``hold`` (:mod:`fblin_ros.laws.hold`): the plain law (``zoh``, error O(T)) or the
+  law half a period ahead of its model's prediction (``midpoint``, ``predictive``: O(T²)).
 
 The plant interface is ``plant.n_x``, ``plant.dynamics(t, x, u) -> ẋ`` and, optionally,
 ``plant.clip_input(u) -> u`` (actuator limits applied on the plant side).

@@ -67,3 +67,31 @@ def time_call(fn: Callable[[], object], *, repeat: int = 7, number: int | None =
             fn()
         samples.append((time.perf_counter() - t0) / number)
     return float(np.median(samples))
+
+
+def hold_rows(label: str, make: Callable[[str], object], t: np.ndarray, x: np.ndarray, *,
+              budget: float | None, rounds: int = 5) -> list[Row]:
+    """The control cycle (``controller.update``) with each hold (:mod:`fblin_ros.laws.hold`),
+    replayed over the states ``(t[k], x[k])`` of a sampled run, and the predictor's cost per
+    cycle (predictive − zoh). ``make(hold)`` builds the controller; ``budget`` [µs] is the
+    predictive cycle's target (a tenth of the loop's period). Rounds are interleaved (a shared
+    machine's speed drifts); each figure is the median of its rounds."""
+    holds = ("zoh", "midpoint", "predictive")
+    ctls = {h: make(h) for h in holds}
+    per: dict[str, list[float]] = {h: [] for h in holds}
+    for _ in range(rounds):
+        for h in holds:
+            ctl = ctls[h]
+            ctl.reset(float(t[0]), x[0])
+            t0 = time.perf_counter()
+            for k in range(len(t)):
+                ctl.update(float(t[k]), x[k])
+            per[h].append((time.perf_counter() - t0) / len(t) * 1e6)
+    med = {h: float(np.median(v)) for h, v in per.items()}
+    return [
+        Row(f"{label}: control cycle, zoh (controller.update)", med["zoh"], "µs"),
+        Row(f"{label}: control cycle, predictive hold", med["predictive"], "µs", target=budget,
+            note=f"midpoint hold {med['midpoint']:.1f} µs; target a tenth of the period"),
+        Row(f"{label}: the predictor's cost per cycle (predictive − zoh)",
+            med["predictive"] - med["zoh"], "µs"),
+    ]

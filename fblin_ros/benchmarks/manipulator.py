@@ -1,7 +1,9 @@
 """Computed torque: law evaluation, headless simulation, and the DDS round trip at 1 kHz.
 
 Targets (issue 2): the 7-DOF law ≤ 6 µs; the headless 7-DOF sim ≥ 30× real time; the controller's
-round trip ≤ 1.10× a bare rclpy echo measured in the same run (one process and two).
+round trip ≤ 1.10× a bare rclpy echo measured in the same run (one process and two). Issue 16: the
+control cycle with the predictive hold within a tenth of the 1 ms period (the predictor's cost
+per cycle stated), the round trip with the zoh hold beside it.
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, time_call
+from fblin_ros.benchmarks import Row, hold_rows, time_call
 from fblin_ros.paths import package_config_dir
 
 CONFIG = package_config_dir()
@@ -22,7 +24,7 @@ ARMS = {
 }
 
 
-def _controller(arm):
+def _controller(arm, hold: str = "predictive"):
     from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
     from fblin_ros.plants.manipulator import ManipulatorModel
     from fblin_ros.references.joint import JointSinusoid
@@ -30,7 +32,8 @@ def _controller(arm):
     urdf, offset = ARMS[arm]
     model = ManipulatorModel.from_urdf(urdf)
     ref = JointSinusoid(offset=offset, amplitude=0.3, frequency=0.4)
-    return model, ComputedTorqueController(model, ref, joint_gains(n=model.n, kp=100.0, kd=20.0))
+    return model, ComputedTorqueController(model, ref, joint_gains(n=model.n, kp=100.0, kd=20.0),
+                                           hold=hold)
 
 
 def law_rows() -> list[Row]:
@@ -83,7 +86,9 @@ def sim_rows() -> list[Row]:
         assert run.ok, run.message
         rows.append(Row(f"{arm}: closed loop in sim.py (sampled, plant + controller + record)",
                         t_final / wall, "× real time", better="higher",
-                        note=f"{int(t_final * 1000) / wall:.0f} steps/s"))
+                        note=f"{int(t_final * 1000) / wall:.0f} steps/s, predictive hold"))
+        rows += hold_rows(arm, lambda hold, arm=arm: _controller(arm, hold)[1],
+                          run.t[:1000], run.x[:1000], budget=100.0)
     return rows
 
 
@@ -196,6 +201,7 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
     import gc
 
     kinds = (("echo", "echo", ()), ("controller", "controller", ()),
+             ("zoh hold", "controller", ("-p", "hold:=zoh")),
              ("no telemetry", "controller", ("-p", "telemetry_every:=0")))
     rows = []
     for where in ("one process", "two processes"):
@@ -219,7 +225,11 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
             Row(f"DDS round trip, {where}: bare rclpy echo p50", med["echo"], "µs",
                 note=f"p99 {p99['echo']:.0f} µs, {sum(late['echo'])} ticks late"),
             Row(f"DDS round trip, {where}: computed_torque p50", med["controller"], "µs",
-                note=f"p99 {p99['controller']:.0f} µs, {sum(late['controller'])} ticks late"),
+                note=f"p99 {p99['controller']:.0f} µs, {sum(late['controller'])} ticks late, "
+                     f"predictive hold"),
+            Row(f"DDS round trip, {where}: computed_torque with the zoh hold p50",
+                med["zoh hold"], "µs",
+                note=f"p99 {p99['zoh hold']:.0f} µs, {sum(late['zoh hold'])} ticks late"),
             Row(f"DDS round trip, {where}: controller / echo (p50)", ratio, "×", target=1.10,
                 note=f"median of {rounds} interleaved runs"),
             Row(f"DDS round trip, {where}: controller without telemetry / echo (p50)",

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, time_call
+from fblin_ros.benchmarks import Row, hold_rows, time_call
 
 
 def law_rows() -> list[Row]:
@@ -43,6 +43,27 @@ def law_rows() -> list[Row]:
         rows.append(Row(f"{name}: PFL evaluate ({c.mode})", t * 1e6, "µs"))
         rows.append(Row(f"{name}: the law's own cost (evaluate − baseline)", (t - base) * 1e6,
                         "µs", target=20.0))
+    return rows
+
+
+def cycle_rows() -> list[Row]:
+    """The control cycle of the acrobot and the non-collocated cart-pole with each hold (1 kHz:
+    a tenth of the period is 100 µs)."""
+    from fblin_ros.reports.zero_dynamics import load_demo
+    from fblin_ros.sim import simulate
+
+    def make(name, hold):
+        ctl = load_demo(name).controller
+        ctl.configure_hold(hold)
+        return ctl
+
+    rows = []
+    for name in ("acrobot_collocated", "cart_pole_noncollocated"):
+        demo = load_demo(name)
+        run = simulate(plant=demo.plant, controller=demo.controller, x0=demo.x0, t_final=1.0,
+                       dt=demo.dt, mode="sampled")
+        rows += hold_rows(name, lambda hold, name=name: make(name, hold), run.t, run.x,
+                          budget=100.0)
     return rows
 
 
@@ -97,4 +118,4 @@ def swingup_rows() -> list[Row]:
 
 
 def run() -> list[Row]:
-    return law_rows() + loop_rows() + zero_dynamics_rows() + swingup_rows()
+    return law_rows() + cycle_rows() + loop_rows() + zero_dynamics_rows() + swingup_rows()

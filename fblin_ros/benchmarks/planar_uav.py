@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, time_call
+from fblin_ros.benchmarks import Row, hold_rows, time_call
 
 
 def run() -> list[Row]:
@@ -71,6 +71,13 @@ def run() -> list[Row]:
         wall = time.perf_counter() - t0
         rows.append(Row(f"headless {mode} loop, 1 kHz RK4, figure-eight", t_final / wall, "× real time",
                         None, better="higher", note=f"{int(t_final / dt)} steps, {out.status.name}"))
+    # the control cycle at the demo's 500 Hz: a tenth of the period is 200 µs
+    run = simulate(plant=plant, controller=PlanarUAVController(p, gains, ref), x0=fs.x,
+                   t_final=2.0, dt=1e-3, mode="sampled", control_period=2e-3, t0=1.0,
+                   record_every=2)
+    rows += hold_rows("planar UAV, figure-eight at 500 Hz",
+                      lambda hold: PlanarUAVController(p, gains, ref, hold=hold), run.t, run.x,
+                      budget=200.0)
     return rows + _ros_rows()
 
 

@@ -22,7 +22,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, time_call
+from fblin_ros.benchmarks import Row, hold_rows, time_call
 from fblin_ros.paths import config_path
 
 MODELS = config_path("models")
@@ -176,6 +176,16 @@ def run() -> list[Row]:
         rows.append(Row(f"SymbolicController.evaluate, {name}",
                         time_call(lambda: ctl.evaluate(0.5, xx, e0)) * 1e6, "µs",
                         note="reference + generated cycle + Evaluation arrays"))
+    # the control cycle of Example 3 at the demo's 500 Hz: a tenth of the period is 200 µs
+    from fblin_ros.sim import simulate
+    from fblin_ros.symbolic.plant import ModelPlant
+
+    ref3 = JointSinusoid(order=2, offset=[0.0], amplitude=[0.8], frequency=[0.3])
+    run = simulate(plant=ModelPlant(d3.original), controller=SymbolicController(
+        d3, ref3, compiled=c3), x0=np.array([0.5, 0.0]), t_final=2.0, dt=1e-3, mode="sampled",
+        control_period=2e-3, record_every=2)
+    rows += hold_rows("Example 3 at 500 Hz", lambda hold: SymbolicController(
+        d3, ref3, compiled=c3, hold=hold), run.t, run.x, budget=200.0)
     for name in ("unicycle_singular", "planar_uav"):
         derived(name)
     for name, t in derive_times.items():

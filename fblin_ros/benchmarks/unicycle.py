@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, time_call
+from fblin_ros.benchmarks import Row, hold_rows, time_call
 from fblin_ros.laws.unicycle import (DEFAULT_POLES, UnicycleController, UnicycleGains,
                                      unicycle_dfl)
 from fblin_ros.plants.unicycle import Unicycle
@@ -51,19 +51,13 @@ def run() -> list[Row]:
             note=f"numpy small arrays: {t_numpy * 1e6:.2f} µs, {t_numpy / t_float:.1f}x slower"),
         Row("unicycle DFL law, numpy baseline", t_numpy * 1e6, "µs"),
     ]
-    for hold in ("zoh", "midpoint"):
-        ctl = UnicycleController(ref, gains, hold=hold)
-        ctl.reset(0.0, x)
-        state = {"t": 0.0}
-
-        def one_update(ctl=ctl, state=state):
-            state["t"] += 1e-3
-            ctl.update(state["t"], x)
-
-        rows.append(Row(f"unicycle controller update, {hold} hold (reference + law + arrays)",
-                        time_call(one_update) * 1e6, "µs"))
-
     plant = Unicycle()
+    # the control cycle at the demo's 100 Hz: a tenth of the period is 1 ms
+    run = simulate(plant=plant, controller=UnicycleController(ref, gains), x0=x, t_final=5.0,
+                   dt=1e-3, mode="sampled", control_period=1e-2, record_every=10)
+    rows += hold_rows("unicycle, figure-eight at 100 Hz",
+                      lambda hold: UnicycleController(ref, gains, hold=hold), run.t, run.x,
+                      budget=1000.0)
     for mode in ("continuous", "sampled"):
         ctl = UnicycleController(ref, gains)
         x0 = np.array([0.0, 0.5, 0.8])
