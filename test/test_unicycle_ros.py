@@ -465,7 +465,9 @@ def test_a_path_on_the_topic_is_followed_to_its_end(procs, ros_env, peer):
     peer.subscribe(Odometry, "odom")
     states = peer.received["odom"]
     assert sim.wait(60) == 0, sim.output() + ctl.output()
-    peer.spin_for(0.3)
+    # the peer did not spin while the sim ran: take every queued odometry, to the final one
+    peer.spin_until(lambda: states and stamp_sec(states[-1]) >= 12.0 - 1e-6, 20.0,
+                    "the odometry up to the end of the run")
     assert "following a path of 4 pose(s) from t = 0.000 s" in ctl.output(), ctl.output()
     last = states[-1]
     p = last.pose.pose.position
@@ -602,8 +604,8 @@ def test_node_and_offline_builder_build_the_same_controller_from_the_params_file
         online = node.controller
         np.testing.assert_array_equal(online.closed_loop_matrix, offline.closed_loop_matrix)
         assert online.limits == offline.limits
-        assert (online.hold, online.hold_period, online.max_gap, online.absolute_time) == (
-            offline.hold, offline.hold_period, offline.max_gap, offline.absolute_time)
+        assert (online.hold_config, online.absolute_time) == (
+            offline.hold_config, offline.absolute_time)
         rng = np.random.default_rng(5)
         x0 = np.array([0.0, 0.5, 0.8])
         for ctl in (online, offline):

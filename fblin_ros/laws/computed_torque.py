@@ -19,7 +19,8 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
-from fblin_ros.plants.manipulator import ModelError, effort_limits, wrap_to_pi
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.plants.manipulator import ManipulatorPlant, ModelError, effort_limits, wrap_to_pi
 
 
 def joint_gains(*, n: int, kp: Sequence[float] | float | None = None,
@@ -137,6 +138,9 @@ class ComputedTorqueController(Controller):
         Per joint (or one for all): wrap the position error to ``(−π, π]``. Default: on the
         model's continuous joints (``model.continuous``), off elsewhere; a prismatic joint's
         error cannot wrap (``ModelError``).
+    hold : HoldConfig or str
+        The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
+        prediction integrates ``model``'s forward dynamics under this law.
 
     Notes
     -----
@@ -149,7 +153,7 @@ class ComputedTorqueController(Controller):
 
     def __init__(self, model, reference, gains: ChainGains, *,
                  effort_limit: np.ndarray | None = None, law: str = "computed_torque",
-                 wrap=None) -> None:
+                 wrap=None, hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
         n = model.n
         if gains.n_outputs != n or gains.order != 2:
@@ -166,6 +170,11 @@ class ComputedTorqueController(Controller):
         self.law = LAWS[law]
         self.effort_limit = effort_limits(model, override=effort_limit)
         self._limited = bool(np.isfinite(self.effort_limit).any())
+        self.configure_hold(hold)
+
+    def prediction_model(self) -> ManipulatorPlant:
+        """``ẋ = (q̇, M⁻¹(u − C q̇ − N))`` of the controller's model (the law clips ``u`` itself)."""
+        return ManipulatorPlant(self.model, effort_limit=False)
 
     @property
     def closed_loop_matrix(self) -> np.ndarray:

@@ -50,16 +50,48 @@ def closed_loop_from_params(node: str, values: Mapping[str, Any] | None,
     the gains alone, from the gains for ``outputs`` output joints — so a bag can be analysed away
     from the robot's files.
     """
+    return _designed(node, values, outputs)[0]
+
+
+def _designed(node: str, values: Mapping[str, Any] | None, outputs: int | None
+              ) -> tuple[np.ndarray, int]:
+    """``(A, n_ξ)`` of a controller section (:func:`closed_loop_from_params`)."""
     from fblin_ros.params.spec import flatten, resolve
 
     gains_only = node in JOINT_SPACE and outputs is not None
     if not (gains_only and not flatten(values or {}).get("urdf")):
         try:
-            return np.asarray(controller_from_params(node, values).closed_loop_matrix, float)
+            ctl = controller_from_params(node, values)
+            return np.asarray(ctl.closed_loop_matrix, float), ctl.n_xi
         except FileNotFoundError:
             if not gains_only:
                 raise
     from fblin_ros.params.manipulator import JOINT_GAIN_PARAMS, joint_gains_from
 
     names = [f"y{i}" for i in range(outputs)]
-    return joint_gains_from(resolve(JOINT_GAIN_PARAMS, values), names).closed_loop_matrix()
+    return joint_gains_from(resolve(JOINT_GAIN_PARAMS, values), names).closed_loop_matrix(), 0
+
+
+def hold_from_params(node: str, values: Mapping[str, Any] | None):
+    """The :class:`~fblin_ros.laws.hold.HoldConfig` a controller section sets (``hold``,
+    ``max_gap``, ``hold_stages``, ``hold_correction``, ``hold_refine``; defaults for the rest)."""
+    from fblin_ros.params.common import HOLD_PARAMS, hold_from
+    from fblin_ros.params.spec import resolve
+
+    _builder(node)  # an unknown node raises here
+    return hold_from(resolve(HOLD_PARAMS, values))
+
+
+def sampled_loop_from_params(node: str, values: Mapping[str, Any] | None,
+                             outputs: int | None = None):
+    """The sampled loop a controller section runs: its designed ``A``
+    (:func:`closed_loop_from_params`) with the hold that samples it and the section's
+    ``telemetry_every`` (:class:`~fblin_ros.laws.hold.SampledLoop`) — what a bag of a ROS loop is
+    predicted against (``z_{k+1} = Φ_hold(Δt) z_k`` at the bag's own period)."""
+    from fblin_ros.laws.hold import SampledLoop
+    from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
+    from fblin_ros.params.spec import resolve
+
+    A, n_xi = _designed(node, values, outputs)
+    every = resolve(CONTROLLER_NODE_PARAMS, values)["telemetry_every"]
+    return SampledLoop(A, hold_from_params(node, values), max(1, every), static=n_xi == 0)
