@@ -51,6 +51,7 @@ quadrotor_controller:
     check_horizon: 0.0          # [s] of reference checked at start; 0 = one period
     path_average_speed: 1.0     # waypoints (nav_msgs/Path) without stamps [m/s]
     safe_mode: hover            # bad or stale odom -> hover (u1 = m g, tau = 0) | zero
+    hold: predictive            # held command: predictive | midpoint (the law half a period ahead) | zoh
     state_timeout: 0.5          # [s]
     base_frame: base_link
     reference:

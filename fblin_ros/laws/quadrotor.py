@@ -62,15 +62,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
+from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.quadrotor_flatness import (FeasibilityReport, FlatnessError, flat_state,
                                                reference_feasibility)
-from fblin_ros.plants.quadrotor import QuadrotorParams, rotation_matrix
+from fblin_ros.plants.quadrotor import Quadrotor, QuadrotorParams, rotation_matrix
 
 OUTPUT_NAMES = ("x", "y", "z", "yaw")
 #: relative degrees of (x, y, z, ψ) after the extension
@@ -357,6 +358,10 @@ class QuadrotorController(Controller):
         Thrust guard [N]; default ``0.05 m g``; in ``(0, u1_max)``.
     tilt_max : float, optional
         Tilt guard [rad], in ``(0, π/2)``; default :data:`DEFAULT_TILT_MAX`.
+    hold : HoldConfig or str
+        The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
+        prediction integrates the rigid body (Q48)–(Q50) with ``params``' ``m``, ``J``, ``g``
+        (the law's own model: no motor lag, no rotor drag) under this law.
 
     ``evaluate`` returns ``Evaluation.error = z`` in :data:`Z_ORDER`, so ``closed_loop_matrix`` is
     ``A`` and ``ż = A z`` while no guard or limit is active. ``status`` holds ``thrust_guard``,
@@ -367,7 +372,8 @@ class QuadrotorController(Controller):
     n_xi = 2
 
     def __init__(self, params: QuadrotorParams, gains: QuadrotorGains, reference, *,
-                 thrust_min: float | None = None, tilt_max: float | None = None) -> None:
+                 thrust_min: float | None = None, tilt_max: float | None = None,
+                 hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
         tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
         if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
@@ -386,6 +392,13 @@ class QuadrotorController(Controller):
         #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
         self.reference_report: FeasibilityReport | None = None
         self.set_reference(reference)
+        self.configure_hold(hold)
+
+    def prediction_model(self) -> Quadrotor:
+        """(Q48)–(Q50) as the law models it: the controller's ``m``, ``J``, ``g`` and actuator
+        limits, a rigid body commanded directly (no motor lag, no rotor drag)."""
+        return Quadrotor(replace(self.params, motor_time_constant=0.0, drag=(0.0, 0.0, 0.0)),
+                         limits=True)
 
     def set_gains(self, gains: QuadrotorGains) -> None:
         """Use new gains (already Hurwitz-checked by :class:`QuadrotorGains`)."""

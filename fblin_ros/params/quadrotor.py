@@ -23,6 +23,7 @@ from fblin_ros.laws.quadrotor import (DEFAULT_POLES, DEFAULT_TILT_MAX, DEFAULT_Y
                                       SAFE_MODES, InfeasibleReference, QuadrotorController,
                                       quadrotor_gains)
 from fblin_ros.laws.quadrotor_flatness import flat_state
+from fblin_ros.params.common import HOLD_PARAMS, hold_from
 from fblin_ros.params.spec import Param, default_of, one_of, resolve
 from fblin_ros.plants.quadrotor import STATE_NAMES, Quadrotor, QuadrotorParams
 from fblin_ros.references.minsnap import MinimumSnap, unwrap_yaw
@@ -160,6 +161,7 @@ QUADROTOR_CONTROLLER_PARAMS = (
     Param("safe_mode", SAFE_MODES[0], "command on a bad or stale state: hover (m g, 0) | zero",
           kind="string", check=one_of(*SAFE_MODES)),
     Param("base_frame", "base_link", "frame of cmd_wrench", kind="string"),
+    *HOLD_PARAMS,
 )
 
 
@@ -190,7 +192,7 @@ def quadrotor_from_params(values: Mapping[str, Any] | None = None) -> QuadrotorC
     vehicle, gains = vehicle_from(v), quadrotor_gains_from(v)
     ref, horizon = quadrotor_reference_from(v)
     ctl = QuadrotorController(vehicle, gains, ref, thrust_min=v["thrust_min"] or None,
-                              tilt_max=v["tilt_max"])
+                              tilt_max=v["tilt_max"], hold=hold_from(v))
     horizon = v["check_horizon"] or min(horizon, MAX_CHECK_HORIZON)
     t_begin = getattr(ref, "t_start", 0.0)
     try:

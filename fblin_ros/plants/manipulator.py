@@ -456,7 +456,19 @@ class ManipulatorPlant:
         self._tau = np.zeros(model.n)
         self.u_max = (effort_limits(model, self.actuated) if effort_limit
                       else np.full(self.n_u, np.inf))
-        self._limited = bool(np.isfinite(self.u_max).any())
+        #: the state's angles that live on the circle (continuous joints): a predictor wraps
+        #: their differences (an encoder may report them wrapped)
+        self.angle_states = tuple(int(i) for i in getattr(model, "continuous", ()))
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """``|u|`` limits [N·m or N], one per actuated joint (``inf``: none); settable."""
+        return self._u_max
+
+    @u_max.setter
+    def u_max(self, value) -> None:
+        self._u_max = np.broadcast_to(np.asarray(value, dtype=float), (self.n_u,)).copy()
+        self._limited = bool(np.isfinite(self._u_max).any())
 
     def clip_input(self, u: np.ndarray) -> np.ndarray:
         """``u`` within ``±u_max`` (``u`` itself when there is no limit)."""
