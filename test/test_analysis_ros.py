@@ -71,8 +71,13 @@ def test_demo_bag_analysis_reproduces_the_in_process_metrics(demo):
     rows = np.searchsorted(np.round(run.t * 1e9).astype(np.int64), stamps)
     assert len(rows) >= 0.9 * len(run.t) and rows[0] == 0
     np.testing.assert_array_equal(np.round(run.t[rows] * 1e9).astype(np.int64), stamps)
+    # a sampled bag is predicted by the sampled loop: the designed A with the controller's hold
+    from fblin_ros.params import sampled_loop_from_params
+
+    loop = sampled_loop_from_params("computed_torque", doc["computed_torque"]["ros__parameters"],
+                                    model.n)
     expected = metrics_from_arrays(run.t[rows], run.error[rows, :2], run.error[rows, 2:],
-                                   run.u[rows], names=model.joint_names, A=A)
+                                   run.u[rows], names=model.joint_names, A=loop.A, hold=loop.hold)
     for got, exp in zip(a.outputs, expected):
         for field in ("rms_error", "max_error", "final_error", "initial_error", "rms_effort",
                       "max_effort", "effort_integral", "prediction_rms_deviation",
