@@ -30,7 +30,8 @@ BRANCHES = ("upright", "positive")
 
 
 class FlatnessError(ValueError):
-    """The flat map is undefined here: the reference asks for (near) zero thrust."""
+    """The flat map is undefined here: the reference asks for (near) zero thrust (the planar
+    UAV's and the quadrotor's flat maps both raise it)."""
 
 
 @dataclass(frozen=True)

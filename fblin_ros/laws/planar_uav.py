@@ -32,10 +32,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
-from fblin_ros.laws.flatness import (FeasibilityReport, FlatnessError, flat_state,
-                                     reference_feasibility)
+from fblin_ros.laws.flatness import FeasibilityReport, flat_state, reference_feasibility
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.laws.thrust_extension import ThrustExtension
 from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams
 
 OUTPUT_NAMES = ("y", "z")
@@ -189,7 +189,7 @@ def planar_uav_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: ChainGa
     return (np.array([xi1, u2_u1ddot[0]]), np.array([xi2, u2_u1ddot[1]]), e.reshape(-1))
 
 
-class PlanarUAVController(Controller):
+class PlanarUAVController(ThrustExtension, Controller):
     """Dynamic feedback linearization of the planar UAV around a reference (module docstring).
 
     Parameters
@@ -288,28 +288,6 @@ class PlanarUAVController(Controller):
         """:func:`reference_feasibility` of the current reference on ``[t0, t1]`` [s]."""
         return reference_feasibility(self.reference, self.params, t0, t1, dt=dt,
                                      thrust_min=self.thrust_min)
-
-    def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
-        """``ξ(t0) = (u1_d, u̇1_d)`` from the flat map; ``ξ1`` never below ``thrust_min``.
-
-        Where the flat map is singular or asks for less than ``thrust_min``, ``ξ(t0) = (thrust_min
-        or hover thrust, 0)`` instead: the hover thrust ``m g`` if it is larger.
-        """
-        try:
-            fs = self.feedforward(t0)
-            xi = fs.xi.copy()
-        except FlatnessError:
-            xi = np.array([self.params.hover_thrust, 0.0])
-        if not xi[0] >= self.thrust_min:
-            xi = np.array([max(self.thrust_min, min(self.params.hover_thrust, self.params.u1_max)),
-                           0.0])
-        return xi
-
-    def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
-        """The guard of the sampled loop: ``ξ1 ≥ thrust_min``, and at that bound ``ξ2 ≥ 0``."""
-        if xi[0] < self.thrust_min:
-            return np.array([self.thrust_min, max(float(xi[1]), 0.0)])
-        return xi
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         ref = self.reference.derivatives(t)

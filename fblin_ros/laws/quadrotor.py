@@ -69,8 +69,8 @@ import numpy as np
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.laws.hold import HoldConfig
-from fblin_ros.laws.quadrotor_flatness import (FeasibilityReport, FlatnessError, flat_state,
-                                               reference_feasibility)
+from fblin_ros.laws.quadrotor_flatness import FeasibilityReport, flat_state, reference_feasibility
+from fblin_ros.laws.thrust_extension import ThrustExtension
 from fblin_ros.plants.quadrotor import Quadrotor, QuadrotorParams, rotation_matrix
 
 OUTPUT_NAMES = ("x", "y", "z", "yaw")
@@ -343,7 +343,7 @@ def quadrotor_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: Quadroto
     return np.concatenate([[xi1], tau]), np.array([xi2, u1dd]), z
 
 
-class QuadrotorController(Controller):
+class QuadrotorController(ThrustExtension, Controller):
     """Dynamic feedback linearization of the quadrotor around a reference (module docstring).
 
     Parameters
@@ -453,24 +453,6 @@ class QuadrotorController(Controller):
         """:func:`reference_feasibility` of the current reference on ``[t0, t1]`` [s]."""
         return reference_feasibility(self.reference, self.params, t0, t1, dt=dt,
                                      thrust_min=self.thrust_min, tilt_max=self.tilt_max)
-
-    def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
-        """``ξ(t0) = (u1_d, u̇1_d)`` from the flat map; where that is singular or below
-        ``thrust_min``, ``(max(thrust_min, m g), 0)``."""
-        try:
-            xi = self.feedforward(t0).xi.copy()
-        except FlatnessError:
-            xi = np.array([self.params.hover_thrust, 0.0])
-        if not xi[0] >= self.thrust_min:
-            xi = np.array([max(self.thrust_min, min(self.params.hover_thrust, self.params.u1_max)),
-                           0.0])
-        return xi
-
-    def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
-        """The guard of the sampled loop: ``ξ1 ≥ thrust_min``, and at that bound ``ξ2 ≥ 0``."""
-        if xi[0] < self.thrust_min:
-            return np.array([self.thrust_min, max(float(xi[1]), 0.0)])
-        return xi
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         ref = self.reference.derivatives(t)

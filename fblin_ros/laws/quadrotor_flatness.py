@@ -26,11 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fblin_ros.laws.flatness import FlatnessError  # noqa: F401 (one error for both flat maps)
 from fblin_ros.plants.quadrotor import QuadrotorParams, quaternion_from_matrix
-
-
-class FlatnessError(ValueError):
-    """The flat map is undefined here: (near) zero or horizontal thrust."""
 
 
 @dataclass(frozen=True)
