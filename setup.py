@@ -23,7 +23,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config", glob("config/*.yaml") + glob("config/*.xml")),
         ("share/" + package_name + "/config/robots", glob("config/robots/*")),
         ("share/" + package_name + "/config/models", glob("config/models/*")),
         ("share/" + package_name + "/docs", glob("docs/*.json")),

@@ -42,10 +42,11 @@ class Peer:
         return node
 
     def subscribe(self, msg_type, topic: str, qos=None):
-        from fblin_ros.ros.qos import CONTROL_QOS
+        from fblin_ros.ros.qos import CONTROL_QOS_VOLATILE
 
         box = self.received[topic]
-        return self.node.create_subscription(msg_type, topic, box.append, qos or CONTROL_QOS)
+        return self.node.create_subscription(msg_type, topic, box.append,
+                                             qos or CONTROL_QOS_VOLATILE)
 
     listen = subscribe
 

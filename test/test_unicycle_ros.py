@@ -488,7 +488,8 @@ def test_sim_in_realtime_holds_the_latest_command_and_stops_on_sigint(procs, ros
     from fblin_ros.ros.conversions import stamp_to_sec
 
     sim = procs([script("unicycle_sim"), "--ros-args", "-p", "mode:=realtime",
-                 "-p", "publish_period:=0.02", "-p", "initial_pose:=[0.0, 0.0, 0.0]"],
+                 "-p", "publish_period:=0.02", "-p", "initial_pose:=[0.0, 0.0, 0.0]",
+                 "-p", "command_timeout:=0.0"],  # no watchdog: the command is held
                 ros_env, "sim")
     peer.subscribe(Odometry, "odom")
     states = peer.received["odom"]

@@ -35,14 +35,23 @@ SIM_NODE_PARAMS = (
           minimum=1e-3),
     Param("start_delay", 0.5, "lockstep: wait this long after the peers appear, so every "
           "subscription (the recorder's too) is matched before the first state [s]", minimum=0.0),
-    Param("wait_for_recorder", "", "lockstep: a recorder's status topic (e.g. /recorder/status); "
-          "the first state waits until it reports every publisher matched, so the bag starts "
-          "with the run, and stepping pauses while it lags more than recorder_max_lag states "
-          "behind. Empty: do not wait", kind="string"),
+    Param("wait_for_recorder", "", "lockstep and realtime: a recorder's status topic (e.g. "
+          "/recorder/status); the first (lockstep) or first controlled (realtime) step waits "
+          "until it reports every publisher matched, so the bag starts with the run, and "
+          "lockstep stepping pauses while it lags more than recorder_max_lag states behind. "
+          "Empty: do not wait", kind="string"),
     Param("recorder_max_lag", 200, "lockstep: states the recorder may lag behind", kind="int",
           minimum=1),
     Param("start_timeout", 30.0, "lockstep: give up waiting for peers after [s]; 0 waits forever",
           minimum=0.0),
+    Param("wait_for_command", True, "realtime: hold the initial state (published every "
+          "publish_period, stamped with the running sim time) until the first valid command "
+          "and, with wait_for_recorder, the recorder's 'every publisher matched'; then the "
+          "plant starts. false: integrate from the start, holding the initial command",
+          kind="bool"),
+    Param("command_timeout", 0.2, "realtime: seconds without a valid command after which the "
+          "sim applies its safe_action (reported on /diagnostics) until commands return; 0: "
+          "hold the last command forever [s]", minimum=0.0),
     Param("noise_std", 0.0, "std. dev. of Gaussian noise added to published states", minimum=0.0),
     Param("seed", 0, "seed of the measurement noise", kind="int"),
 )

@@ -218,6 +218,14 @@ MANIPULATOR_SIM_PARAMS = (
           check=one_of(*FRICTION_MODELS)),
     FRICTION_WIDTH_PARAM,
     GRAVITY,
+    Param("safe_action", "brake", "realtime, after command_timeout without a command: brake "
+          "(a stiff PD toward the position where it engaged, with damping; "
+          ":class:`fblin_ros.plants.safe_action.JointBrake`) | zero (no torque)", kind="string",
+          check=one_of("brake", "zero")),
+    Param("brake_frequency", 20.0, "brake: ω_b of each joint's PD, K_p = M_ii ω_b² [rad/s]",
+          minimum=1e-3),
+    Param("brake_damping", 1.0, "brake: ζ_b of each joint's PD, K_d = 2 ζ_b ω_b M_ii",
+          minimum=1e-3),
 )
 
 

@@ -223,6 +223,9 @@ QUADROTOR_SIM_PARAMS = (
     Param("initial_command", "hover", "command held until the first cmd_wrench arrives: "
           "hover (u1 = m g, τ = 0) | zero (rotors off)", kind="string",
           check=one_of("hover", "zero")),
+    Param("safe_action", "hover", "realtime, after command_timeout without a command: hover "
+          "(u1 = m g, τ = 0) | zero (rotors off)", kind="string",
+          check=one_of("hover", "zero")),
     Param("odom_frame", "odom", "frame of the pose", kind="string"),
     Param("base_frame", "base_link", "frame of the twist and of cmd_wrench", kind="string"),
 )

@@ -7,7 +7,8 @@ Every top-level section of the params file that names an fblin_ros executable
 starts first, the simulation last. When a simulation finishes (its ``duration``), the others are
 stopped with SIGINT (the recorder last, so it keeps the final messages); Ctrl-C or SIGTERM stops all
 of them and leaves a complete bag. Discovery is limited to localhost unless the environment says
-otherwise.
+otherwise. The time from the start of ``fblin run`` to the first controlled step (the sim's first
+step under a controller's command) is printed.
 """
 from __future__ import annotations
 
@@ -29,6 +30,22 @@ from fblin_ros import paths
 from fblin_ros.ros.executables import NODES
 
 
+#: the Fast DDS participant profile the nodes get (faster discovery of a late participant)
+DISCOVERY_PROFILE = "fastdds_discovery.xml"
+_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def discovery_environment(env: dict[str, str]) -> dict[str, str]:
+    """``env`` with :data:`DISCOVERY_PROFILE` as Fast DDS's default profile, unless the user
+    chose another RMW or a profile of their own."""
+    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    if rmw.startswith("rmw_fastrtps") and not any(env.get(v) for v in _PROFILE_VARS):
+        profile = paths.config_path(DISCOVERY_PROFILE)
+        if profile.is_file():
+            env = {**env, _PROFILE_VARS[0]: str(profile)}
+    return env
+
+
 class BringupError(ValueError):
     """A params file bringup cannot start, with the reason."""
 
@@ -38,6 +55,23 @@ class Child:
     name: str
     proc: subprocess.Popen
     output: list[str] = field(default_factory=list)
+    first_step_wall: float | None = None  # time.time() of the sim's first controlled step
+    first_step_node: float | None = None  # ... in seconds after the sim node was up
+    finished: bool = False  # the sim logged FINISHED_MARK
+
+
+def _watch_marks(child: Child, line: str) -> None:
+    from fblin_ros.ros.sim_node import FINISHED_MARK, FIRST_STEP_MARK
+
+    if FIRST_STEP_MARK in line and "wall=" in line:
+        try:
+            child.first_step_wall = float(line.rsplit("wall=", 1)[1].split()[0])
+            child.first_step_node = float(line.split(" s after the node started")[0]
+                                          .rsplit(", ", 1)[1])
+        except ValueError:
+            pass
+    elif FINISHED_MARK in line:
+        child.finished = True
 
 
 def resolve_params_file(path: str) -> Path:
@@ -79,6 +113,8 @@ def _pump(child: Child, echo: bool) -> None:
     for raw in iter(child.proc.stdout.readline, b""):
         line = raw.decode(errors="replace").rstrip()
         child.output.append(line)
+        if child.name.endswith("_sim"):
+            _watch_marks(child, line)
         if echo:
             print(f"[{child.name}] {line}", flush=True)
 
@@ -98,6 +134,7 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
+    env = discovery_environment(env)
     bag = None
     if "recorder" in names:
         bag = Path(bag_dir) if bag_dir else Path("bags") / datetime.now().strftime(
@@ -106,6 +143,7 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             raise BringupError(f"bag directory {bag} exists already; choose another --bag")
         bag.parent.mkdir(parents=True, exist_ok=True)
     children: list[Child] = []
+    wall_start = time.time()
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
@@ -126,8 +164,15 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             children.append(child)
         sims = [c for c in children if c.name.endswith("_sim")]
         t_start = time.monotonic()
+        reported = False
         while not stop.is_set():
-            time.sleep(0.05)
+            time.sleep(0.02)
+            if not reported and sims and all(c.first_step_wall for c in sims):
+                reported = True
+                last = max(sims, key=lambda c: c.first_step_wall)
+                print(f"[fblin] first controlled step {last.first_step_wall - wall_start:.3f} s "
+                      f"after start ({last.first_step_node:.3f} s after the sim node was up)",
+                      flush=True)
             failed = [c for c in children if c.proc.poll() not in (None, 0)]
             if failed:
                 for c in failed:
@@ -135,8 +180,8 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
                           file=sys.stderr, flush=True)
                 code = 1
                 break
-            if sims and all(c.proc.poll() == 0 for c in sims):
-                break  # the simulation ran its duration
+            if sims and all(c.proc.poll() == 0 or c.finished for c in sims):
+                break  # the simulation ran its duration (its last state answered)
             if not sims and all(c.proc.poll() is not None for c in children):
                 break
             if timeout is not None and time.monotonic() - t_start > timeout:

@@ -9,7 +9,8 @@ model; ``noise_std`` adds measurement noise. The URDF's joint damping is always 
 Coulomb friction with ``friction: coulomb`` (a smoothed sign of width ``friction_width``; a step
 ``dt`` that RK4 cannot take on it is refused at start). A continuous joint's angle is published
 unwrapped (any real number, as a wheel encoder counts turns). Modes ``lockstep`` / ``realtime``:
-see SimNode.
+see SimNode; in realtime, ``command_timeout`` without a command applies ``safe_action``:
+``brake`` (a stiff PD with damping toward where it engaged) or ``zero`` torque.
 Parameters: :data:`fblin_ros.params.manipulator.MANIPULATOR_SIM_PARAMS`; the plant and ``x0`` come
 from :func:`~fblin_ros.params.manipulator.manipulator_plant_from_params` and
 :func:`~fblin_ros.params.manipulator.manipulator_initial_state`, as they do offline.
@@ -23,6 +24,7 @@ from std_msgs.msg import Float64MultiArray
 from fblin_ros.params.manipulator import (MANIPULATOR_SIM_PARAMS, check_integration_step,
                                           manipulator_initial_state,
                                           manipulator_plant_from_params)
+from fblin_ros.plants.safe_action import JointBrake
 from fblin_ros.ros import conversions as conv
 from fblin_ros.ros import topics
 from fblin_ros.ros.runner import run
@@ -53,6 +55,15 @@ class ManipulatorSimNode(SimNode):
         u = self._clip(self.u) if self._clip is not None else self.u
         self._u_full[self.plant.actuated] = u
         return conv.joint_state(t, self.names, x[:n], x[n:], self._u_full)
+
+    def safe_action(self, x: np.ndarray):
+        """``brake``: :class:`~fblin_ros.plants.safe_action.JointBrake` engaged at ``x``;
+        ``zero``: no torque."""
+        p = self.params
+        if p["safe_action"] == "brake":
+            return JointBrake.engage(self.plant.model, self.plant.actuated, x,
+                                     p["brake_frequency"], p["brake_damping"])
+        return self.zero_command()
 
     def parse_command(self, msg: Float64MultiArray) -> np.ndarray:
         return conv.read_float_array(msg, self.plant.n_u, "effort command")

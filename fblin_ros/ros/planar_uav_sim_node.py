@@ -9,7 +9,8 @@ With ``limits`` the thrust is clipped to ``[0, thrust_max]`` and the torque to
 thrust ``m g`` by default, or zero). The start is ``initial_state`` (y, z, roll, ẏ, ż, roll_rate), or —
 with ``start_on_reference`` — the flat state of the ``reference.*`` parameters at t = 0 (the same
 parameters as ``planar_uav_controller``'s): the vehicle starts exactly on the trajectory.
-Modes ``lockstep`` / ``realtime``: see SimNode. The parameters, the plant's and the initial
+Modes ``lockstep`` / ``realtime``: see SimNode; in realtime, ``command_timeout`` without a command
+applies ``safe_action`` (``hover`` or ``zero``). The parameters, the plant's and the initial
 state's builders are in :mod:`fblin_ros.params.planar_uav`.
 """
 from __future__ import annotations
@@ -50,6 +51,13 @@ class PlanarUAVSimNode(SimNode):
         if self.params["initial_command"] == "hover":
             return np.array([self.plant.params.hover_thrust, 0.0])
         return np.zeros(2)
+
+    def safe_action(self, x: np.ndarray) -> np.ndarray:
+        """After ``command_timeout`` (realtime): ``hover`` thrust and zero torque, or ``zero``."""
+        u = np.zeros(self.plant.n_u)
+        if self.params["safe_action"] == "hover":
+            u[0] = self.plant.params.hover_thrust
+        return u
 
     def state_message(self, t: float, x: np.ndarray) -> Odometry:
         return odometry_message(t, x, self.params["odom_frame"], self.params["base_frame"],

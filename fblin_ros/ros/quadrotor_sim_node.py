@@ -49,6 +49,13 @@ class QuadrotorSimNode(SimNode):
             return np.array([self.plant.params.hover_thrust, 0.0, 0.0, 0.0])
         return np.zeros(4)
 
+    def safe_action(self, x: np.ndarray) -> np.ndarray:
+        """After ``command_timeout`` (realtime): ``hover`` thrust and zero torque, or ``zero``."""
+        u = np.zeros(self.plant.n_u)
+        if self.params["safe_action"] == "hover":
+            u[0] = self.plant.params.hover_thrust
+        return u
+
     def state_message(self, t: float, x: np.ndarray) -> Odometry:
         return odometry_message(t, x, self.params["odom_frame"], self.params["base_frame"],
                                 self._odom)

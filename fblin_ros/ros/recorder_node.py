@@ -18,6 +18,12 @@ Parameters (``--ros-args -p name:=value``):
 * ``qos_reliability`` (``auto`` | ``reliable`` | ``best_effort``): ``auto`` requests reliable when
   every publisher offers it, else best effort (rosbag2's adaptation), re-subscribing if a
   best-effort publisher appears later.
+* durability: transient local when every publisher offers it (fblin_ros's loop topics do), so
+  a writer that matches the recorder late — DDS matches each side of a reader/writer pair on its
+  own — still delivers what it has published since (up to its history depth); volatile else. A
+  ``types`` topic subscribed ahead of its publishers starts volatile and is re-subscribed
+  transient local (before "every publisher matched", while nothing has been received) once all
+  its publishers offer it.
 * ``qos_depth`` (int): keep-last depth of each subscription (absorbs bursts at high rates).
 * ``chunk_size`` (int, bytes), ``flush_period`` (double, s): MCAP chunking; a chunk is written at
   least every ``flush_period``, which bounds what a crash loses.
@@ -92,11 +98,13 @@ def offered_qos(endpoint_infos) -> list[dict[str, Any]]:
 class _Recorded:
     """One recorded topic: its subscription and the callback that writes its bytes."""
 
-    def __init__(self, node: RecorderNode, topic: str, msg_type: str, reliable: bool) -> None:
+    def __init__(self, node: RecorderNode, topic: str, msg_type: str, reliable: bool,
+                 durable: bool = False) -> None:
         self.node = node
         self.topic = topic
         self.msg_type = msg_type
         self.reliable = reliable
+        self.durable = durable  # transient local: a writer that matches late sends its history
         self.added = False
         self.subscription = None
 
@@ -105,14 +113,16 @@ class _Recorded:
         qos = QoSProfile(depth=node.params["qos_depth"], history=HistoryPolicy.KEEP_LAST,
                          reliability=(ReliabilityPolicy.RELIABLE if self.reliable
                                       else ReliabilityPolicy.BEST_EFFORT),
-                         durability=DurabilityPolicy.VOLATILE)
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if self.durable
+                                     else DurabilityPolicy.VOLATILE))
         cls = msgdefs.message_class(self.msg_type)
         self.subscription = node.create_subscription(cls, self.topic, self.on_message, qos,
                                                      raw=True)
 
-    def resubscribe(self, reliable: bool) -> None:
+    def resubscribe(self, reliable: bool, durable: bool) -> None:
         self.node.destroy_subscription(self.subscription)
         self.reliable = reliable
+        self.durable = durable
         self.subscribe()
 
     def on_message(self, data: bytes) -> None:
@@ -243,6 +253,18 @@ class RecorderNode(Node):
         except Exception as exc:  # rclpy raises its own InvalidTopicNameException
             raise ValueError(f"invalid topic name {topic!r}: {exc}") from None
 
+    @staticmethod
+    def _durable(infos) -> bool:
+        """Transient local when every publisher offers it (rosbag2's adaptation)."""
+        return all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+
+    def _upgrade_pending(self, topic: str, infos) -> bool:
+        """A topic subscribed volatile ahead of its publishers, whose publishers all offer
+        transient local, and nothing received yet: re-subscribe transient local first."""
+        rec = self.recorded[topic]
+        return (not rec.durable and bool(infos) and self._durable(infos)
+                and not self.writer.counts.get(topic))
+
     def _reliable(self, infos) -> bool:
         mode = self.params["qos_reliability"]
         if mode != "auto":
@@ -272,7 +294,8 @@ class RecorderNode(Node):
                     self.get_logger().error(f"cannot record {topic}: {exc}")
                     self.wanted.remove(topic)
                     return
-                rec = _Recorded(self, topic, msg_type, self._reliable(infos))
+                rec = _Recorded(self, topic, msg_type, self._reliable(infos),
+                                bool(infos) and self._durable(infos))
                 rec.subscribe()
                 self.recorded[topic] = rec
                 if infos:
@@ -280,13 +303,18 @@ class RecorderNode(Node):
             elif rec.reliable and infos and not self._reliable(infos):
                 self.get_logger().warning(f"{topic}: a best-effort publisher appeared; "
                                           "re-subscribing best effort")
-                rec.resubscribe(False)
-        if len(self.recorded) == len(self.wanted) and not self._slow_discovery:
+                rec.resubscribe(False, rec.durable and self._durable(infos))
+            elif rec.durable and infos and not self._durable(infos):
+                self.get_logger().info(f"{topic}: a volatile publisher; re-subscribing volatile")
+                rec.resubscribe(rec.reliable, False)
+            elif self._upgrade_pending(topic, infos):
+                rec.resubscribe(rec.reliable, True)  # nothing received yet: nothing duplicated
+        if (len(self.recorded) == len(self.wanted) and not self._slow_discovery
+                and self.all_matched()):
             # everything subscribed: only late best-effort publishers are left to watch for
             self._discovery_timer.cancel()
             self._slow_discovery = True
-            if self.params["qos_reliability"] == "auto":
-                self._discovery_timer = self.create_timer(1.0, self._discover)
+            self._discovery_timer = self.create_timer(1.0, self._discover)
 
     def drain(self, passes: int = 5, pause: float = 0.02) -> int:
         """Write what DDS has received but the executor has not dispatched yet (a stop request
@@ -327,6 +355,8 @@ class RecorderNode(Node):
         for topic, rec in self.recorded.items():
             matched = rec.subscription.get_publisher_count()
             if matched < 1 or matched < self.count_publishers(topic):
+                return False
+            if self._upgrade_pending(topic, self.get_publishers_info_by_topic(topic)):
                 return False
         return True
 

@@ -20,6 +20,12 @@ from fblin_ros.sim import held_input_stepper
 
 #: seconds a lockstep sim waits for a lagging recorder before it runs on without it
 RECORDER_SILENCE = 5.0
+#: seconds a recorder's last "all matched" status stays valid for a realtime start
+RECORDER_FRESH = 1.0
+#: log line of the first controlled step, followed by ``wall=<time.time()>`` (fblin run)
+FIRST_STEP_MARK = "first controlled step"
+#: log line of a sim that has run its duration (fblin run stops the other nodes on it)
+FINISHED_MARK = "run finished"
 
 
 class SimNode(Node):
@@ -28,14 +34,24 @@ class SimNode(Node):
     Modes (DESIGN.md):
 
     * ``realtime`` — a wall-clock timer; the latest command is held (zero-order hold), as hardware.
+      With ``wait_for_command`` (default) the plant holds its initial state — published every
+      ``publish_period`` with the running sim time, as a driver that has not enabled torque —
+      until the first valid command and (``wait_for_recorder``) the recorder's "all matched";
+      every step of a catch-up after a stall is published. With ``command_timeout`` > 0, that
+      long without a valid command applies :meth:`safe_action` (ERROR on ``/diagnostics``)
+      until commands return (OK, "commands resumed").
     * ``lockstep`` — after waiting for ``wait_for_subscribers`` subscribers of the state topic and
       a publisher of the command topic, publish the state, wait for the command that answers it,
       step ``publish_period`` and repeat: deterministic and as fast as the machine allows. A state
-      not answered within ``lockstep_timeout`` is published again.
+      not answered within ``lockstep_timeout`` is published again. The run ends once the
+      final state has been answered, so the bag holds as many commands as states.
 
     ``/clock`` carries the sim time in both modes. With ``duration > 0`` the node finishes after
     that much sim time (``self.finished``, which ends ``runner.run``). Subclasses implement
-    :meth:`initial_state`, :meth:`state_message`, :meth:`parse_command` and set ``self.plant``.
+    :meth:`initial_state`, :meth:`state_message`, :meth:`parse_command` and set ``self.plant``;
+    :meth:`safe_action` (default: :meth:`zero_command`) may be overridden.
+    The first controlled step is logged with :data:`FIRST_STEP_MARK` and the wall time, and the
+    end of a run with :data:`FINISHED_MARK` (``fblin run`` reads both).
     A command that cannot be parsed is rejected with a diagnostic and the last valid one is held.
     """
 
@@ -69,6 +85,9 @@ class SimNode(Node):
         self.k = 0  # integrator steps taken
         self.n_bad_commands = 0
         self.n_steps_published = 0
+        self.n_safe_actions = 0  # watchdog activations (command_timeout)
+        self.safe_active = False
+        self.t_control_start: float | None = None  # sim time of the first controlled step
 
     # -- to implement -------------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
@@ -84,6 +103,15 @@ class SimNode(Node):
     def zero_command(self) -> np.ndarray:
         return np.zeros(self.plant.n_u)
 
+    def safe_action(self, x: np.ndarray):
+        """The input applied after ``command_timeout`` without a valid command, from state ``x``
+        at that moment: a constant ``u`` (array) or a law ``u(x)`` evaluated at every RK4 step
+        (:mod:`fblin_ros.plants.safe_action`). Default: :meth:`zero_command`."""
+        return self.zero_command()
+
+    def safe_action_name(self) -> str:
+        return str(self.params.get("safe_action", "zero"))
+
     # -- start (call at the end of the subclass __init__) -------------------------------------
     def start(self) -> None:
         self.x = np.array(self.initial_state(), dtype=float)
@@ -92,26 +120,52 @@ class SimNode(Node):
         self.u = self.zero_command()
         self._clip = getattr(self.plant, "clip_input", None)
         self._step = held_input_stepper(self.plant)
+        self._safe_law = None  # u(x) of a state-feedback safe action while it is active
         self._waiting = False
+        self._final_sent = False
         self._t_sent = 0.0
         self._wall0 = time.monotonic()
+        self._wall_created = self._wall0
         self._started = False
         self._ready_since = None
+        self._have_command = False
+        self._last_command_wall = None
         if self.params["mode"] == "realtime":
             self._started = True
+            self._controlled = not self.params["wait_for_command"]
+            if self._controlled:
+                self._mark_first_step()
             self._publish_state()
             self.create_timer(self.params["publish_period"], self._on_realtime_tick)
         else:
+            self._controlled = False
             self.create_timer(0.02, self._on_lockstep_tick)
 
     # -- integration --------------------------------------------------------------------------
     def _advance(self, steps: int) -> None:
+        if self._safe_law is not None:
+            self._advance_safe(steps)
+            return
         u = self._clip(self.u) if self._clip is not None else self.u
         step = self._step
         for _ in range(steps):
             self.x = step(self.t, self.x, u, self.dt)
             self.k += 1
             self.t = self.k * self.dt
+        self._check_finite()
+
+    def _advance_safe(self, steps: int) -> None:
+        """RK4 steps under the safe action's ``u(x)``, held over each step."""
+        law, step = self._safe_law, self._step
+        for _ in range(steps):
+            u = law(self.x)
+            self.u = self._clip(u) if self._clip is not None else u
+            self.x = step(self.t, self.x, self.u, self.dt)
+            self.k += 1
+            self.t = self.k * self.dt
+        self._check_finite()
+
+    def _check_finite(self) -> None:
         if not np.all(np.isfinite(self.x)):
             self.diag.report(ERROR, "the simulated state became non-finite; stopping")
             self.get_logger().error("the simulated state became non-finite; stopping")
@@ -127,8 +181,8 @@ class SimNode(Node):
         self.n_steps_published += 1
 
     def _done(self) -> bool:
-        d = self.params["duration"]
-        return d > 0 and self.t >= d - 0.5 * self.dt
+        d = self.params["duration"]  # of the controlled run (a realtime hold comes first)
+        return d > 0 and self.t - (self.t_control_start or 0.0) >= d - 0.5 * self.dt
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, msg) -> None:
@@ -145,15 +199,25 @@ class SimNode(Node):
             self.get_logger().warning(f"command rejected: {exc}", throttle_duration_sec=1.0)
             u = None
         if u is not None:
+            self._last_command_wall = time.monotonic()
+            self._have_command = True
+            if self.safe_active:
+                self._end_safe_action()
             self.u = u
         if self.params["mode"] == "lockstep" and self._waiting:
             self._waiting = False
+            if self._final_sent:  # the final state is answered: the bag holds every step
+                self._finish()
+                return
+            if not self._controlled:
+                self._controlled = True
+                self._mark_first_step()
             self._advance(self.substeps)
             if self.finished:
                 return
             if self._done():
-                self._publish_state()  # the final state, for the record
-                self._finish()
+                self._final_sent = True  # the final state, for the record; its answer ends
+                self._send_next_state()
                 return
             if self._follow_recorder and not self._recorder_keeps_up():
                 self._paused = True  # resumed by the recorder's next status
@@ -168,17 +232,94 @@ class SimNode(Node):
 
     # -- timers -------------------------------------------------------------------------------
     def _on_realtime_tick(self) -> None:
-        target = int((time.monotonic() - self._wall0) / self.dt)
-        steps = min(target - self.k, 50 * self.substeps)  # bounded catch-up after a stall
-        if steps > 0:
-            self._advance(steps)
+        now = time.monotonic()
+        n = self.substeps
+        target = int((now - self._wall0) / self.dt)
+        # every publish_period of a catch-up after a stall is stepped and published (bounded)
+        periods = min((target - self.k) // n, 50)
+        if periods <= 0:
+            return
+        if not self._controlled:
+            if self._may_take_control(now):
+                self._controlled = True
+                self._mark_first_step()
+            else:  # held: the clock runs, the plant does not move
+                for _ in range(periods):
+                    self.k += n
+                    self.t = self.k * self.dt
+                    self._publish_state()
+                return
+        timeout = self.params["command_timeout"]
+        if (timeout > 0 and not self.safe_active and self._last_command_wall is not None
+                and now - self._last_command_wall > timeout):
+            self._begin_safe_action(now - self._last_command_wall)
+        for _ in range(periods):
+            self._advance(n)
+            if self.finished:
+                return
             self._publish_state()
+        if self.safe_active and self.diag.due():
+            self._report_safe_action(now)
         if self._done():
             self._finish()
+
+    def _may_take_control(self, now: float) -> bool:
+        """Realtime start: a valid command, and the recorder's "all matched" if one is awaited."""
+        if not self._have_command:
+            return False
+        if not self.params["wait_for_recorder"] or not self._follow_recorder:
+            return True
+        if self._recorder_ready_at is not None and now - self._recorder_ready_at < RECORDER_FRESH:
+            return True
+        if now - self._wall_created > self.params["start_timeout"] > 0:
+            self.get_logger().warning("realtime: no recorder status after start_timeout; "
+                                      "starting without it")
+            self._follow_recorder = False
+            return True
+        return False
+
+    def _mark_first_step(self) -> None:
+        self.t_control_start = self.t
+        self._last_command_wall = time.monotonic()
+        self.get_logger().info(
+            f"{FIRST_STEP_MARK} at sim time {self.t:.3f} s, "
+            f"{time.monotonic() - self._wall_created:.3f} s after the node started, "
+            f"wall={time.time():.6f}")
+
+    # -- the sim-side watchdog (realtime) --------------------------------------------------------
+    def _begin_safe_action(self, silent: float) -> None:
+        action = self.safe_action(self.x)
+        if callable(action):
+            self._safe_law = action
+        else:
+            self.u = np.array(action, dtype=float)
+        self.safe_active = True
+        self.n_safe_actions += 1
+        self._safe_since = time.monotonic() - silent
+        self.get_logger().warning(f"no valid command for {silent:.3f} s (command_timeout "
+                                  f"{self.params['command_timeout']:g} s): safe action "
+                                  f"'{self.safe_action_name()}' at sim time {self.t:.3f} s")
+        self._report_safe_action(time.monotonic())
+
+    def _report_safe_action(self, now: float) -> None:
+        self.diag.report(ERROR, f"command timeout: safe action {self.safe_action_name()}",
+                         {"seconds_without_command": now - self._last_command_wall,
+                          "safe_actions": self.n_safe_actions, "sim_time": self.t})
+
+    def _end_safe_action(self) -> None:
+        self._safe_law = None
+        self.safe_active = False
+        gap = time.monotonic() - self._safe_since
+        self.get_logger().info(f"commands resumed after {gap:.3f} s without one, at sim time "
+                               f"{self.t:.3f} s")
+        self.diag.report(OK, "commands resumed", {"last_gap": gap,
+                                                  "safe_actions": self.n_safe_actions,
+                                                  "sim_time": self.t})
 
     def _finish(self) -> None:
         """End the run; ``runner.run`` then waits (briefly) for every reliable subscriber to
         acknowledge the last messages before the writers go."""
+        self.get_logger().info(f"{FINISHED_MARK} at sim time {self.t:.3f} s")
         self.finished = True
 
     def _on_recorder_status(self, msg) -> None:

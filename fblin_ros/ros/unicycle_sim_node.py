@@ -10,7 +10,9 @@ quaternion about ``z``; the twist — the speeds actually applied after the driv
 
 Drive limits on the sim side (0 = none): ``max_speed``, ``max_turn_rate`` clip the command;
 ``max_accel``, ``max_angular_accel`` ramp the applied speeds towards it at every RK4 step.
-``initial_pose`` = ``[x, y, yaw]`` [m, m, rad]. Modes ``lockstep`` / ``realtime``: see SimNode.
+``initial_pose`` = ``[x, y, yaw]`` [m, m, rad]. Modes ``lockstep`` / ``realtime``: see SimNode; in
+realtime, ``command_timeout`` without a command sets a zero twist (diff_drive_controller's
+``cmd_vel_timeout``).
 The parameters and the plant's builder are in :mod:`fblin_ros.params.unicycle`.
 """
 from __future__ import annotations
@@ -72,6 +74,9 @@ class UnicycleSimNode(SimNode):
         if not np.all(np.isfinite(self.x)):
             self.get_logger().error("the simulated state became non-finite; stopping")
             self.finished = True
+
+    def safe_action_name(self) -> str:
+        return "zero twist"  # as diff_drive_controller's cmd_vel_timeout; the drive's ramps apply
 
     def state_message(self, t: float, x: np.ndarray) -> Odometry:
         msg = self._odom
