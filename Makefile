@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench soak clean
 
 $(STAMP): setup.py package.xml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -24,6 +24,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m fblin_ros.bench
+
+# 10 minutes of the two-link CT loop at 1 kHz in realtime (recorder, telemetry), then a bare echo
+soak: $(STAMP)
+	$(BIN)/python -m fblin_ros.soak --duration 600 --echo 45
 
 clean:
 	rm -rf build install log .pytest_cache

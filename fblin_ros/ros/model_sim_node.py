@@ -42,6 +42,7 @@ class ModelSimNode(SimNode):
 
     def close(self) -> None:
         """At exit (``runner.run``): wait for subscribers to acknowledge the last states."""
+        super().close()
         wait_for_acks([self.state_pub, self.clock_pub, self.diag.pub])
 
     def initial_state(self) -> np.ndarray:

@@ -63,8 +63,9 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
     """Create the node, spin it until SIGINT/SIGTERM or ``node.finished``, shut down cleanly.
 
-    ``node_factory`` may raise ``ValueError`` (a bad parameter file, a missing URDF): the message is
-    logged and the process exits with status 2 instead of a traceback. A node sets
+    At the end each publisher waits for its reliable subscribers' acknowledgements, at most
+    ``node.flush_timeout`` seconds in all (default 1 s). ``node_factory`` may raise
+    ``ValueError`` (a bad parameter file, a missing URDF): the message is logged and the process exits with status 2 instead of a traceback. A node sets
     ``self.finished = True`` to end its own run (a lockstep sim at its duration).
     """
     argv = list(sys.argv if args is None else args)
@@ -112,7 +113,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
             close = getattr(node, "close", None)
             if close is not None:
                 close()
-            _flush(node)
+            _flush(node, getattr(node, "flush_timeout", 1.0))
             node.destroy_node()
         rclpy.try_shutdown()
         for s, h in old.items():

@@ -28,6 +28,84 @@ FIRST_STEP_MARK = "first controlled step"
 FINISHED_MARK = "run finished"
 
 
+#: states a realtime sim publishes per tick when a stall left it more than one period behind: it
+#: steps to the present and publishes the newest state only (the skipped periods count as steps
+#: without a fresh command in LinkStats). Measured, bare echo at 1 kHz, interleaved, load 4-7 on
+#: 2 cores: publishing every caught-up state (up to 50 a tick) 5-51 % fresh commands, the last 3
+#: 15-23 %, the newest only 74-77 % — a burst makes the sim fall further behind (its worst tick
+#: gap 92-257 ms against 10-52 ms).
+CATCH_UP_BURST = 1
+#: log line of a realtime sim's link statistics at exit (:meth:`LinkStats.summary`)
+LINK_MARK = "link statistics:"
+
+
+class LinkStats:
+    """The realtime link seen from the sim, in constant memory (a soak runs for hours).
+
+    A controlled step (one ``publish_period`` of sim time) is *fresh* when a valid command arrives after its state was published and
+    before the next state is; its round trip is that delay (a command without a stamp cannot be
+    matched to the state it answers, so a command later than one period counts for the next
+    step). Round trips go to a histogram of 10 µs bins up to 1 s. Also kept: the longest
+    interval between two commands and between two timer ticks (the sim's own stalls).
+    """
+
+    BIN = 1e-5  # [s]
+    NBINS = 100_000
+
+    def __init__(self) -> None:
+        self.hist = np.zeros(self.NBINS, dtype=np.int64)
+        self.steps = 0
+        self.fresh = 0
+        self.unpublished = 0
+        self.worst_command_gap = 0.0
+        self.worst_tick_gap = 0.0
+        self._t_pub: float | None = None
+        self._answered = True
+        self._t_cmd: float | None = None
+        self._t_tick: float | None = None
+
+    def published(self, now: float) -> None:
+        self.steps += 1
+        self._t_pub = now
+        self._answered = False
+
+    def skipped(self, periods: int) -> None:
+        """Periods stepped in a catch-up without publishing their state: steps never fresh."""
+        self.steps += periods
+        self.unpublished += periods
+
+    def command(self, now: float) -> None:
+        if self._t_cmd is not None:
+            self.worst_command_gap = max(self.worst_command_gap, now - self._t_cmd)
+        self._t_cmd = now
+        if not self._answered:
+            self._answered = True
+            self.fresh += 1
+            self.hist[min(int((now - self._t_pub) / self.BIN), self.NBINS - 1)] += 1
+
+    def tick(self, now: float) -> None:
+        if self._t_tick is not None:
+            self.worst_tick_gap = max(self.worst_tick_gap, now - self._t_tick)
+        self._t_tick = now
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile [s] of the round trips (upper bin edge); NaN if none."""
+        n = int(self.hist.sum())
+        if n == 0:
+            return float("nan")
+        k = int(np.searchsorted(np.cumsum(self.hist), q / 100.0 * n))
+        return (min(k, self.NBINS - 1) + 1) * self.BIN
+
+    def summary(self) -> str:
+        frac = self.fresh / self.steps if self.steps else float("nan")
+        p = [self.percentile(q) * 1e3 for q in (50, 99, 99.9)]
+        return (f"{LINK_MARK} steps={self.steps} fresh={self.fresh} fresh_fraction={frac:.5f} "
+                f"unpublished={self.unpublished} "
+                f"rtt_p50_ms={p[0]:.3f} rtt_p99_ms={p[1]:.3f} rtt_p999_ms={p[2]:.3f} "
+                f"worst_command_gap_ms={self.worst_command_gap * 1e3:.1f} "
+                f"worst_tick_gap_ms={self.worst_tick_gap * 1e3:.1f}")
+
+
 class SimNode(Node):
     """A plant integrated with RK4 at ``dt``, its state published every ``publish_period``.
 
@@ -37,7 +115,8 @@ class SimNode(Node):
       With ``wait_for_command`` (default) the plant holds its initial state — published every
       ``publish_period`` with the running sim time, as a driver that has not enabled torque —
       until the first valid command and (``wait_for_recorder``) the recorder's "all matched";
-      every step of a catch-up after a stall is published. With ``command_timeout`` > 0, that
+      after a stall it steps to the present and publishes the newest state
+      (:data:`CATCH_UP_BURST`). With ``command_timeout`` > 0, that
       long without a valid command applies :meth:`safe_action` (ERROR on ``/diagnostics``)
       until commands return (OK, "commands resumed").
     * ``lockstep`` — after waiting for ``wait_for_subscribers`` subscribers of the state topic and
@@ -54,6 +133,10 @@ class SimNode(Node):
     end of a run with :data:`FINISHED_MARK` (``fblin run`` reads both).
     A command that cannot be parsed is rejected with a diagnostic and the last valid one is held.
     """
+
+    #: seconds ``runner.run`` waits at exit for the subscribers (a recorder stalled by a loaded
+    #: machine) to acknowledge the last states; a writer destroyed earlier loses them
+    flush_timeout = 5.0
 
     def __init__(self, name: str, state_type, state_topic: str, command_type, command_topic: str,
                  *, extra_params: Sequence[Param] = (), **node_kwargs) -> None:
@@ -88,6 +171,7 @@ class SimNode(Node):
         self.n_safe_actions = 0  # watchdog activations (command_timeout)
         self.safe_active = False
         self.t_control_start: float | None = None  # sim time of the first controlled step
+        self.link = LinkStats()  # realtime, controlled steps only
 
     # -- to implement -------------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
@@ -130,7 +214,8 @@ class SimNode(Node):
         self._ready_since = None
         self._have_command = False
         self._last_command_wall = None
-        if self.params["mode"] == "realtime":
+        self._realtime = self.params["mode"] == "realtime"
+        if self._realtime:
             self._started = True
             self._controlled = not self.params["wait_for_command"]
             if self._controlled:
@@ -179,6 +264,8 @@ class SimNode(Node):
         self.state_pub.publish(msg)
         self.clock_pub.publish(Clock(clock=sec_to_stamp(self.t)))
         self.n_steps_published += 1
+        if self._controlled and self._realtime:
+            self.link.published(time.monotonic())
 
     def _done(self) -> bool:
         d = self.params["duration"]  # of the controlled run (a realtime hold comes first)
@@ -200,6 +287,8 @@ class SimNode(Node):
             u = None
         if u is not None:
             self._last_command_wall = time.monotonic()
+            if self._controlled and self._realtime:
+                self.link.command(self._last_command_wall)
             self._have_command = True
             if self.safe_active:
                 self._end_safe_action()
@@ -233,6 +322,7 @@ class SimNode(Node):
     # -- timers -------------------------------------------------------------------------------
     def _on_realtime_tick(self) -> None:
         now = time.monotonic()
+        self.link.tick(now)
         n = self.substeps
         target = int((now - self._wall0) / self.dt)
         # every publish_period of a catch-up after a stall is stepped and published (bounded)
@@ -244,16 +334,21 @@ class SimNode(Node):
                 self._controlled = True
                 self._mark_first_step()
             else:  # held: the clock runs, the plant does not move
-                for _ in range(periods):
-                    self.k += n
-                    self.t = self.k * self.dt
-                    self._publish_state()
+                self.k += n * periods
+                self.t = self.k * self.dt
+                self._publish_state()
                 return
         timeout = self.params["command_timeout"]
         if (timeout > 0 and not self.safe_active and self._last_command_wall is not None
                 and now - self._last_command_wall > timeout):
             self._begin_safe_action(now - self._last_command_wall)
-        for _ in range(periods):
+        skipped = max(0, periods - CATCH_UP_BURST)
+        if skipped:  # a long stall: to the present at once; those states are not published
+            self._advance(n * skipped)
+            self.link.skipped(skipped)
+            if self.finished:
+                return
+        for _ in range(periods - skipped):
             self._advance(n)
             if self.finished:
                 return
@@ -315,6 +410,11 @@ class SimNode(Node):
         self.diag.report(OK, "commands resumed", {"last_gap": gap,
                                                   "safe_actions": self.n_safe_actions,
                                                   "sim_time": self.t})
+
+    def close(self) -> None:
+        """At exit (``runner.run``): a realtime sim logs its :class:`LinkStats`."""
+        if self._realtime and self._controlled:
+            self.get_logger().info(f"{self.link.summary()} published={self.n_steps_published}")
 
     def _finish(self) -> None:
         """End the run; ``runner.run`` then waits (briefly) for every reliable subscriber to

@@ -1,0 +1,266 @@
+"""``make soak``: the two-link computed-torque loop at 1 kHz in realtime, with recorder and
+telemetry, for 10 minutes (``python -m fblin_ros.soak --duration 600``), then a bare echo on the
+same sim for comparison, in the same run.
+
+Reported (not pass/fail, except a crash or an incomplete bag): the nodes' exit codes, each
+process's RSS growth after the warm-up (sampled from ``/proc`` every 2 s), the sim's
+:class:`~fblin_ros.ros.sim_node.LinkStats` (fraction of steps followed by a fresh command, round
+trip p50/p99/p99.9, the worst interval between commands and between the sim's own ticks), the
+time to the first controlled step, and the bag: rosbags' counts equal metadata.yaml's, and as
+many messages read as counted. The echo (:mod:`fblin_ros.benchmarks._echo`: joint_states in, a
+command out, nothing else) runs on the same sim without recorder: the link's own floor on this
+machine.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from fblin_ros import paths
+from fblin_ros.ros.sim_node import LINK_MARK
+
+CONFIG = "two_link_computed_torque"
+
+
+@dataclass
+class Phase:
+    """One run: exit codes, RSS samples per process, the sim's link statistics."""
+
+    name: str
+    codes: dict[str, int] = field(default_factory=dict)
+    rss: dict[str, list[tuple[float, int]]] = field(default_factory=dict)  # (s, kB)
+    link: dict[str, float] = field(default_factory=dict)
+    first_step: str = ""
+    output: list[str] = field(default_factory=list)
+
+    def rss_growth(self, warmup: float) -> dict[str, tuple[float, float, float]]:
+        """Per process ``(RSS at warm-up [MB], at the end [MB], growth [%])``."""
+        out = {}
+        for name, samples in self.rss.items():
+            after = [kb for t, kb in samples if t >= warmup]
+            if len(after) >= 2:
+                out[name] = (after[0] / 1024, after[-1] / 1024,
+                             100.0 * (after[-1] - after[0]) / after[0])
+        return out
+
+
+def _rss_kb(pid: int) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _node_processes(roots: set[int]) -> dict[int, str]:
+    """The ``python -m fblin_ros...`` processes among ``roots`` and their children: pid → the
+    module's last name."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            pid = int(d.name)
+            ppid = int(next(ln.split()[1] for ln in (d / "status").read_text().splitlines()
+                            if ln.startswith("PPid:")))
+            if pid not in roots and ppid not in roots:
+                continue
+            text = [a.decode(errors="replace") for a in (d / "cmdline").read_bytes().split(b"\0")]
+        except (OSError, StopIteration, ValueError):
+            continue
+        if "-m" in text and text.index("-m") + 1 < len(text):
+            module = text[text.index("-m") + 1]
+            if module.startswith("fblin_ros.ros.") or module.startswith("fblin_ros.bench"):
+                out[pid] = module.rsplit(".", 1)[-1]
+    return out
+
+
+def _parse_link(line: str) -> dict[str, float]:
+    body = line.split(LINK_MARK, 1)[1]
+    return {k: float(v) for k, v in (kv.split("=") for kv in body.split())}
+
+
+def _supervise(phase: Phase, procs: dict[str, subprocess.Popen], timeout: float) -> None:
+    """Read every process's output, sample RSS every 2 s, wait until all have exited."""
+    def pump(name, proc):
+        for raw in iter(proc.stdout.readline, b""):
+            line = raw.decode(errors="replace").rstrip()
+            phase.output.append(f"[{name}] {line}")
+            if LINK_MARK in line:
+                phase.link = _parse_link(line)
+            if "first controlled step" in line and not phase.first_step:
+                phase.first_step = line.split("first controlled step", 1)[1].strip()
+
+    threads = [threading.Thread(target=pump, args=item, daemon=True) for item in procs.items()]
+    for t in threads:
+        t.start()
+    t0 = time.monotonic()
+    roots = {p.pid for p in procs.values()}
+    while any(p.poll() is None for p in procs.values()):
+        now = time.monotonic() - t0
+        for pid, name in _node_processes(roots).items():
+            kb = _rss_kb(pid)
+            if kb:
+                phase.rss.setdefault(name, []).append((now, kb))
+        if now > timeout:
+            for p in procs.values():
+                if p.poll() is None:
+                    p.send_signal(2)
+            break
+        time.sleep(2.0)
+    for name, p in procs.items():
+        try:
+            phase.codes[name] = p.wait(30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            phase.codes[name] = p.wait(5)
+    for t in threads:
+        t.join(5)
+
+
+def _params(out: Path, duration: float) -> Path:
+    doc = yaml.safe_load(paths.resolve_params_file(CONFIG).read_text())
+    for section in doc.values():
+        p = section["ros__parameters"]
+        if "urdf" in p:
+            p["urdf"] = str(paths.resolve_path(p["urdf"], what="URDF"))
+    sim = doc["manipulator_sim"]["ros__parameters"]
+    sim.update(mode="realtime", duration=float(duration))
+    path = out / "soak_params.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def run_loop(out: Path, duration: float, env: dict[str, str]) -> tuple[Phase, Path]:
+    """``fblin run`` of the two-link CT loop in realtime for ``duration`` s of controlled time."""
+    params = _params(out, duration)
+    bag = out / "bag"
+    phase = Phase("computed_torque + recorder")
+    proc = subprocess.Popen([sys.executable, "-m", "fblin_ros.cli", "run", str(params), "--bag",
+                             str(bag), "--timeout", str(duration + 120)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    _supervise(phase, {"fblin run": proc}, duration + 180)
+    return phase, bag
+
+
+def run_echo(out: Path, duration: float, env: dict[str, str]) -> Phase:
+    """The same sim (realtime, 1 kHz) answered by the bare echo, no recorder."""
+    params = _params(out, duration)
+    phase = Phase("bare echo")
+    sim = subprocess.Popen([sys.executable, "-m", "fblin_ros.ros.manipulator_sim_node",
+                            "--ros-args", "--params-file", str(params), "-p",
+                            "wait_for_recorder:=''"], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT)
+    echo = subprocess.Popen([sys.executable, "-m", "fblin_ros.benchmarks._echo"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    procs = {"manipulator_sim": sim, "echo": echo}
+
+    def stop_echo():  # the echo runs until the sim has finished
+        sim.wait()
+        time.sleep(0.5)
+        if echo.poll() is None:
+            echo.send_signal(2)
+
+    threading.Thread(target=stop_echo, daemon=True).start()
+    _supervise(phase, procs, duration + 120)
+    return phase
+
+
+def check_bag(bag: Path) -> tuple[bool, dict[str, int], str]:
+    """``(complete, counts, note)``: rosbags' per-topic counts equal metadata.yaml's and as many
+    messages are read as counted."""
+    from rosbags.rosbag2 import Reader
+
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta_counts = {t["topic_metadata"]["name"]: t["message_count"]
+                   for t in meta["topics_with_message_count"]}
+    read: dict[str, int] = {}
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        for conn, _t, _raw in reader.messages():
+            read[conn.topic] = read.get(conn.topic, 0) + 1
+    ok = counts == meta_counts == read
+    note = "" if ok else f"rosbags {counts} / metadata {meta_counts} / read {read}"
+    return ok, meta_counts, note
+
+
+def soak(duration: float = 600.0, echo_duration: float = 45.0, out: Path | None = None,
+         warmup: float | None = None) -> dict:
+    """Run both phases; returns the figures (printed by :func:`main`)."""
+    out = Path(out or Path("bags") / time.strftime("soak_%Y-%m-%d_%H-%M-%S"))
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(random.randint(100, 200)))
+    warmup = warmup if warmup is not None else min(60.0, duration / 3)
+    from fblin_ros.ros.bringup import discovery_environment
+
+    env = discovery_environment(env)
+    (out / "loop").mkdir()
+    loop, bag = run_loop(out / "loop", duration, env)
+    (out / "loop" / "output.log").write_text("\n".join(loop.output) + "\n")
+    (out / "loop" / "rss.csv").write_text("process,t_s,rss_kB\n" + "".join(
+        f"{name},{t:.1f},{kb}\n" for name, samples in loop.rss.items() for t, kb in samples))
+    complete, counts, note = check_bag(bag) if bag.is_dir() else (False, {}, "no bag")
+    (out / "echo").mkdir()
+    echo = run_echo(out / "echo", echo_duration, env)
+    (out / "echo" / "output.log").write_text("\n".join(echo.output) + "\n")
+    return {"loop": loop, "echo": echo, "bag": bag, "bag_complete": complete,
+            "bag_counts": counts, "bag_note": note, "warmup": warmup, "duration": duration,
+            "echo_duration": echo_duration}
+
+
+def report(res: dict) -> str:
+    lines = []
+    for key in ("loop", "echo"):
+        ph: Phase = res[key]
+        d = res["duration"] if key == "loop" else res["echo_duration"]
+        lines.append(f"== {ph.name}: {d:.0f} s at 1 kHz, exit codes {ph.codes}")
+        if ph.first_step:
+            lines.append(f"   first controlled step {ph.first_step}")
+        lk = ph.link
+        if lk:
+            lines.append(f"   steps {lk['steps']:.0f}, fresh command after "
+                         f"{100 * lk['fresh_fraction']:.2f} % (target >= 99.5 %), round trip "
+                         f"p50/p99/p99.9 {lk['rtt_p50_ms']:.3f}/{lk['rtt_p99_ms']:.3f}/"
+                         f"{lk['rtt_p999_ms']:.3f} ms, worst gap between commands "
+                         f"{lk['worst_command_gap_ms']:.1f} ms, worst sim tick gap "
+                         f"{lk['worst_tick_gap_ms']:.1f} ms")
+        else:
+            lines.append("   no link statistics (the sim did not report)")
+        for name, (a, b, g) in sorted(ph.rss_growth(res["warmup"]).items()):
+            lines.append(f"   RSS {name}: {a:.1f} -> {b:.1f} MB after warm-up ({g:+.2f} %, "
+                         "target <= 5 %)")
+    total = sum(res["bag_counts"].values())
+    lines.append(f"== bag {res['bag']}: {total} messages, "
+                 + ("complete (rosbags counts = metadata = messages read)" if res["bag_complete"]
+                    else f"INCOMPLETE: {res['bag_note']}"))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m fblin_ros.soak", description=__doc__.split(
+        "\n\n")[0])
+    ap.add_argument("--duration", type=float, default=600.0, help="controlled time [s]")
+    ap.add_argument("--echo", type=float, default=45.0, help="the bare echo's run [s]")
+    ap.add_argument("--out", help="output directory (default bags/soak_<time>)")
+    args = ap.parse_args(argv)
+    res = soak(args.duration, args.echo, args.out)
+    print(report(res), flush=True)
+    crashed = any(c != 0 for ph in (res["loop"], res["echo"]) for c in ph.codes.values())
+    return 1 if crashed or not res["bag_complete"] else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
