@@ -129,7 +129,7 @@ def _supervise(phase: Phase, procs: dict[str, subprocess.Popen], timeout: float)
         t.join(5)
 
 
-def _params(out: Path, duration: float) -> Path:
+def _params(out: Path, duration: float, controller: dict | None = None) -> Path:
     doc = yaml.safe_load(paths.resolve_params_file(CONFIG).read_text())
     for section in doc.values():
         p = section["ros__parameters"]
@@ -137,14 +137,17 @@ def _params(out: Path, duration: float) -> Path:
             p["urdf"] = str(paths.resolve_path(p["urdf"], what="URDF"))
     sim = doc["manipulator_sim"]["ros__parameters"]
     sim.update(mode="realtime", duration=float(duration))
+    doc["computed_torque"]["ros__parameters"].update(controller or {})
     path = out / "soak_params.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
 
 
-def run_loop(out: Path, duration: float, env: dict[str, str]) -> tuple[Phase, Path]:
-    """``fblin run`` of the two-link CT loop in realtime for ``duration`` s of controlled time."""
-    params = _params(out, duration)
+def run_loop(out: Path, duration: float, env: dict[str, str],
+             controller: dict | None = None) -> tuple[Phase, Path]:
+    """``fblin run`` of the two-link CT loop in realtime for ``duration`` s of controlled time
+    (``controller``: parameters that override the config's ``computed_torque`` section)."""
+    params = _params(out, duration, controller)
     bag = out / "bag"
     phase = Phase("computed_torque + recorder")
     proc = subprocess.Popen([sys.executable, "-m", "fblin_ros.cli", "run", str(params), "--bag",

@@ -211,7 +211,9 @@ def _stop_all(children: list[Child]) -> None:
         if group is rec and rec:
             time.sleep(0.3)  # let the last messages reach the recorder
         for c in group:
-            if c.proc.poll() is None:
+            # a sim that has logged its end exits by itself: a SIGINT during its teardown (the
+            # runner has restored Python's handler) aborted it inside a pybind11 destructor
+            if c.proc.poll() is None and not c.finished:
                 c.proc.send_signal(signal.SIGINT)
         deadline = time.monotonic() + 10.0
         for c in group:
