@@ -15,7 +15,7 @@ pytest.importorskip("rclpy")
 rosbags_rosbag2 = pytest.importorskip("rosbags.rosbag2")
 
 from conftest import script  # noqa: E402
-from test_recorder import PUBLISHER, TYPESTORE, contiguous  # noqa: E402
+from test_recorder import PUBLISHER, TYPESTORE, contiguous, wait_for_messages  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -38,11 +38,8 @@ def test_sigkill_at_random_moments_then_reindex(procs, ros_env, tmp_path):
                      "-p", "topics:=[joint_states, effort_controller/commands]",
                      "-p", "record_diagnostics:=true", "-p", f"bag_dir:={bag_dir}",
                      "-p", "flush_period:=0.2"], ros_env, f"recorder{k}")
-        deadline = time.monotonic() + 30
-        while not (bag_dir / "metadata.yaml").is_file() and time.monotonic() < deadline:
-            time.sleep(0.02)  # the bag exists: from here on any moment is fair
-        assert (bag_dir / "metadata.yaml").is_file(), rec.output()
-        moment = rng.uniform(0.0, 2.5)
+        wait_for_messages(bag_dir, 1, 30.0)  # recording (a first chunk is flushed): from here on
+        moment = rng.uniform(0.0, 2.0)      # any moment is fair, mid-chunk or mid-flush
         time.sleep(moment)
         rec.signal(signal.SIGKILL)
         assert rec.wait(10) == -signal.SIGKILL
@@ -73,7 +70,7 @@ def test_sigkill_at_random_moments_then_reindex(procs, ros_env, tmp_path):
         assert meta["message_count"] == sum(counts.values()) == len(got) == len(readable)
         assert sorted(got, key=lambda m: m[1]) == sorted(readable, key=lambda m: m[1])
         results.append((round(moment, 2), len(readable), report.files[0].action))
-    print(f"\n{TRIALS} SIGKILL trials (moment after the bag appeared [s], messages readable, "
+    print(f"\n{TRIALS} SIGKILL trials (moment after the first flush [s], messages readable, "
           f"reindex): {results}")
     assert pub.p.poll() is None
-    assert sum(1 for r in results if r[1] > 0) >= TRIALS // 2  # most trials recorded something
+    assert all(r[1] > 0 for r in results)  # each was killed while recording

@@ -106,7 +106,7 @@ def test_a_realtime_sim_holds_its_initial_state_until_the_first_command(harness)
         harness.spin_for(0.01)
         if sim.t_control_start is not None:
             break
-    assert sim.t_control_start is not None and sim.t_control_start >= t[-1]
+    assert sim.t_control_start is not None and sim.t_control_start >= t[-1] - 1e-9
     harness.spin_until(lambda: len(states) > n0 + 60, 10.0, "controlled states")
     q_after = np.array([m.position for m in states[n0 + 20:]])
     assert np.abs(q_after - [0.5, 0.6]).max() > 1e-3  # zero torque: gravity acts
@@ -135,6 +135,8 @@ def test_the_arm_watchdog_brakes_after_command_timeout_and_resumes(harness, acti
     t_last_cmd = time.monotonic()
     harness.spin_until(lambda: sim.safe_active, 2.0, "the watchdog")
     reacted = time.monotonic() - t_last_cmd
+    print(f"\n{action}: the watchdog acted {reacted * 1e3:.1f} ms after the last command "
+          f"(command_timeout {timeout * 1e3:.0f} ms, period 5 ms)")
     n_brake = len(states)
     harness.spin_for(1.5)
     # within command_timeout + one publish period (+ this probe's own spin granularity)
