@@ -26,7 +26,7 @@ computed_torque:
       amplitude: [0.4, 0.3]             # [rad]
       frequency: [0.25, 0.4]            # [Hz]
     state_timeout: 0.5                  # [s] of silence before the safe command
-    safe_mode: gravity                  # gravity | zero
+    safe_mode: hold                     # hold (gravity + damping to rest) | gravity | zero
     hold: predictive                  # held command: predictive | midpoint (the law half a period ahead) | zoh
 recorder:
   ros__parameters:

@@ -103,7 +103,7 @@ def test_a_valid_state_gives_the_closed_form_computed_torque(harness):
 def test_a_bad_state_gives_the_safe_command_and_a_diagnostic(harness, bad, reason):
     from fblin_ros.plants.two_link import TwoLinkModel
 
-    node, pub = setup_loop(harness)
+    node, pub = setup_loop(harness, safe_mode="gravity")
     q = [0.4, 0.2]
     pub.publish(joint_state(["joint1", "joint2"], q, [0.0, 0.0], 0.0))
     assert harness.spin_until(lambda: len(commands(harness)) == 1)

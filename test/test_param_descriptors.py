@@ -25,6 +25,7 @@ CONFIGS = {
     "model_controller": "model_example3.yaml",
     "model_sim": "model_example3.yaml",
     "recorder": "two_link_computed_torque.yaml",
+    "link_faults": "link_faults.yaml",
 }
 
 

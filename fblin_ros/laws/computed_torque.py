@@ -13,6 +13,7 @@ that runs past ``±π`` (or turns several times) gives no jump in the command.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -141,6 +142,8 @@ class ComputedTorqueController(Controller):
     hold : HoldConfig or str
         The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
         prediction integrates ``model``'s forward dynamics under this law.
+    safe_damping : float [1/s], > 0
+        The rate at which the ``hold`` safe command brakes the joints (:func:`hold_command`).
 
     Notes
     -----
@@ -153,8 +156,12 @@ class ComputedTorqueController(Controller):
 
     def __init__(self, model, reference, gains: ChainGains, *,
                  effort_limit: np.ndarray | None = None, law: str = "computed_torque",
-                 wrap=None, hold: HoldConfig | str = HoldConfig()) -> None:
+                 wrap=None, hold: HoldConfig | str = HoldConfig(),
+                 safe_damping: float = 10.0) -> None:
         super().__init__()
+        if not (np.isfinite(safe_damping) and safe_damping > 0):
+            raise ValueError(f"safe_damping must be a rate > 0 [1/s], got {safe_damping}")
+        self.safe_damping = float(safe_damping)
         n = model.n
         if gains.n_outputs != n or gains.order != 2:
             raise GainError(f"need (k_p, k_d) for {n} joints, got gains of shape {gains.k.shape}")
@@ -193,16 +200,52 @@ class ComputedTorqueController(Controller):
         self._clip = bool(clip and limits is not None and (
             np.isfinite(limits.position_lower).any() or np.isfinite(limits.position_upper).any()))
 
-    def safe_command(self, mode: str = "gravity") -> np.ndarray:
-        """The command for a bad or stale state [N·m]: ``gravity`` holds the arm — ``N(q)`` at the
-        last valid configuration, within the effort limits — or ``zero`` (also ``gravity``
-        before any valid state)."""
+    def safe_command(self, mode: str = "hold", elapsed: float = 0.0, *, start: float = 0.0,
+                     period: float = 0.0) -> np.ndarray:
+        """The command for a bad or stale state [N·m], within the effort limits (``zero`` before
+        any valid state):
+
+        * ``hold`` — gravity plus damping toward zero velocity (:func:`hold_command`): braking
+          begins ``start`` [s] after the last valid state, from the state the model predicts
+          for then under the last command (which the robot held meanwhile), at
+          ``safe_damping`` [1/s]; the command for ``elapsed`` [s] after the last valid state,
+          standing for ``period`` [s];
+        * ``gravity`` — ``N(q)`` at the last valid configuration (no damping: the arm coasts);
+        * ``zero``.
+        """
         if mode not in SAFE_MODES:
             raise ValueError(f"safe mode must be one of {SAFE_MODES}, got {mode!r}")
-        if mode == "gravity" and self.x_last is not None:
+        if mode == "zero" or self.x_last is None:
+            return np.zeros(self.n)
+        if mode == "gravity":
             u = self.model.gravity(self.x_last[:self.n])
-            return np.clip(u, -self.effort_limit, self.effort_limit)
-        return np.zeros(self.n)
+        else:
+            x = self._coast(start)
+            u = hold_command(self.model, x[:self.n], x[self.n:], self.safe_damping,
+                             elapsed - start, period=period)
+        return np.clip(u, -self.effort_limit, self.effort_limit)
+
+    def _coast(self, start: float) -> np.ndarray:
+        """The state ``start`` [s] after the last valid one, predicted with the model under the
+        last command (RK4, steps of at most :data:`COAST_STEP`; cached per last state)."""
+        x0 = self.x_last
+        if start <= 0.0 or self.last is None:
+            return x0
+        key = (id(x0), start)
+        if getattr(self, "_coast_key", None) == key:
+            return self._coast_state
+        from fblin_ros.sim import held_input_stepper
+
+        plant = self.prediction_model()
+        step = held_input_stepper(plant)
+        u = np.clip(self.last.u, -self.effort_limit, self.effort_limit)
+        k = max(1, int(math.ceil(start / COAST_STEP)))
+        h = start / k
+        x = np.array(x0, dtype=float)
+        for i in range(k):
+            x = step(i * h, x, u, h)
+        self._coast_key, self._coast_state = key, x
+        return x
 
     def set_gains(self, gains: ChainGains) -> None:
         if gains.k.shape != self.gains.k.shape:
@@ -264,8 +307,41 @@ def clip_reference(ref: np.ndarray, limits) -> tuple[np.ndarray, list[int] | Non
 
 #: the laws a ComputedTorqueController runs, by name
 LAWS = {"computed_torque": computed_torque, "pd_gravity": pd_gravity}
-#: safe commands for a bad or stale state
-SAFE_MODES = ("gravity", "zero")
+#: safe commands for a bad or stale state (:meth:`ComputedTorqueController.safe_command`)
+SAFE_MODES = ("hold", "gravity", "zero")
+
+
+def hold_command(model, q0: np.ndarray, qd0: np.ndarray, rate: float, braking: float, *,
+                 period: float = 0.0) -> np.ndarray:
+    """The ``hold`` safe command [N·m]: gravity plus joint damping toward zero velocity.
+
+    Without a fresh state the controller brakes its own model of the arm from ``(q0, q̇0)``, the
+    state when braking began: computed torque (7) with the closed loop ``q̈ = −rate q̇``, whose
+    solution is ``q̇(τ) = q̇0 e^{−rate τ}``, ``q(τ) = q0 + q̇0 (1 − e^{−rate τ})/rate``, at
+    ``τ = braking`` [s]. The command is ``u = M(q) v + C(q, q̇) q̇ + N(q)`` (+ the model's
+    ``D q̇``) with ``v`` the acceleration that, held for ``period`` [s] (how long the command
+    will stand: the watchdog's tick), takes ``q̇(τ)`` exactly to ``q̇(τ + period)``:
+    ``v = −q̇(τ)(1 − e^{−rate period})/period`` (``−rate q̇`` for ``period`` 0), so the zero-order
+    hold of a slow refresh leaves no drift. It decays to ``N(q_stop)``, the arm held where the
+    braked model stops, ``|q̇0|/rate`` from ``q0``. Open loop — there is no state to close it on:
+    a model error, or an arm off the prediction, moves it as gravity compensation at the wrong
+    ``q`` would; the sim's (the robot driver's) own brake is the stiff hold.
+    """
+    tau = max(float(braking), 0.0)
+    decay = np.exp(-rate * tau)
+    qd = qd0 * decay
+    q = q0 + qd0 * ((1.0 - decay) / rate)
+    if period > 0.0:
+        v = qd * (-(1.0 - math.exp(-rate * period)) / period)
+    else:
+        v = -rate * qd
+    return model.inverse_dynamics(q, qd, v)
+
+
+#: the longest Runge–Kutta step [s] of the coast prediction of the ``hold`` safe command
+COAST_STEP = 0.005
+
+
 _EMPTY = np.zeros(0)
 #: the status of an unsaturated step, shared by every such Evaluation (treat it as read-only)
 _UNSATURATED = {"saturated": False, "saturated_joints": []}

@@ -18,6 +18,17 @@ CONTROLLER_NODE_PARAMS = (
           "changes [s]", minimum=0.0),
     Param("telemetry_every", 1, "publish the reference/error/ξ telemetry every N-th control step "
           "(1: every step, 0: never)", kind="int", minimum=0),
+    Param("stamp_reset", 0.5, "a state stamped this far or further behind the newest one is a "
+          "clock reset (sim restart, bag looped): the reference clock and the compensators "
+          "restart, with a WARN; a smaller step back is an out-of-order state, dropped and counted "
+          "[s]", minimum=1e-6),
+    Param("delay_compensation", "none", "'none': act on the state as received; 'predict': "
+          "predict it forward by its age (node clock now − header stamp; use_sim_time for a "
+          "sim's stamps) with the controller's model under the commands sent meanwhile",
+          kind="string", check=one_of("none", "predict")),
+    Param("max_state_age", 0.1, "delay_compensation predict: an older state is acted on as "
+          "received and reported (the stamps are not on this node's clock, or the link is lost) "
+          "[s]", minimum=1e-6),
 )
 
 #: every sim node (:class:`fblin_ros.ros.sim_node.SimNode`)

@@ -106,8 +106,12 @@ COMPUTED_TORQUE_PARAMS = (
           kind="string", check=one_of(*LAWS)),
     Param("effort_limits", None, "|u| limits [N·m] (default: the URDF's)", kind="double_array",
           minimum=0.0),
-    Param("safe_mode", "gravity", "command on a bad or stale state: gravity (N(q) at the last "
-          "valid q) | zero", kind="string", check=one_of(*SAFE_MODES)),
+    Param("safe_mode", "hold", "command on a bad or stale state: hold (gravity plus damping "
+          "toward zero velocity: the model braked from the last valid state at safe_damping) | "
+          "gravity (N(q) at the last valid q, no damping: the arm coasts) | zero", kind="string",
+          check=one_of(*SAFE_MODES)),
+    Param("safe_damping", 10.0, "safe_mode hold: the rate at which the joints are braked "
+          "[1/s] (velocity time constant 1/safe_damping)", minimum=1e-3),
     Param("wrap", None, "per joint (one for all, or one per URDF joint): wrap the tracking error "
           "to (-π, π] (default: true on continuous joints, false elsewhere)", kind="bool_array"),
     Param("friction_compensation", "none", "none | coulomb: also cancel the URDF's Coulomb "
@@ -152,7 +156,7 @@ def computed_torque_from_params(values: Mapping[str, Any] | None = None, *,
     return ComputedTorqueController(
         model, reference, joint_gains_from(v, model.joint_names),
         law=v["law"], effort_limit=v["effort_limits"], wrap=v["wrap"],
-        hold=hold_from(v))
+        hold=hold_from(v), safe_damping=v["safe_damping"])
 
 
 # -- pfl_controller -------------------------------------------------------------------------------

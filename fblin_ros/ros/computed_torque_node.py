@@ -9,7 +9,9 @@ order of ``joints``, what ros2_control's JointGroupEffortController takes), then
 and ``/diagnostics``. Telemetry is in URDF joint order. A trajectory's ``q_d`` is clipped into the
 URDF's position limits (WARN ``reference_clipped`` on ``/diagnostics``); a params-file reference
 outside them is refused at start. Bad or stale states: the ``safe_mode``
-command — ``gravity`` (hold: N(q) at the last valid configuration) or ``zero``.
+command — ``hold`` (the default: gravity plus damping toward zero velocity, the model braked from
+the last valid state at ``safe_damping``), ``gravity`` (N(q) at the last valid configuration: the
+arm coasts) or ``zero``.
 """
 from __future__ import annotations
 
@@ -63,6 +65,12 @@ class ComputedTorqueNode(ControllerNode):
     def publish_command(self, u: np.ndarray) -> None:
         self._cmd.data = u[self.command_order].tolist()
         self.cmd_pub.publish(self._cmd)
+
+    def publish_safe_command(self) -> None:
+        """``safe_command(safe_mode)`` timed from the last valid state (:meth:`safe_timing`)."""
+        elapsed, start, period = self.safe_timing()
+        self.publish_command(self.controller.safe_command(
+            self.params["safe_mode"], elapsed=elapsed, start=start, period=period))
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if self.t0 is None or self.controller.t_last is None:

@@ -4,6 +4,14 @@ NaN, malformed and stale states give a documented safe command and a diagnostic;
 change at run time are re-validated (Hurwitz) and applied in one place. The command is the
 controller's held command (its ``hold``, :mod:`fblin_ros.laws.hold`); a state after a gap longer
 than ``max_gap`` holds the plain law, with a WARN (``hold_fallback``) and a throttled log.
+
+A real link (:mod:`fblin_ros.laws.delay`): every state's age (node clock now − header stamp) and
+the stamp gaps are measured and reported (``/diagnostics``; ``~/state_age``
+sensor_msgs/TimeReference, header stamp = the state's, ``time_ref`` = when it was received, at the
+telemetry rate); a duplicate stamp is not acted on again (the last command is repeated, so a
+lockstep sim that republishes a state is answered), an older one is dropped, both counted; a stamp
+``stamp_reset`` or more behind the newest restarts the reference clock and the compensators with
+a WARN. ``delay_compensation: predict`` acts on the state predicted forward by its age.
 """
 from __future__ import annotations
 
@@ -15,14 +23,23 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import TimeReference
+
+from fblin_ros.laws.delay import DUPLICATE, NEW, RESET, DelayCompensator, StampMonitor
 from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
 from fblin_ros.params.spec import Param
+from fblin_ros.ros import topics
 from fblin_ros.ros.conversions import StateError
 from fblin_ros.ros.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
 from fblin_ros.ros.params import Parameters
-from fblin_ros.ros.qos import LATEST_QOS
+from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
-__all__ = ["ControllerNode", "StateError"]
+__all__ = ["ControllerNode", "StateError", "WATCHDOG_TICK"]
+
+#: the stale-state watchdog's longest tick [s] (``min(WATCHDOG_TICK, state_timeout/10)``): the safe
+#: command follows the last valid state within ``state_timeout`` + one tick
+WATCHDOG_TICK = 0.002
 
 
 class ControllerNode(Node):
@@ -36,7 +53,9 @@ class ControllerNode(Node):
     Time is the state message's header stamp; the reference clock starts at the first valid
     state's stamp (``reference_time: relative``, the default) or at stamp 0 (``absolute``).
     A stale state — nothing valid for ``state_timeout`` seconds of wall time after the first one —
-    gives the safe command at every watchdog tick and an ERROR diagnostic.
+    gives the safe command at every watchdog tick (steady clock, every
+    ``min(WATCHDOG_TICK, state_timeout/10)``: within ``state_timeout`` + one tick of the last
+    valid state) and an ERROR diagnostic; the next valid state resumes the law.
     """
 
     #: the node's :class:`fblin_ros.ros.telemetry.Telemetry` writer (None: the node overrides
@@ -46,7 +65,8 @@ class ControllerNode(Node):
     def __init__(self, name: str, state_type, state_topic: str, *, hardware_id: str = "",
                  extra_params: Sequence[Param] = (), **node_kwargs) -> None:
         super().__init__(name, **node_kwargs)
-        self.controller = None
+        self._controller = None
+        self._compensator: DelayCompensator | None = None
         self.params = Parameters(self, [*CONTROLLER_NODE_PARAMS, *extra_params],
                                  self._on_params_change)
         self.diag = DiagnosticsReporter(self, "controller", hardware_id,
@@ -56,10 +76,33 @@ class ControllerNode(Node):
         self._last_valid_wall = None
         self.n_rejected = 0
         self.n_updates = 0
+        self.stale = False
+        self.stale_after: float | None = None
+        self._safe_start: float | None = None
+        self._safe_period = 0.0
+        self._last_u: np.ndarray | None = None
+        self.stamps = StampMonitor(self.params["stamp_reset"])
         self.state_sub = self.create_subscription(state_type, state_topic, self._on_state,
                                                   LATEST_QOS)
-        period = self.params["state_timeout"] / 2.0
-        self._watchdog = self.create_timer(period, self._on_watchdog)
+        self.age_pub = self.create_publisher(TimeReference, topics.STATE_AGE, CONTROL_QOS)
+        self._age_msg = TimeReference(source="received")
+        #: the watchdog's tick [s], on the steady clock (a sim's /clock stops when the sim does)
+        self.watchdog_tick = min(WATCHDOG_TICK, self.params["state_timeout"] / 10.0)
+        self._watchdog = self.create_timer(self.watchdog_tick, self._on_watchdog,
+                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def controller(self):
+        """The :class:`fblin_ros.laws.controller.Controller` the node runs (set by the subclass;
+        with ``delay_compensation: predict`` its model must predict, else ``ValueError``)."""
+        return self._controller
+
+    @controller.setter
+    def controller(self, value) -> None:
+        self._controller = value
+        self._compensator = None
+        if value is not None and self.params["delay_compensation"] == "predict":
+            self._compensator = self._make_compensator()
 
     # -- to implement -------------------------------------------------------------------------
     def parse_state(self, msg) -> tuple[float, np.ndarray]:
@@ -71,6 +114,24 @@ class ControllerNode(Node):
     def publish_safe_command(self) -> None:
         """The controller's ``safe_command(safe_mode)`` for a bad or stale state."""
         self.publish_command(self.controller.safe_command(self.params.get("safe_mode")))
+
+    def seconds_since_state(self) -> float:
+        """Wall-clock seconds since the last valid state was acted on (0 before the first)."""
+        t = self._last_valid_wall
+        return 0.0 if t is None else time.monotonic() - t
+
+    def safe_timing(self) -> tuple[float, float, float]:
+        """``(elapsed, start, period)`` [s] of the safe command being sent: the time since the
+        last valid state, when the first safe command after it went out, and how long this one
+        will stand (the watchdog's tick; a rejected state's: the measured state period)."""
+        elapsed = self.seconds_since_state()
+        return elapsed, min(self._safe_start, elapsed), self._safe_period
+
+    def _send_safe(self, period: float) -> None:
+        if self._safe_start is None:
+            self._safe_start = self.seconds_since_state()
+        self._safe_period = period
+        self.publish_safe_command()
 
     def publish_telemetry(self, msg, t: float, ev) -> None:
         """Reference, error and compensator topics through :attr:`telemetry`, if set."""
@@ -102,12 +163,12 @@ class ControllerNode(Node):
         level = WARN if bad else OK
         msg = ("active: " + ", ".join(bad)) if bad else "tracking"
         return level, msg, {"updates": self.n_updates, "rejected_states": self.n_rejected,
-                            **{k: v for k, v in flags.items()}}
+                            **self.stamps.values(), **{k: v for k, v in flags.items()}}
 
     # -- the loop -----------------------------------------------------------------------------
     def _reject(self, reason: str, stamp=None) -> None:
         self.n_rejected += 1
-        self.publish_safe_command()
+        self._send_safe(getattr(self.controller, "hold_period", None) or 0.0)
         self.diag.report(ERROR, f"state rejected: {reason}", {"rejected_states": self.n_rejected},
                          stamp)
         self.get_logger().warning(f"state rejected, safe command sent: {reason}",
@@ -124,10 +185,33 @@ class ControllerNode(Node):
         except StateError as exc:
             self._reject(str(exc), stamp)
             return
+        kind = self.stamps.classify(t_abs)
+        if kind != NEW:
+            if kind == DUPLICATE:
+                # not acted on again; answered (a lockstep sim republishes an unanswered state)
+                if self.stale or self._last_u is None:
+                    self._send_safe(self.watchdog_tick)
+                else:
+                    self.publish_command(self._last_u)
+                return
+            if kind != RESET:
+                return  # out of order: dropped (counted)
+            self._restart(t_abs)
+        now = self.get_clock().now().nanoseconds * 1e-9
+        age = now - t_abs
+        self.stamps.accept(t_abs, age)
         if self.t0 is None:
             self.t0 = t_abs if self.params["reference_time"] == "relative" else 0.0
             self.controller.reset(t_abs - self.t0, x)
         t = t_abs - self.t0
+        comp = self._compensator
+        late = False
+        if comp is not None:
+            h = comp.horizon(age)
+            late = h is None
+            if h:
+                x = comp.predict(t, x, self.controller.xi, h)
+                t += h  # the law acts on the state now
         try:
             ev = self.controller.update(t, x)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
@@ -137,19 +221,53 @@ class ControllerNode(Node):
             self._reject("the law returned a non-finite command", stamp)
             return
         self.publish_command(ev.u)  # first: telemetry must not delay the loop
+        self._last_u = ev.u
+        if comp is not None:
+            comp.record(t, ev.u)  # sent now (controller time)
         self._last_valid_wall = time.monotonic()
+        self._safe_start = None
+        recovered = self.stale
+        self.stale = False
         self.n_updates += 1
         every = self._telemetry_every
         if every and self.n_updates % every == 0:
             self.publish_telemetry(msg, t, ev)
+            if stamp is not None:
+                m = self._age_msg
+                m.header.stamp = stamp
+                m.time_ref.sec, ns = divmod(int(round(now * 1e9)), 1_000_000_000)
+                m.time_ref.nanosec = ns
+                self.age_pub.publish(m)
         if ev.status.get("hold_fallback"):
             self.get_logger().warning(
                 f"a gap of more than max_gap = {self.controller.max_gap:g} s between states: "
                 "the plain law is held (zoh) for this state", throttle_duration_sec=1.0)
+        if late:
+            ev.status = {**ev.status, "delay_not_compensated": True}
         changed = self._flags_changed(ev)  # a flag raised or cleared is reported at once
-        if changed or self.diag.due():
+        if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
             self.diag.report(level, text, values, stamp)
+
+    def _make_compensator(self) -> DelayCompensator:
+        try:
+            model = self.controller.prediction_model()
+        except NotImplementedError as exc:
+            raise ValueError(f"delay_compensation predict: {exc}") from None
+        return DelayCompensator(model, max_age=self.params["max_state_age"])
+
+    def _restart(self, t_abs: float) -> None:
+        """A stamp that jumped back by ``stamp_reset`` or more: the sender's clock restarted."""
+        newest = self.controller.t_last
+        self.get_logger().warning(
+            f"the state stamp jumped back to {t_abs:.6f} s (sim reset or bag looped): the "
+            "reference clock and the compensators restart")
+        self.diag.report(WARN, "stamp jumped back: reference clock restarted",
+                         {"stamp": t_abs, "previous_time": newest,
+                          "stamp_resets": self.stamps.counts[RESET]})
+        self.t0 = None
+        if self._compensator is not None:
+            self._compensator.reset()
 
     def _flags_changed(self, ev) -> bool:
         flags = tuple(k for k, v in ev.status.items() if isinstance(v, bool) and v)
@@ -163,6 +281,13 @@ class ControllerNode(Node):
             return
         silent = time.monotonic() - self._last_valid_wall
         if silent > self.params["state_timeout"]:
-            self.publish_safe_command()
-            self.diag.report(ERROR, f"stale state: nothing valid for {silent:.2f} s, safe "
-                             "command sent", {"seconds_since_state": silent})
+            if not self.stale:
+                #: seconds from the last valid state to the first stale safe command
+                self.stale_after = silent
+                self.get_logger().error(f"stale state: nothing valid for {silent:.3f} s, safe "
+                                        "command sent until the next valid state")
+            self.stale = True
+            self._send_safe(self.watchdog_tick)
+            self.diag.report(ERROR, "stale state: safe command sent",
+                             {"seconds_since_state": silent, "stale_after": self.stale_after,
+                              **self.stamps.values()})

@@ -18,6 +18,7 @@ NODES = {
     "model_controller": "fblin_ros.ros.model_node:main",
     "model_sim": "fblin_ros.ros.model_sim_node:main",
     "recorder": "fblin_ros.ros.recorder_node:main",
+    "link_faults": "fblin_ros.ros.link_faults_node:main",
 }
 
 #: the command-line tool (not a node)

@@ -18,11 +18,15 @@ WAYPOINTS = "waypoints"                         # nav_msgs/msg/Path (UAV min-sna
 STATE = "state"                                 # std_msgs/msg/Float64MultiArray (general model)
 INPUT = "input"                                 # std_msgs/msg/Float64MultiArray (general model)
 
+LINK_IN = "link_in"                             # the link_faults relay: in (remap onto the topic)
+LINK_OUT = "link_out"                           # and out (remap the consumer onto it)
+
 # -- controller telemetry (in the node's namespace: /<controller>/reference, ...) ---------------
 REFERENCE = "~/reference"
 ERROR = "~/error"
 XI = "~/xi"
 COMPENSATOR = "~/compensator"                   # the model controller's ξ (stamped array)
+STATE_AGE = "~/state_age"                       # sensor_msgs/TimeReference: stamp, received
 
 # -- graph-wide -------------------------------------------------------------------------------------
 DIAGNOSTICS = "/diagnostics"
@@ -42,6 +46,7 @@ TWIST_STAMPED_TYPE = "geometry_msgs/msg/TwistStamped"
 WRENCH_STAMPED_TYPE = "geometry_msgs/msg/WrenchStamped"
 DIAGNOSTIC_ARRAY_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+TIME_REFERENCE_TYPE = "sensor_msgs/msg/TimeReference"
 
 #: loop → (state topic, state type), (command topic, command types): what a bag of that loop holds
 #: (the planar UAV and the quadrotor share their topics: the controller's name tells them apart)

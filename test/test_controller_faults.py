@@ -1,0 +1,190 @@
+"""The controller node under a faulty link, in process over real DDS: the stale-state watchdog's
+bound, the hold safe command, duplicates and out-of-order stamps, a stamp that jumps back, the
+state's age and the delay compensation."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG
+from rosutil import commands, diagnostics_of, joint_loop, joint_state, overrides
+
+pytestmark = pytest.mark.ros
+
+TWO_LINK = str(CONFIG / "robots/two_link.urdf")
+NAMES = ["joint1", "joint2"]
+
+
+def make_controller(h, **params):
+    from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
+
+    base = dict(urdf=TWO_LINK, kp=[25.0], kd=[10.0], reference__type="setpoint",
+                reference__offset=[0.2, 0.1], state_timeout=0.3, diagnostics_period=0.0)
+    base.update(params)
+    return ComputedTorqueNode(context=h.context, parameter_overrides=overrides(**base))
+
+
+def timed_commands(h):
+    """Listen to the commands with their (monotonic) arrival times."""
+    from std_msgs.msg import Float64MultiArray
+
+    from fblin_ros.ros import topics
+    from fblin_ros.ros.qos import CONTROL_QOS
+
+    box: list[tuple[float, np.ndarray]] = []
+    h.node.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS,
+                               lambda m: box.append((time.monotonic(), np.array(m.data))),
+                               CONTROL_QOS)
+    return box
+
+
+def values_of(status) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_the_watchdog_acts_within_state_timeout_plus_one_tick_and_holds(harness):
+    """state_timeout 0.3 s: the first safe command follows the last state after 0.3 s and
+    within one 2 ms watchdog tick more (+10 ms for this loaded machine's scheduling; the former
+    timer at state_timeout/2 gave 0.30–0.45 s). While stale the hold command brakes the model
+    toward rest (the commands converge on gravity at the stop); a valid state resumes the law."""
+    node = make_controller(harness)
+    assert node.watchdog_tick == pytest.approx(0.002)
+    box = timed_commands(harness)
+    pub = joint_loop(harness, node)
+    delays, after = [], []
+    u_law = None
+    for k in range(4):
+        n0 = len(box)
+        pub.publish(joint_state(NAMES, [0.3, 0.2], [0.4, -0.3], 1.0 * k))
+        t_pub = time.monotonic()
+        harness.spin_until(lambda: node.n_updates == k + 1, 5.0, "the state acted on")
+        harness.spin_for(0.6)  # stale: the hold command at every tick
+        if u_law is None:
+            u_law = box[0][1]  # the same state, a setpoint, each 1 s apart (a gap): one command
+        i = max(j for j in range(n0, len(box)) if np.allclose(box[j][1], u_law, atol=1e-12))
+        delays.append(box[i + 1][0] - t_pub)
+        after.append(node.stale_after)
+        stale = [u for _, u in box[i + 1:]]
+        assert len(stale) > 20, len(stale)  # (a command every 2 ms; this harness spins slower)
+        assert node.stale
+        u_rest = node.controller.safe_command("hold", elapsed=1e3, start=node.safe_timing()[1])
+        assert (np.abs(stale[-1] - u_rest).max() < 0.2 * np.abs(stale[0] - u_rest).max())
+    # in the node: from the last valid state to the first safe command (+10 ms for the timer's
+    # latency in this executor); end to end, as the robot sees it, through this harness
+    assert 0.3 <= min(after) and max(after) <= 0.3 + node.watchdog_tick + 0.01, after
+    assert 0.3 <= min(delays) and max(delays) <= 0.3 + node.watchdog_tick + 0.05, delays
+    errs = [s for s in diagnostics_of(harness, "computed_torque") if "stale state" in s.message]
+    assert errs and errs[-1].level == b"\x02"
+    # a valid state resumes the law and its report comes at once
+    n0 = len(box)
+    pub.publish(joint_state(NAMES, [0.2, 0.1], [0.0, 0.0], 10.0))
+    harness.spin_until(lambda: not node.stale and len(box) > n0, 5.0, "the law again")
+    harness.spin_until(lambda: "stale" not in diagnostics_of(harness, "computed_torque")[-1]
+                       .message, 5.0, "a report of the law (hold_fallback: after a 7 s gap)")
+
+
+def test_duplicates_and_out_of_order_states_are_dropped_and_counted(harness):
+    node = make_controller(harness, state_timeout=5.0)
+    pub = joint_loop(harness, node)
+    got = lambda: commands(harness)  # noqa: E731
+    pub.publish(joint_state(NAMES, [0.3, 0.2], [0.0, 0.0], 0.0))
+    harness.spin_until(lambda: len(got()) == 1)
+    pub.publish(joint_state(NAMES, [0.31, 0.2], [0.0, 0.0], 0.002))
+    harness.spin_until(lambda: len(got()) == 2)
+    # the same stamp again (a lockstep sim's republish, a frozen link): answered with the same
+    # command, not acted on
+    pub.publish(joint_state(NAMES, [0.5, 0.5], [0.0, 0.0], 0.002))
+    harness.spin_until(lambda: len(got()) == 3)
+    np.testing.assert_array_equal(got()[2], got()[1])
+    # older: dropped, no command
+    pub.publish(joint_state(NAMES, [0.5, 0.5], [0.0, 0.0], 0.001))
+    harness.spin_for(0.3)
+    assert len(got()) == 3
+    pub.publish(joint_state(NAMES, [0.32, 0.2], [0.0, 0.0], 0.003))
+    harness.spin_until(lambda: len(got()) == 4)
+    assert node.n_updates == 3
+    assert node.stamps.counts == {"duplicate": 1, "out_of_order": 1, "reset": 0}
+    assert np.all(node.controller.x_last[:2] == [0.32, 0.2])
+    harness.spin_until(lambda: values_of(diagnostics_of(harness, "computed_torque")[-1]).get(
+        "updates") == "3")
+    v = values_of(diagnostics_of(harness, "computed_torque")[-1])
+    assert (v["duplicate_states"], v["out_of_order_states"]) == ("1", "1")
+    assert float(v["stamp_gap_max"]) == pytest.approx(0.001, abs=1e-9)
+
+
+def test_a_stamp_that_jumps_back_restarts_the_reference_clock_with_a_warning(harness):
+    from fblin_ros.references.joint import JointSinusoid
+
+    node = make_controller(harness, state_timeout=5.0, reference__type="sinusoid",
+                           reference__amplitude=[0.3], reference__frequency=[0.5],
+                           reference__offset=[0.0])
+    pub = joint_loop(harness, node)
+    for k, t in enumerate((100.0, 100.001, 102.0)):
+        pub.publish(joint_state(NAMES, [0.0, 0.0], [0.0, 0.0], t))
+        harness.spin_until(lambda: len(commands(harness)) == k + 1)
+    assert node.t0 == 100.0 and node.controller.t_last == pytest.approx(2.0)
+    pub.publish(joint_state(NAMES, [0.0, 0.0], [0.0, 0.0], 3.0))  # the sim restarted
+    harness.spin_until(lambda: len(commands(harness)) == 4)
+    assert node.t0 == 3.0 and node.controller.t_last == 0.0
+    assert node.stamps.counts["reset"] == 1
+    ref = node.controller.last.reference
+    np.testing.assert_allclose(ref[0], JointSinusoid(offset=[0.0] * 2, amplitude=[0.3] * 2,
+                                                     frequency=[0.5] * 2).derivatives(0.0)[0])
+    harness.spin_until(lambda: any("stamp jumped back" in s.message and s.level == b"\x01"
+                                   for s in diagnostics_of(harness, "computed_torque")))
+
+
+def test_the_state_age_is_measured_reported_and_predicted_away(harness):
+    """States stamped 40 ms in the past (the node's clock is the system clock): the age is
+    reported on ~/state_age (TimeReference) and /diagnostics; with delay_compensation predict
+    the law acts on the state the model predicts 40 ms on under the command sent."""
+    from sensor_msgs.msg import TimeReference
+
+    from fblin_ros.sim import held_input_stepper
+
+    node = make_controller(harness, state_timeout=5.0, delay_compensation="predict")
+    harness.listen(TimeReference, "/computed_torque/state_age")
+    pub = joint_loop(harness, node)
+    age = 0.04
+    x = np.array([0.3, 0.2, 0.5, -0.4])
+    u_sent = []
+    for k in range(2):
+        now = harness.node.get_clock().now().nanoseconds * 1e-9
+        stamp = now - age
+        if k == 0:
+            t_first = stamp
+        pub.publish(joint_state(NAMES, x[:2], x[2:], stamp))
+        harness.spin_until(lambda: len(commands(harness)) == k + 1)
+        u_sent.append(commands(harness)[-1])
+    harness.spin_until(lambda: len(harness.received["/computed_torque/state_age"]) == 2)
+    ages = [r.time_ref.sec + r.time_ref.nanosec * 1e-9 - (r.header.stamp.sec
+            + r.header.stamp.nanosec * 1e-9)
+            for r in harness.received["/computed_torque/state_age"]]
+    assert all(age <= a < age + 0.05 for a in ages), ages
+    harness.spin_until(lambda: values_of(diagnostics_of(harness, "computed_torque")[-1]).get(
+        "updates") == "2")
+    v = values_of(diagnostics_of(harness, "computed_torque")[-1])
+    assert age <= float(v["state_age"]) < age + 0.05
+    # the first state: no command sent yet, acted on as received; the second: predicted its
+    # age on under the command sent (the first; the model stepped finely here)
+    a2 = ages[1]
+    t2 = stamp - t_first  # controller time of the second state
+    step = held_input_stepper(node.controller.prediction_model())
+    xp, t, n = x.copy(), t2, 400
+    for _ in range(n):
+        xp = step(t, xp, u_sent[0], a2 / n)
+        t += a2 / n
+    np.testing.assert_allclose(node.controller.x_last, xp, atol=1e-5)
+    assert np.abs(node.controller.x_last - x).max() > 1e-3  # it did move
+    assert node.controller.t_last == pytest.approx(t2 + a2, abs=1e-6)
+
+
+def test_predict_needs_a_controller_model_to_predict_with(harness):
+    from fblin_ros.ros.swingup_node import SwingUpNode
+
+    with pytest.raises(ValueError, match="delay_compensation predict"):
+        SwingUpNode(context=harness.context, parameter_overrides=overrides(
+            urdf=str(CONFIG / "robots/acrobot.urdf"), passive="shoulder",
+            upright=[np.pi, 0.0], hanging=[0.0, 0.0], delay_compensation="predict"))
