@@ -105,7 +105,7 @@ def test_the_relay_delays_drops_duplicates_noises_and_counts(harness):
 
     node = harness.add(LinkFaultsNode(context=harness.context, parameter_overrides=overrides(
         delay=0.02, drop=0.2, duplicate=0.1, noise_std=0.01, noise_fields=["position"],
-        seed=5, diagnostics_period=0.2)))
+        seed=5, diagnostics_period=0.2, depth=1000)))
     arrivals: list[tuple[float, JointState]] = []
     harness.node.create_subscription(JointState, topics.LINK_OUT,
                                      lambda m: arrivals.append((time.monotonic(), m)), 1000)

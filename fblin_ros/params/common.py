@@ -55,6 +55,10 @@ SIM_NODE_PARAMS = (
     Param("start_timeout", 30.0, "lockstep: give up waiting for peers after [s]; 0 waits forever",
           minimum=0.0),
     Param("noise_std", 0.0, "std. dev. of Gaussian noise added to published states", minimum=0.0),
+    Param("stamp_clock", "sim", "'sim': states and /clock stamped with sim time from 0; "
+          "'system': with the system clock's time at the start plus sim time, as a robot "
+          "driver stamps (a controller on the system clock then measures each state's age)",
+          kind="string", check=one_of("sim", "system")),
     Param("seed", 0, "seed of the measurement noise", kind="int"),
 )
 

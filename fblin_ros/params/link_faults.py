@@ -55,6 +55,9 @@ LINK_FAULTS_PARAMS = (
           "position, velocity, pose.pose.position.x): numbers or arrays of numbers",
           kind="string_array"),
     Param("seed", _F.seed, "seed of every random draw", kind="int"),
+    Param("depth", 1, "messages the subscription keeps (reliable): 1 forwards the newest when "
+          "the relay falls behind (no queueing delay of its own); more relays a backlog in order",
+          kind="int", minimum=1),
     Param("diagnostics_period", 1.0, "seconds between the counts on /diagnostics [s]",
           minimum=0.01),
 )

@@ -11,7 +11,10 @@ The faults, their order and their distributions are :mod:`fblin_ros.faults`'s. A
 is released by a scheduler thread at its time (sleeping until the earliest due; ~0.1 ms late on
 an idle machine), an undelayed one from the subscription callback itself. Counts (received,
 forwarded, dropped, burst, frozen, delayed, reordered, duplicated, noised, published) go to
-``/diagnostics`` every ``diagnostics_period`` s. Stops on SIGINT and SIGTERM (``runner.run``).
+``/diagnostics`` every ``diagnostics_period`` s. The subscription keeps the newest ``depth``
+messages (1, the default: a relay that falls behind on a loaded machine forwards the newest state
+rather than adding its own queueing delay; raise it to relay every message of a bursty topic).
+Stops on SIGINT and SIGTERM (``runner.run``).
 """
 from __future__ import annotations
 
@@ -24,12 +27,13 @@ from array import array
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from fblin_ros.params.link_faults import LINK_FAULTS_PARAMS, link_faults_from_params
 from fblin_ros.ros import topics
 from fblin_ros.ros.diagnostics import OK, DiagnosticsReporter
 from fblin_ros.ros.params import Parameters
-from fblin_ros.ros.qos import CONTROL_QOS
+from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 from fblin_ros.ros.runner import run
 
 
@@ -77,7 +81,13 @@ class LinkFaultsNode(Node):
         cls = message_class(self.params["type"])
         self._fields = [field_accessor(cls, f) for f in self.faults.config.noise_fields]
         self.pub = self.create_publisher(cls, topics.LINK_OUT, CONTROL_QOS)
-        self.sub = self.create_subscription(cls, topics.LINK_IN, self._on_message, CONTROL_QOS)
+        # without noise the messages are relayed serialized (never decoded: cheaper)
+        depth = self.params["depth"]
+        qos = LATEST_QOS if depth == 1 else QoSProfile(
+            depth=depth, reliability=CONTROL_QOS.reliability, history=CONTROL_QOS.history,
+            durability=CONTROL_QOS.durability)
+        self.sub = self.create_subscription(cls, topics.LINK_IN, self._on_message, qos,
+                                            raw=not self._fields)
         self.diag = DiagnosticsReporter(self, "link faults", period=0.0)
         self.n_published = 0
         self.n_noised = 0

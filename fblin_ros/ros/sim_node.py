@@ -95,6 +95,7 @@ class SimNode(Node):
         self._waiting = False
         self._t_sent = 0.0
         self._wall0 = time.monotonic()
+        self._stamp_offset = time.time() if self.params["stamp_clock"] == "system" else 0.0
         self._started = False
         self._ready_since = None
         if self.params["mode"] == "realtime":
@@ -121,9 +122,10 @@ class SimNode(Node):
         x = self.x
         if self.params["noise_std"] > 0:
             x = x + self.rng.normal(0.0, self.params["noise_std"], x.shape)
-        msg = self.state_message(self.t, x)
+        ts = self.t + self._stamp_offset  # stamp_clock
+        msg = self.state_message(ts, x)
         self.state_pub.publish(msg)
-        self.clock_pub.publish(Clock(clock=sec_to_stamp(self.t)))
+        self.clock_pub.publish(Clock(clock=sec_to_stamp(ts)))
         self.n_steps_published += 1
 
     def _done(self) -> bool:
