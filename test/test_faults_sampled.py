@@ -15,7 +15,6 @@ from __future__ import annotations
 import heapq
 
 import numpy as np
-import pytest
 import yaml
 
 from conftest import CONFIG
