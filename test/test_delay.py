@@ -183,3 +183,40 @@ def test_the_hold_safe_command_brakes_the_arm_where_gravity_lets_it_coast():
         ctl.safe_command("coast")
     with pytest.raises(ValueError, match="safe_damping"):
         two_link_controller(safe_damping=0.0)
+
+
+# -- the resume blend -------------------------------------------------------------------------------
+def test_a_resume_blend_starts_at_the_measured_state_and_joins_the_trajectory_c2():
+    """A controller (re)starting 0.7 rad and 2 rad/s off its sinusoid: the blend's first point is
+    the measured state with zero desired acceleration, so the first computed-torque command is
+    C q̇ + N (+ D q̇) — 11 N·m here, where the plain law asks 189 N·m; after `duration` it
+    is the trajectory itself (C² at the join), and the continuous loop tracks it to 1e-9."""
+    from fblin_ros.references.joint import ResumeBlend
+    from fblin_ros.sim import simulate
+
+    ctl = two_link_controller(hold="zoh")
+    base = ctl.reference
+    x0 = np.array([1.0, -0.3, 2.0, -1.0])
+    t0 = 3.0
+    plain = ctl.evaluate(t0, x0, ctl.xi).u
+    blend = ResumeBlend(base, t0, x0[:2], x0[2:], 1.0)
+    d = blend.derivatives(t0)
+    np.testing.assert_allclose(d[:3], [x0[:2], x0[2:], [0.0, 0.0]], atol=1e-12)
+    end = t0 + 1.0
+    for k in range(3):  # C² at the join
+        np.testing.assert_allclose(blend.derivatives(end - 1e-9)[k], base.derivatives(end)[k],
+                                   atol=1e-6)
+    np.testing.assert_array_equal(blend.derivatives(end + 0.5), base.derivatives(end + 0.5))
+    ctl.set_reference(blend)
+    first = ctl.evaluate(t0, x0, ctl.xi).u
+    np.testing.assert_allclose(first, ctl.model.inverse_dynamics(x0[:2], x0[2:], np.zeros(2)),
+                               atol=1e-9)
+    assert np.abs(first).max() < 15.0 and np.abs(plain).max() > 150.0, (first, plain)
+    # the continuous loop from there: zero error all along, on the trajectory after the blend
+    run = simulate(plant=ctl.prediction_model(), controller=ctl, x0=x0, t_final=1.5, dt=1e-3,
+                   mode="continuous", t0=t0)
+    assert np.abs(run.error).max() < 1e-9
+    again = ResumeBlend(blend, 5.0, x0[:2], x0[2:], 0.5)  # a restart blends onto the base
+    assert again.base is base
+    with pytest.raises(ValueError, match="resume_blend"):
+        ResumeBlend(base, 0.0, x0[:2], x0[2:], 0.0)

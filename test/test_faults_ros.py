@@ -171,13 +171,21 @@ def stable(r) -> bool:
     return all(np.median(np.abs(x["e"][x["window"]])) < 0.01 for x in r["rounds"])
 
 
-def known_limit(ok: bool, what: str) -> None:
-    """A must-show ratio between realtime runs: on this shared 2-core VM the load moves a clean
-    run's RMS by 10-100x from one run to the next (measured 6.5e-4 to 0.26 rad), more than the
-    effect compared; a miss is reported as the known limit it is, with the figures (the same
-    comparison, deterministic, is test_faults_sampled.py's)."""
-    if not ok:
-        pytest.xfail(f"realtime on a loaded shared VM: {what}")
+#: the realtime sim's states per second below which the machine did not run the 1 kHz loop (the
+#: sim publishes one state per timer tick, whatever the steps it catches up)
+MIN_RATE = 800.0
+
+
+def need_rate(*results) -> None:
+    """The comparisons mean something only if the machine ran the loops at (nearly) 1 kHz: on
+    this shared 2-core VM under other work it often does not (measured 45-700 states/s, stalls of
+    0.5 s, a clean run's RMS from 6.5e-4 to 0.7 rad). Below :data:`MIN_RATE` in any round the test
+    is reported as that known limit, with the figures (the same comparisons, deterministic, are
+    test_faults_sampled.py's); at rate every bound below is strict."""
+    rates = [x["rate"] for r in results for x in r["rounds"]]
+    if min(rates) < MIN_RATE:
+        pytest.xfail(f"the machine ran the 1 kHz realtime loop at {min(rates):.0f} states/s "
+                     f"(rounds: {', '.join(f'{v:.0f}' for v in rates)})")
 
 
 def summary(name, r) -> str:
@@ -197,9 +205,9 @@ def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, r
     with capsys.disabled():
         print("\n" + summary("clean", clean) + "\n" + summary("10 % drops", drops))
     assert all(np.isfinite(e).all() for e in drops["e_all"])
+    need_rate(clean, drops)
     assert stable(drops)
-    known_limit(drops["rms"] <= 1.2 * clean["rms"],
-                f"10 % drops RMS {drops['rms']:.3g} vs clean {clean['rms']:.3g} rad")
+    assert drops["rms"] <= 1.2 * clean["rms"], (drops["rms"], clean["rms"])
 
 
 def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
@@ -217,14 +225,15 @@ def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
                                 ("2 ms delay, predict", pred))))
     for r in (late, pred):
         assert all(np.isfinite(e).all() for e in r["e_all"])
+    need_rate(clean, late, pred)
+    for r in (late, pred):
         assert stable(r)
     # the relay's 2 ms is in the measured age, beyond the clean link's
     ages = {n: float(r["counts"]["state_age_mean"]) for n, r in
             (("clean", clean), ("delay", late), ("predict", pred))}
     assert ages["predict"] > ages["clean"] + 0.001 or ages["delay"] > ages["clean"] + 0.001, ages
-    known_limit(pred["rms"] <= 1.5 * clean["rms"] and pred["rms"] < late["rms"],
-                f"2 ms delay RMS {late['rms']:.3g}, with predict {pred['rms']:.3g}, clean "
-                f"{clean['rms']:.3g} rad")
+    assert pred["rms"] <= 1.5 * clean["rms"], (pred["rms"], clean["rms"])
+    assert pred["rms"] < late["rms"], (pred["rms"], late["rms"])
 
 
 def test_a_reordering_jitter_of_one_ms_is_stable_and_out_of_order_states_are_dropped(
@@ -237,18 +246,19 @@ def test_a_reordering_jitter_of_one_ms_is_stable_and_out_of_order_states_are_dro
     clean, jit = r["clean"], r["jitter"]
     with capsys.disabled():
         print("\n" + summary("clean", clean) + "\n" + summary("jitter ±1 ms", jit))
-    assert all(np.isfinite(e).all() for e in jit["e_all"]) and stable(jit)
+    assert all(np.isfinite(e).all() for e in jit["e_all"])
     assert int(jit["counts"]["out_of_order_states"]) > 0
-    known_limit(jit["rms"] <= 3.0 * clean["rms"],
-                f"jitter RMS {jit['rms']:.3g} vs clean {clean['rms']:.3g} rad")
+    need_rate(clean, jit)
+    assert stable(jit)
+    assert jit["rms"] <= 3.0 * clean["rms"], (jit["rms"], clean["rms"])
 
 
 def test_a_200_ms_outage_is_reported_stale_held_and_recovered(procs, ros_env, capsys):
-    """A burst outage of 200 ms on joint_states, 3.5 s after the relay's first message, with
+    """A burst outage of 200 ms on joint_states, 6 s after the relay's first message, with
     state_timeout 0.1 s: the controller reports stale state (ERROR) within the outage, holds, and
     when states return tracks again (a non-stale report, the error back under 1e-3 rad); no NaN
     anywhere."""
-    r = faulty_runs(procs, ros_env, {"outage": ({"outages": "[3.5, 0.2]"},
+    r = faulty_runs(procs, ros_env, {"outage": ({"outages": "[6.0, 0.2]"},
                                                 {"state_timeout": 0.1})}, window=6.0)["outage"]
     stale = [d for d in r["diags"] if "stale state" in d[2]]
     assert stale, "no stale-state report"
@@ -264,9 +274,11 @@ def test_a_200_ms_outage_is_reported_stale_held_and_recovered(procs, ros_env, ca
     peak = float(e[gap].max())
     back = t[(t > t_stale) & (e < 1e-3)]
     recovered = [tt for tt in back if np.all(e[(t >= tt) & (t < tt + 0.5)] < 1e-3)]
-    assert recovered, f"the error did not come back under 1e-3 rad (peak {peak:.3g})"
     with capsys.disabled():
         print(f"\n200 ms outage: stale reported at stamp {t_stale:.3f} s; peak error "
-              f"{peak:.3g} rad; back under 1e-3 rad {recovered[0] - t_stale:.3f} s after the "
-              f"stale report; {summary('outage run', r)}")
+              f"{peak:.3g} rad; back under 1e-3 rad "
+              f"{(recovered[0] - t_stale) if recovered else math.nan:.3f} s after the stale "
+              f"report; {summary('outage run', r)}")
+    need_rate(r)
+    assert recovered, f"the error did not come back under 1e-3 rad (peak {peak:.3g})"
     assert math.isfinite(peak)

@@ -112,6 +112,13 @@ COMPUTED_TORQUE_PARAMS = (
           check=one_of(*SAFE_MODES)),
     Param("safe_damping", 10.0, "safe_mode hold: the rate at which the joints are braked "
           "[1/s] (velocity time constant 1/safe_damping)", minimum=1e-3),
+    Param("resume_blend", 0.0, "when the reference clock starts (the first state: a start or a "
+          "restart; a stamp that jumped back) farther than resume_threshold from the "
+          "reference: reach it by a quintic from the measured state over this long, C² at both "
+          "ends (zero error and desired acceleration at the start: no command jump) [s]; 0: off",
+          minimum=0.0),
+    Param("resume_threshold", 0.05, "resume_blend: the position error [rad or m] beyond which "
+          "the start is blended", minimum=0.0),
     Param("wrap", None, "per joint (one for all, or one per URDF joint): wrap the tracking error "
           "to (-π, π] (default: true on continuous joints, false elsewhere)", kind="bool_array"),
     Param("friction_compensation", "none", "none | coulomb: also cancel the URDF's Coulomb "

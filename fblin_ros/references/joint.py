@@ -5,6 +5,8 @@ Each returns ``derivatives(t)`` of shape ``(order + 1, n)``: ``q_d, q̇_d, q̈_d
 """
 from __future__ import annotations
 
+import math
+
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -148,6 +150,53 @@ class QuinticPointToPoint:
         if inside:
             for k in range(1, self.order + 1):
                 out[k] = d * p[k] / T**k
+        return out
+
+
+class ResumeBlend:
+    """Back onto ``base`` from a measured state: per joint the quintic from ``(q0, q̇0, 0)`` at
+    ``t0`` to ``base``'s ``(q_d, q̇_d, q̈_d)`` at ``t0 + duration``, then ``base`` itself — C² at
+    both ends, so a controller that starts (or restarts) far from its trajectory begins with zero
+    error and zero desired acceleration (computed torque then commands ``C q̇ + N``, no jump) and
+    is on the trajectory after ``duration`` seconds. Before ``t0``: its value at ``t0``.
+
+    With ``τ = t − t0``, ``T = duration``, ``p(τ) = q0 + q̇0 τ + c3 τ³ + c4 τ⁴ + c5 τ⁵`` and, for
+    ``h = q1 − q0 − q̇0 T``, ``h_v = q̇1 − q̇0``, ``a1 = q̈1``: ``c3 = (10 h − 4 h_v T + a1 T²/2)/T³``,
+    ``c4 = (−15 h + 7 h_v T − a1 T²)/T⁴``, ``c5 = (6 h − 3 h_v T + a1 T²/2)/T⁵``.
+    """
+
+    def __init__(self, base, t0: float, q0, qd0, duration: float) -> None:
+        if not (np.isfinite(duration) and duration > 0):
+            raise ReferenceSpecError(f"resume_blend must be > 0 s, got {duration}")
+        if base.order < 2:
+            raise ReferenceSpecError("a resume blend needs a base reference with q̈_d")
+        self.base = base.base if isinstance(base, ResumeBlend) else base
+        self.dim, self.order = base.dim, base.order
+        self.t0, self.duration = float(t0), float(duration)
+        q0 = _vec(q0, self.dim, "q0")
+        v0 = _vec(qd0, self.dim, "qd0")
+        T = self.duration
+        end = self.base.derivatives(self.t0 + T)
+        h = end[0] - q0 - v0 * T
+        hv = end[1] - v0
+        a1 = end[2]
+        self._c = np.array([q0, v0, np.zeros(self.dim),
+                            (10 * h - 4 * hv * T + 0.5 * a1 * T * T) / T**3,
+                            (-15 * h + 7 * hv * T - a1 * T * T) / T**4,
+                            (6 * h - 3 * hv * T + 0.5 * a1 * T * T) / T**5])
+
+    def derivatives(self, t: float) -> np.ndarray:
+        tau = t - self.t0
+        if tau >= self.duration:
+            return self.base.derivatives(t)
+        tau = max(tau, 0.0)
+        out = np.zeros((self.order + 1, self.dim))
+        c = self._c
+        for k in range(min(self.order, 5) + 1):  # Σ_j c_j j!/(j − k)! τ^(j−k), by Horner
+            acc = np.zeros(self.dim)
+            for j in range(5, k - 1, -1):
+                acc = acc * tau + math.prod(range(j - k + 1, j + 1)) * c[j]
+            out[k] = acc
         return out
 
 

@@ -22,7 +22,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fblin_ros.params.manipulator import (COMPUTED_TORQUE_PARAMS, command_joints,
                                           computed_torque_from_params, joint_gains_from)
-from fblin_ros.references.joint import continue_trajectory
+from fblin_ros.plants.manipulator import wrap_to_pi
+from fblin_ros.references.joint import ResumeBlend, continue_trajectory
 from fblin_ros.ros import conversions as conv
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
@@ -65,6 +66,28 @@ class ComputedTorqueNode(ControllerNode):
     def publish_command(self, u: np.ndarray) -> None:
         self._cmd.data = u[self.command_order].tolist()
         self.cmd_pub.publish(self._cmd)
+
+    def on_reference_start(self, t: float, x: np.ndarray) -> None:
+        """``resume_blend``: a start far from the reference blends onto it (quintic)."""
+        T = self.params["resume_blend"]
+        if T <= 0.0:
+            return
+        n = self.model.n
+        ref = self.controller.reference
+        if isinstance(ref, ResumeBlend):
+            ref = ref.base  # a restart blends onto the trajectory, not onto the last blend
+        err = x[:n] - ref.derivatives(t)[0]
+        if self.controller._wrap is not None:
+            err[self.controller._wrap] = wrap_to_pi(err[self.controller._wrap])
+        worst = float(np.abs(err).max())
+        if worst <= self.params["resume_threshold"]:
+            if ref is not self.controller.reference:
+                self.controller.set_reference(ref)  # the last start's blend is over
+            return
+        self.controller.set_reference(ResumeBlend(ref, t, x[:n], x[n:], T))
+        self.get_logger().warning(
+            f"starting {worst:.3g} from the reference: blending onto it over {T:g} s (quintic "
+            "from the measured state)")
 
     def publish_safe_command(self) -> None:
         """``safe_command(safe_mode)`` timed from the last valid state (:meth:`safe_timing`)."""

@@ -138,6 +138,11 @@ class ControllerNode(Node):
         if self.telemetry is not None:
             self.telemetry.publish(msg.header.stamp, ev, self.controller.xi)
 
+    def on_reference_start(self, t: float, x: np.ndarray) -> None:
+        """Called when the reference clock (re)starts — the first state, or after a stamp that
+        jumped back — with the controller reset at ``(t, x)``; a node may blend its reference
+        from the measured state here (the computed-torque node's ``resume_blend``)."""
+
     def gains_from(self, values: dict[str, Any]):
         """The controller's gains from a candidate set of parameter values (``ValueError`` —
         ``GainError`` included — rejects a change); ``None`` when the node has no live gains."""
@@ -203,6 +208,7 @@ class ControllerNode(Node):
         if self.t0 is None:
             self.t0 = t_abs if self.params["reference_time"] == "relative" else 0.0
             self.controller.reset(t_abs - self.t0, x)
+            self.on_reference_start(t_abs - self.t0, x)
         t = t_abs - self.t0
         comp = self._compensator
         late = False
