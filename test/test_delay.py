@@ -185,7 +185,7 @@ def test_the_hold_safe_command_brakes_the_arm_where_gravity_lets_it_coast():
         two_link_controller(safe_damping=0.0)
 
 
-# -- the resume blend -------------------------------------------------------------------------------
+# -- the resume blend ------------------------------------------------------------------------------
 def test_a_resume_blend_starts_at_the_measured_state_and_joins_the_trajectory_c2():
     """A controller (re)starting 0.7 rad and 2 rad/s off its sinusoid: the blend's first point is
     the measured state with zero desired acceleration, so the first computed-torque command is

@@ -13,6 +13,7 @@ one after the other, interleaved over rounds (:func:`faulty_runs`).
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import threading
 import time
@@ -79,7 +80,8 @@ class Run:
 
     def start_sim(self) -> None:
         # stamps on the system clock, as a robot driver's: the controller measures the age
-        self.sim = self._procs([*self.pin, sys.executable, "-m", "fblin_ros.ros.manipulator_sim_node",
+        self.sim = self._procs([*self.pin, sys.executable, "-m",
+                                "fblin_ros.ros.manipulator_sim_node",
                                 "--ros-args", "--params-file", str(PARAMS), "-p", "mode:=realtime",
                                 "-p", "duration:=0.0", "-p", "wait_for_recorder:=''",
                                 "-p", "stamp_clock:=system"], self.env, f"{self.name}-sim")
@@ -282,3 +284,109 @@ def test_a_200_ms_outage_is_reported_stale_held_and_recovered(procs, ros_env, ca
     need_rate(r)
     assert recovered, f"the error did not come back under 1e-3 rad (peak {peak:.3g})"
     assert math.isfinite(peak)
+
+
+def test_a_controller_killed_and_restarted_continues_the_trajectory_without_a_jump(
+        procs, ros_env, capsys):
+    """Realtime, 1 kHz: the controller SIGKILLed after 1.5 s of control and started again at
+    once (its start-up takes seconds: meanwhile the sim holds the dead controller's last torque —
+    a sim-side safe action is the sim's, issue 17 part A). ``reference_time: absolute`` (the
+    reference clock is the state's stamp: the restarted controller continues the same trajectory)
+    and ``resume_blend: 1`` s: its first command is the blend's start, ``C q̇ + N + D q̇`` of the
+    state it met (within 10 N·m; measured from the sim's applied efforts), never the plain law's
+    jump to the ±200 N·m limit; the arm is back on the trajectory (under 1e-2 rad) within the
+    blend + 2 s; no NaN."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+
+    from fblin_ros.params.manipulator import computed_torque_from_params
+    from fblin_ros.ros import topics
+    from fblin_ros.ros.qos import CONTROL_QOS
+    from rosutil import Peer
+
+    dom = fresh_domain_id()
+    env = dict(ros_env, ROS_DOMAIN_ID=str(dom))
+    peer = Peer("probe", domain_id=dom)
+    states: list = []
+    diags: list = []
+    peer.node.create_subscription(JointState, topics.JOINT_STATES, lambda m: states.append(
+        (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.position),
+         list(m.velocity), list(m.effort))), CONTROL_QOS)
+    peer.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, lambda a: diags.extend(
+        (a.header.stamp.sec + a.header.stamp.nanosec * 1e-9, values_of(s)) for s in a.status
+        if s.name.startswith("computed_torque")), 100)
+    ct = [sys.executable, "-m", "fblin_ros.ros.computed_torque_node", "--ros-args",
+          "--params-file", str(PARAMS), "-p", "reference_time:=absolute",
+          "-p", "resume_blend:=1.0"]
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            peer.executor.spin_once(timeout_sec=0.05)
+
+    th = threading.Thread(target=spin, daemon=True)
+    try:
+        first = procs(ct, env, "controller-a")
+        time.sleep(0.5)
+        sim = procs([sys.executable, "-m", "fblin_ros.ros.manipulator_sim_node", "--ros-args",
+                     "--params-file", str(PARAMS), "-p", "mode:=realtime", "-p", "duration:=0.0",
+                     "-p", "wait_for_recorder:=''"], env, "sim")
+        th.start()
+
+        def started_after(t0):
+            return [d[0] for d in diags if d[0] > t0 and d[1].get("updates", "0") not in
+                    ("0", "1")]
+
+        deadline = time.monotonic() + 60
+        while not started_after(-1.0) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert started_after(-1.0), first.output()[-2000:]
+        t_a = started_after(-1.0)[0]
+        while (not states or states[-1][0] < t_a + 1.5) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        first.signal(signal.SIGKILL)
+        first.wait(5)
+        t_kill = states[-1][0]
+        procs(ct, env, "controller-b")
+        while not started_after(t_kill) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert started_after(t_kill), "the restarted controller never acted"
+        t_b = started_after(t_kill)[0]
+        while states[-1][0] < t_b + 3.5 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert sim.p.poll() is None
+    finally:
+        stop.set()
+        th.join(2.0)
+        peer.close()
+    t = np.array([s[0] for s in states])
+    q = np.array([s[1] for s in states])
+    qd = np.array([s[2] for s in states])
+    u = np.array([s[3] for s in states])
+    assert np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(u).all()
+    # the sim holds the dead controller's last torque until the new one's first command
+    i0 = int(np.searchsorted(t, t_kill + 0.1))  # the dead controller's last commands landed
+    held = u[i0]
+    i_new = next(i for i in range(i0, len(t)) if np.abs(u[i] - held).max() > 1e-9)
+    ctl = computed_torque_from_params(yaml.safe_load(PARAMS.read_text())["computed_torque"][
+        "ros__parameters"])
+    cont = ctl.model.inverse_dynamics(q[i_new - 1], qd[i_new - 1], np.zeros(2))
+    jump = float(np.abs(u[i_new] - cont).max())
+    ref = reference()
+    e = np.abs(q - np.array([ref.derivatives(tt)[0] for tt in t])).max(axis=1)
+    dead = float(t[i_new] - t_kill)
+    after = t >= t[i_new] + 1.0 + 2.0
+    e_blend_end = float(e[(t >= t[i_new] + 1.0) & (t < t[i_new] + 1.2)].max())
+    rate = float(np.sum((t > t_b) & (t < t_b + 3.0)) / 3.0)
+    with capsys.disabled():
+        print(f"\nrestart: dead {dead:.2f} s (max |e| then "
+              f"{e[(t >= t_kill) & (t < t[i_new])].max():.3g} rad, |q̇| "
+              f"{np.abs(qd[i_new - 1]).max():.3g} rad/s); first command "
+              f"{np.round(u[i_new], 2).tolist()} N·m vs C q̇ + N + D q̇ "
+              f"{np.round(cont, 2).tolist()} (|Δ| {jump:.3g}); max |e| from blend + 2 s on "
+              f"{e[after].max():.3g} rad (at the blend's end {e_blend_end:.3g}); "
+              f"{rate:.0f} states/s")
+    if rate < MIN_RATE:
+        pytest.xfail(f"the machine ran the 1 kHz realtime loop at {rate:.0f} states/s")
+    assert jump < 10.0
+    assert e[after].max() < 1e-2
