@@ -1,0 +1,392 @@
+"""Must show (issue 17, the controller side): the two-link computed-torque loop at 1 kHz in
+realtime over DDS — sim, link_faults on joint_states, controller, three processes — against a
+clean run (the same relay, no faults) measured in the same test, since realtime on this shared VM
+is noisy.
+
+The tracking error is the TRUE one: the sim's own joint_states (before the relay) against the
+reference at their stamps (``reference_time: absolute``), over a window that starts 2 s after the
+controller's first update (the realtime sim does not wait for it: the arm falls until then) and
+lasts ``WINDOW`` s. The sim stamps its states on the system clock (``stamp_clock: system``, as a
+robot driver does), so the controller measures each state's age. The loops compared run at the same
+one after the other, interleaved over rounds (:func:`faulty_runs`).
+"""
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG, fresh_domain_id
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+PARAMS = CONFIG / "two_link_computed_torque.yaml"
+WARMUP = 2.0  # s after the controller's first update
+WINDOW = 3.0  # s of measured tracking
+
+
+def reference():
+    from fblin_ros.params.manipulator import computed_torque_from_params
+
+    doc = yaml.safe_load(PARAMS.read_text())
+    return computed_torque_from_params(doc["computed_torque"]["ros__parameters"]).reference
+
+
+def values_of(status) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+class Run:
+    """One realtime loop (sim → link_faults → controller) on a domain of its own, watched by an
+    in-process peer that records the sim's true states and the controller's diagnostics."""
+
+    def __init__(self, procs, ros_env, name: str, faults: dict, ct: dict | None,
+                 cpu: int | None = None) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+
+        from fblin_ros.ros import topics
+        from fblin_ros.ros.qos import CONTROL_QOS
+        from rosutil import Peer
+
+        self.name = name
+        self.pin = [] if cpu is None else ["taskset", "-c", str(cpu)]
+        dom = fresh_domain_id()
+        self.env = dict(ros_env, ROS_DOMAIN_ID=str(dom))
+        self.peer = Peer("probe", domain_id=dom)
+        self.states: list[tuple[float, list, list]] = []
+        self.diags: list = []
+        self.started: float | None = None
+        self.peer.node.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+                                           CONTROL_QOS)
+        self.peer.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag,
+                                           100)
+        relay = [f"{k}:={v}" for k, v in faults.items()]
+        ctl = [f"{k}:={v}" for k, v in {"reference_time": "absolute", **(ct or {})}.items()]
+        self.relay = procs([*self.pin, sys.executable, "-m", "fblin_ros.ros.link_faults_node",
+                            "--ros-args", *_p(relay), "-r", "link_in:=joint_states",
+                            "-r", "link_out:=joint_states_faulty"], self.env, f"{name}-relay")
+        self.ctl = procs([*self.pin, sys.executable, "-m", "fblin_ros.ros.computed_torque_node",
+                          "--ros-args", "--params-file", str(PARAMS), *_p(ctl),
+                          "-r", "joint_states:=joint_states_faulty"], self.env,
+                         f"{name}-controller")
+        self._procs = procs
+
+    def start_sim(self) -> None:
+        # stamps on the system clock, as a robot driver's: the controller measures the age
+        self.sim = self._procs([*self.pin, sys.executable, "-m",
+                                "fblin_ros.ros.manipulator_sim_node",
+                                "--ros-args", "--params-file", str(PARAMS), "-p", "mode:=realtime",
+                                "-p", "duration:=0.0", "-p", "wait_for_recorder:=''",
+                                "-p", "stamp_clock:=system"], self.env, f"{self.name}-sim")
+
+    def _on_state(self, m) -> None:
+        self.states.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                            list(m.position), list(m.velocity)))
+
+    def _on_diag(self, arr) -> None:
+        for st in arr.status:
+            if st.name.startswith("computed_torque"):
+                v = values_of(st)
+                t = arr.header.stamp.sec + arr.header.stamp.nanosec * 1e-9
+                self.diags.append((t, st.level[0], st.message, v))
+                if self.started is None and v.get("updates", "0") not in ("0", "1"):
+                    self.started = t
+
+    def done(self, window: float) -> bool:
+        return (self.started is not None and bool(self.states)
+                and self.states[-1][0] > self.started + WARMUP + window + 0.05)
+
+    def result(self, window: float) -> dict:
+        for p in (self.sim, self.ctl, self.relay):
+            p.stop()
+        self.peer.close()
+        assert self.started is not None, (f"{self.name}: the controller never acted:\n"
+                                          + self.ctl.output()[-3000:])
+        assert self.done(window), f"{self.name}: the run did not reach the end of its window"
+        t = np.array([s[0] for s in self.states])
+        q = np.array([s[1] for s in self.states])
+        qd = np.array([s[2] for s in self.states])
+        ref = reference()
+        e = q - np.array([ref.derivatives(tt)[0] for tt in t])
+        w = (t >= self.started + WARMUP) & (t <= self.started + WARMUP + window)
+        last = [d[3] for d in self.diags if "state_age" in d[3]]
+        return {"t": t, "q": q, "qd": qd, "e": e, "started": self.started, "window": w,
+                "rms": float(np.sqrt(np.mean(e[w] ** 2))), "max": float(np.abs(e[w]).max()),
+                "diags": self.diags, "counts": last[-1] if last else {}, "n": int(w.sum()),
+                "rate": float(w.sum() / window)}
+
+
+def _p(params):
+    return [a for p in params for a in ("-p", p)]
+
+
+def faulty_runs(procs, ros_env, runs: dict, window: float = WINDOW,
+                rounds: int = 1) -> dict[str, dict]:
+    """``{name: (faults, controller params)}`` → ``{name: result}``: the loops run one after the
+    other, interleaved over ``rounds``, so each configuration sees the same spread of the
+    machine's load (shared with other work, varying from second to second here). A result's
+    ``rms`` is the median of its rounds' (one round stalled by the load does not decide).
+
+    (Running the configurations at the same time, each pinned to a core, was tried: the loops
+    then starve — 120 states/s of 1000 — and the comparison is worse.)"""
+    out: dict[str, list] = {n: [] for n in runs}
+    for _ in range(rounds):
+        for name, (faults, ct) in runs.items():
+            r = Run(procs, ros_env, name, faults, ct)
+            time.sleep(0.5)  # the relay and the controller up before the sim
+            r.start_sim()
+            stop = threading.Event()
+
+            def spin(peer=r.peer):
+                while not stop.is_set():
+                    peer.executor.spin_once(timeout_sec=0.05)
+
+            th = threading.Thread(target=spin, daemon=True)
+            th.start()
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline and not r.done(window):
+                time.sleep(0.05)
+            stop.set()
+            th.join(2.0)
+            out[name].append(r.result(window))
+    merged = {}
+    for name, rs in out.items():
+        merged[name] = {**rs[-1], "rms": float(np.median([x["rms"] for x in rs])),
+                        "max": float(max(x["max"] for x in rs)),
+                        "n": int(sum(x["n"] for x in rs)),
+                        "rate": float(np.mean([x["rate"] for x in rs])), "rounds": rs,
+                        "e_all": [x["e"] for x in rs]}
+    return merged
+
+
+def stable(r) -> bool:
+    """No instability: in every round the median error over the window is below 0.01 rad (an
+    unstable loop diverges; the load's stalls are brief spikes, up to 0.1-2 rad here even in a
+    clean run)."""
+    return all(np.median(np.abs(x["e"][x["window"]])) < 0.01 for x in r["rounds"])
+
+
+#: the realtime sim's states per second below which the machine did not run the 1 kHz loop (the
+#: sim publishes one state per timer tick, whatever the steps it catches up)
+MIN_RATE = 800.0
+
+
+def need_rate(*results) -> None:
+    """The comparisons mean something only if the machine ran the loops at (nearly) 1 kHz: on
+    this shared 2-core VM under other work it often does not (measured 45-700 states/s, stalls of
+    0.5 s, a clean run's RMS from 6.5e-4 to 0.7 rad). Below :data:`MIN_RATE` in any round the test
+    is reported as that known limit, with the figures (the same comparisons, deterministic, are
+    test_faults_sampled.py's); at rate every bound below is strict."""
+    rates = [x["rate"] for r in results for x in r["rounds"]]
+    if min(rates) < MIN_RATE:
+        pytest.xfail(f"the machine ran the 1 kHz realtime loop at {min(rates):.0f} states/s "
+                     f"(rounds: {', '.join(f'{v:.0f}' for v in rates)})")
+
+
+def summary(name, r) -> str:
+    c = r["counts"]
+    per = ", ".join(f"{x['rms']:.3g}" for x in r.get("rounds", []))
+    return (f"{name}: RMS {r['rms']:.3g} rad (rounds {per}), max {r['max']:.3g} rad over "
+            f"{r['n']} states; "
+            f"age {c.get('state_age_mean', '?')} s mean, {c.get('state_age_max', '?')} max; "
+            f"dup {c.get('duplicate_states')}, out of order {c.get('out_of_order_states')}; "
+            f"{r['rate']:.0f} states/s")
+
+
+def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, ros_env, capsys):
+    r = faulty_runs(procs, ros_env, {"clean": ({}, {}), "drops": ({"drop": 0.1, "seed": 1}, {})},
+                    rounds=2)
+    clean, drops = r["clean"], r["drops"]
+    with capsys.disabled():
+        print("\n" + summary("clean", clean) + "\n" + summary("10 % drops", drops))
+    assert all(np.isfinite(e).all() for e in drops["e_all"])
+    need_rate(clean, drops)
+    assert stable(drops)
+    assert drops["rms"] <= 1.2 * clean["rms"], (drops["rms"], clean["rms"])
+
+
+def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
+        procs, ros_env, capsys):
+    """2 ms fixed delay (40x inside the 80 ms margin of the default gains, test_delay.py): stable
+    with the defaults; with delay_compensation predict the RMS is within 1.5x of no delay and
+    smaller than without the prediction. The measured age is reported."""
+    r = faulty_runs(procs, ros_env, {"clean": ({}, {}), "delay": ({"delay": 0.002}, {}),
+                                     "predict": ({"delay": 0.002},
+                                                 {"delay_compensation": "predict"})}, rounds=2)
+    clean, late, pred = r["clean"], r["delay"], r["predict"]
+    with capsys.disabled():
+        print("\n" + "\n".join(summary(n, r) for n, r in
+                               (("clean", clean), ("2 ms delay", late),
+                                ("2 ms delay, predict", pred))))
+    for r in (late, pred):
+        assert all(np.isfinite(e).all() for e in r["e_all"])
+    need_rate(clean, late, pred)
+    for r in (late, pred):
+        assert stable(r)
+    # the relay's 2 ms is in the measured age, beyond the clean link's
+    ages = {n: float(r["counts"]["state_age_mean"]) for n, r in
+            (("clean", clean), ("delay", late), ("predict", pred))}
+    assert ages["predict"] > ages["clean"] + 0.001 or ages["delay"] > ages["clean"] + 0.001, ages
+    assert pred["rms"] <= 1.5 * clean["rms"], (pred["rms"], clean["rms"])
+    assert pred["rms"] < late["rms"], (pred["rms"], late["rms"])
+
+
+def test_a_reordering_jitter_of_one_ms_is_stable_and_out_of_order_states_are_dropped(
+        procs, ros_env, capsys):
+    """±1 ms uniform jitter, each message at its own time (so some arrive out of order): no
+    instability (bounded error; RMS within 3x of the clean run's), and the controller drops and
+    counts the out-of-order states instead of acting on them."""
+    r = faulty_runs(procs, ros_env, {"clean": ({}, {}), "jitter": (
+        {"delay": 0.001, "jitter": 0.001, "jitter_reorders": "true", "seed": 2}, {})})
+    clean, jit = r["clean"], r["jitter"]
+    with capsys.disabled():
+        print("\n" + summary("clean", clean) + "\n" + summary("jitter ±1 ms", jit))
+    assert all(np.isfinite(e).all() for e in jit["e_all"])
+    assert int(jit["counts"]["out_of_order_states"]) > 0
+    need_rate(clean, jit)
+    assert stable(jit)
+    assert jit["rms"] <= 3.0 * clean["rms"], (jit["rms"], clean["rms"])
+
+
+def test_a_200_ms_outage_is_reported_stale_held_and_recovered(procs, ros_env, capsys):
+    """A burst outage of 200 ms on joint_states, 6 s after the relay's first message, with
+    state_timeout 0.1 s: the controller reports stale state (ERROR) within the outage, holds, and
+    when states return tracks again (a non-stale report, the error back under 1e-3 rad); no NaN
+    anywhere."""
+    r = faulty_runs(procs, ros_env, {"outage": ({"outages": "[6.0, 0.2]"},
+                                                {"state_timeout": 0.1})}, window=6.0)["outage"]
+    stale = [d for d in r["diags"] if "stale state" in d[2]]
+    assert stale, "no stale-state report"
+    assert all(d[1] == 2 for d in stale)
+    t_stale = stale[0][0]
+    after = [d for d in r["diags"] if d[0] > t_stale + 0.05 and "stale" not in d[2]]
+    assert after, "no report after the outage"
+    assert np.isfinite(r["q"]).all() and np.isfinite(r["qd"]).all()
+    e = np.abs(r["e"]).max(axis=1)
+    t = r["t"]
+    # the error during the outage and the recovery after it
+    gap = (t > t_stale - 0.2) & (t < t_stale + 0.3)
+    peak = float(e[gap].max())
+    back = t[(t > t_stale) & (e < 1e-3)]
+    recovered = [tt for tt in back if np.all(e[(t >= tt) & (t < tt + 0.5)] < 1e-3)]
+    with capsys.disabled():
+        print(f"\n200 ms outage: stale reported at stamp {t_stale:.3f} s; peak error "
+              f"{peak:.3g} rad; back under 1e-3 rad "
+              f"{(recovered[0] - t_stale) if recovered else math.nan:.3f} s after the stale "
+              f"report; {summary('outage run', r)}")
+    need_rate(r)
+    assert recovered, f"the error did not come back under 1e-3 rad (peak {peak:.3g})"
+    assert math.isfinite(peak)
+
+
+def test_a_controller_killed_and_restarted_continues_the_trajectory_without_a_jump(
+        procs, ros_env, capsys):
+    """Realtime, 1 kHz: the controller SIGKILLed after 1.5 s of control and started again at
+    once (its start-up takes seconds: meanwhile the sim holds the dead controller's last torque —
+    a sim-side safe action is the sim's, issue 17 part A). ``reference_time: absolute`` (the
+    reference clock is the state's stamp: the restarted controller continues the same trajectory)
+    and ``resume_blend: 1`` s: its first command is the blend's start, ``C q̇ + N + D q̇`` of the
+    state it met (within 10 N·m; measured from the sim's applied efforts), never the plain law's
+    jump to the ±200 N·m limit; the arm is back on the trajectory (under 1e-2 rad) within the
+    blend + 2 s; no NaN."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+
+    from fblin_ros.params.manipulator import computed_torque_from_params
+    from fblin_ros.ros import topics
+    from fblin_ros.ros.qos import CONTROL_QOS
+    from rosutil import Peer
+
+    dom = fresh_domain_id()
+    env = dict(ros_env, ROS_DOMAIN_ID=str(dom))
+    peer = Peer("probe", domain_id=dom)
+    states: list = []
+    diags: list = []
+    peer.node.create_subscription(JointState, topics.JOINT_STATES, lambda m: states.append(
+        (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.position),
+         list(m.velocity), list(m.effort))), CONTROL_QOS)
+    peer.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, lambda a: diags.extend(
+        (a.header.stamp.sec + a.header.stamp.nanosec * 1e-9, values_of(s)) for s in a.status
+        if s.name.startswith("computed_torque")), 100)
+    ct = [sys.executable, "-m", "fblin_ros.ros.computed_torque_node", "--ros-args",
+          "--params-file", str(PARAMS), "-p", "reference_time:=absolute",
+          "-p", "resume_blend:=1.0"]
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            peer.executor.spin_once(timeout_sec=0.05)
+
+    th = threading.Thread(target=spin, daemon=True)
+    try:
+        first = procs(ct, env, "controller-a")
+        time.sleep(0.5)
+        sim = procs([sys.executable, "-m", "fblin_ros.ros.manipulator_sim_node", "--ros-args",
+                     "--params-file", str(PARAMS), "-p", "mode:=realtime", "-p", "duration:=0.0",
+                     "-p", "wait_for_recorder:=''"], env, "sim")
+        th.start()
+
+        def started_after(t0):
+            return [d[0] for d in diags if d[0] > t0 and d[1].get("updates", "0") not in
+                    ("0", "1")]
+
+        deadline = time.monotonic() + 60
+        while not started_after(-1.0) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert started_after(-1.0), first.output()[-2000:]
+        t_a = started_after(-1.0)[0]
+        while (not states or states[-1][0] < t_a + 1.5) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        first.signal(signal.SIGKILL)
+        first.wait(5)
+        t_kill = states[-1][0]
+        procs(ct, env, "controller-b")
+        while not started_after(t_kill) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert started_after(t_kill), "the restarted controller never acted"
+        t_b = started_after(t_kill)[0]
+        while states[-1][0] < t_b + 3.5 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert sim.p.poll() is None
+    finally:
+        stop.set()
+        th.join(2.0)
+        peer.close()
+    t = np.array([s[0] for s in states])
+    q = np.array([s[1] for s in states])
+    qd = np.array([s[2] for s in states])
+    u = np.array([s[3] for s in states])
+    assert np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(u).all()
+    # the sim holds the dead controller's last torque until the new one's first command
+    i0 = int(np.searchsorted(t, t_kill + 0.1))  # the dead controller's last commands landed
+    held = u[i0]
+    i_new = next(i for i in range(i0, len(t)) if np.abs(u[i] - held).max() > 1e-9)
+    ctl = computed_torque_from_params(yaml.safe_load(PARAMS.read_text())["computed_torque"][
+        "ros__parameters"])
+    cont = ctl.model.inverse_dynamics(q[i_new - 1], qd[i_new - 1], np.zeros(2))
+    jump = float(np.abs(u[i_new] - cont).max())
+    ref = reference()
+    e = np.abs(q - np.array([ref.derivatives(tt)[0] for tt in t])).max(axis=1)
+    dead = float(t[i_new] - t_kill)
+    after = t >= t[i_new] + 1.0 + 2.0
+    e_blend_end = float(e[(t >= t[i_new] + 1.0) & (t < t[i_new] + 1.2)].max())
+    rate = float(np.sum((t > t_b) & (t < t_b + 3.0)) / 3.0)
+    with capsys.disabled():
+        print(f"\nrestart: dead {dead:.2f} s (max |e| then "
+              f"{e[(t >= t_kill) & (t < t[i_new])].max():.3g} rad, |q̇| "
+              f"{np.abs(qd[i_new - 1]).max():.3g} rad/s); first command "
+              f"{np.round(u[i_new], 2).tolist()} N·m vs C q̇ + N + D q̇ "
+              f"{np.round(cont, 2).tolist()} (|Δ| {jump:.3g}); max |e| from blend + 2 s on "
+              f"{e[after].max():.3g} rad (at the blend's end {e_blend_end:.3g}); "
+              f"{rate:.0f} states/s")
+    if rate < MIN_RATE:
+        pytest.xfail(f"the machine ran the 1 kHz realtime loop at {rate:.0f} states/s")
+    assert jump < 10.0
+    assert e[after].max() < 1e-2
