@@ -27,7 +27,8 @@ SIM_NODE_PARAMS = (
     Param("dt", 0.001, "integrator step (RK4) [s]", minimum=1e-6, maximum=1.0),
     Param("publish_period", 0.001, "state publication period, a multiple of dt [s]",
           minimum=1e-6),
-    Param("duration", 0.0, "sim time after which the node exits; 0 runs until stopped [s]",
+    Param("duration", 0.0, "sim time after which the node exits, counted from the first "
+          "controlled step (realtime waits for a command first); 0 runs until stopped [s]",
           minimum=0.0),
     Param("wait_for_subscribers", 1, "lockstep: state-topic subscribers to wait for before the "
           "first step (controller, recorder, ...)", kind="int", minimum=0),
