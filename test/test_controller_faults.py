@@ -47,10 +47,12 @@ def values_of(status) -> dict[str, str]:
 def test_the_watchdog_acts_within_state_timeout_plus_one_tick_and_holds(harness):
     """state_timeout 0.3 s: the first safe command follows the last state after 0.3 s and
     within one 2 ms watchdog tick more (+10 ms for this loaded machine's scheduling; the former
-    timer at state_timeout/2 gave 0.30–0.45 s). While stale the hold command brakes the model
-    toward rest (the commands converge on gravity at the stop); a valid state resumes the law."""
-    node = make_controller(harness)
-    assert node.watchdog_tick == pytest.approx(0.002)
+    timer at state_timeout/2 gave 0.30–0.45 s). While stale (safe_period 2 ms) the hold command
+    brakes the model toward rest (the commands converge on gravity at the stop); a valid state
+    resumes the law. By default the safe command is repeated every state_timeout/2 only."""
+    assert make_controller(harness).safe_refresh == pytest.approx(0.15)  # the default
+    node = make_controller(harness, safe_period=0.002)
+    assert node.watchdog_tick == pytest.approx(0.002) and node.safe_refresh == 0.002
     box = timed_commands(harness)
     pub = joint_loop(harness, node)
     delays, after = [], []

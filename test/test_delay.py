@@ -140,8 +140,8 @@ def test_delay_margin_refuses_an_unstable_sampled_loop():
 # -- the hold safe command ------------------------------------------------------------------------
 def test_the_hold_safe_command_brakes_the_arm_where_gravity_lets_it_coast():
     """From a moving state: the robot holds the last command for 0.1 s (until the watchdog),
-    then the hold command, refreshed every 2 ms (the watchdog's tick; each held that long, open
-    loop), brings the arm (= the model, stepped every 1 ms) nearly to rest near where the closed
+    then the hold command, refreshed every 2 ms (``safe_period: 0.002``; each held that long,
+    open loop), brings the arm (= the model, stepped every 1 ms) nearly to rest near where the closed
     form stops it, while gravity compensation at the last q lets it coast and fall (2.5 rad).
     Open loop on an arm that gravity destabilizes, it is not exact: 0.03 rad off the closed form,
     0.16 rad/s left after 0.8 s (the measured figures; the bounds are 3x)."""

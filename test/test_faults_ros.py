@@ -261,7 +261,8 @@ def test_a_200_ms_outage_is_reported_stale_held_and_recovered(procs, ros_env, ca
     when states return tracks again (a non-stale report, the error back under 1e-3 rad); no NaN
     anywhere."""
     r = faulty_runs(procs, ros_env, {"outage": ({"outages": "[6.0, 0.2]"},
-                                                {"state_timeout": 0.1})}, window=6.0)["outage"]
+                                                {"state_timeout": 0.1, "safe_period": 0.002})},
+                    window=6.0)["outage"]
     stale = [d for d in r["diags"] if "stale state" in d[2]]
     assert stale, "no stale-state report"
     assert all(d[1] == 2 for d in stale)

@@ -18,6 +18,12 @@ CONTROLLER_NODE_PARAMS = (
           "changes [s]", minimum=0.0),
     Param("telemetry_every", 1, "publish the reference/error/ξ telemetry every N-th control step "
           "(1: every step, 0: never)", kind="int", minimum=0),
+    Param("safe_period", 0.0, "while the state is stale, send the safe command again every "
+          "this long [s]; 0: state_timeout/2. Short (e.g. 0.002) on a realtime robot when the "
+          "safe command changes with time (computed torque's hold brakes open loop: refreshed "
+          "every 2 ms it stops the arm, every 0.25 s the arm coasts); keep the default with a "
+          "lockstep sim, which takes a stray command, while paused, for its next state's answer",
+          minimum=0.0),
     Param("stamp_reset", 0.5, "a state stamped this far or further behind the newest one is a "
           "clock reset (sim restart, bag looped): the reference clock and the compensators "
           "restart, with a WARN; a smaller step back is an out-of-order state, dropped and counted "

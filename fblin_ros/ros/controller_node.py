@@ -53,9 +53,10 @@ class ControllerNode(Node):
     Time is the state message's header stamp; the reference clock starts at the first valid
     state's stamp (``reference_time: relative``, the default) or at stamp 0 (``absolute``).
     A stale state — nothing valid for ``state_timeout`` seconds of wall time after the first one —
-    gives the safe command at every watchdog tick (steady clock, every
-    ``min(WATCHDOG_TICK, state_timeout/10)``: within ``state_timeout`` + one tick of the last
-    valid state) and an ERROR diagnostic; the next valid state resumes the law.
+    gives the safe command — first within ``state_timeout`` + one watchdog tick of the last valid
+    state (steady clock, every ``min(WATCHDOG_TICK, state_timeout/10)``), then again every
+    ``safe_period`` (default ``state_timeout/2``) — and an ERROR diagnostic; the next valid state
+    resumes the law.
     """
 
     #: the node's :class:`fblin_ros.ros.telemetry.Telemetry` writer (None: the node overrides
@@ -88,6 +89,12 @@ class ControllerNode(Node):
         self._age_msg = TimeReference(source="received")
         #: the watchdog's tick [s], on the steady clock (a sim's /clock stops when the sim does)
         self.watchdog_tick = min(WATCHDOG_TICK, self.params["state_timeout"] / 10.0)
+        #: while stale, the safe command is sent again every this long [s] (``safe_period``;
+        #: default state_timeout/2, not every tick: a lockstep sim paused by its recorder would
+        #: take a stray one for the answer to its next state)
+        self.safe_refresh = max(self.params["safe_period"] or self.params["state_timeout"] / 2.0,
+                                self.watchdog_tick)
+        self._safe_sent = -math.inf
         self._watchdog = self.create_timer(self.watchdog_tick, self._on_watchdog,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -195,7 +202,7 @@ class ControllerNode(Node):
             if kind == DUPLICATE:
                 # not acted on again; answered (a lockstep sim republishes an unanswered state)
                 if self.stale or self._last_u is None:
-                    self._send_safe(self.watchdog_tick)
+                    self._send_safe(self.safe_refresh)
                 else:
                     self.publish_command(self._last_u)
                 return
@@ -285,15 +292,20 @@ class ControllerNode(Node):
         if self._last_valid_wall is None:
             self.diag.report(WARN, "waiting for the first state", {"updates": 0})
             return
-        silent = time.monotonic() - self._last_valid_wall
-        if silent > self.params["state_timeout"]:
-            if not self.stale:
-                #: seconds from the last valid state to the first stale safe command
-                self.stale_after = silent
-                self.get_logger().error(f"stale state: nothing valid for {silent:.3f} s, safe "
-                                        "command sent until the next valid state")
+        now = time.monotonic()
+        silent = now - self._last_valid_wall
+        if silent <= self.params["state_timeout"]:
+            return
+        if not self.stale:
+            #: seconds from the last valid state to the first stale safe command
+            self.stale_after = silent
             self.stale = True
-            self._send_safe(self.watchdog_tick)
-            self.diag.report(ERROR, "stale state: safe command sent",
-                             {"seconds_since_state": silent, "stale_after": self.stale_after,
-                              **self.stamps.values()})
+            self.get_logger().error(f"stale state: nothing valid for {silent:.3f} s, safe "
+                                    "command sent until the next valid state")
+        elif now - self._safe_sent < self.safe_refresh:
+            return
+        self._safe_sent = now
+        self._send_safe(self.safe_refresh)
+        self.diag.report(ERROR, "stale state: safe command sent",
+                         {"seconds_since_state": silent, "stale_after": self.stale_after,
+                          **self.stamps.values()})
