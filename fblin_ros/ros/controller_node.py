@@ -137,6 +137,8 @@ class ControllerNode(Node):
     def _send_safe(self, period: float) -> None:
         if self._safe_start is None:
             self._safe_start = self.seconds_since_state()
+        if self._compensator is not None:
+            self._compensator.reset()  # it does not know the safe commands: predict no more
         self._safe_period = period
         self.publish_safe_command()
 
