@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test bench soak clean
+.PHONY: venv demo test test-long bench soak clean
 
 $(STAMP): setup.py package.xml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -21,6 +21,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -rxs
+
+# the tests marked long (realtime fault runs, 20 lockstep bags, more arms and demos)
+test-long: $(STAMP)
+	$(BIN)/python -m pytest -q -rxs -m long
 
 bench: $(STAMP)
 	$(BIN)/python -m fblin_ros.bench

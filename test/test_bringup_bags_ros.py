@@ -30,15 +30,18 @@ def _params(tmp_path, name: str):
     return path
 
 
+@pytest.mark.parametrize("runs", [3, pytest.param(RUNS, marks=pytest.mark.long)])
 def test_twenty_consecutive_lockstep_bags_hold_every_step(tmp_path, ros_env, monkeypatch,
-                                                          capsys):
+                                                          capsys, runs):
+    """``runs`` consecutive lockstep bags (``make test``: 3; ``make test-long``: 20, the issue's
+    figure) each hold every step of every recorded topic."""
     from fblin_ros.ros.bringup import run_bringup
 
     steps = int(round(DURATION / 0.001)) + 1  # the initial state and one per period
     files = {n: _params(tmp_path, n) for n in ("two_link_computed_torque",
                                               "panda_computed_torque")}
     bad = []
-    for k in range(RUNS):
+    for k in range(runs):
         name = list(files)[k % 2]
         monkeypatch.setenv("ROS_DOMAIN_ID", str(fresh_domain_id()))
         code, bag = run_bringup(files[name], bag_dir=str(tmp_path / f"bag{k}"), echo=False,
@@ -52,7 +55,7 @@ def test_twenty_consecutive_lockstep_bags_hold_every_step(tmp_path, ros_env, mon
     out = capsys.readouterr().out
     starts = [float(ln.split("step ")[1].split(" s")[0]) for ln in out.splitlines()
               if "first controlled step" in ln]
-    print(f"{RUNS} lockstep bags of {steps} steps; first controlled step after start: "
+    print(f"{runs} lockstep bags of {steps} steps; first controlled step after start: "
           f"{min(starts):.2f}-{max(starts):.2f} s" if starts else "")
     assert not bad, f"bags with a topic count != {steps} steps: {bad}"
-    assert len(starts) == RUNS, "the bringup did not print the time to the first step"
+    assert len(starts) == runs, "the bringup did not print the time to the first step"

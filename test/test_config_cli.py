@@ -92,7 +92,8 @@ def test_an_unusable_urdf_or_option_gives_one_sentence_and_exit_status_2(tmp_pat
 @needs_erd
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize("arm", ["kinova", "panda", "ur5"])
+@pytest.mark.parametrize("arm", ["kinova", pytest.param("panda", marks=pytest.mark.long),
+                                 pytest.param("ur5", marks=pytest.mark.long)])
 def test_the_generated_file_runs_in_lockstep_over_dds_and_tracks(tmp_path, ros_env, arm):
     """Kinova (continuous joints), Panda (with its mimic finger), UR5: `fblin config` then
     `fblin run` (3 processes, lockstep); the bag's tracking error is small and equals the

@@ -200,6 +200,7 @@ def summary(name, r) -> str:
             f"{r['rate']:.0f} states/s")
 
 
+@pytest.mark.long  # interleaved realtime rounds: minutes (make test-long)
 def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, ros_env, capsys):
     r = faulty_runs(procs, ros_env, {"clean": ({}, {}), "drops": ({"drop": 0.1, "seed": 1}, {})},
                     rounds=2)
@@ -212,6 +213,7 @@ def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, r
     assert drops["rms"] <= 1.2 * clean["rms"], (drops["rms"], clean["rms"])
 
 
+@pytest.mark.long  # interleaved realtime rounds: minutes (make test-long)
 def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
         procs, ros_env, capsys):
     """2 ms fixed delay (40x inside the 80 ms margin of the default gains, test_delay.py): stable
@@ -238,6 +240,7 @@ def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
     assert pred["rms"] < late["rms"], (pred["rms"], late["rms"])
 
 
+@pytest.mark.long  # interleaved realtime rounds: minutes (make test-long)
 def test_a_reordering_jitter_of_one_ms_is_stable_and_out_of_order_states_are_dropped(
         procs, ros_env, capsys):
     """±1 ms uniform jitter, each message at its own time (so some arrive out of order): no

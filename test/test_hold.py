@@ -389,8 +389,10 @@ def test_the_predictive_hold_cuts_the_steady_error_50_times_at_the_default_rate(
 
 # -- not an artefact of a shared integrator and model --------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("name, t_final", [("two_link_computed_torque", 3.0),
-                                           ("acrobot_collocated", 3.0), ("planar_uav", 6.0)])
+@pytest.mark.parametrize("name, t_final", [
+    ("two_link_computed_torque", 3.0),
+    pytest.param("acrobot_collocated", 3.0, marks=pytest.mark.long),
+    pytest.param("planar_uav", 6.0, marks=pytest.mark.long)])
 def test_the_improvement_holds_with_a_finer_sim_step_and_a_mass_mismatch(name, t_final):
     """The sim integrates 10 steps per period and its robot (vehicle) is 5 % heavier than the
     controller's model. The mismatch leaves an error of its own (the continuous loop's, no

@@ -97,6 +97,7 @@ def test_the_two_link_demo_over_dds_tracks_to_1e_6_with_the_predictive_hold(tmp_
         assert sampled.prediction_rms_deviation < cont.prediction_rms_deviation
 
 
+@pytest.mark.long  # sim.py's loop of the same set-up is in test_hold.py (make test)
 def test_ten_sim_steps_per_state_and_a_heavier_robot_over_dds_are_sim_pys_loop(tmp_path,
                                                                                  ros_env):
     """The sim integrates at 0.1 ms and publishes every 1 ms, its links 5 % heavier than the
@@ -118,6 +119,7 @@ def test_ten_sim_steps_per_state_and_a_heavier_robot_over_dds_are_sim_pys_loop(t
     assert dev <= 1e-6 and last_second(t, e) > 1e-3
 
 
+@pytest.mark.long  # sim.py's loop of the same demos is in test_hold.py (make test)
 @pytest.mark.parametrize("name, duration", [("acrobot_collocated", 4.0), ("planar_uav", 6.0)])
 def test_pfl_and_the_planar_uav_over_dds_cut_the_steady_error_50_times(tmp_path, ros_env, name,
                                                                       duration):

@@ -20,6 +20,9 @@ from fblin_ros.plants.quadrotor import QuadrotorParams
 from fblin_ros.references.quadrotor_refs import figure_eight
 from fblin_ros.symbolic import load_model
 
+# a minute of sympy: make test-long
+pytestmark = pytest.mark.long
+
 MODEL = Path(__file__).resolve().parents[1] / "config" / "models" / "quadrotor.yaml"
 
 

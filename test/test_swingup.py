@@ -36,6 +36,7 @@ def test_from_hanging_down_within_the_torque_limit_upright_held_for_5_s():
     assert cos(q2) == pytest.approx(1.0, abs=1e-8)
 
 
+@pytest.mark.long  # 2 min of simulated swings (make test-long)
 def test_near_hanging_starts_also_swing_up():
     """Energy pumping is chaotic: from a perturbed start the number of swings before the LQR
     catches varies (over 16 random starts, 15 held the upright within 30 s, median ~15 s).

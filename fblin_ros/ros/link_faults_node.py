@@ -33,7 +33,7 @@ from fblin_ros.params.link_faults import LINK_FAULTS_PARAMS, link_faults_from_pa
 from fblin_ros.ros import topics
 from fblin_ros.ros.diagnostics import OK, DiagnosticsReporter
 from fblin_ros.ros.params import Parameters
-from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
+from fblin_ros.ros.qos import CONTROL_QOS, CONTROL_QOS_VOLATILE, LATEST_QOS
 from fblin_ros.ros.runner import run
 
 
@@ -83,9 +83,11 @@ class LinkFaultsNode(Node):
         self.pub = self.create_publisher(cls, topics.LINK_OUT, CONTROL_QOS)
         # without noise the messages are relayed serialized (never decoded: cheaper)
         depth = self.params["depth"]
+        # volatile: a relay that matches late must not replay the loop's history (CONTROL_QOS
+        # writers keep it for the recorder)
         qos = LATEST_QOS if depth == 1 else QoSProfile(
             depth=depth, reliability=CONTROL_QOS.reliability, history=CONTROL_QOS.history,
-            durability=CONTROL_QOS.durability)
+            durability=CONTROL_QOS_VOLATILE.durability)
         self.sub = self.create_subscription(cls, topics.LINK_IN, self._on_message, qos,
                                             raw=not self._fields)
         self.diag = DiagnosticsReporter(self, "link faults", period=0.0)
