@@ -21,7 +21,7 @@ from fblin_ros.laws.flatness import flat_state
 from fblin_ros.laws.planar_uav import (DEFAULT_POLES, SAFE_MODES, InfeasibleReference,
                                        PlanarUAVController, planar_uav_gains)
 from fblin_ros.params.common import HOLD_PARAMS, hold_from
-from fblin_ros.params.spec import Param, default_of, one_of, resolve
+from fblin_ros.params.spec import Param, complex_poles, default_of, one_of, resolve
 from fblin_ros.plants.planar_uav import STATE_NAMES, PlanarUAV, PlanarUAVParams
 from fblin_ros.references.minsnap import MinimumSnap
 from fblin_ros.references.planar_uav_refs import circle, figure_eight, hover, period
@@ -149,11 +149,7 @@ def planar_uav_gains_from(values: Mapping[str, Any]):
             raise ValueError(f"parameter 'k' needs 4 values (k0..k3) or 8 (y row, z row), got "
                              f"{len(k)}")
         return planar_uav_gains(k=np.reshape(k, (-1, 4)) if len(k) == 8 else k)
-    re = values.get("poles") or []
-    im = values.get("poles_imag") or [0.0] * len(re)
-    if len(im) != len(re):
-        raise ValueError(f"'poles_imag' needs one value per pole ({len(re)}), got {len(im)}")
-    return planar_uav_gains(poles=[complex(a, b) for a, b in zip(re, im)])
+    return planar_uav_gains(poles=complex_poles(values))
 
 
 def planar_uav_from_params(values: Mapping[str, Any] | None = None) -> PlanarUAVController:

@@ -24,7 +24,7 @@ from fblin_ros.laws.quadrotor import (DEFAULT_POLES, DEFAULT_TILT_MAX, DEFAULT_Y
                                       quadrotor_gains)
 from fblin_ros.laws.quadrotor_flatness import flat_state
 from fblin_ros.params.common import HOLD_PARAMS, hold_from
-from fblin_ros.params.spec import Param, default_of, one_of, resolve
+from fblin_ros.params.spec import Param, complex_poles, default_of, one_of, resolve
 from fblin_ros.plants.quadrotor import STATE_NAMES, Quadrotor, QuadrotorParams
 from fblin_ros.references.minsnap import MinimumSnap, unwrap_yaw
 from fblin_ros.references.quadrotor_refs import YAW_MODES, circle, figure_eight, hover, period
@@ -175,11 +175,7 @@ def quadrotor_gains_from(values: Mapping[str, Any]):
             raise ValueError(f"parameter 'k' needs 4 values (k0..k3) or 12 (x, y, z rows), got "
                              f"{len(k)}")
         return quadrotor_gains(k=np.reshape(k, (-1, 4)) if len(k) == 12 else k, **yaw)
-    re = values.get("poles") or []
-    im = values.get("poles_imag") or [0.0] * len(re)
-    if len(im) != len(re):
-        raise ValueError(f"'poles_imag' needs one value per pole ({len(re)}), got {len(im)}")
-    return quadrotor_gains(poles=[complex(a, b) for a, b in zip(re, im)], **yaw)
+    return quadrotor_gains(poles=complex_poles(values), **yaw)
 
 
 def quadrotor_from_params(values: Mapping[str, Any] | None = None) -> QuadrotorController:

@@ -122,6 +122,16 @@ def default_of(fn: Callable[..., Any], name: str) -> Any:
     return inspect.signature(fn).parameters[name].default
 
 
+def complex_poles(values: Mapping[str, Any]) -> list[complex]:
+    """The closed-loop poles of a section's ``poles`` (real parts) and ``poles_imag`` (imaginary
+    parts, default all zero) [1/s]; ``ValueError`` when the two lists differ in length."""
+    re = values.get("poles") or []
+    im = values.get("poles_imag") or [0.0] * len(re)
+    if len(im) != len(re):
+        raise ValueError(f"'poles_imag' needs one value per pole ({len(re)}), got {len(im)}")
+    return [complex(a, b) for a, b in zip(re, im)]
+
+
 def flatten(section: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """A params-file section's nested mappings as ROS names them: ``reference: {type: x}`` is the
     parameter ``reference.type``."""
