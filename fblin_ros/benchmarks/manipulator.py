@@ -139,7 +139,14 @@ def sim_rows() -> list[Row]:
 
 # -- DDS round trip ---------------------------------------------------------------------------
 def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
-    """Publish joint_states at 1 kHz; time each command's arrival after its state was sent."""
+    """Publish joint_states on a 1 kHz grid; time each command's arrival after its state.
+
+    One state is outstanding at a time: the next goes out at the first tick after the answer
+    (a tick that finds the state still unanswered is counted late and skipped). A command is
+    then always the answer to the state it is timed against — at 1 kHz without this, a
+    responder slower than the period answers state k after k+1 went out and its round trip
+    reads short. Returns ``(round trips [s], late ticks, states sent)``.
+    """
     import rclpy
     from rclpy.experimental.events_executor import EventsExecutor
     from sensor_msgs.msg import JointState
@@ -179,15 +186,19 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
     while time.perf_counter() < t_stop:
         now = time.perf_counter()
         if now >= t_next:
-            if state["sent"] is not None and now > warm_end:
-                state["missed"] += 1
+            t_next += period
+            if now - t_next > 0.01:  # fell far behind (a stall): skip ahead
+                t_next = now + period
+            if state["sent"] is not None:
+                if now > warm_end:
+                    state["missed"] += 1
+                if now - state["sent"] < 0.5:  # still waiting for this state's answer
+                    ex.spin_once(timeout_sec=max(0.0, min(period, t_next - now)))
+                    continue
             state["k"] += 1
             msg.header.stamp = sec_to_stamp(state["k"] * period)
             state["sent"] = time.perf_counter()
             pub.publish(msg)
-            t_next += period
-            if now - t_next > 0.01:  # fell far behind (a stall): skip ahead
-                t_next = now + period
         ex.spin_once(timeout_sec=max(0.0, min(period, t_next - time.perf_counter())))
     ex.shutdown()
     node.destroy_node()

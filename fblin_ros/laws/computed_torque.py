@@ -82,11 +82,19 @@ def computed_torque(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
     z : ndarray, shape (2n,)
         The error ``(q − q_d, q̇ − q̇_d)``, the position part wrapped on ``wrap``.
     """
-    n = q.size
+    return computed_torque_x(model, np.concatenate([q, qd]), ref, gains, wrap)
+
+
+def computed_torque_x(model, x: np.ndarray, ref: np.ndarray, gains: ChainGains,
+                      wrap: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`computed_torque` of the state ``x = (q, q̇)`` as one array (what a controller
+    holds): the same numbers, one concatenation fewer. Array operations are kept to four besides
+    the RNEA — on 7 joints numpy's per-call cost, not the arithmetic, is what the law costs."""
+    n = x.size // 2
+    q, qd = x[:n], x[n:]
     D = getattr(model, "viscous_damping", None)
     if D is None:  # the model adds its own dissipation, if any, in inverse_dynamics
-        z = np.concatenate([q, qd])
-        z -= ref[:2].reshape(-1)  # (e, ė)
+        z = x - ref[:2].reshape(-1)  # (e, ė): rows 0 and 1 of ref are contiguous
         if wrap is not None:
             z[wrap] = wrap_to_pi(z[wrap])
         w = gains.kpd * z  # (k_p e, k_d ė)
@@ -176,8 +184,19 @@ class ComputedTorqueController(Controller):
         self.gains = gains
         self.law = LAWS[law]
         self.effort_limit = effort_limits(model, override=effort_limit)
-        self._limited = bool(np.isfinite(self.effort_limit).any())
         self.configure_hold(hold)
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """``|u_i| ≤ effort_limit_i`` [N·m] (``inf``: unlimited); settable."""
+        return self._effort_limit
+
+    @effort_limit.setter
+    def effort_limit(self, value) -> None:
+        lim = np.array(value, dtype=float).reshape(self.n)
+        self._effort_limit = lim
+        self._limited = bool(np.isfinite(lim).any())
+        self._limit_list = lim.tolist()
 
     def prediction_model(self) -> ManipulatorPlant:
         """``ẋ = (q̇, M⁻¹(u − C q̇ − N))`` of the controller's model (the law clips ``u`` itself)."""
@@ -258,11 +277,20 @@ class ComputedTorqueController(Controller):
         clipped = None
         if self._clip:
             ref, clipped = clip_reference(ref, self.model.limits)
-        u, z = self.law(self.model, x[:n], x[n:], ref, self.gains, self._wrap)
+        if self.law is computed_torque:
+            u, z = computed_torque_x(self.model, x, ref, self.gains, self._wrap)
+        else:
+            u, z = self.law(self.model, x[:n], x[n:], ref, self.gains, self._wrap)
         status = _UNSATURATED
         if self._limited:
-            saturated = np.abs(u) > self.effort_limit
-            if saturated.any():
+            # the common case, every |u_i| within the smallest limit, on plain floats (a numpy
+            # comparison and reduction on 7 values costs more than the law's arithmetic)
+            saturated = None
+            for ui, li in zip(u.tolist(), self._limit_list):
+                if ui > li or ui < -li:
+                    saturated = np.abs(u) > self.effort_limit
+                    break
+            if saturated is not None:
                 u = np.clip(u, -self.effort_limit, self.effort_limit)
                 status = {"saturated": True,
                           "saturated_joints": np.flatnonzero(saturated).tolist()}

@@ -17,7 +17,7 @@ import numpy as np
 from fblin_ros.laws.hold import ZOH, Hold, HoldConfig
 
 
-@dataclass
+@dataclass(slots=True)
 class Evaluation:
     """One evaluation of a law.
 

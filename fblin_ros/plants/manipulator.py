@@ -451,6 +451,7 @@ class ManipulatorPlant:
         names = list(model.joint_names if actuated is None else actuated)
         self.actuated = model.joint_indices(names)
         self.actuated_names = tuple(names)
+        self._all_actuated = list(self.actuated) == list(range(model.n))
         self.n_x = 2 * model.n
         self.n_u = len(names)
         self._tau = np.zeros(model.n)
@@ -483,8 +484,12 @@ class ManipulatorPlant:
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         n = self.model.n
         q, v = x[:n], x[n:]
-        self._tau[self.actuated] = u
-        return np.concatenate([v, self.model.forward_dynamics(q, v, self._tau)])
+        if self._all_actuated:  # every joint, in model order: u is the torque vector itself
+            tau = u
+        else:
+            tau = self._tau
+            tau[self.actuated] = u
+        return np.concatenate([v, self.model.forward_dynamics(q, v, tau)])
 
     def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """One RK4 step of :meth:`dynamics` with ``u`` held — the same arithmetic as

@@ -45,8 +45,14 @@ class Setpoint:
         return self.position.size
 
     def derivatives(self, t: float) -> np.ndarray:
-        out = np.zeros((self.order + 1, self.dim))
-        out[0] = self.position
+        """The same read-only array at every ``t`` (rows ``q_d, 0, 0, …``): nothing to compute,
+        nothing allocated; copy it to change it."""
+        out = self.__dict__.get("_out")
+        if out is None:
+            out = np.zeros((self.order + 1, self.dim))
+            out[0] = self.position
+            out.setflags(write=False)
+            object.__setattr__(self, "_out", out)
         return out
 
     def position_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -79,7 +85,11 @@ class JointSinusoid:
         object.__setattr__(self, "phase", _vec(self.phase, n, "phase"))
         w = 2.0 * np.pi * freq
         object.__setattr__(self, "_w", w)
-        object.__setattr__(self, "_scaled", self.amplitude * w ** np.arange(self.order + 1)[:, None])
+        k = np.arange(self.order + 1)[:, None]
+        object.__setattr__(self, "_scaled", self.amplitude * w ** k)
+        # d^k/dt^k sin(wt + φ) = w^k sin(wt + φ + kπ/2): every row from one sin of a (k, n) array
+        object.__setattr__(self, "_W", np.repeat(w[None, :], self.order + 1, axis=0))
+        object.__setattr__(self, "_Phi", self.phase + (0.5 * np.pi) * k)
 
     @property
     def dim(self) -> int:
@@ -93,7 +103,19 @@ class JointSinusoid:
         return self.offset + still - a, self.offset + still + a
 
     def derivatives(self, t: float) -> np.ndarray:
-        # d^k/dt^k sin(wt + φ) cycles through (s, c, −s, −c) times w^k: one sin, one cos
+        # row k: amplitude w^k sin(wt + φ + kπ/2) — five array operations whatever the order
+        # (numpy's per-call cost, not the arithmetic, is what a small reference costs); equal
+        # to the explicit sin/cos cycle (derivatives_explicit) to round-off of the argument
+        out = np.multiply(self._W, t)
+        out += self._Phi
+        np.sin(out, out=out)
+        out *= self._scaled
+        out[0] += self.offset
+        return out
+
+    def derivatives_explicit(self, t: float) -> np.ndarray:
+        """The readable twin of :meth:`derivatives`: d^k/dt^k sin(wt + φ) cycles through
+        (s, c, −s, −c) times w^k (a test holds the two equal)."""
         w = self._w
         arg = w * t + self.phase
         s, c = np.sin(arg), np.cos(arg)

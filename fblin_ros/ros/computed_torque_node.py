@@ -43,7 +43,9 @@ class ComputedTorqueNode(ControllerNode):
         self.model = self.controller.model
         self.joints = command_joints(self.params.values, self.model)
         # the law runs in URDF order; commands go out in the order of `joints`
-        self.command_order = self.model.joint_indices(self.joints)
+        order = self.model.joint_indices(self.joints)
+        # None: the URDF's own order (no fancy indexing per command)
+        self.command_order = None if list(order) == list(range(self.model.n)) else order
         model_joints = list(self.model.joint_names)
         self.reader = conv.JointStateReader(model_joints)
         self.cmd_pub = self.create_publisher(Float64MultiArray, topics.EFFORT_COMMANDS,
@@ -64,7 +66,8 @@ class ComputedTorqueNode(ControllerNode):
         return self.reader.read(msg)
 
     def publish_command(self, u: np.ndarray) -> None:
-        self._cmd.data = u[self.command_order].tolist()
+        order = self.command_order
+        self._cmd.data = (u if order is None else u[order]).tolist()
         self.cmd_pub.publish(self._cmd)
 
     def on_reference_start(self, t: float, x: np.ndarray) -> None:

@@ -192,7 +192,9 @@ class ControllerNode(Node):
         stamp = getattr(getattr(msg, "header", None), "stamp", None)
         try:
             t_abs, x = self.parse_state(msg)
-            if not math.isfinite(x.sum()):  # a NaN or inf anywhere makes the sum non-finite
+            # a NaN or inf anywhere makes the sum non-finite (plain floats: a numpy reduction
+            # costs more than the whole sum on a robot's state)
+            if not math.isfinite(sum(x.tolist())):
                 raise StateError("the state has NaN or inf values")
             if not math.isfinite(t_abs):
                 raise StateError("the state stamp is not finite")
@@ -211,7 +213,7 @@ class ControllerNode(Node):
             if kind != RESET:
                 return  # out of order: dropped (counted)
             self._restart(t_abs)
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = self._now()
         age = now - t_abs
         self.stamps.accept(t_abs, age)
         if self.t0 is None:
@@ -232,7 +234,7 @@ class ControllerNode(Node):
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self._reject(f"the law failed: {exc}", stamp)
             return
-        if not math.isfinite(ev.u.sum()):
+        if not math.isfinite(sum(ev.u.tolist())):
             self._reject("the law returned a non-finite command", stamp)
             return
         self.publish_command(ev.u)  # first: telemetry must not delay the loop
@@ -263,6 +265,15 @@ class ControllerNode(Node):
         if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
             self.diag.report(level, text, values, stamp)
+
+    def _now(self) -> float:
+        """The node clock now [s]: the system clock read directly unless simulated time is on
+        (rclpy's ``Clock.now()`` builds two objects per call; ROS time without /clock is the
+        system time)."""
+        clock = self.get_clock()
+        if clock.clock_type == ClockType.ROS_TIME and clock.ros_time_is_active:
+            return clock.now().nanoseconds * 1e-9
+        return time.time_ns() * 1e-9
 
     def _make_compensator(self) -> DelayCompensator:
         try:

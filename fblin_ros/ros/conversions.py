@@ -63,15 +63,16 @@ class JointStateReader:
 
     def read(self, msg: JointState) -> tuple[float, np.ndarray]:
         idx = self._index(msg.name)
-        pos = np.asarray(msg.position, dtype=float)
-        vel = np.asarray(msg.velocity, dtype=float)
+        pos, vel = msg.position, msg.velocity
         n = len(self._names)
-        if pos.size != n or vel.size != n:
-            raise StateError(f"joint_states has {n} names but {pos.size} positions and "
-                             f"{vel.size} velocities")
-        if idx is None:
-            return stamp_to_sec(msg.header.stamp), np.concatenate([pos, vel])
-        return stamp_to_sec(msg.header.stamp), np.concatenate([pos[idx], vel[idx]])
+        if len(pos) != n or len(vel) != n:
+            raise StateError(f"joint_states has {n} names but {len(pos)} positions and "
+                             f"{len(vel)} velocities")
+        # array('d') + array('d') is one C concatenation, then one copy into numpy
+        x = np.array(pos + vel, dtype=float)
+        if idx is not None:
+            x = x[np.concatenate([idx, idx + n])]
+        return stamp_to_sec(msg.header.stamp), x
 
 
 def joint_state(t: float, names: Sequence[str], q: np.ndarray, v: np.ndarray,

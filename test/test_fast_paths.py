@@ -1,0 +1,108 @@
+"""The fast paths of the control cycle (issue 12) against their readable numpy twins: the same
+numbers, on the cases each shortcut skips or takes."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fblin_ros.laws.computed_torque import (ComputedTorqueController, computed_torque,
+                                            computed_torque_x, joint_gains)
+from fblin_ros.paths import package_config_dir
+from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+from fblin_ros.references.joint import JointSinusoid, Setpoint
+
+PANDA = package_config_dir() / "robots/panda_arm.urdf"
+OFFSET = np.array([0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7])
+
+
+@pytest.mark.parametrize("order", [2, 3, 4, 6])
+@pytest.mark.parametrize("t", [0.0, 0.3, 7.1, 1234.5])
+def test_sinusoid_one_sin_equals_the_explicit_cycle(order, t):
+    ref = JointSinusoid(offset=OFFSET, amplitude=[0.3, 0.1, 0.0, 0.5, 0.2, 0.1, 0.4],
+                        frequency=[0.4, 1.0, 0.0, 2.5, 0.1, 3.0, 0.7],
+                        phase=[0.0, 1.0, 2.0, -0.5, 3.0, 0.2, 0.1], order=order)
+    fast, slow = ref.derivatives(t), ref.derivatives_explicit(t)
+    assert fast.shape == slow.shape == (order + 1, 7)
+    # round-off of the argument w t + φ + kπ/2: relative to the row's scale w^k amplitude
+    scale = np.maximum(np.abs(ref._scaled), 1.0)
+    assert np.all(np.abs(fast - slow) <= 1e-12 * scale * max(1.0, t))
+    assert fast is not ref.derivatives(t)  # a new array each call: callers may keep it
+
+
+def test_setpoint_derivatives_are_read_only_and_shared():
+    sp = Setpoint(position=OFFSET)
+    a = sp.derivatives(0.0)
+    assert a is sp.derivatives(5.0)
+    assert np.array_equal(a[0], OFFSET) and not a[1:].any()
+    with pytest.raises(ValueError):
+        a[0, 0] = 1.0  # a caller that changes it must copy it
+
+
+@pytest.mark.parametrize("damped", [False, True])
+def test_law_of_x_equals_the_law_of_q_and_qdot(damped):
+    model = ManipulatorModel.from_urdf(PANDA)
+    if damped:
+        model = ManipulatorModel(model.model, damping=np.array([10, 10, 5, 5, 5, 2, 2.0]))
+    gains = joint_gains(n=7, kp=[100, 90, 80, 70, 60, 50, 40], kd=20.0)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = np.concatenate([OFFSET + rng.normal(0, 0.3, 7), rng.normal(0, 1, 7)])
+        ref = rng.normal(0, 1, (5, 7))
+        u1, z1 = computed_torque(model, x[:7], x[7:], ref, gains)
+        u1 = u1.copy()
+        u2, z2 = computed_torque_x(model, x, ref, gains)
+        assert np.array_equal(u1, u2) and np.array_equal(z1, z2)
+        # against the textbook form M v + C q̇ + N (+ D q̇), (7) and (10)
+        e, de = x[:7] - ref[0], x[7:] - ref[1]
+        v = ref[2] - gains.kd * de - gains.kp * e
+        M = model.mass_matrix(x[:7])
+        expect = M @ v + model.bias(x[:7], x[7:])
+        assert np.allclose(u2, expect, rtol=1e-9, atol=1e-9)
+
+
+def test_saturation_check_per_joint_limits():
+    """The plain-float check takes each joint's own limit (the Panda's are 87 and 12 N·m):
+    a torque between the smallest and the largest limit is saturated only where it exceeds
+    its own."""
+    model = ManipulatorModel.from_urdf(PANDA)
+    ref = Setpoint(position=OFFSET)
+    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0))
+    lim = ctl.effort_limit
+    assert lim.min() < lim.max()
+    x = np.concatenate([OFFSET, np.zeros(7)])
+    ev = ctl.evaluate(0.0, x, np.zeros(0))
+    assert not ev.status["saturated"]  # gravity alone at the setpoint is within every limit
+    # errors that ask more than some joints' own limit, and a torque above the smallest limit
+    # on a joint whose own limit holds it (the shortcut must not flag or clip that one)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        x_far = x + np.concatenate([rng.normal(0, 0.5, 7), rng.normal(0, 3, 7)])
+        u_free = computed_torque(model, x_far[:7], x_far[7:], ref.derivatives(0),
+                                 ctl.gains)[0].copy()
+        over = np.flatnonzero(np.abs(u_free) > lim)
+        between = (np.abs(u_free) > lim.min()) & (np.abs(u_free) <= lim)
+        if over.size and between.any():
+            break
+    else:
+        pytest.fail("no state found with a torque between the limits")
+    ev = ctl.evaluate(0.0, x_far, np.zeros(0))
+    assert ev.status["saturated"]
+    assert ev.status["saturated_joints"] == over.tolist()
+    assert np.array_equal(ev.u, np.clip(u_free, -lim, lim))
+    # a new limit set after construction is the one checked
+    ctl.effort_limit = np.full(7, 1000.0)
+    assert not ctl.evaluate(0.0, x_far, np.zeros(0)).status["saturated"]
+
+
+def test_plant_dynamics_fully_actuated_shortcut_equals_the_torque_vector():
+    model = ManipulatorModel.from_urdf(PANDA)
+    full = ManipulatorPlant(model)
+    names = list(model.joint_names)
+    permuted = ManipulatorPlant(model, actuated=names[::-1])  # all joints, another order
+    x = np.concatenate([OFFSET, np.full(7, 0.2)])
+    u = np.arange(7.0)
+    a = full.dynamics(0.0, x, u)
+    b = permuted.dynamics(0.0, x, u[::-1].copy())
+    assert np.allclose(a, b, rtol=1e-12, atol=1e-12)
+    tau = full.torque(u)
+    assert np.allclose(a[7:], model.forward_dynamics(x[:7], x[7:], tau), rtol=1e-12)
