@@ -26,6 +26,7 @@ from pathlib import Path
 import yaml
 
 from fblin_ros import paths
+from fblin_ros.ros.runner import GC_MARK
 from fblin_ros.ros.sim_node import LINK_MARK
 
 CONFIG = "two_link_computed_torque"
@@ -41,6 +42,7 @@ class Phase:
     link: dict[str, float] = field(default_factory=dict)
     first_step: str = ""
     output: list[str] = field(default_factory=list)
+    gc: list[str] = field(default_factory=list)  # each node's garbage collections in its loop
 
     def rss_growth(self, warmup: float) -> dict[str, tuple[float, float, float]]:
         """Per process ``(RSS at warm-up [MB], at the end [MB], growth [%])``."""
@@ -99,6 +101,8 @@ def _supervise(phase: Phase, procs: dict[str, subprocess.Popen], timeout: float)
             phase.output.append(f"[{name}] {line}")
             if LINK_MARK in line:
                 phase.link = _parse_link(line)
+            if GC_MARK in line:  # a node's collections in its loop (fblin_ros.ros.runner)
+                phase.gc.append(f"{name}: {line.split(GC_MARK, 1)[1].strip()}")
             if "first controlled step" in line and not phase.first_step:
                 phase.first_step = line.split("first controlled step", 1)[1].strip()
 
@@ -242,6 +246,8 @@ def report(res: dict) -> str:
                          f"{lk['worst_tick_gap_ms']:.1f} ms")
         else:
             lines.append("   no link statistics (the sim did not report)")
+        for line in ph.gc:
+            lines.append(f"   garbage collections {line}")
         for name, (a, b, g) in sorted(ph.rss_growth(res["warmup"]).items()):
             lines.append(f"   RSS {name}: {a:.1f} -> {b:.1f} MB after warm-up ({g:+.2f} %, "
                          "target <= 5 %)")

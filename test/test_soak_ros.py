@@ -37,3 +37,8 @@ def test_a_30_s_realtime_soak_runs_clean_with_a_complete_bag(tmp_path, ros_env):
     assert {"manipulator_sim_node", "computed_torque_node", "recorder_node"} <= set(growth)
     for name, (_a, _b, g) in growth.items():
         assert g <= 5.0, (name, growth)
+    # each node reports its garbage collections in the loop (after gc.freeze at start-up)
+    joined = "\n".join(loop.gc)
+    for node in ("computed_torque", "manipulator_sim", "recorder"):
+        assert node in joined, loop.gc
+    assert all("generation 0/1/2:" in line for line in loop.gc), loop.gc

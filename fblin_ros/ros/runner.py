@@ -59,6 +59,10 @@ def _flush(node: Node, timeout: float = 1.0) -> None:
             pass
 
 
+#: the line the runner prints at the end of the loop with its garbage collections
+GC_MARK = "[gc]"
+
+
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
     """Create the node, spin it until SIGINT/SIGTERM or ``node.finished``, shut down cleanly.
@@ -101,9 +105,14 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         ex = make_executor(executor)
         ex.add_node(node)
         gc.collect()
-        gc.freeze()
+        gc.freeze()  # start-up objects never scanned again: a full collection stays short
+        gc_start = [g["collections"] for g in gc.get_stats()]
         while not flag.stop and not getattr(node, "finished", False) and rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
+        counts = [g["collections"] - c for g, c in zip(gc.get_stats(), gc_start)]
+        # one line a supervisor can read (make soak counts the loop's full collections)
+        print(f"{GC_MARK} {node.get_name()}: collections in the loop, generation 0/1/2: "
+              f"{counts[0]}/{counts[1]}/{counts[2]}", file=sys.stderr, flush=True)
         if getattr(node, "failed", False):
             code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
