@@ -27,6 +27,7 @@ test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -rxs -m long
 
 bench: $(STAMP)
+	$(BIN)/pip install -q -e '.[ros,test,bench]'
 	$(BIN)/python -m fblin_ros.bench
 
 # 10 minutes of the two-link CT loop at 1 kHz in realtime (recorder, telemetry), then a bare echo

@@ -60,6 +60,9 @@ setup(
             # real robots' URDFs (UR, Panda, xArm7, Z1, SO-100/101, Kinova, double pendulum)
             "example-robot-data==6.0.0",
         ],
+        # make bench: Drake's InverseDynamicsController as the control cycle's measured baseline
+        # (fblin_ros.benchmarks.cycle; ~200 MB), line_profiler for the per-line costs
+        "bench": ["drake==1.51.1", "line_profiler"],
     },
     zip_safe=True,
     maintainer="fblin_ros developers",
