@@ -106,3 +106,105 @@ def test_plant_dynamics_fully_actuated_shortcut_equals_the_torque_vector():
     assert np.allclose(a, b, rtol=1e-12, atol=1e-12)
     tau = full.torque(u)
     assert np.allclose(a[7:], model.forward_dynamics(x[:7], x[7:], tau), rtol=1e-12)
+
+
+@pytest.mark.parametrize("damped", [False, True])
+def test_closed_form_flow_equals_the_integrated_closed_loop(damped):
+    """Computed torque's closed-form prediction (``z(t+h) = Φ z + Γ d``) against the predictor
+    integrating the law through the model (RK4, 50 steps) — what the predictive hold did."""
+    from fblin_ros.laws.hold import Predictor
+
+    model = ManipulatorModel.from_urdf(PANDA)
+    if damped:
+        model = ManipulatorModel(model.model, damping=np.array([10, 10, 5, 5, 5, 2, 2.0]))
+    ref = JointSinusoid(offset=OFFSET, amplitude=0.3, frequency=0.4)
+    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
+                                   effort_limit=np.full(7, 1e6))
+    pred = Predictor(ctl.prediction_model(), stages=4, max_horizon=1.0)
+    rng = np.random.default_rng(1)
+    for h in (5e-4, 5e-3):
+        for _ in range(5):
+            t = float(rng.uniform(0, 5))
+            x = np.concatenate([ref.derivatives(t)[0] + rng.normal(0, 0.05, 7),
+                                rng.normal(0, 0.3, 7)])
+            d = rng.normal(0, 0.5, 14)
+            ev = ctl.evaluate(t, x, np.zeros(0))
+            flow = ctl.closed_loop_flow(t, x, ev, h, d)
+            xs, k = x.copy(), 50
+            for i in range(k):
+                xs, _ = pred.predict(t + i * h / k, xs, np.zeros(0), ctl.evaluate, h / k,
+                                     disturbance=d)
+            # measured: 4e-16 to 4e-15 (RK4's own error at these steps is below round-off)
+            assert np.abs(flow - xs).max() <= 1e-12, h
+
+
+def test_closed_form_flow_is_not_used_where_the_loop_is_not_linear():
+    model = ManipulatorModel.from_urdf(PANDA)
+    ref = Setpoint(position=OFFSET)
+    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0))
+    x = np.concatenate([OFFSET + 1.0, np.zeros(7)])  # far enough to saturate
+    ev = ctl.evaluate(0.0, x, np.zeros(0))
+    assert ev.status["saturated"]
+    assert ctl.closed_loop_flow(0.0, x, ev, 5e-4, None) is None
+    pd = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
+                                  law="pd_gravity")
+    x = np.concatenate([OFFSET, np.zeros(7)])
+    assert pd.closed_loop_flow(0.0, x, pd.evaluate(0.0, x, np.zeros(0)), 5e-4, None) is None
+
+
+@pytest.mark.parametrize("name", ["acrobot_collocated", "pendubot_collocated",
+                                  "cart_pole_collocated", "cart_pole_noncollocated"])
+def test_pfl_float_path_equals_the_array_law(name):
+    from fblin_ros.reports.zero_dynamics import load_demo
+
+    c = load_demo(name).controller
+    assert c._pair is not None
+    rng = np.random.default_rng(7)
+    seen = set()
+    for k in range(30):
+        x = rng.normal(0, 1.0, 4)
+        t = float(rng.uniform(0, 10))
+        if k == 0:
+            c.effort_limit = np.full(c.split.m, 0.5)  # and saturated, both ways
+        elif k == 15:
+            c.effort_limit = np.full(c.split.m, np.inf)
+        fast, slow = c.evaluate(t, x, np.zeros(0)), c.evaluate_arrays(t, x, np.zeros(0))
+        assert np.allclose(fast.u, slow.u, rtol=1e-13, atol=1e-12), (name, x)
+        assert np.allclose(fast.error, slow.error, rtol=0, atol=1e-15)
+        assert np.array_equal(fast.reference, slow.reference)
+        for key in ("mode", "saturated", "singular", "coupling_threshold"):
+            assert fast.status[key] == slow.status[key], key
+        assert fast.status["coupling"] == pytest.approx(slow.status["coupling"], nan_ok=True)
+        seen.add(fast.status["saturated"])
+    assert seen == {True, False}
+
+
+def test_numpy_expm_equals_scipys():
+    import scipy.linalg
+
+    from fblin_ros.laws.hold import expm
+
+    rng = np.random.default_rng(5)
+    gains = joint_gains(n=7, kp=[100, 90, 400, 70, 60, 50, 2500], kd=[20, 19, 40, 17, 16, 15, 100])
+    A = gains.closed_loop_matrix()
+    for M in [A * 5e-4, A * 0.5, A * 3.0, rng.normal(0, 1, (6, 6)), rng.normal(0, 30, (4, 4)),
+              np.zeros((3, 3)), np.array([[0.0, 1.0], [0.0, 0.0]])]:
+        ref = scipy.linalg.expm(M)
+        # normwise (squaring a stiff chain's decay spreads round-off; measured ≤ 7e-13)
+        assert np.abs(expm(M) - ref).max() <= 1e-11 * max(np.abs(ref).max(), 1e-300), M
+    with pytest.raises(ValueError):
+        expm(np.array([[np.nan]]))
+
+
+def test_the_controller_node_imports_no_scipy():
+    """scipy (~0.5–1 s of a node's start-up on a 2-core VM) loads in the background after
+    start-up, not on the import path (a received trajectory's spline and the bag analysis
+    import it when used)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, fblin_ros.ros.computed_torque_node, fblin_ros.ros.manipulator_sim_node;"
+            "print(sorted({m.split('.')[0] for m in sys.modules if m.startswith('scipy')}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]", out

@@ -186,9 +186,25 @@ def run() -> list[Row]:
         ctl = SymbolicController(d, JointSinusoid(order=max(d.gamma), **refspec), compiled=c)
         xx = np.zeros(d.model.n) + 0.1
         e0 = np.zeros(0)
-        rows.append(Row(f"SymbolicController.evaluate, {name}",
-                        time_call(lambda: ctl.evaluate(0.5, xx, e0)) * 1e6, "µs",
+        xs, rows_ = xx.tolist(), ctl._rows
+
+        def generated():  # what the cycle cannot do without: the reference and the generated law
+            r = ctl.reference.derivatives(0.5)
+            return ctl._track(xs, r[:rows_].ravel().tolist(), ctl._k_flat)
+
+        best = {"cycle": np.inf, "generated": np.inf}
+        for _ in range(15):  # interleaved; the least disturbed batch of each
+            for key, fn in (("cycle", lambda: ctl.evaluate(0.5, xx, e0)),
+                            ("generated", generated)):
+                t0 = time.perf_counter()
+                for _ in range(1000):
+                    fn()
+                best[key] = min(best[key], (time.perf_counter() - t0) / 1000)
+        rows.append(Row(f"SymbolicController.evaluate, {name}", best["cycle"] * 1e6, "µs",
                         note="reference + generated cycle + Evaluation arrays"))
+        rows.append(Row(f"SymbolicController.evaluate / (generated law + reference), {name}",
+                        best["cycle"] / best["generated"], "×", target=3.0,
+                        note=f"generated law + reference {best['generated'] * 1e6:.2f} µs"))
     # the control cycle of Example 3 at the demo's 500 Hz: a tenth of the period is 200 µs
     from fblin_ros.sim import simulate
     from fblin_ros.symbolic.plant import ModelPlant

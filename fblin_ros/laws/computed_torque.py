@@ -206,6 +206,42 @@ class ComputedTorqueController(Controller):
     def closed_loop_matrix(self) -> np.ndarray:
         return self.gains.closed_loop_matrix()
 
+    def closed_loop_flow(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
+                         disturbance: np.ndarray | None) -> np.ndarray | None:
+        """On its own model computed torque makes the error exactly linear, ``ż = A z`` (and
+        ``ż = A z + d`` with a constant ``d`` added to ``ẋ``): ``z(t + h) = Φ z + Γ d`` with
+        ``Φ = e^{A h}``, ``Γ = ∫₀ʰ e^{A s} ds``, and the state is the reference's plus it.
+        What the predictive hold's Runge–Kutta prediction approximates, for one matrix
+        product. ``None`` — integrate instead — while the command saturates, the reference is
+        clipped, or the law is ``pd_gravity`` (the loop is not linear then)."""
+        if self.law is not computed_torque or self._clip or ev.status.get("saturated"):
+            return None
+        Phi, Gamma = self._flow_matrices(h)
+        z = Phi @ ev.error
+        if disturbance is not None:
+            z += Gamma @ disturbance
+        ref = self.reference.derivatives(t + h)
+        z += ref[:2].reshape(-1)
+        return z
+
+    def _flow_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(e^{A h}, ∫₀ʰ e^{A s} ds)`` of the designed ``A``; cached per gains object and
+        ``h`` (recomputed when ``h`` moves by more than 1e-9 of itself)."""
+        key = self.__dict__.get("_flow_key")
+        if key is not None and key[0] is self.gains and abs(key[1] - h) <= 1e-9 * h:
+            return key[2], key[3]
+        from fblin_ros.laws.hold import expm  # numpy only: no scipy import at the first cycle
+
+        A = self.closed_loop_matrix
+        m = A.shape[0]
+        block = np.zeros((2 * m, 2 * m))
+        block[:m, :m] = A
+        block[:m, m:] = np.eye(m)
+        E = expm(block * h)  # [[e^{Ah}, Γ], [0, I]]
+        Phi, Gamma = np.ascontiguousarray(E[:m, :m]), np.ascontiguousarray(E[:m, m:])
+        self._flow_key = (self.gains, h, Phi, Gamma)
+        return Phi, Gamma
+
     def set_reference(self, reference, *, clip: bool = False) -> None:
         """Follow ``reference`` from now on: ``n`` joints with ``q̈_d`` (order ≥ 2), else
         ``ValueError`` and the current reference stays. ``clip``: keep ``q_d`` inside the

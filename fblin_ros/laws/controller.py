@@ -106,6 +106,14 @@ class Controller:
         """Called by :meth:`update` when more than ``max_gap`` passed since the last state; the
         default does nothing (a dynamic law may restart its compensator)."""
 
+    def closed_loop_flow(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
+                         disturbance: np.ndarray | None) -> np.ndarray | None:
+        """The state ``h`` [s] after ``(t, x)`` in closed loop on the controller's own model
+        (``ẋ = f(x, κ(x)) + disturbance``), in closed form; ``None`` (the default) when the law
+        does not know it — the predictive hold then integrates the law through its model.
+        ``ev`` is the law at ``(t, x)``."""
+        return None
+
     # -- the pure part ------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         raise NotImplementedError

@@ -25,7 +25,6 @@ import math
 from collections import deque
 
 import numpy as np
-import scipy.linalg
 
 from fblin_ros.laws.hold import Predictor, chain_split
 
@@ -187,6 +186,8 @@ def delayed_transition(A: np.ndarray, period: float, delay: float) -> np.ndarray
     n, m = B0.shape
     d = int(math.floor(delay / period + 1e-12))
     f = delay / period - d
+
+    import scipy.linalg  # the delay margin's analysis, not a node's start-up
 
     def held(step):
         aug = np.zeros((n + m, n + m))

@@ -51,7 +51,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 #: the hold modes (:class:`HoldConfig`): the plain law, the law half a period ahead of the
 #: open-loop model, the law half a period ahead of the predicted closed loop
@@ -332,8 +331,14 @@ class Hold:
         pred = self.predictor
         d = self.disturbance
         if self.config.mode == "predictive":
-            x_mid, xi_mid = pred.predict(t, x, xi, controller.evaluate, h, disturbance=d,
-                                         first=ev)
+            # a law whose closed loop on its own model is known in closed form predicts it
+            # exactly (computed torque: ż = A z + d̂); the others by Runge–Kutta through the law
+            x_mid = controller.closed_loop_flow(t, x, ev, h, d)
+            if x_mid is not None:
+                xi_mid = xi
+            else:
+                x_mid, xi_mid = pred.predict(t, x, xi, controller.evaluate, h, disturbance=d,
+                                             first=ev)
         else:
             x_mid, xi_mid = pred.predict(t, x, xi, ev.u, h, disturbance=d, xi_dot=ev.xi_dot)
         held = controller.evaluate(t + h, x_mid, controller.constrain_compensator(xi_mid))
@@ -415,6 +420,27 @@ def hold_instant(A: np.ndarray, T: float) -> float:
     return min(max(theta, 0.0), 0.5)
 
 
+def expm(M: np.ndarray) -> np.ndarray:
+    """``e^M`` of a small square matrix by scaling and squaring a Taylor series, numpy only
+    (a node's start-up does not import scipy for it; scipy's ``expm`` is its reference in the
+    tests). ``M`` is scaled by ``2^-s`` to a 1-norm ≤ 1/4, where 16 terms leave a remainder
+    below ``(1/4)^17/17! ≈ 2e-25`` of the series, then squared ``s`` times."""
+    M = np.asarray(M, dtype=float)
+    norm = float(np.abs(M).sum(axis=0).max()) if M.size else 0.0
+    if not math.isfinite(norm):
+        raise ValueError("expm of a matrix with NaN or inf entries")
+    s = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    X = M / (2.0 ** s)
+    E = np.eye(M.shape[0]) + X
+    term = X
+    for j in range(2, 17):
+        term = term @ X / j
+        E += term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
 def _taylor(M: np.ndarray, order: int) -> np.ndarray:
     """``Σ_{j ≤ order} M^j / j!``: what an explicit Runge–Kutta method of ``order`` ≤ 4 stages
     does to a linear system over one step (its stability polynomial)."""
@@ -444,6 +470,8 @@ def sampled_transition(A: np.ndarray, dt: float, mode: str, horizon: float | Non
     ``dt → 0``: ``predictive`` agrees with it to O(dt³), ``zoh`` to O(dt²) only. ``mode``
     "continuous" gives ``expm(A dt)``.
     """
+    import scipy.linalg  # the analysis of a bag, not a node's start-up
+
     A = np.asarray(A, dtype=float)
     if mode == "continuous":
         return scipy.linalg.expm(A * dt)
@@ -489,12 +517,17 @@ class SampledLoop:
     static : bool
         A static law (no compensator): ``predictive`` refines the held command to
         :func:`hold_instant` when ``hold.refine``.
+    exact_flow : bool
+        The controller predicts its closed loop in closed form
+        (``Controller.closed_loop_flow``: computed torque), so ``predictive`` holds
+        ``expm(A h)``, not its ``hold.stages`` Runge–Kutta polynomial.
     """
 
     A: np.ndarray
     hold: HoldConfig = HoldConfig()
     telemetry_every: int = 1
     static: bool = True
+    exact_flow: bool = False
 
     def transition(self, dt: float, period: float, first: bool = False) -> np.ndarray:
         """``Φ`` over ``dt`` [s] between two error samples of a loop sampled every ``period``
@@ -507,7 +540,8 @@ class SampledLoop:
             return np.linalg.matrix_power(sampled_transition(self.A, step, "zoh"), n)
         instant = (hold_instant(self.A, period) if hold.mode == "predictive" and hold.refine
                    and self.static else None)
-        rest = sampled_transition(self.A, step, hold.mode, 0.5 * period, stages=hold.stages,
+        stages = None if self.exact_flow and hold.mode == "predictive" else hold.stages
+        rest = sampled_transition(self.A, step, hold.mode, 0.5 * period, stages=stages,
                                   instant=instant)
         if first:
             return np.linalg.matrix_power(rest, n - 1) @ sampled_transition(self.A, step, "zoh")

@@ -270,7 +270,29 @@ class PFLController(Controller):
         self.coupling_threshold = float(coupling_threshold)
         self.n = int(model.n)
         self.effort_limit = effort_limits(model, self.split.actuated, effort_limit)
+        self._output_index = int(self.output[0]) if self.output.size == 1 else None
         self.configure_hold(hold)
+
+    @property
+    def gains(self) -> ChainGains:
+        """Per-output ``(k_p, k_d)`` (validated Hurwitz); settable (:meth:`set_gains` checks)."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: ChainGains) -> None:
+        self._gains = gains
+        self._output_gains = tuple(gains.k[0].tolist()) if gains.k.shape[0] == 1 else None
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """``|u_i| ≤ effort_limit_i`` on the actuated joints [N·m or N]; settable."""
+        return self._effort_limit
+
+    @effort_limit.setter
+    def effort_limit(self, value) -> None:
+        self._effort_limit = np.asarray(value, dtype=float)
+        lim = self._effort_limit.reshape(-1)
+        self._effort_limit_value = float(lim[0]) if lim.size == 1 else None
 
     def prediction_model(self) -> ManipulatorPlant:
         """Form (11) of the controller's model: ``u`` on the actuated joints, zero on the passive
@@ -328,6 +350,15 @@ class PFLController(Controller):
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         n = self.n
         q, qd = x[:n], x[n:]
+        if self._pair is not None:
+            return self._evaluate_pair(t, x, q, qd)
+        return self.evaluate_arrays(t, x, xi)
+
+    def evaluate_arrays(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
+        """:meth:`evaluate` on arrays for any split — the readable twin of the float path of a
+        one-passive, one-actuated robot (a test holds them equal)."""
+        n = self.n
+        q, qd = x[:n], x[n:]
         v, z, ref = self.virtual_control(t, x)
         M = self.model.mass_matrix(q)
         b = self.model.bias(q, qd)  # h + φ in one call; (16)–(17), (27)–(28) need only the sum
@@ -348,5 +379,36 @@ class PFLController(Controller):
             u = np.clip(u, -self.effort_limit, self.effort_limit)
         return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref,
                           status={"mode": self.mode, "saturated": bool(saturated.any()),
+                                  "singular": singular, "coupling": ratio,
+                                  "coupling_threshold": self.coupling_threshold})
+
+    def _evaluate_pair(self, t: float, x: np.ndarray, q: np.ndarray,
+                       qd: np.ndarray) -> Evaluation:
+        """:meth:`evaluate` for one passive and one actuated joint (acrobot, pendubot,
+        cart-pole) on plain floats: the output, its error, (19)/(30) and (18)/(29) are scalars,
+        and on scalars numpy's per-call cost is all a numpy law would spend. The general path
+        (:meth:`virtual_control`, :func:`collocated_pfl`, :func:`noncollocated_pfl`) is its
+        twin (a test holds them equal)."""
+        ref = self.reference.derivatives(t)
+        r = ref[:3, 0].tolist()
+        xs = x.tolist()
+        o = self._output_index
+        e = xs[o] - r[0]
+        de = xs[self.n + o] - r[1]
+        kp, kd = self._output_gains
+        v = r[2] - kp * e - kd * de  # (19)/(30)
+        (m11, m12), (_, m22) = self.model.mass_matrix(q).tolist()
+        b = self.model.bias(q, qd).tolist()  # h + φ in one call
+        i, j = self._pair
+        mii, mij, mjj = ((m11, m12, m22) if i == 0 else (m22, m12, m11))
+        uf, ratio, singular = pfl_one_passive(mii, mij, mjj, b[i], b[j], v, self.mode,
+                                              m11 + m22, self.coupling_threshold)
+        lim = self._effort_limit_value
+        saturated = uf > lim or uf < -lim
+        if saturated:
+            uf = lim if uf > 0 else -lim
+        return Evaluation(u=np.array([uf]), xi_dot=_EMPTY, error=np.array([e, de]),
+                          reference=ref,
+                          status={"mode": self.mode, "saturated": saturated,
                                   "singular": singular, "coupling": ratio,
                                   "coupling_threshold": self.coupling_threshold})

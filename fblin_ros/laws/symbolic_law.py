@@ -147,6 +147,7 @@ class SymbolicController(Controller):
         if np.any(self.u_min > self.u_max):
             raise ValueError(f"u_min {self.u_min.tolist()} exceeds u_max {self.u_max.tolist()}")
         self._limited = bool(np.isfinite(self.u_min).any() or np.isfinite(self.u_max).any())
+        self._bounds = list(zip(self.u_min.tolist(), self.u_max.tolist()))
         self._track = self.compiled.tracking.fn
         self._rows = max(self.gamma) + 1
         #: ``u*`` holding the model's equilibrium ``x*``: ``f(x*) + g(x*) u* = 0`` (least squares)
@@ -245,9 +246,11 @@ class SymbolicController(Controller):
 
     # -- the law ----------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
-        xs = np.asarray(x, float).tolist()
+        # plain floats throughout: the generated law is a few hundred nanoseconds of float
+        # arithmetic, numpy's per-call cost would be most of the cycle
+        xs = x.tolist() if type(x) is np.ndarray else np.asarray(x, float).tolist()
         if self.n_xi:
-            xs = xs + np.asarray(xi, float).tolist()
+            xs = xs + (xi.tolist() if type(xi) is np.ndarray else np.asarray(xi, float).tolist())
         ref = self.reference.derivatives(t)
         try:
             out = self._track(xs, ref[: self._rows].ravel().tolist(), self._k_flat)
@@ -262,8 +265,8 @@ class SymbolicController(Controller):
         else:
             w = (math.nan,) * nu if singular else out[:nu]
             err = np.array(out[nu:-1])
-        u = np.empty(nu)
-        xi_dot = np.empty(self.n_xi)
+        u = [0.0] * nu
+        xi_dot = [0.0] * self.n_xi
         for j, ch in enumerate(self._chain):
             if ch is None:
                 u[j] = w[j]
@@ -275,10 +278,15 @@ class SymbolicController(Controller):
                 xi_dot[s + kk - 1] = w[j]
         saturated = False
         if self._limited:
-            clipped = np.clip(u, self.u_min, self.u_max)
-            saturated = bool(np.any(clipped != u))
-            u = clipped
-        return Evaluation(u=u, xi_dot=xi_dot, error=err, reference=ref,
+            for j, (lo, hi) in enumerate(self._bounds):
+                uj = u[j]
+                if uj < lo:
+                    u[j], saturated = lo, True
+                elif uj > hi:
+                    u[j], saturated = hi, True
+                elif uj != uj:  # NaN (a singular law): flagged, as numpy's clip compared it
+                    saturated = True
+        return Evaluation(u=np.array(u), xi_dot=np.array(xi_dot), error=err, reference=ref,
                           status={"singular": singular, "det_G": float(det),
                                   "saturated": saturated})
 

@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 
 class ReferenceSpecError(ValueError):
@@ -258,6 +257,8 @@ class JointTrajectoryReference:
                 raise ReferenceSpecError("velocities and accelerations must match positions' shape")
             self._quintic = self._quintic_coefficients(t, P, V, A)
         else:
+            from scipy.interpolate import CubicSpline  # only a trajectory needs it
+
             self._spline = CubicSpline(t, P, axis=0, bc_type="clamped")
 
     @staticmethod

@@ -36,6 +36,10 @@ from fblin_ros.ros.telemetry import Telemetry
 class ComputedTorqueNode(ControllerNode):
     """Computed-torque controller node (see the module docstring for topics and parameters)."""
 
+    #: loaded in the background after start-up (:func:`fblin_ros.ros.runner.run`): a received
+    #: trajectory without velocities is a scipy spline
+    warm_imports = ("scipy.interpolate",)
+
     def __init__(self, **node_kwargs) -> None:
         super().__init__("computed_torque", JointState, topics.JOINT_STATES,
                          extra_params=COMPUTED_TORQUE_PARAMS, **node_kwargs)

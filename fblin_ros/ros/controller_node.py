@@ -37,8 +37,9 @@ from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
 __all__ = ["ControllerNode", "StateError", "WATCHDOG_TICK"]
 
-#: the stale-state watchdog's longest tick [s] (``min(WATCHDOG_TICK, state_timeout/10)``): the safe
-#: command follows the last valid state within ``state_timeout`` + one tick
+#: the stale-state watchdog's stated latency [s] (``min(WATCHDOG_TICK, state_timeout/10)``): the
+#: safe command follows the last valid state within ``state_timeout`` + this (the deadline timer
+#: fires on time; this is the executor's margin, tested), and is repeated no faster
 WATCHDOG_TICK = 0.002
 
 
@@ -53,8 +54,9 @@ class ControllerNode(Node):
     Time is the state message's header stamp; the reference clock starts at the first valid
     state's stamp (``reference_time: relative``, the default) or at stamp 0 (``absolute``).
     A stale state — nothing valid for ``state_timeout`` seconds of wall time after the first one —
-    gives the safe command — first within ``state_timeout`` + one watchdog tick of the last valid
-    state (steady clock, every ``min(WATCHDOG_TICK, state_timeout/10)``), then again every
+    gives the safe command — first within ``state_timeout`` + ``min(WATCHDOG_TICK,
+    state_timeout/10)`` of the last valid state (a steady-clock deadline every valid state
+    moves on), then again every
     ``safe_period`` (default ``state_timeout/2``) — and an ERROR diagnostic; the next valid state
     resumes the law.
     """
@@ -87,15 +89,19 @@ class ControllerNode(Node):
                                                   LATEST_QOS)
         self.age_pub = self.create_publisher(TimeReference, topics.STATE_AGE, CONTROL_QOS)
         self._age_msg = TimeReference(source="received")
-        #: the watchdog's tick [s], on the steady clock (a sim's /clock stops when the sim does)
+        #: the watchdog's stated latency [s] (steady clock: a sim's /clock stops when the sim does)
         self.watchdog_tick = min(WATCHDOG_TICK, self.params["state_timeout"] / 10.0)
         #: while stale, the safe command is sent again every this long [s] (``safe_period``;
         #: default state_timeout/2, not every tick: a lockstep sim paused by its recorder would
         #: take a stray one for the answer to its next state)
         self.safe_refresh = max(self.params["safe_period"] or self.params["state_timeout"] / 2.0,
                                 self.watchdog_tick)
-        self._safe_sent = -math.inf
-        self._watchdog = self.create_timer(self.watchdog_tick, self._on_watchdog,
+        # the watchdog is a deadline, not a poll: a steady-clock timer of period state_timeout,
+        # reset by every valid state, fires only when none came for state_timeout (then every
+        # safe_refresh while stale). A 2 ms poll woke the executor 500 times a second between
+        # states; a reset costs one call to rcl per state.
+        self._watchdog_period = self.params["state_timeout"]
+        self._watchdog = self.create_timer(self._watchdog_period, self._on_watchdog,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
@@ -245,6 +251,7 @@ class ControllerNode(Node):
         self._safe_start = None
         recovered = self.stale
         self.stale = False
+        self._arm_watchdog(self.params["state_timeout"])  # the deadline moves on
         self.n_updates += 1
         every = self._telemetry_every
         if every and self.n_updates % every == 0:
@@ -301,13 +308,23 @@ class ControllerNode(Node):
         self._flags = flags
         return changed
 
+    def _arm_watchdog(self, period: float) -> None:
+        """The watchdog fires ``period`` [s] from now, then every ``period``."""
+        if period != self._watchdog_period:
+            self._watchdog.timer_period_ns = max(int(period * 1e9), 1)
+            self._watchdog_period = period
+        self._watchdog.reset()
+
     def _on_watchdog(self) -> None:
         if self._last_valid_wall is None:
             self.diag.report(WARN, "waiting for the first state", {"updates": 0})
             return
         now = time.monotonic()
         silent = now - self._last_valid_wall
-        if silent <= self.params["state_timeout"]:
+        timeout = self.params["state_timeout"]
+        if silent <= timeout:  # early (the clocks' rounding): fire again at the deadline
+            if not self.stale:
+                self._arm_watchdog(max(timeout - silent, 1e-4))
             return
         if not self.stale:
             #: seconds from the last valid state to the first stale safe command
@@ -315,9 +332,9 @@ class ControllerNode(Node):
             self.stale = True
             self.get_logger().error(f"stale state: nothing valid for {silent:.3f} s, safe "
                                     "command sent until the next valid state")
-        elif now - self._safe_sent < self.safe_refresh:
-            return
-        self._safe_sent = now
+            self._arm_watchdog(self.safe_refresh)  # then again every safe_refresh
+        elif self._watchdog_period != self.safe_refresh:
+            self._arm_watchdog(self.safe_refresh)
         self._send_safe(self.safe_refresh)
         self.diag.report(ERROR, "stale state: safe command sent",
                          {"seconds_since_state": silent, "stale_after": self.stale_after,

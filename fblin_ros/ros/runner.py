@@ -59,6 +59,25 @@ def _flush(node: Node, timeout: float = 1.0) -> None:
             pass
 
 
+def _warm(modules: Sequence[str]) -> None:
+    """Import ``modules`` in a daemon thread: what a node needs only on a rare message (scipy's
+    spline for a received trajectory) loads while it waits for its first state, off the
+    start-up's path; a callback that needs it first waits on the import lock, never imports
+    twice."""
+    if not modules:
+        return
+    import importlib
+    import threading
+
+    def load():
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except ImportError:  # the callback that needs it will say so
+                pass
+    threading.Thread(target=load, name="warm-imports", daemon=True).start()
+
+
 #: the line the runner prints at the end of the loop with its garbage collections
 GC_MARK = "[gc]"
 
@@ -102,6 +121,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
                 print(f"[fatal] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
                 return 2
             raise
+        _warm(getattr(node, "warm_imports", ()))
         ex = make_executor(executor)
         ex.add_node(node)
         gc.collect()
