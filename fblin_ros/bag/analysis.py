@@ -40,6 +40,7 @@ from fblin_ros.bag.contracts import (CONTRACTS, TELEMETRY, LoopTopics, command_d
                                      input_names)
 from fblin_ros.bag.handlers import CommandRole, DiagnosticsRole, ErrorRole, ReferenceRole, Timing
 from fblin_ros.bag import msgdefs
+from fblin_ros.bag.outages import MIN_GAP, attach_episodes
 from fblin_ros.bag.reader import CDR, BagReader
 from fblin_ros.bag.report import Analysis
 from fblin_ros.bag.streams import PLOT_POINTS, TopicStats
@@ -126,13 +127,35 @@ def _results(analysis: Analysis, roles: LoopTopics, error: ErrorRole | None,
         analysis.series["reference"] = ref
 
 
+def _outages(analysis: Analysis, error: ErrorRole | None) -> None:
+    """The error telemetry's outages, on the bag's clock, with the ERROR episodes in them."""
+    acc = error.acc if error is not None else None
+    if acc is None or not acc.n:
+        return
+    tracker = acc.outages
+    tracker.rebase(analysis.start_ns)
+    attach_episodes(tracker.outages, analysis.episodes)
+    analysis.outages = tracker.outages
+    restarts = [o for o in tracker.outages if o.kind == "restart"]
+    if restarts:
+        at = ", ".join(f"{o.start:.3f} s (back {-o.length:.3f} s)" for o in restarts[:5])
+        analysis.notes.append(f"{error.topic}: stamps jumped back at {at} — a restart; the time "
+                              "axis continues one period after the last sample before it")
+    if tracker.dropped:
+        analysis.notes.append(f"{tracker.dropped} more outages than listed")
+    if tracker.out_of_order:
+        analysis.notes.append(f"{error.topic}: {tracker.out_of_order} sample(s) stamped before "
+                              "the one before them")
+
+
 def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
                 hold: HoldConfig | str | None = None,
                 closed_loop: Callable[[LoopTopics, list[str]],
                                       np.ndarray | SampledLoop | None] | None = None,
                 loop: str | None = None, controller: str | None = None,
                 settle_fraction: float = 0.02, settle_abs: float = 1e-3,
-                progress: bool = False, plot_points: int = PLOT_POINTS) -> Analysis:
+                progress: bool = False, plot_points: int = PLOT_POINTS,
+                outage_min: float = MIN_GAP) -> Analysis:
     """Analyze a bag directory or ``.mcap`` in one streaming pass.
 
     Parameters
@@ -156,6 +179,10 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         A progress bar (tqdm) on stderr.
     plot_points : int
         Bound of the decimated plot series.
+    outage_min : float
+        The shortest silence of the error telemetry [s] marked as an outage
+        (:mod:`fblin_ros.bag.outages`; at least 10 of its periods): :attr:`Analysis.outages`,
+        with the ``/diagnostics`` ERROR episodes during each (:attr:`Analysis.episodes`).
 
     Returns
     -------
@@ -183,7 +210,7 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
     error = None if roles.error is None else ErrorRole(
         roles.error, types[roles.error], roles, analysis.notes, A=A, closed_loop=closed_loop,
         settle_fraction=settle_fraction, settle_abs=settle_abs, plot_points=plot_points,
-        hold=hold)
+        hold=hold, outage_min=outage_min)
     data_topics: set[str] = set()  # the topics whose payloads are read (scan)
     decode = command_decoder(types.get(roles.command),
                              roles.contract.loop if roles.contract else None
@@ -214,7 +241,12 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
     if diagnostics is not None:
         diagnostics.flags.finish(error.t_max_stamp if error is not None else None)
         analysis.flags = diagnostics.flags
+        analysis.episodes = diagnostics.episodes.finish(analysis.start_ns)
+        if diagnostics.episodes.dropped:
+            analysis.notes.append(f"{diagnostics.episodes.dropped} more ERROR episodes in "
+                                  "/diagnostics than listed")
     _results(analysis, roles, error, command, reference)
+    _outages(analysis, error)
     if not analysis.outputs:
         analysis.duration = analysis.span  # no tracking: the bag's own span
     return analysis

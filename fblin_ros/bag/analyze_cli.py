@@ -20,6 +20,7 @@ import yaml
 
 from fblin_ros.bag.analysis import analyze_bag
 from fblin_ros.bag.contracts import CONTRACTS_BY_NAME, LoopTopics, find_loop
+from fblin_ros.bag.outages import MIN_GAP
 from fblin_ros.bag.report import Analysis
 from fblin_ros.params import CONTROLLERS, sampled_loop_from_params
 from fblin_ros.params.spec import flatten
@@ -156,6 +157,17 @@ def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwarg
 
 
 # -- analyze --------------------------------------------------------------------------------------
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0 and np.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loop", choices=list(CONTRACTS_BY_NAME),
                         help="the loop contract (default: detected from the topics)")
@@ -165,6 +177,9 @@ def _common(parser: argparse.ArgumentParser) -> None:
                         help="settling band as a fraction of |e(t0)| (default 0.02)")
     parser.add_argument("--settle-abs", type=float, default=1e-3,
                         help="smallest settling band, in output units (default 1e-3)")
+    parser.add_argument("--outage", type=_positive, default=MIN_GAP, metavar="SECONDS",
+                        help="shortest silence of the error telemetry marked as an outage "
+                        f"(at least 10 of its periods; default {MIN_GAP:g} s)")
     parser.add_argument("--json", metavar="FILE", help="write the metrics as JSON ('-': stdout)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -179,7 +194,7 @@ def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _kwargs(args) -> dict[str, Any]:
     return dict(loop=args.loop, controller=args.controller, settle_fraction=args.settle_fraction,
-                settle_abs=args.settle_abs,
+                settle_abs=args.settle_abs, outage_min=args.outage,
                 progress=not args.no_progress and sys.stderr.isatty())
 
 

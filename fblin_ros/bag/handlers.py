@@ -18,8 +18,9 @@ import numpy as np
 from fblin_ros.bag import cdr
 from fblin_ros.bag.contracts import ErrorLayout, LoopTopics, array_layout, joint_state_layout
 from fblin_ros.bag.metrics import EffortStats, ErrorAccumulator
+from fblin_ros.bag.outages import MIN_GAP
 from fblin_ros.bag.reader import BagReader
-from fblin_ros.bag.streams import BATCH, Decimated, FlagTimes, TopicStats
+from fblin_ros.bag.streams import BATCH, Decimated, ErrorEpisodes, FlagTimes, TopicStats
 from fblin_ros.laws.hold import HoldConfig, SampledLoop
 from fblin_ros.ros import topics
 
@@ -41,13 +42,16 @@ class ErrorRole:
                  closed_loop: Callable[[LoopTopics, list[str]],
                                        np.ndarray | SampledLoop | None] | None,
                  settle_fraction: float, settle_abs: float, plot_points: int,
-                 hold: HoldConfig | str | None = None) -> None:
+                 hold: HoldConfig | str | None = None, outage_min: float | None = None
+                 ) -> None:
         self.topic = topic
         self.is_array = msg_type == topics.FLOAT_ARRAY_TYPE  # the model controller's [t, z…]
         self.roles, self.notes = roles, notes  # notes: where what is not analysed is said
         self.A, self.closed_loop, self.hold = A, closed_loop, hold
         self.settle = dict(settle_fraction=settle_fraction, settle_abs=settle_abs,
                            plot_points=plot_points)
+        if outage_min is not None:
+            self.settle["outage_min"] = outage_min
         self.decoder = cdr.JointStateDecoder()
         self.layout: ErrorLayout | None = None
         self.acc: ErrorAccumulator | None = None
@@ -58,8 +62,10 @@ class ErrorRole:
         self.first_log: int | None = None
         self.t_max_stamp: int | None = None
         self.rows_t: list[int] = []  # rows decoded one by one, not yet in a piece
+        self.rows_log: list[int] = []  # their receive times
         self.rows: list[tuple] = []
-        self.pieces: list[tuple[np.ndarray, np.ndarray]] = []  # (t_ns, rows) of this batch
+        #: (t_ns, rows, log_ns) of this batch
+        self.pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.pending = 0  # rows in this batch
         self.raw: list[bytes] | None = None  # undecoded messages (once the time base is known)
         self.raw_t: list[int] = []
@@ -130,6 +136,7 @@ class ErrorRole:
         if self.first_log is None:
             self.first_log = t_log
         self.rows_t.append(stamp)
+        self.rows_log.append(t_log)
         self.rows.append(row)
         self.pending += 1
         if self.first_stamp is None:
@@ -173,15 +180,17 @@ class ErrorRole:
             return None  # the layout changed: one by one, as the messages come
         if lay.perm is not None:
             values = np.hstack([values[:, :a + b][:, list(lay.perm)], values[:, a + b:]])
+        logs = np.array(raw_t, dtype=np.int64)
         if self.time_base == "log":
-            stamps = np.array(raw_t, dtype=np.int64)
-        return stamps, values
+            stamps = logs
+        return stamps, values, logs
 
     def _piece(self) -> None:
         if self.rows:
             self.pieces.append((np.array(self.rows_t, dtype=np.int64),
-                                np.array(self.rows, dtype=float).reshape(len(self.rows), -1)))
-            self.rows_t, self.rows = [], []
+                                np.array(self.rows, dtype=float).reshape(len(self.rows), -1),
+                                np.array(self.rows_log, dtype=np.int64)))
+            self.rows_t, self.rows, self.rows_log = [], [], []
 
     def flush(self) -> None:
         """Hand the batch's rows to the accumulator."""
@@ -190,8 +199,10 @@ class ErrorRole:
             return
         t_ns = np.concatenate([p[0] for p in self.pieces])
         rows = np.vstack([p[1] for p in self.pieces])
+        logs = np.concatenate([p[2] for p in self.pieces])
         nz = self.layout.n_z
-        self.acc.add_batch(t_ns, rows[:, :nz], rows[:, nz:] if rows.shape[1] > nz else None)
+        self.acc.add_batch(t_ns, rows[:, :nz], rows[:, nz:] if rows.shape[1] > nz else None,
+                           logs)
         self.pieces, self.pending = [], 0
 
     def finish(self) -> None:
@@ -255,6 +266,11 @@ class ReferenceRole:
         self.series = Decimated(1, plot_points)  # resized when the first reference arrives
         self.width: int | None = None
         self.decode = cdr.TrajectoryPositionsDecoder()
+        # stamps that jump back (a restart) continue from the last kept one, as the error
+        # telemetry's do (fblin_ros.bag.outages), to within the series' decimation
+        self.min_jump_ns = int(round(MIN_GAP * 1e9))
+        self.offset_ns = 0
+        self.last_ns: int | None = None
 
     def add(self, t_log: int, data: bytes) -> None:
         """One reference message."""
@@ -265,19 +281,28 @@ class ReferenceRole:
             self.width = len(pos)
             self.series = Decimated(1 + self.width, self.plot_points)
         if len(pos) == self.width:
+            stamp += self.offset_ns
+            if self.last_ns is not None and stamp < self.last_ns - self.min_jump_ns:
+                self.offset_ns += self.last_ns - stamp
+                stamp = self.last_ns
+            self.last_ns = stamp
             self.series.add((stamp, *pos))
 
 
 class DiagnosticsRole:
-    """``/diagnostics`` → :class:`FlagTimes` (flag and level times, diagnostic value ranges)."""
+    """``/diagnostics`` → :class:`FlagTimes` (flag and level times, diagnostic value ranges)
+    and :class:`ErrorEpisodes`."""
 
     def __init__(self) -> None:
         self.flags = FlagTimes()
+        self.episodes = ErrorEpisodes()
 
     def add(self, t_log: int, data: bytes) -> None:
-        """One DiagnosticArray (its header stamp is the time)."""
+        """One DiagnosticArray (its header stamp is the time of the flags; its receive time
+        that of the ERROR episodes)."""
         stamp, statuses = cdr.diagnostic_array(data)
         self.flags.add(stamp, statuses)
+        self.episodes.add(t_log, statuses)
 
 
 class Timing:

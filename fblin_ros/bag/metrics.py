@@ -30,6 +30,7 @@ import numpy as np
 import scipy.linalg
 
 from fblin_ros.bag.identify import Identified, Identifier
+from fblin_ros.bag.outages import MIN_GAP, OutageTracker
 from fblin_ros.bag.streams import BATCH, CLOCK_JUMP, PLOT_POINTS, Decimated
 from fblin_ros.laws.hold import HoldConfig, SampledLoop
 
@@ -192,6 +193,10 @@ class ErrorAccumulator:
         The settling band ``max(settle_abs, settle_fraction · |e_i(t0)|)``.
     plot_points : int
         Bound of the decimated plot series (:class:`fblin_ros.bag.streams.Decimated`).
+    outage_min : float
+        The shortest silence of the telemetry [s] reported as an outage
+        (:class:`fblin_ros.bag.outages.OutageTracker`, in :attr:`outages`; stamps that jump
+        back further are a restart, after which the time axis continues).
     """
 
     def __init__(self, names: Sequence[str], A: np.ndarray | None = None, *,
@@ -199,7 +204,7 @@ class ErrorAccumulator:
                  n_z: int | None = None, out_cols: Sequence[int] | None = None,
                  rate_cols: Sequence[int | None] | None = None,
                  settle_fraction: float = 0.02, settle_abs: float = 1e-3,
-                 plot_points: int = PLOT_POINTS) -> None:
+                 plot_points: int = PLOT_POINTS, outage_min: float = MIN_GAP) -> None:
         self.names = list(names)
         p = self.p = len(self.names)
         nz = self.n_z = 2 * p if n_z is None else int(n_z)
@@ -243,13 +248,17 @@ class ErrorAccumulator:
         self.identifier = Identifier(nz)
         self.series = Decimated(1 + 3 * p, plot_points)  # t − t0, e, ė, ê
         self.u_series: Decimated | None = None
+        self.outages = OutageTracker(outage_min)
 
-    def add_batch(self, t_ns: np.ndarray, z: np.ndarray, u: np.ndarray | None) -> None:
-        """One batch: stamps [ns] (N,), error states ``z`` (N, n_z), commands ``u`` (N, m)."""
+    def add_batch(self, t_ns: np.ndarray, z: np.ndarray, u: np.ndarray | None,
+                  log_ns: np.ndarray | None = None) -> None:
+        """One batch: stamps [ns] (N,), error states ``z`` (N, n_z), commands ``u`` (N, m),
+        and the receive times [ns] (N,) when known (they place the outages on the bag's
+        clock)."""
         k = len(t_ns)
         if k == 0:
             return
-        t_ns = np.asarray(t_ns, dtype=np.int64)
+        t_ns = self.outages.adjust(t_ns)  # continuous across restarts
         t = t_ns * 1e-9
         z = np.asarray(z, dtype=float)
         e = z[:, self.out_cols]
@@ -266,6 +275,7 @@ class ErrorAccumulator:
                 self.prediction = LinearPrediction(self.A, self.z0, self.t0_ns,
                                                    sampled=self.sampled, period=self.period)
         abs_e = np.abs(e)
+        self.outages.add_batch(t_ns, t - self.t0, abs_e, self.band, log_ns)
         self.sum_e2 += np.einsum("ij,ij->j", e, e)
         np.maximum(self.max_e, abs_e.max(axis=0), out=self.max_e)
         exceed = abs_e > self.band

@@ -4,7 +4,9 @@
   an arm; the path in the plane (``y_1`` against ``y_0``) for the unicycle and the planar UAV;
 * ``error.png`` — ``|e_i(t)|`` on a log scale against the predicted envelope
   ``|expm(A t) z0|_i`` of the designed linear error dynamics;
-* ``commands.png`` — the commands ``u(t)`` with their limits when known.
+* ``commands.png`` — the commands ``u(t)`` with their limits when known;
+
+each with the telemetry's outages shaded and its restarts marked (:mod:`fblin_ros.bag.outages`).
 
 Series come decimated from the streaming analysis, so plotting a long bag costs the same as a
 short one.
@@ -68,6 +70,8 @@ def plot_analysis(analysis, out_dir: str | Path, *,
                 ax.plot(ref[:, 0], y[:, i], color=f"C{i}", label="actual")
                 ax.set_ylabel(names[i])
                 ax.grid(True, alpha=0.3)
+            for ax in axes[:, 0]:
+                _mark_outages(ax, analysis)
             axes[0, 0].legend(loc="best")
             axes[-1, 0].set_xlabel("t [s]")
         fig.suptitle(f"{title}: reference vs actual")
@@ -82,6 +86,7 @@ def plot_analysis(analysis, out_dir: str | Path, *,
         if np.all(np.isfinite(pred[:, i])):
             ax.semilogy(t, np.maximum(np.abs(pred[:, i]), floor), "--", color=f"C{i}",
                         alpha=0.7, label=f"|expm(A t) z0| {names[i]}")
+    _mark_outages(ax, analysis)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("tracking error")
     ax.grid(True, which="both", alpha=0.3)
@@ -102,6 +107,7 @@ def plot_analysis(analysis, out_dir: str | Path, *,
                     np.isfinite(effort_limits[j]):
                 ax.axhline(effort_limits[j], color=f"C{j}", ls=":", lw=1)
                 ax.axhline(-effort_limits[j], color=f"C{j}", ls=":", lw=1)
+        _mark_outages(ax, analysis)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("command")
         ax.grid(True, alpha=0.3)
@@ -109,6 +115,20 @@ def plot_analysis(analysis, out_dir: str | Path, *,
         ax.set_title(f"{title}: commands" + (" and limits" if effort_limits is not None else ""))
         written.append(_save(fig, out / "commands.png", dpi, plt))
     return written
+
+
+def _mark_outages(ax, analysis) -> None:
+    """Shade the telemetry's outages (grey, labelled once) and mark its restarts (a red line)
+    on a plot against ``t − t0``."""
+    labelled = set()
+    for o in getattr(analysis, "outages", [])[:200]:
+        if o.kind == "gap":
+            label = None if "gap" in labelled else "outage (no telemetry)"
+            ax.axvspan(o.start, o.start + o.length, color="0.5", alpha=0.25, lw=0, label=label)
+        else:
+            label = None if "restart" in labelled else "restart (stamps jumped back)"
+            ax.axvline(o.start, color="red", ls="--", lw=1, label=label)
+        labelled.add(o.kind)
 
 
 def _save(fig, path: Path, dpi: int, plt) -> Path:

@@ -13,6 +13,7 @@ import numpy as np
 
 from fblin_ros.bag.identify import Identified
 from fblin_ros.bag.metrics import InputMetrics, OutputMetrics
+from fblin_ros.bag.outages import Outage
 from fblin_ros.bag.reader import ReadReport
 from fblin_ros.bag.streams import FlagTimes, TopicStats
 
@@ -50,6 +51,11 @@ class Analysis:
     planar: bool = False
     start_ns: int | None = None  # log time of the bag's first message
     end_ns: int | None = None  # log time of its last message
+    #: the error telemetry's outages and restarts (:mod:`fblin_ros.bag.outages`)
+    outages: list[Outage] = field(default_factory=list)
+    #: ``/diagnostics`` ERROR episodes: (status, first message, start, length) [s from the bag's
+    #: first message; length None: open at the end]
+    episodes: list[tuple[str, str, float, float | None]] = field(default_factory=list)
 
     @property
     def span(self) -> float:
@@ -80,6 +86,10 @@ class Analysis:
             "flags_activations": dict(self.flags.activations) if self.flags else {},
             "diagnostic_levels_seconds": dict(self.flags.level_seconds) if self.flags else {},
             "diagnostic_value_range": dict(self.flags.value_range) if self.flags else {},
+            "outages": [o.to_dict() for o in self.outages],
+            "diagnostic_error_episodes": [
+                {"status": n, "message": m, "start_s": a, "length_s": b}
+                for n, m, a, b in self.episodes],
             "designed_eigenvalues": cplx(self.designed_eigenvalues),
             "hold": self.hold, "sample_period_s": self.sample_period,
             "sampled_eigenvalues": cplx(self.sampled_eigenvalues),
@@ -192,6 +202,28 @@ def markdown(a: Analysis) -> str:
     if a.flags and a.flags.level_seconds:
         lines.append("diagnostic levels: " + ", ".join(
             f"{k} {v:.3f} s" for k, v in sorted(a.flags.level_seconds.items())))
+        lines.append("")
+    if a.outages:
+        lines += ["| outage | at t [s] | length [s] | at bag time [s] | max \\|e\\| before / "
+                  "after / peak | back in the band after [s] | diagnostics during it |",
+                  "|---|---|---|---|---|---|---|"]
+        for o in a.outages[:50]:
+            rec = "not by the end" if o.recovered_after is None else _fmt(o.recovered_after)
+            diag = "; ".join(dict.fromkeys(o.diagnostics)) or "—"
+            length = _fmt(o.length) if o.kind == "gap" else f"jumped back {_fmt(-o.length)}"
+            lines.append(f"| {o.kind} | {o.start:.3f} | {length} | {_fmt(o.log_start)} | "
+                         f"{_fmt(o.error_before)} / {_fmt(o.error_after)} / "
+                         f"{_fmt(o.peak_error)} | {rec} | {diag} |")
+        if len(a.outages) > 50:
+            lines.append(f"| … {len(a.outages) - 50} more (JSON) | | | | | | |")
+        lines.append("")
+    if a.episodes:
+        lines += ["| diagnostic ERROR episode | from bag time [s] | for [s] |", "|---|---|---|"]
+        for name, message, start, length in a.episodes[:50]:
+            dur = "until the end" if length is None else f"{length:.3f}"
+            lines.append(f"| {name}: {message} | {start:.3f} | {dur} |")
+        if len(a.episodes) > 50:
+            lines.append(f"| … {len(a.episodes) - 50} more (JSON) | | |")
         lines.append("")
     lines += ["| topic | type | messages | rate [Hz] | max gap [s] | gaps |",
               "|---|---|---|---|---|---|"]

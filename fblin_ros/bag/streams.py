@@ -1,6 +1,7 @@
 """Accumulators of a message stream, in bounded memory: receive timing and gaps per topic
 (:class:`TopicStats`), time with each diagnostic flag set (:class:`FlagTimes`) and plot series
-thinned to a bounded length (:class:`Decimated`).
+thinned to a bounded length (:class:`Decimated`), the ERROR episodes of each diagnostic status
+(:class:`ErrorEpisodes`).
 
 Each takes its samples one at a time or in blocks (numpy), with the same result either way; none
 needs ROS or a bag, so a :class:`fblin_ros.sim.Run` can be fed to them as well.
@@ -186,6 +187,50 @@ class FlagTimes:
                 continue  # diagnostics stamped on another clock than the telemetry
             self._close(name, prev, max(t_end_ns, prev[0]))
             self._state[name] = (max(t_end_ns, prev[0]), prev[1], prev[2])
+
+
+class ErrorEpisodes:
+    """The ERROR episodes of each diagnostic status on the bag's receive clock: from the first
+    message at level ERROR (or STALE) to the next one of the same status below it, as
+    ``(name, message, start, length)`` — the first ERROR message's text, seconds from the bag's
+    first message, ``None`` for an episode still open at the end. At most :attr:`MAX` kept
+    (the rest counted in :attr:`dropped`)."""
+
+    MAX = 1000
+
+    def __init__(self) -> None:
+        self.episodes: list[tuple[str, str, float, float | None]] = []
+        self.dropped = 0
+        self._open: dict[str, tuple[str, int]] = {}  # name -> (message, start log ns)
+
+    def add(self, t_log: int, statuses) -> None:
+        """One DiagnosticArray received at ``t_log`` [ns] (statuses as :class:`FlagTimes`)."""
+        for level, name, message, _hw, _values in statuses:
+            bad = level >= 2
+            open_ = self._open.get(name)
+            if bad and open_ is None:
+                self._open[name] = (message, t_log)
+            elif not bad and open_ is not None:
+                del self._open[name]
+                self._keep(name, open_[0], open_[1], t_log)
+
+    def _keep(self, name: str, message: str, start: int, end: int | None) -> None:
+        if len(self.episodes) >= self.MAX:
+            self.dropped += 1
+            return
+        self.episodes.append((name, message, start, end))
+
+    def finish(self, t0_ns: int | None) -> list[tuple[str, str, float, float | None]]:
+        """Close the open episodes; the episodes in seconds from ``t0_ns`` (the bag's first
+        receive time), in order of start."""
+        for name, (message, start) in self._open.items():
+            self._keep(name, message, start, None)
+        self._open = {}
+        base = t0_ns or 0
+        out = [(n, m, (a - base) * 1e-9, None if b is None else (b - a) * 1e-9)
+               for n, m, a, b in self.episodes]
+        self.episodes = []
+        return sorted(out, key=lambda e: e[2])
 
 
 # -- bounded plot series --------------------------------------------------------------------------
