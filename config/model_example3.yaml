@@ -11,7 +11,7 @@ model_sim:
     duration: 5.0                     # sim time [s]; 0 runs until Ctrl-C
     wait_for_subscribers: 1             # the controller (the recorder: wait_for_recorder)
     wait_for_recorder: /recorder/status   # the bag starts with the run
-    start_delay: 1.0                  # [s] for every subscription (the recorder's) to match
+    recorder_start_delay: 1.0         # [s] after the recorder's all-matched: the model controller's telemetry
     initial_state: [0.5, 0.0]         # x(0) = (x1, x2), off the reference on purpose
     model_parameters: []              # e.g. ["w=1.1"]: the simulated system differs from the model
 model_controller:

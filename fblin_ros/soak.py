@@ -244,6 +244,12 @@ def report(res: dict) -> str:
                          f"{lk['rtt_p999_ms']:.3f} ms, worst gap between commands "
                          f"{lk['worst_command_gap_ms']:.1f} ms, worst sim tick gap "
                          f"{lk['worst_tick_gap_ms']:.1f} ms")
+            if lk.get("seconds"):
+                lines.append(f"   per second: first {100 * lk['first_second_fraction']:.2f} %, "
+                             f"worst {100 * lk['worst_second_fraction']:.2f} % (second "
+                             f"{lk['worst_second']:.0f}), {lk['seconds_below_target']:.0f} of "
+                             f"{lk['seconds']:.0f} below 99.5 %; {lk['unpublished']:.0f} steps "
+                             "never published (the sim's own stalls)")
         else:
             lines.append("   no link statistics (the sim did not report)")
         for line in ph.gc:

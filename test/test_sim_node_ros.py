@@ -209,3 +209,30 @@ def test_the_uav_watchdog_hovers_or_cuts_the_rotors(harness, action):
     harness.spin_until(lambda: sim.safe_active, 2.0, "the watchdog")
     hover = sim.plant.params.hover_thrust if action == "hover" else 0.0
     np.testing.assert_array_equal(sim.u, [hover, 0.0])
+
+
+def test_link_stats_per_second_tell_the_start_up_a_stall_and_the_steady_state():
+    """LinkStats' per-second fractions against a hand count: 3 s of 100 steps each — the first
+    second answers 90, the second 100, the third loses 30 steps to a stall (never published)
+    and answers the other 70."""
+    from fblin_ros.ros.sim_node import LinkStats
+
+    ls = LinkStats(window_steps=100)
+    t = 0.0
+    for second, answered, stalled in ((0, 90, 0), (1, 100, 0), (2, 70, 30)):
+        for k in range(100 - stalled):
+            ls.published(t)
+            if k < answered:
+                ls.command(t + 2e-4)  # answered within the period: fresh
+            t += 1e-3
+        if stalled:
+            ls.skipped(stalled)
+    ls.published(t)  # the fourth second's first step closes the third
+    assert ls.windows == 3
+    assert ls.first_window == pytest.approx(0.90)
+    assert ls.worst_window == pytest.approx(0.70) and ls.worst_window_index == 2
+    assert ls.windows_below == 2
+    assert ls.unpublished == 30 and ls.fresh == 260
+    fields = dict(kv.split("=") for kv in ls.summary().split() if "=" in kv)
+    assert float(fields["worst_second_fraction"]) == pytest.approx(0.70)
+    assert int(fields["seconds_below_target"]) == 2 and int(fields["worst_second"]) == 2

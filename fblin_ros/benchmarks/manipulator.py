@@ -138,7 +138,13 @@ def sim_rows() -> list[Row]:
 
 
 # -- DDS round trip ---------------------------------------------------------------------------
-def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
+#: the Panda's setpoint in the round-trip benchmark; the ping's states sit on it (a tracking
+#: controller, not one saturated by a constant 1.7 rad error, is what is timed)
+PANDA_SETPOINT = [0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7]
+
+
+def _ping(context, n_joints: int, names, duration: float, executor_nodes=(),
+          position=None):
     """Publish joint_states on a 1 kHz grid; time each command's arrival after its state.
 
     One state is outstanding at a time: the next goes out at the first tick after the answer
@@ -169,7 +175,7 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=()):
     node.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS, on_cmd, LATEST_QOS)
     msg = JointState()
     msg.name = list(names)
-    msg.position = [0.1] * n_joints
+    msg.position = [0.1] * n_joints if position is None else [float(v) for v in position]
     msg.velocity = [0.0] * n_joints
     ex = EventsExecutor(context=context)
     ex.add_node(node)
@@ -217,7 +223,7 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
     names = [f"panda_joint{i}" for i in range(1, 8)]
     params = ["-p", f"urdf:={CONFIG / 'robots/panda_arm.urdf'}", "-p", "kp:=[100.0]",
               "-p", "kd:=[20.0]", "-p", "reference.type:=setpoint", "-p",
-              "reference.offset:=[0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7]", "-p",
+              f"reference.offset:={PANDA_SETPOINT}", "-p",
               "diagnostics_period:=0.5", "-p", "state_timeout:=5.0", *extra]
     module = ("fblin_ros.ros.computed_torque_node" if kind == "controller"
               else "fblin_ros.benchmarks._echo")
@@ -228,7 +234,7 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
         proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *params], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
-            rtts, missed, sent = _ping(ctx, 7, names, duration)
+            rtts, missed, sent = _ping(ctx, 7, names, duration, position=PANDA_SETPOINT)
         finally:
             proc.send_signal(2)
             proc.wait(10)
@@ -244,7 +250,8 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
 
             node = EchoNode(context=ctx)
         try:
-            rtts, missed, sent = _ping(ctx, 7, names, duration, executor_nodes=(node,))
+            rtts, missed, sent = _ping(ctx, 7, names, duration, executor_nodes=(node,),
+                                       position=PANDA_SETPOINT)
         finally:
             node.destroy_node()
             rclpy.try_shutdown(context=ctx)

@@ -51,8 +51,12 @@ SIM_NODE_PARAMS = (
           "first step (controller, recorder, ...)", kind="int", minimum=0),
     Param("lockstep_timeout", 1.0, "lockstep: republish an unanswered state after [s]",
           minimum=1e-3),
-    Param("start_delay", 0.5, "lockstep: wait this long after the peers appear, so every "
-          "subscription (the recorder's too) is matched before the first state [s]", minimum=0.0),
+    Param("start_delay", 0.5, "lockstep without wait_for_recorder: wait this long after the "
+          "peers appear, so every subscription (a recorder's too) is matched before the first "
+          "state [s]", minimum=0.0),
+    Param("recorder_start_delay", 0.05, "lockstep with wait_for_recorder: wait this long after "
+          "the peers appear and the recorder reports every publisher matched (that report is "
+          "what start_delay waits for blindly) [s]", minimum=0.0),
     Param("wait_for_recorder", "", "lockstep and realtime: a recorder's status topic (e.g. "
           "/recorder/status); the first (lockstep) or first controlled (realtime) step waits "
           "until it reports every publisher matched, so the bag starts with the run, and "

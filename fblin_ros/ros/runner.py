@@ -70,11 +70,19 @@ def _warm(modules: Sequence[str]) -> None:
     import threading
 
     def load():
-        for name in modules:
-            try:
-                importlib.import_module(name)
-            except ImportError:  # the callback that needs it will say so
-                pass
+        # an import makes tens of thousands of objects that live as long as the process: no
+        # collection for them in the loop (the gc is paused while it runs — the loop allocates
+        # no cycles), then frozen with the start-up's
+        gc.disable()
+        try:
+            for name in modules:
+                try:
+                    importlib.import_module(name)
+                except ImportError:  # the callback that needs it will say so
+                    pass
+        finally:
+            gc.freeze()
+            gc.enable()
     threading.Thread(target=load, name="warm-imports", daemon=True).start()
 
 

@@ -1,6 +1,7 @@
 """The base of every sim node: a plant integrated with RK4 in ``realtime`` or ``lockstep`` mode."""
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 
@@ -39,6 +40,14 @@ CATCH_UP_BURST = 1
 LINK_MARK = "link statistics:"
 
 
+#: the fresh-command fraction a realtime loop is held to (issue 17), per second in LinkStats
+FRESH_TARGET = 0.995
+
+
+def _nan(v: float | None) -> float:
+    return math.nan if v is None else v
+
+
 class LinkStats:
     """The realtime link seen from the sim, in constant memory (a soak runs for hours).
 
@@ -46,14 +55,25 @@ class LinkStats:
     before the next state is; its round trip is that delay (a command without a stamp cannot be
     matched to the state it answers, so a command later than one period counts for the next
     step). Round trips go to a histogram of 10 µs bins up to 1 s. Also kept: the longest
-    interval between two commands and between two timer ticks (the sim's own stalls).
+    interval between two commands and between two timer ticks (the sim's own stalls), and per
+    second of control (``window_steps`` steps) the fraction of fresh steps: the first second's
+    (start-up), the worst second's and which it was, and how many seconds fell below
+    :data:`FRESH_TARGET` — so a soak tells a start-up transient, a stall and a steady shortfall
+    apart.
     """
 
     BIN = 1e-5  # [s]
     NBINS = 100_000
 
-    def __init__(self) -> None:
+    def __init__(self, window_steps: int = 1000) -> None:
         self.hist = np.zeros(self.NBINS, dtype=np.int64)
+        self.window_steps = max(1, int(window_steps))
+        self.first_window: float | None = None
+        self.worst_window = math.nan
+        self.worst_window_index = -1
+        self.windows = 0
+        self.windows_below = 0
+        self._window_start = (0, 0)  # (steps, fresh) at the current window's start
         self.steps = 0
         self.fresh = 0
         self.unpublished = 0
@@ -65,14 +85,32 @@ class LinkStats:
         self._t_tick: float | None = None
 
     def published(self, now: float) -> None:
+        if self.steps - self._window_start[0] >= self.window_steps:
+            self._close_window()
         self.steps += 1
         self._t_pub = now
         self._answered = False
 
     def skipped(self, periods: int) -> None:
         """Periods stepped in a catch-up without publishing their state: steps never fresh."""
+        if self.steps - self._window_start[0] >= self.window_steps:
+            self._close_window()
         self.steps += periods
         self.unpublished += periods
+
+    def _close_window(self) -> None:
+        """The second of steps that ended with the last one (closed when the next step comes,
+        so the last one's answer is in it; a catch-up's skipped steps make a second longer)."""
+        s0, f0 = self._window_start
+        n = self.steps - s0
+        frac = (self.fresh - f0) / n
+        if self.first_window is None:
+            self.first_window = frac
+        if not frac >= self.worst_window:  # NaN at first
+            self.worst_window, self.worst_window_index = frac, self.windows
+        self.windows_below += frac < FRESH_TARGET
+        self.windows += 1
+        self._window_start = (self.steps, self.fresh)
 
     def command(self, now: float) -> None:
         if self._t_cmd is not None:
@@ -103,7 +141,12 @@ class LinkStats:
                 f"unpublished={self.unpublished} "
                 f"rtt_p50_ms={p[0]:.3f} rtt_p99_ms={p[1]:.3f} rtt_p999_ms={p[2]:.3f} "
                 f"worst_command_gap_ms={self.worst_command_gap * 1e3:.1f} "
-                f"worst_tick_gap_ms={self.worst_tick_gap * 1e3:.1f}")
+                f"worst_tick_gap_ms={self.worst_tick_gap * 1e3:.1f} "
+                f"seconds={self.windows} "
+                f"first_second_fraction={_nan(self.first_window):.5f} "
+                f"worst_second_fraction={_nan(self.worst_window):.5f} "
+                f"worst_second={self.worst_window_index} "
+                f"seconds_below_target={self.windows_below}")
 
 
 class SimNode(Node):
@@ -171,7 +214,8 @@ class SimNode(Node):
         self.n_safe_actions = 0  # watchdog activations (command_timeout)
         self.safe_active = False
         self.t_control_start: float | None = None  # sim time of the first controlled step
-        self.link = LinkStats()  # realtime, controlled steps only
+        # realtime, controlled steps only; per second of publish periods
+        self.link = LinkStats(round(1.0 / self.params["publish_period"]))
 
     # -- to implement -------------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
@@ -464,7 +508,9 @@ class SimNode(Node):
                 peers and self._recorder_ready_at is not None
                 and self._recorder_ready_at > self._ready_since)
             ready = peers and recorder_ok
-            if ready and now - self._ready_since >= self.params["start_delay"]:
+            delay = self.params["recorder_start_delay" if self.params["wait_for_recorder"]
+                                else "start_delay"]
+            if ready and now - self._ready_since >= delay:
                 self._started = True
                 self.get_logger().info(f"lockstep start: {subs} subscriber(s), {pubs} "
                                        "command publisher(s)")
