@@ -69,6 +69,20 @@ def time_call(fn: Callable[[], object], *, repeat: int = 7, number: int | None =
     return float(np.median(samples))
 
 
+def interleaved(calls: dict[str, Callable[[], object]], rounds: int = 11,
+                number: int = 2000) -> dict[str, float]:
+    """Median per-call time [s] of each callable over ``rounds`` interleaved batches of
+    ``number`` calls (a shared machine's speed drifts: each round times every callable)."""
+    per: dict[str, list[float]] = {k: [] for k in calls}
+    for _ in range(rounds):
+        for k, fn in calls.items():
+            t0 = time.perf_counter()
+            for _ in range(number):
+                fn()
+            per[k].append((time.perf_counter() - t0) / number)
+    return {k: float(np.median(v)) for k, v in per.items()}
+
+
 def hold_rows(label: str, make: Callable[[str], object], t: np.ndarray, x: np.ndarray, *,
               budget: float | None, rounds: int = 5) -> list[Row]:
     """The control cycle (``controller.update``) with each hold (:mod:`fblin_ros.laws.hold`),

@@ -20,11 +20,9 @@ computed-torque node's callback stage by stage (issue 12).
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-from fblin_ros.benchmarks import Row
+from fblin_ros.benchmarks import Row, interleaved
 from fblin_ros.benchmarks.manipulator import ARMS, _controller
 
 #: Drake's InverseDynamicsController on the 7-DOF Panda arm on the machine of issue 12 [µs]
@@ -68,18 +66,6 @@ def drake_step(urdf, kp: float = 100.0, kd: float = 20.0):
     return step
 
 
-def _interleaved(calls: dict, rounds: int, number: int) -> dict[str, float]:
-    """Median per-call time [s] of each callable over ``rounds`` interleaved batches."""
-    per: dict[str, list[float]] = {k: [] for k in calls}
-    for _ in range(rounds):
-        for k, fn in calls.items():
-            t0 = time.perf_counter()
-            for _ in range(number):
-                fn()
-            per[k].append((time.perf_counter() - t0) / number)
-    return {k: float(np.median(v)) for k, v in per.items()}
-
-
 def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
     from fblin_ros.laws.computed_torque import computed_torque
 
@@ -107,7 +93,7 @@ def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
         if drake is not None:
             xd = x.copy()
             calls["drake"] = lambda: drake(xd)
-        t = _interleaved(calls, rounds, number)
+        t = interleaved(calls, rounds, number)
         us = {k: s * 1e6 for k, s in t.items()}
         if drake is not None:
             rows.append(Row(f"{arm}: Drake InverseDynamicsController (baseline)", us["drake"],
@@ -189,7 +175,7 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             "telemetry": lambda: node.publish_telemetry(msg, 0.3, ev),
             "callback": lambda: node._on_state(next_msg()),
         }
-        t = _interleaved(calls, rounds, number)
+        t = interleaved(calls, rounds, number)
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, hold_rows, time_call
+from fblin_ros.benchmarks import Row, hold_rows, interleaved, time_call
 
 
 def law_rows() -> list[Row]:
@@ -38,7 +38,7 @@ def law_rows() -> list[Row]:
             ref.derivatives(0.3)
 
         e0 = np.zeros(0)
-        med = _interleaved({"base": inputs, "law": lambda: c.evaluate(0.3, xs, e0),
+        med = interleaved({"base": inputs, "law": lambda: c.evaluate(0.3, xs, e0),
                             "arrays": lambda: c.evaluate_arrays(0.3, xs, e0)})
         base, t, t_arrays = med["base"], med["law"], med["arrays"]
         rows.append(Row(f"{name}: M, h + φ, reference (baseline)", base * 1e6, "µs"))
@@ -47,18 +47,6 @@ def law_rows() -> list[Row]:
                         "µs", target=20.0, note=f"on arrays (its twin, the law before issue "
                         f"12's float path): {(t_arrays - base) * 1e6:.1f} µs"))
     return rows
-
-
-def _interleaved(calls: dict, rounds: int = 11, number: int = 2000) -> dict[str, float]:
-    """Median per-call time [s] of each callable over ``rounds`` interleaved batches."""
-    per: dict[str, list[float]] = {k: [] for k in calls}
-    for _ in range(rounds):
-        for k, fn in calls.items():
-            t0 = time.perf_counter()
-            for _ in range(number):
-                fn()
-            per[k].append((time.perf_counter() - t0) / number)
-    return {k: float(np.median(v)) for k, v in per.items()}
 
 
 def cycle_rows() -> list[Row]:
