@@ -216,3 +216,44 @@ def test_a_start_far_from_the_reference_blends_onto_it_without_a_command_jump(ha
     assert node.t0 == 2.0 and node.stamps.counts["reset"] == 1
     # on the setpoint already (within resume_threshold): no blend this time
     assert not isinstance(node.controller.reference, ResumeBlend)
+
+
+def test_fill_in_answers_a_lost_state_with_the_law_on_its_prediction(harness):
+    """fill_in 2: states every 10 ms (a 100 Hz link, so this harness's timing is not what is
+    measured), then none — the node sends 2 dead-reckoned commands, 1.2 and 2.2 periods after the
+    last state, each the law on the state the model predicts one period on under the command
+    held (checked against an independent prediction: the controller's plant model integrated
+    with scipy), and then nothing until the watchdog; a real state after that is acted on as
+    ever. fill_in 0 (the default) sends nothing."""
+    from scipy.integrate import solve_ivp
+
+    assert make_controller(harness).params["fill_in"] == 0
+    node = make_controller(harness, fill_in=2, state_timeout=0.5, hold="zoh")
+    box = timed_commands(harness)
+    pub = joint_loop(harness, node)
+    T = 0.01
+    x = np.array([0.3, 0.2, 0.4, -0.3])
+    for k in range(5):
+        pub.publish(joint_state(NAMES, x[:2].tolist(), x[2:].tolist(), T * k))
+        harness.spin_until(lambda: node.n_updates == k + 1, 5.0, "the state acted on")
+        t_last = time.monotonic()
+        deadline = t_last + T
+        while time.monotonic() < deadline:
+            harness.executor.spin_once(timeout_sec=0.001)
+    n0 = len(box)
+    harness.spin_for(0.1)  # no state: two fill-ins, then silence (stale at 0.5 s)
+    filled = box[n0:]
+    assert len(filled) == 2, [round(t - t_last, 4) for t, _ in filled]
+    assert node._fill.total == 2 and not node.stale
+    # the first fill-in: the law at t = 5T on x(5T) predicted from the last state under its
+    # command, the model integrated independently
+    ctl = node.controller
+    plant = ctl.prediction_model()
+    u_held = box[n0 - 1][1]
+    sol = solve_ivp(lambda t, y: plant.dynamics(t, y, u_held), (4 * T, 5 * T), x, rtol=1e-12,
+                    atol=1e-12, method="DOP853")
+    u_expected = ctl.evaluate(5 * T, sol.y[:, -1], ctl.xi).u
+    assert np.abs(filled[0][1] - u_expected).max() < 1e-6 * max(1.0, np.abs(u_expected).max())
+    # a real state afterwards is acted on
+    pub.publish(joint_state(NAMES, x[:2].tolist(), x[2:].tolist(), T * 7))
+    harness.spin_until(lambda: node.n_updates == 6, 5.0, "the state after the fill-ins")

@@ -35,11 +35,16 @@ def controller(hold: str):
                                         "hold": hold})
 
 
-def faulty_loop(faults: FaultConfig | None, hold="predictive", compensate=False):
-    """RMS tracking error [rad] over ``WINDOW`` and the stamp counters."""
+def faulty_loop(faults: FaultConfig | None, hold="predictive", compensate=False, fill_in=0):
+    """RMS tracking error [rad] over ``WINDOW`` and the stamp counters (with ``fill_in``: also
+    ``fill_ins``, the commands :class:`fblin_ros.laws.fill_in.FillIn` dead-reckoned for states
+    that did not come, at their due time + half a period)."""
+    from fblin_ros.laws.fill_in import FillIn
     from fblin_ros.sim import held_input_stepper
 
     ctl = controller(hold)
+    fill = FillIn(ctl, fill_in) if fill_in else None
+    last_arrival = None  # substep of the last state (or fill-in) acted on
     plant = ctl.prediction_model()  # the robot = the model
     step = held_input_stepper(plant)
     ref = ctl.reference
@@ -83,13 +88,25 @@ def faulty_loop(faults: FaultConfig | None, hold="predictive", compensate=False)
             if comp is not None and comp.horizon(age):
                 xc = comp.predict(stamp, xs, ctl.xi, age)
                 tc = stamp + age
-            u = ctl.update(tc, xc).u
+            ev = ctl.update(tc, xc)
+            u = ev.u
+            if fill is not None:
+                fill.observe(tc, xc, ctl.xi, ev)
+                last_arrival = i
             if comp is not None:
                 comp.record(t, u)
+        if fill is not None and last_arrival is not None:
+            wait = fill.delay()
+            if wait is not None and i >= last_arrival + int(round(wait / h)):
+                u = fill.step(ctl).u  # no state came: the law on the predicted one
+                last_arrival = i
         if i < n:
             x = step(t, x, u, h)
     e = np.array(errs)
-    return float(np.sqrt(np.mean(e ** 2))), monitor.counts
+    counts = dict(monitor.counts)
+    if fill is not None:
+        counts["fill_ins"] = fill.total
+    return float(np.sqrt(np.mean(e ** 2))), counts
 
 
 def test_ten_percent_drops(capsys):
@@ -128,3 +145,28 @@ def test_a_reordering_jitter_is_stable_and_out_of_order_states_are_dropped(capsy
         print(f"\nclean RMS {clean:.3g} rad, jitter ±1 ms {jit:.3g} rad, "
               f"{counts['out_of_order']} out-of-order states dropped")
     assert jit < 1e-3 and counts["out_of_order"] > 100
+
+
+def test_dead_reckoned_commands_make_lost_states_nearly_free(capsys):
+    """fill_in (fblin_ros.laws.fill_in): a state not come 1.5 periods after the last one is
+    answered with the law on the model's prediction of it (the robot = the model here: the
+    prediction is the true state). 10 % drops with the plain law (zoh): x1.21 -> within 1.2x of
+    the clean run (measured x1.09). With the predictive hold the loss more than halves (2.1e-5
+    -> 9.3e-6 rad) but stays far above its 5e-8 floor: in this loop a command acts from when it
+    is computed, so for the first half of the lost period (until the fill-in, 1.5 periods after
+    the last state) the old command still acts — a realtime sim, which applies the newest
+    command at its tick to the whole period, takes the fill-in for all of it."""
+    clean, c0 = faulty_loop(None)
+    drops, _ = faulty_loop(FaultConfig(drop=0.1, seed=1))
+    filled, counts = faulty_loop(FaultConfig(drop=0.1, seed=1), fill_in=3)
+    zoh, _ = faulty_loop(None, "zoh")
+    zoh_filled, _ = faulty_loop(FaultConfig(drop=0.1, seed=1), "zoh", fill_in=3)
+    clean_filled, c1 = faulty_loop(None, fill_in=3)
+    with capsys.disabled():
+        print(f"\nfill-in, 10 % drops: predictive {drops:.3g} -> {filled:.3g} rad (clean "
+              f"{clean:.3g}, x{filled / clean:.2f}), {counts['fill_ins']} fill-ins; zoh clean "
+              f"{zoh:.3g}, drops filled {zoh_filled:.3g} (x{zoh_filled / zoh:.2f})")
+    assert c1["fill_ins"] == 0 and clean_filled == clean  # a clean link is never filled
+    assert 50 < counts["fill_ins"] < 250  # ~10 % of 1500 states
+    assert zoh_filled <= 1.2 * zoh
+    assert filled <= 0.5 * drops

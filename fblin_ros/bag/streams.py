@@ -120,7 +120,7 @@ class TopicStats:
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}  # diagnostic_msgs/DiagnosticStatus levels
 # diagnostic values that count events rather than measure the loop (no min/max reported)
 COUNTERS = frozenset({"updates", "rejected_states", "rejected_commands", "seconds_since_state",
-                      "duplicate_states", "out_of_order_states", "stamp_resets"})
+                      "duplicate_states", "out_of_order_states", "stamp_resets", "fill_ins"})
 
 
 @dataclass

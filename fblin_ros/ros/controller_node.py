@@ -27,6 +27,7 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import TimeReference
 
 from fblin_ros.laws.delay import DUPLICATE, NEW, RESET, DelayCompensator, StampMonitor
+from fblin_ros.laws.fill_in import FillIn
 from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
 from fblin_ros.params.spec import Param
 from fblin_ros.ros import topics
@@ -103,6 +104,14 @@ class ControllerNode(Node):
         self._watchdog_period = self.params["state_timeout"]
         self._watchdog = self.create_timer(self._watchdog_period, self._on_watchdog,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        #: dead-reckoned commands for lost states (``fill_in`` > 0; :mod:`fblin_ros.laws.fill_in`)
+        self._fill: FillIn | None = None
+        self._fill_timer = None
+        self._fill_period = 0.0
+        if self.params["fill_in"] > 0:
+            self._fill_timer = self.create_timer(1.0, self._on_fill,
+                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._fill_timer.cancel()
 
     @property
     def controller(self):
@@ -116,6 +125,9 @@ class ControllerNode(Node):
         self._compensator = None
         if value is not None and self.params["delay_compensation"] == "predict":
             self._compensator = self._make_compensator()
+        self._fill = None
+        if value is not None and self.params["fill_in"] > 0:
+            self._fill = FillIn(value, self.params["fill_in"])
 
     # -- to implement -------------------------------------------------------------------------
     def parse_state(self, msg) -> tuple[float, np.ndarray]:
@@ -182,8 +194,11 @@ class ControllerNode(Node):
         bad = [k for k, v in flags.items() if isinstance(v, bool) and v]
         level = WARN if bad else OK
         msg = ("active: " + ", ".join(bad)) if bad else "tracking"
-        return level, msg, {"updates": self.n_updates, "rejected_states": self.n_rejected,
-                            **self.stamps.values(), **{k: v for k, v in flags.items()}}
+        values = {"updates": self.n_updates, "rejected_states": self.n_rejected,
+                  **self.stamps.values(), **{k: v for k, v in flags.items()}}
+        if self._fill is not None:
+            values["fill_ins"] = self._fill.total
+        return level, msg, values
 
     # -- the loop -----------------------------------------------------------------------------
     def _reject(self, reason: str, stamp=None) -> None:
@@ -252,6 +267,9 @@ class ControllerNode(Node):
         recovered = self.stale
         self.stale = False
         self._arm_watchdog(self.params["state_timeout"])  # the deadline moves on
+        if self._fill is not None:
+            self._fill.observe(t, x, self.controller.xi, ev)
+            self._arm_fill()
         self.n_updates += 1
         every = self._telemetry_every
         if every and self.n_updates % every == 0:
@@ -301,6 +319,8 @@ class ControllerNode(Node):
         self.t0 = None
         if self._compensator is not None:
             self._compensator.reset()
+        if self._fill is not None:
+            self._fill.reset()
 
     def _flags_changed(self, ev) -> bool:
         flags = tuple(k for k, v in ev.status.items() if isinstance(v, bool) and v)
@@ -314,6 +334,38 @@ class ControllerNode(Node):
             self._watchdog.timer_period_ns = max(int(period * 1e9), 1)
             self._watchdog_period = period
         self._watchdog.reset()
+
+    def _arm_fill(self) -> None:
+        """The next fill-in ``FillIn.delay()`` [s] from now (none due: the timer stops)."""
+        timer = self._fill_timer
+        delay = self._fill.delay()
+        if delay is None:
+            timer.cancel()
+            return
+        if delay != self._fill_period:
+            timer.timer_period_ns = max(int(delay * 1e9), 1)
+            self._fill_period = delay
+        timer.reset()
+
+    def _on_fill(self) -> None:
+        """No state for 1.5 periods (then one more each period): the law on the predicted
+        state, sent as the command; telemetry stays the measured states'."""
+        self._fill_timer.cancel()
+        fill = self._fill
+        if fill is None or self.stale or self.t0 is None:
+            return
+        try:
+            ev = fill.step(self.controller)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            self.get_logger().warning(f"fill-in not possible: {exc}", throttle_duration_sec=1.0)
+            return
+        if ev is None or not math.isfinite(sum(ev.u.tolist())):
+            return
+        self.publish_command(ev.u)
+        self._last_u = ev.u
+        if self._compensator is not None:
+            self._compensator.record(self.controller.t_last, ev.u)
+        self._arm_fill()
 
     def _on_watchdog(self) -> None:
         if self._last_valid_wall is None:
