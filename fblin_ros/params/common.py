@@ -59,9 +59,12 @@ SIM_NODE_PARAMS = (
     Param("start_delay", 0.5, "lockstep without wait_for_recorder: wait this long after the "
           "peers appear, so every subscription (a recorder's too) is matched before the first "
           "state [s]", minimum=0.0),
-    Param("recorder_start_delay", 0.05, "lockstep with wait_for_recorder: wait this long after "
-          "the peers appear and the recorder reports every publisher matched (that report is "
-          "what start_delay waits for blindly) [s]", minimum=0.0),
+    Param("recorder_start_delay", 0.5, "lockstep with wait_for_recorder: wait this long after "
+          "the peers appear and the recorder reports every publisher matched [s]. The report "
+          "covers the recorder, not the controller's own writer: with 0.05 s (start-up 0.63-0.75 "
+          "s instead of 1.05-1.19 s) the first command was lost and answered twice after the "
+          "republish in 1 of 6-30 unicycle runs, with 0.2 s in 1 of 30; lower it if a duplicate "
+          "first command in the bag does not matter to you", minimum=0.0),
     Param("wait_for_recorder", "", "lockstep and realtime: a recorder's status topic (e.g. "
           "/recorder/status); the first (lockstep) or first controlled (realtime) step waits "
           "until it reports every publisher matched, so the bag starts with the run, and "
