@@ -220,7 +220,7 @@ def test_a_start_far_from_the_reference_blends_onto_it_without_a_command_jump(ha
 
 def test_fill_in_answers_a_lost_state_with_the_law_on_its_prediction(harness):
     """fill_in 2: states every 10 ms (a 100 Hz link, so this harness's timing is not what is
-    measured), then none — the node sends 2 dead-reckoned commands, 1.2 and 2.2 periods after the
+    measured), then none — the node sends 2 dead-reckoned commands, 1.1 and 2.1 periods after the
     last state, each the law on the state the model predicts one period on under the command
     held (checked against an independent prediction: the controller's plant model integrated
     with scipy), and then nothing until the watchdog; a real state after that is acted on as

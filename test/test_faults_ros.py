@@ -206,7 +206,7 @@ def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, r
     """10 % of the states dropped, the controller with ``fill_in: 3`` (dead reckoning: a lost
     state answered with the law on the model's prediction of it, fblin_ros.laws.fill_in) against
     the clean run with the same setting; the drops without fill-in printed beside (measured
-    here: 10x the clean RMS, the predictive hold's 1.6e-6 rad floor)."""
+    here: ~80x the clean RMS without, ~11x with, against the predictive hold's 3e-7 rad floor)."""
     fill = {"fill_in": 3}
     r = faulty_runs(procs, ros_env, {"clean": ({}, fill),
                                      "drops": ({"drop": 0.1, "seed": 1}, fill),
@@ -227,7 +227,7 @@ def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, r
             f"x{drops['rms'] / clean['rms']:.0f} the clean run): a fill-in must reach the sim "
             "before its next tick, 1 ms after the lost state, and behind the relay the state "
             "is 0.57 ms old when it arrives, so part of them come too late (the deterministic "
-            "loop of test_faults_sampled.py: zoh x1.04 with fill-ins)")
+            "loop of test_faults_sampled.py: zoh x1.02 with fill-ins)")
 
 
 @pytest.mark.long  # interleaved realtime rounds: minutes (make test-long)

@@ -148,12 +148,12 @@ def test_a_reordering_jitter_is_stable_and_out_of_order_states_are_dropped(capsy
 
 
 def test_dead_reckoned_commands_make_lost_states_nearly_free(capsys):
-    """fill_in (fblin_ros.laws.fill_in): a state not come 1.5 periods after the last one is
+    """fill_in (fblin_ros.laws.fill_in): a state not come 1.1 periods after the last one is
     answered with the law on the model's prediction of it (the robot = the model here: the
     prediction is the true state). 10 % drops with the plain law (zoh): x1.21 -> within 1.2x of
-    the clean run (measured x1.09). With the predictive hold the loss more than halves (2.1e-5
-    -> 9.3e-6 rad) but stays far above its 5e-8 floor: in this loop a command acts from when it
-    is computed, so for the first half of the lost period (until the fill-in, 1.5 periods after
+    the clean run (measured x1.02). With the predictive hold the loss shrinks 11x (2.1e-5
+    -> 1.9e-6 rad) but stays far above its 5e-8 floor: in this loop a command acts from when it
+    is computed, so for the first tenth of the lost period (until the fill-in, 1.1 periods after
     the last state) the old command still acts — a realtime sim, which applies the newest
     command at its tick to the whole period, takes the fill-in for all of it."""
     clean, c0 = faulty_loop(None)

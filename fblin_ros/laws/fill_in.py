@@ -29,7 +29,7 @@ from fblin_ros.laws.hold import PeriodEstimator, Predictor
 #: a state is missing this many periods after the last one came (the next one is due at 1: a
 #: late state costs at most a needless fill-in, a lost one is answered before the robot's next
 #: tick even behind a relay)
-WAIT = 1.2
+WAIT = 1.1
 
 
 class FillIn:

@@ -35,7 +35,7 @@ CONTROLLER_NODE_PARAMS = (
     Param("max_state_age", 0.1, "delay_compensation predict: an older state is acted on as "
           "received and reported (the stamps are not on this node's clock, or the link is lost) "
           "[s]", minimum=1e-6),
-    Param("fill_in", 0, "realtime links: when no state has come 1.5 periods after the last "
+    Param("fill_in", 0, "realtime links: when no state has come 1.1 periods after the last "
           "one, command for the state the model predicts one period on under the command held "
           "(dead reckoning, fblin_ros.laws.fill_in), then every period, up to this many in a "
           "row; 0: off. Keep 0 in lockstep (a sim paused by its recorder has lost nothing)",
