@@ -118,7 +118,7 @@ def test_controller_and_sim_restarts_are_survived_bounded_and_marked_in_the_bag(
     # the loop's rate: states per second of the bag's clock over its last 2 s
     rate = float(np.sum(S[:, 0] >= S[-1, 0] - 2e9)) / 2.0
     assert len(gaps) >= 1, a.markdown()
-    dead = gaps[0]
+    dead = max(gaps, key=lambda o: o.length)  # the controller's death (a stall is shorter)
     assert any("command timeout" in d for d in dead.diagnostics), dead
     assert len(restarts) == 1, a.markdown()
     assert any("stale state" in d for d in restarts[0].diagnostics), restarts[0]
