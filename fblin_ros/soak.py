@@ -27,7 +27,7 @@ import yaml
 
 from fblin_ros import paths
 from fblin_ros.ros.runner import GC_MARK
-from fblin_ros.ros.sim_node import LINK_MARK
+from fblin_ros.ros.sim_node import FRESH_TARGET, LINK_MARK
 
 CONFIG = "two_link_computed_torque"
 
@@ -239,7 +239,8 @@ def report(res: dict) -> str:
         lk = ph.link
         if lk:
             lines.append(f"   steps {lk['steps']:.0f}, fresh command after "
-                         f"{100 * lk['fresh_fraction']:.2f} % (target >= 99.5 %), round trip "
+                         f"{100 * lk['fresh_fraction']:.2f} % (target >= "
+                         f"{100 * FRESH_TARGET:g} %), round trip "
                          f"p50/p99/p99.9 {lk['rtt_p50_ms']:.3f}/{lk['rtt_p99_ms']:.3f}/"
                          f"{lk['rtt_p999_ms']:.3f} ms, worst gap between commands "
                          f"{lk['worst_command_gap_ms']:.1f} ms, worst sim tick gap "
@@ -248,7 +249,8 @@ def report(res: dict) -> str:
                 lines.append(f"   per second: first {100 * lk['first_second_fraction']:.2f} %, "
                              f"worst {100 * lk['worst_second_fraction']:.2f} % (second "
                              f"{lk['worst_second']:.0f}), {lk['seconds_below_target']:.0f} of "
-                             f"{lk['seconds']:.0f} below 99.5 %; {lk['unpublished']:.0f} steps "
+                             f"{lk['seconds']:.0f} below {100 * FRESH_TARGET:g} %; "
+                             f"{lk['unpublished']:.0f} steps "
                              "never published (the sim's own stalls)")
         else:
             lines.append("   no link statistics (the sim did not report)")

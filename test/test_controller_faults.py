@@ -219,37 +219,38 @@ def test_a_start_far_from_the_reference_blends_onto_it_without_a_command_jump(ha
 
 
 def test_fill_in_answers_a_lost_state_with_the_law_on_its_prediction(harness):
-    """fill_in 2: states every 10 ms (a 100 Hz link, so this harness's timing is not what is
+    """fill_in 2: states on a 20 ms grid (a 50 Hz link, so this harness's timing is not what is
     measured), then none — the node sends 2 dead-reckoned commands, 1.1 and 2.1 periods after the
     last state, each the law on the state the model predicts one period on under the command
     held (checked against an independent prediction: the controller's plant model integrated
     with scipy), and then nothing until the watchdog; a real state after that is acted on as
-    ever. fill_in 0 (the default) sends nothing."""
+    ever. fill_in is 0 (off) by default."""
     from scipy.integrate import solve_ivp
 
     assert make_controller(harness).params["fill_in"] == 0
     node = make_controller(harness, fill_in=2, state_timeout=0.5, hold="zoh")
     box = timed_commands(harness)
     pub = joint_loop(harness, node)
-    T = 0.01
+    T = 0.02
     x = np.array([0.3, 0.2, 0.4, -0.3])
-    for k in range(5):
-        pub.publish(joint_state(NAMES, x[:2].tolist(), x[2:].tolist(), T * k))
-        harness.spin_until(lambda: node.n_updates == k + 1, 5.0, "the state acted on")
-        t_last = time.monotonic()
-        deadline = t_last + T
-        while time.monotonic() < deadline:
+    t_grid = time.monotonic()
+    for k in range(5):  # on a fixed grid: a state late by 0.1 period would be filled
+        while time.monotonic() < t_grid + k * T:
             harness.executor.spin_once(timeout_sec=0.001)
-    n0 = len(box)
-    harness.spin_for(0.1)  # no state: two fill-ins, then silence (stale at 0.5 s)
-    filled = box[n0:]
+        pub.publish(joint_state(NAMES, x[:2].tolist(), x[2:].tolist(), T * k))
+        t_last = time.monotonic()
+        harness.spin_until(lambda: node.n_updates == k + 1, 5.0, "the state acted on")
+    u_held = node._last_u.copy()  # the answer to the last state
+    total0 = node._fill.total
+    harness.spin_for(0.2)  # no state: two fill-ins, then silence (stale at 0.5 s)
+    filled = [(t, u) for t, u in box if t > t_last + 0.5 * T]
     assert len(filled) == 2, [round(t - t_last, 4) for t, _ in filled]
-    assert node._fill.total == 2 and not node.stale
+    assert node._fill.total - total0 == 2 and node._fill.count == 2 and not node.stale
+    assert filled[0][0] - t_last >= 1.1 * T  # not before the state is missing
     # the first fill-in: the law at t = 5T on x(5T) predicted from the last state under its
     # command, the model integrated independently
     ctl = node.controller
     plant = ctl.prediction_model()
-    u_held = box[n0 - 1][1]
     sol = solve_ivp(lambda t, y: plant.dynamics(t, y, u_held), (4 * T, 5 * T), x, rtol=1e-12,
                     atol=1e-12, method="DOP853")
     u_expected = ctl.evaluate(5 * T, sol.y[:, -1], ctl.xi).u

@@ -102,6 +102,18 @@ class Controller:
         second state)."""
         return None if self._hold is None else self._hold.period.value
 
+    @property
+    def hold_predictor(self):
+        """The predicted hold's :class:`~fblin_ros.laws.hold.Predictor` of the controller's
+        model (None with ``zoh``)."""
+        return None if self._hold is None else self._hold.predictor
+
+    @property
+    def model_correction(self) -> np.ndarray | None:
+        """The predicted hold's model correction ``d̂`` added to ``ẋ`` (None with ``zoh`` or
+        before the first regular interval)."""
+        return None if self._hold is None else self._hold.disturbance
+
     def on_gap(self, t: float, x: np.ndarray) -> None:
         """Called by :meth:`update` when more than ``max_gap`` passed since the last state; the
         default does nothing (a dynamic law may restart its compensator)."""

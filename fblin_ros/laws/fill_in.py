@@ -1,4 +1,4 @@
-"""Commands for the states a lossy link loses (issue 17): dead reckoning with the controller's model.
+"""Commands for the states a lossy link loses (issue 17): dead reckoning with the model.
 
 A robot holds its last command until a new one comes. When a state is lost on the way to the
 controller, the command computed for the state before is held two periods instead of one — with
@@ -51,10 +51,8 @@ class FillIn:
             raise ValueError(f"max_fill must be >= 1, got {max_fill}")
         if not wait > 1.0:
             raise ValueError(f"wait must be more than one period, got {wait}")
-        hold = getattr(controller, "_hold", None)
-        if hold is not None:
-            self.predictor = hold.predictor
-        else:
+        self.predictor = controller.hold_predictor
+        if self.predictor is None:
             try:
                 model = controller.prediction_model()
             except NotImplementedError as exc:
@@ -78,14 +76,15 @@ class FillIn:
 
     def observe(self, t: float, x: np.ndarray, xi: np.ndarray, ev) -> None:
         """A real state ``(t, x)`` was acted on: ``ev`` is the evaluation sent, ``xi`` the
-        compensator it was computed with."""
+        compensator it was computed with. Kept, not copied (once per state, in the control
+        cycle): the caller does not change these arrays afterwards."""
         if self._t_real is not None:
             dt = t - self._t_real
             if 0.0 < dt <= self.max_gap:
                 self.period.add(dt)
         if self._t_real is None or t >= self._t_real:
             self._t_real = t
-        self._last = (t, np.array(x, dtype=float), np.array(xi, dtype=float), ev.u, ev.xi_dot)
+        self._last = (t, x, xi, ev.u, ev.xi_dot)
         self.count = 0
 
     def delay(self) -> float | None:
@@ -104,9 +103,8 @@ class FillIn:
             return None
         T = self.period.value
         t, x, xi, u, xi_dot = self._last
-        hold = getattr(controller, "_hold", None)
-        d = None if hold is None else hold.disturbance
-        x_f, _ = self.predictor.predict(t, x, xi, u, T, disturbance=d, xi_dot=xi_dot)
+        x_f, _ = self.predictor.predict(t, x, xi, u, T, disturbance=controller.model_correction,
+                                        xi_dot=xi_dot)
         ev = controller.update(t + T, x_f)
         self._last = (t + T, x_f, np.array(controller.xi, dtype=float), ev.u, ev.xi_dot)
         self.count += 1

@@ -96,7 +96,10 @@ def sampled_loop_from_params(node: str, values: Mapping[str, Any] | None,
     every = resolve(CONTROLLER_NODE_PARAMS, values)["telemetry_every"]
     # computed torque predicts its closed loop in closed form (ComputedTorqueController.
     # closed_loop_flow); its baseline pd_gravity does not
-    exact = node == "computed_torque" and (values or {}).get("law", "computed_torque") == \
-        "computed_torque"
+    exact = False
+    if node == "computed_torque":
+        from fblin_ros.params.manipulator import COMPUTED_TORQUE_PARAMS
+
+        exact = resolve(COMPUTED_TORQUE_PARAMS, values)["law"] == "computed_torque"
     return SampledLoop(A, hold_from_params(node, values), max(1, every), static=n_xi == 0,
                        exact_flow=exact)

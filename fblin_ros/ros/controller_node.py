@@ -44,6 +44,15 @@ __all__ = ["ControllerNode", "StateError", "WATCHDOG_TICK"]
 WATCHDOG_TICK = 0.002
 
 
+def _rearm(timer, period: float, current: float) -> float:
+    """``timer`` fires ``period`` [s] from now, then every ``period`` (the period set only when it
+    differs from ``current``, the one it has: a reset is one call to rcl); returns ``period``."""
+    if period != current:
+        timer.timer_period_ns = max(int(period * 1e9), 1)
+    timer.reset()
+    return period
+
+
 class ControllerNode(Node):
     """The thin adapter every controller node is: state in, command out, telemetry after.
 
@@ -330,22 +339,15 @@ class ControllerNode(Node):
 
     def _arm_watchdog(self, period: float) -> None:
         """The watchdog fires ``period`` [s] from now, then every ``period``."""
-        if period != self._watchdog_period:
-            self._watchdog.timer_period_ns = max(int(period * 1e9), 1)
-            self._watchdog_period = period
-        self._watchdog.reset()
+        self._watchdog_period = _rearm(self._watchdog, period, self._watchdog_period)
 
     def _arm_fill(self) -> None:
         """The next fill-in ``FillIn.delay()`` [s] from now (none due: the timer stops)."""
-        timer = self._fill_timer
         delay = self._fill.delay()
         if delay is None:
-            timer.cancel()
+            self._fill_timer.cancel()
             return
-        if delay != self._fill_period:
-            timer.timer_period_ns = max(int(delay * 1e9), 1)
-            self._fill_period = delay
-        timer.reset()
+        self._fill_period = _rearm(self._fill_timer, delay, self._fill_period)
 
     def _on_fill(self) -> None:
         """No state for 1.5 periods (then one more each period): the law on the predicted

@@ -56,8 +56,10 @@ class JointStateReader:
             if missing:
                 raise StateError(f"joint_states lacks joint(s) {missing} (has {list(key)})")
             idx = np.array([where[j] for j in self.joints], dtype=int)
-            # the common case, the message in our order with nothing extra: no fancy indexing
-            self._idx = None if np.array_equal(idx, np.arange(len(key))) else idx
+            # the common case, the message in our order with nothing extra: no fancy indexing;
+            # else the rows of (q, q̇) within (positions, velocities), built once per name list
+            self._idx = None if np.array_equal(idx, np.arange(len(key))) else np.concatenate(
+                [idx, idx + len(key)])
             self._names = key
         return self._idx
 
@@ -71,7 +73,7 @@ class JointStateReader:
         # array('d') + array('d') is one C concatenation, then one copy into numpy
         x = np.array(pos + vel, dtype=float)
         if idx is not None:
-            x = x[np.concatenate([idx, idx + n])]
+            x = x[idx]
         return stamp_to_sec(msg.header.stamp), x
 
 
