@@ -121,3 +121,116 @@ def encode_float64_multi_array_labeled(label: str, values) -> bytes:
     o.u32(0)  # data_offset
     o.f64s(values)
     return bytes(o.buf)
+
+
+# -- templates: a message whose layout is fixed, refilled per message (the control loop) --------
+class CdrTemplate:
+    """The CDR bytes of one message type with a fixed layout — names, frame and sequence lengths
+    set once — whose *slots* (a stamp, each float64 sequence's values) change per message:
+    :meth:`fill` is one ``struct.pack`` per slot and one join, what a controller's command and
+    telemetry cost on the wire instead of an rclpy message's conversion (issue 12). Built by the
+    ``*_template`` functions below; the bytes equal their ``encode_*`` twins' (tested against
+    rclpy's serialization).
+    """
+
+    __slots__ = ("_pieces", "_structs", "size")
+
+    def __init__(self, buf: bytes, slots: list[tuple[int, object]]) -> None:
+        pieces, structs, at = [], [], 0
+        for offset, st in slots:
+            pieces.append(bytes(buf[at:offset]))
+            structs.append(st)
+            at = offset + st.size
+        pieces.append(bytes(buf[at:]))
+        self._pieces = tuple(pieces)
+        self._structs = tuple(structs)
+        #: the message's length [bytes]
+        self.size = len(buf)
+
+    @property
+    def n_slots(self) -> int:
+        return len(self._structs)
+
+    def fill(self, *values) -> bytes:
+        """The message with ``values[i]`` (a sequence) in slot ``i``."""
+        p, s = self._pieces, self._structs
+        out = [p[0]]
+        for i, v in enumerate(values):
+            out.append(s[i].pack(*v))
+            out.append(p[i + 1])
+        return b"".join(out)
+
+
+class _Slots(_Out):
+    """An :class:`_Out` that records where the changing fields go."""
+
+    __slots__ = ("slots",)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.slots: list[tuple[int, object]] = []
+
+    def stamp_slot(self) -> None:
+        self.align(4)
+        self.slots.append((len(self.buf), HEADER))
+        self.buf += HEADER.pack(0, 0)
+
+    def f64_slot(self, n: int) -> None:
+        self.u32(n)
+        if n:
+            self.align(8)
+            st = f64_struct(n)
+            self.slots.append((len(self.buf), st))
+            self.buf += bytes(st.size)
+
+    def template(self) -> CdrTemplate:
+        return CdrTemplate(bytes(self.buf), self.slots)
+
+
+def joint_state_template(names, n_position: int, n_velocity: int, n_effort: int,
+                         frame_id: str = "") -> CdrTemplate:
+    """sensor_msgs/JointState; slots: stamp ``(sec, nanosec)``, position, velocity, effort (a
+    sequence of length 0 has no slot)."""
+    o = _Slots()
+    o.stamp_slot()
+    o.string(frame_id)
+    o.strings(names)
+    for n in (n_position, n_velocity, n_effort):
+        o.f64_slot(n)
+    return o.template()
+
+
+def float64_multi_array_template(n: int) -> CdrTemplate:
+    """std_msgs/Float64MultiArray without layout dimensions; one slot: ``data``."""
+    o = _Slots()
+    o.u32(0)
+    o.u32(0)
+    o.f64_slot(n)
+    return o.template()
+
+
+def joint_trajectory_point_template(names, n_positions: int, n_velocities: int,
+                                    n_accelerations: int, frame_id: str = "") -> CdrTemplate:
+    """trajectory_msgs/JointTrajectory of one point (no effort, ``time_from_start`` 0); slots:
+    stamp, positions, velocities, accelerations."""
+    o = _Slots()
+    o.stamp_slot()
+    o.string(frame_id)
+    o.strings(names)
+    o.u32(1)
+    for n in (n_positions, n_velocities, n_accelerations):
+        o.f64_slot(n)
+    o.f64s(())  # effort
+    o.align(4)
+    o.buf += HEADER.pack(0, 0)  # time_from_start
+    return o.template()
+
+
+def time_reference_template(source: str, frame_id: str = "") -> CdrTemplate:
+    """sensor_msgs/TimeReference; slots: header stamp, ``time_ref``."""
+    o = _Slots()
+    o.stamp_slot()
+    o.string(frame_id)
+    o.stamp_slot()
+    o.string(source)
+    return o.template()

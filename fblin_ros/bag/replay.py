@@ -197,7 +197,8 @@ def choose_section(params_file: Path, node: str | None = None) -> str:
 @contextmanager
 def offline_node(params_file: str | Path, node: str | None = None):
     """``(section, node)``: the controller node of ``params_file``, built as ``ros2 run`` builds
-    it but cut off from the graph (discovery OFF while it is created) and never spun."""
+    it (with ``message_io: rclpy``, ``first_command_wait: 0``) but cut off from the graph (discovery OFF while it is
+    created) and never spun."""
     import rclpy
     from rclpy.context import Context
 
@@ -206,7 +207,11 @@ def offline_node(params_file: str | Path, node: str | None = None):
         raise FileNotFoundError(f"no parameter file {params_file}")
     section = choose_section(params_file, node)
     cls = _node_class(section)
-    args = ["fblin", "--ros-args", "--params-file", str(params_file)]
+    # rclpy messages in and out (message_io rclpy): the bag's states go in as messages and the
+    # captures take messages; the numbers are those of the CDR path (test_wire). No graph: the
+    # first command does not wait for the sim's reader (first_command_wait 0)
+    args = ["fblin", "--ros-args", "--params-file", str(params_file), "-p", "message_io:=rclpy",
+            "-p", "first_command_wait:=0.0"]
     saved = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
     ctx = Context()

@@ -134,6 +134,7 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
 
+    from fblin_ros.bag.encoders import joint_state_template
     from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
     from fblin_ros.ros.conversions import sec_to_stamp
 
@@ -149,31 +150,50 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
     try:
         msg = JointState(name=names, position=(ARMS["7-DOF"][1] + 0.05).tolist(),
                          velocity=[0.1] * 7)
-        raw = serialize_message(msg)
+        wire = joint_state_template(names, 7, 7, 0)  # the CDR a raw subscription hands over
+        raw = wire.fill((0, 0), msg.position, msg.velocity)
         clock = {"k": 0}
+        # the states of an arm tracking its reference 1 mrad and 1 mrad/s off, one per ms: the
+        # loop the node runs (a fixed state under a moving reference saturates the law)
+        ref = node.controller.reference
+        track = [(ref.derivatives(k * 1e-3)[:2] + 1e-3).tolist() for k in range(60_000)]
 
         def next_msg():
             clock["k"] += 1
-            msg.header.stamp = sec_to_stamp(clock["k"] * 1e-3)
+            k = clock["k"]
+            msg.header.stamp = sec_to_stamp(k * 1e-3)
+            msg.position, msg.velocity = track[k]
             return msg
+
+        def next_raw():
+            clock["k"] += 1
+            k = clock["k"]
+            return wire.fill(divmod(k * 1_000_000, 1_000_000_000), *track[k])
 
         ctl = node.controller
         t_abs, x = node.parse_state(next_msg())
         ctl.reset(0.0, x)
-        node._on_state(next_msg())
+        node._on_state(next_raw() if node.raw_state else next_msg())
         ev = ctl.last
 
         def update():  # on the callback's clock: the stamps and the controller's time advance
             clock["k"] += 1
-            return ctl.update(clock["k"] * 1e-3 - node.t0, x)
+            k = clock["k"]
+            return ctl.update(k * 1e-3 - node.t0, np.array(track[k][0] + track[k][1]))
+
+        def callback():
+            node._on_state(next_raw() if node.raw_state else next_msg())
 
         calls = {
             "deserialize": lambda: deserialize_message(raw, JointState),
             "parse": lambda: node.parse_state(msg),
+            "parse_cdr": lambda: node.parse_state_cdr(raw),
+            "wire": next_raw,
             "update": update,
             "command": lambda: node.publish_command(ev.u),
-            "telemetry": lambda: node.publish_telemetry(msg, 0.3, ev),
-            "callback": lambda: node._on_state(next_msg()),
+            "telemetry": lambda: node.publish_telemetry(raw if node.raw_state else msg, 0.3,
+                                                        ev),
+            "callback": callback,
         }
         t = interleaved(calls, rounds, number)
     finally:
@@ -182,19 +202,29 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
     us = {k: s * 1e6 for k, s in t.items()}
     every = node.params["telemetry_every"]
     tele = us["telemetry"] / every if every else 0.0
-    rest = us["callback"] - us["parse"] - us["update"] - us["command"] - tele
+    cdr = node.raw_state
+    parse = us["parse_cdr"] if cdr else us["parse"]
+    callback = us["callback"] - (us["wire"] if cdr else 0.0)  # less making the bytes
+    rest = callback - parse - us["update"] - us["command"] - tele
     hold = ctl.hold
+    io = node.params["message_io"]
     return [
-        Row("node: deserialize a JointState (the take's Python part)", us["deserialize"], "µs"),
-        Row("node: message → arrays (parse_state)", us["parse"], "µs"),
+        Row("node: deserialize a JointState (rclpy: the take's Python part)", us["deserialize"],
+            "µs", note="message_io rclpy" + ("" if cdr else " (this run)")),
+        Row("node: message → arrays (parse_state)", us["parse"], "µs", note="message_io rclpy"),
+        Row("node: CDR bytes → arrays (parse_state_cdr: all a raw take adds)", us["parse_cdr"],
+            "µs", note="message_io cdr" + (" (this run)" if cdr else "")),
         Row(f"node: controller.update ({hold} hold: reference + law + hold)", us["update"],
             "µs"),
-        Row("node: arrays → message + publish the command", us["command"], "µs"),
-        Row("node: telemetry (~/reference, ~/error, ~/state_age) per published set",
-            us["telemetry"], "µs", note=f"every {every} state(s) by default: {tele:.1f} µs a state"),
-        Row("node: checks, stamps, clock, diagnostics (the callback's rest)", rest, "µs"),
-        Row("node: the whole state callback (_on_state)", us["callback"], "µs",
-            note="without deserialization and the executor"),
+        Row("node: arrays → message + publish the command", us["command"], "µs",
+            note=f"message_io {io}"),
+        Row("node: telemetry (~/reference, ~/error) per published set",
+            us["telemetry"], "µs", note=f"every {every} state(s) by default: {tele:.1f} µs a "
+            f"state; message_io {io}"),
+        Row("node: checks, stamps, clock, state age, diagnostics (the callback's rest)", rest,
+            "µs"),
+        Row("node: the whole state callback (_on_state)", callback, "µs",
+            note=f"message_io {io}; without rclpy's take and the executor"),
     ]
 
 

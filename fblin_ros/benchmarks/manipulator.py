@@ -264,6 +264,7 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
     import gc
 
     kinds = (("echo", "echo", ()), ("controller", "controller", ()),
+             ("rclpy io", "controller", ("-p", "message_io:=rclpy")),
              ("zoh hold", "controller", ("-p", "hold:=zoh")),
              ("no telemetry", "controller", ("-p", "telemetry_every:=0")))
     rows = []
@@ -290,6 +291,9 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
             Row(f"DDS round trip, {where}: computed_torque p50", med["controller"], "µs",
                 note=f"p99 {p99['controller']:.0f} µs, {sum(late['controller'])} ticks late, "
                      f"predictive hold"),
+            Row(f"DDS round trip, {where}: computed_torque with rclpy messages p50",
+                med["rclpy io"], "µs",
+                note=f"p99 {p99['rclpy io']:.0f} µs, message_io rclpy (the default: cdr)"),
             Row(f"DDS round trip, {where}: computed_torque with the zoh hold p50",
                 med["zoh hold"], "µs",
                 note=f"p99 {p99['zoh hold']:.0f} µs, {sum(late['zoh hold'])} ticks late"),

@@ -115,6 +115,23 @@ def computed_torque_x(model, x: np.ndarray, ref: np.ndarray, gains: ChainGains,
     return u, z
 
 
+def computed_torque_error(model, x: np.ndarray, z: np.ndarray, ref: np.ndarray,
+                          gains: ChainGains) -> np.ndarray:
+    """:func:`computed_torque_x`'s ``u`` when the error ``z = (e, ė)`` at ``x`` is already known
+    (the predictive hold's flow gives it): (10) on ``z``, then (7) at ``x``."""
+    n = z.size // 2
+    q, qd = x[:n], x[n:]
+    w = gains.kpd * z  # (k_p e, k_d ė)
+    v = ref[2] - w[:n]  # (10)
+    v -= w[n:]
+    D = getattr(model, "viscous_damping", None)
+    if D is None:
+        return model.inverse_dynamics(q, qd, v)  # (7)
+    u = model.rigid_inverse_dynamics(q, qd, v)
+    u += D * qd  # + D q̇
+    return u
+
+
 def pd_gravity(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
                gains: ChainGains, wrap: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -224,6 +241,24 @@ class ComputedTorqueController(Controller):
         z += ref[:2].reshape(-1)
         return z
 
+    def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
+                         disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
+        """:meth:`closed_loop_flow` and the law at its state in one pass: the error there is the
+        flow's ``z = Φ e + Γ d`` itself (``x_h − x_d`` without the round trip through ``x_h``)
+        and the reference is evaluated once — the predictive hold's second law evaluation for
+        the cost of its RNEA and a few array operations."""
+        if self.law is not computed_torque or self._clip or ev.status.get("saturated"):
+            return None
+        Phi, Gamma = self._flow_matrices(h)
+        z = Phi @ ev.error
+        if disturbance is not None:
+            z += Gamma @ disturbance
+        ref = self.reference.derivatives(t + h)
+        x_h = z + ref[:2].reshape(-1)
+        u = computed_torque_error(self.model, x_h, z, ref, self.gains)
+        u, status = self._saturate(u)
+        return x_h, Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
+
     def _flow_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """``(e^{A h}, ∫₀ʰ e^{A s} ds)`` of the designed ``A``; cached per gains object and
         ``h`` (recomputed when ``h`` moves by more than 1e-9 of itself)."""
@@ -307,6 +342,19 @@ class ComputedTorqueController(Controller):
             raise GainError(f"gains must keep shape {self.gains.k.shape}, got {gains.k.shape}")
         self.gains = gains
 
+    def _saturate(self, u: np.ndarray) -> tuple[np.ndarray, dict]:
+        """``u`` within the effort limits and the status saying whether it had to be clipped."""
+        if self._limited:
+            # the common case, every |u_i| within the smallest limit, on plain floats (a numpy
+            # comparison and reduction on 7 values costs more than the law's arithmetic)
+            for ui, li in zip(u.tolist(), self._limit_list):
+                if ui > li or ui < -li:
+                    saturated = np.abs(u) > self.effort_limit
+                    return (np.clip(u, -self.effort_limit, self.effort_limit),
+                            {"saturated": True,
+                             "saturated_joints": np.flatnonzero(saturated).tolist()})
+        return u, _UNSATURATED
+
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         n = self.n
         ref = self.reference.derivatives(t)
@@ -317,19 +365,7 @@ class ComputedTorqueController(Controller):
             u, z = computed_torque_x(self.model, x, ref, self.gains, self._wrap)
         else:
             u, z = self.law(self.model, x[:n], x[n:], ref, self.gains, self._wrap)
-        status = _UNSATURATED
-        if self._limited:
-            # the common case, every |u_i| within the smallest limit, on plain floats (a numpy
-            # comparison and reduction on 7 values costs more than the law's arithmetic)
-            saturated = None
-            for ui, li in zip(u.tolist(), self._limit_list):
-                if ui > li or ui < -li:
-                    saturated = np.abs(u) > self.effort_limit
-                    break
-            if saturated is not None:
-                u = np.clip(u, -self.effort_limit, self.effort_limit)
-                status = {"saturated": True,
-                          "saturated_joints": np.flatnonzero(saturated).tolist()}
+        u, status = self._saturate(u)
         if clipped is not None:
             status = {**status, "reference_clipped": True, "clipped_joints": clipped}
         return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)

@@ -126,6 +126,17 @@ class Controller:
         ``ev`` is the law at ``(t, x)``."""
         return None
 
+    def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
+                         disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
+        """``(x_h, law at (t + h, x_h))`` for the :meth:`closed_loop_flow` state ``x_h`` (the
+        predictive hold's held evaluation); ``None`` when the flow is not known. A law may
+        fuse the two (computed torque: the error at ``t + h`` is the flow's own, the reference
+        evaluated once); the default evaluates the law at the flow's state."""
+        x_h = self.closed_loop_flow(t, x, ev, h, disturbance)
+        if x_h is None:
+            return None
+        return x_h, self.evaluate(t + h, x_h, self.constrain_compensator(self.xi))
+
     # -- the pure part ------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         raise NotImplementedError
@@ -170,6 +181,13 @@ class Controller:
         self.last = ev
         self.x_last = x
         return ev
+
+    def finish(self) -> None:
+        """The last :meth:`update`'s work that its command does not need but the next update
+        does (the predictive hold's model rate at the held state): a node calls it once the
+        command is out; without the call the next update does it first (same numbers)."""
+        if self._hold is not None:
+            self._hold.finish()
 
     def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
         """Keep ``ξ`` away from the law's singularity; the default leaves it unchanged."""

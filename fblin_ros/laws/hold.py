@@ -291,11 +291,22 @@ class Hold:
         self.disturbance: np.ndarray | None = None
         self._x_prev: np.ndarray | None = None
         self._rate_mid: np.ndarray | None = None  # f(x̂_mid, u) of the command held since then
+        self._rate_args: tuple | None = None  # (t, x̂_mid, u) of that rate, not computed yet
         self._instant_key: tuple | None = None  # (A, T, θ) of the last hold_instant
         self.n_fallbacks = 0
 
+    def finish(self) -> None:
+        """The model's rate at the held state, ``f(x̂_mid, u)`` — what the next state's residual
+        needs and the command does not: a node calls this after publishing the command (off
+        the round trip); otherwise the next :meth:`command` does it first."""
+        args = self._rate_args
+        if args is not None:
+            self._rate_args = None
+            self._rate_mid = self.predictor.rate(*args)
+
     def _observe(self, x: np.ndarray, dt: float | None, gap: bool) -> None:
         """The interval that ended at this state: the period estimate and the residual."""
+        self.finish()
         c = self.config.correction
         if dt is not None and dt > 0.0 and not gap:
             T = self.period.value
@@ -321,7 +332,7 @@ class Hold:
         self._observe(x, dt, gap)
         T = self.period.value
         if gap or T is None:
-            self._rate_mid = None
+            self._rate_mid = self._rate_args = None
             if gap:
                 self.n_fallbacks += 1
             return Evaluation(u=ev.u, xi_dot=ev.xi_dot, error=ev.error, reference=ev.reference,
@@ -330,21 +341,23 @@ class Hold:
         xi = controller.xi
         pred = self.predictor
         d = self.disturbance
+        flow = None
         if self.config.mode == "predictive":
             # a law whose closed loop on its own model is known in closed form predicts it
             # exactly (computed torque: ż = A z + d̂); the others by Runge–Kutta through the law
-            x_mid = controller.closed_loop_flow(t, x, ev, h, d)
-            if x_mid is not None:
-                xi_mid = xi
-            else:
+            flow = controller.closed_loop_held(t, x, ev, h, d)
+            if flow is None:
                 x_mid, xi_mid = pred.predict(t, x, xi, controller.evaluate, h, disturbance=d,
                                              first=ev)
         else:
             x_mid, xi_mid = pred.predict(t, x, xi, ev.u, h, disturbance=d, xi_dot=ev.xi_dot)
-        held = controller.evaluate(t + h, x_mid, controller.constrain_compensator(xi_mid))
+        if flow is not None:
+            x_mid, held = flow
+        else:
+            held = controller.evaluate(t + h, x_mid, controller.constrain_compensator(xi_mid))
         u = held.u
         if self.config.correction > 0.0:
-            self._rate_mid = pred.rate(t + h, x_mid, u)
+            self._rate_mid, self._rate_args = None, (t + h, x_mid, u)  # finish() computes it
         if self._refine and not controller.n_xi:
             # u_c(t + θT) between u_c(t) and u_c(t + T/2): a convex combination (θ ≤ 1/2), so
             # within any box limit both respect

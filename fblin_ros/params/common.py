@@ -16,6 +16,18 @@ CONTROLLER_NODE_PARAMS = (
           "'absolute': reference t = stamp", kind="string", check=one_of("relative", "absolute")),
     Param("diagnostics_period", 0.2, "seconds between /diagnostics messages when nothing "
           "changes [s]", minimum=0.0),
+    Param("message_io", "cdr", "'cdr': the loop's messages as CDR bytes where the node has a "
+          "CDR path — the same bytes on the wire, without an rclpy message's conversion (the "
+          "computed-torque node reads joint_states so and writes its command, telemetry and "
+          "state age so; the other joint-space and mobile controllers write their telemetry and "
+          "state age so); 'rclpy': rclpy messages throughout", kind="string",
+          check=one_of("cdr", "rclpy")),
+    Param("first_command_wait", 0.5, "the first command after a start (or a stamp reset) "
+          "waits at most this long for this node's graph to show a reader of the command topic "
+          "in the participant that sends the states — a command sent before the writer matched "
+          "that reader is lost, and a lockstep sim republishes its state and gets it twice; "
+          "behind a relay (no such reader) the wait runs out and the command goes; 0: at once "
+          "[s]", minimum=0.0),
     Param("telemetry_every", 1, "publish the reference/error/ξ telemetry every N-th control step "
           "(1: every step, 0: never)", kind="int", minimum=0),
     Param("safe_period", 0.0, "while the state is stale, send the safe command again every "
@@ -59,12 +71,14 @@ SIM_NODE_PARAMS = (
     Param("start_delay", 0.5, "lockstep without wait_for_recorder: wait this long after the "
           "peers appear, so every subscription (a recorder's too) is matched before the first "
           "state [s]", minimum=0.0),
-    Param("recorder_start_delay", 0.5, "lockstep with wait_for_recorder: wait this long after "
-          "the peers appear and the recorder reports every publisher matched [s]. The report "
-          "covers the recorder, not the controller's own writer: with 0.05 s (start-up 0.63-0.75 "
-          "s instead of 1.05-1.19 s) the first command was lost and answered twice after the "
-          "republish in 1 of 6-30 unicycle runs, with 0.2 s in 1 of 30; lower it if a duplicate "
-          "first command in the bag does not matter to you", minimum=0.0),
+    Param("recorder_start_delay", 0.05, "lockstep with wait_for_recorder: wait this long after "
+          "the peers appear and the recorder reports every publisher matched [s]. The "
+          "controller's own command writer is not covered by that report: our controllers hold "
+          "their first command until their graph shows the sim's command reader "
+          "(first_command_wait), so a short delay loses no command (at 0.05 s with "
+          "that wait: 0 duplicate first commands in 30 unicycle runs, against 1 in 6-30 "
+          "without it); raise it for a controller of your own without such a wait",
+          minimum=0.0),
     Param("wait_for_recorder", "", "lockstep and realtime: a recorder's status topic (e.g. "
           "/recorder/status); the first (lockstep) or first controlled (realtime) step waits "
           "until it reports every publisher matched, so the bag starts with the run, and "

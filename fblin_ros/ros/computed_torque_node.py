@@ -6,7 +6,9 @@ header stamp if set); publishes ``effort_controller/commands`` (std_msgs/Float64
 order of ``joints``, what ros2_control's JointGroupEffortController takes), then
 ``~/reference`` (JointTrajectory, one point: q_d, q̇_d, q̈_d), ``~/error`` (JointState: position
 = q − q_d, velocity = q̇ − q̇_d, effort = the command u [N·m]; stamped like the state it answers)
-and ``/diagnostics``. Telemetry is in URDF joint order. A trajectory's ``q_d`` is clipped into the
+and ``/diagnostics``. Telemetry is in URDF joint order. Under ``message_io: cdr`` (the default)
+joint_states is read from its CDR bytes and the command and telemetry are written as CDR bytes
+(:mod:`fblin_ros.ros.controller_node`). A trajectory's ``q_d`` is clipped into the
 URDF's position limits (WARN ``reference_clipped`` on ``/diagnostics``); a params-file reference
 outside them is refused at start. Bad or stale states: the ``safe_mode``
 command — ``hold`` (the default: gravity plus damping toward zero velocity, the model braked from
@@ -20,6 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from fblin_ros.bag.encoders import float64_multi_array_template
 from fblin_ros.params.manipulator import (COMPUTED_TORQUE_PARAMS, command_joints,
                                           computed_torque_from_params, joint_gains_from)
 from fblin_ros.plants.manipulator import wrap_to_pi
@@ -58,6 +61,7 @@ class ComputedTorqueNode(ControllerNode):
         self.traj_sub = self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY,
                                                  self._on_trajectory, 10)
         self._cmd = Float64MultiArray()
+        self._cmd_cdr = float64_multi_array_template(self.model.n)
         eig = np.round(self.controller.gains.eigenvalues(), 4)
         self.get_logger().info(f"computed torque on {self.joints}; closed-loop eigenvalues "
                                f"{eig.tolist()}")
@@ -69,9 +73,16 @@ class ComputedTorqueNode(ControllerNode):
     def parse_state(self, msg: JointState):
         return self.reader.read(msg)
 
+    def parse_state_cdr(self, buf: bytes):
+        return self.reader.read_cdr(buf)
+
     def publish_command(self, u: np.ndarray) -> None:
         order = self.command_order
-        self._cmd.data = (u if order is None else u[order]).tolist()
+        data = (u if order is None else u[order]).tolist()
+        if self.cdr_io:
+            self.cmd_pub.publish(self._cmd_cdr.fill(data))
+            return
+        self._cmd.data = data
         self.cmd_pub.publish(self._cmd)
 
     def on_reference_start(self, t: float, x: np.ndarray) -> None:

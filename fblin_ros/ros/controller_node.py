@@ -12,6 +12,14 @@ telemetry rate); a duplicate stamp is not acted on again (the last command is re
 lockstep sim that republishes a state is answered), an older one is dropped, both counted; a stamp
 ``stamp_reset`` or more behind the newest restarts the reference clock and the compensators with
 a WARN. ``delay_compensation: predict`` acts on the state predicted forward by its age.
+
+``message_io: cdr`` (the default): a node that implements :meth:`ControllerNode.parse_state_cdr`
+takes its state from a raw subscription (the CDR bytes, read with one ``struct`` call), and the
+state age and :class:`fblin_ros.ros.telemetry.Telemetry` go out as CDR bytes from templates — the
+bytes rclpy would send (tested), without its message conversions. The law's bookkeeping for the
+next state (``Controller.finish``) runs after the command is out. The first command after a start
+waits (at most ``first_command_wait``) until the node's graph shows the state sender's command
+reader.
 """
 from __future__ import annotations
 
@@ -23,8 +31,12 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
+from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import TimeReference
+
+from fblin_ros.bag.cdr import HEADER
+from fblin_ros.bag.encoders import time_reference_template
 
 from fblin_ros.laws.delay import DUPLICATE, NEW, RESET, DelayCompensator, StampMonitor
 from fblin_ros.laws.fill_in import FillIn
@@ -95,10 +107,16 @@ class ControllerNode(Node):
         self._safe_period = 0.0
         self._last_u: np.ndarray | None = None
         self.stamps = StampMonitor(self.params["stamp_reset"])
+        #: ``message_io: cdr``: telemetry and state age go out as CDR bytes; the state comes in
+        #: as CDR bytes too when the node reads them (:meth:`parse_state_cdr`)
+        self.cdr_io = self.params["message_io"] == "cdr"
+        self.raw_state = self.cdr_io and (type(self).parse_state_cdr
+                                          is not ControllerNode.parse_state_cdr)
         self.state_sub = self.create_subscription(state_type, state_topic, self._on_state,
-                                                  LATEST_QOS)
+                                                  LATEST_QOS, raw=self.raw_state)
         self.age_pub = self.create_publisher(TimeReference, topics.STATE_AGE, CONTROL_QOS)
         self._age_msg = TimeReference(source="received")
+        self._age_cdr = time_reference_template("received")
         #: the watchdog's stated latency [s] (steady clock: a sim's /clock stops when the sim does)
         self.watchdog_tick = min(WATCHDOG_TICK, self.params["state_timeout"] / 10.0)
         #: while stale, the safe command is sent again every this long [s] (``safe_period``;
@@ -113,6 +131,16 @@ class ControllerNode(Node):
         self._watchdog_period = self.params["state_timeout"]
         self._watchdog = self.create_timer(self._watchdog_period, self._on_watchdog,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # the first command waits for the state sender's command reader (first_command_wait)
+        self._peer_wait = self.params["first_command_wait"]
+        self._peer_heard = self._peer_wait <= 0.0
+        self._peer_wait_start: float | None = None
+        self._deferred_u: np.ndarray | None = None
+        self._peer_timer = self.create_timer(0.001, self._on_peer_timer,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._peer_timer.cancel()
+        #: seconds the first command waited for the state sender's command reader (None: none yet)
+        self.peer_wait: float | None = None
         #: dead-reckoned commands for lost states (``fill_in`` > 0; :mod:`fblin_ros.laws.fill_in`)
         self._fill: FillIn | None = None
         self._fill_timer = None
@@ -140,6 +168,11 @@ class ControllerNode(Node):
 
     # -- to implement -------------------------------------------------------------------------
     def parse_state(self, msg) -> tuple[float, np.ndarray]:
+        raise NotImplementedError
+
+    def parse_state_cdr(self, buf: bytes) -> tuple[float, np.ndarray, tuple[int, int]]:
+        """:meth:`parse_state` of the state's CDR bytes, plus its stamp ``(sec, nanosec)``; a node
+        that implements it gets its state from a raw subscription under ``message_io: cdr``."""
         raise NotImplementedError
 
     def publish_command(self, u: np.ndarray) -> None:
@@ -170,9 +203,11 @@ class ControllerNode(Node):
         self.publish_safe_command()
 
     def publish_telemetry(self, msg, t: float, ev) -> None:
-        """Reference, error and compensator topics through :attr:`telemetry`, if set."""
+        """Reference, error and compensator topics through :attr:`telemetry`, if set (``msg``:
+        the state message, or its CDR bytes under a raw subscription)."""
         if self.telemetry is not None:
-            self.telemetry.publish(msg.header.stamp, ev, self.controller.xi)
+            stamp = HEADER.unpack_from(msg, 4) if self.raw_state else msg.header.stamp
+            self.telemetry.publish(stamp, ev, self.controller.xi)
 
     def on_reference_start(self, t: float, x: np.ndarray) -> None:
         """Called when the reference clock (re)starts — the first state, or after a stamp that
@@ -219,9 +254,13 @@ class ControllerNode(Node):
                                   throttle_duration_sec=1.0)
 
     def _on_state(self, msg) -> None:
-        stamp = getattr(getattr(msg, "header", None), "stamp", None)
+        recv_ns = time.time_ns()
         try:
-            t_abs, x = self.parse_state(msg)
+            if self.raw_state:
+                t_abs, x, stamp = self.parse_state_cdr(msg)
+            else:
+                stamp = getattr(getattr(msg, "header", None), "stamp", None)
+                t_abs, x = self.parse_state(msg)
             # a NaN or inf anywhere makes the sum non-finite (plain floats: a numpy reduction
             # costs more than the whole sum on a robot's state)
             if not math.isfinite(sum(x.tolist())):
@@ -229,7 +268,7 @@ class ControllerNode(Node):
             if not math.isfinite(t_abs):
                 raise StateError("the state stamp is not finite")
         except StateError as exc:
-            self._reject(str(exc), stamp)
+            self._reject(str(exc), None if self.raw_state else stamp)
             return
         kind = self.stamps.classify(t_abs)
         if kind != NEW:
@@ -243,15 +282,16 @@ class ControllerNode(Node):
             if kind != RESET:
                 return  # out of order: dropped (counted)
             self._restart(t_abs)
-        now = self._now()
-        age = now - t_abs
-        self.stamps.accept(t_abs, age)
+        comp = self._compensator
+        if comp is not None:  # the age is needed before the law; else after the command
+            now = self._now(recv_ns)
+            age = now - t_abs
+            self.stamps.accept(t_abs, age)
         if self.t0 is None:
             self.t0 = t_abs if self.params["reference_time"] == "relative" else 0.0
             self.controller.reset(t_abs - self.t0, x)
             self.on_reference_start(t_abs - self.t0, x)
         t = t_abs - self.t0
-        comp = self._compensator
         late = False
         if comp is not None:
             h = comp.horizon(age)
@@ -262,15 +302,27 @@ class ControllerNode(Node):
         try:
             ev = self.controller.update(t, x)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            if comp is None:
+                self.stamps.accept(t_abs, self._now(recv_ns) - t_abs)
             self._reject(f"the law failed: {exc}", stamp)
             return
         if not math.isfinite(sum(ev.u.tolist())):
+            if comp is None:
+                self.stamps.accept(t_abs, self._now(recv_ns) - t_abs)
             self._reject("the law returned a non-finite command", stamp)
             return
-        self.publish_command(ev.u)  # first: telemetry must not delay the loop
+        if self._peer_heard or self._peer_hears_commands():
+            self.publish_command(ev.u)  # first: telemetry must not delay the loop
+            self._deferred_u = None
+        else:
+            self._defer_command(ev.u)
+        self.controller.finish()  # the law's bookkeeping for the next state, off the round trip
         self._last_u = ev.u
         if comp is not None:
             comp.record(t, ev.u)  # sent now (controller time)
+        else:
+            now = self._now(recv_ns)
+            self.stamps.accept(t_abs, now - t_abs)
         self._last_valid_wall = time.monotonic()
         self._safe_start = None
         recovered = self.stale
@@ -284,11 +336,7 @@ class ControllerNode(Node):
         if every and self.n_updates % every == 0:
             self.publish_telemetry(msg, t, ev)
             if stamp is not None:
-                m = self._age_msg
-                m.header.stamp = stamp
-                m.time_ref.sec, ns = divmod(int(round(now * 1e9)), 1_000_000_000)
-                m.time_ref.nanosec = ns
-                self.age_pub.publish(m)
+                self._publish_age(stamp, now)
         if ev.status.get("hold_fallback"):
             self.get_logger().warning(
                 f"a gap of more than max_gap = {self.controller.max_gap:g} s between states: "
@@ -300,14 +348,30 @@ class ControllerNode(Node):
             level, text, values = self.status_values(ev)
             self.diag.report(level, text, values, stamp)
 
-    def _now(self) -> float:
-        """The node clock now [s]: the system clock read directly unless simulated time is on
+    def _publish_age(self, stamp, now: float) -> None:
+        """``~/state_age``: header stamp = the state's (a Time message or ``(sec, nanosec)``),
+        ``time_ref`` = when it was received (``now`` [s], the node clock)."""
+        sec, ns = divmod(int(round(now * 1e9)), 1_000_000_000)
+        if self.cdr_io:
+            if not isinstance(stamp, tuple):
+                stamp = (stamp.sec, stamp.nanosec)
+            self.age_pub.publish(self._age_cdr.fill(stamp, (sec, ns)))
+            return
+        m = self._age_msg
+        m.header.stamp = stamp if not isinstance(stamp, tuple) else TimeMsg(sec=stamp[0],
+                                                                           nanosec=stamp[1])
+        m.time_ref.sec, m.time_ref.nanosec = sec, ns
+        self.age_pub.publish(m)
+
+    def _now(self, wall_ns: int | None = None) -> float:
+        """The node clock now [s] — or at ``wall_ns`` (a ``time.time_ns()`` taken earlier, the
+        state's receive time) unless simulated time is on: the system clock read directly
         (rclpy's ``Clock.now()`` builds two objects per call; ROS time without /clock is the
         system time)."""
         clock = self.get_clock()
         if clock.clock_type == ClockType.ROS_TIME and clock.ros_time_is_active:
             return clock.now().nanoseconds * 1e-9
-        return time.time_ns() * 1e-9
+        return (time.time_ns() if wall_ns is None else wall_ns) * 1e-9
 
     def _make_compensator(self) -> DelayCompensator:
         try:
@@ -326,10 +390,56 @@ class ControllerNode(Node):
                          {"stamp": t_abs, "previous_time": newest,
                           "stamp_resets": self.stamps.counts[RESET]})
         self.t0 = None
+        # a new sender, perhaps: its command reader is waited for
+        self._peer_heard = self._peer_wait <= 0.0
+        self._peer_wait_start = None
         if self._compensator is not None:
             self._compensator.reset()
         if self._fill is not None:
             self._fill.reset()
+
+    # -- the first command: the state sender must hear it -------------------------------------
+    def _peer_hears_commands(self) -> bool:
+        """Whether this node's graph shows a reader of the command topic in a participant that
+        publishes the state topic (endpoint gids share the participant's 12-byte GUID prefix);
+        true, and not asked again until a stamp reset, once it does or after
+        ``first_command_wait``."""
+        pub = getattr(self, "cmd_pub", None)
+        now = time.monotonic()
+        if self._peer_wait_start is None:
+            self._peer_wait_start = now
+        heard = pub is None
+        if not heard:
+            senders = {bytes(i.endpoint_gid[:12]) for i in
+                       self.get_publishers_info_by_topic(self.state_sub.topic_name)}
+            heard = any(bytes(i.endpoint_gid[:12]) in senders for i in
+                        self.get_subscriptions_info_by_topic(pub.topic_name))
+        waited = now - self._peer_wait_start
+        if heard or waited >= self._peer_wait:
+            self._peer_heard = True
+            self.peer_wait = waited
+            if not heard:
+                self.get_logger().info(
+                    f"no reader of {pub.topic_name} in the participant sending "
+                    f"{self.state_sub.topic_name} after {self._peer_wait:g} s (a relay between?): "
+                    "commanding anyway")
+        return self._peer_heard
+
+    def _defer_command(self, u: np.ndarray) -> None:
+        """Hold the first command until the state sender can hear it (checked every ms)."""
+        self._deferred_u = u
+        if self._peer_timer.is_canceled():
+            self._peer_timer.reset()
+
+    def _on_peer_timer(self) -> None:
+        if self._deferred_u is None:
+            self._peer_timer.cancel()
+            return
+        if self._peer_heard or self._peer_hears_commands():
+            self._peer_timer.cancel()
+            u, self._deferred_u = self._deferred_u, None
+            if not self.stale:
+                self.publish_command(u)
 
     def _flags_changed(self, ev) -> bool:
         flags = tuple(k for k, v in ev.status.items() if isinstance(v, bool) and v)

@@ -2,6 +2,7 @@
 them with ``np.asarray``: (de)serialization costs more than the dynamics here."""
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 
 import numpy as np
@@ -9,6 +10,11 @@ from builtin_interfaces.msg import Duration, Time as TimeMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from fblin_ros.bag.cdr import JointStateDecoder
+
+#: the CDR encapsulation a raw message must start with to be read here: classic CDR, little-endian
+CDR_LE = b"\x00\x01"
 
 
 class StateError(ValueError):
@@ -47,6 +53,7 @@ class JointStateReader:
         self.joints = tuple(joints)
         self._names: tuple[str, ...] | None = None
         self._idx: np.ndarray | None = None
+        self._decoder = JointStateDecoder()
 
     def _index(self, names: Sequence[str]) -> np.ndarray:
         key = tuple(names)
@@ -64,17 +71,41 @@ class JointStateReader:
         return self._idx
 
     def read(self, msg: JointState) -> tuple[float, np.ndarray]:
-        idx = self._index(msg.name)
-        pos, vel = msg.position, msg.velocity
+        # array('d') + array('d') is one C concatenation, then one copy into numpy
+        return stamp_to_sec(msg.header.stamp), self._state(msg.name, msg.position, msg.velocity)
+
+    def read_cdr(self, buf: bytes) -> tuple[float, np.ndarray, tuple[int, int]]:
+        """:meth:`read` of the CDR bytes of a JointState (a raw subscription's message), plus the
+        stamp ``(sec, nanosec)``: the same numbers without an rclpy message — a stream whose frame
+        and names do not change is one ``struct`` call (:class:`JointStateDecoder`). Bytes that
+        are not a JointState raise :class:`StateError`; a big-endian message is read by rclpy."""
+        if buf[:2] != CDR_LE:
+            return self._read_foreign(buf)
+        try:
+            stamp_ns, names, pos, vel, _ = self._decoder(buf)
+        except (struct.error, IndexError, UnicodeDecodeError) as exc:
+            raise StateError(f"malformed joint_states ({len(buf)} bytes of CDR): {exc}") from None
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        return sec + nsec * 1e-9, self._state(names, pos, vel), (sec, nsec)
+
+    def _read_foreign(self, buf: bytes) -> tuple[float, np.ndarray, tuple[int, int]]:
+        from rclpy.serialization import deserialize_message
+
+        try:
+            msg = deserialize_message(buf, JointState)
+        except Exception as exc:  # rclpy raises its own error types
+            raise StateError(f"malformed joint_states ({len(buf)} bytes): {exc}") from None
+        t, x = self.read(msg)
+        return t, x, (msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+    def _state(self, names, pos, vel) -> np.ndarray:
+        idx = self._index(names)
         n = len(self._names)
         if len(pos) != n or len(vel) != n:
             raise StateError(f"joint_states has {n} names but {len(pos)} positions and "
                              f"{len(vel)} velocities")
-        # array('d') + array('d') is one C concatenation, then one copy into numpy
         x = np.array(pos + vel, dtype=float)
-        if idx is not None:
-            x = x[idx]
-        return stamp_to_sec(msg.header.stamp), x
+        return x if idx is None else x[idx]
 
 
 def joint_state(t: float, names: Sequence[str], q: np.ndarray, v: np.ndarray,

@@ -36,8 +36,9 @@ class DiagnosticsReporter:
         return time.monotonic() - self._t_last >= self.period
 
     def report(self, level: int, message: str, values: dict[str, Any] | None = None,
-               stamp: TimeMsg | None = None) -> bool:
-        """Publish if due; returns whether a message went out."""
+               stamp: TimeMsg | tuple[int, int] | None = None) -> bool:
+        """Publish if due; returns whether a message went out (``stamp``: a Time message or
+        ``(sec, nanosec)``; default the node's clock now)."""
         now = time.monotonic()
         changed = (level, message) != self._last
         if not changed and now - self._t_last < self.period:
@@ -50,7 +51,11 @@ class DiagnosticsReporter:
         if values:
             status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
         arr = DiagnosticArray(status=[status])
-        arr.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
+        if stamp is None:
+            stamp = self.node.get_clock().now().to_msg()
+        elif isinstance(stamp, tuple):
+            stamp = TimeMsg(sec=stamp[0], nanosec=stamp[1])
+        arr.header.stamp = stamp
         self.pub.publish(arr)
         return True
 

@@ -12,7 +12,10 @@ After the command, a controller publishes (each stamped like the state it answer
 
 The messages are allocated once and refilled; arrays go in as ``array('d')``, which the generated
 setters take without a per-element check (a third of the cost of new messages from lists). The
-layout equals :func:`fblin_ros.ros.conversions.reference_point` / ``joint_state`` (tested).
+layout equals :func:`fblin_ros.ros.conversions.reference_point` / ``joint_state`` (tested). Under
+a node's ``message_io: cdr`` :meth:`Telemetry.publish` sends the same messages as CDR bytes from
+templates (:class:`fblin_ros.bag.encoders.CdrTemplate`: the bytes rclpy would send, for a fifth of
+the cost).
 
 The general-model controller, whose contract is std_msgs/Float64MultiArray throughout, publishes
 the same three facts as labeled arrays stamped in their first entry (:class:`ArrayTelemetry`):
@@ -28,6 +31,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from fblin_ros.bag.encoders import joint_state_template, joint_trajectory_point_template
 from fblin_ros.ros import topics
 from fblin_ros.ros.qos import CONTROL_QOS
 
@@ -60,6 +64,7 @@ class Telemetry:
         Names of the compensator ``ξ``; ``None`` for a static law (no ``~/xi``).
     node : Node, optional
         Creates the publishers (``publish``); without one, ``fill`` builds the messages only.
+        A node whose ``cdr_io`` is true (``message_io: cdr``) gets them as CDR bytes.
     """
 
     def __init__(self, reference_names: Sequence[str], error_names: Sequence[str],
@@ -76,6 +81,9 @@ class Telemetry:
         self._effort = effort
         self._n_err = len(error_names)
         self.ref_pub = self.err_pub = self.xi_pub = None
+        #: publish CDR bytes (the node's ``message_io: cdr``); templates per message size
+        self.cdr = bool(getattr(node, "cdr_io", False))
+        self._templates: dict[tuple, object] = {}
         if node is not None:
             self.ref_pub = node.create_publisher(JointTrajectory, topics.REFERENCE, CONTROL_QOS)
             self.err_pub = node.create_publisher(JointState, topics.ERROR, CONTROL_QOS)
@@ -115,12 +123,56 @@ class Telemetry:
         return self.ref, err, self.xi
 
     def publish(self, stamp, ev, xi=None) -> None:
-        """``fill`` and publish on the node's telemetry topics."""
+        """``fill`` and publish on the node's telemetry topics (``stamp``: a Time message, or
+        ``(sec, nanosec)`` under CDR)."""
+        if self.cdr:
+            self._publish_cdr(stamp, ev, xi)
+            return
         ref, err, xi_msg = self.fill(stamp, ev, xi)
         self.ref_pub.publish(ref)
         self.err_pub.publish(err)
         if xi_msg is not None:
             self.xi_pub.publish(xi_msg)
+
+    def fill_cdr(self, stamp, ev, xi=None) -> tuple[bytes, bytes, bytes | None]:
+        """:meth:`fill` as CDR bytes: the three messages' serialized form."""
+        if not isinstance(stamp, tuple):
+            stamp = (stamp.sec, stamp.nanosec)
+        r = ev.reference
+        rows = (r[0].tolist(), r[1].tolist(), r[2].tolist())
+        z = ev.error.tolist()
+        pos, vel = self._pos(z), self._vel(z)
+        u = ev.u.tolist() if (self._effort == ALWAYS or (
+            self._effort == IF_SAME_SIZE and ev.u.size == self._n_err)) else []
+        xis = (xi.tolist(), ev.xi_dot.tolist()) if self.xi is not None else ((), ())
+        key = (len(rows[0]), len(rows[1]), len(rows[2]), len(pos), len(vel), len(u),
+               len(xis[0]), len(xis[1]))
+        tpl = self._templates.get(key)
+        if tpl is None:
+            tpl = self._templates[key] = self._make_templates(key)
+        ref_t, err_t, xi_t = tpl
+        ref = ref_t.fill(stamp, *(row for row in rows if row))
+        err = err_t.fill(stamp, *(v for v in (pos, vel, u) if v))
+        xi_b = None
+        if xi_t is not None:
+            xi_b = xi_t.fill(stamp, *(v for v in xis if v))
+        return ref, err, xi_b
+
+    def _make_templates(self, key: tuple) -> tuple:
+        n0, n1, n2, n_pos, n_vel, n_u, n_xi, n_xi_dot = key
+        ref = joint_trajectory_point_template(self.ref.joint_names, n0, n1, n2)
+        err = joint_state_template(self.err.name, n_pos, n_vel, n_u)
+        xi = None
+        if self.xi is not None:
+            xi = joint_state_template(self.xi.name, n_xi, n_xi_dot, 0)
+        return ref, err, xi
+
+    def _publish_cdr(self, stamp, ev, xi) -> None:
+        ref, err, xi_b = self.fill_cdr(stamp, ev, xi)
+        self.ref_pub.publish(ref)
+        self.err_pub.publish(err)
+        if xi_b is not None:
+            self.xi_pub.publish(xi_b)
 
 
 def labeled_array(label: str, size: int) -> Float64MultiArray:
