@@ -136,6 +136,14 @@ def test_closed_form_flow_equals_the_integrated_closed_loop(damped):
                                      disturbance=d)
             # measured: 4e-16 to 4e-15 (RK4's own error at these steps is below round-off)
             assert np.abs(flow - xs).max() <= 1e-12, h
+            # the fused held evaluation: the law at the flow's state, its error the flow's own
+            x_h, held = ctl.closed_loop_held(t, x, ev, h, d)
+            twin = ctl.evaluate(t + h, flow, np.zeros(0))
+            np.testing.assert_array_equal(x_h, flow)
+            np.testing.assert_allclose(held.error, twin.error, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(held.u, twin.u, rtol=1e-12, atol=1e-10)
+            np.testing.assert_array_equal(held.reference, twin.reference)
+            assert held.status == twin.status
 
 
 def test_closed_form_flow_is_not_used_where_the_loop_is_not_linear():
@@ -146,6 +154,7 @@ def test_closed_form_flow_is_not_used_where_the_loop_is_not_linear():
     ev = ctl.evaluate(0.0, x, np.zeros(0))
     assert ev.status["saturated"]
     assert ctl.closed_loop_flow(0.0, x, ev, 5e-4, None) is None
+    assert ctl.closed_loop_held(0.0, x, ev, 5e-4, None) is None
     pd = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
                                   law="pd_gravity")
     x = np.concatenate([OFFSET, np.zeros(7)])
@@ -208,3 +217,25 @@ def test_the_controller_node_imports_no_scipy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]", out
+
+
+def test_finish_after_the_command_gives_the_same_commands_as_without_it():
+    """``Controller.finish`` (a node calls it once the command is out) only moves the predictive
+    hold's model rate off the round trip: commands are bit-identical with and without it."""
+    model = ManipulatorModel.from_urdf(PANDA)
+    ref = JointSinusoid(offset=OFFSET, amplitude=0.3, frequency=0.4)
+    ctls = [ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
+                                     hold="predictive") for _ in range(2)]
+    rng = np.random.default_rng(4)
+    x0 = np.concatenate([ref.derivatives(0.0)[0] + 0.01, np.zeros(7)])
+    for c in ctls:
+        c.reset(0.0, x0)
+    for k in range(1, 200):
+        t = k * 1e-3
+        x = np.concatenate([ref.derivatives(t)[0] + rng.normal(0, 1e-3, 7),
+                            ref.derivatives(t)[1] + rng.normal(0, 1e-3, 7)])
+        a, b = ctls[0].update(t, x), ctls[1].update(t, x)
+        ctls[0].finish()
+        np.testing.assert_array_equal(a.u, b.u)
+    assert ctls[1].model_correction is not None  # the correction ran in both
+    np.testing.assert_array_equal(ctls[0].model_correction, ctls[1].model_correction)

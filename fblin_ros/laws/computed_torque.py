@@ -231,15 +231,22 @@ class ComputedTorqueController(Controller):
         What the predictive hold's Runge–Kutta prediction approximates, for one matrix
         product. ``None`` — integrate instead — while the command saturates, the reference is
         clipped, or the law is ``pd_gravity`` (the loop is not linear then)."""
+        flow = self._error_flow(t, ev, h, disturbance)
+        if flow is None:
+            return None
+        z, ref = flow
+        return z + ref[:2].reshape(-1)
+
+    def _error_flow(self, t: float, ev: Evaluation, h: float, disturbance: np.ndarray | None):
+        """``(z(t + h) = Φ z + Γ d, the reference at t + h)``, or ``None`` where the loop is not
+        linear (:meth:`closed_loop_flow`)."""
         if self.law is not computed_torque or self._clip or ev.status.get("saturated"):
             return None
         Phi, Gamma = self._flow_matrices(h)
         z = Phi @ ev.error
         if disturbance is not None:
             z += Gamma @ disturbance
-        ref = self.reference.derivatives(t + h)
-        z += ref[:2].reshape(-1)
-        return z
+        return z, self.reference.derivatives(t + h)
 
     def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
                          disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
@@ -247,13 +254,10 @@ class ComputedTorqueController(Controller):
         flow's ``z = Φ e + Γ d`` itself (``x_h − x_d`` without the round trip through ``x_h``)
         and the reference is evaluated once — the predictive hold's second law evaluation for
         the cost of its RNEA and a few array operations."""
-        if self.law is not computed_torque or self._clip or ev.status.get("saturated"):
+        flow = self._error_flow(t, ev, h, disturbance)
+        if flow is None:
             return None
-        Phi, Gamma = self._flow_matrices(h)
-        z = Phi @ ev.error
-        if disturbance is not None:
-            z += Gamma @ disturbance
-        ref = self.reference.derivatives(t + h)
+        z, ref = flow
         x_h = z + ref[:2].reshape(-1)
         u = computed_torque_error(self.model, x_h, z, ref, self.gains)
         u, status = self._saturate(u)
