@@ -133,25 +133,29 @@ def _supervise(phase: Phase, procs: dict[str, subprocess.Popen], timeout: float)
         t.join(5)
 
 
-def _params(out: Path, duration: float, controller: dict | None = None) -> Path:
+def _params(out: Path, duration: float, controller: dict | None = None,
+            realtime_priority: int = 0) -> Path:
     doc = yaml.safe_load(paths.resolve_params_file(CONFIG).read_text())
     for section in doc.values():
         p = section["ros__parameters"]
         if "urdf" in p:
             p["urdf"] = str(paths.resolve_path(p["urdf"], what="URDF"))
     sim = doc["manipulator_sim"]["ros__parameters"]
-    sim.update(mode="realtime", duration=float(duration))
-    doc["computed_torque"]["ros__parameters"].update(controller or {})
+    sim.update(mode="realtime", duration=float(duration), realtime_priority=realtime_priority)
+    ctl = doc["computed_torque"]["ros__parameters"]
+    ctl.update(realtime_priority=realtime_priority)
+    ctl.update(controller or {})
     path = out / "soak_params.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
 
 
 def run_loop(out: Path, duration: float, env: dict[str, str],
-             controller: dict | None = None) -> tuple[Phase, Path]:
+             controller: dict | None = None, realtime_priority: int = 0) -> tuple[Phase, Path]:
     """``fblin run`` of the two-link CT loop in realtime for ``duration`` s of controlled time
-    (``controller``: parameters that override the config's ``computed_torque`` section)."""
-    params = _params(out, duration, controller)
+    (``controller``: parameters that override the config's ``computed_torque`` section; sim and
+    controller at ``realtime_priority``, the recorder at normal priority)."""
+    params = _params(out, duration, controller, realtime_priority)
     bag = out / "bag"
     phase = Phase("computed_torque + recorder")
     proc = subprocess.Popen([sys.executable, "-m", "fblin_ros.cli", "run", str(params), "--bag",
@@ -161,15 +165,18 @@ def run_loop(out: Path, duration: float, env: dict[str, str],
     return phase, bag
 
 
-def run_echo(out: Path, duration: float, env: dict[str, str]) -> Phase:
-    """The same sim (realtime, 1 kHz) answered by the bare echo, no recorder."""
-    params = _params(out, duration)
+def run_echo(out: Path, duration: float, env: dict[str, str], realtime_priority: int = 0
+             ) -> Phase:
+    """The same sim (realtime, 1 kHz) answered by the bare echo, no recorder (both at
+    ``realtime_priority``)."""
+    params = _params(out, duration, realtime_priority=realtime_priority)
     phase = Phase("bare echo")
     sim = subprocess.Popen([sys.executable, "-m", "fblin_ros.ros.manipulator_sim_node",
                             "--ros-args", "--params-file", str(params), "-p",
                             "wait_for_recorder:=''"], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT)
-    echo = subprocess.Popen([sys.executable, "-m", "fblin_ros.benchmarks._echo"], env=env,
+    echo = subprocess.Popen([sys.executable, "-m", "fblin_ros.benchmarks._echo", "--ros-args",
+                             "-p", f"realtime_priority:={realtime_priority}"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     procs = {"manipulator_sim": sim, "echo": echo}
 
@@ -203,8 +210,9 @@ def check_bag(bag: Path) -> tuple[bool, dict[str, int], str]:
 
 
 def soak(duration: float = 600.0, echo_duration: float = 45.0, out: Path | None = None,
-         warmup: float | None = None) -> dict:
-    """Run both phases; returns the figures (printed by :func:`main`)."""
+         warmup: float | None = None, realtime_priority: int = 0) -> dict:
+    """Run both phases; returns the figures (printed by :func:`main`). ``realtime_priority``:
+    SCHED_FIFO for the loop's nodes (sim and controller; sim and echo), 0: normal."""
     out = Path(out or Path("bags") / time.strftime("soak_%Y-%m-%d_%H-%M-%S"))
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -215,21 +223,24 @@ def soak(duration: float = 600.0, echo_duration: float = 45.0, out: Path | None 
 
     env = discovery_environment(env)
     (out / "loop").mkdir()
-    loop, bag = run_loop(out / "loop", duration, env)
+    loop, bag = run_loop(out / "loop", duration, env, realtime_priority=realtime_priority)
     (out / "loop" / "output.log").write_text("\n".join(loop.output) + "\n")
     (out / "loop" / "rss.csv").write_text("process,t_s,rss_kB\n" + "".join(
         f"{name},{t:.1f},{kb}\n" for name, samples in loop.rss.items() for t, kb in samples))
     complete, counts, note = check_bag(bag) if bag.is_dir() else (False, {}, "no bag")
     (out / "echo").mkdir()
-    echo = run_echo(out / "echo", echo_duration, env)
+    echo = run_echo(out / "echo", echo_duration, env, realtime_priority)
     (out / "echo" / "output.log").write_text("\n".join(echo.output) + "\n")
     return {"loop": loop, "echo": echo, "bag": bag, "bag_complete": complete,
             "bag_counts": counts, "bag_note": note, "warmup": warmup, "duration": duration,
-            "echo_duration": echo_duration}
+            "echo_duration": echo_duration, "realtime_priority": realtime_priority}
 
 
 def report(res: dict) -> str:
-    lines = []
+    prio = res.get("realtime_priority", 0)
+    lines = [f"== scheduling: sim, controller and echo at "
+             + (f"SCHED_FIFO {prio} (the recorder at normal priority)" if prio else
+                "normal priority")]
     for key in ("loop", "echo"):
         ph: Phase = res[key]
         d = res["duration"] if key == "loop" else res["echo_duration"]
@@ -272,8 +283,11 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=600.0, help="controlled time [s]")
     ap.add_argument("--echo", type=float, default=45.0, help="the bare echo's run [s]")
     ap.add_argument("--out", help="output directory (default bags/soak_<time>)")
+    ap.add_argument("--realtime-priority", type=int, default=50, metavar="N",
+                    help="SCHED_FIFO priority of the loop's nodes, as a robot's control loop "
+                         "runs (ros2_control's default 50); 0: normal priority (default 50)")
     args = ap.parse_args(argv)
-    res = soak(args.duration, args.echo, args.out)
+    res = soak(args.duration, args.echo, args.out, realtime_priority=args.realtime_priority)
     print(report(res), flush=True)
     crashed = any(c != 0 for ph in (res["loop"], res["echo"]) for c in ph.codes.values())
     return 1 if crashed or not res["bag_complete"] else 0

@@ -16,6 +16,8 @@ class EchoNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("echo", **kwargs)
+        # treated like the loop's nodes when they get it (the soak gives both SCHED_FIFO)
+        self.declare_parameter("realtime_priority", 0)
         self.pub = self.create_publisher(Float64MultiArray, topics.EFFORT_COMMANDS,
                                          CONTROL_QOS)
         self.msg = Float64MultiArray()

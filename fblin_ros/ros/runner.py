@@ -8,8 +8,10 @@ stalls 20+ ms, so objects made at start-up are frozen out of the collector.
 from __future__ import annotations
 
 import gc
+import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 
@@ -59,15 +61,64 @@ def _flush(node: Node, timeout: float = 1.0) -> None:
             pass
 
 
-def _warm(modules: Sequence[str]) -> None:
+def set_realtime_priority(priority: int, skip: Sequence[int] = ()) -> tuple[int, str | None]:
+    """``SCHED_FIFO`` at ``priority`` (1–99) for every thread of this process but the native ids
+    in ``skip``: the executor's and the DDS threads rclpy started. Returns ``(threads set, why
+    not)`` — ``why`` is None when every thread got it (Linux with CAP_SYS_NICE or an rtprio
+    limit ≥ ``priority``), else the reason, and every thread keeps (or is given back) normal
+    scheduling."""
+    if not hasattr(os, "sched_setscheduler"):
+        return 0, "SCHED_FIFO is not available on this OS"
+    param = os.sched_param(int(priority))
+    n = 0
+    for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+        if tid in skip:
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            n += 1
+        except ProcessLookupError:  # a thread that has just ended
+            continue
+        except OSError as exc:
+            if n:
+                _normal_scheduling()  # all or nothing
+            return 0, (f"{exc.strerror}: SCHED_FIFO {priority} needs CAP_SYS_NICE or an rtprio "
+                       f"limit of at least {priority} (ulimit -r)")
+    return n, None
+
+
+def _apply_realtime_priority(node: Node, skip: Sequence[int]) -> None:
+    """The node's ``realtime_priority`` parameter (0 or undeclared: nothing), logged."""
+    if not node.has_parameter("realtime_priority"):
+        return
+    prio = int(node.get_parameter("realtime_priority").value or 0)
+    if prio <= 0:
+        return
+    n, why = set_realtime_priority(prio, skip)
+    if why is None:
+        node.get_logger().info(f"realtime_priority: SCHED_FIFO {prio} on {n} thread(s)")
+    else:
+        node.get_logger().warning(f"realtime_priority {prio} not applied ({why}); running at "
+                                  "normal priority")
+
+
+def _normal_scheduling() -> None:
+    """Every thread of this process back to SCHED_OTHER (after a partial SCHED_FIFO)."""
+    for tid in (int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+
+
+def _warm(modules: Sequence[str]) -> threading.Thread | None:
     """Import ``modules`` in a daemon thread: what a node needs only on a rare message (scipy's
     spline for a received trajectory) loads while it waits for its first state, off the
     start-up's path; a callback that needs it first waits on the import lock, never imports
     twice."""
     if not modules:
-        return
+        return None
     import importlib
-    import threading
 
     def load():
         # an import makes tens of thousands of objects that live as long as the process: no
@@ -83,7 +134,9 @@ def _warm(modules: Sequence[str]) -> None:
         finally:
             gc.freeze()
             gc.enable()
-    threading.Thread(target=load, name="warm-imports", daemon=True).start()
+    thread = threading.Thread(target=load, name="warm-imports", daemon=True)
+    thread.start()
+    return thread
 
 
 #: the line the runner prints at the end of the loop with its garbage collections
@@ -129,9 +182,11 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
                 print(f"[fatal] {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
                 return 2
             raise
-        _warm(getattr(node, "warm_imports", ()))
+        warm = _warm(getattr(node, "warm_imports", ()))
         ex = make_executor(executor)
         ex.add_node(node)
+        # the loop's threads at SCHED_FIFO, if asked; not the background imports
+        _apply_realtime_priority(node, () if warm is None else (warm.native_id,))
         gc.collect()
         gc.freeze()  # start-up objects never scanned again: a full collection stays short
         gc_start = [g["collections"] for g in gc.get_stats()]
