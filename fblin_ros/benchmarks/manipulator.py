@@ -213,9 +213,15 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=(),
     return np.array(rtts), state["missed"], state["k"]
 
 
-def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, ...] = ()):
+def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, ...] = (),
+                realtime_priority: int = 0):
+    """Round trips of ``kind`` (controller or echo) ``where`` (one or two processes); with
+    ``realtime_priority`` the responder and this process (the ping and its DDS threads) run at
+    SCHED_FIFO, as a robot's loop."""
     import rclpy
     from rclpy.context import Context
+
+    from fblin_ros.ros.runner import normal_scheduling, set_realtime_priority
 
     dom = 150 + (os.getpid() % 50)
     env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -224,7 +230,8 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
     params = ["-p", f"urdf:={CONFIG / 'robots/panda_arm.urdf'}", "-p", "kp:=[100.0]",
               "-p", "kd:=[20.0]", "-p", "reference.type:=setpoint", "-p",
               f"reference.offset:={PANDA_SETPOINT}", "-p",
-              "diagnostics_period:=0.5", "-p", "state_timeout:=5.0", *extra]
+              "diagnostics_period:=0.5", "-p", "state_timeout:=5.0", "-p",
+              f"realtime_priority:={realtime_priority}", *extra]
     module = ("fblin_ros.ros.computed_torque_node" if kind == "controller"
               else "fblin_ros.benchmarks._echo")
     ctx = Context()
@@ -234,8 +241,11 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
         proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *params], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
+            if realtime_priority:
+                set_realtime_priority(realtime_priority)
             rtts, missed, sent = _ping(ctx, 7, names, duration, position=PANDA_SETPOINT)
         finally:
+            normal_scheduling()
             proc.send_signal(2)
             proc.wait(10)
             rclpy.try_shutdown(context=ctx)
@@ -250,9 +260,12 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
 
             node = EchoNode(context=ctx)
         try:
+            if realtime_priority:
+                set_realtime_priority(realtime_priority)
             rtts, missed, sent = _ping(ctx, 7, names, duration, executor_nodes=(node,),
                                        position=PANDA_SETPOINT)
         finally:
+            normal_scheduling()
             node.destroy_node()
             rclpy.try_shutdown(context=ctx)
     return rtts, missed, sent
@@ -285,6 +298,7 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
         p99 = {k: float(np.median(v)) for k, v in p99s.items()}
         ratio = float(np.median(np.array(p50s["controller"]) / np.array(p50s["echo"])))
         ratio_nt = float(np.median(np.array(p50s["no telemetry"]) / np.array(p50s["echo"])))
+        ratio99 = float(np.median(np.array(p99s["controller"]) / np.array(p99s["echo"])))
         rows += [
             Row(f"DDS round trip, {where}: bare rclpy echo p50", med["echo"], "µs",
                 note=f"p99 {p99['echo']:.0f} µs, {sum(late['echo'])} ticks late"),
@@ -299,10 +313,48 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
                 note=f"p99 {p99['zoh hold']:.0f} µs, {sum(late['zoh hold'])} ticks late"),
             Row(f"DDS round trip, {where}: controller / echo (p50)", ratio, "×", target=1.10,
                 note=f"median of {rounds} interleaved runs"),
+            Row(f"DDS round trip, {where}: controller / echo (p99)", ratio99, "×", target=1.25,
+                note=f"median of {rounds} interleaved runs"),
             Row(f"DDS round trip, {where}: controller without telemetry / echo (p50)",
                 ratio_nt, "×", note="telemetry_every 0"),
         ]
-    return rows
+    return rows + dds_fifo_rows(rounds, duration)
+
+
+def dds_fifo_rows(rounds: int = 3, duration: float = 1.5, priority: int = 50) -> list[Row]:
+    """Echo and controller, two processes, both (and the ping) at SCHED_FIFO ``priority`` — as a
+    robot's loop runs (``realtime_priority``); none when this process may not use SCHED_FIFO."""
+    import gc
+
+    from fblin_ros.ros.runner import normal_scheduling, set_realtime_priority
+
+    if set_realtime_priority(priority)[1] is not None:
+        return [Row("DDS round trip at SCHED_FIFO: not measured", 0.0, "",
+                    note="this process may not use SCHED_FIFO")]
+    normal_scheduling()
+    p50s: dict[str, list[float]] = {"echo": [], "controller": []}
+    p99s: dict[str, list[float]] = {"echo": [], "controller": []}
+    for _ in range(rounds):
+        for kind in p50s:
+            gc.collect()
+            gc.freeze()
+            rtts, _missed, _sent = _round_trip(kind, "two processes", duration,
+                                               realtime_priority=priority)
+            gc.unfreeze()
+            p50s[kind].append(np.percentile(rtts, 50) * 1e6)
+            p99s[kind].append(np.percentile(rtts, 99) * 1e6)
+    med = {k: float(np.median(v)) for k, v in p50s.items()}
+    p99 = {k: float(np.median(v)) for k, v in p99s.items()}
+    r50 = float(np.median(np.array(p50s["controller"]) / np.array(p50s["echo"])))
+    r99 = float(np.median(np.array(p99s["controller"]) / np.array(p99s["echo"])))
+    where = f"two processes at SCHED_FIFO {priority}"
+    return [
+        Row(f"DDS round trip, {where}: computed_torque p50", med["controller"], "µs",
+            note=f"echo {med['echo']:.0f} µs; p99 {p99['echo']:.0f} / {p99['controller']:.0f} µs"),
+        Row(f"DDS round trip, {where}: controller / echo (p50)", r50, "×", target=1.10,
+            note=f"median of {rounds} interleaved runs"),
+        Row(f"DDS round trip, {where}: controller / echo (p99)", r99, "×", target=1.25),
+    ]
 
 
 def run() -> list[Row]:

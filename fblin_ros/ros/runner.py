@@ -81,7 +81,7 @@ def set_realtime_priority(priority: int, skip: Sequence[int] = ()) -> tuple[int,
             continue
         except OSError as exc:
             if n:
-                _normal_scheduling()  # all or nothing
+                normal_scheduling()  # all or nothing
             return 0, (f"{exc.strerror}: SCHED_FIFO {priority} needs CAP_SYS_NICE or an rtprio "
                        f"limit of at least {priority} (ulimit -r)")
     return n, None
@@ -102,7 +102,7 @@ def _apply_realtime_priority(node: Node, skip: Sequence[int]) -> None:
                                   "normal priority")
 
 
-def _normal_scheduling() -> None:
+def normal_scheduling() -> None:
     """Every thread of this process back to SCHED_OTHER (after a partial SCHED_FIFO)."""
     for tid in (int(t) for t in os.listdir("/proc/self/task")):
         try:
