@@ -74,6 +74,51 @@ def test_prediction_by_the_age_recovers_the_state_now_under_the_commands_sent():
     np.testing.assert_array_equal(comp.predict(0.0, x_then, np.zeros(0), 1e-3), x_then)
 
 
+def test_the_horizon_is_the_age_in_whole_periods_of_the_plants_grid():
+    """A sampled plant takes a command on its own grid: ``sample`` rounds the age down (the
+    period the command arrives in is integrated with it: fblin_ros's sims), ``next_sample`` up (a
+    driver latching it at its next cycle), ``none`` keeps it; round-off of a whole-period age
+    does not move it; without a period known the age is kept."""
+    model = two_link_controller().prediction_model()
+    T = 1e-3
+    cases = {"sample": [(2.3e-3, 2e-3), (0.3e-3, 0.0), (0.002, 0.002), (2.999e-3, 2e-3)],
+             "next_sample": [(2.3e-3, 3e-3), (0.3e-3, 1e-3), (0.002, 0.002), (0.0, 0.0)],
+             "none": [(2.3e-3, 2.3e-3), (0.3e-3, 0.3e-3)]}
+    for grid, pairs in cases.items():
+        for age, h in pairs:
+            comp = DelayCompensator(model, max_age=0.1, grid=grid)
+            assert comp.horizon(age, T) == pytest.approx(h, abs=1e-15), (grid, age)
+        assert comp.horizon(2.3e-3) == 2.3e-3  # no period yet: the age
+        assert comp.horizon(0.2, T) is None
+    # the slot follows the median age: one age across a period boundary does not move it
+    comp = DelayCompensator(model, max_age=0.1, grid="sample")
+    hs = [comp.horizon(a, T) for a in (2.4e-3, 2.5e-3, 2.6e-3, 3.1e-3, 2.5e-3, 1.9e-3, 2.6e-3)]
+    assert hs == pytest.approx([2e-3] * 7, abs=1e-15)
+    # 0.1 + 0.2 style round-off: an age of exactly two periods as float sums give it
+    comp = DelayCompensator(model, max_age=0.1, grid="sample")
+    assert comp.horizon(0.003 - 0.001, 0.001) == pytest.approx(0.002)
+    with pytest.raises(ValueError, match="grid"):
+        DelayCompensator(model, grid="continuous")
+
+
+def test_commands_recorded_out_of_time_order_are_predicted_in_time_order():
+    """On a sample grid a newer command can be recorded a whole period earlier than the one
+    before it (the age crossed a tick): the prediction takes the commands in time order, and
+    equals the one of the same commands recorded in order (a node crashed on this over DDS)."""
+    model = two_link_controller().prediction_model()
+    x = np.array([0.5, 0.6, 1.0, -0.5])
+    a, b = DelayCompensator(model, max_age=0.1), DelayCompensator(model, max_age=0.1)
+    cmds = [(1e-3, [12.0, 3.0]), (3e-3, [10.0, 4.0]), (2e-3, [8.0, 5.0]), (4e-3, [9.0, 4.5])]
+    for ts, u in cmds:
+        a.record(ts, np.array(u))
+    for ts, u in sorted(cmds):
+        b.record(ts, np.array(u))
+    for t0, h in ((0.5e-3, 4e-3), (2.5e-3, 2e-3), (3.0e-3, 1.5e-3)):
+        pa = a.predict(t0, x, np.zeros(0), h)
+        np.testing.assert_array_equal(pa, b.predict(t0, x, np.zeros(0), h))
+        assert np.isfinite(pa).all()
+
+
 # -- the delay margin ---------------------------------------------------------------------------
 def test_without_delay_the_delayed_loop_is_the_zero_order_hold():
     A = two_link_controller().closed_loop_matrix

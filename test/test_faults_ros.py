@@ -104,11 +104,11 @@ class Run:
                 and self.states[-1][0] > self.started + WARMUP + window + 0.05)
 
     def result(self, window: float) -> dict:
+        ctl_out = self.ctl.output()[-3000:]  # before stop() closes its log
         for p in (self.sim, self.ctl, self.relay):
             p.stop()
         self.peer.close()
-        assert self.started is not None, (f"{self.name}: the controller never acted:\n"
-                                          + self.ctl.output()[-3000:])
+        assert self.started is not None, f"{self.name}: the controller never acted:\n{ctl_out}"
         assert self.done(window), f"{self.name}: the run did not reach the end of its window"
         t = np.array([s[0] for s in self.states])
         q = np.array([s[1] for s in self.states])
@@ -254,12 +254,19 @@ def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
             (("clean", clean), ("delay", late), ("predict", pred))}
     assert ages["predict"] > ages["clean"] + 0.001 or ages["delay"] > ages["clean"] + 0.001, ages
     assert pred["rms"] < late["rms"], (pred["rms"], late["rms"])
+    # predict on the sim's sample grid (delay_grid sample, the default): each prediction
+    # ends where the sim integrates with the command (the age 2.6 ms, the command's period
+    # from 2 ms); the raw age (delay_grid none) put 0.6 ms of feed-forward in the wrong place
+    # each state (x51-86). Measured x1.19-1.6.
     if pred["rms"] > 1.5 * clean["rms"]:
         pytest.xfail(
             f"known limit: with predict a 2 ms delay costs {pred['rms']:.2g} rad against the "
-            f"predictive hold's clean {clean['rms']:.2g} (x{pred['rms'] / clean['rms']:.0f}; "
-            f"{late['rms']:.2g} without predict): not diagnosed — the ROS-free loop of "
-            "test_faults_sampled.py predicts the same delay away to 4.2e-7 rad")
+            f"predictive hold's clean {clean['rms']:.2g} (x{pred['rms'] / clean['rms']:.1f}; "
+            f"{late['rms']:.2g} without predict), was x51-86 before the sample grid: the "
+            "commands reach the sim ~0.3 ms before its tick (age "
+            f"{float(pred['counts'].get('state_age_mean', 'nan')):.2g} s + the way back), and "
+            "the link's jitter moves some past it, into the next period (not measured per "
+            "command: the likely rest)")
 
 
 @pytest.mark.long  # interleaved realtime rounds: minutes (make test-long)

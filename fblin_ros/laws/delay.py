@@ -13,7 +13,13 @@ controller does about it, ROS-free (the node, :mod:`fblin_ros.ros.controller_nod
   measured age with the controller's own model — :class:`fblin_ros.laws.hold.Predictor`, the one
   predictor — under the commands actually sent in that interval (piecewise constant, each from
   the time it was sent), so the law acts on the state *now* rather than on the state of
-  ``age`` seconds ago.
+  ``age`` seconds ago. A sampled plant takes a command on its own sample grid, so the horizon
+  is the age in whole state periods (``grid``): ``sample`` — rounded down, a plant that
+  integrates each period with the newest command (fblin_ros's sims: a command arriving within
+  ``[kT, (k+1)T)`` acts over that period); ``next_sample`` — rounded up, a driver that latches
+  the command at its next cycle; ``none`` — the age itself. Predicting the raw age against a
+  sampled plant misplaces every command by the fraction of a period the link adds (a 2.3 ms age
+  for a command that acts from 2 ms: 0.3 ms of feed-forward in the wrong place each state).
 * :func:`delayed_transition` / :func:`delay_margin`: the designed error chains ``ż = A z``
   sampled every ``T`` with the command applied ``τ`` late (``τ = (d + f) T``, any real delay:
   the modified z-transform of the held chain), and the largest ``τ`` for which that sampled loop
@@ -27,6 +33,9 @@ from collections import deque
 import numpy as np
 
 from fblin_ros.laws.hold import Predictor, chain_split
+
+#: the sample grids a delayed command is taken on (:class:`DelayCompensator`)
+GRIDS = ("sample", "next_sample", "none")
 
 #: :meth:`StampMonitor.classify` results
 NEW, DUPLICATE, OUT_OF_ORDER, RESET = "new", "duplicate", "out_of_order", "reset"
@@ -117,25 +126,46 @@ class DelayCompensator:
     HISTORY = 64
     #: the longest Runge–Kutta step of a prediction [s]
     MAX_STEP = 0.002
+    #: ages whose median places a grid horizon (:meth:`horizon`)
+    AGE_WINDOW = 15
 
-    def __init__(self, model, max_age: float = 0.5, stages: int = 2) -> None:
+    def __init__(self, model, max_age: float = 0.5, stages: int = 2,
+                 grid: str = "sample") -> None:
+        if grid not in GRIDS:
+            raise ValueError(f"grid must be one of {list(GRIDS)}, got {grid!r}")
         self.predictor = Predictor(model, stages=stages, max_horizon=max_age)
         self.max_age = float(max_age)
+        self.grid = grid
         self._sent: deque[tuple[float, np.ndarray]] = deque(maxlen=self.HISTORY)
+        self._ages: deque[float] = deque(maxlen=self.AGE_WINDOW)
 
     def reset(self) -> None:
         self._sent.clear()
+        self._ages.clear()
 
     def record(self, t_sent: float, u: np.ndarray) -> None:
         """A command sent at controller time ``t_sent`` [s] (it acts from then on)."""
         self._sent.append((float(t_sent), np.array(u, dtype=float)))
 
-    def horizon(self, age: float) -> float | None:
-        """How far to predict a state of this age [s]: ``max(age, 0)``, or None beyond
-        ``max_age`` (not compensated)."""
+    def horizon(self, age: float, period: float | None = None) -> float | None:
+        """How far to predict a state of this age [s]: ``max(age, 0)``, or on a grid the median
+        of the last :attr:`AGE_WINDOW` ages in whole ``period``\ s as :attr:`grid` says (the age
+        itself while the period is not known), or None beyond ``max_age`` (not compensated)."""
         if not math.isfinite(age) or age > self.max_age:
             return None
-        return max(age, 0.0)
+        h = max(age, 0.0)
+        if self.grid != "none":
+            ages = self._ages
+            ages.append(h)
+            if period:
+                # the slot from the median of the recent ages: the link's jitter moves single
+                # ages across a period boundary where the commands' arrival does not follow
+                s = sorted(ages)
+                k = s[len(s) // 2] / period
+                # a stamp's round-off must not move a whole-period age to the period before
+                k = math.floor(k + 1e-6) if self.grid == "sample" else math.ceil(k - 1e-6)
+                h = k * period
+        return h
 
     def predict(self, t: float, x: np.ndarray, xi: np.ndarray, h: float) -> np.ndarray:
         """The state at ``t + h`` [s] from the state ``x`` at ``t``, under the commands sent.
@@ -146,17 +176,24 @@ class DelayCompensator:
         if h <= 0.0 or not sent:
             return x
         end = t + h
-        u = sent[0][1]
-        later = []
+        # the commands in time order: a horizon on a sample grid moves by whole periods, so a
+        # newer command may be recorded at an earlier time than the one before (the newer one
+        # then acts from its time on)
+        prior, later = None, []
         for ts, us in sent:
             if ts <= t:
-                u = us
+                if prior is None or ts >= prior[0]:
+                    prior = (ts, us)
             elif ts < end:
                 later.append((ts, us))
+        u = sent[0][1] if prior is None else prior[1]
+        later.sort(key=lambda c: c[0])  # stable: of two at one time, the newer acts
         tc = t
         for ts, us in later:
-            x = self._segment(tc, x, xi, u, ts - tc)
-            tc, u = ts, us
+            if ts > tc:
+                x = self._segment(tc, x, xi, u, ts - tc)
+                tc = ts
+            u = us
         return self._segment(tc, x, xi, u, end - tc)
 
     def _segment(self, t, x, xi, u, h):

@@ -48,6 +48,12 @@ CONTROLLER_NODE_PARAMS = (
           "predict it forward by its age (node clock now − header stamp; use_sim_time for a "
           "sim's stamps) with the controller's model under the commands sent meanwhile",
           kind="string", check=one_of("none", "predict")),
+    Param("delay_grid", "sample", "delay_compensation predict: the horizon in whole state "
+          "periods, as a sampled plant takes commands, from the median of the last 15 ages — "
+          "'sample': rounded down (a plant that integrates each period with the newest command: "
+          "fblin_ros's sims); 'next_sample': rounded up (a driver that latches the command at "
+          "its next cycle); 'none': each state's age itself", kind="string",
+          check=one_of("sample", "next_sample", "none")),
     Param("max_state_age", 0.1, "delay_compensation predict: an older state is acted on as "
           "received and reported (the stamps are not on this node's clock, or the link is lost) "
           "[s]", minimum=1e-6),

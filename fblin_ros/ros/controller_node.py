@@ -294,11 +294,16 @@ class ControllerNode(Node):
         t = t_abs - self.t0
         late = False
         if comp is not None:
-            h = comp.horizon(age)
+            h = comp.horizon(age, self.controller.hold_period)
             late = h is None
             if h:
-                x = comp.predict(t, x, self.controller.xi, h)
-                t += h  # the law acts on the state now
+                try:
+                    x = comp.predict(t, x, self.controller.xi, h)
+                    t += h  # the law acts on the state now
+                except (ValueError, ArithmeticError) as exc:  # acted on as received, flagged
+                    late = True
+                    self.get_logger().warning(f"delay not compensated: {exc}",
+                                              throttle_duration_sec=1.0)
         try:
             ev = self.controller.update(t, x)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
@@ -378,7 +383,8 @@ class ControllerNode(Node):
             model = self.controller.prediction_model()
         except NotImplementedError as exc:
             raise ValueError(f"delay_compensation predict: {exc}") from None
-        return DelayCompensator(model, max_age=self.params["max_state_age"])
+        return DelayCompensator(model, max_age=self.params["max_state_age"],
+                                grid=self.params["delay_grid"])
 
     def _restart(self, t_abs: float) -> None:
         """A stamp that jumped back by ``stamp_reset`` or more: the sender's clock restarted."""
