@@ -169,3 +169,56 @@ def test_the_node_sends_the_same_bytes_with_cdr_and_with_rclpy_messages(peer):
     assert [(a.header.stamp.sec, a.header.stamp.nanosec) for a in ages] == [
         (2, 1_000_000 * (k + 1)) for k in range(n)]
     assert all(a.source == "received" and a.time_ref.sec > 1_000_000 for a in ages)
+
+
+@pytest.mark.parametrize("node_module,cls_name,extra", [
+    ("fblin_ros.ros.unicycle_node", "UnicycleControllerNode", {}),
+    ("fblin_ros.ros.unicycle_node", "UnicycleControllerNode", {"use_stamped_cmd_vel": True}),
+    ("fblin_ros.ros.planar_uav_node", "PlanarUAVNode", {}),
+    ("fblin_ros.ros.quadrotor_node", "QuadrotorNode", {}),
+])
+def test_the_mobile_nodes_read_odometry_bytes_as_their_messages(harness, node_module, cls_name,
+                                                                extra):
+    """``parse_state_cdr`` of an Odometry's CDR bytes = ``parse_state`` of the message: time,
+    state, and the stamp the command carries; malformed bytes and a zero quaternion are a
+    StateError either way."""
+    import importlib
+
+    from nav_msgs.msg import Odometry
+
+    from fblin_ros.ros.conversions import StateError
+
+    cls = getattr(importlib.import_module(node_module), cls_name)
+    node = cls(context=harness.context, parameter_overrides=overrides(**extra))
+    try:
+        assert node.raw_state
+        rng = np.random.default_rng(11)
+        for k in range(20):
+            m = Odometry()
+            m.header.stamp.sec, m.header.stamp.nanosec = 100 + k, 999_999_000 - k
+            m.header.frame_id, m.child_frame_id = "odom", "base_link" + "x" * k
+            p, q = m.pose.pose.position, m.pose.pose.orientation
+            p.x, p.y, p.z = rng.normal(size=3).tolist()
+            quat = rng.normal(size=4)
+            q.x, q.y, q.z, q.w = (quat / np.linalg.norm(quat)).tolist()
+            m.pose.covariance = rng.normal(size=36).tolist()
+            tw = m.twist.twist
+            tw.linear.x, tw.linear.y, tw.linear.z = rng.normal(size=3).tolist()
+            tw.angular.x, tw.angular.y, tw.angular.z = rng.normal(size=3).tolist()
+            t_ref, x_ref = node.parse_state(m)
+            stamp_ref = node._stamp
+            t, x, stamp = node.parse_state_cdr(_exact(m))
+            assert t == t_ref and stamp == (100 + k, 999_999_000 - k)
+            np.testing.assert_array_equal(x, x_ref)
+            if node._stamp is not None and hasattr(node._stamp, "sec"):
+                assert (node._stamp.sec, node._stamp.nanosec) == (stamp_ref.sec,
+                                                                  stamp_ref.nanosec)
+        zero = Odometry()  # a zero quaternion
+        with pytest.raises(StateError):
+            node.parse_state(zero)
+        with pytest.raises(StateError):
+            node.parse_state_cdr(_exact(zero))
+        with pytest.raises(StateError, match="malformed"):
+            node.parse_state_cdr(_exact(zero)[:60])
+    finally:
+        node.destroy_node()

@@ -469,7 +469,11 @@ class SimNode(Node):
         self.finished = True
 
     def _on_recorder_status(self, msg) -> None:
-        self._recorder_ready_at = time.monotonic() if msg.level == bytes([OK]) else None
+        ok = msg.level == bytes([OK])
+        running = self._controlled if self._realtime else self._started
+        if ok and not running:
+            ok = self._recorder_hears_states()  # before the start only: graph queries cost
+        self._recorder_ready_at = time.monotonic() if ok else None
         topic = self.state_pub.topic_name
         for kv in msg.values:
             if kv.key == topic:
@@ -477,6 +481,21 @@ class SimNode(Node):
         if self._paused and self._recorder_keeps_up():
             self._paused = False
             self._send_next_state()
+
+    def _recorder_hears_states(self) -> bool:
+        """Whether this node's state writer has matched a reader in the recorder's participant
+        (the one that publishes its status; endpoint gids share the participant's 12-byte GUID
+        prefix), and every state reader its graph shows. The recorder's "every publisher
+        matched" is its readers' side: DDS matches the writer's side in this participant on its
+        own, and a lockstep start before it left the recorder without states for 0.6 s — the
+        sim paused for it, the controller went stale, its safe command took a step's place."""
+        recorder = {bytes(i.endpoint_gid[:12]) for i in
+                    self.get_publishers_info_by_topic(self.params["wait_for_recorder"])}
+        topic = self.state_pub.topic_name
+        readers = self.get_subscriptions_info_by_topic(topic)
+        if not any(bytes(i.endpoint_gid[:12]) in recorder for i in readers):
+            return False
+        return self.state_pub.get_subscription_count() >= len(readers)
 
     def _recorder_keeps_up(self) -> bool:
         lag = self.n_steps_published - self._recorded_states
