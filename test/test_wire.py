@@ -213,7 +213,8 @@ def test_the_mobile_nodes_read_odometry_bytes_as_their_messages(harness, node_mo
             if node._stamp is not None and hasattr(node._stamp, "sec"):
                 assert (node._stamp.sec, node._stamp.nanosec) == (stamp_ref.sec,
                                                                   stamp_ref.nanosec)
-        zero = Odometry()  # a zero quaternion
+        zero = Odometry()
+        zero.pose.pose.orientation.w = 0.0  # a zero quaternion (the default is the identity)
         with pytest.raises(StateError):
             node.parse_state(zero)
         with pytest.raises(StateError):

@@ -12,6 +12,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from fblin_ros.bag.cdr import JointStateDecoder
+from fblin_ros.bag.cdr import odometry as _odometry_cdr
 
 #: the CDR encapsulation a raw message must start with to be read here: classic CDR, little-endian
 CDR_LE = b"\x00\x01"
@@ -178,3 +179,27 @@ def trajectory_arrays(msg: JointTrajectory, joints: Sequence[str], t_start: floa
     return (np.array(times), np.array(P), np.array(V) if full else None,
             np.array(A) if full else None)
 
+
+# -- mobile robots --------------------------------------------------------------------------------
+def odometry_cdr(buf: bytes) -> tuple[tuple[int, int], tuple[float, ...], tuple[float, ...]]:
+    """``((sec, nanosec), pose, twist)`` of the CDR bytes of a nav_msgs/Odometry (a raw
+    subscription's message): ``pose = (x, y, z, qx, qy, qz, qw)``, ``twist = (vx, vy, vz, wx,
+    wy, wz)``; covariances and frames skipped. Bytes that are not an Odometry raise
+    :class:`StateError`; a big-endian message is read by rclpy."""
+    if buf[:2] != CDR_LE:
+        from nav_msgs.msg import Odometry
+        from rclpy.serialization import deserialize_message
+
+        try:
+            m = deserialize_message(buf, Odometry)
+        except Exception as exc:  # rclpy raises its own error types
+            raise StateError(f"malformed odometry ({len(buf)} bytes): {exc}") from None
+        p, q = m.pose.pose.position, m.pose.pose.orientation
+        lin, ang = m.twist.twist.linear, m.twist.twist.angular
+        return ((m.header.stamp.sec, m.header.stamp.nanosec), (p.x, p.y, p.z, q.x, q.y, q.z, q.w),
+                (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
+    try:
+        stamp_ns, pose, twist = _odometry_cdr(buf)
+    except (struct.error, IndexError) as exc:
+        raise StateError(f"malformed odometry ({len(buf)} bytes of CDR): {exc}") from None
+    return divmod(stamp_ns, 1_000_000_000), pose, twist

@@ -45,7 +45,9 @@ from fblin_ros.plants.unicycle import yaw_from_quaternion
 from fblin_ros.references.planar import PathSpline, time_path
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from fblin_ros.ros.conversions import StateError, stamp_to_sec
+from builtin_interfaces.msg import Time as TimeMsg
+
+from fblin_ros.ros.conversions import StateError, odometry_cdr, stamp_to_sec
 from fblin_ros.ros.diagnostics import OK, WARN
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
@@ -108,15 +110,25 @@ class UnicycleControllerNode(ControllerNode):
     def parse_state(self, msg: Odometry):
         pose = msg.pose.pose
         q = pose.orientation
+        self._stamp = msg.header.stamp
+        return stamp_to_sec(msg.header.stamp), self._state(pose.position.x, pose.position.y,
+                                                          (q.x, q.y, q.z, q.w))
+
+    def parse_state_cdr(self, buf: bytes):
+        (sec, nsec), pose, _twist = odometry_cdr(buf)
+        if self.stamped:  # the TwistStamped carries the odometry's stamp
+            self._stamp = TimeMsg(sec=sec, nanosec=nsec)
+        return sec + nsec * 1e-9, self._state(pose[0], pose[1], pose[3:]), (sec, nsec)
+
+    def _state(self, px: float, py: float, quat) -> np.ndarray:
         try:
-            yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+            yaw = yaw_from_quaternion(*quat)
         except ValueError as exc:
             raise StateError(str(exc)) from None
-        x = np.array((pose.position.x, pose.position.y, yaw))
+        x = np.array((px, py, yaw))
         if self._hold and self.t0 is None and np.all(np.isfinite(x)):
             self.controller.set_reference(hold_reference(x[:2]), absolute_time=True)
-        self._stamp = msg.header.stamp
-        return stamp_to_sec(msg.header.stamp), x
+        return x
 
     def publish_command(self, u: np.ndarray, stamp=None) -> None:
         tw = self._twist
