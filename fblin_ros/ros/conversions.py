@@ -203,3 +203,15 @@ def odometry_cdr(buf: bytes) -> tuple[tuple[int, int], tuple[float, ...], tuple[
     except (struct.error, IndexError) as exc:
         raise StateError(f"malformed odometry ({len(buf)} bytes of CDR): {exc}") from None
     return divmod(stamp_ns, 1_000_000_000), pose, twist
+
+
+def odometry_state_cdr(buf: bytes, to_state) -> tuple[float, np.ndarray, tuple[int, int]]:
+    """``(t [s], x, (sec, nanosec))`` of an Odometry's CDR bytes, ``x = to_state(position,
+    quaternion, linear, angular)`` (a model's ``odometry_to_state``; its ValueError — a zero
+    quaternion — is a :class:`StateError`)."""
+    (sec, nsec), pose, tw = odometry_cdr(buf)
+    try:
+        x = to_state(pose[:3], pose[3:], tw[:3], tw[3:])
+    except ValueError as exc:
+        raise StateError(str(exc)) from None
+    return sec + nsec * 1e-9, x, (sec, nsec)

@@ -43,7 +43,7 @@ from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from builtin_interfaces.msg import Time as TimeMsg
 
-from fblin_ros.ros.conversions import StateError, odometry_cdr, sec_to_stamp, stamp_to_sec
+from fblin_ros.ros.conversions import StateError, odometry_state_cdr, sec_to_stamp, stamp_to_sec
 from fblin_ros.ros.diagnostics import WARN
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
@@ -90,16 +90,6 @@ def read_odometry(msg: Odometry) -> tuple[float, np.ndarray]:
     except ValueError as exc:
         raise StateError(str(exc)) from None
     return stamp_to_sec(msg.header.stamp), x
-
-
-def read_odometry_cdr(buf: bytes) -> tuple[float, np.ndarray, tuple[int, int]]:
-    """:func:`read_odometry` of the message's CDR bytes, plus its stamp ``(sec, nanosec)``."""
-    (sec, nsec), pose, tw = odometry_cdr(buf)
-    try:
-        x = odometry_to_state(pose[:3], pose[3:], tw[:3], tw[3:])
-    except ValueError as exc:
-        raise StateError(str(exc)) from None
-    return sec + nsec * 1e-9, x, (sec, nsec)
 
 
 def path_poses(msg: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -151,7 +141,7 @@ class QuadrotorNode(ControllerNode):
         return t, x
 
     def parse_state_cdr(self, buf: bytes):
-        t, x, stamp = read_odometry_cdr(buf)
+        t, x, stamp = odometry_state_cdr(buf, odometry_to_state)
         self._stamp = TimeMsg(sec=stamp[0], nanosec=stamp[1])  # the command carries it
         return t, x, stamp
 
