@@ -67,7 +67,18 @@ def test_every_thread_of_the_node_runs_at_sched_fifo(procs, ros_env):
     assert p.wait(15) == 0, p.output()
 
 
-@pytest.mark.skipif(shutil.which("setpriv") is None, reason="no setpriv to drop CAP_SYS_NICE")
+def _can_drop_sys_nice() -> bool:
+    """setpriv exists and may drop CAP_SYS_NICE here (dropping from the bounding set needs
+    CAP_SETPCAP; an unprivileged CI has neither and no need: it cannot use SCHED_FIFO anyway)."""
+    import subprocess
+
+    if shutil.which("setpriv") is None:
+        return False
+    return subprocess.run(["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice",
+                           "true"], capture_output=True).returncode == 0
+
+
+@pytest.mark.skipif(not _can_drop_sys_nice(), reason="setpriv cannot drop CAP_SYS_NICE here")
 def test_without_the_privilege_it_warns_and_runs_at_normal_priority(procs, ros_env):
     p = procs(["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice", *ARGS, "-p",
                "realtime_priority:=20"], ros_env, "ct")
