@@ -42,9 +42,28 @@ def values_of(status) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
+def _fifo_prefix(priority: int = 50) -> list[str]:
+    """``chrt -f 50`` when this machine lets the loop run at SCHED_FIFO (as a robot's loop runs:
+    ``realtime_priority``), else nothing. At normal priority the loop's processes share two
+    cores with the probe by the scheduler's turns, and the fault figures measured that: 10 %
+    drops x8-11 the clean RMS, 2 ms with predict x1.2-1.6; at SCHED_FIFO 0.33x and 0.65x."""
+    import shutil
+    import subprocess
+
+    if shutil.which("chrt") is None:
+        return []
+    ok = subprocess.run(["chrt", "-f", str(priority), "true"], capture_output=True).returncode
+    return ["chrt", "-f", str(priority)] if ok == 0 else []
+
+
+#: every loop process (relay, controller, sim) is started with it
+FIFO = _fifo_prefix()
+
+
 class Run:
     """One realtime loop (sim → link_faults → controller) on a domain of its own, watched by an
-    in-process peer that records the sim's true states and the controller's diagnostics."""
+    in-process peer that records the sim's true states and the controller's diagnostics. The
+    loop's processes run at SCHED_FIFO 50 where the machine allows it (:data:`FIFO`)."""
 
     def __init__(self, procs, ros_env, name: str, faults: dict, ct: dict | None,
                  cpu: int | None = None) -> None:
@@ -56,7 +75,7 @@ class Run:
         from rosutil import Peer
 
         self.name = name
-        self.pin = [] if cpu is None else ["taskset", "-c", str(cpu)]
+        self.pin = [*FIFO, *([] if cpu is None else ["taskset", "-c", str(cpu)])]
         dom = fresh_domain_id()
         self.env = dict(ros_env, ROS_DOMAIN_ID=str(dom))
         self.peer = Peer("probe", domain_id=dom)
@@ -193,7 +212,8 @@ def need_rate(*results) -> None:
 def summary(name, r) -> str:
     c = r["counts"]
     per = ", ".join(f"{x['rms']:.3g}" for x in r.get("rounds", []))
-    return (f"{name}: RMS {r['rms']:.3g} rad (rounds {per}), max {r['max']:.3g} rad over "
+    sched = "SCHED_FIFO 50" if FIFO else "normal priority"
+    return (f"{name} [{sched}]: RMS {r['rms']:.3g} rad (rounds {per}), max {r['max']:.3g} rad over "
             f"{r['n']} states; "
             f"age {c.get('state_age_mean', '?')} s mean, {c.get('state_age_max', '?')} max; "
             f"dup {c.get('duplicate_states')}, out of order {c.get('out_of_order_states')}, "
