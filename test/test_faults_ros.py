@@ -56,17 +56,18 @@ def _fifo_prefix(priority: int = 50) -> list[str]:
     return ["chrt", "-f", str(priority)] if ok == 0 else []
 
 
-#: every loop process (relay, controller, sim) is started with it
+#: the link-fault ratio tests start every loop process (relay, controller, sim) with it
 FIFO = _fifo_prefix()
 
 
 class Run:
     """One realtime loop (sim → link_faults → controller) on a domain of its own, watched by an
-    in-process peer that records the sim's true states and the controller's diagnostics. The
-    loop's processes run at SCHED_FIFO 50 where the machine allows it (:data:`FIFO`)."""
+    in-process peer that records the sim's true states and the controller's diagnostics. With
+    ``fifo`` the loop's processes run at SCHED_FIFO 50 where the machine allows it
+    (:data:`FIFO`: the link-fault ratio tests)."""
 
     def __init__(self, procs, ros_env, name: str, faults: dict, ct: dict | None,
-                 cpu: int | None = None) -> None:
+                 cpu: int | None = None, fifo: bool = False) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
@@ -75,7 +76,8 @@ class Run:
         from rosutil import Peer
 
         self.name = name
-        self.pin = [*FIFO, *([] if cpu is None else ["taskset", "-c", str(cpu)])]
+        self.fifo = bool(fifo and FIFO)
+        self.pin = [*(FIFO if fifo else []), *([] if cpu is None else ["taskset", "-c", str(cpu)])]
         dom = fresh_domain_id()
         self.env = dict(ros_env, ROS_DOMAIN_ID=str(dom))
         self.peer = Peer("probe", domain_id=dom)
@@ -139,7 +141,7 @@ class Run:
         return {"t": t, "q": q, "qd": qd, "e": e, "started": self.started, "window": w,
                 "rms": float(np.sqrt(np.mean(e[w] ** 2))), "max": float(np.abs(e[w]).max()),
                 "diags": self.diags, "counts": last[-1] if last else {}, "n": int(w.sum()),
-                "rate": float(w.sum() / window)}
+                "rate": float(w.sum() / window), "fifo": self.fifo}
 
 
 def _p(params):
@@ -147,7 +149,7 @@ def _p(params):
 
 
 def faulty_runs(procs, ros_env, runs: dict, window: float = WINDOW,
-                rounds: int = 1) -> dict[str, dict]:
+                rounds: int = 1, fifo: bool = False) -> dict[str, dict]:
     """``{name: (faults, controller params)}`` → ``{name: result}``: the loops run one after the
     other, interleaved over ``rounds``, so each configuration sees the same spread of the
     machine's load (shared with other work, varying from second to second here). A result's
@@ -158,7 +160,7 @@ def faulty_runs(procs, ros_env, runs: dict, window: float = WINDOW,
     out: dict[str, list] = {n: [] for n in runs}
     for _ in range(rounds):
         for name, (faults, ct) in runs.items():
-            r = Run(procs, ros_env, name, faults, ct)
+            r = Run(procs, ros_env, name, faults, ct, fifo=fifo)
             time.sleep(0.5)  # the relay and the controller up before the sim
             r.start_sim()
             stop = threading.Event()
@@ -212,7 +214,7 @@ def need_rate(*results) -> None:
 def summary(name, r) -> str:
     c = r["counts"]
     per = ", ".join(f"{x['rms']:.3g}" for x in r.get("rounds", []))
-    sched = "SCHED_FIFO 50" if FIFO else "normal priority"
+    sched = "SCHED_FIFO 50" if r.get("fifo") else "normal priority"
     return (f"{name} [{sched}]: RMS {r['rms']:.3g} rad (rounds {per}), max {r['max']:.3g} rad over "
             f"{r['n']} states; "
             f"age {c.get('state_age_mean', '?')} s mean, {c.get('state_age_max', '?')} max; "
@@ -231,7 +233,7 @@ def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, r
     r = faulty_runs(procs, ros_env, {"clean": ({}, fill),
                                      "drops": ({"drop": 0.1, "seed": 1}, fill),
                                      "drops, no fill-in": ({"drop": 0.1, "seed": 1}, {})},
-                    rounds=2)
+                    rounds=2, fifo=True)
     clean, drops, bare = r["clean"], r["drops"], r["drops, no fill-in"]
     with capsys.disabled():
         print("\n" + summary("clean", clean) + "\n" + summary("10 % drops", drops) + "\n"
@@ -258,7 +260,8 @@ def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
     smaller than without the prediction. The measured age is reported."""
     r = faulty_runs(procs, ros_env, {"clean": ({}, {}), "delay": ({"delay": 0.002}, {}),
                                      "predict": ({"delay": 0.002},
-                                                 {"delay_compensation": "predict"})}, rounds=2)
+                                                 {"delay_compensation": "predict"})}, rounds=2,
+                    fifo=True)
     clean, late, pred = r["clean"], r["delay"], r["predict"]
     with capsys.disabled():
         print("\n" + "\n".join(summary(n, r) for n, r in
@@ -296,7 +299,8 @@ def test_a_reordering_jitter_of_one_ms_is_stable_and_out_of_order_states_are_dro
     instability (bounded error; RMS within 3x of the clean run's), and the controller drops and
     counts the out-of-order states instead of acting on them."""
     r = faulty_runs(procs, ros_env, {"clean": ({}, {}), "jitter": (
-        {"delay": 0.001, "jitter": 0.001, "jitter_reorders": "true", "seed": 2}, {})})
+        {"delay": 0.001, "jitter": 0.001, "jitter_reorders": "true", "seed": 2}, {})},
+        fifo=True)
     clean, jit = r["clean"], r["jitter"]
     with capsys.disabled():
         print("\n" + summary("clean", clean) + "\n" + summary("jitter ±1 ms", jit))
