@@ -149,8 +149,9 @@ class DelayCompensator:
 
     def horizon(self, age: float, period: float | None = None) -> float | None:
         """How far to predict a state of this age [s]: ``max(age, 0)``, or on a grid the median
-        of the last :attr:`AGE_WINDOW` ages in whole periods (``period``) as :attr:`grid` says (the age
-        itself while the period is not known), or None beyond ``max_age`` (not compensated)."""
+        of the last :attr:`AGE_WINDOW` ages in whole periods (``period``) as :attr:`grid` says
+        (the age itself while the period is not known), or None beyond ``max_age`` (not
+        compensated)."""
         if not math.isfinite(age) or age > self.max_age:
             return None
         h = max(age, 0.0)
