@@ -147,10 +147,6 @@ class CdrTemplate:
         #: the message's length [bytes]
         self.size = len(buf)
 
-    @property
-    def n_slots(self) -> int:
-        return len(self._structs)
-
     def fill(self, *values) -> bytes:
         """The message with ``values[i]`` (a sequence) in slot ``i``."""
         p, s = self._pieces, self._structs

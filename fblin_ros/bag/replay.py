@@ -197,8 +197,8 @@ def choose_section(params_file: Path, node: str | None = None) -> str:
 @contextmanager
 def offline_node(params_file: str | Path, node: str | None = None):
     """``(section, node)``: the controller node of ``params_file``, built as ``ros2 run`` builds
-    it (with ``message_io: rclpy``, ``first_command_wait: 0``) but cut off from the graph (discovery OFF while it is
-    created) and never spun."""
+    it (with ``message_io: rclpy``, ``first_command_wait: 0``) but cut off from the graph
+    (discovery OFF while it is created) and never spun."""
     import rclpy
     from rclpy.context import Context
 

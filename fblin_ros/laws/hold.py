@@ -341,19 +341,20 @@ class Hold:
         xi = controller.xi
         pred = self.predictor
         d = self.disturbance
-        flow = None
-        if self.config.mode == "predictive":
-            # a law whose closed loop on its own model is known in closed form predicts it
-            # exactly (computed torque: ż = A z + d̂); the others by Runge–Kutta through the law
-            flow = controller.closed_loop_held(t, x, ev, h, d)
-            if flow is None:
-                x_mid, xi_mid = pred.predict(t, x, xi, controller.evaluate, h, disturbance=d,
-                                             first=ev)
-        else:
-            x_mid, xi_mid = pred.predict(t, x, xi, ev.u, h, disturbance=d, xi_dot=ev.xi_dot)
+        predictive = self.config.mode == "predictive"
+        # a law whose closed loop on its own model is known in closed form predicts it exactly
+        # (computed torque: ż = A z + d̂) and evaluates itself there; the others by Runge–Kutta
+        # through the law (predictive) or under the command (midpoint)
+        flow = controller.closed_loop_held(t, x, ev, h, d) if predictive else None
         if flow is not None:
             x_mid, held = flow
         else:
+            if predictive:
+                x_mid, xi_mid = pred.predict(t, x, xi, controller.evaluate, h, disturbance=d,
+                                             first=ev)
+            else:
+                x_mid, xi_mid = pred.predict(t, x, xi, ev.u, h, disturbance=d,
+                                             xi_dot=ev.xi_dot)
             held = controller.evaluate(t + h, x_mid, controller.constrain_compensator(xi_mid))
         u = held.u
         if self.config.correction > 0.0:

@@ -8,12 +8,16 @@ from typing import Any
 from fblin_ros.laws.hold import HOLD_MODES, STAGES, HoldConfig
 from fblin_ros.params.spec import Param, one_of
 
+#: every controller and sim node: applied by :func:`fblin_ros.ros.runner.run`
+REALTIME_PRIORITY = Param(
+    "realtime_priority", 0, "SCHED_FIFO priority (1-99) for every thread of the node's process, "
+    "DDS threads included, as ros2_control's controller_manager runs its loop (needs "
+    "CAP_SYS_NICE or an rtprio limit, e.g. ulimit -r; else a WARN and normal priority); 0: "
+    "normal scheduling", kind="int", minimum=0, maximum=99)
+
 #: every controller node (:class:`fblin_ros.ros.controller_node.ControllerNode`)
 CONTROLLER_NODE_PARAMS = (
-    Param("realtime_priority", 0, "SCHED_FIFO priority (1-99) for every thread of the node's "
-          "process, DDS threads included, as ros2_control's controller_manager runs its loop "
-          "(needs CAP_SYS_NICE or an rtprio limit, e.g. ulimit -r; else a WARN and normal "
-          "priority); 0: normal scheduling", kind="int", minimum=0, maximum=99),
+    REALTIME_PRIORITY,
     Param("state_timeout", 0.5, "seconds without a valid state before the safe command is sent "
           "[s]", minimum=1e-3),
     Param("reference_time", "relative", "'relative': reference t = stamp − first stamp; "
@@ -66,10 +70,7 @@ CONTROLLER_NODE_PARAMS = (
 
 #: every sim node (:class:`fblin_ros.ros.sim_node.SimNode`)
 SIM_NODE_PARAMS = (
-    Param("realtime_priority", 0, "SCHED_FIFO priority (1-99) for every thread of the node's "
-          "process, DDS threads included, as ros2_control's controller_manager runs its loop "
-          "(needs CAP_SYS_NICE or an rtprio limit, e.g. ulimit -r; else a WARN and normal "
-          "priority); 0: normal scheduling", kind="int", minimum=0, maximum=99),
+    REALTIME_PRIORITY,
     Param("mode", "lockstep", "'lockstep' (deterministic, as fast as possible) or 'realtime' "
           "(wall clock, zero-order hold)", kind="string", check=one_of("lockstep", "realtime")),
     Param("dt", 0.001, "integrator step (RK4) [s]", minimum=1e-6, maximum=1.0),

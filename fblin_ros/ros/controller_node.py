@@ -31,13 +31,11 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
-from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import TimeReference
 
 from fblin_ros.bag.cdr import HEADER
 from fblin_ros.bag.encoders import time_reference_template
-
 from fblin_ros.laws.delay import DUPLICATE, NEW, RESET, DelayCompensator, StampMonitor
 from fblin_ros.laws.fill_in import FillIn
 from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
@@ -45,6 +43,7 @@ from fblin_ros.params.spec import Param
 from fblin_ros.ros import topics
 from fblin_ros.ros.conversions import StateError
 from fblin_ros.ros.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
+from fblin_ros.ros.graph import reads_in_participant_of
 from fblin_ros.ros.params import Parameters
 from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
@@ -132,8 +131,8 @@ class ControllerNode(Node):
         self._watchdog = self.create_timer(self._watchdog_period, self._on_watchdog,
                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
         # the first command waits for the state sender's command reader (first_command_wait)
-        self._peer_wait = self.params["first_command_wait"]
-        self._peer_heard = self._peer_wait <= 0.0
+        self._first_command_wait = self.params["first_command_wait"]
+        self._peer_heard = self._first_command_wait <= 0.0
         self._peer_wait_start: float | None = None
         self._deferred_u: np.ndarray | None = None
         self._peer_timer = self.create_timer(0.001, self._on_peer_timer,
@@ -255,6 +254,7 @@ class ControllerNode(Node):
 
     def _on_state(self, msg) -> None:
         recv_ns = time.time_ns()
+        stamp = None
         try:
             if self.raw_state:
                 t_abs, x, stamp = self.parse_state_cdr(msg)
@@ -268,7 +268,7 @@ class ControllerNode(Node):
             if not math.isfinite(t_abs):
                 raise StateError("the state stamp is not finite")
         except StateError as exc:
-            self._reject(str(exc), None if self.raw_state else stamp)
+            self._reject(str(exc), stamp)
             return
         kind = self.stamps.classify(t_abs)
         if kind != NEW:
@@ -282,16 +282,15 @@ class ControllerNode(Node):
             if kind != RESET:
                 return  # out of order: dropped (counted)
             self._restart(t_abs)
-        comp = self._compensator
-        if comp is not None:  # the age is needed before the law; else after the command
-            now = self._now(recv_ns)
-            age = now - t_abs
-            self.stamps.accept(t_abs, age)
+        now = self._now(recv_ns)  # the receive time: the age is the link's, not the law's
+        age = now - t_abs
+        self.stamps.accept(t_abs, age)
         if self.t0 is None:
             self.t0 = t_abs if self.params["reference_time"] == "relative" else 0.0
             self.controller.reset(t_abs - self.t0, x)
             self.on_reference_start(t_abs - self.t0, x)
         t = t_abs - self.t0
+        comp = self._compensator
         late = False
         if comp is not None:
             h = comp.horizon(age, self.controller.hold_period)
@@ -307,13 +306,9 @@ class ControllerNode(Node):
         try:
             ev = self.controller.update(t, x)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            if comp is None:
-                self.stamps.accept(t_abs, self._now(recv_ns) - t_abs)
             self._reject(f"the law failed: {exc}", stamp)
             return
         if not math.isfinite(sum(ev.u.tolist())):
-            if comp is None:
-                self.stamps.accept(t_abs, self._now(recv_ns) - t_abs)
             self._reject("the law returned a non-finite command", stamp)
             return
         if self._peer_heard or self._peer_hears_commands():
@@ -325,9 +320,6 @@ class ControllerNode(Node):
         self._last_u = ev.u
         if comp is not None:
             comp.record(t, ev.u)  # sent now (controller time)
-        else:
-            now = self._now(recv_ns)
-            self.stamps.accept(t_abs, now - t_abs)
         self._last_valid_wall = time.monotonic()
         self._safe_start = None
         recovered = self.stale
@@ -362,9 +354,8 @@ class ControllerNode(Node):
                 stamp = (stamp.sec, stamp.nanosec)
             self.age_pub.publish(self._age_cdr.fill(stamp, (sec, ns)))
             return
-        m = self._age_msg
-        m.header.stamp = stamp if not isinstance(stamp, tuple) else TimeMsg(sec=stamp[0],
-                                                                           nanosec=stamp[1])
+        m = self._age_msg  # rclpy messages: the state was a message, its stamp a Time
+        m.header.stamp = stamp
         m.time_ref.sec, m.time_ref.nanosec = sec, ns
         self.age_pub.publish(m)
 
@@ -397,7 +388,7 @@ class ControllerNode(Node):
                           "stamp_resets": self.stamps.counts[RESET]})
         self.t0 = None
         # a new sender, perhaps: its command reader is waited for
-        self._peer_heard = self._peer_wait <= 0.0
+        self._peer_heard = self._first_command_wait <= 0.0
         self._peer_wait_start = None
         if self._compensator is not None:
             self._compensator.reset()
@@ -407,27 +398,23 @@ class ControllerNode(Node):
     # -- the first command: the state sender must hear it -------------------------------------
     def _peer_hears_commands(self) -> bool:
         """Whether this node's graph shows a reader of the command topic in a participant that
-        publishes the state topic (endpoint gids share the participant's 12-byte GUID prefix);
-        true, and not asked again until a stamp reset, once it does or after
-        ``first_command_wait``."""
+        publishes the state topic (:mod:`fblin_ros.ros.graph`); true, and not asked again until
+        a stamp reset, once it does or after ``first_command_wait``."""
         pub = getattr(self, "cmd_pub", None)
         now = time.monotonic()
         if self._peer_wait_start is None:
             self._peer_wait_start = now
-        heard = pub is None
-        if not heard:
-            senders = {bytes(i.endpoint_gid[:12]) for i in
-                       self.get_publishers_info_by_topic(self.state_sub.topic_name)}
-            heard = any(bytes(i.endpoint_gid[:12]) in senders for i in
-                        self.get_subscriptions_info_by_topic(pub.topic_name))
+        heard = pub is None or reads_in_participant_of(self, pub.topic_name,
+                                                       self.state_sub.topic_name)
         waited = now - self._peer_wait_start
-        if heard or waited >= self._peer_wait:
+        if heard or waited >= self._first_command_wait:
             self._peer_heard = True
             self.peer_wait = waited
             if not heard:
                 self.get_logger().info(
                     f"no reader of {pub.topic_name} in the participant sending "
-                    f"{self.state_sub.topic_name} after {self._peer_wait:g} s (a relay between?): "
+                    f"{self.state_sub.topic_name} after {self._first_command_wait:g} s (a relay "
+                    "between?): "
                     "commanding anyway")
         return self._peer_heard
 

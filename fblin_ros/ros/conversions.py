@@ -22,6 +22,17 @@ class StateError(ValueError):
     """A state message the controller cannot use (NaN, a missing joint, a wrong size)."""
 
 
+def _deserialize(buf: bytes, cls, what: str):
+    """A raw message that is not little-endian classic CDR, read by rclpy (``StateError`` when
+    it cannot be)."""
+    from rclpy.serialization import deserialize_message
+
+    try:
+        return deserialize_message(buf, cls)
+    except Exception as exc:  # rclpy raises its own error types
+        raise StateError(f"malformed {what} ({len(buf)} bytes): {exc}") from None
+
+
 # -- time stamps ------------------------------------------------------------------------------
 def stamp_to_sec(stamp) -> float:
     """``builtin_interfaces/Time`` → seconds (float)."""
@@ -90,12 +101,7 @@ class JointStateReader:
         return sec + nsec * 1e-9, self._state(names, pos, vel), (sec, nsec)
 
     def _read_foreign(self, buf: bytes) -> tuple[float, np.ndarray, tuple[int, int]]:
-        from rclpy.serialization import deserialize_message
-
-        try:
-            msg = deserialize_message(buf, JointState)
-        except Exception as exc:  # rclpy raises its own error types
-            raise StateError(f"malformed joint_states ({len(buf)} bytes): {exc}") from None
+        msg = _deserialize(buf, JointState, "joint_states")
         t, x = self.read(msg)
         return t, x, (msg.header.stamp.sec, msg.header.stamp.nanosec)
 
@@ -188,12 +194,8 @@ def odometry_cdr(buf: bytes) -> tuple[tuple[int, int], tuple[float, ...], tuple[
     :class:`StateError`; a big-endian message is read by rclpy."""
     if buf[:2] != CDR_LE:
         from nav_msgs.msg import Odometry
-        from rclpy.serialization import deserialize_message
 
-        try:
-            m = deserialize_message(buf, Odometry)
-        except Exception as exc:  # rclpy raises its own error types
-            raise StateError(f"malformed odometry ({len(buf)} bytes): {exc}") from None
+        m = _deserialize(buf, Odometry, "odometry")
         p, q = m.pose.pose.position, m.pose.pose.orientation
         lin, ang = m.twist.twist.linear, m.twist.twist.angular
         return ((m.header.stamp.sec, m.header.stamp.nanosec), (p.x, p.y, p.z, q.x, q.y, q.z, q.w),

@@ -27,6 +27,7 @@ reference and vehicle sets are shared with ``planar_uav_sim``).
 from __future__ import annotations
 
 import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
 
@@ -36,8 +37,6 @@ from fblin_ros.plants.planar_uav import odometry_to_state, state_to_odometry
 from fblin_ros.references.minsnap import minimum_snap_through
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from builtin_interfaces.msg import Time as TimeMsg
-
 from fblin_ros.ros.conversions import StateError, odometry_state_cdr, sec_to_stamp, stamp_to_sec
 from fblin_ros.ros.diagnostics import WARN
 from fblin_ros.ros.qos import CONTROL_QOS

@@ -15,6 +15,7 @@ from fblin_ros.params.spec import Param
 from fblin_ros.ros import topics
 from fblin_ros.ros.conversions import sec_to_stamp
 from fblin_ros.ros.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
+from fblin_ros.ros.graph import reads_in_participant_of
 from fblin_ros.ros.params import Parameters
 from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 from fblin_ros.sim import held_input_stepper
@@ -483,19 +484,16 @@ class SimNode(Node):
             self._send_next_state()
 
     def _recorder_hears_states(self) -> bool:
-        """Whether this node's state writer has matched a reader in the recorder's participant
-        (the one that publishes its status; endpoint gids share the participant's 12-byte GUID
-        prefix), and every state reader its graph shows. The recorder's "every publisher
+        """Whether this node's graph shows a state reader in the recorder's participant (the one
+        that publishes its status, :mod:`fblin_ros.ros.graph`) and its state writer has matched
+        every state reader the graph shows. The recorder's "every publisher
         matched" is its readers' side: DDS matches the writer's side in this participant on its
         own, and a lockstep start before it left the recorder without states for 0.6 s — the
         sim paused for it, the controller went stale, its safe command took a step's place."""
-        recorder = {bytes(i.endpoint_gid[:12]) for i in
-                    self.get_publishers_info_by_topic(self.params["wait_for_recorder"])}
         topic = self.state_pub.topic_name
-        readers = self.get_subscriptions_info_by_topic(topic)
-        if not any(bytes(i.endpoint_gid[:12]) in recorder for i in readers):
+        if not reads_in_participant_of(self, topic, self.params["wait_for_recorder"]):
             return False
-        return self.state_pub.get_subscription_count() >= len(readers)
+        return self.state_pub.get_subscription_count() >= self.count_subscribers(topic)
 
     def _recorder_keeps_up(self) -> bool:
         lag = self.n_steps_published - self._recorded_states

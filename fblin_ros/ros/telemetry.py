@@ -125,10 +125,7 @@ class Telemetry:
     def publish(self, stamp, ev, xi=None) -> None:
         """``fill`` and publish on the node's telemetry topics (``stamp``: a Time message, or
         ``(sec, nanosec)`` under CDR)."""
-        if self.cdr:
-            self._publish_cdr(stamp, ev, xi)
-            return
-        ref, err, xi_msg = self.fill(stamp, ev, xi)
+        ref, err, xi_msg = (self.fill_cdr if self.cdr else self.fill)(stamp, ev, xi)
         self.ref_pub.publish(ref)
         self.err_pub.publish(err)
         if xi_msg is not None:
@@ -166,13 +163,6 @@ class Telemetry:
         if self.xi is not None:
             xi = joint_state_template(self.xi.name, n_xi, n_xi_dot, 0)
         return ref, err, xi
-
-    def _publish_cdr(self, stamp, ev, xi) -> None:
-        ref, err, xi_b = self.fill_cdr(stamp, ev, xi)
-        self.ref_pub.publish(ref)
-        self.err_pub.publish(err)
-        if xi_b is not None:
-            self.xi_pub.publish(xi_b)
 
 
 def labeled_array(label: str, size: int) -> Float64MultiArray:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 
@@ -45,8 +46,6 @@ from fblin_ros.plants.unicycle import yaw_from_quaternion
 from fblin_ros.references.planar import PathSpline, time_path
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from builtin_interfaces.msg import Time as TimeMsg
-
 from fblin_ros.ros.conversions import StateError, odometry_cdr, stamp_to_sec
 from fblin_ros.ros.diagnostics import OK, WARN
 from fblin_ros.ros.qos import CONTROL_QOS
