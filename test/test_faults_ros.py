@@ -260,7 +260,7 @@ def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
     smaller than without the prediction. The measured age is reported."""
     r = faulty_runs(procs, ros_env, {"clean": ({}, {}), "delay": ({"delay": 0.002}, {}),
                                      "predict": ({"delay": 0.002},
-                                                 {"delay_compensation": "predict"})}, rounds=2,
+                                                 {"delay_compensation": "predict"})}, rounds=3,
                     fifo=True)
     clean, late, pred = r["clean"], r["delay"], r["predict"]
     with capsys.disabled():
@@ -280,11 +280,20 @@ def test_a_two_ms_delay_is_stable_and_predicting_it_away_restores_the_tracking(
     # predict on the sim's sample grid (delay_grid sample, the default): each prediction
     # ends where the sim integrates with the command (the age 2.6 ms, the command's period
     # from 2 ms); the raw age (delay_grid none) put 0.6 ms of feed-forward in the wrong place
-    # each state (x51-86). Measured x1.19-1.6.
-    if pred["rms"] > 1.5 * clean["rms"]:
+    # each state (x51-86). Measured x1.19-1.6 as a ratio of medians over 2 rounds. The clean
+    # floor (~1e-6 rad) itself moves x3 from round to round with the machine's load, so the
+    # ratio is taken within each round (the three configurations run back to back) and its
+    # median over 3 rounds decides.
+    ratios = [p["rms"] / c["rms"] for p, c in zip(pred["rounds"], clean["rounds"])]
+    ratio = float(np.median(ratios))
+    with capsys.disabled():
+        print(f"predict / clean per round: {', '.join(f'x{v:.2f}' for v in ratios)}; "
+              f"median x{ratio:.2f}")
+    if ratio > 1.5:
         pytest.xfail(
             f"known limit: with predict a 2 ms delay costs {pred['rms']:.2g} rad against the "
-            f"predictive hold's clean {clean['rms']:.2g} (x{pred['rms'] / clean['rms']:.1f}; "
+            f"predictive hold's clean {clean['rms']:.2g} (x{ratio:.1f}, the median of the "
+            f"rounds' ratios {', '.join(f'{v:.2f}' for v in ratios)}; "
             f"{late['rms']:.2g} without predict), was x51-86 before the sample grid: the "
             "commands reach the sim ~0.3 ms before its tick (age "
             f"{float(pred['counts'].get('state_age_mean', 'nan')):.2g} s + the way back), and "

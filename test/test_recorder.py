@@ -350,7 +350,12 @@ def test_close_drains_what_the_executor_has_not_dispatched(tmp_path, ros_env):
         node = RecorderNode(context=ctx, parameter_overrides=[
             Parameter("topics", value=["drain"]),
             Parameter("types", value=["/drain:std_msgs/msg/Float64MultiArray"]),
+            Parameter("types_durability", value="volatile"),  # the probe publishes volatile
             Parameter("bag_dir", value=str(tmp_path / "drain"))])
+        # ahead of its publishers a 'types' topic is subscribed with types_durability
+        # (transient local by default: fblin_ros's publishers, never re-subscribed); ROS
+        # publishes /diagnostics volatile
+        assert not node.recorded["/drain"].durable
         nodes.append(node)
         probe = rclpy.create_node("probe", context=ctx)
         nodes.append(probe)
@@ -369,3 +374,40 @@ def test_close_drains_what_the_executor_has_not_dispatched(tmp_path, ros_env):
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
     assert recorded_values(tmp_path / "drain", "/drain") == list(range(500))
+
+
+def test_types_topics_are_subscribed_transient_local_ahead_of_their_publishers(tmp_path,
+                                                                             ros_env):
+    """The default ``types_durability``: a 'types' topic subscribed before any publisher asks
+    for transient local (what the loop's publishers offer: the reader is never replaced at the
+    start of a run), /diagnostics volatile; a bad value is refused."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy
+
+    from fblin_ros.ros.recorder_node import RecorderNode
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        node = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter("topics", value=["odom"]), Parameter("record_diagnostics", value=True),
+            Parameter("types", value=["/odom:nav_msgs/msg/Odometry"]),
+            Parameter("bag_dir", value=str(tmp_path / "ahead"))])
+        try:
+            rec, diag = node.recorded["/odom"], node.recorded["/diagnostics"]
+            assert rec.durable and not diag.durable
+            assert (rec.subscription.qos_profile.durability
+                    == DurabilityPolicy.TRANSIENT_LOCAL)
+            assert not node.all_matched()  # no publisher yet
+        finally:
+            node.close()
+            node.destroy_node()
+        with pytest.raises(ValueError, match="transient_local or volatile"):
+            RecorderNode(context=ctx, parameter_overrides=[
+                Parameter("topics", value=["odom"]),
+                Parameter("types_durability", value="durable"),
+                Parameter("bag_dir", value=str(tmp_path / "bad"))])
+    finally:
+        rclpy.try_shutdown(context=ctx)

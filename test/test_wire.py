@@ -223,3 +223,93 @@ def test_the_mobile_nodes_read_odometry_bytes_as_their_messages(harness, node_mo
             node.parse_state_cdr(_exact(zero)[:60])
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize("frame", ["", "base_link", "odd"])
+def test_twist_and_stamped_six_templates_are_rclpys_bytes(frame):
+    from geometry_msgs.msg import Twist, TwistStamped, WrenchStamped
+
+    from fblin_ros.bag import encoders
+
+    six = [0.25, -1e-300, 3.5, -0.0, 7e9, -2.0]
+    tw = Twist()
+    (tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z) = six
+    assert encoders.twist_template().fill(six) == _exact(tw)
+    ts = TwistStamped(twist=tw)
+    ts.header.stamp.sec, ts.header.stamp.nanosec, ts.header.frame_id = 7, 123_456_789, frame
+    ws = WrenchStamped()
+    ws.header = ts.header
+    w = ws.wrench
+    (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z) = six
+    tpl = encoders.stamped_six_template(frame)
+    assert tpl.fill((7, 123_456_789), six) == _exact(ts) == _exact(ws)
+    assert tpl.fill((7, 123_456_789), six) == encoders.encode_stamped_six(7_123_456_789, six,
+                                                                          frame)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("node_module,cls_name,extra", [
+    ("fblin_ros.ros.unicycle_node", "UnicycleControllerNode", {}),
+    ("fblin_ros.ros.unicycle_node", "UnicycleControllerNode", {"use_stamped_cmd_vel": True}),
+    ("fblin_ros.ros.planar_uav_node", "PlanarUAVNode", {}),
+    ("fblin_ros.ros.quadrotor_node", "QuadrotorNode", {}),
+])
+def test_the_mobile_nodes_send_the_same_command_bytes_with_cdr_and_rclpy(peer, node_module,
+                                                                       cls_name, extra):
+    """A mobile controller with ``message_io`` cdr and one with rclpy answer the same odometry
+    over DDS: their commands (Twist, TwistStamped with the state's stamp, WrenchStamped) are the
+    same bytes."""
+    import importlib
+
+    from nav_msgs.msg import Odometry
+
+    from fblin_ros.ros.qos import CONTROL_QOS_VOLATILE
+
+    cls = getattr(importlib.import_module(node_module), cls_name)
+    got: dict[str, list] = {}
+    cmd_topics = {}
+    for io in ("cdr", "rclpy"):
+        ns = f"/{io}_mobile"
+        node = peer.add(cls(context=peer.context, namespace=ns, parameter_overrides=overrides(
+            message_io=io, state_timeout=5.0, diagnostics_period=0.0, **extra)))
+        assert node.cdr_io == (io == "cdr") == (node._cmd_cdr is not None)
+        topic = cmd_topics[io] = node.cmd_pub.topic_name
+        got[io] = []
+        peer.node.create_subscription(node.cmd_pub.msg_type, topic, got[io].append,
+                                      CONTROL_QOS_VOLATILE, raw=True)
+    pubs = [peer.node.create_publisher(Odometry, f"/{io}_mobile/odom", CONTROL_QOS_VOLATILE)
+            for io in ("cdr", "rclpy")]
+    peer.spin_until(lambda: all(p.get_subscription_count() == 1 for p in pubs), 10.0,
+                    "the nodes' odometry subscriptions")
+    peer.spin_for(0.5)  # the raw readers match the nodes' writers
+    n = 30
+    for k in range(n):
+        m = Odometry()
+        m.header.stamp.sec, m.header.stamp.nanosec = 3, 10_000_000 * (k + 1) + 17
+        m.header.frame_id, m.child_frame_id = "odom", "base_link"
+        p = m.pose.pose.position
+        p.x, p.y, p.z = 0.01 * k, -0.02 * k, 1.5 + 0.001 * k
+        yaw = 0.03 * k
+        m.pose.pose.orientation.z, m.pose.pose.orientation.w = np.sin(yaw / 2), np.cos(yaw / 2)
+        m.twist.twist.linear.x = 0.2
+        for pub in pubs:
+            pub.publish(m)
+        peer.spin_until(lambda: all(len(v) > k for v in got.values()), 5.0, f"state {k}'s "
+                        "commands")
+    peer.spin_for(0.2)
+    assert len(got["cdr"]) == len(got["rclpy"]) == n
+    assert got["cdr"] == got["rclpy"]
+    from rclpy.serialization import deserialize_message
+
+    cmd = deserialize_message(got["cdr"][-1], node.cmd_pub.msg_type)
+    if hasattr(cmd, "header"):  # the command carries the stamp of the state it answers
+        assert (cmd.header.stamp.sec, cmd.header.stamp.nanosec) == (3, 10_000_000 * n + 17)
+    values = (cmd.twist if hasattr(cmd, "twist") else cmd) if "unicycle" in node_module else \
+        cmd.wrench
+    assert any(abs(v) > 0 for v in np.ravel([[getattr(vec, a) for a in "xyz"]
+                                              for vec in vars_of(values)]))
+
+
+def vars_of(msg):
+    """The two Vector3 of a Twist or Wrench."""
+    return [getattr(msg, f) for f in ("linear", "angular", "force", "torque") if hasattr(msg, f)]

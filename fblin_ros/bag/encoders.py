@@ -179,6 +179,13 @@ class _Slots(_Out):
             self.slots.append((len(self.buf), st))
             self.buf += bytes(st.size)
 
+    def fixed_f64_slot(self, n: int) -> None:
+        """``n`` float64 of fixed-size fields (no length: Vector3s, a Twist)."""
+        self.align(8)
+        st = f64_struct(n)
+        self.slots.append((len(self.buf), st))
+        self.buf += bytes(st.size)
+
     def template(self) -> CdrTemplate:
         return CdrTemplate(bytes(self.buf), self.slots)
 
@@ -229,4 +236,21 @@ def time_reference_template(source: str, frame_id: str = "") -> CdrTemplate:
     o.string(frame_id)
     o.stamp_slot()
     o.string(source)
+    return o.template()
+
+
+def twist_template() -> CdrTemplate:
+    """geometry_msgs/Twist; one slot: ``(linear.x, .y, .z, angular.x, .y, .z)``."""
+    o = _Slots()
+    o.fixed_f64_slot(6)
+    return o.template()
+
+
+def stamped_six_template(frame_id: str = "") -> CdrTemplate:
+    """geometry_msgs/TwistStamped or WrenchStamped (the same layout); slots: stamp, ``(linear,
+    angular)`` / ``(force, torque)``: :func:`encode_stamped_six`'s bytes."""
+    o = _Slots()
+    o.stamp_slot()
+    o.string(frame_id)
+    o.fixed_f64_slot(6)
     return o.template()

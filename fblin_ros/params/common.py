@@ -86,12 +86,13 @@ SIM_NODE_PARAMS = (
     Param("start_delay", 0.5, "lockstep without wait_for_recorder: wait this long after the "
           "peers appear, so every subscription (a recorder's too) is matched before the first "
           "state [s]", minimum=0.0),
-    Param("recorder_start_delay", 0.5, "lockstep with wait_for_recorder: wait this long after "
-          "the peers appear and the recorder reports every publisher matched [s]. At 0.05 s "
-          "(start-up 0.55-0.95 s) a unicycle lockstep run in the suite still failed 2 times: "
-          "the recorder re-subscribes its ahead-of-time /odom reader transient local after the "
-          "start, gets no state for 0.6 s, the sim pauses for it, the controller goes stale "
-          "and its safe command takes a step's place (not fixed yet)", minimum=0.0),
+    Param("recorder_start_delay", 0.05, "lockstep with wait_for_recorder: wait this long after "
+          "the peers appear and the recorder reports every publisher matched [s]. The "
+          "controller's own command writer is not covered by that report: our controllers hold "
+          "their first command until their graph shows the sim's command reader "
+          "(first_command_wait), and the recorder subscribes its 'types' topics transient local "
+          "from the start (types_durability), so a short delay loses no step; raise it for a "
+          "controller of your own without such a wait", minimum=0.0),
     Param("wait_for_recorder", "", "lockstep and realtime: a recorder's status topic (e.g. "
           "/recorder/status); the first (lockstep) or first controlled (realtime) step waits "
           "until it reports every publisher matched, so the bag starts with the run, and "

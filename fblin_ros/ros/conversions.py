@@ -187,6 +187,20 @@ def trajectory_arrays(msg: JointTrajectory, joints: Sequence[str], t_start: floa
 
 
 # -- mobile robots --------------------------------------------------------------------------------
+def stamp_pair(stamp) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a builtin_interfaces/Time or of such a pair (a raw state's stamp)."""
+    return stamp if isinstance(stamp, tuple) else (stamp.sec, stamp.nanosec)
+
+
+def stamp_msg(stamp):
+    """A builtin_interfaces/Time of such a message (itself) or of a ``(sec, nanosec)`` pair."""
+    if isinstance(stamp, tuple):
+        from builtin_interfaces.msg import Time
+
+        return Time(sec=stamp[0], nanosec=stamp[1])
+    return stamp
+
+
 def odometry_cdr(buf: bytes) -> tuple[tuple[int, int], tuple[float, ...], tuple[float, ...]]:
     """``((sec, nanosec), pose, twist)`` of the CDR bytes of a nav_msgs/Odometry (a raw
     subscription's message): ``pose = (x, y, z, qx, qy, qz, qw)``, ``twist = (vx, vy, vz, wx,

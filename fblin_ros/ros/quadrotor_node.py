@@ -30,7 +30,6 @@ reference and vehicle sets are shared with ``quadrotor_sim``).
 from __future__ import annotations
 
 import numpy as np
-from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
 
@@ -42,7 +41,9 @@ from fblin_ros.plants.quadrotor import (odometry_to_state, rotation_matrix, stat
 from fblin_ros.references.minsnap import minimum_snap_with_yaw
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from fblin_ros.ros.conversions import StateError, odometry_state_cdr, sec_to_stamp, stamp_to_sec
+from fblin_ros.bag.encoders import stamped_six_template
+from fblin_ros.ros.conversions import (StateError, odometry_state_cdr, sec_to_stamp, stamp_msg,
+                                       stamp_pair, stamp_to_sec)
 from fblin_ros.ros.diagnostics import WARN
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
@@ -124,6 +125,8 @@ class QuadrotorNode(ControllerNode):
         self.telemetry = quadrotor_telemetry(node=self)
         self._cmd = WrenchStamped()
         self._cmd.header.frame_id = p["base_frame"]
+        # message_io cdr: the command's bytes from a template (rclpy's, tested equal)
+        self._cmd_cdr = stamped_six_template(p["base_frame"]) if self.cdr_io else None
         self._stamp = None
         self.get_logger().info(
             f"quadrotor DFL: {p['reference.type']} reference, thrust {report.thrust_range[0]:.3g}"
@@ -141,15 +144,20 @@ class QuadrotorNode(ControllerNode):
 
     def parse_state_cdr(self, buf: bytes):
         t, x, stamp = odometry_state_cdr(buf, odometry_to_state)
-        self._stamp = TimeMsg(sec=stamp[0], nanosec=stamp[1])  # the command carries it
+        self._stamp = stamp  # the command carries it
         return t, x, stamp
 
     def publish_command(self, u: np.ndarray, stamp=None) -> None:
+        if stamp is None:
+            stamp = self._stamp
+        tpl = self._cmd_cdr
+        if tpl is not None:
+            self.cmd_pub.publish(tpl.fill(stamp_pair(stamp) if stamp is not None else (0, 0),
+                                          (0.0, 0.0, float(u[0]), float(u[1]), float(u[2]), float(u[3]))))
+            return
         c = self._cmd
         if stamp is not None:
-            c.header.stamp = stamp
-        elif self._stamp is not None:
-            c.header.stamp = self._stamp
+            c.header.stamp = stamp_msg(stamp)
         c.wrench.force.z = float(u[0])
         tq = c.wrench.torque
         tq.x, tq.y, tq.z = float(u[1]), float(u[2]), float(u[3])

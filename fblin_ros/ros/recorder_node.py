@@ -20,10 +20,17 @@ Parameters (``--ros-args -p name:=value``):
   best-effort publisher appears later.
 * durability: transient local when every publisher offers it (fblin_ros's loop topics do), so
   a writer that matches the recorder late — DDS matches each side of a reader/writer pair on its
-  own — still delivers what it has published since (up to its history depth); volatile else. A
-  ``types`` topic subscribed ahead of its publishers starts volatile and is re-subscribed
-  transient local (before "every publisher matched", while nothing has been received) once all
-  its publishers offer it.
+  own — still delivers what it has published since (up to its history depth); volatile else.
+* ``types_durability`` (``transient_local`` | ``volatile``): the durability of a ``types`` topic
+  subscribed ahead of its publishers (``/diagnostics``, which ROS publishes volatile, is always
+  volatile). ``transient_local`` (default) matches fblin_ros's publishers as they are, so the
+  reader is never replaced: a reader replaced at the start of a lockstep run (volatile first,
+  then transient local once the publisher's QoS was known) was seen to receive no state for
+  0.6 s, the sim paused for it, and the controller's stale-state command took a step's place. A
+  volatile publisher cannot match a transient-local reader: the reader is re-subscribed volatile
+  when one appears, and what that publisher sent before is not recorded — choose ``volatile``
+  for such topics. A volatile reader is upgraded to transient local (while nothing has been
+  received, before "every publisher matched") once all its publishers offer it.
 * ``qos_depth`` (int): keep-last depth of each subscription (absorbs bursts at high rates).
 * ``chunk_size`` (int, bytes), ``flush_period`` (double, s): MCAP chunking; a chunk is written at
   least every ``flush_period``, which bounds what a crash loses.
@@ -175,6 +182,9 @@ class RecorderNode(Node):
             Param("record_diagnostics", False, "also record /diagnostics", kind="bool"),
             Param("qos_reliability", "auto", "auto | reliable | best_effort", kind="string",
                   check=_reliability),
+            Param("types_durability", "transient_local", "durability of a 'types' topic "
+                  "subscribed ahead of its publishers: transient_local (fblin_ros's publishers) "
+                  "| volatile", kind="string", check=_durability),
             Param("qos_depth", 1000, "keep-last depth of each subscription", kind="int",
                   minimum=1),
             Param("chunk_size", 1 << 20, "MCAP chunk size [bytes] (uncompressed)", kind="int",
@@ -294,8 +304,10 @@ class RecorderNode(Node):
                     self.get_logger().error(f"cannot record {topic}: {exc}")
                     self.wanted.remove(topic)
                     return
-                rec = _Recorded(self, topic, msg_type, self._reliable(infos),
-                                bool(infos) and self._durable(infos))
+                durable = (self._durable(infos) if infos else
+                           self.params["types_durability"] == "transient_local"
+                           and topic != DIAGNOSTICS_TOPIC[0])
+                rec = _Recorded(self, topic, msg_type, self._reliable(infos), durable)
                 rec.subscribe()
                 self.recorded[topic] = rec
                 if infos:
@@ -305,7 +317,10 @@ class RecorderNode(Node):
                                           "re-subscribing best effort")
                 rec.resubscribe(False, rec.durable and self._durable(infos))
             elif rec.durable and infos and not self._durable(infos):
-                self.get_logger().info(f"{topic}: a volatile publisher; re-subscribing volatile")
+                self.get_logger().warning(
+                    f"{topic}: a volatile publisher; re-subscribing volatile (it cannot match "
+                    "the transient-local reader subscribed ahead of it: what it published "
+                    "before now is not in the bag; types_durability: volatile avoids that)")
                 rec.resubscribe(rec.reliable, False)
             elif self._upgrade_pending(topic, infos):
                 rec.resubscribe(rec.reliable, True)  # nothing received yet: nothing duplicated
@@ -382,6 +397,11 @@ class RecorderNode(Node):
             + ", ".join(f"{k} {v}" for k, v in counts.items())
             + (f"; nothing received on {', '.join(missing)}" if missing else "")
             + (f"; {drained} drained from the queues at stop" if drained else "") + ")")
+
+
+def _durability(value: str) -> None:
+    if value not in ("transient_local", "volatile"):
+        raise ValueError(f"must be transient_local or volatile, got {value!r}")
 
 
 def _reliability(value: str) -> None:

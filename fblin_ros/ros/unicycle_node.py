@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 
@@ -46,7 +45,9 @@ from fblin_ros.plants.unicycle import yaw_from_quaternion
 from fblin_ros.references.planar import PathSpline, time_path
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from fblin_ros.ros.conversions import StateError, odometry_cdr, stamp_to_sec
+from fblin_ros.bag.encoders import stamped_six_template, twist_template
+from fblin_ros.ros.conversions import (StateError, odometry_cdr, stamp_msg, stamp_pair,
+                                       stamp_to_sec)
 from fblin_ros.ros.diagnostics import OK, WARN
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
@@ -91,6 +92,9 @@ class UnicycleControllerNode(ControllerNode):
         else:
             self._cmd = self._twist = Twist()
             self.cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, CONTROL_QOS)
+        # message_io cdr: the command's bytes from a template (rclpy's, tested equal)
+        self._cmd_cdr = None if not self.cdr_io else (
+            stamped_six_template(p["base_frame"]) if self.stamped else twist_template())
         self.telemetry = unicycle_telemetry(node=self)
         self.path_sub = self.create_subscription(Path, topics.PATH, self._on_path, 10)
         self._stamp = None
@@ -116,7 +120,7 @@ class UnicycleControllerNode(ControllerNode):
     def parse_state_cdr(self, buf: bytes):
         (sec, nsec), pose, _twist = odometry_cdr(buf)
         if self.stamped:  # the TwistStamped carries the odometry's stamp
-            self._stamp = TimeMsg(sec=sec, nanosec=nsec)
+            self._stamp = (sec, nsec)
         return sec + nsec * 1e-9, self._state(pose[0], pose[1], pose[3:]), (sec, nsec)
 
     def _state(self, px: float, py: float, quat) -> np.ndarray:
@@ -130,11 +134,19 @@ class UnicycleControllerNode(ControllerNode):
         return x
 
     def publish_command(self, u: np.ndarray, stamp=None) -> None:
+        if self.stamped and stamp is None:
+            stamp = self._stamp
+        tpl = self._cmd_cdr
+        if tpl is not None:
+            six = (float(u[0]), 0.0, 0.0, 0.0, 0.0, float(u[1]))
+            self.cmd_pub.publish(tpl.fill(stamp_pair(stamp), six) if self.stamped
+                                 else tpl.fill(six))
+            return
         tw = self._twist
         tw.linear.x = float(u[0])
         tw.angular.z = float(u[1])
         if self.stamped:
-            self._cmd.header.stamp = stamp if stamp is not None else self._stamp
+            self._cmd.header.stamp = stamp_msg(stamp)
         self.cmd_pub.publish(self._cmd)
 
     def publish_safe_command(self) -> None:
