@@ -501,6 +501,53 @@ def test_sampled_loop_with_a_predicted_hold_is_second_order_in_the_period(hold, 
     assert lag_half < lag_bound * 0.01**2 and lag < lag_bound * 0.02**2
 
 
+class _NumpyHold(UnicycleController):
+    """The readable twin: the predictive hold through ``hold.Predictor`` (numpy arrays)."""
+
+    def closed_loop_held(self, t, x, ev, h, disturbance):
+        return None
+
+
+@pytest.mark.parametrize("stages", [1, 2, 4])
+def test_the_float_prediction_of_the_hold_is_its_numpy_twin(stages):
+    """The predictive hold's prediction on floats (``closed_loop_held``) = ``Predictor.predict``
+    through the law and the law there, bit for bit, with and without a model correction; and a
+    sampled run with it is the twin's run (every command, ξ and correction equal)."""
+    hold = HoldConfig(stages=stages)
+    ref = FigureEight(a=2.0, b=2.0, omega=0.3)
+    fast = UnicycleController(ref, hold=hold)
+    twin = _NumpyHold(ref, hold=hold)
+    rng = np.random.default_rng(stages)
+    fast.reset(0.0, np.zeros(3))
+    for k in range(100):
+        x = rng.normal(size=3)
+        fast.xi = np.array([rng.uniform(-0.5, 1.5)])  # ξ at and off its bounds
+        t, h = rng.uniform(0.0, 20.0), rng.uniform(1e-4, 5e-3)
+        ev = fast.evaluate(t, x, fast.xi)
+        d = None if k % 2 else rng.normal(size=3) * 1e-2
+        x_h, held = fast.closed_loop_held(t, x, ev, h, d)
+        x_m, xi_m = fast.hold_predictor.predict(t, x, fast.xi, fast.evaluate, h,
+                                                disturbance=d, first=ev)
+        ref_held = fast.evaluate(t + h, x_m, fast.constrain_compensator(xi_m))
+        assert np.array_equal(x_h, x_m)
+        assert np.array_equal(held.u, ref_held.u)
+        assert np.array_equal(held.xi_dot, ref_held.xi_dot)
+        assert held.status == ref_held.status
+    x0 = np.array([0.3, -0.2, 0.4])
+    for c in (fast, twin):
+        c.reset(0.0, x0)
+    x = x0.copy()
+    for k in range(1, 300):  # a 1 kHz loop on the plant's exact arcs, odometry noise 1e-4
+        ev_f = fast.update(k * 1e-3, x)
+        ev_t = twin.update(k * 1e-3, x)
+        fast.finish(), twin.finish()
+        assert np.array_equal(ev_f.u, ev_t.u) and np.array_equal(fast.xi, twin.xi)
+        if fast.model_correction is not None:
+            assert np.array_equal(fast.model_correction, twin.model_correction)
+        x = np.array(Unicycle.exact_step(x, ev_f.u, 1e-3)) + rng.normal(size=3) * 1e-4
+    assert fast.model_correction is not None
+
+
 def test_hold_options_are_validated():
     with pytest.raises(ValueError, match="hold"):
         UnicycleController(Circle(), hold="foh")

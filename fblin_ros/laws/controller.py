@@ -131,7 +131,8 @@ class Controller:
         """``(x_h, law at (t + h, x_h))`` for the :meth:`closed_loop_flow` state ``x_h`` (the
         predictive hold's held evaluation); ``None`` when the flow is not known. A law may
         fuse the two (computed torque: the error at ``t + h`` is the flow's own, the reference
-        evaluated once); the default evaluates the law at the flow's state."""
+        evaluated once), or compute the hold's Runge–Kutta prediction itself, faster (the
+        unicycle: on floats); the default evaluates the law at the flow's state."""
         x_h = self.closed_loop_flow(t, x, ev, h, disturbance)
         if x_h is None:
             return None
