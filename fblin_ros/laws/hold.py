@@ -260,6 +260,28 @@ class Predictor:
         return x_h, (xi + s * (m1 + 2.0 * (m2 + m3) + m4) if has_xi else xi)
 
 
+def rk_floats(stage: Callable, t: float, x: list, xi: list, h: float, stages: int,
+              k1: list, m1: list) -> tuple[list, list]:
+    """:meth:`Predictor._rk` on lists of plain floats, the same operations in the same order
+    (so the same bits): one step of ``stages`` stages over ``h`` of ``(ẋ, ξ̇) = stage(t, x, ξ)``
+    from the first stage's rates ``(k1, m1)``. A law whose state is a few floats predicts its
+    hold with it at a fraction of the arrays' cost (``Controller.closed_loop_held``)."""
+    if stages == 1:
+        return [a + h * b for a, b in zip(x, k1)], [a + h * b for a, b in zip(xi, m1)]
+    h2 = 0.5 * h
+    k2, m2 = stage(t + h2, [a + h2 * b for a, b in zip(x, k1)],
+                   [a + h2 * b for a, b in zip(xi, m1)])
+    if stages == 2:
+        return [a + h * b for a, b in zip(x, k2)], [a + h * b for a, b in zip(xi, m2)]
+    k3, m3 = stage(t + h2, [a + h2 * b for a, b in zip(x, k2)],
+                   [a + h2 * b for a, b in zip(xi, m2)])
+    k4, m4 = stage(t + h, [a + h * b for a, b in zip(x, k3)],
+                   [a + h * b for a, b in zip(xi, m3)])
+    s = h / 6.0
+    return ([a + s * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(x, k1, k2, k3, k4)],
+            [a + s * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(xi, m1, m2, m3, m4)])
+
+
 class Hold:
     """The stateful part of a predicted hold: the period estimate, the model correction, and the
     choice of the held command (:meth:`command`, called by ``Controller.update``).

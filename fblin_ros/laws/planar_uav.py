@@ -34,7 +34,7 @@ import numpy as np
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.flatness import FeasibilityReport, flat_state, reference_feasibility
 from fblin_ros.laws.gains import ChainGains, GainError
-from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.laws.hold import HoldConfig, rk_floats
 from fblin_ros.laws.thrust_extension import ThrustExtension
 from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams
 
@@ -288,6 +288,45 @@ class PlanarUAVController(ThrustExtension, Controller):
         """:func:`reference_feasibility` of the current reference on ``[t0, t1]`` [s]."""
         return reference_feasibility(self.reference, self.params, t0, t1, dt=dt,
                                      thrust_min=self.thrust_min)
+
+    def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
+                         disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
+        """The predictive hold's prediction on plain floats: the closed loop ``h`` [s] ahead
+        by :class:`~fblin_ros.laws.hold.Predictor`'s Runge–Kutta stages through the law and
+        (48)–(49) with the model's actuator limits (plus the model correction
+        ``disturbance``), then the law there — the same operations in the same order as that
+        numpy twin (:func:`~fblin_ros.laws.hold.rk_floats`; tested equal), without its
+        per-stage arrays and Evaluations (issue 12)."""
+        if self._hold is None:
+            return None
+        pred = self._hold.predictor
+        model = pred.model
+        mp = model.params
+        inv_m, inv_J, g = model._inv_m, model._inv_J, mp.g
+        clip, u1_max, u2_max = model.limits, mp.u1_max, mp.u2_max
+        d = None if disturbance is None else np.asarray(disturbance, dtype=float).tolist()
+        p, k, tmin, derivatives = self.params, self._k, self.thrust_min, self.reference.derivatives
+        sin, cos = math.sin, math.cos
+
+        def rate(xs, u1, u2):  # PlanarUAV.dynamics of PlanarUAV.clip_input(u) [+ d]
+            if clip:
+                u1 = min(max(u1, 0.0), u1_max) if u1 == u1 else u1
+                u2 = min(max(u2, -u2_max), u2_max) if u2 == u2 else u2
+            a = u1 * inv_m
+            th = xs[2]
+            dx = [xs[3], xs[4], xs[5], -sin(th) * a, cos(th) * a - g, u2 * inv_J]
+            return dx if d is None else [v + w for v, w in zip(dx, d)]
+
+        def stage(tt, xs, xis):
+            u1, u2, d1, d2, _, _ = planar_uav_dfl_scalar(
+                xs, xis, derivatives(tt)[:5].ravel().tolist(), k, p.m, p.J, p.g, tmin)
+            return rate(xs, u1, u2), [d1, d2]
+
+        xl = np.asarray(x, dtype=float).tolist()
+        x_h, xi_h = rk_floats(stage, t, xl, self.xi.tolist(), h, pred.stages,
+                              rate(xl, *ev.u.tolist()), ev.xi_dot.tolist())
+        x_h = np.array(x_h)
+        return x_h, self.evaluate(t + h, x_h, self.constrain_compensator(np.array(xi_h)))
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         ref = self.reference.derivatives(t)

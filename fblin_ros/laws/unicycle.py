@@ -33,7 +33,7 @@ import numpy as np
 
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
-from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.laws.hold import HoldConfig, rk_floats
 from fblin_ros.plants.unicycle import Unicycle
 
 # A reference speed² [m²/s²] below which the heading of the reference is undefined.
@@ -416,51 +416,30 @@ class UnicycleController(Controller):
         """The predictive hold's prediction on plain floats: the closed loop ``h`` [s] ahead
         by :class:`~fblin_ros.laws.hold.Predictor`'s Runge–Kutta stages through the law and the
         kinematics (42) (plus the model correction ``disturbance``), then the law there — the
-        same operations in the same order as that numpy twin (``Predictor.predict`` with the
-        law, tested equal), without its per-stage arrays and Evaluations (issue 12: ~half the
-        update's cost on a 3-state robot). ``None`` (the twin runs) if the prediction model has
-        drive limits to clip."""
+        same operations in the same order as that numpy twin (:func:`~fblin_ros.laws.hold.
+        rk_floats`; tested equal), without its per-stage arrays and Evaluations (issue 12:
+        ~half the update's cost on a 3-state robot). ``None`` (the twin runs) if the prediction
+        model has drive limits to clip."""
         pred = self._hold.predictor if self._hold is not None else None
         if pred is None or getattr(pred.model, "_clips", True):
             return None
-        law = self._law
-        cos, sin = math.cos, math.sin
-        if disturbance is None:
-            d1 = d2 = d3 = None
-        else:
-            d1, d2, d3 = np.asarray(disturbance, dtype=float).tolist()
+        law, cos, sin = self._law, math.cos, math.sin
+        d = None if disturbance is None else np.asarray(disturbance, dtype=float).tolist()
 
-        def rate(x1, x2, x3, u1, u2):  # (42) [+ d], as unicycle_dynamics computes it
-            k = (cos(x3) * u1, sin(x3) * u1, u2)
-            return k if d1 is None else (k[0] + d1, k[1] + d2, k[2] + d3)
+        def rate(xs, u1, u2):  # (42) [+ d], as unicycle_dynamics computes it
+            th = xs[2]
+            dx = [cos(th) * u1, sin(th) * u1, u2]
+            return dx if d is None else [a + b for a, b in zip(dx, d)]
 
-        x1, x2, x3 = np.asarray(x, dtype=float).tolist()
-        xi = float(self.xi[0])
-        k1 = rate(x1, x2, x3, *ev.u.tolist())
-        m1 = float(ev.xi_dot[0])
-        stages = pred.stages
-        if stages == 1:
-            xh, xih = (x1 + h * k1[0], x2 + h * k1[1], x3 + h * k1[2]), xi + h * m1
-        else:
-            h2 = 0.5 * h
-            y = (x1 + h2 * k1[0], x2 + h2 * k1[1], x3 + h2 * k1[2])
-            u1, u2, m2 = law(t + h2, *y, xi + h2 * m1)[:3]
-            k2 = rate(*y, u1, u2)
-            if stages == 2:
-                xh, xih = (x1 + h * k2[0], x2 + h * k2[1], x3 + h * k2[2]), xi + h * m2
-            else:
-                y = (x1 + h2 * k2[0], x2 + h2 * k2[1], x3 + h2 * k2[2])
-                u1, u2, m3 = law(t + h2, *y, xi + h2 * m2)[:3]
-                k3 = rate(*y, u1, u2)
-                y = (x1 + h * k3[0], x2 + h * k3[1], x3 + h * k3[2])
-                u1, u2, m4 = law(t + h, *y, xi + h * m3)[:3]
-                k4 = rate(*y, u1, u2)
-                s6 = h / 6.0
-                xh = tuple(xx + s6 * (a + 2.0 * (b + c) + e)
-                           for xx, a, b, c, e in zip((x1, x2, x3), k1, k2, k3, k4))
-                xih = xi + s6 * (m1 + 2.0 * (m2 + m3) + m4)
-        x_h = np.array(xh)
-        return x_h, self.evaluate(t + h, x_h, np.array((self._clamp(xih),)))
+        def stage(tt, xs, xis):
+            u1, u2, xi_dot = law(tt, *xs, xis[0])[:3]
+            return rate(xs, u1, u2), [xi_dot]
+
+        xl = np.asarray(x, dtype=float).tolist()
+        x_h, xi_h = rk_floats(stage, t, xl, self.xi.tolist(), h, pred.stages,
+                              rate(xl, *ev.u.tolist()), ev.xi_dot.tolist())
+        x_h = np.array(x_h)
+        return x_h, self.evaluate(t + h, x_h, np.array((self._clamp(xi_h[0]),)))
 
     def _law(self, t: float, x1: float, x2: float, x3: float, xi: float):
         """(45)–(47) with rules 2–4 on floats: ``(u1, u2, ξ̇, z, r, status)``."""
