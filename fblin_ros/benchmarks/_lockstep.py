@@ -31,17 +31,18 @@ LOOPS = {
 }
 
 
-def echo_command(loop: str, queue: str = "latest") -> list[str]:
-    """The command line of the bare echo for ``loop``."""
+def echo_command(loop: str, queue: str = "latest", out: Path | None = None) -> list[str]:
+    """The command line of the bare echo for ``loop`` (timing its publish into ``out``)."""
     return [sys.executable, "-c", "from fblin_ros.benchmarks._lockstep import echo_main; "
-            f"echo_main({loop!r}, {queue!r})"]
+            f"echo_main({loop!r}, {queue!r}, {None if out is None else str(out)!r})"]
 
 
-def echo_main(loop: str, queue: str = "latest") -> int:
+def echo_main(loop: str, queue: str = "latest", out: str | None = None) -> int:
     """odom → a fixed command (a zero Twist, or the hover wrench), no law: the baseline.
 
     ``queue="latest"`` subscribes with the controllers' own QoS (``LATEST_QOS``, newest only),
-    ``"deep"`` with the publishers' deep history (``CONTROL_QOS``)."""
+    ``"deep"`` with the publishers' deep history (``CONTROL_QOS``). With ``out``, the median
+    time of its publish call [µs] is written there (JSON) at exit."""
     import importlib
 
     from nav_msgs.msg import Odometry
@@ -64,10 +65,24 @@ def echo_main(loop: str, queue: str = "latest") -> int:
             if loop == "planar_uav":  # the hover wrench of the default vehicle
                 self.msg.header.frame_id = "base_link"
                 self.msg.wrench.force.z = PlanarUAVParams().hover_thrust
-            self.create_subscription(Odometry, topics.ODOM,
-                                     lambda m: self.pub.publish(self.msg), sub_qos)
+            self.create_subscription(Odometry, topics.ODOM, self.on_odom, sub_qos)
 
-    return run(Echo, ["echo"])
+        def on_odom(self, _msg) -> None:
+            if out is None:
+                self.pub.publish(self.msg)
+                return
+            t0 = time.perf_counter()
+            self.pub.publish(self.msg)
+            spent.append(time.perf_counter() - t0)
+
+    spent: list[float] = []
+    code = run(Echo, ["echo"])
+    if out is not None and len(spent) > 10:
+        import json
+
+        Path(out).write_text(json.dumps(
+            {"publish the command": float(np.median(spent[len(spent) // 10:]) * 1e6)}))
+    return code
 
 
 @contextmanager
@@ -132,3 +147,129 @@ def lockstep_intervals(loop: str, controller_cmd: list[str], steps: int, env: di
         rclpy.shutdown(context=ctx)
     a = np.array(arrivals)
     return np.diff(a[len(a) // 10:])
+
+
+#: loop → the controller node class, "module:Class"
+NODES = {"unicycle": "fblin_ros.ros.unicycle_node:UnicycleControllerNode",
+         "planar_uav": "fblin_ros.ros.planar_uav_node:PlanarUAVNode"}
+#: the in-loop stages :func:`timed_main` times, in the order of the state callback
+STAGES = ("parse (odometry → state)", "checks (stamp, age)", "controller.update (law + hold)",
+          "to the publish", "publish the command", "after the command (telemetry, age, "
+          "diagnostics, watchdog)", "between callbacks (idle, executor, take)")
+
+
+def timed_command(loop: str, out: Path, args: list[str]) -> list[str]:
+    """The command line of the controller of ``loop`` with per-stage timers (:func:`timed_main`)
+    writing their per-state medians to ``out`` (JSON) at exit."""
+    return [sys.executable, "-c", "import sys; from fblin_ros.benchmarks._lockstep import "
+            f"timed_main; sys.exit(timed_main({loop!r}, {str(out)!r}, sys.argv[1:]))",
+            "--ros-args", *args]
+
+
+def timed_main(loop: str, out: str, args: list[str]) -> int:
+    """Run the controller node of ``loop`` (``runner.run``, as its executable does) with
+    ``time.perf_counter`` stamps at the callback's stage boundaries: what each stage costs in
+    the running loop, where caches are cold between states (the hot figures of
+    ``fblin_ros.benchmarks.cycle`` are 2-4x smaller). The timers add ~1 µs per state."""
+    import importlib
+    import json
+
+    from fblin_ros.ros.runner import run
+
+    module, cls = NODES[loop].split(":")
+    base = getattr(importlib.import_module(module), cls)
+    pc = time.perf_counter
+    rows: list[list[float]] = []
+
+    class Timed(base):
+        def __init__(self, *a, **kw) -> None:
+            super().__init__(*a, **kw)
+            self._marks: list[float] = []
+            update = self.controller.update
+
+            def timed_update(t, x):
+                self._marks.append(pc())
+                ev = update(t, x)
+                self._marks.append(pc())
+                return ev
+            self.controller.update = timed_update
+
+        def _on_state(self, msg) -> None:
+            self._marks = [pc()]
+            super()._on_state(msg)
+            self._marks.append(pc())
+            rows.append(self._marks)
+
+        def parse_state_cdr(self, buf):
+            r = super().parse_state_cdr(buf)
+            self._marks.append(pc())
+            return r
+
+        def parse_state(self, msg):  # message_io rclpy: rclpy deserialized it before the call
+            r = super().parse_state(msg)
+            self._marks.append(pc())
+            return r
+
+        def publish_command(self, u, stamp=None) -> None:
+            self._marks.append(pc())
+            super().publish_command(u, stamp)
+            self._marks.append(pc())
+
+    code = run(Timed, args)
+    a = np.array([r for r in rows if len(r) == 7])
+    a = a[len(a) // 10:]
+    if len(a) > 10:
+        stages = [np.diff(a, axis=1)[:, i] for i in range(6)]
+        stages.append(a[1:, 0] - a[:-1, -1])
+        Path(out).write_text(json.dumps({s: float(np.median(v) * 1e6)
+                                         for s, v in zip(STAGES, stages)}))
+    return code
+
+
+def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
+                  rounds: int = 3) -> list:
+    """The lockstep figures of ``loop`` against the bare echo: ``rounds`` interleaved runs of
+    each (the machine's load moves the echo itself by ±15 % between runs), the p50 ratio
+    taken within each round and its median reported; then one run of the controller with
+    stage timers (:func:`timed_main`) for the in-loop breakdown."""
+    import json
+    import tempfile
+
+    from fblin_ros.benchmarks import Row
+
+    ctl_cmd = [str(BIN / f"{LOOPS[loop][2]}"), "--ros-args", *args]
+    p50 = {"echo": [], "ctl": []}
+    p99 = {"echo": [], "ctl": []}
+    with private_domain() as env:
+        for _ in range(rounds):
+            for k, cmd in (("echo", echo_command(loop, "latest")), ("ctl", ctl_cmd)):
+                iv = lockstep_intervals(loop, cmd, steps, env)
+                if len(iv) < 100:
+                    return [Row(f"{label} lockstep over DDS", float("nan"), "steps/s",
+                                note="the loop did not run")]
+                a, b = np.percentile(iv, [50, 99]) * 1e6
+                p50[k].append(a)
+                p99[k].append(b)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "stages.json"
+            lockstep_intervals(loop, timed_command(loop, out, args), steps, env)
+            stages = json.loads(out.read_text()) if out.exists() else {}
+            echo_out = Path(tmp) / "echo.json"
+            lockstep_intervals(loop, echo_command(loop, "latest", echo_out), steps, env)
+            echo_stages = json.loads(echo_out.read_text()) if echo_out.exists() else {}
+    e50, c50 = np.array(p50["echo"]), np.array(p50["ctl"])
+    e99, c99 = np.array(p99["echo"]), np.array(p99["ctl"])
+    r50, r99 = float(np.median(c50 / e50)), float(np.median(c99 / e99))
+    rows = [
+        Row(f"{label} lockstep step round trip p50, controller / echo", r50, "×", 1.10,
+            note=f"median of {rounds} interleaved rounds' ratios; controller "
+                 f"{np.median(c50):.0f} µs, echo {np.median(e50):.0f} µs "
+                 f"(echo {e50.min():.0f}-{e50.max():.0f} µs over the rounds)"),
+        Row(f"{label} lockstep step round trip p99, controller / echo", r99, "×", 1.25,
+            note=f"controller {np.median(c99):.0f} µs, echo {np.median(e99):.0f} µs"),
+    ]
+    rows += [Row(f"{label} in the loop: {name}", us, "µs",
+                 note="median per state, controller with stage timers"
+                 + (f"; the echo's: {echo_stages[name]:.1f} µs" if name in echo_stages else ""))
+             for name, us in stages.items()]
+    return rows

@@ -106,25 +106,6 @@ def _ros_rows() -> list[Row]:
         import rclpy  # noqa: F401
     except ImportError:
         return []
-    from fblin_ros.benchmarks._lockstep import (BIN, echo_command, lockstep_intervals,
-                                                private_domain)
+    from fblin_ros.benchmarks._lockstep import lockstep_rows
 
-    steps = 5000
-    with private_domain() as env:
-        echo = lockstep_intervals("planar_uav", echo_command("planar_uav", "deep"), steps, env)
-        ctl = lockstep_intervals("planar_uav", [str(BIN / "planar_uav_controller"),
-                                                "--ros-args", "-p", "reference.type:=hover"],
-                                 steps, env)
-    if len(echo) < 100 or len(ctl) < 100:
-        return [Row("planar UAV lockstep over DDS", float("nan"), "steps/s",
-                    note="the loop did not run")]
-    p50e, p99e = np.percentile(echo, [50, 99]) * 1e6
-    p50c, p99c = np.percentile(ctl, [50, 99]) * 1e6
-    return [
-        Row("planar UAV lockstep sim <-> controller (2 processes)", 1.0 / ctl.mean(), "steps/s",
-            better="higher", note=f"bare echo: {1.0 / echo.mean():.0f} steps/s"),
-        Row("planar UAV lockstep step round trip p50", p50c, "µs", 1.10 * p50e,
-            note=f"target 1.10x the bare echo's p50 {p50e:.0f} µs"),
-        Row("planar UAV lockstep step round trip p99", p99c, "µs",
-            note=f"bare echo p99 {p99e:.0f} µs"),
-    ]
+    return lockstep_rows("planar_uav", "planar UAV", ["-p", "reference.type:=hover"])

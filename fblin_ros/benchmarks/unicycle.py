@@ -80,39 +80,6 @@ def _ros_rows() -> list[Row]:
         import rclpy  # noqa: F401
     except ImportError:
         return []
-    from fblin_ros.benchmarks._lockstep import (BIN, echo_command, lockstep_intervals,
-                                                private_domain)
+    from fblin_ros.benchmarks._lockstep import lockstep_rows
 
-    steps = 3000
-    cmds = {"echo": echo_command("unicycle", "latest"),
-            "echo_deep": echo_command("unicycle", "deep"),
-            "ctl": [str(BIN / "unicycle_controller"), "--ros-args", "-p",
-                    "diagnostics_period:=0.2"]}
-    # interleaved, best of two each: a shared machine's load changes between runs
-    runs: dict[str, list[np.ndarray]] = {k: [] for k in cmds}
-    with private_domain() as env:
-        for _ in range(2):
-            for k, cmd in cmds.items():
-                runs[k].append(lockstep_intervals("unicycle", cmd, steps, env))
-    if any(len(r) < 100 for rs in runs.values() for r in rs):
-        return [Row("unicycle lockstep over DDS", float("nan"), "steps/s",
-                    note="the loop did not run")]
-
-    def best(rs):
-        return min(rs, key=lambda r: float(np.median(r)))
-
-    echo, deep, ctl = best(runs["echo"]), best(runs["echo_deep"]), best(runs["ctl"])
-    p50e, p99e = np.percentile(echo, [50, 99]) * 1e6
-    p50d = np.percentile(deep, 50) * 1e6
-    p50c, p99c = np.percentile(ctl, [50, 99]) * 1e6
-    return [
-        Row("unicycle lockstep sim <-> controller (2 processes), steps/s", 1.0 / ctl.mean(),
-            "steps/s", better="higher", note=f"bare echo: {1.0 / echo.mean():.0f} steps/s"),
-        Row("unicycle lockstep step round trip p50", p50c, "µs", 1.10 * p50e,
-            note=f"target 1.10x the bare echo's p50 {p50e:.0f} µs (same newest-only QoS); "
-                 "best of 2 interleaved runs"),
-        Row("unicycle lockstep step round trip p99", p99c, "µs",
-            note=f"bare echo p99 {p99e:.0f} µs"),
-        Row("bare echo round trip p50 with a deep subscription queue", p50d, "µs",
-            note="CONTROL_QOS instead of LATEST_QOS on the echo's odom subscription"),
-    ]
+    return lockstep_rows("unicycle", "unicycle", ["-p", "diagnostics_period:=0.2"])
