@@ -102,10 +102,11 @@ def private_domain():
                 os.environ[k] = v
 
 
-def lockstep_intervals(loop: str, controller_cmd: list[str], steps: int, env: dict
-                       ) -> np.ndarray:
+def lockstep_intervals(loop: str, controller_cmd: list[str], steps: int, env: dict,
+                       sim_prefix: tuple[str, ...] = ()) -> np.ndarray:
     """Wall-clock intervals [s] between consecutive odometry messages of a ``steps``-step
-    lockstep run of ``<loop>_sim`` at 1 kHz against ``controller_cmd``, warm-up tenth dropped."""
+    lockstep run of ``<loop>_sim`` at 1 kHz against ``controller_cmd``, warm-up tenth dropped.
+    ``sim_prefix`` goes before the sim's command (``chrt -f 50``)."""
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.context import Context
@@ -113,7 +114,7 @@ def lockstep_intervals(loop: str, controller_cmd: list[str], steps: int, env: di
 
     from fblin_ros.ros.qos import CONTROL_QOS
 
-    sim_cmd = [str(BIN / f"{loop}_sim"), "--ros-args", "-p", "publish_period:=0.001",
+    sim_cmd = [*sim_prefix, str(BIN / f"{loop}_sim"), "--ros-args", "-p", "publish_period:=0.001",
                "-p", "dt:=0.001", "-p", f"duration:={steps / 1000.0}",
                "-p", "wait_for_subscribers:=2", *LOOPS[loop][3]]
     ctx = Context()
@@ -226,8 +227,24 @@ def timed_main(loop: str, out: str, args: list[str]) -> int:
     return code
 
 
+def _ratio_rounds(loop: str, ctl_cmd: list[str], steps: int, env: dict, rounds: int,
+                  prefix: tuple[str, ...] = ()) -> dict[str, np.ndarray] | None:
+    """p50 and p99 [µs] of ``rounds`` interleaved echo / controller runs (None if one did not
+    run), every process of the loop (sim, echo or controller) started with ``prefix``."""
+    out: dict[str, list[float]] = {"echo50": [], "ctl50": [], "echo99": [], "ctl99": []}
+    for _ in range(rounds):
+        for k, cmd in (("echo", echo_command(loop, "latest")), ("ctl", ctl_cmd)):
+            iv = lockstep_intervals(loop, [*prefix, *cmd], steps, env, sim_prefix=prefix)
+            if len(iv) < 100:
+                return None
+            a, b = np.percentile(iv, [50, 99]) * 1e6
+            out[f"{k}50"].append(a)
+            out[f"{k}99"].append(b)
+    return {k: np.array(v) for k, v in out.items()}
+
+
 def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
-                  rounds: int = 3) -> list:
+                  rounds: int = 3, priority: int = 50) -> list:
     """The lockstep figures of ``loop`` against the bare echo: ``rounds`` interleaved runs of
     each (the machine's load moves the echo itself by ±15 % between runs), the p50 ratio
     taken within each round and its median reported; then one run of the controller with
@@ -237,19 +254,24 @@ def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
 
     from fblin_ros.benchmarks import Row
 
+    from fblin_ros.ros.runner import normal_scheduling, set_realtime_priority
+
     ctl_cmd = [str(BIN / f"{LOOPS[loop][2]}"), "--ros-args", *args]
-    p50 = {"echo": [], "ctl": []}
-    p99 = {"echo": [], "ctl": []}
+    fifo = set_realtime_priority(priority)[1] is None
+    normal_scheduling()
+    chrt = ("chrt", "-f", str(priority))
     with private_domain() as env:
-        for _ in range(rounds):
-            for k, cmd in (("echo", echo_command(loop, "latest")), ("ctl", ctl_cmd)):
-                iv = lockstep_intervals(loop, cmd, steps, env)
-                if len(iv) < 100:
-                    return [Row(f"{label} lockstep over DDS", float("nan"), "steps/s",
-                                note="the loop did not run")]
-                a, b = np.percentile(iv, [50, 99]) * 1e6
-                p50[k].append(a)
-                p99[k].append(b)
+        r = _ratio_rounds(loop, ctl_cmd, steps, env, rounds)
+        if r is None:
+            return [Row(f"{label} lockstep over DDS", float("nan"), "steps/s",
+                        note="the loop did not run")]
+        rf = None
+        if fifo:  # the probe too: at normal priority it is starved and sees bursts
+            set_realtime_priority(priority)
+            try:
+                rf = _ratio_rounds(loop, ctl_cmd, steps, env, rounds, chrt)
+            finally:
+                normal_scheduling()
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "stages.json"
             lockstep_intervals(loop, timed_command(loop, out, args), steps, env)
@@ -257,17 +279,25 @@ def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
             echo_out = Path(tmp) / "echo.json"
             lockstep_intervals(loop, echo_command(loop, "latest", echo_out), steps, env)
             echo_stages = json.loads(echo_out.read_text()) if echo_out.exists() else {}
-    e50, c50 = np.array(p50["echo"]), np.array(p50["ctl"])
-    e99, c99 = np.array(p99["echo"]), np.array(p99["ctl"])
-    r50, r99 = float(np.median(c50 / e50)), float(np.median(c99 / e99))
-    rows = [
-        Row(f"{label} lockstep step round trip p50, controller / echo", r50, "×", 1.10,
-            note=f"median of {rounds} interleaved rounds' ratios; controller "
-                 f"{np.median(c50):.0f} µs, echo {np.median(e50):.0f} µs "
-                 f"(echo {e50.min():.0f}-{e50.max():.0f} µs over the rounds)"),
-        Row(f"{label} lockstep step round trip p99, controller / echo", r99, "×", 1.25,
-            note=f"controller {np.median(c99):.0f} µs, echo {np.median(e99):.0f} µs"),
-    ]
+    rows = []
+    for where, x in (("", r), (f" at SCHED_FIFO {priority}", rf)):
+        if x is None:
+            rows.append(Row(f"{label} lockstep at SCHED_FIFO: not measured", 0.0, "",
+                            note="this process may not use SCHED_FIFO"))
+            continue
+        r50 = float(np.median(x["ctl50"] / x["echo50"]))
+        r99 = float(np.median(x["ctl99"] / x["echo99"]))
+        e50 = x["echo50"]
+        rows += [
+            Row(f"{label} lockstep step round trip p50{where}, controller / echo", r50, "×",
+                1.10, note=f"median of {rounds} interleaved rounds' ratios; controller "
+                           f"{np.median(x['ctl50']):.0f} µs, echo {np.median(e50):.0f} µs "
+                           f"(echo {e50.min():.0f}-{e50.max():.0f} µs over the rounds)"
+                           + (", sim, echo, controller and probe at SCHED_FIFO" if where else "")),
+            Row(f"{label} lockstep step round trip p99{where}, controller / echo", r99, "×",
+                1.25, note=f"controller {np.median(x['ctl99']):.0f} µs, echo "
+                           f"{np.median(x['echo99']):.0f} µs"),
+        ]
     rows += [Row(f"{label} in the loop: {name}", us, "µs",
                  note="median per state, controller with stage timers"
                  + (f"; the echo's: {echo_stages[name]:.1f} µs" if name in echo_stages else ""))
