@@ -149,3 +149,20 @@ def params_context():
     yield make
     for ctx in ctxs:
         ctx.try_shutdown()
+
+
+def assert_float_hold_is_the_numpy_twin(ctl, t: float, x, h: float, disturbance):
+    """``ctl.closed_loop_held`` at ``(t, x, ctl.xi)`` (a law's plain-float prediction of its
+    predictive hold) = ``hold.Predictor.predict`` through the law and the law there, bit for
+    bit; returns the law at ``(t, x)``."""
+    import numpy as np
+
+    ev = ctl.evaluate(t, x, ctl.xi)
+    x_h, held = ctl.closed_loop_held(t, x, ev, h, disturbance)
+    x_m, xi_m = ctl.hold_predictor.predict(t, x, ctl.xi, ctl.evaluate, h,
+                                           disturbance=disturbance, first=ev)
+    twin = ctl.evaluate(t + h, x_m, ctl.constrain_compensator(xi_m))
+    assert np.array_equal(x_h, x_m)
+    assert np.array_equal(held.u, twin.u) and np.array_equal(held.xi_dot, twin.xi_dot)
+    assert held.status == twin.status
+    return ev

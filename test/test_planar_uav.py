@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+
+from conftest import assert_float_hold_is_the_numpy_twin
 from scipy.spatial.transform import Rotation
 
 from fblin_ros.laws.flatness import FlatnessError, flat_state, reference_feasibility
@@ -515,17 +517,9 @@ def test_the_float_prediction_of_the_hold_is_its_numpy_twin(stages):
         x = x0 + rng.normal(size=6) * 0.5
         fast.xi = np.array([rng.uniform(-1.0, 40.0), rng.normal() * 20])
         t, h = rng.uniform(0.0, 10.0), rng.uniform(1e-4, 5e-3)
-        ev = fast.evaluate(t, x, fast.xi)
-        clipped += not (0.0 <= ev.u[0] <= P.u1_max and abs(ev.u[1]) <= P.u2_max)
         d = None if k % 2 else rng.normal(size=6) * 1e-2
-        x_h, held = fast.closed_loop_held(t, x, ev, h, d)
-        x_m, xi_m = fast.hold_predictor.predict(t, x, fast.xi, fast.evaluate, h,
-                                                disturbance=d, first=ev)
-        ref_held = fast.evaluate(t + h, x_m, fast.constrain_compensator(xi_m))
-        assert np.array_equal(x_h, x_m)
-        assert np.array_equal(held.u, ref_held.u)
-        assert np.array_equal(held.xi_dot, ref_held.xi_dot)
-        assert held.status == ref_held.status
+        ev = assert_float_hold_is_the_numpy_twin(fast, t, x, h, d)
+        clipped += not (0.0 <= ev.u[0] <= P.u1_max and abs(ev.u[1]) <= P.u2_max)
     assert clipped > 10  # the limits were exercised
     x0[0] += 0.3
     for c in (fast, twin):

@@ -10,6 +10,8 @@ import math
 import numpy as np
 import pytest
 
+from conftest import assert_float_hold_is_the_numpy_twin
+
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.unicycle import (
@@ -523,16 +525,8 @@ def test_the_float_prediction_of_the_hold_is_its_numpy_twin(stages):
         x = rng.normal(size=3)
         fast.xi = np.array([rng.uniform(-0.5, 1.5)])  # ξ at and off its bounds
         t, h = rng.uniform(0.0, 20.0), rng.uniform(1e-4, 5e-3)
-        ev = fast.evaluate(t, x, fast.xi)
         d = None if k % 2 else rng.normal(size=3) * 1e-2
-        x_h, held = fast.closed_loop_held(t, x, ev, h, d)
-        x_m, xi_m = fast.hold_predictor.predict(t, x, fast.xi, fast.evaluate, h,
-                                                disturbance=d, first=ev)
-        ref_held = fast.evaluate(t + h, x_m, fast.constrain_compensator(xi_m))
-        assert np.array_equal(x_h, x_m)
-        assert np.array_equal(held.u, ref_held.u)
-        assert np.array_equal(held.xi_dot, ref_held.xi_dot)
-        assert held.status == ref_held.status
+        assert_float_hold_is_the_numpy_twin(fast, t, x, h, d)
     x0 = np.array([0.3, -0.2, 0.4])
     for c in (fast, twin):
         c.reset(0.0, x0)
