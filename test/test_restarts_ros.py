@@ -15,6 +15,7 @@ restarted, in realtime over DDS with the recorder running — the two-link compu
 """
 from __future__ import annotations
 
+import re
 import signal
 import sys
 import time
@@ -79,6 +80,11 @@ def test_controller_and_sim_restarts_are_survived_bounded_and_marked_in_the_bag(
     sim_b = procs(sim_cmd, env, "sim-b")
     n_b = len(ctl_b.output())
     wait_for(ctl_b, "state stamp jumped back", after=n_b)
+    # the new sim holds its first state until a valid command: its first controlled step came
+    # 0-2.4 s after its first state in the bag over 12 runs (0.15-1.8 s in 6 with fblin run's
+    # fast-discovery profile: not discovery alone; not diagnosed). The loop is measured from
+    # that step on
+    wait_for(sim_b, "first controlled step", timeout=10)
     time.sleep(4.5)
     rec.signal(signal.SIGINT)
     assert rec.wait(20) == 0, rec.output()[-3000:]
@@ -146,13 +152,22 @@ def test_controller_and_sim_restarts_are_survived_bounded_and_marked_in_the_bag(
     t_sim_dead = a.start_ns + int(restarts[0].log_start * 1e9)
     t_sim_back = t_sim_dead + int(restarts[0].log_length * 1e9)
     after_ctl = (S[:, 0] > t_gap_end + 3e9) & (S[:, 0] < t_sim_dead)
-    after_sim = S[:, 0] > t_sim_back + 3e9
+    # the restarted sim holds its first state until a valid command (wait_for_command): the
+    # loop runs again from its first controlled step (wall clock, as the bag's log times; an
+    # anchor at its first state made the window start up to 1.5 s early: 0.012 rad once)
+    marks = re.findall(r"first controlled step .*wall=([0-9.]+)", sim_b.output())
+    t_resumed = max(int(float(marks[-1]) * 1e9), t_sim_back) if marks else t_sim_back
+    resume_delay = (t_resumed - t_sim_back) * 1e-9
+    after_sim = S[:, 0] > t_resumed + 3e9
     assert after_ctl.sum() > 100 and after_sim.sum() > 100, (
         after_ctl.sum(), after_sim.sum(), (S[-1, 0] - a.start_ns) * 1e-9, restarts[0], dead)
     with capsys.disabled():
+        print(f"the restarted sim's first controlled step {resume_delay:.3f} s after its first "
+              "state in the bag")
         print(f"max |q − q_d| from 3 s after the controller's / the sim's restart: "
               f"{e[after_ctl].max():.3g} / {e[after_sim].max():.3g} rad; bag {meta['message_count']}"
               f" messages, counts = metadata")
+    assert marks and resume_delay < 5.0, (marks, resume_delay)  # sanity: the run went on
     assert e[after_ctl].max() < 1e-2 and e[after_sim].max() < 1e-2, (
         e[after_ctl].max(), e[after_sim].max())
     assert "Traceback" not in ctl_b.output() + sim_b.output()
