@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -340,9 +341,15 @@ def test_realtime_loop_tracks_and_the_nodes_stop_on_sigterm_and_sigint(procs, ro
     peer.spin_until(lambda: len(errors) > 0 and errors[-1].data[0] - errors[0].data[0] > 2.0,
                     30.0, "2 s of realtime tracking")
     e = np.array([m.data for m in errors])
-    # (the sim starts 0.3 off the reference and runs on the wall clock, uncontrolled, until the
-    # controller's first answer; 1.5 s later the loop has converged, to the zero-order hold's O(dt))
-    late = e[e[:, 0] > e[0, 0] + 1.5, 1]
+    # the sim starts 0.3 off the reference and holds its state until the controller's first
+    # command, which may come after its first telemetry (first_command_wait: the controller
+    # waits to see the sim's command reader); 1.5 s after the sim's first controlled step the
+    # loop has converged, to the zero-order hold's O(dt)
+    marks = re.findall(r"first controlled step at sim time ([0-9.]+) s", sim.output())
+    t_first = max(float(marks[0]), e[0, 0]) if marks else e[0, 0]
+    print(f"first telemetry at t = {e[0, 0]:.3f} s, the sim's first controlled step at "
+          f"{marks[0] if marks else '?'} s")
+    late = e[e[:, 0] > t_first + 1.5, 1]
     assert late.size and np.abs(late).max() < 0.02, np.abs(late).max()
     sim.signal(signal.SIGTERM)
     ctl.signal(signal.SIGINT)
