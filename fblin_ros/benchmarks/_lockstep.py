@@ -248,12 +248,12 @@ def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
     """The lockstep figures of ``loop`` against the bare echo: ``rounds`` interleaved runs of
     each (the machine's load moves the echo itself by ±15 % between runs), the p50 ratio
     taken within each round and its median reported; then one run of the controller with
-    stage timers (:func:`timed_main`) for the in-loop breakdown."""
+    stage timers (:func:`timed_main`) for the in-loop breakdown. Where this process may use
+    SCHED_FIFO the rounds are repeated with sim, echo, controller and probe at ``priority``."""
     import json
     import tempfile
 
     from fblin_ros.benchmarks import Row
-
     from fblin_ros.ros.runner import normal_scheduling, set_realtime_priority
 
     ctl_cmd = [str(BIN / f"{LOOPS[loop][2]}"), "--ros-args", *args]

@@ -297,12 +297,12 @@ class PlanarUAVController(ThrustExtension, Controller):
         ``disturbance``), then the law there — the same operations in the same order as that
         numpy twin (:func:`~fblin_ros.laws.hold.rk_floats`; tested equal), without its
         per-stage arrays and Evaluations (issue 12)."""
-        if self._hold is None:
+        pred = self.hold_predictor
+        if pred is None:
             return None
-        pred = self._hold.predictor
         model = pred.model
         mp = model.params
-        inv_m, inv_J, g = model._inv_m, model._inv_J, mp.g
+        inv_m, inv_J, g = 1.0 / mp.m, 1.0 / mp.J, mp.g  # as PlanarUAV computes them
         clip, u1_max, u2_max = model.limits, mp.u1_max, mp.u2_max
         d = None if disturbance is None else np.asarray(disturbance, dtype=float).tolist()
         p, k, tmin, derivatives = self.params, self._k, self.thrust_min, self.reference.derivatives

@@ -420,8 +420,8 @@ class UnicycleController(Controller):
         rk_floats`; tested equal), without its per-stage arrays and Evaluations (issue 12:
         ~half the update's cost on a 3-state robot). ``None`` (the twin runs) if the prediction
         model has drive limits to clip."""
-        pred = self._hold.predictor if self._hold is not None else None
-        if pred is None or getattr(pred.model, "_clips", True):
+        pred = self.hold_predictor
+        if pred is None or getattr(pred.model, "clips", True):
             return None
         law, cos, sin = self._law, math.cos, math.sin
         d = None if disturbance is None else np.asarray(disturbance, dtype=float).tolist()

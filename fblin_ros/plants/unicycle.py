@@ -94,7 +94,8 @@ class Unicycle:
 
     def __init__(self, limits: UnicycleLimits | None = None) -> None:
         self.limits = limits or UnicycleLimits()
-        self._clips = math.isfinite(self.limits.max_speed) or math.isfinite(
+        #: whether ``clip_input`` changes anything (a finite speed or turn-rate limit)
+        self.clips = math.isfinite(self.limits.max_speed) or math.isfinite(
             self.limits.max_turn_rate)
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -103,7 +104,7 @@ class Unicycle:
 
     def clip_input(self, u: np.ndarray) -> np.ndarray:
         """``u`` with ``|u1| ≤ max_speed`` and ``|u2| ≤ max_turn_rate``."""
-        if not self._clips:
+        if not self.clips:
             return u
         lim = self.limits
         return np.array([min(max(float(u[0]), -lim.max_speed), lim.max_speed),

@@ -30,13 +30,13 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
 
+from fblin_ros.bag.encoders import stamped_six_template
 from fblin_ros.params.planar_uav import (PLANAR_UAV_CONTROLLER_PARAMS, planar_uav_from_params,
                                          planar_uav_gains_from)
 from fblin_ros.plants.planar_uav import odometry_to_state, state_to_odometry
 from fblin_ros.references.minsnap import minimum_snap_through
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from fblin_ros.bag.encoders import stamped_six_template
 from fblin_ros.ros.conversions import (StateError, odometry_state_cdr, sec_to_stamp, stamp_msg,
                                        stamp_pair, stamp_to_sec)
 from fblin_ros.ros.diagnostics import WARN

@@ -33,6 +33,7 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
 
+from fblin_ros.bag.encoders import stamped_six_template
 from fblin_ros.laws.quadrotor import Z_INDEX
 from fblin_ros.params.quadrotor import (QUADROTOR_CONTROLLER_PARAMS, quadrotor_from_params,
                                         quadrotor_gains_from)
@@ -41,7 +42,6 @@ from fblin_ros.plants.quadrotor import (odometry_to_state, rotation_matrix, stat
 from fblin_ros.references.minsnap import minimum_snap_with_yaw
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from fblin_ros.bag.encoders import stamped_six_template
 from fblin_ros.ros.conversions import (StateError, odometry_state_cdr, sec_to_stamp, stamp_msg,
                                        stamp_pair, stamp_to_sec)
 from fblin_ros.ros.diagnostics import WARN
@@ -152,8 +152,9 @@ class QuadrotorNode(ControllerNode):
             stamp = self._stamp
         tpl = self._cmd_cdr
         if tpl is not None:
+            wrench = (0.0, 0.0, float(u[0]), float(u[1]), float(u[2]), float(u[3]))
             self.cmd_pub.publish(tpl.fill(stamp_pair(stamp) if stamp is not None else (0, 0),
-                                          (0.0, 0.0, float(u[0]), float(u[1]), float(u[2]), float(u[3]))))
+                                          wrench))
             return
         c = self._cmd
         if stamp is not None:

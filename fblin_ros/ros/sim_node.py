@@ -486,10 +486,10 @@ class SimNode(Node):
     def _recorder_hears_states(self) -> bool:
         """Whether this node's graph shows a state reader in the recorder's participant (the one
         that publishes its status, :mod:`fblin_ros.ros.graph`) and its state writer has matched
-        every state reader the graph shows. The recorder's "every publisher
-        matched" is its readers' side: DDS matches the writer's side in this participant on its
-        own, and a lockstep start before it left the recorder without states for 0.6 s — the
-        sim paused for it, the controller went stale, its safe command took a step's place."""
+        every state reader the graph shows. The recorder's "every publisher matched" is its
+        readers' side: DDS matches the writer's side in this participant on its own, and
+        states sent before it would reach the recorder only from the writer's transient-local
+        history."""
         topic = self.state_pub.topic_name
         if not reads_in_participant_of(self, topic, self.params["wait_for_recorder"]):
             return False

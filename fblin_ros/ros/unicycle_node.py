@@ -39,13 +39,13 @@ import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 
+from fblin_ros.bag.encoders import stamped_six_template, twist_template
 from fblin_ros.params.unicycle import (AXES, UNICYCLE_CONTROLLER_PARAMS, hold_reference,
                                        unicycle_from_params, unicycle_gains_from)
 from fblin_ros.plants.unicycle import yaw_from_quaternion
 from fblin_ros.references.planar import PathSpline, time_path
 from fblin_ros.ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
-from fblin_ros.bag.encoders import stamped_six_template, twist_template
 from fblin_ros.ros.conversions import (StateError, odometry_cdr, stamp_msg, stamp_pair,
                                        stamp_to_sec)
 from fblin_ros.ros.diagnostics import OK, WARN
