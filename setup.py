@@ -8,7 +8,7 @@ import runpy
 from glob import glob
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = "fblin_ros"
 
@@ -30,6 +30,11 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     package_data={package_name: ["py.typed"]},
+    # the computed-torque cycle compiled (fblin_ros/laws/compiled.py): C and Python's headers
+    # only; without a compiler the build goes on and the controller runs its numpy twin
+    ext_modules=[Extension("fblin_ros.laws._computed_torque_kernel",
+                           ["fblin_ros/laws/_computed_torque_kernel.c"],
+                           extra_compile_args=["-O2"], optional=True)],
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.26",

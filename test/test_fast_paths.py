@@ -60,13 +60,15 @@ def test_law_of_x_equals_the_law_of_q_and_qdot(damped):
         assert np.allclose(u2, expect, rtol=1e-9, atol=1e-9)
 
 
-def test_saturation_check_per_joint_limits():
-    """The plain-float check takes each joint's own limit (the Panda's are 87 and 12 N·m):
-    a torque between the smallest and the largest limit is saturated only where it exceeds
-    its own."""
+@pytest.mark.parametrize("compiled", [False, True])
+def test_saturation_check_per_joint_limits(compiled):
+    """The plain-float check (and the compiled kernel's) takes each joint's own limit (the
+    Panda's are 87 and 12 N·m): a torque between the smallest and the largest limit is
+    saturated only where it exceeds its own."""
     model = ManipulatorModel.from_urdf(PANDA)
     ref = Setpoint(position=OFFSET)
-    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0))
+    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
+                                   compiled=compiled)
     lim = ctl.effort_limit
     assert lim.min() < lim.max()
     x = np.concatenate([OFFSET, np.zeros(7)])
@@ -88,7 +90,11 @@ def test_saturation_check_per_joint_limits():
     ev = ctl.evaluate(0.0, x_far, np.zeros(0))
     assert ev.status["saturated"]
     assert ev.status["saturated_joints"] == over.tolist()
-    assert np.array_equal(ev.u, np.clip(u_free, -lim, lim))
+    if compiled:  # its own RNEA: pinocchio's to round-off, the clipped joints exactly
+        assert np.allclose(ev.u, np.clip(u_free, -lim, lim), rtol=1e-13, atol=1e-12)
+        assert np.array_equal(ev.u[over], np.sign(u_free[over]) * lim[over])
+    else:
+        assert np.array_equal(ev.u, np.clip(u_free, -lim, lim))
     # a new limit set after construction is the one checked
     ctl.effort_limit = np.full(7, 1000.0)
     assert not ctl.evaluate(0.0, x_far, np.zeros(0)).status["saturated"]

@@ -10,8 +10,10 @@ computed-torque node's callback stage by stage (issue 12).
   absolute targets (7-DOF ≤ 6 µs = 0.5× Drake's 11–12 µs, 2-link ≤ 4 µs) are scaled to this
   machine by Drake's time here over 11.5 µs, so a slow or busy machine moves target and figure
   together.
-* **The breakdown** splits the cycle into the reference, the law (7), (10) with its RNEA, and the
-  rest (saturation check, the Evaluation), and the node's state callback into deserialization
+* **The cycle compiled** (:mod:`fblin_ros.laws.compiled`, the default wherever it applies) is
+  measured beside the numpy law it replaces (``compiled=False``: the before) in the same rounds.
+* **The breakdown** splits the numpy cycle into the reference, the law (7), (10) with its RNEA,
+  and the rest (saturation check, the Evaluation) — what the kernel removes — and the node's state callback into deserialization
   (what the executor's take costs beyond the middleware), message → arrays, the controller's
   update with the node's default hold, arrays → message + publish of the command, telemetry,
   and the diagnostics/bookkeeping left — each timed alone on real messages and a real publisher.
@@ -72,23 +74,24 @@ def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
     rows: list[Row] = []
     speed = None  # Drake here / Drake on the issue's machine
     for arm in ("7-DOF", "2-link"):
-        model, ctl = _controller(arm, "zoh")
+        model, ctl = _controller(arm, "zoh")  # the compiled kernel where it applies (default)
+        _, twin = _controller(arm, "zoh", compiled=False)  # the numpy law: the before
         n = model.n
         x = np.concatenate([ARMS[arm][1] + 0.05, np.full(n, 0.1)])
         q, v = x[:n], x[n:]
         clock = [0.0]
 
-        def cycle():
+        def cycle(ctl=ctl):
             clock[0] += 1e-3
             return ctl.evaluate(clock[0], x, ctl.xi)
 
         def reference():
             clock[0] += 1e-3
-            return ctl.reference.derivatives(clock[0])
+            return twin.reference.derivatives(clock[0])
 
-        ref = ctl.reference.derivatives(0.3)
-        calls = {"cycle": cycle, "reference": reference,
-                 "law": lambda: computed_torque(model, q, v, ref, ctl.gains, ctl._wrap)}
+        ref = twin.reference.derivatives(0.3)
+        calls = {"cycle": cycle, "numpy": lambda: cycle(twin), "reference": reference,
+                 "law": lambda: computed_torque(model, q, v, ref, twin.gains, twin._wrap)}
         drake = drake_step(ARMS[arm][0])
         if drake is not None:
             xd = x.copy()
@@ -109,18 +112,22 @@ def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
                  if speed is not None else "unscaled: no Drake here")
         rows.append(Row(f"{arm}: control cycle (reference + law + saturation + error)",
                         us["cycle"], "µs", target=TARGET_US[arm] * scale,
-                        note=f"target {TARGET_US[arm]:g} µs {where}; median of {rounds} "
-                             "interleaved rounds"))
+                        note=f"{ctl.compiled_reason}; target {TARGET_US[arm]:g} µs {where}; "
+                             f"median of {rounds} interleaved rounds"))
         if arm == "7-DOF":
             base = us.get("drake", DRAKE_REFERENCE_US)
             rows.append(Row(f"{arm}: control cycle / Drake's", us["cycle"] / base, "×",
                             target=0.5, note="measured" if drake is not None else
                             "against the unmeasured figure"))
-        rows += [Row(f"{arm}: cycle breakdown: reference (q_d, q̇_d, q̈_d, …)", us["reference"],
+        rows += [Row(f"{arm}: control cycle, the numpy law (compiled=False: the before)",
+                     us["numpy"], "µs", note=f"{us['numpy'] / us['cycle']:.1f}x the compiled "
+                     "cycle, in the same rounds"),
+                 Row(f"{arm}: numpy cycle breakdown: reference (q_d, q̇_d, q̈_d, …)",
+                     us["reference"], "µs"),
+                 Row(f"{arm}: numpy cycle breakdown: law (7), (10) with its RNEA", us["law"],
                      "µs"),
-                 Row(f"{arm}: cycle breakdown: law (7), (10) with its RNEA", us["law"], "µs"),
-                 Row(f"{arm}: cycle breakdown: saturation check, Evaluation, calls",
-                     us["cycle"] - us["reference"] - us["law"], "µs")]
+                 Row(f"{arm}: numpy cycle breakdown: saturation check, Evaluation, calls",
+                     us["numpy"] - us["reference"] - us["law"], "µs")]
     return rows
 
 

@@ -25,7 +25,7 @@ ARMS = {
 }
 
 
-def _controller(arm, hold: str = "predictive"):
+def _controller(arm, hold: str = "predictive", compiled: bool | None = None):
     from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
     from fblin_ros.plants.manipulator import ManipulatorModel
     from fblin_ros.references.joint import JointSinusoid
@@ -34,7 +34,7 @@ def _controller(arm, hold: str = "predictive"):
     model = ManipulatorModel.from_urdf(urdf)
     ref = JointSinusoid(offset=offset, amplitude=0.3, frequency=0.4)
     return model, ComputedTorqueController(model, ref, joint_gains(n=model.n, kp=100.0, kd=20.0),
-                                           hold=hold)
+                                           hold=hold, compiled=compiled)
 
 
 def law_rows() -> list[Row]:

@@ -169,6 +169,12 @@ class ComputedTorqueController(Controller):
         prediction integrates ``model``'s forward dynamics under this law.
     safe_damping : float [1/s], > 0
         The rate at which the ``hold`` safe command brakes the joints (:func:`hold_command`).
+    compiled : bool, optional
+        Run the cycle in the compiled kernel (:mod:`fblin_ros.laws.compiled`: the reference,
+        (10), (7) and the saturation check in one C call, equal to this module's numpy law to
+        round-off). Default: wherever it applies (a URDF model without mimic joints, the
+        ``computed_torque`` law); ``True`` requires it (``ValueError`` saying why it cannot);
+        ``False`` runs the numpy law. ``compiled_reason`` says which runs and why.
 
     Notes
     -----
@@ -182,7 +188,7 @@ class ComputedTorqueController(Controller):
     def __init__(self, model, reference, gains: ChainGains, *,
                  effort_limit: np.ndarray | None = None, law: str = "computed_torque",
                  wrap=None, hold: HoldConfig | str = HoldConfig(),
-                 safe_damping: float = 10.0) -> None:
+                 safe_damping: float = 10.0, compiled: bool | None = None) -> None:
         super().__init__()
         if not (np.isfinite(safe_damping) and safe_damping > 0):
             raise ValueError(f"safe_damping must be a rate > 0 [1/s], got {safe_damping}")
@@ -194,14 +200,39 @@ class ComputedTorqueController(Controller):
             raise ValueError(f"law must be one of {list(LAWS)}, got {law!r}")
         self.model = model
         self.n = n
+        self._kernel = None
+        if compiled is False:
+            self.compiled_reason = "numpy law: compiled=False"
+        elif law != "computed_torque":
+            self.compiled_reason = f"numpy law: the compiled kernel runs computed torque, not {law}"
+        else:
+            from fblin_ros.laws.compiled import kernel_for
+
+            self._kernel, why = kernel_for(model)
+            self.compiled_reason = "compiled kernel" if self._kernel else f"numpy law: {why}"
+        if compiled and self._kernel is None:
+            raise ValueError(f"compiled=True, but {self.compiled_reason}")
         self.wrap = joint_wrap(model, wrap)
         self._wrap = np.flatnonzero(self.wrap) if self.wrap.any() else None
+        if self._kernel is not None:
+            self._kernel.set_wrap(self.wrap.astype(float))
         self._clip = False
         self.set_reference(reference)
         self.gains = gains
         self.law = LAWS[law]
         self.effort_limit = effort_limits(model, override=effort_limit)
         self.configure_hold(hold)
+
+    @property
+    def gains(self) -> ChainGains:
+        """Per-joint ``(k_p, k_d)`` (settable; :meth:`set_gains` checks the shape)."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: ChainGains) -> None:
+        self._gains = gains
+        if self._kernel is not None:
+            self._kernel.set_gains(gains.kp, gains.kd)
 
     @property
     def effort_limit(self) -> np.ndarray:
@@ -214,6 +245,8 @@ class ComputedTorqueController(Controller):
         self._effort_limit = lim
         self._limited = bool(np.isfinite(lim).any())
         self._limit_list = lim.tolist()
+        if self._kernel is not None:
+            self._kernel.set_limits(lim)
 
     def prediction_model(self) -> ManipulatorPlant:
         """``ẋ = (q̇, M⁻¹(u − C q̇ − N))`` of the controller's model (the law clips ``u`` itself)."""
@@ -246,7 +279,7 @@ class ComputedTorqueController(Controller):
         z = Phi @ ev.error
         if disturbance is not None:
             z += Gamma @ disturbance
-        return z, self.reference.derivatives(t + h)
+        return z, self._reference_at(t + h)
 
     def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
                          disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
@@ -259,8 +292,12 @@ class ComputedTorqueController(Controller):
             return None
         z, ref = flow
         x_h = z + ref[:2].reshape(-1)
-        u = computed_torque_error(self.model, x_h, z, ref, self.gains)
-        u, status = self._saturate(u)
+        if self._kernel is not None:
+            u, clipped = self._kernel.law_error(x_h, z, ref)
+            status = _UNSATURATED if clipped is None else _saturated(clipped)
+        else:
+            u = computed_torque_error(self.model, x_h, z, ref, self.gains)
+            u, status = self._saturate(u)
         return x_h, Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
 
     def _flow_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -293,6 +330,15 @@ class ComputedTorqueController(Controller):
         limits = getattr(self.model, "limits", None)
         self._clip = bool(clip and limits is not None and (
             np.isfinite(limits.position_lower).any() or np.isfinite(limits.position_upper).any()))
+        # the reference's derivatives: the kernel's own sinusoid, else the reference's method
+        self._sinusoid = False
+        self._reference_at = reference.derivatives
+        if self._kernel is not None:
+            from fblin_ros.laws.compiled import set_reference
+
+            self._sinusoid = set_reference(self._kernel, reference)
+            if self._sinusoid:
+                self._reference_at = self._kernel.reference
 
     def safe_command(self, mode: str = "hold", elapsed: float = 0.0, *, start: float = 0.0,
                      period: float = 0.0) -> np.ndarray:
@@ -355,11 +401,19 @@ class ComputedTorqueController(Controller):
                 if ui > li or ui < -li:
                     saturated = np.abs(u) > self.effort_limit
                     return (np.clip(u, -self.effort_limit, self.effort_limit),
-                            {"saturated": True,
-                             "saturated_joints": np.flatnonzero(saturated).tolist()})
+                            _saturated(np.flatnonzero(saturated).tolist()))
         return u, _UNSATURATED
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
+        kernel = self._kernel
+        if kernel is not None and not self._clip:  # the compiled twin of the code below
+            if self._sinusoid:
+                u, z, ref, clipped = kernel.cycle(t, x)
+            else:
+                ref = self.reference.derivatives(t)
+                u, z, clipped = kernel.law(x, ref)
+            return Evaluation(u, _EMPTY, z, ref,
+                              _UNSATURATED if clipped is None else _saturated(clipped))
         n = self.n
         ref = self.reference.derivatives(t)
         clipped = None
@@ -449,6 +503,11 @@ COAST_STEP = 0.005
 _EMPTY = np.zeros(0)
 #: the status of an unsaturated step, shared by every such Evaluation (treat it as read-only)
 _UNSATURATED = {"saturated": False, "saturated_joints": []}
+
+
+def _saturated(joints: list[int]) -> dict:
+    """The status of a step whose command was clipped on ``joints``."""
+    return {"saturated": True, "saturated_joints": joints}
 
 
 def sampled_spectral_radius(kp: float, kd: float, dt: float, rate: float = 0.0) -> float:

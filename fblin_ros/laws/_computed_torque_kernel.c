@@ -1,0 +1,712 @@
+/* The computed-torque cycle compiled: the C twin of fblin_ros.laws.computed_torque (issue 12).
+ *
+ * What one state costs the law on a 7-DOF arm from Python is numpy's and pinocchio's per-call
+ * overhead, not the arithmetic (the cycle's breakdown in `make bench`): this module does the
+ * whole cycle — the JointSinusoid reference, the error (wrapped on continuous joints), (10),
+ * the recursive Newton–Euler pass of (7) with the URDF's damping and Coulomb friction, and the
+ * saturation check — in one call. Its readable twin is the numpy code of computed_torque.py
+ * and pinocchio's rnea; the tests hold the two equal to round-off on every supported URDF.
+ *
+ * Supported joints: revolute (any axis), continuous (any axis; the angle itself, not
+ * pinocchio's (cos, sin)), prismatic (any axis), and mimic joints of those (a body moved by
+ * scaling * q + offset of another joint's coordinate, its torque reflected onto it).
+ *
+ * Conventions are pinocchio's: body j's frame is placed on its parent's by the joint placement
+ * (R_pl, p_pl) times the joint's motion; spatial vectors are (linear, angular) in the body's
+ * own frame; the acceleration of the world is -g; inertias are (mass, centre of mass, the
+ * rotational inertia about the centre of mass) in the body frame.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define TWO_PI 6.283185307179586 /* 2.0 * np.pi, what wrap_to_pi uses */
+#define PI 3.141592653589793
+
+typedef struct {
+    PyObject_HEAD
+    int n;  /* coordinates */
+    int nb; /* bodies: one per coordinate, plus one per mimic joint */
+    /* the chain, per body */
+    int *parent;   /* parent body, -1 for the world */
+    int *prismatic;
+    int *coord;    /* the coordinate that moves it, by scale * q + shift */
+    double *scale, *shift;
+    double *axis;  /* n x 3, unit */
+    double *Rpl;   /* n x 9, row-major */
+    double *ppl;   /* n x 3 */
+    double *mass;  /* n */
+    double *com;   /* n x 3 */
+    double *Ic;    /* n x 9 */
+    double *armature, *damping, *coulomb; /* n each, per coordinate */
+    double friction_width;
+    int dissipative, coulombic;
+    double g[3];
+    /* the law */
+    double *kp, *kd, *limit;
+    int limited;
+    unsigned char *wrap;
+    int wrapping;
+    /* the sinusoid reference: rows x n scaled, n offset, w, phase; rows 0 = none */
+    int rows;
+    double *scaled, *offset, *w, *phase;
+    /* workspace */
+    double *R, *p, *v, *a, *f, *acc;
+    /* numpy.empty and numpy.ascontiguousarray, and the shapes of the outputs */
+    PyObject *empty, *contiguous, *as_float, *shape_n, *shape_2n, *shape_ref;
+} Kernel;
+
+/* ---- small 3-vector helpers ------------------------------------------------------------- */
+static inline void cross(const double *a, const double *b, double *out) {
+    double x = a[1] * b[2] - a[2] * b[1];
+    double y = a[2] * b[0] - a[0] * b[2];
+    double z = a[0] * b[1] - a[1] * b[0];
+    out[0] = x; out[1] = y; out[2] = z;
+}
+static inline void matvec(const double *R, const double *x, double *out) {
+    for (int r = 0; r < 3; r++) out[r] = R[3 * r] * x[0] + R[3 * r + 1] * x[1] + R[3 * r + 2] * x[2];
+}
+static inline void matTvec(const double *R, const double *x, double *out) {
+    for (int c = 0; c < 3; c++) out[c] = R[c] * x[0] + R[3 + c] * x[1] + R[6 + c] * x[2];
+}
+
+/* ---- the recursive Newton–Euler algorithm: tau = M(q) qdd + C(q, qd) qd + N(q) ----------- */
+static void rnea(Kernel *k, const double *q, const double *qd, const double *qdd, double *tau) {
+    const int nb = k->nb;
+    for (int j = 0; j < nb; j++) {
+        const int c = k->coord[j];
+        const double sc = k->scale[j];
+        const double qj = sc * q[c] + k->shift[j], qdj = sc * qd[c], qddj = sc * qdd[c];
+        const double *ax = k->axis + 3 * j, *Rp = k->Rpl + 9 * j, *pp = k->ppl + 3 * j;
+        double *R = k->R + 9 * j, *p = k->p + 3 * j;
+        double *v = k->v + 6 * j, *a = k->a + 6 * j, *f = k->f + 6 * j;
+        /* the placement of body j on its parent: (R_pl, p_pl) times the joint's motion */
+        if (k->prismatic[j]) {
+            memcpy(R, Rp, 9 * sizeof(double));
+            double d[3] = {ax[0] * qj, ax[1] * qj, ax[2] * qj}, Rd[3];
+            matvec(Rp, d, Rd);
+            p[0] = pp[0] + Rd[0]; p[1] = pp[1] + Rd[1]; p[2] = pp[2] + Rd[2];
+        } else {
+            double s = sin(qj), co = cos(qj), t = 1.0 - co;
+            double x = ax[0], y = ax[1], z = ax[2];
+            double Rj[9] = {co + t * x * x, t * x * y - s * z, t * x * z + s * y,
+                            t * x * y + s * z, co + t * y * y, t * y * z - s * x,
+                            t * x * z - s * y, t * y * z + s * x, co + t * z * z};
+            for (int r = 0; r < 3; r++)
+                for (int col = 0; col < 3; col++)
+                    R[3 * r + col] = Rp[3 * r] * Rj[col] + Rp[3 * r + 1] * Rj[3 + col]
+                                     + Rp[3 * r + 2] * Rj[6 + col];
+            p[0] = pp[0]; p[1] = pp[1]; p[2] = pp[2];
+        }
+        /* the parent's velocity and acceleration in body j's frame (actInv) */
+        const int par = k->parent[j];
+        if (par < 0) {
+            memset(v, 0, 6 * sizeof(double));
+            double mg[3] = {-k->g[0], -k->g[1], -k->g[2]};
+            matTvec(R, mg, a);
+            a[3] = a[4] = a[5] = 0.0;
+        } else {
+            const double *vp = k->v + 6 * par, *ap = k->a + 6 * par;
+            double tmp[3], pw[3];
+            cross(p, vp + 3, pw);
+            tmp[0] = vp[0] - pw[0]; tmp[1] = vp[1] - pw[1]; tmp[2] = vp[2] - pw[2];
+            matTvec(R, tmp, v);
+            matTvec(R, vp + 3, v + 3);
+            cross(p, ap + 3, pw);
+            tmp[0] = ap[0] - pw[0]; tmp[1] = ap[1] - pw[1]; tmp[2] = ap[2] - pw[2];
+            matTvec(R, tmp, a);
+            matTvec(R, ap + 3, a + 3);
+        }
+        /* + S qd, + S qdd + v × (S qd) */
+        double Sv[3] = {ax[0] * qdj, ax[1] * qdj, ax[2] * qdj}, cr[3];
+        if (k->prismatic[j]) {
+            cross(v + 3, Sv, cr); /* the parent's angular velocity: (S qd) × (S qd) = 0 */
+            for (int i = 0; i < 3; i++) {
+                v[i] += Sv[i];
+                a[i] += ax[i] * qddj + cr[i];
+            }
+        } else {
+            double cl[3];
+            cross(v, Sv, cl);
+            cross(v + 3, Sv, cr);
+            for (int i = 0; i < 3; i++) {
+                v[3 + i] += Sv[i];
+                a[i] += cl[i];
+                a[3 + i] += ax[i] * qddj + cr[i];
+            }
+        }
+        /* f = I a + v ×* (I v), I v = (m (v − c × ω), I_c ω + c × (m (v − c × ω))) */
+        const double m = k->mass[j], *cm = k->com + 3 * j, *Ic = k->Ic + 9 * j;
+        double t3[3], Ivl[3], Iva[3], Ial[3], Iaa[3];
+        cross(cm, v + 3, t3);
+        for (int i = 0; i < 3; i++) Ivl[i] = m * (v[i] - t3[i]);
+        matvec(Ic, v + 3, Iva);
+        cross(cm, Ivl, t3);
+        for (int i = 0; i < 3; i++) Iva[i] += t3[i];
+        cross(cm, a + 3, t3);
+        for (int i = 0; i < 3; i++) Ial[i] = m * (a[i] - t3[i]);
+        matvec(Ic, a + 3, Iaa);
+        cross(cm, Ial, t3);
+        for (int i = 0; i < 3; i++) Iaa[i] += t3[i];
+        double w_l[3], w_a[3], v_l[3];
+        cross(v + 3, Ivl, w_l);
+        cross(v + 3, Iva, w_a);
+        cross(v, Ivl, v_l);
+        for (int i = 0; i < 3; i++) {
+            f[i] = Ial[i] + w_l[i];
+            f[3 + i] = Iaa[i] + w_a[i] + v_l[i];
+        }
+    }
+    for (int i = 0; i < k->n; i++) tau[i] = k->armature[i] * qdd[i];
+    for (int j = nb - 1; j >= 0; j--) {
+        const double *ax = k->axis + 3 * j, *f = k->f + 6 * j;
+        const double *fs = k->prismatic[j] ? f : f + 3;
+        /* S^T f, onto the coordinate (times the mimic's scale: its virtual work) */
+        tau[k->coord[j]] += k->scale[j] * (ax[0] * fs[0] + ax[1] * fs[1] + ax[2] * fs[2]);
+        const int par = k->parent[j];
+        if (par >= 0) { /* the parent takes body j's force (act) */
+            const double *R = k->R + 9 * j, *p = k->p + 3 * j;
+            double *fp = k->f + 6 * par, l[3], an[3], pl[3];
+            matvec(R, f, l);
+            matvec(R, f + 3, an);
+            cross(p, l, pl);
+            for (int i = 0; i < 3; i++) {
+                fp[i] += l[i];
+                fp[3 + i] += an[i] + pl[i];
+            }
+        }
+    }
+}
+
+/* + D qd + F tanh(qd / w): the model's dissipation, what ManipulatorModel.inverse_dynamics adds */
+static inline void dissipate(Kernel *k, const double *qd, double *tau) {
+    if (k->coulombic)
+        for (int i = 0; i < k->n; i++)
+            tau[i] += k->coulomb[i] * tanh(qd[i] / k->friction_width);
+    if (k->dissipative)
+        for (int i = 0; i < k->n; i++) tau[i] += k->damping[i] * qd[i];
+}
+
+/* Python's float % (numpy's remainder), then (−π, π]: wrap_to_pi */
+static inline double wrap_to_pi(double angle) {
+    double w = fmod(angle, TWO_PI);
+    if (w != 0.0) {
+        if (w < 0.0) w += TWO_PI;
+    } else {
+        w = 0.0;
+    }
+    return w > PI ? w - TWO_PI : w;
+}
+
+/* u clipped into the effort limits, in place: a new list of the clipped joints, or None (a
+ * new reference either way; NULL on an allocation failure) */
+static PyObject *saturate(Kernel *k, double *u) {
+    if (k->limited)
+        for (int i = 0; i < k->n; i++)
+            if (u[i] > k->limit[i] || u[i] < -k->limit[i]) { /* the rare case */
+                PyObject *joints = PyList_New(0);
+                for (int j = i; joints && j < k->n; j++) {
+                    const double lim = k->limit[j];
+                    if (u[j] > lim || u[j] < -lim) {
+                        u[j] = u[j] > lim ? lim : -lim;
+                        PyObject *index = PyLong_FromLong(j);
+                        if (!index || PyList_Append(joints, index) != 0) Py_CLEAR(joints);
+                        Py_XDECREF(index);
+                    }
+                }
+                return joints;
+            }
+    Py_RETURN_NONE;
+}
+
+/* (10) on the error z, then (7) at x: u = M(q) v + C q̇ + N + D q̇ (+ F σ) */
+static void law_on_error(Kernel *k, const double *x, const double *z, const double *ref2,
+                         double *u) {
+    const int n = k->n;
+    double *acc = k->acc;
+    for (int i = 0; i < n; i++) {
+        acc[i] = ref2[i] - k->kp[i] * z[i];
+        acc[i] -= k->kd[i] * z[n + i];
+    }
+    rnea(k, x, x + n, acc, u);
+    dissipate(k, x + n, u);
+}
+
+/* the error z = (q − q_d, q̇ − q̇_d), wrapped where the joint is continuous */
+static void error_of(Kernel *k, const double *x, const double *ref, double *z) {
+    const int n = k->n;
+    for (int i = 0; i < 2 * n; i++) z[i] = x[i] - ref[i];
+    if (k->wrapping)
+        for (int i = 0; i < n; i++)
+            if (k->wrap[i]) z[i] = wrap_to_pi(z[i]);
+}
+
+static void sinusoid(Kernel *k, double t, double *out) {
+    const int n = k->n;
+    for (int i = 0; i < n; i++) {
+        double arg = k->w[i] * t + k->phase[i];
+        double s = sin(arg), c = cos(arg);
+        double cyc[4] = {s, c, -s, -c};
+        for (int r = 0; r < k->rows; r++) out[r * n + i] = k->scaled[r * n + i] * cyc[r & 3];
+        out[i] += k->offset[i];
+    }
+}
+
+/* ---- buffers ------------------------------------------------------------------------------- */
+/* A C-contiguous float64 view of obj with at least `need` values (`cols` columns when > 0), or
+ * -1 with an exception; `*hold` keeps a converted copy alive (release with release()). */
+static int view_of(Kernel *k, PyObject *obj, Py_buffer *view, PyObject **hold, Py_ssize_t need,
+                   Py_ssize_t cols, const char *what) {
+    *hold = NULL;
+    const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT;
+    int ok = PyObject_GetBuffer(obj, view, flags) == 0;
+    if (ok && (view->itemsize != 8 || !view->format || strcmp(view->format, "d") != 0)) {
+        PyBuffer_Release(view);
+        ok = 0;
+    }
+    if (!ok) { /* a list, another dtype, a strided view: numpy makes it contiguous float64 */
+        PyErr_Clear();
+        PyObject *args = PyTuple_Pack(1, obj);
+        *hold = args ? PyObject_Call(k->contiguous, args, k->as_float) : NULL;
+        Py_XDECREF(args);
+        if (!*hold) return -1;
+        if (PyObject_GetBuffer(*hold, view, flags) != 0) {
+            Py_CLEAR(*hold);
+            return -1;
+        }
+    }
+    if (view->len / 8 < need || (cols > 0 && (view->ndim != 2 || view->shape[1] != cols)) ||
+        (cols == 0 && view->len / 8 != need)) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd values%s, got %zd", what, need,
+                     cols > 0 ? " or more, in rows of one value per joint" : "", view->len / 8);
+        PyBuffer_Release(view);
+        Py_CLEAR(*hold);
+        return -1;
+    }
+    return 0;
+}
+static void release(Py_buffer *view, PyObject *hold) {
+    PyBuffer_Release(view);
+    Py_XDECREF(hold);
+}
+
+/* a new float64 array of `shape` and a pointer to its data */
+static PyObject *new_array(Kernel *k, PyObject *shape, double **data) {
+    PyObject *arr = PyObject_CallOneArg(k->empty, shape);
+    if (!arr) return NULL;
+    Py_buffer view;
+    if (PyObject_GetBuffer(arr, &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) != 0) {
+        Py_DECREF(arr);
+        return NULL;
+    }
+    *data = (double *)view.buf; /* the array owns its data and outlives the view */
+    PyBuffer_Release(&view);
+    return arr;
+}
+
+/* ---- the type ------------------------------------------------------------------------------ */
+static void Kernel_dealloc(Kernel *k) {
+    PyMem_Free(k->parent); /* and prismatic and coord, in the same block */
+    PyMem_Free(k->axis);   /* and every other float array */
+    PyMem_Free(k->wrap);
+    PyMem_Free(k->scaled);
+    Py_XDECREF(k->empty);
+    Py_XDECREF(k->contiguous);
+    Py_XDECREF(k->as_float);
+    Py_XDECREF(k->shape_n);
+    Py_XDECREF(k->shape_2n);
+    Py_XDECREF(k->shape_ref);
+    Py_TYPE(k)->tp_free((PyObject *)k);
+}
+
+/* copy `count` float64 values of obj into dst (any buffer, converted by numpy if need be) */
+static int copy_values(Kernel *k, PyObject *obj, double *dst, Py_ssize_t count, const char *what) {
+    Py_buffer view;
+    PyObject *hold;
+    if (view_of(k, obj, &view, &hold, count, 0, what) != 0) return -1;
+    memcpy(dst, view.buf, count * sizeof(double));
+    release(&view, hold);
+    return 0;
+}
+
+/* Kernel(n, parent, prismatic, coordinate, scaling, offset, axis, rotation, translation, mass,
+ *        com, inertia, armature, damping, coulomb, friction_width, gravity): per body (in
+ * topological order) its parent (-1: the world), whether it slides, the coordinate moving it by
+ * scaling * q + offset (1, 0 but for a mimic joint), its joint axis, joint placement and
+ * inertia; per coordinate the armature, damping and Coulomb friction */
+static PyObject *Kernel_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"n", "parent", "prismatic", "coordinate", "scaling", "offset",
+                             "axis", "rotation", "translation", "mass", "com", "inertia",
+                             "armature", "damping", "coulomb", "friction_width", "gravity", NULL};
+    PyObject *parent, *prismatic, *coord, *scale, *shift, *axis, *rot, *tr, *mass, *com, *inertia,
+        *arm, *damp, *coul, *g;
+    Py_ssize_t n;
+    double width;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "nOOOOOOOOOOOOOOdO", kwlist, &n, &parent,
+                                     &prismatic, &coord, &scale, &shift, &axis, &rot, &tr, &mass,
+                                     &com, &inertia, &arm, &damp, &coul, &width, &g))
+        return NULL;
+    Py_ssize_t nb = PySequence_Size(parent);
+    if (n <= 0 || nb < n || PySequence_Size(prismatic) != nb || PySequence_Size(coord) != nb) {
+        PyErr_Format(PyExc_ValueError, "need n > 0 coordinates and parent, prismatic and "
+                     "coordinate for each of >= n bodies (n = %zd, %zd bodies)", n, nb);
+        return NULL;
+    }
+    if (!(width > 0.0) || !isfinite(width)) {
+        PyErr_SetString(PyExc_ValueError, "friction_width must be > 0");
+        return NULL;
+    }
+    Kernel *k = (Kernel *)type->tp_alloc(type, 0);
+    if (!k) return NULL;
+    k->n = (int)n;
+    k->nb = (int)nb;
+    PyObject *np = PyImport_ImportModule("numpy");
+    if (!np) goto fail;
+    k->empty = PyObject_GetAttrString(np, "empty");
+    k->contiguous = PyObject_GetAttrString(np, "ascontiguousarray");
+    Py_DECREF(np);
+    k->as_float = Py_BuildValue("{ss}", "dtype", "float64");
+    if (!k->empty || !k->contiguous || !k->as_float) goto fail;
+    k->shape_n = PyLong_FromSsize_t(n);
+    k->shape_2n = PyLong_FromSsize_t(2 * n);
+    k->parent = PyMem_Calloc(3 * nb, sizeof(int));
+    /* every float array in one block. Per body: the chain (axis 3, Rpl 9, ppl 3, mass 1, com 3,
+     * Ic 9, scale 1, shift 1) and the workspace (R 9, p 3, v 6, a 6, f 6): 60. Per coordinate:
+     * the dissipation (3), the law (kp, kd, limit, acc) and the sinusoid's offset, w, phase: 10 */
+    k->axis = PyMem_Calloc(60 * nb + 10 * n, sizeof(double));
+    k->wrap = PyMem_Calloc(n, 1);
+    if (!k->shape_n || !k->shape_2n || !k->parent || !k->axis || !k->wrap) {
+        PyErr_NoMemory();
+        goto fail;
+    }
+    k->prismatic = k->parent + nb;
+    k->coord = k->prismatic + nb;
+    double *b = k->axis;
+    k->Rpl = b + 3 * nb; k->ppl = k->Rpl + 9 * nb; k->mass = k->ppl + 3 * nb;
+    k->com = k->mass + nb; k->Ic = k->com + 3 * nb; k->scale = k->Ic + 9 * nb;
+    k->shift = k->scale + nb; k->R = k->shift + nb; k->p = k->R + 9 * nb; k->v = k->p + 3 * nb;
+    k->a = k->v + 6 * nb; k->f = k->a + 6 * nb;
+    k->armature = k->f + 6 * nb; k->damping = k->armature + n; k->coulomb = k->damping + n;
+    k->kp = k->coulomb + n; k->kd = k->kp + n; k->limit = k->kd + n; k->acc = k->limit + n;
+    k->offset = k->acc + n; k->w = k->offset + n; k->phase = k->w + n;
+    k->scaled = NULL;
+    for (Py_ssize_t j = 0; j < nb; j++) {
+        PyObject *pj = PySequence_GetItem(parent, j), *sj = PySequence_GetItem(prismatic, j),
+                 *cj = PySequence_GetItem(coord, j);
+        long pv = pj ? PyLong_AsLong(pj) : -2, cv = cj ? PyLong_AsLong(cj) : -1;
+        int sv = sj ? PyObject_IsTrue(sj) : -1;
+        Py_XDECREF(pj);
+        Py_XDECREF(sj);
+        Py_XDECREF(cj);
+        if (PyErr_Occurred()) goto fail;
+        if (pv < -1 || pv >= j) {
+            PyErr_Format(PyExc_ValueError, "body %zd: parent %ld must come before it (or be -1)",
+                         j, pv);
+            goto fail;
+        }
+        if (cv < 0 || cv >= n) {
+            PyErr_Format(PyExc_ValueError, "body %zd: coordinate %ld is not one of the %zd", j,
+                         cv, n);
+            goto fail;
+        }
+        k->parent[j] = (int)pv;
+        k->prismatic[j] = sv;
+        k->coord[j] = (int)cv;
+    }
+    if (copy_values(k, scale, k->scale, nb, "scaling") ||
+        copy_values(k, shift, k->shift, nb, "offset") ||
+        copy_values(k, axis, k->axis, 3 * nb, "axis") ||
+        copy_values(k, rot, k->Rpl, 9 * nb, "rotation") ||
+        copy_values(k, tr, k->ppl, 3 * nb, "translation") ||
+        copy_values(k, mass, k->mass, nb, "mass") || copy_values(k, com, k->com, 3 * nb, "com") ||
+        copy_values(k, inertia, k->Ic, 9 * nb, "inertia") ||
+        copy_values(k, arm, k->armature, n, "armature") ||
+        copy_values(k, damp, k->damping, n, "damping") ||
+        copy_values(k, coul, k->coulomb, n, "coulomb") || copy_values(k, g, k->g, 3, "gravity"))
+        goto fail;
+    k->friction_width = width;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (k->damping[i] != 0.0) k->dissipative = 1;
+        if (k->coulomb[i] != 0.0) k->coulombic = 1;
+    }
+    return (PyObject *)k;
+fail:
+    Py_DECREF(k);
+    return NULL;
+}
+
+static PyObject *Kernel_rnea(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "rnea(q, v, a)");
+        return NULL;
+    }
+    Py_buffer b[3];
+    PyObject *h[3] = {NULL, NULL, NULL};
+    int got = 0;
+    const char *what[3] = {"q", "v", "a"};
+    for (; got < 3; got++)
+        if (view_of(k, args[got], &b[got], &h[got], k->n, 0, what[got]) != 0) break;
+    PyObject *out = NULL;
+    double *tau;
+    if (got == 3 && (out = new_array(k, k->shape_n, &tau)))
+        rnea(k, b[0].buf, b[1].buf, b[2].buf, tau);
+    for (int i = 0; i < got; i++) release(&b[i], h[i]);
+    return out;
+}
+
+/* law(x, ref) -> (u, z, clipped): (10), (7) and the saturation at the state x */
+static PyObject *Kernel_law(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "law(x, ref)");
+        return NULL;
+    }
+    const int n = k->n;
+    Py_buffer bx, br;
+    PyObject *hx, *hr;
+    if (view_of(k, args[0], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
+    if (view_of(k, args[1], &br, &hr, 3 * n, n, "ref") != 0) {
+        release(&bx, hx);
+        return NULL;
+    }
+    double *u, *z;
+    PyObject *U = new_array(k, k->shape_n, &u), *Z = U ? new_array(k, k->shape_2n, &z) : NULL;
+    PyObject *out = NULL;
+    if (Z) {
+        const double *x = bx.buf, *ref = br.buf;
+        error_of(k, x, ref, z);
+        law_on_error(k, x, z, ref + 2 * n, u);
+        PyObject *sat = saturate(k, u);
+        out = sat ? PyTuple_Pack(3, U, Z, sat) : NULL;
+        Py_XDECREF(sat);
+    }
+    Py_XDECREF(U);
+    Py_XDECREF(Z);
+    release(&bx, hx);
+    release(&br, hr);
+    return out;
+}
+
+/* law_error(x, z, ref) -> (u, clipped): the law where the error z at x is already known */
+static PyObject *Kernel_law_error(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "law_error(x, z, ref)");
+        return NULL;
+    }
+    const int n = k->n;
+    Py_buffer bx, bz, br;
+    PyObject *hx, *hz, *hr, *out = NULL;
+    if (view_of(k, args[0], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
+    if (view_of(k, args[1], &bz, &hz, 2 * n, 0, "z") != 0) goto rx;
+    if (view_of(k, args[2], &br, &hr, 3 * n, n, "ref") != 0) goto rz;
+    double *u;
+    PyObject *U = new_array(k, k->shape_n, &u);
+    if (U) {
+        law_on_error(k, bx.buf, bz.buf, (const double *)br.buf + 2 * n, u);
+        PyObject *sat = saturate(k, u);
+        out = sat ? PyTuple_Pack(2, U, sat) : NULL;
+        Py_XDECREF(sat);
+        Py_DECREF(U);
+    }
+    release(&br, hr);
+rz:
+    release(&bz, hz);
+rx:
+    release(&bx, hx);
+    return out;
+}
+
+static PyObject *no_reference(void) {
+    PyErr_SetString(PyExc_RuntimeError, "no sinusoid reference set (set_sinusoid)");
+    return NULL;
+}
+
+/* reference(t) -> (rows, n): the JointSinusoid's derivatives at t */
+static PyObject *Kernel_reference(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "reference(t)");
+        return NULL;
+    }
+    if (!k->rows) return no_reference();
+    double t = PyFloat_AsDouble(args[0]), *ref;
+    if (t == -1.0 && PyErr_Occurred()) return NULL;
+    PyObject *out = new_array(k, k->shape_ref, &ref);
+    if (out) sinusoid(k, t, ref);
+    return out;
+}
+
+/* cycle(t, x) -> (u, z, ref, clipped): the reference at t and the law at x, one call */
+static PyObject *Kernel_cycle(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "cycle(t, x)");
+        return NULL;
+    }
+    if (!k->rows) return no_reference();
+    const int n = k->n;
+    double t = PyFloat_AsDouble(args[0]);
+    if (t == -1.0 && PyErr_Occurred()) return NULL;
+    Py_buffer bx;
+    PyObject *hx;
+    if (view_of(k, args[1], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
+    double *u, *z, *ref;
+    PyObject *U = new_array(k, k->shape_n, &u), *Z = U ? new_array(k, k->shape_2n, &z) : NULL;
+    PyObject *F = Z ? new_array(k, k->shape_ref, &ref) : NULL, *out = NULL;
+    if (F) {
+        const double *x = bx.buf;
+        sinusoid(k, t, ref);
+        error_of(k, x, ref, z);
+        law_on_error(k, x, z, ref + 2 * n, u);
+        PyObject *sat = saturate(k, u);
+        out = sat ? PyTuple_Pack(4, U, Z, F, sat) : NULL;
+        Py_XDECREF(sat);
+    }
+    Py_XDECREF(U);
+    Py_XDECREF(Z);
+    Py_XDECREF(F);
+    release(&bx, hx);
+    return out;
+}
+
+static PyObject *Kernel_set_gains(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "set_gains(kp, kd)");
+        return NULL;
+    }
+    if (copy_values(k, args[0], k->kp, k->n, "kp") || copy_values(k, args[1], k->kd, k->n, "kd"))
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Kernel_set_limits(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "set_limits(effort_limit)");
+        return NULL;
+    }
+    if (copy_values(k, args[0], k->limit, k->n, "effort_limit")) return NULL;
+    k->limited = 0;
+    for (int i = 0; i < k->n; i++)
+        if (isfinite(k->limit[i])) k->limited = 1;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Kernel_set_wrap(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "set_wrap(mask)");
+        return NULL;
+    }
+    double *mask = PyMem_Calloc(k->n, sizeof(double));
+    if (!mask) return PyErr_NoMemory();
+    if (copy_values(k, args[0], mask, k->n, "wrap")) {
+        PyMem_Free(mask);
+        return NULL;
+    }
+    k->wrapping = 0;
+    for (int i = 0; i < k->n; i++) {
+        k->wrap[i] = mask[i] != 0.0;
+        k->wrapping |= k->wrap[i];
+    }
+    PyMem_Free(mask);
+    Py_RETURN_NONE;
+}
+
+/* set_sinusoid(offset, scaled, w, phase): scaled is (rows, n), amplitude w^k per row k;
+ * set_sinusoid(None): no reference of its own (cycle and reference raise) */
+static PyObject *Kernel_set_sinusoid(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs == 1 && args[0] == Py_None) {
+        k->rows = 0;
+        Py_RETURN_NONE;
+    }
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "set_sinusoid(offset, scaled, w, phase) or (None)");
+        return NULL;
+    }
+    const int n = k->n;
+    Py_buffer bs;
+    PyObject *hs;
+    if (view_of(k, args[1], &bs, &hs, n, n, "scaled") != 0) return NULL;
+    Py_ssize_t rows = bs.shape[0];
+    release(&bs, hs);
+    if (rows < 3) {
+        PyErr_SetString(PyExc_ValueError, "the sinusoid needs rows q_d, dq_d, ddq_d at least");
+        return NULL;
+    }
+    double *scaled = PyMem_Calloc(rows * n, sizeof(double));
+    PyObject *shape = Py_BuildValue("(nn)", rows, (Py_ssize_t)n);
+    if (!scaled || !shape) {
+        PyMem_Free(scaled);
+        Py_XDECREF(shape);
+        return PyErr_NoMemory();
+    }
+    if (copy_values(k, args[1], scaled, rows * n, "scaled") ||
+        copy_values(k, args[0], k->offset, n, "offset") || copy_values(k, args[2], k->w, n, "w") ||
+        copy_values(k, args[3], k->phase, n, "phase")) {
+        PyMem_Free(scaled);
+        Py_DECREF(shape);
+        k->rows = 0;
+        return NULL;
+    }
+    PyMem_Free(k->scaled);
+    k->scaled = scaled;
+    Py_XSETREF(k->shape_ref, shape);
+    k->rows = (int)rows;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Kernel_get_n(Kernel *k, void *closure) {
+    (void)closure;
+    return PyLong_FromLong(k->n);
+}
+
+static PyMethodDef Kernel_methods[] = {
+    {"rnea", (PyCFunction)(void (*)(void))Kernel_rnea, METH_FASTCALL,
+     "rnea(q, v, a) -> M(q) a + C(q, v) v + N(q) (no dissipation), pinocchio's rnea"},
+    {"law", (PyCFunction)(void (*)(void))Kernel_law, METH_FASTCALL,
+     "law(x, ref) -> (u, z, clipped): computed_torque_x clipped into the effort limits, and the "
+     "clipped joints (None: none)"},
+    {"law_error", (PyCFunction)(void (*)(void))Kernel_law_error, METH_FASTCALL,
+     "law_error(x, z, ref) -> (u, clipped): computed_torque_error, clipped as law's"},
+    {"reference", (PyCFunction)(void (*)(void))Kernel_reference, METH_FASTCALL,
+     "reference(t) -> the sinusoid's derivatives, shape (rows, n)"},
+    {"cycle", (PyCFunction)(void (*)(void))Kernel_cycle, METH_FASTCALL,
+     "cycle(t, x) -> (u, z, ref, clipped): reference(t), then law(x, ref)"},
+    {"set_gains", (PyCFunction)(void (*)(void))Kernel_set_gains, METH_FASTCALL,
+     "set_gains(kp, kd)"},
+    {"set_limits", (PyCFunction)(void (*)(void))Kernel_set_limits, METH_FASTCALL,
+     "set_limits(effort_limit): inf for none"},
+    {"set_wrap", (PyCFunction)(void (*)(void))Kernel_set_wrap, METH_FASTCALL,
+     "set_wrap(mask): per joint, wrap the position error to (-pi, pi]"},
+    {"set_sinusoid", (PyCFunction)(void (*)(void))Kernel_set_sinusoid, METH_FASTCALL,
+     "set_sinusoid(offset, scaled, w, phase) or set_sinusoid(None)"},
+    {NULL, NULL, 0, NULL}};
+
+static PyGetSetDef Kernel_getset[] = {{"n", (getter)Kernel_get_n, NULL, "joints", NULL},
+                                      {NULL, NULL, NULL, NULL, NULL}};
+
+static PyTypeObject KernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "fblin_ros.laws._computed_torque_kernel.Kernel",
+    .tp_doc = "The computed-torque cycle of one URDF chain (fblin_ros.laws.compiled)",
+    .tp_basicsize = sizeof(Kernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = Kernel_new,
+    .tp_dealloc = (destructor)Kernel_dealloc,
+    .tp_methods = Kernel_methods,
+    .tp_getset = Kernel_getset,
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_computed_torque_kernel",
+                                    "The computed-torque cycle compiled (fblin_ros.laws.compiled)",
+                                    -1, NULL, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__computed_torque_kernel(void) {
+    if (PyType_Ready(&KernelType) < 0) return NULL;
+    PyObject *m = PyModule_Create(&module);
+    if (!m) return NULL;
+    Py_INCREF(&KernelType);
+    if (PyModule_AddObject(m, "Kernel", (PyObject *)&KernelType) < 0) {
+        Py_DECREF(&KernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,129 @@
+"""The computed-torque cycle compiled: one C call per state for (7), (10) and its reference.
+
+On a 7-DOF arm the arithmetic of a control cycle is ~1 µs; from Python, numpy's and pinocchio's
+per-call costs made it 6.4 µs (``make bench``'s cycle breakdown: reference 1.9 µs, law with its
+RNEA 3.4 µs, saturation check and Evaluation 1.2 µs). The extension ``_computed_torque_kernel``
+(C, built with the package; no dependency beyond Python's headers) does the whole cycle in one
+call: the :class:`~fblin_ros.references.joint.JointSinusoid` reference, the error (wrapped on
+continuous joints), (10), the recursive Newton–Euler pass of (7) with the model's joint damping
+and Coulomb friction, and the saturation check.
+
+Its readable twin is the numpy law of :mod:`fblin_ros.laws.computed_torque` and pinocchio's RNEA:
+``test_compiled_law.py`` holds them equal to round-off on every supported URDF (our arms and the
+real robots of example-robot-data), and the controller falls back to the twin where the kernel
+does not apply — a law other than computed torque, a reference being clipped to the position
+limits, a model that is not a URDF's (the closed-form two-link) — or when the extension is not built (:func:`kernel_for` says
+why; ``ComputedTorqueController(compiled=False)`` asks for the twin).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from fblin_ros.laws import _computed_torque_kernel as _kernel
+    #: why the extension cannot be used here (``""``: it can)
+    UNAVAILABLE = ""
+except ImportError as exc:  # pragma: no cover - a build without a C compiler
+    _kernel = None
+    UNAVAILABLE = (f"the C extension fblin_ros.laws._computed_torque_kernel is not built ({exc}); "
+                   "reinstall the package with a C compiler present")
+
+#: pinocchio joint types the kernel runs: (prismatic, fixed axis or None for the joint's own)
+_JOINTS = {
+    "JointModelRX": (False, (1.0, 0.0, 0.0)), "JointModelRY": (False, (0.0, 1.0, 0.0)),
+    "JointModelRZ": (False, (0.0, 0.0, 1.0)), "JointModelRevoluteUnaligned": (False, None),
+    "JointModelRUBX": (False, (1.0, 0.0, 0.0)), "JointModelRUBY": (False, (0.0, 1.0, 0.0)),
+    "JointModelRUBZ": (False, (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnboundedUnaligned": (False, None),
+    "JointModelPX": (True, (1.0, 0.0, 0.0)), "JointModelPY": (True, (0.0, 1.0, 0.0)),
+    "JointModelPZ": (True, (0.0, 0.0, 1.0)), "JointModelPrismaticUnaligned": (True, None),
+}
+
+
+def kernel_for(model) -> tuple[object | None, str]:
+    """``(kernel, "")`` — the compiled cycle of ``model``'s chain — or ``(None, why not)``.
+
+    ``model`` is a :class:`~fblin_ros.plants.manipulator.ManipulatorModel`; the kernel copies its
+    chain (placements, inertias, axes, mimic joints, damping, Coulomb friction, gravity) as it is
+    now.
+    """
+    if _kernel is None:
+        return None, UNAVAILABLE
+    pm = getattr(model, "model", None)
+    if pm is None or not hasattr(pm, "jointPlacements"):
+        return None, f"{type(model).__name__} is not a pinocchio (URDF) model"
+    chain = {k: [] for k in ("parent", "prismatic", "coordinate", "scaling", "offset", "axis",
+                             "rotation", "translation", "mass", "com", "inertia")}
+    for j in range(1, pm.njoints):
+        joint = pm.joints[j]
+        if joint.shortname() == "JointModelMimic":
+            prismatic, axis, scaling, offset = _mimic_motion(model, j)
+        else:
+            kind = _JOINTS.get(joint.shortname())
+            if kind is None or joint.nv != 1:
+                return None, f"joint '{pm.names[j]}' ({joint.shortname()}) is not in the kernel"
+            prismatic, axis = kind
+            if axis is None:
+                axis = np.asarray(joint.extract().axis, dtype=float)
+                axis = axis / np.linalg.norm(axis)
+            scaling, offset = 1.0, 0.0
+        placement, body = pm.jointPlacements[j], pm.inertias[j]
+        for key, value in (("parent", int(pm.parents[j]) - 1), ("prismatic", prismatic),
+                           ("coordinate", int(joint.idx_v)), ("scaling", scaling),
+                           ("offset", offset), ("axis", axis),
+                           ("rotation", np.asarray(placement.rotation).reshape(-1)),
+                           ("translation", placement.translation), ("mass", body.mass),
+                           ("com", body.lever), ("inertia", np.asarray(body.inertia).reshape(-1))):
+            chain[key].append(value)
+    flat = {k: np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)) for v in vals])
+            for k, vals in chain.items() if k not in ("parent", "prismatic", "coordinate")}
+    n = model.n
+    kernel = _kernel.Kernel(
+        n=n, parent=chain["parent"], prismatic=chain["prismatic"],
+        coordinate=chain["coordinate"], **flat, armature=np.asarray(pm.armature, dtype=float),
+        damping=model.damping,
+        coulomb=model.coulomb if model.friction == "coulomb" else np.zeros(n),
+        friction_width=model.friction_width, gravity=np.asarray(pm.gravity.linear, dtype=float))
+    return kernel, ""
+
+
+def _mimic_motion(model, j: int) -> tuple[bool, np.ndarray, float, float]:
+    """``(prismatic, axis, scaling, offset)`` of mimic joint ``j``: its body moves by the joint
+    motion about (along) the unit ``axis`` by ``scaling q + offset``, ``q`` the followed joint's
+    coordinate — read off pinocchio's own placements of the body at ``q = 0`` and ``q = 1/2``
+    (the twist between them is ``scaling · S / 2``), so whatever the mimicked joint's type and
+    pinocchio's conventions, the kernel moves the body as pinocchio does."""
+    import pinocchio as pin
+
+    pm = model.model
+    data = pm.createData()
+    coordinate = pm.joints[j].idx_v
+    placed = []
+    for qc in (0.0, 0.5):
+        q = np.zeros(model.n)
+        q[coordinate] = qc
+        pin.forwardKinematics(pm, data, np.array(model.configuration(q)))
+        placed.append(data.liMi[j].copy())
+    twist = pin.log6(placed[0].inverse() * placed[1])
+    prismatic = bool(np.linalg.norm(twist.angular) <= 1e-12 * max(1.0, np.linalg.norm(twist.linear)))
+    s = np.asarray(twist.linear if prismatic else twist.angular, dtype=float) / 0.5
+    scaling = float(np.linalg.norm(s))
+    axis = s / scaling
+    at_zero = pin.log6(pm.jointPlacements[j].inverse() * placed[0])
+    offset = float(np.asarray(at_zero.linear if prismatic else at_zero.angular) @ axis)
+    return prismatic, axis, scaling, offset
+
+
+def set_reference(kernel, reference) -> bool:
+    """Give ``kernel`` ``reference`` to evaluate itself when it is a
+    :class:`~fblin_ros.references.joint.JointSinusoid` (True); any other reference is evaluated
+    by its own ``derivatives`` and handed to the kernel (False)."""
+    from fblin_ros.references.joint import JointSinusoid
+
+    if type(reference) is not JointSinusoid:
+        kernel.set_sinusoid(None)
+        return False
+    w = 2.0 * np.pi * reference.frequency  # JointSinusoid's own figures: amplitude w^k, row k
+    k = np.arange(reference.order + 1)[:, None]
+    kernel.set_sinusoid(reference.offset, reference.amplitude * w ** k, w, reference.phase)
+    return True
