@@ -110,15 +110,18 @@ def test_the_cycle_is_the_numpy_laws(urdf, friction):
         assert compiled.wrap.any()
 
 
+@pytest.mark.parametrize("reference", ["sinusoid", "quintic"])
 @pytest.mark.parametrize("hold", ["zoh", "predictive"])
-def test_a_sampled_run_is_the_numpy_laws(hold):
+def test_a_sampled_run_is_the_numpy_laws(hold, reference):
     """600 steps of a 1 kHz sampled loop on the Panda (damped, 5 % heavier than the model), the
     controller's update compiled and numpy, each closing its own loop: the predictive hold's
-    flow and second law evaluation (law_error) included, the two runs stay equal to round-off
-    and the error really decays."""
+    flow and second law evaluation (flow_held) included, the two runs stay equal to round-off
+    and the error really decays — on the kernel's own sinusoid and on a quintic whose
+    derivatives the controller hands over."""
     truth = ManipulatorPlant(ManipulatorModel.from_urdf(PANDA, mass_scale=1.05))
     model = ManipulatorModel.from_urdf(PANDA)
-    ref = JointSinusoid(offset=OFFSET, amplitude=0.3, frequency=0.4)
+    ref = (JointSinusoid(offset=OFFSET, amplitude=0.3, frequency=0.4) if reference == "sinusoid"
+           else QuinticPointToPoint(start=OFFSET, goal=OFFSET + 0.3, duration=0.5))
     compiled, numpy_law = _pair(model, ref, hold=hold)
     d0 = ref.derivatives(0.0)
     x0 = np.concatenate([d0[0] + 0.05, d0[1]])
@@ -213,6 +216,13 @@ def test_bad_input_is_a_clear_error_or_the_numpy_laws_answer():
         kernel.law(np.zeros(14), np.zeros((3, 6)))
     with pytest.raises(RuntimeError, match="no sinusoid"):
         kernel.cycle(0.0, np.zeros(14))
+    with pytest.raises(RuntimeError, match="no flow"):
+        kernel.flow_held(0.0, np.zeros(14), None, ref)
+    kernel.set_flow(np.eye(14), np.zeros((14, 14)))
+    with pytest.raises(ValueError, match="d: expected 14"):
+        kernel.flow_held(0.0, np.zeros(14), np.zeros(3), ref)
+    with pytest.raises(ValueError, match="Phi"):
+        kernel.set_flow(np.eye(13), np.zeros((14, 14)))
     with pytest.raises(TypeError):
         kernel.law(np.zeros(14))
     as_list = kernel.rnea([0.0] * 7, [0] * 7, np.zeros(7, dtype=int))

@@ -114,10 +114,12 @@ def test_plant_dynamics_fully_actuated_shortcut_equals_the_torque_vector():
     assert np.allclose(a[7:], model.forward_dynamics(x[:7], x[7:], tau), rtol=1e-12)
 
 
+@pytest.mark.parametrize("compiled", [False, True])
 @pytest.mark.parametrize("damped", [False, True])
-def test_closed_form_flow_equals_the_integrated_closed_loop(damped):
+def test_closed_form_flow_equals_the_integrated_closed_loop(damped, compiled):
     """Computed torque's closed-form prediction (``z(t+h) = Φ z + Γ d``) against the predictor
-    integrating the law through the model (RK4, 50 steps) — what the predictive hold did."""
+    integrating the law through the model (RK4, 50 steps) — what the predictive hold did; the
+    held evaluation fused in one pass (numpy, or the compiled kernel's flow_held)."""
     from fblin_ros.laws.hold import Predictor
 
     model = ManipulatorModel.from_urdf(PANDA)
@@ -125,7 +127,7 @@ def test_closed_form_flow_equals_the_integrated_closed_loop(damped):
         model = ManipulatorModel(model.model, damping=np.array([10, 10, 5, 5, 5, 2, 2.0]))
     ref = JointSinusoid(offset=OFFSET, amplitude=0.3, frequency=0.4)
     ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
-                                   effort_limit=np.full(7, 1e6))
+                                   effort_limit=np.full(7, 1e6), compiled=compiled)
     pred = Predictor(ctl.prediction_model(), stages=4, max_horizon=1.0)
     rng = np.random.default_rng(1)
     for h in (5e-4, 5e-3):
@@ -145,7 +147,10 @@ def test_closed_form_flow_equals_the_integrated_closed_loop(damped):
             # the fused held evaluation: the law at the flow's state, its error the flow's own
             x_h, held = ctl.closed_loop_held(t, x, ev, h, d)
             twin = ctl.evaluate(t + h, flow, np.zeros(0))
-            np.testing.assert_array_equal(x_h, flow)
+            if compiled:  # Φ z + Γ d summed in one pass, not as two products: round-off
+                np.testing.assert_allclose(x_h, flow, rtol=0, atol=1e-14)
+            else:
+                np.testing.assert_array_equal(x_h, flow)
             np.testing.assert_allclose(held.error, twin.error, rtol=0, atol=1e-14)
             np.testing.assert_allclose(held.u, twin.u, rtol=1e-12, atol=1e-10)
             np.testing.assert_array_equal(held.reference, twin.reference)

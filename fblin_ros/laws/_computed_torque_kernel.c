@@ -51,6 +51,8 @@ typedef struct {
     /* the sinusoid reference: rows x n scaled, n offset, w, phase; rows 0 = none */
     int rows;
     double *scaled, *offset, *w, *phase;
+    /* the closed loop's flow over the hold's horizon: e^{A h}, ∫ e^{A s} ds (2n x 2n each) */
+    double *flow;
     /* workspace */
     double *R, *p, *v, *a, *f, *acc;
     /* numpy.empty and numpy.ascontiguousarray, and the shapes of the outputs */
@@ -311,6 +313,7 @@ static void Kernel_dealloc(Kernel *k) {
     PyMem_Free(k->axis);   /* and every other float array */
     PyMem_Free(k->wrap);
     PyMem_Free(k->scaled);
+    PyMem_Free(k->flow);
     Py_XDECREF(k->empty);
     Py_XDECREF(k->contiguous);
     Py_XDECREF(k->as_float);
@@ -487,35 +490,6 @@ static PyObject *Kernel_law(Kernel *k, PyObject *const *args, Py_ssize_t nargs) 
     return out;
 }
 
-/* law_error(x, z, ref) -> (u, clipped): the law where the error z at x is already known */
-static PyObject *Kernel_law_error(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "law_error(x, z, ref)");
-        return NULL;
-    }
-    const int n = k->n;
-    Py_buffer bx, bz, br;
-    PyObject *hx, *hz, *hr, *out = NULL;
-    if (view_of(k, args[0], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
-    if (view_of(k, args[1], &bz, &hz, 2 * n, 0, "z") != 0) goto rx;
-    if (view_of(k, args[2], &br, &hr, 3 * n, n, "ref") != 0) goto rz;
-    double *u;
-    PyObject *U = new_array(k, k->shape_n, &u);
-    if (U) {
-        law_on_error(k, bx.buf, bz.buf, (const double *)br.buf + 2 * n, u);
-        PyObject *sat = saturate(k, u);
-        out = sat ? PyTuple_Pack(2, U, sat) : NULL;
-        Py_XDECREF(sat);
-        Py_DECREF(U);
-    }
-    release(&br, hr);
-rz:
-    release(&bz, hz);
-rx:
-    release(&bx, hx);
-    return out;
-}
-
 static PyObject *no_reference(void) {
     PyErr_SetString(PyExc_RuntimeError, "no sinusoid reference set (set_sinusoid)");
     return NULL;
@@ -652,6 +626,92 @@ static PyObject *Kernel_set_sinusoid(Kernel *k, PyObject *const *args, Py_ssize_
     Py_RETURN_NONE;
 }
 
+/* set_flow(Phi, Gamma): e^{A h} and ∫₀ʰ e^{A s} ds of the designed A, for flow_held */
+static PyObject *Kernel_set_flow(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "set_flow(Phi, Gamma)");
+        return NULL;
+    }
+    const Py_ssize_t m = 2 * k->n;
+    double *flow = PyMem_Calloc(2 * m * m, sizeof(double));
+    if (!flow) return PyErr_NoMemory();
+    if (copy_values(k, args[0], flow, m * m, "Phi") ||
+        copy_values(k, args[1], flow + m * m, m * m, "Gamma")) {
+        PyMem_Free(flow);
+        return NULL;
+    }
+    PyMem_Free(k->flow);
+    k->flow = flow;
+    Py_RETURN_NONE;
+}
+
+/* flow_held(t_h, z, d, ref_h) -> (x_h, z_h, ref_h, u_h, clipped): the closed loop on its own
+ * model over the hold's horizon, z_h = Phi z + Gamma d (d None: no correction), the reference
+ * at t_h (ref_h None: the kernel's sinusoid), x_h = z_h + (q_d, q̇_d), and the law there —
+ * ComputedTorqueController.closed_loop_held in one call */
+static PyObject *Kernel_flow_held(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "flow_held(t_h, z, d, ref_h)");
+        return NULL;
+    }
+    if (!k->flow) {
+        PyErr_SetString(PyExc_RuntimeError, "no flow set (set_flow)");
+        return NULL;
+    }
+    if (args[3] == Py_None && !k->rows) return no_reference();
+    const int n = k->n, m = 2 * n;
+    double t = PyFloat_AsDouble(args[0]);
+    if (t == -1.0 && PyErr_Occurred()) return NULL;
+    Py_buffer bz, bd, br;
+    PyObject *hz, *hd = NULL, *hr = NULL, *out = NULL;
+    PyObject *X = NULL, *Z = NULL, *F = NULL, *U = NULL;
+    int got_d = 0, got_r = 0;
+    if (view_of(k, args[1], &bz, &hz, m, 0, "z") != 0) return NULL;
+    if (args[2] != Py_None) {
+        if (view_of(k, args[2], &bd, &hd, m, 0, "d") != 0) goto done;
+        got_d = 1;
+    }
+    if (args[3] != Py_None) {
+        if (view_of(k, args[3], &br, &hr, 3 * n, n, "ref_h") != 0) goto done;
+        got_r = 1;
+        F = args[3];
+        Py_INCREF(F);
+    }
+    double *x, *zh, *ref, *u;
+    if (!(X = new_array(k, k->shape_2n, &x)) || !(Z = new_array(k, k->shape_2n, &zh)) ||
+        !(U = new_array(k, k->shape_n, &u)))
+        goto done;
+    if (got_r) {
+        ref = (double *)br.buf;
+    } else {
+        if (!(F = new_array(k, k->shape_ref, &ref))) goto done;
+        sinusoid(k, t, ref);
+    }
+    const double *z = bz.buf, *Phi = k->flow, *Gamma = k->flow + m * m;
+    const double *d = got_d ? (const double *)bd.buf : NULL;
+    for (int r = 0; r < m; r++) {
+        double acc = 0.0;
+        for (int c = 0; c < m; c++) acc += Phi[r * m + c] * z[c];
+        if (d)
+            for (int c = 0; c < m; c++) acc += Gamma[r * m + c] * d[c];
+        zh[r] = acc;
+        x[r] = acc + ref[r];
+    }
+    law_on_error(k, x, zh, ref + 2 * n, u);
+    PyObject *sat = saturate(k, u);
+    out = sat ? PyTuple_Pack(5, X, Z, F, U, sat) : NULL;
+    Py_XDECREF(sat);
+done:
+    Py_XDECREF(X);
+    Py_XDECREF(Z);
+    Py_XDECREF(F);
+    Py_XDECREF(U);
+    if (got_r) release(&br, hr);
+    if (got_d) release(&bd, hd);
+    release(&bz, hz);
+    return out;
+}
+
 static PyObject *Kernel_get_n(Kernel *k, void *closure) {
     (void)closure;
     return PyLong_FromLong(k->n);
@@ -663,12 +723,15 @@ static PyMethodDef Kernel_methods[] = {
     {"law", (PyCFunction)(void (*)(void))Kernel_law, METH_FASTCALL,
      "law(x, ref) -> (u, z, clipped): computed_torque_x clipped into the effort limits, and the "
      "clipped joints (None: none)"},
-    {"law_error", (PyCFunction)(void (*)(void))Kernel_law_error, METH_FASTCALL,
-     "law_error(x, z, ref) -> (u, clipped): computed_torque_error, clipped as law's"},
     {"reference", (PyCFunction)(void (*)(void))Kernel_reference, METH_FASTCALL,
      "reference(t) -> the sinusoid's derivatives, shape (rows, n)"},
     {"cycle", (PyCFunction)(void (*)(void))Kernel_cycle, METH_FASTCALL,
      "cycle(t, x) -> (u, z, ref, clipped): reference(t), then law(x, ref)"},
+    {"set_flow", (PyCFunction)(void (*)(void))Kernel_set_flow, METH_FASTCALL,
+     "set_flow(Phi, Gamma): the closed loop's flow over the hold's horizon"},
+    {"flow_held", (PyCFunction)(void (*)(void))Kernel_flow_held, METH_FASTCALL,
+     "flow_held(t_h, z, d, ref_h) -> (x_h, z_h, ref_h, u_h, clipped): z_h = Phi z + Gamma d, "
+     "the law at x_h = z_h + ref_h[:2] (ref_h None: the sinusoid at t_h)"},
     {"set_gains", (PyCFunction)(void (*)(void))Kernel_set_gains, METH_FASTCALL,
      "set_gains(kp, kd)"},
     {"set_limits", (PyCFunction)(void (*)(void))Kernel_set_limits, METH_FASTCALL,

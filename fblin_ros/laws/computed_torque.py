@@ -287,17 +287,23 @@ class ComputedTorqueController(Controller):
         flow's ``z = Φ e + Γ d`` itself (``x_h − x_d`` without the round trip through ``x_h``)
         and the reference is evaluated once — the predictive hold's second law evaluation for
         the cost of its RNEA and a few array operations."""
+        kernel = self._kernel
+        if kernel is not None:  # the compiled twin of the code below
+            if self._clip or ev.status.get("saturated"):
+                return None
+            self._flow_matrices(h)  # the kernel's copy of (Φ, Γ) is this h's
+            x_h, z, ref, u, clipped = kernel.flow_held(
+                t + h, ev.error, disturbance,
+                None if self._sinusoid else self.reference.derivatives(t + h))
+            return x_h, Evaluation(u, _EMPTY, z, ref,
+                                   _UNSATURATED if clipped is None else _saturated(clipped))
         flow = self._error_flow(t, ev, h, disturbance)
         if flow is None:
             return None
         z, ref = flow
         x_h = z + ref[:2].reshape(-1)
-        if self._kernel is not None:
-            u, clipped = self._kernel.law_error(x_h, z, ref)
-            status = _UNSATURATED if clipped is None else _saturated(clipped)
-        else:
-            u = computed_torque_error(self.model, x_h, z, ref, self.gains)
-            u, status = self._saturate(u)
+        u = computed_torque_error(self.model, x_h, z, ref, self.gains)
+        u, status = self._saturate(u)
         return x_h, Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
 
     def _flow_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -316,6 +322,8 @@ class ComputedTorqueController(Controller):
         E = expm(block * h)  # [[e^{Ah}, Γ], [0, I]]
         Phi, Gamma = np.ascontiguousarray(E[:m, :m]), np.ascontiguousarray(E[:m, m:])
         self._flow_key = (self.gains, h, Phi, Gamma)
+        if self._kernel is not None:
+            self._kernel.set_flow(Phi, Gamma)
         return Phi, Gamma
 
     def set_reference(self, reference, *, clip: bool = False) -> None:
