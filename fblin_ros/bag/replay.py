@@ -274,6 +274,7 @@ def _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher) -> Repl
     report = ReplayReport(str(bag), section, state_topic, 0, tolerance)
     for m in reader.messages([state_topic], decoder="installed"):
         ctl_node._on_state(m.msg)
+        ctl_node.run_after_command()  # its telemetry, as the executor runs it
         report.states += 1
         if limit is not None and report.states >= limit:
             break
@@ -383,6 +384,7 @@ def synthesize_telemetry(bag: str | Path, params_file: str | Path, out_dir: str 
                 w.write(state_topic, m.data, m.log_time)
                 out.clear()
                 ctl_node._on_state(m.msg)
+                ctl_node.run_after_command()  # its telemetry, as the executor runs it
                 for k, (topic, msg_type, data) in enumerate(out):
                     w.add_topic(topic, msg_type)
                     w.write(topic, data, m.log_time + k + 1)

@@ -155,8 +155,9 @@ NODES = {"unicycle": "fblin_ros.ros.unicycle_node:UnicycleControllerNode",
          "planar_uav": "fblin_ros.ros.planar_uav_node:PlanarUAVNode"}
 #: the in-loop stages :func:`timed_main` times, in the order of the state callback
 STAGES = ("parse (odometry → state)", "checks (stamp, age)", "controller.update (law + hold)",
-          "to the publish", "publish the command", "after the command (telemetry, age, "
-          "diagnostics, watchdog)", "between callbacks (idle, executor, take)")
+          "to the publish", "publish the command", "after the command, in the callback "
+          "(watchdog, bookkeeping)", "between callbacks (idle, executor, take, the deferred work)",
+          "after the command, deferred (the hold's rate, telemetry, age, diagnostics)")
 
 
 def timed_command(loop: str, out: Path, args: list[str]) -> list[str]:
@@ -181,6 +182,7 @@ def timed_main(loop: str, out: str, args: list[str]) -> int:
     base = getattr(importlib.import_module(module), cls)
     pc = time.perf_counter
     rows: list[list[float]] = []
+    deferred: list[float] = []
 
     class Timed(base):
         def __init__(self, *a, **kw) -> None:
@@ -200,6 +202,13 @@ def timed_main(loop: str, out: str, args: list[str]) -> int:
             super()._on_state(msg)
             self._marks.append(pc())
             rows.append(self._marks)
+
+        def run_after_command(self) -> None:
+            t0 = pc()
+            pending = self._after is not None
+            super().run_after_command()
+            if pending:
+                deferred.append(pc() - t0)
 
         def parse_state_cdr(self, buf):
             r = super().parse_state_cdr(buf)
@@ -222,6 +231,7 @@ def timed_main(loop: str, out: str, args: list[str]) -> int:
     if len(a) > 10:
         stages = [np.diff(a, axis=1)[:, i] for i in range(6)]
         stages.append(a[1:, 0] - a[:-1, -1])
+        stages.append(np.array(deferred[len(deferred) // 10:] or [np.nan]))
         Path(out).write_text(json.dumps({s: float(np.median(v) * 1e6)
                                          for s, v in zip(STAGES, stages)}))
     return code

@@ -188,8 +188,9 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             k = clock["k"]
             return ctl.update(k * 1e-3 - node.t0, np.array(track[k][0] + track[k][1]))
 
-        def callback():
+        def callback():  # the state's work and what it defers (run by the executor after it)
             node._on_state(next_raw() if node.raw_state else next_msg())
+            node.run_after_command()
 
         calls = {
             "deserialize": lambda: deserialize_message(raw, JointState),

@@ -148,6 +148,14 @@ class ControllerNode(Node):
             self._fill_timer = self.create_timer(1.0, self._on_fill,
                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
             self._fill_timer.cancel()
+        # a state's work its command does not wait for (the hold's model rate, telemetry, the
+        # state age, diagnostics) runs from a zero-period timer armed once the command is out:
+        # the executor takes whatever was already ready first — in one process, the command's
+        # own reader (the sim) — so the round trip does not wait for it (run_after_command)
+        self._after: tuple | None = None
+        self._after_timer = self.create_timer(0.0, self.run_after_command,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._after_timer.cancel()
 
     @property
     def controller(self):
@@ -254,6 +262,8 @@ class ControllerNode(Node):
 
     def _on_state(self, msg) -> None:
         recv_ns = time.time_ns()
+        if self._after is not None:  # the last state's, if the executor has not run it yet
+            self.run_after_command()
         stamp = None
         try:
             if self.raw_state:
@@ -316,7 +326,6 @@ class ControllerNode(Node):
             self._deferred_u = None
         else:
             self._defer_command(ev.u)
-        self.controller.finish()  # the law's bookkeeping for the next state, off the round trip
         self._last_u = ev.u
         if comp is not None:
             comp.record(t, ev.u)  # sent now (controller time)
@@ -329,6 +338,25 @@ class ControllerNode(Node):
             self._fill.observe(t, x, self.controller.xi, ev)
             self._arm_fill()
         self.n_updates += 1
+        if late:
+            ev.status = {**ev.status, "delay_not_compensated": True}
+        self._after = (msg, t, ev, stamp, now, recovered)
+        self._after_timer.reset()
+
+    def run_after_command(self) -> None:
+        """The last state's work that its command did not wait for: the controller's
+        :meth:`~fblin_ros.laws.controller.Controller.finish`, telemetry and the state age
+        (every ``telemetry_every`` states), warnings and diagnostics. The executor runs it
+        just after the state's callback, once the events already waiting have run; a state
+        that arrives first runs it before its own work, and :meth:`destroy_node` runs what is
+        left — every state gets its telemetry, in order. Call it after ``_on_state`` when
+        driving the node without an executor (a bag replay)."""
+        self._after_timer.cancel()
+        after, self._after = self._after, None
+        if after is None:
+            return
+        msg, t, ev, stamp, now, recovered = after
+        self.controller.finish()  # the law's bookkeeping for the next state
         every = self._telemetry_every
         if every and self.n_updates % every == 0:
             self.publish_telemetry(msg, t, ev)
@@ -338,12 +366,20 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 f"a gap of more than max_gap = {self.controller.max_gap:g} s between states: "
                 "the plain law is held (zoh) for this state", throttle_duration_sec=1.0)
-        if late:
-            ev.status = {**ev.status, "delay_not_compensated": True}
         changed = self._flags_changed(ev)  # a flag raised or cleared is reported at once
         if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
             self.diag.report(level, text, values, stamp)
+
+    def destroy_node(self) -> None:
+        """Run the last state's deferred work (its telemetry, :meth:`run_after_command`), then
+        destroy the node."""
+        if getattr(self, "_after", None) is not None:
+            try:
+                self.run_after_command()
+            except Exception as exc:  # noqa: BLE001 - going down: say so, finish the teardown
+                self.get_logger().warning(f"the last state's telemetry was not published: {exc}")
+        super().destroy_node()
 
     def _publish_age(self, stamp, now: float) -> None:
         """``~/state_age``: header stamp = the state's (a Time message or ``(sec, nanosec)``),
