@@ -220,9 +220,9 @@ def timed_main(loop: str, out: str, args: list[str]) -> int:
             self._marks.append(pc())
             return r
 
-        def publish_command(self, u, stamp=None) -> None:
+        def publish_command(self, u, *stamp) -> None:  # the mobile nodes' take a stamp
             self._marks.append(pc())
-            super().publish_command(u, stamp)
+            super().publish_command(u, *stamp)
             self._marks.append(pc())
 
     code = run(Timed, args)
