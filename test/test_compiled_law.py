@@ -241,3 +241,22 @@ def test_bad_input_is_a_clear_error_or_the_numpy_laws_answer():
                      translation=np.zeros(3), mass=[1.0], com=np.zeros(3),
                      inertia=np.eye(3).ravel(), armature=[0.0], damping=[0.0], coulomb=[0.0],
                      friction_width=0.01, gravity=[0, 0, -9.81])
+
+
+def test_the_compiled_law_parameter_reaches_the_controller():
+    """``compiled_law`` (default true) of a params file: the kernel, or the numpy law when
+    false — the Panda demo's section, resolved as the node resolves it."""
+    import yaml
+
+    from fblin_ros.params.manipulator import COMPUTED_TORQUE_PARAMS, computed_torque_from_params
+    from fblin_ros.params.spec import resolve
+
+    doc = yaml.safe_load((CONFIG / "panda_computed_torque.yaml").read_text())
+    section = doc["computed_torque"]["ros__parameters"]
+    section = {**section, "urdf": str(CONFIG / "robots" / "panda_arm.urdf")}
+    assert computed_torque_from_params(resolve(COMPUTED_TORQUE_PARAMS, section)
+                                       ).compiled_reason == "compiled kernel"
+    off = resolve(COMPUTED_TORQUE_PARAMS, {**section, "compiled_law": False})
+    assert computed_torque_from_params(off).compiled_reason == "numpy law: compiled=False"
+    with pytest.raises(ValueError, match="compiled_law"):
+        resolve(COMPUTED_TORQUE_PARAMS, {**section, "compiled_law": "maybe"})

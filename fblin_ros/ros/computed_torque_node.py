@@ -64,7 +64,7 @@ class ComputedTorqueNode(ControllerNode):
         self._cmd_cdr = float64_multi_array_template(self.model.n)
         eig = np.round(self.controller.gains.eigenvalues(), 4)
         self.get_logger().info(f"computed torque on {self.joints}; closed-loop eigenvalues "
-                               f"{eig.tolist()}")
+                               f"{eig.tolist()}; {self.controller.compiled_reason}")
 
     def gains_from(self, values: dict):
         return joint_gains_from(values, self.model.joint_names)
