@@ -260,3 +260,30 @@ def test_the_compiled_law_parameter_reaches_the_controller():
     assert computed_torque_from_params(off).compiled_reason == "numpy law: compiled=False"
     with pytest.raises(ValueError, match="compiled_law"):
         resolve(COMPUTED_TORQUE_PARAMS, {**section, "compiled_law": "maybe"})
+
+
+def test_a_compiled_controller_copies_and_pickles():
+    """deepcopy and pickle of a controller running the kernel (a C object) give a controller
+    that runs its own kernel with the same gains, limits, reference and hold state: the same
+    commands as the original from there on."""
+    import copy
+    import pickle
+
+    model = ManipulatorModel.from_urdf(PANDA)
+    ref = JointSinusoid(offset=OFFSET, amplitude=0.3, frequency=0.4)
+    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, natural_frequency=5.0,
+                                                           damping=0.8),
+                                   effort_limit=np.full(7, 50.0), hold="predictive")
+    x = np.concatenate([OFFSET + 0.01, np.full(7, 0.02)])
+    ctl.reset(0.0, x)
+    for k in range(5):
+        ctl.update(k * 1e-3, x)
+    twins = [copy.deepcopy(ctl), pickle.loads(pickle.dumps(ctl))]
+    for twin in twins:
+        assert twin.compiled_reason == "compiled kernel"
+        assert twin._kernel is not ctl._kernel
+    for k in range(5, 10):
+        expect = ctl.update(k * 1e-3, x)
+        for twin in twins:
+            got = twin.update(k * 1e-3, x)
+            assert np.array_equal(got.u, expect.u) and got.status == expect.status

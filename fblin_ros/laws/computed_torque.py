@@ -223,6 +223,33 @@ class ComputedTorqueController(Controller):
         self.effort_limit = effort_limits(model, override=effort_limit)
         self.configure_hold(hold)
 
+    def __getstate__(self) -> dict:
+        """Picklable and deep-copyable: the compiled kernel (a C object) is rebuilt from the
+        model, gains, limits, wrap, reference and flow by :meth:`__setstate__`."""
+        state = dict(self.__dict__)
+        if state.get("_kernel") is not None:
+            state["_kernel"], state["_reference_at"] = True, None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        rebuild = state.get("_kernel") is True
+        self.__dict__.update(state)
+        if rebuild:
+            from fblin_ros.laws.compiled import kernel_for
+
+            kernel, why = kernel_for(self.model)
+            if kernel is None:  # unpickled where the extension is not built: the numpy law
+                self.compiled_reason = f"numpy law: {why}"
+            self._kernel = kernel
+            self.set_reference(self.reference, clip=self._clip)
+            if kernel is not None:
+                kernel.set_wrap(self.wrap.astype(float))
+                kernel.set_gains(self._gains.kp, self._gains.kd)
+                kernel.set_limits(self._effort_limit)
+                key = self.__dict__.get("_flow_key")
+                if key is not None:
+                    kernel.set_flow(key[2], key[3])
+
     @property
     def gains(self) -> ChainGains:
         """Per-joint ``(k_p, k_d)`` (settable; :meth:`set_gains` checks the shape)."""
