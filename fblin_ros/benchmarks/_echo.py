@@ -1,6 +1,12 @@
 """The bare rclpy echo the controller's round trip is compared with: joint_states in,
-a Float64MultiArray of the same length out, nothing else. Spun exactly like our nodes."""
+a Float64MultiArray of the same length out, nothing else. Spun exactly like our nodes.
+
+``after_us`` > 0 makes it a probe of the executor: that much busy work after each publish, in the
+callback or (``defer_after``) from a zero-period timer armed after the publish, as the
+controller nodes defer their telemetry (``ControllerNode.run_after_command``)."""
 from __future__ import annotations
+
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -18,6 +24,10 @@ class EchoNode(Node):
         super().__init__("echo", **kwargs)
         # treated like the loop's nodes when they get it (the soak gives both SCHED_FIFO)
         self.declare_parameter("realtime_priority", 0)
+        self.after_s = self.declare_parameter("after_us", 0.0).value * 1e-6
+        self.defer = self.declare_parameter("defer_after", False).value
+        self.timer = self.create_timer(0.0, self.after)
+        self.timer.cancel()
         self.pub = self.create_publisher(Float64MultiArray, topics.EFFORT_COMMANDS,
                                          CONTROL_QOS)
         self.msg = Float64MultiArray()
@@ -27,6 +37,18 @@ class EchoNode(Node):
     def on_state(self, msg: JointState) -> None:
         self.msg.data = msg.position.tolist()
         self.pub.publish(self.msg)
+        if self.after_s > 0.0:
+            if self.defer:
+                self.timer.reset()
+            else:
+                self.after()
+
+    def after(self) -> None:
+        """``after_us`` of busy work (what a node does once its command is out)."""
+        self.timer.cancel()
+        end = time.perf_counter() + self.after_s
+        while time.perf_counter() < end:
+            pass
 
 
 def main(args=None) -> int:

@@ -280,13 +280,19 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
              ("rclpy io", "controller", ("-p", "message_io:=rclpy")),
              ("zoh hold", "controller", ("-p", "hold:=zoh")),
              ("no telemetry", "controller", ("-p", "telemetry_every:=0")))
+    # one process: the executor runs a callback's work after its publish before the ping's
+    # answer unless it is deferred (the controller nodes' run_after_command)
+    probes = (("echo, 30 µs after, in the callback", "echo", ("-p", "after_us:=30.0")),
+              ("echo, 30 µs after, deferred", "echo", ("-p", "after_us:=30.0", "-p",
+                                                       "defer_after:=true")))
     rows = []
     for where in ("one process", "two processes"):
-        p50s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
-        p99s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
-        late: dict[str, list[int]] = {k: [] for k, _, _ in kinds}
+        these = kinds + probes if where == "one process" else kinds
+        p50s: dict[str, list[float]] = {k: [] for k, _, _ in these}
+        p99s: dict[str, list[float]] = {k: [] for k, _, _ in these}
+        late: dict[str, list[int]] = {k: [] for k, _, _ in these}
         for _ in range(rounds):
-            for name, kind, extra in kinds:
+            for name, kind, extra in these:
                 gc.collect()
                 gc.freeze()
                 rtts, missed, sent = _round_trip(kind, where, duration, extra)
@@ -318,6 +324,9 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
             Row(f"DDS round trip, {where}: controller without telemetry / echo (p50)",
                 ratio_nt, "×", note="telemetry_every 0"),
         ]
+        rows += [Row(f"DDS round trip, {where}: {name} p50", med[name], "µs",
+                     note=f"the bare echo {med['echo']:.0f} µs, in the same rounds")
+                 for name, _, _ in these if name.startswith("echo, ")]
     return rows + dds_fifo_rows(rounds, duration)
 
 
