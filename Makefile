@@ -8,7 +8,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: venv demo test test-long bench soak clean
 
-$(STAMP): setup.py package.xml fblin_ros/laws/_computed_torque_kernel.c
+$(STAMP): setup.py package.xml fblin_ros/laws/_kernels.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[ros,test]'

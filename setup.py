@@ -30,11 +30,10 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     package_data={package_name: ["py.typed"]},
-    # the computed-torque cycle compiled (fblin_ros/laws/compiled.py): C and Python's headers
+    # the laws' compiled kernels (fblin_ros/laws/compiled.py): C and Python's headers
     # only; without a compiler the build goes on and the controller runs its numpy twin
-    ext_modules=[Extension("fblin_ros.laws._computed_torque_kernel",
-                           ["fblin_ros/laws/_computed_torque_kernel.c"],
-                           extra_compile_args=["-O2"], optional=True)],
+    ext_modules=[Extension("fblin_ros.laws._kernels", ["fblin_ros/laws/_kernels.c"],
+                           extra_compile_args=["-O2", "-ffp-contract=off"], optional=True)],
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.26",

@@ -287,3 +287,31 @@ def test_a_compiled_controller_copies_and_pickles():
         for twin in twins:
             got = twin.update(k * 1e-3, x)
             assert np.array_equal(got.u, expect.u) and got.status == expect.status
+
+
+def test_the_holds_arithmetic_is_its_numpy_twin_bit_for_bit():
+    """hold_residual and hold_blend (every predictive hold's per-state arithmetic) equal the numpy
+    lines of fblin_ros.laws.hold exactly: random states, angles wrapped across ±π (the
+    unicycle's heading), with and without a previous correction; bad input is refused."""
+    from fblin_ros.laws.compiled import hold_blend, hold_residual
+    from fblin_ros.laws.hold import blend_numpy, residual_numpy
+
+    rng = np.random.default_rng(3)
+    for m, angles in ((3, (2,)), (14, ()), (6, (0, 5))):
+        for _ in range(200):
+            x, xp, rate, d = rng.normal(0.0, 4.0, (4, m))
+            xp[list(angles)] += rng.choice([-2 * np.pi, 0.0, 2 * np.pi], len(angles))
+            dt, c = rng.uniform(1e-4, 1e-2), rng.uniform(0.0, 1.0)
+            for prev in (None, d):
+                expect = residual_numpy(x, xp, rate, dt, c, prev, angles)
+                got = hold_residual(x, xp, rate, dt, c, prev, angles)
+                assert np.array_equal(got, expect), np.abs(got - expect).max()
+            u0, u = rng.normal(0.0, 50.0, (2, m))
+            b = rng.uniform(0.0, 1.0)
+            assert np.array_equal(hold_blend(u0, u, b), blend_numpy(u0, u, b))
+    with pytest.raises(ValueError, match="x_prev: expected 3"):
+        hold_residual(np.zeros(3), np.zeros(2), np.zeros(3), 1e-3, 0.5, None, ())
+    with pytest.raises(IndexError, match="angle index 3"):
+        hold_residual(np.zeros(3), np.zeros(3), np.zeros(3), 1e-3, 0.5, None, (3,))
+    with pytest.raises(TypeError):
+        hold_blend(np.zeros(3), np.zeros(3))

@@ -2,9 +2,9 @@
 
 On a 7-DOF arm the arithmetic of a control cycle is ~1 µs; from Python, numpy's and pinocchio's
 per-call costs made it 6.4 µs (``make bench``'s cycle breakdown: reference 1.9 µs, law with its
-RNEA 3.4 µs, saturation check and Evaluation 1.2 µs). The extension ``_computed_torque_kernel``
-(C, built with the package; no dependency beyond Python's headers) does the whole cycle in one
-call: the :class:`~fblin_ros.references.joint.JointSinusoid` reference, the error (wrapped on
+RNEA 3.4 µs, saturation check and Evaluation 1.2 µs). The extension ``_kernels`` (C, built with
+the package; no dependency beyond Python's headers) does the whole cycle in one call
+(:func:`kernel_for`): the :class:`~fblin_ros.references.joint.JointSinusoid` reference, the error (wrapped on
 continuous joints), (10), the recursive Newton–Euler pass of (7) with the model's joint damping
 and Coulomb friction, and the saturation check.
 
@@ -20,13 +20,16 @@ from __future__ import annotations
 import numpy as np
 
 try:
-    from fblin_ros.laws import _computed_torque_kernel as _kernel
+    from fblin_ros.laws import _kernels as _kernel
     #: why the extension cannot be used here (``""``: it can)
     UNAVAILABLE = ""
+    #: the predictive hold's model correction and blend (:mod:`fblin_ros.laws.hold`), bit for bit
+    #: its numpy lines; None without the extension
+    hold_residual, hold_blend = _kernel.hold_residual, _kernel.hold_blend
 except ImportError as exc:  # pragma: no cover - a build without a C compiler
-    _kernel = None
-    UNAVAILABLE = (f"the C extension fblin_ros.laws._computed_torque_kernel is not built ({exc}); "
-                   "reinstall the package with a C compiler present")
+    _kernel = hold_residual = hold_blend = None
+    UNAVAILABLE = (f"the C extension fblin_ros.laws._kernels is not built ({exc}); reinstall the "
+                   "package with a C compiler present")
 
 #: pinocchio joint types the kernel runs: (prismatic, fixed axis or None for the joint's own)
 _JOINTS = {
@@ -78,7 +81,7 @@ def kernel_for(model) -> tuple[object | None, str]:
     flat = {k: np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)) for v in vals])
             for k, vals in chain.items() if k not in ("parent", "prismatic", "coordinate")}
     n = model.n
-    kernel = _kernel.Kernel(
+    kernel = _kernel.ComputedTorqueKernel(
         n=n, parent=chain["parent"], prismatic=chain["prismatic"],
         coordinate=chain["coordinate"], **flat, armature=np.asarray(pm.armature, dtype=float),
         damping=model.damping,

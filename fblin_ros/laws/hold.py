@@ -52,6 +52,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fblin_ros.laws.compiled import hold_blend, hold_residual
+
 #: the hold modes (:class:`HoldConfig`): the plain law, the law half a period ahead of the
 #: open-loop model, the law half a period ahead of the predicted closed loop
 HOLD_MODES = ("zoh", "midpoint", "predictive")
@@ -144,6 +146,25 @@ def wrap_difference(dx: np.ndarray, angles: Sequence[int]) -> np.ndarray:
     for i in angles:
         dx[i] = (dx[i] + math.pi) % (2.0 * math.pi) - math.pi
     return dx
+
+
+def residual_numpy(x: np.ndarray, x_prev: np.ndarray, rate: np.ndarray, dt: float, c: float,
+                   d: np.ndarray | None, angles: Sequence[int]) -> np.ndarray:
+    """The model correction after a state: ``r = (x − x_prev)/dt − f(x̂_mid, u)`` (angles
+    wrapped), then ``d̂ + c (r − d̂)`` (``r`` itself for the first). The readable twin of the
+    compiled ``hold_residual`` (:mod:`fblin_ros.laws.compiled`), equal bit for bit (tested)."""
+    r = wrap_difference(x - x_prev, angles) / dt - rate
+    return r if d is None else d + c * (r - d)
+
+
+def blend_numpy(u0: np.ndarray, u: np.ndarray, b: float) -> np.ndarray:
+    """``u0 + b (u − u0)``; the twin of the compiled ``hold_blend``."""
+    return u0 + b * (u - u0)
+
+
+#: the hold's per-state arithmetic: compiled where the extension is built, else numpy
+RESIDUAL = hold_residual or residual_numpy
+BLEND = hold_blend or blend_numpy
 
 
 class Predictor:
@@ -334,10 +355,8 @@ class Hold:
             T = self.period.value
             if c > 0.0 and self._rate_mid is not None and (
                     T is None or abs(dt - T) <= REGULAR_INTERVAL * T):
-                dx = wrap_difference(x - self._x_prev, self.predictor.angles)
-                r = dx / dt - self._rate_mid
-                d = self.disturbance
-                self.disturbance = r if d is None else d + c * (r - d)
+                self.disturbance = RESIDUAL(x, self._x_prev, self._rate_mid, dt, c,
+                                            self.disturbance, self.predictor.angles)
             self.period.add(dt)
         elif gap:
             self.disturbance = None
@@ -385,7 +404,7 @@ class Hold:
             # u_c(t + θT) between u_c(t) and u_c(t + T/2): a convex combination (θ ≤ 1/2), so
             # within any box limit both respect
             theta = self._instant(controller, T)
-            u = ev.u + (2.0 * theta) * (u - ev.u)
+            u = BLEND(ev.u, u, 2.0 * theta)
         return Evaluation(u=u, xi_dot=held.xi_dot, error=ev.error, reference=ev.reference,
                           status={**held.status, "hold_fallback": False})
 

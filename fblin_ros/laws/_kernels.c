@@ -1,4 +1,13 @@
-/* The computed-torque cycle compiled: the C twin of fblin_ros.laws.computed_torque (issue 12).
+/* The laws' compiled kernels (issue 12), each the C twin of numpy code that stays the readable
+ * version and the fallback (fblin_ros.laws.compiled):
+ *
+ * - ComputedTorqueKernel: the computed-torque cycle, the twin of fblin_ros.laws.computed_torque;
+ * - hold_residual, hold_blend: the predictive hold's per-state arithmetic, the twins of
+ *   fblin_ros.laws.hold's numpy lines, bit for bit (built with -ffp-contract=off: no fused
+ *   multiply-adds, numpy's rounding). Every call holds the GIL: a kernel's workspace is never
+ *   used by two threads at once.
+ *
+ * The computed-torque cycle:
  *
  * What one state costs the law on a 7-DOF arm from Python is numpy's and pinocchio's per-call
  * overhead, not the arithmetic (the cycle's breakdown in `make bench`): this module does the
@@ -55,9 +64,12 @@ typedef struct {
     double *flow;
     /* workspace */
     double *R, *p, *v, *a, *f, *acc;
-    /* numpy.empty and numpy.ascontiguousarray, and the shapes of the outputs */
-    PyObject *empty, *contiguous, *as_float, *shape_n, *shape_2n, *shape_ref;
+    /* the shapes of the outputs */
+    PyObject *shape_n, *shape_2n, *shape_ref;
 } Kernel;
+
+/* numpy.empty, numpy.ascontiguousarray and {"dtype": "float64"}: set at the module's import */
+static PyObject *np_empty, *np_contiguous, *as_float;
 
 /* ---- small 3-vector helpers ------------------------------------------------------------- */
 static inline void cross(const double *a, const double *b, double *out) {
@@ -256,9 +268,10 @@ static void sinusoid(Kernel *k, double t, double *out) {
 }
 
 /* ---- buffers ------------------------------------------------------------------------------- */
-/* A C-contiguous float64 view of obj with at least `need` values (`cols` columns when > 0), or
+/* A C-contiguous float64 view of obj with `need` values (at least that many, in rows of `cols`
+ * when cols > 0; any number >= need when cols < 0), or
  * -1 with an exception; `*hold` keeps a converted copy alive (release with release()). */
-static int view_of(Kernel *k, PyObject *obj, Py_buffer *view, PyObject **hold, Py_ssize_t need,
+static int view_of(PyObject *obj, Py_buffer *view, PyObject **hold, Py_ssize_t need,
                    Py_ssize_t cols, const char *what) {
     *hold = NULL;
     const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT;
@@ -270,7 +283,7 @@ static int view_of(Kernel *k, PyObject *obj, Py_buffer *view, PyObject **hold, P
     if (!ok) { /* a list, another dtype, a strided view: numpy makes it contiguous float64 */
         PyErr_Clear();
         PyObject *args = PyTuple_Pack(1, obj);
-        *hold = args ? PyObject_Call(k->contiguous, args, k->as_float) : NULL;
+        *hold = args ? PyObject_Call(np_contiguous, args, as_float) : NULL;
         Py_XDECREF(args);
         if (!*hold) return -1;
         if (PyObject_GetBuffer(*hold, view, flags) != 0) {
@@ -294,8 +307,8 @@ static void release(Py_buffer *view, PyObject *hold) {
 }
 
 /* a new float64 array of `shape` and a pointer to its data */
-static PyObject *new_array(Kernel *k, PyObject *shape, double **data) {
-    PyObject *arr = PyObject_CallOneArg(k->empty, shape);
+static PyObject *new_array(PyObject *shape, double **data) {
+    PyObject *arr = PyObject_CallOneArg(np_empty, shape);
     if (!arr) return NULL;
     Py_buffer view;
     if (PyObject_GetBuffer(arr, &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) != 0) {
@@ -314,9 +327,6 @@ static void Kernel_dealloc(Kernel *k) {
     PyMem_Free(k->wrap);
     PyMem_Free(k->scaled);
     PyMem_Free(k->flow);
-    Py_XDECREF(k->empty);
-    Py_XDECREF(k->contiguous);
-    Py_XDECREF(k->as_float);
     Py_XDECREF(k->shape_n);
     Py_XDECREF(k->shape_2n);
     Py_XDECREF(k->shape_ref);
@@ -324,10 +334,10 @@ static void Kernel_dealloc(Kernel *k) {
 }
 
 /* copy `count` float64 values of obj into dst (any buffer, converted by numpy if need be) */
-static int copy_values(Kernel *k, PyObject *obj, double *dst, Py_ssize_t count, const char *what) {
+static int copy_values(PyObject *obj, double *dst, Py_ssize_t count, const char *what) {
     Py_buffer view;
     PyObject *hold;
-    if (view_of(k, obj, &view, &hold, count, 0, what) != 0) return -1;
+    if (view_of(obj, &view, &hold, count, 0, what) != 0) return -1;
     memcpy(dst, view.buf, count * sizeof(double));
     release(&view, hold);
     return 0;
@@ -364,13 +374,6 @@ static PyObject *Kernel_new(PyTypeObject *type, PyObject *args, PyObject *kwds) 
     if (!k) return NULL;
     k->n = (int)n;
     k->nb = (int)nb;
-    PyObject *np = PyImport_ImportModule("numpy");
-    if (!np) goto fail;
-    k->empty = PyObject_GetAttrString(np, "empty");
-    k->contiguous = PyObject_GetAttrString(np, "ascontiguousarray");
-    Py_DECREF(np);
-    k->as_float = Py_BuildValue("{ss}", "dtype", "float64");
-    if (!k->empty || !k->contiguous || !k->as_float) goto fail;
     k->shape_n = PyLong_FromSsize_t(n);
     k->shape_2n = PyLong_FromSsize_t(2 * n);
     k->parent = PyMem_Calloc(3 * nb, sizeof(int));
@@ -417,16 +420,16 @@ static PyObject *Kernel_new(PyTypeObject *type, PyObject *args, PyObject *kwds) 
         k->prismatic[j] = sv;
         k->coord[j] = (int)cv;
     }
-    if (copy_values(k, scale, k->scale, nb, "scaling") ||
-        copy_values(k, shift, k->shift, nb, "offset") ||
-        copy_values(k, axis, k->axis, 3 * nb, "axis") ||
-        copy_values(k, rot, k->Rpl, 9 * nb, "rotation") ||
-        copy_values(k, tr, k->ppl, 3 * nb, "translation") ||
-        copy_values(k, mass, k->mass, nb, "mass") || copy_values(k, com, k->com, 3 * nb, "com") ||
-        copy_values(k, inertia, k->Ic, 9 * nb, "inertia") ||
-        copy_values(k, arm, k->armature, n, "armature") ||
-        copy_values(k, damp, k->damping, n, "damping") ||
-        copy_values(k, coul, k->coulomb, n, "coulomb") || copy_values(k, g, k->g, 3, "gravity"))
+    if (copy_values(scale, k->scale, nb, "scaling") ||
+        copy_values(shift, k->shift, nb, "offset") ||
+        copy_values(axis, k->axis, 3 * nb, "axis") ||
+        copy_values(rot, k->Rpl, 9 * nb, "rotation") ||
+        copy_values(tr, k->ppl, 3 * nb, "translation") ||
+        copy_values(mass, k->mass, nb, "mass") || copy_values(com, k->com, 3 * nb, "com") ||
+        copy_values(inertia, k->Ic, 9 * nb, "inertia") ||
+        copy_values(arm, k->armature, n, "armature") ||
+        copy_values(damp, k->damping, n, "damping") ||
+        copy_values(coul, k->coulomb, n, "coulomb") || copy_values(g, k->g, 3, "gravity"))
         goto fail;
     k->friction_width = width;
     for (Py_ssize_t i = 0; i < n; i++) {
@@ -449,10 +452,10 @@ static PyObject *Kernel_rnea(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     int got = 0;
     const char *what[3] = {"q", "v", "a"};
     for (; got < 3; got++)
-        if (view_of(k, args[got], &b[got], &h[got], k->n, 0, what[got]) != 0) break;
+        if (view_of(args[got], &b[got], &h[got], k->n, 0, what[got]) != 0) break;
     PyObject *out = NULL;
     double *tau;
-    if (got == 3 && (out = new_array(k, k->shape_n, &tau)))
+    if (got == 3 && (out = new_array(k->shape_n, &tau)))
         rnea(k, b[0].buf, b[1].buf, b[2].buf, tau);
     for (int i = 0; i < got; i++) release(&b[i], h[i]);
     return out;
@@ -467,13 +470,13 @@ static PyObject *Kernel_law(Kernel *k, PyObject *const *args, Py_ssize_t nargs) 
     const int n = k->n;
     Py_buffer bx, br;
     PyObject *hx, *hr;
-    if (view_of(k, args[0], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
-    if (view_of(k, args[1], &br, &hr, 3 * n, n, "ref") != 0) {
+    if (view_of(args[0], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
+    if (view_of(args[1], &br, &hr, 3 * n, n, "ref") != 0) {
         release(&bx, hx);
         return NULL;
     }
     double *u, *z;
-    PyObject *U = new_array(k, k->shape_n, &u), *Z = U ? new_array(k, k->shape_2n, &z) : NULL;
+    PyObject *U = new_array(k->shape_n, &u), *Z = U ? new_array(k->shape_2n, &z) : NULL;
     PyObject *out = NULL;
     if (Z) {
         const double *x = bx.buf, *ref = br.buf;
@@ -504,7 +507,7 @@ static PyObject *Kernel_reference(Kernel *k, PyObject *const *args, Py_ssize_t n
     if (!k->rows) return no_reference();
     double t = PyFloat_AsDouble(args[0]), *ref;
     if (t == -1.0 && PyErr_Occurred()) return NULL;
-    PyObject *out = new_array(k, k->shape_ref, &ref);
+    PyObject *out = new_array(k->shape_ref, &ref);
     if (out) sinusoid(k, t, ref);
     return out;
 }
@@ -521,10 +524,10 @@ static PyObject *Kernel_cycle(Kernel *k, PyObject *const *args, Py_ssize_t nargs
     if (t == -1.0 && PyErr_Occurred()) return NULL;
     Py_buffer bx;
     PyObject *hx;
-    if (view_of(k, args[1], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
+    if (view_of(args[1], &bx, &hx, 2 * n, 0, "x") != 0) return NULL;
     double *u, *z, *ref;
-    PyObject *U = new_array(k, k->shape_n, &u), *Z = U ? new_array(k, k->shape_2n, &z) : NULL;
-    PyObject *F = Z ? new_array(k, k->shape_ref, &ref) : NULL, *out = NULL;
+    PyObject *U = new_array(k->shape_n, &u), *Z = U ? new_array(k->shape_2n, &z) : NULL;
+    PyObject *F = Z ? new_array(k->shape_ref, &ref) : NULL, *out = NULL;
     if (F) {
         const double *x = bx.buf;
         sinusoid(k, t, ref);
@@ -546,7 +549,7 @@ static PyObject *Kernel_set_gains(Kernel *k, PyObject *const *args, Py_ssize_t n
         PyErr_SetString(PyExc_TypeError, "set_gains(kp, kd)");
         return NULL;
     }
-    if (copy_values(k, args[0], k->kp, k->n, "kp") || copy_values(k, args[1], k->kd, k->n, "kd"))
+    if (copy_values(args[0], k->kp, k->n, "kp") || copy_values(args[1], k->kd, k->n, "kd"))
         return NULL;
     Py_RETURN_NONE;
 }
@@ -556,7 +559,7 @@ static PyObject *Kernel_set_limits(Kernel *k, PyObject *const *args, Py_ssize_t 
         PyErr_SetString(PyExc_TypeError, "set_limits(effort_limit)");
         return NULL;
     }
-    if (copy_values(k, args[0], k->limit, k->n, "effort_limit")) return NULL;
+    if (copy_values(args[0], k->limit, k->n, "effort_limit")) return NULL;
     k->limited = 0;
     for (int i = 0; i < k->n; i++)
         if (isfinite(k->limit[i])) k->limited = 1;
@@ -570,7 +573,7 @@ static PyObject *Kernel_set_wrap(Kernel *k, PyObject *const *args, Py_ssize_t na
     }
     double *mask = PyMem_Calloc(k->n, sizeof(double));
     if (!mask) return PyErr_NoMemory();
-    if (copy_values(k, args[0], mask, k->n, "wrap")) {
+    if (copy_values(args[0], mask, k->n, "wrap")) {
         PyMem_Free(mask);
         return NULL;
     }
@@ -597,7 +600,7 @@ static PyObject *Kernel_set_sinusoid(Kernel *k, PyObject *const *args, Py_ssize_
     const int n = k->n;
     Py_buffer bs;
     PyObject *hs;
-    if (view_of(k, args[1], &bs, &hs, n, n, "scaled") != 0) return NULL;
+    if (view_of(args[1], &bs, &hs, n, n, "scaled") != 0) return NULL;
     Py_ssize_t rows = bs.shape[0];
     release(&bs, hs);
     if (rows < 3) {
@@ -611,9 +614,9 @@ static PyObject *Kernel_set_sinusoid(Kernel *k, PyObject *const *args, Py_ssize_
         Py_XDECREF(shape);
         return PyErr_NoMemory();
     }
-    if (copy_values(k, args[1], scaled, rows * n, "scaled") ||
-        copy_values(k, args[0], k->offset, n, "offset") || copy_values(k, args[2], k->w, n, "w") ||
-        copy_values(k, args[3], k->phase, n, "phase")) {
+    if (copy_values(args[1], scaled, rows * n, "scaled") ||
+        copy_values(args[0], k->offset, n, "offset") || copy_values(args[2], k->w, n, "w") ||
+        copy_values(args[3], k->phase, n, "phase")) {
         PyMem_Free(scaled);
         Py_DECREF(shape);
         k->rows = 0;
@@ -635,8 +638,8 @@ static PyObject *Kernel_set_flow(Kernel *k, PyObject *const *args, Py_ssize_t na
     const Py_ssize_t m = 2 * k->n;
     double *flow = PyMem_Calloc(2 * m * m, sizeof(double));
     if (!flow) return PyErr_NoMemory();
-    if (copy_values(k, args[0], flow, m * m, "Phi") ||
-        copy_values(k, args[1], flow + m * m, m * m, "Gamma")) {
+    if (copy_values(args[0], flow, m * m, "Phi") ||
+        copy_values(args[1], flow + m * m, m * m, "Gamma")) {
         PyMem_Free(flow);
         return NULL;
     }
@@ -666,25 +669,25 @@ static PyObject *Kernel_flow_held(Kernel *k, PyObject *const *args, Py_ssize_t n
     PyObject *hz, *hd = NULL, *hr = NULL, *out = NULL;
     PyObject *X = NULL, *Z = NULL, *F = NULL, *U = NULL;
     int got_d = 0, got_r = 0;
-    if (view_of(k, args[1], &bz, &hz, m, 0, "z") != 0) return NULL;
+    if (view_of(args[1], &bz, &hz, m, 0, "z") != 0) return NULL;
     if (args[2] != Py_None) {
-        if (view_of(k, args[2], &bd, &hd, m, 0, "d") != 0) goto done;
+        if (view_of(args[2], &bd, &hd, m, 0, "d") != 0) goto done;
         got_d = 1;
     }
     if (args[3] != Py_None) {
-        if (view_of(k, args[3], &br, &hr, 3 * n, n, "ref_h") != 0) goto done;
+        if (view_of(args[3], &br, &hr, 3 * n, n, "ref_h") != 0) goto done;
         got_r = 1;
         F = args[3];
         Py_INCREF(F);
     }
     double *x, *zh, *ref, *u;
-    if (!(X = new_array(k, k->shape_2n, &x)) || !(Z = new_array(k, k->shape_2n, &zh)) ||
-        !(U = new_array(k, k->shape_n, &u)))
+    if (!(X = new_array(k->shape_2n, &x)) || !(Z = new_array(k->shape_2n, &zh)) ||
+        !(U = new_array(k->shape_n, &u)))
         goto done;
     if (got_r) {
         ref = (double *)br.buf;
     } else {
-        if (!(F = new_array(k, k->shape_ref, &ref))) goto done;
+        if (!(F = new_array(k->shape_ref, &ref))) goto done;
         sinusoid(k, t, ref);
     }
     const double *z = bz.buf, *Phi = k->flow, *Gamma = k->flow + m * m;
@@ -747,7 +750,7 @@ static PyGetSetDef Kernel_getset[] = {{"n", (getter)Kernel_get_n, NULL, "joints"
 
 static PyTypeObject KernelType = {
     PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "fblin_ros.laws._computed_torque_kernel.Kernel",
+    .tp_name = "fblin_ros.laws._kernels.ComputedTorqueKernel",
     .tp_doc = "The computed-torque cycle of one URDF chain (fblin_ros.laws.compiled)",
     .tp_basicsize = sizeof(Kernel),
     .tp_flags = Py_TPFLAGS_DEFAULT,
@@ -757,16 +760,138 @@ static PyTypeObject KernelType = {
     .tp_getset = Kernel_getset,
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_computed_torque_kernel",
-                                    "The computed-torque cycle compiled (fblin_ros.laws.compiled)",
-                                    -1, NULL, NULL, NULL, NULL, NULL};
+/* ---- the predictive hold's arithmetic (fblin_ros.laws.hold) --------------------------------- */
+/* Python's float % (numpy's remainder) */
+static inline double py_mod(double a, double b) {
+    double mod = fmod(a, b);
+    if (mod != 0.0) {
+        if ((b < 0.0) != (mod < 0.0)) mod += b;
+    } else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
 
-PyMODINIT_FUNC PyInit__computed_torque_kernel(void) {
+/* hold_residual(x, x_prev, rate, dt, c, d, angles) -> the model correction after this state:
+ * r = wrap(x − x_prev) / dt − rate on the angle components wrapped into [−π, π), then
+ * d + c (r − d) (r itself for d None) — Hold._observe's numpy lines */
+static PyObject *hold_residual(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "hold_residual(x, x_prev, rate, dt, c, d, angles)");
+        return NULL;
+    }
+    Py_buffer bx, bp, br, bd;
+    PyObject *hx, *hp, *hr, *hd = NULL, *out = NULL, *angles = NULL;
+    int got_d = 0;
+    if (view_of(args[0], &bx, &hx, 1, -1, "x") != 0) return NULL;
+    const Py_ssize_t m = bx.len / 8;
+    if (view_of(args[1], &bp, &hp, m, 0, "x_prev") != 0) goto rx;
+    if (view_of(args[2], &br, &hr, m, 0, "rate") != 0) goto rp;
+    const double dt = PyFloat_AsDouble(args[3]), c = PyFloat_AsDouble(args[4]);
+    if (PyErr_Occurred()) goto rr;
+    if (args[5] != Py_None) {
+        if (view_of(args[5], &bd, &hd, m, 0, "d") != 0) goto rr;
+        got_d = 1;
+    }
+    angles = PySequence_Fast(args[6], "angles must be a sequence of state indices");
+    if (!angles) goto rd;
+    double *r;
+    PyObject *shape = PyLong_FromSsize_t(m);
+    out = shape ? new_array(shape, &r) : NULL;
+    Py_XDECREF(shape);
+    if (!out) goto rd;
+    const double *x = bx.buf, *xp = bp.buf, *rate = br.buf;
+    for (Py_ssize_t i = 0; i < m; i++) r[i] = x[i] - xp[i];
+    const double pi = 3.141592653589793, two_pi = 2.0 * 3.141592653589793;
+    for (Py_ssize_t j = 0; j < PySequence_Fast_GET_SIZE(angles); j++) {
+        Py_ssize_t i = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(angles, j));
+        if (i < 0 || i >= m) {
+            if (!PyErr_Occurred())
+                PyErr_Format(PyExc_IndexError, "angle index %zd outside the %zd states", i, m);
+            Py_CLEAR(out);
+            goto rd;
+        }
+        r[i] = py_mod(r[i] + pi, two_pi) - pi;
+    }
+    for (Py_ssize_t i = 0; i < m; i++) {
+        double v = r[i] / dt;
+        v -= rate[i];
+        if (got_d) {
+            const double di = ((const double *)bd.buf)[i];
+            v -= di;  /* d + c (r − d), as numpy rounds it */
+            v = di + c * v;
+        }
+        r[i] = v;
+    }
+rd:
+    Py_XDECREF(angles);
+    if (got_d) release(&bd, hd);
+rr:
+    release(&br, hr);
+rp:
+    release(&bp, hp);
+rx:
+    release(&bx, hx);
+    return out;
+}
+
+/* hold_blend(u0, u, b) -> u0 + b (u − u0): the command at the hold's instant */
+static PyObject *hold_blend(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "hold_blend(u0, u, b)");
+        return NULL;
+    }
+    Py_buffer b0, b1;
+    PyObject *h0, *h1, *out = NULL;
+    if (view_of(args[0], &b0, &h0, 1, -1, "u0") != 0) return NULL;
+    const Py_ssize_t m = b0.len / 8;
+    if (view_of(args[1], &b1, &h1, m, 0, "u") != 0) {
+        release(&b0, h0);
+        return NULL;
+    }
+    const double b = PyFloat_AsDouble(args[2]);
+    double *r;
+    PyObject *shape = PyErr_Occurred() ? NULL : PyLong_FromSsize_t(m);
+    if (shape) {
+        out = new_array(shape, &r);
+        Py_DECREF(shape);
+    }
+    if (out) {
+        const double *u0 = b0.buf, *u = b1.buf;
+        for (Py_ssize_t i = 0; i < m; i++) r[i] = u0[i] + b * (u[i] - u0[i]);
+    }
+    release(&b1, h1);
+    release(&b0, h0);
+    return out;
+}
+
+static PyMethodDef module_methods[] = {
+    {"hold_residual", (PyCFunction)(void (*)(void))hold_residual, METH_FASTCALL,
+     "hold_residual(x, x_prev, rate, dt, c, d, angles) -> d + c (r - d), r = wrap(x - x_prev) / "
+     "dt - rate (r for d None): fblin_ros.laws.hold's model correction"},
+    {"hold_blend", (PyCFunction)(void (*)(void))hold_blend, METH_FASTCALL,
+     "hold_blend(u0, u, b) -> u0 + b (u - u0)"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels",
+                                    "The laws' compiled kernels (fblin_ros.laws.compiled)", -1,
+                                    module_methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__kernels(void) {
+    PyObject *np = PyImport_ImportModule("numpy");
+    if (!np) return NULL;
+    np_empty = PyObject_GetAttrString(np, "empty");
+    np_contiguous = PyObject_GetAttrString(np, "ascontiguousarray");
+    Py_DECREF(np);
+    as_float = Py_BuildValue("{ss}", "dtype", "float64");
+    if (!np_empty || !np_contiguous || !as_float) return NULL;
     if (PyType_Ready(&KernelType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (!m) return NULL;
     Py_INCREF(&KernelType);
-    if (PyModule_AddObject(m, "Kernel", (PyObject *)&KernelType) < 0) {
+    if (PyModule_AddObject(m, "ComputedTorqueKernel", (PyObject *)&KernelType) < 0) {
         Py_DECREF(&KernelType);
         Py_DECREF(m);
         return NULL;
