@@ -344,3 +344,33 @@ def test_a_lockstep_sim_pauses_for_a_lagging_recorder_then_runs_on_without_a_sil
     assert paused_at <= 3 + 2, "the sim ran ahead of a recorder that reported nothing recorded"
     harness.spin_for(RECORDER_SILENCE + 1.5)
     assert len(states) > paused_at + 100, "the sim stayed paused for a silent recorder"
+
+
+def test_the_work_after_the_command_runs_in_order_even_without_the_executor(harness):
+    """The telemetry of a state is deferred to a zero-period timer (run_after_command). Driven
+    by hand, without that timer ever firing, a second state first runs the first state's part,
+    and destroy_node runs the last one's: every state's ~/error arrives, in order. With the
+    executor spinning, the timer runs it."""
+    from sensor_msgs.msg import JointState
+
+    node = make_controller(harness, message_io="rclpy", telemetry_every=1)
+    sub = harness.listen(JointState, "/computed_torque/error")
+    received = harness.received["/computed_torque/error"]
+    # matched before anything is sent (volatile: a message before the match is lost)
+    assert harness.spin_until(lambda: sub.get_publisher_count() >= 1)
+    q, v = [0.2, 0.1], [0.0, 0.0]
+    node._on_state(joint_state(["joint1", "joint2"], q, v, 0.000))
+    assert node._after is not None  # deferred: nothing of the telemetry out yet
+    node._on_state(joint_state(["joint1", "joint2"], q, v, 0.001))
+    node._on_state(joint_state(["joint1", "joint2"], q, v, 0.002))
+    assert harness.spin_until(lambda: len(received) == 2)
+    np.testing.assert_allclose(stamps(received), [0.000, 0.001], atol=1e-9)
+    harness.add(node)  # now the executor spins it: the timer runs the third state's part
+    assert harness.spin_until(lambda: len(received) == 3)
+    assert node._after is None
+    node._on_state(joint_state(["joint1", "joint2"], q, v, 0.003))
+    harness.executor.remove_node(node)
+    node.destroy_node()  # runs what is left
+    harness.nodes.remove(node)
+    assert harness.spin_until(lambda: len(received) == 4)
+    np.testing.assert_allclose(stamps(received), [0.000, 0.001, 0.002, 0.003], atol=1e-9)
