@@ -15,6 +15,17 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
 BIN = Path(sys.executable).parent
 
+
+def _example_robot_data_missing() -> bool:
+    from fblin_ros.paths import example_robot_data_dir
+
+    return example_robot_data_dir() is None
+
+
+#: tests on example-robot-data's URDFs (the test extra installs it)
+needs_erd = pytest.mark.skipif(_example_robot_data_missing(),
+                               reason="example-robot-data is not installed (the test extra has it)")
+
 _used_domains: set[int] = set()
 
 

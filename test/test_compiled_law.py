@@ -8,17 +8,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import CONFIG
+from conftest import CONFIG, needs_erd
 from fblin_ros.laws.compiled import UNAVAILABLE, kernel_for
 from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
-from fblin_ros.paths import EXAMPLE_ARMS, example_arm, example_robot_data_dir
+from fblin_ros.paths import EXAMPLE_ARMS, example_arm
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
 from fblin_ros.plants.two_link import TwoLinkModel
 from fblin_ros.references.joint import JointSinusoid, QuinticPointToPoint, Setpoint
 
 pytestmark = pytest.mark.skipif(bool(UNAVAILABLE), reason=UNAVAILABLE or "built")
-needs_erd = pytest.mark.skipif(example_robot_data_dir() is None,
-                               reason="example-robot-data is not installed (the test extra has it)")
 OURS = sorted(p.name for p in (CONFIG / "robots").glob("*.urdf"))
 PANDA = CONFIG / "robots/panda_arm.urdf"
 OFFSET = np.array([0.0, 0.2, 0.0, -1.5, 0.0, 1.8, 0.7])

@@ -11,12 +11,10 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import CONFIG
-from fblin_ros.paths import example_arm, example_robot_data_dir
+from conftest import CONFIG, needs_erd
+from fblin_ros.paths import example_arm
 from rosutil import read_bag, stamps, two_link_sampled_run
 
-needs_erd = pytest.mark.skipif(example_robot_data_dir() is None,
-                               reason="example-robot-data is not installed (the test extra has it)")
 
 
 def fblin(*args, env=None, timeout=120):

@@ -12,15 +12,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import CONFIG
+from conftest import CONFIG, needs_erd
 from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
-from fblin_ros.paths import EXAMPLE_ARMS, example_arm, example_robot_data_dir
+from fblin_ros.paths import EXAMPLE_ARMS, example_arm
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant, ModelError
 from fblin_ros.references.joint import JointSinusoid, QuinticPointToPoint, Setpoint
 from fblin_ros.sim import linear_error_prediction, simulate
 
-needs_erd = pytest.mark.skipif(example_robot_data_dir() is None,
-                               reason="example-robot-data is not installed (the test extra has it)")
 ARMS = sorted(EXAMPLE_ARMS)
 
 

@@ -13,10 +13,11 @@ computed-torque node's callback stage by stage (issue 12).
 * **The cycle compiled** (:mod:`fblin_ros.laws.compiled`, the default wherever it applies) is
   measured beside the numpy law it replaces (``compiled=False``: the before) in the same rounds.
 * **The breakdown** splits the numpy cycle into the reference, the law (7), (10) with its RNEA,
-  and the rest (saturation check, the Evaluation) — what the kernel removes — and the node's state callback into deserialization
-  (what the executor's take costs beyond the middleware), message → arrays, the controller's
-  update with the node's default hold, arrays → message + publish of the command, telemetry,
-  and the diagnostics/bookkeeping left — each timed alone on real messages and a real publisher.
+  and the rest (saturation check, the Evaluation) — what the kernel removes — and the node's
+  state callback into deserialization (what the executor's take costs beyond the middleware),
+  message → arrays, the controller's update with the node's default hold, arrays → message +
+  publish of the command, telemetry, and the diagnostics/bookkeeping left — each timed alone on
+  real messages and a real publisher.
   What the round trip costs beyond the callback and the bare echo is the executor's and the
   middleware's (:mod:`fblin_ros.benchmarks.manipulator` ``dds_rows``).
 """

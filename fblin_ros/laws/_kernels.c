@@ -79,7 +79,8 @@ static inline void cross(const double *a, const double *b, double *out) {
     out[0] = x; out[1] = y; out[2] = z;
 }
 static inline void matvec(const double *R, const double *x, double *out) {
-    for (int r = 0; r < 3; r++) out[r] = R[3 * r] * x[0] + R[3 * r + 1] * x[1] + R[3 * r + 2] * x[2];
+    for (int r = 0; r < 3; r++)
+        out[r] = R[3 * r] * x[0] + R[3 * r + 1] * x[1] + R[3 * r + 2] * x[2];
 }
 static inline void matTvec(const double *R, const double *x, double *out) {
     for (int c = 0; c < 3; c++) out[c] = R[c] * x[0] + R[3 + c] * x[1] + R[6 + c] * x[2];
@@ -498,20 +499,6 @@ static PyObject *no_reference(void) {
     return NULL;
 }
 
-/* reference(t) -> (rows, n): the JointSinusoid's derivatives at t */
-static PyObject *Kernel_reference(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 1) {
-        PyErr_SetString(PyExc_TypeError, "reference(t)");
-        return NULL;
-    }
-    if (!k->rows) return no_reference();
-    double t = PyFloat_AsDouble(args[0]), *ref;
-    if (t == -1.0 && PyErr_Occurred()) return NULL;
-    PyObject *out = new_array(k->shape_ref, &ref);
-    if (out) sinusoid(k, t, ref);
-    return out;
-}
-
 /* cycle(t, x) -> (u, z, ref, clipped): the reference at t and the law at x, one call */
 static PyObject *Kernel_cycle(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2) {
@@ -726,8 +713,6 @@ static PyMethodDef Kernel_methods[] = {
     {"law", (PyCFunction)(void (*)(void))Kernel_law, METH_FASTCALL,
      "law(x, ref) -> (u, z, clipped): computed_torque_x clipped into the effort limits, and the "
      "clipped joints (None: none)"},
-    {"reference", (PyCFunction)(void (*)(void))Kernel_reference, METH_FASTCALL,
-     "reference(t) -> the sinusoid's derivatives, shape (rows, n)"},
     {"cycle", (PyCFunction)(void (*)(void))Kernel_cycle, METH_FASTCALL,
      "cycle(t, x) -> (u, z, ref, clipped): reference(t), then law(x, ref)"},
     {"set_flow", (PyCFunction)(void (*)(void))Kernel_set_flow, METH_FASTCALL,

@@ -1,19 +1,22 @@
-"""The computed-torque cycle compiled: one C call per state for (7), (10) and its reference.
+"""The laws' compiled kernels: the computed-torque cycle in one C call per state for (7), (10)
+and its reference, and the predictive hold's per-state arithmetic.
 
 On a 7-DOF arm the arithmetic of a control cycle is ~1 µs; from Python, numpy's and pinocchio's
 per-call costs made it 6.4 µs (``make bench``'s cycle breakdown: reference 1.9 µs, law with its
 RNEA 3.4 µs, saturation check and Evaluation 1.2 µs). The extension ``_kernels`` (C, built with
 the package; no dependency beyond Python's headers) does the whole cycle in one call
-(:func:`kernel_for`): the :class:`~fblin_ros.references.joint.JointSinusoid` reference, the error (wrapped on
-continuous joints), (10), the recursive Newton–Euler pass of (7) with the model's joint damping
-and Coulomb friction, and the saturation check.
+(:func:`kernel_for`): the :class:`~fblin_ros.references.joint.JointSinusoid` reference, the
+error (wrapped on continuous joints), (10), the recursive Newton–Euler pass of (7) with the
+model's joint damping and Coulomb friction, and the saturation check.
 
 Its readable twin is the numpy law of :mod:`fblin_ros.laws.computed_torque` and pinocchio's RNEA:
 ``test_compiled_law.py`` holds them equal to round-off on every supported URDF (our arms and the
 real robots of example-robot-data), and the controller falls back to the twin where the kernel
 does not apply — a law other than computed torque, a reference being clipped to the position
-limits, a model that is not a URDF's (the closed-form two-link) — or when the extension is not built (:func:`kernel_for` says
-why; ``ComputedTorqueController(compiled=False)`` asks for the twin).
+limits, a model that is not a URDF's (the closed-form two-link) — or when the extension is not
+built (:func:`kernel_for` says why; ``ComputedTorqueController(compiled=False)`` asks for the
+twin). ``hold_residual`` and ``hold_blend`` are the twins, bit for bit, of
+:func:`fblin_ros.laws.hold.residual_numpy` and :func:`~fblin_ros.laws.hold.blend_numpy`.
 """
 from __future__ import annotations
 
@@ -108,7 +111,8 @@ def _mimic_motion(model, j: int) -> tuple[bool, np.ndarray, float, float]:
         pin.forwardKinematics(pm, data, np.array(model.configuration(q)))
         placed.append(data.liMi[j].copy())
     twist = pin.log6(placed[0].inverse() * placed[1])
-    prismatic = bool(np.linalg.norm(twist.angular) <= 1e-12 * max(1.0, np.linalg.norm(twist.linear)))
+    scale = max(1.0, np.linalg.norm(twist.linear))
+    prismatic = bool(np.linalg.norm(twist.angular) <= 1e-12 * scale)
     s = np.asarray(twist.linear if prismatic else twist.angular, dtype=float) / 0.5
     scaling = float(np.linalg.norm(s))
     axis = s / scaling

@@ -172,8 +172,8 @@ class ComputedTorqueController(Controller):
     compiled : bool, optional
         Run the cycle in the compiled kernel (:mod:`fblin_ros.laws.compiled`: the reference,
         (10), (7) and the saturation check in one C call, equal to this module's numpy law to
-        round-off). Default: wherever it applies (a URDF model without mimic joints, the
-        ``computed_torque`` law); ``True`` requires it (``ValueError`` saying why it cannot);
+        round-off). Default: wherever it applies (a URDF model, the ``computed_torque`` law);
+        ``True`` requires it (``ValueError`` saying why it cannot);
         ``False`` runs the numpy law. ``compiled_reason`` says which runs and why.
 
     Notes
@@ -204,7 +204,7 @@ class ComputedTorqueController(Controller):
         if compiled is False:
             self.compiled_reason = "numpy law: compiled=False"
         elif law != "computed_torque":
-            self.compiled_reason = f"numpy law: the compiled kernel runs computed torque, not {law}"
+            self.compiled_reason = f"numpy law: the kernel runs computed torque, not {law}"
         else:
             from fblin_ros.laws.compiled import kernel_for
 
@@ -228,7 +228,7 @@ class ComputedTorqueController(Controller):
         model, gains, limits, wrap, reference and flow by :meth:`__setstate__`."""
         state = dict(self.__dict__)
         if state.get("_kernel") is not None:
-            state["_kernel"], state["_reference_at"] = True, None
+            state["_kernel"] = True
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -241,14 +241,14 @@ class ComputedTorqueController(Controller):
             if kernel is None:  # unpickled where the extension is not built: the numpy law
                 self.compiled_reason = f"numpy law: {why}"
             self._kernel = kernel
-            self.set_reference(self.reference, clip=self._clip)
-            if kernel is not None:
+            if kernel is not None:  # the setters give the new kernel its copies
                 kernel.set_wrap(self.wrap.astype(float))
-                kernel.set_gains(self._gains.kp, self._gains.kd)
-                kernel.set_limits(self._effort_limit)
+                self.gains = self._gains
+                self.effort_limit = self._effort_limit
                 key = self.__dict__.get("_flow_key")
                 if key is not None:
                     kernel.set_flow(key[2], key[3])
+            self.set_reference(self.reference, clip=self._clip)
 
     @property
     def gains(self) -> ChainGains:
@@ -306,7 +306,7 @@ class ComputedTorqueController(Controller):
         z = Phi @ ev.error
         if disturbance is not None:
             z += Gamma @ disturbance
-        return z, self._reference_at(t + h)
+        return z, self.reference.derivatives(t + h)
 
     def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
                          disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
@@ -365,15 +365,12 @@ class ComputedTorqueController(Controller):
         limits = getattr(self.model, "limits", None)
         self._clip = bool(clip and limits is not None and (
             np.isfinite(limits.position_lower).any() or np.isfinite(limits.position_upper).any()))
-        # the reference's derivatives: the kernel's own sinusoid, else the reference's method
+        # whether the kernel evaluates the reference itself (a sinusoid) or is handed it
         self._sinusoid = False
-        self._reference_at = reference.derivatives
         if self._kernel is not None:
             from fblin_ros.laws.compiled import set_reference
 
             self._sinusoid = set_reference(self._kernel, reference)
-            if self._sinusoid:
-                self._reference_at = self._kernel.reference
 
     def safe_command(self, mode: str = "hold", elapsed: float = 0.0, *, start: float = 0.0,
                      period: float = 0.0) -> np.ndarray:
