@@ -84,14 +84,20 @@ def interleaved(calls: dict[str, Callable[[], object]], rounds: int = 11,
 
 
 def hold_rows(label: str, make: Callable[[str], object], t: np.ndarray, x: np.ndarray, *,
-              budget: float | None, rounds: int = 5) -> list[Row]:
+              budget: float | None, rounds: int = 5,
+              twin: tuple[str, Callable[[str], object]] | None = None) -> list[Row]:
     """The control cycle (``controller.update``) with each hold (:mod:`fblin_ros.laws.hold`),
     replayed over the states ``(t[k], x[k])`` of a sampled run, and the predictor's cost per
     cycle (predictive − zoh). ``make(hold)`` builds the controller; ``budget`` [µs] is the
-    predictive cycle's target (a tenth of the loop's period). Rounds are interleaved (a shared
-    machine's speed drifts); each figure is the median of its rounds."""
+    predictive cycle's target (a tenth of the loop's period); ``twin = (name, make)`` adds the
+    predictive cycle of another build of it (the readable twin of a compiled law) in the same
+    rounds. Rounds are interleaved (a shared machine's speed drifts); each figure is the median
+    of its rounds."""
     holds = ("zoh", "midpoint", "predictive")
     ctls = {h: make(h) for h in holds}
+    if twin is not None:
+        holds += (twin[0],)
+        ctls[twin[0]] = twin[1]("predictive")
     per: dict[str, list[float]] = {h: [] for h in holds}
     for _ in range(rounds):
         for h in holds:
@@ -108,4 +114,6 @@ def hold_rows(label: str, make: Callable[[str], object], t: np.ndarray, x: np.nd
             note=f"midpoint hold {med['midpoint']:.1f} µs; target a tenth of the period"),
         Row(f"{label}: the predictor's cost per cycle (predictive − zoh)",
             med["predictive"] - med["zoh"], "µs"),
-    ]
+    ] + ([] if twin is None else [
+        Row(f"{label}: control cycle, predictive hold, {twin[0]}", med[twin[0]], "µs",
+            note=f"the same rounds; {med[twin[0]] / med['predictive']:.2f}x the default's")])

@@ -57,7 +57,9 @@ def run() -> list[Row]:
                    dt=1e-3, mode="sampled", control_period=1e-2, record_every=10)
     rows += hold_rows("unicycle, figure-eight at 100 Hz",
                       lambda hold: UnicycleController(ref, gains, hold=hold), run.t, run.x,
-                      budget=1000.0)
+                      budget=1000.0, twin=("the float law (compiled=False)", lambda hold:
+                                           UnicycleController(ref, gains, hold=hold,
+                                                              compiled=False)))
     for mode in ("continuous", "sampled"):
         ctl = UnicycleController(ref, gains)
         x0 = np.array([0.0, 0.5, 0.8])

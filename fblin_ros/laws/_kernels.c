@@ -2,6 +2,8 @@
  * version and the fallback (fblin_ros.laws.compiled):
  *
  * - ComputedTorqueKernel: the computed-torque cycle, the twin of fblin_ros.laws.computed_torque;
+ * - UnicycleKernel: the unicycle's DFL law and its predictive hold, the twin of
+ *   fblin_ros.laws.unicycle's float code;
  * - hold_residual, hold_blend: the predictive hold's per-state arithmetic, the twins of
  *   fblin_ros.laws.hold's numpy lines, bit for bit (built with -ffp-contract=off: no fused
  *   multiply-adds, numpy's rounding). Every call holds the GIL: a kernel's workspace is never
@@ -745,6 +747,331 @@ static PyTypeObject KernelType = {
     .tp_getset = Kernel_getset,
 };
 
+/* ---- the unicycle's dynamic feedback linearization (fblin_ros.laws.unicycle) ---------------- */
+/* UnicycleKernel: the twin, the same operations in the same order (so the same bits), of
+ * UnicycleController._law — (45)-(47) with rules 2-4 on floats — with its planar reference
+ * (Circle, FigureEight, StraightLine: their `flat`), and of closed_loop_held: the closed loop
+ * h ahead by rk_floats' Runge-Kutta stages through the law and the kinematics (42) plus the
+ * model correction d, then the law there. The Python code stays the readable version and the
+ * fallback (another reference, a prediction model with drive limits). */
+enum { REF_NONE = 0, REF_CIRCLE = 1, REF_FIGURE_EIGHT = 2, REF_LINE = 3 };
+enum { XI_AT_BOUND = 1, SPEED_LIMITED = 2, SATURATED = 4, REFERENCE_STOPPED = 8, STANDSTILL = 16 };
+
+typedef struct {
+    PyObject_HEAD
+    double k[8];      /* UnicycleGains.flat */
+    double kd_bar;
+    double sigma, xi_lo, xi_hi, w_max, r2;
+    int ref_kind;
+    double ref[6];    /* the reference's figures, by kind (unicycle_reference_flat) */
+    double origin;    /* reference time = t - origin (0 for absolute time) */
+    PyObject *shape_2, *shape_1, *shape_4, *shape_ref, *shape_3;
+} UnicycleKernel;
+
+typedef struct {
+    double u1, u2, xi_dot, e[4], r[6];
+    int flags;
+} UnicycleLaw;
+
+/* the reference's flat(t): (y1d, y2d, ẏ1d, ẏ2d, ÿ1d, ÿ2d), as fblin_ros.references.planar */
+static void unicycle_reference_flat(const UnicycleKernel *k, double t, double *out) {
+    const double *p = k->ref;
+    if (k->ref_kind == REF_CIRCLE) { /* center x, y, radius, omega, phase */
+        const double th = p[3] * t + p[4];
+        const double c = cos(th), s = sin(th), r = p[2], w = p[3];
+        const double rw = r * w, rww = rw * w;
+        out[0] = p[0] + r * c; out[1] = p[1] + r * s;
+        out[2] = -rw * s; out[3] = rw * c;
+        out[4] = -rww * c; out[5] = -rww * s;
+    } else if (k->ref_kind == REF_FIGURE_EIGHT) { /* center x, y, a, b, omega, phase */
+        const double th = p[4] * t + p[5];
+        const double s1 = sin(th), c1 = cos(th);
+        const double s2 = 2.0 * s1 * c1, c2 = c1 * c1 - s1 * s1;
+        const double w = p[4], a = p[2], hb = 0.5 * p[3];
+        out[0] = p[0] + a * s1; out[1] = p[1] + hb * s2;
+        out[2] = a * w * c1; out[3] = 2.0 * hb * w * c2;
+        out[4] = -a * w * w * s1; out[5] = -4.0 * hb * w * w * s2;
+    } else { /* REF_LINE: start x, y, velocity x, y */
+        out[0] = p[0] + p[2] * t; out[1] = p[1] + p[3] * t;
+        out[2] = p[2]; out[3] = p[3];
+        out[4] = 0.0; out[5] = 0.0;
+    }
+}
+
+/* UnicycleController._law(t, x1, x2, x3, xi) */
+static void unicycle_law(const UnicycleKernel *k, double t, double x1, double x2, double x3,
+                         double xi, UnicycleLaw *o) {
+    double *r = o->r;
+    const double *g = k->k;
+    unicycle_reference_flat(k, t - k->origin, r);
+    const double sig = k->sigma, sxi = sig * xi;
+    const int at_low = sxi <= k->xi_lo, at_high = sxi >= k->xi_hi;
+    const double xi_eff = sig * (at_low ? k->xi_lo : at_high ? k->xi_hi : sxi);
+    /* _dfl: (47), (46), (45) */
+    const double c = cos(x3), s = sin(x3);
+    const double e1 = x1 - r[0], e2 = x2 - r[1];
+    double ed1 = xi_eff * c - r[2], ed2 = xi_eff * s - r[3];
+    const double v1 = r[4] - g[0] * e1 - g[1] * e2 - g[4] * ed1 - g[5] * ed2;
+    const double v2 = r[5] - g[2] * e1 - g[3] * e2 - g[6] * ed1 - g[7] * ed2;
+    double u2 = (v2 * c - v1 * s) / xi_eff, xi_dot = v1 * c + v2 * s, u1;
+    const int ref_stopped = r[2] * r[2] + r[3] * r[3] < k->xi_lo * k->xi_lo;
+    const int standstill = ref_stopped && e1 * e1 + e2 * e2 < k->r2;
+    int saturated = 0;
+    if (standstill) {
+        u1 = u2 = 0.0;
+        xi_dot = -k->kd_bar * (xi_eff - sig * k->xi_lo);
+        ed1 = -r[2];
+        ed2 = -r[3];
+    } else {
+        u1 = xi_eff;
+        if ((at_low && sig * xi_dot < 0.0) || (at_high && sig * xi_dot > 0.0)) xi_dot = 0.0;
+        if (u2 > k->w_max) {
+            u2 = k->w_max;
+            saturated = 1;
+        } else if (u2 < -k->w_max) {
+            u2 = -k->w_max;
+            saturated = 1;
+        }
+    }
+    o->u1 = u1; o->u2 = u2; o->xi_dot = xi_dot;
+    o->e[0] = e1; o->e[1] = e2; o->e[2] = ed1; o->e[3] = ed2;
+    o->flags = (at_low && !standstill ? XI_AT_BOUND : 0) | (at_high ? SPEED_LIMITED : 0) |
+               (saturated ? SATURATED : 0) | (ref_stopped ? REFERENCE_STOPPED : 0) |
+               (standstill ? STANDSTILL : 0);
+}
+
+/* (u, xi_dot, error, reference, flags) of a law as arrays (shapes (2,), (1,), (4,), (3, 2)) */
+static PyObject *unicycle_outputs(const UnicycleKernel *k, const UnicycleLaw *o) {
+    double *u, *xd, *e, *r;
+    PyObject *au = new_array(k->shape_2, &u), *axd = au ? new_array(k->shape_1, &xd) : NULL;
+    PyObject *ae = axd ? new_array(k->shape_4, &e) : NULL;
+    PyObject *ar = ae ? new_array(k->shape_ref, &r) : NULL;
+    if (!ar) {
+        Py_XDECREF(au); Py_XDECREF(axd); Py_XDECREF(ae);
+        return NULL;
+    }
+    u[0] = o->u1; u[1] = o->u2; xd[0] = o->xi_dot;
+    memcpy(e, o->e, sizeof o->e);
+    memcpy(r, o->r, sizeof o->r);
+    return Py_BuildValue("(NNNNi)", au, axd, ae, ar, o->flags);
+}
+
+static int floats_of(PyObject *const *args, Py_ssize_t count, double *out) {
+    for (Py_ssize_t i = 0; i < count; i++) {
+        out[i] = PyFloat_AsDouble(args[i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) return -1;
+    }
+    return 0;
+}
+
+/* UnicycleKernel(gains8, kd_bar, sigma, xi_min, max_speed, max_turn_rate, stop_radius2) */
+static PyObject *UnicycleKernel_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
+    PyObject *gains;
+    double kd_bar, sigma, lo, hi, w_max, r2;
+    static char *names[] = {"gains", "kd_bar", "sigma", "xi_min", "max_speed",
+                            "max_turn_rate", "stop_radius2", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "Odddddd", names, &gains, &kd_bar, &sigma,
+                                     &lo, &hi, &w_max, &r2))
+        return NULL;
+    UnicycleKernel *k = (UnicycleKernel *)type->tp_alloc(type, 0);
+    if (!k) return NULL;
+    if (copy_values(gains, k->k, 8, "gains (UnicycleGains.flat)") != 0) {
+        Py_DECREF(k);
+        return NULL;
+    }
+    k->kd_bar = kd_bar; k->sigma = sigma; k->xi_lo = lo; k->xi_hi = hi;
+    k->w_max = w_max; k->r2 = r2;
+    k->ref_kind = REF_NONE;
+    k->shape_2 = PyLong_FromLong(2);
+    k->shape_1 = PyLong_FromLong(1);
+    k->shape_4 = PyLong_FromLong(4);
+    k->shape_3 = PyLong_FromLong(3);
+    k->shape_ref = Py_BuildValue("(ii)", 3, 2);
+    if (!k->shape_2 || !k->shape_1 || !k->shape_4 || !k->shape_3 || !k->shape_ref) {
+        Py_DECREF(k);
+        return NULL;
+    }
+    return (PyObject *)k;
+}
+
+static void UnicycleKernel_dealloc(UnicycleKernel *k) {
+    Py_XDECREF(k->shape_2);
+    Py_XDECREF(k->shape_1);
+    Py_XDECREF(k->shape_4);
+    Py_XDECREF(k->shape_3);
+    Py_XDECREF(k->shape_ref);
+    Py_TYPE(k)->tp_free((PyObject *)k);
+}
+
+static PyObject *UnicycleKernel_set_gains(UnicycleKernel *k, PyObject *const *args,
+                                          Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "set_gains(gains8, kd_bar)");
+        return NULL;
+    }
+    double kd_bar = PyFloat_AsDouble(args[1]), g[8];
+    if (PyErr_Occurred() || copy_values(args[0], g, 8, "gains (UnicycleGains.flat)") != 0)
+        return NULL;
+    memcpy(k->k, g, sizeof g);
+    k->kd_bar = kd_bar;
+    Py_RETURN_NONE;
+}
+
+/* set_reference(kind, figures, origin): kind 1 circle (cx, cy, radius, omega, phase), 2 figure
+ * eight (cx, cy, a, b, omega, phase), 3 straight line (x0, y0, vx, vy); 0 none */
+static PyObject *UnicycleKernel_set_reference(UnicycleKernel *k, PyObject *const *args,
+                                              Py_ssize_t nargs) {
+    static const Py_ssize_t count[] = {0, 5, 6, 4};
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "set_reference(kind, figures, origin)");
+        return NULL;
+    }
+    const long kind = PyLong_AsLong(args[0]);
+    const double origin = PyFloat_AsDouble(args[2]);
+    if (PyErr_Occurred()) return NULL;
+    if (kind < REF_NONE || kind > REF_LINE) {
+        PyErr_Format(PyExc_ValueError, "reference kind %ld is not 0-3", kind);
+        return NULL;
+    }
+    double p[6] = {0};
+    if (kind != REF_NONE && copy_values(args[1], p, count[kind], "reference figures") != 0)
+        return NULL;
+    memcpy(k->ref, p, sizeof p);
+    k->ref_kind = (int)kind;
+    k->origin = origin;
+    Py_RETURN_NONE;
+}
+
+static int unicycle_ready(const UnicycleKernel *k) {
+    if (k->ref_kind != REF_NONE) return 1;
+    PyErr_SetString(PyExc_RuntimeError, "the unicycle kernel has no reference to follow");
+    return 0;
+}
+
+/* law(t, x1, x2, x3, xi) -> (u, xi_dot, error, reference, flags) */
+static PyObject *UnicycleKernel_law(UnicycleKernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    double v[5];
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "law(t, x1, x2, x3, xi)");
+        return NULL;
+    }
+    if (floats_of(args, 5, v) != 0 || !unicycle_ready(k)) return NULL;
+    UnicycleLaw o;
+    unicycle_law(k, v[0], v[1], v[2], v[3], v[4], &o);
+    return unicycle_outputs(k, &o);
+}
+
+/* the closed-loop rates at a stage: (42) under the law's command [+ d], and ξ̇ */
+static void unicycle_rate(const double *x, double u1, double u2, const double *d, double *dx) {
+    dx[0] = cos(x[2]) * u1;
+    dx[1] = sin(x[2]) * u1;
+    dx[2] = u2;
+    if (d)
+        for (int i = 0; i < 3; i++) dx[i] = dx[i] + d[i];
+}
+
+static void unicycle_stage(const UnicycleKernel *k, double t, const double *x, double xi,
+                           const double *d, double *dx, double *m) {
+    UnicycleLaw o;
+    unicycle_law(k, t, x[0], x[1], x[2], xi, &o);
+    unicycle_rate(x, o.u1, o.u2, d, dx);
+    *m = o.xi_dot;
+}
+
+/* held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot) -> (x_h, xi_h, u, xi_dot, error,
+ * reference, flags): rk_floats from the law at t (its u and xi_dot given), ξ_h clamped
+ * (_clamp), then the law at (t + h, x_h, ξ_h) */
+static PyObject *UnicycleKernel_held(UnicycleKernel *k, PyObject *const *args,
+                                     Py_ssize_t nargs) {
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError,
+                        "held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot)");
+        return NULL;
+    }
+    double v[6], w[3], dd[3], *d = NULL;
+    if (floats_of(args, 6, v) != 0 || floats_of(args + 8, 3, w) != 0 || !unicycle_ready(k))
+        return NULL;
+    const long stages = PyLong_AsLong(args[6]);
+    if (stages == -1 && PyErr_Occurred()) return NULL;
+    if (stages != 1 && stages != 2 && stages != 4) {
+        PyErr_Format(PyExc_ValueError, "stages must be 1, 2 or 4, got %ld", stages);
+        return NULL;
+    }
+    if (args[7] != Py_None) {
+        if (copy_values(args[7], dd, 3, "d (the model correction)") != 0) return NULL;
+        d = dd;
+    }
+    const double t = v[0], x[3] = {v[1], v[2], v[3]}, xi = v[4], h = v[5];
+    double k1[3], k2[3], k3[3], k4[3], m1 = w[2], m2, m3, m4, xs[3], xh[3], xih;
+    unicycle_rate(x, w[0], w[1], d, k1);
+    if (stages == 1) {
+        for (int i = 0; i < 3; i++) xh[i] = x[i] + h * k1[i];
+        xih = xi + h * m1;
+    } else {
+        const double h2 = 0.5 * h;
+        for (int i = 0; i < 3; i++) xs[i] = x[i] + h2 * k1[i];
+        unicycle_stage(k, t + h2, xs, xi + h2 * m1, d, k2, &m2);
+        if (stages == 2) {
+            for (int i = 0; i < 3; i++) xh[i] = x[i] + h * k2[i];
+            xih = xi + h * m2;
+        } else {
+            for (int i = 0; i < 3; i++) xs[i] = x[i] + h2 * k2[i];
+            unicycle_stage(k, t + h2, xs, xi + h2 * m2, d, k3, &m3);
+            for (int i = 0; i < 3; i++) xs[i] = x[i] + h * k3[i];
+            unicycle_stage(k, t + h, xs, xi + h * m3, d, k4, &m4);
+            const double s = h / 6.0;
+            for (int i = 0; i < 3; i++)
+                xh[i] = x[i] + s * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+            xih = xi + s * (m1 + 2.0 * (m2 + m3) + m4);
+        }
+    }
+    /* _clamp: σ min(max(σ ξ, ξ_min), max_speed), as Python's max and min pick */
+    double sx = k->sigma * xih;
+    if (k->xi_lo > sx) sx = k->xi_lo;
+    if (k->xi_hi < sx) sx = k->xi_hi;
+    xih = k->sigma * sx;
+    UnicycleLaw o;
+    unicycle_law(k, t + h, xh[0], xh[1], xh[2], xih, &o);
+    double *ax;
+    PyObject *axh = new_array(k->shape_3, &ax);
+    if (!axh) return NULL;
+    memcpy(ax, xh, sizeof xh);
+    PyObject *law = unicycle_outputs(k, &o);
+    if (!law) {
+        Py_DECREF(axh);
+        return NULL;
+    }
+    PyObject *out = Py_BuildValue("(NdOOOOO)", axh, xih, PyTuple_GET_ITEM(law, 0),
+                                  PyTuple_GET_ITEM(law, 1), PyTuple_GET_ITEM(law, 2),
+                                  PyTuple_GET_ITEM(law, 3), PyTuple_GET_ITEM(law, 4));
+    Py_DECREF(law);
+    return out;
+}
+
+static PyMethodDef UnicycleKernel_methods[] = {
+    {"law", (PyCFunction)(void (*)(void))UnicycleKernel_law, METH_FASTCALL,
+     "law(t, x1, x2, x3, xi) -> (u, xi_dot, error, reference, flags): "
+     "UnicycleController._law at the reference's time t - origin"},
+    {"held", (PyCFunction)(void (*)(void))UnicycleKernel_held, METH_FASTCALL,
+     "held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot) -> (x_h, xi_h, u, xi_dot, error, "
+     "reference, flags): the closed loop h ahead (rk_floats), then the law there"},
+    {"set_gains", (PyCFunction)(void (*)(void))UnicycleKernel_set_gains, METH_FASTCALL,
+     "set_gains(gains8, kd_bar)"},
+    {"set_reference", (PyCFunction)(void (*)(void))UnicycleKernel_set_reference, METH_FASTCALL,
+     "set_reference(kind, figures, origin): 1 circle, 2 figure eight, 3 line; 0 none"},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject UnicycleKernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "fblin_ros.laws._kernels.UnicycleKernel",
+    .tp_doc = "The unicycle's DFL law (45)-(47) and its predictive hold (fblin_ros.laws.compiled)",
+    .tp_basicsize = sizeof(UnicycleKernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = UnicycleKernel_new,
+    .tp_dealloc = (destructor)UnicycleKernel_dealloc,
+    .tp_methods = UnicycleKernel_methods,
+};
+
 /* ---- the predictive hold's arithmetic (fblin_ros.laws.hold) --------------------------------- */
 /* Python's float % (numpy's remainder) */
 static inline double py_mod(double a, double b) {
@@ -872,12 +1199,18 @@ PyMODINIT_FUNC PyInit__kernels(void) {
     Py_DECREF(np);
     as_float = Py_BuildValue("{ss}", "dtype", "float64");
     if (!np_empty || !np_contiguous || !as_float) return NULL;
-    if (PyType_Ready(&KernelType) < 0) return NULL;
+    if (PyType_Ready(&KernelType) < 0 || PyType_Ready(&UnicycleKernelType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (!m) return NULL;
     Py_INCREF(&KernelType);
     if (PyModule_AddObject(m, "ComputedTorqueKernel", (PyObject *)&KernelType) < 0) {
         Py_DECREF(&KernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&UnicycleKernelType);
+    if (PyModule_AddObject(m, "UnicycleKernel", (PyObject *)&UnicycleKernelType) < 0) {
+        Py_DECREF(&UnicycleKernelType);
         Py_DECREF(m);
         return NULL;
     }

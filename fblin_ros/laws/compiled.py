@@ -1,5 +1,6 @@
 """The laws' compiled kernels: the computed-torque cycle in one C call per state for (7), (10)
-and its reference, and the predictive hold's per-state arithmetic.
+and its reference, the unicycle's DFL law (45)–(47) and its predictive hold, and the predictive
+hold's per-state arithmetic.
 
 On a 7-DOF arm the arithmetic of a control cycle is ~1 µs; from Python, numpy's and pinocchio's
 per-call costs made it 6.4 µs (``make bench``'s cycle breakdown: reference 1.9 µs, law with its
@@ -17,6 +18,13 @@ limits, a model that is not a URDF's (the closed-form two-link) — or when the 
 built (:func:`kernel_for` says why; ``ComputedTorqueController(compiled=False)`` asks for the
 twin). ``hold_residual`` and ``hold_blend`` are the twins, bit for bit, of
 :func:`fblin_ros.laws.hold.residual_numpy` and :func:`~fblin_ros.laws.hold.blend_numpy`.
+
+The unicycle's kernel (:func:`unicycle_kernel`) is the twin, bit for bit, of
+:class:`~fblin_ros.laws.unicycle.UnicycleController`'s float code: the law with its rules at
+the singularity and its limits, the planar reference (:class:`~fblin_ros.references.planar.
+Circle`, ``FigureEight``, ``StraightLine``; any other is evaluated by the Python twin), and
+the predictive hold's Runge–Kutta prediction through the law (``rk_floats``) and the law at
+the predicted state, in one call.
 """
 from __future__ import annotations
 
@@ -133,4 +141,38 @@ def set_reference(kernel, reference) -> bool:
     w = 2.0 * np.pi * reference.frequency  # JointSinusoid's own figures: amplitude w^k, row k
     k = np.arange(reference.order + 1)[:, None]
     kernel.set_sinusoid(reference.offset, reference.amplitude * w ** k, w, reference.phase)
+    return True
+
+
+def unicycle_kernel(gains, kd_bar: float, limits) -> tuple[object | None, str]:
+    """``(kernel, "")`` — the compiled unicycle law with ``gains``
+    (:class:`~fblin_ros.laws.unicycle.UnicycleGains`), the standstill rate ``kd_bar`` and
+    ``limits`` (:class:`~fblin_ros.laws.unicycle.UnicycleLimitsConfig`) — or ``(None, why
+    not)``; its reference is given by :func:`unicycle_reference`."""
+    if _kernel is None:
+        return None, UNAVAILABLE
+    kernel = _kernel.UnicycleKernel(
+        gains.flat, kd_bar, limits.sign, limits.xi_min, limits.max_speed,
+        limits.max_turn_rate, limits.stop_radius * limits.stop_radius)
+    return kernel, ""
+
+
+def unicycle_reference(kernel, reference, origin: float) -> bool:
+    """Give ``kernel`` ``reference`` (its time ``t − origin``) when the kernel evaluates it —
+    a :class:`~fblin_ros.references.planar.Circle`, ``FigureEight`` or ``StraightLine`` (True)
+    — else no reference (False: the controller runs its Python twin)."""
+    from fblin_ros.references.planar import Circle, FigureEight, StraightLine
+
+    kind = type(reference)
+    if kind is Circle:
+        r = reference
+        kernel.set_reference(1, (*r.center, r.radius, r.omega, r.phase), origin)
+    elif kind is FigureEight:
+        r = reference
+        kernel.set_reference(2, (*r.center, r.a, r.b, r.omega, r.phase), origin)
+    elif kind is StraightLine:
+        kernel.set_reference(3, (*reference.start, *reference.velocity), origin)
+    else:
+        kernel.set_reference(0, (), origin)
+        return False
     return True

@@ -103,7 +103,7 @@ class UnicycleControllerNode(ControllerNode):
         self.get_logger().info(
             f"unicycle DFL, reference {p['reference.type']}, "
             f"{'TwistStamped' if self.stamped else 'Twist'} on cmd_vel; closed-loop eigenvalues "
-            f"{eig.tolist()}")
+            f"{eig.tolist()}; {self.controller.compiled_reason}")
 
     # -- parameters ---------------------------------------------------------------------------
     def gains_from(self, values: dict):
