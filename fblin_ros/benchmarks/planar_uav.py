@@ -77,7 +77,9 @@ def run() -> list[Row]:
                    record_every=2)
     rows += hold_rows("planar UAV, figure-eight at 500 Hz",
                       lambda hold: PlanarUAVController(p, gains, ref, hold=hold), run.t, run.x,
-                      budget=200.0)
+                      budget=200.0, twin=("the float law (compiled=False)", lambda hold:
+                                          PlanarUAVController(p, gains, ref, hold=hold,
+                                                              compiled=False)))
     return rows + _ros_rows()
 
 

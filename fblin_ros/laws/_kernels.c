@@ -4,6 +4,8 @@
  * - ComputedTorqueKernel: the computed-torque cycle, the twin of fblin_ros.laws.computed_torque;
  * - UnicycleKernel: the unicycle's DFL law and its predictive hold, the twin of
  *   fblin_ros.laws.unicycle's float code;
+ * - PlanarUAVKernel: the planar UAV's snap law and its predictive hold, the twin of
+ *   fblin_ros.laws.planar_uav's float code;
  * - hold_residual, hold_blend: the predictive hold's per-state arithmetic, the twins of
  *   fblin_ros.laws.hold's numpy lines, bit for bit (built with -ffp-contract=off: no fused
  *   multiply-adds, numpy's rounding). Every call holds the GIL: a kernel's workspace is never
@@ -1072,6 +1074,397 @@ static PyTypeObject UnicycleKernelType = {
     .tp_methods = UnicycleKernel_methods,
 };
 
+/* ---- the planar UAV's snap control (fblin_ros.laws.planar_uav) ------------------------------ */
+/* PlanarUAVKernel: the twin, the same operations in the same order (so the same bits), of
+ * planar_uav_dfl_scalar — (56)-(57) with the thrust guard — with its planar reference's
+ * derivatives up to the reference's order (Circle, FigureEight, StraightLine: their
+ * `_derivative`), PlanarUAVController.evaluate's status, and closed_loop_held: the closed loop
+ * h ahead by rk_floats' stages through the law and (48)-(49) under the model's actuator limits
+ * plus the model correction d, then the law there at the compensator constrained. The Python
+ * code stays the readable version and the fallback (another reference). */
+#define HALF_PI 1.5707963267948966 /* 0.5 * math.pi, planar.py's _HALF_PI */
+
+typedef struct {
+    PyObject_HEAD
+    double k[8];                    /* ChainGains.k flattened: k_y0..k_y3, k_z0..k_z3 */
+    double m, J, g, tmin;           /* the law's model and its thrust guard */
+    double u1_max, u2_max;          /* the limits the status reports against */
+    double inv_m, inv_J, model_g;   /* the prediction model, (48)-(49) */
+    double model_u1_max, model_u2_max;
+    int clip;                       /* the prediction model applies its actuator limits */
+    int ref_kind, order;
+    double ref[6];
+    PyObject *shape_2, *shape_6, *shape_8, *shape_ref;
+} UAVKernel;
+
+static PyObject *key_guard, *key_thrust_sat, *key_torque_sat, *key_inverted, *key_xi1;
+
+/* row k of the reference's derivatives at t (planar.py's _derivative) */
+static void planar_derivative(const UAVKernel *k, double t, int j, double *out) {
+    const double *p = k->ref;
+    if (k->ref_kind == REF_CIRCLE) { /* cx, cy, radius, omega, phase */
+        const double th = p[3] * t + p[4] + j * HALF_PI;
+        const double a = p[2] * pow(p[3], (double)j);
+        const double b0 = j == 0 ? p[0] : 0.0, b1 = j == 0 ? p[1] : 0.0;
+        out[0] = b0 + a * cos(th);
+        out[1] = b1 + a * sin(th);
+    } else if (k->ref_kind == REF_FIGURE_EIGHT) { /* cx, cy, a, b, omega, phase */
+        const double th = p[4] * t + p[5], w = p[4];
+        const double x = p[2] * pow(w, (double)j) * sin(th + j * HALF_PI);
+        const double y = 0.5 * p[3] * pow(2.0 * w, (double)j) * sin(2.0 * th + j * HALF_PI);
+        out[0] = j == 0 ? p[0] + x : x;
+        out[1] = j == 0 ? p[1] + y : y;
+    } else { /* REF_LINE: x0, y0, vx, vy */
+        if (j == 0) {
+            out[0] = p[0] + p[2] * t;
+            out[1] = p[1] + p[3] * t;
+        } else if (j == 1) {
+            out[0] = p[2];
+            out[1] = p[3];
+        } else {
+            out[0] = out[1] = 0.0;
+        }
+    }
+}
+
+typedef struct {
+    double u1, u2, d1, d2, z[8];
+    int guard;
+} UAVLaw;
+
+/* planar_uav_dfl_scalar(x, xi, yd[:5]) */
+static void uav_law(const UAVKernel *k, const double *x, double xi1, double xi2,
+                    const double *yd, UAVLaw *o) {
+    const double *kk = k->k;
+    const double m = k->m, x6 = x[5];
+    const double s = sin(x[2]), c = cos(x[2]);
+    const double im = 1.0 / m;
+    const double a1 = -s * xi1 * im, a2 = c * xi1 * im - k->g;
+    const double w = xi1 * x6;
+    const double j1 = (-c * w - s * xi2) * im, j2 = (-s * w + c * xi2) * im;
+    double *z = o->z;
+    z[0] = x[0] - yd[0]; z[1] = x[1] - yd[1];
+    z[2] = x[3] - yd[2]; z[3] = x[4] - yd[3];
+    z[4] = a1 - yd[4]; z[5] = a2 - yd[5];
+    z[6] = j1 - yd[6]; z[7] = j2 - yd[7];
+    const double vy = yd[8] - (kk[0] * z[0] + kk[1] * z[2] + kk[2] * z[4] + kk[3] * z[6]);
+    const double vz = yd[9] - (kk[4] * z[1] + kk[5] * z[3] + kk[6] * z[5] + kk[7] * z[7]);
+    const double r1 = m * (c * vy + s * vz) + 2.0 * xi2 * x6;
+    const double r2 = m * (-s * vy + c * vz) + w * x6;
+    o->u1 = xi1;
+    o->guard = xi1 <= k->tmin;
+    if (o->guard) {
+        o->u2 = -k->J / k->tmin * r1;
+        o->d1 = xi2 > 0.0 ? xi2 : 0.0;
+        o->d2 = (xi2 > 0.0 || r2 > 0.0) ? r2 : 0.0;
+    } else {
+        o->u2 = -k->J / xi1 * r1;
+        o->d1 = xi2;
+        o->d2 = r2;
+    }
+}
+
+/* the reference rows 0..order at t into ref ((order + 1) x 2), then the law */
+static void uav_evaluate(const UAVKernel *k, double t, const double *x, double xi1, double xi2,
+                         double *ref, UAVLaw *o) {
+    for (int j = 0; j <= k->order; j++) planar_derivative(k, t, j, ref + 2 * j);
+    uav_law(k, x, xi1, xi2, ref, o);
+}
+
+/* (u, xi_dot, z, ref, status) as PlanarUAVController.evaluate returns them; `ref` is
+ * the new reference array (a reference to it is taken) */
+static PyObject *uav_outputs(const UAVKernel *k, const double *x, const UAVLaw *o,
+                             PyObject *ref) {
+    double *u, *xd, *z;
+    PyObject *au = new_array(k->shape_2, &u), *axd = au ? new_array(k->shape_2, &xd) : NULL;
+    PyObject *az = axd ? new_array(k->shape_8, &z) : NULL;
+    PyObject *st = az ? PyDict_New() : NULL;
+    PyObject *xi1 = st ? PyFloat_FromDouble(o->u1) : NULL;
+    if (!xi1 || PyDict_SetItem(st, key_guard, o->guard ? Py_True : Py_False) ||
+        PyDict_SetItem(st, key_thrust_sat,
+                       !(0.0 <= o->u1 && o->u1 <= k->u1_max) ? Py_True : Py_False) ||
+        PyDict_SetItem(st, key_torque_sat, !(fabs(o->u2) <= k->u2_max) ? Py_True : Py_False) ||
+        PyDict_SetItem(st, key_inverted, cos(x[2]) < 0.0 ? Py_True : Py_False) ||
+        PyDict_SetItem(st, key_xi1, xi1)) {
+        Py_XDECREF(au); Py_XDECREF(axd); Py_XDECREF(az); Py_XDECREF(st); Py_XDECREF(xi1);
+        return NULL;
+    }
+    Py_DECREF(xi1);
+    u[0] = o->u1; u[1] = o->u2; xd[0] = o->d1; xd[1] = o->d2;
+    memcpy(z, o->z, sizeof o->z);
+    Py_INCREF(ref);
+    return Py_BuildValue("(NNNNN)", au, axd, az, ref, st);
+}
+
+static PyObject *uav_ref_array(const UAVKernel *k, double **data) {
+    return new_array(k->shape_ref, data);
+}
+
+/* PlanarUAVKernel(gains8, m, J, g, thrust_min, u1_max, u2_max) */
+static PyObject *UAVKernel_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
+    PyObject *gains;
+    double m, J, g, tmin, u1_max, u2_max;
+    static char *names[] = {"gains", "m", "J", "g", "thrust_min", "u1_max", "u2_max", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "Odddddd", names, &gains, &m, &J, &g, &tmin,
+                                     &u1_max, &u2_max))
+        return NULL;
+    UAVKernel *k = (UAVKernel *)type->tp_alloc(type, 0);
+    if (!k) return NULL;
+    if (copy_values(gains, k->k, 8, "gains (ChainGains.k, 2 x 4)") != 0) {
+        Py_DECREF(k);
+        return NULL;
+    }
+    k->m = m; k->J = J; k->g = g; k->tmin = tmin; k->u1_max = u1_max; k->u2_max = u2_max;
+    k->inv_m = 1.0 / m; k->inv_J = 1.0 / J; k->model_g = g;
+    k->model_u1_max = u1_max; k->model_u2_max = u2_max; k->clip = 1;
+    k->ref_kind = REF_NONE;
+    k->order = 4;
+    k->shape_2 = PyLong_FromLong(2);
+    k->shape_6 = PyLong_FromLong(6);
+    k->shape_8 = PyLong_FromLong(8);
+    k->shape_ref = Py_BuildValue("(ii)", 5, 2);
+    if (!k->shape_2 || !k->shape_6 || !k->shape_8 || !k->shape_ref) {
+        Py_DECREF(k);
+        return NULL;
+    }
+    return (PyObject *)k;
+}
+
+static void UAVKernel_dealloc(UAVKernel *k) {
+    Py_XDECREF(k->shape_2);
+    Py_XDECREF(k->shape_6);
+    Py_XDECREF(k->shape_8);
+    Py_XDECREF(k->shape_ref);
+    Py_TYPE(k)->tp_free((PyObject *)k);
+}
+
+static PyObject *UAVKernel_set_gains(UAVKernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    double g[8];
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "set_gains(gains8)");
+        return NULL;
+    }
+    if (copy_values(args[0], g, 8, "gains (ChainGains.k, 2 x 4)") != 0) return NULL;
+    memcpy(k->k, g, sizeof g);
+    Py_RETURN_NONE;
+}
+
+/* set_model(m, J, g, u1_max, u2_max, clip): the prediction model's figures */
+static PyObject *UAVKernel_set_model(UAVKernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    double v[5];
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "set_model(m, J, g, u1_max, u2_max, clip)");
+        return NULL;
+    }
+    if (floats_of(args, 5, v) != 0) return NULL;
+    const int clip = PyObject_IsTrue(args[5]);
+    if (clip < 0) return NULL;
+    k->inv_m = 1.0 / v[0]; k->inv_J = 1.0 / v[1]; k->model_g = v[2];
+    k->model_u1_max = v[3]; k->model_u2_max = v[4]; k->clip = clip;
+    Py_RETURN_NONE;
+}
+
+/* set_reference(kind, figures, order): as UnicycleKernel.set_reference (no time origin); order
+ * >= 4, the rows of the reference returned */
+static PyObject *UAVKernel_set_reference(UAVKernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    static const Py_ssize_t count[] = {0, 5, 6, 4};
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "set_reference(kind, figures, order)");
+        return NULL;
+    }
+    const long kind = PyLong_AsLong(args[0]);
+    if (kind == -1 && PyErr_Occurred()) return NULL;
+    const long order = PyLong_AsLong(args[2]);
+    if (order == -1 && PyErr_Occurred()) return NULL;
+    if (kind < REF_NONE || kind > REF_LINE) {
+        PyErr_Format(PyExc_ValueError, "reference kind %ld is not 0-3", kind);
+        return NULL;
+    }
+    if (order < 4 || order > 32) {
+        PyErr_Format(PyExc_ValueError, "reference order %ld outside 4-32", order);
+        return NULL;
+    }
+    double p[6] = {0};
+    if (kind != REF_NONE && copy_values(args[1], p, count[kind], "reference figures") != 0)
+        return NULL;
+    PyObject *shape = Py_BuildValue("(li)", order + 1, 2);
+    if (!shape) return NULL;
+    Py_SETREF(k->shape_ref, shape);
+    memcpy(k->ref, p, sizeof p);
+    k->ref_kind = (int)kind;
+    k->order = (int)order;
+    Py_RETURN_NONE;
+}
+
+static int uav_ready(const UAVKernel *k) {
+    if (k->ref_kind != REF_NONE) return 1;
+    PyErr_SetString(PyExc_RuntimeError, "the planar UAV kernel has no reference to follow");
+    return 0;
+}
+
+/* law(t, x, xi) -> (u, xi_dot, z, reference, status) */
+static PyObject *UAVKernel_law(UAVKernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "law(t, x, xi)");
+        return NULL;
+    }
+    const double t = PyFloat_AsDouble(args[0]);
+    double x[6], xi[2], *ref;
+    if ((t == -1.0 && PyErr_Occurred()) || copy_values(args[1], x, 6, "x (6 states)") != 0 ||
+        copy_values(args[2], xi, 2, "xi (2 values)") != 0 || !uav_ready(k))
+        return NULL;
+    PyObject *aref = uav_ref_array(k, &ref);
+    if (!aref) return NULL;
+    UAVLaw o;
+    uav_evaluate(k, t, x, xi[0], xi[1], ref, &o);
+    PyObject *out = uav_outputs(k, x, &o, aref);
+    Py_DECREF(aref);
+    return out;
+}
+
+/* the closed-loop rates at a stage: PlanarUAV.dynamics of PlanarUAV.clip_input(u) [+ d] */
+static void uav_rate(const UAVKernel *k, const double *x, double u1, double u2, const double *d,
+                     double *dx) {
+    if (k->clip) { /* min(max(u, lo), hi) as Python picks; NaN passes */
+        if (u1 == u1) {
+            if (0.0 > u1) u1 = 0.0;
+            if (k->model_u1_max < u1) u1 = k->model_u1_max;
+        }
+        if (u2 == u2) {
+            if (-k->model_u2_max > u2) u2 = -k->model_u2_max;
+            if (k->model_u2_max < u2) u2 = k->model_u2_max;
+        }
+    }
+    const double a = u1 * k->inv_m, th = x[2];
+    dx[0] = x[3]; dx[1] = x[4]; dx[2] = x[5];
+    dx[3] = -sin(th) * a;
+    dx[4] = cos(th) * a - k->model_g;
+    dx[5] = u2 * k->inv_J;
+    if (d)
+        for (int i = 0; i < 6; i++) dx[i] = dx[i] + d[i];
+}
+
+static void uav_stage(const UAVKernel *k, double t, const double *x, const double *xi,
+                      const double *d, double *dx, double *m) {
+    double ref[10];
+    UAVLaw o;
+    for (int j = 0; j <= 4; j++) planar_derivative(k, t, j, ref + 2 * j);
+    uav_law(k, x, xi[0], xi[1], ref, &o);
+    uav_rate(k, x, o.u1, o.u2, d, dx);
+    m[0] = o.d1;
+    m[1] = o.d2;
+}
+
+/* held(t, x, xi, h, stages, d, u, xi_dot) -> (x_h, xi_h, u, xi_dot, z, reference, status):
+ * rk_floats from the law at t (its u and xi_dot given), ξ_h constrained as
+ * ThrustExtension.constrain_compensator, then the law at (t + h, x_h, ξ_h) */
+static PyObject *UAVKernel_held(UAVKernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "held(t, x, xi, h, stages, d, u, xi_dot)");
+        return NULL;
+    }
+    const double t = PyFloat_AsDouble(args[0]), h = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred()) return NULL;
+    const long stages = PyLong_AsLong(args[4]);
+    if (stages == -1 && PyErr_Occurred()) return NULL;
+    if (stages != 1 && stages != 2 && stages != 4) {
+        PyErr_Format(PyExc_ValueError, "stages must be 1, 2 or 4, got %ld", stages);
+        return NULL;
+    }
+    double x[6], xi[2], u[2], m1[2], dd[6], *d = NULL;
+    if (copy_values(args[1], x, 6, "x (6 states)") != 0 ||
+        copy_values(args[2], xi, 2, "xi (2 values)") != 0 ||
+        copy_values(args[6], u, 2, "u (2 values)") != 0 ||
+        copy_values(args[7], m1, 2, "xi_dot (2 values)") != 0 || !uav_ready(k))
+        return NULL;
+    if (args[5] != Py_None) {
+        if (copy_values(args[5], dd, 6, "d (the model correction)") != 0) return NULL;
+        d = dd;
+    }
+    double k1[6], k2[6], k3[6], k4[6], m2[2], m3[2], m4[2], xs[6], xis[2], xh[6], xih[2];
+    uav_rate(k, x, u[0], u[1], d, k1);
+    if (stages == 1) {
+        for (int i = 0; i < 6; i++) xh[i] = x[i] + h * k1[i];
+        for (int i = 0; i < 2; i++) xih[i] = xi[i] + h * m1[i];
+    } else {
+        const double h2 = 0.5 * h;
+        for (int i = 0; i < 6; i++) xs[i] = x[i] + h2 * k1[i];
+        for (int i = 0; i < 2; i++) xis[i] = xi[i] + h2 * m1[i];
+        uav_stage(k, t + h2, xs, xis, d, k2, m2);
+        if (stages == 2) {
+            for (int i = 0; i < 6; i++) xh[i] = x[i] + h * k2[i];
+            for (int i = 0; i < 2; i++) xih[i] = xi[i] + h * m2[i];
+        } else {
+            for (int i = 0; i < 6; i++) xs[i] = x[i] + h2 * k2[i];
+            for (int i = 0; i < 2; i++) xis[i] = xi[i] + h2 * m2[i];
+            uav_stage(k, t + h2, xs, xis, d, k3, m3);
+            for (int i = 0; i < 6; i++) xs[i] = x[i] + h * k3[i];
+            for (int i = 0; i < 2; i++) xis[i] = xi[i] + h * m3[i];
+            uav_stage(k, t + h, xs, xis, d, k4, m4);
+            const double s = h / 6.0;
+            for (int i = 0; i < 6; i++)
+                xh[i] = x[i] + s * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+            for (int i = 0; i < 2; i++)
+                xih[i] = xi[i] + s * (m1[i] + 2.0 * (m2[i] + m3[i]) + m4[i]);
+        }
+    }
+    if (xih[0] < k->tmin) { /* constrain_compensator */
+        xih[0] = k->tmin;
+        if (0.0 > xih[1]) xih[1] = 0.0;
+    }
+    double *ax, *axi, *ref;
+    PyObject *axh = new_array(k->shape_6, &ax);
+    PyObject *axih = axh ? new_array(k->shape_2, &axi) : NULL;
+    PyObject *aref = axih ? uav_ref_array(k, &ref) : NULL;
+    if (!aref) {
+        Py_XDECREF(axh);
+        Py_XDECREF(axih);
+        return NULL;
+    }
+    memcpy(ax, xh, sizeof xh);
+    memcpy(axi, xih, sizeof xih);
+    UAVLaw o;
+    uav_evaluate(k, t + h, xh, xih[0], xih[1], ref, &o);
+    PyObject *law = uav_outputs(k, xh, &o, aref);
+    Py_DECREF(aref);
+    if (!law) {
+        Py_DECREF(axh);
+        Py_DECREF(axih);
+        return NULL;
+    }
+    PyObject *out = Py_BuildValue("(NNOOOOO)", axh, axih, PyTuple_GET_ITEM(law, 0),
+                                  PyTuple_GET_ITEM(law, 1), PyTuple_GET_ITEM(law, 2),
+                                  PyTuple_GET_ITEM(law, 3), PyTuple_GET_ITEM(law, 4));
+    Py_DECREF(law);
+    return out;
+}
+
+static PyMethodDef UAVKernel_methods[] = {
+    {"law", (PyCFunction)(void (*)(void))UAVKernel_law, METH_FASTCALL,
+     "law(t, x, xi) -> (u, xi_dot, z, reference, status): PlanarUAVController.evaluate"},
+    {"held", (PyCFunction)(void (*)(void))UAVKernel_held, METH_FASTCALL,
+     "held(t, x, xi, h, stages, d, u, xi_dot) -> (x_h, xi_h, u, xi_dot, z, reference, status): "
+     "the closed loop h ahead (rk_floats), then the law there"},
+    {"set_gains", (PyCFunction)(void (*)(void))UAVKernel_set_gains, METH_FASTCALL,
+     "set_gains(gains8)"},
+    {"set_model", (PyCFunction)(void (*)(void))UAVKernel_set_model, METH_FASTCALL,
+     "set_model(m, J, g, u1_max, u2_max, clip): the prediction model"},
+    {"set_reference", (PyCFunction)(void (*)(void))UAVKernel_set_reference, METH_FASTCALL,
+     "set_reference(kind, figures, order): 1 circle, 2 figure eight, 3 line; 0 none"},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject UAVKernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "fblin_ros.laws._kernels.PlanarUAVKernel",
+    .tp_doc = "The planar UAV's snap law (56)-(57) and its predictive hold "
+              "(fblin_ros.laws.compiled)",
+    .tp_basicsize = sizeof(UAVKernel),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = UAVKernel_new,
+    .tp_dealloc = (destructor)UAVKernel_dealloc,
+    .tp_methods = UAVKernel_methods,
+};
+
 /* ---- the predictive hold's arithmetic (fblin_ros.laws.hold) --------------------------------- */
 /* Python's float % (numpy's remainder) */
 static inline double py_mod(double a, double b) {
@@ -1199,7 +1592,16 @@ PyMODINIT_FUNC PyInit__kernels(void) {
     Py_DECREF(np);
     as_float = Py_BuildValue("{ss}", "dtype", "float64");
     if (!np_empty || !np_contiguous || !as_float) return NULL;
-    if (PyType_Ready(&KernelType) < 0 || PyType_Ready(&UnicycleKernelType) < 0) return NULL;
+    if (PyType_Ready(&KernelType) < 0 || PyType_Ready(&UnicycleKernelType) < 0 ||
+        PyType_Ready(&UAVKernelType) < 0)
+        return NULL;
+    key_guard = PyUnicode_InternFromString("thrust_guard");
+    key_thrust_sat = PyUnicode_InternFromString("thrust_saturated");
+    key_torque_sat = PyUnicode_InternFromString("torque_saturated");
+    key_inverted = PyUnicode_InternFromString("inverted");
+    key_xi1 = PyUnicode_InternFromString("xi1");
+    if (!key_guard || !key_thrust_sat || !key_torque_sat || !key_inverted || !key_xi1)
+        return NULL;
     PyObject *m = PyModule_Create(&module);
     if (!m) return NULL;
     Py_INCREF(&KernelType);
@@ -1211,6 +1613,12 @@ PyMODINIT_FUNC PyInit__kernels(void) {
     Py_INCREF(&UnicycleKernelType);
     if (PyModule_AddObject(m, "UnicycleKernel", (PyObject *)&UnicycleKernelType) < 0) {
         Py_DECREF(&UnicycleKernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&UAVKernelType);
+    if (PyModule_AddObject(m, "PlanarUAVKernel", (PyObject *)&UAVKernelType) < 0) {
+        Py_DECREF(&UAVKernelType);
         Py_DECREF(m);
         return NULL;
     }

@@ -24,7 +24,10 @@ The unicycle's kernel (:func:`unicycle_kernel`) is the twin, bit for bit, of
 the singularity and its limits, the planar reference (:class:`~fblin_ros.references.planar.
 Circle`, ``FigureEight``, ``StraightLine``; any other is evaluated by the Python twin), and
 the predictive hold's Runge–Kutta prediction through the law (``rk_floats``) and the law at
-the predicted state, in one call.
+the predicted state, in one call. The planar UAV's (:func:`planar_uav_kernel`) is the same for
+:class:`~fblin_ros.laws.planar_uav.PlanarUAVController`: the snap law (56)–(57) with its thrust
+guard, the reference's derivatives up to its order, the status, and the prediction through
+(48)–(49) under the model's actuator limits.
 """
 from __future__ import annotations
 
@@ -157,22 +160,51 @@ def unicycle_kernel(gains, kd_bar: float, limits) -> tuple[object | None, str]:
     return kernel, ""
 
 
-def unicycle_reference(kernel, reference, origin: float) -> bool:
-    """Give ``kernel`` ``reference`` (its time ``t − origin``) when the kernel evaluates it —
-    a :class:`~fblin_ros.references.planar.Circle`, ``FigureEight`` or ``StraightLine`` (True)
-    — else no reference (False: the controller runs its Python twin)."""
+def planar_figures(reference) -> tuple[int, tuple[float, ...]]:
+    """``(kind, figures)`` of a planar reference the kernels evaluate — 1 a
+    :class:`~fblin_ros.references.planar.Circle` ``(cx, cy, radius, omega, phase)``, 2 a
+    ``FigureEight`` ``(cx, cy, a, b, omega, phase)``, 3 a ``StraightLine`` ``(x0, y0, vx, vy)``
+    — or ``(0, ())`` for any other (a subclass too: it may evaluate itself differently)."""
     from fblin_ros.references.planar import Circle, FigureEight, StraightLine
 
-    kind = type(reference)
+    kind, r = type(reference), reference
     if kind is Circle:
-        r = reference
-        kernel.set_reference(1, (*r.center, r.radius, r.omega, r.phase), origin)
-    elif kind is FigureEight:
-        r = reference
-        kernel.set_reference(2, (*r.center, r.a, r.b, r.omega, r.phase), origin)
-    elif kind is StraightLine:
-        kernel.set_reference(3, (*reference.start, *reference.velocity), origin)
-    else:
-        kernel.set_reference(0, (), origin)
-        return False
-    return True
+        return 1, (*r.center, r.radius, r.omega, r.phase)
+    if kind is FigureEight:
+        return 2, (*r.center, r.a, r.b, r.omega, r.phase)
+    if kind is StraightLine:
+        return 3, (*r.start, *r.velocity)
+    return 0, ()
+
+
+def unicycle_reference(kernel, reference, origin: float) -> bool:
+    """Give ``kernel`` ``reference`` (its time ``t − origin``) when the kernel evaluates it
+    (:func:`planar_figures`; True), else no reference (False: the controller runs its Python
+    twin)."""
+    kind, figures = planar_figures(reference)
+    kernel.set_reference(kind, figures, origin)
+    return kind != 0
+
+
+def planar_uav_kernel(controller) -> tuple[object | None, str]:
+    """``(kernel, "")`` — the compiled snap law of a
+    :class:`~fblin_ros.laws.planar_uav.PlanarUAVController` with its gains, model, thrust guard
+    and limits as they are now — or ``(None, why not)``; its reference is given by
+    :func:`planar_uav_reference`, its prediction model by ``set_model``."""
+    if _kernel is None:
+        return None, UNAVAILABLE
+    p = controller.params
+    kernel = _kernel.PlanarUAVKernel(controller._k, p.m, p.J, p.g, controller.thrust_min,
+                                     p.u1_max, p.u2_max)
+    return kernel, ""
+
+
+def planar_uav_reference(kernel, reference) -> bool:
+    """Give ``kernel`` ``reference`` (rows up to its ``order``) when the kernel evaluates it
+    (:func:`planar_figures`; True), else no reference (False: the Python twin runs)."""
+    kind, figures = planar_figures(reference)
+    order = int(reference.order)
+    if order > 32:  # the kernel's bound on the rows it returns
+        kind, figures = 0, ()
+    kernel.set_reference(kind, figures, max(4, min(order, 32)))
+    return kind != 0

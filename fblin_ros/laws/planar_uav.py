@@ -211,24 +211,63 @@ class PlanarUAVController(ThrustExtension, Controller):
     is active. ``status`` holds ``thrust_guard`` (``ξ1 ≤ thrust_min``), ``thrust_saturated``
     (``u1`` outside ``[0, u1_max]``), ``torque_saturated`` (``|u2| > u2_max``), ``inverted``
     (``|x3| > π/2`` mod 2π: the vehicle flipped to follow the reference) and ``xi1`` [N].
+
+    ``compiled`` (default: where the extension is built) runs the law, its reference and the
+    predictive hold's prediction in the compiled kernel
+    (:func:`fblin_ros.laws.compiled.planar_uav_kernel`), the twin bit for bit of the float code
+    here, which still runs for a reference the kernel does not evaluate (minimum snap) and with
+    ``compiled=False``; ``True`` raises ``ValueError`` where the extension is not built.
+    ``compiled_reason`` says which runs.
     """
 
     n_xi = 2
 
     def __init__(self, params: PlanarUAVParams, gains: ChainGains, reference, *,
-                 thrust_min: float | None = None, hold: HoldConfig | str = HoldConfig()) -> None:
+                 thrust_min: float | None = None, hold: HoldConfig | str = HoldConfig(),
+                 compiled: bool | None = None) -> None:
         super().__init__()
         tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
         if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
             raise ValueError(f"thrust_min must lie in (0, u1_max = {params.u1_max:g}) N, got {tmin}")
         self.params = params
         self.thrust_min = tmin
+        self._kernel = None
+        self._compiled = False  # the kernel evaluates this reference
         self.set_gains(gains)
         self.reference = None
         #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
         self.reference_report: FeasibilityReport | None = None
         self.set_reference(reference)
+        if compiled is False:
+            self.compiled_reason = "float law: compiled=False"
+        else:
+            self._build_kernel()
+            if compiled and self._kernel is None:
+                raise ValueError(f"compiled=True, but {self.compiled_reason}")
         self.configure_hold(hold)
+
+    def _build_kernel(self) -> None:
+        from fblin_ros.laws.compiled import planar_uav_kernel, planar_uav_reference
+
+        self._kernel, why = planar_uav_kernel(self)
+        self._kernel_model = None  # the prediction model the kernel has (closed_loop_held)
+        self.compiled_reason = "compiled kernel" if self._kernel else f"float law: {why}"
+        if self._kernel is not None:
+            self._compiled = planar_uav_reference(self._kernel, self.reference)
+
+    def __getstate__(self) -> dict:
+        """Picklable and deep-copyable: the kernel (a C object) is rebuilt by
+        :meth:`__setstate__`."""
+        state = dict(self.__dict__)
+        if state.get("_kernel") is not None:
+            state["_kernel"] = True
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if state.get("_kernel") is True:
+            self._compiled = False
+            self._build_kernel()
 
     def prediction_model(self) -> PlanarUAV:
         """(48)–(49) with the controller's ``m``, ``J``, ``g`` and actuator limits."""
@@ -242,6 +281,8 @@ class PlanarUAVController(ThrustExtension, Controller):
         self.gains = gains
         self._k = tuple(float(v) for v in gains.k.reshape(-1))
         self._A = gains.closed_loop_matrix()
+        if self._kernel is not None:
+            self._kernel.set_gains(self._k)
 
     def set_reference(self, reference, *, check: tuple[float, float] | None = None,
                       refuse_infeasible: bool = True) -> FeasibilityReport | None:
@@ -266,6 +307,10 @@ class PlanarUAVController(ThrustExtension, Controller):
                 raise InfeasibleReference(report)
         self.reference = reference
         self.reference_report = report
+        if self._kernel is not None:
+            from fblin_ros.laws.compiled import planar_uav_reference
+
+            self._compiled = planar_uav_reference(self._kernel, reference)
         return report
 
     def safe_command(self, mode: str = "hover") -> np.ndarray:
@@ -302,6 +347,14 @@ class PlanarUAVController(ThrustExtension, Controller):
             return None
         model = pred.model
         mp = model.params
+        if self._compiled:  # the compiled twin of the lines below
+            kernel = self._kernel
+            if self._kernel_model is not model:
+                kernel.set_model(mp.m, mp.J, mp.g, mp.u1_max, mp.u2_max, model.limits)
+                self._kernel_model = model
+            x_h, xi_h, u, xi_dot, z, ref, status = kernel.held(
+                t, x, self.xi, h, pred.stages, disturbance, ev.u, ev.xi_dot)
+            return x_h, Evaluation(u, xi_dot, z, ref, status)
         inv_m, inv_J, g = 1.0 / mp.m, 1.0 / mp.J, mp.g  # as PlanarUAV computes them
         clip, u1_max, u2_max = model.limits, mp.u1_max, mp.u2_max
         d = None if disturbance is None else np.asarray(disturbance, dtype=float).tolist()
@@ -329,6 +382,8 @@ class PlanarUAVController(ThrustExtension, Controller):
         return x_h, self.evaluate(t + h, x_h, self.constrain_compensator(np.array(xi_h)))
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
+        if self._compiled:  # the compiled twin of the lines below
+            return Evaluation(*self._kernel.law(t, x, xi))
         ref = self.reference.derivatives(t)
         p = self.params
         u1, u2, d1, d2, z, guard = planar_uav_dfl_scalar(

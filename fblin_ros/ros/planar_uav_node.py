@@ -118,7 +118,8 @@ class PlanarUAVNode(ControllerNode):
         self.get_logger().info(
             f"planar UAV DFL: {p['reference.type']} reference, thrust {report.thrust_range[0]:.3g}"
             f"..{report.thrust_range[1]:.3g} N needed; closed-loop eigenvalues "
-            f"{np.round(np.unique(self.controller.gains.eigenvalues()), 4).tolist()}")
+            f"{np.round(np.unique(self.controller.gains.eigenvalues()), 4).tolist()}; "
+            f"{self.controller.compiled_reason}")
 
     # -- parameters ---------------------------------------------------------------------------
     def gains_from(self, values: dict):
