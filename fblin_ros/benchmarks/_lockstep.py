@@ -2,7 +2,10 @@
 
 A probe subscribes to the sim's odometry while ``<loop>_sim`` (lockstep, 1 kHz) runs against a
 controller in another process; the wall-clock interval between consecutive odometry messages is one
-sim → controller → sim round trip (and one RK4 step). The baseline controller is a bare rclpy echo
+sim → controller → sim round trip (and one RK4 step). The probe takes the odometry's bytes on an
+EventsExecutor (~50 µs of CPU a step): on a 2-core machine the loop's three processes share the
+cores, and a probe that deserializes every message on a SingleThreadedExecutor (~170 µs a step,
+the probe until 2026-12-24) slows the loop it times, the controller's runs more than the echo's. The baseline controller is a bare rclpy echo
 (:func:`echo_main`) that answers each odometry message with a fixed command, spun like our nodes.
 """
 from __future__ import annotations
@@ -102,35 +105,52 @@ def private_domain():
                 os.environ[k] = v
 
 
+#: the probes :func:`lockstep_intervals` can watch the loop with: ``events-raw`` (the default)
+#: takes each odometry's bytes on an EventsExecutor, as our nodes spin; ``single`` deserializes
+#: it on a SingleThreadedExecutor (the probe before 2026-12-24: ~170 µs of CPU per step on this
+#: 2-core VM, three times what the loop's controller spends, so it slowed the loop it timed)
+PROBES = ("events-raw", "single")
+
+
 def lockstep_intervals(loop: str, controller_cmd: list[str], steps: int, env: dict,
-                       sim_prefix: tuple[str, ...] = ()) -> np.ndarray:
+                       sim_prefix: tuple[str, ...] = (), probe: str = PROBES[0],
+                       cpu: list[float] | None = None) -> np.ndarray:
     """Wall-clock intervals [s] between consecutive odometry messages of a ``steps``-step
-    lockstep run of ``<loop>_sim`` at 1 kHz against ``controller_cmd``, warm-up tenth dropped.
-    ``sim_prefix`` goes before the sim's command (``chrt -f 50``)."""
+    lockstep run of ``<loop>_sim`` at 1 kHz against ``controller_cmd``, warm-up tenth dropped,
+    as ``probe`` (:data:`PROBES`) sees them; ``cpu`` gets the probe process's CPU time per step
+    [µs] appended. ``sim_prefix`` goes before the sim's command (``chrt -f 50``)."""
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental.events_executor import EventsExecutor
 
     from fblin_ros.ros.qos import CONTROL_QOS
 
+    if probe not in PROBES:
+        raise ValueError(f"probe must be one of {list(PROBES)}, got {probe!r}")
     sim_cmd = [*sim_prefix, str(BIN / f"{loop}_sim"), "--ros-args", "-p", "publish_period:=0.001",
                "-p", "dt:=0.001", "-p", f"duration:={steps / 1000.0}",
                "-p", "wait_for_subscribers:=2", *LOOPS[loop][3]]
     ctx = Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node(f"{loop}_bench_probe", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
+    raw = probe == "events-raw"
+    ex = (EventsExecutor if raw else SingleThreadedExecutor)(context=ctx)
     ex.add_node(node)
     arrivals: list[float] = []
     node.create_subscription(Odometry, topics.ODOM,
-                             lambda m: arrivals.append(time.perf_counter()), CONTROL_QOS)
+                             lambda m: arrivals.append(time.perf_counter()), CONTROL_QOS,
+                             raw=raw)
+    cpu0 = time.process_time()
     children = [subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL) for cmd in (controller_cmd, sim_cmd)]
     try:
         deadline = time.monotonic() + 120.0
         while children[1].poll() is None and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.01)
+        if cpu is not None:
+            cpu.append((time.process_time() - cpu0) / max(1, len(arrivals)) * 1e6)
         t_end = time.monotonic() + 0.5
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.01)
@@ -238,13 +258,17 @@ def timed_main(loop: str, out: str, args: list[str]) -> int:
 
 
 def _ratio_rounds(loop: str, ctl_cmd: list[str], steps: int, env: dict, rounds: int,
-                  prefix: tuple[str, ...] = ()) -> dict[str, np.ndarray] | None:
+                  prefix: tuple[str, ...] = (), probe: str = PROBES[0]
+                  ) -> dict[str, np.ndarray] | None:
     """p50 and p99 [µs] of ``rounds`` interleaved echo / controller runs (None if one did not
-    run), every process of the loop (sim, echo or controller) started with ``prefix``."""
-    out: dict[str, list[float]] = {"echo50": [], "ctl50": [], "echo99": [], "ctl99": []}
+    run), every process of the loop (sim, echo or controller) started with ``prefix``, and the
+    probe's CPU per step [µs] (``cpu``)."""
+    out: dict[str, list[float]] = {"echo50": [], "ctl50": [], "echo99": [], "ctl99": [],
+                                   "cpu": []}
     for _ in range(rounds):
         for k, cmd in (("echo", echo_command(loop, "latest")), ("ctl", ctl_cmd)):
-            iv = lockstep_intervals(loop, [*prefix, *cmd], steps, env, sim_prefix=prefix)
+            iv = lockstep_intervals(loop, [*prefix, *cmd], steps, env, sim_prefix=prefix,
+                                    probe=probe, cpu=out["cpu"])
             if len(iv) < 100:
                 return None
             a, b = np.percentile(iv, [50, 99]) * 1e6
@@ -254,12 +278,13 @@ def _ratio_rounds(loop: str, ctl_cmd: list[str], steps: int, env: dict, rounds: 
 
 
 def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
-                  rounds: int = 3, priority: int = 50) -> list:
+                  rounds: int = 5, priority: int = 50) -> list:
     """The lockstep figures of ``loop`` against the bare echo: ``rounds`` interleaved runs of
     each (the machine's load moves the echo itself by ±15 % between runs), the p50 ratio
-    taken within each round and its median reported; then one run of the controller with
-    stage timers (:func:`timed_main`) for the in-loop breakdown. Where this process may use
-    SCHED_FIFO the rounds are repeated with sim, echo, controller and probe at ``priority``."""
+    taken within each round and its median reported; three rounds more with the earlier probe
+    (:data:`PROBES`) for comparison; then one run of the controller with stage timers
+    (:func:`timed_main`) for the in-loop breakdown. Where this process may use SCHED_FIFO the
+    rounds are repeated with sim, echo, controller and probe at ``priority``."""
     import json
     import tempfile
 
@@ -275,6 +300,8 @@ def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
         if r is None:
             return [Row(f"{label} lockstep over DDS", float("nan"), "steps/s",
                         note="the loop did not run")]
+        # the probe before 2026-12-24, for comparison: the figures of earlier README tables
+        r_single = _ratio_rounds(loop, ctl_cmd, steps, env, 3, probe="single")
         rf = None
         if fifo:  # the probe too: at normal priority it is starved and sees bursts
             set_realtime_priority(priority)
@@ -295,6 +322,15 @@ def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
             rows.append(Row(f"{label} lockstep at SCHED_FIFO: not measured", 0.0, "",
                             note="this process may not use SCHED_FIFO"))
             continue
+        if not where and r_single is not None:
+            rows.append(Row(
+                f"{label} lockstep p50, controller / echo, the earlier probe (deserializing on "
+                "a SingleThreadedExecutor)",
+                float(np.median(r_single["ctl50"] / r_single["echo50"])), "×",
+                note=f"its CPU {np.median(r_single['cpu']):.0f} µs per step, the probe's now "
+                     f"{np.median(x['cpu']):.0f} µs; controller "
+                     f"{np.median(r_single['ctl50']):.0f} µs, echo "
+                     f"{np.median(r_single['echo50']):.0f} µs"))
         r50 = float(np.median(x["ctl50"] / x["echo50"]))
         r99 = float(np.median(x["ctl99"] / x["echo99"]))
         e50 = x["echo50"]
