@@ -214,10 +214,11 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=(),
 
 
 def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, ...] = (),
-                realtime_priority: int = 0):
+                realtime_priority: int = 0, cpus: tuple[int, int] | None = None):
     """Round trips of ``kind`` (controller or echo) ``where`` (one or two processes); with
     ``realtime_priority`` the responder and this process (the ping and its DDS threads) run at
-    SCHED_FIFO, as a robot's loop."""
+    SCHED_FIFO, as a robot's loop; with ``cpus`` (two processes) the ping and its DDS threads
+    run on ``cpus[0]``, the responder on ``cpus[1]`` (each process on its own core)."""
     import rclpy
     from rclpy.context import Context
 
@@ -237,9 +238,13 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
     ctx = Context()
     proc = None
     if where == "two processes":
+        affinity = os.sched_getaffinity(0)
+        if cpus is not None:  # before init: the context's DDS threads inherit it
+            os.sched_setaffinity(0, {cpus[0]})
         rclpy.init(context=ctx, domain_id=dom)
-        proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *params], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        pin = ("taskset", "-c", str(cpus[1])) if cpus is not None else ()
+        proc = subprocess.Popen([*pin, sys.executable, "-m", module, "--ros-args", *params],
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             if realtime_priority:
                 set_realtime_priority(realtime_priority)
@@ -249,6 +254,7 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
             proc.send_signal(2)
             proc.wait(10)
             rclpy.try_shutdown(context=ctx)
+            os.sched_setaffinity(0, affinity)
     else:
         rclpy.init(context=ctx, domain_id=dom, args=["bench", "--ros-args", *params])
         if kind == "controller":
@@ -327,7 +333,51 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
         rows += [Row(f"DDS round trip, {where}: {name} p50", med[name], "µs",
                      note=f"the bare echo {med['echo']:.0f} µs, in the same rounds")
                  for name, _, _ in these if name.startswith("echo, ")]
-    return rows + dds_fifo_rows(rounds, duration)
+    return rows + dds_pinned_rows(rounds + 2, duration) + dds_fifo_rows(rounds, duration)
+
+
+def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
+    """Echo, controller and the zoh controller, two processes, the ping on one core and the
+    responder on another (``taskset``), at normal priority: where the scheduler moves them the
+    echo's own p50 moves by half between rounds (the ratios above span ±25 %); pinned, the
+    rounds agree to a few per cent. None when this process has fewer than two CPUs."""
+    import gc
+    import shutil
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2 or shutil.which("taskset") is None:
+        return [Row("DDS round trip, two processes on their own cores: not measured", 0.0, "",
+                    note="fewer than two CPUs, or no taskset")]
+    pair = (cpus[0], cpus[1])
+    kinds = (("echo", "echo", ()), ("controller", "controller", ()),
+             ("zoh hold", "controller", ("-p", "hold:=zoh")))
+    p50s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
+    p99s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
+    for _ in range(rounds):
+        for name, kind, extra in kinds:
+            gc.collect()
+            gc.freeze()
+            rtts, _missed, _sent = _round_trip(kind, "two processes", duration, extra, cpus=pair)
+            gc.unfreeze()
+            p50s[name].append(np.percentile(rtts, 50) * 1e6)
+            p99s[name].append(np.percentile(rtts, 99) * 1e6)
+    e50, e99 = np.array(p50s["echo"]), np.array(p99s["echo"])
+    r50 = np.array(p50s["controller"]) / e50
+    rz = np.array(p50s["zoh hold"]) / e50
+    r99 = np.array(p99s["controller"]) / e99
+    where = f"two processes on cores {pair[0]} and {pair[1]}"
+    return [
+        Row(f"DDS round trip, {where}: controller / echo (p50)", float(np.median(r50)), "×",
+            target=1.10, note=f"median of {rounds} interleaved rounds' ratios (range "
+                              f"{r50.min():.2f}-{r50.max():.2f}); controller "
+                              f"{np.median(p50s['controller']):.0f} µs, echo "
+                              f"{np.median(e50):.0f} µs ({e50.min():.0f}-{e50.max():.0f})"),
+        Row(f"DDS round trip, {where}: controller / echo (p99)", float(np.median(r99)), "×",
+            target=1.25, note=f"controller {np.median(p99s['controller']):.0f} µs, echo "
+                              f"{np.median(e99):.0f} µs"),
+        Row(f"DDS round trip, {where}: zoh controller / echo (p50)", float(np.median(rz)), "×",
+            note=f"range {rz.min():.2f}-{rz.max():.2f}"),
+    ]
 
 
 def dds_fifo_rows(rounds: int = 3, duration: float = 1.5, priority: int = 50) -> list[Row]:
