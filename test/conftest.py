@@ -177,3 +177,58 @@ def assert_float_hold_is_the_numpy_twin(ctl, t: float, x, h: float, disturbance)
     assert np.array_equal(held.u, twin.u) and np.array_equal(held.xi_dot, twin.xi_dot)
     assert held.status == twin.status
     return ev
+
+
+def assert_same_evaluations(pairs, shape=None) -> set[str]:
+    """Each ``(a, b)`` of ``pairs`` the same Evaluation bit for bit (a compiled law and its
+    twin): ``u``, ``ξ̇``, error, reference (of ``shape`` if given) and status; returns the
+    status flags that were on."""
+    import numpy as np
+
+    on: set[str] = set()
+    for a, b in pairs:
+        for field in ("u", "xi_dot", "error", "reference"):
+            assert np.array_equal(getattr(a, field), getattr(b, field)), field
+        assert a.status == b.status
+        if shape is not None:
+            assert a.reference.shape == shape
+        on |= {name for name, value in a.status.items() if value is True}
+    return on
+
+
+def assert_held_twins(pair, t: float, x, xi, h: float, disturbance, shape=None) -> set[str]:
+    """A compiled controller and its twin (``pair``) at ``(t, x, ξ)``: the law and the
+    predictive hold's ``closed_loop_held`` ``h`` ahead with ``disturbance``, the same bit for bit
+    (:func:`assert_same_evaluations`); returns the status flags that were on."""
+    import numpy as np
+
+    out = []
+    for c in pair:
+        c.xi = np.array(xi, dtype=float)
+        ev = c.evaluate(t, x, c.xi)
+        out.append((ev, *c.closed_loop_held(t, x, ev, h, disturbance)))
+    (ev_a, xa, ha), (ev_b, xb, hb) = out
+    assert np.array_equal(xa, xb)
+    return assert_same_evaluations(((ev_a, ev_b), (ha, hb)), shape)
+
+
+def assert_copies_follow(ctl, x, step, n: int = 20) -> None:
+    """``n`` updates of ``ctl`` from ``x`` (``step(x, u)``: the plant's next state), then a deep
+    copy and a pickled copy mid-run: each holds its own compiled kernel and gives the
+    original's commands and status for ``n`` updates more."""
+    import copy
+    import pickle
+
+    import numpy as np
+
+    for k in range(n):
+        x = step(x, ctl.update(k * 1e-3, x).u)
+    copies = [copy.deepcopy(ctl), pickle.loads(pickle.dumps(ctl))]
+    for twin in copies:
+        assert twin._compiled and twin._kernel is not ctl._kernel
+    for k in range(n, 2 * n):
+        expect = ctl.update(k * 1e-3, x)
+        for twin in copies:
+            got = twin.update(k * 1e-3, x)
+            assert np.array_equal(got.u, expect.u) and got.status == expect.status
+        x = step(x, expect.u)

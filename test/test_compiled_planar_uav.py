@@ -6,12 +6,10 @@ prediction model of its own, after the setters, across a copy; minimum snap runs
 input is a clear error."""
 from __future__ import annotations
 
-import copy
-import pickle
-
 import numpy as np
 import pytest
 
+from conftest import assert_copies_follow, assert_held_twins
 from fblin_ros.laws.compiled import UNAVAILABLE
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.planar_uav import PlanarUAVController, planar_uav_gains
@@ -80,19 +78,7 @@ def test_the_held_prediction_is_the_float_twins_with_a_correction(stages):
         xi = np.array([rng.uniform(-1.0, 25.0), rng.normal() * 5.0])
         d = rng.normal(size=6) * 0.1 if rng.random() < 0.7 else None
         h = float(rng.uniform(1e-4, 5e-3))
-        out = []
-        for c in (ctl, twin):
-            c.xi = xi.copy()
-            ev = c.evaluate(t, x, xi)
-            out.append((ev, *c.closed_loop_held(t, x, ev, h, d)))
-        (ev_a, xa, ha), (ev_b, xb, hb) = out
-        for a, b in ((ev_a, ev_b), (ha, hb)):
-            for field in ("u", "xi_dot", "error", "reference"):
-                assert np.array_equal(getattr(a, field), getattr(b, field)), field
-            assert a.status == b.status
-            assert a.reference.shape == (7, 2)
-            seen |= {name for name, on in a.status.items() if on is True}
-        assert np.array_equal(xa, xb)
+        seen |= assert_held_twins((ctl, twin), t, x, xi, h, d, shape=(7, 2))
     assert {"thrust_guard", "thrust_saturated", "torque_saturated", "inverted"} <= seen
 
 
@@ -140,18 +126,7 @@ def test_a_compiled_controller_copies_and_pickles():
     x = ctl.feedforward(0.0).x + OFFSET
     ctl.reset(0.0, x)
     plant = PlanarUAV(P)
-    for k in range(20):
-        u = ctl.update(k * 1e-3, x).u
-        x = x + 1e-3 * plant.dynamics(0.0, x, u)
-    twins = [copy.deepcopy(ctl), pickle.loads(pickle.dumps(ctl))]
-    for twin in twins:
-        assert twin._compiled and twin._kernel is not ctl._kernel
-    for k in range(20, 40):
-        expect = ctl.update(k * 1e-3, x)
-        for twin in twins:
-            got = twin.update(k * 1e-3, x)
-            assert np.array_equal(got.u, expect.u) and got.status == expect.status
-        x = x + 1e-3 * plant.dynamics(0.0, x, expect.u)
+    assert_copies_follow(ctl, x, lambda x, u: x + 1e-3 * plant.dynamics(0.0, x, u))
 
 
 def test_the_compiled_law_parameter_reaches_the_controller():

@@ -5,12 +5,10 @@ prediction with a model correction, after the controller's setters, across a cop
 references it does not evaluate run the twin; bad input is a clear error."""
 from __future__ import annotations
 
-import copy
-import pickle
-
 import numpy as np
 import pytest
 
+from conftest import assert_copies_follow, assert_held_twins
 from fblin_ros.laws.compiled import UNAVAILABLE, unicycle_kernel
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.unicycle import (DEFAULT_POLES, UnicycleController, UnicycleGains,
@@ -98,19 +96,7 @@ def test_the_held_prediction_is_the_float_twins_with_a_correction(stages, limits
         xi = np.array([rng.uniform(-0.8, 0.8)])
         d = rng.normal(size=3) * 0.1 if rng.random() < 0.7 else None
         h = float(rng.uniform(1e-4, 5e-3))
-        out = []
-        for c in (ctl, twin):
-            c.xi = xi.copy()
-            ev = c.evaluate(t, x, xi)
-            out.append((ev, *c.closed_loop_held(t, x, ev, h, d)))
-        (ev_a, xa, ha), (ev_b, xb, hb) = out
-        for a, b in ((ev_a, ev_b), (ha, hb)):
-            for field in ("u", "xi_dot", "error", "reference"):
-                assert np.array_equal(getattr(a, field), getattr(b, field)), field
-            assert a.status == b.status
-            assert a.reference.shape == (3, 2)
-            seen |= {name for name, on in a.status.items() if on}
-        assert np.array_equal(xa, xb)
+        seen |= assert_held_twins((ctl, twin), t, x, xi, h, d, shape=(3, 2))
     assert "xi_at_bound" in seen
     if limits != "default":
         assert {"speed_limited", "saturated"} <= seen
@@ -165,18 +151,7 @@ def test_a_compiled_controller_copies_and_pickles():
     commands from there on."""
     ctl = UnicycleController(REFERENCES["figure_eight"], GAINS, hold="predictive")
     ctl.reset(0.0, X0)
-    x = X0.copy()
-    for k in range(20):
-        x = Unicycle.exact_step(x, ctl.update(k * 1e-3, x).u, 1e-3)
-    twins = [copy.deepcopy(ctl), pickle.loads(pickle.dumps(ctl))]
-    for twin in twins:
-        assert twin._compiled and twin._kernel is not ctl._kernel
-    for k in range(20, 40):
-        expect = ctl.update(k * 1e-3, x)
-        for twin in twins:
-            got = twin.update(k * 1e-3, x)
-            assert np.array_equal(got.u, expect.u) and got.status == expect.status
-        x = Unicycle.exact_step(x, expect.u, 1e-3)
+    assert_copies_follow(ctl, X0.copy(), lambda x, u: Unicycle.exact_step(x, u, 1e-3))
 
 
 def test_the_compiled_law_parameter_reaches_the_controller():

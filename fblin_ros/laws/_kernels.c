@@ -749,6 +749,56 @@ static PyTypeObject KernelType = {
     .tp_getset = Kernel_getset,
 };
 
+/* ---- rk_floats (fblin_ros.laws.hold), the mobile kernels' prediction ---------------------- */
+#define RK_MAX 8 /* the most states or compensator values a kernel predicts */
+
+/* (ẋ, ξ̇) of a closed loop at (t, x, ξ), with the model correction d (NULL: none) */
+typedef void (*rk_stage)(const void *kernel, double t, const double *x, const double *xi,
+                         const double *d, double *dx, double *m);
+
+/* one step of `stages` (1, 2, 4) Runge-Kutta stages over h from the first stage's rates
+ * (k1, m1): rk_floats' operations in its order, so its bits */
+static void rk_step(const void *kernel, rk_stage stage, int nx, int nxi, double t,
+                    const double *x, const double *xi, double h, int stages, const double *d,
+                    const double *k1, const double *m1, double *xh, double *xih) {
+    double k2[RK_MAX], k3[RK_MAX], k4[RK_MAX], m2[RK_MAX], m3[RK_MAX], m4[RK_MAX];
+    double xs[RK_MAX], xis[RK_MAX];
+    if (stages == 1) {
+        for (int i = 0; i < nx; i++) xh[i] = x[i] + h * k1[i];
+        for (int i = 0; i < nxi; i++) xih[i] = xi[i] + h * m1[i];
+        return;
+    }
+    const double h2 = 0.5 * h;
+    for (int i = 0; i < nx; i++) xs[i] = x[i] + h2 * k1[i];
+    for (int i = 0; i < nxi; i++) xis[i] = xi[i] + h2 * m1[i];
+    stage(kernel, t + h2, xs, xis, d, k2, m2);
+    if (stages == 2) {
+        for (int i = 0; i < nx; i++) xh[i] = x[i] + h * k2[i];
+        for (int i = 0; i < nxi; i++) xih[i] = xi[i] + h * m2[i];
+        return;
+    }
+    for (int i = 0; i < nx; i++) xs[i] = x[i] + h2 * k2[i];
+    for (int i = 0; i < nxi; i++) xis[i] = xi[i] + h2 * m2[i];
+    stage(kernel, t + h2, xs, xis, d, k3, m3);
+    for (int i = 0; i < nx; i++) xs[i] = x[i] + h * k3[i];
+    for (int i = 0; i < nxi; i++) xis[i] = xi[i] + h * m3[i];
+    stage(kernel, t + h, xs, xis, d, k4, m4);
+    const double s = h / 6.0;
+    for (int i = 0; i < nx; i++) xh[i] = x[i] + s * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    for (int i = 0; i < nxi; i++) xih[i] = xi[i] + s * (m1[i] + 2.0 * (m2[i] + m3[i]) + m4[i]);
+}
+
+/* the "stages must be 1, 2 or 4" check of a held() call: the count, or -1 with an error */
+static long rk_stages(PyObject *arg) {
+    const long stages = PyLong_AsLong(arg);
+    if (stages == -1 && PyErr_Occurred()) return -1;
+    if (stages != 1 && stages != 2 && stages != 4) {
+        PyErr_Format(PyExc_ValueError, "stages must be 1, 2 or 4, got %ld", stages);
+        return -1;
+    }
+    return stages;
+}
+
 /* ---- the unicycle's dynamic feedback linearization (fblin_ros.laws.unicycle) ---------------- */
 /* UnicycleKernel: the twin, the same operations in the same order (so the same bits), of
  * UnicycleController._law — (45)-(47) with rules 2-4 on floats — with its planar reference
@@ -972,12 +1022,12 @@ static void unicycle_rate(const double *x, double u1, double u2, const double *d
         for (int i = 0; i < 3; i++) dx[i] = dx[i] + d[i];
 }
 
-static void unicycle_stage(const UnicycleKernel *k, double t, const double *x, double xi,
+static void unicycle_stage(const void *kernel, double t, const double *x, const double *xi,
                            const double *d, double *dx, double *m) {
     UnicycleLaw o;
-    unicycle_law(k, t, x[0], x[1], x[2], xi, &o);
+    unicycle_law(kernel, t, x[0], x[1], x[2], xi[0], &o);
     unicycle_rate(x, o.u1, o.u2, d, dx);
-    *m = o.xi_dot;
+    m[0] = o.xi_dot;
 }
 
 /* held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot) -> (x_h, xi_h, u, xi_dot, error,
@@ -993,40 +1043,16 @@ static PyObject *UnicycleKernel_held(UnicycleKernel *k, PyObject *const *args,
     double v[6], w[3], dd[3], *d = NULL;
     if (floats_of(args, 6, v) != 0 || floats_of(args + 8, 3, w) != 0 || !unicycle_ready(k))
         return NULL;
-    const long stages = PyLong_AsLong(args[6]);
-    if (stages == -1 && PyErr_Occurred()) return NULL;
-    if (stages != 1 && stages != 2 && stages != 4) {
-        PyErr_Format(PyExc_ValueError, "stages must be 1, 2 or 4, got %ld", stages);
-        return NULL;
-    }
+    const long stages = rk_stages(args[6]);
+    if (stages < 0) return NULL;
     if (args[7] != Py_None) {
         if (copy_values(args[7], dd, 3, "d (the model correction)") != 0) return NULL;
         d = dd;
     }
-    const double t = v[0], x[3] = {v[1], v[2], v[3]}, xi = v[4], h = v[5];
-    double k1[3], k2[3], k3[3], k4[3], m1 = w[2], m2, m3, m4, xs[3], xh[3], xih;
+    const double t = v[0], x[3] = {v[1], v[2], v[3]}, xi = v[4], h = v[5], m1 = w[2];
+    double k1[3], xh[3], xih;
     unicycle_rate(x, w[0], w[1], d, k1);
-    if (stages == 1) {
-        for (int i = 0; i < 3; i++) xh[i] = x[i] + h * k1[i];
-        xih = xi + h * m1;
-    } else {
-        const double h2 = 0.5 * h;
-        for (int i = 0; i < 3; i++) xs[i] = x[i] + h2 * k1[i];
-        unicycle_stage(k, t + h2, xs, xi + h2 * m1, d, k2, &m2);
-        if (stages == 2) {
-            for (int i = 0; i < 3; i++) xh[i] = x[i] + h * k2[i];
-            xih = xi + h * m2;
-        } else {
-            for (int i = 0; i < 3; i++) xs[i] = x[i] + h2 * k2[i];
-            unicycle_stage(k, t + h2, xs, xi + h2 * m2, d, k3, &m3);
-            for (int i = 0; i < 3; i++) xs[i] = x[i] + h * k3[i];
-            unicycle_stage(k, t + h, xs, xi + h * m3, d, k4, &m4);
-            const double s = h / 6.0;
-            for (int i = 0; i < 3; i++)
-                xh[i] = x[i] + s * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-            xih = xi + s * (m1 + 2.0 * (m2 + m3) + m4);
-        }
-    }
+    rk_step(k, unicycle_stage, 3, 1, t, x, &xi, h, (int)stages, d, k1, &m1, xh, &xih);
     /* _clamp: σ min(max(σ ξ, ξ_min), max_speed), as Python's max and min pick */
     double sx = k->sigma * xih;
     if (k->xi_lo > sx) sx = k->xi_lo;
@@ -1344,8 +1370,9 @@ static void uav_rate(const UAVKernel *k, const double *x, double u1, double u2, 
         for (int i = 0; i < 6; i++) dx[i] = dx[i] + d[i];
 }
 
-static void uav_stage(const UAVKernel *k, double t, const double *x, const double *xi,
+static void uav_stage(const void *kernel, double t, const double *x, const double *xi,
                       const double *d, double *dx, double *m) {
+    const UAVKernel *k = kernel;
     double ref[10];
     UAVLaw o;
     for (int j = 0; j <= 4; j++) planar_derivative(k, t, j, ref + 2 * j);
@@ -1365,12 +1392,8 @@ static PyObject *UAVKernel_held(UAVKernel *k, PyObject *const *args, Py_ssize_t 
     }
     const double t = PyFloat_AsDouble(args[0]), h = PyFloat_AsDouble(args[3]);
     if (PyErr_Occurred()) return NULL;
-    const long stages = PyLong_AsLong(args[4]);
-    if (stages == -1 && PyErr_Occurred()) return NULL;
-    if (stages != 1 && stages != 2 && stages != 4) {
-        PyErr_Format(PyExc_ValueError, "stages must be 1, 2 or 4, got %ld", stages);
-        return NULL;
-    }
+    const long stages = rk_stages(args[4]);
+    if (stages < 0) return NULL;
     double x[6], xi[2], u[2], m1[2], dd[6], *d = NULL;
     if (copy_values(args[1], x, 6, "x (6 states)") != 0 ||
         copy_values(args[2], xi, 2, "xi (2 values)") != 0 ||
@@ -1381,33 +1404,9 @@ static PyObject *UAVKernel_held(UAVKernel *k, PyObject *const *args, Py_ssize_t 
         if (copy_values(args[5], dd, 6, "d (the model correction)") != 0) return NULL;
         d = dd;
     }
-    double k1[6], k2[6], k3[6], k4[6], m2[2], m3[2], m4[2], xs[6], xis[2], xh[6], xih[2];
+    double k1[6], xh[6], xih[2];
     uav_rate(k, x, u[0], u[1], d, k1);
-    if (stages == 1) {
-        for (int i = 0; i < 6; i++) xh[i] = x[i] + h * k1[i];
-        for (int i = 0; i < 2; i++) xih[i] = xi[i] + h * m1[i];
-    } else {
-        const double h2 = 0.5 * h;
-        for (int i = 0; i < 6; i++) xs[i] = x[i] + h2 * k1[i];
-        for (int i = 0; i < 2; i++) xis[i] = xi[i] + h2 * m1[i];
-        uav_stage(k, t + h2, xs, xis, d, k2, m2);
-        if (stages == 2) {
-            for (int i = 0; i < 6; i++) xh[i] = x[i] + h * k2[i];
-            for (int i = 0; i < 2; i++) xih[i] = xi[i] + h * m2[i];
-        } else {
-            for (int i = 0; i < 6; i++) xs[i] = x[i] + h2 * k2[i];
-            for (int i = 0; i < 2; i++) xis[i] = xi[i] + h2 * m2[i];
-            uav_stage(k, t + h2, xs, xis, d, k3, m3);
-            for (int i = 0; i < 6; i++) xs[i] = x[i] + h * k3[i];
-            for (int i = 0; i < 2; i++) xis[i] = xi[i] + h * m3[i];
-            uav_stage(k, t + h, xs, xis, d, k4, m4);
-            const double s = h / 6.0;
-            for (int i = 0; i < 6; i++)
-                xh[i] = x[i] + s * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-            for (int i = 0; i < 2; i++)
-                xih[i] = xi[i] + s * (m1[i] + 2.0 * (m2[i] + m3[i]) + m4[i]);
-        }
-    }
+    rk_step(k, uav_stage, 6, 2, t, x, xi, h, (int)stages, d, k1, m1, xh, xih);
     if (xih[0] < k->tmin) { /* constrain_compensator */
         xih[0] = k->tmin;
         if (0.0 > xih[1]) xih[1] = 0.0;

@@ -45,6 +45,41 @@ except ImportError as exc:  # pragma: no cover - a build without a C compiler
     UNAVAILABLE = (f"the C extension fblin_ros.laws._kernels is not built ({exc}); reinstall the "
                    "package with a C compiler present")
 
+class RebuildsKernel:
+    """A controller holding a compiled kernel in ``_kernel``: its constructor's ``compiled``
+    option (:meth:`_start_kernel`), and pickling and deep copies (a C object neither pickles nor
+    copies: the copy builds its own from the controller's facts with ``_rebuild_kernel()``,
+    ``_build_kernel()`` unless overridden; the twin runs where the extension is not built)."""
+
+    def _start_kernel(self, compiled: bool | None, twin: str) -> None:
+        """``compiled`` False: the ``twin`` runs (``compiled_reason`` says so); otherwise
+        ``_build_kernel()``, and ``True`` without a kernel is a ``ValueError`` saying why."""
+        if compiled is False:
+            self.compiled_reason = f"{twin}: compiled=False"
+            return
+        self._build_kernel()
+        if compiled and self._kernel is None:
+            raise ValueError(f"compiled=True, but {self.compiled_reason}")
+
+    def _build_kernel(self) -> None:
+        raise NotImplementedError
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        if state.get("_kernel") is not None:
+            state["_kernel"] = True
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if state.get("_kernel") is True:
+            self._kernel = None
+            self._rebuild_kernel()
+
+    def _rebuild_kernel(self) -> None:
+        self._build_kernel()
+
+
 #: pinocchio joint types the kernel runs: (prismatic, fixed axis or None for the joint's own)
 _JOINTS = {
     "JointModelRX": (False, (1.0, 0.0, 0.0)), "JointModelRY": (False, (0.0, 1.0, 0.0)),

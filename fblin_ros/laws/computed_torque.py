@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from fblin_ros.laws.compiled import RebuildsKernel
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
 from fblin_ros.laws.hold import HoldConfig
@@ -144,7 +145,7 @@ def pd_gravity(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
     return model.gravity(q) - gains.kp * e - gains.kd * de, np.concatenate([e, de])
 
 
-class ComputedTorqueController(Controller):
+class ComputedTorqueController(RebuildsKernel, Controller):
     """Computed torque on a manipulator model with effort saturation at the model's limits.
 
     Parameters
@@ -201,17 +202,8 @@ class ComputedTorqueController(Controller):
         self.model = model
         self.n = n
         self._kernel = None
-        if compiled is False:
-            self.compiled_reason = "numpy law: compiled=False"
-        elif law != "computed_torque":
-            self.compiled_reason = f"numpy law: the kernel runs computed torque, not {law}"
-        else:
-            from fblin_ros.laws.compiled import kernel_for
-
-            self._kernel, why = kernel_for(model)
-            self.compiled_reason = "compiled kernel" if self._kernel else f"numpy law: {why}"
-        if compiled and self._kernel is None:
-            raise ValueError(f"compiled=True, but {self.compiled_reason}")
+        self._law_name = law
+        self._start_kernel(compiled, "numpy law")
         self.wrap = joint_wrap(model, wrap)
         self._wrap = np.flatnonzero(self.wrap) if self.wrap.any() else None
         if self._kernel is not None:
@@ -223,31 +215,32 @@ class ComputedTorqueController(Controller):
         self.effort_limit = effort_limits(model, override=effort_limit)
         self.configure_hold(hold)
 
-    def __getstate__(self) -> dict:
-        """Picklable and deep-copyable: the compiled kernel (a C object) is rebuilt from the
-        model, gains, limits, wrap, reference and flow by :meth:`__setstate__`."""
-        state = dict(self.__dict__)
-        if state.get("_kernel") is not None:
-            state["_kernel"] = True
-        return state
+    def _build_kernel(self) -> None:
+        if self._law_name != "computed_torque":
+            self.compiled_reason = (f"numpy law: the kernel runs computed torque, not "
+                                    f"{self._law_name}")
+            return
+        from fblin_ros.laws.compiled import kernel_for
 
-    def __setstate__(self, state: dict) -> None:
-        rebuild = state.get("_kernel") is True
-        self.__dict__.update(state)
-        if rebuild:
-            from fblin_ros.laws.compiled import kernel_for
+        self._kernel, why = kernel_for(self.model)
+        self.compiled_reason = "compiled kernel" if self._kernel else f"numpy law: {why}"
 
-            kernel, why = kernel_for(self.model)
-            if kernel is None:  # unpickled where the extension is not built: the numpy law
-                self.compiled_reason = f"numpy law: {why}"
-            self._kernel = kernel
-            if kernel is not None:  # the setters give the new kernel its copies
-                kernel.set_wrap(self.wrap.astype(float))
-                self.gains = self._gains
-                self.effort_limit = self._effort_limit
-                key = self.__dict__.get("_flow_key")
-                if key is not None:
-                    kernel.set_flow(key[2], key[3])
+    def _rebuild_kernel(self) -> None:
+        """A copy's own kernel (:class:`~fblin_ros.laws.compiled.RebuildsKernel`), from the model,
+        gains, limits, wrap, reference and flow."""
+        from fblin_ros.laws.compiled import kernel_for
+
+        kernel, why = kernel_for(self.model)
+        if kernel is None:  # unpickled where the extension is not built: the numpy law
+            self.compiled_reason = f"numpy law: {why}"
+        self._kernel = kernel
+        if kernel is not None:  # the setters give the new kernel its copies
+            kernel.set_wrap(self.wrap.astype(float))
+            self.gains = self._gains
+            self.effort_limit = self._effort_limit
+            key = self.__dict__.get("_flow_key")
+            if key is not None:
+                kernel.set_flow(key[2], key[3])
             self.set_reference(self.reference, clip=self._clip)
 
     @property

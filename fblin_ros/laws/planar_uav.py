@@ -31,6 +31,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from fblin_ros.laws.compiled import RebuildsKernel
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.flatness import FeasibilityReport, flat_state, reference_feasibility
 from fblin_ros.laws.gains import ChainGains, GainError
@@ -189,7 +190,7 @@ def planar_uav_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: ChainGa
     return (np.array([xi1, u2_u1ddot[0]]), np.array([xi2, u2_u1ddot[1]]), e.reshape(-1))
 
 
-class PlanarUAVController(ThrustExtension, Controller):
+class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
     """Dynamic feedback linearization of the planar UAV around a reference (module docstring).
 
     Parameters
@@ -238,36 +239,18 @@ class PlanarUAVController(ThrustExtension, Controller):
         #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
         self.reference_report: FeasibilityReport | None = None
         self.set_reference(reference)
-        if compiled is False:
-            self.compiled_reason = "float law: compiled=False"
-        else:
-            self._build_kernel()
-            if compiled and self._kernel is None:
-                raise ValueError(f"compiled=True, but {self.compiled_reason}")
+        self._start_kernel(compiled, "float law")
         self.configure_hold(hold)
 
     def _build_kernel(self) -> None:
         from fblin_ros.laws.compiled import planar_uav_kernel, planar_uav_reference
 
+        self._compiled = False
         self._kernel, why = planar_uav_kernel(self)
         self._kernel_model = None  # the prediction model the kernel has (closed_loop_held)
         self.compiled_reason = "compiled kernel" if self._kernel else f"float law: {why}"
         if self._kernel is not None:
             self._compiled = planar_uav_reference(self._kernel, self.reference)
-
-    def __getstate__(self) -> dict:
-        """Picklable and deep-copyable: the kernel (a C object) is rebuilt by
-        :meth:`__setstate__`."""
-        state = dict(self.__dict__)
-        if state.get("_kernel") is not None:
-            state["_kernel"] = True
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        if state.get("_kernel") is True:
-            self._compiled = False
-            self._build_kernel()
 
     def prediction_model(self) -> PlanarUAV:
         """(48)–(49) with the controller's ``m``, ``J``, ``g`` and actuator limits."""

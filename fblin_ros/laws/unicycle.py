@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fblin_ros.laws.compiled import RebuildsKernel
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
 from fblin_ros.laws.hold import HoldConfig, rk_floats
@@ -290,7 +291,7 @@ def _check_reference(reference) -> None:
                          f"order 2, got dim={dim}, order={order}")
 
 
-class UnicycleController(Controller):
+class UnicycleController(RebuildsKernel, Controller):
     """Dynamic feedback linearization (45)–(47) with ``ξ = u1``, ``n_xi = 1``.
 
     The rule at the singularity ``ξ = 0`` (reported in ``Evaluation.status`` → ``/diagnostics``):
@@ -344,17 +345,13 @@ class UnicycleController(Controller):
         self._w_max = lim.max_turn_rate
         self._r2 = lim.stop_radius * lim.stop_radius
         self.n_restarts = 0
-        if compiled is False:
-            self.compiled_reason = "float law: compiled=False"
-        else:
-            self._build_kernel()
-            if compiled and self._kernel is None:
-                raise ValueError(f"compiled=True, but {self.compiled_reason}")
+        self._start_kernel(compiled, "float law")
         self.configure_hold(hold)
 
     def _build_kernel(self) -> None:
         from fblin_ros.laws.compiled import unicycle_kernel
 
+        self._compiled = False
         self._kernel, why = unicycle_kernel(self.gains, self._kd_bar, self.limits)
         self.compiled_reason = "compiled kernel" if self._kernel else f"float law: {why}"
         self._push_reference()
@@ -368,20 +365,6 @@ class UnicycleController(Controller):
 
         origin = 0.0 if self.absolute_time else self.t_origin
         self._compiled = unicycle_reference(kernel, self.reference, origin)
-
-    def __getstate__(self) -> dict:
-        """Picklable and deep-copyable: the kernel (a C object) is rebuilt by
-        :meth:`__setstate__`."""
-        state = dict(self.__dict__)
-        if state.get("_kernel") is not None:
-            state["_kernel"] = True
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        if state.get("_kernel") is True:
-            self._compiled = False
-            self._build_kernel()
 
     def prediction_model(self) -> Unicycle:
         """The kinematics (42), without drive limits (the law keeps its own); a held command is
