@@ -5,8 +5,9 @@ controller in another process; the wall-clock interval between consecutive odome
 sim → controller → sim round trip (and one RK4 step). The probe takes the odometry's bytes on an
 EventsExecutor (~50 µs of CPU a step): on a 2-core machine the loop's three processes share the
 cores, and a probe that deserializes every message on a SingleThreadedExecutor (~170 µs a step,
-the probe until 2026-12-24) slows the loop it times, the controller's runs more than the echo's. The baseline controller is a bare rclpy echo
-(:func:`echo_main`) that answers each odometry message with a fixed command, spun like our nodes.
+the probe until 2026-12-24) slows the loop it times, the controller's runs more than the echo's.
+The baseline controller is a bare rclpy echo (:func:`echo_main`) that answers each odometry
+message with a fixed command, spun like our nodes.
 """
 from __future__ import annotations
 
