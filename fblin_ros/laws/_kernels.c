@@ -799,6 +799,24 @@ static long rk_stages(PyObject *arg) {
     return stages;
 }
 
+/* (x_h, *law): a held() call's result, the predicted state before the law there; steals both
+ * references (either NULL: NULL, the other released) */
+static PyObject *held_result(PyObject *x_h, PyObject *law) {
+    PyObject *out = x_h && law ? PyTuple_New(1 + PyTuple_GET_SIZE(law)) : NULL;
+    if (out) {
+        PyTuple_SET_ITEM(out, 0, x_h);
+        x_h = NULL;
+        for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(law); i++) {
+            PyObject *item = PyTuple_GET_ITEM(law, i);
+            Py_INCREF(item);
+            PyTuple_SET_ITEM(out, i + 1, item);
+        }
+    }
+    Py_XDECREF(x_h);
+    Py_XDECREF(law);
+    return out;
+}
+
 /* ---- the unicycle's dynamic feedback linearization (fblin_ros.laws.unicycle) ---------------- */
 /* UnicycleKernel: the twin, the same operations in the same order (so the same bits), of
  * UnicycleController._law — (45)-(47) with rules 2-4 on floats — with its planar reference
@@ -1030,8 +1048,8 @@ static void unicycle_stage(const void *kernel, double t, const double *x, const 
     m[0] = o.xi_dot;
 }
 
-/* held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot) -> (x_h, xi_h, u, xi_dot, error,
- * reference, flags): rk_floats from the law at t (its u and xi_dot given), ξ_h clamped
+/* held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot) -> (x_h, u, xi_dot, error, reference,
+ * flags): rk_floats from the law at t (its u and xi_dot given), ξ_h clamped
  * (_clamp), then the law at (t + h, x_h, ξ_h) */
 static PyObject *UnicycleKernel_held(UnicycleKernel *k, PyObject *const *args,
                                      Py_ssize_t nargs) {
@@ -1064,16 +1082,7 @@ static PyObject *UnicycleKernel_held(UnicycleKernel *k, PyObject *const *args,
     PyObject *axh = new_array(k->shape_3, &ax);
     if (!axh) return NULL;
     memcpy(ax, xh, sizeof xh);
-    PyObject *law = unicycle_outputs(k, &o);
-    if (!law) {
-        Py_DECREF(axh);
-        return NULL;
-    }
-    PyObject *out = Py_BuildValue("(NdOOOOO)", axh, xih, PyTuple_GET_ITEM(law, 0),
-                                  PyTuple_GET_ITEM(law, 1), PyTuple_GET_ITEM(law, 2),
-                                  PyTuple_GET_ITEM(law, 3), PyTuple_GET_ITEM(law, 4));
-    Py_DECREF(law);
-    return out;
+    return held_result(axh, unicycle_outputs(k, &o));
 }
 
 static PyMethodDef UnicycleKernel_methods[] = {
@@ -1081,7 +1090,7 @@ static PyMethodDef UnicycleKernel_methods[] = {
      "law(t, x1, x2, x3, xi) -> (u, xi_dot, error, reference, flags): "
      "UnicycleController._law at the reference's time t - origin"},
     {"held", (PyCFunction)(void (*)(void))UnicycleKernel_held, METH_FASTCALL,
-     "held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot) -> (x_h, xi_h, u, xi_dot, error, "
+     "held(t, x1, x2, x3, xi, h, stages, d, u1, u2, xi_dot) -> (x_h, u, xi_dot, error, "
      "reference, flags): the closed loop h ahead (rk_floats), then the law there"},
     {"set_gains", (PyCFunction)(void (*)(void))UnicycleKernel_set_gains, METH_FASTCALL,
      "set_gains(gains8, kd_bar)"},
@@ -1382,7 +1391,7 @@ static void uav_stage(const void *kernel, double t, const double *x, const doubl
     m[1] = o.d2;
 }
 
-/* held(t, x, xi, h, stages, d, u, xi_dot) -> (x_h, xi_h, u, xi_dot, z, reference, status):
+/* held(t, x, xi, h, stages, d, u, xi_dot) -> (x_h, u, xi_dot, z, reference, status):
  * rk_floats from the law at t (its u and xi_dot given), ξ_h constrained as
  * ThrustExtension.constrain_compensator, then the law at (t + h, x_h, ξ_h) */
 static PyObject *UAVKernel_held(UAVKernel *k, PyObject *const *args, Py_ssize_t nargs) {
@@ -1411,38 +1420,26 @@ static PyObject *UAVKernel_held(UAVKernel *k, PyObject *const *args, Py_ssize_t 
         xih[0] = k->tmin;
         if (0.0 > xih[1]) xih[1] = 0.0;
     }
-    double *ax, *axi, *ref;
+    double *ax, *ref;
     PyObject *axh = new_array(k->shape_6, &ax);
-    PyObject *axih = axh ? new_array(k->shape_2, &axi) : NULL;
-    PyObject *aref = axih ? uav_ref_array(k, &ref) : NULL;
+    PyObject *aref = axh ? uav_ref_array(k, &ref) : NULL;
     if (!aref) {
         Py_XDECREF(axh);
-        Py_XDECREF(axih);
         return NULL;
     }
     memcpy(ax, xh, sizeof xh);
-    memcpy(axi, xih, sizeof xih);
     UAVLaw o;
     uav_evaluate(k, t + h, xh, xih[0], xih[1], ref, &o);
     PyObject *law = uav_outputs(k, xh, &o, aref);
     Py_DECREF(aref);
-    if (!law) {
-        Py_DECREF(axh);
-        Py_DECREF(axih);
-        return NULL;
-    }
-    PyObject *out = Py_BuildValue("(NNOOOOO)", axh, axih, PyTuple_GET_ITEM(law, 0),
-                                  PyTuple_GET_ITEM(law, 1), PyTuple_GET_ITEM(law, 2),
-                                  PyTuple_GET_ITEM(law, 3), PyTuple_GET_ITEM(law, 4));
-    Py_DECREF(law);
-    return out;
+    return held_result(axh, law);
 }
 
 static PyMethodDef UAVKernel_methods[] = {
     {"law", (PyCFunction)(void (*)(void))UAVKernel_law, METH_FASTCALL,
      "law(t, x, xi) -> (u, xi_dot, z, reference, status): PlanarUAVController.evaluate"},
     {"held", (PyCFunction)(void (*)(void))UAVKernel_held, METH_FASTCALL,
-     "held(t, x, xi, h, stages, d, u, xi_dot) -> (x_h, xi_h, u, xi_dot, z, reference, status): "
+     "held(t, x, xi, h, stages, d, u, xi_dot) -> (x_h, u, xi_dot, z, reference, status): "
      "the closed loop h ahead (rk_floats), then the law there"},
     {"set_gains", (PyCFunction)(void (*)(void))UAVKernel_set_gains, METH_FASTCALL,
      "set_gains(gains8)"},

@@ -45,6 +45,7 @@ except ImportError as exc:  # pragma: no cover - a build without a C compiler
     UNAVAILABLE = (f"the C extension fblin_ros.laws._kernels is not built ({exc}); reinstall the "
                    "package with a C compiler present")
 
+
 class RebuildsKernel:
     """A controller holding a compiled kernel in ``_kernel``: its constructor's ``compiled``
     option (:meth:`_start_kernel`), and pickling and deep copies (a C object neither pickles nor

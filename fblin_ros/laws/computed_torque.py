@@ -228,12 +228,8 @@ class ComputedTorqueController(RebuildsKernel, Controller):
     def _rebuild_kernel(self) -> None:
         """A copy's own kernel (:class:`~fblin_ros.laws.compiled.RebuildsKernel`), from the model,
         gains, limits, wrap, reference and flow."""
-        from fblin_ros.laws.compiled import kernel_for
-
-        kernel, why = kernel_for(self.model)
-        if kernel is None:  # unpickled where the extension is not built: the numpy law
-            self.compiled_reason = f"numpy law: {why}"
-        self._kernel = kernel
+        self._build_kernel()  # none where the extension is not built: the numpy law
+        kernel = self._kernel
         if kernel is not None:  # the setters give the new kernel its copies
             kernel.set_wrap(self.wrap.astype(float))
             self.gains = self._gains

@@ -335,7 +335,7 @@ class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
             if self._kernel_model is not model:
                 kernel.set_model(mp.m, mp.J, mp.g, mp.u1_max, mp.u2_max, model.limits)
                 self._kernel_model = model
-            x_h, xi_h, u, xi_dot, z, ref, status = kernel.held(
+            x_h, u, xi_dot, z, ref, status = kernel.held(
                 t, x, self.xi, h, pred.stages, disturbance, ev.u, ev.xi_dot)
             return x_h, Evaluation(u, xi_dot, z, ref, status)
         inv_m, inv_J, g = 1.0 / mp.m, 1.0 / mp.J, mp.g  # as PlanarUAV computes them

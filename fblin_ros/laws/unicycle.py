@@ -462,7 +462,7 @@ class UnicycleController(RebuildsKernel, Controller):
         if self._compiled:  # the compiled twin of the lines below
             x1, x2, x3 = np.asarray(x, dtype=float).tolist()
             u1, u2 = ev.u.tolist()
-            x_h, _xi_h, u, xi_dot, err, r, flags = self._kernel.held(
+            x_h, u, xi_dot, err, r, flags = self._kernel.held(
                 t, x1, x2, x3, float(self.xi[0]), h, pred.stages, disturbance, u1, u2,
                 float(ev.xi_dot[0]))
             return x_h, Evaluation(u, xi_dot, err, r, _STATUS[flags])
