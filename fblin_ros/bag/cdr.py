@@ -216,9 +216,9 @@ def joint_state(buf, names: bool = True):
 
 
 class JointStateDecoder:
-    """:func:`joint_state` with a layout cache: a stream whose header frame and joint names do not
-    change (every telemetry stream) is decoded with one ``struct`` call per message, or a block of
-    such messages at once with numpy (:meth:`decode_batch`)."""
+    """:func:`joint_state` with a layout cache: a stream whose header frame, joint names and
+    sequence lengths do not change (every telemetry stream) is decoded with one ``struct`` call
+    per message, or a block of such messages at once with numpy (:meth:`decode_batch`)."""
 
     def __init__(self) -> None:
         self._key: bytes | None = None
@@ -226,6 +226,7 @@ class JointStateDecoder:
         self._names: tuple[str, ...] = ()
         self._tail: struct.Struct | None = None
         self._counts = (0, 0, 0)
+        self._count_at = (0, 0, 0)  # byte offsets of the three sequence lengths
         self._names_end = 0
         self._segments: list[tuple[int, int]] = []  # (byte offset, count) of each float64 run
 
@@ -233,6 +234,19 @@ class JointStateDecoder:
     def counts(self) -> tuple[int, int, int]:
         """``(len(position), len(velocity), len(effort))`` of the cached layout."""
         return self._counts
+
+    @property
+    def layout(self) -> tuple | None:
+        """The cached layout — ``(key, length, count_at, counts, position_at, velocity_at)``: the
+        bytes from offset 12 (frame and names), the message's length, the byte offsets of the
+        three sequence lengths and their values, where the positions and velocities start — or
+        None (no message cached yet, or its bytes did not end with the effort)."""
+        if self._len < 0:
+            return None
+        a, b, _ = self._counts
+        pos = self._segments[0][0] if a else 0
+        vel = self._segments[1 if a else 0][0] if b else 0
+        return self._key, self._len, self._count_at, self._counts, pos, vel
 
     def decode_batch(self, bufs: list[bytes]):
         """``(stamps_ns (N,) int64, values (N, n_pos + n_vel + n_eff))`` — position, velocity,
@@ -246,6 +260,9 @@ class JointStateDecoder:
         key = np.frombuffer(self._key, dtype=np.uint8)
         if not (raw[:, 12:self._names_end] == key).all():
             return None
+        for at, count in zip(self._count_at, self._counts):
+            if not (raw[:, at:at + 4] == np.frombuffer(U32.pack(count), np.uint8)).all():
+                return None
         sec = raw[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
         nsec = raw[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
         cols = [raw[:, o:o + 8 * k].copy().view("<f8") for o, k in self._segments]
@@ -255,11 +272,14 @@ class JointStateDecoder:
     def __call__(self, buf):
         """``(stamp_ns, name, position, velocity, effort)``."""
         if len(buf) == self._len and buf[12:self._names_end] == self._key:
-            sec, nsec = HEADER.unpack_from(buf, 4)
             vals = self._tail.unpack_from(buf, self._names_end)
             a, b, c = self._counts
-            return (sec * 1_000_000_000 + nsec, self._names, vals[:a], vals[a:a + b],
-                    vals[a + b:a + b + c])
+            # the lengths are in the bytes too: the same length and names with other sequence
+            # lengths (velocities swapped for efforts) is another layout
+            if (vals[0], vals[a + 1], vals[a + b + 2]) == self._counts:
+                sec, nsec = HEADER.unpack_from(buf, 4)
+                return (sec * 1_000_000_000 + nsec, self._names, vals[1:a + 1],
+                        vals[a + 2:a + b + 2], vals[a + b + 3:a + b + c + 3])
         out = joint_state(buf)
         self._learn(buf)
         return out
@@ -268,13 +288,14 @@ class JointStateDecoder:
         o = _skip_string(buf, 12)
         names, o = _read_strings(buf, o)
         start = o
-        fmt, counts, segments = "<", [], []
+        fmt, counts, segments, count_at = "<", [], [], []
         for _ in range(3):
             o4 = _a4(o)
             fmt += "x" * (o4 - o)
             (n,) = U32.unpack_from(buf, o4)
+            count_at.append(o4)
             o = o4 + 4
-            fmt += "4x"
+            fmt += "I"
             if n:
                 o8 = _a8(o)
                 fmt += "x" * (o8 - o) + f"{n}d"
@@ -290,6 +311,7 @@ class JointStateDecoder:
         self._key = bytes(buf[12:start])
         self._tail = struct.Struct(fmt)
         self._counts = tuple(counts)
+        self._count_at = tuple(count_at)
         self._len = len(buf)
 
 

@@ -193,6 +193,13 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             node._on_state(next_raw() if node.raw_state else next_msg())
             node.run_after_command()
 
+        lane = node._lane
+
+        def callback_python():  # the same without the compiled callback
+            node._lane = None
+            callback()
+            node._lane = lane
+
         calls = {
             "deserialize": lambda: deserialize_message(raw, JointState),
             "parse": lambda: node.parse_state(msg),
@@ -203,6 +210,7 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             "telemetry": lambda: node.publish_telemetry(raw if node.raw_state else msg, 0.3,
                                                         ev),
             "callback": callback,
+            "callback_python": callback_python,
         }
         t = interleaved(calls, rounds, number)
     finally:
@@ -214,7 +222,8 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
     cdr = node.raw_state
     parse = us["parse_cdr"] if cdr else us["parse"]
     callback = us["callback"] - (us["wire"] if cdr else 0.0)  # less making the bytes
-    rest = callback - parse - us["update"] - us["command"] - tele
+    callback_py = us["callback_python"] - (us["wire"] if cdr else 0.0)
+    rest = callback_py - parse - us["update"] - us["command"] - tele
     hold = ctl.hold
     io = node.params["message_io"]
     return [
@@ -232,8 +241,12 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             f"state; message_io {io}"),
         Row("node: checks, stamps, clock, state age, diagnostics (the callback's rest)", rest,
             "µs"),
-        Row("node: the whole state callback (_on_state)", callback, "µs",
-            note=f"message_io {io}; without rclpy's take and the executor"),
+        Row("node: the whole state callback (_on_state), the Python path", callback_py, "µs",
+            note=f"message_io {io}; compiled_callback false; without rclpy's take and the "
+                 "executor; with its deferred work"),
+        Row("node: the whole state callback (_on_state), compiled callback", callback, "µs",
+            note=f"{'the lane' if lane is not None else 'no lane: the Python path'}; its "
+                 "deferred bookkeeping included (the part before the publish: one C call)"),
     ]
 
 

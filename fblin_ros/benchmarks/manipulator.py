@@ -283,6 +283,8 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
     import gc
 
     kinds = (("echo", "echo", ()), ("controller", "controller", ()),
+             ("python callback", "controller", ("-p", "compiled_callback:=false")),
+             ("raw echo", "echo", ("-p", "raw:=true")),
              ("rclpy io", "controller", ("-p", "message_io:=rclpy")),
              ("zoh hold", "controller", ("-p", "hold:=zoh")),
              ("no telemetry", "controller", ("-p", "telemetry_every:=0")))
@@ -310,6 +312,8 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
         p99 = {k: float(np.median(v)) for k, v in p99s.items()}
         ratio = float(np.median(np.array(p50s["controller"]) / np.array(p50s["echo"])))
         ratio_nt = float(np.median(np.array(p50s["no telemetry"]) / np.array(p50s["echo"])))
+        ratio_py = float(np.median(np.array(p50s["python callback"]) / np.array(p50s["echo"])))
+        ratio_raw = float(np.median(np.array(p50s["raw echo"]) / np.array(p50s["echo"])))
         ratio99 = float(np.median(np.array(p99s["controller"]) / np.array(p99s["echo"])))
         rows += [
             Row(f"DDS round trip, {where}: bare rclpy echo p50", med["echo"], "µs",
@@ -327,6 +331,12 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
                 note=f"median of {rounds} interleaved runs"),
             Row(f"DDS round trip, {where}: controller / echo (p99)", ratio99, "×", target=1.25,
                 note=f"median of {rounds} interleaved runs"),
+            Row(f"DDS round trip, {where}: controller with the Python callback / echo (p50)",
+                ratio_py, "×", note=f"compiled_callback false (the default: true); "
+                                    f"{med['python callback']:.0f} µs"),
+            Row(f"DDS round trip, {where}: echo on CDR bytes / echo (p50)", ratio_raw, "×",
+                note=f"the floor of a Python node (no message conversion): "
+                     f"{med['raw echo']:.0f} µs"),
             Row(f"DDS round trip, {where}: controller without telemetry / echo (p50)",
                 ratio_nt, "×", note="telemetry_every 0"),
         ]
@@ -350,7 +360,8 @@ def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
                     note="fewer than two CPUs, or no taskset")]
     pair = (cpus[0], cpus[1])
     kinds = (("echo", "echo", ()), ("controller", "controller", ()),
-             ("zoh hold", "controller", ("-p", "hold:=zoh")))
+             ("zoh hold", "controller", ("-p", "hold:=zoh")),
+             ("python callback", "controller", ("-p", "compiled_callback:=false")))
     p50s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
     p99s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
     for _ in range(rounds):
@@ -364,6 +375,7 @@ def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
     e50, e99 = np.array(p50s["echo"]), np.array(p99s["echo"])
     r50 = np.array(p50s["controller"]) / e50
     rz = np.array(p50s["zoh hold"]) / e50
+    rp = np.array(p50s["python callback"]) / e50
     r99 = np.array(p99s["controller"]) / e99
     where = f"two processes on cores {pair[0]} and {pair[1]}"
     return [
@@ -377,6 +389,9 @@ def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
                               f"{np.median(e99):.0f} µs"),
         Row(f"DDS round trip, {where}: zoh controller / echo (p50)", float(np.median(rz)), "×",
             note=f"range {rz.min():.2f}-{rz.max():.2f}"),
+        Row(f"DDS round trip, {where}: controller with the Python callback / echo (p50)",
+            float(np.median(rp)), "×", note=f"compiled_callback false; range "
+                                             f"{rp.min():.2f}-{rp.max():.2f}"),
     ]
 
 

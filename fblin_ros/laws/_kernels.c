@@ -32,6 +32,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #define TWO_PI 6.283185307179586 /* 2.0 * np.pi, what wrap_to_pi uses */
@@ -70,6 +71,9 @@ typedef struct {
     double *R, *p, *v, *a, *f, *acc;
     /* the shapes of the outputs */
     PyObject *shape_n, *shape_2n, *shape_ref;
+    /* bumped by every setter: an armed command lane is for one version (lane_arm) */
+    unsigned long version;
+    struct Lane *lane; /* the computed-torque node's steady state, NULL until lane_setup */
 } Kernel;
 
 /* numpy.empty, numpy.ascontiguousarray and {"dtype": "float64"}: set at the module's import */
@@ -218,6 +222,17 @@ static inline double wrap_to_pi(double angle) {
     return w > PI ? w - TWO_PI : w;
 }
 
+/* Python's float % (numpy's remainder) */
+static inline double py_mod(double a, double b) {
+    double mod = fmod(a, b);
+    if (mod != 0.0) {
+        if ((b < 0.0) != (mod < 0.0)) mod += b;
+    } else {
+        mod = copysign(0.0, b);
+    }
+    return mod;
+}
+
 /* u clipped into the effort limits, in place: a new list of the clipped joints, or None (a
  * new reference either way; NULL on an allocation failure) */
 static PyObject *saturate(Kernel *k, double *u) {
@@ -270,6 +285,30 @@ static void sinusoid(Kernel *k, double t, double *out) {
         for (int r = 0; r < k->rows; r++) out[r * n + i] = k->scaled[r * n + i] * cyc[r & 3];
         out[i] += k->offset[i];
     }
+}
+
+/* the sinusoid at t, the error and the law at x: Kernel_cycle's arithmetic */
+static void cycle_into(Kernel *k, double t, const double *x, double *ref, double *z, double *u) {
+    sinusoid(k, t, ref);
+    error_of(k, x, ref, z);
+    law_on_error(k, x, z, ref + 2 * k->n, u);
+}
+
+/* z_h = Phi z + Gamma d (d NULL: no correction), x_h = z_h + ref[:2n], and the law there:
+ * Kernel_flow_held's arithmetic */
+static void flow_into(Kernel *k, const double *z, const double *d, const double *ref,
+                      double *zh, double *x, double *u) {
+    const int n = k->n, m = 2 * n;
+    const double *Phi = k->flow, *Gamma = k->flow + m * m;
+    for (int r = 0; r < m; r++) {
+        double acc = 0.0;
+        for (int c = 0; c < m; c++) acc += Phi[r * m + c] * z[c];
+        if (d)
+            for (int c = 0; c < m; c++) acc += Gamma[r * m + c] * d[c];
+        zh[r] = acc;
+        x[r] = acc + ref[r];
+    }
+    law_on_error(k, x, zh, ref + 2 * n, u);
 }
 
 /* ---- buffers ------------------------------------------------------------------------------- */
@@ -326,12 +365,15 @@ static PyObject *new_array(PyObject *shape, double **data) {
 }
 
 /* ---- the type ------------------------------------------------------------------------------ */
+static void lane_free(struct Lane *lane);
+
 static void Kernel_dealloc(Kernel *k) {
     PyMem_Free(k->parent); /* and prismatic and coord, in the same block */
     PyMem_Free(k->axis);   /* and every other float array */
     PyMem_Free(k->wrap);
     PyMem_Free(k->scaled);
     PyMem_Free(k->flow);
+    lane_free(k->lane);
     Py_XDECREF(k->shape_n);
     Py_XDECREF(k->shape_2n);
     Py_XDECREF(k->shape_ref);
@@ -520,10 +562,7 @@ static PyObject *Kernel_cycle(Kernel *k, PyObject *const *args, Py_ssize_t nargs
     PyObject *U = new_array(k->shape_n, &u), *Z = U ? new_array(k->shape_2n, &z) : NULL;
     PyObject *F = Z ? new_array(k->shape_ref, &ref) : NULL, *out = NULL;
     if (F) {
-        const double *x = bx.buf;
-        sinusoid(k, t, ref);
-        error_of(k, x, ref, z);
-        law_on_error(k, x, z, ref + 2 * n, u);
+        cycle_into(k, t, bx.buf, ref, z, u);
         PyObject *sat = saturate(k, u);
         out = sat ? PyTuple_Pack(4, U, Z, F, sat) : NULL;
         Py_XDECREF(sat);
@@ -536,6 +575,7 @@ static PyObject *Kernel_cycle(Kernel *k, PyObject *const *args, Py_ssize_t nargs
 }
 
 static PyObject *Kernel_set_gains(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    k->version++; /* an armed lane is for the kernel as it was */
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "set_gains(kp, kd)");
         return NULL;
@@ -546,6 +586,7 @@ static PyObject *Kernel_set_gains(Kernel *k, PyObject *const *args, Py_ssize_t n
 }
 
 static PyObject *Kernel_set_limits(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    k->version++; /* an armed lane is for the kernel as it was */
     if (nargs != 1) {
         PyErr_SetString(PyExc_TypeError, "set_limits(effort_limit)");
         return NULL;
@@ -558,6 +599,7 @@ static PyObject *Kernel_set_limits(Kernel *k, PyObject *const *args, Py_ssize_t 
 }
 
 static PyObject *Kernel_set_wrap(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    k->version++; /* an armed lane is for the kernel as it was */
     if (nargs != 1) {
         PyErr_SetString(PyExc_TypeError, "set_wrap(mask)");
         return NULL;
@@ -580,6 +622,7 @@ static PyObject *Kernel_set_wrap(Kernel *k, PyObject *const *args, Py_ssize_t na
 /* set_sinusoid(offset, scaled, w, phase): scaled is (rows, n), amplitude w^k per row k;
  * set_sinusoid(None): no reference of its own (cycle and reference raise) */
 static PyObject *Kernel_set_sinusoid(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    k->version++; /* an armed lane is for the kernel as it was */
     if (nargs == 1 && args[0] == Py_None) {
         k->rows = 0;
         Py_RETURN_NONE;
@@ -622,6 +665,7 @@ static PyObject *Kernel_set_sinusoid(Kernel *k, PyObject *const *args, Py_ssize_
 
 /* set_flow(Phi, Gamma): e^{A h} and ∫₀ʰ e^{A s} ds of the designed A, for flow_held */
 static PyObject *Kernel_set_flow(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    k->version++; /* an armed lane is for the kernel as it was */
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "set_flow(Phi, Gamma)");
         return NULL;
@@ -681,17 +725,7 @@ static PyObject *Kernel_flow_held(Kernel *k, PyObject *const *args, Py_ssize_t n
         if (!(F = new_array(k->shape_ref, &ref))) goto done;
         sinusoid(k, t, ref);
     }
-    const double *z = bz.buf, *Phi = k->flow, *Gamma = k->flow + m * m;
-    const double *d = got_d ? (const double *)bd.buf : NULL;
-    for (int r = 0; r < m; r++) {
-        double acc = 0.0;
-        for (int c = 0; c < m; c++) acc += Phi[r * m + c] * z[c];
-        if (d)
-            for (int c = 0; c < m; c++) acc += Gamma[r * m + c] * d[c];
-        zh[r] = acc;
-        x[r] = acc + ref[r];
-    }
-    law_on_error(k, x, zh, ref + 2 * n, u);
+    flow_into(k, bz.buf, got_d ? (const double *)bd.buf : NULL, ref, zh, x, u);
     PyObject *sat = saturate(k, u);
     out = sat ? PyTuple_Pack(5, X, Z, F, U, sat) : NULL;
     Py_XDECREF(sat);
@@ -704,6 +738,425 @@ done:
     if (got_d) release(&bd, hd);
     release(&bz, hz);
     return out;
+}
+
+/* ---- the command lane: the computed-torque node's steady state in one call ------------------
+ * fblin_ros.ros.command_lane arms it after each state (the node's and the hold's state for the
+ * next one) and calls lane_step with the next state's CDR bytes: the JointState read in its
+ * cached layout, the checks, the stamp's order, the law, the predictive hold (the period
+ * estimate, the model correction, the closed-form flow, the law there and the blend) and the
+ * command's CDR bytes — what ComputedTorqueNode._on_state does before its publish, the same
+ * operations in the same order (bit for bit, tested), with the results in lane_out for the
+ * node's bookkeeping after the publish. Anything else — a new layout, a stamp not newer, a gap,
+ * a NaN, a saturated command, a period whose flow or hold instant is not cached, a setter
+ * called since the arming — returns a reason code and changes nothing: the node's Python path
+ * takes the state. A step disarms the lane. */
+#define L_T0 0
+#define L_NEWEST 1
+#define L_TLAST 2
+#define L_T 3        /* the period estimate before this state */
+#define L_C 4        /* the model correction's gain c */
+#define L_MAXGAP 5
+#define L_H 6        /* the horizon the kernel's flow is for */
+#define L_THETA_T 7  /* the period the hold instant is for */
+#define L_B 8        /* 2 theta */
+#define L_HAS_D 9
+#define L_HAS_RATE 10
+#define L_MODE 11    /* 0: zoh, 1: predictive */
+#define L_REFINE 12
+#define L_NWIN 13
+#define L_WINMAX 14
+#define L_WIN 15     /* the period estimator's intervals, oldest first */
+#define L_WIN_CAP 32
+#define L_SIZE (L_WIN + L_WIN_CAP) /* then d, x_prev, rate: 2n each */
+#define LANE_REGULAR 0.25 /* fblin_ros.laws.hold.REGULAR_INTERVAL */
+
+enum { LANE_DONE = 0, LANE_UNARMED, LANE_LAYOUT, LANE_NOT_FINITE, LANE_NOT_NEWER, LANE_GAP,
+       LANE_NO_REFERENCE, LANE_SATURATED, LANE_PERIOD_MOVED, LANE_COMMAND_NOT_FINITE };
+
+typedef struct Lane {
+    /* the JointState layout: bytes 12..12+key_len (frame, names), the sequences' counts */
+    unsigned char *key;
+    Py_ssize_t key_len, len, count_at[3], pos_at, vel_at;
+    uint32_t count[3];
+    int *idx; /* n: the message's index of each joint */
+    int have_layout;
+    /* the command: Float64MultiArray CDR, its values at prefix_len */
+    char *prefix;
+    Py_ssize_t prefix_len;
+    int *order; /* n: the joint of each command slot */
+    int *angles, n_angles; /* the hold's angle states (the residual wraps them) */
+    /* armed: the node's and the hold's state for the next state */
+    int armed, pending_rate;
+    unsigned long version;
+    double *s;
+    int rows; /* the reference rows lane_out is laid out for */
+    PyObject *out;
+    double *o;
+} Lane;
+
+static void lane_free(Lane *lane) {
+    if (!lane) return;
+    PyMem_Free(lane->key);
+    PyMem_Free(lane->prefix);
+    PyMem_Free(lane->idx); /* and order and angles, in the same block */
+    PyMem_Free(lane->s);
+    Py_XDECREF(lane->out);
+    PyMem_Free(lane);
+}
+
+static int int_values(PyObject *seq, int *dst, Py_ssize_t count, int bound, const char *what) {
+    PyObject *fast = PySequence_Fast(seq, what);
+    if (!fast) return -1;
+    int ok = PySequence_Fast_GET_SIZE(fast) == count;
+    for (Py_ssize_t i = 0; ok && i < count; i++) {
+        long v = PyLong_AsLong(PySequence_Fast_GET_ITEM(fast, i));
+        ok = !PyErr_Occurred() && v >= 0 && v < bound;
+        if (ok) dst[i] = (int)v;
+    }
+    Py_DECREF(fast);
+    if (!ok && !PyErr_Occurred())
+        PyErr_Format(PyExc_ValueError, "%s: %zd indices in [0, %d) expected", what, count, bound);
+    return ok ? 0 : -1;
+}
+
+/* lane_setup(prefix, order, angles): the command's CDR bytes before its n values (a
+ * Float64MultiArray without layout: nothing after them), the joint of each command slot, and the
+ * states the hold's residual wraps. Disarms. */
+static PyObject *Kernel_lane_setup(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "lane_setup(prefix: bytes, order, angles)");
+        return NULL;
+    }
+#if !defined(__BYTE_ORDER__) || __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+    PyErr_SetString(PyExc_RuntimeError, "the command lane reads little-endian CDR natively");
+    return NULL;
+#endif
+    const int n = k->n;
+    Py_ssize_t n_angles = PySequence_Size(args[2]);
+    if (n_angles < 0) return NULL;
+    Lane *lane = k->lane;
+    if (!lane) {
+        lane = k->lane = PyMem_Calloc(1, sizeof(Lane));
+        if (lane) {
+            lane->s = PyMem_Calloc(L_SIZE + 6 * n, sizeof(double));
+            lane->idx = PyMem_Calloc(4 * n, sizeof(int));
+        }
+        if (!lane || !lane->s || !lane->idx) {
+            lane_free(lane);
+            k->lane = NULL;
+            return PyErr_NoMemory();
+        }
+        lane->order = lane->idx + n;
+        lane->angles = lane->order + n;
+    }
+    lane->armed = lane->pending_rate = 0;
+    if (n_angles > 2 * n) {
+        PyErr_SetString(PyExc_ValueError, "more angle states than states");
+        return NULL;
+    }
+    if (int_values(args[1], lane->order, n, n, "order") ||
+        int_values(args[2], lane->angles, n_angles, 2 * n, "angles"))
+        return NULL;
+    lane->n_angles = (int)n_angles;
+    Py_ssize_t len = PyBytes_GET_SIZE(args[0]);
+    char *prefix = PyMem_Malloc(len ? len : 1);
+    if (!prefix) return PyErr_NoMemory();
+    memcpy(prefix, PyBytes_AS_STRING(args[0]), len);
+    PyMem_Free(lane->prefix);
+    lane->prefix = prefix;
+    lane->prefix_len = len;
+    Py_RETURN_NONE;
+}
+
+static Lane *lane_of(Kernel *k) {
+    if (!k->lane) PyErr_SetString(PyExc_RuntimeError, "no command lane (lane_setup)");
+    return k->lane;
+}
+
+/* lane_layout(key, length, count_at, counts, pos_at, vel_at, idx): the JointState layout the
+ * node's reader cached — bytes 12.. of the frame and names, the message's length, where the
+ * position, velocity and effort counts are and what they are, where the positions and velocities
+ * start, and the message's index of each joint. Disarms. */
+static PyObject *Kernel_lane_layout(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    Lane *lane = lane_of(k);
+    if (!lane) return NULL;
+    if (nargs != 7 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError,
+                        "lane_layout(key: bytes, length, count_at, counts, pos_at, vel_at, idx)");
+        return NULL;
+    }
+    lane->armed = lane->pending_rate = 0;
+    lane->have_layout = 0;
+    Py_ssize_t key_len = PyBytes_GET_SIZE(args[0]);
+    Py_ssize_t len = PyLong_AsSsize_t(args[1]), pos_at = PyLong_AsSsize_t(args[4]),
+               vel_at = PyLong_AsSsize_t(args[5]);
+    if (PyErr_Occurred()) return NULL;
+    int at[3], counts[3];
+    if (int_values(args[2], at, 3, (int)len, "count_at") ||
+        int_values(args[3], counts, 3, 1 << 30, "counts"))
+        return NULL;
+    const int n = k->n, m = counts[0];
+    if (m != counts[1] || m < n || 12 + key_len > len || pos_at < 0 || vel_at < 0 ||
+        pos_at + 8 * m > len || vel_at + 8 * m > len) {
+        PyErr_SetString(PyExc_ValueError, "lane_layout: a layout of as many positions as "
+                        "velocities, for every joint, inside the message");
+        return NULL;
+    }
+    if (int_values(args[6], lane->idx, n, m, "idx")) return NULL;
+    unsigned char *key = PyMem_Malloc(key_len ? key_len : 1);
+    if (!key) return PyErr_NoMemory();
+    memcpy(key, PyBytes_AS_STRING(args[0]), key_len);
+    PyMem_Free(lane->key);
+    lane->key = key;
+    lane->key_len = key_len;
+    lane->len = len;
+    for (int i = 0; i < 3; i++) {
+        lane->count_at[i] = at[i];
+        lane->count[i] = (uint32_t)counts[i];
+    }
+    lane->pos_at = pos_at;
+    lane->vel_at = vel_at;
+    lane->have_layout = 1;
+    Py_RETURN_NONE;
+}
+
+/* lane_arm(state): the block of L_SIZE + 6n values (fblin_ros.ros.command_lane); the lane runs
+ * one step with it unless a setter is called first */
+static PyObject *Kernel_lane_arm(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    Lane *lane = lane_of(k);
+    if (!lane) return NULL;
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "lane_arm(state)");
+        return NULL;
+    }
+    lane->armed = lane->pending_rate = 0;
+    if (!lane->have_layout) {
+        PyErr_SetString(PyExc_RuntimeError, "no JointState layout (lane_layout)");
+        return NULL;
+    }
+    if (copy_values(args[0], lane->s, L_SIZE + 6 * k->n, "state")) return NULL;
+    const double *s = lane->s;
+    if (!(s[L_WINMAX] >= 1.0 && s[L_WINMAX] <= L_WIN_CAP && s[L_NWIN] >= 0.0 &&
+          s[L_NWIN] <= s[L_WINMAX] && (s[L_MODE] == 0.0 || k->flow))) {
+        PyErr_SetString(PyExc_ValueError, "lane_arm: a period window of 1..32 intervals (and a "
+                        "flow for the predictive hold)");
+        return NULL;
+    }
+    if (!lane->out || lane->rows != k->rows) { /* lane_out: see Kernel_lane_step */
+        PyObject *shape = PyLong_FromLong(13 * k->n + 2 * k->rows * k->n + 7);
+        PyObject *out = shape ? new_array(shape, &lane->o) : NULL;
+        Py_XDECREF(shape);
+        if (!out) return NULL;
+        Py_XSETREF(lane->out, out);
+        lane->rows = k->rows;
+    }
+    lane->version = k->version;
+    lane->armed = 1;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Kernel_lane_disarm(Kernel *k, PyObject *const *args, Py_ssize_t nargs) {
+    (void)args;
+    (void)nargs;
+    if (k->lane) k->lane->armed = k->lane->pending_rate = 0;
+    Py_RETURN_NONE;
+}
+
+static inline double le_f64(const unsigned char *p) {
+    double v;
+    memcpy(&v, p, 8);
+    return v;
+}
+
+static inline uint32_t le_u32(const unsigned char *p) {
+    uint32_t v;
+    memcpy(&v, p, 4);
+    return v;
+}
+
+static int lane_finite_sum(const double *v, int count) { /* math.isfinite(sum(v.tolist())) */
+    double s = 0.0;
+    for (int i = 0; i < count; i++) s += v[i];
+    return isfinite(s);
+}
+
+static int lane_clips(Kernel *k, const double *u) { /* saturate() would clip */
+    if (k->limited)
+        for (int i = 0; i < k->n; i++)
+            if (u[i] > k->limit[i] || u[i] < -k->limit[i]) return 1;
+    return 0;
+}
+
+/* the median of v[0..count) (sorted in place): PeriodEstimator.add's */
+static double lane_median(double *v, int count) {
+    for (int i = 1; i < count; i++) { /* insertion sort: at most L_WIN_CAP values */
+        double key = v[i];
+        int j = i - 1;
+        while (j >= 0 && v[j] > key) {
+            v[j + 1] = v[j];
+            j--;
+        }
+        v[j + 1] = key;
+    }
+    return count % 2 ? v[count / 2] : 0.5 * (v[count / 2 - 1] + v[count / 2]);
+}
+
+/* After a step, the armed state is the next state's as the node's bookkeeping leaves it: the
+ * newest stamp, the controller's time, the period's intervals and estimate, the correction and
+ * the last state. The predictive hold with a correction still needs the model's rate at the
+ * held state (the node's deferred Hold.finish): lane_rate arms it then; the others are armed. */
+static void lane_advance(Lane *lane, int n, double t_abs, double t, double dt, double T,
+                         double corrected) {
+    double *s = lane->s, *o = lane->o;
+    const int R = lane->rows * n;
+    s[L_NEWEST] = t_abs;
+    s[L_TLAST] = t;
+    if (s[L_MODE] == 0.0) return; /* zoh: armed */
+    int nwin = (int)s[L_NWIN];
+    if (nwin == (int)s[L_WINMAX]) {
+        memmove(s + L_WIN, s + L_WIN + 1, (nwin - 1) * sizeof(double));
+        nwin--;
+    }
+    s[L_WIN + nwin] = dt;
+    s[L_NWIN] = nwin + 1;
+    s[L_T] = T;
+    if (corrected != 0.0) {
+        memcpy(s + L_SIZE, o + 11 * n + 2 * R, 2 * n * sizeof(double));
+        s[L_HAS_D] = 1.0;
+    }
+    memcpy(s + L_SIZE + 2 * n, o, 2 * n * sizeof(double)); /* x_prev */
+    if (s[L_C] > 0.0) { /* the rate at the held state: lane_rate */
+        s[L_HAS_RATE] = 0.0;
+        lane->armed = 0;
+        lane->pending_rate = 1;
+    }
+}
+
+/* lane_rate(rate): the model's rate at the last step's held state, f(x_h, u_h) (the node's
+ * Hold.finish): the lane is armed for the next state, unless a setter was called since the step
+ * (then False) */
+static PyObject *Kernel_lane_rate(Kernel *k, PyObject *arg) {
+    Lane *lane = lane_of(k);
+    if (!lane) return NULL;
+    if (!lane->pending_rate || lane->version != k->version) {
+        lane->pending_rate = 0;
+        Py_RETURN_FALSE;
+    }
+    if (copy_values(arg, lane->s + L_SIZE + 4 * k->n, 2 * k->n, "rate")) return NULL;
+    lane->s[L_HAS_RATE] = 1.0;
+    lane->pending_rate = 0;
+    lane->armed = 1;
+    Py_RETURN_TRUE;
+}
+
+/* lane_step(buf) -> the command's CDR bytes, or a reason code (int) the node's Python path takes
+ * the state for (nothing changed). Results in lane_out, R = rows * n: x [0, 2n), z [2n, 4n),
+ * ref [4n, 4n+R), x_h, z_h (2n each), ref_h (R), u_law, u_h, u (n each), d (2n), then t_abs,
+ * t, dt, T, sec, nanosec and whether the model correction was updated. */
+static PyObject *Kernel_lane_step(Kernel *k, PyObject *buf) {
+    Lane *lane = k->lane;
+    if (!lane || !lane->armed || lane->version != k->version || lane->rows != k->rows)
+        return PyLong_FromLong(LANE_UNARMED);
+    if (!PyBytes_Check(buf)) return PyLong_FromLong(LANE_LAYOUT);
+    const unsigned char *b = (const unsigned char *)PyBytes_AS_STRING(buf);
+    const Py_ssize_t len = PyBytes_GET_SIZE(buf);
+    if (len != lane->len || b[0] != 0 || b[1] != 1 ||
+        memcmp(b + 12, lane->key, lane->key_len) != 0)
+        return PyLong_FromLong(LANE_LAYOUT);
+    for (int i = 0; i < 3; i++)
+        if (le_u32(b + lane->count_at[i]) != lane->count[i]) return PyLong_FromLong(LANE_LAYOUT);
+    int32_t sec;
+    memcpy(&sec, b + 4, 4);
+    const uint32_t nsec = le_u32(b + 8);
+    if (nsec >= 1000000000u) return PyLong_FromLong(LANE_LAYOUT); /* Python normalizes it */
+    const int n = k->n, R = k->rows * n;
+    const double *s = lane->s, *d_prev = s + L_SIZE, *x_prev = d_prev + 2 * n,
+                 *rate = x_prev + 2 * n;
+    double *o = lane->o, *x = o, *z = o + 2 * n, *ref = o + 4 * n, *xh = ref + R,
+           *zh = xh + 2 * n, *refh = zh + 2 * n, *u0 = refh + R, *uh = u0 + n, *u = uh + n,
+           *d = u + n, *sc = d + 2 * n;
+    for (int i = 0; i < n; i++) {
+        x[i] = le_f64(b + lane->pos_at + 8 * lane->idx[i]);
+        x[n + i] = le_f64(b + lane->vel_at + 8 * lane->idx[i]);
+    }
+    const double t_abs = (double)sec + (double)nsec * 1e-9;
+    if (!lane_finite_sum(x, 2 * n)) return PyLong_FromLong(LANE_NOT_FINITE);
+    if (!(t_abs > s[L_NEWEST])) return PyLong_FromLong(LANE_NOT_NEWER);
+    const double t = t_abs - s[L_T0], dt = t - s[L_TLAST];
+    if (!(dt > 0.0) || dt > s[L_MAXGAP]) return PyLong_FromLong(LANE_GAP);
+    if (!k->rows) return PyLong_FromLong(LANE_NO_REFERENCE);
+    cycle_into(k, t, x, ref, z, u0);
+    if (lane_clips(k, u0)) return PyLong_FromLong(LANE_SATURATED);
+    double T = 0.0, corrected = 0.0;
+    if (s[L_MODE] == 0.0) {
+        memcpy(u, u0, n * sizeof(double));
+    } else { /* Hold._observe, then Hold.command */
+        const double T_before = s[L_T], c = s[L_C];
+        const double *dd = s[L_HAS_D] != 0.0 ? d_prev : NULL;
+        if (c > 0.0 && s[L_HAS_RATE] != 0.0 && fabs(dt - T_before) <= LANE_REGULAR * T_before) {
+            for (int i = 0; i < 2 * n; i++) d[i] = x[i] - x_prev[i]; /* hold_residual's */
+            for (int j = 0; j < lane->n_angles; j++) {
+                const int i = lane->angles[j];
+                d[i] = py_mod(d[i] + PI, 2.0 * PI) - PI;
+            }
+            for (int i = 0; i < 2 * n; i++) {
+                double v = d[i] / dt;
+                v -= rate[i];
+                if (dd) {
+                    v -= dd[i];
+                    v = dd[i] + c * v;
+                }
+                d[i] = v;
+            }
+            dd = d;
+            corrected = 1.0;
+        } else if (dd) {
+            memcpy(d, dd, 2 * n * sizeof(double));
+            dd = d;
+        }
+        double win[L_WIN_CAP + 1];
+        int nwin = (int)s[L_NWIN];
+        const int first = nwin == (int)s[L_WINMAX];
+        memcpy(win, s + L_WIN + first, (nwin - first) * sizeof(double));
+        nwin -= first;
+        win[nwin++] = dt;
+        T = lane_median(win, nwin);
+        const double h = 0.5 * T;
+        if (!(fabs(s[L_H] - h) <= 1e-9 * h) ||
+            (s[L_REFINE] != 0.0 && fabs(s[L_THETA_T] - T) > 1e-6 * T))
+            return PyLong_FromLong(LANE_PERIOD_MOVED);
+        sinusoid(k, t + h, refh);
+        flow_into(k, z, dd, refh, zh, xh, uh);
+        if (lane_clips(k, uh)) return PyLong_FromLong(LANE_SATURATED);
+        const double bl = s[L_B];
+        if (s[L_REFINE] != 0.0)
+            for (int i = 0; i < n; i++) u[i] = u0[i] + bl * (uh[i] - u0[i]); /* hold_blend's */
+        else
+            memcpy(u, uh, n * sizeof(double));
+    }
+    if (!lane_finite_sum(u, n)) return PyLong_FromLong(LANE_COMMAND_NOT_FINITE);
+    sc[0] = t_abs;
+    sc[1] = t;
+    sc[2] = dt;
+    sc[3] = T;
+    sc[4] = (double)sec;
+    sc[5] = (double)nsec;
+    sc[6] = corrected;
+    PyObject *cmd = PyBytes_FromStringAndSize(NULL, lane->prefix_len + 8 * (Py_ssize_t)n);
+    if (!cmd) return NULL;
+    char *w = PyBytes_AS_STRING(cmd);
+    memcpy(w, lane->prefix, lane->prefix_len);
+    for (int i = 0; i < n; i++) memcpy(w + lane->prefix_len + 8 * i, u + lane->order[i], 8);
+    lane_advance(lane, n, t_abs, t, dt, T, corrected);
+    return cmd;
+}
+
+static PyObject *Kernel_get_lane_out(Kernel *k, void *closure) {
+    (void)closure;
+    if (!k->lane || !k->lane->out) Py_RETURN_NONE;
+    Py_INCREF(k->lane->out);
+    return k->lane->out;
 }
 
 static PyObject *Kernel_get_n(Kernel *k, void *closure) {
@@ -732,9 +1185,24 @@ static PyMethodDef Kernel_methods[] = {
      "set_wrap(mask): per joint, wrap the position error to (-pi, pi]"},
     {"set_sinusoid", (PyCFunction)(void (*)(void))Kernel_set_sinusoid, METH_FASTCALL,
      "set_sinusoid(offset, scaled, w, phase) or set_sinusoid(None)"},
+    {"lane_setup", (PyCFunction)(void (*)(void))Kernel_lane_setup, METH_FASTCALL,
+     "lane_setup(prefix, order, angles): the command lane's command bytes and the hold's angles"},
+    {"lane_layout", (PyCFunction)(void (*)(void))Kernel_lane_layout, METH_FASTCALL,
+     "lane_layout(key, length, count_at, counts, pos_at, vel_at, idx): the JointState layout"},
+    {"lane_arm", (PyCFunction)(void (*)(void))Kernel_lane_arm, METH_FASTCALL,
+     "lane_arm(state): the node's and the hold's state for the next step"},
+    {"lane_rate", (PyCFunction)Kernel_lane_rate, METH_O,
+     "lane_rate(rate): the model's rate at the last step's held state; armed again (True)"},
+    {"lane_disarm", (PyCFunction)(void (*)(void))Kernel_lane_disarm, METH_FASTCALL,
+     "lane_disarm(): the next step returns a reason code"},
+    {"lane_step", (PyCFunction)Kernel_lane_step, METH_O,
+     "lane_step(buf) -> command CDR bytes, or the int reason the Python path takes the state"},
     {NULL, NULL, 0, NULL}};
 
 static PyGetSetDef Kernel_getset[] = {{"n", (getter)Kernel_get_n, NULL, "joints", NULL},
+                                      {"lane_out", (getter)Kernel_get_lane_out, NULL,
+                                       "the last lane_step's results (None before lane_arm)",
+                                       NULL},
                                       {NULL, NULL, NULL, NULL, NULL}};
 
 static PyTypeObject KernelType = {
@@ -1462,16 +1930,6 @@ static PyTypeObject UAVKernelType = {
 };
 
 /* ---- the predictive hold's arithmetic (fblin_ros.laws.hold) --------------------------------- */
-/* Python's float % (numpy's remainder) */
-static inline double py_mod(double a, double b) {
-    double mod = fmod(a, b);
-    if (mod != 0.0) {
-        if ((b < 0.0) != (mod < 0.0)) mod += b;
-    } else {
-        mod = copysign(0.0, b);
-    }
-    return mod;
-}
 
 /* hold_residual(x, x_prev, rate, dt, c, d, angles) -> the model correction after this state:
  * r = wrap(x − x_prev) / dt − rate on the angle components wrapped into [−π, π), then

@@ -170,10 +170,15 @@ def _mimic_motion(model, j: int) -> tuple[bool, np.ndarray, float, float]:
 
 def set_reference(kernel, reference) -> bool:
     """Give ``kernel`` ``reference`` to evaluate itself when it is a
-    :class:`~fblin_ros.references.joint.JointSinusoid` (True); any other reference is evaluated
-    by its own ``derivatives`` and handed to the kernel (False)."""
-    from fblin_ros.references.joint import JointSinusoid
+    :class:`~fblin_ros.references.joint.JointSinusoid` or a ``Setpoint`` (True: a sinusoid of
+    amplitude 0, ``q̈_d`` then reads −0.0, equal to 0); any other reference is evaluated by its
+    own ``derivatives`` and handed to the kernel (False)."""
+    from fblin_ros.references.joint import JointSinusoid, Setpoint
 
+    if type(reference) is Setpoint:  # a sinusoid of amplitude 0: q_d, then zeros
+        n, rows = reference.dim, reference.order + 1
+        kernel.set_sinusoid(reference.position, np.zeros((rows, n)), np.zeros(n), np.zeros(n))
+        return True
     if type(reference) is not JointSinusoid:
         kernel.set_sinusoid(None)
         return False

@@ -408,6 +408,23 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         self._coast_key, self._coast_state = key, x
         return x
 
+    # -- the kernel's command lane (fblin_ros.ros.command_lane) is armed for the state as the
+    # node left it: an update, reset or hold outside the lane's step disarms it
+    def update(self, t: float, x: np.ndarray) -> Evaluation:
+        if self._kernel is not None:
+            self._kernel.lane_disarm()
+        return super().update(t, x)
+
+    def reset(self, t0: float, x0: np.ndarray) -> None:
+        if self._kernel is not None:
+            self._kernel.lane_disarm()
+        super().reset(t0, x0)
+
+    def configure_hold(self, hold: HoldConfig | str) -> None:
+        if self._kernel is not None:
+            self._kernel.lane_disarm()
+        super().configure_hold(hold)
+
     def set_gains(self, gains: ChainGains) -> None:
         if gains.k.shape != self.gains.k.shape:
             raise GainError(f"gains must keep shape {self.gains.k.shape}, got {gains.k.shape}")

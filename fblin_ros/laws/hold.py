@@ -408,6 +408,31 @@ class Hold:
         return Evaluation(u=u, xi_dot=held.xi_dot, error=ev.error, reference=ev.reference,
                           status={**held.status, "hold_fallback": False})
 
+    def lane_values(self) -> tuple | None:
+        """What a compiled step of the next state needs of this hold
+        (:mod:`fblin_ros.ros.command_lane`): ``(T, c, d̂, x_prev, rate_mid, intervals, window)``
+        — the period, the correction's gain, the correction (None: none yet), the last state,
+        the model's rate at the last held state (None: none), the period's intervals oldest
+        first and how many it keeps — or None where that state's command is not the
+        closed-form one: not ``predictive``, no period yet, or :meth:`finish` not run."""
+        T = self.period.value
+        if self.config.mode != "predictive" or T is None or self._rate_args is not None:
+            return None
+        return (T, self.config.correction, self.disturbance, self._x_prev, self._rate_mid,
+                list(self.period._intervals), self.period._intervals.maxlen)
+
+    def lane_advance(self, x: np.ndarray, dt: float, disturbance: np.ndarray | None,
+                     t_h: float, x_h: np.ndarray, u_h: np.ndarray) -> None:
+        """The state a compiled step commanded, bookkept as :meth:`command` does: the
+        period's new interval ``dt``, the correction (``disturbance``: the step's, None: left
+        as it was), the last state ``x`` and the rate still to compute at ``(t_h, x_h, u_h)``."""
+        if disturbance is not None:
+            self.disturbance = disturbance
+        self.period.add(dt)
+        self._x_prev = x
+        if self.config.correction > 0.0:
+            self._rate_mid, self._rate_args = None, (t_h, x_h, u_h)
+
     def _instant(self, controller, T: float) -> float:
         """:func:`hold_instant` of the controller's ``A`` at ``T``, recomputed when the
         controller's (frozen) ``gains`` object changes or ``T`` moves by more than 1e-6 of itself

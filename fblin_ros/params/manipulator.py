@@ -108,6 +108,12 @@ COMPUTED_TORQUE_PARAMS = (
           "kernel where it applies (a URDF model, law computed_torque); false: the numpy law, "
           "its readable twin (the same numbers to round-off). The start-up log says which runs",
           kind="bool"),
+    Param("compiled_callback", True, "the steady state's callback, from the state's CDR bytes "
+          "to the command's (the checks, the law, the predictive hold), in one compiled call "
+          "where it applies (fblin_ros.ros.command_lane: the compiled law, message_io cdr, a "
+          "sinusoid or setpoint reference, hold zoh or predictive, no delay compensation or "
+          "fill-in); false: every state takes the node's Python path, its readable twin (the "
+          "same bytes). The start-up log says which runs", kind="bool"),
     Param("effort_limits", None, "|u| limits [N·m] (default: the URDF's)", kind="double_array",
           minimum=0.0),
     Param("safe_mode", "hold", "command on a bad or stale state: hold (gravity plus damping "

@@ -85,6 +85,9 @@ class ControllerNode(Node):
     #: the node's :class:`fblin_ros.ros.telemetry.Telemetry` writer (None: the node overrides
     #: :meth:`publish_telemetry`, or publishes none)
     telemetry = None
+    #: the node's compiled steady state (:class:`fblin_ros.ros.command_lane.CommandLane`; None:
+    #: every state takes the Python path)
+    _lane = None
 
     def __init__(self, name: str, state_type, state_topic: str, *, hardware_id: str = "",
                  extra_params: Sequence[Param] = (), **node_kwargs) -> None:
@@ -249,6 +252,8 @@ class ControllerNode(Node):
                   **self.stamps.values(), **{k: v for k, v in flags.items()}}
         if self._fill is not None:
             values["fill_ins"] = self._fill.total
+        if self._lane is not None:
+            values["compiled_callback_states"] = self._lane.steps
         return level, msg, values
 
     # -- the loop -----------------------------------------------------------------------------
@@ -264,6 +269,15 @@ class ControllerNode(Node):
         recv_ns = time.time_ns()
         if self._after is not None:  # the last state's, if the executor has not run it yet
             self.run_after_command()
+        lane = self._lane
+        if lane is not None:  # the steady state in one compiled call (command_lane)
+            cmd = lane.step(msg)
+            if cmd.__class__ is bytes:
+                self.cmd_pub.publish(cmd)
+                self._after = (lane, msg, recv_ns, time.monotonic())
+                self._after_timer.reset()
+                return
+            lane.handed(cmd)
         stamp = None
         try:
             if self.raw_state:
@@ -329,19 +343,26 @@ class ControllerNode(Node):
         self._last_u = ev.u
         if comp is not None:
             comp.record(t, ev.u)  # sent now (controller time)
-        self._last_valid_wall = time.monotonic()
-        self._safe_start = None
-        recovered = self.stale
-        self.stale = False
-        self._arm_watchdog(self.params["state_timeout"])  # the deadline moves on
         if self._fill is not None:
             self._fill.observe(t, x, self.controller.xi, ev)
             self._arm_fill()
-        self.n_updates += 1
+        recovered = self._accepted()
         if late:
             ev.status = {**ev.status, "delay_not_compensated": True}
         self._after = (msg, t, ev, stamp, now, recovered)
         self._after_timer.reset()
+
+    def _accepted(self, wall: float | None = None) -> bool:
+        """A valid state was acted on (its command out at ``wall``, ``time.monotonic()``;
+        None: now): the stale-state deadline moves on, the update is counted; whether it ended
+        a stale spell."""
+        self._last_valid_wall = time.monotonic() if wall is None else wall
+        self._safe_start = None
+        recovered = self.stale
+        self.stale = False
+        self._arm_watchdog(self.params["state_timeout"])  # the deadline moves on
+        self.n_updates += 1
+        return recovered
 
     def run_after_command(self) -> None:
         """The last state's work that its command did not wait for: the controller's
@@ -355,6 +376,9 @@ class ControllerNode(Node):
         after, self._after = self._after, None
         if after is None:
             return
+        lane = self._lane
+        if after[0] is lane:  # a state the lane commanded: its bookkeeping first
+            after = lane.commit(*after[1:])
         msg, t, ev, stamp, now, recovered = after
         self.controller.finish()  # the law's bookkeeping for the next state
         every = self._telemetry_every
@@ -370,6 +394,8 @@ class ControllerNode(Node):
         if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
             self.diag.report(level, text, values, stamp)
+        if lane is not None:
+            lane.arm()  # the next state's, now that the hold's bookkeeping is done
 
     def destroy_node(self) -> None:
         """Run the last state's deferred work (its telemetry, :meth:`run_after_command`), then
