@@ -281,6 +281,8 @@ def test_the_kernels_lane_refuses_bad_calls():
         kernel.lane_arm(np.zeros(47 + 12))
     with pytest.raises(ValueError, match="layout"):
         kernel.lane_layout(b"", 40, [12, 16, 20], [2, 1, 0], 24, 40, [0, 1])
+    with pytest.raises(ValueError, match="layout"):  # a length word past the end
+        kernel.lane_layout(b"", 80, [20, 40, 78], [2, 2, 0], 24, 48, [0, 1])
     kernel.lane_layout(b"", 80, [20, 40, 72], [2, 2, 0], 24, 48, [0, 1])
     with pytest.raises(ValueError, match="expected"):
         kernel.lane_arm(np.zeros(10))

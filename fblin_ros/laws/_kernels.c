@@ -897,8 +897,10 @@ static PyObject *Kernel_lane_layout(Kernel *k, PyObject *const *args, Py_ssize_t
         int_values(args[3], counts, 3, 1 << 30, "counts"))
         return NULL;
     const int n = k->n, m = counts[0];
-    if (m != counts[1] || m < n || 12 + key_len > len || pos_at < 0 || vel_at < 0 ||
-        pos_at + 8 * m > len || vel_at + 8 * m > len) {
+    int inside = 12 + key_len <= len && pos_at >= 0 && vel_at >= 0 && pos_at + 8 * m <= len &&
+                 vel_at + 8 * m <= len;
+    for (int i = 0; i < 3; i++) inside &= at[i] + 4 <= len;
+    if (m != counts[1] || m < n || !inside) {
         PyErr_SetString(PyExc_ValueError, "lane_layout: a layout of as many positions as "
                         "velocities, for every joint, inside the message");
         return NULL;
