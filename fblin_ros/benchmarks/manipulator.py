@@ -277,9 +277,11 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
     return rtts, missed, sent
 
 
-def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
+def dds_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
     """Echo, controller and controller without telemetry, interleaved over ``rounds`` short runs
-    (a shared machine's speed drifts between runs); each figure is the median of its rounds."""
+    (a shared machine's speed drifts between runs); each figure is the median of its rounds
+    (5: the unpinned two-process p99 ratio spans 0.75-1.40x between rounds, and a median of
+    3 read 1.11x, 1.235x and 1.345x in three runs of one day)."""
     import gc
 
     kinds = (("echo", "echo", ()), ("controller", "controller", ()),
@@ -314,7 +316,8 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
         ratio_nt = float(np.median(np.array(p50s["no telemetry"]) / np.array(p50s["echo"])))
         ratio_py = float(np.median(np.array(p50s["python callback"]) / np.array(p50s["echo"])))
         ratio_raw = float(np.median(np.array(p50s["raw echo"]) / np.array(p50s["echo"])))
-        ratio99 = float(np.median(np.array(p99s["controller"]) / np.array(p99s["echo"])))
+        r99 = np.array(p99s["controller"]) / np.array(p99s["echo"])
+        ratio99 = float(np.median(r99))
         rows += [
             Row(f"DDS round trip, {where}: bare rclpy echo p50", med["echo"], "µs",
                 note=f"p99 {p99['echo']:.0f} µs, {sum(late['echo'])} ticks late"),
@@ -330,7 +333,8 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
             Row(f"DDS round trip, {where}: controller / echo (p50)", ratio, "×", target=1.10,
                 note=f"median of {rounds} interleaved runs"),
             Row(f"DDS round trip, {where}: controller / echo (p99)", ratio99, "×", target=1.25,
-                note=f"median of {rounds} interleaved runs"),
+                note=f"median of {rounds} interleaved runs' ratios (range "
+                     f"{r99.min():.2f}-{r99.max():.2f})"),
             Row(f"DDS round trip, {where}: controller with the Python callback / echo (p50)",
                 ratio_py, "×", note=f"compiled_callback false (the default: true); "
                                     f"{med['python callback']:.0f} µs"),
@@ -343,7 +347,7 @@ def dds_rows(rounds: int = 3, duration: float = 1.5) -> list[Row]:
         rows += [Row(f"DDS round trip, {where}: {name} p50", med[name], "µs",
                      note=f"the bare echo {med['echo']:.0f} µs, in the same rounds")
                  for name, _, _ in these if name.startswith("echo, ")]
-    return rows + dds_pinned_rows(rounds + 2, duration) + dds_fifo_rows(rounds, duration)
+    return rows + dds_pinned_rows(rounds, duration) + dds_fifo_rows(rounds, duration)
 
 
 def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
