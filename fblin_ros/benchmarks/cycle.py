@@ -139,7 +139,7 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
 
     import rclpy
     from rclpy.context import Context
-    from rclpy.serialization import deserialize_message, serialize_message
+    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
     from fblin_ros.bag.encoders import joint_state_template

@@ -233,6 +233,30 @@ static inline double py_mod(double a, double b) {
     return mod;
 }
 
+/* the predictive hold's model correction after a state, into r (m values): r = wrap(x − x_prev)
+ * / dt − rate with the `angles` states wrapped into [−π, π), then d + c (r − d) (r itself for d
+ * NULL) — Hold._observe's numpy lines, in numpy's rounding (hold_residual, lane_step) */
+static void residual_into(Py_ssize_t m, const double *x, const double *xp, const double *rate,
+                          double dt, double c, const double *d, const int *angles, int n_angles,
+                          double *r) {
+    for (Py_ssize_t i = 0; i < m; i++) r[i] = x[i] - xp[i];
+    for (int j = 0; j < n_angles; j++) r[angles[j]] = py_mod(r[angles[j]] + PI, 2.0 * PI) - PI;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        double v = r[i] / dt;
+        v -= rate[i];
+        if (d) {
+            v -= d[i]; /* d + c (r − d), as numpy rounds it */
+            v = d[i] + c * v;
+        }
+        r[i] = v;
+    }
+}
+
+/* u0 + b (u − u0) into r (m values): the command at the hold's instant (hold_blend, lane_step) */
+static void blend_into(Py_ssize_t m, const double *u0, const double *u, double b, double *r) {
+    for (Py_ssize_t i = 0; i < m; i++) r[i] = u0[i] + b * (u[i] - u0[i]);
+}
+
 /* u clipped into the effort limits, in place: a new list of the clipped joints, or None (a
  * new reference either way; NULL on an allocation failure) */
 static PyObject *saturate(Kernel *k, double *u) {
@@ -1097,20 +1121,7 @@ static PyObject *Kernel_lane_step(Kernel *k, PyObject *buf) {
         const double T_before = s[L_T], c = s[L_C];
         const double *dd = s[L_HAS_D] != 0.0 ? d_prev : NULL;
         if (c > 0.0 && s[L_HAS_RATE] != 0.0 && fabs(dt - T_before) <= LANE_REGULAR * T_before) {
-            for (int i = 0; i < 2 * n; i++) d[i] = x[i] - x_prev[i]; /* hold_residual's */
-            for (int j = 0; j < lane->n_angles; j++) {
-                const int i = lane->angles[j];
-                d[i] = py_mod(d[i] + PI, 2.0 * PI) - PI;
-            }
-            for (int i = 0; i < 2 * n; i++) {
-                double v = d[i] / dt;
-                v -= rate[i];
-                if (dd) {
-                    v -= dd[i];
-                    v = dd[i] + c * v;
-                }
-                d[i] = v;
-            }
+            residual_into(2 * n, x, x_prev, rate, dt, c, dd, lane->angles, lane->n_angles, d);
             dd = d;
             corrected = 1.0;
         } else if (dd) {
@@ -1133,7 +1144,7 @@ static PyObject *Kernel_lane_step(Kernel *k, PyObject *buf) {
         if (lane_clips(k, uh)) return PyLong_FromLong(LANE_SATURATED);
         const double bl = s[L_B];
         if (s[L_REFINE] != 0.0)
-            for (int i = 0; i < n; i++) u[i] = u0[i] + bl * (uh[i] - u0[i]); /* hold_blend's */
+            blend_into(n, u0, uh, bl, u);
         else
             memcpy(u, uh, n * sizeof(double));
     }
@@ -1957,34 +1968,30 @@ static PyObject *hold_residual(PyObject *self, PyObject *const *args, Py_ssize_t
     }
     angles = PySequence_Fast(args[6], "angles must be a sequence of state indices");
     if (!angles) goto rd;
-    double *r;
-    PyObject *shape = PyLong_FromSsize_t(m);
-    out = shape ? new_array(shape, &r) : NULL;
-    Py_XDECREF(shape);
-    if (!out) goto rd;
-    const double *x = bx.buf, *xp = bp.buf, *rate = br.buf;
-    for (Py_ssize_t i = 0; i < m; i++) r[i] = x[i] - xp[i];
-    const double pi = 3.141592653589793, two_pi = 2.0 * 3.141592653589793;
-    for (Py_ssize_t j = 0; j < PySequence_Fast_GET_SIZE(angles); j++) {
+    const Py_ssize_t n_angles = PySequence_Fast_GET_SIZE(angles);
+    int *index = PyMem_Malloc((n_angles ? n_angles : 1) * sizeof(int));
+    if (!index) {
+        PyErr_NoMemory();
+        goto rd;
+    }
+    for (Py_ssize_t j = 0; j < n_angles; j++) {
         Py_ssize_t i = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(angles, j));
         if (i < 0 || i >= m) {
             if (!PyErr_Occurred())
                 PyErr_Format(PyExc_IndexError, "angle index %zd outside the %zd states", i, m);
-            Py_CLEAR(out);
+            PyMem_Free(index);
             goto rd;
         }
-        r[i] = py_mod(r[i] + pi, two_pi) - pi;
+        index[j] = (int)i;
     }
-    for (Py_ssize_t i = 0; i < m; i++) {
-        double v = r[i] / dt;
-        v -= rate[i];
-        if (got_d) {
-            const double di = ((const double *)bd.buf)[i];
-            v -= di;  /* d + c (r − d), as numpy rounds it */
-            v = di + c * v;
-        }
-        r[i] = v;
-    }
+    double *r;
+    PyObject *shape = PyLong_FromSsize_t(m);
+    out = shape ? new_array(shape, &r) : NULL;
+    Py_XDECREF(shape);
+    if (out)
+        residual_into(m, bx.buf, bp.buf, br.buf, dt, c, got_d ? (const double *)bd.buf : NULL,
+                      index, (int)n_angles, r);
+    PyMem_Free(index);
 rd:
     Py_XDECREF(angles);
     if (got_d) release(&bd, hd);
@@ -2019,10 +2026,7 @@ static PyObject *hold_blend(PyObject *self, PyObject *const *args, Py_ssize_t na
         out = new_array(shape, &r);
         Py_DECREF(shape);
     }
-    if (out) {
-        const double *u0 = b0.buf, *u = b1.buf;
-        for (Py_ssize_t i = 0; i < m; i++) r[i] = u0[i] + b * (u[i] - u0[i]);
-    }
+    if (out) blend_into(m, b0.buf, b1.buf, b, r);
     release(&b1, h1);
     release(&b0, h0);
     return out;

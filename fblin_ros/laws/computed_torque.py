@@ -411,19 +411,36 @@ class ComputedTorqueController(RebuildsKernel, Controller):
     # -- the kernel's command lane (fblin_ros.ros.command_lane) is armed for the state as the
     # node left it: an update, reset or hold outside the lane's step disarms it
     def update(self, t: float, x: np.ndarray) -> Evaluation:
-        if self._kernel is not None:
-            self._kernel.lane_disarm()
+        self._disarm_lane()
         return super().update(t, x)
 
     def reset(self, t0: float, x0: np.ndarray) -> None:
-        if self._kernel is not None:
-            self._kernel.lane_disarm()
+        self._disarm_lane()
         super().reset(t0, x0)
 
     def configure_hold(self, hold: HoldConfig | str) -> None:
+        self._disarm_lane()
+        super().configure_hold(hold)
+
+    def _disarm_lane(self) -> None:
         if self._kernel is not None:
             self._kernel.lane_disarm()
-        super().configure_hold(hold)
+
+    def lane_values(self) -> tuple | None:
+        """What the kernel's command lane needs of the controller for the next state:
+        ``(hold, h)`` — the hold's :meth:`~fblin_ros.laws.hold.Hold.lane_values` (None for
+        ``zoh``) and the horizon of the cached flow — or None where the kernel does not run the
+        cycle itself (a reference it does not evaluate, or one being clipped) or the hold's
+        flow or instant is not cached for these gains (the Python path computes it first)."""
+        if self._kernel is None or self._clip or not self._sinusoid:
+            return None
+        if self._hold is None:
+            return None, 0.0
+        hold = self._hold.lane_values(self)
+        flow = self.__dict__.get("_flow_key")
+        if hold is None or flow is None or flow[0] is not self.gains:
+            return None
+        return hold, flow[1]
 
     def set_gains(self, gains: ChainGains) -> None:
         if gains.k.shape != self.gains.k.shape:

@@ -408,18 +408,26 @@ class Hold:
         return Evaluation(u=u, xi_dot=held.xi_dot, error=ev.error, reference=ev.reference,
                           status={**held.status, "hold_fallback": False})
 
-    def lane_values(self) -> tuple | None:
+    def lane_values(self, controller) -> tuple | None:
         """What a compiled step of the next state needs of this hold
-        (:mod:`fblin_ros.ros.command_lane`): ``(T, c, d̂, x_prev, rate_mid, intervals, window)``
-        — the period, the correction's gain, the correction (None: none yet), the last state,
-        the model's rate at the last held state (None: none), the period's intervals oldest
-        first and how many it keeps — or None where that state's command is not the
-        closed-form one: not ``predictive``, no period yet, or :meth:`finish` not run."""
+        (:mod:`fblin_ros.ros.command_lane`): ``(T, c, d̂, x_prev, rate_mid, intervals, window,
+        instant)`` — the period, the correction's gain, the correction (None: none yet), the
+        last state, the model's rate at the last held state (None: none), the period's
+        intervals oldest first and how many it keeps, and ``(T, θ)`` of the cached hold
+        instant (None: not refined) — or None where that state's command is not the
+        closed-form one or is not cached: not ``predictive``, no period yet, :meth:`finish`
+        not run, or the instant not computed for ``controller``'s gains."""
         T = self.period.value
         if self.config.mode != "predictive" or T is None or self._rate_args is not None:
             return None
+        instant = None
+        if self._refine:
+            key = self._instant_key
+            if key is None or key[0] is not getattr(controller, "gains", None):
+                return None
+            instant = key[1], key[2]
         return (T, self.config.correction, self.disturbance, self._x_prev, self._rate_mid,
-                list(self.period._intervals), self.period._intervals.maxlen)
+                list(self.period._intervals), self.period._intervals.maxlen, instant)
 
     def lane_advance(self, x: np.ndarray, dt: float, disturbance: np.ndarray | None,
                      t_h: float, x_h: np.ndarray, u_h: np.ndarray) -> None:

@@ -29,15 +29,30 @@ from __future__ import annotations
 import numpy as np
 from rclpy.clock import ClockType
 
-from fblin_ros.laws.computed_torque import _EMPTY, _UNSATURATED, computed_torque
+from fblin_ros.laws.computed_torque import _EMPTY, _UNSATURATED
 from fblin_ros.laws.controller import Evaluation
 
 #: lane_step's reason codes (``_kernels.c``), in order from 1
 REASONS = ("unarmed", "layout", "not finite", "not newer", "gap", "no reference", "saturated",
            "period moved", "command not finite")
-#: the armed state's scalars before the period's intervals (``L_WIN`` in ``_kernels.c``), and
-#: the most intervals it holds (``L_WIN_CAP``)
+# the armed state's scalars (L_T0 ... L_WINMAX in _kernels.c), then the period's intervals
+# (L_WIN, room for L_WIN_CAP), then d, x_prev and the rate (2n each)
+(_T0, _NEWEST, _TLAST, _T, _C, _MAXGAP, _H, _THETA_T, _B, _HAS_D, _HAS_RATE, _MODE, _REFINE,
+ _NWIN, _WINMAX) = range(15)
 _SCALARS, _WINDOW_CAP = 15, 32
+
+
+def _out_slices(n: int, rows: int) -> dict[str, slice]:
+    """Where lane_step puts its results in ``lane_out`` (``Kernel_lane_step``), R = rows n: x,
+    z, ref (R), x_h, z_h, ref_h (R), u_law, u_h, u, d, then seven scalars."""
+    sizes = (("x", 2 * n), ("z", 2 * n), ("ref", rows * n), ("x_h", 2 * n), ("z_h", 2 * n),
+             ("ref_h", rows * n), ("u_law", n), ("u_h", n), ("u", n), ("d", 2 * n),
+             ("scalars", 7))
+    out, at = {}, 0
+    for name, size in sizes:
+        out[name] = slice(at, at + size)
+        at += size
+    return out
 
 
 class CommandLane:
@@ -54,6 +69,7 @@ class CommandLane:
         self.steps = 0
         self.handed_back = dict.fromkeys(REASONS, 0)
         self._layout = None
+        self._slices: tuple[int, dict] = (-1, {})  # (rows, _out_slices) of lane_out
         self._stepped = False  # the last state was the lane's: the kernel advanced its copy
         self._block = np.zeros(_SCALARS + _WINDOW_CAP + 6 * self.n)
         order = node.command_order
@@ -84,8 +100,6 @@ class CommandLane:
         clock = node.get_clock()
         return (
             "the controller's kernel changed" if ctl._kernel is not self.kernel else
-            "a reference the kernel does not evaluate, or clipped"
-            if ctl._clip or not ctl._sinusoid or ctl.law is not computed_torque else
             "no state yet" if node.t0 is None or node.stamps.newest is None
             or ctl.t_last is None else
             "the first command waits for the state sender" if not node._peer_heard else
@@ -105,30 +119,24 @@ class CommandLane:
                 return  # armed by the step
             if hold._rate_mid is not None and kernel.lane_rate(hold._rate_mid):
                 return
-        if self.why_not() or not self._set_layout():
-            kernel.lane_disarm()
+        values = self.node.controller.lane_values()
+        if values is None or self.why_not() or not self._set_layout():
+            kernel.lane_disarm()  # the Python path takes the next state (and caches its flow)
             return
         node, ctl = self.node, self.node.controller
         n, b = self.n, self._block
-        hold = ctl._hold
         b[:_SCALARS] = 0.0
-        b[0:3] = node.t0, node.stamps.newest, ctl.t_last
-        b[5] = ctl.hold_config.max_gap
-        b[14] = 1.0
+        b[_T0], b[_NEWEST], b[_TLAST] = node.t0, node.stamps.newest, ctl.t_last
+        b[_MAXGAP] = ctl.hold_config.max_gap
+        b[_WINMAX] = 1.0
+        hold, b[_H] = values
         if hold is not None:
-            values = hold.lane_values()
-            flow = ctl.__dict__.get("_flow_key")
-            instant = hold._instant_key
-            if (values is None or flow is None or flow[0] is not ctl.gains
-                    or (hold._refine and (instant is None or instant[0] is not ctl.gains))):
-                kernel.lane_disarm()  # the Python path computes what is missing
-                return
-            T, c, d, x_prev, rate, intervals, window = values
-            b[3], b[4], b[6] = T, c, flow[1]
-            if hold._refine:
-                b[7], b[8] = instant[1], 2.0 * instant[2]
-            b[9], b[10], b[11], b[12] = d is not None, rate is not None, 1.0, hold._refine
-            b[13], b[14] = len(intervals), window
+            T, c, d, x_prev, rate, intervals, window, instant = hold
+            b[_T], b[_C], b[_MODE] = T, c, 1.0
+            if instant is not None:
+                b[_REFINE], b[_THETA_T], b[_B] = 1.0, instant[0], 2.0 * instant[1]
+            b[_HAS_D], b[_HAS_RATE] = d is not None, rate is not None
+            b[_NWIN], b[_WINMAX] = len(intervals), window
             b[_SCALARS:_SCALARS + len(intervals)] = intervals
             at = _SCALARS + _WINDOW_CAP
             if d is not None:
@@ -141,20 +149,14 @@ class CommandLane:
     def _set_layout(self) -> bool:
         """The reader's cached JointState layout given to the kernel (when it changed); False
         when there is none the lane can read."""
-        reader = self.node.reader
-        layout = reader._decoder.layout
-        if layout is None or reader._names != reader._decoder._names:
+        layout = self.node.reader.cached_layout()
+        if layout is None:
             return False
-        if layout is not self._layout and layout != self._layout:
-            key, length, count_at, counts, pos_at, vel_at = layout
-            m = len(reader._names)
-            if counts[0] != m or counts[1] != m:
-                return False
-            idx = reader._idx
-            idx = list(range(self.n)) if idx is None else idx[:self.n].tolist()
+        if layout != self._layout:
+            key, length, count_at, counts, pos_at, vel_at, idx = layout
             self.kernel.lane_layout(key, length, list(count_at), list(counts), pos_at, vel_at,
                                     idx)
-        self._layout = layout
+            self._layout = layout
         return True
 
     def handed(self, reason: int) -> None:
@@ -169,22 +171,20 @@ class CommandLane:
         node, ctl = self.node, self.node.controller
         n, o = self.n, self.kernel.lane_out.copy()  # one copy: the arrays below are views
         rows = (o.size - 13 * n - 7) // (2 * n)  # lane_out: 13 n + 2 rows n + 7 values
-        R = rows * n
-        t_abs, t, dt, T, sec, nsec, corrected = o[13 * n + 2 * R:].tolist()
-        x, z = o[:2 * n], o[2 * n:4 * n]
-        ref = o[4 * n:4 * n + R].reshape(rows, n)
+        if self._slices[0] != rows:
+            self._slices = rows, _out_slices(n, rows)
+        at = {k: o[v] for k, v in self._slices[1].items()}
+        t_abs, t, dt, T, sec, nsec, corrected = at["scalars"].tolist()
+        x, z, ref = at["x"], at["z"], at["ref"].reshape(rows, n)
         now = node._now(recv_ns)
         node.stamps.accept(t_abs, now - t_abs)
         hold = ctl._hold
         if hold is None:
-            ev = Evaluation(o[8 * n + 2 * R:9 * n + 2 * R], _EMPTY, z, ref, _UNSATURATED)
+            ev = Evaluation(at["u_law"], _EMPTY, z, ref, _UNSATURATED)
         else:
-            at = 4 * n + R
-            hold.lane_advance(x.copy(), dt, o[11 * n + 2 * R:13 * n + 2 * R] if corrected
-                              else None, t + 0.5 * T, o[at:at + 2 * n],
-                              o[9 * n + 2 * R:10 * n + 2 * R])
-            ev = Evaluation(o[10 * n + 2 * R:11 * n + 2 * R], _EMPTY, z, ref,
-                            {**_UNSATURATED, "hold_fallback": False})
+            hold.lane_advance(x.copy(), dt, at["d"] if corrected else None, t + 0.5 * T,
+                              at["x_h"], at["u_h"])
+            ev = Evaluation(at["u"], _EMPTY, z, ref, {**_UNSATURATED, "hold_fallback": False})
         if ctl.t_last is None or t >= ctl.t_last:
             ctl.t_last = t
         ctl.last = ev

@@ -100,6 +100,22 @@ class JointStateReader:
         sec, nsec = divmod(stamp_ns, 1_000_000_000)
         return sec + nsec * 1e-9, self._state(names, pos, vel), (sec, nsec)
 
+    def cached_layout(self) -> tuple | None:
+        """The layout of the last CDR message read — :attr:`fblin_ros.bag.cdr.JointStateDecoder.
+        layout` plus the message's index of each of :attr:`joints` — or None when it is not one
+        a cached read takes (none yet, bytes after the effort, or not as many positions and
+        velocities as names)."""
+        layout = self._decoder.layout
+        names = self._names
+        if layout is None or names is None or names != self._decoder._names:
+            return None
+        m = len(names)
+        if layout[3][:2] != (m, m):
+            return None
+        idx = list(range(len(self.joints))) if self._idx is None else \
+            self._idx[:len(self.joints)].tolist()
+        return (*layout, idx)
+
     def _read_foreign(self, buf: bytes) -> tuple[float, np.ndarray, tuple[int, int]]:
         msg = _deserialize(buf, JointState, "joint_states")
         t, x = self.read(msg)
