@@ -1,4 +1,4 @@
-"""`fblin analyze` marks the outages (issue 17): a silence of the error telemetry, a restart whose
+"""`fblin analyze` marks the outages: a silence of the error telemetry, a restart whose
 stamps jump back, the ERROR episodes of /diagnostics during them, and how the loop came back —
 checked against the analytic error ``expm(A t) z`` on each side of the outage and a plain
 sample-by-sample reading of the same numbers. ROS-free (bags written with BagWriter)."""

@@ -1,5 +1,5 @@
 """`fblin run` in lockstep, 20 times in a row (two-link and Panda alternating): every bag holds
-every step — states, /clock, commands and telemetry alike (issue 17: 2 of 5 bags lost their first
+every step — states, /clock, commands and telemetry alike (once 2 of 5 bags lost their first
 ~20 commands and telemetry; the controller's writers matched the recorder's readers after the
 recorder had matched them, and the loop had begun). Short runs; the counts are what is checked."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The compiled computed-torque cycle (fblin_ros.laws.compiled, issue 12) against its readable
+"""The compiled computed-torque cycle (fblin_ros.laws.compiled) against its readable
 twins: its RNEA against pinocchio's on every URDF we ship and every real robot of
 example-robot-data (prismatic, continuous and mimic joints), its whole cycle against the numpy
 law (reference, wrap, damping, Coulomb friction, saturation, the predictive hold over a run),

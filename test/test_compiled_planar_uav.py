@@ -1,4 +1,4 @@
-"""The compiled planar-UAV snap law (fblin_ros.laws.compiled.planar_uav_kernel, issue 12) against
+"""The compiled planar-UAV snap law (fblin_ros.laws.compiled.planar_uav_kernel) against
 its readable twin, the float code of PlanarUAVController: bit for bit on sampled runs (every hold
 and stage count, circle / figure-eight / hover references, higher reference orders, the thrust
 guard and the actuator limits active), on the hold's prediction with a model correction and a

@@ -1,4 +1,4 @@
-"""The compiled unicycle law (fblin_ros.laws.compiled.unicycle_kernel, issue 12) against its
+"""The compiled unicycle law (fblin_ros.laws.compiled.unicycle_kernel) against its
 readable twin, the float code of UnicycleController: bit for bit on sampled runs (every hold,
 every Runge–Kutta stage count, forward and reverse, limits active, standstill), on the hold's
 prediction with a model correction, after the controller's setters, across a copy; the

@@ -1,4 +1,4 @@
-"""The fast paths of the control cycle (issue 12) against their readable numpy twins: the same
+"""The fast paths of the control cycle against their readable numpy twins: the same
 numbers, on the cases each shortcut skips or takes."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Must show (issue 17, the controller side): the two-link computed-torque loop at 1 kHz in
+"""Must show (the controller side): the two-link computed-torque loop at 1 kHz in
 realtime over DDS — sim, link_faults on joint_states, controller, three processes — against a
 clean run (the same relay, no faults) measured in the same test, since realtime on this shared VM
 is noisy.
@@ -361,7 +361,7 @@ def test_a_controller_killed_and_restarted_continues_the_trajectory_without_a_ju
         procs, ros_env, capsys):
     """Realtime, 1 kHz: the controller SIGKILLed after 1.5 s of control and started again at
     once (its start-up takes seconds: meanwhile the sim holds the dead controller's last torque —
-    a sim-side safe action is the sim's, issue 17 part A). ``reference_time: absolute`` (the
+    a sim-side safe action is the sim's). ``reference_time: absolute`` (the
     reference clock is the state's stamp: the restarted controller continues the same trajectory)
     and ``resume_blend: 1`` s: its first command is the blend's start, ``C q̇ + N + D q̇`` of the
     state it met (within 10 N·m; measured from the sim's applied efforts), never the plain law's

@@ -1,4 +1,4 @@
-"""The must-show comparisons of issue 17 without the realtime noise: the two-link computed-torque
+"""The must-show comparisons of the real-links work without the realtime noise: the two-link computed-torque
 loop sampled at 1 kHz, each state passed through the link_faults fault model
 (:class:`fblin_ros.faults.LinkFaults`) and acted on when it arrives, ROS-free and deterministic
 (seeded): what the controller node does (drop duplicates and out-of-order stamps, predict by the

@@ -2,7 +2,7 @@
 writer and a reader in each participant separately, so a controller may answer a sim's first
 state before its command writer knows the sim's command reader — the command is lost, a lockstep
 sim republishes its state after ``lockstep_timeout`` and a bag records the first command twice
-(issue 17). Over real DDS, two participants: the sim's command reader appears only after its first
+Over real DDS, two participants: the sim's command reader appears only after its first
 state was answered."""
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The held command of a sampled loop (fblin_ros.laws.hold), ROS-free: the predictor against
 exact solutions, the period measured from the stamps, the gap fallback, and the acceptance
-figures of issue 16 in sim.py's sampled loop — the predictive hold against the zero-order hold on
+figures of the held command in sim.py's sampled loop — the predictive hold against the zero-order hold on
 the demos, at a finer sim step than the predictor's and with a model mismatch.
 
 "Steady error" is the largest output error over the last second of a run, once the designed

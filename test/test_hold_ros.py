@@ -48,7 +48,7 @@ def equal_to_sim_py(t, e, run, p: int) -> None:
     """The bag's states are sim.py's sampled loop's (lockstep is deterministic)."""
     # compared stamp by stamp: the last state may go unanswered when the sim exits, and on a
     # loaded machine a first telemetry sample or two can leave before the recorder has matched
-    # the controller's writer (the DDS discovery race of issue 17; counts are checked there)
+    # the controller's writer (the DDS discovery race; counts are checked there)
     rows = np.searchsorted(run.t, t - 1e-9)
     assert len(t) >= len(run.t) - 3
     np.testing.assert_allclose(t, run.t[rows], atol=1e-9)

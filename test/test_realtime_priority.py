@@ -1,5 +1,5 @@
 """``realtime_priority``: a node's process runs every thread — the executor's and the DDS threads
-rclpy started — at SCHED_FIFO, as a robot's control loop does (the soak's figure, issue 17);
+rclpy started — at SCHED_FIFO, as a robot's control loop does (the soak's figure);
 without the privilege it says why and runs at normal priority. Real processes, real scheduling:
 the unprivileged case drops CAP_SYS_NICE with ``setpriv``."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The recorder SIGKILLed at random moments (issue 17: "≥ 10 trials"): in every trial each
+"""The recorder SIGKILLed at random moments ("≥ 10 trials"): in every trial each
 message up to the last flushed chunk is readable (a contiguous run of the publisher's counter,
 never a hole) and ``fblin bag reindex`` rebuilds metadata.yaml so that the independent rosbags
 reader opens the bag with counts equal to metadata.yaml's and to what it reads."""

@@ -1,4 +1,4 @@
-"""Must show (issue 17): the controller SIGKILLed and restarted, then the sim SIGKILLed and
+"""Must show: the controller SIGKILLed and restarted, then the sim SIGKILLed and
 restarted, in realtime over DDS with the recorder running — the two-link computed-torque loop at
 1 kHz, four processes on a domain of their own:
 

@@ -1,4 +1,4 @@
-"""The sim side of a real link (issue 17): a realtime sim holds its initial state until the first
+"""The sim side of a real link: a realtime sim holds its initial state until the first
 command (``wait_for_command``), and its watchdog (``command_timeout``) applies the sim's safe
 action — brake, zero, zero twist, hover — reported on /diagnostics, until commands return.
 The brake's math is checked ROS-free against the arm it holds."""

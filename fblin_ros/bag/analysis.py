@@ -1,6 +1,7 @@
 """How well did a recorded loop track, and why not: the metrics of a bag, in one streaming pass.
 
-The bag holds a loop's contract topics (DESIGN.md: state and command) and the controller's
+The bag holds a loop's contract topics (docs/architecture.md: state and command) and the
+controller's
 telemetry (``<controller>/error``: sensor_msgs/JointState with position ``e = y − y_d``, velocity
 ``ė`` and effort ``u``, stamped like the state it answers; ``<controller>/reference``: a one-point
 JointTrajectory ``y_d, ẏ_d, ÿ_d``; ``/diagnostics``). :func:`analyze_bag` finds which topic plays

@@ -1,6 +1,7 @@
 """Which bag topic plays which role, and how its messages map to arrays.
 
-A loop's contract (DESIGN.md "Topic contracts") is built from :data:`fblin_ros.ros.topics.LOOPS`:
+A loop's contract (docs/architecture.md "Topic contracts") is built from
+:data:`fblin_ros.ros.topics.LOOPS`:
 the state topic and the command topic with their types. The controller's telemetry lives in the
 node's namespace (``/<controller>/error``, ``/reference``, ``/xi``; names from
 :mod:`fblin_ros.ros.topics`). :func:`find_loop` matches a bag's topics to these roles.
@@ -32,7 +33,7 @@ def telemetry_topic(controller: str, name: str) -> str:
 # -- loop contracts -------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Contract:
-    """The topics of one loop (DESIGN.md "Topic contracts"), names relative.
+    """The topics of one loop (docs/architecture.md "Topic contracts"), names relative.
 
     ``state`` and ``command`` are ``(topic, type)``; ``command_types`` lists every command type
     the loop accepts (the unicycle: Twist or TwistStamped), the first being ``command[1]``.
@@ -254,7 +255,8 @@ _COMMAND_DECODERS[("quadrotor", topics.WRENCH_STAMPED_TYPE)] = _wrench3d
 
 def command_decoder(msg_type: str | None, loop: str | None = None
                     ) -> Callable[[bytes], tuple[int | None, tuple]] | None:
-    """``data -> (stamp_ns or None, u)`` for the contract command types (DESIGN.md) — of
+    """``data -> (stamp_ns or None, u)`` for the contract command types
+    (docs/architecture.md) — of
     ``loop`` where it reads a type its own way (the quadrotor's full wrench) — None for any other
     type."""
     return _COMMAND_DECODERS.get((loop, msg_type)) or _COMMAND_DECODERS.get(msg_type)

@@ -128,7 +128,7 @@ class CdrTemplate:
     """The CDR bytes of one message type with a fixed layout — names, frame and sequence lengths
     set once — whose *slots* (a stamp, each float64 sequence's values) change per message:
     :meth:`fill` is one ``struct.pack`` per slot and one join, what a controller's command and
-    telemetry cost on the wire instead of an rclpy message's conversion (issue 12). Built by the
+    telemetry cost on the wire instead of an rclpy message's conversion. Built by the
     ``*_template`` functions below; the bytes equal their ``encode_*`` twins' (tested against
     rclpy's serialization).
     """

@@ -1,6 +1,7 @@
 """Write a simulated manipulator run (:class:`fblin_ros.sim.Run`) as the bag its ROS loop records.
 
-Per sample ``k`` the topics the sim node and the computed-torque node publish (DESIGN.md topic
+Per sample ``k`` the topics the sim node and the computed-torque node publish
+(docs/architecture.md topic
 contract and the node's telemetry), in the order they happen in a lockstep loop:
 ``/clock`` and ``/joint_states`` (sim) → ``/effort_controller/commands`` (controller, first) →
 ``/<controller>/reference``, ``/<controller>/error`` and, when due, ``/diagnostics``.

@@ -1,12 +1,12 @@
 """What one state costs: the control cycle against Drake's InverseDynamicsController, and the
-computed-torque node's callback stage by stage (issue 12).
+computed-torque node's callback stage by stage.
 
 * **The control cycle** is ``controller.evaluate`` at a new time each call (reference + law +
   saturation + error: what one state costs the law), on the 7-DOF Panda arm and the 2-link arm.
   Its baseline is Drake's ``InverseDynamicsController`` on the same URDF (the same gains, the
   estimated state set through its fixed input port, the control output evaluated: the fastest
   correct way to run it from Python), measured in the same interleaved rounds when ``pydrake`` is
-  installed; else the 11.5 µs measured on the machine of issue 12, marked as such. The issue's
+  installed; else the 11.5 µs measured on the reference machine, marked as such. The
   absolute targets (7-DOF ≤ 6 µs = 0.5× Drake's 11–12 µs, 2-link ≤ 4 µs) are scaled to this
   machine by Drake's time here over 11.5 µs, so a slow or busy machine moves target and figure
   together.
@@ -28,7 +28,7 @@ import numpy as np
 from fblin_ros.benchmarks import Row, interleaved
 from fblin_ros.benchmarks.manipulator import ARMS, _controller
 
-#: Drake's InverseDynamicsController on the 7-DOF Panda arm on the machine of issue 12 [µs]
+#: Drake's InverseDynamicsController on the 7-DOF Panda arm on the reference machine [µs]
 DRAKE_REFERENCE_US = 11.5
 #: the issue's targets [µs] on that machine: the 7-DOF and the 2-link control cycle
 TARGET_US = {"7-DOF": 6.0, "2-link": 4.0}
@@ -107,7 +107,7 @@ def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
         elif arm == "7-DOF":
             rows.append(Row(f"{arm}: Drake InverseDynamicsController (baseline)",
                             DRAKE_REFERENCE_US, "µs", note="NOT measured here: pydrake is not "
-                            "installed; the figure of issue 12's machine"))
+                            "installed; the reference machine's figure"))
         scale = speed if speed is not None else 1.0
         where = (f"scaled by Drake here / {DRAKE_REFERENCE_US} µs = {scale:.2f}"
                  if speed is not None else "unscaled: no Drake here")

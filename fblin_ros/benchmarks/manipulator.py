@@ -1,8 +1,8 @@
 """Computed torque: law evaluation, headless simulation, and the DDS round trip at 1 kHz.
 
-Targets (issue 2): the 7-DOF law ≤ 6 µs; the headless 7-DOF sim ≥ 30× real time; the controller's
-round trip ≤ 1.10× a bare rclpy echo measured in the same run (one process and two). Issue 11: the
-law with joint damping cancelled ≤ 1.1× the law without, on the same 7-DOF arm. Issue 16: the
+Targets: the 7-DOF law ≤ 6 µs; the headless 7-DOF sim ≥ 30× real time; the controller's
+round trip ≤ 1.10× a bare rclpy echo measured in the same run (one process and two). The
+law with joint damping cancelled ≤ 1.1× the law without, on the same 7-DOF arm. The
 control cycle with the predictive hold within a tenth of the 1 ms period (the predictor's cost
 per cycle stated), the round trip with the zoh hold beside it.
 """
@@ -94,11 +94,11 @@ def damping_rows(rounds: int = 300) -> list[Row]:
             Row("7-DOF: law with damping / without", ratio, "×", target=1.1,
                 note=f"best of {rounds} alternating batches of 200 calls each"),
             Row("7-DOF: law with damping / the law before damping support", best["law"]
-                / best["before"], "×", note="issue 10's law, no damping term, same batches")]
+                / best["before"], "×", note="the law without a damping term, same batches")]
 
 
 def _law_before_damping(model, q, qd, ref, gains):
-    """The computed-torque law as it was before joint damping (issue 10), a baseline only."""
+    """The computed-torque law as it was before joint damping, a baseline only."""
     z = np.concatenate([q, qd])
     z -= ref[:2].reshape(-1)
     v = ref[2] - gains.kd * z[q.size:] - gains.kp * z[: q.size]

@@ -1,6 +1,6 @@
 """Planar-UAV figures for ``make bench``: the law (56)–(57) per call, and the headless loops.
 
-Target from issue 4: the law in ≤ 9 µs (a twentieth of the ~180 µs rotorpy's SE3 controller was
+Target: the law in ≤ 9 µs (a twentieth of the ~180 µs rotorpy's SE3 controller was
 measured to take per call on this machine). Both implementations are timed in the same run — the
 ``math``-module scalar hot path the controller uses and the numpy matrix form of (56) — so the
 figure shows what numpy's small-array overhead costs here.

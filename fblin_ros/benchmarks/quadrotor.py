@@ -1,7 +1,7 @@
 """Quadrotor figures for ``make bench``: the law (Q51)–(Q57) per call against rotorpy's
 SE3Control measured in the same run, and the headless loops.
 
-Target (issue 15): the law per call ≤ 0.05× rotorpy's ``SE3Control.update`` measured here (when
+Target: the law per call ≤ 0.05× rotorpy's ``SE3Control.update`` measured here (when
 rotorpy is installed; it is a test dependency), else ≤ 10 µs. The two calls are timed
 interleaved (law, SE3, law, SE3, …; best of the rounds) so a loaded machine slows both alike.
 """

@@ -1,7 +1,8 @@
 """The controller object shared by ``sim.py`` and the ROS nodes.
 
 A law is a pure function; a :class:`Controller` wraps one, holds the compensator ``ξ`` (the only
-state) and integrates it over the time stamps it is given (DESIGN.md). ``evaluate`` is the pure part
+state) and integrates it over the time stamps it is given (docs/architecture.md). ``evaluate`` is the pure
+part
 that the continuous closed loop of ``sim.py`` calls at every integrator stage; ``update`` is what a
 sampled loop (a ROS node) calls once per state message; the command it returns is held until the
 next one, chosen by the controller's hold (:mod:`fblin_ros.laws.hold`: the plain law, or the law

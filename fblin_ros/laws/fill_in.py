@@ -1,4 +1,4 @@
-"""Commands for the states a lossy link loses (issue 17): dead reckoning with the model.
+"""Commands for the states a lossy link loses: dead reckoning with the model.
 
 A robot holds its last command until a new one comes. When a state is lost on the way to the
 controller, the command computed for the state before is held two periods instead of one — with

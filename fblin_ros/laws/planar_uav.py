@@ -324,7 +324,7 @@ class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
         (48)–(49) with the model's actuator limits (plus the model correction
         ``disturbance``), then the law there — the same operations in the same order as that
         numpy twin (:func:`~fblin_ros.laws.hold.rk_floats`; tested equal), without its
-        per-stage arrays and Evaluations (issue 12)."""
+        per-stage arrays and Evaluations."""
         pred = self.hold_predictor
         if pred is None:
             return None

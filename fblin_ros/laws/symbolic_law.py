@@ -212,7 +212,8 @@ class SymbolicController(Controller):
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
         """``ξ(t0)``: ``xi0`` if given, else the ``ξ`` that puts the output derivatives on the
-        reference at ``t0`` (least squares of ``z(x0, ξ) − z_d(t0)``, the feedforward of DESIGN.md:
+        reference at ``t0`` (least squares of ``z(x0, ξ) − z_d(t0)``, the feedforward of
+        docs/architecture.md:
         for the unicycle the reference speed along the heading), else the equilibrium input —
         whichever of the last two keeps ``G`` non-singular."""
         if self._xi0 is not None:

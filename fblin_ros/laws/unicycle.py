@@ -453,7 +453,7 @@ class UnicycleController(RebuildsKernel, Controller):
         by :class:`~fblin_ros.laws.hold.Predictor`'s Runge–Kutta stages through the law and the
         kinematics (42) (plus the model correction ``disturbance``), then the law there — the
         same operations in the same order as that numpy twin (:func:`~fblin_ros.laws.hold.
-        rk_floats`; tested equal), without its per-stage arrays and Evaluations (issue 12:
+        rk_floats`; tested equal), without its per-stage arrays and Evaluations (
         ~half the update's cost on a 3-state robot). ``None`` (the twin runs) if the prediction
         model has drive limits to clip."""
         pred = self.hold_predictor

@@ -3,7 +3,8 @@
 ``m (ẍ1, ẍ2) = R(x3) (0, u1) + (0, −m g)`` (48), ``J ẍ3 = u2`` (49), with
 ``R(x3) = [[cos x3, −sin x3], [sin x3, cos x3]]`` (50) rotating body to world.
 
-Frames (DESIGN.md): the lecture's ``(x1, x2)`` are world ``(y, z)`` [m] and ``x3`` is the roll about
+Frames (docs/architecture.md):
+the lecture's ``(x1, x2)`` are world ``(y, z)`` [m] and ``x3`` is the roll about
 the world (and body) ``x`` axis [rad], so the 3-D rotation ``R_x(x3)`` restricted to ``(y, z)`` is
 exactly (50). The body ``z`` axis is the thrust axis: ``u1`` [N] pushes along body ``+z``, ``u2``
 [N·m] is the torque about body ``x``.

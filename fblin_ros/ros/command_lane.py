@@ -1,5 +1,5 @@
 """The computed-torque node's steady state in one compiled call, from the state's CDR bytes to
-the command's (issue 12, ``compiled_callback``).
+the command's (``compiled_callback``).
 
 In one process the command's round trip waits for everything the state callback does before
 its publish; in Python that was the reading of the bytes, the checks, the stamp's order, the

@@ -7,7 +7,8 @@ saved, which starts faster (see the README's results table) and runs it with ``v
 (:class:`fblin_ros.laws.symbolic_law.SymbolicController`, built by
 :func:`fblin_ros.params.model.model_controller_from_params`).
 
-Topics (std_msgs/Float64MultiArray throughout — the general-model contract of DESIGN.md):
+Topics (std_msgs/Float64MultiArray throughout — the general-model contract of
+docs/architecture.md):
 
 * ``state`` (in): ``data = [t, x_1, …, x_n]`` — the stamp [s] first, then the state in the model
   file's order (``state_stamped: false``: ``data = x`` and the node clock gives the time);

@@ -1,6 +1,7 @@
 """``planar_uav_controller``: odom → cmd_wrench by dynamic feedback linearization, (56)–(57).
 
-Topics (DESIGN.md): subscribes ``odom`` (nav_msgs/Odometry, REP-105: pose in ``odom``, twist in
+Topics (docs/architecture.md):
+subscribes ``odom`` (nav_msgs/Odometry, REP-105: pose in ``odom``, twist in
 ``base_link``; world ``y, z`` and the roll about ``x`` carry the planar state) and ``waypoints``
 (nav_msgs/Path: the points' world ``y, z`` become a minimum-snap trajectory from the current
 reference — passed at the poses' stamps if all are set, else at ``path_average_speed``);

@@ -8,7 +8,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: transient local, so that a reader that asks for it (the recorder) gets that history when the
 #: writer matches it late: DDS matches a reader and a writer in each participant separately, and a
 #: controller's writers were seen to match the recorder's readers 5-22 lockstep steps after the
-#: recorder had matched them (issue 17). Volatile readers (the loop's own, LATEST_QOS) get no
+#: recorder had matched them. Volatile readers (the loop's own, LATEST_QOS) get no
 #: history: a restarted node never acts on old samples.
 CONTROL_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST,

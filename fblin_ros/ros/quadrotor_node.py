@@ -1,6 +1,7 @@
 """``quadrotor_controller``: odom → cmd_wrench by dynamic feedback linearization, (Q51)–(Q57).
 
-Topics (DESIGN.md): subscribes ``odom`` (nav_msgs/Odometry, REP-105: pose in ``odom``, twist in
+Topics (docs/architecture.md):
+subscribes ``odom`` (nav_msgs/Odometry, REP-105: pose in ``odom``, twist in
 ``base_link``) and ``waypoints`` (nav_msgs/Path: the poses' positions and headings — the yaw of
 each orientation — become a minimum-snap trajectory of ``(x, y, z, ψ)`` from the current
 reference, continuous to snap; passed at the poses' stamps if all are set, else at

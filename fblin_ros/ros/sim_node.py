@@ -41,7 +41,7 @@ CATCH_UP_BURST = 1
 LINK_MARK = "link statistics:"
 
 
-#: the fresh-command fraction a realtime loop is held to (issue 17), per second in LinkStats
+#: the fresh-command fraction a realtime loop is held to, per second in LinkStats
 FRESH_TARGET = 0.995
 
 
@@ -153,7 +153,7 @@ class LinkStats:
 class SimNode(Node):
     """A plant integrated with RK4 at ``dt``, its state published every ``publish_period``.
 
-    Modes (DESIGN.md):
+    Modes (docs/architecture.md):
 
     * ``realtime`` — a wall-clock timer; the latest command is held (zero-order hold), as hardware.
       With ``wait_for_command`` (default) the plant holds its initial state — published every

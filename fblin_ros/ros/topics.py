@@ -1,4 +1,5 @@
-"""Every topic name of the loops and their message types, defined once (DESIGN.md "Topic contracts").
+"""Every topic name of the loops and their message types, defined once
+(docs/architecture.md "Topic contracts").
 
 Nodes create their publishers and subscriptions with these names (relative, so a namespace or a
 remap moves them); ``fblin run``, the benchmarks and the bag analysis' loop contracts import them.
