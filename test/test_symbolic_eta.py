@@ -138,7 +138,7 @@ def test_characteristics_give_n_minus_m_independent_annihilated_functions(name):
 
 def test_acrobot_characteristics_give_the_passive_momentum():
     """Collocated acrobot: straightening out g gives the passive joint's momentum
-    p1 = m11 dq1 + m12 dq2 (THEORY.md (20)–(21)) up to a factor that depends on q2 alone."""
+    p1 = m11 dq1 + m12 dq2 (docs/theory.md (20)–(21)) up to a factor that depends on q2 alone."""
     m = load_model(MODELS / "acrobot.yaml")
     zt = ZeroTester(m)
     etas, _ = annihilators(m.g, m.states, m.equilibrium, dict(m.parameters), zt, canon=canon)

@@ -271,7 +271,7 @@ def test_feedforward_forward_and_reverse():
 
 
 def test_feedforward_turn_rate_is_the_heading_rate():
-    """u2d = d/dt atan2(ẏ2d, ẏ1d) (THEORY.md errata 5), checked by differencing the heading."""
+    """u2d = d/dt atan2(ẏ2d, ẏ1d) (docs/theory.md errata 5), checked by differencing the heading."""
     ref = FigureEight(a=2.0, b=1.5, omega=0.5)
     h = 1e-6
     for t in RNG.uniform(0, 12.0, size=30):

@@ -3,7 +3,7 @@
 After linearization each output ``y_i`` obeys ``y_i^(γ) = v_i`` and the tracking law
 ``v = y_d^(γ) − Σ_{j<γ} k_j (y^(j) − y_d^(j))`` gives the error chain ``e^(γ) + k_{γ−1} e^(γ−1) + … +
 k_0 e = 0``, i.e. ``ż = A z`` with ``A`` in companion form. This module builds ``A``, checks it is
-Hurwitz (eigenvalues and, for γ ≤ 4, the Routh–Hurwitz conditions of THEORY.md) and turns
+Hurwitz (eigenvalues and, for γ ≤ 4, the Routh–Hurwitz conditions of docs/theory.md) and turns
 closed-loop poles or (ω_n, ζ) into gains.
 """
 from __future__ import annotations
@@ -66,7 +66,7 @@ def companion_matrix(chain_gains: Sequence[float]) -> np.ndarray:
 def routh_hurwitz(chain_gains: Sequence[float]) -> tuple[bool, str]:
     """Routh–Hurwitz test of ``s^γ + k_{γ−1} s^{γ−1} + … + k_0`` for γ = 1..4.
 
-    Returns ``(ok, reason)``; for γ = 4 the conditions are those of THEORY.md:
+    Returns ``(ok, reason)``; for γ = 4 the conditions are those of docs/theory.md:
     all ``k_i > 0``, ``k3 k2 > k1`` and ``k3 k2 k1 > k1² + k3² k0``.
     """
     k = np.asarray(chain_gains, dtype=float).ravel()

@@ -1,7 +1,7 @@
 """The passive/actuated split of an underactuated manipulator, form (11), and the blocks (12)–(13).
 
 ``M(q) q̈ + h(q, q̇) + φ(q) = (0, u)`` (11): the joints are split by name into ``ℓ`` passive joints
-``q1`` and ``m`` actuated joints ``q2`` (THEORY.md errata 8: the acrobot has its passive joint
+``q1`` and ``m`` actuated joints ``q2`` (docs/theory.md errata 8: the acrobot has its passive joint
 first, the pendubot second, the cart-pole's passive pole is the URDF's second joint), and ``M``,
 ``h + φ`` are permuted into the blocks ``M11, M12, M21, M22``, ``b1, b2`` of (12)–(13) that the
 partial feedback linearization laws (:mod:`fblin_ros.laws.partial`) and the zero dynamics

@@ -5,7 +5,7 @@ through the compensator ``ξ = (u1, u̇1)`` [N, N/s]:
 
     (54)  y⁽⁴⁾ = (1/m) R(x3) (−2 ξ2 x6, −ξ1 x6²) + (1/m) R(x3) diag(−ξ1/J, 1) (u2, ü1)
 
-and solving for the new inputs (THEORY.md erratum 6: the ``u1`` in ``−u1 x6²`` is ``ξ1``)
+and solving for the new inputs (docs/theory.md erratum 6: the ``u1`` in ``−u1 x6²`` is ``ξ1``)
 
     (56)  (u2, ü1) = diag(−J/ξ1, 1) (m Rᵀ(x3) v − (−2 ξ2 x6, −ξ1 x6²))
     (57)  v = y_d⁽⁴⁾ − Σ_{i=0..3} K_i (y⁽ⁱ⁾ − y_d⁽ⁱ⁾)
@@ -71,7 +71,7 @@ def planar_uav_gains(k: Sequence[float] | Sequence[Sequence[float]] | None = Non
     Raises
     ------
     GainError
-        Non-Hurwitz gains (the Routh–Hurwitz conditions of THEORY.md: ``k_i > 0``, ``k3 k2 > k1``,
+        Non-Hurwitz gains (docs/theory.md's Routh–Hurwitz conditions: ``k_i > 0``, ``k3 k2 > k1``,
         ``k3 k2 k1 > k1² + k3² k0``), a pole with non-negative real part, a wrong shape.
     """
     if k is not None and poles is not None:

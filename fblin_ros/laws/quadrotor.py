@@ -158,7 +158,7 @@ def quadrotor_gains(k: Sequence[float] | Sequence[Sequence[float]] | None = None
     Raises
     ------
     GainError
-        Non-Hurwitz gains (Routh–Hurwitz, THEORY.md), a pole with a non-negative real part, a
+        Non-Hurwitz gains (Routh–Hurwitz, docs/theory.md), a pole with a non-negative real part, a
         wrong shape, both gains and poles for one chain.
     """
     if k is not None and poles is not None:

@@ -1,7 +1,7 @@
 """Acrobot swing-up (Spong 1994/1995): collocated PFL with energy pumping, then LQR balance.
 
 Beyond the lecture, the classic use of collocated PFL (18). By default angles are from the
-horizontal (THEORY.md errata 7, the closed-form model): hanging ``q = (−π/2, 0)``, upright
+horizontal (docs/theory.md errata 7, the closed-form model): hanging ``q = (−π/2, 0)``, upright
 ``q* = (π/2, 0)``, joint1 (shoulder) passive; a URDF acrobot gives its own ``upright``, ``hanging``
 and passive joint (``config/robots/acrobot.urdf``: ``q = (0, 0)`` hangs, ``(π, 0)`` is up).
 

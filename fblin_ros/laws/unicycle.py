@@ -4,7 +4,7 @@ Plant (42): ``ẋ1 = cos x3 u1``, ``ẋ2 = sin x3 u1``, ``ẋ3 = u2`` (positions
 ``base_link`` in ``odom``; ``u1`` [m/s] forward speed, ``u2`` [rad/s] turn rate). Output
 ``y = (x1, x2)``; the reference gives ``y_d, ẏ_d, ÿ_d`` (rows of a ``(3, 2)`` array).
 
-Feedforward (lecture 2.2.1, THEORY.md errata 5: ``d/dt atan a = ȧ/(1 + a²)``)::
+Feedforward (lecture 2.2.1, docs/theory.md errata 5: ``d/dt atan a = ȧ/(1 + a²)``)::
 
     x3d = atan2(ẏ2d, ẏ1d) + kπ,   u1d = ±√(ẏ1d² + ẏ2d²),   u2d = (ẏ1d ÿ2d − ÿ1d ẏ2d)/(ẏ1d² + ẏ2d²)
 

@@ -3,7 +3,7 @@
 In closed loop with a PFL law the state splits into the linearized error ``z = (y − y_d, ẏ − ẏ_d)``,
 ``ż = A z`` (22)/(33), and the internal state ``η = (η1, η2)``, ``η̇ = w(z, η, t)`` (23)/(34):
 
-* collocated (THEORY.md errata 2: ``η ∈ R^{2ℓ}``): ``η = (q1, q̇1)``, ``η̇1 = η2`` (20),
+* collocated (docs/theory.md errata 2: ``η ∈ R^{2ℓ}``): ``η = (q1, q̇1)``, ``η̇1 = η2`` (20),
   ``η̇2 = −M11⁻¹ (M12 (ÿ_d − k_p z1 − k_d z2) + h1 + φ1)`` (21);
 * non-collocated (errata 2: the internal coordinates are ``q2``): ``η = (q2, q̇2)``, ``η̇1 = η2``
   (31), ``η̇2 = −M12† (M11 (ÿ_d − k_p z1 − k_d z2) + h1 + φ1)`` (32);

@@ -1,7 +1,8 @@
 """Acrobot and pendubot: the Example 1 two-link robot with one joint passive.
 
 ``u1 = 0`` is the acrobot (passive shoulder ``joint1``, actuated elbow ``joint2``: form (11) as
-written) and ``u2 = 0`` the pendubot (passive elbow, THEORY.md errata 8: the laws permute). Angles
+written) and ``u2 = 0`` the pendubot (passive elbow, docs/theory.md errata 8: the laws permute).
+Angles
 are from the horizontal (errata 7): hanging down is ``q = (−π/2, 0)``, the upright ``(π/2, 0)``.
 
 :class:`TwoLinkUnderactuated` adds to the closed-form :class:`TwoLinkModel` what

@@ -1,4 +1,5 @@
-"""The lecture's Example 2 cart-pole in closed form, (38)–(39) as corrected by THEORY.md errata 1.
+"""The lecture's Example 2 cart-pole in closed form, (38)–(39) as corrected by
+docs/theory.md errata 1.
 
 Generalized coordinates in the URDF's joint order ``q = (x, θ)``: ``x`` the cart position [m] along
 the track, ``θ`` the pole angle [rad] **from the upright**, positive when the tip moves towards +x

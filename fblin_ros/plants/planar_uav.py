@@ -13,7 +13,8 @@ State ordering — the lecture's ``x = (q, q̇)``::
 
     x = (x1, x2, x3, x4, x5, x6) = (y, z, roll, ẏ, ż, roll_rate)   [m, m, rad, m/s, m/s, rad/s]
 
-so ``x6 = ẋ3`` as THEORY.md erratum 6 reads it. Inputs ``u = (u1, u2)`` = (thrust [N], torque [N·m]).
+so ``x6 = ẋ3`` as docs/theory.md erratum 6 reads it.
+Inputs ``u = (u1, u2)`` = (thrust [N], torque [N·m]).
 
 The Odometry conversions here (``state_to_odometry`` / ``odometry_to_state``) are plain arrays so
 that the ROS nodes stay adapters: REP-105 puts the pose in the world (``odom``) frame and the twist

@@ -1,6 +1,6 @@
 """The quadrotor in 3-D: a rigid body with thrust along body ``z`` and body torques.
 
-The 3-D counterpart of the planar UAV (48)–(49) (THEORY.md 2.2.2), numbered like it:
+The 3-D counterpart of the planar UAV (48)–(49) (docs/theory.md 2.2.2), numbered like it:
 
     (Q48)  m p̈ = u1 R(q) e3 − m g e3 [− R D Rᵀ ṗ]          position p in the world frame
     (Q49)  J ω̇ = τ − ω × J ω                                 ω, τ in the body frame

@@ -1,7 +1,8 @@
 """The lecture's Example 1 two-link robot in closed form, (36)–(37).
 
 ``m11 q̈1 + m12 q̈2 + h1 + φ1 = u1``, ``m21 q̈1 + m22 q̈2 + h2 + φ2 = u2``; angles from the
-horizontal (THEORY.md errata 7: ``ℓ_{2c}`` is ``ℓ_{c2}``, gravity terms in ``cos``). The default
+horizontal (docs/theory.md errata 7: ``ℓ_{2c}`` is ``ℓ_{c2}``, gravity terms in ``cos``). The
+default
 parameters are those of ``config/robots/two_link.urdf``; a test checks both agree with pinocchio.
 Same interface as :class:`fblin_ros.plants.manipulator.ManipulatorModel`.
 """
