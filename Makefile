@@ -8,7 +8,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 .PHONY: venv demo test test-long bench soak clean
 
-$(STAMP): setup.py package.xml fblin_ros/laws/_kernels.c
+$(STAMP): setup.py package.xml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[ros,test]'
@@ -28,11 +28,11 @@ test-long: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/pip install -q -e '.[ros,test,bench]'
-	$(BIN)/python -m fblin_ros.bench
+	$(BIN)/python -m benchmarks
 
 # 10 minutes of the two-link CT loop at 1 kHz in realtime (recorder, telemetry), then a bare echo
 soak: $(STAMP)
-	$(BIN)/python -m fblin_ros.soak --duration 600 --echo 45
+	$(BIN)/python -m benchmarks.soak --duration 600 --echo 45
 
 clean:
 	rm -rf build install log .pytest_cache

@@ -8,7 +8,7 @@ import runpy
 from glob import glob
 from pathlib import Path
 
-from setuptools import Extension, find_packages, setup
+from setuptools import find_packages, setup
 
 package_name = "fblin_ros"
 
@@ -30,10 +30,6 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     package_data={package_name: ["py.typed"]},
-    # the laws' compiled kernels (fblin_ros/laws/compiled.py): C and Python's headers
-    # only; without a compiler the build goes on and the controller runs its numpy twin
-    ext_modules=[Extension("fblin_ros.laws._kernels", ["fblin_ros/laws/_kernels.c"],
-                           extra_compile_args=["-O2", "-ffp-contract=off"], optional=True)],
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.26",
@@ -65,7 +61,7 @@ setup(
             "example-robot-data==6.0.0",
         ],
         # make bench: Drake's InverseDynamicsController as the control cycle's measured baseline
-        # (fblin_ros.benchmarks.cycle; ~200 MB), line_profiler for the per-line costs
+        # (benchmarks.cycle; ~200 MB), line_profiler for the per-line costs
         "bench": ["drake==1.51.1", "line_profiler"],
     },
     zip_safe=True,

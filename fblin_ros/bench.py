@@ -1,18 +1,18 @@
-"""``make bench``: run every benchmark module and print its figures beside their targets.
+"""``fblin bench``: run the benchmarks of a source checkout (``make bench``).
 
-Each module under ``fblin_ros/benchmarks/`` exposes ``run() -> list[Row]``. Figures are measured in
-this run against baselines measured in the same run; nothing here is a pass/fail test.
+The benchmarks are not part of the installed package: they live in the repository's top-level
+``benchmarks/`` folder. From a checkout this runs them (``python -m benchmarks`` there); from an
+installed copy it says where to find them.
 """
 from __future__ import annotations
 
 import argparse
-import importlib
-import json
-import pkgutil
+import subprocess
 import sys
-import time
+from pathlib import Path
 
-from fblin_ros.benchmarks import Row
+#: the checkout this package was imported from, if it is one
+CHECKOUT = Path(__file__).resolve().parents[1]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,37 +20,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
 
 
-def main(args: argparse.Namespace | None = None) -> int:
-    if args is None:
-        p = argparse.ArgumentParser(prog="fblin bench")
-        add_arguments(p)
-        args = p.parse_args()
-    import fblin_ros.benchmarks as pkg
-
-    names = [m.name for m in pkgutil.iter_modules(pkg.__path__) if not m.name.startswith("_")]
-    if args.only:
-        names = [n for n in names if n in args.only]
-    rows: list[Row] = []
-    for name in sorted(names):
-        t0 = time.perf_counter()
-        print(f"## {name}", flush=True)
-        try:
-            mod_rows = importlib.import_module(f"fblin_ros.benchmarks.{name}").run()
-        except Exception as exc:  # a broken benchmark is reported, the others still run
-            print(f"   failed: {type(exc).__name__}: {exc}", flush=True)
-            continue
-        for r in mod_rows:
-            print("   " + r.line(), flush=True)
-        rows.extend(mod_rows)
-        print(f"   ({time.perf_counter() - t0:.1f} s)", flush=True)
-    print("\n| figure | measured | target | met |\n|---|---|---|---|")
-    for r in rows:
-        print(r.markdown())
+def main(args: argparse.Namespace) -> int:
+    if not (CHECKOUT / "benchmarks" / "__main__.py").is_file():
+        print("fblin bench: the benchmarks ship with the source repository (its benchmarks/ "
+              "folder), not with an installed package: run `make bench` in a checkout",
+              file=sys.stderr)
+        return 2
+    cmd = [sys.executable, "-m", "benchmarks", *args.only]
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump([r.__dict__ for r in rows], fh, indent=2)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        cmd += ["--json", str(Path(args.json).resolve())]
+    return subprocess.run(cmd, cwd=CHECKOUT).returncode

@@ -18,10 +18,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "swingup": ("fblin_ros.reports.swingup", "acrobot swing-up (Spong) in simulation"),
     "analyze": ("fblin_ros.bag.analyze_cli", "metrics, plots and prediction fit of a bag"),
     "compare": ("fblin_ros.bag.analyze_cli", "the metrics of several bags side by side"),
-    "replay": ("fblin_ros.bag.replay", "feed a bag's states through a controller offline"),
-    "play": ("fblin_ros.bag.play", "republish a bag on its original timing with /clock"),
+    "replay": ("fblin_ros.ros.replay", "feed a bag's states through a controller offline"),
+    "play": ("fblin_ros.ros.play", "republish a bag on its original timing with /clock"),
     "bag": ("fblin_ros.bag.bag_cli", "bag info | reindex: what a bag holds; rebuild metadata.yaml"),
-    "bench": ("fblin_ros.bench", "benchmarks that print figures (make bench)"),
+    "bench": ("fblin_ros.bench", "benchmarks that print figures (make bench, from a checkout)"),
     "config": ("fblin_ros.params.generate", "write a commented params file for any fixed-base "
                "URDF (fblin run runs it)"),
 }

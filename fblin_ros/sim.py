@@ -1,6 +1,6 @@
 """Closed-loop simulation without ROS: one code path for tests, demos and the sim nodes.
 
-Two loops (DESIGN.md):
+Two loops (docs/architecture.md):
 
 * ``mode="continuous"``: the law is evaluated at every RK4 stage and the compensator ``ξ`` is
   integrated together with the plant state — the loop in which the output error must equal
@@ -22,6 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from fblin_ros.integrate import held_input_stepper, rk4_step
 from fblin_ros.laws.controller import Controller
 
 
@@ -62,30 +63,6 @@ class Run:
     @property
     def ok(self) -> bool:
         return self.status is ExitStatus.COMPLETED
-
-
-def rk4_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, w: np.ndarray,
-             dt: float) -> np.ndarray:
-    """One classical Runge–Kutta step of ``ẇ = f(t, w)``."""
-    k1 = f(t, w)
-    k2 = f(t + 0.5 * dt, w + 0.5 * dt * k1)
-    k3 = f(t + 0.5 * dt, w + 0.5 * dt * k2)
-    k4 = f(t + dt, w + dt * k3)
-    return w + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-def held_input_stepper(plant: Plant) -> Callable[[float, np.ndarray, np.ndarray, float],
-                                                np.ndarray]:
-    """``step(t, x, u, dt)``: one RK4 step with ``u`` held. A plant may provide its own
-    ``rk4_step`` (the same arithmetic, faster); the sim node and the sampled loop both use this."""
-    own = getattr(plant, "rk4_step", None)
-    if own is not None:
-        return own
-
-    def step(t, x, u, dt):
-        return rk4_step(lambda tt, xx: plant.dynamics(tt, xx, u), t, x, dt)
-
-    return step
 
 
 def _clip(plant: Plant, u: np.ndarray) -> np.ndarray:

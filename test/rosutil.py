@@ -166,7 +166,7 @@ def joint_loop(peer: Peer, node):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
 
     peer.add(node)
     peer.listen(Float64MultiArray, topics.EFFORT_COMMANDS)
@@ -182,7 +182,7 @@ def joint_loop(peer: Peer, node):
 
 def commands(peer: Peer) -> list[np.ndarray]:
     """The effort commands the peer has received, as arrays."""
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
 
     return [np.array(m.data) for m in peer.received[topics.EFFORT_COMMANDS]]
 

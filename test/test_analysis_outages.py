@@ -17,7 +17,7 @@ from fblin_ros.bag.metrics import ErrorAccumulator
 from fblin_ros.bag.outages import OutageTracker
 from fblin_ros.bag.writer import BagWriter
 from fblin_ros.laws.computed_torque import joint_gains
-from fblin_ros.ros import topics as tp
+from fblin_ros import topics as tp
 
 T0 = 1_700_000_000_000_000_000
 NAMES = ["shoulder", "elbow"]

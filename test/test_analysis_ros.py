@@ -89,7 +89,7 @@ def test_demo_bag_analysis_reproduces_the_in_process_metrics(demo):
 
 
 def test_replay_reproduces_the_recorded_commands(demo, tmp_path):
-    from fblin_ros.bag.replay import replay
+    from fblin_ros.ros.replay import replay
 
     bag, params, _ = demo
     same = replay(bag, params)
@@ -115,7 +115,7 @@ def test_replay_reproduces_the_recorded_commands(demo, tmp_path):
 
 
 def test_replay_refuses_bad_input(demo, tmp_path):
-    from fblin_ros.bag.replay import replay
+    from fblin_ros.ros.replay import replay
 
     bag, params, _ = demo
     only_sim = tmp_path / "sim.yaml"
@@ -170,7 +170,7 @@ def test_play_republishes_bytes_on_the_original_timing(demo, procs, ros_env, tmp
 
 
 def test_play_refuses_bad_input(demo):
-    from fblin_ros.bag.play import make_player
+    from fblin_ros.ros.play import make_player
 
     bag, _, _ = demo
     with pytest.raises(ValueError, match="no topic"):
@@ -211,8 +211,8 @@ def test_replay_and_analysis_with_topics_of_unknown_types(demo, tmp_path):
     """The demo bag plus a topic whose type is not installed here (a camera's, say): replay
     and analysis give what they give on the demo bag itself; play leaves that topic out."""
     from fblin_ros.bag.analyze_cli import run_analysis
-    from fblin_ros.bag.play import make_player
-    from fblin_ros.bag.replay import replay
+    from fblin_ros.ros.play import make_player
+    from fblin_ros.ros.replay import replay
     from test_bag_foreign import make_typestore, with_foreign_topic
 
     ts = make_typestore()
@@ -237,7 +237,7 @@ def test_unicycle_bag_dynamic_controller_replays_exactly(tmp_path, ros_env):
     the node reproduces command, reference, error and ξ; the analysis plots the path."""
     from fblin_ros.bag.analyze_cli import run_analysis
     from fblin_ros.bag.plots import plot_analysis
-    from fblin_ros.bag.replay import replay
+    from fblin_ros.ros.replay import replay
 
     doc = yaml.safe_load((CONFIG / "unicycle.yaml").read_text())
     doc["unicycle_sim"]["ros__parameters"]["duration"] = 2.0

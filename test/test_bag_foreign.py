@@ -485,7 +485,7 @@ def test_analysis_of_a_loop_bag_with_topics_of_unknown_types(tmp_path, typestore
     reported; marked wrong_format, it is named in the notes and the analysis still runs."""
     from fblin_ros.bag.analysis import analyze_bag
     from fblin_ros.bag.runbag import write_manipulator_run
-    from fblin_ros.benchmarks.bag import synthetic_run
+    from benchmarks.bag import synthetic_run
 
     src = write_manipulator_run(synthetic_run(3000), tmp_path / "loop",
                                 joint_names=["joint1", "joint2"])

@@ -10,7 +10,7 @@ import pytest
 from fblin_ros.plants.cart_pole import CartPoleModel, CartPoleParams
 from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant, ModelError
 from fblin_ros.laws.partial import JointSplit, partition
-from fblin_ros.sim import rk4_step
+from fblin_ros.integrate import rk4_step
 
 from conftest import CONFIG
 

@@ -50,13 +50,5 @@ def test_colcon_build_installs_nodes_config_and_package_xml(tmp_path):
     module_file, config_dir = probe.stdout.split()
     assert Path(module_file).is_relative_to(prefix)
     assert Path(config_dir) == share / "config"
-    # colcon compiled the computed-torque kernel (setup.py's extension) into the install, as
-    # pip did for this venv (without a C compiler neither has it: the numpy law runs)
-    from fblin_ros.laws.compiled import UNAVAILABLE
-    if UNAVAILABLE:
-        return
-    kernel = subprocess.run([sys.executable, "-c", "import fblin_ros.laws.compiled as k; "
-                             "print(k._kernel.__file__ if k._kernel else k.UNAVAILABLE)"],
-                            env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
-    assert kernel.returncode == 0, kernel.stderr
-    assert Path(kernel.stdout.strip()).is_relative_to(prefix), kernel.stdout
+    # a pure-Python package: nothing compiled in the install
+    assert not [f for f in prefix.rglob("*") if f.suffix in (".so", ".c", ".pyd")]

@@ -30,7 +30,7 @@ def timed_commands(h):
     """Listen to the commands with their (monotonic) arrival times."""
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
     from fblin_ros.ros.qos import CONTROL_QOS
 
     box: list[tuple[float, np.ndarray]] = []
@@ -144,7 +144,7 @@ def test_the_state_age_is_measured_reported_and_predicted_away(harness):
     the law acts on the state the model predicts 40 ms on under the command sent."""
     from sensor_msgs.msg import TimeReference
 
-    from fblin_ros.sim import held_input_stepper
+    from fblin_ros.integrate import held_input_stepper
 
     node = make_controller(harness, state_timeout=5.0, delay_compensation="predict")
     harness.listen(TimeReference, "/computed_torque/state_age")

@@ -12,7 +12,7 @@ from conftest import CONFIG
 from fblin_ros.laws.delay import (DUPLICATE, NEW, OUT_OF_ORDER, RESET, DelayCompensator,
                                   StampMonitor, continuous_delay_margin, delay_margin,
                                   delayed_spectral_radius, delayed_transition)
-from fblin_ros.laws.hold import sampled_transition
+from fblin_ros.laws.sampled_loop import sampled_transition
 
 
 def two_link_controller(**ct):
@@ -45,7 +45,7 @@ def test_prediction_by_the_age_recovers_the_state_now_under_the_commands_sent():
     """The plant (the controller's own model) runs under piecewise-constant commands; a state
     2.5 ms old predicted by its age under the commands sent equals the state now to the
     Runge–Kutta error, 1e3x closer than the stale state."""
-    from fblin_ros.sim import held_input_stepper
+    from fblin_ros.integrate import held_input_stepper
 
     ctl = two_link_controller()
     model = ctl.prediction_model()
@@ -190,7 +190,7 @@ def test_the_hold_safe_command_brakes_the_arm_where_gravity_lets_it_coast():
     form stops it, while gravity compensation at the last q lets it coast and fall (2.5 rad).
     Open loop on an arm that gravity destabilizes, it is not exact: 0.03 rad off the closed form,
     0.16 rad/s left after 0.8 s (the measured figures; the bounds are 3x)."""
-    from fblin_ros.sim import held_input_stepper
+    from fblin_ros.integrate import held_input_stepper
 
     rate, start, tick = 10.0, 0.1, 0.002
     ctl = two_link_controller(safe_damping=rate)

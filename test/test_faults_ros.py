@@ -71,7 +71,7 @@ class Run:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
-        from fblin_ros.ros import topics
+        from fblin_ros import topics
         from fblin_ros.ros.qos import CONTROL_QOS
         from rosutil import Peer
 
@@ -372,7 +372,7 @@ def test_a_controller_killed_and_restarted_continues_the_trajectory_without_a_ju
     from sensor_msgs.msg import JointState
 
     from fblin_ros.params.manipulator import computed_torque_from_params
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
     from fblin_ros.ros.qos import CONTROL_QOS
     from rosutil import Peer
 

@@ -40,7 +40,7 @@ def faulty_loop(faults: FaultConfig | None, hold="predictive", compensate=False,
     ``fill_ins``, the commands :class:`fblin_ros.laws.fill_in.FillIn` dead-reckoned for states
     that did not come, at their due time + half a period)."""
     from fblin_ros.laws.fill_in import FillIn
-    from fblin_ros.sim import held_input_stepper
+    from fblin_ros.integrate import held_input_stepper
 
     ctl = controller(hold)
     fill = FillIn(ctl, fill_in) if fill_in else None

@@ -48,7 +48,7 @@ def test_the_first_command_waits_for_the_senders_command_reader(ros_env):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
     from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
     ctl_side, sim = Peer("ctl_side"), Peer("sim")
@@ -85,7 +85,7 @@ def test_behind_a_relay_the_first_command_goes_after_the_wait(ros_env):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
     from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
     ctl_side, relay, robot = Peer("ctl_side"), Peer("relay"), Peer("robot")

@@ -17,8 +17,10 @@ import scipy.linalg
 import yaml
 
 from fblin_ros.laws.controller import Controller, Evaluation
-from fblin_ros.laws.hold import (HOLD_MODES, Hold, HoldConfig, PeriodEstimator, Predictor,
-                                 SampledLoop, chain_split, hold_instant, sampled_transition)
+from fblin_ros.laws.hold import (HOLD_MODES, Hold, HoldConfig, PeriodEstimator, chain_split,
+                                 hold_instant)
+from fblin_ros.laws.predictor import Predictor
+from fblin_ros.laws.sampled_loop import SampledLoop, sampled_transition
 from fblin_ros.laws.gains import ChainGains
 from fblin_ros.params import (controller_from_params, hold_from_params,
                               sampled_loop_from_params)
@@ -28,7 +30,8 @@ from fblin_ros.params.manipulator import (computed_torque_from_params, manipulat
 from fblin_ros.params.planar_uav import planar_uav_initial_state, planar_uav_plant_from_params
 from fblin_ros.params.quadrotor import quadrotor_initial_state, quadrotor_plant_from_params
 from fblin_ros.params.spec import resolve
-from fblin_ros.sim import held_input_stepper, linear_error_prediction, simulate
+from fblin_ros.integrate import held_input_stepper
+from fblin_ros.sim import linear_error_prediction, simulate
 
 from conftest import CONFIG
 

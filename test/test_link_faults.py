@@ -98,7 +98,7 @@ def test_the_relay_delays_drops_duplicates_noises_and_counts(harness):
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
     from fblin_ros.ros.conversions import sec_to_stamp
     from fblin_ros.ros.link_faults_node import LinkFaultsNode
     from rosutil import diagnostics_of, overrides
@@ -165,7 +165,7 @@ def test_the_relay_stops_on_the_signal_with_pending_messages(tmp_path, ros_env, 
         assert "relaying" in p.output(), p.output()
         from sensor_msgs.msg import JointState
 
-        from fblin_ros.ros import topics
+        from fblin_ros import topics
         from rosutil import Peer
 
         peer = Peer()

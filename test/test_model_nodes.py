@@ -307,7 +307,7 @@ def test_sim_integrates_the_model_and_rejects_a_wrong_size_input(procs, ros_env,
     assert any("command rejected" in s.message and "expected 1" in s.message
                for s in diagnostics_of(peer, "model_sim"))
 
-    from fblin_ros.sim import rk4_step
+    from fblin_ros.integrate import rk4_step
     from fblin_ros.symbolic import load_model
     from fblin_ros.symbolic.plant import ModelPlant
 
@@ -401,7 +401,7 @@ def test_nodes_refuse_bad_configurations_with_one_sentence(procs, ros_env, tmp_p
 def test_node_and_offline_builder_build_the_same_controller_from_the_params_file():
     """``model_controller`` built from config/model_example3.yaml (as ``ros2 run`` builds it, cut
     off from the graph) and ``model_controller_from_params`` on the file's section: one law."""
-    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.ros.replay import offline_node
     from fblin_ros.params.model import model_controller_from_params
 
     params = CONFIG / "model_example3.yaml"
@@ -433,7 +433,7 @@ def test_the_node_starts_no_derivation_thread(tmp_path, monkeypatch):
 
     import sympy
 
-    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.ros.replay import offline_node
 
     derive_mod = importlib.import_module("fblin_ros.symbolic.derive")  # the module, not derive()
     calls = []

@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from conftest import assert_float_hold_is_the_numpy_twin
 from scipy.spatial.transform import Rotation
 
 from fblin_ros.laws.flatness import FlatnessError, flat_state, reference_feasibility
@@ -488,51 +487,3 @@ def test_the_builder_reads_its_defaults_from_the_law_and_refuses_infeasible_refe
     np.testing.assert_allclose(x0, ctl.feedforward(0.0).x + [0.5, 0, 0, 0, 0, 0], atol=1e-12)
     with pytest.raises(ValueError, match="initial_state"):
         planar_uav_initial_state({"initial_state": [0.0, 1.0]})
-
-
-class _NumpyHold(PlanarUAVController):
-    """The readable twin: the predictive hold through ``hold.Predictor`` (numpy arrays)."""
-
-    def closed_loop_held(self, t, x, ev, h, disturbance):
-        return None
-
-
-@pytest.mark.parametrize("stages", [1, 2, 4])
-def test_the_float_prediction_of_the_hold_is_its_numpy_twin(stages):
-    """The predictive hold's prediction on floats (``closed_loop_held``, with the model's
-    actuator limits) = ``Predictor.predict`` through the law and the law there, bit for bit, with
-    and without a model correction, ξ1 below its guard and commands beyond the limits included;
-    and a sampled run with it is the twin's run."""
-    from fblin_ros.laws.hold import HoldConfig
-
-    hold = HoldConfig(stages=stages)
-    ref = figure_eight()
-    fast = PlanarUAVController(P, planar_uav_gains(), ref, hold=hold)
-    twin = _NumpyHold(P, planar_uav_gains(), ref, hold=hold)
-    rng = np.random.default_rng(stages)
-    x0 = fast.feedforward(0.0).x.copy()
-    fast.reset(0.0, x0)
-    clipped = 0
-    for k in range(200):
-        x = x0 + rng.normal(size=6) * 0.5
-        fast.xi = np.array([rng.uniform(-1.0, 40.0), rng.normal() * 20])
-        t, h = rng.uniform(0.0, 10.0), rng.uniform(1e-4, 5e-3)
-        d = None if k % 2 else rng.normal(size=6) * 1e-2
-        ev = assert_float_hold_is_the_numpy_twin(fast, t, x, h, d)
-        clipped += not (0.0 <= ev.u[0] <= P.u1_max and abs(ev.u[1]) <= P.u2_max)
-    assert clipped > 10  # the limits were exercised
-    x0[0] += 0.3
-    for c in (fast, twin):
-        c.reset(0.0, x0)
-    plant = PlanarUAV(P)
-    x = x0.copy()
-    for k in range(1, 300):  # a 1 kHz loop, RK4 on the plant, state noise 1e-5
-        ev_f = fast.update(k * 1e-3, x)
-        ev_t = twin.update(k * 1e-3, x)
-        fast.finish(), twin.finish()
-        assert np.array_equal(ev_f.u, ev_t.u) and np.array_equal(fast.xi, twin.xi)
-        u = plant.clip_input(ev_f.u)
-        x = x + 1e-3 * plant.dynamics(0.0, x + 5e-4 * plant.dynamics(0.0, x, u), u)
-        x = x + rng.normal(size=6) * 1e-5
-    assert fast.model_correction is not None
-    assert np.array_equal(fast.model_correction, twin.model_correction)

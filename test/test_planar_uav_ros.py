@@ -505,7 +505,7 @@ def test_node_and_offline_builder_build_the_same_controller_from_the_params_file
     """``planar_uav_controller`` built from config/planar_uav.yaml (as ``ros2 run`` builds it, cut
     off from the graph) and ``planar_uav_from_params`` on the file's section: the same law, the
     same reference, the same start-up feasibility check."""
-    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.ros.replay import offline_node
     from fblin_ros.params.planar_uav import planar_uav_from_params
 
     params = CONFIG / "planar_uav.yaml"

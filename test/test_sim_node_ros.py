@@ -23,7 +23,7 @@ def _two_link_plant():
 
 
 def _run(plant, law, x0, seconds, dt=1e-3):
-    from fblin_ros.sim import held_input_stepper
+    from fblin_ros.integrate import held_input_stepper
 
     step = held_input_stepper(plant)
     x = np.array(x0, dtype=float)

@@ -1,4 +1,4 @@
-"""The 30-second version of `make soak` (fblin_ros.soak): the two-link computed-torque loop at
+"""The 30-second version of `make soak` (benchmarks.soak): the two-link computed-torque loop at
 1 kHz in realtime with recorder and telemetry, then a bare echo on the same sim. No crash, flat
 memory after the warm-up, every published state in a complete bag; the link figures are printed
 beside the echo's (on a shared 2-core VM they are what they are: reported, not asserted against
@@ -11,7 +11,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_a_30_s_realtime_soak_runs_clean_with_a_complete_bag(tmp_path, ros_env):
-    from fblin_ros.soak import report, soak
+    from benchmarks.soak import report, soak
 
     res = soak(30.0, 10.0, tmp_path / "soak", warmup=10.0)
     print("\n" + report(res))

@@ -206,7 +206,7 @@ def test_model_controller_loads_a_saved_derivation_and_starts_faster(tmp_path):
 
 def test_model_controller_params_file_with_a_derivation_runs_offline(tmp_path):
     """The node itself (cut off from the graph) built from a params file naming a derivation."""
-    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.ros.replay import offline_node
 
     path, _ = derive_json("example3", tmp_path)
     params = tmp_path / "params.yaml"

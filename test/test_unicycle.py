@@ -10,8 +10,6 @@ import math
 import numpy as np
 import pytest
 
-from conftest import assert_float_hold_is_the_numpy_twin
-
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.unicycle import (
@@ -34,7 +32,8 @@ from fblin_ros.references.planar import (
     StraightLine,
     times_from_speed,
 )
-from fblin_ros.sim import ExitStatus, rk4_step, simulate, linear_error_prediction
+from fblin_ros.integrate import rk4_step
+from fblin_ros.sim import ExitStatus, simulate, linear_error_prediction
 
 RNG = np.random.default_rng(20261213)
 
@@ -501,45 +500,6 @@ def test_sampled_loop_with_a_predicted_hold_is_second_order_in_the_period(hold, 
     assert dev <= 8.0 * 0.02**2 * z0 and dev_half <= 8.0 * 0.01**2 * z0
     assert 3.5 < dev / dev_half < 4.5
     assert lag_half < lag_bound * 0.01**2 and lag < lag_bound * 0.02**2
-
-
-class _NumpyHold(UnicycleController):
-    """The readable twin: the predictive hold through ``hold.Predictor`` (numpy arrays)."""
-
-    def closed_loop_held(self, t, x, ev, h, disturbance):
-        return None
-
-
-@pytest.mark.parametrize("stages", [1, 2, 4])
-def test_the_float_prediction_of_the_hold_is_its_numpy_twin(stages):
-    """The predictive hold's prediction on floats (``closed_loop_held``) = ``Predictor.predict``
-    through the law and the law there, bit for bit, with and without a model correction; and a
-    sampled run with it is the twin's run (every command, ξ and correction equal)."""
-    hold = HoldConfig(stages=stages)
-    ref = FigureEight(a=2.0, b=2.0, omega=0.3)
-    fast = UnicycleController(ref, hold=hold)
-    twin = _NumpyHold(ref, hold=hold)
-    rng = np.random.default_rng(stages)
-    fast.reset(0.0, np.zeros(3))
-    for k in range(100):
-        x = rng.normal(size=3)
-        fast.xi = np.array([rng.uniform(-0.5, 1.5)])  # ξ at and off its bounds
-        t, h = rng.uniform(0.0, 20.0), rng.uniform(1e-4, 5e-3)
-        d = None if k % 2 else rng.normal(size=3) * 1e-2
-        assert_float_hold_is_the_numpy_twin(fast, t, x, h, d)
-    x0 = np.array([0.3, -0.2, 0.4])
-    for c in (fast, twin):
-        c.reset(0.0, x0)
-    x = x0.copy()
-    for k in range(1, 300):  # a 1 kHz loop on the plant's exact arcs, odometry noise 1e-4
-        ev_f = fast.update(k * 1e-3, x)
-        ev_t = twin.update(k * 1e-3, x)
-        fast.finish(), twin.finish()
-        assert np.array_equal(ev_f.u, ev_t.u) and np.array_equal(fast.xi, twin.xi)
-        if fast.model_correction is not None:
-            assert np.array_equal(fast.model_correction, twin.model_correction)
-        x = np.array(Unicycle.exact_step(x, ev_f.u, 1e-3)) + rng.normal(size=3) * 1e-4
-    assert fast.model_correction is not None
 
 
 def test_hold_options_are_validated():

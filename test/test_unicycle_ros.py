@@ -385,7 +385,7 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     assert e_end < 0.15 * period + 1e-3
     # the bag alone reproduces the run: its odometry replayed offline through the controller
     # of the same params file gives the recorded commands and telemetry (fblin replay)
-    from fblin_ros.bag.replay import replay
+    from fblin_ros.ros.replay import replay
 
     report = replay(bag_dir, params)
     assert report.ok, report.markdown()
@@ -594,7 +594,7 @@ def test_realtime_loop_over_dds_converges(procs, ros_env, peer):
 def test_node_and_offline_builder_build_the_same_controller_from_the_params_file():
     """``unicycle_controller`` built from config/unicycle.yaml (as ``ros2 run`` builds it, cut off
     from the graph) and ``unicycle_from_params`` on the file's section: the same law."""
-    from fblin_ros.bag.replay import offline_node
+    from fblin_ros.ros.replay import offline_node
     from fblin_ros.params.unicycle import unicycle_from_params
 
     params = CONFIG / "unicycle.yaml"

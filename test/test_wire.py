@@ -121,7 +121,7 @@ def test_the_node_sends_the_same_bytes_with_cdr_and_with_rclpy_messages(peer):
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
 
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
     from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
     from fblin_ros.ros.qos import CONTROL_QOS_VOLATILE
 

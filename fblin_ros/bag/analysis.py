@@ -45,8 +45,9 @@ from fblin_ros.bag.outages import MIN_GAP, attach_episodes
 from fblin_ros.bag.reader import CDR, BagReader
 from fblin_ros.bag.report import Analysis
 from fblin_ros.bag.streams import PLOT_POINTS, TopicStats
-from fblin_ros.laws.hold import HoldConfig, SampledLoop
-from fblin_ros.ros import topics
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.laws.sampled_loop import SampledLoop
+from fblin_ros import topics
 
 
 def _missing(analysis: Analysis, roles: LoopTopics) -> None:

@@ -129,7 +129,7 @@ def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwarg
         # no telemetry recorded: compute it offline from the recorded states and the controller
         import tempfile
 
-        from fblin_ros.bag.replay import synthesize_telemetry
+        from fblin_ros.ros.replay import synthesize_telemetry
 
         original = analysis
         with tempfile.TemporaryDirectory() as tmp:

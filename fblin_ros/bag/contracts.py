@@ -1,10 +1,10 @@
 """Which bag topic plays which role, and how its messages map to arrays.
 
 A loop's contract (docs/architecture.md "Topic contracts") is built from
-:data:`fblin_ros.ros.topics.LOOPS`:
+:data:`fblin_ros.topics.LOOPS`:
 the state topic and the command topic with their types. The controller's telemetry lives in the
 node's namespace (``/<controller>/error``, ``/reference``, ``/xi``; names from
-:mod:`fblin_ros.ros.topics`). :func:`find_loop` matches a bag's topics to these roles.
+:mod:`fblin_ros.topics`). :func:`find_loop` matches a bag's topics to these roles.
 
 The error telemetry maps to the error state ``z`` of the designed dynamics ``ż = A z``
 (:class:`ErrorLayout`); a command message maps to the input vector ``u``
@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from fblin_ros.bag import cdr
-from fblin_ros.ros import topics
+from fblin_ros import topics
 
 
 def leaf(name: str) -> str:

@@ -21,8 +21,9 @@ from fblin_ros.bag.metrics import EffortStats, ErrorAccumulator
 from fblin_ros.bag.outages import MIN_GAP
 from fblin_ros.bag.reader import BagReader
 from fblin_ros.bag.streams import BATCH, Decimated, ErrorEpisodes, FlagTimes, TopicStats
-from fblin_ros.laws.hold import HoldConfig, SampledLoop
-from fblin_ros.ros import topics
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.laws.sampled_loop import SampledLoop
+from fblin_ros import topics
 
 
 class ErrorRole:

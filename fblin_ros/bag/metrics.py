@@ -32,7 +32,8 @@ import scipy.linalg
 from fblin_ros.bag.identify import Identified, Identifier
 from fblin_ros.bag.outages import MIN_GAP, OutageTracker
 from fblin_ros.bag.streams import BATCH, CLOCK_JUMP, PLOT_POINTS, Decimated
-from fblin_ros.laws.hold import HoldConfig, SampledLoop
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.laws.sampled_loop import SampledLoop
 
 
 @dataclass

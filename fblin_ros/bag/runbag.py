@@ -19,7 +19,7 @@ import numpy as np
 from fblin_ros.bag import encoders
 from fblin_ros.bag.contracts import telemetry_topic
 from fblin_ros.bag.writer import BagWriter
-from fblin_ros.ros import topics as tp
+from fblin_ros import topics as tp
 
 T0_NS = 1_700_000_000_000_000_000
 

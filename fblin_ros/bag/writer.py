@@ -1,6 +1,6 @@
 """Write rosbag2-compatible bags: a run directory with ``metadata.yaml`` and one MCAP file.
 
-Layout (what ``ros2 bag record -s mcap`` on Jazzy writes, DESIGN.md "Bags")::
+Layout (what ``ros2 bag record -s mcap`` on Jazzy writes, docs/architecture.md "Bags")::
 
     bags/<run>/metadata.yaml      rosbag2_bagfile_information, version 9
     bags/<run>/<run>_0.mcap       profile "ros2", schemas "ros2msg", messages "cdr", zstd chunks

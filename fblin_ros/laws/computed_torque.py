@@ -18,7 +18,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fblin_ros.laws.compiled import RebuildsKernel
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
 from fblin_ros.laws.hold import HoldConfig
@@ -145,7 +144,7 @@ def pd_gravity(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
     return model.gravity(q) - gains.kp * e - gains.kd * de, np.concatenate([e, de])
 
 
-class ComputedTorqueController(RebuildsKernel, Controller):
+class ComputedTorqueController(Controller):
     """Computed torque on a manipulator model with effort saturation at the model's limits.
 
     Parameters
@@ -170,12 +169,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         prediction integrates ``model``'s forward dynamics under this law.
     safe_damping : float [1/s], > 0
         The rate at which the ``hold`` safe command brakes the joints (:func:`hold_command`).
-    compiled : bool, optional
-        Run the cycle in the compiled kernel (:mod:`fblin_ros.laws.compiled`: the reference,
-        (10), (7) and the saturation check in one C call, equal to this module's numpy law to
-        round-off). Default: wherever it applies (a URDF model, the ``computed_torque`` law);
-        ``True`` requires it (``ValueError`` saying why it cannot);
-        ``False`` runs the numpy law. ``compiled_reason`` says which runs and why.
 
     Notes
     -----
@@ -189,7 +182,7 @@ class ComputedTorqueController(RebuildsKernel, Controller):
     def __init__(self, model, reference, gains: ChainGains, *,
                  effort_limit: np.ndarray | None = None, law: str = "computed_torque",
                  wrap=None, hold: HoldConfig | str = HoldConfig(),
-                 safe_damping: float = 10.0, compiled: bool | None = None) -> None:
+                 safe_damping: float = 10.0) -> None:
         super().__init__()
         if not (np.isfinite(safe_damping) and safe_damping > 0):
             raise ValueError(f"safe_damping must be a rate > 0 [1/s], got {safe_damping}")
@@ -201,43 +194,14 @@ class ComputedTorqueController(RebuildsKernel, Controller):
             raise ValueError(f"law must be one of {list(LAWS)}, got {law!r}")
         self.model = model
         self.n = n
-        self._kernel = None
-        self._law_name = law
-        self._start_kernel(compiled, "numpy law")
         self.wrap = joint_wrap(model, wrap)
         self._wrap = np.flatnonzero(self.wrap) if self.wrap.any() else None
-        if self._kernel is not None:
-            self._kernel.set_wrap(self.wrap.astype(float))
         self._clip = False
         self.set_reference(reference)
         self.gains = gains
         self.law = LAWS[law]
         self.effort_limit = effort_limits(model, override=effort_limit)
         self.configure_hold(hold)
-
-    def _build_kernel(self) -> None:
-        if self._law_name != "computed_torque":
-            self.compiled_reason = (f"numpy law: the kernel runs computed torque, not "
-                                    f"{self._law_name}")
-            return
-        from fblin_ros.laws.compiled import kernel_for
-
-        self._kernel, why = kernel_for(self.model)
-        self.compiled_reason = "compiled kernel" if self._kernel else f"numpy law: {why}"
-
-    def _rebuild_kernel(self) -> None:
-        """A copy's own kernel (:class:`~fblin_ros.laws.compiled.RebuildsKernel`), from the model,
-        gains, limits, wrap, reference and flow."""
-        self._build_kernel()  # none where the extension is not built: the numpy law
-        kernel = self._kernel
-        if kernel is not None:  # the setters give the new kernel its copies
-            kernel.set_wrap(self.wrap.astype(float))
-            self.gains = self._gains
-            self.effort_limit = self._effort_limit
-            key = self.__dict__.get("_flow_key")
-            if key is not None:
-                kernel.set_flow(key[2], key[3])
-            self.set_reference(self.reference, clip=self._clip)
 
     @property
     def gains(self) -> ChainGains:
@@ -247,8 +211,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
     @gains.setter
     def gains(self, gains: ChainGains) -> None:
         self._gains = gains
-        if self._kernel is not None:
-            self._kernel.set_gains(gains.kp, gains.kd)
 
     @property
     def effort_limit(self) -> np.ndarray:
@@ -261,8 +223,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         self._effort_limit = lim
         self._limited = bool(np.isfinite(lim).any())
         self._limit_list = lim.tolist()
-        if self._kernel is not None:
-            self._kernel.set_limits(lim)
 
     def prediction_model(self) -> ManipulatorPlant:
         """``ẋ = (q̇, M⁻¹(u − C q̇ − N))`` of the controller's model (the law clips ``u`` itself)."""
@@ -303,16 +263,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         flow's ``z = Φ e + Γ d`` itself (``x_h − x_d`` without the round trip through ``x_h``)
         and the reference is evaluated once — the predictive hold's second law evaluation for
         the cost of its RNEA and a few array operations."""
-        kernel = self._kernel
-        if kernel is not None:  # the compiled twin of the code below
-            if self._clip or ev.status.get("saturated"):
-                return None
-            self._flow_matrices(h)  # the kernel's copy of (Φ, Γ) is this h's
-            x_h, z, ref, u, clipped = kernel.flow_held(
-                t + h, ev.error, disturbance,
-                None if self._sinusoid else self.reference.derivatives(t + h))
-            return x_h, Evaluation(u, _EMPTY, z, ref,
-                                   _UNSATURATED if clipped is None else _saturated(clipped))
         flow = self._error_flow(t, ev, h, disturbance)
         if flow is None:
             return None
@@ -328,7 +278,7 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         key = self.__dict__.get("_flow_key")
         if key is not None and key[0] is self.gains and abs(key[1] - h) <= 1e-9 * h:
             return key[2], key[3]
-        from fblin_ros.laws.hold import expm  # numpy only: no scipy import at the first cycle
+        from fblin_ros.laws.sampled_loop import expm  # numpy only: no scipy at the first cycle
 
         A = self.closed_loop_matrix
         m = A.shape[0]
@@ -338,8 +288,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         E = expm(block * h)  # [[e^{Ah}, Γ], [0, I]]
         Phi, Gamma = np.ascontiguousarray(E[:m, :m]), np.ascontiguousarray(E[:m, m:])
         self._flow_key = (self.gains, h, Phi, Gamma)
-        if self._kernel is not None:
-            self._kernel.set_flow(Phi, Gamma)
         return Phi, Gamma
 
     def set_reference(self, reference, *, clip: bool = False) -> None:
@@ -354,12 +302,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         limits = getattr(self.model, "limits", None)
         self._clip = bool(clip and limits is not None and (
             np.isfinite(limits.position_lower).any() or np.isfinite(limits.position_upper).any()))
-        # whether the kernel evaluates the reference itself (a sinusoid) or is handed it
-        self._sinusoid = False
-        if self._kernel is not None:
-            from fblin_ros.laws.compiled import set_reference
-
-            self._sinusoid = set_reference(self._kernel, reference)
 
     def safe_command(self, mode: str = "hold", elapsed: float = 0.0, *, start: float = 0.0,
                      period: float = 0.0) -> np.ndarray:
@@ -395,7 +337,7 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         key = (id(x0), start)
         if getattr(self, "_coast_key", None) == key:
             return self._coast_state
-        from fblin_ros.sim import held_input_stepper
+        from fblin_ros.integrate import held_input_stepper
 
         plant = self.prediction_model()
         step = held_input_stepper(plant)
@@ -407,40 +349,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
             x = step(i * h, x, u, h)
         self._coast_key, self._coast_state = key, x
         return x
-
-    # -- the kernel's command lane (fblin_ros.ros.command_lane) is armed for the state as the
-    # node left it: an update, reset or hold outside the lane's step disarms it
-    def update(self, t: float, x: np.ndarray) -> Evaluation:
-        self._disarm_lane()
-        return super().update(t, x)
-
-    def reset(self, t0: float, x0: np.ndarray) -> None:
-        self._disarm_lane()
-        super().reset(t0, x0)
-
-    def configure_hold(self, hold: HoldConfig | str) -> None:
-        self._disarm_lane()
-        super().configure_hold(hold)
-
-    def _disarm_lane(self) -> None:
-        if self._kernel is not None:
-            self._kernel.lane_disarm()
-
-    def lane_values(self) -> tuple | None:
-        """What the kernel's command lane needs of the controller for the next state:
-        ``(hold, h)`` — the hold's :meth:`~fblin_ros.laws.hold.Hold.lane_values` (None for
-        ``zoh``) and the horizon of the cached flow — or None where the kernel does not run the
-        cycle itself (a reference it does not evaluate, or one being clipped) or the hold's
-        flow or instant is not cached for these gains (the Python path computes it first)."""
-        if self._kernel is None or self._clip or not self._sinusoid:
-            return None
-        if self._hold is None:
-            return None, 0.0
-        hold = self._hold.lane_values(self)
-        flow = self.__dict__.get("_flow_key")
-        if hold is None or flow is None or flow[0] is not self.gains:
-            return None
-        return hold, flow[1]
 
     def set_gains(self, gains: ChainGains) -> None:
         if gains.k.shape != self.gains.k.shape:
@@ -460,15 +368,6 @@ class ComputedTorqueController(RebuildsKernel, Controller):
         return u, _UNSATURATED
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
-        kernel = self._kernel
-        if kernel is not None and not self._clip:  # the compiled twin of the code below
-            if self._sinusoid:
-                u, z, ref, clipped = kernel.cycle(t, x)
-            else:
-                ref = self.reference.derivatives(t)
-                u, z, clipped = kernel.law(x, ref)
-            return Evaluation(u, _EMPTY, z, ref,
-                              _UNSATURATED if clipped is None else _saturated(clipped))
         n = self.n
         ref = self.reference.derivatives(t)
         clipped = None

@@ -32,7 +32,8 @@ from collections import deque
 
 import numpy as np
 
-from fblin_ros.laws.hold import Predictor, chain_split
+from fblin_ros.laws.hold import chain_split
+from fblin_ros.laws.predictor import Predictor
 
 #: the sample grids a delayed command is taken on (:class:`DelayCompensator`)
 GRIDS = ("sample", "next_sample", "none")

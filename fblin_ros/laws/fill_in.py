@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fblin_ros.laws.hold import PeriodEstimator, Predictor
+from fblin_ros.laws.hold import PeriodEstimator
+from fblin_ros.laws.predictor import Predictor
 
 #: a state is missing this many periods after the last one came (the next one is due at 1: a
 #: late state costs at most a needless fill-in, a lost one is answered before the robot's next

@@ -37,28 +37,25 @@ jitter and to dropped states). The prediction horizon is ``T/2 ≤ max_gap/2``. 
 with ``status["hold_fallback"]`` set (a WARN on ``/diagnostics``). ``zoh`` does none of this:
 its update is the plain law, unchanged.
 
-The predictor is public (:class:`Predictor`, :meth:`Predictor.predict`): predicting a state by
-its measured age before the law (delay compensation) is the same call with the commands held.
-The linear model of the sampled loop, for the analysis of a bag, is
-:func:`sampled_transition` (the designed ``A`` discretized with the hold) and
-:class:`SampledLoop`.
+The predictor is its own module (:mod:`fblin_ros.laws.predictor`): predicting a state by its
+measured age before the law (delay compensation) is the same call with the commands held. The
+linear model of the sampled loop, for the analysis of a bag and the gain checks, is
+:mod:`fblin_ros.laws.sampled_loop`.
 """
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from fblin_ros.laws.compiled import hold_blend, hold_residual
+from fblin_ros.integrate import STAGES
+from fblin_ros.laws.predictor import Predictor, wrap_difference
 
 #: the hold modes (:class:`HoldConfig`): the plain law, the law half a period ahead of the
 #: open-loop model, the law half a period ahead of the predicted closed loop
 HOLD_MODES = ("zoh", "midpoint", "predictive")
-#: the Runge–Kutta stages a prediction may use: explicit Euler, the midpoint method, classical RK4
-STAGES = (1, 2, 4)
 #: stamp intervals the period is the median of
 PERIOD_WINDOW = 15
 #: an interval within this fraction of the period is regular: its residual corrects the model
@@ -141,168 +138,6 @@ class PeriodEstimator:
         self.value = s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
 
 
-def wrap_difference(dx: np.ndarray, angles: Sequence[int]) -> np.ndarray:
-    """``dx`` with its ``angles`` components wrapped into ``[−π, π)`` (in place)."""
-    for i in angles:
-        dx[i] = (dx[i] + math.pi) % (2.0 * math.pi) - math.pi
-    return dx
-
-
-def residual_numpy(x: np.ndarray, x_prev: np.ndarray, rate: np.ndarray, dt: float, c: float,
-                   d: np.ndarray | None, angles: Sequence[int]) -> np.ndarray:
-    """The model correction after a state: ``r = (x − x_prev)/dt − f(x̂_mid, u)`` (angles
-    wrapped), then ``d̂ + c (r − d̂)`` (``r`` itself for the first). The readable twin of the
-    compiled ``hold_residual`` (:mod:`fblin_ros.laws.compiled`), equal bit for bit (tested)."""
-    r = wrap_difference(x - x_prev, angles) / dt - rate
-    return r if d is None else d + c * (r - d)
-
-
-def blend_numpy(u0: np.ndarray, u: np.ndarray, b: float) -> np.ndarray:
-    """``u0 + b (u − u0)``; the twin of the compiled ``hold_blend``."""
-    return u0 + b * (u - u0)
-
-
-#: the hold's per-state arithmetic: compiled where the extension is built, else numpy
-RESIDUAL = hold_residual or residual_numpy
-BLEND = hold_blend or blend_numpy
-
-
-class Predictor:
-    """The state a model reaches ``horizon`` seconds ahead: a fixed number of Runge–Kutta stages.
-
-    Parameters
-    ----------
-    model
-        The controller's own model, with the interface of a ``sim.py`` plant: ``dynamics(t, x,
-        u) -> ẋ`` and optionally ``clip_input(u)`` (actuator limits), ``exact_step(x, u, h)`` (the
-        exact solution under a held input: the unicycle's arc) and ``angle_states`` (indices of
-        states that wrap at ±π).
-    stages : {1, 2, 4}
-        Euler, the midpoint method or classical RK4 over the whole horizon (one step).
-    max_horizon : float [s]
-        The longest horizon :meth:`predict` accepts.
-
-    The prediction is O(h^{stages+1}) accurate: for the hold's ``h = T/2`` at 1 kHz the midpoint
-    method's error is far below the hold's own.
-    """
-
-    def __init__(self, model, *, stages: int = HoldConfig.stages,
-                 max_horizon: float = HoldConfig.max_gap) -> None:
-        if stages not in STAGES:
-            raise ValueError(f"stages must be one of {list(STAGES)}, got {stages!r}")
-        if not (math.isfinite(max_horizon) and max_horizon > 0):
-            raise ValueError(f"max_horizon must be a number of seconds > 0, got {max_horizon}")
-        self.model = model
-        self.stages = int(stages)
-        self.max_horizon = float(max_horizon)
-        self._f = model.dynamics
-        self._clip = getattr(model, "clip_input", None)
-        self._exact = getattr(model, "exact_step", None)
-        self.angles = tuple(int(i) for i in getattr(model, "angle_states", ()))
-
-    def rate(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``ẋ = f(t, x, u)`` of the model, ``u`` through its actuator limits."""
-        return self._f(t, x, self._clip(u) if self._clip is not None else u)
-
-    def predict(self, t: float, x: np.ndarray, xi: np.ndarray,
-                u_or_law: np.ndarray | Callable, horizon: float, *,
-                disturbance: np.ndarray | None = None, xi_dot: np.ndarray | None = None,
-                first=None) -> tuple[np.ndarray, np.ndarray]:
-        """``(x, ξ)`` at ``t + horizon`` [s].
-
-        Parameters
-        ----------
-        t : float
-            Time of ``x`` [s] (the law's and the reference's clock).
-        x : ndarray, shape (n_x,)
-            The plant state at ``t``.
-        xi : ndarray, shape (n_ξ,)
-            The compensator at ``t`` (empty for a static law).
-        u_or_law : ndarray or callable
-            A held input ``u`` (the commands sent: open loop; delay compensation), or the law
-            ``law(t, x, ξ) -> Evaluation`` (a :class:`Controller`'s ``evaluate``): the closed loop,
-            the law evaluated at every stage and ``ξ`` integrated with its ``ξ̇``.
-        horizon : float
-            ``0 ≤ horizon ≤ max_horizon`` [s]; outside raises ``ValueError``.
-        disturbance : ndarray, optional
-            ``d`` added to ``ẋ`` (the model correction of the hold).
-        xi_dot : ndarray, optional
-            Open loop only: ``ξ̇`` held over the horizon (default 0: ``ξ`` is returned as given).
-        first : Evaluation, optional
-            Closed loop only: ``law(t, x, ξ)``, if already evaluated (saves the first stage).
-
-        Returns
-        -------
-        (ndarray, ndarray)
-            The predicted state and compensator (new arrays).
-        """
-        h = float(horizon)
-        if not 0.0 <= h <= self.max_horizon:
-            raise ValueError(f"prediction horizon {horizon} s outside [0, {self.max_horizon}] s "
-                             "(the state is older than the predictor's bound)")
-        x = np.asarray(x, dtype=float)
-        xi = np.asarray(xi, dtype=float)
-        d = disturbance
-        if not callable(u_or_law):
-            u = np.asarray(u_or_law, dtype=float)
-            if self._clip is not None:
-                u = self._clip(u)
-            xi_h = xi.copy() if xi_dot is None else xi + h * np.asarray(xi_dot, dtype=float)
-            if self._exact is not None:
-                x_h = np.asarray(self._exact(x, u, h), dtype=float)
-                return (x_h if d is None else x_h + h * d), xi_h
-            f = self._f
-            return self._rk(lambda tt, xx, _xi: (f(tt, xx, u) if d is None else
-                                                  f(tt, xx, u) + d, None), t, x, xi, h)[0], xi_h
-        law, f, clip = u_or_law, self._f, self._clip
-
-        def rates(tt, xx, xx_i, ev=None):
-            ev = law(tt, xx, xx_i) if ev is None else ev
-            dx = f(tt, xx, clip(ev.u) if clip is not None else ev.u)
-            return (dx if d is None else dx + d), ev.xi_dot
-
-        return self._rk(rates, t, x, xi, h, first)
-
-    def _rk(self, rates, t, x, xi, h, first=None):
-        """One explicit Runge–Kutta step of ``stages`` stages over ``h`` of ``(ẋ, ξ̇) =
-        rates(t, x, ξ)``; a ``None`` ξ̇ leaves ξ as is."""
-        k1, m1 = rates(t, x, xi, first) if first is not None else rates(t, x, xi)
-        has_xi = m1 is not None and xi.size
-        if self.stages == 1:
-            return x + h * k1, (xi + h * m1 if has_xi else xi)
-        h2 = 0.5 * h
-        k2, m2 = rates(t + h2, x + h2 * k1, xi + h2 * m1 if has_xi else xi)
-        if self.stages == 2:
-            return x + h * k2, (xi + h * m2 if has_xi else xi)
-        k3, m3 = rates(t + h2, x + h2 * k2, xi + h2 * m2 if has_xi else xi)
-        k4, m4 = rates(t + h, x + h * k3, xi + h * m3 if has_xi else xi)
-        s = h / 6.0
-        x_h = x + s * (k1 + 2.0 * (k2 + k3) + k4)
-        return x_h, (xi + s * (m1 + 2.0 * (m2 + m3) + m4) if has_xi else xi)
-
-
-def rk_floats(stage: Callable, t: float, x: list, xi: list, h: float, stages: int,
-              k1: list, m1: list) -> tuple[list, list]:
-    """:meth:`Predictor._rk` on lists of plain floats, the same operations in the same order
-    (so the same bits): one step of ``stages`` stages over ``h`` of ``(ẋ, ξ̇) = stage(t, x, ξ)``
-    from the first stage's rates ``(k1, m1)``. A law whose state is a few floats predicts its
-    hold with it at a fraction of the arrays' cost (``Controller.closed_loop_held``)."""
-    if stages == 1:
-        return [a + h * b for a, b in zip(x, k1)], [a + h * b for a, b in zip(xi, m1)]
-    h2 = 0.5 * h
-    k2, m2 = stage(t + h2, [a + h2 * b for a, b in zip(x, k1)],
-                   [a + h2 * b for a, b in zip(xi, m1)])
-    if stages == 2:
-        return [a + h * b for a, b in zip(x, k2)], [a + h * b for a, b in zip(xi, m2)]
-    k3, m3 = stage(t + h2, [a + h2 * b for a, b in zip(x, k2)],
-                   [a + h2 * b for a, b in zip(xi, m2)])
-    k4, m4 = stage(t + h, [a + h * b for a, b in zip(x, k3)],
-                   [a + h * b for a, b in zip(xi, m3)])
-    s = h / 6.0
-    return ([a + s * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(x, k1, k2, k3, k4)],
-            [a + s * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(xi, m1, m2, m3, m4)])
-
-
 class Hold:
     """The stateful part of a predicted hold: the period estimate, the model correction, and the
     choice of the held command (:meth:`command`, called by ``Controller.update``).
@@ -318,9 +153,6 @@ class Hold:
     def __init__(self, config: HoldConfig, model) -> None:
         if config.mode == "zoh":
             raise ValueError("a zero-order hold needs no predictor")
-        from fblin_ros.laws.controller import Evaluation  # controller.py imports this module
-
-        self._evaluation = Evaluation
         self.config = config
         self._refine = config.mode == "predictive" and config.refine
         self.predictor = Predictor(model, stages=config.stages, max_horizon=config.max_gap)
@@ -355,12 +187,18 @@ class Hold:
             T = self.period.value
             if c > 0.0 and self._rate_mid is not None and (
                     T is None or abs(dt - T) <= REGULAR_INTERVAL * T):
-                self.disturbance = RESIDUAL(x, self._x_prev, self._rate_mid, dt, c,
-                                            self.disturbance, self.predictor.angles)
+                self.disturbance = self._residual(x, dt, c)
             self.period.add(dt)
         elif gap:
             self.disturbance = None
         self._x_prev = np.array(x, dtype=float)
+
+    def _residual(self, x: np.ndarray, dt: float, c: float) -> np.ndarray:
+        """The model correction after a state: ``r = (x − x_prev)/dt − f(x̂_mid, u)`` (angles
+        wrapped), then ``d̂ + c (r − d̂)`` (``r`` itself for the first)."""
+        r = wrap_difference(x - self._x_prev, self.predictor.angles) / dt - self._rate_mid
+        d = self.disturbance
+        return r if d is None else d + c * (r - d)
 
     def command(self, controller, t: float, x: np.ndarray, ev, dt: float | None, gap: bool):
         """The evaluation to hold until the next state (module docstring).
@@ -369,15 +207,13 @@ class Hold:
         ``reference`` (those of the measurement) and carries the held command ``u``, the ``ξ̇``
         to integrate with and the status of the held evaluation plus ``hold_fallback``.
         """
-        Evaluation = self._evaluation
         self._observe(x, dt, gap)
         T = self.period.value
         if gap or T is None:
             self._rate_mid = self._rate_args = None
             if gap:
                 self.n_fallbacks += 1
-            return Evaluation(u=ev.u, xi_dot=ev.xi_dot, error=ev.error, reference=ev.reference,
-                              status={**ev.status, "hold_fallback": gap})
+            return replace(ev, status={**ev.status, "hold_fallback": gap})
         h = 0.5 * T
         xi = controller.xi
         pred = self.predictor
@@ -404,42 +240,8 @@ class Hold:
             # u_c(t + θT) between u_c(t) and u_c(t + T/2): a convex combination (θ ≤ 1/2), so
             # within any box limit both respect
             theta = self._instant(controller, T)
-            u = BLEND(ev.u, u, 2.0 * theta)
-        return Evaluation(u=u, xi_dot=held.xi_dot, error=ev.error, reference=ev.reference,
-                          status={**held.status, "hold_fallback": False})
-
-    def lane_values(self, controller) -> tuple | None:
-        """What a compiled step of the next state needs of this hold
-        (:mod:`fblin_ros.ros.command_lane`): ``(T, c, d̂, x_prev, rate_mid, intervals, window,
-        instant)`` — the period, the correction's gain, the correction (None: none yet), the
-        last state, the model's rate at the last held state (None: none), the period's
-        intervals oldest first and how many it keeps, and ``(T, θ)`` of the cached hold
-        instant (None: not refined) — or None where that state's command is not the
-        closed-form one or is not cached: not ``predictive``, no period yet, :meth:`finish`
-        not run, or the instant not computed for ``controller``'s gains."""
-        T = self.period.value
-        if self.config.mode != "predictive" or T is None or self._rate_args is not None:
-            return None
-        instant = None
-        if self._refine:
-            key = self._instant_key
-            if key is None or key[0] is not getattr(controller, "gains", None):
-                return None
-            instant = key[1], key[2]
-        return (T, self.config.correction, self.disturbance, self._x_prev, self._rate_mid,
-                list(self.period._intervals), self.period._intervals.maxlen, instant)
-
-    def lane_advance(self, x: np.ndarray, dt: float, disturbance: np.ndarray | None,
-                     t_h: float, x_h: np.ndarray, u_h: np.ndarray) -> None:
-        """The state a compiled step commanded, bookkept as :meth:`command` does: the
-        period's new interval ``dt``, the correction (``disturbance``: the step's, None: left
-        as it was), the last state ``x`` and the rate still to compute at ``(t_h, x_h, u_h)``."""
-        if disturbance is not None:
-            self.disturbance = disturbance
-        self.period.add(dt)
-        self._x_prev = x
-        if self.config.correction > 0.0:
-            self._rate_mid, self._rate_args = None, (t_h, x_h, u_h)
+            u = ev.u + (2.0 * theta) * (u - ev.u)
+        return replace(ev, u=u, xi_dot=held.xi_dot, status={**held.status, "hold_fallback": False})
 
     def _instant(self, controller, T: float) -> float:
         """:func:`hold_instant` of the controller's ``A`` at ``T``, recomputed when the
@@ -452,7 +254,6 @@ class Hold:
         return key[2]
 
 
-# -- the linear model of the sampled loop (the analysis of a bag) -------------------------------
 def chain_split(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(A0, B0, K)`` with ``A = A0 − B0 K``: the integrator chains and their feedback.
 
@@ -506,138 +307,3 @@ def hold_instant(A: np.ndarray, T: float) -> float:
         return 0.5
     theta = float(np.trace(np.linalg.solve(WG, W @ G2))) / (m * T)
     return min(max(theta, 0.0), 0.5)
-
-
-def expm(M: np.ndarray) -> np.ndarray:
-    """``e^M`` of a small square matrix by scaling and squaring a Taylor series, numpy only
-    (a node's start-up does not import scipy for it; scipy's ``expm`` is its reference in the
-    tests). ``M`` is scaled by ``2^-s`` to a 1-norm ≤ 1/4, where 16 terms leave a remainder
-    below ``(1/4)^17/17! ≈ 2e-25`` of the series, then squared ``s`` times."""
-    M = np.asarray(M, dtype=float)
-    norm = float(np.abs(M).sum(axis=0).max()) if M.size else 0.0
-    if not math.isfinite(norm):
-        raise ValueError("expm of a matrix with NaN or inf entries")
-    s = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
-    X = M / (2.0 ** s)
-    E = np.eye(M.shape[0]) + X
-    term = X
-    for j in range(2, 17):
-        term = term @ X / j
-        E += term
-    for _ in range(s):
-        E = E @ E
-    return E
-
-
-def _taylor(M: np.ndarray, order: int) -> np.ndarray:
-    """``Σ_{j ≤ order} M^j / j!``: what an explicit Runge–Kutta method of ``order`` ≤ 4 stages
-    does to a linear system over one step (its stability polynomial)."""
-    out = np.eye(M.shape[0])
-    term = out
-    for j in range(1, order + 1):
-        term = term @ M / j
-        out = out + term
-    return out
-
-
-def sampled_transition(A: np.ndarray, dt: float, mode: str, horizon: float | None = None, *,
-                       stages: int | None = None, instant: float | None = None) -> np.ndarray:
-    """``Φ`` of ``z_{k+1} = Φ z_k``: the designed ``A`` sampled every ``dt`` [s] with the hold.
-
-    With ``A = A0 − B0 K`` (:func:`chain_split`), ``E = expm(A0 dt)`` and
-    ``Γ = ∫_0^dt expm(A0 s) ds B0``, the held ``v`` is ``−K P z_k``:
-
-    * ``zoh``: ``P = I`` — ``Φ = E − Γ K``, the textbook sampled state feedback;
-    * ``midpoint``: ``P = Φ_zoh(h)`` — the error ``h`` ahead with the plain ``v`` held;
-    * ``predictive``: ``P = expm(A h)`` — the designed closed loop ``h`` ahead; with
-      ``instant`` ``θ`` (:func:`hold_instant`, a static law's refinement)
-      ``P = (1 − 2θ) I + 2θ expm(A h)``, the command interpolated at ``θ dt``;
-
-    ``h`` = ``horizon`` (default ``dt/2``). ``stages`` replaces each prediction's ``expm`` by
-    its Runge–Kutta polynomial (what the controller computes exactly). ``Φ → expm(A dt)`` as
-    ``dt → 0``: ``predictive`` agrees with it to O(dt³), ``zoh`` to O(dt²) only. ``mode``
-    "continuous" gives ``expm(A dt)``.
-    """
-    import scipy.linalg  # the analysis of a bag, not a node's start-up
-
-    A = np.asarray(A, dtype=float)
-    if mode == "continuous":
-        return scipy.linalg.expm(A * dt)
-    if mode not in HOLD_MODES:
-        raise ValueError(f"hold must be one of {list(HOLD_MODES)} (or 'continuous'), got "
-                         f"{mode!r}")
-    h = 0.5 * dt if horizon is None else float(horizon)
-    A0, B0, K = chain_split(A)
-    n, m = B0.shape
-
-    def held(step, exact=True):
-        """``(E, Γ)`` of the chain with ``v`` held over ``step``."""
-        aug = np.zeros((n + m, n + m))
-        aug[:n, :n] = A0 * step
-        aug[:n, n:] = B0 * step
-        e = scipy.linalg.expm(aug) if exact or stages is None else _taylor(aug, stages)
-        return e[:n, :n], e[:n, n:]
-
-    E, G = held(dt)
-    if mode == "zoh":
-        return E - G @ K
-    if mode == "predictive":
-        P = scipy.linalg.expm(A * h) if stages is None else _taylor(A * h, stages)
-        if instant is not None:
-            P = (1.0 - 2.0 * instant) * np.eye(n) + (2.0 * instant) * P
-        return E - G @ K @ P
-    Eh, Gh = held(h, exact=False)
-    return E - G @ K @ (Eh - Gh @ K)
-
-
-@dataclass(frozen=True)
-class SampledLoop:
-    """The designed ``A`` of a controller and the hold its sampled loop used: the linear model a
-    sampled bag is predicted against (:meth:`transition`).
-
-    Attributes
-    ----------
-    A : ndarray (n_z, n_z)
-        The designed continuous closed loop ``ż = A z``.
-    hold : HoldConfig
-    telemetry_every : int
-        The controller published its error every this many states (``telemetry_every``).
-    static : bool
-        A static law (no compensator): ``predictive`` refines the held command to
-        :func:`hold_instant` when ``hold.refine``.
-    exact_flow : bool
-        The controller predicts its closed loop in closed form
-        (``Controller.closed_loop_flow``: computed torque), so ``predictive`` holds
-        ``expm(A h)``, not its ``hold.stages`` Runge–Kutta polynomial.
-    """
-
-    A: np.ndarray
-    hold: HoldConfig = HoldConfig()
-    telemetry_every: int = 1
-    static: bool = True
-    exact_flow: bool = False
-
-    def transition(self, dt: float, period: float, first: bool = False) -> np.ndarray:
-        """``Φ`` over ``dt`` [s] between two error samples of a loop sampled every ``period``
-        [s]: ``round(dt/period)`` (at least 1) equal steps, each with the hold half a period
-        ahead; the ``first`` state and a gap beyond ``max_gap`` hold the plain command."""
-        n = max(1, int(round(dt / period)))
-        step = dt / n
-        hold = self.hold
-        if hold.mode == "zoh" or step > hold.max_gap:
-            return np.linalg.matrix_power(sampled_transition(self.A, step, "zoh"), n)
-        instant = (hold_instant(self.A, period) if hold.mode == "predictive" and hold.refine
-                   and self.static else None)
-        stages = None if self.exact_flow and hold.mode == "predictive" else hold.stages
-        rest = sampled_transition(self.A, step, hold.mode, 0.5 * period, stages=stages,
-                                  instant=instant)
-        if first:
-            return np.linalg.matrix_power(rest, n - 1) @ sampled_transition(self.A, step, "zoh")
-        return np.linalg.matrix_power(rest, n)
-
-    def eigenvalues(self, period: float) -> list[complex]:
-        """The sampled loop's poles as continuous-time eigenvalues ``log(μ)/T`` [1/s] (``μ`` the
-        eigenvalues of ``Φ(T)``), sorted by real, then imaginary part."""
-        mu = np.linalg.eigvals(self.transition(period, period))
-        lam = np.log(mu.astype(complex)) / period
-        return sorted((complex(v) for v in lam), key=lambda v: (v.real, v.imag))

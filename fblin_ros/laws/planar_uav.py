@@ -21,8 +21,8 @@ uses ``thrust_min`` instead, ``ξ1`` is not allowed to decrease further (``ξ̇1
 ``status["thrust_guard"]`` is set. While the guard is active the loop is not linear — it is bounded
 and reported, never NaN.
 
-The hot path (:func:`planar_uav_dfl_scalar`) uses ``math``-module scalars only;
-:func:`planar_uav_dfl` is the same law written with numpy as (56) reads, and a test checks both agree.
+The law is written once, on plain floats (:func:`planar_uav_dfl_scalar`: a dozen products,
+where numpy's per-call cost would dominate); :func:`planar_uav_dfl` takes and returns arrays.
 """
 from __future__ import annotations
 
@@ -31,11 +31,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fblin_ros.laws.compiled import RebuildsKernel
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.flatness import FeasibilityReport, flat_state, reference_feasibility
 from fblin_ros.laws.gains import ChainGains, GainError
-from fblin_ros.laws.hold import HoldConfig, rk_floats
+from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.thrust_extension import ThrustExtension
 from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams
 
@@ -153,19 +152,22 @@ def planar_uav_dfl_scalar(x, xi, yd, k, m: float, J: float, g: float, thrust_min
 
 
 def planar_uav_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: ChainGains,
-                   params: PlanarUAVParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The law (56)–(57) in matrix form, without the guard (a reference for the scalar hot path).
+                   params: PlanarUAVParams, thrust_min: float = 0.0
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`planar_uav_dfl_scalar` on arrays (the same law, its guard included).
 
     Parameters
     ----------
     x : ndarray, shape (6,)
         State (see :mod:`fblin_ros.plants.planar_uav`).
     xi : ndarray, shape (2,)
-        ``(u1, u̇1)`` [N, N/s]; ``ξ1`` must be non-zero.
+        ``(u1, u̇1)`` [N, N/s].
     yd : ndarray, shape (≥5, 2)
         ``y_d`` and its derivatives up to the 4th.
     gains : ChainGains
         Shape (2, 4), ``K_i = diag(gains.k[:, i])``.
+    thrust_min : float
+        Singularity guard [N] (module docstring); default 0: none.
 
     Returns
     -------
@@ -176,21 +178,14 @@ def planar_uav_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: ChainGa
     z : ndarray, shape (8,)
         ``(e, ė, ë, e⃛)``, each ``(y, z)``.
     """
-    m, J, g = params.m, params.J, params.g
-    x3, x6 = x[2], x[5]
-    xi1, xi2 = xi
-    R = np.array([[math.cos(x3), -math.sin(x3)], [math.sin(x3), math.cos(x3)]])     # (50)
-    y = np.stack([x[0:2], x[3:5],
-                  R @ np.array([0.0, xi1]) / m - np.array([0.0, g]),                 # (48)
-                  R @ np.array([-xi1 * x6, xi2]) / m])                               # (51)
-    e = y - yd[:4]
-    v = yd[4] - gains.feedback(e)                                                    # (57)
-    u2_u1ddot = np.diag([-J / xi1, 1.0]) @ (m * R.T @ v - np.array([-2.0 * xi2 * x6,
-                                                                     -xi1 * x6**2]))  # (56)
-    return (np.array([xi1, u2_u1ddot[0]]), np.array([xi2, u2_u1ddot[1]]), e.reshape(-1))
+    u1, u2, d1, d2, z, _ = planar_uav_dfl_scalar(
+        np.asarray(x, dtype=float).tolist(), np.asarray(xi, dtype=float).tolist(),
+        np.asarray(yd, dtype=float)[:5].ravel().tolist(), gains.k.reshape(-1).tolist(),
+        params.m, params.J, params.g, thrust_min)
+    return np.array((u1, u2)), np.array((d1, d2)), np.array(z)
 
 
-class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
+class PlanarUAVController(ThrustExtension, Controller):
     """Dynamic feedback linearization of the planar UAV around a reference (module docstring).
 
     Parameters
@@ -212,45 +207,24 @@ class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
     is active. ``status`` holds ``thrust_guard`` (``ξ1 ≤ thrust_min``), ``thrust_saturated``
     (``u1`` outside ``[0, u1_max]``), ``torque_saturated`` (``|u2| > u2_max``), ``inverted``
     (``|x3| > π/2`` mod 2π: the vehicle flipped to follow the reference) and ``xi1`` [N].
-
-    ``compiled`` (default: where the extension is built) runs the law, its reference and the
-    predictive hold's prediction in the compiled kernel
-    (:func:`fblin_ros.laws.compiled.planar_uav_kernel`), the twin bit for bit of the float code
-    here, which still runs for a reference the kernel does not evaluate (minimum snap) and with
-    ``compiled=False``; ``True`` raises ``ValueError`` where the extension is not built.
-    ``compiled_reason`` says which runs.
     """
 
     n_xi = 2
 
     def __init__(self, params: PlanarUAVParams, gains: ChainGains, reference, *,
-                 thrust_min: float | None = None, hold: HoldConfig | str = HoldConfig(),
-                 compiled: bool | None = None) -> None:
+                 thrust_min: float | None = None, hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
         tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
         if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
             raise ValueError(f"thrust_min must lie in (0, u1_max = {params.u1_max:g}) N, got {tmin}")
         self.params = params
         self.thrust_min = tmin
-        self._kernel = None
-        self._compiled = False  # the kernel evaluates this reference
         self.set_gains(gains)
         self.reference = None
         #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
         self.reference_report: FeasibilityReport | None = None
         self.set_reference(reference)
-        self._start_kernel(compiled, "float law")
         self.configure_hold(hold)
-
-    def _build_kernel(self) -> None:
-        from fblin_ros.laws.compiled import planar_uav_kernel, planar_uav_reference
-
-        self._compiled = False
-        self._kernel, why = planar_uav_kernel(self)
-        self._kernel_model = None  # the prediction model the kernel has (closed_loop_held)
-        self.compiled_reason = "compiled kernel" if self._kernel else f"float law: {why}"
-        if self._kernel is not None:
-            self._compiled = planar_uav_reference(self._kernel, self.reference)
 
     def prediction_model(self) -> PlanarUAV:
         """(48)–(49) with the controller's ``m``, ``J``, ``g`` and actuator limits."""
@@ -264,8 +238,6 @@ class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
         self.gains = gains
         self._k = tuple(float(v) for v in gains.k.reshape(-1))
         self._A = gains.closed_loop_matrix()
-        if self._kernel is not None:
-            self._kernel.set_gains(self._k)
 
     def set_reference(self, reference, *, check: tuple[float, float] | None = None,
                       refuse_infeasible: bool = True) -> FeasibilityReport | None:
@@ -290,10 +262,6 @@ class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
                 raise InfeasibleReference(report)
         self.reference = reference
         self.reference_report = report
-        if self._kernel is not None:
-            from fblin_ros.laws.compiled import planar_uav_reference
-
-            self._compiled = planar_uav_reference(self._kernel, reference)
         return report
 
     def safe_command(self, mode: str = "hover") -> np.ndarray:
@@ -317,56 +285,7 @@ class PlanarUAVController(RebuildsKernel, ThrustExtension, Controller):
         return reference_feasibility(self.reference, self.params, t0, t1, dt=dt,
                                      thrust_min=self.thrust_min)
 
-    def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
-                         disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
-        """The predictive hold's prediction on plain floats: the closed loop ``h`` [s] ahead
-        by :class:`~fblin_ros.laws.hold.Predictor`'s Runge–Kutta stages through the law and
-        (48)–(49) with the model's actuator limits (plus the model correction
-        ``disturbance``), then the law there — the same operations in the same order as that
-        numpy twin (:func:`~fblin_ros.laws.hold.rk_floats`; tested equal), without its
-        per-stage arrays and Evaluations."""
-        pred = self.hold_predictor
-        if pred is None:
-            return None
-        model = pred.model
-        mp = model.params
-        if self._compiled:  # the compiled twin of the lines below
-            kernel = self._kernel
-            if self._kernel_model is not model:
-                kernel.set_model(mp.m, mp.J, mp.g, mp.u1_max, mp.u2_max, model.limits)
-                self._kernel_model = model
-            x_h, u, xi_dot, z, ref, status = kernel.held(
-                t, x, self.xi, h, pred.stages, disturbance, ev.u, ev.xi_dot)
-            return x_h, Evaluation(u, xi_dot, z, ref, status)
-        inv_m, inv_J, g = 1.0 / mp.m, 1.0 / mp.J, mp.g  # as PlanarUAV computes them
-        clip, u1_max, u2_max = model.limits, mp.u1_max, mp.u2_max
-        d = None if disturbance is None else np.asarray(disturbance, dtype=float).tolist()
-        p, k, tmin, derivatives = self.params, self._k, self.thrust_min, self.reference.derivatives
-        sin, cos = math.sin, math.cos
-
-        def rate(xs, u1, u2):  # PlanarUAV.dynamics of PlanarUAV.clip_input(u) [+ d]
-            if clip:
-                u1 = min(max(u1, 0.0), u1_max) if u1 == u1 else u1
-                u2 = min(max(u2, -u2_max), u2_max) if u2 == u2 else u2
-            a = u1 * inv_m
-            th = xs[2]
-            dx = [xs[3], xs[4], xs[5], -sin(th) * a, cos(th) * a - g, u2 * inv_J]
-            return dx if d is None else [v + w for v, w in zip(dx, d)]
-
-        def stage(tt, xs, xis):
-            u1, u2, d1, d2, _, _ = planar_uav_dfl_scalar(
-                xs, xis, derivatives(tt)[:5].ravel().tolist(), k, p.m, p.J, p.g, tmin)
-            return rate(xs, u1, u2), [d1, d2]
-
-        xl = np.asarray(x, dtype=float).tolist()
-        x_h, xi_h = rk_floats(stage, t, xl, self.xi.tolist(), h, pred.stages,
-                              rate(xl, *ev.u.tolist()), ev.xi_dot.tolist())
-        x_h = np.array(x_h)
-        return x_h, self.evaluate(t + h, x_h, self.constrain_compensator(np.array(xi_h)))
-
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
-        if self._compiled:  # the compiled twin of the lines below
-            return Evaluation(*self._kernel.law(t, x, xi))
         ref = self.reference.derivatives(t)
         p = self.params
         u1, u2, d1, d2, z, guard = planar_uav_dfl_scalar(

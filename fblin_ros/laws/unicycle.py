@@ -31,10 +31,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fblin_ros.laws.compiled import RebuildsKernel
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError, gains_from_natural_frequency
-from fblin_ros.laws.hold import HoldConfig, rk_floats
+from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.plants.unicycle import Unicycle
 
 # A reference speed² [m²/s²] below which the heading of the reference is undefined.
@@ -291,7 +290,7 @@ def _check_reference(reference) -> None:
                          f"order 2, got dim={dim}, order={order}")
 
 
-class UnicycleController(RebuildsKernel, Controller):
+class UnicycleController(Controller):
     """Dynamic feedback linearization (45)–(47) with ``ξ = u1``, ``n_xi = 1``.
 
     The rule at the singularity ``ξ = 0`` (reported in ``Evaluation.status`` → ``/diagnostics``):
@@ -318,23 +317,15 @@ class UnicycleController(RebuildsKernel, Controller):
     makes the sampled error O(T²); ``zoh`` holds the plain command (O(T)).
 
     The reference's time is ``t − t0`` (``t0`` given to :meth:`reset`) unless ``absolute_time``.
-
-    ``compiled`` (default: where the extension is built) runs the law and the predictive hold's
-    prediction in the compiled kernel (:func:`fblin_ros.laws.compiled.unicycle_kernel`), the twin
-    bit for bit of the float code here, which still runs for a reference the kernel does not
-    evaluate (a path spline, stop-and-restart) and with ``compiled=False``; ``True`` raises
-    ``ValueError`` where the extension is not built. ``compiled_reason`` says which runs.
     """
 
     n_xi = 1
 
     def __init__(self, reference, gains: UnicycleGains | None = None,
                  limits: UnicycleLimitsConfig | None = None, absolute_time: bool = False,
-                 hold: HoldConfig | str = HoldConfig(), compiled: bool | None = None) -> None:
+                 hold: HoldConfig | str = HoldConfig()) -> None:
         super().__init__()
         self.t_origin = 0.0
-        self._kernel = None
-        self._compiled = False  # the kernel evaluates this reference
         self.set_reference(reference, absolute_time)
         self.set_gains(gains or UnicycleGains.from_poles(DEFAULT_POLES))
         self.limits = limits or UnicycleLimitsConfig()
@@ -345,26 +336,7 @@ class UnicycleController(RebuildsKernel, Controller):
         self._w_max = lim.max_turn_rate
         self._r2 = lim.stop_radius * lim.stop_radius
         self.n_restarts = 0
-        self._start_kernel(compiled, "float law")
         self.configure_hold(hold)
-
-    def _build_kernel(self) -> None:
-        from fblin_ros.laws.compiled import unicycle_kernel
-
-        self._compiled = False
-        self._kernel, why = unicycle_kernel(self.gains, self._kd_bar, self.limits)
-        self.compiled_reason = "compiled kernel" if self._kernel else f"float law: {why}"
-        self._push_reference()
-
-    def _push_reference(self) -> None:
-        """Give the kernel the reference and its time origin (or none: the float law runs)."""
-        kernel = self._kernel
-        if kernel is None:
-            return
-        from fblin_ros.laws.compiled import unicycle_reference
-
-        origin = 0.0 if self.absolute_time else self.t_origin
-        self._compiled = unicycle_reference(kernel, self.reference, origin)
 
     def prediction_model(self) -> Unicycle:
         """The kinematics (42), without drive limits (the law keeps its own); a held command is
@@ -377,8 +349,6 @@ class UnicycleController(RebuildsKernel, Controller):
         self.gains = gains
         self._A = gains.closed_loop_matrix()
         self._kd_bar = 0.5 * float(gains.kd[0, 0] + gains.kd[1, 1])
-        if self._kernel is not None:
-            self._kernel.set_gains(gains.flat, self._kd_bar)
 
     def set_reference(self, reference, absolute_time: bool = False) -> None:
         """Follow ``reference`` from now on (``ξ`` carries over: it is the robot's speed).
@@ -391,7 +361,6 @@ class UnicycleController(RebuildsKernel, Controller):
         self.reference = reference
         self.absolute_time = bool(absolute_time)
         self._flat = _reference_flat(reference)
-        self._push_reference()
 
     @property
     def closed_loop_matrix(self) -> np.ndarray:
@@ -404,7 +373,6 @@ class UnicycleController(RebuildsKernel, Controller):
         """Start a run at ``t0`` [s] from ``x0``: the reference clock, ``ξ0`` (rule 1) and the
         hold (period estimate, model correction) start afresh."""
         self.t_origin = float(t0)
-        self._push_reference()
         super().reset(t0, x0)
 
     def safe_command(self, mode: str = "zero") -> np.ndarray:
@@ -438,51 +406,10 @@ class UnicycleController(RebuildsKernel, Controller):
     # -- the law ----------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         """The law at ``(t, x, ξ)`` (the continuous loop calls this at every RK4 stage)."""
-        if self._compiled:  # the compiled twin of the lines below
-            x1, x2, x3 = x.tolist()
-            u, xi_dot, err, r, flags = self._kernel.law(t, x1, x2, x3, float(xi[0]))
-            return Evaluation(u, xi_dot, err, r, _STATUS[flags])
         u1, u2, xi_dot, err, r, status = self._law(t, float(x[0]), float(x[1]), float(x[2]),
                                                     float(xi[0]))
         return Evaluation(u=np.array((u1, u2)), xi_dot=np.array((xi_dot,)), error=np.array(err),
                           reference=np.array(r).reshape(3, 2), status=status)
-
-    def closed_loop_held(self, t: float, x: np.ndarray, ev: Evaluation, h: float,
-                         disturbance: np.ndarray | None) -> tuple[np.ndarray, Evaluation] | None:
-        """The predictive hold's prediction on plain floats: the closed loop ``h`` [s] ahead
-        by :class:`~fblin_ros.laws.hold.Predictor`'s Runge–Kutta stages through the law and the
-        kinematics (42) (plus the model correction ``disturbance``), then the law there — the
-        same operations in the same order as that numpy twin (:func:`~fblin_ros.laws.hold.
-        rk_floats`; tested equal), without its per-stage arrays and Evaluations (
-        ~half the update's cost on a 3-state robot). ``None`` (the twin runs) if the prediction
-        model has drive limits to clip."""
-        pred = self.hold_predictor
-        if pred is None or getattr(pred.model, "clips", True):
-            return None
-        if self._compiled:  # the compiled twin of the lines below
-            x1, x2, x3 = np.asarray(x, dtype=float).tolist()
-            u1, u2 = ev.u.tolist()
-            x_h, u, xi_dot, err, r, flags = self._kernel.held(
-                t, x1, x2, x3, float(self.xi[0]), h, pred.stages, disturbance, u1, u2,
-                float(ev.xi_dot[0]))
-            return x_h, Evaluation(u, xi_dot, err, r, _STATUS[flags])
-        law, cos, sin = self._law, math.cos, math.sin
-        d = None if disturbance is None else np.asarray(disturbance, dtype=float).tolist()
-
-        def rate(xs, u1, u2):  # (42) [+ d], as unicycle_dynamics computes it
-            th = xs[2]
-            dx = [cos(th) * u1, sin(th) * u1, u2]
-            return dx if d is None else [a + b for a, b in zip(dx, d)]
-
-        def stage(tt, xs, xis):
-            u1, u2, xi_dot = law(tt, *xs, xis[0])[:3]
-            return rate(xs, u1, u2), [xi_dot]
-
-        xl = np.asarray(x, dtype=float).tolist()
-        x_h, xi_h = rk_floats(stage, t, xl, self.xi.tolist(), h, pred.stages,
-                              rate(xl, *ev.u.tolist()), ev.xi_dot.tolist())
-        x_h = np.array(x_h)
-        return x_h, self.evaluate(t + h, x_h, np.array((self._clamp(xi_h[0]),)))
 
     def _law(self, t: float, x1: float, x2: float, x3: float, xi: float):
         """(45)–(47) with rules 2–4 on floats: ``(u1, u2, ξ̇, z, r, status)``."""
@@ -512,12 +439,6 @@ class UnicycleController(RebuildsKernel, Controller):
                   "saturated": saturated, "reference_stopped": ref_stopped,
                   "standstill": standstill}
         return u1, u2, xi_dot, (e1, e2, ed1, ed2), r, status
-
-
-#: the law's status by the kernel's flags (bits in this order); shared, read-only
-_STATUS = tuple({"xi_at_bound": bool(f & 1), "speed_limited": bool(f & 2),
-                 "saturated": bool(f & 4), "reference_stopped": bool(f & 8),
-                 "standstill": bool(f & 16)} for f in range(32))
 
 
 class UnicycleFeedforward(Controller):

@@ -88,7 +88,7 @@ def sampled_loop_from_params(node: str, values: Mapping[str, Any] | None,
     (:func:`closed_loop_from_params`) with the hold that samples it and the section's
     ``telemetry_every`` (:class:`~fblin_ros.laws.hold.SampledLoop`) — what a bag of a ROS loop is
     predicted against (``z_{k+1} = Φ_hold(Δt) z_k`` at the bag's own period)."""
-    from fblin_ros.laws.hold import SampledLoop
+    from fblin_ros.laws.sampled_loop import SampledLoop
     from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
     from fblin_ros.params.spec import resolve
 

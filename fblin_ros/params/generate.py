@@ -36,7 +36,7 @@ from fblin_ros.params.manipulator import (check_integration_step, computed_torqu
                                           manipulator_plant_from_params, stable_sim_step)
 from fblin_ros.params.spec import resolve
 from fblin_ros.plants.manipulator import ManipulatorModel, ModelError
-from fblin_ros.ros import topics
+from fblin_ros import topics
 
 #: defaults of the generated file
 NATURAL_FREQUENCY, DAMPING_RATIO = 10.0, 1.0  # [rad/s], ζ

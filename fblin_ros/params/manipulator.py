@@ -104,16 +104,6 @@ COMPUTED_TORQUE_PARAMS = (
           kind="string_array"),
     Param("law", "computed_torque", " | ".join(LAWS) + " (pd_gravity: the baseline)",
           kind="string", check=one_of(*LAWS)),
-    Param("compiled_law", True, "run the cycle (reference, (10), (7), saturation) in the compiled "
-          "kernel where it applies (a URDF model, law computed_torque); false: the numpy law, "
-          "its readable twin (the same numbers to round-off). The start-up log says which runs",
-          kind="bool"),
-    Param("compiled_callback", True, "the steady state's callback, from the state's CDR bytes "
-          "to the command's (the checks, the law, the predictive hold), in one compiled call "
-          "where it applies (fblin_ros.ros.command_lane: the compiled law, message_io cdr, a "
-          "sinusoid or setpoint reference, hold zoh or predictive, no delay compensation or "
-          "fill-in); false: every state takes the node's Python path, its readable twin (the "
-          "same bytes). The start-up log says which runs", kind="bool"),
     Param("effort_limits", None, "|u| limits [N·m] (default: the URDF's)", kind="double_array",
           minimum=0.0),
     Param("safe_mode", "hold", "command on a bad or stale state: hold (gravity plus damping "
@@ -173,8 +163,7 @@ def computed_torque_from_params(values: Mapping[str, Any] | None = None, *,
     return ComputedTorqueController(
         model, reference, joint_gains_from(v, model.joint_names),
         law=v["law"], effort_limit=v["effort_limits"], wrap=v["wrap"],
-        hold=hold_from(v), safe_damping=v["safe_damping"],
-        compiled=None if v["compiled_law"] else False)
+        hold=hold_from(v), safe_damping=v["safe_damping"])
 
 
 # -- pfl_controller -------------------------------------------------------------------------------

@@ -137,10 +137,6 @@ PLANAR_UAV_CONTROLLER_PARAMS = (
           kind="string", check=one_of(*SAFE_MODES)),
     Param("base_frame", "base_link", "frame of cmd_wrench", kind="string"),
     *HOLD_PARAMS,
-    Param("compiled_law", True, "run the law (56)-(57), its reference and the predictive hold's "
-          "prediction in the compiled kernel where it applies (a circle, figure-eight or hover "
-          "reference); false: the float law, its readable twin (the same numbers, bit for "
-          "bit). The start-up log says which runs", kind="bool"),
 )
 
 
@@ -165,7 +161,7 @@ def planar_uav_from_params(values: Mapping[str, Any] | None = None) -> PlanarUAV
     vehicle, gains = vehicle_from(v), planar_uav_gains_from(v)
     ref, horizon = planar_uav_reference_from(v)
     ctl = PlanarUAVController(vehicle, gains, ref, thrust_min=v["thrust_min"] or None,
-                              hold=hold_from(v), compiled=None if v["compiled_law"] else False)
+                              hold=hold_from(v))
     horizon = v["check_horizon"] or min(horizon, MAX_CHECK_HORIZON)
     t_begin = getattr(ref, "t_start", 0.0)
     try:

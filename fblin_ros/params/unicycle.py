@@ -95,10 +95,6 @@ UNICYCLE_CONTROLLER_PARAMS = (
     Param("stop_radius", _LIMITS.stop_radius, "standstill radius around a reference at rest "
           "[m]; 0 disables standstill", minimum=0.0),
     *HOLD_PARAMS,
-    Param("compiled_law", True, "run the law (45)-(47) and the predictive hold's prediction in "
-          "the compiled kernel where it applies (a circle, figure-eight or line reference); "
-          "false: the float law, its readable twin (the same numbers, bit for bit). The start-up "
-          "log says which runs", kind="bool"),
     Param("use_stamped_cmd_vel", False, "publish geometry_msgs/TwistStamped instead of "
           "Twist", kind="bool"),
     Param("base_frame", "base_link", "frame_id of a TwistStamped command", kind="string"),
@@ -169,8 +165,7 @@ def unicycle_from_params(values: Mapping[str, Any] | None = None) -> UnicycleCon
     """
     v = resolve(UNICYCLE_CONTROLLER_PARAMS, values)
     return UnicycleController(unicycle_reference_from(v), unicycle_gains_from(v),
-                              unicycle_limits_from(v), absolute_time=True, hold=hold_from(v),
-                              compiled=None if v["compiled_law"] else False)
+                              unicycle_limits_from(v), absolute_time=True, hold=hold_from(v))
 
 
 # -- unicycle_sim ---------------------------------------------------------------------------------

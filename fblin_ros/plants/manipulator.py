@@ -490,24 +490,3 @@ class ManipulatorPlant:
             tau = self._tau
             tau[self.actuated] = u
         return np.concatenate([v, self.model.forward_dynamics(q, v, tau)])
-
-    def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """One RK4 step of :meth:`dynamics` with ``u`` held — the same arithmetic as
-        ``sim.rk4_step``, written on ``(q, q̇)`` halves to avoid per-stage concatenation."""
-        n = self.model.n
-        tau = self._tau
-        tau[self.actuated] = u
-        fd = self.model.forward_dynamics  # pinocchio's ABA, or a closed-form model's solve
-        q, v = x[:n], x[n:]
-        h = 0.5 * dt
-        a1 = np.array(fd(q, v, tau))  # a copy: ABA returns its workspace
-        v2 = v + h * a1
-        a2 = np.array(fd(q + h * v, v2, tau))
-        v3 = v + h * a2
-        a3 = np.array(fd(q + h * v2, v3, tau))
-        v4 = v + dt * a3
-        a4 = fd(q + dt * v3, v4, tau)
-        out = np.empty(2 * n)
-        out[:n] = q + (dt / 6.0) * (v + 2.0 * (v2 + v3) + v4)
-        out[n:] = v + (dt / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
-        return out

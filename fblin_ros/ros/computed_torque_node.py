@@ -28,8 +28,7 @@ from fblin_ros.params.manipulator import (COMPUTED_TORQUE_PARAMS, command_joints
 from fblin_ros.plants.manipulator import wrap_to_pi
 from fblin_ros.references.joint import ResumeBlend, continue_trajectory
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros import topics
-from fblin_ros.ros.command_lane import CommandLane
+from fblin_ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.conversions import stamp_to_sec
 from fblin_ros.ros.qos import CONTROL_QOS
@@ -63,11 +62,9 @@ class ComputedTorqueNode(ControllerNode):
                                                  self._on_trajectory, 10)
         self._cmd = Float64MultiArray()
         self._cmd_cdr = float64_multi_array_template(self.model.n)
-        self._lane, why = CommandLane.for_node(self)
         eig = np.round(self.controller.gains.eigenvalues(), 4)
-        lane = "compiled callback" if self._lane else f"Python callback: {why}"
         self.get_logger().info(f"computed torque on {self.joints}; closed-loop eigenvalues "
-                               f"{eig.tolist()}; {self.controller.compiled_reason}; {lane}")
+                               f"{eig.tolist()}")
 
     def gains_from(self, values: dict):
         return joint_gains_from(values, self.model.joint_names)

@@ -40,7 +40,7 @@ from fblin_ros.laws.delay import DUPLICATE, NEW, RESET, DelayCompensator, StampM
 from fblin_ros.laws.fill_in import FillIn
 from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
 from fblin_ros.params.spec import Param
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.conversions import StateError
 from fblin_ros.ros.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
 from fblin_ros.ros.graph import reads_in_participant_of
@@ -85,9 +85,6 @@ class ControllerNode(Node):
     #: the node's :class:`fblin_ros.ros.telemetry.Telemetry` writer (None: the node overrides
     #: :meth:`publish_telemetry`, or publishes none)
     telemetry = None
-    #: the node's compiled steady state (:class:`fblin_ros.ros.command_lane.CommandLane`; None:
-    #: every state takes the Python path)
-    _lane = None
 
     def __init__(self, name: str, state_type, state_topic: str, *, hardware_id: str = "",
                  extra_params: Sequence[Param] = (), **node_kwargs) -> None:
@@ -252,8 +249,6 @@ class ControllerNode(Node):
                   **self.stamps.values(), **{k: v for k, v in flags.items()}}
         if self._fill is not None:
             values["fill_ins"] = self._fill.total
-        if self._lane is not None:
-            values["compiled_callback_states"] = self._lane.steps
         return level, msg, values
 
     # -- the loop -----------------------------------------------------------------------------
@@ -269,15 +264,6 @@ class ControllerNode(Node):
         recv_ns = time.time_ns()
         if self._after is not None:  # the last state's, if the executor has not run it yet
             self.run_after_command()
-        lane = self._lane
-        if lane is not None:  # the steady state in one compiled call (command_lane)
-            cmd = lane.step(msg)
-            if cmd.__class__ is bytes:
-                self.cmd_pub.publish(cmd)
-                self._after = (lane, msg, recv_ns, time.monotonic())
-                self._after_timer.reset()
-                return
-            lane.handed(cmd)
         stamp = None
         try:
             if self.raw_state:
@@ -376,9 +362,6 @@ class ControllerNode(Node):
         after, self._after = self._after, None
         if after is None:
             return
-        lane = self._lane
-        if after[0] is lane:  # a state the lane commanded: its bookkeeping first
-            after = lane.commit(*after[1:])
         msg, t, ev, stamp, now, recovered = after
         self.controller.finish()  # the law's bookkeeping for the next state
         every = self._telemetry_every
@@ -394,8 +377,6 @@ class ControllerNode(Node):
         if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
             self.diag.report(level, text, values, stamp)
-        if lane is not None:
-            lane.arm()  # the next state's, now that the hold's bookkeeping is done
 
     def destroy_node(self) -> None:
         """Run the last state's deferred work (its telemetry, :meth:`run_after_command`), then

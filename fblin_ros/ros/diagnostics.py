@@ -10,7 +10,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from fblin_ros.ros.topics import DIAGNOSTICS
+from fblin_ros.topics import DIAGNOSTICS
 
 #: diagnostic_msgs/DiagnosticStatus levels as ints (the message stores them as one byte)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3

@@ -30,7 +30,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from fblin_ros.params.link_faults import LINK_FAULTS_PARAMS, link_faults_from_params
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.diagnostics import OK, DiagnosticsReporter
 from fblin_ros.ros.params import Parameters
 from fblin_ros.ros.qos import CONTROL_QOS, CONTROL_QOS_VOLATILE, LATEST_QOS

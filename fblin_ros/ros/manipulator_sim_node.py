@@ -26,7 +26,7 @@ from fblin_ros.params.manipulator import (MANIPULATOR_SIM_PARAMS, check_integrat
                                           manipulator_plant_from_params)
 from fblin_ros.plants.safe_action import JointBrake
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.sim_node import SimNode
 

@@ -36,7 +36,7 @@ from std_msgs.msg import Float64MultiArray
 from fblin_ros.laws.gains import GainError
 from fblin_ros.params.model import (MODEL_CONTROLLER_PARAMS, model_controller_from_params,
                                     model_gains_from, reference_order)
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.conversions import StateError
 from fblin_ros.ros.qos import CONTROL_QOS

@@ -16,7 +16,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fblin_ros.params.model import MODEL_SIM_PARAMS, model_initial_state, model_plant_from_params
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.model_node import wait_for_acks
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.sim_node import SimNode

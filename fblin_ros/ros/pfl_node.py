@@ -20,7 +20,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fblin_ros.params.manipulator import PFL_PARAMS, joint_gains_from, pfl_from_params
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run

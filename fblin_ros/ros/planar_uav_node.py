@@ -36,7 +36,7 @@ from fblin_ros.params.planar_uav import (PLANAR_UAV_CONTROLLER_PARAMS, planar_ua
                                          planar_uav_gains_from)
 from fblin_ros.plants.planar_uav import odometry_to_state, state_to_odometry
 from fblin_ros.references.minsnap import minimum_snap_through
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.conversions import (StateError, odometry_state_cdr, sec_to_stamp, stamp_msg,
                                        stamp_pair, stamp_to_sec)
@@ -119,8 +119,7 @@ class PlanarUAVNode(ControllerNode):
         self.get_logger().info(
             f"planar UAV DFL: {p['reference.type']} reference, thrust {report.thrust_range[0]:.3g}"
             f"..{report.thrust_range[1]:.3g} N needed; closed-loop eigenvalues "
-            f"{np.round(np.unique(self.controller.gains.eigenvalues()), 4).tolist()}; "
-            f"{self.controller.compiled_reason}")
+            f"{np.round(np.unique(self.controller.gains.eigenvalues()), 4).tolist()}")
 
     # -- parameters ---------------------------------------------------------------------------
     def gains_from(self, values: dict):

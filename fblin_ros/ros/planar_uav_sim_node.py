@@ -22,7 +22,7 @@ from nav_msgs.msg import Odometry
 from fblin_ros.params.planar_uav import (PLANAR_UAV_SIM_PARAMS, planar_uav_initial_state,
                                          planar_uav_plant_from_params)
 from fblin_ros.plants.planar_uav import STATE_NAMES
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.planar_uav_node import odometry_message
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.sim_node import SimNode

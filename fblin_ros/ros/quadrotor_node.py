@@ -41,7 +41,7 @@ from fblin_ros.params.quadrotor import (QUADROTOR_CONTROLLER_PARAMS, quadrotor_f
 from fblin_ros.plants.quadrotor import (odometry_to_state, rotation_matrix, state_to_odometry,
                                         yaw_of)
 from fblin_ros.references.minsnap import minimum_snap_with_yaw
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.conversions import (StateError, odometry_state_cdr, sec_to_stamp, stamp_msg,
                                        stamp_pair, stamp_to_sec)

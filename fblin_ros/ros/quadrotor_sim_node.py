@@ -20,7 +20,7 @@ from nav_msgs.msg import Odometry
 
 from fblin_ros.params.quadrotor import (QUADROTOR_SIM_PARAMS, quadrotor_initial_state,
                                         quadrotor_plant_from_params)
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.quadrotor_node import odometry_message
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.sim_node import SimNode

@@ -59,7 +59,7 @@ from fblin_ros.bag import msgdefs
 from fblin_ros.bag.writer import BagWriter, qos_profile
 from fblin_ros.params.spec import Param
 from fblin_ros.ros.params import Parameters
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.runner import run
 
 CLOCK_TOPIC = (topics.CLOCK, topics.CLOCK_TYPE)

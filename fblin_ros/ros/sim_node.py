@@ -12,13 +12,13 @@ from rosgraph_msgs.msg import Clock
 
 from fblin_ros.params.common import SIM_NODE_PARAMS
 from fblin_ros.params.spec import Param
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.conversions import sec_to_stamp
 from fblin_ros.ros.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
 from fblin_ros.ros.graph import reads_in_participant_of
 from fblin_ros.ros.params import Parameters
 from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
-from fblin_ros.sim import held_input_stepper
+from fblin_ros.integrate import held_input_stepper
 
 #: seconds a lockstep sim waits for a lagging recorder before it runs on without it
 RECORDER_SILENCE = 5.0

@@ -7,7 +7,7 @@ import numpy as np
 
 from fblin_ros.bag.contracts import leaf
 from fblin_ros.bag.reader import BagReader
-from fblin_ros.ros.topics import ERROR, JOINT_STATE_TYPE
+from fblin_ros.topics import ERROR, JOINT_STATE_TYPE
 
 
 def error_topics(reader: BagReader) -> list[str]:

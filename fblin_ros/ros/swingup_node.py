@@ -18,7 +18,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fblin_ros.params.swingup import SWINGUP_PARAMS, swingup_from_params
 from fblin_ros.ros import conversions as conv
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.diagnostics import OK
 from fblin_ros.ros.qos import CONTROL_QOS

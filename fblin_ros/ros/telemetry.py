@@ -32,7 +32,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from fblin_ros.bag.encoders import joint_state_template, joint_trajectory_point_template
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.qos import CONTROL_QOS
 
 #: ``effort`` of :class:`Telemetry`: always ``u``; ``u`` only when it has one value per error name

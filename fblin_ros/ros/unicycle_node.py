@@ -44,7 +44,7 @@ from fblin_ros.params.unicycle import (AXES, UNICYCLE_CONTROLLER_PARAMS, hold_re
                                        unicycle_from_params, unicycle_gains_from)
 from fblin_ros.plants.unicycle import yaw_from_quaternion
 from fblin_ros.references.planar import PathSpline, time_path
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.conversions import (StateError, odometry_cdr, stamp_msg, stamp_pair,
                                        stamp_to_sec)
@@ -103,7 +103,7 @@ class UnicycleControllerNode(ControllerNode):
         self.get_logger().info(
             f"unicycle DFL, reference {p['reference.type']}, "
             f"{'TwistStamped' if self.stamped else 'Twist'} on cmd_vel; closed-loop eigenvalues "
-            f"{eig.tolist()}; {self.controller.compiled_reason}")
+            f"{eig.tolist()}")
 
     # -- parameters ---------------------------------------------------------------------------
     def gains_from(self, values: dict):

@@ -24,12 +24,12 @@ from nav_msgs.msg import Odometry
 from fblin_ros.params.unicycle import (UNICYCLE_SIM_PARAMS, unicycle_initial_state,
                                        unicycle_plant_from_params)
 from fblin_ros.plants.unicycle import quaternion_from_yaw, rate_limit
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.conversions import sec_to_stamp
 from fblin_ros.ros.qos import LATEST_QOS
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.sim_node import SimNode
-from fblin_ros.sim import rk4_step
+from fblin_ros.integrate import rk4_step
 
 
 class UnicycleSimNode(SimNode):

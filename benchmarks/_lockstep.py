@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fblin_ros.ros import topics
+from fblin_ros import topics
 
 BIN = Path(sys.executable).parent
 
@@ -37,7 +37,7 @@ LOOPS = {
 
 def echo_command(loop: str, queue: str = "latest", out: Path | None = None) -> list[str]:
     """The command line of the bare echo for ``loop`` (timing its publish into ``out``)."""
-    return [sys.executable, "-c", "from fblin_ros.benchmarks._lockstep import echo_main; "
+    return [sys.executable, "-c", "from benchmarks._lockstep import echo_main; "
             f"echo_main({loop!r}, {queue!r}, {None if out is None else str(out)!r})"]
 
 
@@ -184,7 +184,7 @@ STAGES = ("parse (odometry → state)", "checks (stamp, age)", "controller.updat
 def timed_command(loop: str, out: Path, args: list[str]) -> list[str]:
     """The command line of the controller of ``loop`` with per-stage timers (:func:`timed_main`)
     writing their per-state medians to ``out`` (JSON) at exit."""
-    return [sys.executable, "-c", "import sys; from fblin_ros.benchmarks._lockstep import "
+    return [sys.executable, "-c", "import sys; from benchmarks._lockstep import "
             f"timed_main; sys.exit(timed_main({loop!r}, {str(out)!r}, sys.argv[1:]))",
             "--ros-args", *args]
 
@@ -193,7 +193,7 @@ def timed_main(loop: str, out: str, args: list[str]) -> int:
     """Run the controller node of ``loop`` (``runner.run``, as its executable does) with
     ``time.perf_counter`` stamps at the callback's stage boundaries: what each stage costs in
     the running loop, where caches are cold between states (the hot figures of
-    ``fblin_ros.benchmarks.cycle`` are 2-4x smaller). The timers add ~1 µs per state."""
+    ``benchmarks.cycle`` are 2-4x smaller). The timers add ~1 µs per state."""
     import importlib
     import json
 
@@ -289,7 +289,7 @@ def lockstep_rows(loop: str, label: str, args: list[str], steps: int = 3000,
     import json
     import tempfile
 
-    from fblin_ros.benchmarks import Row
+    from benchmarks import Row
     from fblin_ros.ros.runner import normal_scheduling, set_realtime_priority
 
     ctl_cmd = [str(BIN / f"{LOOPS[loop][2]}"), "--ros-args", *args]

@@ -16,7 +16,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fblin_ros.bag.cdr import JointStateDecoder
 from fblin_ros.bag.encoders import float64_multi_array_template
-from fblin_ros.ros import topics
+from fblin_ros import topics
 from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 from fblin_ros.ros.runner import run
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from fblin_ros.bag.decode import installed_class
 from fblin_ros.bag.reader import BagReader
-from fblin_ros.ros.topics import CLOCK
+from fblin_ros.topics import CLOCK
 
 
 def _qos(profiles: list[dict], depth: int):

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, hold_rows, time_call
+from benchmarks import Row, hold_rows, time_call
 from fblin_ros.laws.unicycle import (DEFAULT_POLES, UnicycleController, UnicycleGains,
                                      unicycle_dfl)
 from fblin_ros.plants.unicycle import Unicycle
@@ -57,9 +57,7 @@ def run() -> list[Row]:
                    dt=1e-3, mode="sampled", control_period=1e-2, record_every=10)
     rows += hold_rows("unicycle, figure-eight at 100 Hz",
                       lambda hold: UnicycleController(ref, gains, hold=hold), run.t, run.x,
-                      budget=1000.0, twin=("the float law (compiled=False)", lambda hold:
-                                           UnicycleController(ref, gains, hold=hold,
-                                                              compiled=False)))
+                      budget=1000.0)
     for mode in ("continuous", "sampled"):
         ctl = UnicycleController(ref, gains)
         x0 = np.array([0.0, 0.5, 0.8])
@@ -82,6 +80,6 @@ def _ros_rows() -> list[Row]:
         import rclpy  # noqa: F401
     except ImportError:
         return []
-    from fblin_ros.benchmarks._lockstep import lockstep_rows
+    from benchmarks._lockstep import lockstep_rows
 
     return lockstep_rows("unicycle", "unicycle", ["-p", "diagnostics_period:=0.2"])

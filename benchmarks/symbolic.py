@@ -25,7 +25,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, hold_rows, time_call
+from benchmarks import Row, hold_rows, time_call
 from fblin_ros.paths import config_path
 
 MODELS = config_path("models")

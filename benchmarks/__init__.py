@@ -1,11 +1,20 @@
-"""Benchmark modules for ``make bench``: each exposes ``run() -> list[Row]``."""
+"""Benchmark modules for ``make bench`` (``python -m benchmarks`` from the repository's root):
+each exposes ``run() -> list[Row]``. Not part of the installed package.
+"""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+#: the repository's root: child processes (``-m benchmarks._echo``) find this package from it
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if REPO not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        p for p in (REPO, os.environ.get("PYTHONPATH", "")) if p)
 
 
 @dataclass
@@ -84,20 +93,14 @@ def interleaved(calls: dict[str, Callable[[], object]], rounds: int = 11,
 
 
 def hold_rows(label: str, make: Callable[[str], object], t: np.ndarray, x: np.ndarray, *,
-              budget: float | None, rounds: int = 5,
-              twin: tuple[str, Callable[[str], object]] | None = None) -> list[Row]:
+              budget: float | None, rounds: int = 5) -> list[Row]:
     """The control cycle (``controller.update``) with each hold (:mod:`fblin_ros.laws.hold`),
     replayed over the states ``(t[k], x[k])`` of a sampled run, and the predictor's cost per
     cycle (predictive − zoh). ``make(hold)`` builds the controller; ``budget`` [µs] is the
-    predictive cycle's target (a tenth of the loop's period); ``twin = (name, make)`` adds the
-    predictive cycle of another build of it (the readable twin of a compiled law) in the same
-    rounds. Rounds are interleaved (a shared machine's speed drifts); each figure is the median
+    predictive cycle's target (a tenth of the loop's period). Rounds are interleaved (a shared machine's speed drifts); each figure is the median
     of its rounds."""
     holds = ("zoh", "midpoint", "predictive")
     ctls = {h: make(h) for h in holds}
-    if twin is not None:
-        holds += (twin[0],)
-        ctls[twin[0]] = twin[1]("predictive")
     per: dict[str, list[float]] = {h: [] for h in holds}
     for _ in range(rounds):
         for h in holds:
@@ -114,6 +117,4 @@ def hold_rows(label: str, make: Callable[[str], object], t: np.ndarray, x: np.nd
             note=f"midpoint hold {med['midpoint']:.1f} µs; target a tenth of the period"),
         Row(f"{label}: the predictor's cost per cycle (predictive − zoh)",
             med["predictive"] - med["zoh"], "µs"),
-    ] + ([] if twin is None else [
-        Row(f"{label}: control cycle, predictive hold, {twin[0]}", med[twin[0]], "µs",
-            note=f"the same rounds; {med[twin[0]] / med['predictive']:.2f}x the default's")])
+    ]

@@ -19,14 +19,14 @@ computed-torque node's callback stage by stage.
   publish of the command, telemetry, and the diagnostics/bookkeeping left — each timed alone on
   real messages and a real publisher.
   What the round trip costs beyond the callback and the bare echo is the executor's and the
-  middleware's (:mod:`fblin_ros.benchmarks.manipulator` ``dds_rows``).
+  middleware's (:mod:`benchmarks.manipulator` ``dds_rows``).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, interleaved
-from fblin_ros.benchmarks.manipulator import ARMS, _controller
+from benchmarks import Row, interleaved
+from benchmarks.manipulator import ARMS, _controller
 
 #: Drake's InverseDynamicsController on the 7-DOF Panda arm on the reference machine [µs]
 DRAKE_REFERENCE_US = 11.5

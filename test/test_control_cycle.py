@@ -1,4 +1,4 @@
-"""The fast paths of the control cycle against their readable numpy twins: the same
+"""The control cycle's shortcuts against the textbook forms: the same
 numbers, on the cases each shortcut skips or takes."""
 from __future__ import annotations
 
@@ -60,15 +60,13 @@ def test_law_of_x_equals_the_law_of_q_and_qdot(damped):
         assert np.allclose(u2, expect, rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("compiled", [False, True])
-def test_saturation_check_per_joint_limits(compiled):
-    """The plain-float check (and the compiled kernel's) takes each joint's own limit (the
+def test_saturation_check_per_joint_limits():
+    """The plain-float check takes each joint's own limit (the
     Panda's are 87 and 12 N·m): a torque between the smallest and the largest limit is
     saturated only where it exceeds its own."""
     model = ManipulatorModel.from_urdf(PANDA)
     ref = Setpoint(position=OFFSET)
-    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
-                                   compiled=compiled)
+    ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0))
     lim = ctl.effort_limit
     assert lim.min() < lim.max()
     x = np.concatenate([OFFSET, np.zeros(7)])
@@ -90,11 +88,7 @@ def test_saturation_check_per_joint_limits(compiled):
     ev = ctl.evaluate(0.0, x_far, np.zeros(0))
     assert ev.status["saturated"]
     assert ev.status["saturated_joints"] == over.tolist()
-    if compiled:  # its own RNEA: pinocchio's to round-off, the clipped joints exactly
-        assert np.allclose(ev.u, np.clip(u_free, -lim, lim), rtol=1e-13, atol=1e-12)
-        assert np.array_equal(ev.u[over], np.sign(u_free[over]) * lim[over])
-    else:
-        assert np.array_equal(ev.u, np.clip(u_free, -lim, lim))
+    assert np.array_equal(ev.u, np.clip(u_free, -lim, lim))
     # a new limit set after construction is the one checked
     ctl.effort_limit = np.full(7, 1000.0)
     assert not ctl.evaluate(0.0, x_far, np.zeros(0)).status["saturated"]
@@ -114,20 +108,19 @@ def test_plant_dynamics_fully_actuated_shortcut_equals_the_torque_vector():
     assert np.allclose(a[7:], model.forward_dynamics(x[:7], x[7:], tau), rtol=1e-12)
 
 
-@pytest.mark.parametrize("compiled", [False, True])
 @pytest.mark.parametrize("damped", [False, True])
-def test_closed_form_flow_equals_the_integrated_closed_loop(damped, compiled):
+def test_closed_form_flow_equals_the_integrated_closed_loop(damped):
     """Computed torque's closed-form prediction (``z(t+h) = Φ z + Γ d``) against the predictor
     integrating the law through the model (RK4, 50 steps) — what the predictive hold did; the
-    held evaluation fused in one pass (numpy, or the compiled kernel's flow_held)."""
-    from fblin_ros.laws.hold import Predictor
+    held evaluation fused in one pass."""
+    from fblin_ros.laws.predictor import Predictor
 
     model = ManipulatorModel.from_urdf(PANDA)
     if damped:
         model = ManipulatorModel(model.model, damping=np.array([10, 10, 5, 5, 5, 2, 2.0]))
     ref = JointSinusoid(offset=OFFSET, amplitude=0.3, frequency=0.4)
     ctl = ComputedTorqueController(model, ref, joint_gains(n=7, kp=100.0, kd=20.0),
-                                   effort_limit=np.full(7, 1e6), compiled=compiled)
+                                   effort_limit=np.full(7, 1e6))
     pred = Predictor(ctl.prediction_model(), stages=4, max_horizon=1.0)
     rng = np.random.default_rng(1)
     for h in (5e-4, 5e-3):
@@ -147,10 +140,7 @@ def test_closed_form_flow_equals_the_integrated_closed_loop(damped, compiled):
             # the fused held evaluation: the law at the flow's state, its error the flow's own
             x_h, held = ctl.closed_loop_held(t, x, ev, h, d)
             twin = ctl.evaluate(t + h, flow, np.zeros(0))
-            if compiled:  # Φ z + Γ d summed in one pass, not as two products: round-off
-                np.testing.assert_allclose(x_h, flow, rtol=0, atol=1e-14)
-            else:
-                np.testing.assert_array_equal(x_h, flow)
+            np.testing.assert_array_equal(x_h, flow)
             np.testing.assert_allclose(held.error, twin.error, rtol=0, atol=1e-14)
             np.testing.assert_allclose(held.u, twin.u, rtol=1e-12, atol=1e-10)
             np.testing.assert_array_equal(held.reference, twin.reference)
@@ -202,7 +192,7 @@ def test_pfl_float_path_equals_the_array_law(name):
 def test_numpy_expm_equals_scipys():
     import scipy.linalg
 
-    from fblin_ros.laws.hold import expm
+    from fblin_ros.laws.sampled_loop import expm
 
     rng = np.random.default_rng(5)
     gains = joint_gains(n=7, kp=[100, 90, 400, 70, 60, 50, 2500], kd=[20, 19, 40, 17, 16, 15, 100])

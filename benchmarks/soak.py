@@ -1,5 +1,5 @@
 """``make soak``: the two-link computed-torque loop at 1 kHz in realtime, with recorder and
-telemetry, for 10 minutes (``python -m fblin_ros.soak --duration 600``), then a bare echo on the
+telemetry, for 10 minutes (``python -m benchmarks.soak --duration 600``), then a bare echo on the
 same sim for comparison, in the same run.
 
 Reported (not pass/fail, except a crash or an incomplete bag): the nodes' exit codes, each
@@ -7,7 +7,7 @@ process's RSS growth after the warm-up (sampled from ``/proc`` every 2 s), the s
 :class:`~fblin_ros.ros.sim_node.LinkStats` (fraction of steps followed by a fresh command, round
 trip p50/p99/p99.9, the worst interval between commands and between the sim's own ticks), the
 time to the first controlled step, and the bag: rosbags' counts equal metadata.yaml's, and as
-many messages read as counted. The echo (:mod:`fblin_ros.benchmarks._echo`: joint_states in, a
+many messages read as counted. The echo (:mod:`benchmarks._echo`: joint_states in, a
 command out, nothing else) runs on the same sim without recorder: the link's own floor on this
 machine.
 """
@@ -83,7 +83,7 @@ def _node_processes(roots: set[int]) -> dict[int, str]:
             continue
         if "-m" in text and text.index("-m") + 1 < len(text):
             module = text[text.index("-m") + 1]
-            if module.startswith("fblin_ros.ros.") or module.startswith("fblin_ros.bench"):
+            if module.startswith("fblin_ros.ros.") or module.startswith("benchmarks"):
                 out[pid] = module.rsplit(".", 1)[-1]
     return out
 
@@ -175,7 +175,7 @@ def run_echo(out: Path, duration: float, env: dict[str, str], realtime_priority:
                             "--ros-args", "--params-file", str(params), "-p",
                             "wait_for_recorder:=''"], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT)
-    echo = subprocess.Popen([sys.executable, "-m", "fblin_ros.benchmarks._echo", "--ros-args",
+    echo = subprocess.Popen([sys.executable, "-m", "benchmarks._echo", "--ros-args",
                              "-p", f"realtime_priority:={realtime_priority}"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     procs = {"manipulator_sim": sim, "echo": echo}
@@ -278,7 +278,7 @@ def report(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m fblin_ros.soak", description=__doc__.split(
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.soak", description=__doc__.split(
         "\n\n")[0])
     ap.add_argument("--duration", type=float, default=600.0, help="controlled time [s]")
     ap.add_argument("--echo", type=float, default=45.0, help="the bare echo's run [s]")

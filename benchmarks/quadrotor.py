@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, time_call
+from benchmarks import Row, time_call
 
 
 def _se3():

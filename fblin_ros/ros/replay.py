@@ -29,7 +29,7 @@ import yaml
 
 from fblin_ros.bag.reader import BagReader
 from fblin_ros.params import CONTROLLERS
-from fblin_ros.ros import topics
+from fblin_ros import topics
 
 NOT_COMPARED = (topics.DIAGNOSTICS, topics.ROSOUT, topics.PARAMETER_EVENTS)
 

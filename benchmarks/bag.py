@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row
-from fblin_ros.ros.topics import JOINT_STATE_TYPE, JOINT_STATES
+from benchmarks import Row
+from fblin_ros.topics import JOINT_STATE_TYPE, JOINT_STATES
 
 STATE_TOPIC = "/" + JOINT_STATES
 

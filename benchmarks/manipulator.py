@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, hold_rows, time_call
+from benchmarks import Row, hold_rows, time_call
 from fblin_ros.paths import package_config_dir
 
 CONFIG = package_config_dir()
@@ -25,7 +25,7 @@ ARMS = {
 }
 
 
-def _controller(arm, hold: str = "predictive", compiled: bool | None = None):
+def _controller(arm, hold: str = "predictive"):
     from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
     from fblin_ros.plants.manipulator import ManipulatorModel
     from fblin_ros.references.joint import JointSinusoid
@@ -34,7 +34,7 @@ def _controller(arm, hold: str = "predictive", compiled: bool | None = None):
     model = ManipulatorModel.from_urdf(urdf)
     ref = JointSinusoid(offset=offset, amplitude=0.3, frequency=0.4)
     return model, ComputedTorqueController(model, ref, joint_gains(n=model.n, kp=100.0, kd=20.0),
-                                           hold=hold, compiled=compiled)
+                                           hold=hold)
 
 
 def law_rows() -> list[Row]:
@@ -158,7 +158,7 @@ def _ping(context, n_joints: int, names, duration: float, executor_nodes=(),
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from fblin_ros.ros import topics
+    from fblin_ros import topics
     from fblin_ros.ros.conversions import sec_to_stamp
     from fblin_ros.ros.qos import CONTROL_QOS, LATEST_QOS
 
@@ -234,7 +234,7 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
               "diagnostics_period:=0.5", "-p", "state_timeout:=5.0", "-p",
               f"realtime_priority:={realtime_priority}", *extra]
     module = ("fblin_ros.ros.computed_torque_node" if kind == "controller"
-              else "fblin_ros.benchmarks._echo")
+              else "benchmarks._echo")
     ctx = Context()
     proc = None
     if where == "two processes":
@@ -262,7 +262,7 @@ def _round_trip(kind: str, where: str, duration: float = 3.0, extra: tuple[str, 
 
             node = ComputedTorqueNode(context=ctx)
         else:
-            from fblin_ros.benchmarks._echo import EchoNode
+            from benchmarks._echo import EchoNode
 
             node = EchoNode(context=ctx)
         try:
@@ -285,7 +285,6 @@ def dds_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
     import gc
 
     kinds = (("echo", "echo", ()), ("controller", "controller", ()),
-             ("python callback", "controller", ("-p", "compiled_callback:=false")),
              ("raw echo", "echo", ("-p", "raw:=true")),
              ("rclpy io", "controller", ("-p", "message_io:=rclpy")),
              ("zoh hold", "controller", ("-p", "hold:=zoh")),
@@ -314,7 +313,6 @@ def dds_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
         p99 = {k: float(np.median(v)) for k, v in p99s.items()}
         ratio = float(np.median(np.array(p50s["controller"]) / np.array(p50s["echo"])))
         ratio_nt = float(np.median(np.array(p50s["no telemetry"]) / np.array(p50s["echo"])))
-        ratio_py = float(np.median(np.array(p50s["python callback"]) / np.array(p50s["echo"])))
         ratio_raw = float(np.median(np.array(p50s["raw echo"]) / np.array(p50s["echo"])))
         r99 = np.array(p99s["controller"]) / np.array(p99s["echo"])
         ratio99 = float(np.median(r99))
@@ -335,9 +333,6 @@ def dds_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
             Row(f"DDS round trip, {where}: controller / echo (p99)", ratio99, "×", target=1.25,
                 note=f"median of {rounds} interleaved runs' ratios (range "
                      f"{r99.min():.2f}-{r99.max():.2f})"),
-            Row(f"DDS round trip, {where}: controller with the Python callback / echo (p50)",
-                ratio_py, "×", note=f"compiled_callback false (the default: true); "
-                                    f"{med['python callback']:.0f} µs"),
             Row(f"DDS round trip, {where}: echo on CDR bytes / echo (p50)", ratio_raw, "×",
                 note=f"the floor of a Python node (no message conversion): "
                      f"{med['raw echo']:.0f} µs"),
@@ -364,8 +359,7 @@ def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
                     note="fewer than two CPUs, or no taskset")]
     pair = (cpus[0], cpus[1])
     kinds = (("echo", "echo", ()), ("controller", "controller", ()),
-             ("zoh hold", "controller", ("-p", "hold:=zoh")),
-             ("python callback", "controller", ("-p", "compiled_callback:=false")))
+             ("zoh hold", "controller", ("-p", "hold:=zoh")))
     p50s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
     p99s: dict[str, list[float]] = {k: [] for k, _, _ in kinds}
     for _ in range(rounds):
@@ -379,7 +373,6 @@ def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
     e50, e99 = np.array(p50s["echo"]), np.array(p99s["echo"])
     r50 = np.array(p50s["controller"]) / e50
     rz = np.array(p50s["zoh hold"]) / e50
-    rp = np.array(p50s["python callback"]) / e50
     r99 = np.array(p99s["controller"]) / e99
     where = f"two processes on cores {pair[0]} and {pair[1]}"
     return [
@@ -393,9 +386,6 @@ def dds_pinned_rows(rounds: int = 5, duration: float = 1.5) -> list[Row]:
                               f"{np.median(e99):.0f} µs"),
         Row(f"DDS round trip, {where}: zoh controller / echo (p50)", float(np.median(rz)), "×",
             note=f"range {rz.min():.2f}-{rz.max():.2f}"),
-        Row(f"DDS round trip, {where}: controller with the Python callback / echo (p50)",
-            float(np.median(rp)), "×", note=f"compiled_callback false; range "
-                                             f"{rp.min():.2f}-{rp.max():.2f}"),
     ]
 
 

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, hold_rows, time_call
+from benchmarks import Row, hold_rows, time_call
 
 
 def run() -> list[Row]:
@@ -77,9 +77,7 @@ def run() -> list[Row]:
                    record_every=2)
     rows += hold_rows("planar UAV, figure-eight at 500 Hz",
                       lambda hold: PlanarUAVController(p, gains, ref, hold=hold), run.t, run.x,
-                      budget=200.0, twin=("the float law (compiled=False)", lambda hold:
-                                          PlanarUAVController(p, gains, ref, hold=hold,
-                                                              compiled=False)))
+                      budget=200.0)
     return rows + _ros_rows()
 
 
@@ -108,6 +106,6 @@ def _ros_rows() -> list[Row]:
         import rclpy  # noqa: F401
     except ImportError:
         return []
-    from fblin_ros.benchmarks._lockstep import lockstep_rows
+    from benchmarks._lockstep import lockstep_rows
 
     return lockstep_rows("planar_uav", "planar UAV", ["-p", "reference.type:=hover"])

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from fblin_ros.benchmarks import Row, hold_rows, interleaved, time_call
+from benchmarks import Row, hold_rows, interleaved, time_call
 
 
 def law_rows() -> list[Row]:
