@@ -14,7 +14,7 @@ import yaml
 from fblin_ros import cli
 from fblin_ros.bag import encoders
 from fblin_ros.bag.analysis import analyze_bag
-from fblin_ros.bag.analyze_cli import load_ros_params
+from fblin_ros.ros.analyze_cli import load_ros_params
 from fblin_ros.params import closed_loop_from_params
 from fblin_ros.bag.contracts import find_loop
 from fblin_ros.bag.metrics import ErrorAccumulator, metrics_from_arrays
@@ -270,7 +270,7 @@ def test_gainless_params_give_a_note(sampled, tmp_path):
     _, _, bag = sampled
     params = tmp_path / "nogains.yaml"
     params.write_text("manipulator_sim:\n  ros__parameters:\n    dt: 0.001\n")
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
 
     a, _ = run_analysis(bag, params)
     assert a.outputs and a.designed_eigenvalues is None

@@ -52,7 +52,7 @@ def sampled_run(doc):
 
 
 def test_demo_bag_analysis_reproduces_the_in_process_metrics(demo):
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
     from fblin_ros.bag.metrics import metrics_from_arrays
 
     bag, params, doc = demo
@@ -184,7 +184,7 @@ def test_contract_only_bag_gets_its_telemetry_by_replay(demo, tmp_path):
     with the controller's parameters the analysis computes the error offline — the same
     metrics as from the recorded telemetry."""
     from fblin_ros.bag import BagReader, BagWriter
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
 
     bag, params, _ = demo
     contract = tmp_path / "contract"
@@ -210,7 +210,7 @@ def test_contract_only_bag_gets_its_telemetry_by_replay(demo, tmp_path):
 def test_replay_and_analysis_with_topics_of_unknown_types(demo, tmp_path):
     """The demo bag plus a topic whose type is not installed here (a camera's, say): replay
     and analysis give what they give on the demo bag itself; play leaves that topic out."""
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
     from fblin_ros.ros.play import make_player
     from fblin_ros.ros.replay import replay
     from test_bag_foreign import make_typestore, with_foreign_topic
@@ -235,7 +235,7 @@ def test_replay_and_analysis_with_topics_of_unknown_types(demo, tmp_path):
 def test_unicycle_bag_dynamic_controller_replays_exactly(tmp_path, ros_env):
     """A dynamic law (the unicycle's compensator ξ integrates across states): replay through
     the node reproduces command, reference, error and ξ; the analysis plots the path."""
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
     from fblin_ros.bag.plots import plot_analysis
     from fblin_ros.ros.replay import replay
 

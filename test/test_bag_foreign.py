@@ -509,7 +509,7 @@ def test_analysis_reports_the_true_span_of_a_bag_without_a_loop(tmp_path, capsys
     pytest.importorskip("rclpy")
     from std_msgs.msg import String
 
-    from fblin_ros.bag.analyze_cli import analyze_main, add_analyze_arguments
+    from fblin_ros.ros.analyze_cli import analyze_main, add_analyze_arguments
     import argparse
 
     bag = tmp_path / "talker"

@@ -64,7 +64,7 @@ def test_the_two_link_demo_over_dds_tracks_to_1e_6_with_the_predictive_hold(tmp_
     zero-order hold's ~1e-4; each bag is sim.py's loop with that hold; ``fblin analyze`` of the
     zoh bag predicts with the zoh-sampled loop at the bag's 1 ms and fits better than
     ``expm(A t) z0``."""
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
 
     found = {}
     for hold in ("predictive", "zoh"):

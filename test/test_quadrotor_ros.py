@@ -46,7 +46,7 @@ def stamp(msg) -> float:
 
 def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_expm(
         procs, ros_env, tmp_path):
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
     from fblin_ros.params.quadrotor import (quadrotor_from_params, quadrotor_initial_state,
                                             quadrotor_plant_from_params)
     from fblin_ros.plants.quadrotor import odometry_to_state

@@ -39,7 +39,7 @@ def test_controller_and_sim_restarts_are_survived_bounded_and_marked_in_the_bag(
         procs, ros_env, tmp_path, capsys):
     from rosbags.typesys import Stores, get_typestore
 
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
     from fblin_ros.params.manipulator import computed_torque_from_params
 
     dom = fresh_domain_id()

@@ -172,7 +172,7 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
         ``A`` discretized with it at the bag's own period (None: ``expm(A t) z0``).
     closed_loop : callable, optional
         ``closed_loop(roles, output_names) -> A, SampledLoop or None``, asked once the outputs
-        are known (e.g. from the controller's parameter file: :mod:`fblin_ros.bag.analyze_cli`).
+        are known (e.g. from the controller's parameter file: :mod:`fblin_ros.ros.analyze_cli`).
     loop, controller : str, optional
         Force a loop contract / pick one controller's telemetry (:func:`find_loop`).
     settle_fraction, settle_abs : float

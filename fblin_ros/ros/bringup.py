@@ -264,7 +264,7 @@ def demo_main(args: argparse.Namespace) -> int:
         print("[fblin] the demo did not complete", file=sys.stderr)
         return code
     print_tracking_summary(bag_path)
-    from fblin_ros.bag.analyze_cli import run_analysis
+    from fblin_ros.ros.analyze_cli import run_analysis
 
     analysis, _ = run_analysis(bag_path)
     for out in analysis.outputs:
