@@ -24,14 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fblin_ros.laws.thrust_vectored import FeasibilityReport, FlatnessError, scan_feasibility
 from fblin_ros.plants.planar_uav import PlanarUAVParams
 
+__all__ = ["BRANCHES", "FeasibilityReport", "FlatState", "FlatnessError", "flat_state",
+           "reference_feasibility"]
+
 BRANCHES = ("upright", "positive")
-
-
-class FlatnessError(ValueError):
-    """The flat map is undefined here: the reference asks for (near) zero thrust (the planar
-    UAV's and the quadrotor's flat maps both raise it)."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +56,11 @@ class FlatState:
     xi: np.ndarray
     xi_dot: np.ndarray
     roll_acceleration: float
+
+    @property
+    def tilt(self) -> float:
+        """Angle between body ``z`` and world ``z`` [rad]: ``|roll|`` wrapped to ``[0, π]``."""
+        return abs(math.remainder(float(self.x[2]), math.tau))
 
 
 def flat_state(derivatives: np.ndarray, params: PlanarUAVParams, *, branch: str = "upright",
@@ -118,62 +122,15 @@ def flat_state(derivatives: np.ndarray, params: PlanarUAVParams, *, branch: str 
                      xi_dot=np.array([u1_dot, u1_ddot]), roll_acceleration=float(roll_acc))
 
 
-@dataclass(frozen=True)
-class FeasibilityReport:
-    """The flat inputs of a reference sampled over ``[t0, t1]`` against the vehicle's limits.
-
-    Attributes
-    ----------
-    ok : bool
-        Every sample needs ``thrust_min ≤ u1 ≤ u1_max`` and ``|u2| ≤ u2_max``.
-    reason : str
-        Empty when ``ok``; otherwise the first violation, with its time.
-    thrust_range : (float, float)
-        Smallest and largest ``u1`` [N] on the ``"upright"`` branch.
-    torque_peak : float
-        Largest ``|u2|`` [N·m] (NaN if the map was singular somewhere).
-    """
-
-    ok: bool
-    reason: str
-    thrust_range: tuple[float, float]
-    torque_peak: float
-
-
 def reference_feasibility(reference, params: PlanarUAVParams, t0: float, t1: float, *,
                           dt: float = 0.01, thrust_min: float = 0.0) -> FeasibilityReport:
     """Sample the flat inputs of ``reference`` every ``dt`` [s] on ``[t0, t1]`` (upright branch).
 
     A reference that needs negative (or below ``thrust_min`` [N]) thrust, more than ``u1_max`` or a
-    torque beyond ``u2_max`` is reported with the first time it does — so a caller can refuse it.
+    torque beyond ``u2_max`` is reported with the first time it does — so a caller can refuse it
+    (:func:`fblin_ros.laws.thrust_vectored.scan_feasibility`; ``torque_peak`` is the largest
+    ``|u2|`` [N·m], ``tilt_peak`` the largest ``|roll|`` [rad]).
     """
-    if not (t1 >= t0 and dt > 0):
-        raise ValueError(f"need t1 >= t0 and dt > 0, got t0={t0}, t1={t1}, dt={dt}")
-    n = max(2, int(math.ceil((t1 - t0) / dt)) + 1)
-    lo, hi, peak = math.inf, -math.inf, 0.0
-    reason = ""
-    for t in np.linspace(t0, t1, n):
-        d = reference.derivatives(float(t))
-        try:
-            fs = flat_state(d, params, branch="upright")
-        except FlatnessError as exc:
-            lo = min(lo, 0.0)
-            peak = math.nan
-            reason = reason or f"t = {t:.3f} s: {exc}"
-            continue
-        u1, u2 = float(fs.u[0]), float(fs.u[1])
-        lo, hi = min(lo, u1), max(hi, u1)
-        if math.isfinite(peak):
-            peak = max(peak, abs(u2))
-        if not reason:
-            if u1 < thrust_min:
-                reason = (f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N < {thrust_min:g} N "
-                          f"(it accelerates down at {-(d[2, 1]):.4g} m/s², faster than g = "
-                          f"{params.g:g} m/s² allows with upright rotors)" if u1 < 0 else
-                          f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N below the guard "
-                          f"{thrust_min:g} N")
-            elif u1 > params.u1_max:
-                reason = f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N > u1_max {params.u1_max:g} N"
-            elif abs(u2) > params.u2_max:
-                reason = f"t = {t:.3f} s: the reference needs torque {u2:.4g} N·m beyond ±{params.u2_max:g} N·m"
-    return FeasibilityReport(ok=not reason, reason=reason, thrust_range=(lo, hi), torque_peak=peak)
+    return scan_feasibility(reference, lambda d: flat_state(d, params, branch="upright"), t0, t1,
+                            dt=dt, thrust_min=thrust_min, u1_max=params.u1_max, g=params.g,
+                            vertical=1, torque_max=(params.u2_max,))

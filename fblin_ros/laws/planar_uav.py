@@ -31,26 +31,19 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fblin_ros.laws.controller import Controller, Evaluation
+from fblin_ros.laws.controller import Evaluation
 from fblin_ros.laws.flatness import FeasibilityReport, flat_state, reference_feasibility
 from fblin_ros.laws.gains import ChainGains, GainError
-from fblin_ros.laws.hold import HoldConfig
-from fblin_ros.laws.thrust_extension import ThrustExtension
+from fblin_ros.laws.thrust_extension import SAFE_MODES, ThrustVectoredController
+from fblin_ros.laws.thrust_vectored import InfeasibleReference
 from fblin_ros.plants.planar_uav import PlanarUAV, PlanarUAVParams
+
+__all__ = ["DEFAULT_POLES", "InfeasibleReference", "OUTPUT_NAMES", "PlanarUAVController",
+           "SAFE_MODES", "planar_uav_dfl", "planar_uav_dfl_scalar", "planar_uav_gains"]
 
 OUTPUT_NAMES = ("y", "z")
 #: Default closed-loop poles [1/s] of each axis' 4th-order error chain.
 DEFAULT_POLES = (-2.0, -2.5, -3.0, -3.5)
-#: the safe commands of :meth:`PlanarUAVController.safe_command` (the first is the default)
-SAFE_MODES = ("hover", "zero")
-
-
-class InfeasibleReference(ValueError):
-    """A reference the vehicle cannot fly (:func:`reference_feasibility`): ``report`` says why."""
-
-    def __init__(self, report: FeasibilityReport) -> None:
-        super().__init__(f"infeasible: {report.reason}")
-        self.report = report
 
 
 def planar_uav_gains(k: Sequence[float] | Sequence[Sequence[float]] | None = None,
@@ -185,7 +178,7 @@ def planar_uav_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: ChainGa
     return np.array((u1, u2)), np.array((d1, d2)), np.array(z)
 
 
-class PlanarUAVController(ThrustExtension, Controller):
+class PlanarUAVController(ThrustVectoredController):
     """Dynamic feedback linearization of the planar UAV around a reference (module docstring).
 
     Parameters
@@ -209,22 +202,9 @@ class PlanarUAVController(ThrustExtension, Controller):
     (``|x3| > π/2`` mod 2π: the vehicle flipped to follow the reference) and ``xi1`` [N].
     """
 
-    n_xi = 2
-
-    def __init__(self, params: PlanarUAVParams, gains: ChainGains, reference, *,
-                 thrust_min: float | None = None, hold: HoldConfig | str = HoldConfig()) -> None:
-        super().__init__()
-        tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
-        if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
-            raise ValueError(f"thrust_min must lie in (0, u1_max = {params.u1_max:g}) N, got {tmin}")
-        self.params = params
-        self.thrust_min = tmin
-        self.set_gains(gains)
-        self.reference = None
-        #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
-        self.reference_report: FeasibilityReport | None = None
-        self.set_reference(reference)
-        self.configure_hold(hold)
+    n_u = 2
+    reference_dim = 2
+    reference_needs = "the planar UAV needs a 2-D reference (y, z)"
 
     def prediction_model(self) -> PlanarUAV:
         """(48)–(49) with the controller's ``m``, ``J``, ``g`` and actuator limits."""
@@ -239,50 +219,15 @@ class PlanarUAVController(ThrustExtension, Controller):
         self._k = tuple(float(v) for v in gains.k.reshape(-1))
         self._A = gains.closed_loop_matrix()
 
-    def set_reference(self, reference, *, check: tuple[float, float] | None = None,
-                      refuse_infeasible: bool = True) -> FeasibilityReport | None:
-        """Track ``reference`` from now on (``ξ`` is kept: a new Path does not reset the loop).
-
-        ``reference`` needs ``dim`` 2 (world ``y, z``) and derivatives up to the 4th. With
-        ``check = (t0, t1)`` [s] its flat inputs on ``[t0, t1]`` are checked against the limits
-        (:func:`reference_feasibility`, stored in :attr:`reference_report` and returned); an
-        infeasible one is refused when ``refuse_infeasible`` (else flown saturated, reported).
-        A refused reference raises ``ValueError`` (:class:`InfeasibleReference` when infeasible)
-        with the reason; the current one stays.
-        """
-        if getattr(reference, "dim", None) != 2 or getattr(reference, "order", 0) < 4:
-            raise ValueError(f"the planar UAV needs a 2-D reference (y, z) with derivatives up to "
-                             f"the 4th; got dim={getattr(reference, 'dim', None)}, "
-                             f"order={getattr(reference, 'order', None)}")
-        report = None
-        if check is not None:
-            report = reference_feasibility(reference, self.params, check[0], check[1],
-                                           thrust_min=self.thrust_min)
-            if not report.ok and refuse_infeasible:
-                raise InfeasibleReference(report)
-        self.reference = reference
-        self.reference_report = report
-        return report
-
-    def safe_command(self, mode: str = "hover") -> np.ndarray:
-        """The command for a bad or stale state: ``hover`` ``u = (m g, 0)`` [N, N·m] or ``zero``
-        (rotors off)."""
-        if mode not in SAFE_MODES:
-            raise ValueError(f"safe mode must be one of {list(SAFE_MODES)}, got {mode!r}")
-        thrust = self.params.hover_thrust if mode == "hover" else 0.0
-        return np.array([thrust, 0.0])
-
-    @property
-    def closed_loop_matrix(self) -> np.ndarray:
-        return self._A
-
     def feedforward(self, t: float):
         """The flat state and inputs of the reference at ``t`` (:func:`flat_state`, upright)."""
         return flat_state(self.reference.derivatives(t), self.params, branch="upright")
 
-    def check_reference(self, t0: float, t1: float, dt: float = 0.01):
-        """:func:`reference_feasibility` of the current reference on ``[t0, t1]`` [s]."""
-        return reference_feasibility(self.reference, self.params, t0, t1, dt=dt,
+    def feasibility(self, reference, t0: float, t1: float, dt: float = 0.01
+                    ) -> FeasibilityReport:
+        """:func:`reference_feasibility` of ``reference`` on ``[t0, t1]`` [s] (upright branch,
+        the thrust guard ``thrust_min``)."""
+        return reference_feasibility(reference, self.params, t0, t1, dt=dt,
                                      thrust_min=self.thrust_min)
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:

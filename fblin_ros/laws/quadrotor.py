@@ -66,12 +66,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from fblin_ros.laws.controller import Controller, Evaluation
+from fblin_ros.laws.controller import Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.quadrotor_flatness import FeasibilityReport, flat_state, reference_feasibility
-from fblin_ros.laws.thrust_extension import ThrustExtension
+from fblin_ros.laws.thrust_extension import SAFE_MODES, ThrustVectoredController
+from fblin_ros.laws.thrust_vectored import InfeasibleReference
 from fblin_ros.plants.quadrotor import Quadrotor, QuadrotorParams, rotation_matrix
+
+__all__ = ["DEFAULT_POLES", "DEFAULT_TILT_MAX", "DEFAULT_YAW_POLES", "GAMMA", "InfeasibleReference",
+           "OUTPUT_NAMES", "QuadrotorController", "QuadrotorGains", "SAFE_MODES", "Z_INDEX",
+           "Z_ORDER", "quadrotor_dfl", "quadrotor_dfl_scalar", "quadrotor_gains", "wrap_angle"]
 
 OUTPUT_NAMES = ("x", "y", "z", "yaw")
 #: relative degrees of (x, y, z, ψ) after the extension
@@ -81,18 +86,9 @@ DEFAULT_POLES = (-2.0, -2.5, -3.0, -3.5)
 DEFAULT_YAW_POLES = (-3.0, -4.0)
 #: default tilt guard [rad] (70°)
 DEFAULT_TILT_MAX = math.radians(70.0)
-SAFE_MODES = ("hover", "zero")
 #: the error state's entries: z[Z_INDEX[(output, derivative)]]
 Z_ORDER = tuple((i, j) for j in range(4) for i in range(4) if j < GAMMA[i])
 Z_INDEX = {key: n for n, key in enumerate(Z_ORDER)}
-
-
-class InfeasibleReference(ValueError):
-    """A reference the vehicle cannot fly (:func:`reference_feasibility`): ``report`` says why."""
-
-    def __init__(self, report: FeasibilityReport) -> None:
-        super().__init__(f"infeasible: {report.reason}")
-        self.report = report
 
 
 @dataclass(frozen=True)
@@ -343,7 +339,7 @@ def quadrotor_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: Quadroto
     return np.concatenate([[xi1], tau]), np.array([xi2, u1dd]), z
 
 
-class QuadrotorController(ThrustExtension, Controller):
+class QuadrotorController(ThrustVectoredController):
     """Dynamic feedback linearization of the quadrotor around a reference (module docstring).
 
     Parameters
@@ -369,30 +365,21 @@ class QuadrotorController(ThrustExtension, Controller):
     (a moment beyond ``torque_max``), ``inverted`` (``R33 < 0``), ``xi1`` [N] and ``tilt`` [rad].
     """
 
-    n_xi = 2
+    n_u = 4
+    reference_dim = 4
+    reference_needs = "the quadrotor needs a reference of (x, y, z, yaw)"
 
     def __init__(self, params: QuadrotorParams, gains: QuadrotorGains, reference, *,
                  thrust_min: float | None = None, tilt_max: float | None = None,
                  hold: HoldConfig | str = HoldConfig()) -> None:
-        super().__init__()
-        tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
-        if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
-            raise ValueError(f"thrust_min must lie in (0, u1_max = {params.u1_max:g}) N, got {tmin}")
         tilt = DEFAULT_TILT_MAX if tilt_max is None else float(tilt_max)
         if not (math.isfinite(tilt) and 0.0 < tilt < 0.5 * math.pi):
             raise ValueError(f"tilt_max must lie in (0, π/2) rad, got {tilt}")
-        self.params = params
-        self.thrust_min = tmin
         self.tilt_max = tilt
         self._r33_min = math.cos(tilt)
         self._J = tuple(v for row in params.J for v in row)
         self._Ji = tuple(v for row in params.J_inv for v in row)
-        self.set_gains(gains)
-        self.reference = None
-        #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
-        self.reference_report: FeasibilityReport | None = None
-        self.set_reference(reference)
-        self.configure_hold(hold)
+        super().__init__(params, gains, reference, thrust_min=thrust_min, hold=hold)
 
     def prediction_model(self) -> Quadrotor:
         """(Q48)–(Q50) as the law models it: the controller's ``m``, ``J``, ``g`` and actuator
@@ -410,48 +397,15 @@ class QuadrotorController(ThrustExtension, Controller):
             float(v) for v in gains.yaw.k.reshape(-1))
         self._A = gains.closed_loop_matrix()
 
-    def set_reference(self, reference, *, check: tuple[float, float] | None = None,
-                      refuse_infeasible: bool = True) -> FeasibilityReport | None:
-        """Track ``reference`` from now on (``ξ`` is kept: a new Path does not reset the loop).
-
-        ``reference`` needs ``dim`` 4 (``x, y, z, ψ``: a yaw reference is required) and
-        derivatives up to the 4th. With ``check = (t0, t1)`` [s] its flat inputs on ``[t0, t1]``
-        are checked against the limits (stored in :attr:`reference_report` and returned); an
-        infeasible one is refused when ``refuse_infeasible`` (:class:`InfeasibleReference`, the
-        current reference stays), else flown saturated and reported.
-        """
-        if getattr(reference, "dim", None) != 4 or getattr(reference, "order", 0) < 4:
-            raise ValueError(f"the quadrotor needs a reference of (x, y, z, yaw) with derivatives "
-                             f"up to the 4th; got dim={getattr(reference, 'dim', None)}, "
-                             f"order={getattr(reference, 'order', None)}")
-        report = None
-        if check is not None:
-            report = reference_feasibility(reference, self.params, check[0], check[1],
-                                           thrust_min=self.thrust_min, tilt_max=self.tilt_max)
-            if not report.ok and refuse_infeasible:
-                raise InfeasibleReference(report)
-        self.reference = reference
-        self.reference_report = report
-        return report
-
-    def safe_command(self, mode: str = "hover") -> np.ndarray:
-        """The command for a bad or stale state: ``hover`` ``u = (m g, 0, 0, 0)`` [N, N·m] or
-        ``zero`` (rotors off)."""
-        if mode not in SAFE_MODES:
-            raise ValueError(f"safe mode must be one of {list(SAFE_MODES)}, got {mode!r}")
-        return np.array([self.params.hover_thrust if mode == "hover" else 0.0, 0.0, 0.0, 0.0])
-
-    @property
-    def closed_loop_matrix(self) -> np.ndarray:
-        return self._A
-
     def feedforward(self, t: float):
         """The flat state and inputs of the reference at ``t`` (:func:`flat_state`, upright)."""
         return flat_state(self.reference.derivatives(t), self.params)
 
-    def check_reference(self, t0: float, t1: float, dt: float = 0.01) -> FeasibilityReport:
-        """:func:`reference_feasibility` of the current reference on ``[t0, t1]`` [s]."""
-        return reference_feasibility(self.reference, self.params, t0, t1, dt=dt,
+    def feasibility(self, reference, t0: float, t1: float, dt: float = 0.01
+                    ) -> FeasibilityReport:
+        """:func:`reference_feasibility` of ``reference`` on ``[t0, t1]`` [s] with the guards
+        ``thrust_min`` and ``tilt_max``."""
+        return reference_feasibility(reference, self.params, t0, t1, dt=dt,
                                      thrust_min=self.thrust_min, tilt_max=self.tilt_max)
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:

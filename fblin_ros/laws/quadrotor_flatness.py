@@ -26,8 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fblin_ros.laws.flatness import FlatnessError  # noqa: F401 (one error for both flat maps)
+from fblin_ros.laws.thrust_vectored import FeasibilityReport, FlatnessError, scan_feasibility
 from fblin_ros.plants.quadrotor import QuadrotorParams, quaternion_from_matrix
+
+__all__ = ["FeasibilityReport", "FlatState", "FlatnessError", "flat_state",
+           "reference_feasibility"]
 
 
 @dataclass(frozen=True)
@@ -132,32 +135,6 @@ def flat_state(derivatives: np.ndarray, params: QuadrotorParams, *, thrust_eps: 
                      xi_dot=np.array([u1_dot, u1_ddot]), R=R, angular_acceleration=w_dot)
 
 
-@dataclass(frozen=True)
-class FeasibilityReport:
-    """The flat inputs of a reference sampled over ``[t0, t1]`` against the vehicle's limits.
-
-    Attributes
-    ----------
-    ok : bool
-        Every sample needs ``thrust_min ≤ u1 ≤ u1_max``, a tilt ``≤ tilt_max`` and
-        ``|τ_i| ≤ torque_max_i``.
-    reason : str
-        Empty when ``ok``; otherwise the first violation, with its time.
-    thrust_range : (float, float)
-        Smallest and largest ``u1`` [N] (upright branch).
-    torque_peak : (float, float, float)
-        Largest ``|τ_i|`` [N·m] (NaN where the map was singular somewhere).
-    tilt_peak : float
-        Largest tilt [rad].
-    """
-
-    ok: bool
-    reason: str
-    thrust_range: tuple[float, float]
-    torque_peak: tuple[float, float, float]
-    tilt_peak: float
-
-
 def reference_feasibility(reference, params: QuadrotorParams, t0: float, t1: float, *,
                           dt: float = 0.01, thrust_min: float = 0.0,
                           tilt_max: float = 0.5 * math.pi) -> FeasibilityReport:
@@ -165,46 +142,9 @@ def reference_feasibility(reference, params: QuadrotorParams, t0: float, t1: flo
 
     A reference that needs negative thrust (or below ``thrust_min`` [N]), more than ``u1_max``, a
     tilt beyond ``tilt_max`` [rad] or a moment beyond ``torque_max`` is reported with the first
-    time it does, so a caller can refuse it.
+    time it does, so a caller can refuse it
+    (:func:`fblin_ros.laws.thrust_vectored.scan_feasibility`).
     """
-    if not (t1 >= t0 and dt > 0):
-        raise ValueError(f"need t1 >= t0 and dt > 0, got t0={t0}, t1={t1}, dt={dt}")
-    n = max(2, int(math.ceil((t1 - t0) / dt)) + 1)
-    lo, hi, tilt_peak = math.inf, -math.inf, 0.0
-    peak = np.zeros(3)
-    reason = ""
-    tm = params.torque_max
-    for t in np.linspace(t0, t1, n):
-        d = reference.derivatives(float(t))
-        try:
-            fs = flat_state(d, params)
-        except FlatnessError as exc:
-            lo = min(lo, 0.0)
-            peak[:] = math.nan
-            reason = reason or f"t = {t:.3f} s: {exc}"
-            continue
-        u1 = float(fs.u[0])
-        lo, hi = min(lo, u1), max(hi, u1)
-        peak = np.maximum(peak, np.abs(fs.u[1:]))
-        tilt_peak = max(tilt_peak, fs.tilt)
-        if reason:
-            continue
-        if u1 < thrust_min:
-            reason = (f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N < {thrust_min:g} N "
-                      f"(it accelerates down at {-d[2, 2]:.4g} m/s², faster than g = "
-                      f"{params.g:g} m/s² allows with upright rotors)" if u1 < 0 else
-                      f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N below the guard "
-                      f"{thrust_min:g} N")
-        elif u1 > params.u1_max:
-            reason = f"t = {t:.3f} s: the reference needs thrust {u1:.4g} N > u1_max {params.u1_max:g} N"
-        elif fs.tilt > tilt_max:
-            reason = (f"t = {t:.3f} s: the reference needs a tilt of {math.degrees(fs.tilt):.1f}° "
-                      f"> tilt_max {math.degrees(tilt_max):.1f}°")
-        else:
-            for i, axis in enumerate("xyz"):
-                if abs(fs.u[1 + i]) > tm[i]:
-                    reason = (f"t = {t:.3f} s: the reference needs a torque about body {axis} of "
-                              f"{fs.u[1 + i]:.4g} N·m beyond ±{tm[i]:g} N·m")
-                    break
-    return FeasibilityReport(ok=not reason, reason=reason, thrust_range=(lo, hi),
-                             torque_peak=tuple(float(v) for v in peak), tilt_peak=tilt_peak)
+    return scan_feasibility(reference, lambda d: flat_state(d, params), t0, t1, dt=dt,
+                            thrust_min=thrust_min, u1_max=params.u1_max, g=params.g, vertical=2,
+                            torque_max=params.torque_max, torque_axes="xyz", tilt_max=tilt_max)

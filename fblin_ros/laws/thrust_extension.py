@@ -2,16 +2,25 @@
 the quadrotor in 3-D (``laws/quadrotor.py``).
 
 Both delay the thrust by two integrators so that the snap of the position becomes an input; both
-start ``ξ`` on the reference's flat map and keep it above a thrust guard. This mixin holds that
-once. A controller using it gives ``feedforward(t)`` (a flat state with ``.xi``), ``params`` with
-``hover_thrust`` and ``u1_max``, and ``thrust_min``; it lists the mixin before
-:class:`~fblin_ros.laws.controller.Controller`.
+start ``ξ`` on the reference's flat map and keep it above a thrust guard. This module holds that
+once: the :class:`ThrustExtension` mixin (``ξ``'s start and guard), and
+:class:`ThrustVectoredController`, the controller both laws are — the thrust guard's validation,
+the reference's shape and feasibility check (refused with :class:`InfeasibleReference`), the
+hover / zero safe command and the closed-loop matrix. Each law states its own ``evaluate``,
+gains, flat map and feasibility check.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from fblin_ros.laws.flatness import FlatnessError
+from fblin_ros.laws.controller import Controller
+from fblin_ros.laws.hold import HoldConfig
+from fblin_ros.laws.thrust_vectored import FeasibilityReport, FlatnessError, InfeasibleReference
+
+#: the safe commands of :meth:`ThrustVectoredController.safe_command` (the first is the default)
+SAFE_MODES = ("hover", "zero")
 
 
 class ThrustExtension:
@@ -38,3 +47,99 @@ class ThrustExtension:
         if xi[0] < self.thrust_min:
             return np.array([self.thrust_min, max(float(xi[1]), 0.0)])
         return xi
+
+
+class ThrustVectoredController(ThrustExtension, Controller):
+    """Dynamic feedback linearization of a vehicle with one thrust along body ``z`` (the base of
+    :class:`~fblin_ros.laws.planar_uav.PlanarUAVController` and
+    :class:`~fblin_ros.laws.quadrotor.QuadrotorController`).
+
+    Parameters
+    ----------
+    params
+        The vehicle (``m`` [kg], ``g`` [m/s²], ``u1_max`` [N], ``hover_thrust`` [N], …): the
+        controller's model and the limits it reports against.
+    gains
+        The law's gains (:meth:`set_gains` checks their shape).
+    reference : Reference
+        ``dim ==`` :attr:`reference_dim`, ``order ≥ 4``.
+    thrust_min : float, optional
+        Thrust guard [N]; default ``0.05 m g``. Must lie in ``(0, u1_max)``.
+    hold : HoldConfig or str
+        The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`).
+
+    A subclass sets :attr:`n_u`, :attr:`reference_dim`, :attr:`reference_needs` and implements
+    ``set_gains`` (storing ``gains`` and ``_A``), ``feedforward``, :meth:`feasibility` and
+    ``evaluate``; anything ``feasibility`` needs is set before this ``__init__`` runs.
+    """
+
+    n_xi = 2
+    #: inputs ``(u1, torques…)``
+    n_u: int = 0
+    #: the reference's ``dim`` (its outputs)
+    reference_dim: int = 0
+    #: the start of the error message for a reference of the wrong shape
+    reference_needs: str = ""
+
+    def __init__(self, params, gains, reference, *, thrust_min: float | None = None,
+                 hold: HoldConfig | str = HoldConfig()) -> None:
+        super().__init__()
+        tmin = 0.05 * params.m * params.g if thrust_min is None else float(thrust_min)
+        if not (math.isfinite(tmin) and 0.0 < tmin < params.u1_max):
+            raise ValueError(f"thrust_min must lie in (0, u1_max = {params.u1_max:g}) N, got {tmin}")
+        self.params = params
+        self.thrust_min = tmin
+        self.set_gains(gains)
+        self.reference = None
+        #: the feasibility of the last reference checked by :meth:`set_reference` (None: unchecked)
+        self.reference_report: FeasibilityReport | None = None
+        self.set_reference(reference)
+        self.configure_hold(hold)
+
+    def feasibility(self, reference, t0: float, t1: float, dt: float = 0.01
+                    ) -> FeasibilityReport:
+        """The vehicle's ``reference_feasibility`` of ``reference`` on ``[t0, t1]`` [s] with the
+        controller's guards."""
+        raise NotImplementedError
+
+    def set_reference(self, reference, *, check: tuple[float, float] | None = None,
+                      refuse_infeasible: bool = True) -> FeasibilityReport | None:
+        """Track ``reference`` from now on (``ξ`` is kept: a new Path does not reset the loop).
+
+        ``reference`` needs ``dim ==`` :attr:`reference_dim` and derivatives up to the 4th. With
+        ``check = (t0, t1)`` [s] its flat inputs on ``[t0, t1]`` are checked against the limits
+        (:meth:`feasibility`, stored in :attr:`reference_report` and returned); an infeasible one
+        is refused when ``refuse_infeasible`` (else flown saturated, reported). A refused
+        reference raises ``ValueError`` (:class:`InfeasibleReference` when infeasible) with the
+        reason; the current one stays.
+        """
+        if (getattr(reference, "dim", None) != self.reference_dim
+                or getattr(reference, "order", 0) < 4):
+            raise ValueError(f"{self.reference_needs} with derivatives up to the 4th; got "
+                             f"dim={getattr(reference, 'dim', None)}, "
+                             f"order={getattr(reference, 'order', None)}")
+        report = None
+        if check is not None:
+            report = self.feasibility(reference, check[0], check[1])
+            if not report.ok and refuse_infeasible:
+                raise InfeasibleReference(report)
+        self.reference = reference
+        self.reference_report = report
+        return report
+
+    def check_reference(self, t0: float, t1: float, dt: float = 0.01) -> FeasibilityReport:
+        """:meth:`feasibility` of the current reference on ``[t0, t1]`` [s]."""
+        return self.feasibility(self.reference, t0, t1, dt)
+
+    def safe_command(self, mode: str = "hover") -> np.ndarray:
+        """The command for a bad or stale state: ``hover`` ``u = (m g, 0, …)`` [N, N·m] or
+        ``zero`` (rotors off)."""
+        if mode not in SAFE_MODES:
+            raise ValueError(f"safe mode must be one of {list(SAFE_MODES)}, got {mode!r}")
+        u = np.zeros(self.n_u)
+        u[0] = self.params.hover_thrust if mode == "hover" else 0.0
+        return u
+
+    @property
+    def closed_loop_matrix(self) -> np.ndarray:
+        return self._A
