@@ -10,10 +10,9 @@ computed-torque node's callback stage by stage.
   absolute targets (7-DOF ≤ 6 µs = 0.5× Drake's 11–12 µs, 2-link ≤ 4 µs) are scaled to this
   machine by Drake's time here over 11.5 µs, so a slow or busy machine moves target and figure
   together.
-* **The cycle compiled** (:mod:`fblin_ros.laws.compiled`, the default wherever it applies) is
-  measured beside the numpy law it replaces (``compiled=False``: the before) in the same rounds.
-* **The breakdown** splits the numpy cycle into the reference, the law (7), (10) with its RNEA,
-  and the rest (saturation check, the Evaluation) — what the kernel removes — and the node's
+* **The breakdown** splits the cycle into the reference, the law (7), (10) with its RNEA (and
+  the RNEA alone: pinocchio's compiled part), and the rest (saturation check, the Evaluation);
+  and the node's
   state callback into deserialization (what the executor's take costs beyond the middleware),
   message → arrays, the controller's update with the node's default hold, arrays → message +
   publish of the command, telemetry, and the diagnostics/bookkeeping left — each timed alone on
@@ -75,8 +74,7 @@ def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
     rows: list[Row] = []
     speed = None  # Drake here / Drake on the machine
     for arm in ("7-DOF", "2-link"):
-        model, ctl = _controller(arm, "zoh")  # the compiled kernel where it applies (default)
-        _, twin = _controller(arm, "zoh", compiled=False)  # the numpy law: the before
+        model, ctl = _controller(arm, "zoh")
         n = model.n
         x = np.concatenate([ARMS[arm][1] + 0.05, np.full(n, 0.1)])
         q, v = x[:n], x[n:]
@@ -88,11 +86,15 @@ def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
 
         def reference():
             clock[0] += 1e-3
-            return twin.reference.derivatives(clock[0])
+            return ctl.reference.derivatives(clock[0])
 
-        ref = twin.reference.derivatives(0.3)
-        calls = {"cycle": cycle, "numpy": lambda: cycle(twin), "reference": reference,
-                 "law": lambda: computed_torque(model, q, v, ref, twin.gains, twin._wrap)}
+        import pinocchio as pin
+
+        ref = ctl.reference.derivatives(0.3)
+        qp = model.configuration(q).copy()
+        calls = {"cycle": cycle, "reference": reference,
+                 "law": lambda: computed_torque(model, q, v, ref, ctl.gains, ctl._wrap),
+                 "rnea": lambda: pin.rnea(model.model, model.data, qp, v, v)}
         drake = drake_step(ARMS[arm][0])
         if drake is not None:
             xd = x.copy()
@@ -113,22 +115,19 @@ def cycle_rows(rounds: int = 15, number: int = 2000) -> list[Row]:
                  if speed is not None else "unscaled: no Drake here")
         rows.append(Row(f"{arm}: control cycle (reference + law + saturation + error)",
                         us["cycle"], "µs", target=TARGET_US[arm] * scale,
-                        note=f"{ctl.compiled_reason}; target {TARGET_US[arm]:g} µs {where}; "
+                        note=f"target {TARGET_US[arm]:g} µs {where}; "
                              f"median of {rounds} interleaved rounds"))
         if arm == "7-DOF":
             base = us.get("drake", DRAKE_REFERENCE_US)
             rows.append(Row(f"{arm}: control cycle / Drake's", us["cycle"] / base, "×",
                             target=0.5, note="measured" if drake is not None else
                             "against the unmeasured figure"))
-        rows += [Row(f"{arm}: control cycle, the numpy law (compiled=False: the before)",
-                     us["numpy"], "µs", note=f"{us['numpy'] / us['cycle']:.1f}x the compiled "
-                     "cycle, in the same rounds"),
-                 Row(f"{arm}: numpy cycle breakdown: reference (q_d, q̇_d, q̈_d, …)",
+        rows += [Row(f"{arm}: cycle breakdown: reference (q_d, q̇_d, q̈_d, …)",
                      us["reference"], "µs"),
-                 Row(f"{arm}: numpy cycle breakdown: law (7), (10) with its RNEA", us["law"],
-                     "µs"),
-                 Row(f"{arm}: numpy cycle breakdown: saturation check, Evaluation, calls",
-                     us["numpy"] - us["reference"] - us["law"], "µs")]
+                 Row(f"{arm}: cycle breakdown: law (7), (10) with its RNEA", us["law"], "µs",
+                     note=f"pinocchio's rnea alone {us['rnea']:.2f} µs"),
+                 Row(f"{arm}: cycle breakdown: saturation check, Evaluation, calls",
+                     us["cycle"] - us["reference"] - us["law"], "µs")]
     return rows
 
 
@@ -193,13 +192,6 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             node._on_state(next_raw() if node.raw_state else next_msg())
             node.run_after_command()
 
-        lane = node._lane
-
-        def callback_python():  # the same without the compiled callback
-            node._lane = None
-            callback()
-            node._lane = lane
-
         calls = {
             "deserialize": lambda: deserialize_message(raw, JointState),
             "parse": lambda: node.parse_state(msg),
@@ -210,7 +202,6 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             "telemetry": lambda: node.publish_telemetry(raw if node.raw_state else msg, 0.3,
                                                         ev),
             "callback": callback,
-            "callback_python": callback_python,
         }
         t = interleaved(calls, rounds, number)
     finally:
@@ -222,8 +213,7 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
     cdr = node.raw_state
     parse = us["parse_cdr"] if cdr else us["parse"]
     callback = us["callback"] - (us["wire"] if cdr else 0.0)  # less making the bytes
-    callback_py = us["callback_python"] - (us["wire"] if cdr else 0.0)
-    rest = callback_py - parse - us["update"] - us["command"] - tele
+    rest = callback - parse - us["update"] - us["command"] - tele
     hold = ctl.hold
     io = node.params["message_io"]
     return [
@@ -241,12 +231,9 @@ def node_rows(rounds: int = 9, number: int = 1000) -> list[Row]:
             f"state; message_io {io}"),
         Row("node: checks, stamps, clock, state age, diagnostics (the callback's rest)", rest,
             "µs"),
-        Row("node: the whole state callback (_on_state), the Python path", callback_py, "µs",
-            note=f"message_io {io}; compiled_callback false; without rclpy's take and the "
-                 "executor; with its deferred work"),
-        Row("node: the whole state callback (_on_state), compiled callback", callback, "µs",
-            note=f"{'the lane' if lane is not None else 'no lane: the Python path'}; its "
-                 "deferred bookkeeping included (the part before the publish: one C call)"),
+        Row("node: the whole state callback (_on_state)", callback, "µs",
+            note=f"message_io {io}; without rclpy's take and the executor; with its deferred "
+                 "work"),
     ]
 
 

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -213,7 +213,8 @@ class Hold:
             self._rate_mid = self._rate_args = None
             if gap:
                 self.n_fallbacks += 1
-            return replace(ev, status={**ev.status, "hold_fallback": gap})
+            return type(ev)(ev.u, ev.xi_dot, ev.error, ev.reference,
+                            {**ev.status, "hold_fallback": gap})
         h = 0.5 * T
         xi = controller.xi
         pred = self.predictor
@@ -241,7 +242,8 @@ class Hold:
             # within any box limit both respect
             theta = self._instant(controller, T)
             u = ev.u + (2.0 * theta) * (u - ev.u)
-        return replace(ev, u=u, xi_dot=held.xi_dot, status={**held.status, "hold_fallback": False})
+        return type(ev)(u, held.xi_dot, ev.error, ev.reference,
+                        {**held.status, "hold_fallback": False})
 
     def _instant(self, controller, T: float) -> float:
         """:func:`hold_instant` of the controller's ``A`` at ``T``, recomputed when the

@@ -235,6 +235,7 @@ class ManipulatorModel:
         self._lq = iq[self._lin]
         self._plain = self.continuous.size == 0 and model.nq == n  # mimic joints have nq = 0
         self._qp = pin.neutral(model)
+        self._rnea_only = self._plain and not self._damped and not self._coulomb
         self._needs_solve = bool(mimic)  # pinocchio's ABA does not take mimic joints
         lower = np.full(n, -np.inf)
         upper = np.full(n, np.inf)
@@ -372,6 +373,8 @@ class ManipulatorModel:
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """``M(q) a + C(q, q̇) q̇ + N(q) + D q̇ (+ F σ(q̇))`` in one RNEA pass — the computed
         torque (7) of this model (the returned array may be pinocchio's workspace)."""
+        if self._rnea_only:  # no continuous joint, no dissipation: pinocchio's RNEA itself
+            return pin.rnea(self.model, self.data, q, v, a)
         tau = pin.rnea(self.model, self.data, self.configuration(q), v, a)
         if self._damped and not self._coulomb:
             tau += self.damping * v  # the common case: one multiply-add
