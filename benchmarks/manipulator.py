@@ -106,6 +106,7 @@ def _law_before_damping(model, q, qd, ref, gains):
 
 
 def sim_rows() -> list[Row]:
+    from fblin_ros.integrate import held_input_stepper
     from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
     from fblin_ros.sim import simulate
 
@@ -116,7 +117,7 @@ def sim_rows() -> list[Row]:
         x0 = np.concatenate([ARMS[arm][1], np.zeros(model.n)])
         t_final = 5.0
         # the sim node's own work: RK4 at 1 kHz with the command held (what manipulator_sim does)
-        step, x, u = plant.rk4_step, x0.copy(), model.gravity(ARMS[arm][1])
+        step, x, u = held_input_stepper(plant), x0.copy(), model.gravity(ARMS[arm][1])
         t0 = time.perf_counter()
         for k in range(int(t_final * 1000)):
             x = step(k * 1e-3, x, u, 1e-3)

@@ -177,10 +177,13 @@ def test_the_manipulator_sim_node_integrates_the_offline_plant(config, params_co
         assert node.plant.actuated_names == plant.actuated_names
         np.testing.assert_array_equal(node.plant.u_max, plant.u_max)
         np.testing.assert_array_equal(node.x, manipulator_initial_state(sim, plant))
+        from fblin_ros.integrate import held_input_stepper
+
         rng = np.random.default_rng(5)
+        mine, theirs = held_input_stepper(node.plant), held_input_stepper(plant)
         for x in states(plant.model.n):
             u = rng.normal(size=plant.n_u)
-            np.testing.assert_allclose(node.plant.rk4_step(0.0, x, u, 1e-3),
-                                       plant.rk4_step(0.0, x, u, 1e-3), rtol=0.0, atol=1e-12)
+            np.testing.assert_allclose(mine(0.0, x, u, 1e-3), theirs(0.0, x, u, 1e-3),
+                                       rtol=0.0, atol=1e-12)
     finally:
         node.destroy_node()
