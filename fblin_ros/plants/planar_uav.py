@@ -27,6 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fblin_ros.plants.thrust_vectored import (ThrustVectoredParams, check_hover, check_scalars,
+                                              clip_thrust_and_torques, finite_odometry,
+                                              thrust_and_torques_saturated)
+
 #: Index of each state component in ``x`` (the lecture's ordering).
 Y, Z, ROLL, VY, VZ, ROLL_RATE = range(6)
 STATE_NAMES = ("y", "z", "roll", "vy", "vz", "roll_rate")
@@ -38,7 +42,7 @@ class PlanarUAVParamError(ValueError):
 
 
 @dataclass(frozen=True)
-class PlanarUAVParams:
+class PlanarUAVParams(ThrustVectoredParams):
     """Physical parameters of (48)–(49) and the actuator limits applied on the sim side.
 
     Attributes
@@ -64,24 +68,14 @@ class PlanarUAVParams:
     u2_max: float = 2.0
 
     def __post_init__(self) -> None:
-        for name, unit in (("m", "kg"), ("J", "kg·m²"), ("u1_max", "N"), ("u2_max", "N·m")):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise PlanarUAVParamError(f"planar UAV parameter {name} must be a finite number > 0 "
-                                          f"{unit}, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        if not (isinstance(self.g, (int, float)) and math.isfinite(self.g) and self.g >= 0):
-            raise PlanarUAVParamError(f"gravity g must be a finite number >= 0 m/s², got {self.g!r}")
-        object.__setattr__(self, "g", float(self.g))
-        if self.u1_max <= self.m * self.g:
-            raise PlanarUAVParamError(
-                f"u1_max = {self.u1_max:g} N cannot even hover a {self.m:g} kg vehicle "
-                f"(needs > m g = {self.m * self.g:g} N)")
+        check_scalars(self, PlanarUAVParamError, "planar UAV",
+                      (("m", "kg"), ("J", "kg·m²"), ("u1_max", "N"), ("u2_max", "N·m")))
+        check_hover(self, PlanarUAVParamError)
 
     @property
-    def hover_thrust(self) -> float:
-        """``m g`` [N]."""
-        return self.m * self.g
+    def torque_max(self) -> tuple[float]:
+        """``(u2_max,)`` [N·m]: the torque limit as the quadrotor lists its three."""
+        return (self.u2_max,)
 
 
 class PlanarUAV:
@@ -122,15 +116,11 @@ class PlanarUAV:
         """
         if not self.limits:
             return np.asarray(u, dtype=float)
-        p = self.params
-        u1, u2 = float(u[0]), float(u[1])
-        return np.array([min(max(u1, 0.0), p.u1_max) if u1 == u1 else u1,
-                         min(max(u2, -p.u2_max), p.u2_max) if u2 == u2 else u2])
+        return clip_thrust_and_torques(u, self.params.u1_max, self.params.torque_max)
 
     def input_saturated(self, u: np.ndarray) -> tuple[bool, bool]:
         """Whether the thrust and the torque of ``u`` lie outside the limits."""
-        p = self.params
-        return (not (0.0 <= u[0] <= p.u1_max)), (not (abs(u[1]) <= p.u2_max))
+        return thrust_and_torques_saturated(u, self.params.u1_max, self.params.torque_max)
 
     def hover_state(self, y: float = 0.0, z: float = 0.0) -> np.ndarray:
         """Rest at ``(y, z)`` [m], level; hovering needs ``u = (m g, 0)``."""
@@ -192,10 +182,7 @@ def odometry_to_state(position, orientation, linear, angular) -> np.ndarray:
     ValueError
         A NaN or inf anywhere, or a zero quaternion.
     """
-    vals = (*position, *orientation, *linear, *angular)
-    total = sum(vals) if len(vals) == 13 else math.nan
-    if not math.isfinite(total):      # a NaN or inf anywhere (or values so large they overflow)
-        raise ValueError(f"odometry must hold 13 finite numbers, got {vals}")
+    finite_odometry(position, orientation, linear, angular)
     roll = roll_from_quaternion(*orientation)
     s, c = math.sin(roll), math.cos(roll)
     by, bz = float(linear[1]), float(linear[2])

@@ -40,6 +40,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fblin_ros.plants.thrust_vectored import (ThrustVectoredParams, check_hover, check_scalars,
+                                              clip_thrust_and_torques, finite_odometry,
+                                              thrust_and_torques_saturated)
+
 #: index slices of the state (module docstring)
 POS, VEL, QUAT, RATE = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 STATE_NAMES = ("px", "py", "pz", "vx", "vy", "vz", "qx", "qy", "qz", "qw", "wx", "wy", "wz")
@@ -65,7 +69,7 @@ def _matrix3(value, name: str) -> tuple[tuple[float, ...], ...]:
 
 
 @dataclass(frozen=True)
-class QuadrotorParams:
+class QuadrotorParams(ThrustVectoredParams):
     """Physical parameters of (Q48)–(Q50) and the actuator limits applied on the sim side.
 
     Attributes
@@ -99,16 +103,7 @@ class QuadrotorParams:
     J_inv: tuple = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
-        for name, unit in (("m", "kg"), ("u1_max", "N")):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise QuadrotorParamError(f"quadrotor parameter {name} must be a finite number "
-                                          f"> 0 {unit}, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        if not (isinstance(self.g, (int, float)) and math.isfinite(self.g) and self.g >= 0):
-            raise QuadrotorParamError(f"gravity g must be a finite number >= 0 m/s², got "
-                                      f"{self.g!r}")
-        object.__setattr__(self, "g", float(self.g))
+        check_scalars(self, QuadrotorParamError, "quadrotor", (("m", "kg"), ("u1_max", "N")))
         J = np.array(_matrix3(self.J, "inertia J"))
         if not np.allclose(J, J.T, rtol=0, atol=1e-12 * max(1.0, np.abs(J).max())):
             raise QuadrotorParamError(f"inertia J must be symmetric, got {J.tolist()}")
@@ -132,15 +127,7 @@ class QuadrotorParams:
             raise QuadrotorParamError(f"motor_time_constant must be a finite number >= 0 s, got "
                                       f"{T!r}")
         object.__setattr__(self, "motor_time_constant", float(T))
-        if self.u1_max <= self.m * self.g:
-            raise QuadrotorParamError(
-                f"u1_max = {self.u1_max:g} N cannot even hover a {self.m:g} kg vehicle "
-                f"(needs > m g = {self.m * self.g:g} N)")
-
-    @property
-    def hover_thrust(self) -> float:
-        """``m g`` [N]."""
-        return self.m * self.g
+        check_hover(self, QuadrotorParamError)
 
     @property
     def inertia(self) -> np.ndarray:
@@ -246,22 +233,13 @@ class Quadrotor:
     def clip_input(self, u: np.ndarray) -> np.ndarray:
         """``u`` inside ``0 ≤ u1 ≤ u1_max``, ``|τ_i| ≤ torque_max_i`` (unchanged with
         ``limits=False``). A NaN command passes through so that the simulation reports it."""
-        u = np.asarray(u, dtype=float)
         if not self.limits:
-            return u
-        out = u.copy()
-        if u[0] == u[0]:
-            out[0] = min(max(float(u[0]), 0.0), self.params.u1_max)
-        for i, lim in enumerate(self._tau_max, start=1):
-            if u[i] == u[i]:
-                out[i] = min(max(float(u[i]), -lim), lim)
-        return out
+            return np.asarray(u, dtype=float)
+        return clip_thrust_and_torques(u, self.params.u1_max, self._tau_max)
 
     def input_saturated(self, u: np.ndarray) -> tuple[bool, bool]:
         """Whether the thrust and any moment of ``u`` lie outside the limits."""
-        p = self.params
-        return (not (0.0 <= u[0] <= p.u1_max),
-                any(not (abs(u[i + 1]) <= p.torque_max[i]) for i in range(3)))
+        return thrust_and_torques_saturated(u, self.params.u1_max, self.params.torque_max)
 
     def hover_state(self, position: Sequence[float] = (0.0, 0.0, 1.0), yaw: float = 0.0
                     ) -> np.ndarray:
@@ -307,10 +285,7 @@ def odometry_to_state(position, orientation, linear, angular) -> np.ndarray:
     The quaternion is normalised; the body-frame twist is rotated into the world:
     ``v = R v_body``. Raises ``ValueError`` for a NaN or inf anywhere, or a zero quaternion.
     """
-    vals = (*position, *orientation, *linear, *angular)
-    total = sum(vals) if len(vals) == 13 else math.nan
-    if not math.isfinite(total):
-        raise ValueError(f"odometry must hold 13 finite numbers, got {vals}")
+    finite_odometry(position, orientation, linear, angular)
     qx, qy, qz, qw = (float(v) for v in orientation)
     n2 = qx * qx + qy * qy + qz * qz + qw * qw
     if not n2 > 1e-12:
