@@ -54,6 +54,7 @@ setup(
             "rosbags==0.11.9",
             "colcon-common-extensions==0.3.0",
             "jsonschema==4.26.0",
+            "wheel",  # test_packaging builds the wheel with no compiler on PATH
             # the quadrotor's independent simulator and SE(3) baseline (pulls in pandas,
             # gymnasium, cvxopt: ~95 MB)
             "rotorpy==3.0.0",

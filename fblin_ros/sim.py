@@ -65,6 +65,16 @@ class Run:
         return self.status is ExitStatus.COMPLETED
 
 
+def _health(w: np.ndarray, x: np.ndarray, bound: float) -> ExitStatus:
+    """``NAN_VALUE`` if ``w`` (the state, with the compensator) is not finite, ``DIVERGED`` if
+    the plant state ``x`` left the ball of radius ``bound``, else ``COMPLETED`` (go on)."""
+    if not np.all(np.isfinite(w)):
+        return ExitStatus.NAN_VALUE
+    if np.linalg.norm(x) > bound:
+        return ExitStatus.DIVERGED
+    return ExitStatus.COMPLETED
+
+
 def _clip(plant: Plant, u: np.ndarray) -> np.ndarray:
     clip = getattr(plant, "clip_input", None)
     return clip(u) if clip is not None else u
@@ -146,11 +156,8 @@ def simulate(*, plant: Plant, controller: Controller, x0: np.ndarray, t_final: f
                 if k == n_steps:
                     break
                 w = rk4_step(f, t, w, dt)
-                if not np.all(np.isfinite(w)):
-                    status = ExitStatus.NAN_VALUE
-                    break
-                if np.linalg.norm(w[:n_x]) > divergence_bound:
-                    status = ExitStatus.DIVERGED
+                status = _health(w, w[:n_x], divergence_bound)
+                if status is not ExitStatus.COMPLETED:
                     break
         else:
             period = dt if control_period is None else control_period
@@ -175,11 +182,8 @@ def simulate(*, plant: Plant, controller: Controller, x0: np.ndarray, t_final: f
                 if k == n_steps:
                     break
                 x = step(t, x, u, dt)
-                if not np.all(np.isfinite(x)):
-                    status = ExitStatus.NAN_VALUE
-                    break
-                if np.linalg.norm(x) > divergence_bound:
-                    status = ExitStatus.DIVERGED
+                status = _health(x, x, divergence_bound)
+                if status is not ExitStatus.COMPLETED:
                     break
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
         status, message = ExitStatus.CONTROLLER_ERROR, f"{type(exc).__name__}: {exc}"
