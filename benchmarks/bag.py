@@ -63,7 +63,7 @@ rclpy.try_shutdown()
 def _payload() -> bytes:
     from sensor_msgs.msg import JointState
 
-    from fblin_ros.bag.cdr import serialize
+    from fblin_ros.ros.bag_io import serialize
 
     return serialize(JointState(name=[f"j{i}" for i in range(7)], position=[0.1] * 7,
                                 velocity=[0.2] * 7, effort=[0.3] * 7))
@@ -112,6 +112,7 @@ def _read_rows(tmp: Path) -> list[Row]:
     from mcap_ros2.decoder import DecoderFactory
 
     from fblin_ros.bag.reader import BagReader
+    from fblin_ros.ros.bag_io import ROS_TYPES
 
     path = tmp / "ours" / "ours_0.mcap"
 
@@ -133,7 +134,8 @@ def _read_rows(tmp: Path) -> list[Row]:
         "mcap file order": mcap_file_order,
         "raw": lambda: sum(1 for _ in BagReader(path).messages(decode=False)),
         "iter_raw": lambda: sum(1 for _ in BagReader(path).iter_raw()),
-        "installed": lambda: sum(1 for _ in BagReader(path).messages()),
+        "installed": lambda: sum(1 for _ in BagReader(path, installed=ROS_TYPES)
+                                 .messages()),
         "schema": lambda: sum(1 for _ in BagReader(path).messages(decoder="schema")),
         "mcap decoded": mcap_decoded,
     }

@@ -25,6 +25,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E
 from fblin_ros.bag import BagError, BagReader, BagWriter  # noqa: E402
 from fblin_ros.bag import decode  # noqa: E402
 from fblin_ros.bag.reader import BagWarning, split_order  # noqa: E402
+from fblin_ros.ros.bag_io import ROS_TYPES, installed_class, serialize  # noqa: E402
 
 T0 = 1_700_000_000_000_000_000  # ns
 
@@ -170,7 +171,7 @@ def write_foreign(path, ts, counts=(4, 3), version: int = 9):
 
 def test_the_types_are_not_installed():
     for msg_type in TYPES:
-        assert decode.installed_class(msg_type) is None
+        assert installed_class(msg_type) is None
 
 
 @pytest.mark.parametrize("form", ["dir", "mcap"])
@@ -179,7 +180,7 @@ def test_unknown_types_decode_fully_from_the_bag_schema(tmp_path, typestore, for
     bag = tmp_path / "foreign"
     written = write_foreign(bag, typestore)
     src = bag if form == "dir" else next(bag.glob("*.mcap"))
-    reader = BagReader(src)
+    reader = BagReader(src, installed=ROS_TYPES)
     assert {t: i.type for t, i in reader.topics.items()} == TOPICS
     got = list(reader.messages())
     assert len(got) == len(written) == 7
@@ -218,7 +219,7 @@ def test_old_style_type_name(tmp_path, typestore):
             w.add_message(cid2, T0 + 2 * k + 1, bytes(typestore.serialize_cdr(
                 msg, "sensor_msgs/msg/JointState")), T0 + 2 * k + 1)
         w.finish()
-    reader = BagReader(path)
+    reader = BagReader(path, installed=ROS_TYPES)
     assert reader.topics["/basic"].type == "test_msgs/BasicTypes"
     got = {"/basic": [], "/joint_states": []}
     for m in reader.messages():
@@ -259,7 +260,7 @@ def test_schema_decoder_agrees_with_the_installed_classes(tmp_path):
     from test_bag_writer import write_every_topic
 
     bag = write_every_topic(tmp_path / "ours", 20, chunk_size=8192)
-    installed = BagReader(bag)
+    installed = BagReader(bag, installed=ROS_TYPES)
     schema = BagReader(bag)
     pairs = list(zip(installed.messages(), schema.messages(decoder="schema")))
     assert len(pairs) == 20 * len(OURS)
@@ -267,6 +268,27 @@ def test_schema_decoder_agrees_with_the_installed_classes(tmp_path):
     assert set(d.path for d in schema.decoders.values()) == {decode.SCHEMA}
     for a, b in pairs:
         assert as_plain(b.msg) == ros_plain(a.msg), a.topic
+
+
+def test_without_the_ros_types_every_topic_decodes_from_its_schema(tmp_path):
+    """``BagReader(path)`` without ``installed`` (bag/ is ROS-free): installed types too are
+    decoded from the bag's schemas, to the same values as through rclpy, and ROS message objects
+    are refused with the way to get them."""
+    pytest.importorskip("rclpy")
+    from test_bag_writer import TOPICS as OURS
+    from test_bag_writer import write_every_topic
+
+    bag = write_every_topic(tmp_path / "ours", 3)
+    plain, ros = BagReader(bag), BagReader(bag, installed=ROS_TYPES)
+    pairs = list(zip(plain.messages(), ros.messages()))
+    assert len(pairs) == 3 * len(OURS)
+    assert {t: (d.path, d.reason) for t, d in plain.decoders.items()} == dict.fromkeys(
+        OURS, (decode.SCHEMA, "no ROS install handed over"))
+    assert set(d.path for d in ros.decoders.values()) == {decode.INSTALLED}
+    for a, b in pairs:
+        assert as_plain(a.msg) == ros_plain(b.msg), a.topic
+    with pytest.raises(BagError, match=r"/joint_states: .*installed=fblin_ros\.ros\.bag_io\.ROS_"):
+        list(plain.messages(["/joint_states"], decoder="installed"))
 
 
 def test_a_recorded_type_hash_that_differs_uses_the_schema(tmp_path):
@@ -279,8 +301,8 @@ def test_a_recorded_type_hash_that_differs_uses_the_schema(tmp_path):
     with BagWriter(bag) as w:
         w.add_topic("/joint_states", "sensor_msgs/msg/JointState",
                     type_hash="RIHS01_" + "0" * 64)
-        w.write_message("/joint_states", JointState(name=["a"], position=[1.5]), T0)
-    reader = BagReader(bag)
+        w.write("/joint_states", serialize(JointState(name=["a"], position=[1.5])), T0)
+    reader = BagReader(bag, installed=ROS_TYPES)
     (m,) = list(reader.messages())
     assert list(m.msg.position) == [1.5]
     d = reader.decoders["/joint_states"]
@@ -516,7 +538,7 @@ def test_analysis_reports_the_true_span_of_a_bag_without_a_loop(tmp_path, capsys
     with BagWriter(bag) as w:
         w.add_topic("/chatter", "std_msgs/msg/String")
         for k in range(46):
-            w.write_message("/chatter", String(data=f"Hello World: {k}"), T0 + k * 100_000_000)
+            w.write("/chatter", serialize(String(data=f"Hello World: {k}")), T0 + k * 100_000_000)
     from fblin_ros.bag.analysis import analyze_bag
 
     a = analyze_bag(bag)

@@ -26,7 +26,7 @@ from std_msgs.msg import Float64MultiArray, Header  # noqa: E402
 
 from fblin_ros.bag import BagError, BagReader, BagWriter, qos_profile  # noqa: E402
 from fblin_ros.bag import msgdefs  # noqa: E402
-from fblin_ros.bag.cdr import exact_cdr, serialize  # noqa: E402
+from fblin_ros.ros.bag_io import ROS_TYPES, exact_cdr, serialize  # noqa: E402
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 T0 = 1_700_000_000_000_000_000  # ns
@@ -121,7 +121,7 @@ def write_every_topic(run_dir, n: int = N, qos=None, **writer_args):
             w.add_topic(name, msg_type, (qos or {}).get(name))
         for k in range(n):
             for i, name in enumerate(TOPICS):
-                w.write_message(name, make(name, k), log_time(i, k))
+                w.write(name, serialize(make(name, k)), log_time(i, k))
     return run_dir
 
 
@@ -206,7 +206,7 @@ def test_rosbags_reads_everything(bag, path):
 
 
 def test_our_reader_decodes_to_ros_messages(bag):
-    reader = BagReader(bag)
+    reader = BagReader(bag, installed=ROS_TYPES)
     assert {t.name: (t.type, t.count) for t in reader.topics.values()} == {
         k: (v, N) for k, v in TOPICS.items()}
     counts = dict.fromkeys(TOPICS, 0)
@@ -291,17 +291,17 @@ def test_crash_leaves_consistent_bag(tmp_path):
     w = BagWriter(tmp_path / "crash", chunk_size=1 << 20, flush_period=1e3)
     w.add_topic("/joint_states", TOPICS["/joint_states"])
     for k in range(40):
-        w.write_message("/joint_states", make("/joint_states", k), log_time(0, k))
+        w.write("/joint_states", serialize(make("/joint_states", k)), log_time(0, k))
     w.flush()
     for k in range(40, 60):  # still in the open chunk when the process "dies"
-        w.write_message("/joint_states", make("/joint_states", k), log_time(0, k))
+        w.write("/joint_states", serialize(make("/joint_states", k)), log_time(0, k))
     snapshot = tmp_path / "snapshot"
     shutil.copytree(tmp_path / "crash", snapshot)
     (snapshot / "snapshot_0.mcap").write_bytes((snapshot / "crash_0.mcap").read_bytes())
     w.close()
     meta = yaml.safe_load((snapshot / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] == 40
-    reader = BagReader(snapshot / "crash_0.mcap")
+    reader = BagReader(snapshot / "crash_0.mcap", installed=ROS_TYPES)
     got = [m.msg for m in reader.messages()]
     assert got == [make("/joint_states", k) for k in range(40)]
     assert not reader.report.complete
@@ -313,7 +313,7 @@ def test_flush_period_writes_chunks(tmp_path):
     import time
 
     for k in range(5):
-        w.write_message("/clock", make("/clock", k), log_time(0, k))
+        w.write("/clock", serialize(make("/clock", k)), log_time(0, k))
         time.sleep(0.015)
     size_open = (tmp_path / "periodic" / "periodic_0.mcap").stat().st_size
     w.close()
@@ -385,7 +385,7 @@ def test_reads_a_bag_written_by_another_writer(tmp_path, version):
                      effort=np.array([]))
             w.write(conn, T0 + k, TYPESTORE.serialize_cdr(msg, conn.msgtype))
     for src in (path, next(path.glob("*.mcap"))):
-        reader = BagReader(src)
+        reader = BagReader(src, installed=ROS_TYPES)
         assert reader.topics["/joint_states"].type == "sensor_msgs/msg/JointState"
         got = [(m.log_time, m.msg.position[0], m.msg.header.stamp.sec) for m in reader.messages()]
         assert got == [(T0 + k, 0.5 * k, k) for k in range(25)]
@@ -399,14 +399,14 @@ def test_corrupt_chunk_stops_the_read_with_a_reason(tmp_path):
     with BagWriter(run_dir, chunk_size=4096) as w:
         w.add_topic("/joint_states", TOPICS["/joint_states"])
         for k in range(N):
-            w.write_message("/joint_states", make("/joint_states", k), log_time(0, k))
+            w.write("/joint_states", serialize(make("/joint_states", k)), log_time(0, k))
     path = run_dir / "corrupt_0.mcap"
     ends = _chunk_ends(path)
     data = bytearray(path.read_bytes())
     middle = (ends[2][0] + ends[3][0]) // 2  # inside the 4th chunk's record
     data[middle] ^= 0xFF
     path.write_bytes(bytes(data))
-    reader = BagReader(run_dir)
+    reader = BagReader(run_dir, installed=ROS_TYPES)
     got = [m.msg for m in reader.messages()]
     assert got == [make("/joint_states", k) for k in range(ends[2][1])]
     assert not reader.report.complete and reader.report.error
@@ -421,7 +421,7 @@ def test_split_bag_is_read_file_after_file(tmp_path):
         with BagWriter(d) as w:
             w.add_topic("/joint_states", TOPICS["/joint_states"])
             for k in ks:
-                w.write_message("/joint_states", make("/joint_states", k), log_time(0, k))
+                w.write("/joint_states", serialize(make("/joint_states", k)), log_time(0, k))
         parts.append(d / f"part{i}_0.mcap")
     bag = tmp_path / "split"
     bag.mkdir()
@@ -432,7 +432,7 @@ def test_split_bag_is_read_file_after_file(tmp_path):
     (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
     for i, p in enumerate(parts):
         shutil.copy(p, bag / f"split_{i}.mcap")
-    reader = BagReader(bag)
+    reader = BagReader(bag, installed=ROS_TYPES)
     assert [m.msg for m in reader.messages()] == [make("/joint_states", k) for k in range(90)]
     assert reader.report.complete and reader.report.messages == 90
     assert sum(1 for _ in reader.iter_raw()) == 90 and reader.report.complete

@@ -136,7 +136,7 @@ def test_signal_closes_a_complete_bag(procs, ros_env, tmp_path, sig):
     assert counts["/joint_states"] >= 150
 
     # the bytes in the bag are the bytes on the wire, and equal our exact serializer's
-    from fblin_ros.bag.cdr import serialize
+    from fblin_ros.ros.bag_io import serialize
 
     reader = BagReader(bag_dir)
     times = []

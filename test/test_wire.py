@@ -18,7 +18,7 @@ PANDA = [f"panda_joint{i}" for i in range(1, 8)]
 def _exact(msg):
     from rclpy.serialization import serialize_message
 
-    from fblin_ros.bag.cdr import exact_cdr
+    from fblin_ros.ros.bag_io import exact_cdr
 
     return exact_cdr(serialize_message(msg), type(msg))
 

@@ -2,18 +2,20 @@
 
 Two paths, chosen per topic:
 
-* **installed** — the generated Python class of the type is importable (the package is installed
-  or sourced) and, when the bag records a type hash, its installed hash is the same:
-  ``rclpy.serialization.deserialize_message`` gives the ROS message object, exactly as a
+* **installed** — the caller hands over the ROS install's types (:class:`InstalledTypes`:
+  :data:`fblin_ros.ros.bag_io.ROS_TYPES`), the generated Python class of the type is importable
+  (the package is installed or sourced) and, when the bag records a type hash, its installed hash
+  is the same: rclpy's ``deserialize_message`` gives the ROS message object, exactly as a
   subscriber would.
-* **schema** — otherwise (a package not installed here, no rclpy at all, or a type whose
+* **schema** — otherwise (no ROS types handed over, a package not installed here, or a type whose
   definition changed since the recording): the ``ros2msg`` schema the MCAP channel carries (the
   type's ``.msg`` text with every dependency appended) is parsed by mcap-ros2-support's decoder
   (``mcap_ros2``), which returns plain objects with the same field names (numeric arrays as lists,
   ``uint8[]`` as bytes).
 
 A schema that is missing or does not parse is a :class:`~fblin_ros.bag.records.BagError` naming
-the topic, never an empty read. ROS-free: rclpy is imported only when it is installed.
+the topic, never an empty read. ROS-free: what needs rclpy comes in as an
+:class:`InstalledTypes`.
 """
 from __future__ import annotations
 
@@ -41,15 +43,15 @@ class Schema:
     data: bytes
 
 
-@lru_cache(maxsize=None)
-def installed_class(msg_type: str):
-    """The generated Python class of ``msg_type``, or None when it cannot be imported here."""
-    try:
-        import rclpy.serialization  # noqa: F401  (the installed path needs it)
+@dataclass(frozen=True)
+class InstalledTypes:
+    """The message types of a ROS install, as the installed path needs them:
+    ``message_class(msg_type)`` → the generated class, or None when it cannot be imported here;
+    ``deserialize(data, cls)`` → the ``cls`` object of the CDR bytes (rclpy's typesupport).
+    :data:`fblin_ros.ros.bag_io.ROS_TYPES` is the one of this machine."""
 
-        return msgdefs.message_class(msgdefs.normalize_type(msg_type))
-    except (ImportError, msgdefs.MessageDefinitionError):
-        return None
+    message_class: Callable[[str], Any]
+    deserialize: Callable[[bytes, Any], Any]
 
 
 @lru_cache(maxsize=None)
@@ -93,27 +95,34 @@ class TopicDecoder:
     decode: Callable[[bytes], Any]
 
 
+def _installed(topic: str, msg_type: str, cls, deserialize: Callable[[bytes, Any], Any]
+               ) -> TopicDecoder:
+    return TopicDecoder(topic, msg_type, INSTALLED, "", lambda data: deserialize(data, cls))
+
+
 def topic_decoder(topic: str, msg_type: str, schema: Schema | None, type_hash: str = "",
-                  prefer: str = "auto") -> TopicDecoder:
-    """The decoder of one topic (``prefer``: ``auto`` = the installed class when importable and
-    of the recorded type hash, else the schema; ``installed`` = the installed class whatever the
-    hash, a :class:`BagError` when it cannot be imported; ``schema`` = always the bag's
-    schema)."""
+                  prefer: str = "auto", installed: InstalledTypes | None = None) -> TopicDecoder:
+    """The decoder of one topic (``prefer``: ``auto`` = the class of ``installed`` when it has one
+    of the recorded type hash, else the schema; ``installed`` = the class of ``installed``
+    whatever the hash, a :class:`BagError` when there is none; ``schema`` = always the bag's
+    schema). ``installed`` None (no ROS install handed over) leaves only the schema."""
     if prefer not in DECODERS:
         raise ValueError(f"decoder must be one of {', '.join(DECODERS)}, got {prefer!r}")
+    cls = None if installed is None else installed.message_class(msg_type)
     if prefer == INSTALLED:
-        cls = installed_class(msg_type)
+        if installed is None:
+            raise BagError(f"topic {topic}: ROS message objects of {msg_type} need the ROS "
+                           "install's types: BagReader(path, installed=fblin_ros.ros.bag_io."
+                           "ROS_TYPES)")
         if cls is None:
             raise BagError(f"topic {topic}: no installed Python class of {msg_type} (needed to "
                            "hand its messages to a node); install or source the package")
-        from rclpy.serialization import deserialize_message
-
-        return TopicDecoder(topic, msg_type, INSTALLED, "",
-                            lambda data, cls=cls: deserialize_message(data, cls))
+        return _installed(topic, msg_type, cls, installed.deserialize)
     reason = "asked for"
     if prefer == "auto":
-        cls = installed_class(msg_type)
-        if cls is None:
+        if installed is None:
+            reason = "no ROS install handed over"
+        elif cls is None:
             reason = "type not installed"
         else:
             installed_hash = msgdefs.type_hash(msgdefs.normalize_type(msg_type))
@@ -121,8 +130,5 @@ def topic_decoder(topic: str, msg_type: str, schema: Schema | None, type_hash: s
                 reason = (f"the installed {msg_type} has another type hash "
                           f"({installed_hash[:18]}…) than the recorded one ({type_hash[:18]}…)")
             else:
-                from rclpy.serialization import deserialize_message
-
-                return TopicDecoder(topic, msg_type, INSTALLED, "",
-                                    lambda data, cls=cls: deserialize_message(data, cls))
+                return _installed(topic, msg_type, cls, installed.deserialize)
     return TopicDecoder(topic, msg_type, SCHEMA, reason, schema_decoder(topic, msg_type, schema))

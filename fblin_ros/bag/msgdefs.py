@@ -12,7 +12,7 @@ ROS wheels), else from the location of the ``<pkg>`` Python package. No rclpy im
 """
 from __future__ import annotations
 
-import importlib
+import importlib.util
 import json
 import os
 import re
@@ -164,19 +164,6 @@ def type_hash(msg_type: str) -> str:
         if entry.get("type_name") == root:
             return str(entry.get("hash_string", ""))
     return ""
-
-
-@lru_cache(maxsize=None)
-def message_class(msg_type: str):
-    """The generated Python class of ``msg_type`` (needs the rosidl Python packages)."""
-    package, _, name = normalize_type(msg_type).split("/")
-    try:
-        module = importlib.import_module(f"{package}.msg")
-        return getattr(module, name)
-    except (ImportError, AttributeError) as exc:
-        raise MessageDefinitionError(
-            f"cannot import the Python class of {msg_type} ({exc}); install or source the "
-            f"package {package}") from None
 
 
 def type_name_of(msg) -> str:

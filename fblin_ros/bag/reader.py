@@ -20,11 +20,11 @@ objects (optionally decoded); :meth:`BagReader.iter_raw` is the fast path for wh
 :meth:`BagReader.scan` the fastest: only the messages of the topics asked for, and the receive
 times of every topic handed over a chunk at a time.
 
-Decoding (:mod:`fblin_ros.bag.decode`) uses the installed Python class of a type when it can be
-imported (``rclpy.serialization.deserialize_message``: the typesupport that put the bytes on the
-wire) and otherwise the bag's own ``ros2msg`` schema (mcap-ros2-support's decoder), so a bag of
-types not installed here decodes fully. A schema that is missing or unparsable is an error
-naming the topic.
+Decoding (:mod:`fblin_ros.bag.decode`) uses the installed Python class of a type when the caller
+hands over the ROS install's types (``BagReader(path, installed=fblin_ros.ros.bag_io.ROS_TYPES)``:
+rclpy's typesupport, which put the bytes on the wire) and the class can be imported, and otherwise
+the bag's own ``ros2msg`` schema (mcap-ros2-support's decoder), so a bag of types not installed
+here decodes fully. A schema that is missing or unparsable is an error naming the topic.
 
 Only ``cdr`` is read. A topic in another serialization format (metadata.yaml's
 ``serialization_format`` or the channel's ``message_encoding``) is an error when nothing else was
@@ -195,14 +195,18 @@ def _decode_qos(value: Any) -> list[dict[str, Any]]:
 
 
 class BagReader:
-    """A bag opened for streaming. ``BagReader(path)`` with a run directory or an ``.mcap``.
+    """A bag opened for streaming. ``BagReader(path)`` with a run directory or an ``.mcap``;
+    ``installed`` the ROS install's types (:data:`fblin_ros.ros.bag_io.ROS_TYPES`) for ROS message
+    objects, else messages are decoded from the bag's own schemas.
 
     :attr:`topics` lists what metadata.yaml (or, for a bare file, the MCAP summary) declares; for
     a bare file cut off before its summary, topics appear as channels are met while streaming.
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike, *,
+                 installed: decoding.InstalledTypes | None = None) -> None:
         self.path = Path(path)
+        self.installed = installed
         self.mcap_paths, self._meta = find_mcap(self.path)
         self.mcap_path = self.mcap_paths[0]
         self.file_size = sum(p.stat().st_size for p in self.mcap_paths)
@@ -304,10 +308,11 @@ class BagReader:
         """Yield the messages of ``topics`` (all when None) with ``start_ns <= log_time < stop_ns``.
 
         With ``decode`` each :class:`BagMessage` carries ``msg``, the decoded object: the
-        installed ROS class when importable, else built from the bag's schema (``decoder="schema"``
-        always uses the schema; :attr:`decoders` says which path each topic took). A truncated or
-        corrupt file ends the iteration at the last complete chunk; the outcome is in
-        :attr:`report` once the iterator is exhausted (or closed).
+        installed ROS class when the reader has ``installed`` types and the class is importable,
+        else built from the bag's schema (``decoder="schema"`` always uses the schema;
+        :attr:`decoders` says which path each topic took). A truncated or corrupt file ends the
+        iteration at the last complete chunk; the outcome is in :attr:`report` once the iterator
+        is exhausted (or closed).
 
         Raises :class:`BagError` for a topic whose schema is missing or unparsable (decoding a
         type not installed) or whose message does not decode, and when every topic asked for is
@@ -368,7 +373,8 @@ class BagReader:
     def _decoder(self, chans: _Channels, cid: int, prefer: str) -> Callable[[bytes], Any]:
         topic, msg_type = chans.channels[cid]
         schema, type_hash = chans.meta[cid]
-        found = decoding.topic_decoder(topic, msg_type, schema, type_hash, prefer)
+        found = decoding.topic_decoder(topic, msg_type, schema, type_hash, prefer,
+                                       self.installed)
         self.decoders[topic] = found
         return found.decode
 

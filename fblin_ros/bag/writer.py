@@ -16,7 +16,8 @@ chunk is flushed, with the counts of the messages flushed so far; chunks are flu
 at least every ``flush_period`` seconds. A recorder killed mid-run therefore leaves a bag whose
 metadata matches its complete chunks, readable with :mod:`fblin_ros.bag.reader` up to the last one.
 
-ROS-free: serialized CDR bytes come in; only :meth:`BagWriter.write_message` imports rclpy.
+ROS-free: serialized CDR bytes come in (a ROS message object's from
+:func:`fblin_ros.ros.bag_io.serialize`).
 """
 from __future__ import annotations
 
@@ -276,14 +277,6 @@ class BagWriter:
         now = time.monotonic()
         if now - self._last_flush >= self.flush_period:
             self.flush()
-
-    def write_message(self, topic: str, ros_msg: Any, t_ns: int,
-                      publish_time_ns: int | None = None) -> None:
-        """Serialize a ROS message object (rclpy, trimmed to the wire bytes: :mod:`.cdr`) and
-        :meth:`write` it."""
-        from fblin_ros.bag.cdr import serialize
-
-        self.write(topic, serialize(ros_msg), t_ns, publish_time_ns)
 
     def flush(self) -> None:
         """Write the open chunk (if it holds messages) and refresh metadata.yaml."""

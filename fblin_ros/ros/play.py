@@ -20,8 +20,8 @@ import time
 from collections.abc import Collection
 from pathlib import Path
 
-from fblin_ros.bag.decode import installed_class
 from fblin_ros.bag.reader import BagReader
+from fblin_ros.ros.bag_io import ROS_TYPES, installed_class
 from fblin_ros.topics import CLOCK
 
 
@@ -50,7 +50,7 @@ def make_player(bag: str | Path, *, rate: float = 1.0, topics: Collection[str] |
         raise ValueError(f"clock rate must be > 0 Hz, got {clock_rate}")
     if wait_for_subscribers < 0:
         raise ValueError(f"wait_for_subscribers must be >= 0, got {wait_for_subscribers}")
-    reader = BagReader(bag)
+    reader = BagReader(bag, installed=ROS_TYPES)
     chosen = dict(reader.topics)
     if topics:
         unknown = [t for t in topics if t not in chosen]

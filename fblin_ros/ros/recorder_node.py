@@ -58,6 +58,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from fblin_ros.bag import msgdefs
 from fblin_ros.bag.writer import BagWriter, qos_profile
 from fblin_ros.params.spec import Param
+from fblin_ros.ros.bag_io import message_class
 from fblin_ros.ros.params import Parameters
 from fblin_ros import topics
 from fblin_ros.ros.runner import run
@@ -122,7 +123,7 @@ class _Recorded:
                                       else ReliabilityPolicy.BEST_EFFORT),
                          durability=(DurabilityPolicy.TRANSIENT_LOCAL if self.durable
                                      else DurabilityPolicy.VOLATILE))
-        cls = msgdefs.message_class(self.msg_type)
+        cls = message_class(self.msg_type)
         self.subscription = node.create_subscription(cls, self.topic, self.on_message, qos,
                                                      raw=True)
 
@@ -221,7 +222,7 @@ class RecorderNode(Node):
         self._matched_at: float | None = None
         for topic in self.wanted:
             if topic in types:
-                msgdefs.message_class(types[topic])  # fail now for an uninstalled type
+                message_class(types[topic])  # fail now for an uninstalled type
         bag_dir = p["bag_dir"] or default_bag_dir()
         custom = {}
         for entry in p.get("custom_data", []):
@@ -299,7 +300,7 @@ class RecorderNode(Node):
                 else:
                     continue
                 try:
-                    msgdefs.message_class(msg_type)
+                    message_class(msg_type)
                 except msgdefs.MessageDefinitionError as exc:
                     self.get_logger().error(f"cannot record {topic}: {exc}")
                     self.wanted.remove(topic)

@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from fblin_ros.bag.reader import BagReader
+from fblin_ros.ros.bag_io import ROS_TYPES, serialize
 from fblin_ros.params import CONTROLLERS
 from fblin_ros import topics
 
@@ -249,7 +250,7 @@ def replay(bag: str | Path, params_file: str | Path, *, node: str | None = None,
     """Feed the bag's states through the controller of ``params_file``; compare its outputs."""
     from rclpy.publisher import Publisher
 
-    reader = BagReader(bag)
+    reader = BagReader(bag, installed=ROS_TYPES)
     with offline_node(params_file, node) as (section, ctl_node):
         return _replay(reader, bag, section, ctl_node, tolerance, limit, Publisher)
 
@@ -350,11 +351,10 @@ def synthesize_telemetry(bag: str | Path, params_file: str | Path, out_dir: str 
     """
     from rclpy.publisher import Publisher
 
-    from fblin_ros.bag.cdr import serialize
     from fblin_ros.bag.msgdefs import type_name_of
     from fblin_ros.bag.writer import BagWriter
 
-    reader = BagReader(bag)
+    reader = BagReader(bag, installed=ROS_TYPES)
     with offline_node(params_file, node) as (_section, ctl_node):
         out: list[tuple[str, bytes]] = []
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from fblin_ros.bag.contracts import leaf
 from fblin_ros.bag.reader import BagReader
+from fblin_ros.ros.bag_io import ROS_TYPES
 from fblin_ros.topics import ERROR, JOINT_STATE_TYPE
 
 
@@ -20,7 +21,7 @@ def error_topics(reader: BagReader) -> list[str]:
 def tracking_summary(bag: str | Path) -> dict:
     """Per-joint RMS, max and final position error [rad] and peak |u| [N·m] from the
     ``<controller>/error`` topic (JointState: position = e, effort = u) of a manipulator bag."""
-    reader = BagReader(bag)
+    reader = BagReader(bag, installed=ROS_TYPES)
     topics = error_topics(reader)
     if not topics:
         raise ValueError(f"{bag}: no <controller>/error JointState topic to summarise")
