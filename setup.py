@@ -54,6 +54,9 @@ setup(
             "rosbags==0.11.9",
             "colcon-common-extensions==0.3.0",
             "jsonschema==4.26.0",
+            # test_layers: the .importlinter contracts, and their import graph (grimp) for cycles
+            "import-linter==2.16",
+            "grimp>=3.19",
             "wheel",  # test_packaging builds the wheel with no compiler on PATH
             # the quadrotor's independent simulator and SE(3) baseline (pulls in pandas,
             # gymnasium, cvxopt: ~95 MB)
