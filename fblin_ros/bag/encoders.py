@@ -1,5 +1,5 @@
 """CDR encoders for the contract types without rclpy: the exact bytes ``rclpy`` serialization plus
-:func:`fblin_ros.bag.cdr.exact_cdr` produce (little-endian, classic CDR), for synthetic bags
+:func:`fblin_ros.ros.bag_io.exact_cdr` produce (little-endian, classic CDR), for synthetic bags
 (:mod:`fblin_ros.bag.runbag`), tests and benchmarks. Times are [ns]."""
 from __future__ import annotations
 
