@@ -88,47 +88,27 @@ def computed_torque(model, q: np.ndarray, qd: np.ndarray, ref: np.ndarray,
 def computed_torque_x(model, x: np.ndarray, ref: np.ndarray, gains: ChainGains,
                       wrap: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`computed_torque` of the state ``x = (q, q̇)`` as one array (what a controller
-    holds): the same numbers, one concatenation fewer. Array operations are kept to four besides
-    the RNEA — on 7 joints numpy's per-call cost, not the arithmetic, is what the law costs."""
-    n = x.size // 2
-    q, qd = x[:n], x[n:]
-    D = getattr(model, "viscous_damping", None)
-    if D is None:  # the model adds its own dissipation, if any, in inverse_dynamics
-        z = x - ref[:2].reshape(-1)  # (e, ė): rows 0 and 1 of ref are contiguous
-        if wrap is not None:
-            z[wrap] = wrap_to_pi(z[wrap])
-        w = gains.kpd * z  # (k_p e, k_d ė)
-        v = ref[2] - w[:n]  # (10)
-        v -= w[n:]
-        return model.inverse_dynamics(q, qd, v), z  # (7)
-    # (7) plus D q̇: one multiply gives k_p e, k_d ė and D q̇ together
-    y = np.concatenate([q, qd, qd])
-    z = y[:2 * n]
-    z -= ref[:2].reshape(-1)  # (e, ė)
+    holds): the error ``z = (e, ė)``, then :func:`computed_torque_error`."""
+    z = x - ref[:2].ravel()  # (e, ė): rows 0 and 1 of ref are contiguous
     if wrap is not None:
         z[wrap] = wrap_to_pi(z[wrap])
-    w = gains.stacked(D) * y
-    v = ref[2] - w[:n]  # (10)
-    v -= w[n:2 * n]
-    u = model.rigid_inverse_dynamics(q, qd, v)
-    u += w[2 * n:]  # + D q̇
-    return u, z
+    return computed_torque_error(model, x, z, ref, gains), z
 
 
 def computed_torque_error(model, x: np.ndarray, z: np.ndarray, ref: np.ndarray,
                           gains: ChainGains) -> np.ndarray:
-    """:func:`computed_torque_x`'s ``u`` when the error ``z = (e, ė)`` at ``x`` is already known
-    (the predictive hold's flow gives it): (10) on ``z``, then (7) at ``x``."""
+    """The torque (7) at ``x = (q, q̇)`` for the error ``z = (e, ė)`` [N·m]: ``v`` by (10) as
+    one product ``q̈_d − [k_p, k_d] z``, then one RNEA pass (plus the model's ``D q̇`` where it
+    holds one). On 7 joints numpy's per-call cost, not the arithmetic, is what the law costs:
+    three array operations besides the RNEA."""
     n = z.size // 2
-    q, qd = x[:n], x[n:]
-    w = gains.kpd * z  # (k_p e, k_d ė)
-    v = ref[2] - w[:n]  # (10)
-    v -= w[n:]
+    v = ref[2] - np.dot(gains.feedback_matrix, z)  # (10)
     D = getattr(model, "viscous_damping", None)
-    if D is None:
-        return model.inverse_dynamics(q, qd, v)  # (7)
-    u = model.rigid_inverse_dynamics(q, qd, v)
-    u += D * qd  # + D q̇
+    if D is None:  # the model adds its own dissipation, if any, in inverse_dynamics
+        return model.inverse_dynamics(x[:n], x[n:], v)  # (7)
+    qd = x[n:]
+    u = model.rigid_inverse_dynamics(x[:n], qd, v)  # (7) ...
+    u += D * qd  # ... plus D q̇
     return u
 
 
@@ -267,10 +247,9 @@ class ComputedTorqueController(Controller):
         if flow is None:
             return None
         z, ref = flow
-        x_h = z + ref[:2].reshape(-1)
-        u = computed_torque_error(self.model, x_h, z, ref, self.gains)
-        u, status = self._saturate(u)
-        return x_h, Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
+        x_h = z + ref[:2].ravel()
+        u, status = self._saturate(computed_torque_error(self.model, x_h, z, ref, self.gains))
+        return x_h, Evaluation(u, _EMPTY, z, ref, status)
 
     def _flow_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """``(e^{A h}, ∫₀ʰ e^{A s} ds)`` of the designed ``A``; cached per gains object and
@@ -380,7 +359,7 @@ class ComputedTorqueController(Controller):
         u, status = self._saturate(u)
         if clipped is not None:
             status = {**status, "reference_clipped": True, "clipped_joints": clipped}
-        return Evaluation(u=u, xi_dot=_EMPTY, error=z, reference=ref, status=status)
+        return Evaluation(u, _EMPTY, z, ref, status)
 
 
 def joint_wrap(model, wrap=None) -> np.ndarray:

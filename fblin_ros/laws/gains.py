@@ -104,15 +104,16 @@ class ChainGains:
         For computed torque (γ = 2) column 0 is ``k_p`` [1/s²] and column 1 is ``k_d`` [1/s].
     kp, kd : ndarray, shape (p,)
         For γ = 2 only: ``k[:, 0]`` and ``k[:, 1]`` as contiguous vectors (``None`` otherwise).
-    kpd : ndarray, shape (2p,)
-        For γ = 2 only: ``(k_p, k_d)`` in one read-only vector.
+    feedback_matrix : ndarray, shape (p, γ p)
+        ``K = [diag(k[:, 0]), …, diag(k[:, γ−1])]``, read-only: ``v = y_d^(γ) − K z`` for the
+        error ``z = (e, ė, …, e^(γ−1))`` stacked derivative-major (one product per cycle).
     """
 
     k: np.ndarray
     names: tuple[str, ...] = field(default=())
     kp: np.ndarray = field(init=False, repr=False, compare=False, default=None)
     kd: np.ndarray = field(init=False, repr=False, compare=False, default=None)
-    kpd: np.ndarray = field(init=False, repr=False, compare=False, default=None)
+    feedback_matrix: np.ndarray = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         k = np.atleast_2d(_as_float_array(self.k, "gains"))
@@ -122,9 +123,9 @@ class ChainGains:
         if k.shape[1] == 2:
             object.__setattr__(self, "kp", np.ascontiguousarray(k[:, 0]))
             object.__setattr__(self, "kd", np.ascontiguousarray(k[:, 1]))
-            kpd = np.concatenate([self.kp, self.kd])  # (k_p, k_d): one multiply by (e, ė)
-            kpd.setflags(write=False)
-            object.__setattr__(self, "kpd", kpd)
+        K = np.hstack([np.diag(col) for col in k.T])
+        K.setflags(write=False)
+        object.__setattr__(self, "feedback_matrix", K)
         for i, row in enumerate(k):
             ok, reason = routh_hurwitz(row)
             label = self.names[i] if i < len(self.names) else f"output {i}"
@@ -168,19 +169,6 @@ class ChainGains:
 
     def eigenvalues(self) -> np.ndarray:
         return np.linalg.eigvals(self.closed_loop_matrix())
-
-    def stacked(self, extra: np.ndarray | None = None) -> np.ndarray:
-        """``(k_p, k_d)`` — and ``extra`` after them — as one read-only vector, so that a law
-        multiplies ``(e, ė[, q̇])`` by it in one operation (γ = 2 only). Cached: ``extra`` must be
-        an array that does not change (a model's read-only damping)."""
-        cache = self.__dict__.get("_stacked")
-        if cache is not None and cache[0] is extra:
-            return cache[1]
-        parts = [self.kp, self.kd] + ([] if extra is None else [np.asarray(extra, float)])
-        out = np.concatenate(parts)
-        out.setflags(write=False)
-        object.__setattr__(self, "_stacked", (extra, out))
-        return out
 
     def feedback(self, errors: np.ndarray) -> np.ndarray:
         """``Σ_j k_j ⊙ e^(j)`` for ``errors`` of shape ``(γ, p)`` (row j is the j-th derivative)."""
