@@ -27,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fblin_ros.plants.thrust_vectored import (ThrustVectoredParams, check_hover, check_scalars,
-                                              clip_thrust_and_torques, finite_odometry,
-                                              thrust_and_torques_saturated)
+from fblin_ros.plants.thrust_vectored import (OdometryFields, ThrustVectoredParams, check_hover,
+                                              check_scalars, clip_thrust_and_torques,
+                                              finite_odometry, thrust_and_torques_saturated)
 
 #: Index of each state component in ``x`` (the lecture's ordering).
 Y, Z, ROLL, VY, VZ, ROLL_RATE = range(6)
@@ -129,10 +129,7 @@ class PlanarUAV:
 
 # -- Odometry (REP-105) <-> state, as plain arrays --------------------------------------------------
 
-def state_to_odometry(x: np.ndarray) -> tuple[tuple[float, float, float],
-                                               tuple[float, float, float, float],
-                                               tuple[float, float, float],
-                                               tuple[float, float, float]]:
+def state_to_odometry(x: np.ndarray) -> OdometryFields:
     """Odometry fields of the state ``x`` (module docstring).
 
     Returns

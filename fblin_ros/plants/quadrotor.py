@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fblin_ros.plants.thrust_vectored import (ThrustVectoredParams, check_hover, check_scalars,
-                                              clip_thrust_and_torques, finite_odometry,
-                                              thrust_and_torques_saturated)
+from fblin_ros.plants.thrust_vectored import (OdometryFields, ThrustVectoredParams, check_hover,
+                                              check_scalars, clip_thrust_and_torques,
+                                              finite_odometry, thrust_and_torques_saturated)
 
 #: index slices of the state (module docstring)
 POS, VEL, QUAT, RATE = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
@@ -255,10 +255,7 @@ class Quadrotor:
 
 # -- Odometry (REP-105) <-> state, as plain arrays --------------------------------------------------
 
-def state_to_odometry(x: np.ndarray) -> tuple[tuple[float, float, float],
-                                               tuple[float, float, float, float],
-                                               tuple[float, float, float],
-                                               tuple[float, float, float]]:
+def state_to_odometry(x: np.ndarray) -> OdometryFields:
     """Odometry fields of the state ``x`` (its first 13 entries).
 
     Returns

@@ -14,6 +14,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
+#: REP-105 odometry as plain tuples ``(position, orientation, linear, angular)``: ``(x, y, z)``
+#: [m] in ``odom``, the quaternion ``(x, y, z, w)``, the twist ``(x, y, z)`` [m/s] and
+#: ``(x, y, z)`` [rad/s] in ``base_link``
+OdometryFields = tuple[tuple[float, float, float], tuple[float, float, float, float],
+                       tuple[float, float, float], tuple[float, float, float]]
+
 
 class ThrustVectoredParams:
     """The mixin of a vehicle's frozen parameter dataclass with ``m`` [kg] and ``g`` [m/s²]."""

@@ -28,23 +28,16 @@ reference and vehicle sets are shared with ``planar_uav_sim``).
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
 
-from fblin_ros.bag.encoders import stamped_six_template
 from fblin_ros.params.planar_uav import (PLANAR_UAV_CONTROLLER_PARAMS, planar_uav_from_params,
                                          planar_uav_gains_from)
 from fblin_ros.plants.planar_uav import odometry_to_state, state_to_odometry
 from fblin_ros.references.minsnap import minimum_snap_through
-from fblin_ros import topics
-from fblin_ros.ros.controller_node import ControllerNode
-from fblin_ros.ros.conversions import (StateError, odometry_state_cdr, sec_to_stamp, stamp_msg,
-                                       stamp_pair, stamp_to_sec)
-from fblin_ros.ros.diagnostics import WARN
-from fblin_ros.ros.qos import CONTROL_QOS
+from fblin_ros.ros.odometry_node import odometry_of, read_odometry_with
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.telemetry import NEVER, Telemetry
-
+from fblin_ros.ros.thrust_vectored import ThrustVectoredNode, path_stamps
 
 
 def planar_uav_telemetry(node=None) -> Telemetry:
@@ -59,30 +52,12 @@ def planar_uav_telemetry(node=None) -> Telemetry:
 def odometry_message(t: float, x: np.ndarray, odom_frame: str = "odom",
                      base_frame: str = "base_link", msg: Odometry | None = None) -> Odometry:
     """The planar state ``x`` as REP-105 Odometry stamped ``t`` [s]."""
-    msg = msg or Odometry()
-    msg.header.stamp = sec_to_stamp(t)
-    msg.header.frame_id = odom_frame
-    msg.child_frame_id = base_frame
-    (px, py, pz), (qx, qy, qz, qw), (vx, vy, vz), (wx, wy, wz) = state_to_odometry(x)
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    p.x, p.y, p.z = px, py, pz
-    q.x, q.y, q.z, q.w = qx, qy, qz, qw
-    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    lin.x, lin.y, lin.z = vx, vy, vz
-    ang.x, ang.y, ang.z = wx, wy, wz
-    return msg
+    return odometry_of(t, state_to_odometry(x), odom_frame, base_frame, msg)
 
 
 def read_odometry(msg: Odometry) -> tuple[float, np.ndarray]:
     """``(t [s], x)`` of an Odometry message; ``StateError`` for NaN/inf or a zero quaternion."""
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    try:
-        x = odometry_to_state((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), (lin.x, lin.y, lin.z),
-                              (ang.x, ang.y, ang.z))
-    except ValueError as exc:
-        raise StateError(str(exc)) from None
-    return stamp_to_sec(msg.header.stamp), x
+    return read_odometry_with(msg, odometry_to_state)
 
 
 def path_points(msg: Path) -> tuple[np.ndarray, np.ndarray | None]:
@@ -92,93 +67,27 @@ def path_points(msg: Path) -> tuple[np.ndarray, np.ndarray | None]:
     pts = np.array([(ps.pose.position.y, ps.pose.position.z) for ps in msg.poses], dtype=float)
     if not np.all(np.isfinite(pts)):
         raise ValueError("the Path has NaN or inf positions")
-    stamps = np.array([stamp_to_sec(ps.header.stamp) for ps in msg.poses])
-    return pts, (stamps if np.all(stamps > 0) else None)
+    return pts, path_stamps(msg)
 
 
-class PlanarUAVNode(ControllerNode):
+class PlanarUAVNode(ThrustVectoredNode):
     """Planar-UAV controller node (see the module docstring for topics and parameters)."""
 
-    def __init__(self, **node_kwargs) -> None:
-        super().__init__("planar_uav_controller", Odometry, topics.ODOM,
-                         extra_params=PLANAR_UAV_CONTROLLER_PARAMS, **node_kwargs)
-        p = self.params
-        self.controller = planar_uav_from_params(p.values)  # refuses an infeasible reference
-        report = self.controller.reference_report
-        if not report.ok:
-            self.get_logger().warning(f"reference needs more than the vehicle has, flying it "
-                                      f"saturated: {report.reason}")
-        self.cmd_pub = self.create_publisher(WrenchStamped, topics.CMD_WRENCH, CONTROL_QOS)
-        self.path_sub = self.create_subscription(Path, topics.WAYPOINTS, self._on_path, 10)
-        self.telemetry = planar_uav_telemetry(node=self)
-        self._cmd = WrenchStamped()
-        self._cmd.header.frame_id = p["base_frame"]
-        # message_io cdr: the command's bytes from a template (rclpy's, tested equal)
-        self._cmd_cdr = stamped_six_template(p["base_frame"]) if self.cdr_io else None
-        self._stamp = None
-        self.get_logger().info(
-            f"planar UAV DFL: {p['reference.type']} reference, thrust {report.thrust_range[0]:.3g}"
-            f"..{report.thrust_range[1]:.3g} N needed; closed-loop eigenvalues "
-            f"{np.round(np.unique(self.controller.gains.eigenvalues()), 4).tolist()}")
+    vehicle = "planar UAV"
+    odometry_to_state = staticmethod(odometry_to_state)
 
-    # -- parameters ---------------------------------------------------------------------------
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__("planar_uav_controller", PLANAR_UAV_CONTROLLER_PARAMS,
+                         planar_uav_from_params, planar_uav_telemetry, **node_kwargs)
+
     def gains_from(self, values: dict):
         return planar_uav_gains_from(values)
 
-    # -- adapter ------------------------------------------------------------------------------
-    def parse_state(self, msg: Odometry):
-        t, x = read_odometry(msg)
-        self._stamp = msg.header.stamp
-        return t, x
-
-    def parse_state_cdr(self, buf: bytes):
-        t, x, stamp = odometry_state_cdr(buf, odometry_to_state)
-        self._stamp = stamp  # the command carries it
-        return t, x, stamp
-
-    def publish_command(self, u: np.ndarray, stamp=None) -> None:
-        if stamp is None:
-            stamp = self._stamp
-        tpl = self._cmd_cdr
-        if tpl is not None:
-            self.cmd_pub.publish(tpl.fill(stamp_pair(stamp) if stamp is not None else (0, 0),
-                                          (0.0, 0.0, float(u[0]), float(u[1]), 0.0, 0.0)))
-            return
-        c = self._cmd
-        if stamp is not None:
-            c.header.stamp = stamp_msg(stamp)
-        c.wrench.force.z = float(u[0])
-        c.wrench.torque.x = float(u[1])
-        self.cmd_pub.publish(c)
-
-    def publish_safe_command(self) -> None:
-        """``controller.safe_command(safe_mode)``: hover ``(m g, 0)`` or zero, stamped with the
-        node's clock (it answers no valid state)."""
-        self.publish_command(self.controller.safe_command(self.params["safe_mode"]),
-                             self.get_clock().now().to_msg())
-
-    def _on_path(self, msg: Path) -> None:
-        ctl = self.controller
-        if self.t0 is None or ctl.t_last is None:
-            self.get_logger().warning("waypoints ignored: no state received yet")
-            return
-        t_now = ctl.t_last
-        try:
-            pts, stamps = path_points(msg)
-            if stamps is not None:
-                stamps = stamps - self.t0
-            ref = minimum_snap_through(pts, stamps, t_now=t_now,
-                                       current=ctl.reference.derivatives(t_now),
-                                       average_speed=self.params["path_average_speed"])
-            report = ctl.set_reference(ref, check=(ref.t_start, ref.t_end),
-                                       refuse_infeasible=self.params["refuse_infeasible"])
-        except ValueError as exc:
-            self.get_logger().error(f"waypoints rejected, keeping the current reference: {exc}")
-            self.diag.report(WARN, f"waypoints rejected: {exc}")
-            return
-        self.get_logger().info(f"following {len(pts)} waypoint(s) by minimum snap until "
-                               f"t = {ref.t_end:.3f} s (thrust {report.thrust_range[0]:.3g}.."
-                               f"{report.thrust_range[1]:.3g} N)")
+    def path_reference(self, msg: Path, t_now: float, current: np.ndarray, average_speed: float):
+        """The Path's world ``(y, z)`` by minimum snap (:func:`path_points`)."""
+        pts, stamps = path_points(msg)
+        return len(pts), minimum_snap_through(pts, self.controller_time(stamps), t_now=t_now,
+                                              current=current, average_speed=average_speed)
 
 
 def main(args=None) -> int:

@@ -15,58 +15,27 @@ t = 0 moved by ``initial_offset`` (x, y, z [m], heading [rad]). Modes ``lockstep
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import WrenchStamped
-from nav_msgs.msg import Odometry
 
 from fblin_ros.params.quadrotor import (QUADROTOR_SIM_PARAMS, quadrotor_initial_state,
                                         quadrotor_plant_from_params)
-from fblin_ros import topics
-from fblin_ros.ros.quadrotor_node import odometry_message
+from fblin_ros.plants.quadrotor import state_to_odometry
 from fblin_ros.ros.runner import run
-from fblin_ros.ros.sim_node import SimNode
+from fblin_ros.ros.thrust_vectored import ThrustVectoredSimNode
 
 
-class QuadrotorSimNode(SimNode):
+class QuadrotorSimNode(ThrustVectoredSimNode):
     """Quadrotor simulation node (see the module docstring for topics and parameters)."""
 
+    vehicle = "quadrotor"
+    state_to_odometry = staticmethod(state_to_odometry)
+
     def __init__(self, **node_kwargs) -> None:
-        super().__init__("quadrotor_sim", Odometry, topics.ODOM, WrenchStamped,
-                         topics.CMD_WRENCH, extra_params=QUADROTOR_SIM_PARAMS, **node_kwargs)
-        p = self.params
-        self.plant = quadrotor_plant_from_params(p.values)
-        self._odom = Odometry()
-        self.start()
-        self.get_logger().info(f"simulating the quadrotor from p0 = "
-                               f"{np.round(self.x[:3], 6).tolist()} m, q0 = "
-                               f"{np.round(self.x[6:10], 6).tolist()}, mode {p['mode']}")
+        super().__init__("quadrotor_sim", QUADROTOR_SIM_PARAMS, quadrotor_plant_from_params,
+                         quadrotor_initial_state, **node_kwargs)
 
-    def initial_state(self) -> np.ndarray:
-        return quadrotor_initial_state(self.params.values)
-
-    def zero_command(self) -> np.ndarray:
-        """Held until the first command: ``initial_command`` (hover by default)."""
-        if self.params["initial_command"] == "hover":
-            return np.array([self.plant.params.hover_thrust, 0.0, 0.0, 0.0])
-        return np.zeros(4)
-
-    def safe_action(self, x: np.ndarray) -> np.ndarray:
-        """After ``command_timeout`` (realtime): ``hover`` thrust and zero torque, or ``zero``."""
-        u = np.zeros(self.plant.n_u)
-        if self.params["safe_action"] == "hover":
-            u[0] = self.plant.params.hover_thrust
-        return u
-
-    def state_message(self, t: float, x: np.ndarray) -> Odometry:
-        return odometry_message(t, x, self.params["odom_frame"], self.params["base_frame"],
-                                self._odom)
-
-    def parse_command(self, msg: WrenchStamped) -> np.ndarray:
-        frame = msg.header.frame_id
-        if frame and frame != self.params["base_frame"]:
-            raise ValueError(f"cmd_wrench must be in '{self.params['base_frame']}', got frame "
-                             f"'{frame}'")
-        w = msg.wrench
-        return np.array([w.force.z, w.torque.x, w.torque.y, w.torque.z])
+    def start_text(self) -> str:
+        return (f"p0 = {np.round(self.x[:3], 6).tolist()} m, q0 = "
+                f"{np.round(self.x[6:10], 6).tolist()}")
 
 
 def main(args=None) -> int:

@@ -45,10 +45,10 @@ from fblin_ros.params.unicycle import (AXES, UNICYCLE_CONTROLLER_PARAMS, hold_re
 from fblin_ros.plants.unicycle import yaw_from_quaternion
 from fblin_ros.references.planar import PathSpline, time_path
 from fblin_ros import topics
-from fblin_ros.ros.controller_node import ControllerNode
 from fblin_ros.ros.conversions import (StateError, odometry_cdr, stamp_msg, stamp_pair,
                                        stamp_to_sec)
 from fblin_ros.ros.diagnostics import OK, WARN
+from fblin_ros.ros.odometry_node import OdometryControllerNode
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.telemetry import Telemetry
@@ -73,12 +73,14 @@ def unicycle_telemetry(node=None) -> Telemetry:
     return Telemetry.joint_space(AXES, xi_names=("xi",), node=node)
 
 
-class UnicycleControllerNode(ControllerNode):
+class UnicycleControllerNode(OdometryControllerNode):
     """Unicycle DFL controller node (see the module docstring for topics and parameters)."""
 
+    path_topic = topics.PATH
+
     def __init__(self, **node_kwargs) -> None:
-        super().__init__("unicycle_controller", Odometry, topics.ODOM,
-                         extra_params=UNICYCLE_CONTROLLER_PARAMS, **node_kwargs)
+        super().__init__("unicycle_controller", extra_params=UNICYCLE_CONTROLLER_PARAMS,
+                         **node_kwargs)
         p = self.params
         # the node owns the time origin (reference_time): the controller takes t as given
         self.controller = unicycle_from_params(p.values)
@@ -96,14 +98,9 @@ class UnicycleControllerNode(ControllerNode):
         self._cmd_cdr = None if not self.cdr_io else (
             stamped_six_template(p["base_frame"]) if self.stamped else twist_template())
         self.telemetry = unicycle_telemetry(node=self)
-        self.path_sub = self.create_subscription(Path, topics.PATH, self._on_path, 10)
-        self._stamp = None
         self._pending_path: Path | None = None
-        eig = np.round(self.controller.gains.eigenvalues(), 4)
-        self.get_logger().info(
-            f"unicycle DFL, reference {p['reference.type']}, "
-            f"{'TwistStamped' if self.stamped else 'Twist'} on cmd_vel; closed-loop eigenvalues "
-            f"{eig.tolist()}")
+        self.log_start(f"unicycle DFL, reference {p['reference.type']}, "
+                       f"{'TwistStamped' if self.stamped else 'Twist'} on cmd_vel")
 
     # -- parameters ---------------------------------------------------------------------------
     def gains_from(self, values: dict):
@@ -178,23 +175,20 @@ class UnicycleControllerNode(ControllerNode):
                   "xi_restarts": self.controller.n_restarts, **flags}
         return level, text, values
 
-    def _on_path(self, msg: Path) -> None:
-        if self.t0 is None or self.controller.t_last is None:
-            self._pending_path = msg
-            self.get_logger().info(f"path of {len(msg.poses)} pose(s) received before any "
-                                   "odometry: followed from the first one")
-            return
-        try:
-            now = self.controller.t_last
-            current = self.controller.reference.derivatives(now)[0]
-            t, x, y = path_arrays(msg, self.t0, now, self.params["path.speed"], current)
-            self.controller.set_reference(PathSpline(t, x, y, kind=self.params["path.kind"]),
-                                          absolute_time=True)
-        except ValueError as exc:
-            self.get_logger().error(f"path rejected: {exc}")
-            return
-        self.get_logger().info(f"following a path of {len(msg.poses)} pose(s) from t = "
-                               f"{t[0]:.3f} s to t = {t[-1]:.3f} s")
+    def path_before_state(self, msg: Path) -> None:
+        """Kept, and followed from the first odometry (:meth:`publish_telemetry`)."""
+        self._pending_path = msg
+        self.get_logger().info(f"path of {len(msg.poses)} pose(s) received before any "
+                               "odometry: followed from the first one")
+
+    def follow_path(self, msg: Path, t_now: float) -> str:
+        """A C² spline of the poses (``path.kind``), timed by :func:`path_arrays`."""
+        current = self.controller.reference.derivatives(t_now)[0]
+        t, x, y = path_arrays(msg, self.t0, t_now, self.params["path.speed"], current)
+        self.controller.set_reference(PathSpline(t, x, y, kind=self.params["path.kind"]),
+                                      absolute_time=True)
+        return (f"following a path of {len(msg.poses)} pose(s) from t = {t[0]:.3f} s to "
+                f"t = {t[-1]:.3f} s")
 
 
 def main(args=None) -> int:
