@@ -118,3 +118,39 @@ def hold_rows(label: str, make: Callable[[str], object], t: np.ndarray, x: np.nd
         Row(f"{label}: the predictor's cost per cycle (predictive − zoh)",
             med["predictive"] - med["zoh"], "µs"),
     ]
+
+
+def rotorpy_se3() -> Callable[[], object] | None:
+    """One call of rotorpy's SE3 controller on the Crazyflie (the UAV laws' yardstick), or None
+    when rotorpy is not installed (it is not a dependency of fblin_ros; ``pip install rotorpy``
+    into the venv to measure it)."""
+    try:
+        from rotorpy.controllers.quadrotor_control import SE3Control
+        from rotorpy.vehicles.crazyflie_params import quad_params
+    except Exception:  # not installed (or broken): no baseline
+        return None
+    ctl = SE3Control(quad_params)
+    state = {"x": np.array([0.1, 0.2, 1.0]), "v": np.array([0.1, 0.0, 0.0]),
+             "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3)}
+    flat = {"x": np.array([0.0, 0.0, 1.0]), "x_dot": np.zeros(3), "x_ddot": np.zeros(3),
+            "x_dddot": np.zeros(3), "x_ddddot": np.zeros(3), "yaw": 0.0, "yaw_dot": 0.0,
+            "yaw_ddot": 0.0}
+    return lambda: ctl.update(0.0, state, flat)
+
+
+def headless_rows(name: str, plant, controller, x0: np.ndarray, *, t_final: float,
+                  dt: float = 1e-3, t0: float = 1.0) -> list[Row]:
+    """``sim.simulate`` of ``controller`` on ``plant`` from ``x0`` at ``t0`` [s] for ``t_final``
+    [s] of RK4 steps ``dt`` [s], continuous and sampled, as times real time; ``name`` with
+    ``{mode}`` names each row."""
+    from fblin_ros.sim import simulate
+
+    rows = []
+    for mode in ("continuous", "sampled"):
+        start = time.perf_counter()
+        out = simulate(plant=plant, controller=controller, x0=x0, t_final=t_final, dt=dt,
+                       mode=mode, t0=t0)
+        wall = time.perf_counter() - start
+        rows.append(Row(name.format(mode=mode), t_final / wall, "× real time", None,
+                        better="higher", note=f"{int(t_final / dt)} steps, {out.status.name}"))
+    return rows

@@ -7,11 +7,9 @@ figure shows what numpy's small-array overhead costs here.
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-from benchmarks import Row, hold_rows, time_call
+from benchmarks import Row, headless_rows, hold_rows, rotorpy_se3, time_call
 
 
 def run() -> list[Row]:
@@ -47,7 +45,8 @@ def run() -> list[Row]:
                                             average_speed=1.0), repeat=3)
 
     plant = PlanarUAV(p)
-    t_rotorpy = _rotorpy_se3()
+    se3 = rotorpy_se3()
+    t_rotorpy = float("nan") if se3 is None else time_call(se3)
     rows = [
         Row("planar UAV law (56)-(57), math scalars", t_scalar * 1e6, "µs", 9.0),
         Row("planar UAV law, scalars incl. ndarray->list", t_scalar_conv * 1e6, "µs", 9.0),
@@ -63,14 +62,8 @@ def run() -> list[Row]:
         Row("minimum-snap solve, 5 waypoints (KKT)", t_build * 1e3, "ms"),
         Row("flatness map y_d^(0..4) -> x, u, xi", t_flat * 1e6, "µs"),
     ]
-    for mode in ("continuous", "sampled"):
-        t_final, dt = 5.0, 1e-3
-        t0 = time.perf_counter()
-        out = simulate(plant=plant, controller=ctl, x0=fs.x, t_final=t_final, dt=dt, mode=mode,
-                       t0=1.0)
-        wall = time.perf_counter() - t0
-        rows.append(Row(f"headless {mode} loop, 1 kHz RK4, figure-eight", t_final / wall, "× real time",
-                        None, better="higher", note=f"{int(t_final / dt)} steps, {out.status.name}"))
+    rows += headless_rows("headless {mode} loop, 1 kHz RK4, figure-eight", plant, ctl, fs.x,
+                          t_final=5.0)
     # the control cycle at the demo's 500 Hz: a tenth of the period is 200 µs
     run = simulate(plant=plant, controller=PlanarUAVController(p, gains, ref), x0=fs.x,
                    t_final=2.0, dt=1e-3, mode="sampled", control_period=2e-3, t0=1.0,
@@ -79,25 +72,6 @@ def run() -> list[Row]:
                       lambda hold: PlanarUAVController(p, gains, ref, hold=hold), run.t, run.x,
                       budget=200.0)
     return rows + _ros_rows()
-
-
-def _rotorpy_se3() -> float:
-    """Per-call time [s] of rotorpy's SE3 controller (the issue's yardstick), NaN if not installed.
-
-    rotorpy is not a dependency of fblin_ros; ``pip install rotorpy`` into the venv to measure it.
-    """
-    try:
-        from rotorpy.controllers.quadrotor_control import SE3Control
-        from rotorpy.vehicles.crazyflie_params import quad_params
-    except Exception:  # not installed (or broken): no baseline
-        return float("nan")
-    ctl = SE3Control(quad_params)
-    state = {"x": np.array([0.1, 0.2, 1.0]), "v": np.array([0.1, 0.0, 0.0]),
-             "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3)}
-    flat = {"x": np.array([0.0, 0.0, 1.0]), "x_dot": np.zeros(3), "x_ddot": np.zeros(3),
-            "x_dddot": np.zeros(3), "x_ddddot": np.zeros(3), "yaw": 0.0, "yaw_dot": 0.0,
-            "yaw_ddot": 0.0}
-    return time_call(lambda: ctl.update(0.0, state, flat))
 
 
 # -- the ROS loop: sim and controller as two processes in lockstep at 1 kHz ------------------------

@@ -8,27 +8,10 @@ interleaved (law, SE3, law, SE3, …; best of the rounds) so a loaded machine sl
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
-from benchmarks import Row, time_call
-
-
-def _se3():
-    """rotorpy's SE3Control on the Crazyflie and a call of it, or None when not installed."""
-    try:
-        from rotorpy.controllers.quadrotor_control import SE3Control
-        from rotorpy.vehicles.crazyflie_params import quad_params
-    except Exception:  # not installed (or broken): no baseline
-        return None
-    ctl = SE3Control(quad_params)
-    state = {"x": np.array([0.1, 0.2, 1.0]), "v": np.array([0.1, 0.0, 0.0]),
-             "q": np.array([0.0, 0.0, 0.0, 1.0]), "w": np.zeros(3)}
-    flat = {"x": np.array([0.0, 0.0, 1.0]), "x_dot": np.zeros(3), "x_ddot": np.zeros(3),
-            "x_dddot": np.zeros(3), "x_ddddot": np.zeros(3), "yaw": 0.0, "yaw_dot": 0.0,
-            "yaw_ddot": 0.0}
-    return lambda: ctl.update(0.0, state, flat)
+from benchmarks import Row, headless_rows, rotorpy_se3, time_call
 
 
 def run() -> list[Row]:
@@ -37,7 +20,6 @@ def run() -> list[Row]:
     from fblin_ros.laws.quadrotor_flatness import flat_state
     from fblin_ros.plants.quadrotor import Quadrotor, QuadrotorParams
     from fblin_ros.references.quadrotor_refs import figure_eight
-    from fblin_ros.sim import simulate
 
     p = QuadrotorParams()
     gains = quadrotor_gains()
@@ -55,7 +37,7 @@ def run() -> list[Row]:
     def law():
         return quadrotor_dfl_scalar(xl, xil, ydl, kl, m, J, Ji, g, tmin, r33)
 
-    se3 = _se3()
+    se3 = rotorpy_se3()
     t_law, t_se3 = math.inf, math.inf
     for _ in range(5):                          # interleaved rounds, best of each
         t_law = min(t_law, time_call(law))
@@ -83,14 +65,5 @@ def run() -> list[Row]:
         Row("quadrotor figure-eight with yaw, derivatives up to snap", t_ref * 1e6, "µs"),
         Row("quadrotor flatness map y_d^(0..4) -> x, u, xi", t_flat * 1e6, "µs"),
     ]
-    plant = Quadrotor(p)
-    for mode in ("continuous", "sampled"):
-        t_final, dt = 3.0, 1e-3
-        t0 = time.perf_counter()
-        out = simulate(plant=plant, controller=ctl, x0=fs.x, t_final=t_final, dt=dt, mode=mode,
-                       t0=1.0)
-        wall = time.perf_counter() - t0
-        rows.append(Row(f"quadrotor headless {mode} loop, 1 kHz RK4, figure-eight",
-                        t_final / wall, "× real time", None, better="higher",
-                        note=f"{int(t_final / dt)} steps, {out.status.name}"))
-    return rows
+    return rows + headless_rows("quadrotor headless {mode} loop, 1 kHz RK4, figure-eight",
+                                Quadrotor(p), ctl, fs.x, t_final=3.0)
