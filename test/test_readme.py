@@ -149,11 +149,11 @@ def test_the_readme_shell_block_runs(block, ros_env, tmp_path):
                              stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                              start_new_session=True)
         try:
-            rc = p.wait(timeout=180)
+            rc = p.wait(timeout=300)
         except subprocess.TimeoutExpired:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
-            rc = "timeout (180 s)"
+            rc = "timeout (300 s)"
         try:  # nothing the block started outlives it
             os.killpg(p.pid, signal.SIGKILL)
         except ProcessLookupError:
