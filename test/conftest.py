@@ -1,6 +1,7 @@
 """Shared fixtures: ROS isolation (own domain id, localhost discovery) and process helpers."""
 from __future__ import annotations
 
+import math
 import os
 import random
 import signal
@@ -160,3 +161,26 @@ def params_context():
     yield make
     for ctx in ctxs:
         ctx.try_shutdown()
+
+
+class VerticalBob:
+    """``z = 3 + sin(4 t)``: ``z̈`` reaches −16 m/s², below −g — needs negative thrust upright.
+
+    A reference of ``dim`` outputs, world ``z`` in column ``z`` (the planar UAV's ``(y, z)``:
+    2 and 1, the quadrotor's ``(x, y, z, ψ)``: 4 and 2), the others 0, derivatives to the 4th.
+    """
+
+    order = 4
+
+    def __init__(self, dim: int = 2, z: int = 1) -> None:
+        self.dim, self.z = dim, z
+
+    def derivatives(self, t: float):
+        import numpy as np
+
+        out = np.zeros((5, self.dim))
+        for k in range(5):
+            out[k, self.z] = 4.0**k * (math.sin(4 * t), math.cos(4 * t), -math.sin(4 * t),
+                                       -math.cos(4 * t))[k % 4]
+        out[0, self.z] += 3.0
+        return out

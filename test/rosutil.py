@@ -236,3 +236,59 @@ def two_link_sampled_run(doc: dict, t_final: float):
     run = simulate(plant=plant, controller=ctl, x0=manipulator_initial_state(sp, plant),
                    t_final=t_final, dt=resolve(SIM_NODE_PARAMS, sp)["dt"], mode="sampled")
     return ctl.model, ctl.gains, run
+
+
+# -- the thrust-vectored loops (planar UAV, quadrotor): config, bag rows, a controller under test -
+def config(name: str, **overrides) -> dict:
+    """``config/<name>.yaml`` with ``overrides = {node: {parameter: value}}`` put into each
+    node's ``ros__parameters``."""
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / f"{name}.yaml")
+                         .read_text())
+    for node, values in overrides.items():
+        cfg[node]["ros__parameters"].update(values)
+    return cfg
+
+
+def rows_by_stamp(msgs: dict, topic: str, period: float) -> tuple[list, np.ndarray]:
+    """The recorded messages of ``topic`` and their rows in a run sampled every ``period`` [s],
+    by stamp; each stamp a whole number of periods, none recorded twice (asserted)."""
+    ms = msgs[topic]
+    t = stamps(ms)
+    idx = np.round(t / period).astype(int)
+    np.testing.assert_allclose(idx * period, t, atol=1e-9)
+    assert len(set(idx.tolist())) == len(idx), f"{topic}: a stamp recorded twice"
+    return ms, idx
+
+
+def odometry_states(msgs, to_state) -> np.ndarray:
+    """The states ``to_state(position, orientation, linear, angular)`` (a plant's
+    ``odometry_to_state``) of Odometry messages, one row each."""
+    from fblin_ros.ros.odometry_node import odometry_fields
+
+    return np.array([to_state(*odometry_fields(m)) for m in msgs])
+
+
+def wrench_controller(peer: Peer, node: str):
+    """The peer listening to ``node``'s cmd_wrench, /diagnostics and ``~/reference`` and
+    publishing ``odom`` and ``waypoints``, once the controller reads odom; returns ``(cmds,
+    send, path)``: the commands received, ``send(odom, what)`` → the command answering it, and
+    the ``waypoints`` publisher."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry, Path as PathMsg
+    from trajectory_msgs.msg import JointTrajectory
+
+    peer.subscribe(WrenchStamped, "cmd_wrench")
+    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
+    peer.subscribe(JointTrajectory, f"/{node}/reference", qos=100)
+    odom = peer.publisher(Odometry, "odom")
+    path = peer.publisher(PathMsg, "waypoints", qos=10)
+    peer.spin_until(lambda: odom.get_subscription_count() >= 1, 15.0, "the controller")
+    cmds = peer.received["cmd_wrench"]
+
+    def send(msg, what):
+        n = len(cmds)
+        publish_until(peer, odom, msg, lambda: len(cmds) > n, what)
+        return cmds[-1]
+
+    return cmds, send, path

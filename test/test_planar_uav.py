@@ -8,6 +8,7 @@ import pytest
 
 from scipy.spatial.transform import Rotation
 
+from conftest import VerticalBob
 from fblin_ros.laws.flatness import FlatnessError, flat_state, reference_feasibility
 from fblin_ros.laws.gains import GainError, gains_from_poles
 from fblin_ros.laws.planar_uav import (DEFAULT_POLES, PlanarUAVController, planar_uav_dfl,
@@ -25,20 +26,6 @@ RNG = np.random.default_rng(7)
 def _any_limit(run) -> bool:
     return any(f["thrust_guard"] or f["thrust_saturated"] or f["torque_saturated"]
                for f in run.flags)
-
-
-class VerticalBob:
-    """``z = 3 + sin(4 t)``: ``z̈`` reaches −16 m/s², below −g — needs negative thrust upright."""
-
-    dim, order = 2, 4
-
-    def derivatives(self, t: float) -> np.ndarray:
-        out = np.zeros((5, 2))
-        for k in range(5):
-            out[k, 1] = 4.0**k * (math.sin(4 * t), math.cos(4 * t), -math.sin(4 * t),
-                                  -math.cos(4 * t))[k % 4]
-        out[0, 1] += 3.0
-        return out
 
 
 # -- parameters and plant -------------------------------------------------------------------------

@@ -24,7 +24,8 @@ pytest.importorskip("rclpy")
 
 from conftest import CONFIG, script  # noqa: E402
 import rosutil  # noqa: E402
-from rosutil import diagnostics_of, level, read_bag  # noqa: E402
+from rosutil import (diagnostics_of, level, odometry_states, read_bag, rows_by_stamp,  # noqa: E402
+                     stamp_sec as stamp, wrench_controller)
 
 pytestmark = pytest.mark.ros
 
@@ -38,19 +39,12 @@ def odom_msg(t: float, x):
 
 
 def config(**overrides) -> dict:
-    cfg = yaml.safe_load((CONFIG / "planar_uav.yaml").read_text())
-    for node, values in overrides.items():
-        cfg[node]["ros__parameters"].update(values)
-    return cfg
+    return rosutil.config("planar_uav", **overrides)
 
 
 # ------------------------------------------------------------------------------------------
 # the whole loop: three processes, lockstep, bag read back by rosbags
 # ------------------------------------------------------------------------------------------
-def stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-
-
 def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_back(
         procs, ros_env, tmp_path):
     from fblin_ros.params.planar_uav import (planar_uav_from_params, planar_uav_initial_state,
@@ -98,21 +92,11 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
     assert run.ok and len(run.t) == n_steps
 
     def at(topic):        # the recorded messages of a topic and their rows in the run, by stamp
-        ms = msgs[topic]
-        idx = np.round(np.array([stamp(m) for m in ms]) / 0.002).astype(int)
-        np.testing.assert_allclose(idx * 0.002, [stamp(m) for m in ms], atol=1e-9)
-        assert len(set(idx.tolist())) == len(idx), f"{topic}: a stamp recorded twice"
-        return ms, idx
+        return rows_by_stamp(msgs, topic, 0.002)
 
     odom, k = at("/odom")
     assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
-    x_bag = np.array([odometry_to_state(
-        (m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z),
-        (m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
-         m.pose.pose.orientation.w),
-        (m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z),
-        (m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z))
-        for m in odom])
+    x_bag = odometry_states(odom, odometry_to_state)
     np.testing.assert_allclose(x_bag, run.x[k], atol=1e-9)
 
     # commands answering the states (sim-time stamps); after the sim has gone, the stale-state
@@ -157,29 +141,15 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
 # ------------------------------------------------------------------------------------------
 def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are_followed(
         procs, ros_env, peer):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseStamped, WrenchStamped
-    from nav_msgs.msg import Odometry, Path as PathMsg
-    from trajectory_msgs.msg import JointTrajectory
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
 
     from fblin_ros.ros.conversions import sec_to_stamp
 
     ctl = procs([script("planar_uav_controller"), "--ros-args", "-p", "reference.type:=hover",
                  "-p", "reference.center:=[0.0, 1.0]", "-p", "state_timeout:=0.4",
                  "-p", "diagnostics_period:=0.05"], ros_env, "controller")
-    peer.subscribe(WrenchStamped, "cmd_wrench")
-    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
-    peer.subscribe(JointTrajectory, "/planar_uav_controller/reference", qos=100)
-    odom = peer.publisher(Odometry, "odom")
-    path = peer.publisher(PathMsg, "waypoints", qos=10)
-    peer.spin_until(lambda: odom.get_subscription_count() >= 1, 15.0, "the controller")
-    cmds = peer.received["cmd_wrench"]
-
-    def send(msg, what):
-        n = len(cmds)
-        odom.publish(msg)
-        peer.spin_until(lambda: len(cmds) > n, 5.0, what)
-        return cmds[-1]
+    cmds, send, path = wrench_controller(peer, "planar_uav_controller")
 
     hover_state = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
     for k in range(5):                      # at rest on the hover point: u = (m g, 0)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import VerticalBob
 from fblin_ros.laws.gains import GainError
 from fblin_ros.laws.quadrotor import (DEFAULT_POLES, InfeasibleReference, QuadrotorController,
                                       quadrotor_dfl, quadrotor_dfl_scalar, quadrotor_gains)
@@ -42,18 +43,9 @@ def yaw_turned(x: np.ndarray, offset) -> np.ndarray:
     return offset_state(x, offset)
 
 
-class Drop:
-    """``z = 3 + sin(4 t)``: ``z̈`` reaches −16 m/s², below −g — needs negative thrust upright."""
-
-    dim, order = 4, 4
-
-    def derivatives(self, t: float) -> np.ndarray:
-        out = np.zeros((5, 4))
-        for k in range(5):
-            out[k, 2] = 4.0**k * (math.sin(4 * t), math.cos(4 * t), -math.sin(4 * t),
-                                  -math.cos(4 * t))[k % 4]
-        out[0, 2] += 3.0
-        return out
+def Drop() -> VerticalBob:
+    """``z = 3 + sin(4 t)`` (:class:`conftest.VerticalBob`) as an ``(x, y, z, ψ)`` reference."""
+    return VerticalBob(dim=4, z=2)
 
 
 # -- parameters and plant -------------------------------------------------------------------------

@@ -19,8 +19,10 @@ import yaml
 
 pytest.importorskip("rclpy")
 
-from conftest import CONFIG, script  # noqa: E402
-from rosutil import diagnostics_of, level, publish_until, read_bag  # noqa: E402
+from conftest import script  # noqa: E402
+import rosutil  # noqa: E402
+from rosutil import (diagnostics_of, level, odometry_states, read_bag, rows_by_stamp,  # noqa: E402
+                     stamp_sec as stamp, wrench_controller)
 
 pytestmark = pytest.mark.ros
 
@@ -34,14 +36,7 @@ def odom_msg(t: float, x):
 
 
 def config(**overrides) -> dict:
-    cfg = yaml.safe_load((CONFIG / "quadrotor.yaml").read_text())
-    for node, values in overrides.items():
-        cfg[node]["ros__parameters"].update(values)
-    return cfg
-
-
-def stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return rosutil.config("quadrotor", **overrides)
 
 
 def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_expm(
@@ -80,20 +75,11 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_e
     assert run.ok and len(run.t) == n_steps
 
     def at(topic):        # the recorded messages of a topic and their rows in the run, by stamp
-        ms = msgs[topic]
-        idx = np.round(np.array([stamp(m) for m in ms]) / 0.002).astype(int)
-        assert len(set(idx.tolist())) == len(idx), f"{topic}: a stamp recorded twice"
-        return ms, idx
+        return rows_by_stamp(msgs, topic, 0.002)
 
     odom, k = at("/odom")
     assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
-    x_bag = np.array([odometry_to_state(
-        (m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z),
-        (m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
-         m.pose.pose.orientation.w),
-        (m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z),
-        (m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z))
-        for m in odom])
+    x_bag = odometry_states(odom, odometry_to_state)
     q_run = run.x[k, 6:10] / np.linalg.norm(run.x[k, 6:10], axis=1)[:, None]
     np.testing.assert_allclose(x_bag[:, :6], run.x[k, :6], atol=1e-9)
     np.testing.assert_allclose(x_bag[:, 6:10], q_run, atol=1e-9)
@@ -134,28 +120,15 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_e
 
 def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are_followed(
         procs, ros_env, peer):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseStamped, WrenchStamped
-    from nav_msgs.msg import Odometry, Path as PathMsg
-    from trajectory_msgs.msg import JointTrajectory
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
 
     from fblin_ros.ros.conversions import sec_to_stamp
 
     ctl = procs([script("quadrotor_controller"), "--ros-args", "-p", "reference.type:=hover",
                  "-p", "reference.center:=[0.0, 0.0, 1.0]", "-p", "state_timeout:=0.4",
                  "-p", "diagnostics_period:=0.05"], ros_env, "controller")
-    peer.subscribe(WrenchStamped, "cmd_wrench")
-    peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
-    peer.subscribe(JointTrajectory, "/quadrotor_controller/reference", qos=100)
-    odom = peer.publisher(Odometry, "odom")
-    path = peer.publisher(PathMsg, "waypoints", qos=10)
-    peer.spin_until(lambda: odom.get_subscription_count() >= 1, 15.0, "the controller")
-    cmds = peer.received["cmd_wrench"]
-
-    def send(msg, what):
-        n = len(cmds)
-        publish_until(peer, odom, msg, lambda: len(cmds) > n, what)
-        return cmds[-1]
+    cmds, send, path = wrench_controller(peer, "quadrotor_controller")
 
     def wrench(c):
         return (c.wrench.force.z, c.wrench.torque.x, c.wrench.torque.y, c.wrench.torque.z)
