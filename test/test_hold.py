@@ -456,8 +456,9 @@ def test_the_sampled_transition_tends_to_expm_at_the_order_of_its_hold():
         d = [np.abs(sampled_transition(A, dt, mode) - scipy.linalg.expm(A * dt)).max()
              for dt in (4e-3, 2e-3)]
         assert order - 0.2 < math.log2(d[0] / d[1]) < order + 0.2, (mode, d)
-    np.testing.assert_array_equal(sampled_transition(A, 1e-3, "continuous"),
-                                  scipy.linalg.expm(A * 1e-3))
+    # numpy's own expm (no scipy at a node's start-up) against scipy's, to rounding
+    np.testing.assert_allclose(sampled_transition(A, 1e-3, "continuous"),
+                               scipy.linalg.expm(A * 1e-3), rtol=1e-14, atol=1e-16)
     with pytest.raises(ValueError, match="hold must be one of"):
         sampled_transition(A, 1e-3, "foh")
 

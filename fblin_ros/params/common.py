@@ -61,6 +61,10 @@ CONTROLLER_NODE_PARAMS = (
     Param("max_state_age", 0.1, "delay_compensation predict: an older state is acted on as "
           "received and reported (the stamps are not on this node's clock, or the link is lost) "
           "[s]", minimum=1e-6),
+    Param("control_period", 0.001, "the state period the controller is designed for [s]: at "
+          "start-up the gains are refused unless the sampled loop with the hold in use holds "
+          "them at this period (spectral radius < 1), and a live gain change is checked at this "
+          "and the measured period; 0: the start-up check is skipped", minimum=0.0),
     Param("fill_in", 0, "realtime links: when no state has come 1.1 periods after the last "
           "one, command for the state the model predicts one period on under the command held "
           "(dead reckoning, fblin_ros.laws.fill_in), then every period, up to this many in a "

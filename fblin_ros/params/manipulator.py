@@ -112,6 +112,10 @@ COMPUTED_TORQUE_PARAMS = (
           check=one_of(*SAFE_MODES)),
     Param("safe_damping", 10.0, "safe_mode hold: the rate at which the joints are braked "
           "[1/s] (velocity time constant 1/safe_damping)", minimum=1e-3),
+    Param("saturation_timeout", 1.0, "a command saturated at the effort limits at every state "
+          "for this long of state time is an ERROR on /diagnostics and the safe_mode command "
+          "follows, until the gains change or the reference clock restarts [s]; 0: off",
+          minimum=0.0),
     Param("resume_blend", 0.0, "when the reference clock starts (the first state: a start or a "
           "restart; a stamp that jumped back) farther than resume_threshold from the "
           "reference: reach it by a quintic from the measured state over this long, C² at both "

@@ -69,6 +69,16 @@ class ComputedTorqueNode(ControllerNode):
     def gains_from(self, values: dict):
         return joint_gains_from(values, self.model.joint_names)
 
+    def largest_gains(self, values: dict, gains, scale: float) -> str:
+        """``natural_frequency`` (or ``kp``, ``kd``) ``scale`` times faster, per joint."""
+        g = self.controller.gains if gains is None else gains
+        if values.get("natural_frequency") is not None:
+            w = np.sqrt(np.asarray(g.kp, float)) * scale
+            return f"natural_frequency {np.round(w, 1).tolist()} rad/s (the same damping)"
+        kp, kd = np.asarray(g.kp, float) * scale ** 2, np.asarray(g.kd, float) * scale
+        return (f"kp {np.round(kp, 1).tolist()} with kd {np.round(kd, 2).tolist()} (the same "
+                "damping ratios)")
+
     # -- adapter ------------------------------------------------------------------------------
     def parse_state(self, msg: JointState):
         return self.reader.read(msg)

@@ -38,6 +38,8 @@ from fblin_ros.bag.cdr import HEADER
 from fblin_ros.bag.encoders import time_reference_template
 from fblin_ros.laws.delay import DUPLICATE, NEW, RESET, DelayCompensator, StampMonitor
 from fblin_ros.laws.fill_in import FillIn
+from fblin_ros.laws.gains import GainError
+from fblin_ros.laws.sampled_loop import check_sampled_loop, sampled_loop_of
 from fblin_ros.params.common import CONTROLLER_NODE_PARAMS
 from fblin_ros.params.spec import Param
 from fblin_ros import topics
@@ -105,6 +107,11 @@ class ControllerNode(Node):
         self._safe_start: float | None = None
         self._safe_period = 0.0
         self._last_u: np.ndarray | None = None
+        #: persistent saturation (``saturation_timeout``): the state time it began, and whether
+        #: the safe command has taken over
+        self._saturated_since: float | None = None
+        self.saturation_safe = False
+        self._saturation_timeout = float(self.params.get("saturation_timeout", 0.0))
         self.stamps = StampMonitor(self.params["stamp_reset"])
         #: ``message_io: cdr``: telemetry and state age go out as CDR bytes; the state comes in
         #: as CDR bytes too when the node reads them (:meth:`parse_state_cdr`)
@@ -165,6 +172,8 @@ class ControllerNode(Node):
 
     @controller.setter
     def controller(self, value) -> None:
+        if value is not None:
+            self._check_start_up(value)
         self._controller = value
         self._compensator = None
         if value is not None and self.params["delay_compensation"] == "predict":
@@ -226,15 +235,56 @@ class ControllerNode(Node):
         ``GainError`` included — rejects a change); ``None`` when the node has no live gains."""
         return None
 
+    def candidate_closed_loop(self, gains) -> np.ndarray | None:
+        """The designed ``A`` a candidate gain set gives (None: not checked); default
+        ``gains.closed_loop_matrix()`` where the gains have one."""
+        f = getattr(gains, "closed_loop_matrix", None)
+        return np.asarray(f(), dtype=float) if callable(f) else None
+
+    def largest_gains(self, values: dict[str, Any], gains, scale: float) -> str:
+        """The largest gains that would hold, in the words of the parameters: ``gains`` (the
+        ones refused; None: the controller's) ``scale`` times faster (every closed-loop
+        eigenvalue × ``scale``)."""
+        return f"these gains {scale:.3g}× faster (every closed-loop eigenvalue × {scale:.3g})"
+
+    def check_loop(self, controller, gains, A: np.ndarray | None, values: dict[str, Any],
+                   periods, what: str) -> None:
+        """Refuse (:class:`GainError`) gains whose sampled loop does not hold at ``periods``
+        [s] (:func:`fblin_ros.laws.sampled_loop.check_sampled_loop`): the spectral radius, the
+        period, the hold and the largest gains that would hold, in one sentence."""
+        periods = [T for T in periods if T]
+        if not periods:
+            return
+        try:
+            check = check_sampled_loop(sampled_loop_of(controller, A), periods)
+        except ValueError as exc:  # not integrator chains: this law has no such check
+            self.get_logger().info(f"{what}: the sampled loop is not checked ({exc})")
+            return
+        if not check.holds:
+            raise GainError(f"{what} refused: the sampled loop cannot hold them, "
+                            f"{check.describe()}; the largest that would hold: "
+                            f"{self.largest_gains(values, gains, check.scale)}")
+        self._loop_check = check
+
+    def _check_start_up(self, controller) -> None:
+        self.check_loop(controller, getattr(controller, "gains", None), None, self.params.values,
+                        [self.params["control_period"]], "the gains")
+
     # -- parameters ---------------------------------------------------------------------------
     def _on_params_change(self, values: dict[str, Any]) -> None:
-        """Validate and apply gains that change at run time (a ValueError rejects the change)."""
+        """Validate and apply gains that change at run time (a ValueError rejects the change):
+        the sampled loop must hold them at ``control_period`` and at the measured period."""
         if self.controller is None:
             return  # still declaring: the builder validates the start-up values
         gains = self.gains_from(values)
         if gains is None:
             return
+        periods = [values.get("control_period"), self.controller.hold_period]
+        self.check_loop(self.controller, gains, self.candidate_closed_loop(gains), values,
+                        periods, "the new gains")
         self.controller.set_gains(gains)
+        self._saturated_since = None
+        self.saturation_safe = False  # new gains: the law may hold again
         eig = np.linalg.eigvals(self.controller.closed_loop_matrix)
         self.get_logger().info(f"new gains; closed-loop eigenvalues "
                                f"{np.round(np.unique(eig), 4).tolist()}")
@@ -249,6 +299,10 @@ class ControllerNode(Node):
                   **self.stamps.values(), **{k: v for k, v in flags.items()}}
         if self._fill is not None:
             values["fill_ins"] = self._fill.total
+        if self.saturation_safe:
+            level = ERROR
+            msg = (f"persistent saturation: saturated for more than saturation_timeout = "
+                   f"{self._saturation_timeout:g} s, safe command sent")
         return level, msg, values
 
     # -- the loop -----------------------------------------------------------------------------
@@ -321,6 +375,13 @@ class ControllerNode(Node):
         if not math.isfinite(sum(ev.u.tolist())):
             self._reject("the law returned a non-finite command", stamp)
             return
+        if self._saturation_timeout > 0.0 and (self.saturation_safe
+                                               or self._saturated_too_long(t, ev)):
+            self._send_safe(self.controller.hold_period or 0.0)  # the robot brought to rest
+            self._last_u = None
+            self._after = (msg, t, ev, stamp, now, self._accepted())
+            self._after_timer.reset()
+            return
         if self._peer_heard or self._peer_hears_commands():
             self.publish_command(ev.u)  # first: telemetry must not delay the loop
             self._deferred_u = None
@@ -337,6 +398,26 @@ class ControllerNode(Node):
             ev.status = {**ev.status, "delay_not_compensated": True}
         self._after = (msg, t, ev, stamp, now, recovered)
         self._after_timer.reset()
+
+    def _saturated_too_long(self, t: float, ev) -> bool:
+        """Whether the command has saturated at every state for ``saturation_timeout`` [s] of
+        state time; then the safe command takes over (an ERROR on /diagnostics, a log) until
+        the gains change or the reference clock restarts."""
+        if not ev.status.get("saturated"):
+            self._saturated_since = None
+            return False
+        if self._saturated_since is None:
+            self._saturated_since = t
+        lasted = t - self._saturated_since
+        if lasted < self._saturation_timeout:
+            return False
+        self.saturation_safe = True
+        self._flags = ()  # reported at once (run_after_command)
+        self.get_logger().error(
+            f"the command saturated at the effort limits for {lasted:.3f} s "
+            f"(saturation_timeout {self._saturation_timeout:g} s): the safe command is sent "
+            "until the gains change or the reference clock restarts")
+        return True
 
     def _accepted(self, wall: float | None = None) -> bool:
         """A valid state was acted on (its command out at ``wall``, ``time.monotonic()``;
@@ -430,6 +511,8 @@ class ControllerNode(Node):
                          {"stamp": t_abs, "previous_time": newest,
                           "stamp_resets": self.stamps.counts[RESET]})
         self.t0 = None
+        self._saturated_since = None
+        self.saturation_safe = False
         # a new sender, perhaps: its command reader is waited for
         self._peer_heard = self._first_command_wait <= 0.0
         self._peer_wait_start = None
