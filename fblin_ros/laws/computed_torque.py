@@ -42,10 +42,28 @@ def joint_gains(*, n: int, kp: Sequence[float] | float | None = None,
             raise GainError(f"{what} needs {n} values (one per joint), got {arr.size}")
         return arr
 
+    # each value given is checked on its own first (its length, a zero or negative gain), so
+    # that a malformed one is named even beside the other form's values
+    given = {"kp": kp, "kd": kd, "natural_frequency": natural_frequency, "damping": damping}
+    for what, value in given.items():
+        if value is None:
+            continue
+        arr = per_joint(value, what)
+        bad = np.flatnonzero(arr <= 0)
+        if bad.size:
+            joint = names[bad[0]] if len(names) == n else f"joint {bad[0]}"
+            label = "natural frequency" if what == "natural_frequency" else what
+            raise GainError(f"{label} must be > 0 on every joint, got {arr[bad[0]]:g} for "
+                            f"{joint}: gains for {joint} are not Hurwitz")
     direct = kp is not None or kd is not None
     modal = natural_frequency is not None or damping is not None
     if direct and modal:
-        raise GainError("give either kp and kd, or natural_frequency and damping, not both")
+        set_ = "natural_frequency and damping are" if natural_frequency is not None and (
+            damping is not None) else ("natural_frequency is" if natural_frequency is not None
+                                       else "damping is")
+        raise GainError("give either kp and kd, or natural_frequency and damping, not both "
+                        f"({set_} set too: change those instead, or unset them in the same "
+                        "change)")
     if modal:
         if natural_frequency is None or damping is None:
             raise GainError("natural_frequency and damping must be given together")

@@ -13,11 +13,13 @@ step under a controller's command) is printed.
 from __future__ import annotations
 
 import argparse
+import difflib
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -28,6 +30,7 @@ import yaml
 
 from fblin_ros import paths
 from fblin_ros.ros.executables import NODES
+from fblin_ros.ros.runner import GC_MARK
 
 
 #: the Fast DDS participant profile the nodes get (faster discovery of a late participant)
@@ -58,6 +61,9 @@ class Child:
     first_step_wall: float | None = None  # time.time() of the sim's first controlled step
     first_step_node: float | None = None  # ... in seconds after the sim node was up
     finished: bool = False  # the sim logged FINISHED_MARK
+    stopping: bool = False  # asked to stop: its last lines are held back, then filtered
+    tail: list[str] = field(default_factory=list)
+    pump: threading.Thread | None = None  # the thread reading its output
 
 
 def _watch_marks(child: Child, line: str) -> None:
@@ -74,12 +80,78 @@ def _watch_marks(child: Child, line: str) -> None:
         child.finished = True
 
 
+def shipped_configs() -> list[str]:
+    """The names of the params files shipped with the package (``fblin run NAME``)."""
+    return sorted(p.stem for p in paths.package_config_dir().glob("*.yaml"))
+
+
 def resolve_params_file(path: str) -> Path:
-    """A path, or the name of a config shipped with the package (``two_link_computed_torque``)."""
+    """A path, or the name of a config shipped with the package (``two_link_computed_torque``);
+    an unknown name is refused with the nearest shipped one."""
     try:
         return paths.resolve_params_file(path)
     except FileNotFoundError as exc:
-        raise BringupError(str(exc)) from None
+        near = difflib.get_close_matches(Path(path).stem, shipped_configs(), n=1, cutoff=0.6)
+        hint = (f"; did you mean {near[0]}?" if near else
+                "; fblin run --list shows the shipped configs")
+        raise BringupError(f"{exc}{hint}") from None
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, dict[str, object]]:
+    """``-p node.param:=value`` arguments as ``{node: {param: value}}`` (the value read as YAML,
+    as rcl reads ``-p``); a malformed one raises :class:`BringupError`."""
+    out: dict[str, dict[str, object]] = {}
+    for item in items or []:
+        name, sep, text = item.partition(":=")
+        node, dot, param = name.partition(".")
+        if not sep or not dot or not node or not param:
+            raise BringupError(f"-p {item!r}: write NODE.PARAM:=VALUE, e.g. "
+                               "manipulator_sim.mode:=realtime")
+        try:
+            value = yaml.safe_load(text) if text.strip() else ""
+        except yaml.YAMLError as exc:
+            raise BringupError(f"-p {item!r}: the value is not YAML: {exc}") from None
+        out.setdefault(node, {})[param] = value
+    return out
+
+
+def _set_dotted(section: dict, name: str, value: object) -> None:
+    """``reference.type`` into ``{reference: {type: value}}`` (or a dotted key already there)."""
+    if name in section or "." not in name:
+        section[name] = value
+        return
+    head, rest = name.split(".", 1)
+    sub = section.get(head)
+    if not isinstance(sub, dict):
+        sub = section[head] = {}
+    _set_dotted(sub, rest, value)
+
+
+def prepare_params(params_file: Path, overrides: dict[str, dict[str, object]] | None = None
+                   ) -> tuple[dict, list[str]]:
+    """The params file as run: read, the ``-p`` overrides applied, every section validated
+    before anything starts (:mod:`fblin_ros.params.validate`); ``(doc, node names in start
+    order)`` or :class:`BringupError` with one sentence per fault."""
+    from fblin_ros.params.validate import file_faults
+
+    names = node_sections(params_file)
+    doc = yaml.safe_load(params_file.read_text())
+    faults = []
+    for node, values in (overrides or {}).items():
+        if node not in doc:
+            near = difflib.get_close_matches(node, names, n=1, cutoff=0.6)
+            faults.append(f"-p {node}.…: {params_file.name} has no section {node!r}"
+                          + (f"; did you mean {near[0]}?" if near else f"; it has {names}"))
+            continue
+        body = doc[node].setdefault("ros__parameters", {}) or {}
+        doc[node]["ros__parameters"] = body
+        for param, value in values.items():
+            _set_dotted(body, param, value)
+    faults += file_faults(doc, NODES)
+    if faults:
+        raise BringupError(f"{params_file} cannot run (nothing was started):\n  "
+                           + "\n  ".join(faults))
+    return doc, names
 
 
 def node_sections(params_file: Path) -> list[str]:
@@ -109,26 +181,66 @@ def node_sections(params_file: Path) -> list[str]:
     return sorted(names, key=rank)
 
 
-def _pump(child: Child, echo: bool) -> None:
+def _pump(child: Child, echo: bool, verbose: bool = False) -> None:
     for raw in iter(child.proc.stdout.readline, b""):
         line = raw.decode(errors="replace").rstrip()
         child.output.append(line)
         if child.name.endswith("_sim"):
             _watch_marks(child, line)
-        if echo:
+        if child.stopping:
+            child.tail.append(line)  # printed once it has exited, without an interrupt trace
+        elif echo and (verbose or GC_MARK not in line):
             print(f"[{child.name}] {line}", flush=True)
+
+
+def without_interrupt_traces(lines: list[str]) -> list[str]:
+    """``lines`` without the ``Traceback … KeyboardInterrupt`` blocks of a process stopped by
+    SIGINT before its handlers were installed (a sibling still importing when another failed)."""
+    out: list[str] = []
+    block: list[str] | None = None
+    for line in lines:
+        if block is not None:
+            block.append(line)
+            if line.startswith("KeyboardInterrupt"):
+                block = None  # dropped
+            elif line and not line.startswith((" ", "Traceback", "During handling",
+                                               "The above exception")):
+                out += block  # another error: kept whole
+                block = None
+            continue
+        if line.startswith("Traceback (most recent call last)"):
+            block = [line]
+        else:
+            out.append(line)
+    return out + (block or [])
 
 
 def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: bool = True,
                 timeout: float | None = None, echo: bool = True,
-                extra_args: dict[str, list[str]] | None = None) -> tuple[int, Path | None]:
+                extra_args: dict[str, list[str]] | None = None,
+                overrides: dict[str, dict[str, object]] | None = None,
+                verbose: bool = False) -> tuple[int, Path | None]:
     """Start the nodes of ``params_file`` and supervise them; returns ``(exit code, bag dir)``.
 
-    ``timeout`` [s] stops everything after that long (a wall-clock guard for tests and CI).
-    ``extra_args`` adds ``-p name:=value`` style arguments per node.
+    Every section is validated first, with ``overrides`` (``{node: {param: value}}``, what
+    ``-p node.param:=value`` gives) applied; a fault raises :class:`BringupError` before
+    anything starts or any directory is made. The nodes read the file as validated (every double
+    written as a double: rcl refuses ``[100, 50.0]``). A run that fails before its first
+    controlled step leaves no bag directory. ``timeout`` [s] stops everything after that long (a
+    wall-clock guard for tests and CI). ``extra_args`` adds ``-p name:=value`` style arguments
+    per node. ``verbose`` also echoes the nodes' ``[gc]`` lines.
     """
+    from fblin_ros.params.validate import normalized
+
     params = resolve_params_file(str(params_file))
-    names = node_sections(params)
+    doc, names = prepare_params(params, overrides)
+    run_doc = normalized(doc)
+    tmp_dir = None
+    if overrides or yaml.safe_dump(run_doc) != yaml.safe_dump(yaml.safe_load(params.read_text())):
+        # what the nodes read, and what the bag keeps: the file as it runs
+        tmp_dir = tempfile.TemporaryDirectory(prefix="fblin_run_")
+        params = Path(tmp_dir.name) / params.name
+        params.write_text(yaml.safe_dump(run_doc, sort_keys=False))
     if not record:
         names = [n for n in names if n != "recorder"]
     env = dict(os.environ)
@@ -143,6 +255,7 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             raise BringupError(f"bag directory {bag} exists already; choose another --bag")
         bag.parent.mkdir(parents=True, exist_ok=True)
     children: list[Child] = []
+    created_bag = bag is not None
     wall_start = time.time()
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -160,7 +273,9 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, start_new_session=True)
             child = Child(name, proc)
-            threading.Thread(target=_pump, args=(child, echo), daemon=True).start()
+            pump = threading.Thread(target=_pump, args=(child, echo, verbose), daemon=True)
+            pump.start()
+            child.pump = pump
             children.append(child)
         sims = [c for c in children if c.name.endswith("_sim")]
         t_start = time.monotonic()
@@ -176,6 +291,11 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             failed = [c for c in children if c.proc.poll() not in (None, 0)]
             if failed:
                 for c in failed:
+                    c.pump.join(1.0)  # its last words
+                    if not echo:
+                        for line in c.output[-20:]:
+                            if line.startswith(("[fatal]", "[ERROR]")) or "Error" in line:
+                                print(f"[{c.name}] {line}", file=sys.stderr, flush=True)
                     print(f"[fblin] {c.name} exited with status {c.proc.returncode}",
                           file=sys.stderr, flush=True)
                 code = 1
@@ -190,16 +310,32 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
                 code = 1
                 break
     finally:
+        for c in children:
+            c.stopping = True
         _stop_all(children)
         for s, h in old.items():
             signal.signal(s, h)
+        for c in children:
+            if c.pump is not None:
+                c.pump.join(2.0)
+            if echo:
+                for line in without_interrupt_traces(c.tail):
+                    if verbose or GC_MARK not in line:
+                        print(f"[{c.name}] {line}", flush=True)
     failed_stop = [c for c in children if c.proc.returncode not in (0, None) and code == 0]
     for c in failed_stop:
         print(f"[fblin] {c.name} exited with status {c.proc.returncode}", file=sys.stderr)
         code = 1
-    if bag is not None and bag.is_dir():
+    started = any(c.first_step_wall for c in children)
+    if code != 0 and created_bag and bag is not None and not started:
+        # nothing ran: no bag directory is left behind to refuse the rerun
+        shutil.rmtree(bag, ignore_errors=True)
+        bag = None
+    elif bag is not None and bag.is_dir():
         # the bag carries the parameters it was made with: `fblin analyze BAG` finds A there
         shutil.copyfile(params, bag / "params.yaml")
+    if tmp_dir is not None:
+        tmp_dir.cleanup()
     return code, bag
 
 
@@ -226,20 +362,65 @@ def _stop_all(children: list[Child]) -> None:
 
 # -- CLI --------------------------------------------------------------------------------------
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("params", help="params file (path, or a config name such as "
-                        "two_link_computed_torque)")
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = "shipped configs: " + ", ".join(shipped_configs())
+    parser.add_argument("params", nargs="?", help="params file (path, or a shipped config's "
+                        "name such as two_link_computed_torque; --list shows them)")
+    parser.add_argument("-p", "--param", action="append", default=[], metavar="NODE.PARAM:=VALUE",
+                        help="override one parameter of one section, e.g. "
+                        "manipulator_sim.mode:=realtime (repeatable; checked before the start)")
+    parser.add_argument("--list", action="store_true", help="list the shipped configs and exit")
     parser.add_argument("--bag", help="run directory for the bag (default bags/run_<time>)")
     parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
     parser.add_argument("--timeout", type=float, help="stop everything after this many seconds")
     parser.add_argument("-q", "--quiet", action="store_true", help="do not echo node output")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="echo everything the nodes print ([gc] lines included)")
 
 
 def run_main(args: argparse.Namespace) -> int:
+    if args.list:
+        for name in shipped_configs():
+            print(name)
+        return 0
+    if not args.params:
+        raise BringupError("give a params file or a shipped config's name (fblin run --list)")
     code, bag = run_bringup(args.params, bag_dir=args.bag, record=not args.no_record,
-                            timeout=args.timeout, echo=not args.quiet)
+                            timeout=args.timeout, echo=not args.quiet,
+                            overrides=parse_overrides(args.param), verbose=args.verbose)
+    if bag is not None and code == 0:
+        print_run_summary(bag)
     if bag is not None:
         print(f"[fblin] bag: {bag}")
     return code
+
+
+def print_run_summary(bag: Path) -> None:
+    """What ``fblin demo`` prints, for any loop: the manipulator's joint table when the bag has
+    one, and per output the error figures and the fit to ``expm(A t) z0``."""
+    from fblin_ros.ros.analyze_cli import run_analysis
+    from fblin_ros.ros.summary import print_tracking_summary
+
+    try:
+        print_tracking_summary(bag)
+        table = True
+    except ValueError:
+        table = False
+    try:
+        analysis, _ = run_analysis(bag)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"[fblin] no summary: {exc}")
+        return
+    if not table and analysis.outputs:
+        print("\n| output | RMS error | max error | final error |\n|---|---|---|---|")
+        for out in analysis.outputs:
+            print(f"| {out.name} | {out.rms_error:.3e} | {out.max_error:.3e} | "
+                  f"{out.final_error:.3e} |")
+    for out in analysis.outputs:
+        if out.prediction_fit is not None:
+            print(f"{out.name}: the measured error follows the designed expm(A t) z0 with fit "
+                  f"{out.prediction_fit:.6f} (1 = exactly the designed linear loop)")
+    print(f"\nmore: fblin analyze {bag} --plots {bag}/plots")
 
 
 DEMO_CONFIG = "two_link_computed_torque"
@@ -253,23 +434,13 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def demo_main(args: argparse.Namespace) -> int:
-    from fblin_ros.ros.summary import print_tracking_summary
-
     bag = args.bag or str(Path("bags") / datetime.now().strftime("demo_%Y-%m-%d_%H-%M-%S"))
     print(f"[fblin] demo: {args.config} (sim + controller + recorder as separate processes, "
           "lockstep)", flush=True)
     code, bag_path = run_bringup(args.config, bag_dir=bag, timeout=args.timeout,
-                                 echo=args.verbose)
+                                 echo=args.verbose, verbose=args.verbose)
     if code != 0:
         print("[fblin] the demo did not complete", file=sys.stderr)
         return code
-    print_tracking_summary(bag_path)
-    from fblin_ros.ros.analyze_cli import run_analysis
-
-    analysis, _ = run_analysis(bag_path)
-    for out in analysis.outputs:
-        if out.prediction_fit is not None:
-            print(f"{out.name}: the measured error follows the designed expm(A t) z0 with fit "
-                  f"{out.prediction_fit:.6f} (1 = exactly the designed linear loop)")
-    print(f"\nmore: fblin analyze {bag_path} --plots {bag_path}/plots")
+    print_run_summary(bag_path)
     return 0

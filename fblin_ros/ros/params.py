@@ -17,6 +17,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 
 from fblin_ros.params.spec import Param
+from fblin_ros.params.validate import unknown_faults
 
 _INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
 
@@ -54,6 +55,12 @@ class Parameters:
         self.specs = {s.name: s for s in specs}
         self.values: dict[str, Any] = {}
         self.on_change = on_change
+        # a name the params file (or -p) gives that no spec declares is a typo, refused by name
+        # with the nearest known one — rclpy would ignore it silently
+        faults = unknown_faults(list(specs), {n: None for n in getattr(
+            node, "_parameter_overrides", {})})
+        if faults:
+            raise ValueError("; ".join(faults))
         for s in specs:
             p = node.declare_parameter(s.name, s.default, descriptor(s))
             self.values[s.name] = s.coerce(p.value)

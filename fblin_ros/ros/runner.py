@@ -143,6 +143,30 @@ def _warm(modules: Sequence[str]) -> threading.Thread | None:
 GC_MARK = "[gc]"
 
 
+def params_file_fault(message: str) -> str | None:
+    """rcl's refusal of a params file (``Couldn't parse params file: '--params-file F'. Error:
+    Sequence should be of same type ... at line_num 21``) as one sentence naming the file, the
+    line and its parameter, or None for another error."""
+    import re
+
+    file_ = re.search(r"--params-file ([^']+)'", message)
+    line = re.search(r"line_num (\d+)", message)
+    if not (file_ and line):
+        return None
+    path, n = file_.group(1), int(line.group(1))
+    try:
+        text = open(path, encoding="utf-8").read().splitlines()[n - 1]
+    except (OSError, IndexError):
+        return None
+    key = re.match(r"\s*([\w.]+)\s*:\s*(.*?)\s*(#.*)?$", text)
+    name, value = (key.group(1), key.group(2)) if key else ("?", text.strip())
+    if "should be of same type" in message:
+        return (f"{path} line {n}: parameter '{name}' mixes integers and decimals ({value}); rcl "
+                "reads a list as one type: write every number with a decimal point (8.0, not "
+                "8), or start the nodes with `fblin run`, which does")
+    return f"{path} line {n}: rcl cannot read parameter '{name}' ({value})"
+
+
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         executor: str = "events") -> int:
     """Create the node, spin it until SIGINT/SIGTERM or ``node.finished``, shut down cleanly.
@@ -167,7 +191,8 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
     except Exception as exc:  # rcl's own errors: an unreadable params file, bad --ros-args
         for s, h in old.items():
             signal.signal(s, h)
-        print(f"[fatal] cannot start: {exc}", file=sys.stderr, flush=True)
+        print(f"[fatal] cannot start: {params_file_fault(str(exc)) or exc}", file=sys.stderr,
+              flush=True)
         return 2
     node = None
     code = 0
