@@ -11,8 +11,12 @@ hand-written laws, measured in the same run. The target is ≤ 1.3× the hand-wr
   ``computed_torque`` calls) — computed torque (7).
 * Example 4: the generated normal-form map ``Φ(x)`` against the same map by hand; the MIMO
   example's generated ``Φ⁻¹``.
-* Per-call cost of ``SymbolicController.evaluate`` and the derivation time of each model file
-  (no targets); ``model_controller`` start-up deriving the law against loading a saved derivation.
+* Per-call cost of ``SymbolicController.evaluate``; ``model_controller`` start-up deriving the law
+  against loading a saved derivation.
+* ``fblin derive`` per shipped model file (derivation and Markdown report, median of 3 in this
+  process; target ≤ 3 s, the quadrotor ≤ 10 s), each beside the same algebra in plain sympy in
+  the same run (the Lie chain to the relative degree and ``G``, no simplification: the floor), and
+  the family of planar n-link chains (n = 2…4, all joints actuated) to show how the cost grows.
 
 Generated callables are bound to a local name before timing, as the controller binds them once
 (``self._track = compiled.tracking.fn``): an attribute chain per call would be timed otherwise.
@@ -215,11 +219,110 @@ def run() -> list[Row]:
         control_period=2e-3, record_every=2)
     rows += hold_rows("Example 3 at 500 Hz", lambda hold: SymbolicController(
         d3, ref3, compiled=c3, hold=hold), run.t, run.x, budget=200.0)
-    for name in ("unicycle_singular", "planar_uav"):
-        derived(name)
-    for name, t in derive_times.items():
-        rows.append(Row(f"derive + compile {name}.yaml", t, "s"))
     rows += startup_rows()
+    rows += derive_rows()
+    return rows
+
+
+#: ``fblin derive`` targets [s] (derivation + report, end to end but the interpreter's start)
+DERIVE_TARGET_S = 3.0
+DERIVE_TARGET_S_LARGE = {"quadrotor": 10.0}
+
+
+def plain_sympy_chain(model, gamma) -> float:
+    """Seconds plain sympy takes for ``L_f^k h_i`` (k ≤ γ_i) and ``G`` (rows
+    ``L_g L_f^{γ_i − 1} h_i``) of ``model``: ``diff`` and products, nothing simplified."""
+    import sympy
+
+    t0 = time.perf_counter()
+    xs = model.states
+    G = []
+    for h, g in zip(model.h, gamma):
+        e = h
+        for _ in range(g - 1):
+            e = sum(sympy.diff(e, x) * fx for x, fx in zip(xs, model.f))
+        G.append([sum(sympy.diff(e, x) * model.g[i, j] for i, x in enumerate(xs))
+                  for j in range(model.m)])
+        sum(sympy.diff(e, x) * fx for x, fx in zip(xs, model.f))   # L_f^γ h
+    sympy.Matrix(G)
+    return time.perf_counter() - t0
+
+
+def n_link_chain(n: int):
+    """A planar chain of ``n`` links (unit lengths and end masses, relative angles ``q_i`` from
+    the horizontal, gravity ``g0``), every joint actuated: ``ẋ = (q̇, M⁻¹(u − c(q, q̇) − φ(q)))``,
+    outputs the joint angles (``γ = (2, …, 2)``, ``G = M⁻¹``)."""
+    import sympy
+
+    from fblin_ros.symbolic.model import Model
+
+    q = sympy.symbols(f"q1:{n + 1}", real=True)
+    dq = sympy.symbols(f"dq1:{n + 1}", real=True)
+    u = sympy.symbols(f"u1:{n + 1}", real=True)
+    g0 = sympy.Symbol("g0", real=True)
+    theta = [sum(q[: j + 1]) for j in range(n)]
+    pos = [(sum(sympy.cos(t) for t in theta[: k + 1]), sum(sympy.sin(t) for t in theta[: k + 1]))
+           for k in range(n)]
+    M = sympy.zeros(n, n)
+    V = 0
+    for px, py in pos:
+        J = sympy.Matrix([[sympy.diff(px, qi) for qi in q], [sympy.diff(py, qi) for qi in q]])
+        M += J.T * J
+        V += g0 * py
+    c = [sum((sympy.diff(M[i, j], q[k]) - sympy.diff(M[j, k], q[i]) / 2) * dq[j] * dq[k]
+             for j in range(n) for k in range(n)) for i in range(n)]
+    phi = [sympy.diff(V, qi) for qi in q]
+    Minv = M.inv(method="ADJ")
+    acc = -Minv * sympy.Matrix([ci + pi for ci, pi in zip(c, phi)])
+    f = sympy.ImmutableMatrix(list(dq) + list(acc))
+    g = sympy.ImmutableMatrix(sympy.zeros(n, n).col_join(Minv))
+    return Model(states=tuple(q) + tuple(dq), inputs=tuple(u), f=f, g=g,
+                 h=sympy.ImmutableMatrix(q), parameters={g0: 9.81}, name=f"{n}-link chain",
+                 output_names=tuple(f"q{i + 1}" for i in range(n)),
+                 equilibrium=tuple([0.3] * n + [0.0] * n))
+
+
+def _derive_and_report(model) -> tuple[float, object]:
+    from fblin_ros.symbolic import derive
+    from fblin_ros.symbolic.report import render
+
+    t0 = time.perf_counter()
+    d = derive(model)
+    render(d)
+    return time.perf_counter() - t0, d
+
+
+def derive_rows(repeat: int = 3) -> list[Row]:
+    """One row per shipped model file and per n-link chain: the median of ``repeat`` runs of
+    ``derive`` + ``render`` (the work of ``fblin derive MODEL``), its target, and the plain-sympy
+    baseline of the same model measured in the same run (median of as many)."""
+    import statistics
+
+    from fblin_ros.symbolic import load_model
+
+    rows = []
+    cases = [(p.stem, load_model(p)) for p in sorted(MODELS.glob("*.yaml"))]
+    cases += [(f"{n}-link chain", n_link_chain(n)) for n in (2, 3, 4)]
+    for name, model in cases:
+        times, base = [], []
+        d = None
+        for _ in range(repeat):
+            try:
+                t, d = _derive_and_report(model)
+            except Exception as exc:  # a model the derivation refuses (e.g. singular G) still costs
+                rows.append(Row(f"fblin derive {name}", math.nan, "s", note=f"refused: {exc}"))
+                break
+            times.append(t)
+            base.append(plain_sympy_chain(d.model, d.gamma))
+        if not times:
+            continue
+        target = (DERIVE_TARGET_S_LARGE.get(name, DERIVE_TARGET_S) if not name.endswith("chain")
+                  else None)
+        rows.append(Row(f"fblin derive {name}" + ("" if name.endswith("chain") else ".yaml"),
+                        statistics.median(times), "s", target=target,
+                        note=f"plain sympy (Lie chain + G, unsimplified) "
+                        f"{statistics.median(base):.3f} s; γ = {d.gamma}, n = {d.model.n}; "
+                        f"median of {repeat}"))
     return rows
 
 

@@ -22,7 +22,11 @@ For ``ẋ = f(x) + g(x) u``, ``y = h(x)`` this module computes
   operating point ``ξ*`` where the extended ``G`` is regular (:func:`_operating_point`).
 
 Zero tests ("``≡ 0``") evaluate an expression at random points to 30 digits with the parameter
-values substituted; an expression is zero when it vanishes at all of them.
+values substituted (:func:`fblin_ros.symbolic.numeric.evaluate`, over the expression's DAG); an
+expression is zero when it vanishes at all of them, and only a value in the band between clearly
+zero and clearly not is confirmed exactly. Ranks are numeric too. Expressions stay as computed
+(shared subexpressions, unexpanded) unless they are small: :func:`canon` ``cancel``s only up to
+:data:`CANON_TERMS` expanded terms, so no large expression is cancelled on the way to a number.
 """
 from __future__ import annotations
 
@@ -39,15 +43,22 @@ from types import MappingProxyType
 
 import numpy as np
 import sympy
+from sympy.matrices.utilities import dotprodsimp
 
 from fblin_ros.symbolic.codegen import Compiled, compile_exprs
 from fblin_ros.symbolic.frobenius import (CharacteristicsError, Involutivity, annihilators,
                                           check_involutive)
 from fblin_ros.symbolic.model import Model
+from fblin_ros.symbolic.numeric import NotNumeric, dag_size, evaluate, expanded_terms
 from fblin_ros.symbolic.parse import ModelError
 
 _DIGITS = 30
 _ZERO_TOL = 1e-18
+_NONZERO_TOL = 1e-10  # |e| above this at a sample point: not zero, no exact check needed
+#: the largest expression :func:`canon` cancels, in terms once expanded
+#: (:func:`numeric.expanded_terms`); larger ones are kept as computed (``cancel`` costs seconds
+#: there, and only numbers are needed of them)
+CANON_TERMS = 2000
 _EIG_TOL = 1e-9
 SOLVE_TIMEOUT = 3.0  # [s] for solving det G = 0 in the report
 
@@ -84,9 +95,10 @@ def _sin_powers_to_cos(e: sympy.Expr) -> sympy.Expr:
 def canon(e: sympy.Expr) -> sympy.Expr:
     """The working form of ``e``: sine powers rewritten (:func:`_sin_powers_to_cos`), then
     ``cancel`` (one fraction of expanded polynomials, trig calls as generators). Keeping every
-    intermediate result in this form lets cancellations such as ``adj(M⁻¹)/det(M⁻¹) = M`` happen."""
+    small intermediate result in this form lets cancellations such as ``adj(M⁻¹)/det(M⁻¹) = M``
+    happen; an expression of more than :data:`CANON_TERMS` expanded terms is returned as it is."""
     e = sympy.sympify(e)
-    if e.is_Number or e.is_Symbol or sympy.count_ops(e) > 5000:
+    if e.is_Number or e.is_Symbol or expanded_terms(e, CANON_TERMS) > CANON_TERMS:
         return e
     try:
         for _ in range(3):  # expansion can create new sine powers (sin·sin): repeat to a fixpoint
@@ -102,13 +114,19 @@ def canon(e: sympy.Expr) -> sympy.Expr:
 @functools.lru_cache(maxsize=512)
 def display(e: sympy.Expr, max_ops: int = 40) -> sympy.Expr:
     """A readable equal form of ``e`` for the report: ``simplify`` when small (trig simplification
-    costs seconds on larger expressions), else common factors pulled out."""
+    costs seconds on larger expressions), else common factors pulled out; beyond
+    :data:`DISPLAY_NODES` distinct nodes, ``e`` itself."""
     e = sympy.sympify(e)
-    if e.is_Number or e.is_Symbol:
+    if e.is_Number or e.is_Symbol or dag_size(e, DISPLAY_NODES) > DISPLAY_NODES:
         return e
     ops = sympy.count_ops(e)
     s = sympy.simplify(e) if ops <= max_ops else sympy.factor_terms(e)
     return s if sympy.count_ops(s) <= ops else e
+
+
+#: :func:`display` simplifies expressions up to this many distinct nodes; larger ones are shown as
+#: they are (the report shortens them, :mod:`fblin_ros.symbolic.report`)
+DISPLAY_NODES = 400
 
 
 class ZeroTester:
@@ -129,18 +147,27 @@ class ZeroTester:
             self.points.append(pt)
         self.parameters = params
 
-    def values(self, e: sympy.Expr) -> list[complex]:
+        self._memos: list[dict] = [{} for _ in self.points]
+
+    def _at_points(self, exprs: Sequence[sympy.Expr]) -> list[list[complex]]:
+        """``exprs`` at each sample point where all are finite (one memo per point, kept: the
+        chain's shared subexpressions are computed once per point for the whole derivation)."""
         out = []
-        for pt in self.points:
+        for pt, memo in zip(self.points, self._memos):
             try:
-                val = complex(sympy.sympify(e).xreplace(pt).evalf(_DIGITS))
-            except (TypeError, ValueError, ZeroDivisionError):
+                vals = evaluate(exprs, pt, memo)
+            except (TypeError, ValueError, ZeroDivisionError, OverflowError, NotNumeric):
                 continue
-            if np.isfinite(val.real) and np.isfinite(val.imag):
-                out.append(val)
+            if all(np.isfinite(v.real) and np.isfinite(v.imag) for v in vals):
+                out.append(vals)
         return out
 
+    def values(self, e: sympy.Expr) -> list[complex]:
+        return [vals[0] for vals in self._at_points([sympy.sympify(e)])]
+
     def is_zero(self, e: sympy.Expr) -> bool:
+        """``e ≡ 0``: zero at every sample point (30 digits). Values in the band between
+        :data:`_ZERO_TOL` and :data:`_NONZERO_TOL` are confirmed exactly (``simplify``)."""
         e = sympy.sympify(e)
         if e.is_zero is True:
             return True
@@ -149,33 +176,45 @@ class ZeroTester:
         vals = self.values(e)
         if not vals:
             return sympy.simplify(e.xreplace(self.parameters)) == 0
-        return all(abs(v) < _ZERO_TOL for v in vals)
+        worst = max(abs(v) for v in vals)
+        if worst < _ZERO_TOL:
+            return True
+        if worst > _NONZERO_TOL:
+            return False
+        return sympy.simplify(canon(e.xreplace(self.parameters))) == 0
 
     def rank(self, M: sympy.MatrixBase) -> int:
         """Generic rank: the largest numeric rank over the sample points."""
+        M = sympy.Matrix(M)
         best = 0
-        for pt in self.points:
-            try:
-                A = np.array(sympy.Matrix(M).xreplace(pt).evalf(_DIGITS), dtype=complex)
-            except (TypeError, ValueError):
-                continue
-            if np.all(np.isfinite(A)):
-                best = max(best, int(np.linalg.matrix_rank(A, tol=1e-9 * max(1.0, np.abs(A).max()))))
+        for vals in self._at_points(list(M)):
+            A = np.array(vals, dtype=complex).reshape(M.shape)
+            best = max(best, int(np.linalg.matrix_rank(A, tol=1e-9 * max(1.0, np.abs(A).max()))))
         return best
 
 
-def _at(e, model: Model, point: Sequence[float]) -> complex:
+def _point(model: Model, point: Sequence[float]) -> dict:
     subs = {k: sympy.Float(v, _DIGITS) for k, v in model.parameters.items()}
     subs.update({s: sympy.Float(v, _DIGITS) for s, v in zip(model.states, point)})
+    return subs
+
+
+def _one_at(e, subs: dict, memo: dict) -> complex:
     try:
-        return complex(sympy.sympify(e).xreplace(subs).evalf(_DIGITS))
-    except (TypeError, ValueError, ZeroDivisionError):
+        return evaluate([e], subs, memo)[0]
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError, NotNumeric):
         return complex(np.nan)
 
 
+def _at(e, model: Model, point: Sequence[float]) -> complex:
+    return _one_at(sympy.sympify(e), _point(model, point), {})
+
+
 def _matrix_at(M, model: Model, point: Sequence[float]) -> np.ndarray:
+    """``M`` at ``point`` (entries that cannot be evaluated there: nan), one memo for all."""
     M = sympy.Matrix(M)
-    out = np.array([[_at(M[i, j], model, point) for j in range(M.shape[1])]
+    subs, memo = _point(model, point), {}
+    out = np.array([[_one_at(M[i, j], subs, memo) for j in range(M.shape[1])]
                     for i in range(M.shape[0])], dtype=complex)
     return out.real if np.all(np.abs(out.imag) < 1e-12) else out
 
@@ -243,6 +282,7 @@ class NormalForm:
     eigenvalues : ndarray or None
     verdict : str
         ``"minimum phase"``, ``"non-minimum phase"``, ``"inconclusive: ..."``,
+        ``"not minimum phase, but stable: ..."`` (zero dynamics ``η̇ = 0``),
         ``"minimum phase (no internal dynamics)"`` or ``"not computed: ..."``.
     distribution : str
         Frobenius' condition on ``Δ = span{g_j}``: involutive, or which bracket leaves ``Δ``.
@@ -275,7 +315,7 @@ class NormalForm:
     def minimum_phase(self) -> bool | None:
         if self.verdict.startswith("minimum phase"):
             return True
-        if self.verdict.startswith("non-minimum phase"):
+        if self.verdict.startswith(("non-minimum phase", "not minimum phase")):
             return False
         return None
 
@@ -397,7 +437,7 @@ def _solve_singular(det: sympy.Expr, model: Model, zt: ZeroTester, solve: bool =
         return "nowhere (det G does not depend on x)" if not zt.is_zero(det) else "everywhere"
     if not solve:
         return SINGULAR_NOT_SOLVED
-    if sympy.count_ops(det) > 60:
+    if dag_size(det, 60) > 60:
         return "where det G = 0 (not solved: expression too large)"
     box: dict = {}
 
@@ -430,7 +470,8 @@ def _decouple(model: Model, zt: ZeroTester):
     gamma = tuple(o.gamma for o in outs)
     G = sympy.ImmutableMatrix([list(o.lglf[-1]) for o in outs])
     b = sympy.ImmutableMatrix([o.lf[-1] for o in outs])
-    det = canon(G.det(method="berkowitz"))
+    with dotprodsimp(False):  # no simplification inside the products: canon decides what to cancel
+        det = canon(G.det(method="berkowitz"))
     if zt.is_zero(det):
         r = zt.rank(G)
         raise SingularDecoupling(
@@ -445,8 +486,9 @@ def _law(G: sympy.ImmutableMatrix, b: sympy.ImmutableMatrix, det: sympy.Expr,
     rhs = sympy.Matrix(v) - sympy.Matrix(b)
     if G.shape == (1, 1):
         return sympy.ImmutableMatrix([canon(rhs[0] / G[0, 0])])
-    adj = sympy.Matrix(G).adjugate()
-    return sympy.ImmutableMatrix([canon(e / det) for e in adj * rhs])
+    with dotprodsimp(False):
+        adj = sympy.Matrix(G).adjugate(method="berkowitz")
+        return sympy.ImmutableMatrix([canon(e / det) for e in adj * rhs])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -481,18 +523,40 @@ def _eta_candidates(model: Model):
             yield canon(sympy.expand(num)), f"momentum of rows {a}, {b}"
 
 
+def _full_row_rank(A: np.ndarray) -> bool:
+    if not np.all(np.isfinite(A)):
+        return False
+    return int(np.linalg.matrix_rank(A, tol=1e-9 * max(1.0, np.abs(A).max()))) == A.shape[0]
+
+
 def _complete(model: Model, rows: sympy.Matrix, etas, need: int, zt: ZeroTester):
-    """The first ``need`` of ``etas`` (in order, greedily) that keep ``∂(z, η)`` of full row rank,
-    or None."""
-    chosen: list[sympy.Expr] = []
+    """``need`` of ``etas`` (in order, greedily) that keep ``∂(z, η)`` of full row rank, or None.
+
+    Preferred: η regular at ``x*`` too (``∂Φ(x*)`` of full rank, Definition 2 at the point the
+    verdict is computed at), e.g. the quadrotor's ``qw`` rather than ``qx``, whose gradient at
+    hover repeats that of the ``y``-chain's ``ÿ ∝ −qw qx``. Where the candidates give no such
+    set, the first set of full rank generically."""
+    xs = model.states
+    star = _matrix_at(rows, model, model.equilibrium) if rows.shape[0] else np.zeros((0, model.n))
+    generic: list = []
+    g_rows = rows
+    regular: list = []
+    r_rows, r_star = rows, star
     for eta in etas:
-        trial = rows.col_join(sympy.Matrix([[sympy.diff(eta, x) for x in model.states]]))
-        if zt.rank(trial) == trial.shape[0]:
-            rows = trial
-            chosen.append(eta)
-            if len(chosen) == need:
-                return tuple(chosen)
-    return None
+        grad = sympy.Matrix([[sympy.diff(eta, x) for x in xs]])
+        if len(generic) < need:
+            trial = g_rows.col_join(grad)
+            if zt.rank(trial) == trial.shape[0]:
+                g_rows = trial
+                generic.append(eta)
+        trial = r_rows.col_join(grad)
+        trial_star = np.vstack([r_star, _matrix_at(grad, model, model.equilibrium)])
+        if _full_row_rank(trial_star) and zt.rank(trial) == trial.shape[0]:
+            r_rows, r_star = trial, trial_star
+            regular.append(eta)
+            if len(regular) == need:
+                return tuple(regular)
+    return tuple(generic) if len(generic) == need else None
 
 
 def input_distribution(model: Model, zt: ZeroTester) -> Involutivity:
@@ -780,7 +844,8 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
         if need == 0:
             verdict = "minimum phase (no internal dynamics: full-state linearization)"
         elif rank_star < n:
-            verdict = f"not computed: ∂Φ(x*) has rank {rank_star} < {n} at the equilibrium"
+            verdict = (f"not computed: ∂Φ(x*) has rank {rank_star} < {n} at the equilibrium"
+                       + _degenerate(J_star, z, eta_t, z_syms, eta_syms))
         else:
             u_star = np.linalg.lstsq(g_star, -f_star, rcond=None)[0]
             res = float(np.linalg.norm(f_star + g_star @ u_star))
@@ -799,12 +864,82 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
                 else:
                     verdict = ("inconclusive: the zero dynamics' linearization has eigenvalues on "
                                "the imaginary axis")
+                    still = _still_on_zero_manifold(model, z, z_star, lf_eta, zt)
+                    if still:
+                        names = ", ".join(f"{s} = {e}" for s, e in zip(eta_syms, eta_t))
+                        verdict = (
+                            "not minimum phase, but stable: the zero dynamics vanish (η̇ = "
+                            f"w(z*, η) = 0 at {still} points of z = z* near x*), so every η is an "
+                            f"equilibrium and {names} is conserved while y holds y*; Definition 3 "
+                            "asks for asymptotic stability. A coordinate the outputs never move "
+                            "is often a redundant state, such as a quaternion's norm, whose "
+                            "constraint the model does not impose")
     return NormalForm(z=z, eta=eta_t, eta_source=source, problem=problem, jacobian=J,
                       rank_generic=rank_g, rank_at_point=rank_star, z_symbols=z_syms,
                       eta_symbols=eta_syms, inverse=inverse, internal=internal,
                       zero_dynamics=zero, linearization=lin, eigenvalues=eig, verdict=verdict,
                       distribution=describe_distribution(model, inv) if need else "",
                       involutive=inv.involutive if need else None)
+
+
+def _degenerate(J_star: np.ndarray, z, eta, z_syms, eta_syms) -> str:
+    """Which internal coordinate makes ``∂Φ(x*)`` singular, and what to change: the ``η_i`` whose
+    gradient at ``x*`` lies in the span of the other rows', with the ``z`` rows it repeats."""
+    if not np.all(np.isfinite(J_star)):
+        return " (∂Φ is not finite there)"
+    rho = len(z)
+
+    def rank(A):
+        return int(np.linalg.matrix_rank(A, tol=1e-9 * max(1.0, np.abs(A).max()))) if len(A) else 0
+
+    full = rank(J_star)
+    parts = []
+    for i in range(len(eta)):
+        others = np.delete(J_star, rho + i, axis=0)
+        if rank(others) == full:  # removing η_i loses nothing: it is the dependent row
+            zs = [str(z_syms[k]) for k in range(rho)
+                  if rank(np.delete(J_star[:rho], k, axis=0).tolist() + [J_star[rho + i]])
+                  < rank(np.vstack([J_star[:rho], J_star[rho + i]]))]
+            parts.append(f"{eta_syms[i]} = {eta[i]}: its gradient at x* lies in the span of the "
+                         f"other rows'" + (f" (it repeats {', '.join(zs)})" if zs else ""))
+    if not parts:
+        return ""
+    return ("; " + "; ".join(parts) + ". Give the model an η regular at x* (`eta:` in the model "
+            "file, or --eta) whose gradient there is independent of z's")
+
+
+def _still_on_zero_manifold(model: Model, z, z_star, lf_eta, zt: ZeroTester,
+                            n_points: int = 4, radius: float = 0.1) -> int:
+    """The number of points of ``Z* = {x : z(x) = z*}`` near ``x*`` (random offsets of size
+    ``radius`` projected onto ``Z*`` by Gauss–Newton) where ``w = L_f η`` vanishes, if it vanishes
+    at all ``n_points`` of them and they spread over ``η`` (else 0): the zero dynamics are
+    ``η̇ = 0`` there."""
+    rng = np.random.default_rng(11)
+    xs = list(model.states)
+    Jz = sympy.Matrix(z).jacobian(sympy.Matrix(xs)) if z else sympy.zeros(0, model.n)
+    x_star = np.array(model.equilibrium, float)
+    zs = np.array(z_star, float)
+    scale = 1.0 + np.abs(np.array(_matrix_at(sympy.Matrix(lf_eta).jacobian(sympy.Matrix(xs)),
+                                             model, x_star))).max()
+    spread = []
+    for _ in range(n_points):
+        x = x_star + rng.uniform(-radius, radius, model.n)
+        for _it in range(30):
+            zv = np.real(_matrix_at(sympy.Matrix(z), model, x).ravel()) - zs
+            if not np.all(np.isfinite(zv)):
+                return 0
+            if np.abs(zv).max() < 1e-13:
+                break
+            A = np.real(_matrix_at(Jz, model, x))
+            x = x - np.linalg.lstsq(A, zv, rcond=None)[0]
+        else:
+            return 0
+        w = np.real(_matrix_at(sympy.Matrix(lf_eta), model, x).ravel())
+        if not np.all(np.abs(w) < 1e-9 * scale):
+            return 0
+        spread.append(x)
+    # the points must not all have collapsed onto x* (a single equilibrium proves nothing)
+    return n_points if np.ptp(np.array(spread), axis=0).max() > radius / 10 else 0
 
 
 # ------------------------------------------------------------------------------------------------

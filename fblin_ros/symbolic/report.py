@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -20,20 +21,96 @@ import sympy
 
 from fblin_ros.symbolic.derive import Derivation, derive, display
 from fblin_ros.symbolic.model import Model, load_model, parse_extension
+from fblin_ros.symbolic.numeric import dag_size
 from fblin_ros.symbolic.parse import ModelError, parse_expression
 
 
-def _tex(e) -> str:
-    return sympy.latex(display(e) if isinstance(e, sympy.Expr) else e)
+#: an expression of more distinct nodes than this (:func:`numeric.dag_size`) is shown shortened
+SHOW_NODES = 160
+#: seconds the report may spend simplifying what it shows (:func:`derive.display`); past them the
+#: remaining expressions are shown as derived
+SIMPLIFY_BUDGET_S = 2.0
 
 
-def _col(items: Sequence) -> str:
-    return r"\begin{bmatrix}" + r" \\ ".join(_tex(e) for e in items) + r"\end{bmatrix}"
+class Shown:
+    """What one report shows: each expression simplified while :data:`SIMPLIFY_BUDGET_S` lasts,
+    and shortened beyond :data:`SHOW_NODES` nodes (leading terms, then ``⋯ (k more terms)``);
+    ``shortened`` counts the expressions shown in part, so the report can say so."""
+
+    def __init__(self, budget_s: float = SIMPLIFY_BUDGET_S, max_nodes: int = SHOW_NODES):
+        self.deadline = time.monotonic() + budget_s
+        self.max_nodes = max_nodes
+        self.shortened = 0
+        self.unsimplified = 0
+
+    def tex(self, e) -> str:
+        if not isinstance(e, sympy.Basic):
+            return sympy.latex(e)
+        if dag_size(e, self.max_nodes) > self.max_nodes:
+            self.shortened += 1
+            return self._short(e, self.max_nodes)
+        if isinstance(e, sympy.Expr) and not (e.is_Atom):
+            if time.monotonic() < self.deadline:
+                e = display(e)
+            else:
+                self.unsimplified += 1
+        return sympy.latex(e)
+
+    def _short(self, e, budget: int) -> str:
+        budget = max(budget, 8)
+        if dag_size(e, budget) <= budget:
+            return sympy.latex(e)
+        if e.is_Mul:
+            num, den = sympy.fraction(e)
+            if den != 1:
+                return rf"\frac{{{self._short(num, budget // 2)}}}{{{self._short(den, budget // 2)}}}"
+            parts = []
+            for f in e.args:
+                t = self._short(f, budget // len(e.args))
+                parts.append(rf"\left({t}\right)" if f.is_Add else t)
+            return " ".join(parts)
+        if e.is_Add:
+            keep, used = [], 0
+            for t in e.args:
+                size = dag_size(t, budget)
+                if used + size > budget:
+                    break
+                keep.append(t)
+                used += size
+            shown = (sympy.latex(sympy.Add(*keep, evaluate=False)) if keep
+                     else self._short(e.args[0], budget))
+            rest = len(e.args) - max(len(keep), 1)
+            return shown + rf" + \cdots\ \text{{({rest} more terms)}}"
+        return rf"\langle\text{{{e.func.__name__}, {dag_size(e)} nodes}}\rangle"
+
+    def note(self) -> list[str]:
+        """The report's line on what it shortened or left unsimplified ([] when nothing)."""
+        out = []
+        if self.shortened:
+            out.append(f"- shortened: {self.shortened} expression(s) of more than "
+                       f"{self.max_nodes} nodes are shown in part (leading terms, then "
+                       "$\\cdots$); `fblin derive --json` has them in full and `--code` as "
+                       "generated code")
+        if self.unsimplified:
+            out.append(f"- {self.unsimplified} expression(s) are shown as derived, not "
+                       f"simplified (the report's {SIMPLIFY_BUDGET_S:g} s simplification budget "
+                       "ran out)")
+        return out + [""] if out else []
 
 
-def _mat(M) -> str:
+def _tex(e, sh: Shown | None = None) -> str:
+    return (sh or Shown()).tex(e)
+
+
+def _col(items: Sequence, sh: Shown | None = None) -> str:
+    sh = sh or Shown()
+    return r"\begin{bmatrix}" + r" \\ ".join(sh.tex(e) for e in items) + r"\end{bmatrix}"
+
+
+def _mat(M, sh: Shown | None = None) -> str:
+    sh = sh or Shown()
     M = sympy.Matrix(M)
-    rows = [" & ".join(_tex(M[i, j]) for j in range(M.shape[1])) for i in range(M.shape[0])]
+    rows = [" & ".join(sh.tex(M[i, j]) for j in range(M.shape[1])) for i in range(M.shape[0])]
     return r"\begin{bmatrix}" + r" \\ ".join(rows) + r"\end{bmatrix}"
 
 
@@ -48,7 +125,18 @@ def _num(a) -> str:
     return ", ".join(f"{v:.6g}" for v in a.ravel())
 
 
-def model_section(m: Model) -> list[str]:
+def model_section(m: Model, sh: Shown | None = None) -> list[str]:
+    sh = sh or Shown()
+
+    def _tex(e):
+        return sh.tex(e)
+
+    def _col(items):
+        return globals()["_col"](items, sh)
+
+    def _mat(M):
+        return globals()["_mat"](M, sh)
+
     out = [f"- states $x = ({', '.join(_tex(s) for s in m.states)})$, inputs "
            f"$u = ({', '.join(_tex(u) for u in m.inputs)})$, outputs "
            f"$y = ({', '.join(m.output_names)})$",
@@ -63,8 +151,24 @@ def model_section(m: Model) -> list[str]:
     return out
 
 
-def render(d: Derivation, *, code: bool = False) -> str:
-    """The Markdown report of ``d``."""
+def render(d: Derivation, *, code: bool = False, budget_s: float = SIMPLIFY_BUDGET_S,
+           max_nodes: int = SHOW_NODES) -> str:
+    """The Markdown report of ``d``: expressions simplified for ``budget_s`` seconds in all, and
+    those of more than ``max_nodes`` nodes shortened (:class:`Shown`; the report says so)."""
+    sh = Shown(budget_s, max_nodes)
+
+    def _tex(e):
+        return sh.tex(e)
+
+    def _col(items):
+        return globals()["_col"](items, sh)
+
+    def _mat(M):
+        return globals()["_mat"](M, sh)
+
+    def model_section(model):
+        return globals()["model_section"](model, sh)
+
     m, orig = d.model, d.original
     L: list[str] = [f"# Feedback linearization of `{orig.name}`", ""]
     if orig.description:
@@ -151,6 +255,9 @@ def render(d: Derivation, *, code: bool = False) -> str:
     L.append("")
     if d.warnings:
         L += ["## Warnings", ""] + [f"- {w}" for w in d.warnings] + [""]
+    note = sh.note()
+    if note:
+        L += ["## Shown in part", ""] + note
     if code:
         c = d.compile()
         L += ["## Generated code", "", "```python", c.law.source.rstrip(), "", c.outputs.source.rstrip()]
