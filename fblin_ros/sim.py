@@ -25,6 +25,10 @@ import numpy as np
 from fblin_ros.integrate import held_input_stepper, rk4_step
 from fblin_ros.laws.controller import Controller
 
+#: the settling band of an error channel, ``max(SETTLE_ABS, SETTLE_FRACTION · |e_i(t0)|)``: what
+#: ``fblin analyze`` calls settled and what ``fblin config``'s offline check warns about
+SETTLE_FRACTION, SETTLE_ABS = 0.02, 1e-3
+
 
 class Plant(Protocol):
     n_x: int

@@ -234,7 +234,8 @@ def two_link_sampled_run(doc: dict, t_final: float):
     ctl = computed_torque_from_params(ct)
     plant = manipulator_plant_from_params(sp)
     run = simulate(plant=plant, controller=ctl, x0=manipulator_initial_state(sp, plant),
-                   t_final=t_final, dt=resolve(SIM_NODE_PARAMS, sp)["dt"], mode="sampled")
+                   t_final=t_final, dt=resolve(SIM_NODE_PARAMS, sp)["dt"], mode="sampled",
+                   control_period=resolve(SIM_NODE_PARAMS, sp)["publish_period"])
     return ctl.model, ctl.gains, run
 
 

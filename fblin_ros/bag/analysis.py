@@ -47,6 +47,7 @@ from fblin_ros.bag.report import Analysis
 from fblin_ros.bag.streams import PLOT_POINTS, TopicStats
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.sampled_loop import SampledLoop
+from fblin_ros.sim import SETTLE_ABS, SETTLE_FRACTION
 from fblin_ros import topics
 
 
@@ -155,7 +156,7 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
                 closed_loop: Callable[[LoopTopics, list[str]],
                                       np.ndarray | SampledLoop | None] | None = None,
                 loop: str | None = None, controller: str | None = None,
-                settle_fraction: float = 0.02, settle_abs: float = 1e-3,
+                settle_fraction: float = SETTLE_FRACTION, settle_abs: float = SETTLE_ABS,
                 progress: bool = False, plot_points: int = PLOT_POINTS,
                 outage_min: float = MIN_GAP) -> Analysis:
     """Analyze a bag directory or ``.mcap`` in one streaming pass.

@@ -34,6 +34,7 @@ from fblin_ros.bag.outages import MIN_GAP, OutageTracker
 from fblin_ros.bag.streams import BATCH, CLOCK_JUMP, PLOT_POINTS, Decimated
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.sampled_loop import SampledLoop
+from fblin_ros.sim import SETTLE_ABS, SETTLE_FRACTION
 
 
 @dataclass
@@ -204,7 +205,7 @@ class ErrorAccumulator:
                  hold: HoldConfig | str | None = None, telemetry_every: int = 1,
                  n_z: int | None = None, out_cols: Sequence[int] | None = None,
                  rate_cols: Sequence[int | None] | None = None,
-                 settle_fraction: float = 0.02, settle_abs: float = 1e-3,
+                 settle_fraction: float = SETTLE_FRACTION, settle_abs: float = SETTLE_ABS,
                  plot_points: int = PLOT_POINTS, outage_min: float = MIN_GAP) -> None:
         self.names = list(names)
         p = self.p = len(self.names)
@@ -362,8 +363,8 @@ class ErrorAccumulator:
 def metrics_from_arrays(t: np.ndarray, e: np.ndarray, edot: np.ndarray,
                         u: np.ndarray | None = None, *, names: Sequence[str] | None = None,
                         A: np.ndarray | None = None, hold: HoldConfig | str | None = None,
-                        settle_fraction: float = 0.02,
-                        settle_abs: float = 1e-3) -> list[OutputMetrics]:
+                        settle_fraction: float = SETTLE_FRACTION,
+                        settle_abs: float = SETTLE_ABS) -> list[OutputMetrics]:
     """The per-output metrics of in-memory samples (``t`` [s], ``e``, ``ė`` shape (N, p), ``u``
     shape (N, m)) — what :func:`fblin_ros.bag.analysis.analyze_bag` computes from a bag's error
     telemetry.
@@ -382,7 +383,7 @@ def metrics_from_z(t: np.ndarray, z: np.ndarray, u: np.ndarray | None = None, *,
                    hold: HoldConfig | str | None = None,
                    out_cols: Sequence[int] | None = None,
                    rate_cols: Sequence[int | None] | None = None,
-                   settle_fraction: float = 0.02, settle_abs: float = 1e-3
+                   settle_fraction: float = SETTLE_FRACTION, settle_abs: float = SETTLE_ABS
                    ) -> list[OutputMetrics]:
     """:func:`metrics_from_arrays` for any error state ``z`` (N, n_z): ``out_cols`` /
     ``rate_cols`` name the columns of ``e_i`` / ``ė_i`` (default ``z = (e, ė)``); ``hold``: the

@@ -36,6 +36,7 @@ from fblin_ros.params.manipulator import (check_integration_step, computed_torqu
                                           manipulator_plant_from_params, stable_sim_step)
 from fblin_ros.params.spec import resolve
 from fblin_ros.plants.manipulator import ManipulatorModel, ModelError
+from fblin_ros.sim import SETTLE_ABS, SETTLE_FRACTION
 from fblin_ros import topics
 
 #: defaults of the generated file
@@ -125,7 +126,8 @@ def generate(urdf: str | Path, *, joints: Sequence[str] | None = None,
                          "frequency": [FREQUENCY]}}
     check = ""
     if check_run:
-        check = _offline_check(sim, ctl, model)
+        check = _offline_check(sim, ctl, model, natural_frequency=natural_frequency,
+                               damping=damping, dt=dt)
 
     wrap = [k == "continuous" for k in model.kinds]
     lines = [
@@ -228,15 +230,39 @@ def _fmt_bools(values: Sequence[bool]) -> str:
     return "[" + ", ".join("true" if v else "false" for v in values) + "]"
 
 
-def _offline_check(sim: dict, ctl: dict, model: ManipulatorModel) -> str:
-    """The comment block of the offline run of these sections (``sim.py``, sampled loop)."""
+#: how far the offline check looks for a natural frequency that settles every joint
+_SETTLE_SEARCH = (1.5, 2.0, 3.0, 4.0)
+
+
+def _offline_run(sim: dict, ctl: dict):
+    """sim.py's sampled loop of these sections at the control period the file sets (the sim's
+    ``publish_period``; the RK4 at ``dt`` in between), one sample per control step — the steps a
+    lockstep ``fblin run`` records."""
     from fblin_ros.sim import simulate
 
     controller = computed_torque_from_params(ctl)
     plant = manipulator_plant_from_params(sim)
-    run = simulate(plant=plant, controller=controller,
-                   x0=manipulator_initial_state(sim, plant), t_final=sim["duration"],
-                   dt=resolve(SIM_NODE_PARAMS, sim)["dt"], mode="sampled", record_every=10)
+    sp = resolve(SIM_NODE_PARAMS, sim)
+    ratio = int(round(sp["publish_period"] / sp["dt"]))
+    return simulate(plant=plant, controller=controller, x0=manipulator_initial_state(sim, plant),
+                    t_final=sim["duration"], dt=sp["dt"], mode="sampled",
+                    control_period=sp["publish_period"], record_every=ratio)
+
+
+def _unsettled(run, n: int) -> np.ndarray:
+    """Indices of the joints whose final error lies outside the analysis's settling band."""
+    e = run.error[:, :n]
+    band = np.maximum(SETTLE_ABS, SETTLE_FRACTION * np.abs(e[0]))
+    return np.flatnonzero(np.abs(e[-1]) > band)
+
+
+def _offline_check(sim: dict, ctl: dict, model: ManipulatorModel, *,
+                   natural_frequency: float = NATURAL_FREQUENCY, damping: float = DAMPING_RATIO,
+                   dt: float = DT) -> str:
+    """The comment block of the offline run of these sections (``sim.py``, sampled loop at the
+    control period): the figure ``fblin run`` then records, and a warning naming any joint that
+    does not settle, with the natural frequency that would settle them all."""
+    run = _offline_run(sim, ctl)
     n = model.n
     if not run.ok:
         return f"# Offline run of these sections: it failed ({run.message})."
@@ -245,19 +271,50 @@ def _offline_check(sim: dict, ctl: dict, model: ManipulatorModel) -> str:
     peak = np.max(np.abs(run.u), axis=0)
     ratio = peak / model.limits.effort
     worst = int(np.argmax(ratio))
-    out = [f"# Offline run of these sections ({sim['duration']:g} s, sim.py's sampled loop "
-           f"through the nodes' builders): max |e| over the last second {e_end:.3g}; peak "
-           f"|u| / effort limit: {_fmt(ratio, 3)}."]
+    out = [f"# Offline run of these sections ({sim['duration']:g} s, sim.py's sampled loop at the "
+           f"control period {sim['publish_period']:g} s through the nodes' builders): max |e| over "
+           f"the last second {e_end:.3g}; peak |u| / effort limit: {_fmt(ratio, 3)}."]
     if ratio[worst] >= 1.0:
         out.append(f"# WARNING: joint '{model.joint_names[worst]}' saturates (peak "
                    f"{peak[worst]:.4g} > {model.limits.effort[worst]:.4g}): lower the gains or "
                    "the reference amplitude.")
+    bad = _unsettled(run, n)
+    if bad.size:
+        names = [model.joint_names[i] for i in bad]
+        finals = ", ".join(f"{model.joint_names[i]} {abs(run.error[-1, i]):.3g}" for i in bad)
+        out.append(f"# WARNING: {', '.join(repr(j) for j in names)} "
+                   f"{'does' if len(names) == 1 else 'do'} not settle: the final error ({finals}) "
+                   f"is outside the settling band max({SETTLE_ABS:g}, {SETTLE_FRACTION:g}·|e(0)|).")
+        out.append("#   " + _settling_gain(sim, ctl, model, natural_frequency, damping, dt))
     return "\n".join(out)
+
+
+def _settling_gain(sim: dict, ctl: dict, model: ManipulatorModel, natural_frequency: float,
+                   damping: float, dt: float) -> str:
+    """The smallest of a few larger natural frequencies whose sampled loop is stable and settles
+    every joint in the offline run, as a sentence."""
+    M = model.mass_matrix(np.asarray(sim["initial_positions"], float))
+    rates = model.damping / np.diag(M)
+    for factor in _SETTLE_SEARCH:
+        wn = natural_frequency * factor
+        g = joint_gains(n=model.n, natural_frequency=wn, damping=damping)
+        kp, kd = float(g.kp[0]), float(g.kd[0])
+        if max(sampled_spectral_radius(kp, kd, dt, r) for r in rates) >= 1.0:
+            break
+        run = _offline_run(sim, {**ctl, "natural_frequency": [wn]})
+        if run.ok and not _unsettled(run, model.n).size:
+            return (f"--natural-frequency {wn:g} settles every joint (sampled loop stable at "
+                    f"dt = {dt:g} s).")
+    return (f"no natural frequency up to {natural_frequency * _SETTLE_SEARCH[-1]:g} rad/s settles "
+            "every joint with a stable sampled loop: lower the reference amplitude, or a shorter "
+            "--dt.")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("urdf", help="the robot's URDF")
-    parser.add_argument("--out", "-o", help="write the params file here (default: stdout)")
+    parser.add_argument("-o", "--output", metavar="FILE",
+                        help="write the params file to FILE (default: stdout)")
+    parser.add_argument("--out", dest="output", help=argparse.SUPPRESS)  # the former spelling
     parser.add_argument("--joints", nargs="+", metavar="JOINT",
                         help="command order of the joints (default: URDF order; all of them)")
     parser.add_argument("--natural-frequency", type=float, default=NATURAL_FREQUENCY,
@@ -274,8 +331,8 @@ def main(args: argparse.Namespace) -> int:
     text = generate(args.urdf, joints=args.joints, natural_frequency=args.natural_frequency,
                     damping=args.damping, dt=args.dt, duration=args.duration,
                     check_run=not args.no_check_run)
-    if args.out:
-        out = Path(args.out)
+    if args.output:
+        out = Path(args.output)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
         print(f"wrote {out}: fblin run {out}", file=sys.stderr)
