@@ -250,6 +250,22 @@ def config(name: str, **overrides) -> dict:
     return cfg
 
 
+def lockstep_bag(procs, ros_env, tmp_path: Path, name: str, duration: float):
+    """``fblin run`` of ``config/<name>.yaml`` (recorder, controller, sim, each its own process
+    over DDS) with the sim ``<name>_sim`` running ``duration`` [s] and the recorder writing
+    ``tmp_path / "bag"``; returns ``(config, bag, read_bag(bag))``."""
+    from conftest import script
+
+    bag = tmp_path / "bag"
+    params = tmp_path / f"{name}.yaml"
+    cfg = config(name, **{f"{name}_sim": {"duration": duration}}, recorder={"bag_dir": str(bag)})
+    params.write_text(yaml.safe_dump(cfg))
+    run_all = procs([script("fblin"), "run", params, "--bag", bag, "--timeout", "90"], ros_env,
+                    "fblin-run")
+    assert run_all.wait(100) == 0, run_all.output()
+    return cfg, bag, read_bag(bag)
+
+
 def rows_by_stamp(msgs: dict, topic: str, period: float) -> tuple[list, np.ndarray]:
     """The recorded messages of ``topic`` and their rows in a run sampled every ``period`` [s],
     by stamp; each stamp a whole number of periods, none recorded twice (asserted)."""

@@ -14,18 +14,18 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 import time
 
 import numpy as np
 import pytest
-import yaml
 
 pytest.importorskip("rclpy")
 
 from conftest import CONFIG, script  # noqa: E402
 import rosutil  # noqa: E402
-from rosutil import (diagnostics_of, level, odometry_states, read_bag, rows_by_stamp,  # noqa: E402
-                     stamp_sec as stamp, wrench_controller)
+from rosutil import (diagnostics_of, level, lockstep_bag, odometry_states,  # noqa: E402
+                     rows_by_stamp, stamp_sec as stamp, wrench_controller)
 
 pytestmark = pytest.mark.ros
 
@@ -36,10 +36,6 @@ def odom_msg(t: float, x):
     from fblin_ros.ros.planar_uav_node import odometry_message
 
     return odometry_message(t, np.asarray(x, dtype=float))
-
-
-def config(**overrides) -> dict:
-    return rosutil.config("planar_uav", **overrides)
 
 
 # ------------------------------------------------------------------------------------------
@@ -53,16 +49,9 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
     from fblin_ros.sim import linear_error_prediction, simulate
 
     duration = 3.0
-    bag = tmp_path / "bag"
-    params = tmp_path / "planar_uav.yaml"
-    cfg = config(planar_uav_sim={"duration": duration}, recorder={"bag_dir": str(bag)})
-    params.write_text(yaml.safe_dump(cfg))
     # the lead's bringup: recorder, controller, then sim, each its own process over DDS
-    run_all = procs([script("fblin"), "run", params, "--bag", bag, "--timeout", "90"], ros_env,
-                    "fblin-run")
-    assert run_all.wait(100) == 0, run_all.output()
-
-    msgs, counts, meta_counts = read_bag(bag)
+    cfg, _, (msgs, counts, meta_counts) = lockstep_bag(procs, ros_env, tmp_path, "planar_uav",
+                                                       duration)
     topics = {"/odom", "/cmd_wrench", "/planar_uav_controller/reference",
               "/planar_uav_controller/error", "/planar_uav_controller/xi", "/clock",
               "/diagnostics"}
@@ -91,8 +80,7 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_the_bag_reads_
                    record_every=2)
     assert run.ok and len(run.t) == n_steps
 
-    def at(topic):        # the recorded messages of a topic and their rows in the run, by stamp
-        return rows_by_stamp(msgs, topic, 0.002)
+    at = partial(rows_by_stamp, msgs, period=0.002)  # a topic's messages, their rows in the run
 
     odom, k = at("/odom")
     assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
@@ -479,7 +467,8 @@ def test_node_and_offline_builder_build_the_same_controller_from_the_params_file
     from fblin_ros.params.planar_uav import planar_uav_from_params
 
     params = CONFIG / "planar_uav.yaml"
-    offline = planar_uav_from_params(config()["planar_uav_controller"]["ros__parameters"])
+    offline = planar_uav_from_params(
+        rosutil.config("planar_uav")["planar_uav_controller"]["ros__parameters"])
     with offline_node(params) as (section, node):
         assert section == "planar_uav_controller"
         online = node.controller

@@ -12,17 +12,16 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 import pytest
-import yaml
 
 pytest.importorskip("rclpy")
 
 from conftest import script  # noqa: E402
-import rosutil  # noqa: E402
-from rosutil import (diagnostics_of, level, odometry_states, read_bag, rows_by_stamp,  # noqa: E402
-                     stamp_sec as stamp, wrench_controller)
+from rosutil import (diagnostics_of, level, lockstep_bag, odometry_states,  # noqa: E402
+                     rows_by_stamp, stamp_sec as stamp, wrench_controller)
 
 pytestmark = pytest.mark.ros
 
@@ -35,10 +34,6 @@ def odom_msg(t: float, x):
     return odometry_message(t, np.asarray(x, dtype=float))
 
 
-def config(**overrides) -> dict:
-    return rosutil.config("quadrotor", **overrides)
-
-
 def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_expm(
         procs, ros_env, tmp_path):
     from fblin_ros.ros.analyze_cli import run_analysis
@@ -48,15 +43,8 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_e
     from fblin_ros.sim import simulate
 
     duration = 2.0
-    bag = tmp_path / "bag"
-    params = tmp_path / "quadrotor.yaml"
-    cfg = config(quadrotor_sim={"duration": duration}, recorder={"bag_dir": str(bag)})
-    params.write_text(yaml.safe_dump(cfg))
-    run_all = procs([script("fblin"), "run", params, "--bag", bag, "--timeout", "90"], ros_env,
-                    "fblin-run")
-    assert run_all.wait(100) == 0, run_all.output()
-
-    msgs, counts, meta_counts = read_bag(bag)
+    cfg, bag, (msgs, counts, meta_counts) = lockstep_bag(procs, ros_env, tmp_path, "quadrotor",
+                                                         duration)
     topics = {"/odom", "/cmd_wrench", "/quadrotor_controller/reference",
               "/quadrotor_controller/error", "/quadrotor_controller/xi", "/clock"}
     assert topics <= set(msgs), sorted(msgs)
@@ -74,8 +62,7 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_e
                    record_every=2)
     assert run.ok and len(run.t) == n_steps
 
-    def at(topic):        # the recorded messages of a topic and their rows in the run, by stamp
-        return rows_by_stamp(msgs, topic, 0.002)
+    at = partial(rows_by_stamp, msgs, period=0.002)  # a topic's messages, their rows in the run
 
     odom, k = at("/odom")
     assert odom[0].header.frame_id == "odom" and odom[0].child_frame_id == "base_link"
