@@ -17,7 +17,8 @@ CHECKOUT = Path(__file__).resolve().parents[1]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("only", nargs="*", help="benchmark modules to run (default: all)")
-    parser.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    parser.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                        help="also write the rows as JSON to FILE (no FILE or '-': stdout)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -28,5 +29,5 @@ def main(args: argparse.Namespace) -> int:
         return 2
     cmd = [sys.executable, "-m", "benchmarks", *args.only]
     if args.json:
-        cmd += ["--json", str(Path(args.json).resolve())]
+        cmd += ["--json", "/dev/stdout" if args.json == "-" else str(Path(args.json).resolve())]
     return subprocess.run(cmd, cwd=CHECKOUT).returncode

@@ -52,8 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     if not args.command:
-        parser.print_help()
-        return 0
+        parser.print_help(sys.stderr)
+        return 2
     missing = getattr(args, "_missing", None)
     if missing:
         print(f"fblin {args.command}: not available in this installation: it needs the Python "

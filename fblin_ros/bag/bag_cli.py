@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,7 +15,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             description="What a bag holds, from its MCAP files (like ros2 bag "
                             "info); notes where metadata.yaml disagrees or a file is cut off.")
     info.add_argument("bag", help="bag directory or .mcap file")
-    info.add_argument("--json", action="store_true", help="print JSON instead")
+    info.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                      help="write JSON instead to FILE (no FILE or '-': stdout)")
     reindex = verbs.add_parser("reindex", help="rebuild metadata.yaml from the MCAP files "
                                "(after a crash, or for a folder of bare .mcap files)",
                                description="Rebuild BAG/metadata.yaml from the .mcap files of "
@@ -40,8 +42,11 @@ def main(args: argparse.Namespace) -> int:
             from fblin_ros.bag.info import bag_info
 
             info = bag_info(args.bag)
-            print(json.dumps(info.to_dict(), indent=2) if args.json else info.text(), end="\n"
-                  if args.json else "")
+            if args.json and args.json != "-":
+                Path(args.json).write_text(json.dumps(info.to_dict(), indent=2) + "\n")
+            else:
+                print(json.dumps(info.to_dict(), indent=2) if args.json else info.text(),
+                      end="\n" if args.json else "")
             return 0
         from fblin_ros.bag.reindex import reindex
 

@@ -157,7 +157,8 @@ def _fmt_eig(pairs) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("configs", nargs="*", help=f"demo configs (default: {', '.join(DEMOS)})")
-    parser.add_argument("--json", action="store_true", help="print JSON instead of text")
+    parser.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                        help="write JSON instead of text to FILE (no FILE or '-': stdout)")
     parser.add_argument("--near", type=float, nargs="+", metavar="Q",
                         help="analyse the equilibrium nearest these internal joint positions "
                         "[rad or m] (default: the sim's initial ones), e.g. the upright")
@@ -167,7 +168,11 @@ def main(args: argparse.Namespace) -> int:
     near = None if args.near is None else np.array(args.near)
     rows = [report(load_demo(c), near) for c in (args.configs or DEMOS)]
     if args.json:
-        print(json.dumps(rows, indent=2, ensure_ascii=False))
+        text = json.dumps(rows, indent=2, ensure_ascii=False)
+        if args.json == "-":
+            print(text)
+        else:
+            Path(args.json).write_text(text + "\n")
         return 0
     for r in rows:
         print(f"## {r['demo']}: {r['mode']} PFL, passive {r['passive']}, actuated "

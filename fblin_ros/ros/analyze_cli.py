@@ -180,7 +180,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--outage", type=_positive, default=MIN_GAP, metavar="SECONDS",
                         help="shortest silence of the error telemetry marked as an outage "
                         f"(at least 10 of its periods; default {MIN_GAP:g} s)")
-    parser.add_argument("--json", metavar="FILE", help="write the metrics as JSON ('-': stdout)")
+    parser.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                        help="write the metrics as JSON to FILE (no FILE or '-': stdout)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

@@ -400,7 +400,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tolerance", type=float, default=1e-9,
                         help="max abs difference counted as equal (default 1e-9)")
     parser.add_argument("--limit", type=int, help="replay only the first N states")
-    parser.add_argument("--json", metavar="FILE", help="write the report as JSON ('-': stdout)")
+    parser.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                        help="write the report as JSON to FILE (no FILE or '-': stdout)")
 
 
 def main(args: argparse.Namespace | None = None) -> int:
