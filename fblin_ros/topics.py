@@ -19,6 +19,12 @@ WAYPOINTS = "waypoints"                         # nav_msgs/msg/Path (UAV min-sna
 STATE = "state"                                 # std_msgs/msg/Float64MultiArray (general model)
 INPUT = "input"                                 # std_msgs/msg/Float64MultiArray (general model)
 
+RUN_END = "run_end"                             # std_msgs/msg/Header: the sim ended its run
+#                                                 (stamp: its last state's; frame_id: why)
+#: the message of the sim's /diagnostics status at a normal end of its run (what an analysis
+#: tells a normal end from a lost link by)
+RUN_END_STATUS = "run finished"
+
 LINK_IN = "link_in"                             # the link_faults relay: in (remap onto the topic)
 LINK_OUT = "link_out"                           # and out (remap the consumer onto it)
 

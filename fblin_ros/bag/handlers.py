@@ -304,6 +304,9 @@ class DiagnosticsRole:
         stamp, statuses = cdr.diagnostic_array(data)
         self.flags.add(stamp, statuses)
         self.episodes.add(t_log, statuses)
+        if self.flags.run_end_ns is None and any(
+                s[2].startswith(topics.RUN_END_STATUS) and s[0] == 0 for s in statuses):
+            self.flags.run_end_ns = t_log
 
 
 class Timing:

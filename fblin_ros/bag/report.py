@@ -64,6 +64,20 @@ class Analysis:
             return 0.0
         return (self.end_ns - self.start_ns) * 1e-9
 
+    @property
+    def end(self) -> str | None:
+        """How the run ended: ``normal …`` when the sim reported the end of its run on
+        /diagnostics, ``lost link …`` when a stale-state ERROR was open until the bag's end
+        without it, else None."""
+        if self.flags is not None and self.flags.run_end_ns is not None:
+            at = (self.flags.run_end_ns - (self.start_ns or 0)) * 1e-9
+            return f"normal: the sim finished its run at bag time {at:.3f} s"
+        stale = [e for e in self.episodes if e[3] is None and "stale" in e[1]]
+        if stale:
+            return (f"lost link: no valid state from bag time {stale[0][2]:.3f} s to the end, "
+                    "and no end of run from the sim")
+        return None
+
     def metric(self, output: str, name: str) -> Any:
         """One metric (an :class:`OutputMetrics` field) of the output named ``output``."""
         return getattr(next(o for o in self.outputs if o.name == output), name)
@@ -78,7 +92,7 @@ class Analysis:
             "bag": self.bag, "loop": self.loop, "controller": self.controller,
             "duration_s": self.duration, "span_s": self.span, "start_ns": self.start_ns,
             "end_ns": self.end_ns, "roles": self.roles, "missing_topics": self.missing,
-            "notes": self.notes,
+            "notes": self.notes, "end": self.end,
             "outputs": [asdict(o) for o in self.outputs],
             "inputs": [asdict(i) for i in self.inputs],
             "topics": {k: v.to_dict() for k, v in self.topics.items()},
@@ -159,6 +173,8 @@ def markdown(a: Analysis) -> str:
         messages = f"{a.read.messages} messages" if a.read is not None else "messages"
         lines.append(f"{messages} logged over {a.span:.3f} s, from {_clock(a.start_ns)} to "
                      f"{_clock(a.end_ns)}")
+    if a.end is not None:
+        lines.append(f"end of run: **{a.end}**")
     lines.append("")
     if a.outputs:
         lines += ["| output | RMS error | max error | final error | settling time [s] | "

@@ -133,6 +133,8 @@ class FlagTimes:
     level_seconds: dict[str, float] = field(default_factory=dict)
     value_range: dict[str, list[float]] = field(default_factory=dict)  # numeric values: [min, max]
     messages: int = 0
+    #: receive time [ns] of the sim's end-of-run status (``topics.RUN_END_STATUS``; None: none)
+    run_end_ns: int | None = None
     _state: dict[str, tuple[int, int, dict[str, bool]]] = field(default_factory=dict, repr=False)
 
     def add(self, t_ns: int, statuses) -> None:

@@ -33,6 +33,7 @@ from rclpy.node import Node
 
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import TimeReference
+from std_msgs.msg import Header
 
 from fblin_ros.bag.cdr import HEADER
 from fblin_ros.bag.encoders import time_reference_template
@@ -120,6 +121,10 @@ class ControllerNode(Node):
                                           is not ControllerNode.parse_state_cdr)
         self.state_sub = self.create_subscription(state_type, state_topic, self._on_state,
                                                   LATEST_QOS, raw=self.raw_state)
+        #: the sim's end of run (``run_end``): its last state's stamp [s] once it came (None:
+        #: running) — the node stops commanding, without a stale-state ERROR
+        self.run_ended: float | None = None
+        self.create_subscription(Header, topics.RUN_END, self._on_run_end, CONTROL_QOS)
         self.age_pub = self.create_publisher(TimeReference, topics.STATE_AGE, CONTROL_QOS)
         self._age_msg = TimeReference(source="received")
         self._age_cdr = time_reference_template("received")
@@ -334,6 +339,10 @@ class ControllerNode(Node):
         except StateError as exc:
             self._reject(str(exc), stamp)
             return
+        if self.run_ended is not None:
+            if self.run_ended - self.stamps.reset_jump < t_abs <= self.run_ended + 1e-9:
+                return  # the ended run's last states, in flight: not acted on
+            self._resume_run()
         kind = self.stamps.classify(t_abs)
         if kind != NEW:
             if kind == DUPLICATE:
@@ -598,7 +607,34 @@ class ControllerNode(Node):
             self._compensator.record(self.controller.t_last, ev.u)
         self._arm_fill()
 
+    def _on_run_end(self, msg: Header) -> None:
+        """The sim ended its run: no more commands, no stale-state ERROR (an OK diagnostic
+        says so); a state of a new run (a stamp that jumped back, or one after the end)
+        resumes the loop."""
+        end = msg.header.stamp if hasattr(msg, "header") else msg.stamp
+        self.run_ended = end.sec + end.nanosec * 1e-9
+        self._watchdog.cancel()
+        self._peer_timer.cancel()
+        self._deferred_u = None
+        if self._fill_timer is not None:
+            self._fill_timer.cancel()
+        if self._after is not None:
+            self.run_after_command()
+        self.get_logger().info(f"the sim ended its run ({msg.frame_id or 'no reason given'}) "
+                               f"at t = {self.run_ended:.3f} s: commands stop")
+        self.diag.report(OK, f"run ended: the sim finished ({msg.frame_id})",
+                         {"updates": self.n_updates, "run_end": self.run_ended})
+
+    def _resume_run(self) -> None:
+        self.get_logger().info("a state after the end of the run: the loop resumes")
+        self.run_ended = None
+        self.stale = False
+        self._arm_watchdog(self.params["state_timeout"])
+
     def _on_watchdog(self) -> None:
+        if self.run_ended is not None:
+            self._watchdog.cancel()
+            return
         if self._last_valid_wall is None:
             self.diag.report(WARN, "waiting for the first state", {"updates": 0})
             return

@@ -9,6 +9,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header
 
 from fblin_ros.params.common import SIM_NODE_PARAMS
 from fblin_ros.params.spec import Param
@@ -27,7 +28,7 @@ RECORDER_FRESH = 1.0
 #: log line of the first controlled step, followed by ``wall=<time.time()>`` (fblin run)
 FIRST_STEP_MARK = "first controlled step"
 #: log line of a sim that has run its duration (fblin run stops the other nodes on it)
-FINISHED_MARK = "run finished"
+FINISHED_MARK = topics.RUN_END_STATUS
 
 
 #: states a realtime sim publishes per tick when a stall left it more than one period behind: it
@@ -195,6 +196,8 @@ class SimNode(Node):
         self.rng = np.random.default_rng(p["seed"])
         self.state_pub = self.create_publisher(state_type, state_topic, CONTROL_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CONTROL_QOS)
+        #: the end of the run (``duration``), for the controllers: they stop commanding
+        self.run_end_pub = self.create_publisher(Header, topics.RUN_END, CONTROL_QOS)
         self.cmd_sub = self.create_subscription(command_type, command_topic, self._on_command,
                                                 LATEST_QOS)
         self.diag = DiagnosticsReporter(self, "sim")
@@ -467,6 +470,11 @@ class SimNode(Node):
         """End the run; ``runner.run`` then waits (briefly) for every reliable subscriber to
         acknowledge the last messages before the writers go."""
         self.get_logger().info(f"{FINISHED_MARK} at sim time {self.t:.3f} s")
+        # the controllers stop commanding on it (no stale-state ERROR after a normal end), and
+        # a bag's analysis tells this end from a lost link by the sim's OK status
+        self.run_end_pub.publish(Header(stamp=sec_to_stamp(self.t + self._stamp_offset),
+                                        frame_id="duration"))
+        self.diag.report(OK, f"{topics.RUN_END_STATUS}: duration reached", {"sim_time": self.t})
         self.finished = True
 
     def _on_recorder_status(self, msg) -> None:
