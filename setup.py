@@ -63,7 +63,11 @@ setup(
             "rotorpy==3.0.0",
             # real robots' URDFs (UR, Panda, xArm7, Z1, SO-100/101, Kinova, double pendulum)
             "example-robot-data==6.0.0",
+            "cvxpy==1.9.3",  # fblin identify's physically consistent parameters (test_identify)
         ],
+        # fblin identify: the semidefinite program that keeps identified inertias physical
+        # (without it, alternating projections; the gap left is reported either way)
+        "identify": ["cvxpy>=1.5"],
         # make bench: Drake's InverseDynamicsController as the control cycle's measured baseline
         # (benchmarks.cycle; ~200 MB), line_profiler for the per-line costs
         "bench": ["drake==1.51.1", "line_profiler"],

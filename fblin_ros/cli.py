@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("fblin_ros.ros.analyze_cli", "the metrics of several bags side by side"),
     "replay": ("fblin_ros.ros.replay", "feed a bag's states through a controller offline"),
     "play": ("fblin_ros.ros.play", "republish a bag on its original timing with /clock"),
+    "identify": ("fblin_ros.identify.cli", "identify an arm's dynamic parameters from a bag "
+                 "(writes a corrected URDF)"),
     "bag": ("fblin_ros.bag.bag_cli", "bag info | reindex: what a bag holds; rebuild metadata.yaml"),
     "bench": ("fblin_ros.bench", "benchmarks that print figures (make bench, from a checkout)"),
     "config": ("fblin_ros.params.generate", "write a commented params file for any fixed-base "

@@ -21,7 +21,7 @@ from fblin_ros.params.common import HOLD_PARAMS, hold_from
 from fblin_ros.params.spec import Param, one_of, resolve
 from fblin_ros.paths import resolve_path
 from fblin_ros.plants.manipulator import (FRICTION_MODELS, FRICTION_WIDTH, ManipulatorModel,
-                                          ManipulatorPlant, ModelError)
+                                          ManipulatorPlant, ModelError, Payload)
 from fblin_ros.references.joint import REFERENCE_TYPES, check_within_limits, joint_reference
 
 # -- shared by the manipulator nodes ------------------------------------------------------------
@@ -57,12 +57,17 @@ JOINT_REFERENCE_PARAMS = (
     Param("reference.phase", [0.0], "sinusoid phase [rad]", kind="double_array"),
     Param("reference.goal", None, "quintic goal [rad]", kind="double_array"),
     Param("reference.duration", 2.0, "quintic duration [s]", minimum=1e-3),
+    Param("reference.harmonics", 5, "excitation: harmonics L of the Fourier series per joint; "
+          "with it offset is the centre of the motion, amplitude its half-span, frequency the "
+          "base frequency", kind="int", minimum=2),
+    Param("reference.seed", 0, "excitation: the seed of its coefficients (fblin_ros.identify: "
+          "the one that conditions the regressor best)", kind="int", minimum=0),
 )
 
 
 def load_model(values: Mapping[str, Any], *, what: str = "controller",
                mass_scale: Sequence[float] | float = 1.0,
-               friction: str = "none") -> ManipulatorModel:
+               friction: str = "none", payload: Payload | None = None) -> ManipulatorModel:
     """The pinocchio model of ``values["urdf"]`` with ``values["gravity"]`` [m/s²], the URDF's
     joint damping, and Coulomb friction when ``friction == "coulomb"`` (width
     ``values["friction_width"]``).
@@ -77,7 +82,8 @@ def load_model(values: Mapping[str, Any], *, what: str = "controller",
                                       mass_scale=float(scale[0]) if scale.size == 1 else scale,
                                       gravity=values["gravity"], friction=friction,
                                       friction_width=values.get("friction_width",
-                                                                FRICTION_WIDTH))
+                                                                FRICTION_WIDTH),
+                                      payload=payload)
 
 
 def joint_gains_from(values: Mapping[str, Any], names: Sequence[str]) -> ChainGains:
@@ -94,7 +100,9 @@ def joint_reference_from(values: Mapping[str, Any], n: int):
                            amplitude=values["reference.amplitude"],
                            frequency=values["reference.frequency"],
                            phase=values["reference.phase"], goal=values["reference.goal"],
-                           duration=values["reference.duration"])
+                           duration=values["reference.duration"],
+                           harmonics=values.get("reference.harmonics", 5),
+                           seed=values.get("reference.seed", 0))
 
 
 # -- computed_torque ------------------------------------------------------------------------------
@@ -123,6 +131,11 @@ COMPUTED_TORQUE_PARAMS = (
           minimum=0.0),
     Param("resume_threshold", 0.05, "resume_blend: the position error [rad or m] beyond which "
           "the start is blended", minimum=0.0),
+    Param("recovery_speed", 0.5, "resume_blend: a start (or restart) with a joint faster than "
+          "this first brings the arm to rest — gravity compensation plus damping at "
+          "safe_damping, within the effort limits, at every fresh state — and blends from where "
+          "every joint is slower than this (a robot that held the last torque meanwhile) "
+          "[rad/s or m/s]; 0: blend at once", minimum=0.0),
     Param("wrap", None, "per joint (one for all, or one per URDF joint): wrap the tracking error "
           "to (-π, π] (default: true on continuous joints, false elsewhere)", kind="bool_array"),
     Param("friction_compensation", "none", "none | coulomb: also cancel the URDF's Coulomb "
@@ -227,6 +240,13 @@ MANIPULATOR_SIM_PARAMS = (
           kind="double_array"),
     Param("mass_scale", [1.0], "link mass and inertia factors of the simulated robot against "
           "the URDF: one for all links or one per link", kind="double_array", minimum=1e-6),
+    Param("payload.link", "", "a rigid payload the controller may not know, fixed to this URDF "
+          "link (a gripper, a tool, a load); empty: none", kind="string"),
+    Param("payload.mass", 0.0, "payload mass [kg]", minimum=0.0),
+    Param("payload.com", [0.0, 0.0, 0.0], "payload centre of mass in the link's frame [m]",
+          kind="double_array"),
+    Param("payload.inertia", [0.0] * 6, "payload inertia about its centre of mass in the "
+          "link's axes (Ixx, Ixy, Iyy, Ixz, Iyz, Izz) [kg·m²]", kind="double_array"),
     Param("effort_limit", True, "clip torques at the URDF effort limits", kind="bool"),
     Param("friction", "none", "none | coulomb: model the URDF's Coulomb friction as "
           "F tanh(q̇/w) (the joint damping D q̇ is always modelled)", kind="string",
@@ -249,8 +269,20 @@ def manipulator_plant_from_params(values: Mapping[str, Any] | None = None) -> Ma
     (its links scaled by ``mass_scale``), zero torque on the joints not in ``actuated`` (form
     (11)), inputs clipped at the URDF effort limits when ``effort_limit``."""
     v = resolve(MANIPULATOR_SIM_PARAMS, values)
-    model = load_model(v, what="sim", mass_scale=v["mass_scale"], friction=v["friction"])
+    model = load_model(v, what="sim", mass_scale=v["mass_scale"], friction=v["friction"],
+                       payload=payload_from(v))
     return ManipulatorPlant(model, v["actuated"], effort_limit=v["effort_limit"])
+
+
+def payload_from(values: Mapping[str, Any]) -> Payload | None:
+    """The ``payload.*`` parameters as a :class:`Payload` (None without ``payload.link``); a
+    link without a positive mass is refused."""
+    if not values.get("payload.link"):
+        return None
+    if not values["payload.mass"] > 0:
+        raise ValueError(f"payload.link '{values['payload.link']}' needs payload.mass > 0 kg")
+    return Payload(values["payload.link"], float(values["payload.mass"]),
+                   tuple(values["payload.com"]), tuple(values["payload.inertia"]))
 
 
 #: RK4 on ``q̇ = −r q`` is stable for ``r·dt < 2.78``; the sim keeps this margin below it

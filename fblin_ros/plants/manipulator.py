@@ -47,6 +47,60 @@ class JointLimits:
     effort: np.ndarray
 
 
+@dataclass(frozen=True)
+class Payload:
+    """A rigid body fixed to a link: what a gripper, a tool or a carried load adds to the arm.
+
+    link : str
+        The URDF link it is attached to (any link; a link merged by a fixed joint too).
+    mass : float
+        [kg], > 0.
+    com : ndarray, shape (3,)
+        Its centre of mass in the link's frame [m].
+    inertia : ndarray, shape (3, 3) or (6,)
+        Its rotational inertia about the centre of mass, in the link's axes [kg·m²]: a matrix
+        or ``(Ixx, Ixy, Iyy, Ixz, Iyz, Izz)``; default 0 (a point mass).
+    """
+
+    link: str
+    mass: float
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    inertia: tuple[float, ...] = (0.0,) * 6
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.mass) and self.mass > 0):
+            raise ModelError(f"payload mass must be > 0 kg, got {self.mass}")
+        com = np.asarray(self.com, dtype=float)
+        if com.shape != (3,) or not np.all(np.isfinite(com)):
+            raise ModelError(f"payload com needs 3 finite values [m], got {list(self.com)}")
+        inertia = self.inertia_matrix()
+        if not np.all(np.isfinite(inertia)) or np.linalg.eigvalsh(inertia)[0] < -1e-12:
+            raise ModelError(f"payload inertia must be symmetric positive semi-definite "
+                             f"[kg·m²], got {np.asarray(self.inertia).tolist()}")
+
+    def inertia_matrix(self) -> np.ndarray:
+        """The rotational inertia about the centre of mass as a 3×3 matrix [kg·m²]."""
+        a = np.asarray(self.inertia, dtype=float)
+        if a.shape == (3, 3):
+            return 0.5 * (a + a.T)
+        if a.shape != (6,):
+            raise ModelError(f"payload inertia needs a 3x3 matrix or 6 values (Ixx, Ixy, Iyy, "
+                             f"Ixz, Iyz, Izz), got shape {a.shape}")
+        xx, xy, yy, xz, yz, zz = a
+        return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+
+    def attach(self, model: pin.Model, where: str = "the model") -> None:
+        """Add the payload to the body of ``model`` that carries ``link`` (in place)."""
+        if not model.existFrame(self.link):
+            links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+            raise ModelError(f"{where}: payload link '{self.link}' is not a link of the URDF "
+                             f"(links: {links})")
+        frame = model.frames[model.getFrameId(self.link)]
+        body = pin.Inertia(float(self.mass), np.asarray(self.com, dtype=float),
+                           self.inertia_matrix())
+        model.inertias[frame.parentJoint] += frame.placement.act(body)
+
+
 def joint_indices(joint_names: Sequence[str], names: Sequence[str]) -> np.ndarray:
     """Indices of ``names`` in ``joint_names``; an unknown or repeated name raises ModelError."""
     index = {n: i for i, n in enumerate(joint_names)}
@@ -255,13 +309,15 @@ class ManipulatorModel:
     @classmethod
     def from_urdf(cls, path: str | Path, *, mass_scale: float | Sequence[float] = 1.0,
                   gravity: float = 9.81, friction: str = "none",
-                  friction_width: float = FRICTION_WIDTH) -> ManipulatorModel:
+                  friction_width: float = FRICTION_WIDTH,
+                  payload: Payload | None = None) -> ManipulatorModel:
         """Load ``path``; ``mass_scale`` scales each link's mass and rotational inertia.
 
         ``mass_scale`` is one factor for all links or one per joint's child link; it is how the
-        sim side models a mismatch against the controller's nominal model. Mimic joints are
-        honoured (pinocchio's ``mimic=True``); their damping and friction are read from the URDF
-        as written and reflected onto the joint they follow.
+        sim side models a mismatch against the controller's nominal model. ``payload`` adds a
+        rigid body to a named link (after the scaling). Mimic joints are honoured (pinocchio's
+        ``mimic=True``); their damping and friction are read from the URDF as written and
+        reflected onto the joint they follow.
         """
         path = Path(path)
         if not path.is_file():
@@ -279,6 +335,8 @@ class ManipulatorModel:
             if s != 1.0:
                 I = model.inertias[i]
                 model.inertias[i] = pin.Inertia(I.mass * s, I.lever.copy(), I.inertia * s)
+        if payload is not None:
+            payload.attach(model, where=str(path))
         damping, coulomb = _reflected_dissipation(model, full)
         return cls(model, source=str(path), friction=friction, friction_width=friction_width,
                    damping=damping, coulomb=coulomb)

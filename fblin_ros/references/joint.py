@@ -319,16 +319,122 @@ def continue_trajectory(current, t_start: float, times: np.ndarray, positions: n
 
 
 #: the analytic joint references :func:`joint_reference` builds by name
-REFERENCE_TYPES = ("sinusoid", "setpoint", "quintic")
+@dataclass(frozen=True)
+class Excitation:
+    """An exciting trajectory for identification: a finite Fourier series per joint (Swevers,
+    Ganseman, Tükel, De Schutter, Van Brussel 1997),
+
+    ``q_d,i(t) = q0_i + Σ_{l=1..L} (a_il / (l ω_f)) sin(l ω_f t) − (b_il / (l ω_f)) cos(l ω_f t)``,
+
+    ``ω_f = 2π f_base``: periodic with period ``1 / f_base`` (so a bag of whole periods averages
+    noise), exact derivatives of any order. :meth:`random` draws ``a, b`` from a seed and scales
+    each joint to a half-span; ``fblin_ros.identify.excitation`` picks the seed that keeps the
+    regressor best conditioned within the position, velocity and effort limits.
+
+    offset : (n,) ``q0`` [rad]; a, b : (n, L) [rad/s]; base_frequency : f_base [Hz], > 0.
+    """
+
+    offset: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    base_frequency: float
+    order: int = 4
+
+    def __post_init__(self) -> None:
+        off = _vec(self.offset, None, "offset")
+        a = np.atleast_2d(np.asarray(self.a, dtype=float))
+        b = np.atleast_2d(np.asarray(self.b, dtype=float))
+        if a.shape != b.shape or a.shape[0] != off.size or not np.all(np.isfinite(a + b)):
+            raise ReferenceSpecError(f"excitation coefficients a, b need shape ({off.size}, L) "
+                                     f"and finite values, got {a.shape} and {b.shape}")
+        if not (np.isfinite(self.base_frequency) and self.base_frequency > 0):
+            raise ReferenceSpecError(f"excitation base frequency must be > 0 Hz, got "
+                                     f"{self.base_frequency}")
+        object.__setattr__(self, "offset", off)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        w = 2.0 * np.pi * float(self.base_frequency) * np.arange(1, a.shape[1] + 1)  # l ω_f
+        c = -(b + 1j * a) / w  # q = q0 + Re Σ c_l e^{i l ω_f t}
+        k = np.arange(self.order + 1)[:, None, None]
+        object.__setattr__(self, "_w", w)
+        object.__setattr__(self, "_c", (1j * w) ** k * c)  # (order+1, n, L): d^k/dt^k
+
+    @classmethod
+    def random(cls, *, center, half_span, base_frequency: float = 0.1, harmonics: int = 5,
+               seed: int = 0, order: int = 4) -> Excitation:
+        """Coefficients drawn from ``seed`` (normal, the higher harmonics weighted down as
+        ``1/l``), starting at rest (``q̇_d(0) = q̈_d(0) = 0``: ``Σ_l a_il = 0``,
+        ``Σ_l l b_il = 0``), each joint scaled so that ``q_d`` spans ``center ± half_span``
+        [rad] over a period (a joint with half-span 0 stays at its centre)."""
+        center = _vec(center, None, "center")
+        n = center.size
+        half = _vec(half_span, n, "half_span")
+        if harmonics < 2:
+            raise ReferenceSpecError(f"an excitation needs >= 2 harmonics, got {harmonics}")
+        if np.any(half < 0):
+            raise ReferenceSpecError(f"half_span must be >= 0, got {half.tolist()}")
+        rng = np.random.default_rng(int(seed))
+        l = np.arange(1, harmonics + 1, dtype=float)
+        a = rng.standard_normal((n, harmonics)) / l
+        b = rng.standard_normal((n, harmonics)) / l
+        a -= a.mean(axis=1, keepdims=True)
+        b -= np.outer(b @ l, l) / (l @ l)
+        unit = cls(np.zeros(n), a, b, base_frequency, order)
+        lo, hi = unit.position_bounds()
+        scale = np.where(hi > lo, 2.0 * half / np.maximum(hi - lo, 1e-300), 0.0)
+        mid = 0.5 * (lo + hi) * scale
+        return cls(center - mid, a * scale[:, None], b * scale[:, None], base_frequency, order)
+
+    @property
+    def dim(self) -> int:
+        return self.offset.size
+
+    @property
+    def period(self) -> float:
+        """``1 / f_base`` [s]."""
+        return 1.0 / float(self.base_frequency)
+
+    def derivatives(self, t: float) -> np.ndarray:
+        out = (self._c * np.exp(1j * self._w * t)).sum(axis=2).real
+        out[0] += self.offset
+        return out
+
+    def position_bounds(self, samples: int = 2000) -> tuple[np.ndarray, np.ndarray]:
+        """``(min, max)`` of ``q_d`` over a period (sampled at ``samples`` points per period
+        and at every harmonic's quarter-period, widened by the sampling's bound on the rest)."""
+        t = np.linspace(0.0, self.period, samples, endpoint=False)
+        q = (self._c[0][None] * np.exp(1j * t[:, None, None] * self._w)).sum(axis=2).real
+        slack = np.abs(self._c[1]).sum(axis=1) * 0.5 * self.period / samples
+        return self.offset + q.min(axis=0) - slack, self.offset + q.max(axis=0) + slack
+
+    def peak(self, k: int, samples: int = 2000) -> np.ndarray:
+        """``max_t |q_d^(k)|`` over a period, per joint (``k = 1``: the velocity)."""
+        t = np.linspace(0.0, self.period, samples, endpoint=False)
+        d = (self._c[k][None] * np.exp(1j * t[:, None, None] * self._w)).sum(axis=2).real
+        return np.abs(d).max(axis=0)
+
+
+REFERENCE_TYPES = ("sinusoid", "setpoint", "quintic", "excitation")
 
 
 def joint_reference(kind: str, n: int, *, offset=0.0, amplitude=0.0, frequency=0.0, phase=0.0,
-                    goal=None, start=None, duration: float = 1.0, t0: float = 0.0):
+                    goal=None, start=None, duration: float = 1.0, t0: float = 0.0,
+                    harmonics: int = 5, seed: int = 0):
     """Build a joint reference by name, as a parameter file describes it.
 
     ``kind``: ``sinusoid`` (offset, amplitude, frequency [Hz], phase), ``setpoint`` (offset),
-    ``quintic`` (start, goal, duration, t0). Scalars apply to every joint.
+    ``quintic`` (start, goal, duration, t0), ``excitation`` (:meth:`Excitation.random`: centre
+    ``offset``, half-span ``amplitude``, base ``frequency`` [Hz], ``harmonics``, ``seed``).
+    Scalars apply to every joint.
     """
+    if kind == "excitation":
+        freq = np.atleast_1d(np.asarray(frequency, dtype=float))
+        if freq.size != 1:
+            raise ReferenceSpecError("an excitation takes one base frequency [Hz] for all "
+                                     f"joints, got {freq.tolist()}")
+        return Excitation.random(center=_vec(offset, n, "offset"), half_span=amplitude,
+                                 base_frequency=float(freq[0]), harmonics=int(harmonics),
+                                 seed=int(seed))
     if kind == "sinusoid":
         return JointSinusoid(offset=_vec(offset, n, "offset"), amplitude=amplitude,
                              frequency=frequency, phase=phase)
@@ -339,7 +445,8 @@ def joint_reference(kind: str, n: int, *, offset=0.0, amplitude=0.0, frequency=0
             raise ReferenceSpecError("a quintic reference needs a goal")
         return QuinticPointToPoint(start=_vec(offset if start is None else start, n, "start"),
                                    goal=_vec(goal, n, "goal"), duration=duration, t0=t0)
-    raise ReferenceSpecError(f"unknown reference type {kind!r}; use sinusoid, setpoint or quintic")
+    raise ReferenceSpecError(f"unknown reference type {kind!r}; use one of "
+                             f"{', '.join(REFERENCE_TYPES)}")
 
 
 def check_within_limits(reference, lower: np.ndarray, upper: np.ndarray,

@@ -1,0 +1,303 @@
+"""Identification of an arm's dynamic parameters (fblin_ros.identify) and its pieces: the
+regressor against pinocchio's dynamics, the pseudo-inertia, the payload, the excitation, the
+identified base parameters against the true plant's (UR5 and Panda of example-robot-data, links
++30 % and a 1 kg payload the nominal model does not know), the computed-torque loop on the
+identified URDF, and every refusal writing nothing."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import needs_erd
+from fblin_ros.bag import encoders
+from fblin_ros.bag.writer import BagWriter
+from fblin_ros.cli import main as fblin
+from fblin_ros.identify.bag import samples_from_bag
+from fblin_ros.identify.core import (IdentificationError, Samples, base_of, identify,
+                                     samples_of)
+from fblin_ros.identify.urdf import identified_urdf
+from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
+from fblin_ros.paths import example_arm
+from fblin_ros.plants.inertial import (TorqueRegressor, consistency_margin,
+                                       from_pseudo_inertia, project_consistent, pseudo_inertia)
+from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant, ModelError, Payload
+from fblin_ros.references.joint import Excitation, JointSinusoid
+from fblin_ros.sim import simulate
+from fblin_ros.topics import JOINT_STATE_TYPE
+
+pytestmark = needs_erd
+
+#: the payload the controller does not know, on the last link
+PAYLOAD_LINK = {"ur5": "tool0", "panda": "panda_hand"}
+PAYLOAD = dict(mass=1.0, com=(0.0, 0.01, 0.05), inertia=(1e-3, 0.0, 1e-3, 0.0, 0.0, 1e-3))
+
+
+def true_model(arm: str) -> ManipulatorModel:
+    """The plant: every link 30 % heavier (mass and inertia) and a 1 kg payload."""
+    return ManipulatorModel.from_urdf(example_arm(arm), mass_scale=1.3,
+                                      payload=Payload(PAYLOAD_LINK[arm], **PAYLOAD))
+
+
+def excitation_for(model: ManipulatorModel, seed: int = 1) -> Excitation:
+    """A 0.1 Hz, 5-harmonic excitation over 70 % of each joint's range (at most ±1.2 rad)."""
+    lo, hi = model.limits.position_lower, model.limits.position_upper
+    lo, hi = np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
+    return Excitation.random(center=0.5 * (lo + hi), half_span=np.minimum(0.35 * (hi - lo), 1.2),
+                             base_frequency=0.1, harmonics=5, seed=seed)
+
+
+def run_loop(plant_model, controller_model, reference, t_final, *, hold="zoh", wn=20.0,
+             zeta=0.9):
+    ctl = ComputedTorqueController(controller_model, reference,
+                                   joint_gains(n=controller_model.n, natural_frequency=wn,
+                                               damping=zeta),
+                                   effort_limit=np.full(controller_model.n, np.inf), hold=hold)
+    d0 = reference.derivatives(0.0)
+    run = simulate(plant=ManipulatorPlant(plant_model, effort_limit=False), controller=ctl,
+                   x0=np.concatenate([d0[0], d0[1]]), t_final=t_final, dt=1e-3,
+                   mode="sampled", control_period=1e-3)
+    assert run.ok, run.message
+    return run
+
+
+@pytest.fixture(scope="module", params=["ur5", pytest.param("panda", marks=pytest.mark.long)])
+def recorded(request):
+    """A 20 s excitation run at 1 kHz of the wrong-model CT loop on the true plant."""
+    arm = request.param
+    nominal = ManipulatorModel.from_urdf(example_arm(arm))
+    true = true_model(arm)
+    run = run_loop(true, nominal, excitation_for(nominal), 20.0)
+    return arm, nominal, true, run
+
+
+# -- the regressor ---------------------------------------------------------------------------
+@pytest.mark.parametrize("arm", ["ur5", "panda"])
+def test_regressor_times_parameters_is_the_inverse_dynamics(arm):
+    """``Y(q, q̇, q̈) π = rnea + D q̇`` (the Panda has a mimic finger: the regressor is built on
+    the model without mimic joints and mapped back), and Slotine–Li's ``Y(q, q̇, q̇_r, q̈_r) π``
+    is ``M q̈_r + C q̇_r + N + D q̇_r`` with pinocchio's Christoffel ``C``."""
+    model = true_model(arm)
+    reg = TorqueRegressor(model, friction="viscous")
+    pi = reg.parameters()
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, v, a, vr = (rng.uniform(-1, 1, model.n) for _ in range(4))
+        q[-1] = 0.02 if arm == "panda" else q[-1]
+        assert np.allclose(reg(q, v, a) @ pi, model.inverse_dynamics(q, v, a), atol=1e-10)
+        if not model.mimic_joints:
+            C = pin.computeCoriolisMatrix(model.model, model.model.createData(), q, v)
+            expected = model.mass_matrix(q) @ a + C @ vr + model.gravity(q) + model.damping * vr
+            assert np.allclose(reg.passivity(q, v, vr, a) @ pi, expected, atol=1e-10)
+
+
+def test_pseudo_inertia_round_trip_and_projection():
+    rng = np.random.default_rng(0)
+    inertia = pin.Inertia.Random()
+    p = inertia.toDynamicParameters()
+    assert np.allclose(from_pseudo_inertia(pseudo_inertia(p)), p)
+    assert consistency_margin(p, 1)[0] > 0  # a real rigid body
+    bad = p.copy()
+    bad[0] = -0.1  # negative mass
+    assert consistency_margin(bad, 1)[0] < 0
+    fixed = project_consistent(bad, 1)
+    assert consistency_margin(fixed, 1)[0] >= 1e-8 * 0.999
+    assert fixed[0] > 0
+    assert np.allclose(project_consistent(p, 1), p)  # consistent: unchanged
+    assert rng is not None
+
+
+def test_payload_adds_its_gravity_torque():
+    """The payload's gravity torque is ``J_frameᵀ m g`` at its centre of mass (pinocchio's
+    frame Jacobian, a computation independent of the inertia bookkeeping)."""
+    path = example_arm("ur5")
+    nominal = ManipulatorModel.from_urdf(path)
+    loaded = ManipulatorModel.from_urdf(path, payload=Payload("tool0", 2.0, (0.0, 0.0, 0.1)))
+    q = np.array([0.3, -1.0, 1.2, -0.4, 0.8, 0.1])
+    m = nominal.model.copy()
+    fid = m.getFrameId("tool0")
+    frame = m.frames[fid]
+    m.addFrame(pin.Frame("payload_com", frame.parentJoint, fid,
+                         frame.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.1])),
+                         pin.FrameType.OP_FRAME))
+    d = m.createData()
+    pin.computeJointJacobians(m, d, q)
+    pin.updateFramePlacements(m, d)
+    J = pin.getFrameJacobian(m, d, m.getFrameId("payload_com"), pin.LOCAL_WORLD_ALIGNED)[:3]
+    expected = J.T @ np.array([0.0, 0.0, 2.0 * 9.81])
+    assert np.allclose(loaded.gravity(q) - nominal.gravity(q), expected, atol=1e-9)
+    with pytest.raises(ModelError, match="payload link 'gripper' is not a link"):
+        ManipulatorModel.from_urdf(path, payload=Payload("gripper", 1.0))
+    with pytest.raises(ModelError, match="payload mass must be > 0"):
+        Payload("tool0", -1.0)
+
+
+def test_excitation_derivatives_bounds_and_rest_start():
+    ref = Excitation.random(center=[0.2, -0.5, 1.0], half_span=[0.6, 0.3, 0.0],
+                            base_frequency=0.2, harmonics=4, seed=7)
+    d0 = ref.derivatives(0.0)
+    assert np.allclose(d0[1:3], 0.0, atol=1e-12)  # starts at rest
+    h = 1e-5
+    for t in (0.37, 2.9):
+        numeric = (ref.derivatives(t + h)[:-1] - ref.derivatives(t - h)[:-1]) / (2 * h)
+        assert np.allclose(numeric, ref.derivatives(t)[1:], atol=1e-6)
+    assert np.allclose(ref.derivatives(1.3), ref.derivatives(1.3 + ref.period), atol=1e-12)
+    lo, hi = ref.position_bounds()
+    assert np.allclose(lo, [-0.4, -0.8, 1.0], atol=1e-6)
+    assert np.allclose(hi, [0.8, -0.2, 1.0], atol=1e-6)
+    t = np.linspace(0, ref.period, 3001)
+    q = np.array([ref.derivatives(s)[0] for s in t])
+    assert np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9)
+
+
+# -- identification in the sim ------------------------------------------------------------------
+def test_base_parameters_recovered_without_noise(recorded):
+    """Noise-free: every base parameter within 1 % (relative to max(|β|, 1e-3 |β|∞))."""
+    arm, nominal, true, run = recorded
+    result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names))
+    truth = base_of(result.regressor, result.base, true)
+    err = result.relative_errors(truth)
+    assert err.max() <= 0.01, (arm, err.max(), result.base.names[int(err.argmax())])
+    # the nominal model is far from it: what identification corrects
+    assert result.relative_errors(result.beta_nominal).max() > 0.2 or \
+        np.max(np.abs(result.beta_nominal - truth) / np.maximum(np.abs(truth), 1e-3 *
+                                                                 np.abs(truth).max())) > 0.2
+    assert np.all(result.consistency_margin > 0)
+    assert result.consistency_gap < 1e-3
+    assert result.base.unidentifiable  # some parameters never act (reported with a reason)
+    assert "not identifiable" in result.report()
+
+
+def test_base_parameters_recovered_with_position_noise(recorded):
+    """Joint-position noise σ = 1e-4 rad: every base parameter within 5 %."""
+    arm, nominal, true, run = recorded
+    result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
+                                          noise=1e-4, seed=5))
+    err = result.relative_errors(base_of(result.regressor, result.base, true))
+    assert err.max() <= 0.05, (arm, err.max(), result.base.names[int(err.argmax())])
+    assert np.all(result.consistency_margin > 0)
+
+
+@pytest.mark.parametrize("hold", [
+    "zoh",
+    pytest.param("predictive", marks=[pytest.mark.long, pytest.mark.xfail(strict=True, reason=(
+        "the predictive hold brings the exact-model loop to ~3e-8 rad (UR5); the identified "
+        "model's 1e-5-level base-parameter errors show at 1e-6..1e-5 rad there, 25-300x (still "
+        "2e4x better than the nominal model)"))]),
+])
+def test_computed_torque_on_the_identified_urdf_tracks_like_the_exact_model(recorded, tmp_path,
+                                                                           hold):
+    """The URDF written from the noisy identification, loaded as the controller's model: its
+    sampled CT loop's error stays within 2x the loop on the true model (same hold, gains)."""
+    arm, nominal, true, run = recorded
+    result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
+                                          noise=1e-4, seed=5))
+    path = tmp_path / "identified.urdf"
+    path.write_text(identified_urdf(nominal.source, result.regressor, result.pi))
+    model_id = ManipulatorModel.from_urdf(path)
+    assert np.allclose(result.regressor.parameters(model_id), result.pi, atol=1e-9)
+    from fblin_ros.params.generate import reference_amplitude, start_pose
+
+    q0 = start_pose(nominal)
+    ref = JointSinusoid(offset=q0, amplitude=reference_amplitude(nominal, q0),
+                        frequency=np.linspace(0.2, 0.5, nominal.n))
+    errors = {}
+    for name, ctl_model in (("exact", true), ("identified", model_id), ("nominal", nominal)):
+        r = run_loop(true, ctl_model, ref, 3.0, hold=hold, wn=6.0, zeta=0.7)
+        errors[name] = np.abs(r.error[r.t >= 1.0, :nominal.n]).max()
+    assert errors["nominal"] > 50 * errors["identified"], errors  # the wrong model is far worse
+    assert errors["identified"] <= 2.0 * errors["exact"], errors
+
+
+# -- bags and refusals ------------------------------------------------------------------------
+def write_bag(path, t, names, q, effort=None):
+    with BagWriter(path) as bag:
+        bag.add_topic("/joint_states", JOINT_STATE_TYPE)
+        for k, tk in enumerate(t):
+            ns = int(round(tk * 1e9))
+            bag.write("/joint_states", encoders.encode_joint_state(
+                ns, names, q[k], (), () if effort is None else effort[k]), ns)
+
+
+@pytest.fixture(scope="module")
+def ur5_run():
+    nominal = ManipulatorModel.from_urdf(example_arm("ur5"))
+    run = run_loop(true_model("ur5"), nominal, excitation_for(nominal), 20.0)
+    return nominal, run
+
+
+def _bag_of(run, nominal, path, *, drop=None, effort=True, stop=None):
+    """The sim run as manipulator_sim would record it: effort at stamp k = the command held
+    over the step that ended there."""
+    names = list(nominal.joint_names)
+    n = nominal.n
+    q = run.x[1:, :n]
+    u = run.u[:-1]
+    t = run.t[1:]
+    if stop is not None:
+        keep = t <= stop
+        q, u, t = q[keep], u[keep], t[keep]
+    if drop is not None:
+        i = names.index(drop)
+        names.pop(i)
+        q, u = np.delete(q, i, axis=1), np.delete(u, i, axis=1)
+    write_bag(path, t, names, q, u if effort else None)
+    return path
+
+
+def test_fblin_identify_on_a_bag_writes_the_urdf_and_report(ur5_run, tmp_path, capsys):
+    nominal, run = ur5_run
+    bag = _bag_of(run, nominal, tmp_path / "excitation")
+    out = tmp_path / "out" / "ur5_identified.urdf"
+    assert fblin(["identify", str(bag), "--urdf", str(nominal.source), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "condition number" in printed and "fit residual RMS" in printed
+    assert out.is_file() and out.with_suffix(".txt").is_file()
+    model = ManipulatorModel.from_urdf(out)
+    reg = TorqueRegressor(model)
+    result = identify(nominal, samples_from_bag(bag, nominal.joint_names))
+    truth = base_of(result.regressor, result.base, true_model("ur5"))
+    err = np.abs(result.base.K_full @ reg.parameters(model) - truth)
+    assert np.max(err / np.maximum(np.abs(truth), 1e-3 * np.abs(truth).max())) <= 0.01
+
+
+@pytest.mark.parametrize("case, message", [
+    ("no_efforts", r"carries no efforts.*record the joint_states of a sim or driver"),
+    ("missing_joint", r"lacks joint\(s\) \['wrist_2_joint'\]"),
+    ("too_short", r"the data span .* identification needs at least"),
+    ("not_exciting", r"not exciting|do not excite"),
+    ("no_topic", r"has no topic /joint_states"),
+])
+def test_bad_bags_are_refused_and_nothing_is_written(ur5_run, tmp_path, capsys, case, message):
+    nominal, run = ur5_run
+    bag = tmp_path / "bag"
+    if case == "no_efforts":
+        _bag_of(run, nominal, bag, effort=False)
+    elif case == "missing_joint":
+        _bag_of(run, nominal, bag, drop="wrist_2_joint")
+    elif case == "too_short":
+        _bag_of(run, nominal, bag, stop=1.0)
+    elif case == "not_exciting":
+        t = np.arange(0, 20, 1e-3)
+        q = np.tile([0.1, -1.0, 1.0, -0.5, 0.5, 0.0], (t.size, 1))
+        write_bag(bag, t, nominal.joint_names, q, np.tile(nominal.gravity(q[0]), (t.size, 1)))
+    else:
+        with BagWriter(bag) as b:
+            b.add_topic("/other", JOINT_STATE_TYPE)
+    out = tmp_path / "identified.urdf"
+    assert fblin(["identify", str(bag), "--urdf", str(nominal.source), "--out", str(out)]) == 2
+    printed = capsys.readouterr().out
+    assert "nothing was written" in printed
+    import re
+
+    assert re.search(message, printed), printed
+    assert "record" in printed  # what to record instead
+    assert not out.exists() and not out.with_suffix(".txt").exists()
+
+
+def test_samples_with_a_joint_missing_are_refused_by_name():
+    nominal = ManipulatorModel.from_urdf(example_arm("ur5"))
+    t = np.arange(0, 5, 1e-3)
+    s = Samples(t, np.zeros((t.size, 5)), np.zeros((t.size, 5)), nominal.joint_names[:5])
+    with pytest.raises(IdentificationError, match=r"no joint\(s\) \['wrist_3_joint'\]"):
+        identify(nominal, s)

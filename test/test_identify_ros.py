@@ -1,0 +1,50 @@
+"""An identification run recorded over DDS: `fblin run config/panda_identification.yaml` (the
+sim's links 30 % heavier and a 1 kg payload the controller does not know, a 20 s excitation,
+lockstep), then `fblin identify` on its bag: the base parameters of the simulated arm, and the
+corrected URDF it writes. Minutes: `make test-long`."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG
+from fblin_ros.identify.bag import samples_from_bag
+from fblin_ros.identify.core import base_of, identify
+from fblin_ros.params.manipulator import manipulator_plant_from_params
+from fblin_ros.plants.inertial import TorqueRegressor
+from fblin_ros.plants.manipulator import ManipulatorModel
+
+
+def fblin(*args, env=None, timeout=600):
+    return subprocess.run([sys.executable, "-m", "fblin_ros.cli", *map(str, args)], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.ros
+@pytest.mark.long
+def test_identification_run_recorded_over_dds(tmp_path, ros_env):
+    params = CONFIG / "panda_identification.yaml"
+    bag = tmp_path / "bag"
+    proc = fblin("run", params, "--bag", bag, "--timeout", "500", "-q", env=ros_env)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = tmp_path / "identified.urdf"
+    proc = fblin("identify", bag, "--out", out)  # the nominal URDF from the bag's params.yaml
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    doc = yaml.safe_load(params.read_text())
+    sim = doc["manipulator_sim"]["ros__parameters"]
+    sim["urdf"] = str(CONFIG / "robots" / sim["urdf"])
+    true = manipulator_plant_from_params(sim).model
+    nominal = ManipulatorModel.from_urdf(CONFIG / "robots/panda_arm.urdf")
+    result = identify(nominal, samples_from_bag(bag, nominal.joint_names))
+    truth = base_of(result.regressor, result.base, true)
+    err = result.relative_errors(truth)
+    print(f"\nDDS bag: {result.rows} rows, max base-parameter error {err.max():.3g}")
+    assert err.max() <= 0.01, result.base.names[int(err.argmax())]
+    written = ManipulatorModel.from_urdf(out)
+    beta_written = result.base.K_full @ TorqueRegressor(written).parameters(written)
+    assert np.all(np.abs(beta_written - truth) <=
+                  0.01 * np.maximum(np.abs(truth), 1e-3 * np.abs(truth).max()))
