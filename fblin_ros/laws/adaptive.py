@@ -1,0 +1,184 @@
+"""Adaptive computed torque (Slotine and Li 1987): computed torque whose model parameters adapt.
+
+With the reference velocity ``q̇_r = q̇_d − Λ e`` and the sliding variable ``s = ė + Λ e``
+(``e = q − q_d``),
+
+``τ = Y(q, q̇, q̇_r, q̈_r) π̂ − K_D s``,  ``π̂̇ = −Γ Y(q, q̇, q̇_r, q̈_r)ᵀ s``  (then projected),
+
+``Y π = M(q) q̈_r + C(q, q̇) q̇_r + N(q) (+ D q̇_r)`` the regressor of the lecture's (6) in the
+parameters ``π`` (:meth:`~fblin_ros.plants.inertial.TorqueRegressor.passivity`, ``C`` the
+Christoffel matrix). With the exact model (``π̂ = π``) and ``Γ = 0`` the law is computed
+torque (7) with the velocity feedback shaped by ``M``: ``M ṡ + (C + K_D) s = 0``. Stability
+(docs/adaptive.md): ``V = ½ sᵀ M s + ½ π̃ᵀ Γ⁻¹ π̃`` has ``V̇ = −sᵀ K_D s ≤ 0`` by the skew
+symmetry of ``Ṁ − 2C``, so ``s → 0`` (Barbalat) and ``e → 0`` for any initial parameter error;
+the projection onto a convex set holding the true ``π``, taken in the metric ``Γ⁻¹``, does not
+increase ``V``.
+
+The estimate ``π̂`` is the controller's compensator ``ξ`` (``n_xi`` = number of parameters); the
+projection (:meth:`AdaptiveComputedTorqueController.constrain_compensator`) keeps every body's
+pseudo-inertia between ``ε I`` and ``bound`` times the nominal body's largest eigenvalue (physically
+consistent and bounded) and the friction in ``[0, bound · max(D_0, 1)]``. ``Γ`` is per body
+``γ (TᵀT)⁻¹`` with ``T`` the linear map ``π_b ↦ J_b`` to the pseudo-inertia: the eigenvalue
+clipping of ``J`` is then exactly the projection in the metric ``Γ⁻¹``.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from fblin_ros.laws.computed_torque import joint_wrap
+from fblin_ros.laws.controller import Controller, Evaluation
+from fblin_ros.plants.inertial import (MIN_EIGENVALUE, TorqueRegressor, pseudo_inertia,
+                                       pseudo_inertia_map)
+from fblin_ros.plants.manipulator import effort_limits, wrap_to_pi
+
+
+def slotine_li_gains(model, q: np.ndarray, rate: float | Sequence[float]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``(Λ [1/s], K_D [N·m·s/rad])`` per joint for a critically damped error at ``rate``
+    [rad/s] on the model's diagonal inertia at ``q``: ``Λ = rate``, ``K_D = rate · M_ii(q)``
+    (decoupled, ``ė = −Λ e + s``, ``ṡ ≈ −rate s``: both poles at ``−rate``)."""
+    rate = np.broadcast_to(np.asarray(rate, dtype=float), (model.n,)).copy()
+    if np.any(~np.isfinite(rate)) or np.any(rate <= 0):
+        raise ValueError(f"rate must be > 0 rad/s per joint, got {rate.tolist()}")
+    return rate, rate * np.diag(model.mass_matrix(np.asarray(q, dtype=float)))
+
+
+class AdaptiveComputedTorqueController(Controller):
+    """Slotine–Li adaptive computed torque on a :class:`ManipulatorModel` (module docstring).
+
+    Parameters
+    ----------
+    model : ManipulatorModel
+        The nominal model: its parameters are the initial estimate ``π̂(0)``.
+    reference
+        A Reference of dimension ``n`` with ``order ≥ 2``.
+    lam : (n,) or float
+        ``Λ`` [1/s], > 0.
+    kd : (n,) or float
+        ``K_D`` [N·m·s/rad], > 0.
+    gamma : float or (n_bodies,)
+        Adaptation gain per body ``γ`` (``Γ_b = γ (TᵀT)⁻¹``), ≥ 0 (0: no adaptation).
+    gamma_friction : float
+        Adaptation gain of the friction parameters [(N·m·s/rad)²/(N·m·s)… per unit], ≥ 0.
+    friction : {"none", "viscous", "coulomb"}
+        The friction terms estimated (:class:`~fblin_ros.plants.inertial.TorqueRegressor`).
+    bound : float
+        The estimate stays within ``bound`` times the nominal body's largest pseudo-inertia
+        eigenvalue (and the friction within ``bound · max(D_0, 1)``), > 1.
+    effort_limit : (n,), optional
+        ``|u_i|`` limits [N·m]; default the model's.
+    """
+
+    def __init__(self, model, reference, *, lam, kd, gamma: float | Sequence[float] = 1.0,
+                 gamma_friction: float = 1.0, friction: str = "viscous", bound: float = 10.0,
+                 effort_limit: np.ndarray | None = None, wrap=None) -> None:
+        self.regressor = reg = TorqueRegressor(model, friction=friction)
+        self.n_xi = reg.n_params
+        super().__init__()
+        n = model.n
+        self.model = model
+        self.n = n
+        self.lam = _positive(lam, n, "lam (Λ, 1/s)")
+        self.kd = _positive(kd, n, "kd (K_D, N·m·s/rad)")
+        gam = np.broadcast_to(np.asarray(gamma, dtype=float), (reg.n_bodies,)).copy()
+        if np.any(~np.isfinite(gam)) or np.any(gam < 0):
+            raise ValueError(f"gamma must be >= 0 per body, got {gam.tolist()}")
+        if not (np.isfinite(gamma_friction) and gamma_friction >= 0):
+            raise ValueError(f"gamma_friction must be >= 0, got {gamma_friction}")
+        if not (np.isfinite(bound) and bound > 1):
+            raise ValueError(f"bound must be > 1, got {bound}")
+        self._T = T = pseudo_inertia_map()
+        self._T_pinv = np.linalg.pinv(T)
+        metric_inv = np.linalg.inv(T.T @ T)
+        nb = 10 * reg.n_bodies
+        G = np.zeros((reg.n_params, reg.n_params))
+        for b in range(reg.n_bodies):
+            G[10 * b:10 * b + 10, 10 * b:10 * b + 10] = gam[b] * metric_inv
+        G[nb:, nb:] = float(gamma_friction) * np.eye(reg.n_params - nb)
+        self.gamma = G
+        self.bound = float(bound)
+        self.nominal = reg.parameters()
+        self._ceiling = np.array([
+            self.bound * np.linalg.eigvalsh(pseudo_inertia(self.nominal[10 * b:10 * b + 10]))[-1]
+            for b in range(reg.n_bodies)])
+        self._friction_ceiling = self.bound * np.maximum(self.nominal[nb:], 1.0)
+        self.wrap = joint_wrap(model, wrap)
+        self._wrap = np.flatnonzero(self.wrap) if self.wrap.any() else None
+        self.effort_limit = effort_limits(model, override=effort_limit)
+        self.set_reference(reference)
+
+    def set_reference(self, reference) -> None:
+        if reference.dim != self.n:
+            raise ValueError(f"the reference has {reference.dim} joints, the model {self.n}")
+        if reference.order < 2:
+            raise ValueError("adaptive computed torque needs a reference with q̈_d (order ≥ 2)")
+        self.reference = reference
+
+    def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
+        """``π̂(0)``: the nominal model's parameters."""
+        return self.nominal.copy()
+
+    def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
+        """The projection of the estimate: each body's pseudo-inertia eigenvalues clipped to
+        ``[ε, ceiling]`` (massless bodies stay 0), friction to ``[0, ceiling]``; all bodies'
+        ``J = T π_b`` in one batched eigenvalue call, rebuilt (``π_b = T⁺ vec J``) only for the
+        bodies outside the set."""
+        reg = self.regressor
+        nb = 10 * reg.n_bodies
+        out = np.array(xi, dtype=float)
+        bodies = out[:nb].reshape(reg.n_bodies, 10)
+        J = (bodies @ self._T.T).reshape(-1, 4, 4)
+        w = np.linalg.eigvalsh(J)
+        outside = (w[:, 0] < MIN_EIGENVALUE) | (w[:, -1] > self._ceiling)
+        outside[list(reg.massless)] = False
+        for b in np.flatnonzero(outside):
+            wb, V = np.linalg.eigh(J[b])
+            Jb = (V * np.clip(wb, MIN_EIGENVALUE, self._ceiling[b])) @ V.T
+            bodies[b] = self._T_pinv @ Jb.ravel()
+        bodies[list(reg.massless)] = 0.0
+        out[nb:] = np.clip(out[nb:], 0.0, self._friction_ceiling)
+        return out
+
+    def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
+        n = self.n
+        ref = self.reference.derivatives(t)
+        q, qd = x[:n], x[n:]
+        e = q - ref[0]
+        if self._wrap is not None:
+            e[self._wrap] = wrap_to_pi(e[self._wrap])
+        de = qd - ref[1]
+        s = de + self.lam * e
+        v_r = ref[1] - self.lam * e
+        a_r = ref[2] - self.lam * de
+        Y = self.regressor.passivity(q, qd, v_r, a_r)
+        u = Y @ xi - self.kd * s
+        xi_dot = -self.gamma @ (Y.T @ s)
+        saturated = np.abs(u) > self.effort_limit
+        status = {"saturated": bool(saturated.any())}
+        if status["saturated"]:
+            u = np.clip(u, -self.effort_limit, self.effort_limit)
+            status["saturated_joints"] = np.flatnonzero(saturated).tolist()
+        return Evaluation(u, xi_dot, np.concatenate([e, de]), ref, status)
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """``π̂`` now (a copy)."""
+        return self.xi.copy()
+
+    def safe_command(self, mode: str = "gravity", *args, **kwargs) -> np.ndarray:
+        """``gravity``: ``N(q)`` of the current estimate at the last state; ``zero``."""
+        if mode == "zero" or self.x_last is None:
+            return np.zeros(self.n)
+        q = self.x_last[:self.n]
+        zero = np.zeros(self.n)
+        u = self.regressor.passivity(q, zero, zero, zero) @ self.xi
+        return np.clip(u, -self.effort_limit, self.effort_limit)
+
+
+def _positive(value, n: int, what: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    if np.any(~np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{what} must be > 0, one per joint or one for all, got {arr.tolist()}")
+    return arr
