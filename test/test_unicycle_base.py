@@ -230,3 +230,59 @@ def test_reference_the_base_cannot_follow_is_refused_naming_the_limit():
     low = reference_demand(FigureEight(order=3), 0.0, 21.0).min_speed[0]
     with pytest.raises(InfeasibleReference, match="v_min"):
         check_reference(FigureEight(order=3), base, 0.0, 21.0, v_min=low + 0.01)
+
+
+# -- τ identified from a recorded bag ----------------------------------------------------------
+def _record_run(path, plant_base, run_seconds=21.0, noise=0.0, seed=3):
+    """A tracking run from rest (the law with a wrong τ guess) written as MCAP: /odom with the
+    twist as the base reports it (plus ``noise`` on the twist), /cmd_vel as commanded."""
+    from nav_msgs.msg import Odometry
+    from geometry_msgs.msg import Twist
+
+    from fblin_ros.bag.writer import BagWriter
+    from fblin_ros.ros.bag_io import serialize
+
+    ref = FigureEight(order=3)
+    run, _, _ = run_loop(ref, plant_base, BaseResponse(0.05, 0.05, **LIMITED),
+                         t_final=run_seconds)
+    rng = np.random.default_rng(seed)
+    every = int(round(PERIOD / (run.t[1] - run.t[0])))
+    with BagWriter(path) as w:
+        w.add_topic("/odom", "nav_msgs/msg/Odometry")
+        w.add_topic("/cmd_vel", "geometry_msgs/msg/Twist")
+        for k in range(0, run.t.size, every):
+            ns = int(round(run.t[k] * 1e9))
+            odom = Odometry()
+            odom.header.stamp.sec, odom.header.stamp.nanosec = divmod(ns, 10**9)
+            odom.pose.pose.position.x, odom.pose.pose.position.y = run.x[k, :2]
+            odom.twist.twist.linear.x = run.x[k, 3] + rng.normal(0.0, noise)
+            odom.twist.twist.angular.z = run.x[k, 4] + rng.normal(0.0, noise)
+            w.write("/odom", serialize(odom), ns)
+            cmd = Twist()
+            cmd.linear.x, cmd.angular.z = (float(q) for q in run.u[k])
+            w.write("/cmd_vel", serialize(cmd), ns + 200_000)  # the answer, 0.2 ms later
+    return run
+
+
+@pytest.mark.parametrize("tau_v, tau_w, noise", [(0.1, 0.1, 0.0), (0.18, 0.06, 1e-3)])
+def test_base_time_constants_identified_from_a_bag(tmp_path, tau_v, tau_w, noise):
+    from fblin_ros.bag.base_identify import fit_base_time_constants
+
+    plant = BaseResponse(tau_v, tau_w, max_accel=1.0, max_angular_accel=3.0, speed_scale=1.03,
+                         max_speed=1.0, max_turn_rate=3.0)
+    _record_run(tmp_path / "run", plant, noise=noise)
+    fit = fit_base_time_constants(tmp_path / "run", max_accel=1.0, max_angular_accel=3.0)
+    assert fit.linear.tau == pytest.approx(tau_v, rel=0.05), fit.describe()
+    assert fit.angular.tau == pytest.approx(tau_w, rel=0.05), fit.describe()
+    assert fit.linear.scale == pytest.approx(1.03, rel=0.01)
+    assert fit.period == pytest.approx(PERIOD)
+
+
+def test_identification_refuses_a_bag_without_what_it_needs(tmp_path):
+    from fblin_ros.bag.base_identify import BaseIdentificationError, fit_base_time_constants
+    from fblin_ros.bag.writer import BagWriter
+
+    with BagWriter(tmp_path / "bare") as w:
+        w.add_topic("/odom", "nav_msgs/msg/Odometry")
+    with pytest.raises(BaseIdentificationError, match="no topic /cmd_vel"):
+        fit_base_time_constants(tmp_path / "bare")
