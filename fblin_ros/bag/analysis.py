@@ -120,6 +120,8 @@ def _results(analysis: Analysis, roles: LoopTopics, error: ErrorRole | None,
         analysis.notes.append("no closed-loop matrix (pass the controller's parameter file): "
                               "no expm(A t) z0 prediction")
     analysis.identified = acc.identified()
+    if analysis.identified is None:
+        analysis.identify_reason = getattr(getattr(acc, "identifier", None), "reason", None)
     analysis.series["error"] = acc.series.array()
     if acc.u_series is not None:
         analysis.series["command"] = acc.u_series.array()

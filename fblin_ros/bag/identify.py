@@ -49,6 +49,8 @@ class Identifier:
         self._n_id = 0
         self._z_prev: np.ndarray | None = None
         self._t_prev_ns: int | None = None
+        #: why :meth:`result` gave None (a sentence), else None
+        self.reason: str | None = None
 
     def add_batch(self, t_ns: np.ndarray, z: np.ndarray) -> None:
         """One block: stamps [ns] (N,) and error states (N, n_z), continuing the last block."""
@@ -80,21 +82,29 @@ class Identifier:
         """The identified eigenvalues, or None (too few steps, a direction not excited)."""
         n = self.n_z
         if self._n_id < 4 * n or self._dt_nominal is None:
+            self.reason = (f"{self._n_id} evenly spaced steps with |z| >= {IDENTIFY_FRACTION:g} "
+                           f"|z(0)|, {4 * n} needed: the transient is too short or too small")
             return None
         # scale each component of z to unit RMS: the eigenvalues of F do not change, and the
         # condition number then measures excitation, not units
         d = np.sqrt(np.diag(self._sxx))
         if np.any(d <= 0) or not np.all(np.isfinite(d)):
+            self.reason = "a component of the error stays zero: nothing to fit it from"
             return None
         D = np.diag(1.0 / d)
         sxx, syx = D @ self._sxx @ D, D @ self._syx @ D
         cond = float(np.linalg.cond(sxx))
         if not np.isfinite(cond) or cond > IDENTIFY_MAX_CONDITION:
-            return None  # some direction of z is not excited on its own: nothing to identify
+            # some direction of z is not excited on its own: nothing to identify
+            self.reason = (f"the error's directions are not excited independently (condition "
+                           f"{cond:.1e} > {IDENTIFY_MAX_CONDITION:.0e}): the errors moved alike, "
+                           "or one barely moved")
+            return None
         F = np.linalg.solve(sxx.T, syx.T).T  # F = Syx Sxx⁻¹ (scaled)
         dt = self._dt_nominal * 1e-9
         mu = np.linalg.eigvals(F)
         if np.any(np.abs(mu) < 1e-300):
+            self.reason = "a step map eigenvalue is zero (no continuous-time eigenvalue)"
             return None
         lam = np.log(mu.astype(complex)) / dt
         order = np.lexsort((lam.imag, lam.real))

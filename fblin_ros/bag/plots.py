@@ -6,7 +6,10 @@
   ``|expm(A t) z0|_i`` of the designed linear error dynamics;
 * ``commands.png`` — the commands ``u(t)`` with their limits when known;
 
-each with the telemetry's outages shaded and its restarts marked (:mod:`fblin_ros.bag.outages`).
+each with the telemetry's outages shaded and its restarts marked (:mod:`fblin_ros.bag.outages`),
+units on the axes (:func:`output_unit`, :data:`COMMAND_UNITS`) and the legend beside the axes,
+not over the data. A planar path with more outputs (the quadrotor's z and yaw) gets those over
+time beside the path.
 
 Series come decimated from the streaming analysis, so plotting a long bag costs the same as a
 short one.
@@ -17,6 +20,27 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+
+#: the command's unit per loop contract (an arm's joints may be prismatic: N·m or N)
+COMMAND_UNITS = {"manipulator": "N·m | N", "unicycle": "m/s | rad/s", "planar_uav": "N | N·m",
+                 "quadrotor": "N | N·m"}
+
+
+def output_unit(loop: str | None, name: str) -> str:
+    """The unit of an output's error: an angle (a yaw, an arm's joint) in rad, a position in m;
+    a model's outputs have the model's own units."""
+    lowered = name.lower()
+    if any(k in lowered for k in ("yaw", "psi", "theta", "roll", "pitch", "heading")):
+        return "rad"
+    return {"manipulator": "rad | m", "unicycle": "m", "planar_uav": "m",
+            "quadrotor": "m"}.get(loop or "", "model units")
+
+
+def _legend_outside(ax, **kw) -> None:
+    """The legend right of the axes, where it covers no data."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kw)
 
 
 def _pyplot():
@@ -54,31 +78,49 @@ def plot_analysis(analysis, out_dir: str | Path, *,
         y_d = ref[:, 1:]
         y = y_d + np.column_stack([np.interp(ref[:, 0], t, e[:, i]) for i in range(p)])
         if analysis.planar or (analysis.loop in ("unicycle", "planar_uav") and p == 2):
-            fig, ax = plt.subplots(figsize=(6.4, 6.0))
+            rest = list(range(2, p))  # the quadrotor's z and yaw: over time, beside the path
+            if rest:
+                fig = plt.figure(figsize=(12.0, max(6.0, 2.2 * len(rest))))
+                grid = fig.add_gridspec(len(rest), 2, width_ratios=(1.1, 1.0))
+                ax = fig.add_subplot(grid[:, 0])
+                side = [fig.add_subplot(grid[k, 1]) for k in range(len(rest))]
+            else:
+                fig, ax = plt.subplots(figsize=(7.6, 6.0))
+                side = []
             ax.plot(y_d[:, 0], y_d[:, 1], "--", color="0.4", label="reference")
             ax.plot(y[:, 0], y[:, 1], color="C0", label="actual")
             ax.plot(y[0, 0], y[0, 1], "o", color="C0", label="start")
-            ax.set_xlabel(f"{names[0]}")
-            ax.set_ylabel(f"{names[1]}")
+            ax.set_xlabel(f"{names[0]} [{output_unit(analysis.loop, names[0])}]")
+            ax.set_ylabel(f"{names[1]} [{output_unit(analysis.loop, names[1])}]")
             ax.set_aspect("equal", adjustable="datalim")
-            ax.legend(loc="best")
+            ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.01), ncol=3, borderaxespad=0.0)
+            for k, i in enumerate(rest):
+                sax = side[k]
+                sax.plot(ref[:, 0], y_d[:, i], "--", color="0.4", label="reference")
+                sax.plot(ref[:, 0], y[:, i], color=f"C{i}", label="actual")
+                sax.set_ylabel(f"{names[i]} [{output_unit(analysis.loop, names[i])}]")
+                sax.grid(True, alpha=0.3)
+                _mark_outages(sax, analysis)
+            if side:
+                side[-1].set_xlabel("t [s]")
+                _legend_outside(side[0], fontsize="small")
         else:
             fig, axes = plt.subplots(p, 1, figsize=(8.0, 1.0 + 2.0 * p), sharex=True,
                                      squeeze=False)
             for i, ax in enumerate(axes[:, 0]):
                 ax.plot(ref[:, 0], y_d[:, i], "--", color="0.4", label="reference")
                 ax.plot(ref[:, 0], y[:, i], color=f"C{i}", label="actual")
-                ax.set_ylabel(names[i])
+                ax.set_ylabel(f"{names[i]} [{output_unit(analysis.loop, names[i])}]")
                 ax.grid(True, alpha=0.3)
             for ax in axes[:, 0]:
                 _mark_outages(ax, analysis)
-            axes[0, 0].legend(loc="best")
+            _legend_outside(axes[0, 0])
             axes[-1, 0].set_xlabel("t [s]")
         fig.suptitle(f"{title}: reference vs actual")
         written.append(_save(fig, out / "tracking.png", dpi, plt))
 
     # error on a log scale against the predicted envelope
-    fig, ax = plt.subplots(figsize=(8.0, 4.5))
+    fig, ax = plt.subplots(figsize=(10.0, 4.5))
     floor = 1e-16
     for i in range(p):
         ax.semilogy(t, np.maximum(np.abs(e[:, i]), floor), color=f"C{i}",
@@ -88,9 +130,10 @@ def plot_analysis(analysis, out_dir: str | Path, *,
                         alpha=0.7, label=f"|expm(A t) z0| {names[i]}")
     _mark_outages(ax, analysis)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("tracking error")
+    units = sorted({output_unit(analysis.loop, n) for n in names})
+    ax.set_ylabel(f"|tracking error| [{', '.join(units)}]")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize="small", ncol=2)
+    _legend_outside(ax, fontsize="small")
     ax.set_title(f"{title}: measured error vs the designed linear dynamics")
     written.append(_save(fig, out / "error.png", dpi, plt))
 
@@ -98,7 +141,7 @@ def plot_analysis(analysis, out_dir: str | Path, *,
     cmd = series.get("command")
     if cmd is not None and len(cmd):
         m = cmd.shape[1] - 1
-        fig, ax = plt.subplots(figsize=(8.0, 4.0))
+        fig, ax = plt.subplots(figsize=(10.0, 4.0))
         in_names = [i.name for i in getattr(analysis, "inputs", [])]
         for j in range(m):
             label = in_names[j] if len(in_names) == m else (names[j] if m == p else f"u{j}")
@@ -109,9 +152,9 @@ def plot_analysis(analysis, out_dir: str | Path, *,
                 ax.axhline(-effort_limits[j], color=f"C{j}", ls=":", lw=1)
         _mark_outages(ax, analysis)
         ax.set_xlabel("t [s]")
-        ax.set_ylabel("command")
+        ax.set_ylabel(f"command [{COMMAND_UNITS.get(analysis.loop or '', 'model units')}]")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
+        _legend_outside(ax, fontsize="small")
         ax.set_title(f"{title}: commands" + (" and limits" if effort_limits is not None else ""))
         written.append(_save(fig, out / "commands.png", dpi, plt))
     return written
@@ -133,6 +176,6 @@ def _mark_outages(ax, analysis) -> None:
 
 def _save(fig, path: Path, dpi: int, plt) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")  # the legends beside the axes included
     plt.close(fig)
     return path

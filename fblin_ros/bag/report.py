@@ -45,6 +45,8 @@ class Analysis:
     sample_period: float | None = None
     sampled_eigenvalues: list[complex] | None = None
     identified: Identified | None = None
+    #: why nothing was identified (``identified is None``), a sentence
+    identify_reason: str | None = None
     read: ReadReport | None = None
     duration: float = 0.0
     series: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
@@ -77,6 +79,18 @@ class Analysis:
             return (f"lost link: no valid state from bag time {stale[0][2]:.3f} s to the end, "
                     "and no end of run from the sim")
         return None
+
+    @property
+    def sim_clock(self) -> bool:
+        """The stamps are a sim's clock (the bag holds /clock)."""
+        return "/clock" in self.topics
+
+    @property
+    def paced(self) -> bool:
+        """Sim time and the wall clock of the log part ways (lockstep: the sim steps as fast as
+        the loop answers): wall-clock rates and gaps say nothing of the loop."""
+        return self.sim_clock and self.duration > 0 and abs(self.span - self.duration) > (
+            0.05 * self.duration)
 
     def metric(self, output: str, name: str) -> Any:
         """One metric (an :class:`OutputMetrics` field) of the output named ``output``."""
@@ -111,6 +125,8 @@ class Analysis:
                 "eigenvalues": cplx(self.identified.eigenvalues),
                 "sample_period_s": self.identified.sample_period,
                 "samples": self.identified.samples, "condition": self.identified.condition},
+            "identify_reason": self.identify_reason, "sim_clock": self.sim_clock,
+            "paced": self.paced,
         }
         if self.read is not None:
             d["file"] = {"complete": self.read.complete, "error": self.read.error,
@@ -164,15 +180,38 @@ def _clock(ns: int) -> str:
     return f"{stamp:%Y-%m-%d %H:%M:%S}.{nsec // 1000:06d} UTC ({sec}.{nsec:09d})"
 
 
+#: a diagnostic value farther than this from zero on a sim-time bag is a wall-clock age [s]
+_OTHER_CLOCK = 3600.0
+
+
+def no_transient(o: OutputMetrics) -> bool:
+    """The output started inside its settling band: there is no transient to settle or to fit
+    (a fit or a settling time of 0 would read as a failure)."""
+    return o.initial_error <= o.settling_band
+
+
+def diagnostic_values(a: Analysis) -> tuple[list[tuple[str, list[float]]], list[str]]:
+    """The diagnostic value ranges to show, and the names left out: ages that are a wall clock
+    minus sim-time stamps (a controller without use_sim_time on a sim's clock)."""
+    shown, left = [], []
+    for k, (lo, hi) in sorted(a.flags.value_range.items()):
+        if a.sim_clock and "age" in k.rsplit(":", 1)[-1] and min(abs(lo), abs(hi)) > _OTHER_CLOCK:
+            left.append(k.rsplit(": ", 1)[-1])
+        else:
+            shown.append((k, [lo, hi]))
+    return shown, sorted(set(left))
+
+
 def markdown(a: Analysis) -> str:
     """The report of one bag as Markdown: outputs table, flags, topics, notes."""
     lines = [f"## {Path(a.bag).name}", ""]
+    stamps = "sim time, the stamps" if a.sim_clock else "the stamps"
     lines.append(f"loop: **{a.loop or 'unknown'}**, controller: **{a.controller or '—'}**, "
-                 f"duration {a.duration:.3f} s")
+                 f"duration {a.duration:.3f} s ({stamps})")
     if a.start_ns is not None:
         messages = f"{a.read.messages} messages" if a.read is not None else "messages"
-        lines.append(f"{messages} logged over {a.span:.3f} s, from {_clock(a.start_ns)} to "
-                     f"{_clock(a.end_ns)}")
+        lines.append(f"{messages} logged over {a.span:.3f} s (wall clock, the log times), from "
+                     f"{_clock(a.start_ns)} to {_clock(a.end_ns)}")
     if a.end is not None:
         lines.append(f"end of run: **{a.end}**")
     lines.append("")
@@ -182,10 +221,13 @@ def markdown(a: Analysis) -> str:
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for o in a.outputs:
             settle = "not settled" if o.settling_time is None else _fmt(o.settling_time)
+            fit = _fmt(o.prediction_fit, "", 3)
+            if no_transient(o):
+                settle = fit = "no transient"  # started inside its band: nothing to settle or fit
             lines.append(f"| {o.name} | {_fmt(o.rms_error)} | {_fmt(o.max_error)} | "
                          f"{_fmt(o.final_error)} | {settle} | {_fmt(o.rms_effort)} | "
                          f"{_fmt(o.max_effort)} | {_fmt(o.effort_integral)} | "
-                         f"{_fmt(o.prediction_rms_deviation)} | {_fmt(o.prediction_fit, '', 3)} |")
+                         f"{_fmt(o.prediction_rms_deviation)} | {fit} |")
         lines.append("")
     if a.inputs and not all(o.rms_effort is not None for o in a.outputs):
         lines += ["| input | RMS | max abs | ∫u² dt |", "|---|---|---|---|"]
@@ -193,7 +235,7 @@ def markdown(a: Analysis) -> str:
             lines.append(f"| {i.name} | {_fmt(i.rms)} | {_fmt(i.max_abs)} | "
                          f"{_fmt(i.integral_u2)} |")
         lines.append("")
-    ident = "—"
+    ident = f"— not identified: {a.identify_reason}" if a.identify_reason else "—"
     if a.identified:
         ident = (f"{_eigs(a.identified.eigenvalues)} (least squares over "
                  f"{a.identified.samples} steps of {a.identified.sample_period:.4g} s, "
@@ -211,10 +253,16 @@ def markdown(a: Analysis) -> str:
             lines.append(f"| {k} | {v:.3f} | {a.flags.activations.get(k, 0)} |")
         lines.append("")
     if a.flags and a.flags.value_range:
+        values, other_clock = diagnostic_values(a)
         lines += ["| diagnostic value | min | max |", "|---|---|---|"]
-        for k, (lo, hi) in sorted(a.flags.value_range.items()):
+        for k, (lo, hi) in values:
             lines.append(f"| {k} | {lo:.4g} | {hi:.4g} |")
         lines.append("")
+        if other_clock:
+            lines.append(f"left out: {', '.join(other_clock)} — the controller measured these "
+                         "ages on its wall clock against sim-time stamps (run it with "
+                         "use_sim_time: true for ages in sim time)")
+            lines.append("")
     if a.flags and a.flags.level_seconds:
         lines.append("diagnostic levels: " + ", ".join(
             f"{k} {v:.3f} s" for k, v in sorted(a.flags.level_seconds.items())))
@@ -241,7 +289,15 @@ def markdown(a: Analysis) -> str:
         if len(a.episodes) > 50:
             lines.append(f"| … {len(a.episodes) - 50} more (JSON) | | |")
         lines.append("")
-    lines += ["| topic | type | messages | rate [Hz] | max gap [s] | gaps |",
+    if a.paced:
+        lines.append(f"sim time ran {a.duration:.3f} s in {a.span:.3f} s of wall clock (lockstep):"
+                     " the rates and gaps below are of the log times, not of the loop"
+                     + (f", whose period is T = {a.sample_period:.4g} s of sim time"
+                        if a.sample_period else ""))
+        lines.append("")
+    rate = "rate [Hz, wall clock]" if a.paced else "rate [Hz]"
+    gap = "max gap [s, wall clock]" if a.paced else "max gap [s]"
+    lines += [f"| topic | type | messages | {rate} | {gap} | gaps |",
               "|---|---|---|---|---|---|"]
     for t, st in sorted(a.topics.items()):
         lines.append(f"| {t} | {st.type} | {st.count} | {st.rate:.1f} | {st.max_gap:.4f} | "

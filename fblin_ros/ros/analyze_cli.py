@@ -149,11 +149,32 @@ def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwarg
                 notes.append(f"error telemetry computed offline: the recorded states replayed "
                              f"through the controller of {params_file} ({', '.join(computed)})")
     analysis.notes.extend(notes)
+    _model_input_names(analysis, params_file, bag)
     lim = None
     if limits is not None:
         lim = limits(find_loop({k: v.type for k, v in analysis.topics.items()},
                                kwargs.get("loop"), kwargs.get("controller")))
     return analysis, lim
+
+
+def _model_input_names(analysis: Analysis, params_file: str | Path | None, bag: Path) -> None:
+    """A symbolic model's inputs under the names its model file gives them (``V``, not
+    ``u0``), when the bag's parameters name the model file and it is on this machine."""
+    generic = [f"u{j}" for j in range(len(analysis.inputs))]
+    if analysis.loop != "model" or not analysis.inputs or [
+            i.name for i in analysis.inputs] != generic:
+        return
+    path = Path(params_file) if params_file else _bag_params_file(bag)
+    try:
+        from fblin_ros.params.model import model_from
+
+        _, section = controller_section(load_ros_params(path), "model_controller")
+        names = [str(s) for s in model_from(section).inputs]
+    except (ValueError, TypeError, KeyError, OSError):
+        return  # no params, no model file here, a model that no longer loads: u0… stay
+    if len(names) == len(analysis.inputs):
+        for i, name in zip(analysis.inputs, names):
+            i.name = name
 
 
 # -- analyze --------------------------------------------------------------------------------------
