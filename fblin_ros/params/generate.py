@@ -311,7 +311,8 @@ def _settling_gain(sim: dict, ctl: dict, model: ManipulatorModel, natural_freque
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("urdf", help="the robot's URDF")
+    parser.add_argument("urdf", metavar="URDF|MODEL", help="the robot's URDF, or a model file "
+                        "(YAML: states, inputs, f, g, h) for model_controller + model_sim")
     parser.add_argument("-o", "--output", metavar="FILE",
                         help="write the params file to FILE (default: stdout)")
     parser.add_argument("--out", dest="output", help=argparse.SUPPRESS)  # the former spelling
@@ -321,16 +322,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ω_n of every joint's error [rad/s] (default %(default)s)")
     parser.add_argument("--damping", type=float, default=DAMPING_RATIO,
                         help="ζ of every joint's error (default %(default)s)")
-    parser.add_argument("--dt", type=float, default=DT, help="sim and control period [s]")
+    parser.add_argument("--poles", type=float, nargs="+", metavar="P",
+                        help="a model file: closed-loop poles [1/s], output-major (default "
+                        "-3, -4, … per output)")
+    parser.add_argument("--dt", type=float, help=f"control period [s] (default {DT:g}; a model "
+                        "file: 0.002)")
     parser.add_argument("--duration", type=float, default=DURATION, help="sim time [s]")
     parser.add_argument("--no-check-run", action="store_true",
                         help="skip the offline run of the generated sections")
 
 
 def main(args: argparse.Namespace) -> int:
-    text = generate(args.urdf, joints=args.joints, natural_frequency=args.natural_frequency,
-                    damping=args.damping, dt=args.dt, duration=args.duration,
-                    check_run=not args.no_check_run)
+    from fblin_ros.params.generate_model import CONTROL_PERIOD, generate_model, is_model_file
+
+    if is_model_file(args.urdf):
+        text = generate_model(args.urdf, poles=args.poles,
+                              control_period=args.dt or CONTROL_PERIOD, duration=args.duration,
+                              check_run=not args.no_check_run)
+    else:
+        text = generate(args.urdf, joints=args.joints, natural_frequency=args.natural_frequency,
+                        damping=args.damping, dt=args.dt or DT, duration=args.duration,
+                        check_run=not args.no_check_run)
     if args.output:
         out = Path(args.output)
         out.parent.mkdir(parents=True, exist_ok=True)
