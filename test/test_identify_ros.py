@@ -36,7 +36,6 @@ def test_identification_run_recorded_over_dds(tmp_path, ros_env):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     doc = yaml.safe_load(params.read_text())
     sim = doc["manipulator_sim"]["ros__parameters"]
-    sim["urdf"] = str(CONFIG / "robots" / sim["urdf"])
     true = manipulator_plant_from_params(sim).model
     nominal = ManipulatorModel.from_urdf(CONFIG / "robots/panda_arm.urdf")
     result = identify(nominal, samples_from_bag(bag, nominal.joint_names))

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fblin_ros.laws.computed_torque import joint_wrap
+from fblin_ros.laws.computed_torque import clip_reference, joint_wrap
 from fblin_ros.laws.controller import Controller, Evaluation
 from fblin_ros.plants.inertial import (MIN_EIGENVALUE, TorqueRegressor, pseudo_inertia,
                                        pseudo_inertia_map)
@@ -109,12 +109,22 @@ class AdaptiveComputedTorqueController(Controller):
         self.effort_limit = effort_limits(model, override=effort_limit)
         self.set_reference(reference)
 
-    def set_reference(self, reference) -> None:
+    def set_reference(self, reference, *, clip: bool = False) -> None:
+        """Follow ``reference`` (``n`` joints, order ≥ 2, else ``ValueError``); ``clip`` keeps
+        ``q_d`` inside the position limits, as computed torque does."""
         if reference.dim != self.n:
             raise ValueError(f"the reference has {reference.dim} joints, the model {self.n}")
         if reference.order < 2:
             raise ValueError("adaptive computed torque needs a reference with q̈_d (order ≥ 2)")
         self.reference = reference
+        self._clip = bool(clip)
+
+    @property
+    def closed_loop_matrix(self) -> np.ndarray:
+        """None: the adaptive loop's error is not a fixed linear system (``ValueError``, which
+        the nodes' sampled-loop check reads as "not checked")."""
+        raise ValueError("adaptive computed torque's error (ė = −Λe + s, M ṡ + (C + K_D) s = "
+                         "Y π̃) has no fixed closed-loop matrix")
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
         """``π̂(0)``: the nominal model's parameters."""
@@ -144,6 +154,9 @@ class AdaptiveComputedTorqueController(Controller):
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         n = self.n
         ref = self.reference.derivatives(t)
+        clipped = None
+        if self._clip:
+            ref, clipped = clip_reference(ref, self.model.limits)
         q, qd = x[:n], x[n:]
         e = q - ref[0]
         if self._wrap is not None:
@@ -160,6 +173,8 @@ class AdaptiveComputedTorqueController(Controller):
         if status["saturated"]:
             u = np.clip(u, -self.effort_limit, self.effort_limit)
             status["saturated_joints"] = np.flatnonzero(saturated).tolist()
+        if clipped is not None:
+            status.update(reference_clipped=True, clipped_joints=clipped)
         return Evaluation(u, xi_dot, np.concatenate([e, de]), ref, status)
 
     @property
@@ -167,13 +182,17 @@ class AdaptiveComputedTorqueController(Controller):
         """``π̂`` now (a copy)."""
         return self.xi.copy()
 
-    def safe_command(self, mode: str = "gravity", *args, **kwargs) -> np.ndarray:
-        """``gravity``: ``N(q)`` of the current estimate at the last state; ``zero``."""
+    def safe_command(self, mode: str = "hold", *args, **kwargs) -> np.ndarray:
+        """The command for a bad or stale state [N·m], within the effort limits: ``hold`` —
+        ``N(q)`` of the current estimate at the last valid state minus ``K_D q̇`` (braking);
+        ``gravity`` — ``N(q)`` alone; ``zero``."""
         if mode == "zero" or self.x_last is None:
             return np.zeros(self.n)
-        q = self.x_last[:self.n]
+        q, qd = self.x_last[:self.n], self.x_last[self.n:]
         zero = np.zeros(self.n)
         u = self.regressor.passivity(q, zero, zero, zero) @ self.xi
+        if mode == "hold":
+            u = u - self.kd * qd
         return np.clip(u, -self.effort_limit, self.effort_limit)
 
 
