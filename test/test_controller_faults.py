@@ -198,7 +198,9 @@ def test_a_start_far_from_the_reference_blends_onto_it_without_a_command_jump(ha
     stamp that jumps back (a restarted sim) blends again from the state then."""
     from fblin_ros.references.joint import ResumeBlend
 
-    node = make_controller(harness, state_timeout=5.0, resume_blend=1.0)
+    # recovery_speed 0: the blend at once, whatever the speed (the brake first, for an arm
+    # faster than recovery_speed: test_recovery_ros.py)
+    node = make_controller(harness, state_timeout=5.0, resume_blend=1.0, recovery_speed=0.0)
     pub = joint_loop(harness, node)
     model = node.controller.model
     q, v = np.array([1.0, -0.3]), np.array([2.0, -1.0])

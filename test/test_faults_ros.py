@@ -389,7 +389,7 @@ def test_a_controller_killed_and_restarted_continues_the_trajectory_without_a_ju
         if s.name.startswith("computed_torque")), 100)
     ct = [sys.executable, "-m", "fblin_ros.ros.computed_torque_node", "--ros-args",
           "--params-file", str(PARAMS), "-p", "reference_time:=absolute",
-          "-p", "resume_blend:=1.0"]
+          "-p", "resume_blend:=1.0", "-p", "recovery_speed:=0.0"]  # the blend alone: no brake
     stop = threading.Event()
 
     def spin():

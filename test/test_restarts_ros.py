@@ -49,7 +49,8 @@ def test_controller_and_sim_restarts_are_survived_bounded_and_marked_in_the_bag(
                  "-p", f"bag_dir:={bag}", "-p", "flush_period:=0.2"], env, "recorder")
     ct = [sys.executable, "-m", "fblin_ros.ros.computed_torque_node", "--ros-args",
           "--params-file", str(PARAMS), "-p", "reference_time:=absolute",
-          "-p", "resume_blend:=1.0", "-p", "state_timeout:=0.3"]
+          "-p", "resume_blend:=1.0", "-p", "state_timeout:=0.3",
+          "-p", "recovery_speed:=0.0"]  # the blend alone (the brake first: test_recovery_ros)
     sim_cmd = [sys.executable, "-m", "fblin_ros.ros.manipulator_sim_node", "--ros-args",
                "--params-file", str(PARAMS), "-p", "mode:=realtime", "-p", "duration:=0.0",
                "-p", "wait_for_recorder:=''", "-p", "command_timeout:=0.1"]

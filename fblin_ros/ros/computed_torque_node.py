@@ -25,6 +25,8 @@ from trajectory_msgs.msg import JointTrajectory
 from fblin_ros.bag.encoders import float64_multi_array_template
 from fblin_ros.params.manipulator import (COMPUTED_TORQUE_PARAMS, command_joints,
                                           computed_torque_from_params, joint_gains_from)
+from fblin_ros.laws.computed_torque import hold_command
+from fblin_ros.laws.controller import Evaluation
 from fblin_ros.plants.manipulator import wrap_to_pi
 from fblin_ros.references.joint import ResumeBlend, continue_trajectory
 from fblin_ros.ros import conversions as conv
@@ -96,10 +98,49 @@ class ComputedTorqueNode(ControllerNode):
         self.cmd_pub.publish(self._cmd)
 
     def on_reference_start(self, t: float, x: np.ndarray) -> None:
-        """``resume_blend``: a start far from the reference blends onto it (quintic)."""
+        """``resume_blend``: a start far from the reference blends onto it (quintic); a start
+        with a joint faster than ``recovery_speed`` first brings the arm to rest
+        (:meth:`recovery_evaluation`)."""
         T = self.params["resume_blend"]
+        self.recovering = False
         if T <= 0.0:
             return
+        n = self.model.n
+        speed = float(np.abs(x[n:]).max())
+        if self.params["recovery_speed"] > 0.0 and speed > self.params["recovery_speed"]:
+            self.recovering = True
+            self._recovery_start = t
+            self.get_logger().warning(
+                f"starting with a joint at {speed:.3g} rad/s: bringing the arm to rest within "
+                f"the effort limits, then blending onto the reference over {T:g} s")
+            return
+        self._blend_from(t, x)
+
+    def recovery_evaluation(self, t: float, x: np.ndarray, ev):
+        """While recovering: gravity compensation plus damping toward rest at
+        ``safe_damping`` — :func:`~fblin_ros.laws.computed_torque.hold_command` at the fresh
+        state, within the effort limits; once every joint is slower than ``recovery_speed`` the
+        controller restarts there and blends onto the reference (the law's evaluation then)."""
+        n = self.model.n
+        ctl = self.controller
+        if float(np.abs(x[n:]).max()) <= self.params["recovery_speed"]:
+            self.recovering = False
+            self.get_logger().info(f"at rest after {t - self._recovery_start:.3f} s: blending "
+                                   f"onto the reference over {self.params['resume_blend']:g} s")
+            ctl.reset(t, x)
+            self._blend_from(t, x)
+            return ctl.update(t, x)
+        period = ctl.hold_period or 0.0
+        u = hold_command(self.model, x[:n], x[n:], ctl.safe_damping, 0.0, period=period)
+        lim = ctl.effort_limit
+        u = np.clip(u, -lim, lim)
+        brake = Evaluation(u, ev.xi_dot, ev.error, ev.reference,
+                           {**ev.status, "recovering": True})
+        ctl.last = brake  # what the robot holds (a stale state's safe command starts from it)
+        return brake
+
+    def _blend_from(self, t: float, x: np.ndarray) -> None:
+        T = self.params["resume_blend"]
         n = self.model.n
         ref = self.controller.reference
         if isinstance(ref, ResumeBlend):

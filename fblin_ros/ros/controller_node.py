@@ -235,6 +235,15 @@ class ControllerNode(Node):
         jumped back — with the controller reset at ``(t, x)``; a node may blend its reference
         from the measured state here (the computed-torque node's ``resume_blend``)."""
 
+    #: a node bringing its robot to rest after a (re)start sets this; while it is set each
+    #: state's evaluation goes through :meth:`recovery_evaluation`
+    recovering = False
+
+    def recovery_evaluation(self, t: float, x: np.ndarray, ev):
+        """The evaluation whose command goes out while :attr:`recovering` (the law's ``ev``
+        computed at ``(t, x)``); a node that recovers overrides it."""
+        return ev
+
     def gains_from(self, values: dict[str, Any]):
         """The controller's gains from a candidate set of parameter values (``ValueError`` —
         ``GainError`` included — rejects a change); ``None`` when the node has no live gains."""
@@ -384,7 +393,9 @@ class ControllerNode(Node):
         if not math.isfinite(sum(ev.u.tolist())):
             self._reject("the law returned a non-finite command", stamp)
             return
-        if self._saturation_timeout > 0.0 and (self.saturation_safe
+        if self.recovering:
+            ev = self.recovery_evaluation(t, x, ev)
+        if self._saturation_timeout > 0.0 and not self.recovering and (self.saturation_safe
                                                or self._saturated_too_long(t, ev)):
             self._send_safe(self.controller.hold_period or 0.0)  # the robot brought to rest
             self._last_u = None
