@@ -190,3 +190,24 @@ def test_a_live_kp_of_the_wrong_length_or_zero_is_refused_naming_kp(harness):
         assert before[0, 0] == pytest.approx(25.0)
     finally:
         node.destroy_node()
+
+
+@pytest.mark.ros
+def test_a_live_change_of_an_unknown_parameter_is_refused_by_name(harness):
+    """rclpy's own refusal reads "Invalid access to undeclared parameter(s): []"."""
+    from rclpy.parameter import Parameter
+
+    from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
+
+    node = ComputedTorqueNode(context=harness.context, parameter_overrides=overrides(
+        urdf=TWO_LINK, kp=[25.0], kd=[10.0], reference__type="setpoint",
+        reference__offset=[0.2, 0.1], control_period=0.0))
+    try:
+        with pytest.raises(Exception) as info:
+            node.set_parameters([Parameter("natral_frequency", value=[6.0])])
+        assert str(info.value) == ("computed_torque: unknown parameter 'natral_frequency'; did "
+                                   "you mean 'natural_frequency'?; nothing was changed")
+        assert "[]" not in str(info.value)
+        assert node.controller.gains.k[0, 0] == pytest.approx(25.0)
+    finally:
+        node.destroy_node()

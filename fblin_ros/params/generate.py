@@ -90,6 +90,7 @@ def generate(urdf: str | Path, *, joints: Sequence[str] | None = None,
     if not path.is_file():
         raise FileNotFoundError(f"URDF file not found: {urdf}")
     path = path.resolve()
+    check_urdf_xml(path)  # before urdfdom, which prints its parser's errors to stderr itself
     model = ManipulatorModel.from_urdf(path)
     names = list(model.joint_names)
     order = list(joints) if joints else names
@@ -220,6 +221,18 @@ def generate(urdf: str | Path, *, joints: Sequence[str] | None = None,
     doc = yaml.safe_load(text)  # the file must read back as the sections it was built from
     computed_torque_from_params(doc["computed_torque"]["ros__parameters"])
     return text
+
+
+def check_urdf_xml(path: Path) -> None:
+    """``ModelError`` in one sentence when ``path`` is not XML or its root is not ``<robot>``."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ModelError(f"{path} is not a URDF: it is not XML ({exc})") from None
+    if root.tag != "robot":
+        raise ModelError(f"{path} is not a URDF: its root element is <{root.tag}>, not <robot>")
 
 
 def _fmt_names(names: Sequence[str]) -> str:

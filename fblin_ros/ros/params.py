@@ -14,10 +14,20 @@ from typing import Any
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 
 from fblin_ros.params.spec import Param
-from fblin_ros.params.validate import unknown_faults
+from fblin_ros.params.validate import unknown_faults, unknown_sentence
+
+
+class UnknownParameter(ParameterNotDeclaredException):
+    """A change of a parameter the node does not have, refused with the project's sentence
+    (rclpy's own reads "Invalid access to undeclared parameter(s): []"); the parameter service
+    returns ``str(exc)`` as the reason."""
+
+    def __init__(self, text: str) -> None:
+        Exception.__init__(self, text)
 
 _INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
 
@@ -65,6 +75,7 @@ class Parameters:
             p = node.declare_parameter(s.name, s.default, descriptor(s))
             self.values[s.name] = s.coerce(p.value)
         node.add_on_set_parameters_callback(self._on_set)
+        node.add_pre_set_parameters_callback(self._pre_set)
 
     def __getitem__(self, name: str) -> Any:
         return self.values[name]
@@ -72,6 +83,16 @@ class Parameters:
     def get(self, name: str, default: Any = None) -> Any:
         v = self.values.get(name)
         return default if v is None else v
+
+    def _pre_set(self, params):
+        """Refuse a change naming a parameter this node does not declare, by name with the
+        nearest known one (before rclpy's check, whose message lists nothing)."""
+        for p in params:
+            if not self.node.has_parameter(p.name):
+                known = sorted(self.specs)
+                raise UnknownParameter(f"{self.node.get_name()}: "
+                                       f"{unknown_sentence(p.name, known)}; nothing was changed")
+        return params
 
     def _on_set(self, params) -> SetParametersResult:
         candidate = dict(self.values)
