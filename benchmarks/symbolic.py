@@ -272,7 +272,10 @@ def n_link_chain(n: int):
     c = [sum((sympy.diff(M[i, j], q[k]) - sympy.diff(M[j, k], q[i]) / 2) * dq[j] * dq[k]
              for j in range(n) for k in range(n)) for i in range(n)]
     phi = [sympy.diff(V, qi) for qi in q]
-    Minv = M.inv(method="ADJ")
+    from sympy.matrices.utilities import dotprodsimp
+
+    with dotprodsimp(False):  # M⁻¹ = adj M / det M as computed: the model as a user would write it
+        Minv = M.adjugate(method="berkowitz") / M.det(method="berkowitz")
     acc = -Minv * sympy.Matrix([ci + pi for ci, pi in zip(c, phi)])
     f = sympy.ImmutableMatrix(list(dq) + list(acc))
     g = sympy.ImmutableMatrix(sympy.zeros(n, n).col_join(Minv))
@@ -292,17 +295,20 @@ def _derive_and_report(model) -> tuple[float, object]:
     return time.perf_counter() - t0, d
 
 
-def derive_rows(repeat: int = 3) -> list[Row]:
-    """One row per shipped model file and per n-link chain: the median of ``repeat`` runs of
-    ``derive`` + ``render`` (the work of ``fblin derive MODEL``), its target, and the plain-sympy
-    baseline of the same model measured in the same run (median of as many)."""
+def derive_rows(repeat: int = 3, *, models=None, chains=(2, 3, 4)) -> list[Row]:
+    """One row per model file (default every shipped one) and per n-link chain: the median of
+    ``repeat`` runs of ``derive`` + ``render`` (the work of ``fblin derive MODEL``), its target,
+    and the plain-sympy baseline of the same model measured in the same run (median of as
+    many)."""
     import statistics
+    from pathlib import Path
 
     from fblin_ros.symbolic import load_model
 
     rows = []
-    cases = [(p.stem, load_model(p)) for p in sorted(MODELS.glob("*.yaml"))]
-    cases += [(f"{n}-link chain", n_link_chain(n)) for n in (2, 3, 4)]
+    paths = sorted(MODELS.glob("*.yaml")) if models is None else [Path(p) for p in models]
+    cases = [(p.stem, load_model(p)) for p in paths]
+    cases += [(f"{n}-link chain", n_link_chain(n)) for n in chains]
     for name, model in cases:
         times, base = [], []
         d = None

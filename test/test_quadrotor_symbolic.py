@@ -3,8 +3,7 @@
 attitude) reproduces the hand-written law (Q51)–(Q57) numerically at random states — relative
 degrees (4, 4, 4, 2), the output derivatives (the error ``z``) and the inputs ``(τ, ü1)``.
 
-The derivation takes about a minute of CPU (the 4×4 decoupling matrix's adjugate over a 15-state
-model): one derivation for the module."""
+One derivation for the module; and the time of ``fblin derive`` on this model (≤ 10 s)."""
 from __future__ import annotations
 
 import os
@@ -20,7 +19,7 @@ from fblin_ros.plants.quadrotor import QuadrotorParams
 from fblin_ros.references.quadrotor_refs import figure_eight
 from fblin_ros.symbolic import load_model
 
-# a minute of sympy: make test-long
+# seconds of sympy, and a timing: make test-long
 pytestmark = pytest.mark.long
 
 MODEL = Path(__file__).resolve().parents[1] / "config" / "models" / "quadrotor.yaml"
@@ -82,3 +81,25 @@ def test_fblin_derive_with_extend_u1_2_reproduces_the_hand_written_law(derivatio
         np.testing.assert_allclose(ev.u, u, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(ev.xi_dot, xi_dot, rtol=1e-9, atol=1e-9)
         checked += 1
+
+
+def test_fblin_derive_on_the_quadrotor_takes_seconds():
+    """``derive`` + the Markdown report (what ``fblin derive`` does after reading the file), three
+    rounds: the median CPU time ≤ 10 s (the issue's bound; a quiet machine takes about 4 s), and the
+    median wall time within a generous 3× of it for a shared machine."""
+    import statistics
+    import time
+
+    from fblin_ros.symbolic import derive
+    from fblin_ros.symbolic.report import render
+
+    cpu, wall = [], []
+    for _ in range(3):
+        c0, w0 = time.process_time(), time.perf_counter()
+        d = derive(load_model(MODEL))
+        text = render(d)
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+        assert "verdict: not minimum phase, but stable" in text
+    assert statistics.median(cpu) <= 10.0, cpu
+    assert statistics.median(wall) <= 30.0, wall

@@ -3,8 +3,10 @@
 # The decoupling matrix is singular everywhere (u1 reaches p'' but the moments only p''''); two
 # integrators on the thrust (the compensator xi = (u1, u1'): dynamic_extension below, or
 # --extend u1=2) give the relative degrees (4, 4, 4, 2) and the law of fblin_ros.laws.quadrotor
-# (tested numerically). `fblin derive` takes about a minute of sympy on this model.
-# The quaternion's norm is the one internal coordinate (13 + 2 states, 14 linearized): eta = |q|^2.
+# (tested numerically). `fblin derive` takes a few seconds on this model.
+# One internal coordinate (13 + 2 states, 14 linearized): the search picks eta = qw, regular at hover
+# (qx is not: at hover its gradient repeats the y-chain's y'' = -2 u1 qw qx / m). On y = y* the zero
+# dynamics are qw' = 0, the quaternion's norm conserved: stable, not asymptotically.
 name: quadrotor
 description: quadrotor, position and heading outputs, unit quaternion attitude, body moments
 states: [px, py, pz, vx, vy, vz, qx, qy, qz, qw, wx, wy, wz]   # m, m/s, quaternion, rad/s (body)

@@ -120,7 +120,12 @@ def display(e: sympy.Expr, max_ops: int = 40) -> sympy.Expr:
     if e.is_Number or e.is_Symbol or dag_size(e, DISPLAY_NODES) > DISPLAY_NODES:
         return e
     ops = sympy.count_ops(e)
-    s = sympy.simplify(e) if ops <= max_ops else sympy.factor_terms(e)
+    # trigsimp costs seconds on a 40-operation entry of M⁻¹, and simplify as long on a 15-operation
+    # atan2: with trig calls, simplify only the smallest expressions; inverse trig, never
+    trig = e.has(sympy.sin, sympy.cos, sympy.tan)
+    inverse = e.has(sympy.atan2, sympy.atan, sympy.asin, sympy.acos)
+    s = (sympy.simplify(e) if not inverse and ops <= (max_ops // 2 if trig else max_ops)
+         else sympy.factor_terms(e))
     return s if sympy.count_ops(s) <= ops else e
 
 
@@ -153,9 +158,18 @@ class ZeroTester:
         """``exprs`` at each sample point where all are finite (one memo per point, kept: the
         chain's shared subexpressions are computed once per point for the whole derivation)."""
         out = []
-        for pt, memo in zip(self.points, self._memos):
+        for k, (pt, memo) in enumerate(zip(self.points, self._memos)):
             try:
-                vals = evaluate(exprs, pt, memo)
+                try:
+                    vals = evaluate(exprs, pt, memo)
+                except NotNumeric:
+                    # symbols beyond x and the parameters (the normal form's z, η, the law's v):
+                    # identically zero means zero for every value of them too, so draw them
+                    extra = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) - set(pt)
+                    for sym in sorted(extra, key=str):
+                        rng = random.Random(f"{sym.name}/{k}")
+                        pt[sym] = sympy.Float(rng.uniform(-1.0, 1.0), _DIGITS)
+                    vals = evaluate(exprs, pt, memo)
             except (TypeError, ValueError, ZeroDivisionError, OverflowError, NotNumeric):
                 continue
             if all(np.isfinite(v.real) and np.isfinite(v.imag) for v in vals):
@@ -717,8 +731,13 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
         def step(ei, var, sol, tag):
             new_sub = {k: val.xreplace({var: sol}) for k, val in sub.items()}
             new_sub[var] = sol
-            new_eqs = [canon(e.xreplace({var: sol})) if not tag else e.xreplace({var: sol})
-                       for j, e in enumerate(eqs) if j != ei]
+            new_eqs = []
+            for j, e in enumerate(eqs):
+                if j == ei:
+                    continue
+                if time.monotonic() > deadline:  # the budget holds inside a step too
+                    return
+                new_eqs.append(canon(e.xreplace({var: sol})) if not tag else e.xreplace({var: sol}))
             dfs(new_eqs, new_sub, [r for r in remaining if r != var],
                 branch + ((tag,) if tag else ()))
 
@@ -752,6 +771,18 @@ def _eliminate(model: Model, phi: Sequence[sympy.Expr], new: Sequence[sympy.Symb
 
 #: ``NormalForm.verdict`` of a derivation asked for the law only
 ZERO_DYNAMICS_SKIPPED = "not computed: derive(zero_dynamics=False) (the law only)"
+
+
+#: seconds :func:`_eliminate` may search for ``Φ⁻¹`` (small models; beyond 8 states, a third:
+#: closed-form inverses of large models are rare, and the verdict does not need one — it comes
+#: from the linearization at ``x*`` and, when marginal, from points of ``z = z*``)
+ELIMINATION_BUDGET_S = 3.0
+
+
+def _elimination_budget(n: int, need: int) -> float:
+    if not need:
+        return 1.0
+    return ELIMINATION_BUDGET_S if n <= 8 else ELIMINATION_BUDGET_S / 3
 
 
 def _coordinate_names(model: Model, outputs: Sequence[OutputDegree]):
@@ -833,7 +864,7 @@ def normal_form(model: Model, outputs: Sequence[OutputDegree], zt: ZeroTester | 
     else:
         lf_eta = [canon(lie_derivative(e, model.f, model.states)) for e in eta_t]
         inverse, internal = _eliminate(model, phi, z_syms + eta_syms, lf_eta, zt,
-                                       budget_s=3.0 if need else 1.0)
+                                       budget_s=_elimination_budget(n, need))
         z_star = [_at(e, model, model.equilibrium).real for e in z]
         if internal is not None:
             zsub = {s: (sympy.Integer(0) if abs(v) < 1e-12 else sympy.Float(v))
@@ -922,15 +953,18 @@ def _still_on_zero_manifold(model: Model, z, z_star, lf_eta, zt: ZeroTester,
     scale = 1.0 + np.abs(np.array(_matrix_at(sympy.Matrix(lf_eta).jacobian(sympy.Matrix(xs)),
                                              model, x_star))).max()
     spread = []
+    zm = sympy.Matrix(z)
     for _ in range(n_points):
         x = x_star + rng.uniform(-radius, radius, model.n)
-        for _it in range(30):
-            zv = np.real(_matrix_at(sympy.Matrix(z), model, x).ravel()) - zs
+        A = None
+        for it in range(40):
+            zv = np.real(_matrix_at(zm, model, x).ravel()) - zs
             if not np.all(np.isfinite(zv)):
                 return 0
             if np.abs(zv).max() < 1e-13:
                 break
-            A = np.real(_matrix_at(Jz, model, x))
+            if it % 4 == 0:  # the Jacobian refreshed every 4 steps (a chord method in between)
+                A = np.real(_matrix_at(Jz, model, x))
             x = x - np.linalg.lstsq(A, zv, rcond=None)[0]
         else:
             return 0

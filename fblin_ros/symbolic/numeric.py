@@ -45,6 +45,20 @@ def dag_size(e: sympy.Basic, limit: int | None = None) -> int:
     return len(seen)
 
 
+def tree_size(e: sympy.Basic, limit: int) -> int:
+    """The number of nodes of ``e`` as a tree (each use of a shared subexpression counted: what a
+    printer writes), capped at ``limit + 1``."""
+    count = 0
+    stack = [e]
+    while stack:
+        node = stack.pop()
+        count += 1
+        if count > limit:
+            return limit + 1
+        stack.extend(node.args)
+    return count
+
+
 def expanded_terms(e: sympy.Basic, limit: int) -> int:
     """An upper estimate of the number of terms ``e`` has once expanded (numerator and
     denominators alike; function calls count as one generator), capped at ``limit + 1``: what

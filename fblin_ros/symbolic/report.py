@@ -21,11 +21,11 @@ import sympy
 
 from fblin_ros.symbolic.derive import Derivation, derive, display
 from fblin_ros.symbolic.model import Model, load_model, parse_extension
-from fblin_ros.symbolic.numeric import dag_size
+from fblin_ros.symbolic.numeric import dag_size, tree_size
 from fblin_ros.symbolic.parse import ModelError, parse_expression
 
 
-#: an expression of more distinct nodes than this (:func:`numeric.dag_size`) is shown shortened
+#: an expression of more nodes than this (as printed: :func:`numeric.tree_size`) is shown shortened
 SHOW_NODES = 160
 #: seconds the report may spend simplifying what it shows (:func:`derive.display`); past them the
 #: remaining expressions are shown as derived
@@ -43,13 +43,13 @@ class Shown:
         self.shortened = 0
         self.unsimplified = 0
 
-    def tex(self, e) -> str:
+    def tex(self, e, simplify: bool = True) -> str:
         if not isinstance(e, sympy.Basic):
             return sympy.latex(e)
-        if dag_size(e, self.max_nodes) > self.max_nodes:
+        if tree_size(e, self.max_nodes) > self.max_nodes:
             self.shortened += 1
             return self._short(e, self.max_nodes)
-        if isinstance(e, sympy.Expr) and not (e.is_Atom):
+        if simplify and isinstance(e, sympy.Expr) and not e.is_Atom:
             if time.monotonic() < self.deadline:
                 e = display(e)
             else:
@@ -58,8 +58,8 @@ class Shown:
 
     def _short(self, e, budget: int) -> str:
         budget = max(budget, 8)
-        if dag_size(e, budget) <= budget:
-            return sympy.latex(e)
+        if tree_size(e, budget) <= budget:
+            return sympy.latex(e, order="none")
         if e.is_Mul:
             num, den = sympy.fraction(e)
             if den != 1:
@@ -72,12 +72,12 @@ class Shown:
         if e.is_Add:
             keep, used = [], 0
             for t in e.args:
-                size = dag_size(t, budget)
+                size = tree_size(t, budget)
                 if used + size > budget:
                     break
                 keep.append(t)
                 used += size
-            shown = (sympy.latex(sympy.Add(*keep, evaluate=False)) if keep
+            shown = (sympy.latex(sympy.Add(*keep, evaluate=False), order="none") if keep
                      else self._short(e.args[0], budget))
             rest = len(e.args) - max(len(keep), 1)
             return shown + rf" + \cdots\ \text{{({rest} more terms)}}"
@@ -102,15 +102,17 @@ def _tex(e, sh: Shown | None = None) -> str:
     return (sh or Shown()).tex(e)
 
 
-def _col(items: Sequence, sh: Shown | None = None) -> str:
+def _col(items: Sequence, sh: Shown | None = None, simplify: bool = True) -> str:
     sh = sh or Shown()
-    return r"\begin{bmatrix}" + r" \\ ".join(sh.tex(e) for e in items) + r"\end{bmatrix}"
+    return (r"\begin{bmatrix}" + r" \\ ".join(sh.tex(e, simplify) for e in items)
+            + r"\end{bmatrix}")
 
 
-def _mat(M, sh: Shown | None = None) -> str:
+def _mat(M, sh: Shown | None = None, simplify: bool = True) -> str:
     sh = sh or Shown()
     M = sympy.Matrix(M)
-    rows = [" & ".join(sh.tex(M[i, j]) for j in range(M.shape[1])) for i in range(M.shape[0])]
+    rows = [" & ".join(sh.tex(M[i, j], simplify) for j in range(M.shape[1]))
+            for i in range(M.shape[0])]
     return r"\begin{bmatrix}" + r" \\ ".join(rows) + r"\end{bmatrix}"
 
 
@@ -126,16 +128,17 @@ def _num(a) -> str:
 
 
 def model_section(m: Model, sh: Shown | None = None) -> list[str]:
+    """The model as given (expressions as written, not simplified; large ones shortened)."""
     sh = sh or Shown()
 
     def _tex(e):
-        return sh.tex(e)
+        return sh.tex(e, simplify=False)
 
     def _col(items):
-        return globals()["_col"](items, sh)
+        return globals()["_col"](items, sh, simplify=False)
 
     def _mat(M):
-        return globals()["_mat"](M, sh)
+        return globals()["_mat"](M, sh, simplify=False)
 
     out = [f"- states $x = ({', '.join(_tex(s) for s in m.states)})$, inputs "
            f"$u = ({', '.join(_tex(u) for u in m.inputs)})$, outputs "
