@@ -47,7 +47,7 @@ def run_loop(reference, plant_base, controller_base, *, noise=0.0, t_final=None,
         return y
 
     if t_final is None:
-        t_final = 2.0 * math.pi / abs(reference.omega)
+        t_final = 21.0  # one period of the shipped figure-eight, 1.7 of the circle
     run = simulate(plant=LaggedUnicycle(plant_base), controller=ctrl, x0=x0, t_final=t_final,
                    dt=0.005, mode="sampled", control_period=PERIOD,
                    measure=measure if noise else None)

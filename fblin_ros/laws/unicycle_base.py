@@ -115,6 +115,10 @@ _LIMIT_NAMES = {"speed": ("max_speed", "linear.x.max_velocity", "m/s"),
                 "angular_accel": ("max_angular_accel", "angular.z.max_acceleration", "rad/s²")}
 
 
+_WORDS = {"speed": "speed", "turn_rate": "turn rate", "accel": "acceleration",
+          "angular_accel": "angular acceleration"}
+
+
 def check_reference(reference, base: BaseResponse, t0: float, t1: float, *, margin: float = 0.9,
                     v_min: float = 0.0, dt: float = 0.01) -> ReferenceDemand:
     """Refuse (:class:`InfeasibleReference`) a reference whose feedforward needs more than
@@ -126,7 +130,7 @@ def check_reference(reference, base: BaseResponse, t0: float, t1: float, *, marg
         value, t = getattr(demand, key)
         if value > margin * bound:
             raise InfeasibleReference(
-                f"the reference needs {key.replace('_', ' ')} {value:.4g} {unit} at t = {t:.3g} s, "
+                f"the reference needs {_WORDS[key]} {value:.4g} {unit} at t = {t:.3g} s, "
                 f"beyond {margin:g} of the base's {param} = {bound:g} {unit} ({ros_name}): "
                 "slow the reference down or raise the limit", param, t, value, bound)
     sp, t = demand.min_speed
@@ -214,6 +218,12 @@ class LaggedUnicycleController(Controller):
         self.set_reference(reference, absolute_time)
         self.set_gains(gains or ChainGains.from_poles(DEFAULT_POLES, 2, names=("x", "y")))
         self.configure_hold(hold)
+
+    @property
+    def compensator_names(self) -> tuple[str, ...]:
+        """Names of the entries of ``ξ`` (telemetry)."""
+        d = [f"d{i}" for i in range(self._nd)]
+        return ("a", "v_hat", *(f"{n}_v" for n in d), "w_hat", *(f"{n}_w" for n in d))
 
     def prediction_model(self) -> LaggedUnicycle:
         """The controller's base model (nominal ``τ``, its limits)."""

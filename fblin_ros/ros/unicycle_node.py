@@ -29,6 +29,14 @@ is zero (:func:`fblin_ros.references.planar.time_path`). A path received before 
 odometry is followed from it. ``path.kind``: ``rest`` (quintic, starts and ends at rest) or
 ``natural`` (cubic).
 
+A base behind its velocity loop (``base.tau_v > 0``): the law is the lagged-base one
+(:mod:`fblin_ros.laws.unicycle_base`: relative degree 3, ``cmd_vel`` through the inverse of the
+base's response), the state is the pose and the odometry's twist (``twist.linear.x``,
+``twist.angular.z`` in ``base_link``), ``~/error`` carries ``e`` and ``ė`` (``ë`` is in the
+law's ``z``), ``~/xi`` the compensator ``(a, v̂, d̂_v…, ŵ, d̂_w…)``, live gains are
+``base.poles``; a reference that needs more than ``base.margin`` of a base limit is refused at
+start-up, naming the limit.
+
 The parameters and the controller's builder are in :mod:`fblin_ros.params.unicycle`.
 """
 from __future__ import annotations
@@ -40,8 +48,9 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 
 from fblin_ros.bag.encoders import stamped_six_template, twist_template
-from fblin_ros.params.unicycle import (AXES, UNICYCLE_CONTROLLER_PARAMS, hold_reference,
-                                       unicycle_from_params, unicycle_gains_from)
+from fblin_ros.params.unicycle import (AXES, UNICYCLE_CONTROLLER_PARAMS, base_gains_from,
+                                       hold_reference, lagged_base, unicycle_from_params,
+                                       unicycle_gains_from)
 from fblin_ros.plants.unicycle import yaw_from_quaternion
 from fblin_ros.references.planar import PathSpline, time_path
 from fblin_ros import topics
@@ -67,10 +76,10 @@ def path_arrays(msg: Path, t0: float, t_now: float, speed: float,
                      speed=speed, current=current)
 
 
-def unicycle_telemetry(node=None) -> Telemetry:
+def unicycle_telemetry(node=None, xi_names=("xi",)) -> Telemetry:
     """The node's telemetry layout: ``~/error`` over ``x, y`` (position ``e``, velocity ``ė``,
-    effort ``u``), ``~/xi`` (``ξ``, ``ξ̇``)."""
-    return Telemetry.joint_space(AXES, xi_names=("xi",), node=node)
+    effort ``u``), ``~/xi`` (``ξ``, ``ξ̇``; the lagged-base law's compensator by name)."""
+    return Telemetry.joint_space(AXES, xi_names=xi_names, node=node)
 
 
 class UnicycleControllerNode(OdometryControllerNode):
@@ -83,6 +92,7 @@ class UnicycleControllerNode(OdometryControllerNode):
                          **node_kwargs)
         p = self.params
         # the node owns the time origin (reference_time): the controller takes t as given
+        self.lagged = lagged_base(p.values)
         self.controller = unicycle_from_params(p.values)
         self._hold = p["reference.type"] == "hold"
         self.stamped = p["use_stamped_cmd_vel"]
@@ -97,35 +107,42 @@ class UnicycleControllerNode(OdometryControllerNode):
         # message_io cdr: the command's bytes from a template (rclpy's, tested equal)
         self._cmd_cdr = None if not self.cdr_io else (
             stamped_six_template(p["base_frame"]) if self.stamped else twist_template())
-        self.telemetry = unicycle_telemetry(node=self)
+        self.telemetry = unicycle_telemetry(
+            node=self, xi_names=self.controller.compensator_names if self.lagged else ("xi",))
         self._pending_path: Path | None = None
-        self.log_start(f"unicycle DFL, reference {p['reference.type']}, "
+        self.log_start(f"unicycle DFL{' through the lagged base' if self.lagged else ''}, "
+                       f"reference {p['reference.type']}, "
                        f"{'TwistStamped' if self.stamped else 'Twist'} on cmd_vel")
 
     # -- parameters ---------------------------------------------------------------------------
     def gains_from(self, values: dict):
-        return unicycle_gains_from(values)
+        return base_gains_from(values) if self.lagged else unicycle_gains_from(values)
 
     # -- adapter ------------------------------------------------------------------------------
     def parse_state(self, msg: Odometry):
         pose = msg.pose.pose
         q = pose.orientation
         self._stamp = msg.header.stamp
+        tw = msg.twist.twist
         return stamp_to_sec(msg.header.stamp), self._state(pose.position.x, pose.position.y,
-                                                          (q.x, q.y, q.z, q.w))
+                                                          (q.x, q.y, q.z, q.w),
+                                                          (tw.linear.x, tw.angular.z))
 
     def parse_state_cdr(self, buf: bytes):
-        (sec, nsec), pose, _twist = odometry_cdr(buf)
+        (sec, nsec), pose, twist = odometry_cdr(buf)
         if self.stamped:  # the TwistStamped carries the odometry's stamp
             self._stamp = (sec, nsec)
-        return sec + nsec * 1e-9, self._state(pose[0], pose[1], pose[3:]), (sec, nsec)
+        return (sec + nsec * 1e-9, self._state(pose[0], pose[1], pose[3:], (twist[0], twist[5])),
+                (sec, nsec))
 
-    def _state(self, px: float, py: float, quat) -> np.ndarray:
+    def _state(self, px: float, py: float, quat, twist=None) -> np.ndarray:
+        """The plant state: the pose, and with the lagged base the twist ``(linear.x,
+        angular.z)``."""
         try:
             yaw = yaw_from_quaternion(*quat)
         except ValueError as exc:
             raise StateError(str(exc)) from None
-        x = np.array((px, py, yaw))
+        x = np.array((px, py, yaw, *twist)) if self.lagged else np.array((px, py, yaw))
         if self._hold and self.t0 is None and np.all(np.isfinite(x)):
             self.controller.set_reference(hold_reference(x[:2]), absolute_time=True)
         return x
@@ -169,10 +186,12 @@ class UnicycleControllerNode(OdometryControllerNode):
             level, text = OK, "standing still: the reference is at rest"
         else:
             level, text = OK, "tracking"
+        ctrl = self.controller
         values = {"updates": self.n_updates, "rejected_states": self.n_rejected,
-                  "xi": float(self.controller.xi[0]), "xi_min": self.controller.limits.xi_min,
+                  "xi": float(ctrl.xi[0]),
+                  "xi_min": ctrl.v_min if self.lagged else ctrl.limits.xi_min,
                   "position_error": float(math.hypot(ev.error[0], ev.error[1])),
-                  "xi_restarts": self.controller.n_restarts, **flags}
+                  "xi_restarts": getattr(ctrl, "n_restarts", 0), **flags}
         return level, text, values
 
     def path_before_state(self, msg: Path) -> None:

@@ -10,7 +10,13 @@ quaternion about ``z``; the twist — the speeds actually applied after the driv
 
 Drive limits on the sim side (0 = none): ``max_speed``, ``max_turn_rate`` clip the command;
 ``max_accel``, ``max_angular_accel`` ramp the applied speeds towards it at every RK4 step.
-``initial_pose`` = ``[x, y, yaw]`` [m, m, rad]. Modes ``lockstep`` / ``realtime``: see SimNode; in
+``initial_pose`` = ``[x, y, yaw]`` [m, m, rad].
+
+The base (``base.tau_v > 0``): the speeds answer the command through a first-order response
+(:class:`~fblin_ros.plants.unicycle_base.LaggedUnicycle`: ``base.tau_v``, ``base.tau_w``, the
+wheel-radius error as ``base.speed_scale``, ``base.turn_scale``); the acceleration limits then
+bound ``v̇, ẇ`` and the odometry's twist is the base's speed. ``odom_noise.*``: Gaussian noise
+on the reported position, yaw and twist (the state integrated stays exact). Modes ``lockstep`` / ``realtime``: see SimNode; in
 realtime, ``command_timeout`` without a command sets a zero twist (diff_drive_controller's
 ``cmd_vel_timeout``).
 The parameters and the plant's builder are in :mod:`fblin_ros.params.unicycle`.
@@ -24,6 +30,7 @@ from nav_msgs.msg import Odometry
 from fblin_ros.params.unicycle import (UNICYCLE_SIM_PARAMS, unicycle_initial_state,
                                        unicycle_plant_from_params)
 from fblin_ros.plants.unicycle import quaternion_from_yaw, rate_limit
+from fblin_ros.plants.unicycle_base import LaggedUnicycle
 from fblin_ros import topics
 from fblin_ros.ros.conversions import sec_to_stamp
 from fblin_ros.ros.qos import LATEST_QOS
@@ -45,7 +52,10 @@ class UnicycleSimNode(SimNode):
             self.cmd_sub = self.create_subscription(TwistStamped, topics.CMD_VEL,
                                                     self._on_command, LATEST_QOS)
         self.plant = unicycle_plant_from_params(p.values)
-        self.limits = self.plant.limits
+        self.lagged = isinstance(self.plant, LaggedUnicycle)
+        self.limits = None if self.lagged else self.plant.limits
+        self._noise = tuple(p[f"odom_noise.{k}"] for k in ("position", "yaw", "twist"))
+        self._noise_rng = np.random.default_rng(p["odom_noise.seed"])
         self.u_applied = np.zeros(2)
         self._odom = Odometry()
         self._odom.header.frame_id = p["odom_frame"]
@@ -60,6 +70,9 @@ class UnicycleSimNode(SimNode):
 
     def _advance(self, steps: int) -> None:
         """RK4 steps with the command held, after the drive's speed and acceleration limits."""
+        if self.lagged:  # the base's own response and limits are in its dynamics
+            super()._advance(steps)
+            return
         if not self.limits.has_accel_limit:
             super()._advance(steps)
             self.u_applied = self.plant.clip_input(self.u)
@@ -81,12 +94,18 @@ class UnicycleSimNode(SimNode):
     def state_message(self, t: float, x: np.ndarray) -> Odometry:
         msg = self._odom
         msg.header.stamp = sec_to_stamp(t)
+        twist = (x[3], x[4]) if self.lagged else self.u_applied
+        sp, sy, st = self._noise
+        if sp or sy or st:
+            n = self._noise_rng.normal(0.0, 1.0, 5)
+            x = (x[0] + sp * n[0], x[1] + sp * n[1], x[2] + sy * n[2])
+            twist = (twist[0] + st * n[3], twist[1] + st * n[4])
         pos = msg.pose.pose.position
         pos.x, pos.y = float(x[0]), float(x[1])
         q = msg.pose.pose.orientation
         q.x, q.y, q.z, q.w = quaternion_from_yaw(float(x[2]))
-        msg.twist.twist.linear.x = float(self.u_applied[0])
-        msg.twist.twist.angular.z = float(self.u_applied[1])
+        msg.twist.twist.linear.x = float(twist[0])
+        msg.twist.twist.angular.z = float(twist[1])
         return msg
 
     def parse_command(self, msg) -> np.ndarray:
