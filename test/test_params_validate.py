@@ -3,6 +3,7 @@ type named, the real fault of a gain named; `fblin run` starts nothing on a faul
 bag directory; a live `kp` of the wrong length or zero is refused naming `kp`."""
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -211,3 +212,24 @@ def test_a_live_change_of_an_unknown_parameter_is_refused_by_name(harness):
         assert node.controller.gains.k[0, 0] == pytest.approx(25.0)
     finally:
         node.destroy_node()
+
+
+@pytest.mark.ros
+def test_fblin_run_shows_the_sim_time_against_the_duration(tmp_path, ros_env, monkeypatch):
+    """The progress bar (on a terminal; here a stream) follows the sim's reported time to its
+    duration, and the sim's progress lines are not echoed."""
+    import io
+
+    from fblin_ros.ros.bringup import run_bringup
+
+    for k, v in ros_env.items():
+        monkeypatch.setenv(k, v)
+    stream = io.StringIO()
+    code, bag = run_bringup("two_link_computed_torque", bag_dir=str(tmp_path / "bag"),
+                            echo=True, overrides={"manipulator_sim": {"duration": 1.0}},
+                            progress=stream, timeout=120)
+    assert code == 0
+    text = stream.getvalue()
+    assert "sim time: 1.00/1.00 s" in text, text[-2000:]
+    assert re.search(r"sim time: 0\.[2-9]\d/1\.00 s", text), text[-2000:]  # on the way
+    assert "[progress]" not in text

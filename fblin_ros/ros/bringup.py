@@ -61,15 +61,21 @@ class Child:
     first_step_wall: float | None = None  # time.time() of the sim's first controlled step
     first_step_node: float | None = None  # ... in seconds after the sim node was up
     finished: bool = False  # the sim logged FINISHED_MARK
+    sim_time: float = 0.0  # the controlled run's sim time it last reported [s]
     stopping: bool = False  # asked to stop: its last lines are held back, then filtered
     tail: list[str] = field(default_factory=list)
     pump: threading.Thread | None = None  # the thread reading its output
 
 
 def _watch_marks(child: Child, line: str) -> None:
-    from fblin_ros.ros.sim_node import FINISHED_MARK, FIRST_STEP_MARK
+    from fblin_ros.ros.sim_node import FINISHED_MARK, FIRST_STEP_MARK, PROGRESS_MARK
 
-    if FIRST_STEP_MARK in line and "wall=" in line:
+    if line.startswith(PROGRESS_MARK):
+        try:
+            child.sim_time = float(line[len(PROGRESS_MARK):])
+        except ValueError:
+            pass
+    elif FIRST_STEP_MARK in line and "wall=" in line:
         try:
             child.first_step_wall = float(line.rsplit("wall=", 1)[1].split()[0])
             child.first_step_node = float(line.split(" s after the node started")[0]
@@ -181,16 +187,36 @@ def node_sections(params_file: Path) -> list[str]:
     return sorted(names, key=rank)
 
 
-def _pump(child: Child, echo: bool, verbose: bool = False) -> None:
+def _pump(child: Child, echo: bool, verbose: bool = False, write=None) -> None:
+    from fblin_ros.ros.sim_node import PROGRESS_MARK
+
+    write = write or (lambda text: print(text, flush=True))
     for raw in iter(child.proc.stdout.readline, b""):
         line = raw.decode(errors="replace").rstrip()
-        child.output.append(line)
         if child.name.endswith("_sim"):
             _watch_marks(child, line)
+            if line.startswith(PROGRESS_MARK):
+                continue  # for the progress bar only
+        child.output.append(line)
         if child.stopping:
             child.tail.append(line)  # printed once it has exited, without an interrupt trace
         elif echo and (verbose or GC_MARK not in line):
-            print(f"[{child.name}] {line}", flush=True)
+            write(f"[{child.name}] {line}")
+
+
+def run_duration(doc: dict, names: list[str]) -> float:
+    """The sims' ``duration`` [s] (the longest; 0: a sim that runs until stopped)."""
+    from fblin_ros.params.spec import resolve
+    from fblin_ros.params.validate import node_specs
+
+    out = 0.0
+    for n in names:
+        if n.endswith("_sim"):
+            d = resolve(node_specs(n), doc[n].get("ros__parameters"))["duration"]
+            if d <= 0:
+                return 0.0
+            out = max(out, d)
+    return out
 
 
 def without_interrupt_traces(lines: list[str]) -> list[str]:
@@ -219,7 +245,7 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
                 timeout: float | None = None, echo: bool = True,
                 extra_args: dict[str, list[str]] | None = None,
                 overrides: dict[str, dict[str, object]] | None = None,
-                verbose: bool = False) -> tuple[int, Path | None]:
+                verbose: bool = False, progress=None) -> tuple[int, Path | None]:
     """Start the nodes of ``params_file`` and supervise them; returns ``(exit code, bag dir)``.
 
     Every section is validated first, with ``overrides`` (``{node: {param: value}}``, what
@@ -228,7 +254,8 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
     written as a double: rcl refuses ``[100, 50.0]``). A run that fails before its first
     controlled step leaves no bag directory. ``timeout`` [s] stops everything after that long (a
     wall-clock guard for tests and CI). ``extra_args`` adds ``-p name:=value`` style arguments
-    per node. ``verbose`` also echoes the nodes' ``[gc]`` lines.
+    per node. ``verbose`` also echoes the nodes' ``[gc]`` lines. ``progress`` (a text stream,
+    e.g. ``sys.stderr``) shows a progress bar of the sims' time against their ``duration``.
     """
     from fblin_ros.params.validate import normalized
 
@@ -247,6 +274,16 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
     env = discovery_environment(env)
+    from fblin_ros.ros.sim_node import PROGRESS_ENV
+
+    total = run_duration(doc, names)
+    bar = None
+    if progress is not None and total > 0:
+        from tqdm import tqdm
+
+        env[PROGRESS_ENV] = "1"
+        bar = tqdm(total=total, file=progress, unit="s", desc="sim time", leave=True,
+                   bar_format="{desc}: {n:.2f}/{total:.2f} s |{bar}| {elapsed} elapsed")
     bag = None
     if "recorder" in names:
         bag = Path(bag_dir) if bag_dir else Path("bags") / datetime.now().strftime(
@@ -255,6 +292,7 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             raise BringupError(f"bag directory {bag} exists already; choose another --bag")
         bag.parent.mkdir(parents=True, exist_ok=True)
     children: list[Child] = []
+    sims: list[Child] = []
     created_bag = bag is not None
     wall_start = time.time()
     stop = threading.Event()
@@ -273,7 +311,8 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, start_new_session=True)
             child = Child(name, proc)
-            pump = threading.Thread(target=_pump, args=(child, echo, verbose), daemon=True)
+            pump = threading.Thread(target=_pump, args=(child, echo, verbose,
+                                                        bar.write if bar else None), daemon=True)
             pump.start()
             child.pump = pump
             children.append(child)
@@ -282,6 +321,10 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
         reported = False
         while not stop.is_set():
             time.sleep(0.02)
+            if bar is not None and sims:
+                now = min(c.sim_time for c in sims)
+                if now > bar.n:
+                    bar.update(now - bar.n)
             if not reported and sims and all(c.first_step_wall for c in sims):
                 reported = True
                 last = max(sims, key=lambda c: c.first_step_wall)
@@ -310,6 +353,10 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
                 code = 1
                 break
     finally:
+        if bar is not None:
+            if code == 0 and all(c.finished or c.proc.poll() == 0 for c in sims):
+                bar.update(max(0.0, total - bar.n))
+            bar.close()
         for c in children:
             c.stopping = True
         _stop_all(children)
@@ -376,6 +423,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-q", "--quiet", action="store_true", help="do not echo node output")
     parser.add_argument("-v", "--verbose", action="store_true",
                         help="echo everything the nodes print ([gc] lines included)")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar (shown on a terminal when the sim has a duration)")
 
 
 def run_main(args: argparse.Namespace) -> int:
@@ -387,7 +436,9 @@ def run_main(args: argparse.Namespace) -> int:
         raise BringupError("give a params file or a shipped config's name (fblin run --list)")
     code, bag = run_bringup(args.params, bag_dir=args.bag, record=not args.no_record,
                             timeout=args.timeout, echo=not args.quiet,
-                            overrides=parse_overrides(args.param), verbose=args.verbose)
+                            overrides=parse_overrides(args.param), verbose=args.verbose,
+                            progress=None if args.no_progress or not sys.stderr.isatty()
+                            else sys.stderr)
     if bag is not None and code == 0:
         print_run_summary(bag)
     if bag is not None:

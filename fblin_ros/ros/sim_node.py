@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Sequence
 
@@ -40,6 +41,9 @@ FINISHED_MARK = topics.RUN_END_STATUS
 CATCH_UP_BURST = 1
 #: log line of a realtime sim's link statistics at exit (:meth:`LinkStats.summary`)
 LINK_MARK = "link statistics:"
+#: a line a supervisor reads (``fblin run``'s progress bar): the controlled run's sim time [s],
+#: printed every :data:`PROGRESS_PERIOD` of sim time when the environment sets ``PROGRESS_ENV``
+PROGRESS_MARK, PROGRESS_ENV, PROGRESS_PERIOD = "[progress] sim time", "FBLIN_PROGRESS", 0.25
 
 
 #: the fresh-command fraction a realtime loop is held to, per second in LinkStats
@@ -215,6 +219,8 @@ class SimNode(Node):
         self.k = 0  # integrator steps taken
         self.n_bad_commands = 0
         self.n_steps_published = 0
+        self._progress_every = (max(1, int(round(PROGRESS_PERIOD / p["publish_period"])))
+                                if os.environ.get(PROGRESS_ENV) else 0)
         self.n_safe_actions = 0  # watchdog activations (command_timeout)
         self.safe_active = False
         self.t_control_start: float | None = None  # sim time of the first controlled step
@@ -316,6 +322,8 @@ class SimNode(Node):
         self.n_steps_published += 1
         if self._controlled and self._realtime:
             self.link.published(time.monotonic())
+        if self._progress_every and self.n_steps_published % self._progress_every == 0:
+            print(f"{PROGRESS_MARK} {self.t - (self.t_control_start or 0.0):.3f}", flush=True)
 
     def _done(self) -> bool:
         d = self.params["duration"]  # of the controlled run (a realtime hold comes first)
