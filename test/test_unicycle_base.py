@@ -278,6 +278,26 @@ def test_base_time_constants_identified_from_a_bag(tmp_path, tau_v, tau_w, noise
     assert fit.period == pytest.approx(PERIOD)
 
 
+def test_identification_command_line_writes_the_base_parameters(tmp_path):
+    import subprocess
+    import sys
+
+    import yaml
+
+    _record_run(tmp_path / "run", BaseResponse(0.12, 0.08, **LIMITED), run_seconds=8.0)
+    out = tmp_path / "base.yaml"
+    proc = subprocess.run([sys.executable, "-m", "fblin_ros.bag.base_identify",
+                           str(tmp_path / "run"), "--max-accel", "1", "--max-angular-accel",
+                           "3", "-o", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    base = yaml.safe_load(out.read_text())["unicycle_controller"]["ros__parameters"]["base"]
+    assert base["tau_v"] == pytest.approx(0.12, rel=0.05)
+    assert base["tau_w"] == pytest.approx(0.08, rel=0.05)
+    bad = subprocess.run([sys.executable, "-m", "fblin_ros.bag.base_identify",
+                          str(tmp_path / "nowhere")], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "cannot read the bag" in bad.stdout
+
+
 def test_identification_refuses_a_bag_without_what_it_needs(tmp_path):
     from fblin_ros.bag.base_identify import BaseIdentificationError, fit_base_time_constants
     from fblin_ros.bag.writer import BagWriter

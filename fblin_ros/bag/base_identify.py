@@ -181,3 +181,48 @@ def fit_base_time_constants(bag: str | Path, *, odom: str = "/odom", cmd_vel: st
     lin = fit_channel(t, v, v_cmd, max_accel=max_accel, name="linear.x")
     ang = fit_channel(t, w, w_cmd, max_accel=max_angular_accel, name="angular.z")
     return BaseFit(lin, ang, float(np.median(np.diff(t))))
+
+
+# -- command line: python -m fblin_ros.bag.base_identify BAG ------------------------------------
+def add_arguments(parser) -> None:
+    """The options of the base identification (for a ``fblin identify`` dispatch too)."""
+    parser.add_argument("bag", help="the run directory (or .mcap) with /odom and /cmd_vel")
+    parser.add_argument("--odom", default="/odom", help="the Odometry topic (default /odom)")
+    parser.add_argument("--cmd-vel", default="/cmd_vel",
+                        help="the Twist or TwistStamped command topic (default /cmd_vel)")
+    parser.add_argument("--max-accel", type=float, default=math.inf,
+                        help="the base's linear.x.max_acceleration [m/s²] (default none)")
+    parser.add_argument("--max-angular-accel", type=float, default=math.inf,
+                        help="the base's angular.z.max_acceleration [rad/s²] (default none)")
+    parser.add_argument("-o", "--output", metavar="FILE",
+                        help="write the unicycle_controller base.* parameters found (YAML)")
+
+
+def main(args) -> int:
+    """Print the fit; exit status 2 (nothing written) when the bag does not determine it."""
+    try:
+        fit = fit_base_time_constants(args.bag, odom=args.odom, cmd_vel=args.cmd_vel,
+                                      max_accel=args.max_accel,
+                                      max_angular_accel=args.max_angular_accel)
+    except BaseIdentificationError as exc:
+        print(f"base identification: {exc}\nnothing was written.")
+        return 2
+    print(fit.describe())
+    if args.output:
+        import yaml
+
+        section = {"unicycle_controller": {"ros__parameters": {"base": {
+            "tau_v": round(fit.linear.tau, 6), "tau_w": round(fit.angular.tau, 6)}}}}
+        Path(args.output).write_text(yaml.safe_dump(section, sort_keys=False))
+        print(f"wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - exercised through the test's subprocess
+    import argparse
+    import sys
+
+    _parser = argparse.ArgumentParser(prog="python -m fblin_ros.bag.base_identify",
+                                      description="a mobile base's tau_v, tau_w from a bag")
+    add_arguments(_parser)
+    sys.exit(main(_parser.parse_args()))
