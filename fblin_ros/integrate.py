@@ -63,7 +63,11 @@ def rk4_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, w: np.ndarr
 
 def held_input_stepper(plant) -> Callable[[float, np.ndarray, np.ndarray, float], np.ndarray]:
     """``step(t, x, u, dt)``: one RK4 step of ``plant.dynamics(t, x, u)`` with ``u`` held (what a
-    sampled loop's plant does between commands; the sim nodes and ``sim.py`` both use it)."""
+    sampled loop's plant does between commands; the sim nodes and ``sim.py`` both use it). A
+    plant with its own ``held_step(t, x, u, dt)`` (a foreign simulator, rotorpy's) steps itself."""
+    own = getattr(plant, "held_step", None)
+    if own is not None:
+        return own
     dynamics = plant.dynamics
 
     def step(t, x, u, dt):

@@ -69,14 +69,18 @@ import numpy as np
 from fblin_ros.laws.controller import Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.laws.hold import HoldConfig
-from fblin_ros.laws.quadrotor_flatness import FeasibilityReport, flat_state, reference_feasibility
+from fblin_ros.laws.quadrotor_flatness import (FeasibilityReport, cross3, drag_jerk_terms,
+                                               drag_snap_solve,
+                                               flat_state, heading_rows, reference_feasibility)
 from fblin_ros.laws.thrust_extension import SAFE_MODES, ThrustVectoredController
 from fblin_ros.laws.thrust_vectored import InfeasibleReference
 from fblin_ros.plants.quadrotor import Quadrotor, QuadrotorParams, rotation_matrix
 
 __all__ = ["DEFAULT_POLES", "DEFAULT_TILT_MAX", "DEFAULT_YAW_POLES", "GAMMA", "InfeasibleReference",
-           "OUTPUT_NAMES", "QuadrotorController", "QuadrotorGains", "SAFE_MODES", "Z_INDEX",
-           "Z_ORDER", "quadrotor_dfl", "quadrotor_dfl_scalar", "quadrotor_gains", "wrap_angle"]
+           "OUTPUT_NAMES", "ObserverGains", "QuadrotorController", "QuadrotorGains", "SAFE_MODES",
+           "Z_INDEX", "Z_ORDER", "augmented_closed_loop_matrix", "observer_gains",
+           "quadrotor_dfl", "quadrotor_dfl_drag", "quadrotor_dfl_scalar", "quadrotor_gains",
+           "wrap_angle"]
 
 OUTPUT_NAMES = ("x", "y", "z", "yaw")
 #: relative degrees of (x, y, z, ψ) after the extension
@@ -339,6 +343,151 @@ def quadrotor_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: Quadroto
     return np.concatenate([[xi1], tau]), np.array([xi2, u1dd]), z
 
 
+@dataclass(frozen=True)
+class ObserverGains:
+    """``l1..ln`` (``n`` = 2 or 3) of the disturbance observer (QD), the same on every axis.
+
+    The unknown acceleration ``d`` [m/s²] (world; mis-set drag, wind, a mass error) enters
+    ``p̈ = p̈_model + d``. It is modelled constant (``n = 2``: states ``v̂, d̂``) or a ramp
+    (``n = 3``: ``v̂, d̂, r̂ ≈ ḋ``) and estimated from the measured velocity:
+
+        v̂̇ = p̈_model + d̂ + l1 (ṗ − v̂),   d̂̇ = [r̂] + l2 (ṗ − v̂),   [r̂̇ = l3 (ṗ − v̂)]
+
+    The errors ``(ε_v, ε_d[, ε_r])`` obey a companion system with characteristic polynomial
+    ``s^n + l1 s^(n−1) + … + ln``: Hurwitz exactly when the chain gains are (Routh–Hurwitz,
+    checked on creation). A ramp model leaves ``ε_d ∝ s²`` at low frequency, a constant one
+    ``∝ s``: on a drag that turns with the velocity the ramp model is the better one.
+    """
+
+    chain: ChainGains
+
+    @property
+    def order(self) -> int:
+        return int(self.chain.k.shape[1])
+
+    @property
+    def l(self) -> tuple[float, ...]:
+        """``(l1, …, ln)``: ``l_i`` the coefficient of ``s^(n−i)``."""
+        k = self.chain.k[0]
+        return tuple(float(k[self.order - i]) for i in range(1, self.order + 1))
+
+
+def observer_gains(poles: Sequence[complex] | None = None,
+                   l: Sequence[float] | None = None) -> ObserverGains:
+    """:class:`ObserverGains` from 2 or 3 poles [1/s] or gains ``l = (l1, …, ln)``
+    (``GainError`` if not Hurwitz or of another length)."""
+    if (poles is None) == (l is None):
+        raise GainError("give either the observer's poles or its gains (l1, l2[, l3])")
+    if poles is not None:
+        arr = np.asarray(poles, dtype=complex)
+        if arr.shape not in ((2,), (3,)):
+            raise GainError(f"give 2 or 3 observer poles (a constant or a ramp disturbance), "
+                            f"got shape {arr.shape}")
+        return ObserverGains(ChainGains.from_poles(arr, 1, ("observer",)))
+    arr = np.asarray(l, dtype=float)
+    if arr.shape not in ((2,), (3,)):
+        raise GainError(f"observer gains must be (l1, l2) or (l1, l2, l3), got shape "
+                        f"{arr.shape}")
+    return ObserverGains(ChainGains(arr[::-1][None, :].copy(), ("observer",)))
+
+
+def augmented_closed_loop_matrix(gains: QuadrotorGains, observer: ObserverGains) -> np.ndarray:
+    """``A`` of the law with the disturbance observer under the disturbance it models
+    (constant, or a ramp): the state ``(z, ε_v, ε_d[, ε_r])``, ``z`` the true errors as
+    :data:`Z_ORDER`, then the observer's errors per axis ``x, y, z``.
+
+    The chain sees the observer through what the law feeds back, ``ë − ε_d`` and
+    ``e⃛ + l2 ε_v [− ε_r]``: the top rows gain ``k2 ε_d − k3 l2 ε_v [+ k3 ε_r]``, and the
+    observer's errors do not see the chain. Block triangular: the eigenvalues are the chain's
+    and the observer's, Hurwitz by construction — and checked sampled like every designed ``A``.
+    """
+    A14 = gains.closed_loop_matrix()
+    n, order = A14.shape[0], observer.order
+    l = observer.l
+    A = np.zeros((n + 3 * order, n + 3 * order))
+    A[:n, :n] = A14
+    for i in range(3):
+        k = gains.position.k[i]
+        top = Z_INDEX[(i, 3)]
+        idx = [n + 3 * j + i for j in range(order)]        # ε_v, ε_d[, ε_r] of axis i
+        A[top, idx[1]] += k[2]
+        A[top, idx[0]] -= k[3] * l[1]
+        if order == 3:
+            A[top, idx[2]] += k[3]
+        for j in range(order):                              # the observer's companion
+            A[idx[j], idx[0]] = -l[j]
+            if j + 1 < order:
+                A[idx[j], idx[j + 1]] = 1.0
+    return A
+
+
+def quadrotor_dfl_drag(x, xi, yd, gains: QuadrotorGains, params: QuadrotorParams, *,
+                       observer: ObserverGains | None = None, thrust_min: float = 0.0,
+                       r33_min: float = 0.0):
+    """The law with rotor drag (Q51d)–(Q53d) and, optionally, the disturbance observer (QD).
+
+    Parameters
+    ----------
+    x : ndarray (≥13,)
+        ``(p, v, q, ω)``.
+    xi : ndarray (2,), (8,) or (11,)
+        ``(u1, u̇1)`` [N, N/s], then with the observer ``v̂`` [m/s], ``d̂`` [m/s²] and (ramp
+        model) ``r̂`` [m/s³] (world).
+    yd : ndarray (≥5, 4)
+        The reference's derivatives.
+
+    The acceleration and jerk the law feeds back are the model's plus the estimate,
+    ``p̈ = p̈_m + d̂``, ``p⃛ = p⃛_m + d̂̇`` (the drag terms of (Q53d) evaluated with them); the
+    snap it asks the model for is ``v_p`` (a feedforward of ``d̈̂`` would feed the observer's
+    fastest error into the chain). The guards are those of :func:`quadrotor_dfl_scalar`.
+
+    Returns
+    -------
+    ``(u, ξ̇, z, thrust_guard, tilt_guard, r33)`` as :func:`quadrotor_dfl_scalar`.
+    """
+    m, g = params.m, params.g
+    D = np.asarray(params.drag, dtype=float)
+    R = np.array(rotation_matrix(*x[6:10])).reshape(3, 3)
+    v = np.asarray(x[3:6], dtype=float)
+    w = np.asarray(x[10:13], dtype=float)
+    xi1, xi2 = float(xi[0]), float(xi[1])
+    thrust_guard = xi1 <= thrust_min
+    if observer is not None:
+        v_hat, d_hat = np.asarray(xi[2:5], dtype=float), np.asarray(xi[5:8], dtype=float)
+        r_hat = np.asarray(xi[8:11], dtype=float) if observer.order == 3 else None
+        eps_v = v - v_hat
+        l = observer.l
+        d_hat_dot = l[1] * eps_v if r_hat is None else r_hat + l[1] * eps_v
+    else:
+        d_hat = None
+    f_b, v_b, acc, vb_dot, N = drag_jerk_terms(R, v, w, max(xi1, thrust_min), xi2, D, m, g,
+                                               d_hat)
+    jerk = R @ (N @ w + np.array([0.0, 0.0, xi2]) - D * (R.T @ acc)) / m             # (Q51d)
+    if observer is not None:
+        jerk = jerk + d_hat_dot
+    n2, psi_dot, hdot, cross0 = heading_rows(R, w)
+    n2 = max(n2, r33_min * r33_min)
+    psi = math.atan2(R[1, 0], R[0, 0])
+    e_pos = np.stack([x[0:3], v, acc, jerk]) - yd[:4, :3]
+    e_psi = (wrap_angle(psi - yd[0, 3]), psi_dot - yd[1, 3])
+    v_p = yd[4, :3] - np.einsum("ij,ji->i", gains.position.k, e_pos)                # (Q57)
+    kpsi = gains.yaw.k[0]
+    v_psi = yd[2, 3] - kpsi[0] * e_psi[0] - kpsi[1] * e_psi[1]
+    w_dot, u1dd = drag_snap_solve(R, w, f_b, v_b, vb_dot, acc, jerk, xi2, N, D,
+                                  m * R.T @ v_p, n2, psi_dot, hdot, cross0, v_psi, r33_min)
+    tau = params.inertia @ w_dot + cross3(w, params.inertia @ w)                 # (Q56c)
+    if thrust_guard:
+        xi_dot = [max(xi2, 0.0), u1dd if (xi2 > 0.0 or u1dd > 0.0) else 0.0]
+    else:
+        xi_dot = [xi2, u1dd]
+    if observer is not None:
+        xi_dot += [*(acc + l[0] * eps_v), *d_hat_dot]          # acc = p̈_model + d̂
+        if r_hat is not None:
+            xi_dot += [*(l[2] * eps_v)]
+    z = (*e_pos[0], e_psi[0], *e_pos[1], e_psi[1], *e_pos[2], *e_pos[3])
+    return ((xi1, *tau), xi_dot, z, thrust_guard, bool(R[2, 2] < r33_min), float(R[2, 2]))
+
+
 class QuadrotorController(ThrustVectoredController):
     """Dynamic feedback linearization of the quadrotor around a reference (module docstring).
 
@@ -371,7 +520,16 @@ class QuadrotorController(ThrustVectoredController):
 
     def __init__(self, params: QuadrotorParams, gains: QuadrotorGains, reference, *,
                  thrust_min: float | None = None, tilt_max: float | None = None,
-                 hold: HoldConfig | str = HoldConfig()) -> None:
+                 hold: HoldConfig | str = HoldConfig(),
+                 observer: ObserverGains | None = None) -> None:
+        if observer is not None and not isinstance(observer, ObserverGains):
+            raise GainError(f"observer must be ObserverGains (observer_gains()), got "
+                            f"{type(observer).__name__}")
+        self.observer = observer
+        #: ξ = (u1, u̇1) and, with the observer, (v̂, d̂[, r̂])
+        self.n_xi = 2 if observer is None else 2 + 3 * observer.order
+        #: the drag-aware law (Q51d)–(Q53d) runs when the model has drag or an observer
+        self._matrix_law = observer is not None or any(params.drag)
         tilt = DEFAULT_TILT_MAX if tilt_max is None else float(tilt_max)
         if not (math.isfinite(tilt) and 0.0 < tilt < 0.5 * math.pi):
             raise ValueError(f"tilt_max must lie in (0, π/2) rad, got {tilt}")
@@ -384,8 +542,81 @@ class QuadrotorController(ThrustVectoredController):
     def prediction_model(self) -> Quadrotor:
         """(Q48)–(Q50) as the law models it: the controller's ``m``, ``J``, ``g`` and actuator
         limits, a rigid body commanded directly (no motor lag, no rotor drag)."""
-        return Quadrotor(replace(self.params, motor_time_constant=0.0, drag=(0.0, 0.0, 0.0)),
-                         limits=True)
+        return Quadrotor(replace(self.params, motor_time_constant=0.0), limits=True)
+
+    def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
+        """``ξ(t0)`` of the thrust extension, then (observer) ``v̂ = ṗ(t0)``, ``d̂ = r̂ = 0``."""
+        xi = super().initial_compensator(t0, x0)
+        if self.observer is None:
+            return xi
+        return np.concatenate([xi, np.asarray(x0[3:6], dtype=float),
+                               np.zeros(3 * (self.observer.order - 1))])
+
+    def constrain_compensator(self, xi: np.ndarray) -> np.ndarray:
+        """The thrust guard on ``ξ[:2]``; the observer's states pass unchanged."""
+        if len(xi) == 2:
+            return super().constrain_compensator(xi)
+        if xi[0] >= self.thrust_min:
+            return xi
+        return np.concatenate([super().constrain_compensator(xi[:2]), xi[2:]])
+
+    # -- the motor lag (QL) ------------------------------------------------------------------
+    def reset(self, t0: float, x0: np.ndarray) -> None:
+        super().reset(t0, x0)
+        #: (QL) the actuators' own state, the model's ``u_act`` [N, N·m] (None: no lag modelled)
+        self.actuator: np.ndarray | None = None
+        self._command: np.ndarray | None = None
+        if self.params.motor_time_constant > 0.0:
+            try:
+                self.actuator = self.feedforward(t0).u.copy()
+            except ValueError:
+                self.actuator = self.safe_command("hover")
+
+    def update(self, t: float, x: np.ndarray) -> Evaluation:
+        """:meth:`Controller.update`, then (motor lag modelled) the lead (QL) on its command."""
+        t_prev = self.t_last
+        ev = super().update(t, x)
+        if self.params.motor_time_constant <= 0.0:
+            return ev
+        return self._lead(ev, None if t_prev is None else t - t_prev)
+
+    def _lead(self, ev: Evaluation, dt: float | None) -> Evaluation:
+        """(QL) The command that makes a first-order actuator ``T u̇_act = u_cmd − u_act`` deliver
+        the held command on average over the next period ``h``.
+
+        Held at ``c`` for ``h`` from ``u_act = a``, the actuator gives
+        ``u_act(s) = c + (a − c) e^{−s/T}``, whose mean over ``[0, h]`` is ``c + (a − c) φ``
+        with ``φ = (T/h)(1 − e^{−h/T})``; equal to the held ``u`` for
+        ``c = (u − φ a)/(1 − φ)`` (``→ u + T u̇`` as ``h → 0``: the classical lead). ``a``
+        is the model's actuator state, advanced exactly from the last command over the measured
+        interval; ``c`` is clipped to the actuator limits, and the model advances with the
+        clipped value, so it stays what the motors got. The period is the hold's estimate (the
+        last interval before it has one); the first state holds the law's command.
+        """
+        T = self.params.motor_time_constant
+        a = self.actuator
+        if self._command is not None and dt is not None and dt > 0.0:
+            a = self._command + (a - self._command) * math.exp(-dt / T)
+        h = self.hold_period or dt
+        if h is None or not h > 0.0:
+            c = np.array(ev.u, dtype=float)
+        else:
+            phi = (T / h) * -math.expm1(-h / T)
+            c = (np.asarray(ev.u, dtype=float) - phi * a) / (1.0 - phi)
+        p = self.params
+        c[0] = min(max(c[0], 0.0), p.u1_max)
+        c[1:] = np.clip(c[1:], -np.asarray(p.torque_max), np.asarray(p.torque_max))
+        self.actuator, self._command = a, c
+        return Evaluation(c, ev.xi_dot, ev.error, ev.reference,
+                          {**ev.status, "lag_lead": h is not None})
+
+    @property
+    def augmented_closed_loop_matrix(self) -> np.ndarray:
+        """``A`` with the observer's errors (:func:`augmented_closed_loop_matrix`); without an
+        observer the designed ``A``."""
+        if self.observer is None:
+            return self._A
+        return augmented_closed_loop_matrix(self.gains, self.observer)
 
     def set_gains(self, gains: QuadrotorGains) -> None:
         """Use new gains (already Hurwitz-checked by :class:`QuadrotorGains`)."""
@@ -411,9 +642,14 @@ class QuadrotorController(ThrustVectoredController):
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         ref = self.reference.derivatives(t)
         p = self.params
-        u, xi_dot, z, tg, tilt_g, r33 = quadrotor_dfl_scalar(
-            x.tolist(), xi.tolist(), ref[:5].ravel().tolist(), self._k, p.m, self._J, self._Ji,
-            p.g, self.thrust_min, self._r33_min)
+        if self._matrix_law:
+            u, xi_dot, z, tg, tilt_g, r33 = quadrotor_dfl_drag(
+                x, xi, ref, self.gains, p, observer=self.observer, thrust_min=self.thrust_min,
+                r33_min=self._r33_min)
+        else:
+            u, xi_dot, z, tg, tilt_g, r33 = quadrotor_dfl_scalar(
+                x.tolist(), xi.tolist(), ref[:5].ravel().tolist(), self._k, p.m, self._J,
+                self._Ji, p.g, self.thrust_min, self._r33_min)
         tm = p.torque_max
         return Evaluation(
             u=np.array(u), xi_dot=np.array(xi_dot), error=np.array(z), reference=ref,

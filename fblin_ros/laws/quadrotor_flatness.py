@@ -29,7 +29,8 @@ import numpy as np
 from fblin_ros.laws.thrust_vectored import FeasibilityReport, FlatnessError, scan_feasibility
 from fblin_ros.plants.quadrotor import QuadrotorParams, quaternion_from_matrix
 
-__all__ = ["FeasibilityReport", "FlatState", "FlatnessError", "flat_state",
+__all__ = ["FeasibilityReport", "FlatState", "FlatnessError", "cross3", "drag_jerk_terms",
+           "drag_snap_solve", "flat_state", "flat_state_drag", "heading_rows",
            "reference_feasibility"]
 
 
@@ -66,8 +67,8 @@ class FlatState:
         return math.acos(max(-1.0, min(1.0, float(self.R[2, 2]))))
 
 
-def flat_state(derivatives: np.ndarray, params: QuadrotorParams, *, thrust_eps: float = 1e-9
-               ) -> FlatState:
+def flat_state(derivatives: np.ndarray, params: QuadrotorParams, *, thrust_eps: float = 1e-9,
+               drag: bool = True) -> FlatState:
     """The quadrotor's state and inputs on ``y_d`` (module docstring), upright branch.
 
     Parameters
@@ -77,6 +78,9 @@ def flat_state(derivatives: np.ndarray, params: QuadrotorParams, *, thrust_eps: 
     params : QuadrotorParams
     thrust_eps : float
         [N]: ``|u1|`` at or below this is free fall, where the map is singular.
+    drag : bool
+        Use the vehicle's rotor drag ``params.drag`` (:func:`flat_state_drag`) when it is
+        non-zero; False: the drag-free map.
 
     Raises
     ------
@@ -89,6 +93,8 @@ def flat_state(derivatives: np.ndarray, params: QuadrotorParams, *, thrust_eps: 
     if d.ndim != 2 or d.shape[0] < 5 or d.shape[1] != 4:
         raise ValueError(f"need y_d of (x, y, z, yaw) up to its 4th derivative, shape (>=5, 4); "
                          f"got {d.shape}")
+    if drag and any(params.drag):
+        return flat_state_drag(d, params)
     m, g = params.m, params.g
     J = params.inertia
     t = d[2, :3] + np.array([0.0, 0.0, g])
@@ -148,3 +154,123 @@ def reference_feasibility(reference, params: QuadrotorParams, t0: float, t1: flo
     return scan_feasibility(reference, lambda d: flat_state(d, params), t0, t1, dt=dt,
                             thrust_min=thrust_min, u1_max=params.u1_max, g=params.g, vertical=2,
                             torque_max=params.torque_max, torque_axes="xyz", tilt_max=tilt_max)
+
+
+# -- rotor drag (Faessler, Franchi, Scaramuzza, RA-L 2018) ----------------------------------------
+#
+# With (Q48) m p̈ = R f_b − m g e3, f_b = u1 e3 − D v_b, v_b = Rᵀ ṗ (body-frame drag linear in the
+# body velocity), differentiating in the body frame (v̇_b = −ω × v_b + Rᵀ p̈):
+#
+#   (Q51d)  m Rᵀ p⃛   = N ω + e3 u̇1 − D Rᵀ p̈,                      N = −[f_b]× − D [v_b]×
+#   (Q53d)  m Rᵀ p⁽⁴⁾ = N ω̇ + e3 ü1 + K,
+#           K = ω × (ω × f_b) + 2 ω × ḟ_b + D (ω × v̇_b + ω × Rᵀ p̈ − Rᵀ p⃛),  ḟ_b = u̇1 e3 − D v̇_b
+#
+# so (ω, u̇1) still follow from the jerk and (ω̇, ü1) from the snap by one 4×4 solve each, with the
+# heading rows (Q52) and (Q54): the quadrotor stays flat and the extended chain is again the
+# designed chain of integrators when the law carries the same D. With D = 0, N ω = ξ1 (ω2, −ω1, 0)
+# and (Q51d), (Q53d) are (Q51), (Q53).
+
+
+def _hat(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def cross3(a, b) -> np.ndarray:
+    """``a × b`` of two 3-vectors (``np.cross`` costs ~10× more on one pair)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def drag_jerk_terms(R: np.ndarray, v: np.ndarray, w: np.ndarray, xi1: float, xi2: float,
+                    D: np.ndarray, m: float, g: float, a_extra: np.ndarray | None = None):
+    """The body-frame chain of (Q51d): ``(f_b, v_b, p̈, v̇_b, N)``.
+
+    ``R`` body → world, ``v`` world velocity [m/s], ``w`` body rates [rad/s], ``ξ = (u1, u̇1)``
+    [N, N/s], ``D`` (3,) body drag [N·s/m]; ``a_extra`` [m/s²] is an estimated acceleration
+    added to the model's ``p̈`` (the disturbance observer's ``d̂``).
+    """
+    v_b = R.T @ v
+    f_b = np.array([0.0, 0.0, xi1]) - D * v_b
+    acc = R @ f_b / m - np.array([0.0, 0.0, g])
+    if a_extra is not None:
+        acc = acc + a_extra
+    vb_dot = -cross3(w, v_b) + R.T @ acc
+    N = -_hat(f_b) - D[:, None] * _hat(v_b)
+    return f_b, v_b, acc, vb_dot, N
+
+
+def heading_rows(R: np.ndarray, w: np.ndarray):
+    """``(n², ψ̇, h·ḣ, h × ḧ⁰)`` of (Q52), (Q54): ``h = (R11, R21)``, ``ḣ``, ``ḧ⁰`` (ω̇ = 0)."""
+    e1 = np.array([1.0, 0.0, 0.0])
+    h = R[:2, 0]
+    hd = (R @ cross3(w, e1))[:2]
+    hdd0 = (R @ cross3(w, cross3(w, e1)))[:2]
+    n2 = float(h @ h)
+    psi_dot = float(h[0] * hd[1] - h[1] * hd[0]) / n2
+    return n2, psi_dot, float(h @ hd), float(h[0] * hdd0[1] - h[1] * hdd0[0])
+
+
+def drag_snap_solve(R, w, f_b, v_b, vb_dot, acc, jerk, xi2, N, D, c, n2, psi_dot, hdot,
+                    cross0, psi_dd, r33_min: float = 0.0):
+    """``(ω̇, ü1)`` from (Q53d) with ``m Rᵀ p⁽⁴⁾ = c`` and (Q54) with ``ψ̈ = psi_dd``."""
+    fb_dot = np.array([0.0, 0.0, xi2]) - D * vb_dot
+    K = (cross3(w, cross3(w, f_b)) + 2.0 * cross3(w, fb_dot)
+         + D * (cross3(w, vb_dot) + cross3(w, R.T @ acc) - R.T @ jerk))
+    M = np.zeros((4, 4))
+    rhs = np.zeros(4)
+    M[:3, :3], M[:3, 3], rhs[:3] = N, (0.0, 0.0, 1.0), c - K
+    M[3, 1], M[3, 2] = R[2, 1], max(R[2, 2], r33_min)
+    rhs[3] = psi_dd * n2 + 2.0 * psi_dot * hdot - cross0
+    sol = np.linalg.solve(M, rhs)
+    return sol[:3], float(sol[3])
+
+
+def flat_state_drag(derivatives: np.ndarray, params: QuadrotorParams, *, iterations: int = 50) -> FlatState:
+    """:func:`flat_state` with rotor drag ``D = diag(params.drag)``: ``u1 b3 = m (p̈ + g e3) +
+    R D Rᵀ ṗ`` solved for ``R`` by fixed-point iteration from the drag-free attitude (the drag
+    force is a small fraction of the thrust), then (Q51d) for ``(ω, u̇1)`` and (Q53d) for
+    ``(ω̇, ü1)``."""
+    fs = flat_state(derivatives, params, drag=False)
+    d = np.asarray(derivatives, dtype=float)
+    m, g = params.m, params.g
+    D = np.asarray(params.drag, dtype=float)
+    R = fs.R
+    psi = d[0, 3]
+    v = d[1, :3]
+    yc = np.array([-math.sin(psi), math.cos(psi), 0.0])
+    for _ in range(iterations):
+        t = m * (d[2, :3] + np.array([0.0, 0.0, g])) + R @ (D * (R.T @ v))
+        norm = float(np.linalg.norm(t))
+        if not (norm > 1e-9 and t[2] > 1e-9):
+            raise FlatnessError(f"the reference with rotor drag needs a thrust {np.round(t, 6)}"
+                                " N that is zero or not upward")
+        b3 = t / norm
+        b1 = cross3(yc, b3)
+        b1 /= np.linalg.norm(b1)
+        R_new = np.column_stack([b1, cross3(b3, b1), b3])
+        done = np.abs(R_new - R).max() < 1e-15
+        R = R_new
+        if done:
+            break
+    u1 = float(b3 @ t)
+    # (Q51d) with (Q52): (ω, u̇1)
+    zero = np.zeros(3)
+    f_b, v_b, acc, _, N = drag_jerk_terms(R, v, zero, u1, 0.0, D, m, g)
+    M = np.zeros((4, 4))
+    rhs = np.zeros(4)
+    M[:3, :3], M[:3, 3] = N, (0.0, 0.0, 1.0)
+    rhs[:3] = m * R.T @ d[3, :3] + D * (R.T @ d[2, :3])
+    n2 = R[0, 0] ** 2 + R[1, 0] ** 2
+    M[3, 1], M[3, 2], rhs[3] = R[2, 1], R[2, 2], d[1, 3] * n2
+    sol = np.linalg.solve(M, rhs)
+    w, u1_dot = sol[:3], float(sol[3])
+    f_b, v_b, acc, vb_dot, N = drag_jerk_terms(R, v, w, u1, u1_dot, D, m, g)
+    n2, psi_dot, hdot, cross0 = heading_rows(R, w)
+    w_dot, u1_ddot = drag_snap_solve(R, w, f_b, v_b, vb_dot, d[2, :3], d[3, :3], u1_dot, N, D,
+                                     m * R.T @ d[4, :3], n2, psi_dot, hdot, cross0, d[2, 3])
+    J = params.inertia
+    tau = J @ w_dot + cross3(w, J @ w)
+    x = np.concatenate([d[0, :3], v, quaternion_from_matrix(R), w])
+    return FlatState(x=x, u=np.concatenate([[u1], tau]), xi=np.array([u1, u1_dot]),
+                     xi_dot=np.array([u1_dot, u1_ddot]), R=R, angular_acceleration=w_dot)

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from fblin_ros.laws.quadrotor import (DEFAULT_POLES, DEFAULT_TILT_MAX, DEFAULT_YAW_POLES,
-                                      QuadrotorController, quadrotor_gains)
+                                      QuadrotorController, observer_gains, quadrotor_gains)
 from fblin_ros.laws.quadrotor_flatness import flat_state
 from fblin_ros.params.common import hold_from
 from fblin_ros.params.spec import Param, complex_poles, one_of, resolve
@@ -128,6 +128,14 @@ QUADROTOR_CONTROLLER_PARAMS = controller_params(
               minimum=0.0),
         Param("tilt_max", DEFAULT_TILT_MAX, "tilt guard and the reference check's limit [rad], "
               "below π/2", minimum=1e-6, maximum=0.5 * math.pi - 1e-6),
+        Param("drag", [0.0, 0.0, 0.0], "the law's rotor drag D = diag(drag) in base_link "
+              "[N·s/m] (Q51d)-(Q53d); zeros: none", kind="double_array", minimum=0.0,
+              check=_n_of("drag", (1, 3))),
+        Param("motor_time_constant", 0.0, "the law's first-order motor lag [s]: the command "
+              "leads it (QL); 0: none", minimum=0.0),
+        Param("observer_poles", None, "the disturbance observer's 2 (constant) or 3 (ramp) "
+              "poles [1/s] (QD); empty: no observer", kind="double_array",
+              check=_n_of("observer_poles", (0, 2, 3))),
     ))
 
 
@@ -149,9 +157,12 @@ def quadrotor_from_params(values: Mapping[str, Any] | None = None) -> QuadrotorC
     (``reference_report`` says why)."""
     v = resolve(QUADROTOR_CONTROLLER_PARAMS, values)
     ref, horizon = quadrotor_reference_from(v)
-    ctl = QuadrotorController(vehicle_from(v), quadrotor_gains_from(v), ref,
+    observer = observer_gains(v["observer_poles"]) if v.get("observer_poles") else None
+    ctl = QuadrotorController(vehicle_from(v, drag=v["drag"],
+                                           motor_time_constant=v["motor_time_constant"]),
+                              quadrotor_gains_from(v), ref,
                               thrust_min=v["thrust_min"] or None, tilt_max=v["tilt_max"],
-                              hold=hold_from(v))
+                              hold=hold_from(v), observer=observer)
     return checked_at_start(ctl, ref, horizon, v)
 
 
@@ -164,6 +175,14 @@ QUADROTOR_SIM_PARAMS = sim_params(
               minimum=0.0),
         Param("drag", [0.0, 0.0, 0.0], "linear rotor drag D = diag(drag) in base_link [N·s/m]",
               kind="double_array", minimum=0.0, check=_n_of("drag", (1, 3))),
+        Param("dynamics", "rigid_body", "the vehicle's dynamics: rigid_body (Q48)-(Q50) | "
+              "rotorpy (rotorpy's Multirotor with its own drag, inflow and motor lag; the "
+              "vehicle parameters above are then rotorpy's)", kind="string",
+              check=one_of("rigid_body", "rotorpy")),
+        Param("rotorpy_vehicle", "crazyflie", "dynamics: rotorpy — its parameter file: "
+              "crazyflie | hummingbird", kind="string", check=one_of("crazyflie", "hummingbird")),
+        Param("rotorpy_aero", True, "dynamics: rotorpy — its rotor drag and induced inflow",
+              kind="bool"),
     ),
     initial_state=Param("initial_state", [0.0, 0.0, 1.0, *[0.0] * 6, 1.0, *[0.0] * 3], "x(0) = "
                         "(p, v, q, ω) [m, m/s, quaternion x y z w, rad/s]", kind="double_array",
@@ -175,8 +194,14 @@ QUADROTOR_SIM_PARAMS = sim_params(
 
 def quadrotor_plant_from_params(values: Mapping[str, Any] | None = None) -> Quadrotor:
     """The simulated vehicle (Q48)–(Q50) of a ``quadrotor_sim`` section (``limits``: clip the
-    input to the actuator limits; ``motor_time_constant``, ``drag``: the optional effects)."""
+    input to the actuator limits; ``motor_time_constant``, ``drag``: the optional effects), or
+    with ``dynamics: rotorpy`` rotorpy's Multirotor
+    (:class:`~fblin_ros.plants.rotorpy_quadrotor.RotorpyQuadrotor`)."""
     v = resolve(QUADROTOR_SIM_PARAMS, values)
+    if v["dynamics"] == "rotorpy":
+        from fblin_ros.plants.rotorpy_quadrotor import RotorpyQuadrotor
+
+        return RotorpyQuadrotor(v["rotorpy_vehicle"], aero=v["rotorpy_aero"])
     return Quadrotor(vehicle_from(v, motor_time_constant=v["motor_time_constant"],
                                   drag=v["drag"]), limits=v["limits"])
 
@@ -198,7 +223,14 @@ def quadrotor_initial_state(values: Mapping[str, Any] | None = None) -> np.ndarr
     (:func:`offset_state`); with a motor lag the actual input starts at the flat (or hover)
     input."""
     v = resolve(QUADROTOR_SIM_PARAMS, values)
-    vehicle = vehicle_from(v)
+    rotorpy = None
+    if v["dynamics"] == "rotorpy":
+        from fblin_ros.plants.rotorpy_quadrotor import RotorpyQuadrotor
+
+        rotorpy = RotorpyQuadrotor(v["rotorpy_vehicle"], aero=v["rotorpy_aero"])
+        vehicle = rotorpy.params
+    else:
+        vehicle = vehicle_from(v, drag=v["drag"])
     u0 = np.array([vehicle.hover_thrust, 0.0, 0.0, 0.0])
     if v["start_on_reference"]:
         ref, _ = quadrotor_reference_from(v)
@@ -209,6 +241,8 @@ def quadrotor_initial_state(values: Mapping[str, Any] | None = None) -> np.ndarr
         if not np.linalg.norm(x0[6:10]) > 0:
             raise ValueError(f"parameter 'initial_state': the quaternion {STATE_NAMES[6:10]} "
                              "must be non-zero")
+    if rotorpy is not None:
+        return rotorpy.extend(x0, float(u0[0]))       # the rotors at the start's thrust
     if v["motor_time_constant"] > 0:
         x0 = np.concatenate([x0, u0])
     return x0
