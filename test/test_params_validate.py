@@ -80,6 +80,21 @@ def test_a_gain_fault_names_the_real_fault(gains, message):
     assert len(faults) == 1 and message in faults[0], faults
 
 
+def test_what_a_node_refuses_at_start_up_is_refused_before_the_start():
+    """The sim's period and a controller's gains its sampled loop cannot hold (the checks the
+    nodes make at start-up) are faults of the file."""
+    from fblin_ros.params.validate import file_faults
+
+    doc = two_link_doc()
+    doc["manipulator_sim"]["ros__parameters"]["publish_period"] = 0.0015
+    doc["computed_torque"]["ros__parameters"]["natural_frequency"] = [3000.0]
+    faults = sorted(file_faults(doc))
+    assert faults[0].startswith("computed_torque: the gains are refused at start-up: the sampled "
+                                "loop cannot hold them, spectral radius ")
+    assert "≥ 1 at T = 1 ms" in faults[0] and "would hold" in faults[0]
+    assert faults[1] == "manipulator_sim: publish_period 0.0015 must be a multiple of dt 0.001"
+
+
 def test_every_shipped_config_validates():
     from fblin_ros.params.validate import file_faults
 
@@ -117,14 +132,15 @@ def test_a_shipped_config_name_gets_a_suggestion_and_list_shows_them():
 
 @pytest.mark.ros
 def test_a_node_failing_at_start_leaves_no_bag_and_no_sibling_tracebacks(tmp_path, ros_env):
-    """The sim refuses its period (a check only the node makes): the others are stopped, no
-    KeyboardInterrupt trace of a sibling is printed, the bag directory is gone, a rerun works."""
+    """The sim refuses its start (a check only the node makes: the length of its initial
+    positions): the others are stopped, no KeyboardInterrupt trace of a sibling is printed, the
+    bag directory is gone."""
     bag = tmp_path / "bag"
     proc = fblin("run", "two_link_computed_torque", "--bag", bag, "-p",
-                 "manipulator_sim.publish_period:=0.0015", env=ros_env)
+                 "manipulator_sim.initial_positions:=[0.1, 0.2, 0.3]", env=ros_env)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 1, out[-3000:]
-    assert "publish_period 0.0015 must be a multiple of dt 0.001" in out
+    assert "needs 2 values" in out and "manipulator_sim exited with status 2" in out
     assert "Traceback" not in out and "KeyboardInterrupt" not in out, out[-3000:]
     assert "[gc]" not in out  # node chatter only with --verbose
     assert not bag.exists()

@@ -95,13 +95,26 @@ def section_faults(node: str, values: Mapping[str, Any] | None) -> list[str]:
     return [f for f in [_build(node, values, resolved)] if f]
 
 
+def sim_substeps(values: Mapping[str, Any]) -> int:
+    """RK4 steps per published state of a sim's resolved ``dt`` and ``publish_period``;
+    ``ValueError`` unless the period is a whole multiple of the step."""
+    dt, period = values["dt"], values["publish_period"]
+    n = int(round(period / dt))
+    if n < 1 or abs(n * dt - period) > 1e-9:
+        raise ValueError(f"publish_period {period} must be a multiple of dt {dt}")
+    return n
+
+
 def _build(node: str, values: Mapping[str, Any], resolved: dict[str, Any]) -> str | None:
     """The builder's refusal of a section whose parameters each passed, or None."""
     from fblin_ros.params import CONTROLLERS, controller_from_params
 
     try:
+        if node.endswith("_sim"):
+            sim_substeps(resolved)
         if node in CONTROLLERS:
-            controller_from_params(node, values)
+            controller = controller_from_params(node, values)
+            return _sampled_fault(controller, resolved.get("control_period"))
         elif node in PLANTS:
             module, name = PLANTS[node].split(":")
             getattr(importlib.import_module(module), name)(resolved)
@@ -110,6 +123,23 @@ def _build(node: str, values: Mapping[str, Any], resolved: dict[str, Any]) -> st
     except KeyError as exc:
         return str(exc.args[0]) if exc.args else repr(exc)
     return None
+
+
+def _sampled_fault(controller, period: float | None) -> str | None:
+    """The start-up check a controller node makes (its ``control_period``): gains whose sampled
+    loop, with the hold in use, has a spectral radius of 1 or more."""
+    from fblin_ros.laws.sampled_loop import check_sampled_loop, sampled_loop_of
+
+    if not period:
+        return None
+    try:
+        check = check_sampled_loop(sampled_loop_of(controller), [period])
+    except ValueError:  # not integrator chains: the node does not check this law either
+        return None
+    if check.holds:
+        return None
+    return (f"the gains are refused at start-up: the sampled loop cannot hold them, "
+            f"{check.describe()}; every closed-loop eigenvalue × {check.scale:.3g} would hold")
 
 
 def file_faults(doc: Any, nodes: Mapping[str, str] | None = None) -> list[str]:

@@ -14,6 +14,7 @@ from std_msgs.msg import Header
 
 from fblin_ros.params.common import SIM_NODE_PARAMS
 from fblin_ros.params.spec import Param
+from fblin_ros.params.validate import sim_substeps
 from fblin_ros import topics
 from fblin_ros.ros.conversions import sec_to_stamp
 from fblin_ros.ros.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
@@ -193,10 +194,7 @@ class SimNode(Node):
         self.params = Parameters(self, [*SIM_NODE_PARAMS, *extra_params])
         p = self.params
         self.dt = p["dt"]
-        self.substeps = int(round(p["publish_period"] / self.dt))
-        if self.substeps < 1 or abs(self.substeps * self.dt - p["publish_period"]) > 1e-9:
-            raise ValueError(f"publish_period {p['publish_period']} must be a multiple of dt "
-                             f"{self.dt}")
+        self.substeps = sim_substeps(p.values)
         self.rng = np.random.default_rng(p["seed"])
         self.state_pub = self.create_publisher(state_type, state_topic, CONTROL_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CONTROL_QOS)
