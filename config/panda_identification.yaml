@@ -15,7 +15,8 @@ manipulator_sim:
     duration: 20.0
     wait_for_subscribers: 1
     wait_for_recorder: /recorder/status
-    initial_positions: [0.0, 0.0, 0.0, -1.571, 0.0, 1.868, 0.0]
+    # q_d(0) of the excitation below (it starts at rest there): a start elsewhere saturates
+    initial_positions: [0.5153, 0.4108, -1.1967, -2.3794, 1.1104, 1.1143, -0.8632]
     mass_scale: [1.3]                  # the model error: links 30 % heavier
     payload:                           # ... and a load the controller does not know
       link: panda_link7

@@ -332,6 +332,24 @@ def test_the_identification_params_file_builds_and_stays_within_the_limits():
     t = np.linspace(0.0, ref.period, 200, endpoint=False)
     tau = np.array([plant.model.inverse_dynamics(*ref.derivatives(s)[:3]) for s in t])
     assert np.all(np.abs(tau).max(axis=0) < model.limits.effort)
+    # the sim starts where the excitation does (at rest): no saturated start
+    from fblin_ros.params.manipulator import manipulator_initial_state
+
+    x0 = manipulator_initial_state(doc["manipulator_sim"]["ros__parameters"], plant)
+    assert np.allclose(x0[:model.n], ref.derivatives(0.0)[0], atol=1e-4)
+    assert np.allclose(x0[model.n:], 0.0) and np.allclose(ref.derivatives(0.0)[1], 0.0)
     bad = dict(doc["manipulator_sim"]["ros__parameters"], payload={"link": "panda_link7"})
     with pytest.raises(ValueError, match="needs payload.mass > 0"):
         manipulator_plant_from_params(bad)
+
+
+def test_a_fit_the_model_cannot_explain_is_warned_about(ur5_run):
+    """Efforts that do not belong to the motion (here: the run's efforts in reverse order)
+    still fit somehow; the report says that most of the torque is unexplained."""
+    nominal, run = ur5_run
+    s = samples_of(run.t, run.x, run.u[::-1], nominal.joint_names)
+    result = identify(nominal, s)
+    assert any("unexplained" in note for note in result.notes)
+    assert "warning: the fit leaves more than 10 % of the torque" in result.report()
+    clean = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names))
+    assert not clean.notes

@@ -38,6 +38,8 @@ from fblin_ros.plants.manipulator import ManipulatorModel
 BASE_TOLERANCE = 1e-8
 #: the column-scaled data regressor may be conditioned at most this badly (else: not exciting)
 MAX_SCALED_CONDITION = 1e6
+#: a joint whose fit residual RMS exceeds this fraction of its torque RMS is warned about
+POOR_FIT = 0.1
 #: the fewest periods of the filter's cut-off the data must span, after the dropped edges
 MIN_CUTOFF_PERIODS = 20
 #: the zero-phase low-pass cut-off [Hz]: above an excitation's harmonics (0.1 Hz × 5 in the
@@ -286,6 +288,22 @@ def identify(model: ManipulatorModel, samples: Samples, *, friction: str = "visc
     pi, gap = consistent_parameters(reg, base, beta, pi_nominal, information=Ww.T @ Ww,
                                     iterations=consistency_iterations)
     notes = []
+    residual_rms = np.sqrt(np.mean(residual ** 2, axis=0))
+    torque_rms = np.sqrt(np.mean(tau ** 2, axis=0))
+    poor = [j for j, r, s_ in zip(model.joint_names, residual_rms, torque_rms)
+            if r > POOR_FIT * s_]
+    if poor:
+        notes.append(f"warning: the fit leaves more than {100 * POOR_FIT:g} % of the torque of "
+                     f"{poor} unexplained: the data hold what the model cannot (a saturated or "
+                     "diverging run, contacts, friction not modelled: try --friction coulomb); "
+                     "check the run before using the result")
+    lim = model.limits
+    outside = [j for i, j in enumerate(model.joint_names)
+               if np.any(q[:, i] < lim.position_lower[i] - 1e-3)
+               or np.any(q[:, i] > lim.position_upper[i] + 1e-3)]
+    if outside:
+        notes.append(f"warning: joint(s) {outside} left their URDF position limits during the "
+                     "run")
     if gap > 1e-3:
         notes.append(f"note: no physically consistent parameters reproduce the identified base "
                      f"parameters exactly (gap {gap:.3g}); the written model is the nearest "
@@ -294,8 +312,7 @@ def identify(model: ManipulatorModel, samples: Samples, *, friction: str = "visc
         regressor=reg, base=base, beta=beta, beta_std=beta_std,
         beta_nominal=base.K_full @ pi_nominal, pi=pi,
         consistency_margin=reg.consistency_margin(pi), consistency_gap=gap,
-        residual_rms=np.sqrt(np.mean(residual ** 2, axis=0)),
-        torque_rms=np.sqrt(np.mean(tau ** 2, axis=0)),
+        residual_rms=residual_rms, torque_rms=torque_rms,
         condition=float(np.linalg.cond(Ww)), scaled_condition=scaled_cond,
         rows=int(t.size), duration=float(t[-1] - t[0]), notes=notes)
 
