@@ -210,6 +210,27 @@ def test_without_measured_twist_the_law_integrates_its_model():
     assert late_rms(run, run.x[:, :2] - yd) <= 1e-4
 
 
+def test_noise_gains_are_the_law_s_own_and_do_not_differentiate_the_pose():
+    """On the circle (``a = 0``), on the trajectory: ``∂v_cmd/∂v = 1``, ``∂w_cmd/∂w =
+    1 − τ_w k2``, ``∂w_cmd/∂(n·y) = −τ_w k0/v``, and ``v_cmd`` does not see the pose at all."""
+    ref = Circle(order=3)
+    ctrl = LaggedUnicycleController(ref, base=BaseResponse(TAU, TAU), hold="zoh")
+    d = ref.derivatives(0.0)
+    v = math.hypot(*d[1])
+    th = math.atan2(d[1, 1], d[1, 0])
+    x = np.array([d[0, 0], d[0, 1], th, v, ref.omega])
+    ctrl.reset(0.0, x)
+    J = ctrl.noise_gains(0.0, x)
+    k0, k1, k2 = ctrl.gains.k[0]
+    assert J[0, 3] == pytest.approx(1.0, abs=1e-6)
+    assert np.abs(J[0, :3]).max() < 1e-6  # the pose reaches v_cmd only through ξ
+    assert J[1, 4] == pytest.approx(1.0 - TAU * k2, abs=1e-6)
+    normal = np.array([-math.sin(th), math.cos(th)])
+    assert J[1, :2] @ normal == pytest.approx(-TAU * k0 / v, rel=1e-5)
+    # the yaw: −τ_w (k1 + the rotation of ν and ë by the heading) — k1 dominates
+    assert J[1, 2] == pytest.approx(-TAU * k1, rel=0.5)
+
+
 # -- the reference checked at start-up ---------------------------------------------------------
 def test_reference_the_base_cannot_follow_is_refused_naming_the_limit():
     base = BaseResponse(TAU, TAU, **LIMITED)

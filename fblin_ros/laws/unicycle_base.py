@@ -291,17 +291,27 @@ class LaggedUnicycleController(Controller):
             raise ValueError(f"safe mode must be one of ['zero'], got {mode!r}")
         return np.zeros(2)
 
-    def noise_gains(self) -> dict[str, float]:
-        """How measurement noise reaches the command, per unit of noise at the reference's
-        speed ``|v|``: ``∂v_cmd/∂v = 1`` (twist noise passes once; the base's own lag filters
-        it), ``∂w_cmd/∂w = 1``, ``|∂w_cmd/∂e| = τ_w k0/|v|`` [rad/s per m of pose noise],
-        ``|∂w_cmd/∂ė|`` through yaw: ``τ_w k1`` [rad/s per rad of yaw noise]. Pose noise enters
-        ``v_cmd`` only through ``j`` (integrated, never differentiated)."""
-        k0 = max(k[0] for k in self._k)
-        k1 = max(k[1] for k in self._k)
-        return {"v_cmd_per_v": 1.0, "w_cmd_per_w": 1.0,
-                "w_cmd_per_position_x_speed": self.base.tau_w * k0,
-                "w_cmd_per_yaw": self.base.tau_w * k1}
+    def noise_gains(self, t: float, x: np.ndarray, xi: np.ndarray | None = None) -> np.ndarray:
+        """How measurement noise reaches the command at ``(t, x, ξ)``: ``∂u/∂x`` (2, 5), the rows
+        ``v_cmd``, ``w_cmd``, the columns the measured ``x1, x2, x3, v, w`` (central differences
+        of the law; the noise gain of each odometry field).
+
+        The pose is never differentiated: its noise enters only through ``e`` and ``ė``, so with
+        ``n`` the normal of the heading and ``k = (k0, k1, k2)`` of that axis, the leading terms
+        are ``∂w_cmd/∂(n·y) = −τ_w k0/v`` [rad/s per m], ``∂w_cmd/∂x3 ≈ −τ_w k1`` [rad/s per
+        rad], ``∂v_cmd/∂v = 1`` (twist noise passes once and the base's lag filters it),
+        ``∂w_cmd/∂w = 1 − τ_w (k2 + 2a/v)``; ``v_cmd`` sees the pose only through ``ξ``
+        (integrated)."""
+        x = np.asarray(x, dtype=float)
+        xi = self.xi if xi is None else np.asarray(xi, dtype=float)
+        J = np.empty((2, 5))
+        for i in range(5):
+            h = 1e-6 * max(1.0, abs(x[i]))
+            xp, xm = x.copy(), x.copy()
+            xp[i] += h
+            xm[i] -= h
+            J[:, i] = (self.evaluate(t, xp, xi).u - self.evaluate(t, xm, xi).u) / (2.0 * h)
+        return J
 
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:
         """The law at ``(t, x, ξ)``: ``u = (v_cmd, w_cmd)``, ``ξ̇``, ``z = (e, ė, ë)``."""
