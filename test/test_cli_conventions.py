@@ -71,3 +71,16 @@ def test_run_help_lists_the_shipped_configs():
     for name in ("two_link_computed_torque", "unicycle", "quadrotor", "model_example3"):
         assert name in text
     assert "NODE.PARAM:=VALUE" in text and "--list" in text and "--verbose" in text
+
+
+def test_derive_json_takes_a_file_too(tmp_path, capsys):
+    import json
+
+    from conftest import CONFIG
+
+    out = tmp_path / "d.json"
+    assert main(["derive", str(CONFIG / "models" / "example3.yaml"), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())
+    capsys.readouterr()
+    assert main(["derive", str(CONFIG / "models" / "example3.yaml"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)

@@ -388,7 +388,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="markdown (default), json (machine-readable: every expression as "
                         "text and srepr with its value at x*; docs/derivation.schema.json) or "
                         "latex (a document)")
-    parser.add_argument("--json", action="store_true", help="the same as --format json")
+    parser.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                        help="the same as --format json, to FILE (no FILE or '-': stdout or -o)")
     parser.add_argument("-o", "--output", metavar="FILE", help="write the report to FILE")
 
 
@@ -426,8 +427,10 @@ def main(args: argparse.Namespace | None = None) -> int:
     except ModelError as exc:
         print(f"fblin derive: {exc}", file=sys.stderr)
         return 2
-    if args.output:
-        with open(args.output, "w") as fh:
+    json_file = getattr(args, "json", None)
+    output = args.output or (json_file if json_file not in (None, False, "-") else None)
+    if output:
+        with open(output, "w") as fh:
             fh.write(text + "\n")
     else:
         print(text)
