@@ -176,6 +176,24 @@ def test_misset_tau_limits_and_noise_track_to_1e_3(name, tau_set):
     assert np.abs(run.x[:, 3]).max() <= plant.max_speed
 
 
+@pytest.mark.parametrize("x0", [(1.5, -1.0, math.pi), (0.0, 0.0, math.pi), (-1.0, 1.0, -2.0)],
+                         ids=["2m-off-backwards", "facing-away", "off-and-turned"])
+def test_no_wind_up_after_a_long_saturated_start(x0):
+    """From rest far off or facing away, with τ 30 % short, the limits and the noise: the
+    command saturates for seconds, then never again, and the loop settles as from a near start.
+    The observer is told what the base could give for the command sent, so it takes no
+    saturation for a disturbance (without that its estimates reached 1e3 and the loop was lost)."""
+    plant = BaseResponse(TAU, TAU, **LIMITED)
+    model = BaseResponse(0.07, 0.07, **LIMITED)
+    run, ctrl, err = run_loop(FigureEight(order=3), plant, model, noise=0.002,
+                              x0=np.array([*x0, 0.0, 0.0]))
+    sat = np.array([bool(f.get("saturated") or f.get("accel_limited")) for f in run.flags])
+    assert sat[:100].any()  # a saturated start
+    assert run.t[sat].max() < 8.0  # ... that ends
+    assert late_rms(run, err) <= 1e-3
+    assert np.abs(run.xi[:, 1:]).max() < 10.0  # v̂, d̂, ŵ: no wind-up
+
+
 def test_observer_is_what_rejects_the_misset_lag():
     """Without the disturbance estimate the same case misses the bound by far."""
     ref = FigureEight(order=3)

@@ -356,20 +356,24 @@ class LaggedUnicycleController(Controller):
             v_cmd, saturated = math.copysign(b.max_speed, v_cmd), True
         if abs(w_cmd) > b.max_turn_rate:
             w_cmd, saturated = math.copysign(b.max_turn_rate, w_cmd), True
-        # the observer (or the model alone); the base is asked for a − d̂0 and gives
-        # a − d̂0 + d, so the model's v̂̇ is a (+ the innovation)
+        # what the model of the base gives for the command actually sent, its limits included:
+        # a − d̂0 unsaturated; less where the command or the acceleration is clipped, so the
+        # observer does not take a saturation for a disturbance (no wind-up)
+        rate_v = min(max((v_cmd - v) / b.tau_v, -b.max_accel), b.max_accel)
+        rate_w = min(max((w_cmd - w) / b.tau_w, -b.max_angular_accel), b.max_angular_accel)
+        # the observer: v̂̇ = rate + d̂0 + l0 r (the base gives rate + d), or the model alone
         xi_dot = np.empty(self.n_xi)
         xi_dot[0] = j
         if nd:
             L = self.observer
-            for k0, meas, base_rate in ((1, float(x[3]), a_eff), (2 + nd, float(x[4]), wdot)):
+            for k0, meas, rate in ((1, float(x[3]), rate_v), (2 + nd, float(x[4]), rate_w)):
                 r = meas - xi[k0]
-                xi_dot[k0] = base_rate + L[0] * r
+                xi_dot[k0] = rate + xi[k0 + 1] + L[0] * r
                 for i in range(nd):
                     nxt = xi[k0 + 2 + i] if i + 1 < nd else 0.0
                     xi_dot[k0 + 1 + i] = nxt + L[i + 1] * r
         else:
-            xi_dot[1], xi_dot[2] = a_eff, wdot
+            xi_dot[1], xi_dot[2] = rate_v, rate_w
         status = {"saturated": saturated, "accel_limited": accel_limited,
                   "speed_at_bound": at_low or at_high}
         return Evaluation(u=np.array((v_cmd, w_cmd)), xi_dot=xi_dot,
