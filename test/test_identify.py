@@ -255,7 +255,7 @@ def test_fblin_identify_on_a_bag_writes_the_urdf_and_report(ur5_run, tmp_path, c
     nominal, run = ur5_run
     bag = _bag_of(run, nominal, tmp_path / "excitation")
     out = tmp_path / "out" / "ur5_identified.urdf"
-    assert fblin(["identify", str(bag), "--urdf", str(nominal.source), "--out", str(out)]) == 0
+    assert fblin(["identify", str(bag), "--urdf", str(nominal.source), "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "condition number" in printed and "fit residual RMS" in printed
     assert out.is_file() and out.with_suffix(".txt").is_file()
@@ -291,7 +291,7 @@ def test_bad_bags_are_refused_and_nothing_is_written(ur5_run, tmp_path, capsys, 
         with BagWriter(bag) as b:
             b.add_topic("/other", JOINT_STATE_TYPE)
     out = tmp_path / "identified.urdf"
-    assert fblin(["identify", str(bag), "--urdf", str(nominal.source), "--out", str(out)]) == 2
+    assert fblin(["identify", str(bag), "--urdf", str(nominal.source), "-o", str(out)]) == 2
     printed = capsys.readouterr().out
     assert "nothing was written" in printed
     import re

@@ -32,13 +32,15 @@ def test_identification_run_recorded_over_dds(tmp_path, ros_env):
     proc = fblin("run", params, "--bag", bag, "--timeout", "500", "-q", env=ros_env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     out = tmp_path / "identified.urdf"
-    proc = fblin("identify", bag, "--out", out)  # the nominal URDF from the bag's params.yaml
+    # the nominal URDF from the bag's params.yaml; a noise-free sim: a 10 Hz cut-off keeps the
+    # harmonics of the stiff (ω_n 20) loop (5 Hz, the default for noisy data, biases 3.7 %)
+    proc = fblin("identify", bag, "-o", out, "--cutoff", "10")
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     doc = yaml.safe_load(params.read_text())
     sim = doc["manipulator_sim"]["ros__parameters"]
     true = manipulator_plant_from_params(sim).model
     nominal = ManipulatorModel.from_urdf(CONFIG / "robots/panda_arm.urdf")
-    result = identify(nominal, samples_from_bag(bag, nominal.joint_names))
+    result = identify(nominal, samples_from_bag(bag, nominal.joint_names), cutoff=10.0)
     truth = base_of(result.regressor, result.base, true)
     err = result.relative_errors(truth)
     print(f"\nDDS bag: {result.rows} rows, max base-parameter error {err.max():.3g}")

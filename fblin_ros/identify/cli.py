@@ -25,8 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", help="the run directory (or .mcap) of the identification run")
     parser.add_argument("--urdf", help="the nominal URDF (default: the computed_torque urdf of "
                         "the bag's params.yaml)")
-    parser.add_argument("--out", help="the corrected URDF to write (default: "
-                        "BAG/identified.urdf); the report goes beside it (.txt)")
+    parser.add_argument("-o", "--output", metavar="FILE", help="the corrected URDF to write "
+                        "(default: BAG/identified.urdf); the report goes beside it (.txt)")
     parser.add_argument("--friction", default="viscous", choices=FRICTION_TERMS,
                         help="friction identified per joint (default viscous)")
     parser.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF,
@@ -78,7 +78,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"fblin identify: {exc}\nnothing was written.")
         return 2
     bag = Path(args.bag)
-    out = Path(args.out) if args.out else (bag if bag.is_dir() else bag.parent) / \
+    out = Path(args.output) if args.output else (bag if bag.is_dir() else bag.parent) / \
         "identified.urdf"
     report = result.report()
     write_text(out, text)
