@@ -345,3 +345,31 @@ def test_identification_refuses_a_bag_without_what_it_needs(tmp_path):
         w.add_topic("/odom", "nav_msgs/msg/Odometry")
     with pytest.raises(BaseIdentificationError, match="no topic /cmd_vel"):
         fit_base_time_constants(tmp_path / "bare")
+
+
+# -- the params builders ------------------------------------------------------------------------
+def test_builders_pick_the_lagged_base_and_refuse_what_it_cannot_run():
+    from fblin_ros.params.unicycle import (unicycle_from_params, unicycle_initial_state,
+                                           unicycle_plant_from_params)
+
+    ctrl = unicycle_from_params({"base": {"tau_v": 0.1, "tau_w": 0.15, "max_accel": 1.0},
+                                 "control_period": 0.01})
+    assert isinstance(ctrl, LaggedUnicycleController)
+    assert (ctrl.base.tau_v, ctrl.base.tau_w, ctrl.base.max_accel) == (0.1, 0.15, 1.0)
+    assert ctrl.compensator_names == ("a", "v_hat", "d0_v", "d1_v", "w_hat", "d0_w", "d1_w")
+    assert not isinstance(unicycle_from_params({}), LaggedUnicycleController)
+    with pytest.raises(ValueError, match="singular"):
+        unicycle_from_params({"base": {"tau_v": 0.1}, "reference": {"type": "stop_and_restart"}})
+    with pytest.raises(GainError, match=r"observer_poles refused.*200 1/s"):
+        unicycle_from_params({"base": {"tau_v": 0.1, "observer_poles": [-250.0] * 3},
+                              "control_period": 0.01})
+    with pytest.raises(InfeasibleReference, match="max_angular_accel"):
+        unicycle_from_params({"base": {"tau_v": 0.1, "max_angular_accel": 0.5},
+                              "max_turn_rate": 3.0})
+    plant = unicycle_plant_from_params({"base": {"tau_v": 0.2, "speed_scale": 1.05},
+                                        "max_accel": 1.0})
+    assert isinstance(plant, LaggedUnicycle)
+    assert (plant.response.tau_v, plant.response.tau_w) == (0.2, 0.2)
+    assert plant.response.speed_scale == 1.05 and plant.response.max_accel == 1.0
+    x0 = unicycle_initial_state({"initial_pose": [1.0, 2.0, 0.5], "base": {"tau_v": 0.2}})
+    assert x0.tolist() == [1.0, 2.0, 0.5, 0.0, 0.0]

@@ -286,6 +286,20 @@ class LaggedUnicycleController(Controller):
         out[0] = math.copysign(a_max, xi[0])
         return out
 
+    def check_observer(self, period: float) -> float:
+        """The observer's sampled error map at the control ``period`` [s] (explicit Euler, as
+        the compensator is integrated): its spectral radius, or :class:`GainError` when it is
+        ≥ 1 (real poles need ``|p| T < 2``)."""
+        if self.observer is None or not period:
+            return 0.0
+        rho = sampled_observer_radius(self.observer, period)
+        if not rho < 1.0:
+            raise GainError(f"base.observer_poles refused: the observer's sampled error map has "
+                            f"spectral radius {rho:.4f} >= 1 at T = {period * 1e3:g} ms; real "
+                            f"poles need |p| < 2/T = {2.0 / period:g} 1/s (a third of that keeps "
+                            "it well damped)")
+        return rho
+
     def safe_command(self, mode: str = "zero") -> np.ndarray:
         if mode != "zero":
             raise ValueError(f"safe mode must be one of ['zero'], got {mode!r}")

@@ -22,7 +22,7 @@ from fblin_ros.laws.unicycle_base import (DEFAULT_OBSERVER_POLES, LaggedUnicycle
                                           check_reference)
 from fblin_ros.laws.unicycle_base import DEFAULT_POLES as BASE_POLES
 from fblin_ros.params.common import HOLD_PARAMS, hold_from
-from fblin_ros.params.spec import Param, default_of, one_of, resolve
+from fblin_ros.params.spec import Param, default_of, flatten, one_of, resolve
 from fblin_ros.plants.unicycle import Unicycle, UnicycleLimits
 from fblin_ros.plants.unicycle_base import BaseResponse, LaggedUnicycle
 from fblin_ros.references.planar import Circle, FigureEight, StopAndRestart, StraightLine
@@ -177,10 +177,11 @@ def _check_horizon(values: Mapping[str, Any], reference) -> float:
     return 2.0 * math.pi / abs(omega) if omega else 30.0
 
 
-def lagged_unicycle_from_params(values: Mapping[str, Any]) -> LaggedUnicycleController:
+def lagged_unicycle_from_params(values: Mapping[str, Any], control_period: float = 0.0
+                                ) -> LaggedUnicycleController:
     """The lagged-base controller of a resolved section; the reference checked against the
     base's limits (:class:`~fblin_ros.laws.unicycle_base.InfeasibleReference` names the one it
-    breaks)."""
+    breaks) and the observer's sampled map at ``control_period`` [s] (``GainError``)."""
     kind = values["reference.type"]
     if kind not in ("figure_eight", "circle", "line"):
         raise ValueError(f"reference.type {kind} stops the robot, where the lagged-base law "
@@ -190,11 +191,13 @@ def lagged_unicycle_from_params(values: Mapping[str, Any]) -> LaggedUnicycleCont
     base = base_response_from(values)
     check_reference(reference, base, 0.0, _check_horizon(values, reference),
                     margin=values["base.margin"], v_min=values["xi_min"])
-    return LaggedUnicycleController(
+    controller = LaggedUnicycleController(
         reference, base_gains_from(values), base,
         observer_poles=values["base.observer_poles"] if values["base.observer"] else None,
         measured_twist=values["base.measured_twist"], v_min=values["xi_min"],
         reverse=values["reverse"], absolute_time=True, hold=hold_from(values))
+    controller.check_observer(control_period)
+    return controller
 
 
 def unicycle_gains_from(values: Mapping[str, Any]) -> UnicycleGains:
@@ -264,7 +267,9 @@ def unicycle_from_params(values: Mapping[str, Any] | None = None
     """
     v = resolve(UNICYCLE_CONTROLLER_PARAMS, values)
     if lagged_base(v):
-        return lagged_unicycle_from_params(v)
+        # the common control_period (1 ms by default) is not one of this section's specs
+        period = flatten(values or {}).get("control_period", 0.001)
+        return lagged_unicycle_from_params(v, float(period))
     return UnicycleController(unicycle_reference_from(v), unicycle_gains_from(v),
                               unicycle_limits_from(v), absolute_time=True, hold=hold_from(v))
 
