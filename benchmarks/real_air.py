@@ -1,7 +1,7 @@
 """The quadrotor law in rotorpy's own simulator with its defaults (rotor drag and induced inflow,
 72 ms motor lag), beside rotorpy's SE3Control in the same loop: the flights of
-``test/test_quadrotor_real_air.py`` and the ``fblin bench`` rows (``python -m benchmarks
-real_air``).
+``test/test_quadrotor_real_air.py``, the ``make bench`` rows (:func:`run`) and the full table
+(``python -m benchmarks.real_air [DRAG_SCALE]``: 100 and 500 Hz).
 
 rotorpy (``rotorpy==3.0.0``, the test extra) is the plant: ``Multirotor`` with its Crazyflie
 parameters and its default integrator, the ``cmd_ctbm`` input (collective thrust and body
@@ -198,6 +198,33 @@ def table(steps=(0.01, 0.002), duration: float = 4.0, drag_scale: float = 1.0) -
             ours = fly(name, "dfl", step=step, duration=duration, drag_scale=drag_scale)
             rows.append((name, round(1 / step), se3.rms, ours.rms, ours.rms / se3.rms,
                          ours.stable))
+    return rows
+
+
+def run():
+    """The bench rows: ours / SE3Control's RMS after 1 s at 100 Hz on every reference (target
+    0.1), and with the law's drag mis-set by half on the circle and the Lissajous (target 0.3);
+    none without rotorpy."""
+    from benchmarks import Row
+
+    try:
+        import rotorpy  # noqa: F401
+    except ImportError:
+        return [Row("quadrotor in rotorpy vs SE3Control", float("nan"), "x",
+                    note="pip install rotorpy to measure")]
+    rows = []
+    cases = [(name, 1.0, 0.1) for name in references()] + [
+        ("circle", 0.5, 0.3), ("lissajous forward-yaw", 0.5, 0.3)]
+    se3 = {}
+    for name, scale, target in cases:
+        if name not in se3:
+            se3[name] = fly(name, "se3").rms
+        ours = fly(name, "dfl", drag_scale=scale)
+        what = "" if scale == 1.0 else f", law's drag x{scale:g}"
+        rows.append(Row(f"quadrotor in rotorpy (drag, lag), {name}{what}, 100 Hz / SE3Control",
+                        ours.rms / se3[name] if ours.stable else float("inf"), "x", target,
+                        note=f"RMS after 1 s: ours {ours.rms * 1e3:.3f} mm, SE3Control "
+                        f"{se3[name] * 1e3:.2f} mm"))
     return rows
 
 

@@ -237,6 +237,6 @@ def test_rotorpy_defaults_500hz_a_tenth_of_se3control(name):
 
 @pytest.mark.slow
 def test_rotorpy_defaults_500hz_lissajous_forward_yaw():
-    """The case that flipped: forward yaw, drag and lag, here at 500 Hz (the full table at
-    500 Hz is `make test-long`)."""
+    """The case that flipped: forward yaw, drag and lag, here at 500 Hz for 2 s (the full
+    table at 500 Hz, 4 s each, is `make test-long`)."""
     _compare("lissajous forward-yaw", 0.002, 2.0, 0.1)
