@@ -159,7 +159,7 @@ def run_loop(out: Path, duration: float, env: dict[str, str],
     bag = out / "bag"
     phase = Phase("computed_torque + recorder")
     proc = subprocess.Popen([sys.executable, "-m", "fblin_ros.cli", "run", str(params), "--bag",
-                             str(bag), "--timeout", str(duration + 120)], env=env,
+                             str(bag), "--timeout", str(duration + 120), "--verbose"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     _supervise(phase, {"fblin run": proc}, duration + 180)
     return phase, bag
@@ -215,7 +215,7 @@ def soak(duration: float = 600.0, echo_duration: float = 45.0, out: Path | None 
     SCHED_FIFO for the loop's nodes (sim and controller; sim and echo), 0: normal."""
     out = Path(out or Path("bags") / time.strftime("soak_%Y-%m-%d_%H-%M-%S"))
     out.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", FBLIN_GC_REPORT="1")  # the nodes' [gc] lines
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", str(random.randint(100, 200)))
     warmup = warmup if warmup is not None else min(60.0, duration / 3)

@@ -30,7 +30,7 @@ import yaml
 
 from fblin_ros import paths
 from fblin_ros.ros.executables import NODES
-from fblin_ros.ros.runner import GC_MARK
+from fblin_ros.ros.runner import GC_MARK, GC_REPORT_ENV
 
 
 #: the Fast DDS participant profile the nodes get (faster discovery of a late participant)
@@ -276,6 +276,8 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
     env = discovery_environment(env)
     from fblin_ros.ros.sim_node import PROGRESS_ENV
 
+    if verbose:
+        env[GC_REPORT_ENV] = "1"  # the nodes' [gc] lines, echoed
     total = run_duration(doc, names)
     bar = None
     if progress is not None and total > 0:

@@ -139,8 +139,9 @@ def _warm(modules: Sequence[str]) -> threading.Thread | None:
     return thread
 
 
-#: the line the runner prints at the end of the loop with its garbage collections
-GC_MARK = "[gc]"
+#: the line the runner prints at the end of the loop with its garbage collections, when the
+#: environment sets GC_REPORT_ENV (``fblin run --verbose``, ``make soak``)
+GC_MARK, GC_REPORT_ENV = "[gc]", "FBLIN_GC_REPORT"
 
 
 def params_file_fault(message: str) -> str | None:
@@ -219,8 +220,9 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
             ex.spin_once(timeout_sec=0.1)
         counts = [g["collections"] - c for g, c in zip(gc.get_stats(), gc_start)]
         # one line a supervisor can read (make soak counts the loop's full collections)
-        print(f"{GC_MARK} {node.get_name()}: collections in the loop, generation 0/1/2: "
-              f"{counts[0]}/{counts[1]}/{counts[2]}", file=sys.stderr, flush=True)
+        if os.environ.get(GC_REPORT_ENV):
+            print(f"{GC_MARK} {node.get_name()}: collections in the loop, generation 0/1/2: "
+                  f"{counts[0]}/{counts[1]}/{counts[2]}", file=sys.stderr, flush=True)
         if getattr(node, "failed", False):
             code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
