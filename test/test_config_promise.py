@@ -70,3 +70,18 @@ def test_a_joint_that_does_not_settle_is_named_with_the_gain_that_would():
     sp, ct = (doc[k]["ros__parameters"] for k in ("manipulator_sim", "computed_torque"))
     run = _offline_run(sp, ct)
     assert run.ok and _unsettled(run, 7).size == 0
+
+
+@pytest.mark.parametrize("name, sentence", [
+    ("README.md", "is not a URDF: it is not XML"),
+    ("config/fastdds_discovery.xml", "is not a URDF: its root element is"),
+])
+def test_a_file_that_is_not_a_urdf_gets_one_sentence_without_the_parsers_chatter(name,
+                                                                                 sentence):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / name
+    proc = fblin("config", path, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and sentence in proc.stderr, proc.stderr
+    assert "XML_ERROR" not in proc.stderr and "urdf_parser" not in proc.stderr

@@ -9,6 +9,11 @@ stopped with SIGINT (the recorder last, so it keeps the final messages); Ctrl-C 
 of them and leaves a complete bag. Discovery is limited to localhost unless the environment says
 otherwise. The time from the start of ``fblin run`` to the first controlled step (the sim's first
 step under a controller's command) is printed.
+
+Before anything starts, every section is validated with the ``-p NODE.PARAM:=VALUE`` overrides
+applied (:mod:`fblin_ros.params.validate`): a fault is one sentence per key, nothing starts and
+no bag directory is made. The nodes read the file as validated; a run that fails before its first
+controlled step removes its bag directory. A run ends with the summary ``fblin demo`` prints.
 """
 from __future__ import annotations
 
@@ -330,9 +335,9 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
             if not reported and sims and all(c.first_step_wall for c in sims):
                 reported = True
                 last = max(sims, key=lambda c: c.first_step_wall)
-                print(f"[fblin] first controlled step {last.first_step_wall - wall_start:.3f} s "
-                      f"after start ({last.first_step_node:.3f} s after the sim node was up)",
-                      flush=True)
+                say = bar.write if bar is not None else (lambda t: print(t, flush=True))
+                say(f"[fblin] first controlled step {last.first_step_wall - wall_start:.3f} s "
+                    f"after start ({last.first_step_node:.3f} s after the sim node was up)")
             failed = [c for c in children if c.proc.poll() not in (None, 0)]
             if failed:
                 for c in failed:
