@@ -129,3 +129,16 @@ def test_the_bench_has_a_derive_row_per_model_beside_plain_sympy():
         assert r.value > 0 and "plain sympy" in r.note
         base = float(r.note.split("unsimplified) ")[1].split(" s")[0])
         assert 0 < base < r.value
+
+
+def test_generated_code_keeps_small_powers_grouped():
+    """``y/x**2`` printed as ``y/x*x`` (= y) was the codegen's bug: uncancelled laws have such
+    quotients (the quadrotor's yaw chain), cancelled ones had hidden it."""
+    from fblin_ros.symbolic.codegen import compile_exprs
+
+    exprs = [y / x**2, y / x**3 + z, (x**2) ** sympy.Rational(1, 3), z * x**-2, 2 ** (x**2),
+             -y / (x**4) - x**2 * y]
+    fn = compile_exprs([[x, y, z]], exprs).fn
+    pt = {x: 1.7, y: -0.6, z: 0.45}
+    want = [complex(e.xreplace(pt).evalf()).real for e in exprs]
+    assert np.allclose(fn([1.7, -0.6, 0.45]), want, rtol=1e-13)

@@ -17,15 +17,17 @@ from sympy.printing.pycode import PythonCodePrinter
 
 
 class _FloatPrinter(PythonCodePrinter):
-    """Python code with small integer powers of symbols written as products (``x*x*x``): CPython's
-    float ``**`` costs several multiplications. Other powers print as usual; repeated
-    subexpressions are symbols after ``cse``, so they get the products too."""
+    """Python code with small integer powers of symbols written as products (``(x*x*x)``):
+    CPython's float ``**`` costs several multiplications. Other powers print as usual; repeated
+    subexpressions are symbols after ``cse``, so they get the products too. The product is
+    parenthesized: the printers around it take it for a power (which binds tighter than ``*`` and
+    ``/``), so ``y/x**2`` would otherwise print as ``y/x*x``."""
 
     def _print_Pow(self, expr, rational=False):
         b, e = expr.as_base_exp()
         if b.is_Symbol and e.is_Integer and 2 <= abs(int(e)) <= 4:
             prod = "*".join([self._print(b)] * abs(int(e)))
-            return prod if e > 0 else f"1/({prod})"
+            return f"({prod})" if e > 0 else f"(1/({prod}))"
         return super()._print_Pow(expr, rational=rational)
 
     def _print_Add(self, expr, order=None):

@@ -80,7 +80,7 @@ class Shown:
             shown = (sympy.latex(sympy.Add(*keep, evaluate=False), order="none") if keep
                      else self._short(e.args[0], budget))
             rest = len(e.args) - max(len(keep), 1)
-            return shown + rf" + \cdots\ \text{{({rest} more terms)}}"
+            return shown + rf" + \cdots\ \text{{({rest} more term{'s' if rest != 1 else ''})}}"
         return rf"\langle\text{{{e.func.__name__}, {dag_size(e)} nodes}}\rangle"
 
     def note(self) -> list[str]:
