@@ -479,3 +479,31 @@ def sampled_spectral_radius(kp: float, kd: float, dt: float, rate: float = 0.0) 
     Phi = expm(A * dt)
     F = Phi[:2, :2] + Phi[:2, 2:]
     return float(np.max(np.abs(np.linalg.eigvals(F))))
+
+
+def reference_effort(model, reference, t0: float, t1: float, step: float = 0.01
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The torque the reference itself needs, ``τ_d = M(q_d) q̈_d + C(q_d, q̇_d) q̇_d + N(q_d)``
+    (+ the model's ``D q̇_d``: zero error, the law's feedforward), sampled every ``step`` [s]
+    over ``[t0, t1]``: per joint its peak ``|τ_d|`` [N·m] and the time [s] of that peak. What
+    the effort limits must hold along the reference, whatever the gains."""
+    ts = np.arange(t0, t1 + 0.5 * step, step)
+    peak = np.zeros(model.n)
+    when = np.full(model.n, t0)
+    for t in ts:
+        ref = reference.derivatives(float(t))
+        tau = np.abs(model.inverse_dynamics(ref[0], ref[1], ref[2]))
+        more = tau > peak
+        peak[more], when[more] = tau[more], t
+    return peak, when
+
+
+def saturation_ratio(controller: ComputedTorqueController, gains: ChainGains, t: float,
+                     x: np.ndarray) -> float:
+    """``max_i |u_i| / limit_i`` of the law with ``gains`` at the state ``(t, x)`` before
+    clipping (> 1: it saturates; 0 without finite limits)."""
+    ref = controller.reference.derivatives(t)
+    u, _ = computed_torque_x(controller.model, x, ref, gains, controller._wrap)
+    lim = controller.effort_limit
+    finite = np.isfinite(lim) & (lim > 0)
+    return float(np.max(np.abs(u[finite]) / lim[finite])) if finite.any() else 0.0

@@ -65,6 +65,11 @@ CONTROLLER_NODE_PARAMS = (
           "start-up the gains are refused unless the sampled loop with the hold in use holds "
           "them at this period (spectral radius < 1), and a live gain change is checked at this "
           "and the measured period; 0: the start-up check is skipped", minimum=0.0),
+    Param("timing_probe", 0.2, "at start-up, until the first state, a steady timer at "
+          "control_period for this long measures whether this machine wakes the node on time: "
+          "more than 0.5 % of its ticks late by over half a period is a WARN (the machine "
+          "cannot hold the loop at this priority: realtime_priority, or fewer processes), else "
+          "an INFO with the figures [s]; 0: off", minimum=0.0),
     Param("fill_in", 0, "realtime links: when no state has come 1.1 periods after the last "
           "one, command for the state the model predicts one period on under the command held "
           "(dead reckoning, fblin_ros.laws.fill_in), then every period, up to this many in a "

@@ -25,8 +25,9 @@ from trajectory_msgs.msg import JointTrajectory
 from fblin_ros.bag.encoders import float64_multi_array_template
 from fblin_ros.params.manipulator import (COMPUTED_TORQUE_PARAMS, command_joints,
                                           computed_torque_from_params, joint_gains_from)
-from fblin_ros.laws.computed_torque import hold_command
+from fblin_ros.laws.computed_torque import hold_command, reference_effort, saturation_ratio
 from fblin_ros.laws.controller import Evaluation
+from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.plants.manipulator import wrap_to_pi
 from fblin_ros.references.joint import ResumeBlend, continue_trajectory
 from fblin_ros.ros import conversions as conv
@@ -50,6 +51,7 @@ class ComputedTorqueNode(ControllerNode):
                          extra_params=COMPUTED_TORQUE_PARAMS, **node_kwargs)
         self.controller = computed_torque_from_params(self.params.values)
         self.model = self.controller.model
+        self._check_reference_effort()
         self.joints = command_joints(self.params.values, self.model)
         # the law runs in URDF order; commands go out in the order of `joints`
         order = self.model.joint_indices(self.joints)
@@ -69,7 +71,50 @@ class ComputedTorqueNode(ControllerNode):
                                f"{eig.tolist()}")
 
     def gains_from(self, values: dict):
-        return joint_gains_from(values, self.model.joint_names)
+        """The new gains; refused (GainError) when they would saturate the command at the
+        current state more than the gains running do, with the largest that would not."""
+        gains = joint_gains_from(values, self.model.joint_names)
+        ctl = self.controller
+        if ctl.x_last is None or ctl.t_last is None:
+            return gains
+        t, x = ctl.t_last, ctl.x_last
+        now = saturation_ratio(ctl, ctl.gains, t, x)
+        new = saturation_ratio(ctl, gains, t, x)
+        bound = max(1.0, now)
+        if new <= bound:
+            return gains
+
+        def scaled(s):
+            return ChainGains(np.column_stack([gains.kp * s * s, gains.kd * s]), gains.names)
+
+        lo, hi = 0.0, 1.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if saturation_ratio(ctl, scaled(mid), t, x) <= bound:
+                lo = mid
+            else:
+                hi = mid
+        raise GainError(f"the new gains refused: at the current state they ask {100 * new:.0f} % "
+                        f"of the effort limits (the running gains {100 * now:.0f} %), the "
+                        f"command would saturate; the largest that would not: "
+                        f"{self.largest_gains(values, gains, lo)}")
+
+    def _check_reference_effort(self) -> None:
+        """Refuse a reference whose own torque (the law's feedforward at zero error) leaves
+        the effort limits within its first 10 s (or its duration)."""
+        ctl = self.controller
+        lim = ctl.effort_limit
+        if not np.isfinite(lim).any() or ctl.law.__name__ != "computed_torque":
+            return
+        end = getattr(ctl.reference, "duration", None) or 10.0
+        peak, when = reference_effort(self.model, ctl.reference, 0.0, float(min(end, 10.0)))
+        over = np.flatnonzero(peak > lim)
+        if over.size:
+            j = int(over[np.argmax(peak[over] / lim[over])])
+            raise ValueError(f"the reference needs {peak[j]:.1f} N·m on joint "
+                             f"'{self.model.joint_names[j]}' at t = {when[j]:.2f} s, over its "
+                             f"effort limit {lim[j]:g} N·m: the loop cannot follow it there "
+                             "(slow the reference, or raise effort_limits if the robot can)")
 
     def largest_gains(self, values: dict, gains, scale: float) -> str:
         """``natural_frequency`` (or ``kp``, ``kd``) ``scale`` times faster, per joint."""

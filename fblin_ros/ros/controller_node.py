@@ -168,6 +168,15 @@ class ControllerNode(Node):
         self._after_timer = self.create_timer(0.0, self.run_after_command,
                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._after_timer.cancel()
+        #: the start-up timing probe (``timing_probe``): its tick times, then its verdict
+        #: ``(late fraction, worst lateness [s], ticks)`` once done
+        self.timing: tuple[float, float, int] | None = None
+        self._probe_ticks: list[float] = []
+        self._probe_timer = None
+        T = self.params["control_period"]
+        if self.params["timing_probe"] > 0.0 and T > 0.0:
+            self._probe_timer = self.create_timer(T, self._on_probe,
+                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def controller(self):
@@ -330,6 +339,8 @@ class ControllerNode(Node):
 
     def _on_state(self, msg) -> None:
         recv_ns = time.time_ns()
+        if self._probe_timer is not None:  # the loop begins: the probe stops here
+            self._finish_probe()
         if self._after is not None:  # the last state's, if the executor has not run it yet
             self.run_after_command()
         stamp = None
@@ -617,6 +628,39 @@ class ControllerNode(Node):
         if self._compensator is not None:
             self._compensator.record(self.controller.t_last, ev.u)
         self._arm_fill()
+
+    def _on_probe(self) -> None:
+        self._probe_ticks.append(time.monotonic())
+        T = self.params["control_period"]
+        if (len(self._probe_ticks) - 1) * T >= self.params["timing_probe"]:
+            self._finish_probe()
+
+    def _finish_probe(self) -> None:
+        """The probe's verdict: the fraction of tick intervals longer than 1.5 periods (a
+        wake-up late by over half a period: a state answered after the robot's next tick)."""
+        timer, self._probe_timer = self._probe_timer, None
+        if timer is None:
+            return
+        timer.cancel()
+        T = self.params["control_period"]
+        gaps = np.diff(self._probe_ticks)
+        if gaps.size < 10:
+            self.get_logger().info(f"timing probe: only {gaps.size} ticks at "
+                                   f"T = {T * 1e3:g} ms before the first state: no verdict")
+            return
+        late = float(np.mean(gaps > 1.5 * T))
+        worst = float(gaps.max() - T)
+        self.timing = (late, worst, int(gaps.size))
+        text = (f"timing probe: {100 * late:.2f} % of {gaps.size} ticks at T = {T * 1e3:g} ms "
+                f"late by more than T/2 (worst {worst * 1e3:.2f} ms late)")
+        if late > 0.005:
+            self.get_logger().warning(
+                f"{text}: this machine cannot hold the loop at this priority (goal ≤ 0.5 %); "
+                "set realtime_priority, or run fewer processes")
+            self.diag.report(WARN, "timing probe: the machine cannot hold the loop",
+                             {"late_fraction": late, "worst_late": worst})
+        else:
+            self.get_logger().info(f"{text}: the machine holds the loop")
 
     def _on_run_end(self, msg: Header) -> None:
         """The sim ended its run: no more commands, no stale-state ERROR (an OK diagnostic
