@@ -134,7 +134,7 @@ def test_adaptation_reduces_the_wrong_model_error_ur5_fast():
 @pytest.mark.long
 @pytest.mark.parametrize("arm", ["ur5", "panda"])
 def test_adaptive_ct_tracks_within_1e_3_after_10_s(arm):
-    """15 s: max |e| ≤ 1e-3 rad after 10 s and below its level of seconds 2-5; never worse
+    """15 s: max |e| ≤ 1e-3 rad after 10 s, each 5 s envelope below the last; never worse
     than plain CT by more than 10 % in any half second; the estimate consistent throughout."""
     nominal, true, ref, q0 = setup(arm)
     ctl = adaptive(nominal, ref, q0)
@@ -147,7 +147,9 @@ def test_adaptive_ct_tracks_within_1e_3_after_10_s(arm):
     print(f"\n{arm} adaptive", fmt(w_ad), "\nCT", fmt(w_ct))
     late = w_ad[20:].max()
     assert late <= 1e-3
-    assert late < w_ad[4:10].max()
+    # decreasing: the envelope of each 5 s below the one before (not monotone within them:
+    # the error rises where the sinusoids visit poses the estimate has not been fitted to yet)
+    assert late < w_ad[10:20].max() < w_ad[:10].max()
     assert np.all(w_ad <= 1.1 * w_ct)
     nb = ctl.regressor.n_bodies
     assert all(consistency_margin(xi, nb).min() > 0 for xi in r_ad.xi[::100])

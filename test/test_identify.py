@@ -5,6 +5,8 @@ identified base parameters against the true plant's (UR5 and Panda of example-ro
 identified URDF, and every refusal writing nothing."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -13,9 +15,8 @@ from conftest import needs_erd
 from fblin_ros.bag import encoders
 from fblin_ros.bag.writer import BagWriter
 from fblin_ros.cli import main as fblin
-from fblin_ros.identify.bag import samples_from_bag
-from fblin_ros.identify.core import (IdentificationError, Samples, base_of, identify,
-                                     samples_of)
+from fblin_ros.identify.core import (IdentificationError, Samples, base_of, base_parameters,
+                                     identify, samples_of)
 from fblin_ros.identify.urdf import identified_urdf
 from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
 from fblin_ros.paths import example_arm
@@ -61,14 +62,19 @@ def run_loop(plant_model, controller_model, reference, t_final, *, hold="zoh", w
     return run
 
 
-@pytest.fixture(scope="module", params=["ur5", pytest.param("panda", marks=pytest.mark.long)])
-def recorded(request):
-    """A 20 s excitation run at 1 kHz of the wrong-model CT loop on the true plant."""
-    arm = request.param
+@functools.lru_cache(maxsize=None)
+def excitation_run(arm: str):
+    """A 20 s excitation run at 1 kHz of the wrong-model CT loop on the true plant (once per
+    arm for the whole module)."""
     nominal = ManipulatorModel.from_urdf(example_arm(arm))
     true = true_model(arm)
-    run = run_loop(true, nominal, excitation_for(nominal), 20.0)
-    return arm, nominal, true, run
+    return nominal, true, run_loop(true, nominal, excitation_for(nominal), 20.0)
+
+
+@pytest.fixture(scope="module", params=["ur5", pytest.param("panda", marks=pytest.mark.long)])
+def recorded(request):
+    arm = request.param
+    return (arm, *excitation_run(arm))
 
 
 # -- the regressor ---------------------------------------------------------------------------
@@ -227,8 +233,7 @@ def write_bag(path, t, names, q, effort=None):
 
 @pytest.fixture(scope="module")
 def ur5_run():
-    nominal = ManipulatorModel.from_urdf(example_arm("ur5"))
-    run = run_loop(true_model("ur5"), nominal, excitation_for(nominal), 20.0)
+    nominal, _, run = excitation_run("ur5")
     return nominal, run
 
 
@@ -261,9 +266,9 @@ def test_fblin_identify_on_a_bag_writes_the_urdf_and_report(ur5_run, tmp_path, c
     assert out.is_file() and out.with_suffix(".txt").is_file()
     model = ManipulatorModel.from_urdf(out)
     reg = TorqueRegressor(model)
-    result = identify(nominal, samples_from_bag(bag, nominal.joint_names))
-    truth = base_of(result.regressor, result.base, true_model("ur5"))
-    err = np.abs(result.base.K_full @ reg.parameters(model) - truth)
+    base = base_parameters(TorqueRegressor(nominal))
+    truth = base_of(reg, base, true_model("ur5"))
+    err = np.abs(base.K_full @ reg.parameters(model) - truth)
     assert np.max(err / np.maximum(np.abs(truth), 1e-3 * np.abs(truth).max())) <= 0.01
 
 

@@ -13,7 +13,7 @@ import yaml
 
 from conftest import CONFIG
 from fblin_ros.identify.bag import samples_from_bag
-from fblin_ros.identify.core import base_of, identify
+from fblin_ros.identify.core import base_of, identify, prepare
 from fblin_ros.params.manipulator import manipulator_plant_from_params
 from fblin_ros.plants.inertial import TorqueRegressor
 from fblin_ros.plants.manipulator import ManipulatorModel
@@ -45,7 +45,16 @@ def test_identification_run_recorded_over_dds(tmp_path, ros_env):
     err = result.relative_errors(truth)
     print(f"\nDDS bag: {result.rows} rows, max base-parameter error {err.max():.3g}")
     assert err.max() <= 0.01, result.base.names[int(err.argmax())]
+    # the written URDF (consistent): its torques along the recorded motion are the true arm's
+    # to 0.1 % of each joint's torque RMS (its base parameters move off β̂ where the data
+    # hardly see them: the viscous terms, 0 in truth, come out at ~2e-4 N·m·s/rad)
     written = ManipulatorModel.from_urdf(out)
-    beta_written = result.base.K_full @ TorqueRegressor(written).parameters(written)
-    assert np.all(np.abs(beta_written - truth) <=
-                  0.01 * np.maximum(np.abs(truth), 1e-3 * np.abs(truth).max()))
+    assert np.all(result.regressor.consistency_margin(
+        TorqueRegressor(written).parameters(written)) > 0)
+    t, q, v, a, _ = prepare(samples_from_bag(bag, nominal.joint_names), nominal, cutoff=10.0)
+    tau_true = np.array([true.inverse_dynamics(q[k], v[k], a[k]) for k in range(t.size)])
+    tau_written = np.array([written.inverse_dynamics(q[k], v[k], a[k]) for k in range(t.size)])
+    rms = np.sqrt(np.mean((tau_written - tau_true) ** 2, axis=0))
+    print("written URDF: torque error RMS / torque RMS",
+          np.round(rms / np.sqrt(np.mean(tau_true ** 2, axis=0)), 6).tolist())
+    assert np.all(rms <= 1e-3 * np.sqrt(np.mean(tau_true ** 2, axis=0)))
