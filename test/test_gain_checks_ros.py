@@ -62,6 +62,8 @@ def test_a_live_gain_the_sampled_loop_cannot_hold_is_refused_over_dds_and_a_fine
     largest = float(res.reason.split("natural_frequency [")[1].split(",")[0].split("]")[0])
     assert 500.0 < largest < 3000.0
     np.testing.assert_allclose(node.controller.gains.kp, 400.0)  # unchanged
+    # 20 rad/s at the measured 1 ms: no ERROR from the running check
+    assert not any("measured period" in text for _, text in diagnostics(harness))
     assert set_array("natural_frequency", [1.05 * largest]).successful is False
     assert set_array("natural_frequency", [0.98 * largest]).successful
 
@@ -173,3 +175,15 @@ def test_the_timing_probe_verdict_is_the_late_fraction_against_half_a_percent(
     late, worst, ticks = node.timing
     assert ticks == 400 and worst == pytest.approx(0.6e-3 if late_ticks else 0.0, abs=1e-9)
     assert verdict in capfd.readouterr().err
+
+
+def test_gains_the_loop_cannot_hold_at_the_measured_period_are_an_error(harness):
+    """Checked at start-up at control_period (1 ms: 1200 rad/s holds), the gains are checked
+    again at the period the states come at: every 2 ms they do not hold — an ERROR."""
+    node = make_controller(harness, natural_frequency=[1200.0], hold="predictive")
+    pub = joint_loop(harness, node)
+    feed(harness, pub, 20, q=(0.2, 0.1), period=2e-3)
+    assert node.controller.hold_period == pytest.approx(2e-3)
+    assert harness.spin_until(lambda: any(
+        lvl == b"\x02" and "cannot hold the gains at the measured period" in text
+        for lvl, text in diagnostics(harness)))

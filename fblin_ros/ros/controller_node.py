@@ -289,6 +289,24 @@ class ControllerNode(Node):
                             f"{self.largest_gains(values, gains, check.scale)}")
         self._loop_check = check
 
+    def _check_measured_period(self) -> None:
+        """Once running: the gains against the measured period, again whenever it moves by
+        more than 10 % from the one last checked — an ERROR on /diagnostics (and a log) when
+        the sampled loop cannot hold them there (the robot runs slower than control_period)."""
+        T = self.controller.hold_period
+        last = self.__dict__.get("_period_checked")
+        if T is None or (last is not None and abs(T - last) <= 0.1 * last):
+            return
+        self._period_checked = T
+        try:
+            self.check_loop(self.controller, getattr(self.controller, "gains", None), None,
+                            self.params.values, [T], "the running gains")
+        except GainError as exc:
+            self.get_logger().error(f"at the measured period: {exc}")
+            self.diag.report(ERROR, "the sampled loop cannot hold the gains at the measured "
+                             "period", {"measured_period": T})
+            self._flags = ()  # the next report goes out at once
+
     def _check_start_up(self, controller) -> None:
         self.check_loop(controller, getattr(controller, "gains", None), None, self.params.values,
                         [self.params["control_period"]], "the gains")
@@ -485,6 +503,7 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 f"a gap of more than max_gap = {self.controller.max_gap:g} s between states: "
                 "the plain law is held (zoh) for this state", throttle_duration_sec=1.0)
+        self._check_measured_period()
         changed = self._flags_changed(ev)  # a flag raised or cleared is reported at once
         if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
