@@ -8,7 +8,6 @@ is recovered from the bag; the same loop run offline in sim.py matches it step f
 from __future__ import annotations
 
 import copy
-import math
 
 import numpy as np
 import pytest
@@ -113,13 +112,12 @@ CIRCLE = {"unicycle_controller.reference.type": "circle",
 @pytest.mark.long
 @pytest.mark.parametrize("reference", ["figure_eight", "circle"])
 def test_shipped_base_tau_known_over_dds(procs, ros_env, tmp_path, reference):
-    """config/diff_drive_base.yaml without pose noise, τ = 0.1 s known, one period of the
-    figure-eight (21 s; the circle's is 12.6 s): late RMS ≤ 1e-4 m."""
+    """config/diff_drive_base.yaml without pose noise, τ = 0.1 s known, 21 s (a period of the
+    figure-eight): late RMS ≤ 1e-4 m."""
     pytest.importorskip("rosbags")
     extra = CIRCLE if reference == "circle" else {}
     cfg = shipped(**{"unicycle_sim.odom_noise.position": 0.0}, **extra)
-    msgs, rms, _ = run_over_dds(procs, ros_env, tmp_path, cfg,
-                                4.0 * math.pi if extra else 21.0)
+    msgs, rms, _ = run_over_dds(procs, ros_env, tmp_path, cfg, 21.0)
     print(f"DDS lockstep, lagged base, {reference}, τ known: late RMS {rms:.3g} m")
     assert rms <= 1e-4
     xi = msgs["/unicycle_controller/xi"]
@@ -155,7 +153,7 @@ def test_shipped_base_tau_misset_limits_noise_over_dds(procs, ros_env, tmp_path)
 def test_shipped_base_tau_misset_a_full_period_over_dds(procs, ros_env, tmp_path, reference):
     pytest.importorskip("rosbags")
     extra = CIRCLE if reference == "circle" else {}
-    check_misset(procs, ros_env, tmp_path, misset(**extra), 4.0 * math.pi if extra else 21.0,
+    check_misset(procs, ros_env, tmp_path, misset(**extra), 21.0,
                  reference)
 
 
