@@ -20,7 +20,7 @@ defined by the thrust direction).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from fblin_ros.laws.thrust_vectored import FeasibilityReport, FlatnessError, sca
 from fblin_ros.plants.planar_uav import PlanarUAVParams
 
 __all__ = ["BRANCHES", "FeasibilityReport", "FlatState", "FlatnessError", "flat_state",
-           "reference_feasibility"]
+           "planar_uav_dfl_drag_terms", "reference_feasibility"]
 
 BRANCHES = ("upright", "positive")
 
@@ -93,6 +93,10 @@ def flat_state(derivatives: np.ndarray, params: PlanarUAVParams, *, branch: str 
         raise ValueError("reference derivatives must be finite")
     if branch not in BRANCHES:
         raise ValueError(f"branch must be one of {BRANCHES}, got {branch!r}")
+    if any(getattr(params, "drag", ())):
+        if branch != "upright":
+            raise ValueError("the flat map with rotor drag has the upright branch only")
+        return _flat_state_drag(d, params, thrust_eps)
     m, J, g = params.m, params.J, params.g
     ay, az = d[2, 0], d[2, 1] + g
     norm = math.hypot(ay, az)
@@ -118,6 +122,72 @@ def flat_state(derivatives: np.ndarray, params: PlanarUAVParams, *, branch: str 
     roll_acc = -(s1 + 2.0 * u1_dot * rate) / u1
     u1_ddot = s2 + u1 * rate * rate
     x = np.array([d[0, 0], d[0, 1], roll, d[1, 0], d[1, 1], rate])
+    return FlatState(x=x, u=np.array([u1, J * roll_acc]), xi=np.array([u1, u1_dot]),
+                     xi_dot=np.array([u1_dot, u1_ddot]), roll_acceleration=float(roll_acc))
+
+
+def planar_uav_dfl_drag_terms(x, xi1: float, xi2: float, m: float, g: float, drag):
+    """The body-frame chain with rotor drag ``f_b = (0, ξ1) − D Rᵀ ẏ`` (the quadrotor's
+    (Q51d)/(Q53d) in the plane; ``S = [[0, −1], [1, 0]]``, ``Ṙ = R S ẋ3``):
+
+        ÿ = R f_b/m − (0, g),   m Rᵀ y⁽³⁾ = ẋ3 M + ξ2 e2 − D Rᵀ ÿ,   M = S f_b + D S v_b
+        m Rᵀ y⁽⁴⁾ = ẍ3 M + ü1 e2 + K,
+        K = −ẋ3² f_b + 2 ẋ3 S ḟ_b + D (ẋ3 S v̇_b + ẋ3 S Rᵀ ÿ − Rᵀ y⁽³⁾)
+
+    Returns ``(ÿ, y⁽³⁾, M, K, s, c)`` (world ``ÿ``, ``y⁽³⁾`` as pairs)."""
+    s, c = math.sin(x[2]), math.cos(x[2])
+    w = x[5]
+    dy, dz = drag
+    vb1, vb2 = c * x[3] + s * x[4], -s * x[3] + c * x[4]                  # v_b = Rᵀ ẏ
+    fb1, fb2 = -dy * vb1, xi1 - dz * vb2
+    ay, az = (c * fb1 - s * fb2) / m, (s * fb1 + c * fb2) / m - g
+    ra1, ra2 = c * ay + s * az, -s * ay + c * az                         # Rᵀ ÿ
+    vd1, vd2 = w * vb2 + ra1, -w * vb1 + ra2                             # v̇_b
+    fd1, fd2 = -dy * vd1, xi2 - dz * vd2                                 # ḟ_b
+    jb1, jb2 = -w * fb2 + fd1, w * fb1 + fd2                             # m Rᵀ y⁽³⁾
+    jy, jz = (c * jb1 - s * jb2) / m, (s * jb1 + c * jb2) / m
+    M = (-fb2 - dy * vb2, fb1 + dz * vb1)
+    rj1, rj2 = jb1 / m, jb2 / m                                          # Rᵀ y⁽³⁾
+    K = (-w * w * fb1 - 2.0 * w * fd2 + dy * (-w * vd2 - w * ra2 - rj1),
+         -w * w * fb2 + 2.0 * w * fd1 + dz * (w * vd1 + w * ra1 - rj2))
+    return (ay, az), (jy, jz), M, K, s, c
+
+
+def _flat_state_drag(d: np.ndarray, params: PlanarUAVParams, thrust_eps: float,
+                     iterations: int = 50) -> FlatState:
+    """The upright flat map with rotor drag ``D = diag(params.drag)`` (body ``y``, ``z``):
+    ``u1 b3 = m (ÿ + g e2) + R D Rᵀ ẏ`` solved for the roll by fixed-point iteration from the
+    drag-free roll, then ``m Rᵀ y⁽³⁾ = ẋ3 M + u̇1 e2 − D Rᵀ ÿ`` for ``(ẋ3, u̇1)`` and the law at
+    zero error for ``(ẍ3, ü1)`` (:func:`planar_uav_dfl_drag_terms`)."""
+    m, J, g = params.m, params.J, params.g
+    dy, dz = params.drag
+    vy, vz = d[1, 0], d[1, 1]
+    roll = flat_state(d, replace(params, drag=(0.0, 0.0)), thrust_eps=thrust_eps).x[2]
+    for _ in range(iterations):
+        s, c = math.sin(roll), math.cos(roll)
+        fy, fz = dy * (c * vy + s * vz), dz * (-s * vy + c * vz)
+        ty = m * d[2, 0] + (c * fy - s * fz)
+        tz = m * (d[2, 1] + g) + (s * fy + c * fz)
+        if not tz > thrust_eps:
+            raise FlatnessError(f"the reference with rotor drag needs a thrust ({ty:.6g}, "
+                                f"{tz:.6g}) N that is zero or not upward")
+        new = math.atan2(-ty, tz)
+        done = abs(new - roll) < 1e-15
+        roll = new
+        if done:
+            break
+    u1 = math.hypot(ty, tz)
+    x = np.array([d[0, 0], d[0, 1], roll, vy, vz, 0.0])
+    (ay, az), _, M, _, s, c = planar_uav_dfl_drag_terms(x, u1, 0.0, m, g, params.drag)
+    ra1, ra2 = c * d[2, 0] + s * d[2, 1], -s * d[2, 0] + c * d[2, 1]
+    rj1, rj2 = m * (c * d[3, 0] + s * d[3, 1]), m * (-s * d[3, 0] + c * d[3, 1])
+    rate = (rj1 + dy * ra1) / M[0]
+    u1_dot = rj2 + dz * ra2 - rate * M[1]
+    x[5] = rate
+    _, _, M, K, s, c = planar_uav_dfl_drag_terms(x, u1, u1_dot, m, g, params.drag)
+    s1, s2 = m * (c * d[4, 0] + s * d[4, 1]), m * (-s * d[4, 0] + c * d[4, 1])
+    roll_acc = (s1 - K[0]) / M[0]
+    u1_ddot = s2 - K[1] - roll_acc * M[1]
     return FlatState(x=x, u=np.array([u1, J * roll_acc]), xi=np.array([u1, u1_dot]),
                      xi_dot=np.array([u1_dot, u1_ddot]), roll_acceleration=float(roll_acc))
 

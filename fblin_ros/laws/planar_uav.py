@@ -28,11 +28,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from fblin_ros.laws.controller import Evaluation
-from fblin_ros.laws.flatness import FeasibilityReport, flat_state, reference_feasibility
+from fblin_ros.laws.flatness import (FeasibilityReport, flat_state, planar_uav_dfl_drag_terms,
+                                     reference_feasibility)
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.laws.thrust_extension import SAFE_MODES, ThrustVectoredController
 from fblin_ros.laws.thrust_vectored import InfeasibleReference
@@ -83,7 +85,8 @@ def planar_uav_gains(k: Sequence[float] | Sequence[Sequence[float]] | None = Non
     return ChainGains(arr, OUTPUT_NAMES)
 
 
-def planar_uav_dfl_scalar(x, xi, yd, k, m: float, J: float, g: float, thrust_min: float):
+def planar_uav_dfl_scalar(x, xi, yd, k, m: float, J: float, g: float, thrust_min: float,
+                          drag=None):
     """The law (56)–(57) on plain floats: the control-cycle hot path.
 
     Parameters
@@ -107,7 +110,9 @@ def planar_uav_dfl_scalar(x, xi, yd, k, m: float, J: float, g: float, thrust_min
         ``(u1, u2, ξ̇1, ξ̇2, z, guard)`` with ``z`` the 8-tuple ``(e_y, e_z, ė_y, ė_z, ë_y, ë_z,
         e⃛_y, e⃛_z)`` and ``guard`` True when ``ξ1 ≤ thrust_min``.
     """
-    x1, x2, x3, x4, x5, x6 = x
+    if drag is not None:
+        return _planar_uav_dfl_drag(x, xi, yd, k, m, J, g, thrust_min, drag)
+    x1, x2, x3, x4, x5, x6 = x[:6]
     xi1, xi2 = xi
     s = math.sin(x3)
     c = math.cos(x3)
@@ -142,6 +147,29 @@ def planar_uav_dfl_scalar(x, xi, yd, k, m: float, J: float, g: float, thrust_min
         xi1_dot = xi2
         xi2_dot = r2
     return xi1, u2, xi1_dot, xi2_dot, (e0y, e0z, e1y, e1z, e2y, e2z, e3y, e3z), guard
+
+
+def _planar_uav_dfl_drag(x, xi, yd, k, m, J, g, thrust_min, drag):
+    """(56)–(57) with rotor drag: ``ẍ3 = (c1 − K1)/M1``, ``ü1 = c2 − K2 − ẍ3 M2`` with
+    ``c = m Rᵀ v`` (:func:`planar_uav_dfl_drag_terms`); the guard as without drag (``ξ1`` in
+    ``M`` never below ``thrust_min``)."""
+    xi1, xi2 = xi
+    guard = xi1 <= thrust_min
+    (ay, az), (jy, jz), M, K, s, c = planar_uav_dfl_drag_terms(
+        x, thrust_min if guard else xi1, xi2, m, g, drag)
+    e = (x[0] - yd[0], x[1] - yd[1], x[3] - yd[2], x[4] - yd[3], ay - yd[4], az - yd[5],
+         jy - yd[6], jz - yd[7])
+    vy = yd[8] - (k[0] * e[0] + k[1] * e[2] + k[2] * e[4] + k[3] * e[6])
+    vz = yd[9] - (k[4] * e[1] + k[5] * e[3] + k[6] * e[5] + k[7] * e[7])
+    c1, c2 = m * (c * vy + s * vz), m * (-s * vy + c * vz)
+    roll_acc = (c1 - K[0]) / M[0]
+    r2 = c2 - K[1] - roll_acc * M[1]
+    if guard:
+        xi1_dot = xi2 if xi2 > 0.0 else 0.0
+        xi2_dot = r2 if (xi2 > 0.0 or r2 > 0.0) else 0.0
+    else:
+        xi1_dot, xi2_dot = xi2, r2
+    return xi1, J * roll_acc, xi1_dot, xi2_dot, e, guard
 
 
 def planar_uav_dfl(x: np.ndarray, xi: np.ndarray, yd: np.ndarray, gains: ChainGains,
@@ -207,8 +235,9 @@ class PlanarUAVController(ThrustVectoredController):
     reference_needs = "the planar UAV needs a 2-D reference (y, z)"
 
     def prediction_model(self) -> PlanarUAV:
-        """(48)–(49) with the controller's ``m``, ``J``, ``g`` and actuator limits."""
-        return PlanarUAV(self.params, limits=True)
+        """(48)–(49) with the controller's ``m``, ``J``, ``g``, drag and actuator limits,
+        commanded directly (a motor lag is led by the command, :meth:`update`)."""
+        return PlanarUAV(replace(self.params, motor_time_constant=0.0), limits=True)
 
     def set_gains(self, gains: ChainGains) -> None:
         """Use new ``K0..K3`` (shape (2, 4), already Hurwitz-checked by :class:`ChainGains`)."""
@@ -235,7 +264,7 @@ class PlanarUAVController(ThrustVectoredController):
         p = self.params
         u1, u2, d1, d2, z, guard = planar_uav_dfl_scalar(
             x.tolist(), xi.tolist(), ref[:5].ravel().tolist(), self._k, p.m, p.J, p.g,
-            self.thrust_min)
+            self.thrust_min, p.drag if any(p.drag) else None)
         return Evaluation(
             u=np.array((u1, u2)), xi_dot=np.array((d1, d2)), error=np.array(z), reference=ref,
             status={"thrust_guard": guard, "thrust_saturated": not (0.0 <= u1 <= p.u1_max),

@@ -560,56 +560,6 @@ class QuadrotorController(ThrustVectoredController):
             return xi
         return np.concatenate([super().constrain_compensator(xi[:2]), xi[2:]])
 
-    # -- the motor lag (QL) ------------------------------------------------------------------
-    def reset(self, t0: float, x0: np.ndarray) -> None:
-        super().reset(t0, x0)
-        #: (QL) the actuators' own state, the model's ``u_act`` [N, N·m] (None: no lag modelled)
-        self.actuator: np.ndarray | None = None
-        self._command: np.ndarray | None = None
-        if self.params.motor_time_constant > 0.0:
-            try:
-                self.actuator = self.feedforward(t0).u.copy()
-            except ValueError:
-                self.actuator = self.safe_command("hover")
-
-    def update(self, t: float, x: np.ndarray) -> Evaluation:
-        """:meth:`Controller.update`, then (motor lag modelled) the lead (QL) on its command."""
-        t_prev = self.t_last
-        ev = super().update(t, x)
-        if self.params.motor_time_constant <= 0.0:
-            return ev
-        return self._lead(ev, None if t_prev is None else t - t_prev)
-
-    def _lead(self, ev: Evaluation, dt: float | None) -> Evaluation:
-        """(QL) The command that makes a first-order actuator ``T u̇_act = u_cmd − u_act`` deliver
-        the held command on average over the next period ``h``.
-
-        Held at ``c`` for ``h`` from ``u_act = a``, the actuator gives
-        ``u_act(s) = c + (a − c) e^{−s/T}``, whose mean over ``[0, h]`` is ``c + (a − c) φ``
-        with ``φ = (T/h)(1 − e^{−h/T})``; equal to the held ``u`` for
-        ``c = (u − φ a)/(1 − φ)`` (``→ u + T u̇`` as ``h → 0``: the classical lead). ``a``
-        is the model's actuator state, advanced exactly from the last command over the measured
-        interval; ``c`` is clipped to the actuator limits, and the model advances with the
-        clipped value, so it stays what the motors got. The period is the hold's estimate (the
-        last interval before it has one); the first state holds the law's command.
-        """
-        T = self.params.motor_time_constant
-        a = self.actuator
-        if self._command is not None and dt is not None and dt > 0.0:
-            a = self._command + (a - self._command) * math.exp(-dt / T)
-        h = self.hold_period or dt
-        if h is None or not h > 0.0:
-            c = np.array(ev.u, dtype=float)
-        else:
-            phi = (T / h) * -math.expm1(-h / T)
-            c = (np.asarray(ev.u, dtype=float) - phi * a) / (1.0 - phi)
-        p = self.params
-        c[0] = min(max(c[0], 0.0), p.u1_max)
-        c[1:] = np.clip(c[1:], -np.asarray(p.torque_max), np.asarray(p.torque_max))
-        self.actuator, self._command = a, c
-        return Evaluation(c, ev.xi_dot, ev.error, ev.reference,
-                          {**ev.status, "lag_lead": h is not None})
-
     @property
     def augmented_closed_loop_matrix(self) -> np.ndarray:
         """``A`` with the observer's errors (:func:`augmented_closed_loop_matrix`); without an

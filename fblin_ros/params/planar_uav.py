@@ -13,6 +13,7 @@ default) without ROS. The vehicle's defaults are :class:`PlanarUAVParams`'s, the
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -63,7 +64,26 @@ def vehicle_from(values: Mapping[str, Any]) -> PlanarUAVParams:
     """PlanarUAVParams from parameter values (``PlanarUAVParamError``, a ValueError, if
     unphysical)."""
     return PlanarUAVParams(m=values["mass"], J=values["inertia"], g=values["gravity"],
-                           u1_max=values["thrust_max"], u2_max=values["torque_max"])
+                           u1_max=values["thrust_max"], u2_max=values["torque_max"],
+                           drag=values.get("drag") or (0.0, 0.0),
+                           motor_time_constant=values.get("motor_time_constant", 0.0))
+
+
+def _one_or_two(v) -> None:
+    if len(v) not in (1, 2):
+        raise ValueError(f"needs 1 or 2 values (body y, z), got {len(v)}")
+
+
+def _effects(whose: str) -> tuple[Param, ...]:
+    """``drag`` and ``motor_time_constant``: the plant's (sim) or the law's model of them."""
+    return (
+        Param("drag", [0.0, 0.0], f"{whose} linear rotor drag D = diag(drag) along body y, z "
+              "[N·s/m]; zeros: none", kind="double_array", minimum=0.0,
+              check=_one_or_two),
+        Param("motor_time_constant", 0.0, f"{whose} first-order lag of thrust and torque [s]"
+              + ("; the command leads it (QL)" if whose == "the law's" else "") + "; 0: none",
+              minimum=0.0),
+    )
 
 
 def planar_uav_reference_from(values: Mapping[str, Any]):
@@ -95,7 +115,7 @@ PLANAR_UAV_GAIN_PARAMS = gain_params(
 PLANAR_UAV_CONTROLLER_PARAMS = controller_params(
     VEHICLE_PARAMS, PLANAR_UAV_GAIN_PARAMS, PLANAR_UAV_REFERENCE_PARAMS,
     (Param("thrust_min", 0.0, "singularity guard ξ1 ≥ thrust_min [N]; 0 means 0.05 m g",
-           minimum=0.0),))
+           minimum=0.0), *_effects("the law's")))
 
 
 def planar_uav_gains_from(values: Mapping[str, Any]):
@@ -122,7 +142,7 @@ def planar_uav_from_params(values: Mapping[str, Any] | None = None) -> PlanarUAV
 # -- planar_uav_sim -------------------------------------------------------------------------------
 PLANAR_UAV_SIM_PARAMS = sim_params(
     VEHICLE_PARAMS, PLANAR_UAV_REFERENCE_PARAMS, torque_limit="|u2| ≤ torque_max",
-    torque_zero="u2 = 0",
+    torque_zero="u2 = 0", effects=_effects("the vehicle's"),
     initial_state=Param("initial_state", [0.0, 1.5, 0.0, 0.0, 0.0, 0.0], "x(0) = (y, z, roll, "
                         "ẏ, ż, roll_rate) [m, m, rad, m/s, m/s, rad/s]", kind="double_array"),
     initial_offset=Param("initial_offset", [0.0] * 6, "added to the flat start state",
@@ -147,9 +167,14 @@ def planar_uav_initial_state(values: Mapping[str, Any] | None = None) -> np.ndar
             raise ValueError(f"parameter 'initial_offset' needs 6 values {STATE_NAMES}, got "
                              f"{offset.size}")
         t0 = getattr(ref, "t_start", 0.0)
-        return flat_state(ref.derivatives(t0), vehicle_from(v)).x + offset
-    x0 = np.asarray(v["initial_state"], dtype=float)
-    if x0.shape != (6,):
-        raise ValueError(f"parameter 'initial_state' needs 6 values {STATE_NAMES}, got "
-                         f"{x0.size}")
+        fs = flat_state(ref.derivatives(t0), replace(vehicle_from(v), motor_time_constant=0.0))
+        x0, u0 = fs.x + offset, fs.u
+    else:
+        x0 = np.asarray(v["initial_state"], dtype=float)
+        if x0.shape != (6,):
+            raise ValueError(f"parameter 'initial_state' needs 6 values {STATE_NAMES}, got "
+                             f"{x0.size}")
+        u0 = np.array([vehicle_from(v).hover_thrust, 0.0])
+    if v["motor_time_constant"] > 0:      # the actual input starts at the flat (or hover) one
+        x0 = np.concatenate([x0, u0])
     return x0

@@ -66,11 +66,25 @@ class PlanarUAVParams(ThrustVectoredParams):
     g: float = 9.81
     u1_max: float = 2.5 * 9.81
     u2_max: float = 2.0
+    motor_time_constant: float = 0.0
+    drag: tuple = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         check_scalars(self, PlanarUAVParamError, "planar UAV",
                       (("m", "kg"), ("J", "kg·m²"), ("u1_max", "N"), ("u2_max", "N·m")))
         check_hover(self, PlanarUAVParamError)
+        vals = np.asarray(self.drag, dtype=float).ravel()
+        if vals.size == 1:
+            vals = np.repeat(vals, 2)
+        if not (vals.size == 2 and np.all(np.isfinite(vals)) and np.all(vals >= 0)):
+            raise PlanarUAVParamError(f"drag needs 2 finite values >= 0 N·s/m (body y, body z), "
+                                      f"got {np.asarray(self.drag).tolist()}")
+        object.__setattr__(self, "drag", tuple(float(v) for v in vals))
+        T = self.motor_time_constant
+        if not (isinstance(T, (int, float)) and math.isfinite(T) and T >= 0):
+            raise PlanarUAVParamError(f"motor_time_constant must be a finite number >= 0 s, got "
+                                      f"{T!r}")
+        object.__setattr__(self, "motor_time_constant", float(T))
 
     @property
     def torque_max(self) -> tuple[float]:
@@ -98,16 +112,34 @@ class PlanarUAV:
         p = self.params
         self._inv_m = 1.0 / p.m
         self._inv_J = 1.0 / p.J
+        self.lag = p.motor_time_constant > 0.0
+        if self.lag:       # the actual (u1, u2) after the state (an instance's n_x)
+            self.n_x = 8
+            self.state_names = STATE_NAMES + ("u1_act", "u2_act")
+        self._drag = p.drag if any(p.drag) else None
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``ẋ`` of (48)–(49), shape ``(6,)``; ``x`` as in the module docstring, ``u = (u1, u2)``."""
+        """``ẋ`` of (48)–(49), shape ``(n_x,)``; ``x`` as in the module docstring,
+        ``u = (u1, u2)`` (with a motor lag the command; the actual input is ``x[6:8]``).
+
+        Optional, off by default: linear rotor drag ``−R D Rᵀ (ẏ, ż)``, ``D = diag(drag)``
+        [N·s/m] in the body frame (the quadrotor's model restricted to the plane), and the
+        first-order lag ``T u̇_act = u − u_act`` (``motor_time_constant``)."""
         s, c = math.sin(x[ROLL]), math.cos(x[ROLL])
-        u1 = float(u[0])
+        u1, u2 = (float(x[6]), float(x[7])) if self.lag else (float(u[0]), float(u[1]))
         a = u1 * self._inv_m
-        return np.array([x[VY], x[VZ], x[ROLL_RATE],
-                         -s * a,                      # (48) first row: −sin x3 u1 / m
-                         c * a - self.params.g,       # (48) second row: cos x3 u1 / m − g
-                         float(u[1]) * self._inv_J])  # (49)
+        ay, az = -s * a, c * a - self.params.g        # (48)
+        if self._drag is not None:
+            vy, vz = float(x[VY]), float(x[VZ])
+            fy = self._drag[0] * (c * vy + s * vz)    # D Rᵀ v
+            fz = self._drag[1] * (-s * vy + c * vz)
+            ay -= (c * fy - s * fz) * self._inv_m
+            az -= (s * fy + c * fz) * self._inv_m
+        out = [x[VY], x[VZ], x[ROLL_RATE], ay, az, u2 * self._inv_J]   # (49)
+        if self.lag:
+            T = self.params.motor_time_constant
+            out += [(float(u[0]) - u1) / T, (float(u[1]) - u2) / T]
+        return np.array(out)
 
     def clip_input(self, u: np.ndarray) -> np.ndarray:
         """``u`` inside ``0 ≤ u1 ≤ u1_max``, ``|u2| ≤ u2_max`` (unchanged with ``limits=False``).
