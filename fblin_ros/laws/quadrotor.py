@@ -55,6 +55,14 @@ Guards (bounded and reported, never NaN; the loop is not linear while one is act
 A yaw reference is required: the reference has ``dim == 4`` (``x, y, z, ψ``) and derivatives up to
 the 4th (the ψ column is used to its 2nd).
 
+The real air (docs/nodes/quadrotor.md): with rotor drag in the model (``params.drag``) the law
+is (Q51d)–(Q53d) of :mod:`fblin_ros.laws.quadrotor_flatness` (:func:`quadrotor_dfl_drag`), and
+the error is again ``ż = A z``; a disturbance observer (QD, :class:`ObserverGains`) adds its
+estimate of what the model leaves out to ``p̈`` and ``p⃛``, its states in ``ξ``, its augmented
+loop proven Hurwitz by :func:`augmented_closed_loop_matrix`; a motor lag
+(``params.motor_time_constant``) is led by the command (QL,
+:meth:`~fblin_ros.laws.thrust_extension.ThrustVectoredController.update`).
+
 The hot path (:func:`quadrotor_dfl_scalar`) uses ``math``-module scalars only;
 :func:`quadrotor_dfl` is the same law in numpy as (Q51)–(Q57) read, and a test checks both agree.
 """
@@ -506,7 +514,10 @@ class QuadrotorController(ThrustVectoredController):
     hold : HoldConfig or str
         The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`); the
         prediction integrates the rigid body (Q48)–(Q50) with ``params``' ``m``, ``J``, ``g``
-        (the law's own model: no motor lag, no rotor drag) under this law.
+        (the law's own model, its rotor drag included; a motor lag is led, not predicted)
+        under this law.
+    observer : ObserverGains, optional
+        The disturbance observer (QD); ``ξ`` then carries ``v̂, d̂[, r̂]``.
 
     ``evaluate`` returns ``Evaluation.error = z`` in :data:`Z_ORDER`, so ``closed_loop_matrix`` is
     ``A`` and ``ż = A z`` while no guard or limit is active. ``status`` holds ``thrust_guard``,
@@ -540,8 +551,8 @@ class QuadrotorController(ThrustVectoredController):
         super().__init__(params, gains, reference, thrust_min=thrust_min, hold=hold)
 
     def prediction_model(self) -> Quadrotor:
-        """(Q48)–(Q50) as the law models it: the controller's ``m``, ``J``, ``g`` and actuator
-        limits, a rigid body commanded directly (no motor lag, no rotor drag)."""
+        """(Q48)–(Q50) as the law models it: the controller's ``m``, ``J``, ``g``, rotor drag and
+        actuator limits, commanded directly (a motor lag is led by the command instead)."""
         return Quadrotor(replace(self.params, motor_time_constant=0.0), limits=True)
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
