@@ -101,6 +101,7 @@ def run_over_dds(procs, ros_env, tmp_path, cfg, duration):
     err = true - np.array([ref.derivatives(tk)[0] for tk in t])
     late = t >= 0.5 * duration
     rms = float(np.sqrt(np.mean(np.sum(err[late] ** 2, axis=1))))
+    run_over_dds.bag = bag  # the last run's bag, for the identification
     return msgs, rms, offline
 
 
@@ -143,9 +144,17 @@ def check_misset(procs, ros_env, tmp_path, cfg, duration, what):
 
 def test_shipped_base_tau_misset_limits_noise_over_dds(procs, ros_env, tmp_path):
     """10 s of the shipped figure-eight (the late half from 5 s): late RMS ≤ 1e-3 m of the true
-    pose, the start saturated, the late half not."""
+    pose, the start saturated, the late half not. Then the base's τ (0.1 s, which the
+    controller had at 0.07 s) identified from the recorder's bag to 5 %."""
     pytest.importorskip("rosbags")
+    from fblin_ros.bag.base_identify import fit_base_time_constants
+
     check_misset(procs, ros_env, tmp_path, misset(), 10.0, "figure-eight 10 s")
+    fit = fit_base_time_constants(run_over_dds.bag, max_accel=1.0, max_angular_accel=3.0)
+    print(f"identified from the DDS bag: {fit.describe()}")
+    assert fit.linear.tau == pytest.approx(0.1, rel=0.05)
+    assert fit.angular.tau == pytest.approx(0.1, rel=0.05)
+    assert fit.linear.scale == pytest.approx(1.0, abs=0.01)
 
 
 @pytest.mark.long
