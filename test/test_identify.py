@@ -358,3 +358,20 @@ def test_a_fit_the_model_cannot_explain_is_warned_about(ur5_run):
     assert "warning: the fit leaves more than 10 % of the torque" in result.report()
     clean = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names))
     assert not clean.notes
+
+
+def test_a_torque_glitch_is_left_out_with_the_filters_reach(ur5_run):
+    """One recorded effort off by 60 N·m for one sample (a glitch seen in a DDS run: the
+    command of one step): left out with the filter's reach around it, named in the report,
+    and the base parameters still within 1 %."""
+    nominal, run = ur5_run
+    u = run.u.copy()
+    k = int(np.searchsorted(run.t, 9.0))
+    u[k, 1] += 60.0
+    result = identify(nominal, samples_of(run.t, run.x, u, nominal.joint_names))
+    import re
+
+    assert any(re.search(r"\d torque jump\(s\) \(at t = 8\.99\d|9\.00\d", note)
+               for note in result.notes), result.notes
+    err = result.relative_errors(base_of(result.regressor, result.base, true_model("ur5")))
+    assert err.max() <= 0.01

@@ -235,8 +235,30 @@ def prepare(samples: Samples, model: ManipulatorModel, *, cutoff: float = DEFAUL
     v = np.gradient(qf, dt, axis=0)
     acc = np.gradient(v, dt, axis=0)
     step = max(1, int(round(fs / (rate or 4.0 * cutoff))))
-    keep = slice(edge, grid.size - edge, step)
+    keep = np.zeros(grid.size, dtype=bool)
+    keep[edge:grid.size - edge:step] = True
+    jumps = torque_jumps(tau_u)
+    for k in jumps:  # the filter smears a step over its reach: those rows are left out
+        keep[max(0, k - edge):k + edge + 1] = False
+    if not keep.any():
+        raise IdentificationError(f"{jumps.size} torque jumps leave no data to fit; "
+                                  f"{RECORD_HINT}")
     return grid[keep], qf[keep], v[keep], acc[keep], tf[keep]
+
+
+#: a step between two samples larger than this many times the joint's median step is a jump
+JUMP_FACTOR = 50.0
+
+
+def torque_jumps(tau: np.ndarray) -> np.ndarray:
+    """The sample indices where some joint's torque steps by more than :data:`JUMP_FACTOR`
+    times its median step and by more than 1 % of its range: a command glitch, a contact, a
+    safe action — events the smooth model and the filter cannot follow."""
+    d = np.abs(np.diff(tau, axis=0))
+    median = np.median(d, axis=0)
+    span = np.ptp(tau, axis=0)
+    big = (d > JUMP_FACTOR * median) & (d > 0.01 * span)
+    return np.flatnonzero(big.any(axis=1)) + 1
 
 
 def identify(model: ManipulatorModel, samples: Samples, *, friction: str = "viscous",
@@ -253,6 +275,11 @@ def identify(model: ManipulatorModel, samples: Samples, *, friction: str = "visc
     base = base_parameters(reg)
     t, q, v, a, tau = prepare(samples, model, cutoff=cutoff, rate=rate)
     n, r = model.n, base.rank
+    dt = float(np.median(np.diff(samples.t)))
+    grid = np.arange(samples.t[0], samples.t[-1], dt)
+    jumps = torque_jumps(np.column_stack([
+        np.interp(grid, samples.t, np.asarray(samples.tau, float)[:, list(
+            samples.joint_names).index(j)]) for j in model.joint_names]))
     Wb = np.vstack([reg(q[k], v[k], a[k])[:, base.independent] for k in range(t.size)])
     y = tau.reshape(-1)
     scale = np.linalg.norm(Wb, axis=0)
@@ -288,6 +315,11 @@ def identify(model: ManipulatorModel, samples: Samples, *, friction: str = "visc
     pi, gap = consistent_parameters(reg, base, beta, pi_nominal, information=Ww.T @ Ww,
                                     iterations=consistency_iterations)
     notes = []
+    if jumps.size:
+        notes.append(f"note: {jumps.size} torque jump(s) (at t = "
+                     f"{', '.join(f'{grid[k]:.3f}' for k in jumps[:5])}"
+                     f"{' …' if jumps.size > 5 else ''} s) and the filter's reach around them "
+                     "are left out of the fit")
     residual_rms = np.sqrt(np.mean(residual ** 2, axis=0))
     torque_rms = np.sqrt(np.mean(tau ** 2, axis=0))
     poor = [j for j, r, s_ in zip(model.joint_names, residual_rms, torque_rms)
