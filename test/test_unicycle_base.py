@@ -215,10 +215,10 @@ def test_wheel_radius_error_is_rejected():
 
 
 @pytest.mark.xfail(strict=True, reason="a base that gives 10 % less speed than asked "
-                   "(speed_scale 0.9) leaves 4.4e-3 m on the figure-eight: the observer's "
-                   "estimate (about -0.6 m/s², as large as the reference's own acceleration) is "
-                   "right, the faster observer poles change nothing, so the residual is the "
-                   "sampled loop's, not yet understood (1.05 leaves 3.1e-4 m)")
+                   "(speed_scale 0.9) leaves 4.4e-3 m on the figure-eight with the 1 m/s, "
+                   "3 rad/s, 1 m/s², 3 rad/s² limits (7e-4 m without them, the continuous loop "
+                   "alike); faster or higher-order observer poles change nothing; not yet "
+                   "understood (1.05 leaves 3.1e-4 m)")
 def test_a_base_slower_than_asked_by_10_percent():
     plant = BaseResponse(TAU, TAU, speed_scale=0.9, **LIMITED)
     run, _, err = run_loop(FigureEight(order=3), plant, BaseResponse(TAU, TAU, **LIMITED))
