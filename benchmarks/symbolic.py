@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 
@@ -295,41 +296,71 @@ def _derive_and_report(model) -> tuple[float, object]:
     return time.perf_counter() - t0, d
 
 
-def derive_rows(repeat: int = 3, *, models=None, chains=(2, 3, 4)) -> list[Row]:
-    """One row per model file (default every shipped one) and per n-link chain: the median of
-    ``repeat`` runs of ``derive`` + ``render`` (the work of ``fblin derive MODEL``), its target,
-    and the plain-sympy baseline of the same model measured in the same run (median of as
-    many)."""
-    import statistics
-    from pathlib import Path
-
+def derive_one(spec: str) -> dict:
+    """One ``derive`` + ``render`` of ``spec`` (a model file, or ``chain:N``) in this process:
+    wall and CPU seconds, and the plain-sympy baseline of the same model."""
     from fblin_ros.symbolic import load_model
 
+    model = n_link_chain(int(spec.split(":")[1])) if spec.startswith("chain:") else load_model(spec)
+    c0 = time.process_time()
+    try:
+        wall, d = _derive_and_report(model)
+    except Exception as exc:  # a model the derivation refuses still has a row
+        return {"error": str(exc)}
+    cpu = time.process_time() - c0
+    return {"wall": wall, "cpu": cpu, "plain": plain_sympy_chain(d.model, d.gamma),
+            "gamma": list(d.gamma), "n": d.model.n}
+
+
+def _run_one(spec: str) -> dict:
+    """:func:`derive_one` in a fresh interpreter, as ``fblin derive`` runs: a derivation's
+    abandoned ``det G = 0`` solve (a daemon thread, :data:`derive.SOLVE_TIMEOUT`) ends with its
+    process instead of slowing the next model's timing."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "benchmarks.symbolic", "--derive-one", spec],
+                         capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def derive_rows(repeat: int = 3, *, models=None, chains=(2, 3, 4)) -> list[Row]:
+    """One row per model file (default every shipped one) and per n-link chain: the median wall
+    time of ``repeat`` runs of ``derive`` + ``render`` (the work of ``fblin derive MODEL`` after
+    its imports; each run in a fresh interpreter), its target, and beside it the median CPU time
+    and the plain-sympy baseline of the same model measured in the same runs."""
+    import statistics
+
     rows = []
-    paths = sorted(MODELS.glob("*.yaml")) if models is None else [Path(p) for p in models]
-    cases = [(p.stem, load_model(p)) for p in paths]
-    cases += [(f"{n}-link chain", n_link_chain(n)) for n in chains]
-    for name, model in cases:
-        times, base = [], []
-        d = None
-        for _ in range(repeat):
-            try:
-                t, d = _derive_and_report(model)
-            except Exception as exc:  # a model the derivation refuses (e.g. singular G) still costs
-                rows.append(Row(f"fblin derive {name}", math.nan, "s", note=f"refused: {exc}"))
-                break
-            times.append(t)
-            base.append(plain_sympy_chain(d.model, d.gamma))
-        if not times:
+    paths = sorted(MODELS.glob("*.yaml")) if models is None else list(models)
+    specs = [(Path(p).stem, str(p)) for p in paths] + [(f"{n}-link chain", f"chain:{n}")
+                                                        for n in chains]
+    for name, spec in specs:
+        runs = [_run_one(spec) for _ in range(repeat)]
+        label = f"fblin derive {name}" + ("" if spec.startswith("chain:") else ".yaml")
+        if "error" in runs[0]:
+            rows.append(Row(label, math.nan, "s", note=f"refused: {runs[0]['error']}"))
             continue
-        target = (DERIVE_TARGET_S_LARGE.get(name, DERIVE_TARGET_S) if not name.endswith("chain")
-                  else None)
-        rows.append(Row(f"fblin derive {name}" + ("" if name.endswith("chain") else ".yaml"),
-                        statistics.median(times), "s", target=target,
-                        note=f"plain sympy (Lie chain + G, unsimplified) "
-                        f"{statistics.median(base):.3f} s; γ = {d.gamma}, n = {d.model.n}; "
-                        f"median of {repeat}"))
+        target = None if spec.startswith("chain:") else DERIVE_TARGET_S_LARGE.get(name,
+                                                                                  DERIVE_TARGET_S)
+        med = {k: statistics.median(r[k] for r in runs) for k in ("wall", "cpu", "plain")}
+        rows.append(Row(label, med["wall"], "s", target=target,
+                        note=f"CPU {med['cpu']:.2f} s; plain sympy (Lie chain + G, unsimplified) "
+                        f"{med['plain']:.3f} s; γ = {tuple(runs[0]['gamma'])}, n = "
+                        f"{runs[0]['n']}; median of {repeat}, each in a fresh interpreter"))
     return rows
+
+
+if __name__ == "__main__":  # python -m benchmarks.symbolic --derive-one MODEL|chain:N
+    import json
+    import sys
+
+    if len(sys.argv) == 3 and sys.argv[1] == "--derive-one":
+        print(json.dumps(derive_one(sys.argv[2])))
+    else:
+        sys.exit("usage: python -m benchmarks.symbolic --derive-one MODEL.yaml|chain:N")
 
 
 def startup_rows() -> list[Row]:
@@ -337,7 +368,6 @@ def startup_rows() -> list[Row]:
     loading a saved derivation (``fblin derive --json``), with the generated code compiled in
     both; interleaved, the minimum of 3 each."""
     import tempfile
-    from pathlib import Path
 
     from fblin_ros.params.model import model_controller_from_params
     from fblin_ros.symbolic import derive, load_model

@@ -128,6 +128,8 @@ def test_the_bench_has_a_derive_row_per_model_beside_plain_sympy():
     for r in rows:
         assert r.value > 0 and "plain sympy" in r.note
         base = float(r.note.split("unsimplified) ")[1].split(" s")[0])
+        cpu = float(r.note.split("CPU ")[1].split(" s")[0])
+        assert cpu > 0
         assert 0 < base < r.value
 
 
