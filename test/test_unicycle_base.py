@@ -343,6 +343,13 @@ def test_identification_command_line_writes_the_base_parameters(tmp_path):
     base = yaml.safe_load(out.read_text())["unicycle_controller"]["ros__parameters"]["base"]
     assert base["tau_v"] == pytest.approx(0.12, rel=0.05)
     assert base["tau_w"] == pytest.approx(0.08, rel=0.05)
+    # the same through `fblin identify BAG --base`
+    from fblin_ros import cli
+
+    out2 = tmp_path / "base2.yaml"
+    assert cli.main(["identify", str(tmp_path / "run"), "--base", "--max-accel", "1",
+                     "--max-angular-accel", "3", "-o", str(out2)]) == 0
+    assert yaml.safe_load(out2.read_text()) == yaml.safe_load(out.read_text())
     bad = subprocess.run([sys.executable, "-m", "fblin_ros.bag.base_identify",
                           str(tmp_path / "nowhere")], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "cannot read the bag" in bad.stdout

@@ -39,6 +39,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(manipulator_sim); stamp: measured at the stamp (a robot driver)")
     parser.add_argument("--gravity", type=float, default=None,
                         help="gravity of the model [m/s²] (default: params.yaml's, else 9.81)")
+    # a mobile base instead of an arm (fblin_ros.bag.base_identify)
+    base = parser.add_argument_group("a mobile base (--base)")
+    base.add_argument("--base", action="store_true",
+                      help="identify a mobile base's tau_v, tau_w (and speed scales) from /odom "
+                      "and /cmd_vel instead; -o FILE writes the unicycle_controller base.* "
+                      "parameters")
+    base.add_argument("--odom", default="/odom", help="--base: the Odometry topic")
+    base.add_argument("--cmd-vel", default="/cmd_vel",
+                      help="--base: the Twist or TwistStamped command topic")
+    base.add_argument("--max-accel", type=float, default=float("inf"),
+                      help="--base: the base's linear.x.max_acceleration [m/s²] (default none)")
+    base.add_argument("--max-angular-accel", type=float, default=float("inf"),
+                      help="--base: the base's angular.z.max_acceleration [rad/s²]")
 
 
 def _nominal(args) -> ManipulatorModel:
@@ -68,6 +81,10 @@ def _nominal(args) -> ManipulatorModel:
 
 
 def main(args: argparse.Namespace) -> int:
+    if getattr(args, "base", False):
+        from fblin_ros.bag.base_identify import main as identify_base
+
+        return identify_base(args)
     try:
         model = _nominal(args)
         samples = samples_from_bag(args.bag, model.joint_names, topic=args.joint_states,
