@@ -72,6 +72,47 @@ class Shifted:
         return self.reference.derivatives(t + self.t0)
 
 
+class RotorpyReference:
+    """A rotorpy trajectory's flat outputs as our Reference, ``(x, y, z, ψ)`` up to snap (ψ to
+    its 2nd derivative), its derivative errors included: what a user of rotorpy's classes
+    feeds the law."""
+
+    dim, order = 4, 4
+    KEYS = ("x", "x_dot", "x_ddot", "x_dddot", "x_ddddot")
+
+    def __init__(self, traj) -> None:
+        self.traj = traj
+
+    def derivatives(self, t: float) -> np.ndarray:
+        f = self.traj.update(t)
+        out = np.zeros((5, 4))
+        for k, key in enumerate(self.KEYS):
+            out[k, :3] = f[key]
+        out[0, 3], out[1, 3], out[2, 3] = f["yaw"], f["yaw_dot"], f["yaw_ddot"]
+        return out
+
+
+def rotorpy_references() -> dict:
+    """rotorpy's own trajectory classes (3.0.0), by name, as :class:`RotorpyReference`
+    factories."""
+    from rotorpy.trajectories.circular_traj import ThreeDCircularTraj
+    from rotorpy.trajectories.lissajous_traj import TwoDLissajous
+    from rotorpy.trajectories.minsnap import MinSnap
+
+    points = np.array([[0, 0, 1], [1, 0.5, 1.3], [0.5, 1.5, 1.0], [-0.5, 1.0, 1.4],
+                       [-1, 0, 1.1], [0, -0.5, 1]], dtype=float)
+    return {
+        "rotorpy circle": lambda: RotorpyReference(ThreeDCircularTraj(
+            center=np.array([0.0, 0.0, 1.0]), radius=np.array([1.0, 1.0, 0.0]),
+            freq=np.array([0.2, 0.2, 0.0]))),
+        "rotorpy lissajous forward-yaw": lambda: RotorpyReference(TwoDLissajous(
+            A=1.0, B=0.5, a=1.0, b=2.0, height=1.0, yaw_traj="forward")),
+        "rotorpy min-snap 6 waypoints with yaw": lambda: RotorpyReference(MinSnap(
+            points=points, yaw_angles=np.array([0.0, 0.8, 1.6, 0.9, -0.4, 0.3]), v_avg=1.0,
+            verbose=False)),
+    }
+
+
 def references() -> dict:
     """The flown references (the project's own, derivative-exact), by name."""
     from fblin_ros.references.minsnap import minimum_snap_with_yaw
@@ -125,11 +166,13 @@ def flat_outputs(d: np.ndarray) -> dict:
 def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0,
         drag_scale: float = 1.0, observer: bool = True, aero: bool = True, lag: bool = True,
         poles=POLES, yaw_poles=YAW_POLES, observer_poles=OBSERVER_POLES,
-        lead: bool = True) -> Flight:
+        lead: bool = True, reference=None) -> Flight:
     """Fly reference ``name`` in rotorpy's Multirotor under ``controller`` (``"dfl"``: ours,
     ``"se3"``: rotorpy's SE3Control) for ``duration`` [s] with the command held ``step`` [s].
 
-    ``aero``/``lag``: rotorpy's drag and motor lag (its defaults: both on; ``lag=False`` starts
+    ``reference``: a factory of another reference to fly instead of ``name``'s (rotorpy's own
+    trajectory classes through :class:`RotorpyReference`). ``aero``/``lag``: rotorpy's drag and
+    motor lag (its defaults: both on; ``lag=False`` starts
     every step with the rotors at the commanded speeds). ``drag_scale`` mis-sets the law's drag
     (1: rotorpy's, linearized at hover); ``observer``: the law's disturbance observer.
     """
@@ -140,7 +183,7 @@ def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0
     from fblin_ros.laws.quadrotor import QuadrotorController, observer_gains, quadrotor_gains
     from fblin_ros.laws.quadrotor_flatness import flat_state
 
-    ref = references()[name]()
+    ref = (reference or references()[name])()
     truth = crazyflie_params(drag=aero, lag=lag)
     model = crazyflie_params(drag=aero, drag_scale=drag_scale, lag=lag and lead)
     d0 = ref.derivatives(0.0)

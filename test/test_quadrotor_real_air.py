@@ -240,3 +240,18 @@ def test_rotorpy_defaults_500hz_lissajous_forward_yaw():
     """The case that flipped: forward yaw, drag and lag, here at 500 Hz for 2 s (the full
     table at 500 Hz, 4 s each, is `make test-long`)."""
     _compare("lissajous forward-yaw", 0.002, 2.0, 0.1)
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("name", ["rotorpy circle", "rotorpy lissajous forward-yaw",
+                                  "rotorpy min-snap 6 waypoints with yaw"])
+def test_rotorpy_own_trajectory_classes_derivative_errors_and_all(name):
+    """rotorpy's own trajectory classes, their derivative errors included (the ForwardYaw's
+    call-history yaw rate, MinSnap's end snap), fed to both: still ≤ 0.1× SE3Control
+    (measured 0.018, 0.006, 0.004 at 100 Hz)."""
+    factory = real_air.rotorpy_references()[name]
+    se3 = real_air.fly(name, "se3", reference=factory)
+    ours = real_air.fly(name, "dfl", reference=factory)
+    print(f"{name}, 100 Hz: ours {ours.rms * 1e3:.3f} mm, SE3Control {se3.rms * 1e3:.2f} mm")
+    assert se3.stable and ours.stable
+    assert ours.rms <= 0.1 * se3.rms
