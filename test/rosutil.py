@@ -233,9 +233,12 @@ def two_link_sampled_run(doc: dict, t_final: float):
     sp = doc["manipulator_sim"]["ros__parameters"]
     ctl = computed_torque_from_params(ct)
     plant = manipulator_plant_from_params(sp)
+    timing = resolve(SIM_NODE_PARAMS, sp)
+    ratio = int(round(timing["publish_period"] / timing["dt"]))  # RK4 steps per control step
+    # one sample per control step: the steps the bag records (with RK4 sub-steps in between)
     run = simulate(plant=plant, controller=ctl, x0=manipulator_initial_state(sp, plant),
-                   t_final=t_final, dt=resolve(SIM_NODE_PARAMS, sp)["dt"], mode="sampled",
-                   control_period=resolve(SIM_NODE_PARAMS, sp)["publish_period"])
+                   t_final=t_final, dt=timing["dt"], mode="sampled",
+                   control_period=timing["publish_period"], record_every=ratio)
     return ctl.model, ctl.gains, run
 
 
