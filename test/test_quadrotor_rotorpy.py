@@ -10,8 +10,10 @@ McClamroch) in the same loop at the same rate, both started on the trajectory's 
   commanded ones, so its first-order motor model has nothing to do — and ``aero=False`` (no rotor
   or parasitic drag); rotorpy's ``solve_ivp`` with tight tolerances (its ``integrator_kwargs``).
   Our law's position RMS error must be ≥ 10× smaller than SE3Control's.
-* Then rotorpy's defaults for the vehicle: motor lag (τ_m = 72 ms) and rotor drag on. Neither is
-  in our law's model; both errors are printed and stated in the README, not hidden.
+* Then rotorpy's defaults for the vehicle: motor lag (τ_m = 72 ms) and rotor drag on, with the
+  rigid-body law (no drag model, no lead, no observer): both errors are printed, not hidden.
+  With the drag, the lead and the observer in the law the same air costs ours ≤ 0.02×
+  SE3Control's: test/test_quadrotor_real_air.py.
 """
 from __future__ import annotations
 
