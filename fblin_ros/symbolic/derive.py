@@ -455,11 +455,13 @@ def _solve_singular(det: sympy.Expr, model: Model, zt: ZeroTester, solve: bool =
         return "where det G = 0 (not solved: expression too large)"
     box: dict = {}
 
+    num, den = sympy.fraction(sympy.together(det))
+
     def work():
+        # det G = N/D vanishes where N does and D does not: solving N alone is a third of the time
         try:
-            box["sols"] = sympy.solve(sympy.Eq(det, 0),
-                                      [s for s in model.states if s in det.free_symbols],
-                                      dict=True)
+            sols = sympy.solve(num, [s for s in model.states if s in num.free_symbols], dict=True)
+            box["sols"] = [s for s in sols if den == 1 or sympy.simplify(den.xreplace(s)) != 0]
         except Exception as exc:  # sympy raises NotImplementedError and many others here
             box["error"] = exc
 
