@@ -182,7 +182,7 @@ def test_the_live_tuning_table_lists_exactly_the_dynamic_parameters():
 
     section = readme().split("## Live tuning", 1)[1].split("\n## ", 1)[0]
     rows = dict(re.findall(r"^\| `(\w+)` \| (.+?) \|$", section, re.M))
-    shown = {node: re.findall(r"`(\w+)`", cell) for node, cell in rows.items()}
+    shown = {node: re.findall(r"`([\w.]+)`", cell) for node, cell in rows.items()}
     dynamic = {node: [p.name for p in docs.specs(node) if p.dynamic] for node in NODES}
     dynamic = {node: names for node, names in dynamic.items() if names}
     assert not [p.name for p in docs.specs("controller_node") if p.dynamic]
