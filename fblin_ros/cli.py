@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from collections.abc import Collection
 
 # name: (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -29,13 +30,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: Collection[str] | None = None) -> argparse.ArgumentParser:
+    """The ``fblin`` parser; the options of the subcommands in ``only`` (default: all) — each
+    one's module is imported for them, so naming the one that runs keeps ``fblin derive`` from
+    importing ROS, the bag reader and every other command first."""
     parser = argparse.ArgumentParser(prog="fblin", description="fblin_ros: feedback linearization "
                                      "for ROS 2 — bringup, derivation, analysis.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
         p.set_defaults(_module=module)
+        if only is not None and name not in only:
+            continue
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
@@ -51,8 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else argv
+    named = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(only={named} if named in COMMANDS else ())
+    args = parser.parse_args(argv)
     if not args.command:
         parser.print_help(sys.stderr)
         return 2
