@@ -144,8 +144,19 @@ def check_misset(procs, ros_env, tmp_path, cfg, duration, what):
 
 def test_shipped_base_tau_misset_limits_noise_over_dds(procs, ros_env, tmp_path):
     """10 s of the shipped figure-eight (the late half from 5 s): late RMS ≤ 1e-3 m of the true
-    pose, the start saturated, the late half not. Then the base's τ (0.1 s, which the
-    controller had at 0.07 s) identified from the recorder's bag to 5 %."""
+    pose, the start saturated, the late half not."""
+    pytest.importorskip("rosbags")
+    check_misset(procs, ros_env, tmp_path, misset(), 10.0, "figure-eight 10 s")
+
+
+@pytest.mark.long
+def test_the_base_time_constants_identified_from_the_recorders_dds_bag(procs, ros_env,
+                                                                      tmp_path):
+    """The base's τ (0.1 s, which the controller had at 0.07 s) identified from the recorder's
+    bag of the 10 s run to 5 %. Long, not in make test: the fit pairs each odometry with the
+    command the recorder logged after it, and on a loaded machine the recorder can log a
+    command after the next odometry (DDS orders no two topics), which biased τ_w to 0.12 s
+    once in a CI run; the ROS-free fit on a sim-made bag is in test_unicycle_base.py."""
     pytest.importorskip("rosbags")
     from fblin_ros.bag.base_identify import fit_base_time_constants
 
