@@ -96,6 +96,7 @@ def test_zero_is_normal_scheduling(procs, ros_env):
     _wait_for(p, "computed torque on")
     time.sleep(0.3)
     assert set(_policies(p.p.pid).values()) == {os.SCHED_OTHER}
-    assert "realtime_priority" not in p.output()
+    out = p.output()  # neither set nor refused (the timing probe may still suggest it)
+    assert "realtime_priority:" not in out and "not applied" not in out, out
     p.signal(signal.SIGINT)
     assert p.wait(15) == 0, p.output()
