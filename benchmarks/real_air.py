@@ -24,6 +24,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from fblin_ros.references.quadrotor_refs import RotorpyReference
+
 #: the RMS is taken after this transient [s]
 TRANSIENT = 1.0
 #: the poles of the measured table (docs/nodes/quadrotor.md) and of the tests
@@ -70,26 +72,6 @@ class Shifted:
 
     def derivatives(self, t: float) -> np.ndarray:
         return self.reference.derivatives(t + self.t0)
-
-
-class RotorpyReference:
-    """A rotorpy trajectory's flat outputs as our Reference, ``(x, y, z, ψ)`` up to snap (ψ to
-    its 2nd derivative), its derivative errors included: what a user of rotorpy's classes
-    feeds the law."""
-
-    dim, order = 4, 4
-    KEYS = ("x", "x_dot", "x_ddot", "x_dddot", "x_ddddot")
-
-    def __init__(self, traj) -> None:
-        self.traj = traj
-
-    def derivatives(self, t: float) -> np.ndarray:
-        f = self.traj.update(t)
-        out = np.zeros((5, 4))
-        for k, key in enumerate(self.KEYS):
-            out[k, :3] = f[key]
-        out[0, 3], out[1, 3], out[2, 3] = f["yaw"], f["yaw_dot"], f["yaw_ddot"]
-        return out
 
 
 def rotorpy_references() -> dict:

@@ -33,6 +33,7 @@ from rotorpy.vehicles.multirotor import Multirotor  # noqa: E402
 from fblin_ros.laws.quadrotor import QuadrotorController, quadrotor_gains  # noqa: E402
 from fblin_ros.laws.quadrotor_flatness import flat_state  # noqa: E402
 from fblin_ros.plants.quadrotor import QuadrotorParams  # noqa: E402
+from fblin_ros.references.quadrotor_refs import RotorpyReference  # noqa: E402
 
 QP = dict(quad_params)
 #: the Crazyflie as our law's model: rotorpy's mass and full inertia, its thrust ceiling
@@ -44,25 +45,6 @@ P = QuadrotorParams(
 TIGHT = {"method": "RK45", "rtol": 1e-10, "atol": 1e-12}
 STEP = 0.01       # rotorpy's own default simulation step (100 Hz), for both controllers
 DURATION = 5.0
-
-
-class RotorpyReference:
-    """A rotorpy trajectory's flat outputs as our Reference: ``(x, y, z, ψ)`` up to snap (the ψ
-    column to its 2nd derivative, what the law uses)."""
-
-    dim, order = 4, 4
-    KEYS = ("x", "x_dot", "x_ddot", "x_dddot", "x_ddddot")
-
-    def __init__(self, traj) -> None:
-        self.traj = traj
-
-    def derivatives(self, t: float) -> np.ndarray:
-        f = self.traj.update(t)
-        out = np.zeros((5, 4))
-        for k, key in enumerate(self.KEYS):
-            out[k, :3] = f[key]
-        out[0, 3], out[1, 3], out[2, 3] = f["yaw"], f["yaw_dot"], f["yaw_ddot"]
-        return out
 
 
 def fly(traj, controller: str, *, exact: bool, step: float = STEP, duration: float = DURATION):

@@ -145,3 +145,24 @@ def period(reference) -> float:
         horizontal = parts[0] if parts else None
     omega = getattr(horizontal, "omega", 0.0)
     return 2.0 * math.pi / abs(omega) if omega else math.inf
+
+
+class RotorpyReference:
+    """A rotorpy trajectory's flat outputs (anything with rotorpy's ``update(t) -> dict``) as a
+    Reference: ``(x, y, z, ψ)`` [m, rad] up to snap, ψ to its 2nd derivative (what the law
+    uses). Its derivatives are rotorpy's as they are, errors included: check them by finite
+    differences before blaming a law."""
+
+    dim, order = 4, 4
+    KEYS = ("x", "x_dot", "x_ddot", "x_dddot", "x_ddddot")
+
+    def __init__(self, traj) -> None:
+        self.traj = traj
+
+    def derivatives(self, t: float) -> np.ndarray:
+        f = self.traj.update(t)
+        out = np.zeros((5, 4))
+        for k, key in enumerate(self.KEYS):
+            out[k, :3] = f[key]
+        out[0, 3], out[1, 3], out[2, 3] = f["yaw"], f["yaw_dot"], f["yaw_ddot"]
+        return out
