@@ -247,7 +247,7 @@ def test_extension_operating_point_given_by_the_user_and_a_singular_one_is_repor
     d0 = derive(load_model(path), at={"u1": 0.0})
     assert not d0.strict_at_point and "G is singular there" in d0.operating_point
     assert any("G(x*) is singular" in w and "u1 = 0" in w for w in d0.warnings)
-    assert report.main(_args(path, at=["u1=0"])) == 0
+    assert report.main(_args(path, at=["u1=0"], format="markdown")) == 0
     out = capsys.readouterr().out
     assert "at $x^*$: not defined" in out and "G is singular there" in out
     assert report.main(_args(path, at=["speed=1"])) == 2

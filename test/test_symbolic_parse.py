@@ -260,7 +260,7 @@ def test_fblin_derive_singular_model_suggests_the_extension_and_extend_auto_work
     assert report.main(_args(path)) == 2
     err = capsys.readouterr().err
     assert "singular everywhere" in err and "one integrator on u1" in err and "--extend" in err
-    assert report.main(_args(path, extend="auto")) == 0
+    assert report.main(_args(path, extend="auto", format="markdown")) == 0
     out = capsys.readouterr().out
     assert "## Dynamic extension" in out and r"\gamma = (2, 2)" in out
     assert report.main(_args(path, extend="u1=1")) == 0
@@ -298,8 +298,13 @@ def test_fblin_derive_eta_option_checks_the_given_eta(capsys):
                                          if p.stem != "quadrotor"),  # test_quadrotor_symbolic.py
                          ids=lambda p: p.stem)
 def test_every_shipped_model_file_derives(path, capsys):
+    """... to the plain-text report a terminal shows (fblin derive's default): no Markdown or
+    LaTeX left in it."""
     assert report.main(_args(path)) == 0
-    assert "**verdict:" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "\n- verdict: " in out and "Linearizing law" in out
+    assert "$" not in out and "\\" not in out and "**" not in out
+    assert not [ln for ln in out.splitlines() if ln.startswith("#")]
 
 
 def test_model_file_definitions_and_mapping_equilibrium(tmp_path):
@@ -371,12 +376,12 @@ def test_derive_can_skip_the_singular_set_solve_and_then_starts_no_thread(monkey
 
 def test_fblin_derive_at_a_point_reports_where_the_relative_degree_is_not_defined(capsys):
     path = MODELS / "unicycle_compensator.yaml"
-    assert report.main(_args(path, at=["xi=2.0"])) == 0
+    assert report.main(_args(path, at=["xi=2.0"], format="markdown")) == 0
     out = capsys.readouterr().out
     assert "at $x^*$: well defined" in out
-    assert report.main(_args(path, at=["xi=0"])) == 0
+    assert report.main(_args(path, at=["xi=0"])) == 0  # the text report
     out = capsys.readouterr().out
-    assert "at $x^*$: not defined" in out and "G(x*) is singular" in out
+    assert "at x*: not defined" in out and "G(x*) is singular" in out
     assert report.main(_args(path, at=["speed=1"])) == 2
     assert "the operating point names speed, which is not a state (x1, x2, x3, xi)" in \
         capsys.readouterr().err

@@ -1,17 +1,21 @@
-"""``fblin derive MODEL.yaml``: a Markdown report (math in LaTeX) of the whole derivation.
+"""``fblin derive MODEL.yaml``: a report of the whole derivation, in plain text by default
+(Unicode math, sympy's pretty print: what a terminal shows), ``--format markdown`` in Markdown
+with the math in LaTeX.
 
 Sections: the model, Lie derivatives, relative degree (generic and at ``x*``), decoupling matrix and
 where it is singular, the linearizing law, the normal form, internal and zero dynamics with the
 minimum-phase verdict, the dynamic extension when one was needed, warnings, and (``--code``) the
 generated Python. ``--format json`` (``--json``) writes the same derivation machine-readable
 (:mod:`fblin_ros.symbolic.serialize`, ``docs/derivation.schema.json``: a ``model_controller`` can
-load it instead of deriving), ``--format latex`` a LaTeX document. A bad model prints one
-sentence on stderr and exits with status 2.
+load it instead of deriving), ``--format latex`` a LaTeX document; ``-o FILE`` without
+``--format`` takes the format of its extension (.md, .tex, .json; else text). A bad model prints
+one sentence on stderr and exits with status 2.
 """
 from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -37,24 +41,91 @@ class Shown:
     and shortened beyond :data:`SHOW_NODES` nodes (leading terms, then ``⋯ (k more terms)``);
     ``shortened`` counts the expressions shown in part, so the report can say so."""
 
-    def __init__(self, budget_s: float = SIMPLIFY_BUDGET_S, max_nodes: int = SHOW_NODES):
+    def __init__(self, budget_s: float = SIMPLIFY_BUDGET_S, max_nodes: int = SHOW_NODES,
+                 text: bool = False):
         self.deadline = time.monotonic() + budget_s
         self.max_nodes = max_nodes
         self.shortened = 0
         self.unsimplified = 0
+        #: plain text: each expression is a placeholder (:func:`_mark`) for its pretty form in
+        #: :attr:`forms`, laid out by :func:`to_text`, instead of LaTeX
+        self.text = text
+        self.forms: list = []
 
-    def tex(self, e, simplify: bool = True) -> str:
-        if not isinstance(e, sympy.Basic):
-            return sympy.latex(e)
+    def _shown(self, e, simplify: bool):
+        """``e`` simplified (while the budget lasts), or None when it is to be shortened."""
         if tree_size(e, self.max_nodes) > self.max_nodes:
             self.shortened += 1
-            return self._short(e, self.max_nodes)
+            return None
         if simplify and isinstance(e, sympy.Expr) and not e.is_Atom:
             if time.monotonic() < self.deadline:
-                e = display(e)
-            else:
-                self.unsimplified += 1
-        return sympy.latex(e)
+                return display(e)
+            self.unsimplified += 1
+        return e
+
+    def tex(self, e, simplify: bool = True) -> str:
+        if self.text:
+            return self.mark(self.pretty(e, simplify))
+        if not isinstance(e, sympy.Basic):
+            return sympy.latex(e)
+        shown = self._shown(e, simplify)
+        return self._short(e, self.max_nodes) if shown is None else sympy.latex(shown)
+
+    # -- plain text --------------------------------------------------------------------------
+    def mark(self, form) -> str:
+        """A placeholder in the report's lines for the pretty form ``form``."""
+        self.forms.append(form)
+        return f"\x00{len(self.forms) - 1}\x00"
+
+    def pretty(self, e, simplify: bool = True):
+        """The pretty form (sympy's Unicode printer) of an expression or a matrix, simplified and
+        shortened as :meth:`tex` does."""
+        if isinstance(e, sympy.MatrixBase):
+            held: dict[str, object] = {}
+            cells = []
+            for v in e:
+                shown = self._shown(v, simplify)
+                if shown is None:  # a cell shown in part stands in the matrix as a placeholder
+                    name = f"\x01{len(held)}"
+                    held[name] = self._short_text(v, self.max_nodes)
+                    shown = sympy.Symbol(name)
+                cells.append(shown)
+            return _Pretty(held).doprint_form(sympy.Matrix(e.shape[0], e.shape[1], cells))
+        if not isinstance(e, sympy.Basic):
+            return _Pretty().doprint_form(sympy.sympify(e))
+        shown = self._shown(e, simplify)
+        return (self._short_text(e, self.max_nodes) if shown is None
+                else _Pretty().doprint_form(shown))
+
+    def _short_text(self, e, budget: int):
+        """:meth:`_short` as a pretty form."""
+        from sympy.printing.pretty.stringpict import prettyForm
+
+        budget = max(budget, 8)
+        if tree_size(e, budget) <= budget:
+            return _Pretty(order="none").doprint_form(e)
+        if e.is_Mul:
+            num, den = sympy.fraction(e)
+            if den != 1:
+                return self._short_text(num, budget // 2) / self._short_text(den, budget // 2)
+            parts = []
+            for f in e.args:
+                t = self._short_text(f, budget // len(e.args))
+                parts.append(prettyForm(*t.parens()) if f.is_Add else t)
+            return prettyForm.__mul__(*parts)
+        if e.is_Add:
+            keep, used = [], 0
+            for t in e.args:
+                size = tree_size(t, budget)
+                if used + size > budget:
+                    break
+                keep.append(t)
+                used += size
+            shown = (_Pretty(order="none").doprint_form(sympy.Add(*keep, evaluate=False)) if keep
+                     else self._short_text(e.args[0], budget))
+            rest = len(e.args) - max(len(keep), 1)
+            return prettyForm(*shown.right(f" + ⋯ ({rest} more term{'s' if rest != 1 else ''})"))
+        return prettyForm(f"⟨{e.func.__name__}, {dag_size(e)} nodes⟩")
 
     def _short(self, e, budget: int) -> str:
         budget = max(budget, 8)
@@ -98,12 +169,36 @@ class Shown:
         return out + [""] if out else []
 
 
+class _Pretty:
+    """sympy's Unicode pretty printer, its forms kept as forms (to be laid out beside text);
+    ``held`` maps placeholder symbol names to ready forms (cells shown in part)."""
+
+    def __init__(self, held: dict | None = None, order: str | None = None):
+        from sympy.printing.pretty.pretty import PrettyPrinter
+
+        held = held or {}
+
+        class _Printer(PrettyPrinter):
+            def _print_Symbol(self, e, bold_name=False):
+                return held[e.name] if e.name in held else super()._print_Symbol(e, bold_name)
+
+        settings = {"use_unicode": True}
+        if order:
+            settings["order"] = order
+        self.printer = _Printer(settings)
+
+    def doprint_form(self, e):
+        return self.printer._print(e)
+
+
 def _tex(e, sh: Shown | None = None) -> str:
     return (sh or Shown()).tex(e)
 
 
 def _col(items: Sequence, sh: Shown | None = None, simplify: bool = True) -> str:
     sh = sh or Shown()
+    if sh.text:
+        return sh.mark(sh.pretty(sympy.Matrix(list(items)), simplify))
     return (r"\begin{bmatrix}" + r" \\ ".join(sh.tex(e, simplify) for e in items)
             + r"\end{bmatrix}")
 
@@ -111,6 +206,8 @@ def _col(items: Sequence, sh: Shown | None = None, simplify: bool = True) -> str
 def _mat(M, sh: Shown | None = None, simplify: bool = True) -> str:
     sh = sh or Shown()
     M = sympy.Matrix(M)
+    if sh.text:
+        return sh.mark(sh.pretty(M, simplify))
     rows = [" & ".join(sh.tex(M[i, j], simplify) for j in range(M.shape[1]))
             for i in range(M.shape[0])]
     return r"\begin{bmatrix}" + r" \\ ".join(rows) + r"\end{bmatrix}"
@@ -155,10 +252,11 @@ def model_section(m: Model, sh: Shown | None = None) -> list[str]:
 
 
 def render(d: Derivation, *, code: bool = False, budget_s: float = SIMPLIFY_BUDGET_S,
-           max_nodes: int = SHOW_NODES) -> str:
+           max_nodes: int = SHOW_NODES, shown: Shown | None = None) -> str:
     """The Markdown report of ``d``: expressions simplified for ``budget_s`` seconds in all, and
-    those of more than ``max_nodes`` nodes shortened (:class:`Shown`; the report says so)."""
-    sh = Shown(budget_s, max_nodes)
+    those of more than ``max_nodes`` nodes shortened (:class:`Shown`; the report says so).
+    ``shown`` in text mode: the same lines with placeholders for :func:`to_text`."""
+    sh = shown or Shown(budget_s, max_nodes)
 
     def _tex(e):
         return sh.tex(e)
@@ -272,6 +370,91 @@ def render(d: Derivation, *, code: bool = False, budget_s: float = SIMPLIFY_BUDG
     return "\n".join(L)
 
 
+#: the LaTeX of the report's own words (not of expressions: those are pretty forms in text) →
+#: Unicode, in this order
+_PLAIN = (("g(x)\\,u", "g(x)·u"), ("\\dot x", "ẋ"), ("\\dot\\eta", "η̇"), ("\\left(", "("),
+          ("\\right)", ")"), ("\\text{zero dynamics: }", "zero dynamics: "), ("\\det ", "det "),
+          ("\\det", "det "),
+          ("\\operatorname{rank}", "rank"), ("\\operatorname{span}", "span"), ("\\{", "{"),
+          ("\\}", "}"), ("g_j", "gⱼ"), ("\\sum", "Σ"), ("\\gamma_i", "γᵢ"), ("\\gamma", "γ"),
+          ("\\rho", "ρ"), ("\\eta", "η"), ("\\Delta", "Δ"), ("\\Phi", "Φ"), ("\\partial", "∂"),
+          ("\\cdots", "⋯"), ("\\,", " "), ("^*", "*"), ("**", ""), ("`", ""), ("$", ""))
+_SUPERSCRIPT = str.maketrans("0123456789-()", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻⁽⁾")
+#: a display's equations, each laid out on lines of its own in text
+_DISPLAY_SPLIT = re.compile(r",\\q?quad\s*")
+
+
+def _plain_words(line: str) -> str:
+    for tex, text in _PLAIN:
+        line = line.replace(tex, text)
+    return re.sub(r"\^\{([-0-9()]+)\}", lambda m: m.group(1).translate(_SUPERSCRIPT), line)
+
+
+def _lay_out(line: str, sh: Shown) -> str:
+    """One line of words and placeholders as text: each expression's pretty form beside the
+    words, on its baseline."""
+    from sympy.printing.pretty.stringpict import prettyForm
+
+    parts = re.split("\x00(\\d+)\x00", line)
+    if len(parts) == 1:
+        return line
+    form = prettyForm(parts[0])
+    for k, part in enumerate(parts[1:], 1):
+        form = prettyForm(*form.right(sh.forms[int(part)] if k % 2 else prettyForm(part)))
+    return "\n".join(ln.rstrip() for ln in form.render(wrap_line=False).splitlines())
+
+
+def to_text(lines: str, sh: Shown) -> str:
+    """The report's lines (:func:`render` with a text-mode :class:`Shown`) as plain text for a
+    terminal: headings underlined, displays indented one equation each, tables aligned, the
+    expressions in sympy's Unicode pretty print, no Markdown or LaTeX."""
+    out: list[str] = []
+    table: list[list[str]] = []
+    in_code = False
+
+    def flush_table():
+        if table:
+            widths = [max(len(r[i]) for r in table) for i in range(len(table[0]))]
+            out.extend("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()
+                       for r in table)
+            table.clear()
+
+    for line in lines.splitlines():
+        if line.startswith("```"):
+            in_code = not in_code
+            continue
+        if in_code:
+            out.append("    " + line if line else "")
+            continue
+        if not line.startswith("|"):
+            flush_table()
+        if line.startswith("|"):
+            cells = [_lay_out(_plain_words(c.strip()), sh) for c in line.strip("|").split("|")]
+            if not all(set(c) <= {"-"} for c in cells):
+                table.append(cells)
+        elif line.startswith("#"):
+            level, _, title = line.partition(" ")
+            title = _plain_words(title)
+            out += [title, ("=" if level == "#" else "-") * len(title)]
+        elif line.startswith("$$") and line.endswith("$$"):
+            for k, eq in enumerate(_DISPLAY_SPLIT.split(line[2:-2])):
+                if k:
+                    out.append("")
+                out.append(_lay_out("    " + _plain_words(eq), sh))
+        else:
+            out.append(_lay_out(_plain_words(line), sh))
+    flush_table()
+    return "\n".join(out).rstrip() + "\n"
+
+
+def render_text(d: Derivation, *, code: bool = False, budget_s: float = SIMPLIFY_BUDGET_S,
+                max_nodes: int = SHOW_NODES) -> str:
+    """The report of ``d`` as plain text (what a terminal shows): the Markdown report's content
+    through :func:`to_text`."""
+    sh = Shown(budget_s, max_nodes, text=True)
+    return to_text(render(d, code=code, shown=sh), sh)
+
+
 def _parse_point(entries) -> dict[str, float]:
     """``--at state=value ...`` → ``{state: value}`` (finite numbers; names checked by derive)."""
     point: dict[str, float] = {}
@@ -370,7 +553,23 @@ def render_latex(d: Derivation, *, code: bool = False) -> str:
     return "\n".join(L)
 
 
-FORMATS = ("markdown", "json", "latex")
+FORMATS = ("text", "markdown", "json", "latex")
+#: the format an output file's extension asks for when no --format is given (else text)
+_BY_EXTENSION = {".md": "markdown", ".markdown": "markdown", ".tex": "latex", ".json": "json"}
+
+
+def output_format(fmt: str | None, json_flag, output: str | None) -> str:
+    """The report's format: ``--format``, else json for ``--json``, else by the extension of
+    ``-o FILE`` (.md markdown, .tex latex, .json json), else text."""
+    if fmt:
+        return fmt
+    if json_flag:
+        return "json"
+    if output:
+        import os.path
+
+        return _BY_EXTENSION.get(os.path.splitext(output)[1].lower(), "text")
+    return "text"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -385,9 +584,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "G(x*) and zero dynamics there; unnamed states keep their x* value")
     parser.add_argument("--code", action="store_true", help="append the generated Python code")
     parser.add_argument("--format", choices=FORMATS, default=None,
-                        help="markdown (default), json (machine-readable: every expression as "
-                        "text and srepr with its value at x*; docs/derivation.schema.json) or "
-                        "latex (a document)")
+                        help="text (the default: Unicode math for a terminal), markdown "
+                        "(math in LaTeX), json (machine-readable: every expression as text and "
+                        "srepr with its value at x*; docs/derivation.schema.json) or latex (a "
+                        "document); without it, -o FILE's extension decides (.md, .tex, .json; "
+                        "else text)")
     parser.add_argument("--json", nargs="?", const="-", metavar="FILE",
                         help="the same as --format json, to FILE (no FILE or '-': stdout or -o)")
     parser.add_argument("-o", "--output", metavar="FILE", help="write the report to FILE")
@@ -398,8 +599,8 @@ def main(args: argparse.Namespace | None = None) -> int:
         p = argparse.ArgumentParser(prog="fblin derive")
         add_arguments(p)
         args = p.parse_args()
-    fmt = getattr(args, "format", None) or ("json" if getattr(args, "json", False)
-                                             else "markdown")
+    fmt = output_format(getattr(args, "format", None), getattr(args, "json", False),
+                        getattr(args, "output", None))
     if getattr(args, "json", False) and fmt != "json":
         print(f"fblin derive: --json and --format {fmt} contradict each other", file=sys.stderr)
         return 2
@@ -422,8 +623,10 @@ def main(args: argparse.Namespace | None = None) -> int:
             text = dumps(derivation_to_json(d, source=args.model))
         elif fmt == "latex":
             text = render_latex(d, code=args.code)
-        else:
+        elif fmt == "markdown":
             text = render(d, code=args.code)
+        else:
+            text = render_text(d, code=args.code).rstrip("\n")
     except ModelError as exc:
         print(f"fblin derive: {exc}", file=sys.stderr)
         return 2
