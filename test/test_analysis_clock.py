@@ -49,6 +49,32 @@ def test_a_channel_without_initial_error_has_no_transient_not_a_zero_fit():
     assert "no transient" not in row and "| 1 |" in row
 
 
+def test_the_json_of_a_channel_without_initial_error_has_no_fit_or_settling_and_says_why():
+    import json
+
+    d = json.loads(json.dumps(lockstep_analysis().to_dict(), allow_nan=False))
+    x, z = d["outputs"]
+    assert z["transient"] == "none" and z["settling_time"] is None and z["prediction_fit"] is None
+    assert "started inside its settling band" in z["transient_reason"]
+    assert x["transient"] == "settled" and x["settling_time"] == 0.6
+    assert x["prediction_fit"] == 0.9999 and "transient_reason" not in x
+
+
+def test_the_run_summary_gives_no_fit_for_a_channel_without_transient(monkeypatch, capsys,
+                                                                      tmp_path):
+    from fblin_ros.ros import analyze_cli, bringup, summary
+
+    def no_table(bag):
+        raise ValueError("no joint table")
+
+    monkeypatch.setattr(summary, "print_tracking_summary", no_table)
+    monkeypatch.setattr(analyze_cli, "run_analysis", lambda bag: (lockstep_analysis(), None))
+    bringup.print_run_summary(tmp_path)
+    out = capsys.readouterr().out
+    assert "x: the measured error follows the designed expm(A t) z0 with fit 0.999900" in out
+    assert "z: no transient" in out and "z: the measured" not in out
+
+
 def test_a_realtime_bag_keeps_its_rates_unlabelled():
     a = lockstep_analysis()
     a.end_ns = 1_000_000_000  # sim time kept pace with the wall clock

@@ -107,7 +107,7 @@ class Analysis:
             "duration_s": self.duration, "span_s": self.span, "start_ns": self.start_ns,
             "end_ns": self.end_ns, "roles": self.roles, "missing_topics": self.missing,
             "notes": self.notes, "end": self.end,
-            "outputs": [asdict(o) for o in self.outputs],
+            "outputs": [_output_dict(o) for o in self.outputs],
             "inputs": [asdict(i) for i in self.inputs],
             "topics": {k: v.to_dict() for k, v in self.topics.items()},
             "flags_seconds": dict(self.flags.seconds) if self.flags else {},
@@ -188,6 +188,23 @@ def no_transient(o: OutputMetrics) -> bool:
     """The output started inside its settling band: there is no transient to settle or to fit
     (a fit or a settling time of 0 would read as a failure)."""
     return o.initial_error <= o.settling_band
+
+
+#: why a channel has no settling time or fit (JSON ``transient_reason``)
+NO_TRANSIENT = ("no transient: the error started inside its settling band (|e(0)| <= band), so "
+                "there is nothing to settle or to fit")
+
+
+def _output_dict(o: OutputMetrics) -> dict[str, Any]:
+    """One output's metrics; ``transient`` says whether there was one, and a channel without
+    (:func:`no_transient`) has null settling time and fit, with ``transient_reason``."""
+    d = asdict(o)
+    if no_transient(o):
+        d.update(transient="none", transient_reason=NO_TRANSIENT, settling_time=None,
+                 prediction_fit=None)
+    else:
+        d["transient"] = "settled" if o.settling_time is not None else "not settled"
+    return d
 
 
 def diagnostic_values(a: Analysis) -> tuple[list[tuple[str, list[float]]], list[str]]:

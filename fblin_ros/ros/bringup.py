@@ -474,8 +474,12 @@ def print_run_summary(bag: Path) -> None:
         for out in analysis.outputs:
             print(f"| {out.name} | {out.rms_error:.3e} | {out.max_error:.3e} | "
                   f"{out.final_error:.3e} |")
+    from fblin_ros.bag.report import no_transient
+
     for out in analysis.outputs:
-        if out.prediction_fit is not None:
+        if no_transient(out):
+            print(f"{out.name}: no transient (its error started inside its settling band)")
+        elif out.prediction_fit is not None:
             print(f"{out.name}: the measured error follows the designed expm(A t) z0 with fit "
                   f"{out.prediction_fit:.6f} (1 = exactly the designed linear loop)")
     print(f"\nmore: fblin analyze {bag} --plots {bag}/plots")
