@@ -9,7 +9,7 @@ With the reference velocity ``q̇_r = q̇_d − Λ e`` and the sliding variable 
 parameters ``π`` (:meth:`~fblin_ros.plants.inertial.TorqueRegressor.passivity`, ``C`` the
 Christoffel matrix). With the exact model (``π̂ = π``) and ``Γ = 0`` the law is computed
 torque (7) with the velocity feedback shaped by ``M``: ``M ṡ + (C + K_D) s = 0``. Stability
-(docs/adaptive.md): ``V = ½ sᵀ M s + ½ π̃ᵀ Γ⁻¹ π̃`` has ``V̇ = −sᵀ K_D s ≤ 0`` by the skew
+(docs/identification.md): ``V = ½ sᵀ M s + ½ π̃ᵀ Γ⁻¹ π̃`` has ``V̇ = −sᵀ K_D s ≤ 0`` by the skew
 symmetry of ``Ṁ − 2C``, so ``s → 0`` (Barbalat) and ``e → 0`` for any initial parameter error;
 the projection onto a convex set holding the true ``π``, taken in the metric ``Γ⁻¹``, does not
 increase ``V``.
@@ -58,8 +58,12 @@ class AdaptiveComputedTorqueController(Controller):
         ``Λ`` [1/s], > 0.
     kd : (n,) or float
         ``K_D`` [N·m·s/rad], > 0.
-    gamma : float or (n_bodies,)
-        Adaptation gain per body ``γ`` (``Γ_b = γ (TᵀT)⁻¹``), ≥ 0 (0: no adaptation).
+    gamma : float, (n_bodies,) or (n_params, n_params)
+        Adaptation gain per body ``γ`` (``Γ_b = γ (TᵀT)⁻¹``), ≥ 0 (0: no adaptation); or the
+        whole ``Γ``, symmetric positive definite (``gamma_friction`` is then not used). With a
+        ``Γ`` not of the per-body form the projection still keeps the estimate consistent and
+        bounded, but it is no longer the projection in the metric ``Γ⁻¹``, so it is not proven
+        not to increase ``V``.
     gamma_friction : float
         Adaptation gain of the friction parameters [(N·m·s/rad)²/(N·m·s)… per unit], ≥ 0.
     friction : {"none", "viscous", "coulomb"}
@@ -82,7 +86,12 @@ class AdaptiveComputedTorqueController(Controller):
         self.n = n
         self.lam = _positive(lam, n, "lam (Λ, 1/s)")
         self.kd = _positive(kd, n, "kd (K_D, N·m·s/rad)")
-        gam = np.broadcast_to(np.asarray(gamma, dtype=float), (reg.n_bodies,)).copy()
+        full = np.ndim(gamma) == 2
+        if full:
+            G = gamma_matrix(gamma, reg.n_params)
+            gam = np.zeros(reg.n_bodies)
+        else:
+            gam = np.broadcast_to(np.asarray(gamma, dtype=float), (reg.n_bodies,)).copy()
         if np.any(~np.isfinite(gam)) or np.any(gam < 0):
             raise ValueError(f"gamma must be >= 0 per body, got {gam.tolist()}")
         if not (np.isfinite(gamma_friction) and gamma_friction >= 0):
@@ -93,10 +102,12 @@ class AdaptiveComputedTorqueController(Controller):
         self._T_pinv = np.linalg.pinv(T)
         metric_inv = np.linalg.inv(T.T @ T)
         nb = 10 * reg.n_bodies
-        G = np.zeros((reg.n_params, reg.n_params))
-        for b in range(reg.n_bodies):
-            G[10 * b:10 * b + 10, 10 * b:10 * b + 10] = gam[b] * metric_inv
-        G[nb:, nb:] = float(gamma_friction) * np.eye(reg.n_params - nb)
+        if not full:
+            G = np.zeros((reg.n_params, reg.n_params))
+            for b in range(reg.n_bodies):
+                G[10 * b:10 * b + 10, 10 * b:10 * b + 10] = gam[b] * metric_inv
+            G[nb:, nb:] = float(gamma_friction) * np.eye(reg.n_params - nb)
+        #: ``Γ`` (n_params, n_params) of the update law
         self.gamma = G
         self.bound = float(bound)
         self.nominal = reg.parameters()
@@ -119,12 +130,37 @@ class AdaptiveComputedTorqueController(Controller):
         self.reference = reference
         self._clip = bool(clip)
 
+    def linear_part(self, q: np.ndarray) -> np.ndarray:
+        """The loop's linear part at rest at ``q`` [rad], ``(2n, 2n)`` on ``z = (e, ė)``.
+
+        With the exact model and at rest (``C = 0``) the error obeys ``ė = −Λ e + s``,
+        ``M ṡ = −K_D s``: ``ë = −K Λ e − (Λ + K) ė`` with ``K = M(q)⁻¹ K_D`` — integrator
+        chains ``A = [[0, I], [−K Λ, −(Λ + K)]]`` (the lecture's (10) with ``k_p = K Λ``,
+        ``k_d = Λ + K``; coupled through ``M``, so its fast modes are ``K``'s largest
+        eigenvalues, not ``K_D,ii / M_ii``)."""
+        n = self.n
+        K = np.linalg.solve(self.model.mass_matrix(np.asarray(q, dtype=float)), np.diag(self.kd))
+        A = np.zeros((2 * n, 2 * n))
+        A[:n, n:] = np.eye(n)
+        A[n:, :n] = -K * self.lam[None, :]
+        A[n:, n:] = -(np.diag(self.lam) + K)
+        return A
+
     @property
     def closed_loop_matrix(self) -> np.ndarray:
-        """None: the adaptive loop's error is not a fixed linear system (``ValueError``, which
-        the nodes' sampled-loop check reads as "not checked")."""
-        raise ValueError("adaptive computed torque's error (ė = −Λe + s, M ṡ + (C + K_D) s = "
-                         "Y π̃) has no fixed closed-loop matrix")
+        """:meth:`linear_part` at the pose of the reference's first 10 s (every 50 ms) where
+        ``M(q)⁻¹ K_D`` has its largest eigenvalue: the linear loop the sampled-gain check
+        holds (the adaptive error itself, ``M ṡ + (C + K_D) s = Y π̃``, is not a fixed linear
+        system; this is its exact-model part, the lecture's CT as a special case)."""
+        end = float(min(getattr(self.reference, "duration", None) or 10.0, 10.0))
+        worst, q_worst = -np.inf, None
+        for t in np.arange(0.0, end + 1e-9, 0.05):
+            q = self.reference.derivatives(float(t))[0]
+            K = np.linalg.solve(self.model.mass_matrix(q), np.diag(self.kd))
+            rho = float(np.max(np.abs(np.linalg.eigvals(K))))
+            if rho > worst:
+                worst, q_worst = rho, q
+        return self.linear_part(q_worst)
 
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
         """``π̂(0)``: the nominal model's parameters."""
@@ -194,6 +230,23 @@ class AdaptiveComputedTorqueController(Controller):
         if mode == "hold":
             u = u - self.kd * qd
         return np.clip(u, -self.effort_limit, self.effort_limit)
+
+
+def gamma_matrix(gamma, n_params: int) -> np.ndarray:
+    """``gamma`` as the update law's ``Γ``: an ``(n_params, n_params)`` symmetric positive
+    definite matrix, else ``ValueError`` saying which."""
+    G = np.asarray(gamma, dtype=float)
+    if G.shape != (n_params, n_params):
+        raise ValueError(f"Γ must be {n_params}×{n_params} (one row per parameter), got "
+                         f"{'×'.join(map(str, G.shape))}")
+    if not np.all(np.isfinite(G)):
+        raise ValueError("Γ has NaN or infinite entries")
+    if not np.allclose(G, G.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(G).max()))):
+        raise ValueError("Γ must be symmetric")
+    low = float(np.linalg.eigvalsh(G)[0])
+    if low <= 0.0:
+        raise ValueError(f"Γ must be positive definite: its smallest eigenvalue is {low:.3g}")
+    return 0.5 * (G + G.T)
 
 
 def _positive(value, n: int, what: str) -> np.ndarray:

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from fblin_ros.laws.adaptive import (AdaptiveComputedTorqueController, gamma_matrix,
+                                     slotine_li_gains)
 from fblin_ros.laws.computed_torque import LAWS, SAFE_MODES, ComputedTorqueController, joint_gains
 from fblin_ros.laws.gains import ChainGains
 from fblin_ros.laws.joint_split import COLLOCATED, MODES, JointSplit
@@ -22,6 +24,7 @@ from fblin_ros.params.spec import Param, one_of, resolve
 from fblin_ros.paths import resolve_path
 from fblin_ros.plants.manipulator import (FRICTION_MODELS, FRICTION_WIDTH, ManipulatorModel,
                                           ManipulatorPlant, ModelError, Payload)
+from fblin_ros.plants.inertial import TorqueRegressor
 from fblin_ros.references.joint import REFERENCE_TYPES, check_within_limits, joint_reference
 
 # -- shared by the manipulator nodes ------------------------------------------------------------
@@ -106,6 +109,33 @@ def joint_reference_from(values: Mapping[str, Any], n: int):
 
 
 # -- computed_torque ------------------------------------------------------------------------------
+#: Slotine–Li adaptive computed torque instead of ``law`` (:mod:`fblin_ros.laws.adaptive`)
+ADAPTIVE_PARAMS = (
+    Param("adaptive.enabled", False, "run Slotine–Li adaptive computed torque instead of law: "
+          "the model's inertial (and friction) parameters adapt online, the estimate published "
+          "on ~/xi; kp, kd, natural_frequency and damping are then not used, the command is "
+          "held zoh (set hold: zoh)", kind="bool"),
+    Param("adaptive.rate", 15.0, "the error rate [1/s]: Λ = rate and K_D = rate·M_ii(q_d(0)) "
+          "(critically damped per joint on the model's diagonal inertia), unless "
+          "adaptive.lambda / adaptive.kd are given", minimum=1e-6),
+    Param("adaptive.lambda", None, "Λ of the sliding surface s = ė + Λ e [1/s], one per joint "
+          "or one for all (default adaptive.rate)", kind="double_array", minimum=1e-9),
+    Param("adaptive.kd", None, "K_D of τ = Y π̂ − K_D s [N·m·s/rad], one per joint or one for "
+          "all (default adaptive.rate·M_ii(q_d(0)))", kind="double_array", minimum=1e-9),
+    Param("adaptive.gamma", [5.0], "the update gain Γ of π̂̇ = −Γ Yᵀ s: one γ for every body "
+          "or one per body (Γ_b = γ (TᵀT)⁻¹, the metric in which the projection is exact), one "
+          "per parameter (Γ's diagonal), or the whole Γ row-major (n_params² entries, "
+          "symmetric); positive definite", kind="double_array"),
+    Param("adaptive.gamma_friction", 5.0, "with a per-body adaptive.gamma: the update gain of "
+          "the friction parameters", minimum=0.0),
+    Param("adaptive.friction", "viscous", "the joint friction estimated: none | viscous (D q̇) "
+          "| coulomb (D q̇ + F tanh(q̇/w))", kind="string",
+          check=one_of("none", "viscous", "coulomb")),
+    Param("adaptive.bound", 10.0, "the projection keeps each body's pseudo-inertia "
+          "eigenvalues in [ε, bound × the nominal body's largest] and each friction parameter "
+          "in [0, bound·max(nominal, 1)]: physically consistent and bounded", minimum=1.0 + 1e-9),
+)
+
 COMPUTED_TORQUE_PARAMS = (
     URDF,
     Param("joints", None, "controlled joints, in command order (default: all URDF joints)",
@@ -147,6 +177,7 @@ COMPUTED_TORQUE_PARAMS = (
     *JOINT_GAIN_PARAMS,
     *JOINT_REFERENCE_PARAMS,
     *HOLD_PARAMS,
+    *ADAPTIVE_PARAMS,
 )
 
 
@@ -162,12 +193,14 @@ def command_joints(values: Mapping[str, Any], model: ManipulatorModel) -> list[s
 
 
 def computed_torque_from_params(values: Mapping[str, Any] | None = None, *,
-                                model: ManipulatorModel | None = None) -> ComputedTorqueController:
+                                model: ManipulatorModel | None = None
+                                ) -> ComputedTorqueController | AdaptiveComputedTorqueController:
     """The controller of a ``computed_torque`` params section (defaults for what is not given).
 
     The law runs in URDF joint order; :func:`command_joints` gives the order of the command.
     ``model`` replaces the URDF's model (a model built elsewhere, the same robot). A reference
-    that leaves the URDF's position limits is refused (``ValueError`` naming the joint).
+    that leaves the URDF's position limits is refused (``ValueError`` naming the joint). With
+    ``adaptive.enabled`` it is Slotine–Li adaptive computed torque (:func:`adaptive_from_params`).
     """
     v = resolve(COMPUTED_TORQUE_PARAMS, values)
     model = model if model is not None else load_model(v, friction=v["friction_compensation"])
@@ -177,10 +210,65 @@ def computed_torque_from_params(values: Mapping[str, Any] | None = None, *,
     if limits is not None:
         check_within_limits(reference, limits.position_lower, limits.position_upper,
                             model.joint_names)
+    if v["adaptive.enabled"]:
+        return adaptive_from_params(v, model, reference)
     return ComputedTorqueController(
         model, reference, joint_gains_from(v, model.joint_names),
         law=v["law"], effort_limit=v["effort_limits"], wrap=v["wrap"],
         hold=hold_from(v), safe_damping=v["safe_damping"])
+
+
+def adaptive_from_params(v: Mapping[str, Any], model: ManipulatorModel,
+                         reference) -> AdaptiveComputedTorqueController:
+    """The Slotine–Li controller of a resolved ``computed_torque`` section with
+    ``adaptive.enabled`` (:data:`ADAPTIVE_PARAMS`); a bad value raises ``ValueError`` naming
+    its parameter."""
+    if v["hold"] != "zoh":
+        raise ValueError(f"adaptive.enabled holds its command zoh (the estimate changes the "
+                         f"model every state: there is no fixed model to predict with): set "
+                         f"hold: zoh, not {v['hold']!r}")
+    q0 = reference.derivatives(0.0)[0]
+    lam, kd = slotine_li_gains(model, q0, v["adaptive.rate"])
+    for key, default in (("adaptive.lambda", lam), ("adaptive.kd", kd)):
+        given = v[key]
+        if given is not None and len(given) not in (1, model.n):
+            raise ValueError(f"parameter '{key}' needs 1 or {model.n} values (joints "
+                             f"{list(model.joint_names)}), got {len(given)}")
+    lam = lam if v["adaptive.lambda"] is None else np.broadcast_to(
+        np.asarray(v["adaptive.lambda"], float), (model.n,))
+    kd = kd if v["adaptive.kd"] is None else np.broadcast_to(
+        np.asarray(v["adaptive.kd"], float), (model.n,))
+    regressor = TorqueRegressor(model, friction=v["adaptive.friction"])
+    gamma = adaptive_gamma(v["adaptive.gamma"], regressor.n_bodies, regressor.n_params)
+    return AdaptiveComputedTorqueController(
+        model, reference, lam=lam, kd=kd, gamma=gamma,
+        gamma_friction=v["adaptive.gamma_friction"], friction=v["adaptive.friction"],
+        bound=v["adaptive.bound"], effort_limit=v["effort_limits"], wrap=v["wrap"])
+
+
+def adaptive_gamma(values: Sequence[float], n_bodies: int, n_params: int) -> np.ndarray:
+    """``adaptive.gamma`` as the law takes it: per body ``γ`` ``(n_bodies,)`` from 1 or
+    ``n_bodies`` values, else the matrix ``Γ`` from ``n_params`` values (its diagonal) or
+    ``n_params²`` (row-major); ``ValueError`` naming the parameter for another length, a
+    non-positive ``γ`` or a ``Γ`` not symmetric positive definite."""
+    g = np.asarray(values, dtype=float).ravel()
+    sizes = (f"1 or {n_bodies} (per body), {n_params} (Γ's diagonal) or {n_params ** 2} (Γ "
+             f"row-major, {n_params} parameters)")
+    if g.size in (1, n_bodies):
+        if not (np.all(np.isfinite(g)) and np.all(g > 0)):
+            raise ValueError(f"parameter 'adaptive.gamma' must be positive (Γ positive "
+                             f"definite), got {g.tolist()}")
+        return np.broadcast_to(g, (n_bodies,)).copy()
+    if g.size == n_params:
+        G = np.diag(g)
+    elif g.size == n_params ** 2:
+        G = g.reshape(n_params, n_params)
+    else:
+        raise ValueError(f"parameter 'adaptive.gamma' has {g.size} values; it takes {sizes}")
+    try:
+        return gamma_matrix(G, n_params)
+    except ValueError as exc:
+        raise ValueError(f"parameter 'adaptive.gamma': {exc}") from None
 
 
 # -- pfl_controller -------------------------------------------------------------------------------

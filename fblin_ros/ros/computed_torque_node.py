@@ -6,7 +6,11 @@ header stamp if set); publishes ``effort_controller/commands`` (std_msgs/Float64
 order of ``joints``, what ros2_control's JointGroupEffortController takes), then
 ``~/reference`` (JointTrajectory, one point: q_d, q̇_d, q̈_d), ``~/error`` (JointState: position
 = q − q_d, velocity = q̇ − q̇_d, effort = the command u [N·m]; stamped like the state it answers)
-and ``/diagnostics``. Telemetry is in URDF joint order. Under ``message_io: cdr`` (the default)
+and ``/diagnostics``. With ``adaptive.enabled`` the law is Slotine–Li adaptive computed torque
+(:mod:`fblin_ros.laws.adaptive`) and ``~/xi`` (JointState: name = the parameters
+``<body>.<m|mcx|mcy|mcz|Ixx|…|Izz>``, ``<joint>.viscous``…, position = the estimate π̂ after
+projection, velocity = π̂̇ of the update law before it) carries the estimate. Telemetry is in URDF
+joint order. Under ``message_io: cdr`` (the default)
 joint_states is read from its CDR bytes and the command and telemetry are written as CDR bytes
 (:mod:`fblin_ros.ros.controller_node`). A trajectory's ``q_d`` is clipped into the
 URDF's position limits (WARN ``reference_clipped`` on ``/diagnostics``); a params-file reference
@@ -23,6 +27,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from fblin_ros.bag.encoders import float64_multi_array_template
+from fblin_ros.laws.adaptive import AdaptiveComputedTorqueController
 from fblin_ros.params.manipulator import (COMPUTED_TORQUE_PARAMS, command_joints,
                                           computed_torque_from_params, joint_gains_from)
 from fblin_ros.laws.computed_torque import hold_command, reference_effort, saturation_ratio
@@ -61,11 +66,23 @@ class ComputedTorqueNode(ControllerNode):
         self.reader = conv.JointStateReader(model_joints)
         self.cmd_pub = self.create_publisher(Float64MultiArray, topics.EFFORT_COMMANDS,
                                              CONTROL_QOS)
-        self.telemetry = Telemetry.joint_space(model_joints, node=self)
+        #: Slotine–Li adaptive computed torque (``adaptive.enabled``): ``ξ`` is the estimate π̂
+        self.adaptive = isinstance(self.controller, AdaptiveComputedTorqueController)
+        xi_names = list(self.controller.regressor.names) if self.adaptive else None
+        self.telemetry = Telemetry.joint_space(model_joints, node=self, xi_names=xi_names)
         self.traj_sub = self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY,
                                                  self._on_trajectory, 10)
         self._cmd = Float64MultiArray()
         self._cmd_cdr = float64_multi_array_template(self.model.n)
+        if self.adaptive:
+            ctl = self.controller
+            eig = np.unique(np.round(np.linalg.eigvals(ctl.closed_loop_matrix), 3))
+            self.get_logger().info(
+                f"adaptive computed torque (Slotine–Li) on {self.joints}: Λ "
+                f"{np.round(ctl.lam, 3).tolist()} 1/s, K_D {np.round(ctl.kd, 4).tolist()} "
+                f"N·m·s/rad, {ctl.n_xi} parameters estimated (published on ~/xi); the linear "
+                f"part's eigenvalues {eig.tolist()}")
+            return
         eig = np.round(self.controller.gains.eigenvalues(), 4)
         self.get_logger().info(f"computed torque on {self.joints}; closed-loop eigenvalues "
                                f"{eig.tolist()}")
@@ -73,6 +90,10 @@ class ComputedTorqueNode(ControllerNode):
     def gains_from(self, values: dict):
         """The new gains; refused (GainError) when they would saturate the command at the
         current state more than the gains running do, with the largest that would not."""
+        if isinstance(self.controller, AdaptiveComputedTorqueController):
+            raise GainError("adaptive.enabled: kp, kd, natural_frequency and damping are not "
+                            "used (adaptive.rate, adaptive.lambda and adaptive.kd set the loop, "
+                            "at start-up)")
         gains = joint_gains_from(values, self.model.joint_names)
         ctl = self.controller
         if ctl.x_last is None or ctl.t_last is None:
@@ -104,7 +125,8 @@ class ComputedTorqueNode(ControllerNode):
         the effort limits within its first 10 s (or its duration)."""
         ctl = self.controller
         lim = ctl.effort_limit
-        if not np.isfinite(lim).any() or ctl.law.__name__ != "computed_torque":
+        law = getattr(ctl, "law", None)  # None: adaptive, its nominal model's feedforward
+        if not np.isfinite(lim).any() or (law is not None and law.__name__ != "computed_torque"):
             return
         end = getattr(ctl.reference, "duration", None) or 10.0
         peak, when = reference_effort(self.model, ctl.reference, 0.0, float(min(end, 10.0)))
@@ -118,6 +140,10 @@ class ComputedTorqueNode(ControllerNode):
 
     def largest_gains(self, values: dict, gains, scale: float) -> str:
         """``natural_frequency`` (or ``kp``, ``kd``) ``scale`` times faster, per joint."""
+        if values.get("adaptive.enabled"):  # the linear part's fast modes: M(q)⁻¹ K_D's
+            if values.get("adaptive.lambda") is None and values.get("adaptive.kd") is None:
+                return f"adaptive.rate {values['adaptive.rate'] * scale:.3g} 1/s"
+            return f"adaptive.lambda and adaptive.kd × {scale:.3g}"
         g = self.controller.gains if gains is None else gains
         if values.get("natural_frequency") is not None:
             w = np.sqrt(np.asarray(g.kp, float)) * scale
@@ -176,7 +202,8 @@ class ComputedTorqueNode(ControllerNode):
             self._blend_from(t, x)
             return ctl.update(t, x)
         period = ctl.hold_period or 0.0
-        u = hold_command(self.model, x[:n], x[n:], ctl.safe_damping, 0.0, period=period)
+        u = hold_command(self.model, x[:n], x[n:], self.params["safe_damping"], 0.0,
+                         period=period)
         lim = ctl.effort_limit
         u = np.clip(u, -lim, lim)
         brake = Evaluation(u, ev.xi_dot, ev.error, ev.reference,
