@@ -34,8 +34,10 @@ def test_a_lockstep_bag_says_which_clock_each_figure_is_on():
     text = markdown(lockstep_analysis(identify_reason="too few steps"))
     assert "duration 1.000 s (sim time, the stamps)" in text
     assert "logged over 4.383 s (wall clock, the log times)" in text
-    assert "rate [Hz, wall clock]" in text and "max gap [s, wall clock]" in text
-    assert "sim time ran 1.000 s in 4.383 s of wall clock (lockstep)" in text
+    assert "sim time ran 1.000 s in 4.383 s of wall clock (lockstep): topic rates and gaps " \
+        "are left out" in text and "T = 0.001 s of sim time" in text
+    assert "| topic | type | messages |\n" in text and "| /clock | x/msg/Y | 1001 |" in text
+    assert "rate [Hz" not in text and "max gap" not in text  # no wall-clock timing at all
     assert "1.798e+09" not in text and "left out: state_age" in text
     assert "| ct: controller: stamp_gap_max | 0 | 0.001 |" in text
     assert "identified from the data — not identified: too few steps" in text
@@ -79,7 +81,21 @@ def test_a_realtime_bag_keeps_its_rates_unlabelled():
     a = lockstep_analysis()
     a.end_ns = 1_000_000_000  # sim time kept pace with the wall clock
     text = markdown(a)
-    assert "| rate [Hz] |" in text and "lockstep" not in text
+    assert "| rate [Hz] |" in text and "lockstep" not in text and "wall clock since" not in text
+
+
+def test_a_lockstep_bags_times_since_its_first_log_say_they_are_wall_clock():
+    from fblin_ros.bag.streams import FlagTimes
+
+    a = lockstep_analysis()
+    a.flags.run_end_ns = 4_000_000_000
+    assert a.end == ("normal: the sim finished its run at bag time 4.000 s (wall clock since "
+                     "the first log time)")
+    a.episodes = [("ct: controller", "stale state", 1.5, 0.25)]
+    assert "| diagnostic ERROR episode | from bag time [s, wall clock] | for [s] |" in markdown(a)
+    a.end_ns, a.flags = 1_000_000_000, FlagTimes()  # realtime: bag time and sim time keep pace
+    a.flags.run_end_ns = 1_000_000_000
+    assert a.end == "normal: the sim finished its run at bag time 1.000 s"
 
 
 def test_the_identifier_says_why_it_identified_nothing():

@@ -44,6 +44,7 @@ from fblin_ros.bag import msgdefs
 from fblin_ros.bag.outages import MIN_GAP, attach_episodes
 from fblin_ros.bag.reader import CDR, BagReader
 from fblin_ros.bag.report import Analysis
+from fblin_ros.bag.parameter_changes import parameter_changes
 from fblin_ros.bag.streams import PLOT_POINTS, TopicStats
 from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.laws.sampled_loop import SampledLoop
@@ -252,6 +253,8 @@ def analyze_bag(path: str | Path, *, A: np.ndarray | None = None,
                                   "/diagnostics than listed")
     _results(analysis, roles, error, command, reference)
     _outages(analysis, error)
+    if error is not None and error.acc is not None and error.acc.n:
+        analysis.parameter_changes = parameter_changes(path, error.acc.t0_ns, analysis.sim_clock)
     if not analysis.outputs:
         analysis.duration = analysis.span  # no tracking: the bag's own span
     return analysis

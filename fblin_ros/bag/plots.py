@@ -7,6 +7,8 @@
 * ``commands.png`` — the commands ``u(t)`` with their limits when known;
 
 each with the telemetry's outages shaded and its restarts marked (:mod:`fblin_ros.bag.outages`),
+live parameter changes (a gain set while running, from ``/parameter_events``) as labelled
+vertical lines on the error and command plots,
 units on the axes (:func:`output_unit`, :data:`COMMAND_UNITS`) and the legend beside the axes,
 not over the data. A planar path with more outputs (the quadrotor's z and yaw) gets those over
 time beside the path.
@@ -129,6 +131,7 @@ def plot_analysis(analysis, out_dir: str | Path, *,
             ax.semilogy(t, np.maximum(np.abs(pred[:, i]), floor), "--", color=f"C{i}",
                         alpha=0.7, label=f"|expm(A t) z0| {names[i]}")
     _mark_outages(ax, analysis)
+    _mark_parameter_changes(ax, analysis)
     ax.set_xlabel("t [s]")
     units = sorted({output_unit(analysis.loop, n) for n in names})
     ax.set_ylabel(f"|tracking error| [{', '.join(units)}]")
@@ -151,6 +154,7 @@ def plot_analysis(analysis, out_dir: str | Path, *,
                 ax.axhline(effort_limits[j], color=f"C{j}", ls=":", lw=1)
                 ax.axhline(-effort_limits[j], color=f"C{j}", ls=":", lw=1)
         _mark_outages(ax, analysis)
+        _mark_parameter_changes(ax, analysis)
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"command [{COMMAND_UNITS.get(analysis.loop or '', 'model units')}]")
         ax.grid(True, alpha=0.3)
@@ -172,6 +176,25 @@ def _mark_outages(ax, analysis) -> None:
             label = None if "restart" in labelled else "restart (stamps jumped back)"
             ax.axvline(o.start, color="red", ls="--", lw=1, label=label)
         labelled.add(o.kind)
+
+
+#: the gid of a live parameter change's marker line (and of its label)
+PARAMETER_CHANGE_GID = "parameter_change"
+
+
+def _mark_parameter_changes(ax, analysis) -> None:
+    """A vertical line at each live parameter change (a gain set while running), labelled with
+    what changed at the top of the axes, on a plot against ``t − t0``."""
+    import matplotlib.transforms as mtransforms
+
+    top = mtransforms.blended_transform_factory(ax.transData, ax.transAxes)
+    for k, c in enumerate(getattr(analysis, "parameter_changes", [])[:50]):
+        ax.axvline(c.t, color="tab:purple", ls="-.", lw=1.2, gid=PARAMETER_CHANGE_GID,
+                   label=None if k else "live parameter change")
+        label = c.label()
+        ax.text(c.t, 0.98, label if len(label) <= 60 else label[:57] + "…", transform=top,
+                rotation=90, ha="right", va="top", fontsize="x-small", color="tab:purple",
+                gid=PARAMETER_CHANGE_GID)
 
 
 def _save(fig, path: Path, dpi: int, plt) -> Path:

@@ -14,6 +14,7 @@ import numpy as np
 from fblin_ros.bag.identify import Identified
 from fblin_ros.bag.metrics import InputMetrics, OutputMetrics
 from fblin_ros.bag.outages import Outage
+from fblin_ros.bag.parameter_changes import ParameterChange
 from fblin_ros.bag.reader import ReadReport
 from fblin_ros.bag.streams import FlagTimes, TopicStats
 
@@ -58,6 +59,9 @@ class Analysis:
     #: ``/diagnostics`` ERROR episodes: (status, first message, start, length) [s from the bag's
     #: first message; length None: open at the end]
     episodes: list[tuple[str, str, float, float | None]] = field(default_factory=list)
+    #: live parameter changes /parameter_events recorded, on the error's axis
+    #: (:mod:`fblin_ros.bag.parameter_changes`)
+    parameter_changes: list[ParameterChange] = field(default_factory=list)
 
     @property
     def span(self) -> float:
@@ -73,10 +77,11 @@ class Analysis:
         without it, else None."""
         if self.flags is not None and self.flags.run_end_ns is not None:
             at = (self.flags.run_end_ns - (self.start_ns or 0)) * 1e-9
-            return f"normal: the sim finished its run at bag time {at:.3f} s"
+            return f"normal: the sim finished its run at bag time {at:.3f} s{self.bag_clock}"
         stale = [e for e in self.episodes if e[3] is None and "stale" in e[1]]
         if stale:
-            return (f"lost link: no valid state from bag time {stale[0][2]:.3f} s to the end, "
+            return (f"lost link: no valid state from bag time {stale[0][2]:.3f} s"
+                    f"{self.bag_clock} to the end, "
                     "and no end of run from the sim")
         return None
 
@@ -91,6 +96,12 @@ class Analysis:
         the loop answers): wall-clock rates and gaps say nothing of the loop."""
         return self.sim_clock and self.duration > 0 and abs(self.span - self.duration) > (
             0.05 * self.duration)
+
+    @property
+    def bag_clock(self) -> str:
+        """What a "bag time" (log time since the first message) is on, said where it matters:
+        on a lockstep bag it is not the sim time of the stamps."""
+        return " (wall clock since the first log time)" if self.paced else ""
 
     def metric(self, output: str, name: str) -> Any:
         """One metric (an :class:`OutputMetrics` field) of the output named ``output``."""
@@ -125,6 +136,7 @@ class Analysis:
                 "eigenvalues": cplx(self.identified.eigenvalues),
                 "sample_period_s": self.identified.sample_period,
                 "samples": self.identified.samples, "condition": self.identified.condition},
+            "parameter_changes": [c.to_dict() for c in self.parameter_changes],
             "identify_reason": self.identify_reason, "sim_clock": self.sim_clock,
             "paced": self.paced,
         }
@@ -264,6 +276,13 @@ def markdown(a: Analysis) -> str:
     lines.append(f"closed-loop eigenvalues: designed {_eigs(a.designed_eigenvalues)}{sampled}; "
                  f"identified from the data {ident}")
     lines.append("")
+    if a.parameter_changes:
+        lines += ["| live parameter change | at t [s] |", "|---|---|"]
+        for c in a.parameter_changes[:50]:
+            lines.append(f"| {c.label()} | {c.t:.3f} |")
+        if len(a.parameter_changes) > 50:
+            lines.append(f"| … {len(a.parameter_changes) - 50} more (JSON) | |")
+        lines.append("")
     if a.flags and a.flags.seconds:
         lines += ["| diagnostic flag | time set [s] | activations |", "|---|---|---|"]
         for k, v in sorted(a.flags.seconds.items()):
@@ -285,7 +304,8 @@ def markdown(a: Analysis) -> str:
             f"{k} {v:.3f} s" for k, v in sorted(a.flags.level_seconds.items())))
         lines.append("")
     if a.outages:
-        lines += ["| outage | at t [s] | length [s] | at bag time [s] | max \\|e\\| before / "
+        bag_time = "at bag time [s, wall clock]" if a.paced else "at bag time [s]"
+        lines += [f"| outage | at t [s] | length [s] | {bag_time} | max \\|e\\| before / "
                   "after / peak | back in the band after [s] | diagnostics during it |",
                   "|---|---|---|---|---|---|---|"]
         for o in a.outages[:50]:
@@ -299,7 +319,8 @@ def markdown(a: Analysis) -> str:
             lines.append(f"| … {len(a.outages) - 50} more (JSON) | | | | | | |")
         lines.append("")
     if a.episodes:
-        lines += ["| diagnostic ERROR episode | from bag time [s] | for [s] |", "|---|---|---|"]
+        bag_time = "from bag time [s, wall clock]" if a.paced else "from bag time [s]"
+        lines += [f"| diagnostic ERROR episode | {bag_time} | for [s] |", "|---|---|---|"]
         for name, message, start, length in a.episodes[:50]:
             dur = "until the end" if length is None else f"{length:.3f}"
             lines.append(f"| {name}: {message} | {start:.3f} | {dur} |")
@@ -307,18 +328,25 @@ def markdown(a: Analysis) -> str:
             lines.append(f"| … {len(a.episodes) - 50} more (JSON) | | |")
         lines.append("")
     if a.paced:
-        lines.append(f"sim time ran {a.duration:.3f} s in {a.span:.3f} s of wall clock (lockstep):"
-                     " the rates and gaps below are of the log times, not of the loop"
+        # the log times are wall clock: their rates and gaps would describe the machine's pace,
+        # not the loop's, so only the counts are shown
+        lines.append(f"sim time ran {a.duration:.3f} s in {a.span:.3f} s of wall clock (lockstep): "
+                     "topic rates and gaps are left out, as the log times they would come from "
+                     "are wall clock and say nothing of the loop"
                      + (f", whose period is T = {a.sample_period:.4g} s of sim time"
-                        if a.sample_period else ""))
+                        if a.sample_period else "")
+                     + ("; the error telemetry's silences in sim time (its stamps) are the "
+                        "outages above" if a.outages else "; by its stamps (sim time) the error "
+                        "telemetry had no outage"))
         lines.append("")
-    rate = "rate [Hz, wall clock]" if a.paced else "rate [Hz]"
-    gap = "max gap [s, wall clock]" if a.paced else "max gap [s]"
-    lines += [f"| topic | type | messages | {rate} | {gap} | gaps |",
-              "|---|---|---|---|---|---|"]
-    for t, st in sorted(a.topics.items()):
-        lines.append(f"| {t} | {st.type} | {st.count} | {st.rate:.1f} | {st.max_gap:.4f} | "
-                     f"{st.gaps} |")
+        lines += ["| topic | type | messages |", "|---|---|---|"]
+        lines += [f"| {t} | {st.type} | {st.count} |" for t, st in sorted(a.topics.items())]
+    else:
+        lines += ["| topic | type | messages | rate [Hz] | max gap [s] | gaps |",
+                  "|---|---|---|---|---|---|"]
+        for t, st in sorted(a.topics.items()):
+            lines.append(f"| {t} | {st.type} | {st.count} | {st.rate:.1f} | {st.max_gap:.4f} | "
+                         f"{st.gaps} |")
     lines.append("")
     if a.missing:
         lines.append("missing topics: " + "; ".join(a.missing))

@@ -267,6 +267,9 @@ def run_bringup(params_file: str | Path, *, bag_dir: str | None = None, record: 
     params = resolve_params_file(str(params_file))
     doc, names = prepare_params(params, overrides)
     run_doc = normalized(doc)
+    recorder = (run_doc.get("recorder") or {}).get("ros__parameters")
+    if isinstance(recorder, dict):  # live gain changes in the bag, unless the file says no
+        recorder.setdefault("record_parameter_events", True)
     tmp_dir = None
     if overrides or yaml.safe_dump(run_doc) != yaml.safe_dump(yaml.safe_load(params.read_text())):
         # what the nodes read, and what the bag keeps: the file as it runs

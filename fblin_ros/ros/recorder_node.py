@@ -65,6 +65,10 @@ from fblin_ros.ros.runner import run
 
 CLOCK_TOPIC = (topics.CLOCK, topics.CLOCK_TYPE)
 DIAGNOSTICS_TOPIC = (topics.DIAGNOSTICS, topics.DIAGNOSTIC_ARRAY_TYPE)
+#: every node publishes its parameter changes here: the bag's record of live gain changes. Not a
+#: loop topic: the recorder's status does not wait for its publishers, and an empty one is no
+#: warning
+PARAMETER_EVENTS_TOPIC = (topics.PARAMETER_EVENTS, "rcl_interfaces/msg/ParameterEvent")
 
 
 def default_bag_dir() -> str:
@@ -181,6 +185,9 @@ class RecorderNode(Node):
                   kind="string_array"),
             Param("record_clock", False, "also record /clock", kind="bool"),
             Param("record_diagnostics", False, "also record /diagnostics", kind="bool"),
+            Param("record_parameter_events", False, "also record /parameter_events (live "
+                  "parameter changes: fblin analyze lists them and marks them on its plots)",
+                  kind="bool"),
             Param("qos_reliability", "auto", "auto | reliable | best_effort", kind="string",
                   check=_reliability),
             Param("types_durability", "transient_local", "durability of a 'types' topic "
@@ -205,10 +212,13 @@ class RecorderNode(Node):
             wanted.append(CLOCK_TOPIC[0])
         if p["record_diagnostics"]:
             wanted.append(DIAGNOSTICS_TOPIC[0])
+        if p["record_parameter_events"]:
+            wanted.append(PARAMETER_EVENTS_TOPIC[0])
         types = parse_types([t for t in p.get("types", []) if t])
         types = {self._resolve(k): v for k, v in types.items()}
         types.setdefault(CLOCK_TOPIC[0], CLOCK_TOPIC[1])
         types.setdefault(DIAGNOSTICS_TOPIC[0], DIAGNOSTICS_TOPIC[1])
+        types.setdefault(PARAMETER_EVENTS_TOPIC[0], PARAMETER_EVENTS_TOPIC[1])
         self.wanted = list(dict.fromkeys(self._resolve(t) for t in wanted))
         if not self.wanted:
             raise ValueError("nothing to record: set 'topics' (and/or record_clock, "
@@ -311,8 +321,10 @@ class RecorderNode(Node):
                 rec = _Recorded(self, topic, msg_type, self._reliable(infos), durable)
                 rec.subscribe()
                 self.recorded[topic] = rec
-                if infos:
-                    rec._add_channel()  # the offered QoS is known: keep the first message fast
+                if infos and topic != PARAMETER_EVENTS_TOPIC[0]:
+                    # the offered QoS is known: keep the first message fast (the parameter
+                    # events' channel waits for one: a run without a change has no such topic)
+                    rec._add_channel()
             elif rec.reliable and infos and not self._reliable(infos):
                 self.get_logger().warning(f"{topic}: a best-effort publisher appeared; "
                                           "re-subscribing best effort")
@@ -355,7 +367,8 @@ class RecorderNode(Node):
         now = time.monotonic()
         if now - self._t_start > self.params["match_timeout"]:
             return True
-        others = [t for t in self.wanted if t not in self.last]
+        others = [t for t in self.wanted if t not in self.last
+                  and t != PARAMETER_EVENTS_TOPIC[0]]
         if not all(t in self.recorded and self.recorded[t].subscription.get_publisher_count() > 0
                    for t in others):
             return False
@@ -369,6 +382,8 @@ class RecorderNode(Node):
         if len(self.recorded) < len(self.wanted):
             return False
         for topic, rec in self.recorded.items():
+            if topic == PARAMETER_EVENTS_TOPIC[0]:
+                continue  # any node's, as it comes and goes (a `ros2 param set` is one)
             matched = rec.subscription.get_publisher_count()
             if matched < 1 or matched < self.count_publishers(topic):
                 return False
@@ -392,7 +407,7 @@ class RecorderNode(Node):
         drained = self.drain()
         self.writer.close()
         counts = self.writer.counts
-        missing = [t for t in self.wanted if not counts.get(t)]
+        missing = [t for t in self.wanted if not counts.get(t) and t != PARAMETER_EVENTS_TOPIC[0]]
         self.get_logger().info(
             f"bag closed: {self.bag_dir} ({self.writer.message_count} messages: "
             + ", ".join(f"{k} {v}" for k, v in counts.items())
