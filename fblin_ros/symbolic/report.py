@@ -377,7 +377,8 @@ _PLAIN = (("g(x)\\,u", "g(x)·u"), ("\\dot x", "ẋ"), ("\\dot\\eta", "η̇"), (
           ("\\det", "det "),
           ("\\operatorname{rank}", "rank"), ("\\operatorname{span}", "span"), ("\\{", "{"),
           ("\\}", "}"), ("g_j", "gⱼ"), ("\\sum", "Σ"), ("\\gamma_i", "γᵢ"), ("\\gamma", "γ"),
-          ("\\rho", "ρ"), ("\\eta", "η"), ("\\Delta", "Δ"), ("\\Phi", "Φ"), ("\\partial", "∂"),
+          ("\\rho", "ρ"), ("\\eta", "η"), ("\\Delta", "Δ"), ("\\Phi", "Φ"),
+          ("\\partial ", "∂"), ("\\partial", "∂"),
           ("\\cdots", "⋯"), ("\\,", " "), ("^*", "*"), ("**", ""), ("`", ""), ("$", ""))
 _SUPERSCRIPT = str.maketrans("0123456789-()", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻⁽⁾")
 #: a display's equations, each laid out on lines of its own in text
