@@ -109,6 +109,49 @@ def test_no_change_no_marker_and_each_change_its_own(monkeypatch, tmp_path):
     assert xs == [0.5, 1.25] and texts == ["ct: kp = [49]", "ct: kp = [64], kd = [16]"]
 
 
+def test_a_change_is_placed_by_the_bags_own_clock(tmp_path):
+    """On a lockstep bag the change's wall-clock log time maps to the sim time /clock had last
+    published (the controller's stamp is on another clock); without /clock, its own stamp.
+    Declarations (new_parameters) are no change."""
+    from builtin_interfaces.msg import Time
+    from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
+    from rosgraph_msgs.msg import Clock
+
+    from fblin_ros.bag.parameter_changes import parameter_changes
+    from fblin_ros.bag.writer import BagWriter
+    from fblin_ros.ros.bag_io import serialize
+
+    def event(stamp_ns: int, changed: bool = True) -> bytes:
+        p = Parameter(name="kp", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[49.0]))
+        ev = ParameterEvent(stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9),
+                            node="/ct")
+        (ev.changed_parameters if changed else ev.new_parameters).append(p)
+        return serialize(ev)
+
+    wall0 = 1_800_000_000 * 10**9
+    set_at = wall0 + 2_500_000_001  # wall clock: 2.5 s into the log, sim time 1.25 s
+    with BagWriter(tmp_path / "lock") as w:
+        w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+        w.add_topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent")
+        w.write("/parameter_events", event(wall0, changed=False), wall0)
+        for k in range(2001):  # 1 ms of sim time per 2 ms of wall clock
+            t_log = wall0 + 2 * k * 10**6
+            if t_log > set_at and k and wall0 + 2 * (k - 1) * 10**6 <= set_at:
+                w.write("/parameter_events", event(set_at), set_at)
+            w.write("/clock", serialize(Clock(clock=Time(sec=k // 1000,
+                                                          nanosec=(k % 1000) * 10**6))), t_log)
+    (change,) = parameter_changes(tmp_path / "lock", 0, sim_clock=True)
+    assert change.t == pytest.approx(1.25, abs=1e-12) and change.node == "/ct"
+    assert change.changes == (("kp", "[49]"),)
+    (change,) = parameter_changes(tmp_path / "lock", wall0, sim_clock=False)
+    assert change.t == pytest.approx(2.500000001, abs=1e-12)  # the event's own stamp
+    with BagWriter(tmp_path / "none") as w:
+        w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+        w.write("/clock", serialize(Clock()), wall0)
+    assert parameter_changes(tmp_path / "none", 0, sim_clock=True) == []
+
+
 def test_a_parameter_value_reads_as_it_was_set():
     from types import SimpleNamespace as V
 
