@@ -1,7 +1,8 @@
-"""Adaptive computed torque over real DDS: `fblin run config/two_link_adaptive.yaml` (the
-computed_torque node with ``adaptive.enabled``; the sim's links 30 % heavier and a 1 kg payload
-the controller does not know; lockstep, so deterministic), its bag read back with rosbags — the
-error, and the estimate on ``/computed_torque/xi`` — and bad update gains refused at start-up."""
+"""Adaptive computed torque over real DDS: `fblin run config/two_link_adaptive.yaml` and
+`config/panda_adaptive.yaml` (the computed_torque node with ``adaptive.enabled``; the sim's
+links 30 % heavier and a 1 kg payload the controller does not know; lockstep, so
+deterministic), the bag read back with rosbags — the error, and the estimate on
+``/computed_torque/xi`` — and bad update gains refused at start-up."""
 from __future__ import annotations
 
 import subprocess
@@ -59,10 +60,10 @@ def read_topics(bag, topics):
     return out
 
 
-def lockstep_run(tmp_path, ros_env, duration):
-    """``fblin run`` of config/two_link_adaptive.yaml for ``duration`` [s] of sim time over
-    DDS; ``(doc, t, error z (k, 4), estimate names, π̂ (k, n_params))`` from the bag."""
-    doc = yaml.safe_load((CONFIG / "two_link_adaptive.yaml").read_text())
+def lockstep_run(tmp_path, ros_env, duration, name="two_link_adaptive"):
+    """``fblin run`` of config/<name>.yaml for ``duration`` [s] of sim time over DDS;
+    ``(doc, t, error z (k, 2n), estimate names, π̂ (k, n_params))`` from the bag."""
+    doc = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())
     doc["manipulator_sim"]["ros__parameters"]["duration"] = duration
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump(doc))
@@ -128,26 +129,30 @@ def test_the_adaptive_node_over_dds_is_the_sampled_law(tmp_path, ros_env):
     check_estimate(ctl, names, pi)
 
 
-def test_the_sampled_adaptive_loop_of_the_file_tracks_the_wrong_model():
-    """12 s of sim.py's sampled loop of config/two_link_adaptive.yaml — the loop the DDS run
-    above reproduces exactly (about 4 s): the tracking figures, against plain CT on the same
-    wrong model (the file's ω_n 8, ζ 1)."""
-    doc = yaml.safe_load((CONFIG / "two_link_adaptive.yaml").read_text())
+@pytest.mark.parametrize("name", ["two_link_adaptive", "panda_adaptive"])
+def test_the_sampled_adaptive_loop_of_the_file_tracks_the_wrong_model(name):
+    """12 s of sim.py's sampled loop of config/<name>.yaml — the loop the DDS run above
+    reproduces exactly (4–6 s each): the tracking figures, against plain CT on the same wrong
+    model (the file's gains: ω_n 8, ζ 1 on the two-link; k_p 100, k_d 20 on the Panda)."""
+    doc = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())
     ctl, run = sampled(doc)
     _, ct = sampled(doc, adaptive=False)
-    check_estimate(ctl, list(ctl.regressor.names), run.xi)
-    check_tracking(run.t, np.abs(run.error[:, :2]).max(axis=1), ct.t,
-                   np.abs(ct.error[:, :2]).max(axis=1), run.xi)
+    n = ctl.n
+    check_estimate(ctl, list(ctl.regressor.names), run.xi[::10])
+    check_tracking(run.t, np.abs(run.error[:, :n]).max(axis=1), ct.t,
+                   np.abs(ct.error[:, :n]).max(axis=1), run.xi)
 
 
 @pytest.mark.long
-def test_adaptive_ct_over_dds_from_the_wrong_model(tmp_path, ros_env):
-    """The 12 s run over DDS (about 30 s of wall time), every figure read from its bag."""
-    doc, t, z, names, pi = lockstep_run(tmp_path, ros_env, DURATION)
+@pytest.mark.parametrize("name", ["two_link_adaptive", "panda_adaptive"])
+def test_adaptive_ct_over_dds_from_the_wrong_model(tmp_path, ros_env, name):
+    """The 12 s run over DDS (25–30 s of wall time), every figure read from its bag."""
+    doc, t, z, names, pi = lockstep_run(tmp_path, ros_env, DURATION, name)
     ctl, _ = sampled(doc, t_final=0.01)
     _, ct = sampled(doc, adaptive=False)
+    n = ctl.n
     check_estimate(ctl, names, pi)
-    check_tracking(t, np.abs(z[:, :2]).max(axis=1), ct.t, np.abs(ct.error[:, :2]).max(axis=1),
+    check_tracking(t, np.abs(z[:, :n]).max(axis=1), ct.t, np.abs(ct.error[:, :n]).max(axis=1),
                    pi)
 
 
