@@ -189,3 +189,74 @@ def test_a_rate_the_sampled_loop_cannot_hold_stops_the_node_with_the_largest(tmp
     assert ("spectral radius 3.0853 ≥ 1 at T = 1 ms with the zoh hold; the largest that would "
             "hold: adaptive.rate 214 1/s") in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# -- the node in process ------------------------------------------------------------------------
+TWO_LINK = str(CONFIG / "robots/two_link.urdf")
+
+
+def adaptive_loop(h, **params):
+    from sensor_msgs.msg import JointState
+
+    from fblin_ros.ros.computed_torque_node import ComputedTorqueNode
+    from rosutil import joint_loop, overrides
+
+    base = dict(urdf=TWO_LINK, reference__type="setpoint", reference__offset=[0.2, 0.1],
+                hold="zoh", adaptive__enabled=True, state_timeout=0.3, diagnostics_period=0.0,
+                fill_in=0)  # dead reckoning needs a fixed model: not the adaptive law
+    base.update(params)
+    node = ComputedTorqueNode(context=h.context, parameter_overrides=overrides(**base))
+    h.listen(JointState, "/computed_torque/xi")
+    return node, joint_loop(h, node)
+
+
+def test_a_state_gives_the_slotine_li_torque_and_the_estimate_on_xi(harness):
+    """The command is ``M q̈_r + C q̇_r + N + D q̇_r − K_D s`` at the nominal model (pinocchio's
+    crba and Christoffel ``C``, not the regressor), and ~/xi carries ``π̂`` (the nominal model's
+    parameters, by name) and ``π̂̇ = −Γ Yᵀ s``; a live kp is refused."""
+    import pinocchio as pin
+    from rclpy.parameter import Parameter
+
+    from rosutil import commands, joint_state
+
+    node, pub = adaptive_loop(harness)
+    ctl = node.controller
+    q, v = np.array([0.5, -0.3]), np.array([0.2, 0.1])
+    pub.publish(joint_state(["joint1", "joint2"], q, v))
+    assert harness.spin_until(lambda: commands(harness)
+                              and harness.received.get("/computed_torque/xi"))
+    e, de = q - np.array([0.2, 0.1]), v
+    s = de + ctl.lam * e
+    vr, ar = -ctl.lam * e, -ctl.lam * de
+    model = ctl.model
+    data = model.model.createData()
+    M = pin.crba(model.model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    C = pin.computeCoriolisMatrix(model.model, data, q, v)
+    expected = M @ ar + C @ vr + model.gravity(q) + model.damping * vr - ctl.kd * s
+    np.testing.assert_allclose(commands(harness)[0], expected, atol=1e-9)
+    xi = harness.received["/computed_torque/xi"][0]
+    assert list(xi.name) == list(ctl.regressor.names)
+    np.testing.assert_allclose(xi.position, ctl.nominal, atol=1e-12)
+    Y = ctl.regressor.passivity(q, v, vr, ar)
+    np.testing.assert_allclose(xi.velocity, -ctl.gamma @ (Y.T @ s), rtol=1e-9, atol=1e-12)
+    res = node.set_parameters([Parameter("kp", value=[49.0])])[0]
+    assert not res.successful and "adaptive.enabled: kp, kd" in res.reason
+
+
+def test_a_bad_state_gives_the_adaptive_safe_command(harness):
+    """safe_mode gravity: ``N(q)`` of the estimate at the last valid state (the law's
+    safe_command), then the law again on the next good state."""
+    from rosutil import commands, joint_state
+
+    node, pub = adaptive_loop(harness, safe_mode="gravity")
+    q = [0.4, 0.2]
+    pub.publish(joint_state(["joint1", "joint2"], q, [0.0, 0.0], 0.0))
+    assert harness.spin_until(lambda: len(commands(harness)) == 1)
+    pub.publish(joint_state(["joint1", "joint2"], [float("nan"), 0.2], [0.0, 0.0], 0.001))
+    assert harness.spin_until(lambda: len(commands(harness)) == 2)
+    np.testing.assert_allclose(commands(harness)[1], node.controller.model.gravity(np.array(q)),
+                               atol=1e-9)
+    pub.publish(joint_state(["joint1", "joint2"], q, [0.0, 0.0], 0.002))
+    assert harness.spin_until(lambda: len(commands(harness)) == 3)
+    assert node.n_rejected == 1
