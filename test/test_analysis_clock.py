@@ -38,6 +38,7 @@ def test_a_lockstep_bag_says_which_clock_each_figure_is_on():
         "are left out" in text and "T = 0.001 s of sim time" in text
     assert "| topic | type | messages |\n" in text and "| /clock | x/msg/Y | 1001 |" in text
     assert "rate [Hz" not in text and "max gap" not in text  # no wall-clock timing at all
+    assert "say nothing of the loop" in lockstep_analysis().to_dict()["topic_timing"]
     assert "1.798e+09" not in text and "left out: state_age" in text
     assert "| ct: controller: stamp_gap_max | 0 | 0.001 |" in text
     assert "identified from the data — not identified: too few steps" in text

@@ -139,6 +139,10 @@ class Analysis:
             "parameter_changes": [c.to_dict() for c in self.parameter_changes],
             "identify_reason": self.identify_reason, "sim_clock": self.sim_clock,
             "paced": self.paced,
+            # the topics' rate and gap figures are of the log times: say so where they mislead
+            "topic_timing": ("wall clock (log times): sim time and the wall clock part ways on "
+                             "this lockstep bag, so the topics' rates and gaps say nothing of "
+                             "the loop" if self.paced else "log times"),
         }
         if self.read is not None:
             d["file"] = {"complete": self.read.complete, "error": self.read.error,
