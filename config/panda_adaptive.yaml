@@ -38,9 +38,11 @@ computed_torque:
     hold: zoh                          # the adaptive law holds its command zoh
     adaptive:
       enabled: true
-      # Λ = 8 1/s, K_D = 8·M_ii(q_d(0)): the light wrist couples K = M⁻¹K_D up to 236× the
-      # rate on this reference, and the sampled-gain check refuses rate 15 at 1 ms
-      rate: 8.0
+      rate: 15.0                       # Λ = 15 1/s
+      # K_D = 15·M(q_d(0)), the full matrix: with the diagonal 15·M_ii the light wrist, coupled
+      # through M, makes K = M⁻¹K_D reach 236× the rate on this reference, and the sampled-gain
+      # check refuses it at 1 ms (rate 8 would hold); with the matrix K stays within 7.7×
+      kd_shape: mass
       gamma: [20.0]                    # Γ_b = 20 (TᵀT)⁻¹ per body
       gamma_friction: 20.0
       friction: viscous

@@ -126,3 +126,39 @@ def test_the_sampled_check_holds_the_linear_part():
     expected = np.sort_complex(np.concatenate([-ctl.lam, -np.linalg.eigvals(K)]).astype(complex))
     np.testing.assert_allclose(eig, expected, rtol=1e-9)
     assert np.all(eig.real < 0)
+
+
+def test_kd_shape_mass_makes_the_linear_part_the_rate_at_the_start():
+    """``adaptive.kd_shape: mass``: ``K_D = rate · M(q_d(0))``, so at ``q_d(0)`` the linear
+    part's poles are all ``−rate`` (``K = M⁻¹ K_D = rate I``); the law with that matrix is
+    ``τ = Y π̂ − K_D s`` (pinocchio's crba and Christoffel C, not the regressor); and it lets
+    the Panda run at rate 15 where the diagonal K_D is refused."""
+    import pinocchio as pin
+
+    ctl = computed_torque_from_params(section(kd_shape="mass"))
+    q0 = np.array([0.3, 0.4])
+    M0 = ctl.model.mass_matrix(q0)
+    assert ctl.kd_full
+    np.testing.assert_allclose(ctl.KD, 15.0 * M0, rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.eigvals(ctl.linear_part(q0)), -15.0, rtol=1e-6)
+    rng = np.random.default_rng(3)
+    q, v = q0 + rng.normal(0, 0.1, 2), rng.normal(0, 0.5, 2)
+    t = 0.3
+    ev = ctl.evaluate(t, np.concatenate([q, v]), ctl.initial_compensator(0.0, None))
+    d = ctl.reference.derivatives(t)
+    e, de = q - d[0], v - d[1]
+    s = de + ctl.lam * e
+    vr, ar = d[1] - ctl.lam * e, d[2] - ctl.lam * de
+    data = ctl.model.model.createData()
+    M = pin.crba(ctl.model.model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    C = pin.computeCoriolisMatrix(ctl.model.model, data, q, v)
+    expected = (M @ ar + C @ vr + ctl.model.gravity(q) + ctl.model.damping * vr
+                - 15.0 * M0 @ s)
+    np.testing.assert_allclose(ev.u, expected, atol=1e-9)
+    panda = yaml.safe_load((CONFIG / "panda_computed_torque.yaml").read_text())
+    ct = panda["computed_torque"]["ros__parameters"]
+    ct.update(hold="zoh", adaptive={"enabled": True, "rate": 15.0, "kd_shape": "mass"})
+    assert section_faults("computed_torque", ct) == []
+    with pytest.raises(ValueError, match="must be one of"):
+        computed_torque_from_params(section(kd_shape="full"))

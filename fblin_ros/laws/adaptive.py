@@ -34,15 +34,26 @@ from fblin_ros.plants.inertial import (MIN_EIGENVALUE, TorqueRegressor, pseudo_i
 from fblin_ros.plants.manipulator import effort_limits, wrap_to_pi
 
 
-def slotine_li_gains(model, q: np.ndarray, rate: float | Sequence[float]
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """``(Λ [1/s], K_D [N·m·s/rad])`` per joint for a critically damped error at ``rate``
-    [rad/s] on the model's diagonal inertia at ``q``: ``Λ = rate``, ``K_D = rate · M_ii(q)``
-    (decoupled, ``ė = −Λ e + s``, ``ṡ ≈ −rate s``: both poles at ``−rate``)."""
+def slotine_li_gains(model, q: np.ndarray, rate: float | Sequence[float], *,
+                     shape: str = "diagonal") -> tuple[np.ndarray, np.ndarray]:
+    """``(Λ [1/s], K_D [N·m·s/rad])`` for a critically damped error at ``rate`` [rad/s]:
+    ``Λ = rate`` and, with ``shape="diagonal"``, ``K_D = rate · M_ii(q)`` per joint (decoupled
+    on the model's diagonal inertia at ``q``: ``ė = −Λ e + s``, ``ṡ ≈ −rate s``); with
+    ``shape="mass"`` the matrix ``K_D = R^½ M(q) R^½`` (``R = diag rate``; ``rate · M(q)``
+    for one rate, when ``M(q)⁻¹ K_D = rate`` exactly at ``q``) — the coupling through ``M``
+    then no longer makes ``M⁻¹ K_D`` far faster than the rate (an arm with light distal
+    links: the Panda URDF's ``M⁻¹ diag M`` reaches 236 on a reference, ``M(q)⁻¹ M(q_d(0))``
+    7.7)."""
     rate = np.broadcast_to(np.asarray(rate, dtype=float), (model.n,)).copy()
     if np.any(~np.isfinite(rate)) or np.any(rate <= 0):
         raise ValueError(f"rate must be > 0 rad/s per joint, got {rate.tolist()}")
-    return rate, rate * np.diag(model.mass_matrix(np.asarray(q, dtype=float)))
+    M = model.mass_matrix(np.asarray(q, dtype=float))
+    if shape == "diagonal":
+        return rate, rate * np.diag(M)
+    if shape == "mass":
+        r = np.sqrt(rate)
+        return rate, r[:, None] * M * r[None, :]
+    raise ValueError(f"shape must be 'diagonal' or 'mass', got {shape!r}")
 
 
 class AdaptiveComputedTorqueController(Controller):
@@ -56,8 +67,10 @@ class AdaptiveComputedTorqueController(Controller):
         A Reference of dimension ``n`` with ``order ≥ 2``.
     lam : (n,) or float
         ``Λ`` [1/s], > 0.
-    kd : (n,) or float
-        ``K_D`` [N·m·s/rad], > 0.
+    kd : (n,), float or (n, n)
+        ``K_D`` [N·m·s/rad], > 0 per joint; or the whole ``K_D``, symmetric positive definite
+        (the proof holds for any: ``V̇ = −sᵀ K_D s``). :func:`slotine_li_gains` with
+        ``shape="mass"`` gives ``rate · M(q)``.
     gamma : float, (n_bodies,) or (n_params, n_params)
         Adaptation gain per body ``γ`` (``Γ_b = γ (TᵀT)⁻¹``), ≥ 0 (0: no adaptation); or the
         whole ``Γ``, symmetric positive definite (``gamma_friction`` is then not used). With a
@@ -85,7 +98,14 @@ class AdaptiveComputedTorqueController(Controller):
         self.model = model
         self.n = n
         self.lam = _positive(lam, n, "lam (Λ, 1/s)")
-        self.kd = _positive(kd, n, "kd (K_D, N·m·s/rad)")
+        #: ``K_D`` as a matrix was given (else per joint, ``kd``)
+        self.kd_full = np.ndim(kd) == 2
+        if self.kd_full:
+            self.KD = _spd(kd, n, "kd (K_D, N·m·s/rad)")
+            self.kd = np.diag(self.KD).copy()
+        else:
+            self.kd = _positive(kd, n, "kd (K_D, N·m·s/rad)")
+            self.KD = np.diag(self.kd)
         full = np.ndim(gamma) == 2
         if full:
             G = gamma_matrix(gamma, reg.n_params)
@@ -139,7 +159,7 @@ class AdaptiveComputedTorqueController(Controller):
         ``k_d = Λ + K``; coupled through ``M``, so its fast modes are ``K``'s largest
         eigenvalues, not ``K_D,ii / M_ii``)."""
         n = self.n
-        K = np.linalg.solve(self.model.mass_matrix(np.asarray(q, dtype=float)), np.diag(self.kd))
+        K = np.linalg.solve(self.model.mass_matrix(np.asarray(q, dtype=float)), self.KD)
         A = np.zeros((2 * n, 2 * n))
         A[:n, n:] = np.eye(n)
         A[n:, :n] = -K * self.lam[None, :]
@@ -156,7 +176,7 @@ class AdaptiveComputedTorqueController(Controller):
         worst, q_worst = -np.inf, None
         for t in np.arange(0.0, end + 1e-9, 0.05):
             q = self.reference.derivatives(float(t))[0]
-            K = np.linalg.solve(self.model.mass_matrix(q), np.diag(self.kd))
+            K = np.linalg.solve(self.model.mass_matrix(q), self.KD)
             rho = float(np.max(np.abs(np.linalg.eigvals(K))))
             if rho > worst:
                 worst, q_worst = rho, q
@@ -202,7 +222,7 @@ class AdaptiveComputedTorqueController(Controller):
         v_r = ref[1] - self.lam * e
         a_r = ref[2] - self.lam * de
         Y = self.regressor.passivity(q, qd, v_r, a_r)
-        u = Y @ xi - self.kd * s
+        u = Y @ xi - (self.KD @ s if self.kd_full else self.kd * s)
         xi_dot = -self.gamma @ (Y.T @ s)
         saturated = np.abs(u) > self.effort_limit
         status = {"saturated": bool(saturated.any())}
@@ -228,7 +248,7 @@ class AdaptiveComputedTorqueController(Controller):
         zero = np.zeros(self.n)
         u = self.regressor.passivity(q, zero, zero, zero) @ self.xi
         if mode == "hold":
-            u = u - self.kd * qd
+            u = u - (self.KD @ qd if self.kd_full else self.kd * qd)
         return np.clip(u, -self.effort_limit, self.effort_limit)
 
 
@@ -247,6 +267,17 @@ def gamma_matrix(gamma, n_params: int) -> np.ndarray:
     if low <= 0.0:
         raise ValueError(f"Γ must be positive definite: its smallest eigenvalue is {low:.3g}")
     return 0.5 * (G + G.T)
+
+
+def _spd(value, n: int, what: str) -> np.ndarray:
+    K = np.asarray(value, dtype=float)
+    if K.shape != (n, n) or not np.all(np.isfinite(K)):
+        raise ValueError(f"{what} as a matrix must be {n}×{n} and finite, got shape {K.shape}")
+    if not np.allclose(K, K.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(K).max()))):
+        raise ValueError(f"{what} as a matrix must be symmetric")
+    if np.linalg.eigvalsh(K)[0] <= 0:
+        raise ValueError(f"{what} as a matrix must be positive definite")
+    return 0.5 * (K + K.T)
 
 
 def _positive(value, n: int, what: str) -> np.ndarray:

@@ -116,12 +116,17 @@ ADAPTIVE_PARAMS = (
           "on ~/xi; kp, kd, natural_frequency and damping are then not used, the command is "
           "held zoh (set hold: zoh)", kind="bool"),
     Param("adaptive.rate", 15.0, "the error rate [1/s]: Λ = rate and K_D = rate·M_ii(q_d(0)) "
-          "(critically damped per joint on the model's diagonal inertia), unless "
-          "adaptive.lambda / adaptive.kd are given", minimum=1e-6),
+          "(critically damped per joint on the model's diagonal inertia; adaptive.kd_shape), "
+          "unless adaptive.lambda / adaptive.kd are given", minimum=1e-6),
+    Param("adaptive.kd_shape", "diagonal", "the K_D adaptive.rate gives: diagonal — "
+          "rate·M_ii(q_d(0)) per joint; mass — the matrix rate·M(q_d(0)), so M(q)⁻¹K_D = rate "
+          "at q_d(0) (light distal links, strongly coupled through M, otherwise make the loop's "
+          "fast modes many times the rate)", kind="string", check=one_of("diagonal", "mass")),
     Param("adaptive.lambda", None, "Λ of the sliding surface s = ė + Λ e [1/s], one per joint "
           "or one for all (default adaptive.rate)", kind="double_array", minimum=1e-9),
     Param("adaptive.kd", None, "K_D of τ = Y π̂ − K_D s [N·m·s/rad], one per joint or one for "
-          "all (default adaptive.rate·M_ii(q_d(0)))", kind="double_array", minimum=1e-9),
+          "all (default: from adaptive.rate and adaptive.kd_shape)", kind="double_array",
+          minimum=1e-9),
     Param("adaptive.gamma", [5.0], "the update gain Γ of π̂̇ = −Γ Yᵀ s: one γ for every body "
           "or one per body (Γ_b = γ (TᵀT)⁻¹, the metric in which the projection is exact), one "
           "per parameter (Γ's diagonal), or the whole Γ row-major (n_params² entries, "
@@ -228,7 +233,7 @@ def adaptive_from_params(v: Mapping[str, Any], model: ManipulatorModel,
                          f"model every state: there is no fixed model to predict with): set "
                          f"hold: zoh, not {v['hold']!r}")
     q0 = reference.derivatives(0.0)[0]
-    lam, kd = slotine_li_gains(model, q0, v["adaptive.rate"])
+    lam, kd = slotine_li_gains(model, q0, v["adaptive.rate"], shape=v["adaptive.kd_shape"])
     for key, default in (("adaptive.lambda", lam), ("adaptive.kd", kd)):
         given = v[key]
         if given is not None and len(given) not in (1, model.n):

@@ -80,7 +80,8 @@ class ComputedTorqueNode(ControllerNode):
             self.get_logger().info(
                 f"adaptive computed torque (Slotine–Li) on {self.joints}: Λ "
                 f"{np.round(ctl.lam, 3).tolist()} 1/s, K_D {np.round(ctl.kd, 4).tolist()} "
-                f"N·m·s/rad, {ctl.n_xi} parameters estimated (published on ~/xi); the linear "
+                f"N·m·s/rad{' (its diagonal; a full matrix)' if ctl.kd_full else ''}, "
+                f"{ctl.n_xi} parameters estimated (published on ~/xi); the linear "
                 f"part's eigenvalues {eig.tolist()}")
             return
         eig = np.round(self.controller.gains.eigenvalues(), 4)
