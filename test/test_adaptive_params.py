@@ -162,3 +162,13 @@ def test_kd_shape_mass_makes_the_linear_part_the_rate_at_the_start():
     assert section_faults("computed_torque", ct) == []
     with pytest.raises(ValueError, match="must be one of"):
         computed_torque_from_params(section(kd_shape="full"))
+
+
+def test_dead_reckoning_is_refused_with_the_reason():
+    """``fill_in`` predicts lost states with the controller's fixed model; the adaptive law has
+    none: a clear refusal, not a predictor on a stale model."""
+    from fblin_ros.laws.fill_in import FillIn
+
+    with pytest.raises(ValueError, match="fill_in needs a model to predict with: adaptive "
+                                         "computed torque has no fixed model"):
+        FillIn(computed_torque_from_params(section()), 1)

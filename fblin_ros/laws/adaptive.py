@@ -182,6 +182,12 @@ class AdaptiveComputedTorqueController(Controller):
                 worst, q_worst = rho, q
         return self.linear_part(q_worst)
 
+    def prediction_model(self):
+        """Not available: the model changes with the estimate every state, so the predicted
+        holds and dead reckoning (``fill_in``) are not available (``NotImplementedError``)."""
+        raise NotImplementedError("adaptive computed torque has no fixed model to predict with "
+                                  "(its estimate changes every state): hold zoh, fill_in 0")
+
     def initial_compensator(self, t0: float, x0: np.ndarray) -> np.ndarray:
         """``π̂(0)``: the nominal model's parameters."""
         return self.nominal.copy()
