@@ -98,7 +98,7 @@ def rotorpy_references() -> dict:
 def references() -> dict:
     """The flown references (the project's own, derivative-exact), by name."""
     from fblin_ros.references.minsnap import minimum_snap_with_yaw
-    from fblin_ros.references.quadrotor_refs import ForwardYaw, circle
+    from fblin_ros.references.quadrotor_refs import ForwardYaw, circle, hover
 
     waypoints = [(0, 0, 1), (1, 0.5, 1.3), (0.5, 1.5, 1.0), (-0.5, 1.0, 1.4), (-1, 0, 1.1),
                  (0, -0.5, 1)]
@@ -112,12 +112,18 @@ def references() -> dict:
             waypoints, yaws, t_now=0.0, average_speed=1.0),
         "hover step": lambda: minimum_snap_with_yaw(
             [(0.0, 0.0, 1.0), (0.3, -0.2, 1.2)], [0.0, 0.4], t_now=0.0, average_speed=0.3),
+        "raw step 0.4 m": lambda: hover((0.0, 0.0, 1.0)),
+        "raw step 1 m and yaw": lambda: hover((0.0, 0.0, 1.0)),
     }
 
 
-#: start offsets [m], [rad] from the reference's flat state (a raw step; none are flown by
-#: default: a raw step is a transient of the gains, not of the physics)
-STEP_OFFSET: dict = {}
+#: raw steps: the vehicle starts hovering this far [m], [rad] from a hover reference (x, y, z,
+#: yaw), both controllers see the step itself; ours enters through its entry blend
+#: (``QuadrotorController.enter``) where the designed transient would saturate
+STEP_OFFSET: dict = {
+    "raw step 0.4 m": (0.3, -0.2, 0.2, 0.0),
+    "raw step 1 m and yaw": (-0.8, 0.5, -0.3, 0.6),
+}
 
 
 @dataclass(frozen=True)
@@ -148,7 +154,7 @@ def flat_outputs(d: np.ndarray) -> dict:
 def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0,
         drag_scale: float = 1.0, observer: bool = True, aero: bool = True, lag: bool = True,
         poles=POLES, yaw_poles=YAW_POLES, observer_poles=OBSERVER_POLES,
-        lead: bool = True, reference=None) -> Flight:
+        lead: bool = True, reference=None, entry: str = "always") -> Flight:
     """Fly reference ``name`` in rotorpy's Multirotor under ``controller`` (``"dfl"``: ours,
     ``"se3"``: rotorpy's SE3Control) for ``duration`` [s] with the command held ``step`` [s].
 
@@ -157,6 +163,11 @@ def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0
     motor lag (its defaults: both on; ``lag=False`` starts
     every step with the rotors at the commanded speeds). ``drag_scale`` mis-sets the law's drag
     (1: rotorpy's, linearized at hover); ``observer``: the law's disturbance observer.
+    ``entry``: how ours starts (``QuadrotorController.enter``: ``always`` enters through the
+    blend, ``auto`` only where the designed transient from the start would saturate, ``off``
+    runs that transient). A name in
+    :data:`STEP_OFFSET` starts at rest that far from the reference (its flat state's attitude
+    level, yawed by the offset).
     """
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.vehicles.crazyflie_params import quad_params as qp
@@ -176,6 +187,8 @@ def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0
         off = STEP_OFFSET[name]
         x0[:3] += off[:3]
         x0[6:10] = (0.0, 0.0, math.sin(0.5 * off[3]), math.cos(0.5 * off[3]))
+        x0[3:6] = 0.0
+        x0[10:13] = 0.0
     vehicle = Multirotor(qp, control_abstraction="cmd_ctbm", aero=aero)
     speed0 = math.sqrt(u1_0 / qp["num_rotors"] / qp["k_eta"])
     state = {"x": x0[0:3].copy(), "v": x0[3:6].copy(), "q": x0[6:10].copy(),
@@ -185,7 +198,7 @@ def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0
         ctl = QuadrotorController(
             model, quadrotor_gains(poles=poles, yaw_poles=yaw_poles), ref, tilt_max=1.4,
             observer=observer_gains(observer_poles) if observer else None)
-        ctl.reset(0.0, x0)
+        ctl.enter(0.0, x0, mode=entry)
     else:
         ctl = SE3Control(qp)
     n = int(round(duration / step))

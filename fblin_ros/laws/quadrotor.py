@@ -589,6 +589,11 @@ class QuadrotorController(ThrustVectoredController):
             float(v) for v in gains.yaw.k.reshape(-1))
         self._A = gains.closed_loop_matrix()
 
+    @property
+    def error_layout(self) -> tuple[tuple[int, int], ...]:
+        """:data:`Z_ORDER`: ``(output, derivative)`` of each entry of ``z``."""
+        return Z_ORDER
+
     def feedforward(self, t: float):
         """The flat state and inputs of the reference at ``t`` (:func:`flat_state`, upright)."""
         return flat_state(self.reference.derivatives(t), self.params)

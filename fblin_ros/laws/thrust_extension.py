@@ -12,6 +12,7 @@ gains, flat map and feasibility check.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -21,6 +22,17 @@ from fblin_ros.laws.thrust_vectored import FeasibilityReport, FlatnessError, Inf
 
 #: the safe commands of :meth:`ThrustVectoredController.safe_command` (the first is the default)
 SAFE_MODES = ("hover", "zero")
+
+
+@dataclass(frozen=True)
+class _Headroom:
+    """:meth:`ThrustVectoredController._within`'s verdict and the feasibility report it read."""
+
+    ok: bool
+    report: FeasibilityReport
+
+    def __bool__(self) -> bool:
+        return self.ok
 
 
 class ThrustExtension:
@@ -130,6 +142,127 @@ class ThrustVectoredController(ThrustExtension, Controller):
     def check_reference(self, t0: float, t1: float, dt: float = 0.01) -> FeasibilityReport:
         """:meth:`feasibility` of the current reference on ``[t0, t1]`` [s]."""
         return self.feasibility(self.reference, t0, t1, dt)
+
+    # -- entering the reference from where the vehicle is -----------------------------------
+    @property
+    def error_layout(self) -> tuple[tuple[int, int], ...]:
+        """``(output i, derivative j)`` of each entry of ``Evaluation.error`` (``z`` stacked by
+        derivative, ``z[j p + i] = e_i^(j)``, as :class:`~fblin_ros.laws.gains.ChainGains`
+        stacks it)."""
+        p, g = self.gains.k.shape
+        return tuple((i, j) for j in range(g) for i in range(p))
+
+    def enter(self, t0: float, x0: np.ndarray, *, mode: str = "auto",
+              duration: float | None = None, horizon: float | None = None,
+              margin: float = 0.65, tilt: float = 0.65, shortest: float | None = None,
+              longest: float = 30.0) -> float:
+        """Start at ``(t0, x0)`` (:meth:`reset`) and, where the designed transient from there
+        cannot be flown, enter the reference through an :class:`EntryBlend` instead.
+
+        The law's error at ``x0`` is ``z0``; unblended, the outputs fly ``y_d + e(t)`` with
+        ``z(t) = e^{A t} z0`` (:class:`LinearTransient`). Where that path needs more thrust or
+        torque than the limits, or a tilt beyond the guard, the command would saturate and the
+        loop would no longer be the designed one (a large start offset with fast poles: the
+        vehicle can flip). The blend starts at the vehicle's own output derivatives (``z = 0``
+        at ``t0``: no transient at all) and is the reference from ``t0 + T`` on, ``T`` the
+        shortest in ``[shortest, longest]`` (steps of 1.1×) that leaves the actuators headroom
+        (:meth:`_within`): a tilt of at most ``tilt``, and the flat inputs with the lead a
+        motor lag needs within ``margin`` of the thrust above hover and of the torque limits —
+        what the vehicle flies accurately, not just what it can fly at all. ``shortest``
+        defaults to ``max(0.5 s, 10 τ)`` for a motor time constant ``τ``: a faster manoeuvre is
+        mostly the lag's.
+
+        Parameters
+        ----------
+        mode : {"auto", "always", "off"}
+            ``auto``: blend only when the designed transient is infeasible; ``always`` (unless
+            the state is on the reference already); ``off``: :meth:`reset` alone.
+        duration : float, optional
+            The blend's ``T`` [s] instead of the search (still checked).
+        horizon : float, optional
+            How long the designed transient is checked [s] (default ``5 / |Re λ|`` of ``A``'s
+            slowest eigenvalue).
+
+        Returns
+        -------
+        float
+            ``T`` [s], 0.0 when the reference is entered unblended.
+
+        Raises
+        ------
+        InfeasibleReference
+            No blend up to ``longest`` (or the given ``duration``) stays within the limits; the
+            controller is reset, on its reference unblended.
+        """
+        from fblin_ros.references.entry import EntryBlend, LinearTransient
+
+        if mode not in ("auto", "always", "off"):
+            raise ValueError(f"entry mode must be auto, always or off, got {mode!r}")
+        base = self.reference.base if isinstance(self.reference, EntryBlend) else self.reference
+        self.reference = base
+        self.reset(t0, x0)
+        if mode == "off":
+            return 0.0
+        z0 = np.asarray(self.evaluate(t0, np.asarray(x0, float), self.xi).error, dtype=float)
+        if not np.any(z0):
+            return 0.0  # on the reference already
+        layout = self.error_layout
+        if mode == "auto":
+            if horizon is None:
+                slowest = float(np.max(np.real(np.linalg.eigvals(self._A))))
+                horizon = 5.0 / max(-slowest, 1e-3)
+            path = LinearTransient(base, t0, self._A, z0, layout)
+            if self.feasibility(path, t0, t0 + horizon).ok:  # nothing saturates on the way
+                self.reference = base
+                return 0.0
+        offset = np.zeros((5, self.reference_dim))
+        for n, (i, j) in enumerate(layout):
+            offset[j, i] = z0[n]
+        if shortest is None:  # a manoeuvre the actuators' lag lets through
+            shortest = max(0.5, 10.0 * getattr(self.params, "motor_time_constant", 0.0))
+        T = float(duration) if duration is not None else float(shortest)
+        while True:
+            blend = EntryBlend(base, t0, offset, T)
+            report = self._within(blend, t0, t0 + T + 0.1, margin, tilt)
+            if report:
+                self.reference = blend  # ξ(t0) kept: z0 was the error with it, now zero
+                return T
+            if duration is not None or T >= longest:
+                raise InfeasibleReference(report.report if not report.report.ok else replace(
+                    report.report, ok=False, reason=f"an entry within {margin:g} of the "
+                    f"limits (the motor lag's lead included) and a tilt of {tilt:g} rad takes "
+                    f"longer than {T:.3g} s"))
+            T = min(1.1 * T, longest)
+
+    def _within(self, reference, t0: float, t1: float, margin: float, tilt: float,
+                dt: float = 0.01) -> _Headroom:
+        """Whether ``reference`` on ``[t0, t1]`` leaves the actuators headroom: feasible
+        (:meth:`feasibility`), tilted at most ``tilt`` [rad], and its flat inputs ``u`` with the
+        lead a motor lag ``τ`` needs, ``u + τ u̇`` (QL), within ``margin`` of what the limits leave
+        above hover (thrust) and of the torque limits."""
+        report = self.feasibility(reference, t0, t1, dt)
+        if not (report.ok and report.tilt_peak <= tilt):
+            return _Headroom(False, report)
+        p = self.params
+        tau = getattr(p, "motor_time_constant", 0.0)
+        hover = p.hover_thrust
+        thrust_cap = hover + margin * (p.u1_max - hover)
+        torque_cap = margin * np.asarray(p.torque_max, dtype=float)
+        kept = self.reference
+        try:
+            self.reference = reference
+            prev = None
+            for k in range(int(math.ceil((t1 - t0) / dt)) + 1):
+                u = np.asarray(self.feedforward(t0 + k * dt).u, dtype=float)
+                lead = u if prev is None else u + (tau / dt) * (u - prev)
+                prev = u
+                if lead[0] > thrust_cap or np.any(np.abs(lead[1:]) > torque_cap):
+                    return _Headroom(False, report)
+        except ValueError:  # the flat map is singular on the way
+            return _Headroom(False, report)
+        finally:
+            self.reference = kept
+        return _Headroom(True, report)
 
     def safe_command(self, mode: str = "hover") -> np.ndarray:
         """The command for a bad or stale state: ``hover`` ``u = (m g, 0, …)`` [N, N·m] or

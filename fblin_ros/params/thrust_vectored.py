@@ -127,6 +127,9 @@ def controller_params(vehicle: Sequence[Param], gains: Sequence[Param],
         Param("check_horizon", 0.0, "seconds of reference checked at start; 0: one period / "
               f"the min-snap duration (at most {MAX_CHECK_HORIZON:g} s)", minimum=0.0),
         Param("path_average_speed", 1.0, "speed for an unstamped Path [m/s]", minimum=1e-6),
+        Param("entry", "auto", "how the first state enters the reference: auto (through a "
+              "blend the vehicle can fly where the designed transient from there would "
+              "saturate) | always | off", kind="string", check=one_of("auto", "always", "off")),
         Param("safe_mode", SAFE_MODES[0], "command on a bad or stale state: hover (m g, 0) | "
               "zero", kind="string", check=one_of(*SAFE_MODES)),
         Param("base_frame", "base_link", "frame of cmd_wrench", kind="string"),

@@ -398,7 +398,7 @@ class ControllerNode(Node):
         self.stamps.accept(t_abs, age)
         if self.t0 is None:
             self.t0 = t_abs if self.params["reference_time"] == "relative" else 0.0
-            self.controller.reset(t_abs - self.t0, x)
+            self.start_controller(t_abs - self.t0, x)
             self.on_reference_start(t_abs - self.t0, x)
         t = t_abs - self.t0
         comp = self._compensator
@@ -550,6 +550,11 @@ class ControllerNode(Node):
             raise ValueError(f"delay_compensation predict: {exc}") from None
         return DelayCompensator(model, max_age=self.params["max_state_age"],
                                 grid=self.params["delay_grid"])
+
+    def start_controller(self, t: float, x: np.ndarray) -> None:
+        """The loop's first state (and the first after a stamp reset): the controller starts
+        there (``reset``; a law that enters its reference from the state overrides this)."""
+        self.controller.reset(t, x)
 
     def _restart(self, t_abs: float) -> None:
         """A stamp that jumped back by ``stamp_reset`` or more: the sender's clock restarted."""

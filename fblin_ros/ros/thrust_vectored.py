@@ -20,9 +20,10 @@ from nav_msgs.msg import Odometry, Path
 
 from fblin_ros import topics
 from fblin_ros.bag.encoders import stamped_six_template
+from fblin_ros.laws.thrust_vectored import InfeasibleReference
 from fblin_ros.params.spec import Param
 from fblin_ros.ros.conversions import odometry_state_cdr, stamp_msg, stamp_pair, stamp_to_sec
-from fblin_ros.ros.diagnostics import WARN
+from fblin_ros.ros.diagnostics import ERROR, WARN
 from fblin_ros.ros.odometry_node import OdometryControllerNode, odometry_of, read_odometry_with
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.sim_node import SimNode
@@ -77,6 +78,26 @@ class ThrustVectoredNode(OdometryControllerNode):
             f"{self.vehicle} DFL: {p['reference.type']} reference, thrust "
             f"{report.thrust_range[0]:.3g}..{report.thrust_range[1]:.3g} N, tilt up to "
             f"{np.degrees(report.tilt_peak):.1f}° needed")
+
+    def start_controller(self, t: float, x: np.ndarray) -> None:
+        """The first state: the controller enters its reference from there (``entry``: where
+        the designed transient would saturate, through a blend the vehicle can fly — logged
+        with its duration; a blend that cannot stay within the limits is an ERROR and the
+        reference is flown from the state unblended)."""
+        ctl = self.controller
+        try:
+            T = ctl.enter(t, x, mode=self.params["entry"])
+        except InfeasibleReference as exc:
+            ctl.reset(t, x)
+            self.get_logger().error(f"no entry into the reference within the limits ({exc}): "
+                                    "flying the designed transient from the state, saturated")
+            self.diag.report(ERROR, f"entry infeasible: {exc}")
+            return
+        if T > 0.0:
+            self.get_logger().info(
+                f"starting {np.linalg.norm(ctl.reference.offset[0][:3]):.3g} m from the "
+                f"reference: entering it over {T:.2f} s (the designed transient from here "
+                "would saturate)")
 
     # -- adapter ------------------------------------------------------------------------------
     def parse_state(self, msg: Odometry):
