@@ -185,3 +185,28 @@ def test_controller_refuses_infeasible_references_and_bad_parameters_with_the_re
     assert "[fatal]" in out and reason in out and "Traceback" not in out, out
     if reason == "needs thrust -":
         assert "t = " in out and "refuse_infeasible" in out
+
+
+def test_an_observer_the_sampled_loop_cannot_hold_stops_the_node_at_start_up(tmp_path, ros_env):
+    """The start-up check runs on the loop with the observer's errors
+    (augmented_closed_loop_matrix), not the chain alone: observer poles −300…−400 at 100 Hz are
+    refused with the spectral radius (the shipped −12…−18 fly: test_quadrotor_rotorpy_ros)."""
+    import subprocess
+    import sys
+
+    import yaml
+
+    from conftest import CONFIG
+
+    doc = yaml.safe_load((CONFIG / "quadrotor_rotorpy_crazyflie.yaml").read_text())
+    body = doc["quadrotor_controller"]["ros__parameters"]
+    body["control_period"] = 0.01
+    body["observer_poles"] = [-300.0, -350.0, -400.0]
+    path = tmp_path / "fast_observer.yaml"
+    path.write_text(yaml.safe_dump({"quadrotor_controller": doc["quadrotor_controller"]}))
+    proc = subprocess.run([sys.executable, "-m", "fblin_ros.ros.quadrotor_node",
+                           "--ros-args", "--params-file", str(path)], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "spectral radius 3.0000 ≥ 1 at T = 10 ms" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr

@@ -276,13 +276,16 @@ def check_sampled_loop(loop: SampledLoop, periods) -> LoopCheck:
 
 def sampled_loop_of(controller, A: np.ndarray | None = None) -> SampledLoop:
     """The sampled loop a :class:`~fblin_ros.laws.controller.Controller` runs: its designed
-    ``A`` (or ``A``, a candidate gain set's) with its hold; static when it has no compensator,
+    ``A`` (its ``augmented_closed_loop_matrix`` where it has one: the loop with an observer's
+    errors; or ``A``, a candidate gain set's) with its hold; static when it has no compensator,
     in closed form when it predicts its loop so (``closed_loop_flow`` overridden)."""
     from fblin_ros.laws.controller import Controller
 
     exact = (type(controller).closed_loop_flow is not Controller.closed_loop_flow
              and getattr(controller, "law", None) is not None
              and getattr(controller.law, "__name__", "") == "computed_torque")
-    A = controller.closed_loop_matrix if A is None else A
+    if A is None:  # a law with an observer: the loop with the observer's errors
+        A = getattr(controller, "augmented_closed_loop_matrix", None)
+        A = controller.closed_loop_matrix if A is None else A
     return SampledLoop(np.asarray(A, dtype=float), controller.hold_config,
                        static=controller.n_xi == 0, exact_flow=exact)

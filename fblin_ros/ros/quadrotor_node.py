@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 from nav_msgs.msg import Odometry, Path
 
-from fblin_ros.laws.quadrotor import Z_INDEX
+from fblin_ros.laws.quadrotor import Z_INDEX, augmented_closed_loop_matrix
 from fblin_ros.params.quadrotor import (QUADROTOR_CONTROLLER_PARAMS, quadrotor_from_params,
                                         quadrotor_gains_from)
 from fblin_ros.plants.quadrotor import (odometry_to_state, rotation_matrix, state_to_odometry,
@@ -96,6 +96,15 @@ class QuadrotorNode(ThrustVectoredNode):
 
     def gains_from(self, values: dict):
         return quadrotor_gains_from(values)
+
+    def candidate_closed_loop(self, gains) -> np.ndarray | None:
+        """New gains' closed loop, with the disturbance observer's errors where the law runs
+        one (:func:`~fblin_ros.laws.quadrotor.augmented_closed_loop_matrix`): the loop the
+        sampled check must hold."""
+        observer = getattr(self.controller, "observer", None)
+        if observer is None:
+            return super().candidate_closed_loop(gains)
+        return augmented_closed_loop_matrix(gains, observer)
 
     def path_reference(self, msg: Path, t_now: float, current: np.ndarray, average_speed: float):
         """The Path's positions and headings by minimum snap of ``(x, y, z, ψ)``
