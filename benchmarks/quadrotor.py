@@ -15,7 +15,7 @@ from benchmarks import Row, headless_rows, rotorpy_se3, time_call
 
 
 def run() -> list[Row]:
-    from fblin_ros.laws.quadrotor import (QuadrotorController, quadrotor_dfl,
+    from fblin_ros.laws.quadrotor import (QuadrotorController, observer_gains, quadrotor_dfl,
                                           quadrotor_dfl_scalar, quadrotor_gains)
     from fblin_ros.laws.quadrotor_flatness import flat_state
     from fblin_ros.plants.quadrotor import Quadrotor, QuadrotorParams
@@ -44,6 +44,13 @@ def run() -> list[Row]:
         if se3 is not None:
             t_se3 = min(t_se3, time_call(se3))
     t_numpy = time_call(lambda: quadrotor_dfl(x, xi, yd, gains, p))
+    # the law in the real air: rotor drag (Q51d)-(Q53d) and the ramp disturbance observer (QD)
+    from dataclasses import replace
+
+    p_air = replace(p, drag=(0.25, 0.25, 0.18))
+    ctl_air = QuadrotorController(p_air, gains, ref, observer=observer_gains((-12, -15, -18)))
+    xi_air = np.concatenate([xi, x[3:6], np.zeros(6)])
+    t_air = time_call(lambda: ctl_air.evaluate(1.0, x, xi_air))
     t_eval = time_call(lambda: ctl.evaluate(1.0, x, xi))
     t_ref = time_call(lambda: ref.derivatives(1.0))
     t_flat = time_call(lambda: flat_state(yd, p))
@@ -62,6 +69,9 @@ def run() -> list[Row]:
             note="same law, small-array numpy"),
         Row("quadrotor controller.evaluate (law + figure-eight + Evaluation)", t_eval * 1e6,
             "µs", note="what a control cycle costs"),
+        Row("quadrotor controller.evaluate with rotor drag and the ramp observer", t_air * 1e6,
+            "µs", note=(f"{t_air / t_se3:.2f}x SE3Control.update" if se3 is not None else
+                        "the real-air law (numpy matrix form)")),
         Row("quadrotor figure-eight with yaw, derivatives up to snap", t_ref * 1e6, "µs"),
         Row("quadrotor flatness map y_d^(0..4) -> x, u, xi", t_flat * 1e6, "µs"),
     ]
