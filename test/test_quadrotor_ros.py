@@ -104,6 +104,19 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_e
     assert analysis.outputs[3].initial_error == pytest.approx(math.radians(30), abs=1e-9)
     assert all(v < 2e-3 for v in fits.values())      # the sampled loop's O(dt) at 500 Hz
 
+    # the run summary speaks of outputs in their units, not of joints in rad
+    import contextlib
+    import io
+
+    from fblin_ros.ros.summary import print_tracking_summary
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        print_tracking_summary(bag)
+    text = out.getvalue()
+    assert "| output | unit | RMS error |" in text and "[rad]" not in text, text
+    assert "| x | m |" in text and "| yaw | rad |" in text and "| x_ddot | m/s² |" in text
+
 
 def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are_followed(
         procs, ros_env, peer):
