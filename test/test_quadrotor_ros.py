@@ -116,6 +116,11 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py_and_analyze_fits_e
     text = out.getvalue()
     assert "| output | unit | RMS error |" in text and "[rad]" not in text, text
     assert "| x | m |" in text and "| yaw | rad |" in text and "| x_ddot | m/s² |" in text
+    from fblin_ros.bag.report import markdown
+
+    report = markdown(analysis)  # and so does fblin analyze, its inputs too
+    assert "| x | m |" in report and "| yaw | rad |" in report
+    assert "| force.z (u1) | N |" in report and "| torque.x | N·m |" in report
 
 
 def test_controller_bad_and_stale_odom_give_hover_and_a_diagnostic_and_paths_are_followed(

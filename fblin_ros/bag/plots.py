@@ -35,8 +35,20 @@ def output_unit(loop: str | None, name: str) -> str:
     lowered = name.lower()
     if any(k in lowered for k in ("yaw", "psi", "theta", "roll", "pitch", "heading")):
         return "rad"
-    return {"manipulator": "rad | m", "unicycle": "m", "planar_uav": "m",
+    return {"manipulator": "rad (m if prismatic)", "unicycle": "m", "planar_uav": "m",
             "quadrotor": "m"}.get(loop or "", "model units")
+
+
+def input_unit(loop: str | None, name: str) -> str:
+    """The unit of a command input by its contract field: a force in N, a torque (an arm's
+    joint effort) in N·m, a twist's linear part in m/s and angular part in rad/s; a model's
+    inputs have the model's own units."""
+    lowered = name.lower()
+    for key, unit in (("force", "N"), ("torque", "N·m"), ("linear", "m/s"),
+                      ("angular", "rad/s")):
+        if key in lowered:
+            return unit
+    return "N·m" if loop == "manipulator" else "model units"
 
 
 def _legend_outside(ax, **kw) -> None:

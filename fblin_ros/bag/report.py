@@ -15,6 +15,7 @@ from fblin_ros.bag.identify import Identified
 from fblin_ros.bag.metrics import InputMetrics, OutputMetrics
 from fblin_ros.bag.outages import Outage
 from fblin_ros.bag.parameter_changes import ParameterChange
+from fblin_ros.bag.plots import input_unit, output_unit
 from fblin_ros.bag.reader import ReadReport
 from fblin_ros.bag.streams import FlagTimes, TopicStats
 
@@ -249,24 +250,26 @@ def markdown(a: Analysis) -> str:
         lines.append(f"end of run: **{a.end}**")
     lines.append("")
     if a.outputs:
-        lines += ["| output | RMS error | max error | final error | settling time [s] | "
+        lines += ["| output | unit | RMS error | max error | final error | settling time [s] | "
                   "RMS effort | max effort | ∫u² dt | prediction RMS dev. | prediction fit |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for o in a.outputs:
             settle = "not settled" if o.settling_time is None else _fmt(o.settling_time)
             fit = _fmt(o.prediction_fit, "", 3)
             if no_transient(o):
                 settle = fit = "no transient"  # started inside its band: nothing to settle or fit
-            lines.append(f"| {o.name} | {_fmt(o.rms_error)} | {_fmt(o.max_error)} | "
+            unit = output_unit(a.loop, o.name)
+            lines.append(f"| {o.name} | {unit} | {_fmt(o.rms_error)} | "
+                         f"{_fmt(o.max_error)} | "
                          f"{_fmt(o.final_error)} | {settle} | {_fmt(o.rms_effort)} | "
                          f"{_fmt(o.max_effort)} | {_fmt(o.effort_integral)} | "
                          f"{_fmt(o.prediction_rms_deviation)} | {fit} |")
         lines.append("")
     if a.inputs and not all(o.rms_effort is not None for o in a.outputs):
-        lines += ["| input | RMS | max abs | ∫u² dt |", "|---|---|---|---|"]
+        lines += ["| input | unit | RMS | max abs | ∫u² dt [unit²·s] |", "|---|---|---|---|---|"]
         for i in a.inputs:
-            lines.append(f"| {i.name} | {_fmt(i.rms)} | {_fmt(i.max_abs)} | "
-                         f"{_fmt(i.integral_u2)} |")
+            lines.append(f"| {i.name} | {input_unit(a.loop, i.name)} | {_fmt(i.rms)} | "
+                         f"{_fmt(i.max_abs)} | {_fmt(i.integral_u2)} |")
         lines.append("")
     ident = f"— not identified: {a.identify_reason}" if a.identify_reason else "—"
     if a.identified:
