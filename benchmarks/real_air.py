@@ -154,7 +154,7 @@ def flat_outputs(d: np.ndarray) -> dict:
 def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0,
         drag_scale: float = 1.0, observer: bool = True, aero: bool = True, lag: bool = True,
         poles=POLES, yaw_poles=YAW_POLES, observer_poles=OBSERVER_POLES,
-        lead: bool = True, reference=None, entry: str = "always") -> Flight:
+        lead: bool = True, reference=None, entry: str = "blend") -> Flight:
     """Fly reference ``name`` in rotorpy's Multirotor under ``controller`` (``"dfl"``: ours,
     ``"se3"``: rotorpy's SE3Control) for ``duration`` [s] with the command held ``step`` [s].
 
@@ -163,8 +163,8 @@ def fly(name: str, controller: str, *, step: float = 0.01, duration: float = 4.0
     motor lag (its defaults: both on; ``lag=False`` starts
     every step with the rotors at the commanded speeds). ``drag_scale`` mis-sets the law's drag
     (1: rotorpy's, linearized at hover); ``observer``: the law's disturbance observer.
-    ``entry``: how ours starts (``QuadrotorController.enter``: ``always`` enters through the
-    blend, ``auto`` only where the designed transient from the start would saturate, ``off``
+    ``entry``: how ours starts (``QuadrotorController.enter``: ``blend`` enters through the
+    blend, ``auto`` only where the designed transient from the start would saturate, ``direct``
     runs that transient). A name in
     :data:`STEP_OFFSET` starts at rest that far from the reference (its flat state's attitude
     level, yawed by the offset).

@@ -90,7 +90,7 @@ def test_entry_starts_with_zero_error_and_lands_on_the_reference():
     P = QuadrotorParams()
     ref, x0 = _quad_start((1.2, -0.8, 0.5, 0.7), P)
     ctl = QuadrotorController(P, quadrotor_gains(poles=(-6, -7, -8, -9)), ref)
-    T = ctl.enter(0.0, x0, mode="always")
+    T = ctl.enter(0.0, x0, mode="blend")
     assert 0.5 <= T < 5.0
     assert isinstance(ctl.reference, EntryBlend)
     assert np.abs(ctl.evaluate(0.0, x0, ctl.xi).error).max() <= 1e-12
@@ -113,7 +113,7 @@ def test_entry_auto_keeps_the_designed_transient_where_it_can_be_flown():
     ref, x0 = _quad_start((3.0, 0.0, 0.0, 0.0), P)
     ctl = QuadrotorController(P, quadrotor_gains(poles=(-6, -7, -8, -9)), ref)
     assert ctl.enter(0.0, x0) > 0.0  # 3 m with these poles would saturate
-    assert ctl.enter(0.0, x0, mode="off") == 0.0 and ctl.reference is ref
+    assert ctl.enter(0.0, x0, mode="direct") == 0.0 and ctl.reference is ref
 
 
 def test_entry_refused_when_no_blend_stays_within_the_limits():
@@ -121,9 +121,9 @@ def test_entry_refused_when_no_blend_stays_within_the_limits():
     ref, x0 = _quad_start((2.0, 0.0, 0.0, 0.0), P)
     ctl = QuadrotorController(P, quadrotor_gains(poles=(-6, -7, -8, -9)), ref)
     with pytest.raises(InfeasibleReference, match="infeasible: .*torque"):
-        ctl.enter(0.0, x0, mode="always", duration=0.3)
+        ctl.enter(0.0, x0, mode="blend", duration=0.3)
     assert ctl.reference is ref
-    with pytest.raises(ValueError, match="auto, always or off"):
+    with pytest.raises(ValueError, match="auto, blend or direct"):
         ctl.enter(0.0, x0, mode="sometimes")
 
 

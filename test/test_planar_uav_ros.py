@@ -485,3 +485,32 @@ def test_node_and_offline_builder_build_the_same_controller_from_the_params_file
             np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
             np.testing.assert_allclose(a.xi_dot, b.xi_dot, rtol=0, atol=1e-12)
             np.testing.assert_allclose(a.reference, b.reference, rtol=0, atol=1e-12)
+
+
+def test_a_start_far_off_the_reference_enters_it_through_the_blend_over_dds(ros_env, tmp_path):
+    """`fblin run planar_uav` started 3 m off its hover reference with poles −6…−9, whose
+    designed transient from there would saturate (entry: direct gives 3 m of error, 20 m/s²,
+    fit 0.95): the controller logs the entry and flies the blend with zero error — every
+    recorded position error ≤ 1e-5, no saturation flag, and the vehicle on the hover point at the end."""
+    import subprocess
+    import sys
+
+    bag = tmp_path / "bag"
+    proc = subprocess.run(
+        [sys.executable, "-m", "fblin_ros.cli", "run", "planar_uav", "--bag", str(bag),
+         "--no-progress", "-p", "planar_uav_sim.initial_offset:=[3.0,0.0,0.0,0.0,0.0,0.0]",
+         "-p", "planar_uav_controller.poles:=[-6.0,-7.0,-8.0,-9.0]",
+         "-p", "planar_uav_sim.duration:=4.0"],
+        env=ros_env, capture_output=True, text=True, timeout=240)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-3000:]
+    assert "starting 3 m from the reference: entering it over" in out, out[-3000:]
+    msgs, _, _ = rosutil.read_bag(bag)
+    err = np.array([list(m.position) for m in msgs["/planar_uav_controller/error"]])
+    assert np.abs(err[:, :2]).max() <= 1e-5 and np.abs(err).max() <= 1e-4, np.abs(err).max(0)
+    flags = [(v.key, v.value) for m in msgs["/diagnostics"] for s in m.status for v in s.values
+             if v.key in ("thrust_saturated", "torque_saturated")]
+    assert flags and all(value == "False" for _, value in flags), set(flags)
+    last = msgs["/odom"][-1].pose.pose.position
+    ref = msgs["/planar_uav_controller/reference"][-1].points[0].positions
+    assert abs(last.y - ref[0]) <= 1e-5 and abs(last.z - ref[1]) <= 1e-5

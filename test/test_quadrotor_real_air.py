@@ -250,7 +250,7 @@ def test_rotorpy_raw_hover_steps_500hz_enter_through_the_blend(name):
     saturates; entered through the blend the vehicle can fly, ≤ 0.1× (measured 0.07, 0.02 at
     100 Hz and 500 Hz)."""
     _compare(name, 0.002, FAST, 0.1)
-    off = real_air.fly(name, "dfl", step=0.002, duration=FAST, entry="off")
+    off = real_air.fly(name, "dfl", step=0.002, duration=FAST, entry="direct")
     assert off.stable and off.rms > 0.3 * se3_rms(name, 0.002, FAST)  # what the blend buys
 
 

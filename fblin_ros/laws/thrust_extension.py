@@ -174,9 +174,10 @@ class ThrustVectoredController(ThrustExtension, Controller):
 
         Parameters
         ----------
-        mode : {"auto", "always", "off"}
-            ``auto``: blend only when the designed transient is infeasible; ``always`` (unless
-            the state is on the reference already); ``off``: :meth:`reset` alone.
+        mode : {"auto", "blend", "direct"}
+            ``auto``: blend only when the designed transient is infeasible; ``blend`` (unless
+            the state is on the reference already); ``direct``: :meth:`reset` alone, the
+            designed transient from the state.
         duration : float, optional
             The blend's ``T`` [s] instead of the search (still checked).
         horizon : float, optional
@@ -196,12 +197,12 @@ class ThrustVectoredController(ThrustExtension, Controller):
         """
         from fblin_ros.references.entry import EntryBlend, LinearTransient
 
-        if mode not in ("auto", "always", "off"):
-            raise ValueError(f"entry mode must be auto, always or off, got {mode!r}")
+        if mode not in ("auto", "blend", "direct"):
+            raise ValueError(f"entry mode must be auto, blend or direct, got {mode!r}")
         base = self.reference.base if isinstance(self.reference, EntryBlend) else self.reference
         self.reference = base
         self.reset(t0, x0)
-        if mode == "off":
+        if mode == "direct":
             return 0.0
         z0 = np.asarray(self.evaluate(t0, np.asarray(x0, float), self.xi).error, dtype=float)
         if not np.any(z0):

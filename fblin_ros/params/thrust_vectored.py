@@ -129,7 +129,8 @@ def controller_params(vehicle: Sequence[Param], gains: Sequence[Param],
         Param("path_average_speed", 1.0, "speed for an unstamped Path [m/s]", minimum=1e-6),
         Param("entry", "auto", "how the first state enters the reference: auto (through a "
               "blend the vehicle can fly where the designed transient from there would "
-              "saturate) | always | off", kind="string", check=one_of("auto", "always", "off")),
+              "saturate) | blend (wherever it is off the reference) | direct (the designed transient "
+              "from the state)", kind="string", check=one_of("auto", "blend", "direct")),
         Param("safe_mode", SAFE_MODES[0], "command on a bad or stale state: hover (m g, 0) | "
               "zero", kind="string", check=one_of(*SAFE_MODES)),
         Param("base_frame", "base_link", "frame of cmd_wrench", kind="string"),
