@@ -25,6 +25,10 @@ RUN_END = "run_end"                             # std_msgs/msg/Header: the sim e
 #: tells a normal end from a lost link by)
 RUN_END_STATUS = "run finished"
 
+#: advertised (never published) by a lockstep sim: a controller that sees a publisher of it on
+#: the graph sends no fill-ins (a lockstep sim paused by its recorder has lost no state)
+LOCKSTEP = "lockstep"                           # std_msgs/msg/Empty
+
 LINK_IN = "link_in"                             # the link_faults relay: in (remap onto the topic)
 LINK_OUT = "link_out"                           # and out (remap the consumer onto it)
 

@@ -226,10 +226,9 @@ def test_fill_in_answers_a_lost_state_with_the_law_on_its_prediction(harness):
     last state, each the law on the state the model predicts one period on under the command
     held (checked against an independent prediction: the controller's plant model integrated
     with scipy), and then nothing until the watchdog; a real state after that is acted on as
-    ever. fill_in is 0 (off) by default."""
+    ever. Given explicitly, the fill-in needs no realtime link (the zoh hold here)."""
     from scipy.integrate import solve_ivp
 
-    assert make_controller(harness).params["fill_in"] == 0
     node = make_controller(harness, fill_in=2, state_timeout=0.5, hold="zoh")
     box = timed_commands(harness)
     pub = joint_loop(harness, node)
@@ -260,3 +259,64 @@ def test_fill_in_answers_a_lost_state_with_the_law_on_its_prediction(harness):
     # a real state afterwards is acted on
     pub.publish(joint_state(NAMES, x[:2].tolist(), x[2:].tolist(), T * 7))
     harness.spin_until(lambda: node.n_updates == 6, 5.0, "the state after the fill-ins")
+
+
+def _grid_states(harness, node, pub, n: int, T: float, stamp_period: float) -> float:
+    """``n`` states published every ``T`` s of wall time, stamped ``stamp_period`` apart, each
+    acted on; the wall time of the last."""
+    x = np.array([0.3, 0.2, 0.4, -0.3])
+    t_grid = time.monotonic()
+    for k in range(n):
+        while time.monotonic() < t_grid + k * T:
+            harness.executor.spin_once(timeout_sec=0.001)
+        pub.publish(joint_state(NAMES, x[:2].tolist(), x[2:].tolist(), stamp_period * k))
+        t_last = time.monotonic()
+        harness.spin_until(lambda: node.n_updates == k + 1, 5.0, "the state acted on")
+    return t_last
+
+
+def test_fill_in_is_on_by_default_on_a_realtime_link(harness):
+    """Not given, fill_in is 1 where the hold predicts (the default predictive hold): states on
+    a 20 ms grid stamped 20 ms apart are a realtime link, and when they stop one fill-in goes
+    out, 1.1 periods after the last state."""
+    node = make_controller(harness, state_timeout=0.5)
+    assert node.params["fill_in"] == 1 and node.controller.hold_predictor is not None
+    box = timed_commands(harness)
+    pub = joint_loop(harness, node)
+    T = 0.02
+    t_last = _grid_states(harness, node, pub, 16, T, T)
+    assert node._fill.realtime_link
+    harness.spin_for(0.2)
+    filled = [t - t_last for t, _ in box if t > t_last + 0.5 * T]
+    assert len(filled) == 1 and filled[0] >= 1.1 * T, filled
+    assert node._fill.total == 1
+
+
+def test_fill_in_by_default_skips_states_off_the_wall_clock_and_a_zoh_hold(harness):
+    """States stamped 1 ms apart but sent every 20 ms (by hand, or a lockstep sim stepping at
+    its own pace) are not a realtime link: the default fills in nothing, and a zoh hold has no
+    fill-in unless fill_in is given."""
+    node = make_controller(harness, state_timeout=0.5)
+    pub = joint_loop(harness, node)
+    _grid_states(harness, node, pub, 16, 0.02, 0.001)
+    harness.spin_for(0.1)
+    assert not node._fill.realtime_link and node._fill.total == 0
+    assert make_controller(harness, hold="zoh")._fill is None
+
+
+def test_no_fill_in_while_a_lockstep_sim_is_on_the_graph(harness):
+    """A lockstep sim advertises topics.LOCKSTEP; while the graph shows a publisher of it the
+    node sends no fill-ins, even with fill_in given, on a realtime-looking link."""
+    from std_msgs.msg import Empty
+
+    from fblin_ros import topics
+
+    harness.node.create_publisher(Empty, topics.LOCKSTEP, 1)
+    node = make_controller(harness, fill_in=2, state_timeout=0.5)
+    box = timed_commands(harness)
+    pub = joint_loop(harness, node)
+    T = 0.02
+    t_last = _grid_states(harness, node, pub, 16, T, T)
+    harness.spin_for(0.2)
+    assert node.lockstep_link and node._fill.realtime_link
+    assert not [t for t, _ in box if t > t_last + 0.5 * T] and node._fill.total == 0

@@ -225,30 +225,34 @@ def summary(name, r) -> str:
 
 @pytest.mark.long  # interleaved realtime rounds: minutes (make test-long)
 def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, ros_env, capsys):
-    """10 % of the states dropped, the controller with ``fill_in: 3`` (dead reckoning: a lost
-    state answered with the law on the model's prediction of it, fblin_ros.laws.fill_in) against
-    the clean run with the same setting; the drops without fill-in printed beside (measured
-    here: ~80x the clean RMS without, ~11x with, against the predictive hold's 3e-7 rad floor)."""
-    fill = {"fill_in": 3}
-    r = faulty_runs(procs, ros_env, {"clean": ({}, fill),
-                                     "drops": ({"drop": 0.1, "seed": 1}, fill),
-                                     "drops, no fill-in": ({"drop": 0.1, "seed": 1}, {})},
-                    rounds=2, fifo=True)
-    clean, drops, bare = r["clean"], r["drops"], r["drops, no fill-in"]
+    """10 % of the states dropped against the clean run, both with the controller's default
+    configuration (``fill_in`` 1 on this realtime link: a lost state answered with the law on
+    the model's prediction of it, fblin_ros.laws.fill_in); the drops with ``fill_in: 0``
+    beside. Three interleaved rounds, each figure their median. Measured: drops 2.2e-6 to
+    2.4e-6 rad by default, 2.2e-5 to 2.4e-5 with fill_in 0 (x10: asserted with margin, x3),
+    the clean run 1.2e-6 to 1.5e-6 (the default's drops x1.6-1.9 the clean run: the x1.2
+    aimed at is a known limit)."""
+    r = faulty_runs(procs, ros_env, {"clean": ({}, {}),
+                                     "drops": ({"drop": 0.1, "seed": 1}, {}),
+                                     "drops, fill_in 0": ({"drop": 0.1, "seed": 1},
+                                                          {"fill_in": 0})},
+                    rounds=3, fifo=True)
+    clean, drops, bare = r["clean"], r["drops"], r["drops, fill_in 0"]
     with capsys.disabled():
         print("\n" + summary("clean", clean) + "\n" + summary("10 % drops", drops) + "\n"
-              + summary("10 % drops, no fill-in", bare))
+              + summary("10 % drops, fill_in 0", bare))
     assert all(np.isfinite(e).all() for e in drops["e_all"])
-    need_rate(clean, drops)
+    need_rate(clean, drops, bare)
     assert stable(drops)
-    assert drops["rms"] < bare["rms"], (drops["rms"], bare["rms"])  # the fill-ins help
+    assert int(drops["counts"].get("fill_ins", 0)) > 0  # the default fills in here
+    assert drops["rms"] < bare["rms"] / 3.0, (drops["rms"], bare["rms"])  # by x10 measured
     if drops["rms"] > 1.2 * clean["rms"]:
         pytest.xfail(
             f"known limit: the predictive hold's clean floor is {clean['rms']:.2g} rad; 10 % "
-            f"drops cost {drops['rms']:.2g} rad with fill_in 3 ({bare['rms']:.2g} without; "
-            f"x{drops['rms'] / clean['rms']:.0f} the clean run): a fill-in must reach the sim "
+            f"drops cost {drops['rms']:.2g} rad by default ({bare['rms']:.2g} with fill_in 0; "
+            f"x{drops['rms'] / clean['rms']:.1f} the clean run): a fill-in must reach the sim "
             "before its next tick, 1 ms after the lost state, and behind the relay the state "
-            "is 0.57 ms old when it arrives, so part of them come too late (the deterministic "
+            "is 0.6 ms old when it arrives, so part of them come too late (the deterministic "
             "loop of test_faults_sampled.py: zoh x1.02 with fill-ins)")
 
 

@@ -113,6 +113,20 @@ def test_a_realtime_sim_holds_its_initial_state_until_the_first_command(harness)
 
 
 @pytest.mark.ros
+def test_a_lockstep_sim_advertises_lockstep_and_a_realtime_one_does_not(harness):
+    """The controllers send no fill-ins while the graph shows a publisher of topics.LOCKSTEP
+    (test_controller_faults.py): a lockstep sim advertises it, a realtime sim does not."""
+    from fblin_ros import topics
+
+    _arm_sim(harness)
+    harness.spin_for(0.2)
+    assert harness.node.count_publishers(topics.LOCKSTEP) == 0
+    _arm_sim(harness, mode="lockstep", wait_for_subscribers=0)
+    assert harness.spin_until(lambda: harness.node.count_publishers(topics.LOCKSTEP) == 1, 10.0,
+                              "the lockstep sim's lockstep topic")
+
+
+@pytest.mark.ros
 @pytest.mark.parametrize("action", ["brake", "zero"])
 def test_the_arm_watchdog_brakes_after_command_timeout_and_resumes(harness, action):
     """Commands at 200 Hz, then silence: within command_timeout + one period the sim applies its

@@ -15,7 +15,10 @@ controller's truth); the next fill-in waits for the next silence.
 With an exact model this makes a lost state free: ``x̂`` is the state the robot reached. A
 model error enters once per lost state, through one period's prediction. It is meant for
 realtime links: in lockstep a state is never lost, and a sim paused by its recorder must not
-be answered with predictions, so ``fill_in`` is off (0) by default.
+be answered with predictions. With ``realtime_only`` (the node's default ``fill_in``) a
+fill-in is due only while the states arrive on the wall clock at their stamps' period (the
+median of the last arrival intervals within :data:`REALTIME_TOLERANCE` of the stamps'): a
+robot or a realtime sim, not a lockstep sim stepping as fast as it can nor states sent by hand.
 
 ROS-free: the node drives it from a steady-clock timer (:mod:`fblin_ros.ros.controller_node`),
 the tests from a discrete-event loop (``test_faults_sampled.py``).
@@ -32,6 +35,10 @@ from fblin_ros.laws.predictor import Predictor
 #: tick even behind a relay)
 WAIT = 1.1
 
+#: ``realtime_only``: the link is realtime while the median arrival interval (wall clock) is
+#: within this fraction of the median stamp interval
+REALTIME_TOLERANCE = 0.2
+
 
 class FillIn:
     """Dead-reckoned commands for lost states (module docstring).
@@ -45,9 +52,13 @@ class FillIn:
         watchdog takes over after ``state_timeout``).
     wait : float
         Periods after the last state's arrival before the first fill-in (> 1).
+    realtime_only : bool
+        Fill in only while the link is realtime (:attr:`realtime_link`; the arrival times
+        given to :meth:`observe`).
     """
 
-    def __init__(self, controller, max_fill: int, wait: float = WAIT) -> None:
+    def __init__(self, controller, max_fill: int, wait: float = WAIT,
+                 realtime_only: bool = False) -> None:
         if int(max_fill) < 1:
             raise ValueError(f"max_fill must be >= 1, got {max_fill}")
         if not wait > 1.0:
@@ -63,6 +74,9 @@ class FillIn:
         self.max_fill = int(max_fill)
         self.wait = float(wait)
         self.period = PeriodEstimator()
+        self.realtime_only = bool(realtime_only)
+        self.arrival_period = PeriodEstimator()  # of the arrival times (wall clock) [s]
+        self._arrival: float | None = None
         self.count = 0  # fill-ins since the last real state
         self.total = 0
         self._last: tuple | None = None  # (t, x, ξ, u, ξ̇) the next fill-in predicts from
@@ -71,18 +85,35 @@ class FillIn:
     def reset(self) -> None:
         """Forget the period and the last state (a restart)."""
         self.period.reset()
+        self.arrival_period.reset()
+        self._arrival = None
         self.count = 0
         self._last = None
         self._t_real = None
 
-    def observe(self, t: float, x: np.ndarray, xi: np.ndarray, ev) -> None:
+    @property
+    def realtime_link(self) -> bool:
+        """The states arrive on the wall clock at their stamps' period (both medians known
+        and within :data:`REALTIME_TOLERANCE` of each other)."""
+        T, Ta = self.period.value, self.arrival_period.value
+        return T is not None and Ta is not None and abs(Ta - T) <= REALTIME_TOLERANCE * T
+
+    def observe(self, t: float, x: np.ndarray, xi: np.ndarray, ev,
+                arrival: float | None = None) -> None:
         """A real state ``(t, x)`` was acted on: ``ev`` is the evaluation sent, ``xi`` the
-        compensator it was computed with. Kept, not copied (once per state, in the control
-        cycle): the caller does not change these arrays afterwards."""
+        compensator it was computed with, ``arrival`` when it came [s, wall clock] (for
+        ``realtime_only``). Kept, not copied (once per state, in the control cycle): the caller
+        does not change these arrays afterwards."""
         if self._t_real is not None:
             dt = t - self._t_real
             if 0.0 < dt <= self.max_gap:
                 self.period.add(dt)
+                if arrival is not None and self._arrival is not None:
+                    # per stamp period: the interval over a lost state spans two
+                    periods = max(1, round(dt / self.period.value))
+                    self.arrival_period.add((arrival - self._arrival) / periods)
+        if arrival is not None:
+            self._arrival = arrival
         if self._t_real is None or t >= self._t_real:
             self._t_real = t
         self._last = (t, x, xi, ev.u, ev.xi_dot)
@@ -93,6 +124,8 @@ class FillIn:
         none is due (no period yet, or ``max_fill`` reached)."""
         T = self.period.value
         if T is None or self._last is None or self.count >= self.max_fill:
+            return None
+        if self.realtime_only and not self.realtime_link:
             return None
         return (self.wait if self.count == 0 else 1.0) * T
 

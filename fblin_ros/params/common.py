@@ -70,11 +70,16 @@ CONTROLLER_NODE_PARAMS = (
           "more than 0.5 % of its ticks late by over half a period is a WARN (the machine "
           "cannot hold the loop at this priority: realtime_priority, or fewer processes), else "
           "an INFO with the figures [s]; 0: off", minimum=0.0),
-    Param("fill_in", 0, "realtime links: when no state has come 1.1 periods after the last "
+    Param("fill_in", 1, "realtime links: when no state has come 1.1 periods after the last "
           "one, command for the state the model predicts one period on under the command held "
           "(dead reckoning, fblin_ros.laws.fill_in), then every period, up to this many in a "
-          "row; 0: off. Keep 0 in lockstep (a sim paused by its recorder has lost nothing)",
-          kind="int", minimum=0),
+          "row; 0: off. By default (not given) only where the hold predicts with the "
+          "controller's model (a zoh hold: none) and while the link is realtime: the states "
+          "arrive on the wall clock at their stamps' period (within 20 %), so states sent by "
+          "hand or a lockstep sim get none. Given, on any link. Never while a lockstep sim is "
+          "on the graph (it advertises 'lockstep'): one paused by its recorder has lost "
+          "nothing. Proven where the model is the plant's (computed torque on the robot's own "
+          "URDF); set 0 for a plant far from its model", kind="int", minimum=0),
 )
 
 #: every sim node (:class:`fblin_ros.ros.sim_node.SimNode`)

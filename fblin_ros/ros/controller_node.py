@@ -156,6 +156,12 @@ class ControllerNode(Node):
         self._fill: FillIn | None = None
         self._fill_timer = None
         self._fill_period = 0.0
+        #: fill_in given in the params file or on the command line (not the default)
+        self._fill_in_given = "fill_in" in getattr(self, "_parameter_overrides", {})
+        #: a lockstep sim is on the graph (it advertises ``topics.LOCKSTEP``): no fill-ins;
+        #: looked up after a state's command at most once a second (:meth:`_check_lockstep`)
+        self.lockstep_link = False
+        self._lockstep_next = 0.0
         if self.params["fill_in"] > 0:
             self._fill_timer = self.create_timer(1.0, self._on_fill,
                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -193,8 +199,12 @@ class ControllerNode(Node):
         if value is not None and self.params["delay_compensation"] == "predict":
             self._compensator = self._make_compensator()
         self._fill = None
-        if value is not None and self.params["fill_in"] > 0:
-            self._fill = FillIn(value, self.params["fill_in"])
+        # by default only where the hold already predicts with the controller's model; given
+        # explicitly, with any model (none: FillIn's ValueError)
+        if (value is not None and self.params["fill_in"] > 0
+                and (value.hold_predictor is not None or self._fill_in_given)):
+            self._fill = FillIn(value, self.params["fill_in"],
+                                realtime_only=not self._fill_in_given)
 
     # -- to implement -------------------------------------------------------------------------
     def parse_state(self, msg) -> tuple[float, np.ndarray]:
@@ -440,7 +450,7 @@ class ControllerNode(Node):
         if comp is not None:
             comp.record(t, ev.u)  # sent now (controller time)
         if self._fill is not None:
-            self._fill.observe(t, x, self.controller.xi, ev)
+            self._fill.observe(t, x, self.controller.xi, ev, recv_ns * 1e-9)
             self._arm_fill()
         recovered = self._accepted()
         if late:
@@ -504,6 +514,8 @@ class ControllerNode(Node):
                 f"a gap of more than max_gap = {self.controller.max_gap:g} s between states: "
                 "the plain law is held (zoh) for this state", throttle_duration_sec=1.0)
         self._check_measured_period()
+        if self._fill is not None:
+            self._check_lockstep()
         changed = self._flags_changed(ev)  # a flag raised or cleared is reported at once
         if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
@@ -625,9 +637,27 @@ class ControllerNode(Node):
         """The watchdog fires ``period`` [s] from now, then every ``period``."""
         self._watchdog_period = _rearm(self._watchdog, period, self._watchdog_period)
 
+    def _check_lockstep(self) -> None:
+        """Whether a lockstep sim is on the graph (a publisher of ``topics.LOCKSTEP``), looked
+        up at most once a second, after a state's command: while one is, no fill-ins (a
+        lockstep sim paused by its recorder has lost nothing, and would take a fill-in for the
+        answer to its next state)."""
+        now = time.monotonic()
+        if now < self._lockstep_next:
+            return
+        self._lockstep_next = now + 1.0
+        seen = self.count_publishers(topics.LOCKSTEP) > 0
+        if seen != self.lockstep_link:
+            self.lockstep_link = seen
+            self.get_logger().info("fill_in: a lockstep sim is on the graph, no fill-ins" if seen
+                                   else "fill_in: no lockstep sim on the graph any more")
+            if seen:
+                self._fill_timer.cancel()
+
     def _arm_fill(self) -> None:
-        """The next fill-in ``FillIn.delay()`` [s] from now (none due: the timer stops)."""
-        delay = self._fill.delay()
+        """The next fill-in ``FillIn.delay()`` [s] from now (none due, or a lockstep sim on the
+        graph: the timer stops)."""
+        delay = None if self.lockstep_link else self._fill.delay()
         if delay is None:
             self._fill_timer.cancel()
             return
@@ -638,7 +668,7 @@ class ControllerNode(Node):
         state, sent as the command; telemetry stays the measured states'."""
         self._fill_timer.cancel()
         fill = self._fill
-        if fill is None or self.stale or self.t0 is None:
+        if fill is None or self.stale or self.t0 is None or self.lockstep_link:
             return
         try:
             ev = fill.step(self.controller)

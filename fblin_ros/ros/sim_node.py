@@ -10,7 +10,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Header
+from std_msgs.msg import Empty, Header
 
 from fblin_ros.params.common import SIM_NODE_PARAMS
 from fblin_ros.params.spec import Param
@@ -277,6 +277,8 @@ class SimNode(Node):
             self.create_timer(self.params["publish_period"], self._on_realtime_tick)
         else:
             self._controlled = False
+            # advertised, never published: the controllers send no fill-ins to a lockstep sim
+            self.lockstep_pub = self.create_publisher(Empty, topics.LOCKSTEP, 1)
             self.create_timer(0.02, self._on_lockstep_tick)
 
     # -- integration --------------------------------------------------------------------------
