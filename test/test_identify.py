@@ -16,7 +16,7 @@ from fblin_ros.bag import encoders
 from fblin_ros.bag.writer import BagWriter
 from fblin_ros.cli import main as fblin
 from fblin_ros.identify.core import (IdentificationError, Samples, base_of, base_parameters,
-                                     identify, samples_of)
+                                     identify, prepare, samples_of)
 from fblin_ros.identify.urdf import identified_urdf
 from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
 from fblin_ros.paths import example_arm
@@ -174,28 +174,49 @@ def test_base_parameters_recovered_without_noise(recorded):
     assert "not identifiable" in result.report()
 
 
-def test_base_parameters_recovered_with_position_noise(recorded, request):
-    """Joint-position noise σ = 1e-4 rad: every base parameter within 5 %."""
+def test_base_parameters_recovered_with_position_noise(recorded):
+    """Joint-position noise σ = 1e-4 rad: every base parameter within 5 %, for each of four
+    noise seeds (parallel filtering: the regressor and the torque low-passed alike at 2 Hz;
+    over noise seeds 0-15 the worst is 4.9 % on the Panda, 3.9 % on the UR5, where fitting on
+    ``q`` and ``τ`` filtered alike at 5 Hz gave 4.3-7.8 %)."""
     arm, nominal, true, run = recorded
-    if arm == "panda":
-        request.applymarker(pytest.mark.xfail(strict=True, reason=(
-            "Panda (with its fingers), 20 s at a 5 Hz cut-off: 4.3-7.2 % by noise seed on the "
-            "small panda_joint2.Ixy (|β| 5e-3); a lower cut-off biases (8 % at 3 Hz without "
-            "noise: the filtered τ loses the harmonics the non-linear Y(q) makes); needs a "
-            "longer run")))
-    result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
-                                          noise=1e-4, seed=5))
-    err = result.relative_errors(base_of(result.regressor, result.base, true))
-    assert err.max() <= 0.05, (arm, err.max(), result.base.names[int(err.argmax())])
-    assert np.all(result.consistency_margin > 0)
+    worst = []
+    for seed in (5, 6, 7, 8):
+        result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
+                                              noise=1e-4, seed=seed))
+        err = result.relative_errors(base_of(result.regressor, result.base, true))
+        worst.append((float(err.max()), seed, result.base.names[int(err.argmax())]))
+        assert np.all(result.consistency_margin > 0)
+    assert max(worst)[0] <= 0.05, (arm, max(worst))
+
+
+def test_parallel_filtering_is_unbiased_at_a_low_cut_off(ur5_run):
+    """Noise-free, the fit's cut-off lowered to 1.5 Hz (below harmonics of the torque the
+    non-linear ``Y(q)`` makes): the regressor and the torque filtered alike keep ``τ = Y π``
+    exactly, so the base parameters stay within 1 %; filtering ``q`` and ``τ`` alike
+    and fitting ``Y(q_f) π = τ_f`` at 1.5 Hz (the rows of :func:`prepare`) does not."""
+    nominal, run = ur5_run
+    truth_model = true_model("ur5")
+    samples = samples_of(run.t, run.x, run.u, nominal.joint_names)
+    result = identify(nominal, samples, fit_cutoff=1.5)
+    truth = base_of(result.regressor, result.base, truth_model)
+    assert result.relative_errors(truth).max() <= 0.01
+    t, q, v, a, tau = prepare(samples, nominal, cutoff=1.5)
+    cols = result.base.independent
+    W = np.vstack([result.regressor(q[k], v[k], a[k])[:, cols] for k in range(t.size)])
+    beta = np.linalg.lstsq(W, tau.reshape(-1), rcond=None)[0]
+    assert np.max(np.abs(beta - truth) / np.maximum(np.abs(truth), 1e-3 * np.abs(truth).max())) \
+        > 0.05
 
 
 @pytest.mark.parametrize("hold", [
     "zoh",
     pytest.param("predictive", marks=[pytest.mark.long, pytest.mark.xfail(strict=True, reason=(
-        "the predictive hold brings the exact-model loop to ~3e-8 rad (UR5); the identified "
-        "model's 1e-5-level base-parameter errors show at 1e-6..1e-5 rad there, 25-300x (still "
-        "2e4x better than the nominal model)"))]),
+        "not the hold's: the identified model's own continuous-time CT loop (no sampling) "
+        "errs by 9.6e-6 rad (UR5, noisy identification; 2.9e-7 noise-free), where the exact "
+        "model's is 1e-12 and its predictive-hold floor the sampling's 3.3e-8; the hold's "
+        "correction d̂ corrects the prediction, not the law's cancellation "
+        "(test_the_identified_models_floor_with_the_predictive_hold_is_its_continuous_loop)"))]),
 ])
 def test_computed_torque_on_the_identified_urdf_tracks_like_the_exact_model(recorded, tmp_path,
                                                                            hold):
@@ -219,6 +240,48 @@ def test_computed_torque_on_the_identified_urdf_tracks_like_the_exact_model(reco
         errors[name] = np.abs(r.error[r.t >= 1.0, :nominal.n]).max()
     assert errors["nominal"] > 50 * errors["identified"], errors  # the wrong model is far worse
     assert errors["identified"] <= 2.0 * errors["exact"], errors
+
+
+def test_the_identified_models_floor_with_the_predictive_hold_is_its_continuous_loop(ur5_run,
+                                                                                   tmp_path):
+    """Why CT on the identified model does not reach the exact model's predictive-hold error:
+    the sampled loop with the predictive hold errs as much as the identified model's own
+    continuous-time loop (the law evaluated at every RK stage, no hold at all), whatever the
+    hold's model correction ``d̂`` (0, the default 0.2, 1): the floor is the law's cancellation
+    error ``M̂ v + ĥ − (M v + h)``, which ``d̂`` (a correction of the prediction to the
+    interval's middle) does not enter; the exact model's continuous loop is at round-off."""
+    from fblin_ros.laws.hold import HoldConfig
+    from fblin_ros.params.generate import reference_amplitude, start_pose
+
+    nominal, run = ur5_run
+    true = true_model("ur5")
+    result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
+                                          noise=1e-4, seed=5))
+    path = tmp_path / "identified.urdf"
+    path.write_text(identified_urdf(nominal.source, result.regressor, result.pi))
+    model_id = ManipulatorModel.from_urdf(path)
+    q0 = start_pose(nominal)
+    ref = JointSinusoid(offset=q0, amplitude=reference_amplitude(nominal, q0),
+                        frequency=np.linspace(0.2, 0.5, nominal.n))
+
+    def error(model, hold, mode):
+        ctl = ComputedTorqueController(model, ref, joint_gains(n=model.n, natural_frequency=6.0,
+                                                               damping=0.7),
+                                       effort_limit=np.full(model.n, np.inf), hold=hold)
+        d0 = ref.derivatives(0.0)
+        r = simulate(plant=ManipulatorPlant(true, effort_limit=False), controller=ctl,
+                     x0=np.concatenate([d0[0], d0[1]]), t_final=2.0, dt=1e-3, mode=mode,
+                     control_period=1e-3)
+        assert r.ok, r.message
+        return np.abs(r.error[r.t >= 1.0, :model.n]).max()
+
+    continuous = error(model_id, "zoh", "continuous")
+    exact_sampled = error(true, "predictive", "sampled")
+    assert error(true, "zoh", "continuous") < 1e-3 * exact_sampled  # exact: sampling alone
+    assert continuous > 20 * exact_sampled, (continuous, exact_sampled)
+    for c in (0.0, 0.2, 1.0):
+        sampled = error(model_id, HoldConfig("predictive", correction=c), "sampled")
+        assert abs(sampled - continuous) <= 0.05 * continuous, (c, sampled, continuous)
 
 
 # -- bags and refusals ------------------------------------------------------------------------

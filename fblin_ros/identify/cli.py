@@ -30,8 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--friction", default="viscous", choices=FRICTION_TERMS,
                         help="friction identified per joint (default viscous)")
     parser.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF,
-                        help="zero-phase low-pass cut-off for positions and efforts [Hz] "
+                        help="zero-phase low-pass cut-off for the positions before differentiating [Hz] "
                         f"(default {DEFAULT_CUTOFF:g}; above the excitation's highest harmonic)")
+    parser.add_argument("--fit-cutoff", type=float, default=None,
+                        help="zero-phase low-pass applied alike to the regressor and the "
+                        "efforts before the fit [Hz] (default 0.4 x --cutoff; no bias however "
+                        "low, lower filters out more noise and more signal)")
     parser.add_argument("--joint-states", default="/joint_states",
                         help="the JointState topic (default /joint_states)")
     parser.add_argument("--effort-timing", default="held", choices=EFFORT_TIMINGS,
@@ -89,7 +93,8 @@ def main(args: argparse.Namespace) -> int:
         model = _nominal(args)
         samples = samples_from_bag(args.bag, model.joint_names, topic=args.joint_states,
                                    effort_timing=args.effort_timing)
-        result = identify(model, samples, friction=args.friction, cutoff=args.cutoff)
+        result = identify(model, samples, friction=args.friction, cutoff=args.cutoff,
+                          fit_cutoff=args.fit_cutoff)
         text = identified_urdf(model.source, result.regressor, result.pi)
     except IdentificationError as exc:
         print(f"fblin identify: {exc}\nnothing was written.")

@@ -2,20 +2,27 @@
 
 On the regressor of :mod:`fblin_ros.plants.inertial`, ``τ = Y(q, q̇, q̈) π``:
 
-1. **Derivatives by zero-phase filtering.** ``q`` and ``τ`` pass the same Butterworth low-pass
-   forwards and backwards (``scipy.signal.filtfilt``: no lag, the two filtered alike so the
-   filter's small distortion cancels in ``τ = Y π``); ``q̇, q̈`` are central differences of the
-   filtered ``q``. The filter's edges are dropped, the rows decimated to about four samples per
-   cut-off period.
-2. **Base parameters** (Gautier 1990): a QR decomposition with column pivoting of the regressor
+1. **Derivatives by zero-phase filtering.** ``q`` passes a Butterworth low-pass forwards and
+   backwards (``scipy.signal.filtfilt``: no lag) at ``cutoff``; ``q̇, q̈`` are central
+   differences of the filtered ``q``.
+2. **Parallel filtering** (Gautier 1997; Khalil and Dombre, *Modeling, Identification and
+   Control of Robots*, §12.5): the regressor rows ``Y(q_k, q̇_k, q̈_k)`` are built at about
+   ``20 · cutoff`` and each of their columns and the *raw* torque ``τ_k`` pass one and the same
+   zero-phase low-pass at ``fit_cutoff`` (below ``cutoff``). ``τ_k = Y_k π`` holds sample by
+   sample and the filter is linear, so the filtered equation holds exactly: no bias however low
+   the cut-off (filtering ``τ`` and ``q`` alike does not, ``Y`` being non-linear in ``q``), while
+   the noise the double differentiation puts near ``cutoff`` is filtered out of ``Y``. The
+   filters' edges are dropped, the rows decimated to about four samples per ``fit_cutoff``
+   period.
+3. **Base parameters** (Gautier 1990): a QR decomposition with column pivoting of the regressor
    stacked at random states picks ``r`` independent columns; every other column is a combination
    of them, ``Y_d = Y_b K``, so only ``β = π_b + K π_d`` acts on the torques. A column that is
    zero at every state is a parameter with no effect (a mass on the base axis, the inertia about
    an axis a joint cannot turn); the others enter only through ``β``.
-3. **Weighted least squares** ``W_b β = τ`` (a first pass gives each joint's residual ``σ_j``,
+4. **Weighted least squares** ``W_b β = τ`` (a first pass gives each joint's residual ``σ_j``,
    the second weights its rows by ``1/σ_j``); standard errors ``sqrt(diag((Wᵀ W)⁻¹))`` of the
    weighted system.
-4. **Physical consistency.** The full ``π`` written back is the one nearest the nominal model
+5. **Physical consistency.** The full ``π`` written back is the one nearest the nominal model
    with exactly the identified ``β`` and every body's pseudo-inertia positive definite, by
    alternating projections between the affine set ``K_full π = β̂`` and the consistent set
    (:func:`~fblin_ros.plants.inertial.project_consistent`); what remains of the gap is reported.
@@ -45,6 +52,12 @@ MIN_CUTOFF_PERIODS = 20
 #: the zero-phase low-pass cut-off [Hz]: above an excitation's harmonics (0.1 Hz × 5 in the
 #: examples), well below the 1 kHz states' Nyquist rate, so noise differentiated twice stays small
 DEFAULT_CUTOFF = 5.0
+#: the parallel filter's cut-off on the regressor and the torque, as a fraction of ``cutoff``:
+#: 2 Hz at the default 5 Hz, above the torques of an excitation of 0.1 Hz × 5 harmonics; on the
+#: Panda with 1e-4 rad position noise it halves the worst base-parameter error of fitting at 5 Hz
+FIT_CUTOFF_FRACTION = 0.4
+#: the regressor rows are built at about this many samples per ``cutoff`` period
+STATE_RATE_FACTOR = 20.0
 #: what to record instead, in every refusal
 RECORD_HINT = ("record an identification run: `fblin run` with the computed_torque reference "
                "`reference.type: excitation` (config/panda_identification.yaml) for at least "
@@ -193,12 +206,11 @@ class Identification:
         return np.abs(self.beta - beta_true) / np.maximum(np.abs(beta_true), floor)
 
 
-def prepare(samples: Samples, model: ManipulatorModel, *, cutoff: float = DEFAULT_CUTOFF,
-            rate: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                np.ndarray]:
-    """``(t, q, q̇, q̈, τ)`` in model joint order: the data resampled on a uniform grid, filtered
-    at ``cutoff`` [Hz] forwards and backwards, differentiated, trimmed and decimated to ``rate``
-    [Hz] (default ``4 · cutoff``). Raises :class:`IdentificationError` for data that cannot."""
+def _uniform(samples: Samples, model: ManipulatorModel, cutoff: float,
+             fit_cutoff: float | None = None):
+    """``(grid, q, τ, dt)``: the data in model joint order on a uniform grid (``τ`` shifted by
+    its offset), after the checks every refusal of :func:`prepare` and :func:`identify` names
+    (``fit_cutoff``: a second filter's edges are dropped too)."""
     names = list(samples.joint_names)
     missing = [j for j in model.joint_names if j not in names]
     if missing:
@@ -218,32 +230,89 @@ def prepare(samples: Samples, model: ManipulatorModel, *, cutoff: float = DEFAUL
     if not (0 < cutoff < 0.4 * fs):
         raise IdentificationError(f"the filter cut-off {cutoff:g} Hz must be below 0.4 of the "
                                   f"sampling rate {fs:.4g} Hz")
+    if fit_cutoff is not None and not (0 < fit_cutoff <= cutoff):
+        raise IdentificationError(f"the fit cut-off {fit_cutoff:g} Hz must be > 0 and at most "
+                                  f"the filter cut-off {cutoff:g} Hz")
     grid = np.arange(t[0], t[-1], dt)
     q_u = np.column_stack([np.interp(grid, t, q[:, i]) for i in range(model.n)])
     tau_u = np.column_stack([np.interp(grid, t + samples.tau_offset, tau[:, i])
                              for i in range(model.n)])
-    edge = int(np.ceil(3.0 * fs / cutoff))  # the filter's transient at each end
-    need = 2 * edge + int(np.ceil(MIN_CUTOFF_PERIODS * fs / cutoff))
+    last = cutoff if fit_cutoff is None else fit_cutoff
+    need = int(np.ceil(((6.0 + MIN_CUTOFF_PERIODS) / last
+                        + (0.0 if fit_cutoff is None else 6.0 / cutoff)) * fs))
+    fit = "" if fit_cutoff is None else f" (fit at {fit_cutoff:g} Hz)"
     if grid.size < need:
         raise IdentificationError(
-            f"the data span {t[-1] - t[0]:.3g} s; at a {cutoff:g} Hz cut-off identification "
-            f"needs at least {need * dt:.3g} s (much more to excite every parameter); "
-            f"{RECORD_HINT}")
-    b, a = signal.butter(4, cutoff / (0.5 * fs))
-    qf = signal.filtfilt(b, a, q_u, axis=0)
-    tf = signal.filtfilt(b, a, tau_u, axis=0)
+            f"the data span {t[-1] - t[0]:.3g} s; at a {cutoff:g} Hz cut-off{fit} "
+            f"identification needs at least {need * dt:.3g} s (much more to "
+            f"excite every parameter); {RECORD_HINT}")
+    return grid, q_u, tau_u, dt
+
+
+def _derivatives(q: np.ndarray, dt: float, cutoff: float):
+    b, a = signal.butter(4, cutoff * 2.0 * dt)
+    qf = signal.filtfilt(b, a, q, axis=0)
     v = np.gradient(qf, dt, axis=0)
-    acc = np.gradient(v, dt, axis=0)
-    step = max(1, int(round(fs / (rate or 4.0 * cutoff))))
-    keep = np.zeros(grid.size, dtype=bool)
-    keep[edge:grid.size - edge:step] = True
-    jumps = torque_jumps(tau_u)
-    for k in jumps:  # the filter smears a step over its reach: those rows are left out
-        keep[max(0, k - edge):k + edge + 1] = False
+    return qf, v, np.gradient(v, dt, axis=0)
+
+
+def _kept(size: int, edge: int, step: int, jumps: np.ndarray, reach: int) -> np.ndarray:
+    keep = np.zeros(size, dtype=bool)
+    keep[edge:size - edge:step] = True
+    for k in jumps:  # the filters smear a step over their reach: those rows are left out
+        keep[max(0, k - reach):k + reach + 1] = False
     if not keep.any():
         raise IdentificationError(f"{jumps.size} torque jumps leave no data to fit; "
                                   f"{RECORD_HINT}")
+    return keep
+
+
+def prepare(samples: Samples, model: ManipulatorModel, *, cutoff: float = DEFAULT_CUTOFF,
+            rate: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray]:
+    """``(t, q, q̇, q̈, τ)`` in model joint order: the data resampled on a uniform grid, filtered
+    at ``cutoff`` [Hz] forwards and backwards, differentiated, trimmed and decimated to ``rate``
+    [Hz] (default ``4 · cutoff``). The states along a run; :func:`identify` fits on
+    :func:`parallel_rows`. Raises :class:`IdentificationError` for data that cannot."""
+    grid, q_u, tau_u, dt = _uniform(samples, model, cutoff)
+    fs = 1.0 / dt
+    qf, v, acc = _derivatives(q_u, dt, cutoff)
+    b, a = signal.butter(4, cutoff * 2.0 * dt)
+    tf = signal.filtfilt(b, a, tau_u, axis=0)
+    edge = int(np.ceil(3.0 * fs / cutoff))  # the filter's transient at each end
+    step = max(1, int(round(fs / (rate or 4.0 * cutoff))))
+    keep = _kept(grid.size, edge, step, torque_jumps(tau_u), edge)
     return grid[keep], qf[keep], v[keep], acc[keep], tf[keep]
+
+
+def parallel_rows(samples: Samples, regressor: TorqueRegressor, columns: np.ndarray, *,
+                  cutoff: float = DEFAULT_CUTOFF, fit_cutoff: float | None = None,
+                  rate: float | None = None):
+    """``(t, W, τ, q, jumps)`` for the fit (module docstring, steps 1–2): ``W`` (N, n, len
+    columns) the regressor's ``columns`` and ``τ`` (N, n), both low-passed at ``fit_cutoff``
+    (default :data:`FIT_CUTOFF_FRACTION` · ``cutoff``) by the same zero-phase filter, trimmed
+    and decimated to ``rate`` (default ``4 · fit_cutoff``); ``q`` the filtered positions at
+    those rows; ``jumps`` the torque jumps left out (indices on the uniform grid ``t`` came
+    from, and that grid)."""
+    model = regressor.model
+    fit_cutoff = FIT_CUTOFF_FRACTION * cutoff if fit_cutoff is None else float(fit_cutoff)
+    grid, q_u, tau_u, dt = _uniform(samples, model, cutoff, fit_cutoff)
+    qf, v, acc = _derivatives(q_u, dt, cutoff)
+    sub = max(1, int(round(1.0 / (dt * STATE_RATE_FACTOR * cutoff))))
+    edge1 = int(np.ceil(3.0 / (dt * cutoff)))
+    rows = np.arange(edge1, grid.size - edge1, sub)
+    W = np.stack([regressor(qf[k], v[k], acc[k])[:, columns] for k in rows])
+    dts = dt * sub
+    b, a = signal.butter(4, fit_cutoff * 2.0 * dts)
+    Wf = signal.filtfilt(b, a, W, axis=0)
+    tf = signal.filtfilt(b, a, tau_u[rows], axis=0)
+    edge2 = int(np.ceil(3.0 / (dts * fit_cutoff)))
+    step = max(1, int(round(1.0 / (dts * (rate or 4.0 * fit_cutoff)))))
+    jumps = torque_jumps(tau_u)
+    reach = edge1 + edge2 * sub  # on the uniform grid
+    on_rows = np.searchsorted(rows, jumps) if jumps.size else jumps
+    keep = _kept(rows.size, edge2, step, on_rows, int(np.ceil(reach / sub)))
+    return grid[rows[keep]], Wf[keep], tf[keep], qf[rows[keep]], (jumps, grid)
 
 
 #: a step between two samples larger than this many times the joint's median step is a jump
@@ -262,25 +331,23 @@ def torque_jumps(tau: np.ndarray) -> np.ndarray:
 
 
 def identify(model: ManipulatorModel, samples: Samples, *, friction: str = "viscous",
-             cutoff: float = DEFAULT_CUTOFF, rate: float | None = None,
-             max_scaled_condition: float = MAX_SCALED_CONDITION,
+             cutoff: float = DEFAULT_CUTOFF, fit_cutoff: float | None = None,
+             rate: float | None = None, max_scaled_condition: float = MAX_SCALED_CONDITION,
              consistency_iterations: int = 500) -> Identification:
     """Identify ``model``'s base parameters (and friction) from ``samples`` (module docstring).
 
     ``model`` is the nominal model: its structure (bodies, joints, frames) is trusted, its
-    masses and inertias are the prior the consistent ``π`` stays nearest to.
+    masses and inertias are the prior the consistent ``π`` stays nearest to. ``cutoff`` [Hz]
+    filters the positions before differentiating, ``fit_cutoff`` [Hz] (default
+    :data:`FIT_CUTOFF_FRACTION` · ``cutoff``) the regressor and the torque alike.
     Raises :class:`IdentificationError` when the data do not identify every base parameter.
     """
     reg = TorqueRegressor(model, friction=friction)
     base = base_parameters(reg)
-    t, q, v, a, tau = prepare(samples, model, cutoff=cutoff, rate=rate)
+    t, W3, tau, q, (jumps, grid) = parallel_rows(samples, reg, base.independent, cutoff=cutoff,
+                                                 fit_cutoff=fit_cutoff, rate=rate)
     n, r = model.n, base.rank
-    dt = float(np.median(np.diff(samples.t)))
-    grid = np.arange(samples.t[0], samples.t[-1], dt)
-    jumps = torque_jumps(np.column_stack([
-        np.interp(grid, samples.t, np.asarray(samples.tau, float)[:, list(
-            samples.joint_names).index(j)]) for j in model.joint_names]))
-    Wb = np.vstack([reg(q[k], v[k], a[k])[:, base.independent] for k in range(t.size)])
+    Wb = W3.reshape(-1, r)
     y = tau.reshape(-1)
     scale = np.linalg.norm(Wb, axis=0)
     dead = scale <= 1e-12 * max(scale.max(), 1e-300)
