@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from fblin_ros.bag.attribution import EstimateSummary, ModelGap
 from fblin_ros.bag.identify import Identified
 from fblin_ros.bag.metrics import InputMetrics, OutputMetrics
 from fblin_ros.bag.outages import Outage
@@ -63,6 +64,11 @@ class Analysis:
     #: live parameter changes /parameter_events recorded, on the error's axis
     #: (:mod:`fblin_ros.bag.parameter_changes`)
     parameter_changes: list[ParameterChange] = field(default_factory=list)
+    #: a computed-torque bag's gap from expm(A t) z0, the sampling's and the model's parts
+    #: (:mod:`fblin_ros.bag.attribution`; needs the params file)
+    model_gap: ModelGap | None = None
+    #: the adaptive node's estimate ``~/xi``, its first and last values
+    estimate: EstimateSummary | None = None
 
     @property
     def span(self) -> float:
@@ -138,6 +144,8 @@ class Analysis:
                 "sample_period_s": self.identified.sample_period,
                 "samples": self.identified.samples, "condition": self.identified.condition},
             "parameter_changes": [c.to_dict() for c in self.parameter_changes],
+            "model_gap": None if self.model_gap is None else self.model_gap.to_dict(),
+            "adaptive_estimate": None if self.estimate is None else self.estimate.to_dict(),
             "identify_reason": self.identify_reason, "sim_clock": self.sim_clock,
             "paced": self.paced,
             # the topics' rate and gap figures are of the log times: say so where they mislead
@@ -283,6 +291,17 @@ def markdown(a: Analysis) -> str:
     lines.append(f"closed-loop eigenvalues: designed {_eigs(a.designed_eigenvalues)}{sampled}; "
                  f"identified from the data {ident}")
     lines.append("")
+    if a.model_gap is not None:
+        lines += [f"sampling or model: {a.model_gap.sentence()}", ""]
+    if a.estimate is not None:
+        est = a.estimate
+        lines += [f"adaptive estimate {est.topic}: {est.messages} messages over "
+                  f"{est.duration:.3f} s, {len(est.names)} parameters; the most changed "
+                  "(all in the JSON):", "",
+                  "| parameter | first | last |", "|---|---|---|"]
+        lines += [f"| {name} | {_fmt(f0, '', 6)} | {_fmt(f1, '', 6)} |"
+                  for name, f0, f1 in est.largest_changes()]
+        lines.append("")
     if a.parameter_changes:
         lines += ["| live parameter change | at t [s] |", "|---|---|"]
         for c in a.parameter_changes[:50]:

@@ -150,11 +150,32 @@ def run_analysis(bag: str | Path, params_file: str | Path | None = None, **kwarg
                              f"through the controller of {params_file} ({', '.join(computed)})")
     analysis.notes.extend(notes)
     _model_input_names(analysis, params_file, bag)
+    _attribute(analysis, params_file, bag)
     lim = None
     if limits is not None:
         lim = limits(find_loop({k: v.type for k, v in analysis.topics.items()},
                                kwargs.get("loop"), kwargs.get("controller")))
     return analysis, lim
+
+
+def _attribute(analysis: Analysis, params_file: str | Path | None, bag: Path) -> None:
+    """A computed-torque bag: its error's gap from ``expm(A t) z0`` split into the sampling's
+    and the model's (:mod:`fblin_ros.bag.attribution`); the adaptive node's estimate, first and
+    last."""
+    from fblin_ros.bag.attribution import attribute, estimate_summary
+
+    if analysis.controller and bag.exists():
+        analysis.estimate = estimate_summary(bag, analysis.controller)
+    path = Path(params_file) if params_file else _bag_params_file(bag)
+    if path is None or not analysis.outputs or analysis.hold is None:
+        return
+    found = controller_section(load_ros_params(path), analysis.controller)
+    if found is None or found[0] != "computed_torque":
+        return
+    gap, why = attribute(analysis.series, analysis.sample_period, analysis.duration, found[1])
+    analysis.model_gap = gap
+    if why is not None:
+        analysis.notes.append(f"no attribution of the error to sampling or model: {why}")
 
 
 def _model_input_names(analysis: Analysis, params_file: str | Path | None, bag: Path) -> None:
