@@ -228,10 +228,10 @@ def test_ten_percent_drops_cost_at_most_twenty_percent_of_the_clean_rms(procs, r
     """10 % of the states dropped against the clean run, both with the controller's default
     configuration (``fill_in`` 1 on this realtime link: a lost state answered with the law on
     the model's prediction of it, fblin_ros.laws.fill_in); the drops with ``fill_in: 0``
-    beside. Three interleaved rounds, each figure their median. Measured: drops 2.2e-6 to
-    2.4e-6 rad by default, 2.2e-5 to 2.4e-5 with fill_in 0 (x10: asserted with margin, x3),
-    the clean run 1.2e-6 to 1.5e-6 (the default's drops x1.6-1.9 the clean run: the x1.2
-    aimed at is a known limit)."""
+    beside. Three interleaved rounds, each figure their median. Measured in three runs: drops
+    2.2e-6 to 4.3e-6 rad by default, 2.2e-5 to 2.4e-5 with fill_in 0 (x5-x11: asserted with
+    margin, x3), the clean run 1.1e-6 to 1.5e-6 (the default's drops x1.6-3.8 the clean run:
+    the x1.2 aimed at is a known limit)."""
     r = faulty_runs(procs, ros_env, {"clean": ({}, {}),
                                      "drops": ({"drop": 0.1, "seed": 1}, {}),
                                      "drops, fill_in 0": ({"drop": 0.1, "seed": 1},
