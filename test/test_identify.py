@@ -209,6 +209,24 @@ def test_parallel_filtering_is_unbiased_at_a_low_cut_off(ur5_run):
         > 0.05
 
 
+def test_torque_noise_is_anti_aliased_before_the_rows_rate(ur5_run):
+    """White effort noise σ = 4e-3 N·m at 1 kHz: the efforts are low-passed (40 Hz) before they
+    are sampled at the regressor rows' 100 Hz, so the noise above 50 Hz does not fold into the
+    fit's band: every base parameter within 5 % over six noise seeds (worst 3.4 %; sampled
+    without the anti-aliasing 7.4 %)."""
+    nominal, run = ur5_run
+    truth = None
+    worst = 0.0
+    for seed in range(100, 106):
+        s = samples_of(run.t, run.x, run.u, nominal.joint_names)
+        tau = s.tau + np.random.default_rng(seed).normal(0.0, 4e-3, s.tau.shape)
+        result = identify(nominal, Samples(s.t, s.q, tau, s.joint_names, s.tau_offset))
+        truth = base_of(result.regressor, result.base, true_model("ur5")) if truth is None \
+            else truth
+        worst = max(worst, float(result.relative_errors(truth).max()))
+    assert worst <= 0.05, worst
+
+
 @pytest.mark.parametrize("hold", [
     "zoh",
     pytest.param("predictive", marks=[pytest.mark.long, pytest.mark.xfail(strict=True, reason=(

@@ -33,7 +33,8 @@ def test_identification_run_recorded_over_dds(tmp_path, ros_env):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     out = tmp_path / "identified.urdf"
     # the nominal URDF from the bag's params.yaml; a noise-free sim: a 10 Hz cut-off keeps the
-    # harmonics of the stiff (ω_n 20) loop (5 Hz, the default for noisy data, biases 3.7 %)
+    # harmonics of the stiff (ω_n 20) loop (measured: 0.05 %; the default 5 Hz, for noisy data,
+    # 0.31 %)
     proc = fblin("identify", bag, "-o", out, "--cutoff", "10")
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     doc = yaml.safe_load(params.read_text())

@@ -7,7 +7,8 @@ On the regressor of :mod:`fblin_ros.plants.inertial`, ``τ = Y(q, q̇, q̈) π``
    differences of the filtered ``q``.
 2. **Parallel filtering** (Gautier 1997; Khalil and Dombre, *Modeling, Identification and
    Control of Robots*, §12.5): the regressor rows ``Y(q_k, q̇_k, q̈_k)`` are built at about
-   ``20 · cutoff`` and each of their columns and the *raw* torque ``τ_k`` pass one and the same
+   ``20 · cutoff`` and each of their columns and the torque ``τ_k`` (not filtered with ``q``;
+   only anti-aliased for that rate, far above ``cutoff``) pass one and the same
    zero-phase low-pass at ``fit_cutoff`` (below ``cutoff``). ``τ_k = Y_k π`` holds sample by
    sample and the filter is linear, so the filtered equation holds exactly: no bias however low
    the cut-off (filtering ``τ`` and ``q`` alike does not, ``Y`` being non-linear in ``q``), while
@@ -58,6 +59,9 @@ DEFAULT_CUTOFF = 5.0
 FIT_CUTOFF_FRACTION = 0.4
 #: the regressor rows are built at about this many samples per ``cutoff`` period
 STATE_RATE_FACTOR = 20.0
+#: the torque is anti-aliased at this fraction of the rows' rate before it is sampled there
+#: (40 Hz at the default 100 Hz rows: 3e-8 of attenuation at 5 Hz, where Y's content ends)
+ANTI_ALIAS = 0.4
 #: what to record instead, in every refusal
 RECORD_HINT = ("record an identification run: `fblin run` with the computed_torque reference "
                "`reference.type: excitation` (config/panda_identification.yaml) for at least "
@@ -303,9 +307,13 @@ def parallel_rows(samples: Samples, regressor: TorqueRegressor, columns: np.ndar
     rows = np.arange(edge1, grid.size - edge1, sub)
     W = np.stack([regressor(qf[k], v[k], acc[k])[:, columns] for k in rows])
     dts = dt * sub
+    tau_rows = tau_u
+    if sub > 1:  # anti-aliased for the rows' rate, far above what Y of the filtered q holds
+        b, a = signal.butter(4, ANTI_ALIAS * 2.0 * dt / dts)
+        tau_rows = signal.filtfilt(b, a, tau_u, axis=0)
     b, a = signal.butter(4, fit_cutoff * 2.0 * dts)
     Wf = signal.filtfilt(b, a, W, axis=0)
-    tf = signal.filtfilt(b, a, tau_u[rows], axis=0)
+    tf = signal.filtfilt(b, a, tau_rows[rows], axis=0)
     edge2 = int(np.ceil(3.0 / (dts * fit_cutoff)))
     step = max(1, int(round(1.0 / (dts * (rate or 4.0 * fit_cutoff)))))
     jumps = torque_jumps(tau_u)
