@@ -5,6 +5,7 @@ sampled at 1 kHz) and written as the ROS loop records them (fblin_ros.bag.runbag
 params file beside them, analysed by `fblin analyze`. ROS-free, seconds."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -38,15 +39,29 @@ def params(name: str, *, mass_scale: float = 1.0, hold: str | None = None) -> di
     return doc
 
 
-def record(tmp_path, doc: dict, name: str = "bag"):
+def record(tmp_path, doc: dict, name: str = "bag", *, noise: float = 0.0, gap=None):
     """The loop of ``doc`` simulated (the sim's arm, the controller's model) for DURATION and
-    written as its bag, ``params.yaml`` beside it; returns ``(bag, run, controller)``."""
+    written as its bag, ``params.yaml`` beside it; returns ``(bag, run, controller)``.
+    ``noise``: the controller measures the positions with that Gaussian noise [rad]; ``gap``:
+    ``(t0, t1)`` [s] of samples left out of the bag (a silence of the telemetry)."""
     ctl = computed_torque_from_params(doc["computed_torque"]["ros__parameters"])
     sim = doc["manipulator_sim"]["ros__parameters"]
     plant = manipulator_plant_from_params(sim)
+    n = ctl.model.n
+    rng = np.random.default_rng(4)
+
+    def measure(t, x):
+        return x + np.concatenate([rng.normal(0.0, noise, n), np.zeros(x.size - n)])
+
     run = simulate(plant=plant, controller=ctl, x0=manipulator_initial_state(sim, plant),
-                   t_final=DURATION, dt=1e-3, mode="sampled", control_period=1e-3)
+                   t_final=DURATION, dt=1e-3, mode="sampled", control_period=1e-3,
+                   measure=measure if noise else None)
     assert run.ok, run.message
+    if gap is not None:
+        keep = (run.t < gap[0]) | (run.t > gap[1])
+        run = dataclasses.replace(run, t=run.t[keep], x=run.x[keep], u=run.u[keep],
+                                  xi=run.xi[keep], error=run.error[keep],
+                                  flags=[f for f, k in zip(run.flags, keep) if k])
     bag = write_manipulator_run(run, tmp_path / name, joint_names=ctl.model.joint_names,
                                 reference=ctl.reference)
     (bag / "params.yaml").write_text(yaml.safe_dump(doc))
@@ -104,6 +119,34 @@ def test_a_bag_with_links_30_percent_heavier_is_attributed_to_the_model(tmp_path
     d = json.loads((tmp_path / "a.json").read_text())["model_gap"]
     assert d["verdict"] == "model" and d["remainder"] == pytest.approx(gap.remainder)
     assert d["sampling"] == pytest.approx(gap.sampling)
+
+
+def test_measurement_noise_is_not_taken_for_a_wrong_model(tmp_path, capsys):
+    """The controller measures the positions with 1e-5 rad of noise: on the exact model the
+    remainder (the noise, far above the predictive hold's 1.7e-6) is said to be the noise's,
+    with σ estimated within 30 %; with links 30 % heavier the model is still blamed."""
+    bag, _, _ = record(tmp_path, params("two_link_computed_torque"), noise=1e-5)
+    gap = run_analysis(bag)[0].model_gap
+    assert gap.remainder > 10 * gap.sampling  # beyond what sampling explains
+    assert gap.verdict == "noise" and not gap.model_error
+    assert gap.noise == pytest.approx(1e-5, rel=0.3)
+    assert fblin(["analyze", str(bag), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "the remainder is the measurement noise's" in out and "model is off" not in out
+    bag, _, _ = record(tmp_path, params("two_link_computed_torque", mass_scale=1.3), "heavy",
+                       noise=1e-5)
+    assert run_analysis(bag)[0].model_gap.verdict == "model"
+
+
+def test_a_bag_with_an_outage_is_not_attributed(tmp_path):
+    """The error telemetry silent for 0.3 s (an outage the replay does not have): no verdict,
+    a note says why."""
+    bag, _, _ = record(tmp_path, params("two_link_computed_torque", mass_scale=1.3),
+                       gap=(0.8, 1.1))
+    analysis, _ = run_analysis(bag)
+    assert analysis.outages
+    assert analysis.model_gap is None
+    assert any("no attribution" in n and "outages" in n for n in analysis.notes), analysis.notes
 
 
 def test_a_bag_whose_reference_is_not_the_params_files_is_not_attributed(tmp_path):

@@ -16,7 +16,9 @@ the held command, the period. So the gap between a bag's error and the designed
   model lacks, such as saturation at the plant, delays or contacts.
 
 When the remainder exceeds :data:`DOMINATES` times the sampling's part, the report says the
-controller's model is off, and says how to identify it (``fblin identify``).
+controller's model is off, and says how to identify it (``fblin identify``); unless the
+remainder is within :data:`NOISE` times the measurement noise (its white part, from the
+sample-to-sample steps: a wrong model's remainder is smooth), which is said instead.
 
 The adaptive node's estimate (``~/xi``, a JointState named by parameter) is summarized by its
 first and last values (:func:`estimate_summary`).
@@ -43,6 +45,9 @@ WINDOW = 10.0
 DOMINATES = 2.0
 #: below this the remainder is round-off, whatever the ratio [rad or m]
 FLOOR = 1e-9
+#: a remainder within this many times the measurement noise (estimated from its sample-to-sample
+#: steps) is the noise's: the max of thousands of Gaussian samples is about 4 σ
+NOISE = 6.0
 #: the recorded reference may differ from the params file's by this much [rad or m]
 REFERENCE_TOLERANCE = 1e-6
 
@@ -63,15 +68,26 @@ class ModelGap:
     sampling: float  # max |e_exact − expm(A t) z0|: the same loop on its own model
     remainder: float  # max |e − e_exact|
     output: str  # the output with the largest remainder
+    noise: float = 0.0  # the remainder's white part: max_i std(Δr_i)/√2
+
+    @property
+    def noisy(self) -> bool:
+        """The remainder is within :data:`NOISE` times the measurement noise."""
+        return self.remainder <= NOISE * self.noise
 
     @property
     def model_error(self) -> bool:
         """The remainder dominates: the controller's model is off."""
-        return self.remainder > FLOOR and self.remainder > DOMINATES * self.sampling
+        return (self.remainder > FLOOR and self.remainder > DOMINATES * self.sampling
+                and not self.noisy)
 
     @property
     def verdict(self) -> str:
-        return "model" if self.model_error else "sampling"
+        """``model``, ``noise`` (a remainder beyond the sampling's that is the measurement
+        noise) or ``sampling``."""
+        if self.model_error:
+            return "model"
+        return "noise" if self.remainder > DOMINATES * self.sampling else "sampling"
 
     def sentence(self) -> str:
         """The report's sentence."""
@@ -82,6 +98,9 @@ class ModelGap:
         if self.model_error:
             return (f"{head}: **the controller's model is off** ({self.remainder:.3g} beyond "
                     f"what sampling explains): {IDENTIFY_HINT}")
+        if self.verdict == "noise":
+            return (f"{head}: the remainder is the measurement noise's (σ ≈ {self.noise:.3g} "
+                    "from its sample-to-sample steps); a model error, if any, is below it")
         return f"{head}: the error is the sampling's, the model is not what limits it"
 
     def to_dict(self) -> dict[str, Any]:
@@ -142,13 +161,15 @@ def attribute(series: Mapping[str, np.ndarray], period: float | None, duration: 
     A = ctl.closed_loop_matrix
     z0 = np.concatenate([e[0], ed[0]])
     designed = _designed(A, z0, t)[:, :n]
-    remainder = np.abs(e - exact).max(axis=0)
+    r = e - exact
+    remainder = np.abs(r).max(axis=0)
     worst = int(np.argmax(remainder))
+    noise = float(np.max(np.std(np.diff(r, axis=0), axis=0))) / np.sqrt(2.0)
     return ModelGap(window=float(t[-1]), hold=ctl.hold, period=float(period),
                     gap=float(np.abs(e - designed).max()),
                     sampling=float(np.abs(exact - designed).max()),
                     remainder=float(remainder[worst]),
-                    output=model.joint_names[worst]), None
+                    output=model.joint_names[worst], noise=noise), None
 
 
 def _designed(A: np.ndarray, z0: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -172,6 +172,12 @@ def _attribute(analysis: Analysis, params_file: str | Path | None, bag: Path) ->
     found = controller_section(load_ros_params(path), analysis.controller)
     if found is None or found[0] != "computed_torque":
         return
+    changed = "live parameter changes" if analysis.parameter_changes else (
+        "outages or restarts of the error telemetry" if analysis.outages else None)
+    if changed:
+        analysis.notes.append(f"no attribution of the error to sampling or model: the bag has "
+                              f"{changed}, which a replay of the params file does not have")
+        return
     gap, why = attribute(analysis.series, analysis.sample_period, analysis.duration, found[1])
     analysis.model_gap = gap
     if why is not None:
