@@ -30,8 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--friction", default="viscous", choices=FRICTION_TERMS,
                         help="friction identified per joint (default viscous)")
     parser.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF,
-                        help="zero-phase low-pass cut-off for the positions before differentiating [Hz] "
-                        f"(default {DEFAULT_CUTOFF:g}; above the excitation's highest harmonic)")
+                        help="zero-phase low-pass cut-off for the positions before "
+                        f"differentiating [Hz] (default {DEFAULT_CUTOFF:g}; above the "
+                        "excitation's highest harmonic)")
     parser.add_argument("--fit-cutoff", type=float, default=None,
                         help="zero-phase low-pass applied alike to the regressor and the "
                         "efforts before the fit [Hz] (default 0.4 x --cutoff; no bias however "
