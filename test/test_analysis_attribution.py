@@ -205,3 +205,14 @@ def test_the_adaptive_estimate_is_summarized_first_and_last(tmp_path, capsys):
     assert "adaptive estimate /computed_torque/xi" in out and f"| {top[0]} |" in out
     d = json.loads((tmp_path / "a.json").read_text())["adaptive_estimate"]
     assert d["names"] == names and np.allclose(d["last"], run.xi[-1])
+
+
+def test_the_estimates_largest_changes_are_relative_to_the_values():
+    """A doubling outranks a 0.5 % move; a change far below every value (from 0 to 1e-9, with
+    values of 100 about) is not a move."""
+    from fblin_ros.bag.attribution import EstimateSummary
+
+    est = EstimateSummary("/computed_torque/xi", 2, 1.0, ["a", "b", "c"], [0.0, 1.0, 100.0],
+                          [1e-9, 2.0, 100.5])
+    assert [name for name, _, _ in est.largest_changes()] == ["b", "c", "a"]
+    assert est.largest_changes(1) == [("b", 1.0, 2.0)]

@@ -199,9 +199,14 @@ class EstimateSummary:
     last: list[float]
 
     def largest_changes(self, k: int = 8) -> list[tuple[str, float, float]]:
-        """The ``k`` parameters that moved most, relative to ``max(|first|, 1e-9)``."""
+        """The ``k`` parameters that moved most, each change relative to
+        ``max(|first|, |last|, 1e-3 · the largest |value|)`` (a parameter that starts at 0
+        moved as much as one that doubled; a change far below every value is not a move)."""
         first, last = np.asarray(self.first), np.asarray(self.last)
-        rel = np.abs(last - first) / np.maximum(np.abs(first), 1e-9)
+        both = np.abs(np.concatenate([first, last]))
+        floor = 1e-3 * float(np.nanmax(both)) if both.size and np.isfinite(both).any() else 0.0
+        scale = np.maximum(np.maximum(np.abs(first), np.abs(last)), max(floor, 1e-300))
+        rel = np.nan_to_num(np.abs(last - first) / scale, nan=-1.0)
         order = np.argsort(-rel, kind="stable")[:k]
         return [(self.names[i], float(first[i]), float(last[i])) for i in order]
 
