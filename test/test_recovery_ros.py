@@ -181,8 +181,9 @@ def test_a_restarted_controller_process_commands_within_0_3_s_of_its_node_being_
     if rate < MIN_RATE:
         pytest.xfail(f"the machine ran the 1 kHz realtime loop at {rate:.0f} commands/s")
     if first - up > 0.3:
-        # the arm then ran seconds under the held torque: far off and fast, the brake and the
-        # 1 s blend from there step at the limits (measured 193-209 N·m at the blend's start)
+        # the arm then ran seconds under the held torque: far off and fast; the brake (no
+        # fill-in while it acts) and the blend stretched to the effort limits keep the steps
+        # small from there (measured 3.8 N·m after 2.4 s late; 193-209 N·m before either)
         pytest.xfail(f"known limit: the first command came {first - up:.2f} s after the node "
                      "was up: after a SIGKILL, DDS (Fast DDS 2.14) delivers the arm's states to "
                      "the restarted participant about 3 s after the kill, as to a bare rclpy "

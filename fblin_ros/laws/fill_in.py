@@ -38,6 +38,9 @@ WAIT = 1.1
 #: ``realtime_only``: the link is realtime while the median arrival interval (wall clock) is
 #: within this fraction of the median stamp interval
 REALTIME_TOLERANCE = 0.2
+#: ... once the medians are of this many arrival intervals at least (two or three states a few
+#: ms apart by chance, sent by hand or by a test, are not a realtime link)
+REALTIME_MIN_INTERVALS = 10
 
 
 class FillIn:
@@ -93,10 +96,13 @@ class FillIn:
 
     @property
     def realtime_link(self) -> bool:
-        """The states arrive on the wall clock at their stamps' period (both medians known
-        and within :data:`REALTIME_TOLERANCE` of each other)."""
+        """The states arrive on the wall clock at their stamps' period (both medians known, of
+        :data:`REALTIME_MIN_INTERVALS` intervals at least, and within
+        :data:`REALTIME_TOLERANCE` of each other)."""
         T, Ta = self.period.value, self.arrival_period.value
-        return T is not None and Ta is not None and abs(Ta - T) <= REALTIME_TOLERANCE * T
+        return (T is not None and Ta is not None
+                and self.arrival_period.samples >= REALTIME_MIN_INTERVALS
+                and abs(Ta - T) <= REALTIME_TOLERANCE * T)
 
     def observe(self, t: float, x: np.ndarray, xi: np.ndarray, ev,
                 arrival: float | None = None) -> None:

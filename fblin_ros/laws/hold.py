@@ -129,6 +129,11 @@ class PeriodEstimator:
         self._intervals.clear()
         self.value = None
 
+    @property
+    def samples(self) -> int:
+        """How many intervals the estimate is the median of (at most ``window``)."""
+        return len(self._intervals)
+
     def add(self, dt: float) -> None:
         """One interval between stamps [s] (> 0, at most ``max_gap``: the caller's rule)."""
         buf = self._intervals

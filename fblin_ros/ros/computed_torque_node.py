@@ -43,6 +43,12 @@ from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.telemetry import Telemetry
 
+#: a resume blend's own torque stays within this fraction of the effort limits (the rest is the
+#: feedback's: the blend starts from a measured state the law then tracks)
+BLEND_EFFORT_MARGIN = 0.5
+#: the longest a resume blend is stretched to [s]
+BLEND_LONGEST = 60.0
+
 
 class ComputedTorqueNode(ControllerNode):
     """Computed-torque controller node (see the module docstring for topics and parameters)."""
@@ -184,7 +190,7 @@ class ComputedTorqueNode(ControllerNode):
             self._recovery_start = t
             self.get_logger().warning(
                 f"starting with a joint at {speed:.3g} rad/s: bringing the arm to rest within "
-                f"the effort limits, then blending onto the reference over {T:g} s")
+                f"the effort limits, then blending onto the reference (at least {T:g} s)")
             return
         self._blend_from(t, x)
 
@@ -198,7 +204,7 @@ class ComputedTorqueNode(ControllerNode):
         if float(np.abs(x[n:]).max()) <= self.params["recovery_speed"]:
             self.recovering = False
             self.get_logger().info(f"at rest after {t - self._recovery_start:.3f} s: blending "
-                                   f"onto the reference over {self.params['resume_blend']:g} s")
+                                   "onto the reference")
             ctl.reset(t, x)
             self._blend_from(t, x)
             return ctl.update(t, x)
@@ -226,10 +232,38 @@ class ComputedTorqueNode(ControllerNode):
             if ref is not self.controller.reference:
                 self.controller.set_reference(ref)  # the last start's blend is over
             return
-        self.controller.set_reference(ResumeBlend(ref, t, x[:n], x[n:], T))
+        blend, T = self._feasible_blend(ref, t, x, T)
+        self.controller.set_reference(blend)
+        stretched = "" if T <= self.params["resume_blend"] else (
+            f", stretched from resume_blend = {self.params['resume_blend']:g} s so that its "
+            f"torque stays within {BLEND_EFFORT_MARGIN:.0%} of the effort limits")
         self.get_logger().warning(
-            f"starting {worst:.3g} from the reference: blending onto it over {T:g} s (quintic "
-            "from the measured state)")
+            f"starting {worst:.3g} from the reference: blending onto it over {T:.3g} s (quintic "
+            f"from the measured state{stretched})")
+
+    def _feasible_blend(self, ref, t: float, x: np.ndarray, T: float):
+        """``(ResumeBlend, T)``: the blend over ``T`` [s], or over the shortest ``1.25^k T`` whose
+        own torque (:func:`~fblin_ros.laws.computed_torque.reference_effort`) stays within
+        :data:`BLEND_EFFORT_MARGIN` of the effort limits — far from the reference a blend of the
+        configured length would ask more than the arm has (a robot that drifted tens of rad
+        under a held torque while its controller restarted). Up to :data:`BLEND_LONGEST`."""
+        n = self.model.n
+        lim = np.asarray(self.controller.effort_limit, dtype=float)
+        finite = np.isfinite(lim) & (lim > 0)
+        if finite.any():  # a first guess: the quintic's peak acceleration 5.8 |Δq| / T²
+            dq = np.abs(ref.derivatives(t + T)[0] - x[:n])
+            reach = BLEND_EFFORT_MARGIN * lim / np.diag(self.model.mass_matrix(x[:n]))
+            guess = np.sqrt(5.8 * dq[finite] / reach[finite]).max()
+            T = float(min(max(T, guess), BLEND_LONGEST))
+        while True:
+            blend = ResumeBlend(ref, t, x[:n], x[n:], T)
+            if not finite.any() or T >= BLEND_LONGEST:
+                return blend, T
+            # 40 samples of the blend: cheap enough for the first state's callback (~1 ms)
+            peak, _ = reference_effort(self.model, blend, t, t + T, step=T / 40)
+            if np.all(peak[finite] <= BLEND_EFFORT_MARGIN * lim[finite]):
+                return blend, T
+            T = min(1.25 * T, BLEND_LONGEST)
 
     def publish_safe_command(self) -> None:
         """``safe_command(safe_mode)`` timed from the last valid state (:meth:`safe_timing`)."""

@@ -665,11 +665,13 @@ class ControllerNode(Node):
 
     def _on_fill(self) -> None:
         """No state for 1.5 periods (then one more each period): the law on the predicted
-        state, sent as the command; telemetry stays the measured states'."""
+        state, sent as the command; telemetry stays the measured states'. None while the
+        node brakes a restart to rest or sends the safe command for persistent saturation."""
         self._fill_timer.cancel()
         fill = self._fill
-        if fill is None or self.stale or self.t0 is None or self.lockstep_link:
-            return
+        if (fill is None or self.stale or self.t0 is None or self.lockstep_link
+                or self.recovering or self.saturation_safe):
+            return  # (recovering / saturated: what goes out is not the law's, nor predicted by it)
         try:
             ev = fill.step(self.controller)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
