@@ -242,13 +242,13 @@ def test_rotorpy_defaults_500hz_lissajous_forward_yaw():
     _compare("lissajous forward-yaw", 0.002, 2.0, 0.1)
 
 
-@pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.parametrize("name", ["raw step 0.4 m", "raw step 1 m and yaw"])
 def test_rotorpy_raw_hover_steps_500hz_enter_through_the_blend(name):
     """A raw step: the vehicle starts at rest away from a hover point (both controllers see the
     step itself). The designed transient from there is slow (0.5–1.5× SE3Control after 1 s) or
     saturates; entered through the blend the vehicle can fly, ≤ 0.1× (measured 0.07, 0.02 at
-    100 Hz and 500 Hz)."""
+    100 Hz and 500 Hz; the 100 Hz flights run in `make test` with every reference)."""
     _compare(name, 0.002, FAST, 0.1)
     off = real_air.fly(name, "dfl", step=0.002, duration=FAST, entry="direct")
     assert off.stable and off.rms > 0.3 * se3_rms(name, 0.002, FAST)  # what the blend buys

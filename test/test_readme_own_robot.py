@@ -49,9 +49,9 @@ def test_the_own_robot_section_runs_on_an_example_robot_data_arm(tmp_path, ros_e
     for section in ("manipulator_sim:", "computed_torque:", "recorder:"):
         assert f"\n{section}" in text
     assert (bag / "params.yaml").is_file()
-    # fblin analyze's row (10 columns; the run's summary table before it has 5)
+    # fblin analyze's row (11 columns with the unit; the run's summary table before it has 5)
     row = next(ln for ln in proc.stdout.splitlines()
-               if ln.startswith("| joint1 |") and ln.count("|") == 11)
+               if ln.startswith("| joint1 |") and ln.count("|") == 12)
     fit = row.strip("| ").split(" | ")[-1]
     assert float(fit) > 0.99, row  # A found in the bag's params.yaml: the designed loop
     promised = float(re.search(r"max \|e\| over the last second ([0-9.e+-]+);", text).group(1))

@@ -326,7 +326,9 @@ def test_lockstep_loop_over_dds_is_the_sampled_loop_of_sim_py(procs, ros_env, tm
     n_states = int(round(duration / period)) + 1
     expected = {"/odom", "/cmd_vel", "/unicycle_controller/reference",
                 "/unicycle_controller/error", "/unicycle_controller/xi", "/clock", "/diagnostics"}
-    assert set(counts) == expected
+    # fblin run records /parameter_events too; its channel exists once a node declared or
+    # changed a parameter after the recorder subscribed (a start-up race: either way)
+    assert set(counts) - {"/parameter_events"} == expected
     # the sim waited for the recorder: every state (the final one, published as the sim exits,
     # may be lost with its DDS writer) and every answer to it
     assert counts["/odom"] in (n_states - 1, n_states)
