@@ -2,12 +2,12 @@
 1 kHz in realtime with recorder and telemetry, then a bare echo on the same sim. No crash, flat
 memory after the warm-up, every published state in a complete bag; the link figures are printed
 beside the echo's (on a shared 2-core VM they are what they are: reported, not asserted against
-the 99.5 % target)."""
+the 99.5 % target). A minute of realtime: `make test-long` (`make soak` runs the 10-minute one)."""
 from __future__ import annotations
 
 import pytest
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.long]
 
 
 def test_a_30_s_realtime_soak_runs_clean_with_a_complete_bag(tmp_path, ros_env):
