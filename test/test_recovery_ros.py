@@ -44,8 +44,10 @@ def controller(peer):
     return ComputedTorqueNode(context=peer.context, parameter_overrides=overrides(**ct))
 
 
-def test_a_restart_against_a_robot_that_holds_the_last_torque_recovers(procs, ros_env, peer,
-                                                                         capsys):
+def arm_loop(procs, ros_env, peer, clock):
+    """The shipped file's reference, the peer listening to the commands and the arm's states
+    (each with its arrival on ``clock``: ``(t, u)``, ``(t, stamp, x)``), and the independent arm
+    started and heard: ``(reference, cmds, states, arm)``."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -58,15 +60,20 @@ def test_a_restart_against_a_robot_that_holds_the_last_torque_recovers(procs, ro
     cmds: list[tuple[float, np.ndarray]] = []
     states: list[tuple[float, float, np.ndarray]] = []
     peer.node.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS,
-                                  lambda m: cmds.append((time.monotonic(), np.array(m.data))),
-                                  100)
+                                  lambda m: cmds.append((clock(), np.array(m.data))), 100)
     peer.node.create_subscription(
         JointState, topics.JOINT_STATES,
-        lambda m: states.append((time.monotonic(), m.header.stamp.sec + 1e-9 *
+        lambda m: states.append((clock(), m.header.stamp.sec + 1e-9 *
                                  m.header.stamp.nanosec, np.array([*m.position, *m.velocity]))),
         100)
     arm = procs([sys.executable, ARM, "0.3", "0.4"], ros_env, "arm")
     peer.spin_until(lambda: len(states) > 10, 30.0, "the arm's states")
+    return reference, cmds, states, arm
+
+
+def test_a_restart_against_a_robot_that_holds_the_last_torque_recovers(procs, ros_env, peer,
+                                                                         capsys):
+    reference, cmds, states, arm = arm_loop(procs, ros_env, peer, time.monotonic)
     a = peer.add(controller(peer))
     peer.spin_until(lambda: len(cmds) > 0, 10.0, "controller A's first command")
     peer.spin_for(2.5)
@@ -129,26 +136,8 @@ def test_a_restarted_controller_process_commands_within_0_3_s_of_its_node_being_
     on a quiet machine, 1-3 s on a loaded one: the DDS peers keep the killed participant and
     the new one's first state comes about 3 s after the kill, as for a bare rclpy pair
     (docs/faults.md, Restarts) — a known limit."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from fblin_ros import topics
-    from fblin_ros.params.manipulator import computed_torque_from_params
-
-    reference = computed_torque_from_params(
-        {**yaml.safe_load(PARAMS.read_text())["computed_torque"]["ros__parameters"],
-         "urdf": str(CONFIG / "robots/two_link.urdf")}).reference
-    cmds: list[tuple[float, np.ndarray]] = []
-    states: list[tuple[float, float, np.ndarray]] = []
-    peer.node.create_subscription(Float64MultiArray, topics.EFFORT_COMMANDS,
-                                  lambda m: cmds.append((time.time(), np.array(m.data))), 100)
-    peer.node.create_subscription(
-        JointState, topics.JOINT_STATES,
-        lambda m: states.append((time.time(), m.header.stamp.sec + 1e-9 *
-                                 m.header.stamp.nanosec, np.array([*m.position, *m.velocity]))),
-        100)
-    arm = procs([sys.executable, ARM, "0.3", "0.4"], ros_env, "arm")
-    peer.spin_until(lambda: len(states) > 10, 30.0, "the arm's states")
+    # wall clock: the node's "up" log line is stamped on it
+    reference, cmds, states, arm = arm_loop(procs, ros_env, peer, time.time)
     ct = [sys.executable, "-m", "fblin_ros.ros.computed_torque_node", "--ros-args",
           "--params-file", str(PARAMS), "-p", "reference_time:=absolute",
           "-p", "resume_blend:=1.0", "-p", "safe_period:=0.002", "-p", "state_timeout:=0.1"]
