@@ -498,6 +498,43 @@ def reference_effort(model, reference, t0: float, t1: float, step: float = 0.01
     return peak, when
 
 
+#: a resume blend's own torque stays within this fraction of the effort limits (the rest is the
+#: feedback's: the blend starts from a measured state the law then tracks)
+BLEND_EFFORT_MARGIN = 0.5
+#: the longest a resume blend is stretched to [s]
+BLEND_LONGEST = 60.0
+
+
+def resume_blend_within_limits(model, reference, t: float, x: np.ndarray, duration: float,
+                               effort_limit: np.ndarray, margin: float = BLEND_EFFORT_MARGIN,
+                               longest: float = BLEND_LONGEST):
+    """``(ResumeBlend, T)``: back onto ``reference`` from the state ``x`` at ``t`` over
+    ``duration`` [s], or over the shortest ``1.25^k`` stretch of it (from a first guess, the
+    quintic's peak acceleration ``5.8 |Δq| / T²`` within what ``margin`` of each limit gives
+    ``M_ii``) whose own torque (:func:`reference_effort`, 40 samples) stays within ``margin`` of
+    ``effort_limit`` — far from the reference a blend of the configured length would ask more
+    than the arm has (a robot that drifted tens of rad under a held torque while its
+    controller restarted). At most ``longest``; unstretched without finite limits."""
+    from fblin_ros.references.joint import ResumeBlend
+
+    n = model.n
+    T = float(duration)
+    lim = np.asarray(effort_limit, dtype=float)
+    finite = np.isfinite(lim) & (lim > 0)
+    if finite.any():
+        dq = np.abs(reference.derivatives(t + T)[0] - x[:n])
+        reach = margin * lim / np.diag(model.mass_matrix(x[:n]))
+        T = float(min(max(T, np.sqrt(5.8 * dq[finite] / reach[finite]).max()), longest))
+    while True:
+        blend = ResumeBlend(reference, t, x[:n], x[n:], T)
+        if not finite.any() or T >= longest:
+            return blend, T
+        peak, _ = reference_effort(model, blend, t, t + T, step=T / 40)
+        if np.all(peak[finite] <= margin * lim[finite]):
+            return blend, T
+        T = min(1.25 * T, longest)
+
+
 def saturation_ratio(controller: ComputedTorqueController, gains: ChainGains, t: float,
                      x: np.ndarray) -> float:
     """``max_i |u_i| / limit_i`` of the law with ``gains`` at the state ``(t, x)`` before

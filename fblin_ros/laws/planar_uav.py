@@ -248,9 +248,10 @@ class PlanarUAVController(ThrustVectoredController):
         self._k = tuple(float(v) for v in gains.k.reshape(-1))
         self._A = gains.closed_loop_matrix()
 
-    def feedforward(self, t: float):
-        """The flat state and inputs of the reference at ``t`` (:func:`flat_state`, upright)."""
-        return flat_state(self.reference.derivatives(t), self.params, branch="upright")
+    def feedforward(self, t: float, reference=None):
+        """The flat state and inputs of the reference (or ``reference``) at ``t``
+        (:func:`flat_state`, upright)."""
+        return flat_state((reference or self.reference).derivatives(t), self.params, branch="upright")
 
     def feasibility(self, reference, t0: float, t1: float, dt: float = 0.01
                     ) -> FeasibilityReport:

@@ -594,9 +594,10 @@ class QuadrotorController(ThrustVectoredController):
         """:data:`Z_ORDER`: ``(output, derivative)`` of each entry of ``z``."""
         return Z_ORDER
 
-    def feedforward(self, t: float):
-        """The flat state and inputs of the reference at ``t`` (:func:`flat_state`, upright)."""
-        return flat_state(self.reference.derivatives(t), self.params)
+    def feedforward(self, t: float, reference=None):
+        """The flat state and inputs of the reference (or ``reference``) at ``t``
+        (:func:`flat_state`, upright)."""
+        return flat_state((reference or self.reference).derivatives(t), self.params)
 
     def feasibility(self, reference, t0: float, t1: float, dt: float = 0.01
                     ) -> FeasibilityReport:

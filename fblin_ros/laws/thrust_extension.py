@@ -81,8 +81,8 @@ class ThrustVectoredController(ThrustExtension, Controller):
         The command held between states in a sampled loop (:mod:`fblin_ros.laws.hold`).
 
     A subclass sets :attr:`n_u`, :attr:`reference_dim`, :attr:`reference_needs` and implements
-    ``set_gains`` (storing ``gains`` and ``_A``), ``feedforward``, :meth:`feasibility` and
-    ``evaluate``; anything ``feasibility`` needs is set before this ``__init__`` runs.
+    ``set_gains`` (storing ``gains`` and ``_A``), ``feedforward(t, reference=None)``,
+    :meth:`feasibility` and ``evaluate``; anything ``feasibility`` needs is set before this ``__init__`` runs.
     """
 
     n_xi = 2
@@ -249,20 +249,16 @@ class ThrustVectoredController(ThrustExtension, Controller):
         hover = p.hover_thrust
         thrust_cap = hover + margin * (p.u1_max - hover)
         torque_cap = margin * np.asarray(p.torque_max, dtype=float)
-        kept = self.reference
+        prev = None
         try:
-            self.reference = reference
-            prev = None
             for k in range(int(math.ceil((t1 - t0) / dt)) + 1):
-                u = np.asarray(self.feedforward(t0 + k * dt).u, dtype=float)
+                u = np.asarray(self.feedforward(t0 + k * dt, reference).u, dtype=float)
                 lead = u if prev is None else u + (tau / dt) * (u - prev)
                 prev = u
                 if lead[0] > thrust_cap or np.any(np.abs(lead[1:]) > torque_cap):
                     return _Headroom(False, report)
         except ValueError:  # the flat map is singular on the way
             return _Headroom(False, report)
-        finally:
-            self.reference = kept
         return _Headroom(True, report)
 
     def safe_command(self, mode: str = "hover") -> np.ndarray:

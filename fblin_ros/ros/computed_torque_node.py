@@ -30,7 +30,9 @@ from fblin_ros.bag.encoders import float64_multi_array_template
 from fblin_ros.laws.adaptive import AdaptiveComputedTorqueController
 from fblin_ros.params.manipulator import (COMPUTED_TORQUE_PARAMS, command_joints,
                                           computed_torque_from_params, joint_gains_from)
-from fblin_ros.laws.computed_torque import hold_command, reference_effort, saturation_ratio
+from fblin_ros.laws.computed_torque import (BLEND_EFFORT_MARGIN, hold_command,
+                                          reference_effort, resume_blend_within_limits,
+                                          saturation_ratio)
 from fblin_ros.laws.controller import Evaluation
 from fblin_ros.laws.gains import ChainGains, GainError
 from fblin_ros.plants.manipulator import wrap_to_pi
@@ -42,12 +44,6 @@ from fblin_ros.ros.conversions import stamp_to_sec
 from fblin_ros.ros.qos import CONTROL_QOS
 from fblin_ros.ros.runner import run
 from fblin_ros.ros.telemetry import Telemetry
-
-#: a resume blend's own torque stays within this fraction of the effort limits (the rest is the
-#: feedback's: the blend starts from a measured state the law then tracks)
-BLEND_EFFORT_MARGIN = 0.5
-#: the longest a resume blend is stretched to [s]
-BLEND_LONGEST = 60.0
 
 
 class ComputedTorqueNode(ControllerNode):
@@ -232,7 +228,8 @@ class ComputedTorqueNode(ControllerNode):
             if ref is not self.controller.reference:
                 self.controller.set_reference(ref)  # the last start's blend is over
             return
-        blend, T = self._feasible_blend(ref, t, x, T)
+        blend, T = resume_blend_within_limits(self.model, ref, t, x, T,
+                                              self.controller.effort_limit)
         self.controller.set_reference(blend)
         stretched = "" if T <= self.params["resume_blend"] else (
             f", stretched from resume_blend = {self.params['resume_blend']:g} s so that its "
@@ -240,30 +237,6 @@ class ComputedTorqueNode(ControllerNode):
         self.get_logger().warning(
             f"starting {worst:.3g} from the reference: blending onto it over {T:.3g} s (quintic "
             f"from the measured state{stretched})")
-
-    def _feasible_blend(self, ref, t: float, x: np.ndarray, T: float):
-        """``(ResumeBlend, T)``: the blend over ``T`` [s], or over the shortest ``1.25^k T`` whose
-        own torque (:func:`~fblin_ros.laws.computed_torque.reference_effort`) stays within
-        :data:`BLEND_EFFORT_MARGIN` of the effort limits — far from the reference a blend of the
-        configured length would ask more than the arm has (a robot that drifted tens of rad
-        under a held torque while its controller restarted). Up to :data:`BLEND_LONGEST`."""
-        n = self.model.n
-        lim = np.asarray(self.controller.effort_limit, dtype=float)
-        finite = np.isfinite(lim) & (lim > 0)
-        if finite.any():  # a first guess: the quintic's peak acceleration 5.8 |Δq| / T²
-            dq = np.abs(ref.derivatives(t + T)[0] - x[:n])
-            reach = BLEND_EFFORT_MARGIN * lim / np.diag(self.model.mass_matrix(x[:n]))
-            guess = np.sqrt(5.8 * dq[finite] / reach[finite]).max()
-            T = float(min(max(T, guess), BLEND_LONGEST))
-        while True:
-            blend = ResumeBlend(ref, t, x[:n], x[n:], T)
-            if not finite.any() or T >= BLEND_LONGEST:
-                return blend, T
-            # 40 samples of the blend: cheap enough for the first state's callback (~1 ms)
-            peak, _ = reference_effort(self.model, blend, t, t + T, step=T / 40)
-            if np.all(peak[finite] <= BLEND_EFFORT_MARGIN * lim[finite]):
-                return blend, T
-            T = min(1.25 * T, BLEND_LONGEST)
 
     def publish_safe_command(self) -> None:
         """``safe_command(safe_mode)`` timed from the last valid state (:meth:`safe_timing`)."""
