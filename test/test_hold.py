@@ -182,6 +182,9 @@ def test_the_unicycle_predicts_a_held_command_on_its_exact_arc():
     ({"mode": "foh"}, "hold must be one of"), ({"max_gap": 0.0}, "max_gap"),
     ({"max_gap": math.inf}, "max_gap"), ({"stages": 3}, "stages must be one of"),
     ({"correction": 1.5}, "correction must be"), ({"refine": "yes"}, "refine must be"),
+    ({"cancel": 1}, "cancel must be true or false"),
+    ({"cancel": True, "mode": "midpoint"}, "cancel needs the predictive hold"),
+    ({"cancel": True, "correction": 0.0}, "cancel needs correction > 0"),
 ])
 def test_a_bad_hold_is_refused_with_the_reason(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -415,6 +418,79 @@ def test_the_improvement_holds_with_a_finer_sim_step_and_a_mass_mismatch(name, t
           f"({dev['zoh'] / dev['corrected']:.0f}×)")
     assert dev["zoh"] >= 50 * dev["corrected"]
     assert dev["zoh"] <= 10 * dev["model alone"]
+
+
+# -- model-error cancellation ------------------------------------------------------------------
+CANCEL = {"hold_cancel": True, "hold_correction": 1.0}
+
+
+def test_cancel_is_for_a_law_that_can_and_reaches_the_controller_from_params():
+    with pytest.raises(ValueError, match="LinearLaw cannot cancel its model's error"):
+        LinearLaw(GAINS, HoldConfig(cancel=True, correction=1.0))
+    _, cp, _, _ = demo("two_link_computed_torque")
+    assert computed_torque_from_params({**cp, **CANCEL}).hold_config == HoldConfig(
+        correction=1.0, cancel=True)
+    assert not computed_torque_from_params(cp).hold_config.cancel  # off by default
+    with pytest.raises(ValueError, match="cancel needs the predictive hold"):
+        computed_torque_from_params({**cp, **CANCEL, "hold": "zoh"})
+
+
+@pytest.mark.parametrize("name", ["two_link_computed_torque", "panda_computed_torque"])
+def test_cancel_leaves_the_exact_model_loop_and_removes_a_wrong_models_error(name):
+    """1 kHz, the demo's gains. On the exact model the cancellation has nothing to remove: the
+    steady error stays the predictive hold's (2.0e-8 two-link, 4.2e-7 7-DOF) within 2 %. With
+    the robot 5 % and 30 % heavier than the model (mass and inertia) the predictive hold alone
+    leaves the mismatch's error (1.3e-2, 7.4e-2 rad two-link; 2.5e-2, 0.17 on the Panda) and
+    the cancellation removes all but 8e-6-1e-4 rad of it: ≥ 1000x. The prediction's model
+    stays the controller's: no other change."""
+    exact, p, _ = run_demo(name)
+    cancelled, _, ctl = run_demo(name, **CANCEL)
+    assert steady(cancelled, p) == pytest.approx(steady(exact, p), rel=0.02)
+    assert steady(exact, p) < 1e-6
+    for mass in (1.05, 1.3):
+        plain, _, _ = run_demo(name, mass=mass)
+        cancelled, _, ctl = run_demo(name, mass=mass, **CANCEL)
+        print(f"{name}, robot {mass:g}x the model: predictive {steady(plain, p):.2e}, "
+              f"cancelled {steady(cancelled, p):.2e} rad")
+        assert steady(plain, p) > 1e-2
+        assert steady(cancelled, p) <= 1e-3 * steady(plain, p)
+        # what it measured: the heavier robot accelerates less than the model under one torque
+        assert ctl.model_correction is not None and np.all(np.isfinite(ctl.model_correction))
+
+
+def test_cancel_is_the_same_with_or_without_finish_and_restarts_after_a_gap():
+    """``finish()`` (a node's call after publishing) only moves the one-period prediction off
+    the round trip: the commands are identical without it. A gap forgets the observer: the
+    command after it is the plain law, the one after that the predictive hold's without
+    cancellation (no residual yet), then the cancellation again."""
+    node, cp, sim, sp = demo("two_link_computed_torque")
+    plant, x0 = plant_and_x0(sim, sp, 1.3)
+    step = held_input_stepper(plant)
+    commands = []
+    for call_finish in (True, False):
+        ctl = computed_torque_from_params({**cp, **CANCEL, "max_gap": 0.1})
+        x, us = x0.copy(), []
+        ctl.reset(0.0, x)
+        for k in range(50):
+            ev = ctl.update(k * 1e-3, x)
+            if call_finish:
+                ctl.finish()
+            us.append(ev.u)
+            x = step(k * 1e-3, x, ev.u, 1e-3)
+        commands.append(np.array(us))
+    np.testing.assert_array_equal(commands[0], commands[1])
+    assert ctl.model_correction is not None
+    ev = ctl.update(0.5, x)  # a gap
+    assert ev.status["hold_fallback"] and ctl.model_correction is None
+    np.testing.assert_array_equal(ev.u, ctl.evaluate(0.5, x, ctl.xi).u)
+    plain = computed_torque_from_params({**cp, "hold_correction": 1.0, "max_gap": 0.1})
+    plain.reset(0.0, x)
+    plain.update(0.5, x)
+    x = step(0.5, x, ev.u, 1e-3)
+    np.testing.assert_allclose(ctl.update(0.501, x).u, plain.update(0.501, x).u, atol=1e-12)
+    x = step(0.501, x, ctl.last.u, 1e-3)
+    ctl.update(0.502, x)
+    assert ctl.model_correction is not None  # measuring again
 
 
 # -- the general case and the sampled loop's linear model -----------------------------------------

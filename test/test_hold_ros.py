@@ -119,6 +119,24 @@ def test_ten_sim_steps_per_state_and_a_heavier_robot_over_dds_are_sim_pys_loop(t
     assert dev <= 1e-6 and last_second(t, e) > 1e-3
 
 
+def test_the_node_cancels_a_30_percent_heavier_arms_error_over_dds(tmp_path, ros_env):
+    """``hold_cancel`` in the controller's params, the sim's links 30 % heavier than its model:
+    the bag is sim.py's loop with the cancellation, state for state (the node's ``finish()``
+    after publishing is the same numbers), and its last-second error is 3.8e-5 rad where the
+    predictive hold alone leaves the mismatch's 7.7e-2."""
+    from test_hold import CANCEL
+
+    msgs, _, topic = bag_of(tmp_path, ros_env, "two_link_computed_torque", "cancel",
+                            controller=CANCEL, sim={"duration": 3.0, "mass_scale": [1.3]})
+    t, e = bag_errors(msgs, topic, 2)
+    run, p, _ = run_demo("two_link_computed_torque", mass=1.3, t_final=3.0, **CANCEL)
+    equal_to_sim_py(t, e, run, p)
+    plain, _, _ = run_demo("two_link_computed_torque", mass=1.3, t_final=3.0)
+    print(f"30 % heavier over DDS: cancelled {last_second(t, e):.2e} rad, the predictive hold "
+          f"alone {last_second(plain.t, plain.error[:, :2]):.2e}")
+    assert last_second(t, e) <= 1e-3 * last_second(plain.t, plain.error[:, :2])
+
+
 @pytest.mark.long  # sim.py's loop of the same demos is in test_hold.py (make test)
 @pytest.mark.parametrize("name, duration", [("acrobot_collocated", 4.0), ("planar_uav", 6.0)])
 def test_pfl_and_the_planar_uav_over_dds_cut_the_steady_error_50_times(tmp_path, ros_env, name,

@@ -19,6 +19,7 @@ from fblin_ros.identify.core import (IdentificationError, Samples, base_of, base
                                      identify, prepare, samples_of)
 from fblin_ros.identify.urdf import identified_urdf
 from fblin_ros.laws.computed_torque import ComputedTorqueController, joint_gains
+from fblin_ros.laws.hold import HoldConfig
 from fblin_ros.paths import example_arm
 from fblin_ros.plants.inertial import (TorqueRegressor, consistency_margin,
                                        from_pseudo_inertia, project_consistent, pseudo_inertia)
@@ -230,16 +231,21 @@ def test_torque_noise_is_anti_aliased_before_the_rows_rate(ur5_run):
 @pytest.mark.parametrize("hold", [
     "zoh",
     pytest.param("predictive", marks=[pytest.mark.long, pytest.mark.xfail(strict=True, reason=(
-        "not the hold's: the identified model's own continuous-time CT loop (no sampling) "
-        "errs by 9.6e-6 rad (UR5, noisy identification; 2.9e-7 noise-free), where the exact "
-        "model's is 1e-12 and its predictive-hold floor the sampling's 3.3e-8; the hold's "
-        "correction d̂ corrects the prediction, not the law's cancellation "
-        "(test_the_identified_models_floor_with_the_predictive_hold_is_its_continuous_loop)"))]),
+        "without hold_cancel, not the hold's: the identified model's own continuous-time CT "
+        "loop (no sampling) errs by 9.6e-6 rad (UR5, noisy identification; 2.9e-7 "
+        "noise-free), where the exact model's is 1e-12 and its predictive-hold floor the "
+        "sampling's 3.3e-8; the hold's correction d̂ corrects the prediction, not the law's "
+        "cancellation (test_the_identified_models_floor_with_the_predictive_hold_is_its_"
+        "continuous_loop); the predictive-cancel case removes it"))]),
+    pytest.param(HoldConfig(correction=1.0, cancel=True), id="predictive-cancel"),
 ])
 def test_computed_torque_on_the_identified_urdf_tracks_like_the_exact_model(recorded, tmp_path,
                                                                            hold):
     """The URDF written from the noisy identification, loaded as the controller's model: its
-    sampled CT loop's error stays within 2x the loop on the true model (same hold, gains)."""
+    sampled CT loop's error stays within 2x the loop on the true model (same hold, gains).
+    With the predictive hold's model-error cancellation (UR5, max |e| after 1 s): exact
+    3.33e-8, identified 3.33e-8 (1.0x), the nominal URDF 4.8e-5 (0.22 rad without it); the
+    Panda 2.69e-7, 2.80e-7 (1.04x), 2.1e-4."""
     arm, nominal, true, run = recorded
     result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
                                           noise=1e-4, seed=5))
@@ -267,8 +273,8 @@ def test_the_identified_models_floor_with_the_predictive_hold_is_its_continuous_
     continuous-time loop (the law evaluated at every RK stage, no hold at all), whatever the
     hold's model correction ``d̂`` (0, the default 0.2, 1): the floor is the law's cancellation
     error ``M̂ v + ĥ − (M v + h)``, which ``d̂`` (a correction of the prediction to the
-    interval's middle) does not enter; the exact model's continuous loop is at round-off."""
-    from fblin_ros.laws.hold import HoldConfig
+    interval's middle) does not enter; the exact model's continuous loop is at round-off.
+    (``hold_cancel`` removes that error in the command itself: the test above.)"""
     from fblin_ros.params.generate import reference_amplitude, start_pose
 
     nominal, run = ur5_run

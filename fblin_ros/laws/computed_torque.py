@@ -269,6 +269,16 @@ class ComputedTorqueController(Controller):
         u, status = self._saturate(computed_torque_error(self.model, x_h, z, ref, self.gains))
         return x_h, Evaluation(u, _EMPTY, z, ref, status)
 
+    def cancel_model_error(self, x: np.ndarray, u: np.ndarray,
+                           disturbance: np.ndarray) -> tuple[np.ndarray, dict]:
+        """``u − M̂(q) â`` within the effort limits, ``â`` the acceleration part of
+        ``disturbance`` (the robot's ``q̈`` minus the model's under the same command): the robot
+        then accelerates as the model does under ``u`` — the cancellation (7) makes, with the
+        robot's dynamics in place of the model's, to the extent ``â`` changes slowly with
+        ``u`` (``M⁻¹ M̂`` near ``I``). The predictive hold's ``cancel``."""
+        n = self.n
+        return self._saturate(u - self.model.mass_matrix(x[:n]) @ disturbance[n:])
+
     def _flow_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """``(e^{A h}, ∫₀ʰ e^{A s} ds)`` of the designed ``A``; cached per gains object and
         ``h`` (recomputed when ``h`` moves by more than 1e-9 of itself)."""

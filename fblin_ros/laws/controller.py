@@ -84,6 +84,10 @@ class Controller:
                 model = self.prediction_model()
             except NotImplementedError as exc:
                 raise ValueError(str(exc)) from None
+            if config.cancel and type(self).cancel_model_error is Controller.cancel_model_error:
+                raise ValueError(f"hold cancel: {type(self).__name__} cannot cancel its "
+                                 "model's error in the command (computed torque can); set "
+                                 "cancel false")
             self._hold = Hold(config, model)
         self.hold_config = config
 
@@ -138,6 +142,14 @@ class Controller:
         if x_h is None:
             return None
         return x_h, self.evaluate(t + h, x_h, self.constrain_compensator(self.xi))
+
+    def cancel_model_error(self, x: np.ndarray, u: np.ndarray,
+                           disturbance: np.ndarray) -> tuple[np.ndarray, dict]:
+        """``(command, status)``: ``u`` changed so that the robot, whose rate departs from the
+        model's by ``disturbance`` (added to ``ẋ``), moves at ``x`` as the model would under
+        ``u`` (the predictive hold's ``cancel``, :mod:`fblin_ros.laws.hold`). A law that can
+        overrides it; the default cannot (``configure_hold`` refuses ``cancel``)."""
+        raise NotImplementedError
 
     # -- the pure part ------------------------------------------------------------------------
     def evaluate(self, t: float, x: np.ndarray, xi: np.ndarray) -> Evaluation:

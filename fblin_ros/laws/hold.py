@@ -30,6 +30,24 @@ takes the last residual as it is (twice the measurement noise of the plain law i
 0.2 (default) averages ~5 intervals. With a 5 % mass error between robot and model the correction
 keeps the sampling error at the perfect model's (4e-7 rad), where the model alone leaves 1e-4.
 
+Model-error cancellation (``cancel``, computed torque). The correction above makes the prediction
+follow the robot; the law evaluated there still cancels the *model's* dynamics, and the
+difference from the robot's drives the error equation as a disturbance whether the loop is
+sampled or not (a floor no hold reaches: the model's own continuous-time loop). With ``cancel``
+the residual is the robot's departure from the model's one-period prediction under the command
+it held, ``r = (x_k − x̂_k)/Δt`` with ``x̂_k`` the model's RK4 step of ``Δt`` from ``x_{k−1}``
+(computed after the command is out, :meth:`Hold.finish`) — the average of ``ẋ − f(x, u)`` over
+the interval, a disturbance observer on the measured states; ``d̂ ← d̂ + c (r − d̂)``. The held
+command then removes it where it acts: ``u − M̂(q̂) â`` for computed torque
+(:meth:`~fblin_ros.laws.computed_torque.ComputedTorqueController.cancel_model_error`), ``â`` the
+velocity part of ``d̂`` extrapolated by one period (``2 d̂_k − d̂_{k−1}``: the residual is the
+last interval's, the command acts over the next), and the prediction is made without ``d̂`` (the
+loop the robot then follows is the designed one). The residual comes from differenced states:
+its noise is the velocity noise over ``Δt`` (times ``M̂`` in the command), so ``cancel`` is for
+clean encoders and simulation; with a noisy velocity lower ``c``. On the UR5 at 1 kHz, ω_n 6:
+a noisy identification's model (9.6e-6 rad with the predictive hold alone) reaches the exact
+model's 3.3e-8; the URDF without the +30 % links and the 1 kg payload goes from 0.22 rad to 5e-5.
+
 Period, horizon and fallback. ``T`` is never assumed: it is the median of the last
 :data:`PERIOD_WINDOW` intervals between state stamps that are at most ``max_gap`` (robust to
 jitter and to dropped states). The prediction horizon is ``T/2 ≤ max_gap/2``. The first state
@@ -50,7 +68,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fblin_ros.integrate import STAGES
+from fblin_ros.integrate import STAGES, rk_step
 from fblin_ros.laws.predictor import Predictor, wrap_difference
 
 #: the hold modes (:class:`HoldConfig`): the plain law, the law half a period ahead of the
@@ -82,6 +100,10 @@ class HoldConfig:
     refine : bool
         ``predictive``, static laws: hold ``u_c`` at the instant :func:`hold_instant` instead
         of the midpoint.
+    cancel : bool
+        ``predictive``: cancel the model's error in the held command (module docstring), with
+        ``correction`` the observer's weight (1 recommended); only for a law that can
+        (``cancel_model_error``: computed torque).
     """
 
     mode: str = "predictive"
@@ -89,6 +111,7 @@ class HoldConfig:
     stages: int = 2
     correction: float = 0.2
     refine: bool = True
+    cancel: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in HOLD_MODES:
@@ -104,6 +127,14 @@ class HoldConfig:
                              f"{self.correction!r}")
         if not isinstance(self.refine, bool):
             raise ValueError(f"hold refine must be true or false, got {self.refine!r}")
+        if not isinstance(self.cancel, bool):
+            raise ValueError(f"hold cancel must be true or false, got {self.cancel!r}")
+        if self.cancel and self.mode != "predictive":
+            raise ValueError(f"hold cancel needs the predictive hold, not {self.mode!r}: set "
+                             "hold: predictive, or cancel false")
+        if self.cancel and self.correction == 0.0:
+            raise ValueError("hold cancel needs correction > 0 (the observer's weight; 1 takes "
+                             "the last interval's residual as it is)")
         object.__setattr__(self, "max_gap", float(self.max_gap))
         object.__setattr__(self, "correction", float(self.correction))
 
@@ -160,6 +191,7 @@ class Hold:
             raise ValueError("a zero-order hold needs no predictor")
         self.config = config
         self._refine = config.mode == "predictive" and config.refine
+        self._cancel = config.cancel
         self.predictor = Predictor(model, stages=config.stages, max_horizon=config.max_gap)
         self.period = PeriodEstimator()
         self.reset()
@@ -173,12 +205,25 @@ class Hold:
         self._rate_mid: np.ndarray | None = None  # f(x̂_mid, u) of the command held since then
         self._rate_args: tuple | None = None  # (t, x̂_mid, u) of that rate, not computed yet
         self._instant_key: tuple | None = None  # (A, T, θ) of the last hold_instant
+        self._step_args: tuple | None = None  # cancel: (t, x, u, T) of the command held
+        self._next: tuple | None = None  # cancel: (x̂ at t + T, f(x̂, u), T), by finish()
+        self._d_prev: np.ndarray | None = None  # cancel: d̂ one interval before
         self.n_fallbacks = 0
 
     def finish(self) -> None:
-        """The model's rate at the held state, ``f(x̂_mid, u)`` — what the next state's residual
-        needs and the command does not: a node calls this after publishing the command (off
-        the round trip); otherwise the next :meth:`command` does it first."""
+        """What the next state's residual needs and the command does not: the model's rate at
+        the held state, ``f(x̂_mid, u)``; with ``cancel``, the model's RK4 step of a period under
+        the command held and its rate there. A node calls this after publishing the command
+        (off the round trip); otherwise the next :meth:`command` does it first."""
+        if self._cancel:
+            args = self._step_args
+            if args is not None:
+                self._step_args = None
+                t, x, u, T = args
+                rate = self.predictor.rate
+                x_next = rk_step(lambda tt, xx: rate(tt, xx, u), t, x, T, 4)
+                self._next = (x_next, rate(t + T, x_next, u), T)
+            return
         args = self._rate_args
         if args is not None:
             self._rate_args = None
@@ -190,18 +235,32 @@ class Hold:
         c = self.config.correction
         if dt is not None and dt > 0.0 and not gap:
             T = self.period.value
-            if c > 0.0 and self._rate_mid is not None and (
-                    T is None or abs(dt - T) <= REGULAR_INTERVAL * T):
+            regular = T is None or abs(dt - T) <= REGULAR_INTERVAL * T
+            if self._cancel:
+                self._d_prev = self.disturbance  # an irregular interval: no slope next
+                if regular and self._next is not None:
+                    self.disturbance = self._step_residual(x, dt, c)
+            elif c > 0.0 and self._rate_mid is not None and regular:
                 self.disturbance = self._residual(x, dt, c)
             self.period.add(dt)
         elif gap:
-            self.disturbance = None
+            self.disturbance = self._d_prev = None
+        self._next = None
         self._x_prev = np.array(x, dtype=float)
 
     def _residual(self, x: np.ndarray, dt: float, c: float) -> np.ndarray:
         """The model correction after a state: ``r = (x − x_prev)/dt − f(x̂_mid, u)`` (angles
         wrapped), then ``d̂ + c (r − d̂)`` (``r`` itself for the first)."""
         r = wrap_difference(x - self._x_prev, self.predictor.angles) / dt - self._rate_mid
+        d = self.disturbance
+        return r if d is None else d + c * (r - d)
+
+    def _step_residual(self, x: np.ndarray, dt: float, c: float) -> np.ndarray:
+        """``cancel``: ``r = (x − x̂)/Δt``, ``x̂`` the model's step of ``T`` carried to ``Δt``
+        by its rate there (angles wrapped), then ``d̂ + c (r − d̂)`` (``r`` itself for the
+        first)."""
+        x_next, rate, T = self._next
+        r = wrap_difference(x - x_next - (dt - T) * rate, self.predictor.angles) / dt
         d = self.disturbance
         return r if d is None else d + c * (r - d)
 
@@ -215,7 +274,7 @@ class Hold:
         self._observe(x, dt, gap)
         T = self.period.value
         if gap or T is None:
-            self._rate_mid = self._rate_args = None
+            self._rate_mid = self._rate_args = self._step_args = None
             if gap:
                 self.n_fallbacks += 1
             return type(ev)(ev.u, ev.xi_dot, ev.error, ev.reference,
@@ -223,7 +282,9 @@ class Hold:
         h = 0.5 * T
         xi = controller.xi
         pred = self.predictor
-        d = self.disturbance
+        # with cancel the command removes d̂ and the robot follows the designed loop: the
+        # prediction is the model's own
+        d = None if self._cancel else self.disturbance
         predictive = self.config.mode == "predictive"
         # a law whose closed loop on its own model is known in closed form predicts it exactly
         # (computed torque: ż = A z + d̂) and evaluates itself there; the others by Runge–Kutta
@@ -240,15 +301,23 @@ class Hold:
                                              xi_dot=ev.xi_dot)
             held = controller.evaluate(t + h, x_mid, controller.constrain_compensator(xi_mid))
         u = held.u
-        if self.config.correction > 0.0:
+        if self.config.correction > 0.0 and not self._cancel:
             self._rate_mid, self._rate_args = None, (t + h, x_mid, u)  # finish() computes it
         if self._refine and not controller.n_xi:
             # u_c(t + θT) between u_c(t) and u_c(t + T/2): a convex combination (θ ≤ 1/2), so
             # within any box limit both respect
             theta = self._instant(controller, T)
             u = ev.u + (2.0 * theta) * (u - ev.u)
+        status = held.status
+        if self._cancel:
+            dh = self.disturbance
+            if dh is not None:
+                dp = self._d_prev
+                u, status = controller.cancel_model_error(
+                    x_mid, u, dh if dp is None else 2.0 * dh - dp)
+            self._step_args = (t, self._x_prev, u, T)  # finish() predicts the next state
         return type(ev)(u, held.xi_dot, ev.error, ev.reference,
-                        {**held.status, "hold_fallback": False})
+                        {**status, "hold_fallback": False})
 
     def _instant(self, controller, T: float) -> float:
         """:func:`hold_instant` of the controller's ``A`` at ``T``, recomputed when the

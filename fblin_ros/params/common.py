@@ -160,9 +160,19 @@ HOLD_PARAMS = (
           "unchanged to first order, instead of at T/2", kind="bool"),
 )
 
+#: a controller whose law can cancel its model's error in the held command (computed torque)
+#: lists this beside :data:`HOLD_PARAMS`
+HOLD_CANCEL = Param(
+    "hold_cancel", _HOLD.cancel, "predictive: cancel the model's error in the command — the "
+    "robot's departure from the model's one-period prediction, measured at every state, "
+    "removed as u − M̂(q) d̂ (a disturbance observer; hold_correction its weight, 1 "
+    "recommended). For clean joint states: its noise is the velocity noise over the period",
+    kind="bool")
+
 
 def hold_from(values: Mapping[str, Any]) -> HoldConfig:
-    """The :class:`~fblin_ros.laws.hold.HoldConfig` of resolved :data:`HOLD_PARAMS` values."""
+    """The :class:`~fblin_ros.laws.hold.HoldConfig` of resolved :data:`HOLD_PARAMS` values (and
+    :data:`HOLD_CANCEL`'s, where the spec has it)."""
     return HoldConfig(mode=values["hold"], max_gap=values["max_gap"],
                       stages=values["hold_stages"], correction=values["hold_correction"],
-                      refine=values["hold_refine"])
+                      refine=values["hold_refine"], cancel=values.get("hold_cancel", False))

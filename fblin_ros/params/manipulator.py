@@ -19,7 +19,7 @@ from fblin_ros.laws.computed_torque import LAWS, SAFE_MODES, ComputedTorqueContr
 from fblin_ros.laws.gains import ChainGains
 from fblin_ros.laws.joint_split import COLLOCATED, MODES, JointSplit
 from fblin_ros.laws.partial import DEFAULT_COUPLING_THRESHOLD, PFLController
-from fblin_ros.params.common import HOLD_PARAMS, hold_from
+from fblin_ros.params.common import HOLD_CANCEL, HOLD_PARAMS, hold_from
 from fblin_ros.params.spec import Param, one_of, resolve
 from fblin_ros.paths import resolve_path
 from fblin_ros.plants.manipulator import (FRICTION_MODELS, FRICTION_WIDTH, ManipulatorModel,
@@ -182,6 +182,7 @@ COMPUTED_TORQUE_PARAMS = (
     *JOINT_GAIN_PARAMS,
     *JOINT_REFERENCE_PARAMS,
     *HOLD_PARAMS,
+    HOLD_CANCEL,
     *ADAPTIVE_PARAMS,
 )
 
