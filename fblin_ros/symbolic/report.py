@@ -99,60 +99,13 @@ class Shown:
 
     def _short_text(self, e, budget: int):
         """:meth:`_short` as a pretty form."""
-        from sympy.printing.pretty.stringpict import prettyForm
-
-        budget = max(budget, 8)
-        if tree_size(e, budget) <= budget:
-            return _Pretty(order="none").doprint_form(e)
-        if e.is_Mul:
-            num, den = sympy.fraction(e)
-            if den != 1:
-                return self._short_text(num, budget // 2) / self._short_text(den, budget // 2)
-            parts = []
-            for f in e.args:
-                t = self._short_text(f, budget // len(e.args))
-                parts.append(prettyForm(*t.parens()) if f.is_Add else t)
-            return prettyForm.__mul__(*parts)
-        if e.is_Add:
-            keep, used = [], 0
-            for t in e.args:
-                size = tree_size(t, budget)
-                if used + size > budget:
-                    break
-                keep.append(t)
-                used += size
-            shown = (_Pretty(order="none").doprint_form(sympy.Add(*keep, evaluate=False)) if keep
-                     else self._short_text(e.args[0], budget))
-            rest = len(e.args) - max(len(keep), 1)
-            return prettyForm(*shown.right(f" + ⋯ ({rest} more term{'s' if rest != 1 else ''})"))
-        return prettyForm(f"⟨{e.func.__name__}, {dag_size(e)} nodes⟩")
+        return _shortened(e, budget, _TEXT_PARTS)
 
     def _short(self, e, budget: int) -> str:
-        budget = max(budget, 8)
-        if tree_size(e, budget) <= budget:
-            return sympy.latex(e, order="none")
-        if e.is_Mul:
-            num, den = sympy.fraction(e)
-            if den != 1:
-                return rf"\frac{{{self._short(num, budget // 2)}}}{{{self._short(den, budget // 2)}}}"
-            parts = []
-            for f in e.args:
-                t = self._short(f, budget // len(e.args))
-                parts.append(rf"\left({t}\right)" if f.is_Add else t)
-            return " ".join(parts)
-        if e.is_Add:
-            keep, used = [], 0
-            for t in e.args:
-                size = tree_size(t, budget)
-                if used + size > budget:
-                    break
-                keep.append(t)
-                used += size
-            shown = (sympy.latex(sympy.Add(*keep, evaluate=False), order="none") if keep
-                     else self._short(e.args[0], budget))
-            rest = len(e.args) - max(len(keep), 1)
-            return shown + rf" + \cdots\ \text{{({rest} more term{'s' if rest != 1 else ''})}}"
-        return rf"\langle\text{{{e.func.__name__}, {dag_size(e)} nodes}}\rangle"
+        """``e`` shortened to about ``budget`` tree nodes, as LaTeX: a fraction's parts and a
+        product's factors shortened each, a sum's leading terms and how many more, and an
+        expression that fits nowhere as its head and size."""
+        return _shortened(e, budget, _LATEX_PARTS)
 
     def note(self) -> list[str]:
         """The report's line on what it shortened or left unsimplified ([] when nothing)."""
@@ -167,6 +120,101 @@ class Shown:
                        f"simplified (the report's {SIMPLIFY_BUDGET_S:g} s simplification budget "
                        "ran out)")
         return out + [""] if out else []
+
+
+class _LatexParts:
+    """How :func:`_shortened` writes its pieces in LaTeX."""
+
+    @staticmethod
+    def whole(e) -> str:
+        return sympy.latex(e, order="none")
+
+    @staticmethod
+    def fraction(num: str, den: str) -> str:
+        return rf"\frac{{{num}}}{{{den}}}"
+
+    @staticmethod
+    def factor(t: str, parens: bool) -> str:
+        return rf"\left({t}\right)" if parens else t
+
+    @staticmethod
+    def product(parts: list) -> str:
+        return " ".join(parts)
+
+    @staticmethod
+    def more(shown: str, rest: str) -> str:
+        return shown + rf" + \cdots\ \text{{({rest})}}"
+
+    @staticmethod
+    def opaque(head: str, nodes: int) -> str:
+        return rf"\langle\text{{{head}, {nodes} nodes}}\rangle"
+
+
+class _TextParts:
+    """How :func:`_shortened` writes its pieces as sympy pretty forms (the text report)."""
+
+    @staticmethod
+    def whole(e):
+        return _Pretty(order="none").doprint_form(e)
+
+    @staticmethod
+    def fraction(num, den):
+        return num / den
+
+    @staticmethod
+    def factor(t, parens: bool):
+        from sympy.printing.pretty.stringpict import prettyForm
+
+        return prettyForm(*t.parens()) if parens else t
+
+    @staticmethod
+    def product(parts: list):
+        from sympy.printing.pretty.stringpict import prettyForm
+
+        return prettyForm.__mul__(*parts)
+
+    @staticmethod
+    def more(shown, rest: str):
+        from sympy.printing.pretty.stringpict import prettyForm
+
+        return prettyForm(*shown.right(f" + ⋯ ({rest})"))
+
+    @staticmethod
+    def opaque(head: str, nodes: int):
+        from sympy.printing.pretty.stringpict import prettyForm
+
+        return prettyForm(f"⟨{head}, {nodes} nodes⟩")
+
+
+_LATEX_PARTS, _TEXT_PARTS = _LatexParts(), _TextParts()
+
+
+def _shortened(e, budget: int, parts):
+    """``e`` within about ``budget`` tree nodes (at least 8), written with ``parts``
+    (:class:`_LatexParts` or :class:`_TextParts`)."""
+    budget = max(budget, 8)
+    if tree_size(e, budget) <= budget:
+        return parts.whole(e)
+    if e.is_Mul:
+        num, den = sympy.fraction(e)
+        if den != 1:
+            return parts.fraction(_shortened(num, budget // 2, parts),
+                                  _shortened(den, budget // 2, parts))
+        return parts.product([parts.factor(_shortened(f, budget // len(e.args), parts), f.is_Add)
+                              for f in e.args])
+    if e.is_Add:
+        keep, used = [], 0
+        for t in e.args:
+            size = tree_size(t, budget)
+            if used + size > budget:
+                break
+            keep.append(t)
+            used += size
+        shown = (parts.whole(sympy.Add(*keep, evaluate=False)) if keep
+                 else _shortened(e.args[0], budget, parts))
+        rest = len(e.args) - max(len(keep), 1)
+        return parts.more(shown, f"{rest} more term{'s' if rest != 1 else ''}")
+    return parts.opaque(e.func.__name__, dag_size(e))
 
 
 class _Pretty:
