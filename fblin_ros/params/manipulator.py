@@ -25,7 +25,8 @@ from fblin_ros.paths import resolve_path
 from fblin_ros.plants.manipulator import (FRICTION_MODELS, FRICTION_WIDTH, ManipulatorModel,
                                           ManipulatorPlant, ModelError, Payload)
 from fblin_ros.plants.inertial import TorqueRegressor
-from fblin_ros.references.joint import REFERENCE_TYPES, check_within_limits, joint_reference
+from fblin_ros.references.joint import (REFERENCE_TYPES, Excitation, check_within_limits,
+                                       joint_reference)
 
 # -- shared by the manipulator nodes ------------------------------------------------------------
 URDF = Param("urdf", "", "the robot model (URDF path; relative paths are looked up in the "
@@ -65,6 +66,12 @@ JOINT_REFERENCE_PARAMS = (
           "base frequency", kind="int", minimum=2),
     Param("reference.seed", 0, "excitation: the seed of its coefficients (fblin_ros.identify: "
           "the one that conditions the regressor best)", kind="int", minimum=0),
+    Param("reference.a", None, "excitation: its coefficients a_il [rad/s], joints x harmonics "
+          "row-major, with reference.b instead of the seed's (offset is then q0 of the series, "
+          "amplitude and seed unused; fblin_ros.identify.excitation with optimize)",
+          kind="double_array"),
+    Param("reference.b", None, "excitation: its coefficients b_il [rad/s], as reference.a",
+          kind="double_array"),
 )
 
 
@@ -105,7 +112,17 @@ def joint_reference_from(values: Mapping[str, Any], n: int):
                            phase=values["reference.phase"], goal=values["reference.goal"],
                            duration=values["reference.duration"],
                            harmonics=values.get("reference.harmonics", 5),
-                           seed=values.get("reference.seed", 0))
+                           seed=values.get("reference.seed", 0),
+                           a=values.get("reference.a"), b=values.get("reference.b"))
+
+
+def excitation_parameters(reference: Excitation) -> dict[str, Any]:
+    """The ``reference.*`` parameters of an :class:`Excitation` given by its coefficients (a
+    params file's ``reference:`` block, nested): :func:`joint_reference_from` builds it back."""
+    return {"type": "excitation", "offset": reference.offset.tolist(),
+            "frequency": [float(reference.base_frequency)],
+            "harmonics": int(reference.a.shape[1]),
+            "a": reference.a.ravel().tolist(), "b": reference.b.ravel().tolist()}
 
 
 # -- computed_torque ------------------------------------------------------------------------------

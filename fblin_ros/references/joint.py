@@ -419,19 +419,37 @@ REFERENCE_TYPES = ("sinusoid", "setpoint", "quintic", "excitation")
 
 def joint_reference(kind: str, n: int, *, offset=0.0, amplitude=0.0, frequency=0.0, phase=0.0,
                     goal=None, start=None, duration: float = 1.0, t0: float = 0.0,
-                    harmonics: int = 5, seed: int = 0):
+                    harmonics: int = 5, seed: int = 0, a=None, b=None):
     """Build a joint reference by name, as a parameter file describes it.
 
     ``kind``: ``sinusoid`` (offset, amplitude, frequency [Hz], phase), ``setpoint`` (offset),
     ``quintic`` (start, goal, duration, t0), ``excitation`` (:meth:`Excitation.random`: centre
-    ``offset``, half-span ``amplitude``, base ``frequency`` [Hz], ``harmonics``, ``seed``).
+    ``offset``, half-span ``amplitude``, base ``frequency`` [Hz], ``harmonics``, ``seed``; or,
+    with ``a`` and ``b``, :class:`Excitation` itself: ``offset`` its ``q0``, ``a`` and ``b``
+    its coefficients row-major, ``n · harmonics`` values each [rad/s]).
     Scalars apply to every joint.
     """
+    if kind != "excitation" and (a is not None or b is not None):
+        raise ReferenceSpecError(f"coefficients a, b are an excitation's (type excitation), not "
+                                 f"a {kind} reference's")
     if kind == "excitation":
         freq = np.atleast_1d(np.asarray(frequency, dtype=float))
         if freq.size != 1:
             raise ReferenceSpecError("an excitation takes one base frequency [Hz] for all "
                                      f"joints, got {freq.tolist()}")
+        if (a is None) != (b is None):
+            raise ReferenceSpecError("an excitation's coefficients need both a and b (or "
+                                     "neither, for the series of the seed)")
+        if a is not None:
+            coeffs = []
+            for name, c in (("a", a), ("b", b)):
+                c = np.asarray(c, dtype=float).ravel()
+                if c.size != n * int(harmonics):
+                    raise ReferenceSpecError(
+                        f"excitation coefficients {name} need {n} x {int(harmonics)} values "
+                        f"(joints x harmonics, row-major), got {c.size}")
+                coeffs.append(c.reshape(n, int(harmonics)))
+            return Excitation(_vec(offset, n, "offset"), coeffs[0], coeffs[1], float(freq[0]))
         return Excitation.random(center=_vec(offset, n, "offset"), half_span=amplitude,
                                  base_frequency=float(freq[0]), harmonics=int(harmonics),
                                  seed=int(seed))
