@@ -41,6 +41,11 @@ def true_model(arm: str) -> ManipulatorModel:
                                       payload=Payload(PAYLOAD_LINK[arm], **PAYLOAD))
 
 
+#: the excitation seed of each arm's identification run: within the velocity and (on the true,
+#: heavier arm) effort limits (test_each_arms_excitation_is_within_its_limits)
+EXCITATION_SEED = {"ur5": 1, "panda": 4}
+
+
 def excitation_for(model: ManipulatorModel, seed: int = 1) -> Excitation:
     """A 0.1 Hz, 5-harmonic excitation over 70 % of each joint's range (at most ±1.2 rad)."""
     lo, hi = model.limits.position_lower, model.limits.position_upper
@@ -69,7 +74,8 @@ def excitation_run(arm: str):
     arm for the whole module)."""
     nominal = ManipulatorModel.from_urdf(example_arm(arm))
     true = true_model(arm)
-    return nominal, true, run_loop(true, nominal, excitation_for(nominal), 20.0)
+    return nominal, true, run_loop(true, nominal,
+                                   excitation_for(nominal, EXCITATION_SEED[arm]), 20.0)
 
 
 @pytest.fixture(scope="module", params=["ur5", pytest.param("panda", marks=pytest.mark.long)])
@@ -157,6 +163,23 @@ def test_excitation_derivatives_bounds_and_rest_start():
     assert np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9)
 
 
+@pytest.mark.parametrize("arm", ["ur5", "panda"])
+def test_each_arms_excitation_is_within_its_limits(arm):
+    """The identification runs' excitations stay within the position range, the velocity limits
+    and, on the true arm (links +30 %, the payload), the effort limits, over a period sampled at
+    2000 instants: UR5 (seed 1) 0.67 of the velocity and 0.55 of the effort limits, Panda
+    (seed 4) 0.83 and 0.67."""
+    nominal, true = ManipulatorModel.from_urdf(example_arm(arm)), true_model(arm)
+    ref = excitation_for(nominal, EXCITATION_SEED[arm])
+    d = [ref.derivatives(s) for s in np.linspace(0.0, ref.period, 2000, endpoint=False)]
+    q = np.array([row[0] for row in d])
+    lim = nominal.limits
+    assert np.all(q >= lim.position_lower) and np.all(q <= lim.position_upper)
+    assert np.all(np.abs([row[1] for row in d]) < 0.9 * lim.velocity)
+    tau = np.array([true.inverse_dynamics(row[0], row[1], row[2]) for row in d])
+    assert np.all(np.abs(tau) < 0.9 * lim.effort)
+
+
 # -- identification in the sim ------------------------------------------------------------------
 def test_base_parameters_recovered_without_noise(recorded):
     """Noise-free: every base parameter within 1 % (relative to max(|β|, 1e-3 |β|∞))."""
@@ -178,7 +201,7 @@ def test_base_parameters_recovered_without_noise(recorded):
 def test_base_parameters_recovered_with_position_noise(recorded):
     """Joint-position noise σ = 1e-4 rad: every base parameter within 5 %, for each of four
     noise seeds (parallel filtering: the regressor and the torque low-passed alike at 2 Hz;
-    over noise seeds 0-15 the worst is 4.9 % on the Panda, 3.9 % on the UR5, where fitting on
+    over noise seeds 0-15 the worst is 3.7 % on the Panda, 3.9 % on the UR5, where fitting on
     ``q`` and ``τ`` filtered alike at 5 Hz gave 4.3-7.8 %)."""
     arm, nominal, true, run = recorded
     worst = []
@@ -245,7 +268,7 @@ def test_computed_torque_on_the_identified_urdf_tracks_like_the_exact_model(reco
     sampled CT loop's error stays within 2x the loop on the true model (same hold, gains).
     With the predictive hold's model-error cancellation (UR5, max |e| after 1 s): exact
     3.33e-8, identified 3.33e-8 (1.0x), the nominal URDF 4.8e-5 (0.22 rad without it); the
-    Panda 2.69e-7, 2.80e-7 (1.04x), 2.1e-4."""
+    Panda 2.69e-7, 2.69e-7 (1.0x), 2.1e-4."""
     arm, nominal, true, run = recorded
     result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
                                           noise=1e-4, seed=5))
