@@ -271,13 +271,25 @@ def lockstep_bag(procs, ros_env, tmp_path: Path, name: str, duration: float):
 
 def rows_by_stamp(msgs: dict, topic: str, period: float) -> tuple[list, np.ndarray]:
     """The recorded messages of ``topic`` and their rows in a run sampled every ``period`` [s],
-    by stamp; each stamp a whole number of periods, none recorded twice (asserted)."""
+    by stamp; each stamp a whole number of periods (asserted). A stamp recorded twice must be the
+    same message twice: a lockstep sim publishes a state again when it is not answered within
+    ``lockstep_timeout`` (a controller's reader matched late, on a loaded machine), and the
+    controller answers both alike; the copy is left out (at most 3 of them)."""
     ms = msgs[topic]
     t = stamps(ms)
     idx = np.round(t / period).astype(int)
     np.testing.assert_allclose(idx * period, t, atol=1e-9)
-    assert len(set(idx.tolist())) == len(idx), f"{topic}: a stamp recorded twice"
-    return ms, idx
+    first: dict[int, int] = {}
+    keep = []
+    for j, i in enumerate(idx.tolist()):
+        if i in first:
+            assert repr(ms[j]) == repr(ms[first[i]]), \
+                f"{topic}: stamp {t[j]:.9f} s recorded twice with different contents"
+            continue
+        first[i] = j
+        keep.append(j)
+    assert len(ms) - len(keep) <= 3, f"{topic}: {len(ms) - len(keep)} stamps recorded twice"
+    return [ms[j] for j in keep], idx[keep]
 
 
 def odometry_states(msgs, to_state) -> np.ndarray:

@@ -301,10 +301,13 @@ def test_thrust_guard_is_reported_on_diagnostics_and_the_command_stays_finite(pr
            "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0", "-p", "hold:=zoh"],
           ros_env, "controller")
     peer.subscribe(WrenchStamped, "cmd_wrench")
-    peer.subscribe(JointState, "/planar_uav_controller/xi", qos=100)
+    xi_sub = peer.subscribe(JointState, "/planar_uav_controller/xi", qos=100)
     peer.subscribe(DiagnosticArray, "/diagnostics", qos=100)
     odom = peer.publisher(Odometry, "odom")
-    peer.spin_until(lambda: odom.get_subscription_count() >= 1, 15.0, "the controller")
+    # the telemetry is volatile: its reader matched before the first state (a loaded machine
+    # matched it after the 60 states once)
+    peer.spin_until(lambda: odom.get_subscription_count() >= 1
+                    and xi_sub.get_publisher_count() >= 1, 15.0, "the controller")
     cmds = peer.received["cmd_wrench"]
     for k in range(60):
         n = len(cmds)
