@@ -74,7 +74,10 @@ def test_controller_and_sim_restarts_are_survived_bounded_and_marked_in_the_bag(
     wait_for(sim_a, "safe action", timeout=5)
     ctl_b = procs(ct, env, "controller-b")
     wait_for(sim_a, "commands resumed")
-    time.sleep(4.5)  # the blend (1 s), 2 s more, then 1.5 s measured
+    # the blend (1 s), 2 s more, then 3 s measured: the bag's gap may end later than the sim's
+    # "commands resumed" (a loaded machine: 2.5 s later once, which left nothing to measure
+    # after 4.5 s here)
+    time.sleep(6.0)
     sim_a.signal(signal.SIGKILL)
     assert sim_a.wait(5) == -signal.SIGKILL
     wait_for(ctl_b, "stale state", timeout=5)
