@@ -59,3 +59,31 @@ def test_identification_run_recorded_over_dds(tmp_path, ros_env):
     print("written URDF: torque error RMS / torque RMS",
           np.round(rms / np.sqrt(np.mean(tau_true ** 2, axis=0)), 6).tolist())
     assert np.all(rms <= 1e-3 * np.sqrt(np.mean(tau_true ** 2, axis=0)))
+
+
+@pytest.mark.ros
+@pytest.mark.long
+def test_identification_run_with_noisy_joint_states_recorded_over_dds(tmp_path, ros_env):
+    """The same run, the sim's published states with Gaussian noise σ = 1e-4 (rad, rad/s; the
+    controller runs on them too), ``fblin identify`` at its default 5 Hz cut-off (fit at 2 Hz):
+    every base parameter within 5 %."""
+    doc = yaml.safe_load((CONFIG / "panda_identification.yaml").read_text())
+    doc["manipulator_sim"]["ros__parameters"]["noise_std"] = 1e-4
+    doc["manipulator_sim"]["ros__parameters"]["urdf"] = str(CONFIG / "robots/panda_arm.urdf")
+    doc["computed_torque"]["ros__parameters"]["urdf"] = str(CONFIG / "robots/panda_arm.urdf")
+    params = tmp_path / "noisy.yaml"
+    params.write_text(yaml.safe_dump(doc))
+    bag = tmp_path / "bag"
+    proc = fblin("run", params, "--bag", bag, "--timeout", "500", "-q", env=ros_env)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = tmp_path / "identified.urdf"
+    proc = fblin("identify", bag, "-o", out)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert out.exists()
+    true = manipulator_plant_from_params(doc["manipulator_sim"]["ros__parameters"]).model
+    nominal = ManipulatorModel.from_urdf(CONFIG / "robots/panda_arm.urdf")
+    result = identify(nominal, samples_from_bag(bag, nominal.joint_names))
+    err = result.relative_errors(base_of(result.regressor, result.base, true))
+    print(f"\nnoisy DDS bag: {result.rows} rows, max base-parameter error {err.max():.3g} "
+          f"({result.base.names[int(err.argmax())]})")
+    assert err.max() <= 0.05, result.base.names[int(err.argmax())]
