@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from rosutil import commands, diagnostics_of, joint_loop, joint_state, overrides
+from rosutil import commands, diagnostics_of, joint_loop, joint_state, level, overrides
 
 pytestmark = pytest.mark.ros
 
@@ -114,6 +114,40 @@ def test_duplicates_and_out_of_order_states_are_dropped_and_counted(harness):
     v = values_of(diagnostics_of(harness, "computed_torque")[-1])
     assert (v["duplicate_states"], v["out_of_order_states"]) == ("1", "1")
     assert float(v["stamp_gap_max"]) == pytest.approx(0.001, abs=1e-9)
+
+
+def test_a_paused_lockstep_sim_gets_no_safe_command_and_its_repeated_state_its_answer(harness):
+    """A lockstep sim on the graph (a publisher of ``topics.LOCKSTEP``) holds its state until it
+    is answered: silent for longer than ``state_timeout`` it is paused (by its recorder, or a
+    loaded machine) or gone. The controller reports the stale state (ERROR) but sends no safe
+    command — a paused sim would take it for the answer to its next state: one step of the
+    brake (the effort limit, 87 N·m, for one step in a Panda identification run) — and a state
+    sent again is answered with its own command. Without the lockstep sim the same silence gets
+    the safe command (the stale tests above)."""
+    from std_msgs.msg import Empty
+
+    from fblin_ros import topics
+
+    harness.publisher(Empty, topics.LOCKSTEP)
+    node = make_controller(harness, state_timeout=0.3)
+    pub = joint_loop(harness, node)
+    got = lambda: commands(harness)  # noqa: E731
+    pub.publish(joint_state(NAMES, [0.3, 0.2], [0.5, -0.4], 0.0))
+    harness.spin_until(lambda: len(got()) == 1, 5.0, "the first command")
+    pub.publish(joint_state(NAMES, [0.3005, 0.1996], [0.5, -0.4], 0.001))
+    harness.spin_until(lambda: len(got()) == 2 and node.lockstep_link, 5.0, "the lockstep link")
+    harness.spin_until(lambda: node.stale, 2.0, "the stale state")
+    harness.spin_for(0.5)  # three safe periods more
+    assert len(got()) == 2, got()[2:]  # no safe command
+    stale = [s for s in diagnostics_of(harness, "computed_torque") if "stale" in s.message]
+    assert stale and level(stale[-1]) == 2
+    assert "no safe command to a lockstep sim" in stale[-1].message
+    pub.publish(joint_state(NAMES, [0.3005, 0.1996], [0.5, -0.4], 0.001))  # sent again
+    harness.spin_until(lambda: len(got()) == 3, 5.0, "the answer to the repeated state")
+    np.testing.assert_array_equal(got()[2], got()[1])
+    pub.publish(joint_state(NAMES, [0.301, 0.1992], [0.5, -0.4], 0.002))  # resumed
+    harness.spin_until(lambda: len(got()) == 4 and not node.stale, 5.0, "the law again")
+    assert node.n_updates == 3
 
 
 def test_a_stamp_that_jumps_back_restarts_the_reference_clock_with_a_warning(harness):

@@ -45,9 +45,13 @@ def odometry(t: float, x: float, y: float, yaw: float, speed: float = 0.0):
     return msg
 
 
-def wait_connected(peer, pub, sub_topic_count=1, timeout=15.0):
-    peer.spin_until(lambda: pub.get_subscription_count() >= sub_topic_count, timeout,
-                    "the node to subscribe")
+def wait_connected(peer, pub, sub_topic_count=1, timeout=15.0, readers=()):
+    """Until the node's reader of ``pub`` is matched, and each of our ``readers`` has its writer
+    (telemetry is volatile: a reader matched late misses the first messages; on a loaded machine
+    it once matched after the whole exchange)."""
+    peer.spin_until(lambda: pub.get_subscription_count() >= sub_topic_count
+                    and all(r.get_publisher_count() >= 1 for r in readers), timeout,
+                    "the node to subscribe and publish")
 
 
 # ------------------------------------------------------------------------------------------
@@ -127,9 +131,9 @@ def test_controller_reports_the_xi_bound_and_standstill(procs, ros_env, peer):
            "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0"], ros_env, "controller")
     peer.subscribe(Twist, "cmd_vel")
     peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
-    peer.subscribe(JointState, "/unicycle_controller/xi", qos=10)
+    xi_sub = peer.subscribe(JointState, "/unicycle_controller/xi", qos=10)
     odom = peer.publisher(Odometry, "odom")
-    wait_connected(peer, odom)
+    wait_connected(peer, odom, readers=(xi_sub,))
     for k in range(5):
         n = len(peer.received["cmd_vel"])
         publish_until(peer, odom, odometry(3.0 + 0.1 * k, 1.0, 2.0, 0.3),
@@ -158,9 +162,9 @@ def test_controller_reports_xi_held_at_its_bound_as_a_warning(procs, ros_env, pe
            "-p", "diagnostics_period:=0.0", "-p", "state_timeout:=5.0"], ros_env, "controller")
     peer.subscribe(Twist, "cmd_vel")
     peer.subscribe(DiagnosticArray, "/diagnostics", qos=10)
-    peer.subscribe(JointState, "/unicycle_controller/xi", qos=10)
+    xi_sub = peer.subscribe(JointState, "/unicycle_controller/xi", qos=10)
     odom = peer.publisher(Odometry, "odom")
-    wait_connected(peer, odom)
+    wait_connected(peer, odom, readers=(xi_sub,))
     th = 1.0  # 2 m ahead along the circle, heading along its tangent
     pose = (2.0 * math.cos(th), 2.0 * math.sin(th), th + math.pi / 2)
     cmds = peer.received["cmd_vel"]

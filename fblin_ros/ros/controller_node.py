@@ -82,7 +82,9 @@ class ControllerNode(Node):
     state_timeout/10)`` of the last valid state (a steady-clock deadline every valid state
     moves on), then again every
     ``safe_period`` (default ``state_timeout/2``) — and an ERROR diagnostic; the next valid state
-    resumes the law.
+    resumes the law. While a lockstep sim is on the graph (paused, or gone) no safe command is
+    sent: it holds its state until answered and would take one for the answer to its next state
+    (one step of the brake); a repeated state is answered with its own command.
     """
 
     #: the node's :class:`fblin_ros.ros.telemetry.Telemetry` writer (None: the node overrides
@@ -395,7 +397,7 @@ class ControllerNode(Node):
         if kind != NEW:
             if kind == DUPLICATE:
                 # not acted on again; answered (a lockstep sim republishes an unanswered state)
-                if self.stale or self._last_u is None:
+                if self._last_u is None or (self.stale and not self.lockstep_link):
                     self._send_safe(self.safe_refresh)
                 else:
                     self.publish_command(self._last_u)
@@ -514,8 +516,7 @@ class ControllerNode(Node):
                 f"a gap of more than max_gap = {self.controller.max_gap:g} s between states: "
                 "the plain law is held (zoh) for this state", throttle_duration_sec=1.0)
         self._check_measured_period()
-        if self._fill is not None:
-            self._check_lockstep()
+        self._check_lockstep()
         changed = self._flags_changed(ev)  # a flag raised or cleared is reported at once
         if changed or recovered or self.diag.due():
             level, text, values = self.status_values(ev)
@@ -639,9 +640,10 @@ class ControllerNode(Node):
 
     def _check_lockstep(self) -> None:
         """Whether a lockstep sim is on the graph (a publisher of ``topics.LOCKSTEP``), looked
-        up at most once a second, after a state's command: while one is, no fill-ins (a
-        lockstep sim paused by its recorder has lost nothing, and would take a fill-in for the
-        answer to its next state)."""
+        up at most once a second, after a state's command. While one is, no fill-ins and no
+        stale-state safe commands: a lockstep sim paused (by its recorder, or a slow machine)
+        holds its state until it is answered, has lost nothing, and would take any command for
+        the answer to its next state — one step of the brake at the effort limits."""
         now = time.monotonic()
         if now < self._lockstep_next:
             return
@@ -649,9 +651,11 @@ class ControllerNode(Node):
         seen = self.count_publishers(topics.LOCKSTEP) > 0
         if seen != self.lockstep_link:
             self.lockstep_link = seen
-            self.get_logger().info("fill_in: a lockstep sim is on the graph, no fill-ins" if seen
-                                   else "fill_in: no lockstep sim on the graph any more")
-            if seen:
+            self.get_logger().info(
+                "a lockstep sim is on the graph: no fill-ins, no safe command while its state "
+                "is stale (it holds it until answered)" if seen
+                else "no lockstep sim on the graph any more")
+            if seen and self._fill_timer is not None:
                 self._fill_timer.cancel()
 
     def _arm_fill(self) -> None:
@@ -760,11 +764,22 @@ class ControllerNode(Node):
             #: seconds from the last valid state to the first stale safe command
             self.stale_after = silent
             self.stale = True
-            self.get_logger().error(f"stale state: nothing valid for {silent:.3f} s, safe "
-                                    "command sent until the next valid state")
+            if self.lockstep_link:
+                self.get_logger().error(
+                    f"stale state: nothing valid for {silent:.3f} s; a lockstep sim is on the "
+                    "graph: no safe command (it holds its state until answered, and would take "
+                    "one for the answer to its next state)")
+            else:
+                self.get_logger().error(f"stale state: nothing valid for {silent:.3f} s, safe "
+                                        "command sent until the next valid state")
             self._arm_watchdog(self.safe_refresh)  # then again every safe_refresh
         elif self._watchdog_period != self.safe_refresh:
             self._arm_watchdog(self.safe_refresh)
+        if self.lockstep_link:
+            self.diag.report(ERROR, "stale state: no safe command to a lockstep sim",
+                             {"seconds_since_state": silent, "stale_after": self.stale_after,
+                              **self.stamps.values()})
+            return
         self._send_safe(self.safe_refresh)
         self.diag.report(ERROR, "stale state: safe command sent",
                          {"seconds_since_state": silent, "stale_after": self.stale_after,
