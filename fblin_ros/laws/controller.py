@@ -87,7 +87,7 @@ class Controller:
             if config.cancel and type(self).cancel_model_error is Controller.cancel_model_error:
                 raise ValueError(f"hold cancel: {type(self).__name__} cannot cancel its "
                                  "model's error in the command (computed torque can); set "
-                                 "cancel false")
+                                 "hold_cancel: false")
             self._hold = Hold(config, model)
         self.hold_config = config
 

@@ -131,10 +131,10 @@ class HoldConfig:
             raise ValueError(f"hold cancel must be true or false, got {self.cancel!r}")
         if self.cancel and self.mode != "predictive":
             raise ValueError(f"hold cancel needs the predictive hold, not {self.mode!r}: set "
-                             "hold: predictive, or cancel false")
+                             "hold: predictive, or hold_cancel: false")
         if self.cancel and self.correction == 0.0:
-            raise ValueError("hold cancel needs correction > 0 (the observer's weight; 1 takes "
-                             "the last interval's residual as it is)")
+            raise ValueError("hold cancel needs correction > 0 (hold_correction: the "
+                             "observer's weight; 1 takes the last interval's residual as it is)")
         object.__setattr__(self, "max_gap", float(self.max_gap))
         object.__setattr__(self, "correction", float(self.correction))
 
