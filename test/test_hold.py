@@ -458,6 +458,30 @@ def test_cancel_leaves_the_exact_model_loop_and_removes_a_wrong_models_error(nam
         assert ctl.model_correction is not None and np.all(np.isfinite(ctl.model_correction))
 
 
+def test_cancel_removes_a_friction_the_model_does_not_have(tmp_path):
+    """The two-link robot with Coulomb friction of 0.5 N·m on both joints (URDF ``friction``,
+    smoothed ``tanh(q̇/w)``), its model without: the predictive hold alone leaves 0.10 rad (the
+    friction flips with every reversal of the sinusoid), the cancellation 3.8e-5 rad."""
+    from fblin_ros.plants.manipulator import ManipulatorModel, ManipulatorPlant
+
+    node, cp, sim, sp = demo("two_link_computed_torque")
+    urdf = tmp_path / "two_link_friction.urdf"
+    urdf.write_text((CONFIG / "robots/two_link.urdf").read_text().replace(
+        "</joint>", '  <dynamics damping="0.0" friction="0.5"/>\n  </joint>'))
+    plant = ManipulatorPlant(ManipulatorModel.from_urdf(urdf, friction="coulomb"))
+    _, x0 = plant_and_x0(sim, sp)
+    found = {}
+    for label, kw in (("predictive", {}), ("cancelled", CANCEL)):
+        ctl = controller_from_params(node, {**cp, **kw})
+        run = simulate(plant=plant, controller=ctl, x0=x0, t_final=4.0, dt=1e-3, mode="sampled",
+                       control_period=1e-3)
+        assert run.ok, run.message
+        found[label] = steady(run, 2)
+    print(f"unmodelled Coulomb friction 0.5 N·m: {found}")
+    assert found["predictive"] > 0.05
+    assert found["cancelled"] <= 1e-3 * found["predictive"]
+
+
 def test_cancel_is_the_same_with_or_without_finish_and_restarts_after_a_gap():
     """``finish()`` (a node's call after publishing) only moves the one-period prediction off
     the round trip: the commands are identical without it. A gap forgets the observer: the
