@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import CONFIG
+from conftest import CONFIG, needs_erd
 from fblin_ros.params.manipulator import (MANIPULATOR_SIM_PARAMS, PFL_PARAMS,
                                           computed_torque_from_params, manipulator_initial_state,
                                           manipulator_plant_from_params, pfl_from_params)
@@ -107,6 +107,30 @@ def test_the_sim_builders_defaults_and_checks():
                            manipulator_plant_from_params({"urdf": "robots/two_link.urdf",
                                                           "actuated": ["joint2"]}
                                                          ).dynamics(0.0, x, u))
+
+
+@needs_erd
+def test_a_per_joint_mass_scale_on_an_arm_with_a_mimic_joint():
+    """The Panda's second finger mimics the first: 8 joints of the model, 9 of pinocchio's.
+    ``mass_scale`` takes one factor, 8 (the mimic finger's link takes its leader's) or 9; any
+    other count is refused naming the joints (it was numpy's broadcast error)."""
+    from fblin_ros.paths import example_arm
+    from fblin_ros.plants.manipulator import ManipulatorModel, ModelError
+
+    path = example_arm("panda")
+    masses = lambda m: [I.mass for I in m.model.inertias[1:]]  # noqa: E731 (not the world)
+    nominal = masses(ManipulatorModel.from_urdf(path))
+    for scale in (1.3, [1.3] * 8, [1.3] * 9):
+        np.testing.assert_allclose(masses(ManipulatorModel.from_urdf(path, mass_scale=scale)),
+                                   1.3 * np.array(nominal))
+    fingers = masses(ManipulatorModel.from_urdf(path, mass_scale=[1.0] * 7 + [2.0]))
+    np.testing.assert_allclose(fingers[:-2], nominal[:-2])
+    np.testing.assert_allclose(fingers[-2:], 2.0 * np.array(nominal[-2:]))  # both fingers
+    with pytest.raises(ModelError, match=r"mass_scale needs 1 factor, 8 \(one per joint: "
+                                         r"\['panda_joint1'.*or 9 .*got 5"):
+        ManipulatorModel.from_urdf(path, mass_scale=[1.0] * 5)
+    with pytest.raises(ValueError, match="mass_scale needs 1 factor"):
+        manipulator_plant_from_params({"urdf": str(path), "mass_scale": [1.1, 1.2]})
 
 
 def test_the_pfl_controller_validates_a_new_reference_and_has_one_safe_command():

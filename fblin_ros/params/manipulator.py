@@ -82,8 +82,8 @@ def load_model(values: Mapping[str, Any], *, what: str = "controller",
     joint damping, and Coulomb friction when ``friction == "coulomb"`` (width
     ``values["friction_width"]``).
 
-    ``mass_scale`` scales the links' masses and inertias: one factor, or one per link (the sim's
-    model mismatch, :meth:`ManipulatorModel.from_urdf`).
+    ``mass_scale`` scales the links' masses and inertias: one factor, or one per joint's child
+    link (the sim's model mismatch, :meth:`ManipulatorModel.from_urdf`).
     """
     if not values.get("urdf"):
         raise ValueError(f"parameter 'urdf' is required: the path of the {what}'s robot URDF")
@@ -350,7 +350,9 @@ MANIPULATOR_SIM_PARAMS = (
     Param("initial_velocities", None, "q̇(0) [rad/s or m/s], URDF joint order (default 0)",
           kind="double_array"),
     Param("mass_scale", [1.0], "link mass and inertia factors of the simulated robot against "
-          "the URDF: one for all links or one per link", kind="double_array", minimum=1e-6),
+          "the URDF: one for all links, or one per joint's child link in the URDF's joint "
+          "order (a mimic joint's link takes its leader's factor, or gets its own)",
+          kind="double_array", minimum=1e-6),
     Param("payload.link", "", "a rigid payload the controller may not know, fixed to this URDF "
           "link (a gripper, a tool, a load); empty: none", kind="string"),
     Param("payload.mass", 0.0, "payload mass [kg]", minimum=0.0),

@@ -313,8 +313,11 @@ class ManipulatorModel:
                   payload: Payload | None = None) -> ManipulatorModel:
         """Load ``path``; ``mass_scale`` scales each link's mass and rotational inertia.
 
-        ``mass_scale`` is one factor for all links or one per joint's child link; it is how the
-        sim side models a mismatch against the controller's nominal model. ``payload`` adds a
+        ``mass_scale`` is one factor for all links or one per joint's child link (one per joint
+        of the model: a mimic joint's link takes the factor of the joint it follows; or one per
+        pinocchio joint, mimic joints included); another count is a ``ModelError`` naming the
+        counts. It is how the sim side models a mismatch against the controller's nominal
+        model. ``payload`` adds a
         rigid body to a named link (after the scaling). Mimic joints are honoured (pinocchio's
         ``mimic=True``); their damping and friction are read from the URDF as written and
         reflected onto the joint they follow.
@@ -328,7 +331,7 @@ class ManipulatorModel:
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError on a bad URDF
             raise ModelError(f"cannot parse URDF {path}: {exc}") from None
         model.gravity.linear = np.array([0.0, 0.0, -float(gravity)])
-        scales = np.broadcast_to(np.asarray(mass_scale, dtype=float), (model.njoints - 1,))
+        scales = _link_scales(model, mass_scale, path)
         if np.any(~np.isfinite(scales)) or np.any(scales <= 0):
             raise ModelError(f"mass_scale must be positive, got {np.asarray(mass_scale).tolist()}")
         for i, s in enumerate(scales, start=1):
@@ -466,6 +469,29 @@ class ManipulatorModel:
     def energy(self, q: np.ndarray, v: np.ndarray) -> float:
         """``T + V`` [J]; ``Ė = q̇ᵀ(τ − D q̇ − F σ)`` along the motion."""
         return self.kinetic_energy(q, v) + self.potential_energy(q)
+
+
+def _link_scales(model: pin.Model, mass_scale, where) -> np.ndarray:
+    """One mass factor per pinocchio joint's child link (joints 1…, mimic joints included) from
+    ``mass_scale``: one factor for all links, one per joint of the model (mimic joints
+    included), or one per coordinate (``n``: a mimic joint's child link takes the factor of the
+    joint it follows); any other count is a ``ModelError`` naming the counts."""
+    s = np.atleast_1d(np.asarray(mass_scale, dtype=float)).ravel()
+    links = model.njoints - 1
+    if s.size == 1:
+        return np.full(links, s[0])
+    if s.size == links:
+        return s
+    coords = [j for j in range(1, model.njoints)
+              if joint_kind(model.joints[j].shortname()) != "mimic"]
+    if s.size == len(coords):
+        by_v = {model.joints[j].idx_v: k for k, j in enumerate(coords)}
+        return np.array([s[by_v[model.joints[j].idx_v]] for j in range(1, model.njoints)])
+    names = [model.names[j] for j in coords]
+    raise ModelError(f"{where}: mass_scale needs 1 factor, {len(coords)} (one per joint: "
+                     f"{names})" + (f" or {links} (one per joint, mimic joints included)"
+                                    if links != len(coords) else "")
+                     + f", got {s.size}")
 
 
 def _has_mimic(model: pin.Model) -> bool:
