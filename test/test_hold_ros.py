@@ -122,7 +122,7 @@ def test_ten_sim_steps_per_state_and_a_heavier_robot_over_dds_are_sim_pys_loop(t
 def test_the_node_cancels_a_30_percent_heavier_arms_error_over_dds(tmp_path, ros_env):
     """``hold_cancel`` in the controller's params, the sim's links 30 % heavier than its model:
     the bag is sim.py's loop with the cancellation, state for state (the node's ``finish()``
-    after publishing is the same numbers), and its last-second error is 3.8e-5 rad where the
+    after publishing is the same numbers), and its last-second error is 3.2e-5 rad where the
     predictive hold alone leaves the mismatch's 7.7e-2."""
     from test_hold import CANCEL
 

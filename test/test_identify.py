@@ -267,8 +267,8 @@ def test_computed_torque_on_the_identified_urdf_tracks_like_the_exact_model(reco
     """The URDF written from the noisy identification, loaded as the controller's model: its
     sampled CT loop's error stays within 2x the loop on the true model (same hold, gains).
     With the predictive hold's model-error cancellation (UR5, max |e| after 1 s): exact
-    3.33e-8, identified 3.33e-8 (1.0x), the nominal URDF 4.8e-5 (0.22 rad without it); the
-    Panda 2.69e-7, 2.69e-7 (1.0x), 2.1e-4."""
+    3.33e-8, identified 3.39e-8 (1.02x), the nominal URDF 2.9e-4 (0.22 rad without it); the
+    Panda 2.69e-7, 2.50e-7 (0.93x), 6.6e-4."""
     arm, nominal, true, run = recorded
     result = identify(nominal, samples_of(run.t, run.x, run.u, nominal.joint_names,
                                           noise=1e-4, seed=5))

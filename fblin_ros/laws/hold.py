@@ -40,13 +40,17 @@ it held, ``r = (x_k − x̂_k)/Δt`` with ``x̂_k`` the model's RK4 step of ``Δ
 the interval, a disturbance observer on the measured states; ``d̂ ← d̂ + c (r − d̂)``. The held
 command then removes it where it acts: ``u − M̂(q̂) â`` for computed torque
 (:meth:`~fblin_ros.laws.computed_torque.ComputedTorqueController.cancel_model_error`), ``â`` the
-velocity part of ``d̂`` extrapolated by one period (``2 d̂_k − d̂_{k−1}``: the residual is the
-last interval's, the command acts over the next), and the prediction is made without ``d̂`` (the
-loop the robot then follows is the designed one). The residual comes from differenced states:
-its noise is the velocity noise over ``Δt`` (times ``M̂`` in the command), so ``cancel`` is for
-clean encoders and simulation; with a noisy velocity lower ``c``. On the UR5 at 1 kHz, ω_n 6:
-a noisy identification's model (9.6e-6 rad with the predictive hold alone) reaches the exact
-model's 3.3e-8; the URDF without the +30 % links and the 1 kg payload goes from 0.22 rad to 5e-5.
+velocity part of ``d̂``, and the prediction is made without ``d̂`` (the loop the robot then
+follows is the designed one). The residual under the cancelled command is the robot's error
+less ``(M⁻¹M̂ − I) â``: the observer iterates ``δd̂ ← (1 − c M⁻¹M̂) δd̂`` per state, stable while
+every eigenvalue of ``c M⁻¹M̂`` is below 2 — a model up to twice the robot's inertia at
+``c = 1``, four times at 0.5 (``â`` extrapolated by one period tracked a fast friction 10x
+better but held only to 4/3, and is not used). The residual comes from differenced states: its
+noise is the velocity noise over ``Δt`` (times ``M̂`` in the command), so ``cancel`` is for
+clean encoders and simulation; with a noisy velocity lower ``c``. On the UR5 at 1 kHz, ω_n 6: a
+noisy identification's model (9.6e-6 rad with the predictive hold alone) reaches 3.4e-8, the
+exact model's 3.3e-8; the URDF without the +30 % links and the 1 kg payload goes from 0.22 rad
+to 2.9e-4.
 
 Period, horizon and fallback. ``T`` is never assumed: it is the median of the last
 :data:`PERIOD_WINDOW` intervals between state stamps that are at most ``max_gap`` (robust to
@@ -102,7 +106,8 @@ class HoldConfig:
         of the midpoint.
     cancel : bool
         ``predictive``: cancel the model's error in the held command (module docstring), with
-        ``correction`` the observer's weight (1 recommended); only for a law that can
+        ``correction`` the observer's weight (1 recommended; stable while the model's inertia
+        is less than ``2/correction`` times the robot's); only for a law that can
         (``cancel_model_error``: computed torque).
     """
 
@@ -207,7 +212,6 @@ class Hold:
         self._instant_key: tuple | None = None  # (A, T, θ) of the last hold_instant
         self._step_args: tuple | None = None  # cancel: (t, x, u, T) of the command held
         self._next: tuple | None = None  # cancel: (x̂ at t + T, f(x̂, u), T), by finish()
-        self._d_prev: np.ndarray | None = None  # cancel: d̂ one interval before
         self.n_fallbacks = 0
 
     def finish(self) -> None:
@@ -237,14 +241,13 @@ class Hold:
             T = self.period.value
             regular = T is None or abs(dt - T) <= REGULAR_INTERVAL * T
             if self._cancel:
-                self._d_prev = self.disturbance  # an irregular interval: no slope next
                 if regular and self._next is not None:
                     self.disturbance = self._step_residual(x, dt, c)
             elif c > 0.0 and self._rate_mid is not None and regular:
                 self.disturbance = self._residual(x, dt, c)
             self.period.add(dt)
         elif gap:
-            self.disturbance = self._d_prev = None
+            self.disturbance = None
         self._next = None
         self._x_prev = np.array(x, dtype=float)
 
@@ -310,11 +313,8 @@ class Hold:
             u = ev.u + (2.0 * theta) * (u - ev.u)
         status = held.status
         if self._cancel:
-            dh = self.disturbance
-            if dh is not None:
-                dp = self._d_prev
-                u, status = controller.cancel_model_error(
-                    x_mid, u, dh if dp is None else 2.0 * dh - dp)
+            if self.disturbance is not None:
+                u, status = controller.cancel_model_error(x_mid, u, self.disturbance)
             self._step_args = (t, self._x_prev, u, T)  # finish() predicts the next state
         return type(ev)(u, held.xi_dot, ev.error, ev.reference,
                         {**status, "hold_fallback": False})

@@ -165,8 +165,9 @@ HOLD_PARAMS = (
 HOLD_CANCEL = Param(
     "hold_cancel", _HOLD.cancel, "predictive: cancel the model's error in the command — the "
     "robot's departure from the model's one-period prediction, measured at every state, "
-    "removed as u − M̂(q) d̂ (a disturbance observer; hold_correction its weight, 1 "
-    "recommended). For clean joint states: its noise is the velocity noise over the period",
+    "removed as u − M̂(q) d̂ (a disturbance observer; hold_correction its weight c, 1 "
+    "recommended; stable while the model's inertia is under 2/c times the robot's). For clean "
+    "joint states: its noise is the velocity noise over the period",
     kind="bool")
 
 
