@@ -487,15 +487,41 @@ def test_cancel_removes_a_friction_the_model_does_not_have(tmp_path):
 def test_cancel_holds_while_the_model_is_under_twice_the_robot(name):
     """The observer iterates ``δd̂ ← (1 − c M⁻¹M̂) δd̂``: stable while ``c M⁻¹M̂ < 2``. With
     ``c = 1`` a robot 0.55x the model (its links lighter than the URDF's) tracks to 6e-5 (two-link)
-    and 1.5e-4 rad (Panda) where the predictive hold alone leaves 0.12-0.16; at 0.45x
-    (``M⁻¹M̂ = 2.2``) it diverges, and ``c = 0.5`` (the bound 4) holds it again."""
+    and 1.5e-4 rad (Panda) where the predictive hold alone leaves 0.12-0.16. At 0.45x
+    (``M⁻¹M̂ = 2.2``) the observer's mode grows, alternating in sign (it went to the effort
+    limits, 2.3 and 20 rad off): the hold sees that within 65-103 ms, stops cancelling, flags
+    ``cancel_stopped`` and tracks as the plain predictive hold does. ``c = 0.5`` (the bound 4)
+    holds it without stopping."""
     plain, p, _ = run_demo(name, mass=0.55)
-    held, _, _ = run_demo(name, mass=0.55, **CANCEL)
-    assert steady(held, p) <= 2e-3 * steady(plain, p)
-    beyond, _, _ = run_demo(name, mass=0.45, **CANCEL)
-    assert steady(beyond, p) > 0.5  # diverged, held off at the effort limits
-    halved, _, _ = run_demo(name, mass=0.45, hold_cancel=True, hold_correction=0.5)
-    assert steady(halved, p) <= 2e-3 * steady(run_demo(name, mass=0.45)[0], p)
+    held, _, ctl = run_demo(name, mass=0.55, **CANCEL)
+    assert steady(held, p) <= 2e-3 * steady(plain, p) and not ctl._hold.cancel_stopped
+    plain, _, _ = run_demo(name, mass=0.45)
+    beyond, _, ctl = run_demo(name, mass=0.45, **CANCEL)
+    stopped = [k for k, f in enumerate(beyond.flags) if f.get("cancel_stopped")]
+    assert ctl._hold.cancel_stopped and stopped and beyond.t[stopped[0]] < 0.2
+    assert all(f.get("cancel_stopped") for f in beyond.flags[stopped[0]:])  # flagged from then on
+    assert np.abs(beyond.error[:, :p]).max() < 0.3  # not thrown off
+    assert steady(beyond, p) == pytest.approx(steady(plain, p), rel=0.02)
+    halved, _, ctl = run_demo(name, mass=0.45, hold_cancel=True, hold_correction=0.5)
+    assert steady(halved, p) <= 2e-3 * steady(plain, p) and not ctl._hold.cancel_stopped
+
+
+def test_cancel_on_noisy_states_is_not_taken_for_a_diverging_observer():
+    """Joint-state noise (1e-5 rad, 1e-3 rad/s) makes ``d̂`` change sign every state two times in
+    three: 20 s of the Panda 30 % heavier than its model at 1 kHz, ``c`` 1 and 0.2, never stop
+    the cancellation (1.3e-4 and 4.4e-4 rad; 0.17 without it)."""
+    node, cp, sim, sp = demo("panda_computed_torque")
+    for c in (1.0, 0.2):
+        plant, x0 = plant_and_x0(sim, sp, 1.3)
+        ctl = controller_from_params(node, {**cp, "hold_cancel": True, "hold_correction": c})
+        rng = np.random.default_rng(0)
+        n = plant.n_x // 2
+        run = simulate(plant=plant, controller=ctl, x0=x0, t_final=20.0, dt=1e-3,
+                       mode="sampled", control_period=1e-3,
+                       measure=lambda t, x: x + np.concatenate([rng.normal(0, 1e-5, n),
+                                                                rng.normal(0, 1e-3, n)]))
+        assert run.ok and not ctl._hold.cancel_stopped
+        assert steady(run, n) < 1e-3
 
 
 def test_cancel_is_the_same_with_or_without_finish_and_restarts_after_a_gap():

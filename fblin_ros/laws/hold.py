@@ -47,7 +47,10 @@ every eigenvalue of ``c M⁻¹M̂`` is below 2 — a model up to twice the robot
 ``c = 1``, four times at 0.5 (``â`` extrapolated by one period tracked a fast friction 10x
 better but held only to 4/3, and is not used). The residual comes from differenced states: its
 noise is the velocity noise over ``Δt`` (times ``M̂`` in the command), so ``cancel`` is for
-clean encoders and simulation; with a noisy velocity lower ``c``. On the UR5 at 1 kHz, ω_n 6: a
+clean encoders and simulation; with a noisy velocity lower ``c``. A diverging observer (the
+model too heavy) is caught by its own signature, a change of ``d̂`` that reverses state after
+state without decaying (:data:`CANCEL_DIVERGING_STATES`): cancelling stops, ``cancel_stopped``
+is flagged, and the plain predictive hold goes on. On the UR5 at 1 kHz, ω_n 6: a
 noisy identification's model (9.6e-6 rad with the predictive hold alone) reaches 3.4e-8, the
 exact model's 3.3e-8; the URDF without the +30 % links and the 1 kg payload goes from 0.22 rad
 to 2.9e-4.
@@ -82,6 +85,16 @@ HOLD_MODES = ("zoh", "midpoint", "predictive")
 PERIOD_WINDOW = 15
 #: an interval within this fraction of the period is regular: its residual corrects the model
 REGULAR_INTERVAL = 0.25
+#: ``cancel`` stops (the plain predictive hold goes on, ``status["cancel_stopped"]``) when one
+#: component of ``d̂`` has changed sign-alternately this many states in a row, the change still
+#: at least half what it was as many states before: the observer's own mode, ``(1 − c M⁻¹M̂)^k``,
+#: not decaying (``c M⁻¹M̂ ≥ 2``: a model twice the robot's inertia or more; it grows, then
+#: chatters at the effort limits). White residual noise alternates with probability 2/3 a state:
+#: 60 in a row, about once in 3e10 states per component. Changes below
+#: :data:`CANCEL_FLOOR` do not count (the exact model's round-off alternates too)
+CANCEL_DIVERGING_STATES = 60
+#: [state units / s]: a change of ``d̂`` smaller than this is round-off, not a diverging mode
+CANCEL_FLOOR = 1e-6
 
 
 @dataclass(frozen=True)
@@ -196,7 +209,6 @@ class Hold:
             raise ValueError("a zero-order hold needs no predictor")
         self.config = config
         self._refine = config.mode == "predictive" and config.refine
-        self._cancel = config.cancel
         self.predictor = Predictor(model, stages=config.stages, max_horizon=config.max_gap)
         self.period = PeriodEstimator()
         self.reset()
@@ -212,6 +224,13 @@ class Hold:
         self._instant_key: tuple | None = None  # (A, T, θ) of the last hold_instant
         self._step_args: tuple | None = None  # cancel: (t, x, u, T) of the command held
         self._next: tuple | None = None  # cancel: (x̂ at t + T, f(x̂, u), T), by finish()
+        self._cancel = self.config.cancel
+        #: ``cancel`` found its observer diverging and stopped (module docstring)
+        self.cancel_stopped = False
+        self._d_last: np.ndarray | None = None  # cancel: d̂ the watch saw last
+        self._d_step: np.ndarray | None = None  # cancel: its last change
+        self._alternating: np.ndarray | None = None  # per component: sign flips in a row
+        self._steps: deque = deque(maxlen=CANCEL_DIVERGING_STATES)  # |change| per state
         self.n_fallbacks = 0
 
     def finish(self) -> None:
@@ -220,6 +239,7 @@ class Hold:
         the command held and its rate there. A node calls this after publishing the command
         (off the round trip); otherwise the next :meth:`command` does it first."""
         if self._cancel:
+            self._watch()
             args = self._step_args
             if args is not None:
                 self._step_args = None
@@ -257,6 +277,32 @@ class Hold:
         r = wrap_difference(x - self._x_prev, self.predictor.angles) / dt - self._rate_mid
         d = self.disturbance
         return r if d is None else d + c * (r - d)
+
+    def _watch(self) -> None:
+        """``cancel``, after the command (:meth:`finish`): the observer's own mode diverging
+        (:data:`CANCEL_DIVERGING_STATES`) stops the cancellation — the next command is the plain
+        predictive hold's, its model correction starting afresh."""
+        d = self.disturbance
+        if d is None or d is self._d_last:
+            return
+        last_d, self._d_last = self._d_last, d
+        if last_d is None:
+            return
+        step = d - last_d
+        last, self._d_step = self._d_step, step
+        if last is None:
+            return
+        flips = step * last < 0.0
+        runs = self._alternating
+        self._alternating = runs = np.where(flips, (0 if runs is None else runs) + 1, 0)
+        size = np.abs(step)
+        steps = self._steps
+        if len(steps) == steps.maxlen and np.any(
+                (runs >= CANCEL_DIVERGING_STATES) & (size >= 0.5 * steps[0])
+                & (size > CANCEL_FLOOR)):
+            self.cancel_stopped, self._cancel = True, False
+            self.disturbance = None
+        steps.append(size)
 
     def _step_residual(self, x: np.ndarray, dt: float, c: float) -> np.ndarray:
         """``cancel``: ``r = (x − x̂)/Δt``, ``x̂`` the model's step of ``T`` carried to ``Δt``
@@ -316,6 +362,8 @@ class Hold:
             if self.disturbance is not None:
                 u, status = controller.cancel_model_error(x_mid, u, self.disturbance)
             self._step_args = (t, self._x_prev, u, T)  # finish() predicts the next state
+        if self.config.cancel:
+            status = {**status, "cancel_stopped": self.cancel_stopped}
         return type(ev)(u, held.xi_dot, ev.error, ev.reference,
                         {**status, "hold_fallback": False})
 
