@@ -41,27 +41,31 @@ def _markers(fig):
 @pytest.mark.slow
 def test_a_gain_changed_live_over_dds_is_in_the_bag_and_marked_on_the_plots(
         tmp_path, ros_env, procs, peer, monkeypatch):
-    """A lockstep two-link run; once its error telemetry is past 1 s of sim time, the test sets
-    the controller's natural_frequency over the parameter service. The bag's change sits between
+    """A lockstep two-link run; once its states are past 1 s of sim time, the test sets the
+    controller's natural_frequency over the parameter service. The bag's change sits between
     the sim times seen before the call and after its answer, and error.png / commands.png carry
-    its line at that time with the change as label."""
+    its line at that time with the change as label. The sim waits for the test's state reader
+    too (``wait_for_subscribers`` 3: controller, recorder, test): a lockstep run is over in
+    seconds, and a reader matched late (the error telemetry's, once on a loaded machine) saw
+    none of it."""
     from sensor_msgs.msg import JointState
 
     from fblin_ros.ros.analyze_cli import run_analysis
     from rosutil import parameter_setter
 
     bag = tmp_path / "bag"
+    peer.listen(JointState, "/joint_states")
+    box = peer.received["/joint_states"]
     run = procs([script("fblin"), "run", "two_link_computed_torque", "--bag", bag, "-q",
-                 "--no-progress", "-p", "manipulator_sim.duration:=4.0"], ros_env, "fblin-run")
-    peer.listen(JointState, "/computed_torque/error")
-    box = peer.received["/computed_torque/error"]
+                 "--no-progress", "-p", "manipulator_sim.duration:=4.0",
+                 "-p", "manipulator_sim.wait_for_subscribers:=3"], ros_env, "fblin-run")
 
     def sim_time() -> float:
         return max((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in box[-50:]),
                    default=-1.0)
 
     set_array = parameter_setter(peer, "computed_torque")
-    peer.spin_until(lambda: sim_time() >= 1.0, 90.0, "1 s of sim time in the error telemetry")
+    peer.spin_until(lambda: sim_time() >= 1.0, 90.0, "1 s of sim time in the states")
     before = sim_time()
     res = set_array("natural_frequency", [12.0])
     assert res.successful, res.reason
