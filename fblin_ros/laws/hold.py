@@ -275,6 +275,11 @@ class Hold:
         """The model correction after a state: ``r = (x − x_prev)/dt − f(x̂_mid, u)`` (angles
         wrapped), then ``d̂ + c (r − d̂)`` (``r`` itself for the first)."""
         r = wrap_difference(x - self._x_prev, self.predictor.angles) / dt - self._rate_mid
+        return self._weighted(r, c)
+
+    def _weighted(self, r: np.ndarray, c: float) -> np.ndarray:
+        """The newest residual ``r`` into the correction: ``d̂ + c (r − d̂)``, ``r`` itself for
+        the first."""
         d = self.disturbance
         return r if d is None else d + c * (r - d)
 
@@ -310,8 +315,7 @@ class Hold:
         first)."""
         x_next, rate, T = self._next
         r = wrap_difference(x - x_next - (dt - T) * rate, self.predictor.angles) / dt
-        d = self.disturbance
-        return r if d is None else d + c * (r - d)
+        return self._weighted(r, c)
 
     def command(self, controller, t: float, x: np.ndarray, ev, dt: float | None, gap: bool):
         """The evaluation to hold until the next state (module docstring).
@@ -362,10 +366,9 @@ class Hold:
             if self.disturbance is not None:
                 u, status = controller.cancel_model_error(x_mid, u, self.disturbance)
             self._step_args = (t, self._x_prev, u, T)  # finish() predicts the next state
-        if self.config.cancel:
-            status = {**status, "cancel_stopped": self.cancel_stopped}
-        return type(ev)(u, held.xi_dot, ev.error, ev.reference,
-                        {**status, "hold_fallback": False})
+        status = ({**status, "hold_fallback": False, "cancel_stopped": self.cancel_stopped}
+                  if self.config.cancel else {**status, "hold_fallback": False})
+        return type(ev)(u, held.xi_dot, ev.error, ev.reference, status)
 
     def _instant(self, controller, T: float) -> float:
         """:func:`hold_instant` of the controller's ``A`` at ``T``, recomputed when the

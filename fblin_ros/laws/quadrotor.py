@@ -597,7 +597,8 @@ class QuadrotorController(ThrustVectoredController):
     def feedforward(self, t: float, reference=None):
         """The flat state and inputs of the reference (or ``reference``) at ``t``
         (:func:`flat_state`, upright)."""
-        return flat_state((reference or self.reference).derivatives(t), self.params)
+        ref = self.reference if reference is None else reference
+        return flat_state(ref.derivatives(t), self.params)
 
     def feasibility(self, reference, t0: float, t1: float, dt: float = 0.01
                     ) -> FeasibilityReport:

@@ -82,7 +82,8 @@ class ThrustVectoredController(ThrustExtension, Controller):
 
     A subclass sets :attr:`n_u`, :attr:`reference_dim`, :attr:`reference_needs` and implements
     ``set_gains`` (storing ``gains`` and ``_A``), ``feedforward(t, reference=None)``,
-    :meth:`feasibility` and ``evaluate``; anything ``feasibility`` needs is set before this ``__init__`` runs.
+    :meth:`feasibility` and ``evaluate``; anything ``feasibility`` needs is set before this
+    ``__init__`` runs.
     """
 
     n_xi = 2

@@ -764,23 +764,18 @@ class ControllerNode(Node):
             #: seconds from the last valid state to the first stale safe command
             self.stale_after = silent
             self.stale = True
-            if self.lockstep_link:
-                self.get_logger().error(
-                    f"stale state: nothing valid for {silent:.3f} s; a lockstep sim is on the "
-                    "graph: no safe command (it holds its state until answered, and would take "
-                    "one for the answer to its next state)")
-            else:
-                self.get_logger().error(f"stale state: nothing valid for {silent:.3f} s, safe "
-                                        "command sent until the next valid state")
+            self.get_logger().error(
+                f"stale state: nothing valid for {silent:.3f} s; " + (
+                    "a lockstep sim is on the graph: no safe command (it holds its state until "
+                    "answered, and would take one for the answer to its next state)"
+                    if self.lockstep_link else
+                    "safe command sent until the next valid state"))
             self._arm_watchdog(self.safe_refresh)  # then again every safe_refresh
         elif self._watchdog_period != self.safe_refresh:
             self._arm_watchdog(self.safe_refresh)
-        if self.lockstep_link:
-            self.diag.report(ERROR, "stale state: no safe command to a lockstep sim",
-                             {"seconds_since_state": silent, "stale_after": self.stale_after,
-                              **self.stamps.values()})
-            return
-        self._send_safe(self.safe_refresh)
-        self.diag.report(ERROR, "stale state: safe command sent",
+        if not self.lockstep_link:
+            self._send_safe(self.safe_refresh)
+        self.diag.report(ERROR, "stale state: no safe command to a lockstep sim"
+                         if self.lockstep_link else "stale state: safe command sent",
                          {"seconds_since_state": silent, "stale_after": self.stale_after,
                           **self.stamps.values()})
